@@ -1,0 +1,5 @@
+import sys
+
+from mavguide.cli import main
+
+sys.exit(main())

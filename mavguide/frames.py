@@ -1,0 +1,40 @@
+"""Frame conversions between the paper's ENU frame and MAVLink's LOCAL_NED.
+
+ENU -> NED is ``(n, e, d) = (y, x, -z)``; the map is its own inverse and applies
+to positions, velocities and accelerations alike (DESIGN.md section 2).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from mavguide.physics import G0
+
+
+def enu_to_ned(vec) -> np.ndarray:
+    """ENU ``(..., 3)`` -> NED ``(..., 3)``."""
+    vec = np.asarray(vec, dtype=float)
+    return np.stack([vec[..., 1], vec[..., 0], -vec[..., 2]], axis=-1)
+
+
+ned_to_enu = enu_to_ned  # the swap-and-negate map is an involution
+
+
+def control_to_setpoint_ned(a_c_enu) -> np.ndarray:
+    """The paper's control ``a_c`` (ENU) -> MAVLink acceleration setpoint (NED).
+
+    Setpoints carry the kinematic acceleration with standard gravity compensated
+    by the vehicle, so ``a_sp = ned(a_c) + (0, 0, g0)``.
+    """
+    sp = enu_to_ned(a_c_enu)
+    sp[..., 2] += G0
+    return sp
+
+
+def setpoint_ned_to_thrust_enu(a_sp_ned) -> np.ndarray:
+    """MAVLink acceleration setpoint (NED) -> the vehicle's thrust (specific force, ENU).
+
+    Inverse of :func:`control_to_setpoint_ned`: ``thrust_ned = a_sp - (0, 0, g0)``.
+    """
+    thrust_ned = np.array(a_sp_ned, dtype=float)
+    thrust_ned[..., 2] -= G0
+    return ned_to_enu(thrust_ned)

@@ -1,0 +1,172 @@
+"""Earth-landing perturbation models of the paper (Sec. 4), pure numerics.
+
+Everything here works in the paper's frame (ENU: x east, y north, z up, landing
+pad at the origin) and SI units, and is vectorised: positions and velocities are
+arrays of shape ``(..., 3)``, wind values of shape ``(..., 2)``.
+
+The perturbation acceleration is ``f(t, r, v) = a_d + a_w + a_g`` (Eq. 40):
+
+- drag ``a_d = -(C_D / 2m) rho(z) |v| (A v)`` with ``A = diag(A_x, A_y, A_z)``;
+- wind ``a_w = (C_D / 2m) rho(z) (A_x |w_x| w_x, A_y |w_y| w_y, 0)``;
+- gravity ``a_g = -GM / (R_E + z)^2`` along z.
+
+Constants are pinned in ``DESIGN.md`` section 3 so that every part of the project
+computes the same physics.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import numpy as np
+
+from mavguide.gusts import GustProfile
+
+# Pinned constants (DESIGN.md section 3).
+GM = 3.986004418e14  # m^3/s^2
+R_EARTH = 6.371e6  # m
+G0 = 9.80665  # m/s^2, standard gravity (density exponent, setpoint compensation)
+RHO0 = 1.225  # kg/m^3, ISA sea level
+T0 = 288.15  # K, ISA sea level
+LAPSE = 0.0065  # K/m, troposphere temperature decrease with altitude
+R_GAS = 287.1  # J/(kg K)
+ISA_EXPONENT = G0 / (LAPSE * R_GAS) - 1.0
+ISA_CEILING = 11_000.0  # m, the troposphere model is valid below this
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Rigid point-mass vehicle: mass, drag coefficient and per-axis areas.
+
+    The defaults are the paper's Falcon 9 first stage (Table 1 and Sec. 5.1).
+    """
+
+    mass: float = 1.39e5  # kg
+    cd: float = 0.82
+    area_x: float = 110.16  # m^2, lateral
+    area_y: float = 110.16  # m^2, lateral
+    area_z: float = 10.52  # m^2, axial
+
+    @property
+    def areas(self) -> np.ndarray:
+        """The diagonal of the area matrix ``A`` as an array ``(A_x, A_y, A_z)``."""
+        return np.array([self.area_x, self.area_y, self.area_z])
+
+    @property
+    def drag_factor(self) -> float:
+        """``C_D / (2 m)``, the factor in front of every aerodynamic term."""
+        return self.cd / (2.0 * self.mass)
+
+
+FALCON9 = Vehicle()
+
+
+def isa_density(z):
+    """ISA troposphere air density (kg/m^3) at altitude ``z`` (m), Eq. 35.
+
+    ``rho(z) = rho0 (1 - L z / T0)^(g0 / (L R) - 1)``. Valid below 11 km; it is
+    evaluated as written above that (the landing never starts there).
+    """
+    return RHO0 * (1.0 - (LAPSE / T0) * np.asarray(z, dtype=float)) ** ISA_EXPONENT
+
+
+def isa_density_slope(z):
+    """``d rho / dz`` of :func:`isa_density` (kg/m^4), for the Jacobians."""
+    base = 1.0 - (LAPSE / T0) * np.asarray(z, dtype=float)
+    return -RHO0 * ISA_EXPONENT * (LAPSE / T0) * base ** (ISA_EXPONENT - 1.0)
+
+
+def gravity(z):
+    """Inverse-square gravity along z (m/s^2, negative: pointing down), Eq. 39."""
+    return -GM / (R_EARTH + np.asarray(z, dtype=float)) ** 2
+
+
+def perturbation(r, v, wind_xy, vehicle: Vehicle = FALCON9) -> np.ndarray:
+    """External acceleration ``f = a_d + a_w + a_g`` (m/s^2).
+
+    Parameters
+    ----------
+    r, v : array_like, shape (..., 3)
+        Position and velocity, ENU.
+    wind_xy : array_like, shape (..., 2)
+        Horizontal gust speeds ``(w_x, w_y)`` at the same instants.
+    vehicle : Vehicle
+        Mass, drag coefficient and areas.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
+    r = np.asarray(r, dtype=float)
+    v = np.asarray(v, dtype=float)
+    w = np.asarray(wind_xy, dtype=float)
+    z = r[..., 2]
+    k_rho = vehicle.drag_factor * isa_density(z)
+    speed = np.sqrt(np.sum(v * v, axis=-1))
+    areas = vehicle.areas
+    acc = -(k_rho * speed)[..., None] * (areas * v)
+    acc[..., 0] += k_rho * areas[0] * np.abs(w[..., 0]) * w[..., 0]
+    acc[..., 1] += k_rho * areas[1] * np.abs(w[..., 1]) * w[..., 1]
+    acc[..., 2] += gravity(z)
+    return acc
+
+
+def perturbation_jacobians(r, v, wind_xy, vehicle: Vehicle = FALCON9):
+    """Analytic Jacobians ``df/dr`` and ``df/dv`` of :func:`perturbation`.
+
+    Parameters
+    ----------
+    r, v : array_like, shape (n, 3)
+    wind_xy : array_like, shape (n, 2)
+
+    Returns
+    -------
+    dfdr, dfdv : ndarray, shape (n, 3, 3)
+        ``dfdr[k, i, j] = d f_i / d r_j`` at sample ``k``; likewise for ``v``.
+        Only the z column of ``dfdr`` is non-zero (density and gravity depend on
+        altitude alone). ``dfdv`` is undefined at ``v = 0``; it is returned with
+        the ``v v^T / |v|`` term dropped there.
+    """
+    r = np.atleast_2d(np.asarray(r, dtype=float))
+    v = np.atleast_2d(np.asarray(v, dtype=float))
+    w = np.atleast_2d(np.asarray(wind_xy, dtype=float))
+    z = r[:, 2]
+    kd = vehicle.drag_factor
+    areas = vehicle.areas
+    speed = np.sqrt(np.sum(v * v, axis=1))
+    rho = isa_density(z)
+    drho = isa_density_slope(z)
+
+    n = r.shape[0]
+    dfdr = np.zeros((n, 3, 3))
+    # d/dz of drag + wind through rho(z), plus d/dz of gravity.
+    aero_per_rho = -kd * speed[:, None] * areas * v
+    aero_per_rho[:, 0] += kd * areas[0] * np.abs(w[:, 0]) * w[:, 0]
+    aero_per_rho[:, 1] += kd * areas[1] * np.abs(w[:, 1]) * w[:, 1]
+    dfdr[:, :, 2] = drho[:, None] * aero_per_rho
+    dfdr[:, 2, 2] += 2.0 * GM / (R_EARTH + z) ** 3
+
+    # d/dv of -kd rho |v| A v = -kd rho (|v| A + (A v) v^T / |v|).
+    safe_speed = np.where(speed > 0.0, speed, 1.0)
+    outer = (areas * v)[:, :, None] * (v / safe_speed[:, None])[:, None, :]
+    outer[speed == 0.0] = 0.0
+    dfdv = -(kd * rho)[:, None, None] * (speed[:, None, None] * np.diag(areas) + outer)
+    return dfdr, dfdv
+
+
+@dataclass(frozen=True)
+class Environment:
+    """The perturbation model of one scenario: vehicle plus gust profile.
+
+    ``accel(t, r, v)`` is the paper's ``f(t, r, v)``; time is the scenario's
+    time (t = 0 at the start of the landing), the time axis of ``gusts``.
+    """
+
+    vehicle: Vehicle = FALCON9
+    gusts: GustProfile = field(default_factory=GustProfile.calm)
+
+    def accel(self, t, r, v, left=None) -> np.ndarray:
+        """``f(t, r, v)``; ``left`` picks the gust before a switch at ``t``."""
+        return perturbation(r, v, self.gusts.at(t, left), self.vehicle)
+
+    def jacobians(self, t, r, v):
+        """``(df/dr, df/dv)``, each of shape ``(n, 3, 3)``."""
+        return perturbation_jacobians(r, v, self.gusts.at(t), self.vehicle)
