@@ -100,11 +100,11 @@ def perturbation(r, v, wind_xy, vehicle: Vehicle = FALCON9) -> np.ndarray:
     w = np.asarray(wind_xy, dtype=float)
     z = r[..., 2]
     k_rho = vehicle.drag_factor * isa_density(z)
-    speed = np.sqrt(np.sum(v * v, axis=-1))
+    speed = np.sqrt(np.einsum("...i,...i->...", v, v))
     areas = vehicle.areas
-    acc = -(k_rho * speed)[..., None] * (areas * v)
-    acc[..., 0] += k_rho * areas[0] * np.abs(w[..., 0]) * w[..., 0]
-    acc[..., 1] += k_rho * areas[1] * np.abs(w[..., 1]) * w[..., 1]
+    acc = (-k_rho * speed)[..., None] * (areas * v)
+    wind_push = (areas[:2] * np.abs(w)) * w
+    acc[..., :2] += k_rho[..., None] * wind_push
     acc[..., 2] += gravity(z)
     return acc
 
@@ -166,6 +166,10 @@ class Environment:
     def accel(self, t, r, v, left=None) -> np.ndarray:
         """``f(t, r, v)``; ``left`` picks the gust before a switch at ``t``."""
         return perturbation(r, v, self.gusts.at(t, left), self.vehicle)
+
+    def vehicle_accel(self, r, v, wind_xy) -> np.ndarray:
+        """``f`` with the gust given explicitly (integrators that hold it per segment)."""
+        return perturbation(r, v, wind_xy, self.vehicle)
 
     def jacobians(self, t, r, v):
         """``(df/dr, df/dv)``, each of shape ``(n, 3, 3)``."""

@@ -1,0 +1,311 @@
+"""Algorithm 1 of the paper: iterate the closed-form linear solutions (Sec. 3).
+
+Start from the autonomous solution with the constant forcing ``f(0, r0, v0)``;
+then, ``N - 1`` times, sample ``f`` along the previous trajectory on time nodes,
+solve the non-autonomous linear problem with that sampled forcing (optimal time
+``T_n`` near the previous one, then ``a0``, ``a1``), and repeat.
+
+Beyond the paper's pseudocode (all on by default, all optional):
+
+- a stopping tolerance: stop once ``T`` and the control coefficients change by
+  less than ``tol`` (relative) from one iteration to the next;
+- integration exact for the piecewise-linear interpolant of the samples (the
+  paper's plain variant integrates with the trapezoidal rule twice, which is
+  exact for ``F`` but not for ``Phi``);
+- time nodes at the known gust switch times, doubled so that the jump of ``f``
+  sits on a zero-length segment instead of being smeared over one interval.
+
+``PlanOptions.paper()`` selects the paper's plain variant (fixed N, M uniform
+nodes, trapezoidal rule) for the reproduction of Section 5.
+
+The nodes are rebuilt only when ``T`` leaves them; while ``T`` stays within the
+last node spacing the previous trajectory is read off the forcing's integrals
+at the nodes directly, which makes an iteration a handful of array operations.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavguide.linear import (
+    Forcing,
+    autonomous_time,
+    coefficients,
+    cost,
+    linear_trajectory,
+    linear_trajectory_at_nodes,
+    trajectory_basis,
+    solve_nonautonomous_time,
+)
+from mavguide.physics import Environment, perturbation
+
+INTEGRATION_METHODS = ("linear", "trapezoid", "rectangle")
+STATUS_CONVERGED = 0  # the stopping tolerance was met
+STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
+STATUS_FAILED = 2  # no optimal time, or non-finite numbers
+
+_MESSAGES = {
+    STATUS_CONVERGED: "converged: T and coefficients changed less than tol",
+    STATUS_ITERATION_LIMIT: "ran the N iterations",
+}
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Settings of Algorithm 1.
+
+    Parameters
+    ----------
+    N : int
+        Number of linear solutions, the autonomous first one included (the
+        paper's N). ``N <= 1`` returns the autonomous step alone.
+    M : int
+        Number of uniform time nodes on ``[0, T]`` (>= 2).
+    tol : float or None
+        Relative change of ``T`` and of the control below which to stop early;
+        ``None`` always runs the N iterations.
+    integration : {"linear", "trapezoid", "rectangle"}
+        How the samples of ``f`` are integrated (see :meth:`Forcing.from_samples`).
+    switch_nodes : bool
+        Put doubled nodes at the gust switch times inside ``(0, T)``.
+    """
+
+    N: int = 50
+    M: int = 1000
+    tol: float | None = 1e-8
+    integration: str = "linear"
+    switch_nodes: bool = True
+
+    def __post_init__(self):
+        if self.M < 2:
+            raise ValueError(f"M must be at least 2 (got {self.M})")
+        if self.N < 0:
+            raise ValueError(f"N must be >= 0 (got {self.N})")
+        if self.integration not in INTEGRATION_METHODS:
+            raise ValueError(f"integration must be one of {', '.join(INTEGRATION_METHODS)}")
+        if self.tol is not None and not self.tol > 0.0:
+            raise ValueError(f"tol must be positive (got {self.tol})")
+
+    @classmethod
+    def paper(cls, N: int = 50, M: int = 1000) -> "PlanOptions":
+        """The paper's plain variant: fixed N, uniform nodes, trapezoidal rule."""
+        return cls(N=N, M=M, tol=None, integration="trapezoid", switch_nodes=False)
+
+
+@dataclass
+class Plan:
+    """Result of :func:`plan_landing`.
+
+    The control is ``a_c(t) = -(a0 + a1 t)`` for ``0 <= t <= T`` (plan time;
+    scenario time ``t0 + t``), ENU.
+
+    Attributes
+    ----------
+    T : float
+        Final time (s).
+    a0, a1 : ndarray, shape (3,)
+        Costate coefficients.
+    iterations : int
+        Linear solutions computed (the autonomous one included).
+    T_history, change_history : ndarray
+        ``T`` after each iteration and the relative change it made.
+    cost : float
+        Energy cost ``1/2 int |a_c|^2 dt`` of the plan (m^2/s^3).
+    compute_s : float
+        Wall time of the solve.
+    status : int
+        0 converged to ``tol``, 1 ran N iterations, 2 failed.
+    message : str
+    forcing : Forcing
+        The sampled forcing of the last linear solution (to predict the trajectory).
+    """
+
+    T: float
+    a0: np.ndarray
+    a1: np.ndarray
+    iterations: int
+    T_history: np.ndarray
+    change_history: np.ndarray
+    cost: float
+    compute_s: float
+    status: int
+    message: str
+    forcing: Forcing = field(repr=False)
+    r0: np.ndarray = field(repr=False)
+    v0: np.ndarray = field(repr=False)
+    t0: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        return self.status in (STATUS_CONVERGED, STATUS_ITERATION_LIMIT)
+
+    def control(self, t) -> np.ndarray:
+        """``a_c(t) = -(a0 + a1 t)``, plan time ``t`` (scalar or array)."""
+        t = np.asarray(t, dtype=float)
+        return -(self.a0 + self.a1 * t[..., None])
+
+    def predicted_state(self, t):
+        """``(r(t), v(t))`` of the last linear solution, plan time ``t`` (array)."""
+        return linear_trajectory(np.atleast_1d(t), self.r0, self.v0, self.a0, self.a1, self.forcing)
+
+
+def plan_landing(
+    r0,
+    v0,
+    rf,
+    vf,
+    env: Environment,
+    options: PlanOptions = PlanOptions(),
+    t0: float = 0.0,
+    warm_start: Plan | None = None,
+) -> Plan:
+    """Energy-optimal landing plan by Algorithm 1.
+
+    Parameters
+    ----------
+    r0, v0 : array_like, shape (3,)
+        Initial position and velocity (ENU, m and m/s).
+    rf, vf : array_like, shape (3,)
+        Target position and velocity.
+    env : Environment
+        The perturbation model ``f(t, r, v)`` the guidance believes in.
+    options : PlanOptions
+    t0 : float
+        Scenario time of the initial state: ``f`` is evaluated at ``t0 + t``.
+    warm_start : Plan, optional
+        A previous plan (e.g. the last replan); its forcing, shifted to ``t0``,
+        and its remaining time replace the autonomous first step.
+
+    Returns
+    -------
+    Plan
+    """
+    start = time.perf_counter()
+    r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
+    try:
+        T, forcing = _first_step(r0, v0, rf, vf, env, t0, warm_start)
+    except ValueError as exc:
+        return _failed(str(exc), r0, v0, t0, start)
+    a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
+    T_hist, change_hist = [T], [np.inf]
+    status = STATUS_ITERATION_LIMIT
+    message = _MESSAGES[status]
+    grid = None
+    for _ in range(1, max(options.N, 1)):
+        if grid is None or not grid.covers(T):
+            # Rebuild the nodes only when T has left them: on fixed nodes the
+            # previous trajectory is read off the integrals without interpolation.
+            grid = _Grid.build(T, options, env, t0)
+            r, v = linear_trajectory(grid.t, r0, v0, a0, a1, forcing)
+        else:
+            r, v = linear_trajectory_at_nodes(r0, v0, a0, a1, forcing, grid.basis)
+        f = perturbation(r, v, grid.wind, env.vehicle)
+        forcing = Forcing.from_samples(grid.t, f, options.integration)
+        T_new, found = solve_nonautonomous_time(r0, v0, rf, vf, forcing, T)
+        if not (found and T_new > 0.0):
+            status, message = STATUS_FAILED, f"no optimal time near T = {T:.6g} s (last guess {T_new:.6g} s)"
+            break
+        a0_new, a1_new = _coefficients_at(T_new, r0, v0, rf, vf, forcing)
+        change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
+        T, a0, a1 = T_new, a0_new, a1_new
+        T_hist.append(T)
+        change_hist.append(change)
+        if not np.isfinite(change):
+            status, message = STATUS_FAILED, "non-finite plan (diverged)"
+            break
+        if options.tol is not None and change <= options.tol:
+            status, message = STATUS_CONVERGED, _MESSAGES[STATUS_CONVERGED]
+            break
+    return Plan(
+        T=T, a0=a0, a1=a1, iterations=len(T_hist),
+        T_history=np.array(T_hist), change_history=np.array(change_hist),
+        cost=cost(T, a0, a1), compute_s=time.perf_counter() - start,
+        status=status, message=message, forcing=forcing, r0=r0, v0=v0, t0=t0,
+    )
+
+
+def _first_step(r0, v0, rf, vf, env, t0, warm_start):
+    """Initial ``T`` and forcing: the autonomous solution, or a shifted warm start."""
+    if warm_start is not None and warm_start.success:
+        shift = t0 - warm_start.t0
+        T_guess = warm_start.T - shift
+        if T_guess > 0.0:
+            forcing = _shift_forcing(warm_start.forcing, shift)
+            T, found = solve_nonautonomous_time(r0, v0, rf, vf, forcing, T_guess)
+            if found and T > 0.0:
+                return T, forcing
+    f0 = env.accel(np.array([t0]), r0[None, :], v0[None, :])[0]
+    return autonomous_time(r0, v0, rf, vf, f0), Forcing.constant(f0)
+
+
+def _shift_forcing(forcing: Forcing, shift: float) -> Forcing:
+    """The samples of ``forcing`` from plan time ``shift`` on, re-based to 0."""
+    keep = forcing.t > shift
+    f_start = forcing.at(np.array([shift]))[0]
+    t = np.concatenate([[0.0], forcing.t[keep] - shift])
+    f = np.concatenate([f_start, forcing.f[keep]])
+    return Forcing.from_samples(t, f, "linear") if t.size > 1 else Forcing.constant(f[0])
+
+
+def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
+    _, F_T, Phi_T, _ = forcing.at_time(T)
+    return coefficients(T, r0, v0, rf, vf, F_T, Phi_T)
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """Time nodes of one stretch of iterations, with what depends on them alone."""
+
+    t: np.ndarray
+    wind: np.ndarray  # gust at each node (the value before the switch on the first of a pair)
+    basis: tuple  # trajectory_basis(t)
+    spacing: float
+
+    @classmethod
+    def build(cls, T: float, options: PlanOptions, env: Environment, t0: float) -> "_Grid":
+        """``M`` uniform nodes on ``[0, T + spacing/2]`` plus doubled gust-switch nodes."""
+        t_end = T * (1.0 + 0.5 / (options.M - 1))
+        t, left = _time_nodes(t_end, options, env, t0)
+        return cls(t, env.gusts.at(t0 + t, left), trajectory_basis(t), t_end / (options.M - 1))
+
+    def covers(self, T: float) -> bool:
+        """True while ``T`` lies within the last node spacing."""
+        return self.t[-1] - self.spacing <= T <= self.t[-1]
+
+
+def _time_nodes(T: float, options: PlanOptions, env: Environment, t0: float):
+    """``M`` uniform nodes on ``[0, T]``, plus a doubled node at each gust switch.
+
+    Returns the nodes and a mask of the nodes that take the gust value from
+    before the switch (the first of each pair), or ``None``.
+    """
+    nodes = np.linspace(0.0, T, options.M)
+    if not options.switch_nodes:
+        return nodes, None
+    switches = env.gusts.switches_between(t0, t0 + T) - t0
+    if switches.size == 0:
+        return nodes, None
+    pos = np.searchsorted(nodes, switches)
+    nodes = np.insert(nodes, np.repeat(pos, 2), np.repeat(switches, 2))
+    left = np.zeros(nodes.size, dtype=bool)
+    left[pos + 2 * np.arange(switches.size)] = True
+    return nodes, left
+
+
+def _relative_change(T, a0, a1, T_new, a0_new, a1_new) -> float:
+    """Largest relative change of ``T`` and of the control's size over ``[0, T]``."""
+    scale = np.linalg.norm(a0_new) + np.linalg.norm(a1_new) * T_new
+    control_change = (np.linalg.norm(a0_new - a0) + np.linalg.norm(a1_new - a1) * T_new) / scale
+    return float(max(abs(T_new - T) / T_new, control_change))
+
+
+def _failed(message: str, r0, v0, t0: float, start: float) -> Plan:
+    nan3 = np.full(3, np.nan)
+    return Plan(
+        T=float("nan"), a0=nan3, a1=nan3.copy(), iterations=0,
+        T_history=np.empty(0), change_history=np.empty(0), cost=float("nan"),
+        compute_s=time.perf_counter() - start, status=STATUS_FAILED, message=message,
+        forcing=Forcing.constant(np.zeros(3)), r0=r0, v0=v0, t0=t0,
+    )

@@ -1,0 +1,177 @@
+"""Reference solver: the full nonlinear free-final-time TPBVP by collocation.
+
+This is our counterpart of the paper's MATLAB ``bvp4c`` baseline, built on
+``scipy.integrate.solve_bvp`` (the same collocation family). With the control
+``a_c = -lambda_v`` the necessary conditions are, in scaled time ``tau = t / T``,
+
+    r'   = T v
+    v'   = T (f(t, r, v) - lambda_v)
+    l_r' = -T (df/dr)^T lambda_v
+    l_v' = -T (l_r + (df/dv)^T lambda_v)
+
+with ``r(0) = r0``, ``v(0) = v0``, ``r(1) = r_f``, ``v(1) = v_f`` and, for the
+unknown parameter ``T``, the free-final-time condition ``H(1) = 0`` where
+``H = -|l_v|^2 / 2 + l_r . v + l_v . f`` (the costate of time vanishes at the
+free final time). The Jacobians of ``f`` are analytic
+(:func:`mavguide.physics.perturbation_jacobians`). The initial guess is the
+paper's: the analytic solution of the constant-``f`` problem (Eq. 8).
+
+Collocation can converge to a spurious branch (``T < 0``) or not at all; both
+are reported in the result's ``status`` and ``message``. When the tolerance
+cannot be met within ``max_nodes`` (gust jumps make the collocation residual
+large at the switches), the last iterate is kept with status 1, as MATLAB's
+bvp4c returns its last mesh with a warning; the caller decides whether to use it.
+A spurious or non-finite iterate is never returned as a solution.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import simpson, solve_bvp
+
+from mavguide.linear import Forcing, autonomous_time, coefficients, linear_trajectory
+from mavguide.physics import Environment
+
+STATUS_OK = 0
+STATUS_NOT_CONVERGED = 1  # tolerance not met within max_nodes: last iterate kept (bvp4c's warning)
+STATUS_SPURIOUS = 2  # converged to a non-physical branch (T <= 0 or non-finite)
+STATUS_BAD_GUESS = 3  # no initial guess (the autonomous problem has no optimal time)
+
+
+@dataclass
+class ReferenceSolution:
+    """Result of :func:`solve_reference`.
+
+    Attributes
+    ----------
+    status : int
+        0 success, 1 solve_bvp did not converge, 2 spurious branch, 3 no guess.
+    message : str
+    T : float
+        Final time (s); NaN on failure.
+    cost : float
+        ``1/2 int |lambda_v|^2 dt``; NaN on failure.
+    nodes : int
+        Mesh nodes of the final collocation mesh.
+    compute_s : float
+        Wall time of the solve.
+    sol : callable or None
+        ``sol(tau) -> (12, n)`` cubic interpolant of ``(r, v, l_r, l_v)``.
+    """
+
+    status: int
+    message: str
+    T: float
+    cost: float
+    nodes: int
+    compute_s: float
+    sol: object = field(default=None, repr=False)
+    t0: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        return self.status == STATUS_OK
+
+    @property
+    def usable(self) -> bool:
+        """A finite positive-T iterate exists (converged, or tolerance not met)."""
+        return self.sol is not None
+
+    def control(self, t) -> np.ndarray:
+        """``a_c(t) = -lambda_v(t)`` at plan time ``t`` (scalar -> (3,), array -> (n, 3))."""
+        t = np.asarray(t, dtype=float)
+        lam_v = self.sol(np.atleast_1d(t) / self.T)[9:12].T
+        return -lam_v[0] if t.ndim == 0 else -lam_v
+
+
+def solve_reference(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: float = 1e-3,
+                    initial_nodes: int = 100, max_nodes: int = 1000) -> ReferenceSolution:
+    """Solve the nonlinear landing TPBVP with ``solve_bvp``.
+
+    Parameters
+    ----------
+    r0, v0, rf, vf : array_like, shape (3,)
+    env : Environment
+    t0 : float
+        Scenario time of the initial state.
+    tol : float
+        ``solve_bvp`` tolerance (1e-3, like bvp4c's default ``RelTol``).
+    initial_nodes : int
+        Nodes of the initial mesh (uniform in ``tau``).
+    max_nodes : int
+        Mesh size limit (scipy's default; bvp4c's default for 12 equations is 833).
+
+    Returns
+    -------
+    ReferenceSolution
+    """
+    start = time.perf_counter()
+    r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
+    try:
+        tau, y_guess, T_guess = _initial_guess(r0, v0, rf, vf, env, t0, initial_nodes)
+    except ValueError as exc:
+        return ReferenceSolution(STATUS_BAD_GUESS, str(exc), np.nan, np.nan, 0,
+                                 time.perf_counter() - start)
+
+    def rhs(x, y, p):
+        return _rhs(x, y, p[0], env, t0)
+
+    def bc(ya, yb, p):
+        return _boundary_residuals(ya, yb, p[0], r0, v0, rf, vf, env, t0)
+
+    with np.errstate(all="ignore"):
+        sol = solve_bvp(rhs, bc, tau, y_guess, p=[T_guess], tol=tol, max_nodes=max_nodes)
+    elapsed = time.perf_counter() - start
+    T = float(sol.p[0])
+    nodes = int(sol.x.size)
+    if not (np.isfinite(T) and T > 0.0 and np.all(np.isfinite(sol.y))):
+        return ReferenceSolution(STATUS_SPURIOUS, f"spurious branch: T = {T:.6g} s ({sol.message})",
+                                 np.nan, np.nan, nodes, elapsed)
+    if sol.status == 2:  # singular collocation Jacobian: the iterate means nothing
+        return ReferenceSolution(STATUS_NOT_CONVERGED, f"solve_bvp: {sol.message}", np.nan,
+                                 np.nan, nodes, elapsed)
+    if not sol.success:
+        return ReferenceSolution(STATUS_NOT_CONVERGED, f"tolerance not met: {sol.message}", T,
+                                 _cost(sol, T), nodes, elapsed, sol.sol, t0)
+    return ReferenceSolution(STATUS_OK, "converged", T, _cost(sol, T), nodes, elapsed, sol.sol, t0)
+
+
+def _initial_guess(r0, v0, rf, vf, env, t0, n):
+    """The paper's guess: the constant-``f`` analytic solution on a uniform mesh."""
+    f0 = env.accel(np.array([t0]), r0[None, :], v0[None, :])[0]
+    T = autonomous_time(r0, v0, rf, vf, f0)
+    forcing = Forcing.constant(f0)
+    a0, a1 = coefficients(T, r0, v0, rf, vf, f0 * T, 0.5 * f0 * T * T)
+    tau = np.linspace(0.0, 1.0, n)
+    t = tau * T
+    r, v = linear_trajectory(t, r0, v0, a0, a1, forcing)
+    lam_r = np.tile(-a1, (n, 1))
+    lam_v = a0 + a1 * t[:, None]
+    return tau, np.hstack([r, v, lam_r, lam_v]).T, T
+
+
+def _rhs(tau, y, T, env: Environment, t0: float):
+    r, v, lam_r, lam_v = y[0:3].T, y[3:6].T, y[6:9].T, y[9:12].T
+    t = t0 + tau * T
+    f = env.accel(t, r, v)
+    dfdr, dfdv = env.jacobians(t, r, v)
+    dlam_r = -np.einsum("kij,ki->kj", dfdr, lam_v)
+    dlam_v = -(lam_r + np.einsum("kij,ki->kj", dfdv, lam_v))
+    return T * np.vstack([v.T, (f - lam_v).T, dlam_r.T, dlam_v.T])
+
+
+def _boundary_residuals(ya, yb, T, r0, v0, rf, vf, env: Environment, t0: float):
+    rb, vb, lam_rb, lam_vb = yb[0:3], yb[3:6], yb[6:9], yb[9:12]
+    # f just before the final time: the gust in force at the end of the flight.
+    f_end = env.accel(np.array([t0 + T]), rb[None, :], vb[None, :], left=np.array([True]))[0]
+    hamiltonian = -0.5 * lam_vb @ lam_vb + lam_rb @ vb + lam_vb @ f_end
+    return np.concatenate([ya[0:3] - r0, ya[3:6] - v0, rb - rf, vb - vf, [hamiltonian]])
+
+
+def _cost(sol, T: float, samples: int = 2001) -> float:
+    """``1/2 int_0^T |lambda_v|^2 dt`` by Simpson's rule on the dense solution."""
+    tau = np.linspace(0.0, 1.0, samples)
+    lam_v = sol.sol(tau)[9:12]
+    return float(0.5 * T * simpson(np.sum(lam_v * lam_v, axis=0), x=tau))
