@@ -46,6 +46,7 @@ STATUS_CONVERGED = 0  # the stopping tolerance was met
 STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
 STATUS_FAILED = 2  # no optimal time, or non-finite numbers
 
+_NON_FINITE_F = "the perturbation model is not finite along the trajectory (outside its altitude range?)"
 _MESSAGES = {
     STATUS_CONVERGED: "converged: T and coefficients changed less than tol",
     STATUS_ITERATION_LIMIT: "ran the N iterations",
@@ -188,6 +189,8 @@ def plan_landing(
         T, forcing = _first_step(r0, v0, rf, vf, env, t0, warm_start)
     except ValueError as exc:
         return _failed(str(exc), r0, v0, t0, start)
+    if not np.all(np.isfinite(forcing.f)):
+        return _failed(_NON_FINITE_F, r0, v0, t0, start)
     a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
     T_hist, change_hist = [T], [np.inf]
     status = STATUS_ITERATION_LIMIT
@@ -202,6 +205,9 @@ def plan_landing(
         else:
             r, v = linear_trajectory_at_nodes(r0, v0, a0, a1, forcing, grid.basis)
         f = perturbation(r, v, grid.wind, env.vehicle)
+        if not np.all(np.isfinite(f)):
+            status, message = STATUS_FAILED, _NON_FINITE_F
+            break
         forcing = Forcing.from_samples(grid.t, f, options.integration)
         T_new, found = solve_nonautonomous_time(r0, v0, rf, vf, forcing, T)
         if not (found and T_new > 0.0):

@@ -93,7 +93,7 @@ def evaluate_control(T, a0, a1, r0, v0, rf, vf, env: Environment, t0: float = 0.
     a0 = np.asarray(a0, dtype=float)
     a1 = np.asarray(a1, dtype=float)
     y_T, _ = simulate(lambda t: -(a0 + a1 * t), T, r0, v0, env, t0, rtol=rtol)
-    return _errors(y_T, rf, vf)
+    return errors_at_end(y_T, rf, vf)
 
 
 def evaluate_plan(plan, rf, vf, env: Environment, rtol: float = 1e-12) -> Evaluation:
@@ -101,7 +101,8 @@ def evaluate_plan(plan, rf, vf, env: Environment, rtol: float = 1e-12) -> Evalua
     return evaluate_control(plan.T, plan.a0, plan.a1, plan.r0, plan.v0, rf, vf, env, plan.t0, rtol)
 
 
-def _errors(y_T, rf, vf) -> Evaluation:
+def errors_at_end(y_T, rf, vf) -> Evaluation:
+    """Errors of an end state ``y_T = (r, v)`` against the target."""
     dr = y_T[:3] - np.asarray(rf, dtype=float)
     dv = y_T[3:] - np.asarray(vf, dtype=float)
     return Evaluation(

@@ -23,7 +23,7 @@ MEAN_GUST_DURATION = 5.0  # s
 DEFAULT_HORIZON = 200.0  # s, far beyond a ~45 s landing; the last gust holds after it
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GustProfile:
     """Piecewise-constant gusts ``w(t) = (w_x, w_y)``.
 

@@ -206,6 +206,8 @@ def autonomous_time(r0, v0, rf, vf, f) -> float:
         that can be reached ever more cheaply by waiting longer).
     """
     r0, v0, rf, vf, f = (np.asarray(x, dtype=float) for x in (r0, v0, rf, vf, f))
+    if not all(np.all(np.isfinite(x)) for x in (r0, v0, rf, vf, f)):
+        raise ValueError("non-finite boundary condition or perturbation (f is not finite: outside the model's altitude range?)")
     roots = np.roots(autonomous_quartic(r0, v0, rf, vf, f))
     scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
     real = roots[np.abs(roots.imag) <= 1e-9 * scale].real

@@ -63,15 +63,18 @@ def isa_density(z):
     """ISA troposphere air density (kg/m^3) at altitude ``z`` (m), Eq. 35.
 
     ``rho(z) = rho0 (1 - L z / T0)^(g0 / (L R) - 1)``. Valid below 11 km; it is
-    evaluated as written above that (the landing never starts there).
+    evaluated as written above that; beyond 44.3 km its base turns negative and
+    the result is NaN, which callers detect and report.
     """
-    return RHO0 * (1.0 - (LAPSE / T0) * np.asarray(z, dtype=float)) ** ISA_EXPONENT
+    with np.errstate(invalid="ignore"):
+        return RHO0 * (1.0 - (LAPSE / T0) * np.asarray(z, dtype=float)) ** ISA_EXPONENT
 
 
 def isa_density_slope(z):
     """``d rho / dz`` of :func:`isa_density` (kg/m^4), for the Jacobians."""
     base = 1.0 - (LAPSE / T0) * np.asarray(z, dtype=float)
-    return -RHO0 * ISA_EXPONENT * (LAPSE / T0) * base ** (ISA_EXPONENT - 1.0)
+    with np.errstate(invalid="ignore"):
+        return -RHO0 * ISA_EXPONENT * (LAPSE / T0) * base ** (ISA_EXPONENT - 1.0)
 
 
 def gravity(z):

@@ -1,0 +1,144 @@
+"""``mavguide plan``: one landing plan by Algorithm 1 or the reference solver.
+
+Prints one JSON object (``--json``) or a short table. The JSON fields are a
+contract other parts rely on: ``T``, ``a0``, ``a1`` (ENU, absent for the
+reference solver), ``iterations``, ``compute_s`` (median of ``--repeat`` solves,
+the solve alone), ``cost``, ``eps_r``, ``eps_v``, ``eps_r_xyz``, ``eps_v_xyz``
+(true-dynamics errors, Eq. 33), ``status``, ``message`` and ``wind``.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+
+import numpy as np
+
+from mavguide.algorithm1 import PlanOptions, plan_landing
+from mavguide.cliutil import ArgumentParser, fail, finite_float
+from mavguide.evaluate import errors_at_end, evaluate_control, simulate
+from mavguide.gusts import SCENARIOS, generate_gusts
+from mavguide.physics import Environment
+from mavguide.reference import solve_reference
+
+PROG = "mavguide plan"
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description="Plan one energy-optimal landing (paper frame: ENU, pad at the origin).")
+    p.add_argument("--r0", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="initial position (m)")
+    p.add_argument("--v0", nargs=3, type=finite_float, required=True, metavar=("VX", "VY", "VZ"), help="initial velocity (m/s)")
+    p.add_argument("--rf", nargs=3, type=finite_float, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"), help="target position (default 0 0 0)")
+    p.add_argument("--vf", nargs=3, type=finite_float, default=[0.0, 0.0, -0.1], metavar=("VX", "VY", "VZ"), help="target velocity (default 0 0 -0.1)")
+    p.add_argument("--wind", choices=SCENARIOS, default="none", help="gust scenario (default none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the gust profile (default 0)")
+    p.add_argument("--N", type=int, default=50, help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
+    p.add_argument("--M", type=int, default=1000, help="time nodes (default 1000)")
+    p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-8; the paper variant has none)")
+    p.add_argument("--paper", action="store_true", help="the paper's plain variant: fixed N, uniform nodes, trapezoidal rule")
+    p.add_argument("--solver", choices=("alg1", "bvp"), default="alg1", help="Algorithm 1 or the solve_bvp reference")
+    p.add_argument("--repeat", type=int, default=1, help="solve K times and report the median compute time")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    problem = _check(args)
+    if isinstance(problem, str):
+        return fail(PROG, problem)
+    env = Environment(gusts=generate_gusts(args.wind, args.seed))
+    r0, v0, rf, vf = (np.array(x, dtype=float) for x in (args.r0, args.v0, args.rf, args.vf))
+    result = _solve_alg1(args, env, r0, v0, rf, vf) if args.solver == "alg1" else _solve_bvp(args, env, r0, v0, rf, vf)
+    result["wind"] = env.gusts.to_dict()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print_table(result)
+    return 0 if result["status"] in (0, 1) and result.get("eps_r") is not None else 1
+
+
+def _check(args):
+    if args.r0[2] <= 0.0:
+        return f"--r0: altitude z0 must be positive (got {args.r0[2]:g})"
+    if args.M < 2:
+        return f"--M must be at least 2 (got {args.M})"
+    if args.N < 0:
+        return f"--N must be >= 0 (got {args.N})"
+    if args.repeat < 1:
+        return f"--repeat must be >= 1 (got {args.repeat})"
+    if args.tol is not None and args.tol <= 0.0:
+        return f"--tol must be positive (got {args.tol:g})"
+    if args.paper and args.tol is not None:
+        return "--paper runs a fixed N: it takes no --tol"
+    return None
+
+
+def _options(args) -> PlanOptions:
+    if args.paper:
+        return PlanOptions.paper(N=args.N, M=args.M)
+    if args.tol is None:
+        return PlanOptions(N=args.N, M=args.M)
+    return PlanOptions(N=args.N, M=args.M, tol=args.tol)
+
+
+def _solve_alg1(args, env, r0, v0, rf, vf) -> dict:
+    options = _options(args)
+    plans = [plan_landing(r0, v0, rf, vf, env, options) for _ in range(args.repeat)]
+    plan = plans[-1]
+    out = {
+        "solver": "alg1", "variant": "paper" if args.paper else "default",
+        "N": args.N, "M": args.M, "tol": options.tol,
+        "T": plan.T, "a0": plan.a0.tolist(), "a1": plan.a1.tolist(),
+        "iterations": plan.iterations, "T_history": plan.T_history.tolist(),
+        "compute_s": statistics.median(p.compute_s for p in plans),
+        "cost": plan.cost, "status": plan.status, "message": plan.message,
+    }
+    if plan.success:
+        out.update(_error_fields(evaluate_control(plan.T, plan.a0, plan.a1, r0, v0, rf, vf, env)))
+    else:
+        out.update(_error_fields(None))
+    return out
+
+
+def _solve_bvp(args, env, r0, v0, rf, vf) -> dict:
+    sols = [solve_reference(r0, v0, rf, vf, env) for _ in range(args.repeat)]
+    sol = sols[-1]
+    out = {
+        "solver": "bvp", "T": sol.T if sol.usable else None, "nodes": sol.nodes,
+        "iterations": None, "compute_s": statistics.median(s.compute_s for s in sols),
+        "cost": sol.cost if sol.usable else None, "status": sol.status, "message": sol.message,
+    }
+    if sol.usable:
+        y_T, _ = simulate(sol.control, sol.T, r0, v0, env)
+        out.update(_error_fields(errors_at_end(y_T, rf, vf)))
+    else:
+        out.update(_error_fields(None))
+    return out
+
+
+def _error_fields(evaluation) -> dict:
+    if evaluation is None:
+        return {"eps_r": None, "eps_v": None, "eps_r_xyz": None, "eps_v_xyz": None}
+    return {
+        "eps_r": evaluation.eps_r, "eps_v": evaluation.eps_v,
+        "eps_r_xyz": evaluation.eps_r_xyz.tolist(), "eps_v_xyz": evaluation.eps_v_xyz.tolist(),
+    }
+
+
+def _print_table(result: dict) -> None:
+    def fmt(x):
+        if x is None:
+            return "-"
+        if isinstance(x, list):
+            return "  ".join(f"{v:+.4e}" for v in x)
+        return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+    rows = [("solver", result["solver"]), ("status", f"{result['status']} ({result['message']})"),
+            ("T (s)", result["T"]), ("cost (m^2/s^3)", result["cost"]),
+            ("iterations", result["iterations"]), ("compute (s)", result["compute_s"]),
+            ("eps_r (m)", result["eps_r"]), ("eps_v (m/s)", result["eps_v"]),
+            ("eps_r xyz (m)", result["eps_r_xyz"]), ("eps_v xyz (m/s)", result["eps_v_xyz"])]
+    if "a0" in result:
+        rows[4:4] = [("a0 (m/s^2)", result["a0"]), ("a1 (m/s^3)", result["a1"])]
+    for name, value in rows:
+        print(f"{name:<17} {fmt(value)}")

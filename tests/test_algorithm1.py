@@ -1,0 +1,100 @@
+"""Algorithm 1: convergence per scenario, options, warm starts, failures."""
+import numpy as np
+import pytest
+
+from mavguide.algorithm1 import (
+    STATUS_CONVERGED, STATUS_FAILED, STATUS_ITERATION_LIMIT, PlanOptions, plan_landing,
+)
+from mavguide.evaluate import evaluate_plan
+from mavguide.gusts import generate_gusts
+from mavguide.linear import autonomous_time
+from mavguide.physics import Environment
+
+R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
+RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
+
+
+@pytest.mark.parametrize("scenario", ["none", "uni", "any"])
+def test_converges_with_small_true_dynamics_error(scenario):
+    env = Environment(gusts=generate_gusts(scenario, seed=5))
+    plan = plan_landing(R0, V0, RF, VF, env)
+    assert plan.status == STATUS_CONVERGED, plan.message
+    assert plan.iterations < 50
+    assert 40.0 < plan.T < 50.0
+    ev = evaluate_plan(plan, RF, VF, env)
+    assert ev.eps_r < 2e-3 and ev.eps_v < 1e-4
+    # The plan's own model lands exactly where it aims.
+    r, v = plan.predicted_state(plan.T)
+    assert np.linalg.norm(r[0] - RF) < 1e-8 and np.linalg.norm(v[0] - VF) < 1e-9
+
+
+def test_paper_variant_runs_all_iterations_and_lands_close():
+    env = Environment(gusts=generate_gusts("none", 0))
+    plan = plan_landing(R0, V0, RF, VF, env, PlanOptions.paper())
+    assert plan.status == STATUS_ITERATION_LIMIT and plan.iterations == 50
+    assert evaluate_plan(plan, RF, VF, env).eps_r < 1e-2
+
+
+def test_iterations_reduce_the_error_geometrically():
+    env = Environment(gusts=generate_gusts("any", 3))
+    eps = [evaluate_plan(plan_landing(R0, V0, RF, VF, env, PlanOptions(N=n, tol=None)), RF, VF, env).eps_r
+           for n in (1, 4, 8, 12)]
+    assert eps[0] > 100.0  # the autonomous step alone misses by hundreds of metres
+    assert eps[0] > eps[1] > eps[2] > eps[3]
+
+
+def test_N_zero_or_one_is_the_autonomous_step():
+    env = Environment()
+    f0 = env.accel(np.array([0.0]), R0[None], V0[None])[0]
+    for n in (0, 1):
+        plan = plan_landing(R0, V0, RF, VF, env, PlanOptions(N=n))
+        assert plan.iterations == 1
+        assert plan.T == pytest.approx(autonomous_time(R0, V0, RF, VF, f0), rel=1e-12)
+
+
+def test_switch_nodes_lower_the_error_with_gusts():
+    with_nodes, without = [], []
+    for seed in range(6):
+        env = Environment(gusts=generate_gusts("any", seed))
+        for flag, sink in ((True, with_nodes), (False, without)):
+            plan = plan_landing(R0, V0, RF, VF, env, PlanOptions(M=200, switch_nodes=flag))
+            sink.append(evaluate_plan(plan, RF, VF, env).eps_r)
+    assert np.mean(with_nodes) < 0.5 * np.mean(without)
+
+
+def test_error_falls_as_the_square_of_the_node_spacing():
+    env = Environment(gusts=generate_gusts("uni", 2))
+    eps = [evaluate_plan(plan_landing(R0, V0, RF, VF, env, PlanOptions(M=m, tol=1e-12)), RF, VF, env).eps_r
+           for m in (250, 500, 1000)]
+    assert eps[0] / eps[1] == pytest.approx(4.0, rel=0.15)
+    assert eps[1] / eps[2] == pytest.approx(4.0, rel=0.15)
+
+
+def test_warm_start_from_the_plan_itself_agrees_with_a_cold_start():
+    env = Environment(gusts=generate_gusts("any", 9))
+    plan = plan_landing(R0, V0, RF, VF, env)
+    t_now = 12.0
+    r_now, v_now = plan.predicted_state(t_now)
+    cold = plan_landing(r_now[0], v_now[0], RF, VF, env, t0=t_now)
+    warm = plan_landing(r_now[0], v_now[0], RF, VF, env, t0=t_now, warm_start=plan)
+    assert warm.success and cold.success
+    assert warm.iterations < cold.iterations
+    assert warm.T == pytest.approx(cold.T, rel=1e-6)
+    assert warm.T == pytest.approx(plan.T - t_now, rel=1e-4)
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError):
+        PlanOptions(M=1)
+    with pytest.raises(ValueError):
+        PlanOptions(tol=0.0)
+    with pytest.raises(ValueError):
+        PlanOptions(integration="simpson")
+
+
+def test_failure_is_reported_not_raised():
+    # Above 44.3 km the ISA troposphere formula has a negative base (NaN).
+    plan = plan_landing([0, 0, 60_000.0], [0, 0, 300.0], RF, VF, Environment())
+    assert plan.status == STATUS_FAILED and not plan.success
+    assert "not finite" in plan.message or "non-finite" in plan.message
+    assert np.isnan(plan.T)

@@ -1,0 +1,83 @@
+"""Perturbation models against tables, independent integrations and finite differences."""
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from mavguide.physics import (
+    FALCON9, G0, GM, LAPSE, R_EARTH, R_GAS, RHO0, T0, Environment, Vehicle,
+    gravity, isa_density, perturbation, perturbation_jacobians,
+)
+from mavguide.gusts import GustProfile
+
+
+@pytest.mark.parametrize("z, rho_table", [(0.0, 1.2250), (5000.0, 0.73643), (10000.0, 0.41351)])
+def test_isa_density_matches_standard_atmosphere_table(z, rho_table):
+    # The table (US Standard Atmosphere 1976) uses R = 287.053; the pinned
+    # R = 287.1 (DESIGN.md) shifts the exponent, worth 0.17 % at 10 km.
+    assert isa_density(z) == pytest.approx(rho_table, rel=2e-3)
+
+
+def test_isa_density_solves_the_hydrostatic_equation():
+    # Independent: integrate dp/dz = -rho g0 with p = rho R T(z), T = T0 - L z.
+    p0 = RHO0 * R_GAS * T0
+    sol = solve_ivp(lambda z, p: -p / (R_GAS * (T0 - LAPSE * z)) * G0, (0, 10_000), [p0],
+                    rtol=1e-12, atol=1e-9, dense_output=True)
+    for z in (1000.0, 5000.0, 9000.0):
+        rho = sol.sol(z)[0] / (R_GAS * (T0 - LAPSE * z))
+        assert isa_density(z) == pytest.approx(rho, rel=1e-9)
+
+
+def test_gravity_at_the_surface_and_inverse_square():
+    assert gravity(0.0) == pytest.approx(-GM / R_EARTH**2)
+    assert gravity(0.0) == pytest.approx(-9.8203, abs=1e-4)
+    assert gravity(R_EARTH) == pytest.approx(gravity(0.0) / 4)
+
+
+def test_drag_opposes_velocity_and_wind_pushes_along_the_gust():
+    f_still = perturbation([0, 0, 1000.0], [0, 0, 0], [0, 0])
+    assert f_still[:2] == pytest.approx([0, 0]) and f_still[2] == pytest.approx(gravity(1000.0))
+    v = np.array([30.0, -20.0, -300.0])
+    drag = perturbation([0, 0, 1000.0], v, [0, 0]) - f_still
+    assert np.all(np.sign(drag) == -np.sign(v))
+    k = FALCON9.drag_factor * isa_density(1000.0)
+    expected = -k * np.linalg.norm(v) * FALCON9.areas * v
+    assert drag == pytest.approx(expected, rel=1e-12)
+    push = perturbation([0, 0, 1000.0], [0, 0, 0], [10.0, -5.0]) - f_still
+    assert push == pytest.approx([k * 110.16 * 100, -k * 110.16 * 25, 0.0], rel=1e-12)
+
+
+def test_perturbation_is_vectorised_like_a_loop():
+    rng = np.random.default_rng(1)
+    r = rng.uniform([-1000, -1000, 0], [1000, 1000, 10000], (50, 3))
+    v = rng.uniform(-300, 300, (50, 3))
+    w = rng.uniform(-10, 10, (50, 2))
+    batch = perturbation(r, v, w)
+    for k in range(50):
+        assert batch[k] == pytest.approx(perturbation(r[k], v[k], w[k]), rel=1e-14)
+
+
+def test_jacobians_match_central_finite_differences():
+    rng = np.random.default_rng(2)
+    r = rng.uniform([-1000, -1000, 100], [1000, 1000, 10000], (5, 3))
+    v = rng.uniform(-300, 300, (5, 3))
+    w = rng.uniform(-10, 10, (5, 2))
+    dfdr, dfdv = perturbation_jacobians(r, v, w)
+    for k in range(5):
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = 1e-3 * max(1.0, abs(r[k, j]))
+            num_r = (perturbation(r[k] + e, v[k], w[k]) - perturbation(r[k] - e, v[k], w[k])) / (2 * e[j])
+            assert dfdr[k, :, j] == pytest.approx(num_r, rel=1e-6, abs=1e-12)
+            e = np.zeros(3)
+            e[j] = 1e-4 * max(1.0, abs(v[k, j]))
+            num_v = (perturbation(r[k], v[k] + e, w[k]) - perturbation(r[k], v[k] - e, w[k])) / (2 * e[j])
+            assert dfdv[k, :, j] == pytest.approx(num_v, rel=1e-6, abs=1e-12)
+
+
+def test_environment_takes_the_gust_of_each_instant():
+    gusts = GustProfile([2.0], [[0.0, 0.0], [10.0, 0.0]])
+    env = Environment(Vehicle(), gusts)
+    r = np.array([[0, 0, 500.0]] * 3)
+    v = np.zeros((3, 3))
+    f = env.accel(np.array([1.0, 2.0, 2.0]), r, v, left=np.array([False, True, False]))
+    assert f[0, 0] == 0.0 and f[1, 0] == 0.0 and f[2, 0] > 0.0

@@ -1,0 +1,49 @@
+"""The solve_bvp reference: convergence, optimality against Algorithm 1, failures."""
+import numpy as np
+import pytest
+
+from mavguide.algorithm1 import plan_landing
+from mavguide.evaluate import errors_at_end, simulate
+from mavguide.gusts import generate_gusts
+from mavguide.physics import Environment
+from mavguide.reference import STATUS_BAD_GUESS, STATUS_NOT_CONVERGED, STATUS_OK, solve_reference
+
+R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
+RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
+
+
+def test_windless_reference_converges_and_is_not_more_expensive_than_alg1():
+    env = Environment()
+    ref = solve_reference(R0, V0, RF, VF, env)
+    assert ref.status == STATUS_OK, ref.message
+    assert ref.T > 0
+    plan = plan_landing(R0, V0, RF, VF, env)
+    # It solves the true optimum; Algorithm 1 freezes f along the trajectory.
+    assert ref.cost <= plan.cost * (1 + 1e-9)
+    y_T, _ = simulate(ref.control, ref.T, R0, V0, env)
+    ev = errors_at_end(y_T, RF, VF)
+    assert ev.eps_r < 1e-2 and ev.eps_v < 1e-3
+
+
+def test_reported_cost_is_the_energy_of_the_control():
+    env = Environment()
+    ref = solve_reference(R0, V0, RF, VF, env)
+    t = np.linspace(0, ref.T, 4001)
+    a = ref.control(t)
+    energy = 0.5 * np.trapezoid(np.sum(a * a, axis=1), t)
+    assert energy == pytest.approx(ref.cost, rel=1e-6)
+
+
+def test_gusty_case_that_misses_the_tolerance_is_flagged():
+    env = Environment(gusts=generate_gusts("any", 3))
+    ref = solve_reference(R0, V0, RF, VF, env, max_nodes=300)
+    assert ref.status == STATUS_NOT_CONVERGED
+    assert "tolerance" in ref.message
+    assert not ref.success
+
+
+def test_no_guess_is_reported():
+    env = Environment()
+    # Far above the model's range the density is NaN: no initial guess.
+    ref = solve_reference([0, 0, 50_000.0], [0, 0, 10.0], RF, VF, env)
+    assert ref.status == STATUS_BAD_GUESS and "non-finite" in ref.message
