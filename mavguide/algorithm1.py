@@ -18,9 +18,10 @@ Beyond the paper's pseudocode (all on by default, all optional):
 ``PlanOptions.paper()`` selects the paper's plain variant (fixed N, M uniform
 nodes, trapezoidal rule) for the reproduction of Section 5.
 
-The nodes are rebuilt only when ``T`` leaves them; while ``T`` stays within the
-last node spacing the previous trajectory is read off the forcing's integrals
-at the nodes directly, which makes an iteration a handful of array operations.
+The iterations run in compiled kernels (:mod:`mavguide._kernels`). The nodes
+are rebuilt only when ``T`` leaves them; while ``T`` stays within the last node
+spacing the previous trajectory is read off the forcing's integrals at the
+nodes directly, without interpolation.
 """
 from __future__ import annotations
 
@@ -29,17 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide.linear import (
-    Forcing,
-    autonomous_time,
-    coefficients,
-    cost,
-    linear_trajectory,
-    linear_trajectory_at_nodes,
-    trajectory_basis,
-    solve_nonautonomous_time,
-)
-from mavguide.physics import Environment, perturbation
+from mavguide import _kernels as _k
+from mavguide.linear import Forcing, autonomous_time, coefficients, cost, linear_trajectory, solve_nonautonomous_time
+from mavguide.physics import GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Environment
 
 INTEGRATION_METHODS = ("linear", "trapezoid", "rectangle")
 STATUS_CONVERGED = 0  # the stopping tolerance was met
@@ -47,9 +40,12 @@ STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
 STATUS_FAILED = 2  # no optimal time, or non-finite numbers
 
 _NON_FINITE_F = "the perturbation model is not finite along the trajectory (outside its altitude range?)"
-_MESSAGES = {
-    STATUS_CONVERGED: "converged: T and coefficients changed less than tol",
-    STATUS_ITERATION_LIMIT: "ran the N iterations",
+_KERNEL_STATUS = {
+    _k.K_CONVERGED: (STATUS_CONVERGED, "converged: T and coefficients changed less than tol"),
+    _k.K_ITERATION_LIMIT: (STATUS_ITERATION_LIMIT, "ran the N iterations"),
+    _k.K_NO_ROOT: (STATUS_FAILED, "no optimal time near the previous one"),
+    _k.K_NON_FINITE_F: (STATUS_FAILED, _NON_FINITE_F),
+    _k.K_DIVERGED: (STATUS_FAILED, "non-finite plan (diverged)"),
 }
 
 
@@ -192,43 +188,23 @@ def plan_landing(
     if not np.all(np.isfinite(forcing.f)):
         return _failed(_NON_FINITE_F, r0, v0, t0, start)
     a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
-    T_hist, change_hist = [T], [np.inf]
-    status = STATUS_ITERATION_LIMIT
-    message = _MESSAGES[status]
-    grid = None
-    for _ in range(1, max(options.N, 1)):
-        if grid is None or not grid.covers(T):
-            # Rebuild the nodes only when T has left them: on fixed nodes the
-            # previous trajectory is read off the integrals without interpolation.
-            grid = _Grid.build(T, options, env, t0)
-            r, v = linear_trajectory(grid.t, r0, v0, a0, a1, forcing)
-        else:
-            r, v = linear_trajectory_at_nodes(r0, v0, a0, a1, forcing, grid.basis)
-        f = perturbation(r, v, grid.wind, env.vehicle)
-        if not np.all(np.isfinite(f)):
-            status, message = STATUS_FAILED, _NON_FINITE_F
-            break
-        forcing = Forcing.from_samples(grid.t, f, options.integration)
-        T_new, found = solve_nonautonomous_time(r0, v0, rf, vf, forcing, T)
-        if not (found and T_new > 0.0):
-            status, message = STATUS_FAILED, f"no optimal time near T = {T:.6g} s (last guess {T_new:.6g} s)"
-            break
-        a0_new, a1_new = _coefficients_at(T_new, r0, v0, rf, vf, forcing)
-        change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
-        T, a0, a1 = T_new, a0_new, a1_new
-        T_hist.append(T)
-        change_hist.append(change)
-        if not np.isfinite(change):
-            status, message = STATUS_FAILED, "non-finite plan (diverged)"
-            break
-        if options.tol is not None and change <= options.tol:
-            status, message = STATUS_CONVERGED, _MESSAGES[STATUS_CONVERGED]
-            break
+    gusts, vehicle = env.gusts, env.vehicle
+    (T, a0, a1, iterations, T_hist, change_hist, code,
+     t, f, F, Phi, method_code) = _k.iterate(
+        r0, v0, rf, vf, float(t0), float(T), a0, a1, *forcing.arrays,
+        max(options.N, 1), options.M, options.tol or 0.0, _k.METHOD_CODES[options.integration],
+        options.switch_nodes, gusts.t, gusts.w,
+        vehicle.drag_factor, vehicle.areas, GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT)
+    status, message = _KERNEL_STATUS[code]
+    if code == _k.K_NO_ROOT:
+        message = f"no optimal time near T = {T:.6g} s"
+    method = next(name for name, c in _k.METHOD_CODES.items() if c == method_code)
     return Plan(
-        T=T, a0=a0, a1=a1, iterations=len(T_hist),
-        T_history=np.array(T_hist), change_history=np.array(change_hist),
+        T=float(T), a0=a0, a1=a1, iterations=int(iterations),
+        T_history=T_hist, change_history=change_hist,
         cost=cost(T, a0, a1), compute_s=time.perf_counter() - start,
-        status=status, message=message, forcing=forcing, r0=r0, v0=v0, t0=t0,
+        status=status, message=message, forcing=Forcing(t, f, F, Phi, method),
+        r0=r0, v0=v0, t0=t0,
     )
 
 
@@ -258,53 +234,6 @@ def _shift_forcing(forcing: Forcing, shift: float) -> Forcing:
 def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
     _, F_T, Phi_T, _ = forcing.at_time(T)
     return coefficients(T, r0, v0, rf, vf, F_T, Phi_T)
-
-
-@dataclass(frozen=True)
-class _Grid:
-    """Time nodes of one stretch of iterations, with what depends on them alone."""
-
-    t: np.ndarray
-    wind: np.ndarray  # gust at each node (the value before the switch on the first of a pair)
-    basis: tuple  # trajectory_basis(t)
-    spacing: float
-
-    @classmethod
-    def build(cls, T: float, options: PlanOptions, env: Environment, t0: float) -> "_Grid":
-        """``M`` uniform nodes on ``[0, T + spacing/2]`` plus doubled gust-switch nodes."""
-        t_end = T * (1.0 + 0.5 / (options.M - 1))
-        t, left = _time_nodes(t_end, options, env, t0)
-        return cls(t, env.gusts.at(t0 + t, left), trajectory_basis(t), t_end / (options.M - 1))
-
-    def covers(self, T: float) -> bool:
-        """True while ``T`` lies within the last node spacing."""
-        return self.t[-1] - self.spacing <= T <= self.t[-1]
-
-
-def _time_nodes(T: float, options: PlanOptions, env: Environment, t0: float):
-    """``M`` uniform nodes on ``[0, T]``, plus a doubled node at each gust switch.
-
-    Returns the nodes and a mask of the nodes that take the gust value from
-    before the switch (the first of each pair), or ``None``.
-    """
-    nodes = np.linspace(0.0, T, options.M)
-    if not options.switch_nodes:
-        return nodes, None
-    switches = env.gusts.switches_between(t0, t0 + T) - t0
-    if switches.size == 0:
-        return nodes, None
-    pos = np.searchsorted(nodes, switches)
-    nodes = np.insert(nodes, np.repeat(pos, 2), np.repeat(switches, 2))
-    left = np.zeros(nodes.size, dtype=bool)
-    left[pos + 2 * np.arange(switches.size)] = True
-    return nodes, left
-
-
-def _relative_change(T, a0, a1, T_new, a0_new, a1_new) -> float:
-    """Largest relative change of ``T`` and of the control's size over ``[0, T]``."""
-    scale = np.linalg.norm(a0_new) + np.linalg.norm(a1_new) * T_new
-    control_change = (np.linalg.norm(a0_new - a0) + np.linalg.norm(a1_new - a1) * T_new) / scale
-    return float(max(abs(T_new - T) / T_new, control_change))
 
 
 def _failed(message: str, r0, v0, t0: float, start: float) -> Plan:

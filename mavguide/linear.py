@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavguide import _kernels as _k
+
 
 @dataclass(frozen=True)
 class Forcing:
@@ -39,7 +41,7 @@ class Forcing:
     Build it with :meth:`from_samples` or :meth:`constant`. Between nodes ``f``
     is the linear interpolant of the samples (constant for the rectangle rule);
     beyond the last node it is held at its last value (a new final time may
-    exceed the old one).
+    exceed the old one). A doubled node carries a jump.
 
     Attributes
     ----------
@@ -71,25 +73,11 @@ class Forcing:
             ``cumtrapz`` of ``cumtrapz``). ``rectangle``: exact integrals of the
             piecewise-constant (left value) interpolant, the rectangle rule.
         """
-        t = np.asarray(t, dtype=float)
-        f = np.asarray(f, dtype=float)
-        h = np.diff(t)[:, None]
-        f_lo, f_hi = f[:-1], f[1:]
-        F = np.empty_like(f)
-        Phi = np.empty_like(f)
-        F[0] = 0.0
-        Phi[0] = 0.0
-        if method == "rectangle":
-            np.cumsum(h * f_lo, axis=0, out=F[1:])
-            np.cumsum(h * (F[:-1] + 0.5 * h * f_lo), axis=0, out=Phi[1:])
-        elif method == "linear":
-            np.cumsum(0.5 * h * (f_lo + f_hi), axis=0, out=F[1:])
-            np.cumsum(h * (F[:-1] + (h / 6.0) * (f_lo + f_lo + f_hi)), axis=0, out=Phi[1:])
-        elif method == "trapezoid":
-            np.cumsum(0.5 * h * (f_lo + f_hi), axis=0, out=F[1:])
-            np.cumsum(0.5 * h * (F[:-1] + F[1:]), axis=0, out=Phi[1:])
-        else:
+        if method not in _k.METHOD_CODES:
             raise ValueError(f"unknown integration method {method!r}")
+        t = np.ascontiguousarray(t, dtype=float)
+        f = np.ascontiguousarray(f, dtype=float)
+        F, Phi = _k.integrate(t, f, _k.METHOD_CODES[method])
         return cls(t, f, F, Phi, method)
 
     @classmethod
@@ -98,43 +86,23 @@ class Forcing:
         f0 = np.asarray(f0, dtype=float).reshape(1, 3)
         return cls(np.zeros(1), f0, np.zeros((1, 3)), np.zeros((1, 3)))
 
-    def _segments(self, t):
-        """Segment index of each time and the slope of ``f`` on it (0 past the end)."""
-        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 1)
-        if self.method == "rectangle" or self.t.size == 1:
-            return k, np.zeros(np.shape(k) + (3,))
-        k_hi = np.minimum(k + 1, self.t.size - 1)
-        h = (self.t[k_hi] - self.t[k])[..., None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            slope = np.where(h > 0.0, (self.f[k_hi] - self.f[k]) / h, 0.0)
-        return k, slope
+    @property
+    def arrays(self):
+        """``(t, f, F, Phi, method_code)``, the kernels' form."""
+        return self.t, self.f, self.F, self.Phi, _k.METHOD_CODES[self.method]
 
     def at(self, t):
-        """``f(t), F(t), Phi(t)`` for times ``t`` (scalar or array; shapes ``t.shape + (3,)``)."""
+        """``f(t), F(t), Phi(t)`` for times ``t`` (each of shape ``t.shape + (3,)``)."""
         t = np.asarray(t, dtype=float)
-        k, slope = self._segments(t)
-        s = (t - self.t[k])[..., None]
-        f_k = self.f[k]
-        f = f_k + slope * s
-        F = self.F[k] + s * (f_k + 0.5 * slope * s)
-        Phi = self.Phi[k] + s * (self.F[k] + s * (0.5 * f_k + slope * s / 6.0))
-        return f, F, Phi
+        f, F, Phi = _k.forcing_at(*self.arrays, np.ascontiguousarray(t.reshape(-1)))
+        shape = t.shape + (3,)
+        return f.reshape(shape), F.reshape(shape), Phi.reshape(shape)
 
     def at_time(self, T: float):
-        """``f, F, Phi`` and ``df/dt`` at one time ``T`` (the root finder's fast path)."""
-        last = self.t.size - 1
-        k = min(max(int(np.searchsorted(self.t, T, side="right")) - 1, 0), last)
-        h = self.t[k + 1] - self.t[k] if k < last else 0.0
-        if self.method == "rectangle" or h <= 0.0:
-            slope = np.zeros(3)
-        else:
-            slope = (self.f[k + 1] - self.f[k]) / h
-        s = T - self.t[k]
-        f_k = self.f[k]
-        f = f_k + slope * s
-        F = self.F[k] + s * (f_k + 0.5 * slope * s)
-        Phi = self.Phi[k] + s * (self.F[k] + s * (0.5 * f_k + slope * s / 6.0))
-        return f, F, Phi, slope
+        """``f, F, Phi`` and ``df/dt`` at one time ``T`` (four arrays of shape (3,))."""
+        out = np.empty((4, 3))
+        _k.forcing_at_time(*self.arrays, float(T), out)
+        return out[0], out[1], out[2], out[3]
 
 
 def coefficients(T, r0, v0, rf, vf, F_T, Phi_T):
@@ -150,14 +118,6 @@ def coefficients(T, r0, v0, rf, vf, F_T, Phi_T):
     return a0, a1
 
 
-def _coefficient_rates(T, v0, F_T, f_T, Bv, Br):
-    """``d a0/dT`` and ``d a1/dT`` (``dBv/dT = f(T)``, ``dBr/dT = v0 + F(T)``)."""
-    dBv, dBr = f_T, v0 + F_T
-    da0 = 6.0 * dBr / T**2 - 12.0 * Br / T**3 - 2.0 * dBv / T + 2.0 * Bv / T**2
-    da1 = 6.0 * dBv / T**2 - 12.0 * Bv / T**3 - 12.0 * dBr / T**3 + 36.0 * Br / T**4
-    return da0, da1
-
-
 def final_hamiltonian(T, vf, a0, a1, f_T) -> float:
     """``H(T)`` of the free-final-time problem; zero at the optimal ``T``."""
     lam = a0 + a1 * T
@@ -170,18 +130,8 @@ def cost(T, a0, a1) -> float:
 
 
 def hamiltonian_and_slope(T, r0, v0, rf, vf, forcing: Forcing):
-    """``H(T)`` and ``dH/dT`` for the non-autonomous problem with ``forcing``."""
-    f_T, F_T, Phi_T, slope_T = forcing.at_time(T)
-    Bv = v0 - vf + F_T
-    Br = r0 - rf + v0 * T + Phi_T
-    a0 = 6.0 * Br / T**2 - 2.0 * Bv / T
-    a1 = 6.0 * Bv / T**2 - 12.0 * Br / T**3
-    da0, da1 = _coefficient_rates(T, v0, F_T, f_T, Bv, Br)
-    lam = a0 + a1 * T
-    dlam = da0 + da1 * T + a1
-    H = -0.5 * lam @ lam - a1 @ vf + lam @ f_T
-    dH = -lam @ dlam - da1 @ vf + dlam @ f_T + lam @ slope_T
-    return float(H), float(dH)
+    """``H(T)`` and its exact derivative ``dH/dT`` for the non-autonomous problem."""
+    return _k.hamiltonian_and_slope(float(T), *_vectors(r0, v0, rf, vf), *forcing.arrays)
 
 
 def autonomous_quartic(r0, v0, rf, vf, f) -> np.ndarray:
@@ -243,52 +193,15 @@ def solve_nonautonomous_time(r0, v0, rf, vf, forcing: Forcing, T_guess: float,
     T : float
     converged : bool
     """
-    T = float(T_guess)
-    below = above = None  # latest times with H < 0 and H > 0: a bracket once both are known
-    for _ in range(max_steps):
-        H, dH = hamiltonian_and_slope(T, r0, v0, rf, vf, forcing)
-        if H == 0.0:
-            return T, True
-        if H < 0.0:
-            below = T
-        else:
-            above = T
-        step = -H / dH if dH != 0.0 and np.isfinite(dH) else np.inf
-        step = float(np.clip(step, -0.2 * T, 0.2 * T))
-        T_new = T + step
-        if below is not None and above is not None and not (min(below, above) < T_new < max(below, above)):
-            T_new = 0.5 * (below + above)
-        if abs(T_new - T) <= rtol * T:
-            return T_new, True
-        T = T_new
-    return T, False
+    T, found = _k.solve_time(*_vectors(r0, v0, rf, vf), *forcing.arrays, float(T_guess), rtol, max_steps)
+    return float(T), bool(found)
 
 
 def linear_trajectory(t, r0, v0, a0, a1, forcing: Forcing):
     """Position and velocity ``(r(t), v(t))`` of the linear solution, shapes ``(n, 3)``."""
-    t = np.asarray(t, dtype=float)
-    _, F, Phi = forcing.at(t)
-    tt = t[:, None]
-    v = v0 + F - tt * (a0 + 0.5 * a1 * tt)
-    r = r0 + v0 * tt + Phi - tt * tt * (0.5 * a0 + a1 * tt / 6.0)
-    return r, v
+    times = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=float)))
+    return _k.trajectory_at(times, *_vectors(r0, v0, a0, a1), *forcing.arrays)
 
 
-def linear_trajectory_at_nodes(r0, v0, a0, a1, forcing: Forcing, basis=None):
-    """:func:`linear_trajectory` at the forcing's own nodes (no interpolation needed).
-
-    ``basis`` is ``trajectory_basis(forcing.t)``, cached by callers that reuse nodes.
-    """
-    basis_r, basis_v = trajectory_basis(forcing.t) if basis is None else basis
-    r = forcing.Phi + basis_r @ np.stack([r0, v0, a0, a1])
-    v = forcing.F + basis_v @ np.stack([v0, a0, a1])
-    return r, v
-
-
-def trajectory_basis(t):
-    """Matrices with ``r = Phi + B_r [r0; v0; a0; a1]`` and ``v = F + B_v [v0; a0; a1]``."""
-    t = np.asarray(t, dtype=float)
-    one = np.ones_like(t)
-    basis_r = np.column_stack([one, t, -0.5 * t * t, -t * t * t / 6.0])
-    basis_v = np.column_stack([one, -t, -0.5 * t * t])
-    return basis_r, basis_v
+def _vectors(*vectors):
+    return tuple(np.ascontiguousarray(x, dtype=float).reshape(3) for x in vectors)

@@ -1,0 +1,291 @@
+"""Compiled kernels of Algorithm 1 (numba), plain numbers in and out.
+
+Why compiled: one iteration touches ~1000 nodes a dozen times; as numpy calls it
+is ~50 small-array operations whose per-call overhead (~5 us each) dominates, so
+a 50-iteration plan cost ~12 ms. The same arithmetic as loops runs in well under
+a millisecond. Everything here is private: :mod:`mavguide.linear` and
+:mod:`mavguide.algorithm1` wrap it in the public API.
+
+Conventions: a forcing is four arrays ``(t, f, F, Phi)`` (nodes, samples and
+cumulative integrals) plus an integration ``method`` code; vectors are
+``float64`` arrays of shape ``(3,)``; ``(K, 3)`` arrays hold one row per node.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+LINEAR, TRAPEZOID, RECTANGLE = 0, 1, 2
+METHOD_CODES = {"linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE}
+
+# Kernel status codes (mapped to Plan.status / messages by algorithm1).
+K_CONVERGED, K_ITERATION_LIMIT, K_NO_ROOT, K_NON_FINITE_F, K_DIVERGED = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def integrate(t, f, method):
+    """Cumulative ``F = int f`` and ``Phi = int F`` at the nodes (see Forcing.from_samples)."""
+    K = t.size
+    F = np.zeros((K, 3))
+    Phi = np.zeros((K, 3))
+    for k in range(K - 1):
+        h = t[k + 1] - t[k]
+        for i in range(3):
+            lo = f[k, i]
+            hi = f[k + 1, i]
+            if method == RECTANGLE:
+                F[k + 1, i] = F[k, i] + h * lo
+                Phi[k + 1, i] = Phi[k, i] + h * (F[k, i] + 0.5 * h * lo)
+            else:
+                F[k + 1, i] = F[k, i] + 0.5 * h * (lo + hi)
+                if method == LINEAR:
+                    Phi[k + 1, i] = Phi[k, i] + h * (F[k, i] + h * (2.0 * lo + hi) / 6.0)
+                else:
+                    Phi[k + 1, i] = Phi[k, i] + 0.5 * h * (F[k, i] + F[k + 1, i])
+    return F, Phi
+
+
+@njit(cache=True)
+def forcing_at_time(t, f, F, Phi, method, T, out):
+    """Write ``f, F, Phi, df/dt`` at time ``T`` into the rows of ``out`` (4, 3).
+
+    Between nodes ``f`` is the linear interpolant (constant for the rectangle
+    rule), held constant past the last node. At a doubled node the segment right
+    of the jump is used.
+    """
+    last = t.size - 1
+    k = np.searchsorted(t, T, side="right") - 1
+    k = min(max(k, 0), last)
+    s = T - t[k]
+    h = t[k + 1] - t[k] if k < last else 0.0
+    for i in range(3):
+        slope = 0.0
+        if method != RECTANGLE and h > 0.0:
+            slope = (f[k + 1, i] - f[k, i]) / h
+        out[0, i] = f[k, i] + slope * s
+        out[1, i] = F[k, i] + s * (f[k, i] + 0.5 * slope * s)
+        out[2, i] = Phi[k, i] + s * (F[k, i] + s * (0.5 * f[k, i] + slope * s / 6.0))
+        out[3, i] = slope
+
+
+@njit(cache=True)
+def forcing_at(t, f, F, Phi, method, times):
+    """``f, F, Phi`` at many times: three ``(n, 3)`` arrays."""
+    n = times.size
+    f_out = np.empty((n, 3))
+    F_out = np.empty((n, 3))
+    Phi_out = np.empty((n, 3))
+    vals = np.empty((4, 3))
+    for j in range(n):
+        forcing_at_time(t, f, F, Phi, method, times[j], vals)
+        f_out[j] = vals[0]
+        F_out[j] = vals[1]
+        Phi_out[j] = vals[2]
+    return f_out, F_out, Phi_out
+
+
+@njit(cache=True)
+def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
+    """``(a0, a1)`` meeting the final conditions at ``T`` (linear.coefficients)."""
+    a0 = np.empty(3)
+    a1 = np.empty(3)
+    for i in range(3):
+        Bv = v0[i] - vf[i] + F_T[i]
+        Br = r0[i] - rf[i] + v0[i] * T + Phi_T[i]
+        a0[i] = 6.0 * Br / T**2 - 2.0 * Bv / T
+        a1[i] = 6.0 * Bv / T**2 - 12.0 * Br / T**3
+    return a0, a1
+
+
+@njit(cache=True)
+def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, method):
+    """``H(T)`` of the free final time and its exact derivative ``dH/dT``."""
+    vals = np.empty((4, 3))
+    forcing_at_time(t, f, F, Phi, method, T, vals)
+    H = 0.0
+    dH = 0.0
+    for i in range(3):
+        f_T, F_T, Phi_T, slope = vals[0, i], vals[1, i], vals[2, i], vals[3, i]
+        Bv = v0[i] - vf[i] + F_T
+        Br = r0[i] - rf[i] + v0[i] * T + Phi_T
+        a0 = 6.0 * Br / T**2 - 2.0 * Bv / T
+        a1 = 6.0 * Bv / T**2 - 12.0 * Br / T**3
+        dBv = f_T  # d/dT of v0 - vf + F(T)
+        dBr = v0[i] + F_T  # d/dT of r0 - rf + v0 T + Phi(T)
+        da0 = 6.0 * dBr / T**2 - 12.0 * Br / T**3 - 2.0 * dBv / T + 2.0 * Bv / T**2
+        da1 = 6.0 * dBv / T**2 - 12.0 * Bv / T**3 - 12.0 * dBr / T**3 + 36.0 * Br / T**4
+        lam = a0 + a1 * T
+        dlam = da0 + da1 * T + a1
+        H += -0.5 * lam * lam - a1 * vf[i] + lam * f_T
+        dH += -lam * dlam - da1 * vf[i] + dlam * f_T + lam * slope
+    return H, dH
+
+
+@njit(cache=True)
+def solve_time(r0, v0, rf, vf, t, f, F, Phi, method, T_guess, rtol, max_steps):
+    """Zero of ``H(T)`` near ``T_guess``: Newton, steps capped at 20 % of ``T``,
+    bisection once a sign change is bracketed (a jump of ``f`` makes ``H`` jump)."""
+    T = T_guess
+    below = np.nan  # latest T with H < 0
+    above = np.nan  # latest T with H > 0
+    for _ in range(max_steps):
+        H, dH = hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, method)
+        if H == 0.0:
+            return T, True
+        if H < 0.0:
+            below = T
+        else:
+            above = T
+        step = -H / dH if dH != 0.0 and np.isfinite(dH) else np.inf
+        step = min(max(step, -0.2 * T), 0.2 * T)
+        T_new = T + step
+        if not (np.isnan(below) or np.isnan(above)):
+            lo, hi = min(below, above), max(below, above)
+            if not (lo < T_new < hi):
+                T_new = 0.5 * (lo + hi)
+        if abs(T_new - T) <= rtol * T:
+            return T_new, True
+        T = T_new
+    return T, False
+
+
+@njit(cache=True)
+def build_nodes(t_end, M, switch_nodes, gust_t, t0):
+    """``M`` uniform nodes on ``[0, t_end]`` plus a doubled node at each gust switch.
+
+    Returns the nodes and the gust row in force at each: ``j`` (before switch
+    ``j``) on the first of a pair, ``j + 1`` on the second, so a jump of ``f``
+    sits on a zero-length segment. Assigning rows here, rather than looking the
+    times up again, is immune to rounding of ``t0 + (switch - t0)``.
+    """
+    base = np.linspace(0.0, t_end, M)
+    lo = np.searchsorted(gust_t, t0, side="right")
+    hi = np.searchsorted(gust_t, t0 + t_end, side="left")
+    n_sw = hi - lo if switch_nodes else 0
+    nodes = np.empty(M + 2 * n_sw)
+    rows = np.empty(M + 2 * n_sw, dtype=np.int64)
+    j = lo  # next switch to insert
+    out = 0
+    for b in range(M):
+        while j < lo + n_sw and gust_t[j] - t0 <= base[b]:
+            s = gust_t[j] - t0
+            nodes[out] = s
+            rows[out] = j
+            nodes[out + 1] = s
+            rows[out + 1] = j + 1
+            out += 2
+            j += 1
+        nodes[out] = base[b]
+        rows[out] = np.searchsorted(gust_t, t0 + base[b], side="right")
+        out += 1
+    return nodes, rows
+
+
+@njit(cache=True)
+def perturbation_at_nodes(r, v, gust_w, rows, kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent):
+    """The paper's ``f = a_d + a_w + a_g`` at each node (physics.perturbation, as loops)."""
+    n = r.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        z = r[k, 2]
+        k_rho = kd * rho0 * (1.0 - lapse_over_t0 * z) ** exponent
+        speed = np.sqrt(v[k, 0] ** 2 + v[k, 1] ** 2 + v[k, 2] ** 2)
+        wx = gust_w[rows[k], 0]
+        wy = gust_w[rows[k], 1]
+        out[k, 0] = -k_rho * speed * areas[0] * v[k, 0] + k_rho * areas[0] * abs(wx) * wx
+        out[k, 1] = -k_rho * speed * areas[1] * v[k, 1] + k_rho * areas[1] * abs(wy) * wy
+        out[k, 2] = -k_rho * speed * areas[2] * v[k, 2] - gm / (r_earth + z) ** 2
+    return out
+
+
+@njit(cache=True)
+def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
+    """``r, v`` of the linear solution at the nodes of its own forcing."""
+    K = t.size
+    r = np.empty((K, 3))
+    v = np.empty((K, 3))
+    for k in range(K):
+        tk = t[k]
+        for i in range(3):
+            v[k, i] = v0[i] + F[k, i] - tk * (a0[i] + 0.5 * a1[i] * tk)
+            r[k, i] = r0[i] + v0[i] * tk + Phi[k, i] - tk * tk * (0.5 * a0[i] + a1[i] * tk / 6.0)
+    return r, v
+
+
+@njit(cache=True)
+def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, method):
+    """``r, v`` of the linear solution at arbitrary times (interpolating the forcing)."""
+    _, F_at, Phi_at = forcing_at(t, f, F, Phi, method, times)
+    return trajectory_at_nodes(times, r0, v0, a0, a1, F_at, Phi_at)
+
+
+@njit(cache=True)
+def _relative_change(T, a0, a1, T_new, a0_new, a1_new):
+    d0 = 0.0
+    d1 = 0.0
+    n0 = 0.0
+    n1 = 0.0
+    for i in range(3):
+        d0 += (a0_new[i] - a0[i]) ** 2
+        d1 += (a1_new[i] - a1[i]) ** 2
+        n0 += a0_new[i] ** 2
+        n1 += a1_new[i] ** 2
+    scale = np.sqrt(n0) + np.sqrt(n1) * T_new
+    control_change = (np.sqrt(d0) + np.sqrt(d1) * T_new) / scale
+    return max(abs(T_new - T) / T_new, control_change)
+
+
+@njit(cache=True)
+def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fmethod,
+            N, M, tol, method, switch_nodes, gust_t, gust_w,
+            kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent):
+    """Iterations 2..N of Algorithm 1 from the solution ``(T, a0, a1)`` with forcing ``ft..``.
+
+    ``tol <= 0`` disables the stopping test. Nodes are rebuilt only when ``T``
+    leaves the last node spacing; on unchanged nodes the previous trajectory is
+    read off the integrals directly (no interpolation).
+
+    Returns ``(T, a0, a1, iterations, T_history, change_history, status, ft, ff, fF, fPhi, fmethod)``.
+    """
+    T_hist = np.empty(max(N, 1))
+    change_hist = np.empty(max(N, 1))
+    T_hist[0] = T
+    change_hist[0] = np.inf
+    n = 1
+    status = K_ITERATION_LIMIT
+    nodes = np.empty(0)
+    rows = np.empty(0, dtype=np.int64)
+    spacing = 0.0
+    while n < N:
+        if nodes.size == 0 or not (nodes[-1] - spacing <= T <= nodes[-1]):
+            t_end = T * (1.0 + 0.5 / (M - 1))
+            spacing = t_end / (M - 1)
+            nodes, rows = build_nodes(t_end, M, switch_nodes, gust_t, t0)
+            r, v = trajectory_at(nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fmethod)
+        else:
+            r, v = trajectory_at_nodes(nodes, r0, v0, a0, a1, fF, fPhi)
+        f = perturbation_at_nodes(r, v, gust_w, rows, kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent)
+        if not np.all(np.isfinite(f)):
+            status = K_NON_FINITE_F
+            break
+        F, Phi = integrate(nodes, f, method)
+        ft, ff, fF, fPhi, fmethod = nodes, f, F, Phi, method
+        T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fmethod, T, 1e-13, 50)
+        if not (found and T_new > 0.0):
+            status = K_NO_ROOT
+            break
+        vals = np.empty((4, 3))
+        forcing_at_time(ft, ff, fF, fPhi, fmethod, T_new, vals)
+        a0_new, a1_new = coefficients_at(T_new, r0, v0, rf, vf, vals[1], vals[2])
+        change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
+        T, a0, a1 = T_new, a0_new, a1_new
+        T_hist[n] = T
+        change_hist[n] = change
+        n += 1
+        if not np.isfinite(change):
+            status = K_DIVERGED
+            break
+        if tol > 0.0 and change <= tol:
+            status = K_CONVERGED
+            break
+    return T, a0, a1, n, T_hist[:n].copy(), change_hist[:n].copy(), status, ft, ff, fF, fPhi, fmethod

@@ -1,0 +1,33 @@
+"""The compiled kernels agree with the readable numpy models they mirror."""
+import numpy as np
+
+from mavguide import _kernels as k
+from mavguide.gusts import GustProfile, generate_gusts
+from mavguide.physics import FALCON9, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation
+
+
+def test_kernel_perturbation_equals_the_physics_model():
+    rng = np.random.default_rng(3)
+    r = rng.uniform([-1000, -1000, 0], [1000, 1000, 10000], (200, 3))
+    v = rng.uniform(-400, 400, (200, 3))
+    gusts = generate_gusts("any", 5)
+    rows = rng.integers(0, gusts.w.shape[0], 200)
+    fast = k.perturbation_at_nodes(r, v, gusts.w, rows, FALCON9.drag_factor, FALCON9.areas,
+                                   GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT)
+    np.testing.assert_allclose(fast, perturbation(r, v, gusts.w[rows]), rtol=1e-13, atol=1e-15)
+
+
+def test_nodes_double_every_switch_with_the_gust_before_and_after():
+    gusts = GustProfile([0.3, 2.0, 7.5, 20.0], [[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]])
+    t0 = 0.1  # plan starts later than the gust clock: switches at 0.2, 1.9, 7.4 (20 is beyond)
+    nodes, rows = k.build_nodes(10.0, 11, True, gusts.t, t0)
+    assert nodes.size == 11 + 2 * 3
+    assert np.all(np.diff(nodes) >= 0)
+    for j, s in enumerate(gusts.t[:3]):
+        idx = np.flatnonzero(np.isclose(nodes, s - t0, rtol=0, atol=1e-12))
+        assert idx.size == 2 and rows[idx[0]] == j and rows[idx[1]] == j + 1
+    # Uniform nodes take the gust in force at their scenario time.
+    uniform = ~np.isin(np.arange(nodes.size), [i for s in gusts.t[:3] for i in np.flatnonzero(np.isclose(nodes, s - t0, atol=1e-12))])
+    np.testing.assert_array_equal(rows[uniform], gusts.index(t0 + nodes[uniform]))
+    plain, _ = k.build_nodes(10.0, 11, False, gusts.t, t0)
+    np.testing.assert_allclose(plain, np.linspace(0, 10, 11))
