@@ -6,8 +6,9 @@ a 50-iteration plan cost ~12 ms. The same arithmetic as loops runs in well under
 a millisecond. Everything here is private: :mod:`mavguide.linear` and
 :mod:`mavguide.algorithm1` wrap it in the public API.
 
-Conventions: a forcing is four arrays ``(t, f, F, Phi)`` (nodes, samples and
-cumulative integrals) plus an integration ``method`` code; vectors are
+Conventions: a forcing is five arrays ``(t, f, F, Phi, m)`` (nodes, samples,
+cumulative integrals and, for the cubic method, the slopes ``df/dt`` at the
+nodes) plus an integration ``method`` code; vectors are
 ``float64`` arrays of shape ``(3,)``; ``(K, 3)`` arrays hold one row per node.
 """
 from __future__ import annotations
@@ -15,15 +16,56 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-LINEAR, TRAPEZOID, RECTANGLE = 0, 1, 2
-METHOD_CODES = {"linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE}
+LINEAR, TRAPEZOID, RECTANGLE, CUBIC = 0, 1, 2, 3
+METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE}
 
 # Kernel status codes (mapped to Plan.status / messages by algorithm1).
 K_CONVERGED, K_ITERATION_LIMIT, K_NO_ROOT, K_NON_FINITE_F, K_DIVERGED = 0, 1, 2, 3, 4
 
 
 @njit(cache=True)
-def integrate(t, f, method):
+def node_slopes(t, f):
+    """Slopes ``df/dt`` at the nodes for the cubic (Hermite) interpolant.
+
+    Each run of strictly increasing nodes (runs are separated by doubled nodes,
+    the jumps) gets the derivative of the quadratic through three neighbouring
+    samples: centred inside the run, one-sided at its ends. Both are exact for
+    quadratics, so the cubic method integrates quadratics exactly, and its
+    error is O(h^4) on smooth pieces.
+    """
+    K = t.size
+    m = np.zeros((K, 3))
+    start = 0
+    while start < K:
+        end = start  # last node of this run
+        while end + 1 < K and t[end + 1] > t[end]:
+            end += 1
+        n = end - start + 1
+        if n == 2:
+            for i in range(3):
+                m[start, i] = m[end, i] = (f[end, i] - f[start, i]) / (t[end] - t[start])
+        elif n >= 3:
+            for k in range(start, end + 1):
+                c = min(max(k, start + 1), end - 1)  # centre of the three samples
+                _quadratic_slope(t, f, c, t[k], m, k)
+        start = end + 1
+    return m
+
+
+@njit(cache=True)
+def _quadratic_slope(t, f, c, x, m, k):
+    """Write into ``m[k]`` the slope at ``x`` of the quadratic through nodes c-1, c, c+1."""
+    t0, t1, t2 = t[c - 1], t[c], t[c + 1]
+    for i in range(3):
+        f0, f1, f2 = f[c - 1, i], f[c, i], f[c + 1, i]
+        # Derivative of the Lagrange form.
+        m[k, i] = (f0 * (2 * x - t1 - t2) / ((t0 - t1) * (t0 - t2))
+                   + f1 * (2 * x - t0 - t2) / ((t1 - t0) * (t1 - t2))
+                   + f2 * (2 * x - t0 - t1) / ((t2 - t0) * (t2 - t1)))
+
+
+@njit(cache=True)
+def integrate(t, f, m, method):
     """Cumulative ``F = int f`` and ``Phi = int F`` at the nodes (see Forcing.from_samples)."""
     K = t.size
     F = np.zeros((K, 3))
@@ -33,7 +75,12 @@ def integrate(t, f, method):
         for i in range(3):
             lo = f[k, i]
             hi = f[k + 1, i]
-            if method == RECTANGLE:
+            if method == CUBIC:
+                # Exact integrals of the Hermite cubic with end slopes m[k], m[k+1].
+                F[k + 1, i] = F[k, i] + 0.5 * h * (lo + hi) + h * h * (m[k, i] - m[k + 1, i]) / 12.0
+                Phi[k + 1, i] = (Phi[k, i] + h * F[k, i] + h * h * (7.0 * lo + 3.0 * hi) / 20.0
+                                 + h ** 3 * (m[k, i] / 20.0 - m[k + 1, i] / 30.0))
+            elif method == RECTANGLE:
                 F[k + 1, i] = F[k, i] + h * lo
                 Phi[k + 1, i] = Phi[k, i] + h * (F[k, i] + 0.5 * h * lo)
             else:
@@ -46,18 +93,21 @@ def integrate(t, f, method):
 
 
 @njit(cache=True)
-def forcing_at_time(t, f, F, Phi, method, T, out):
+def forcing_at_time(t, f, F, Phi, m, method, T, out):
     """Write ``f, F, Phi, df/dt`` at time ``T`` into the rows of ``out`` (4, 3).
 
-    Between nodes ``f`` is the linear interpolant (constant for the rectangle
-    rule), held constant past the last node. At a doubled node the segment right
-    of the jump is used.
+    Between nodes ``f`` is the Hermite cubic (cubic method), the linear
+    interpolant (linear, trapezoid) or constant (rectangle); it is held constant
+    past the last node. At a doubled node the segment right of the jump is used.
     """
     last = t.size - 1
     k = np.searchsorted(t, T, side="right") - 1
     k = min(max(k, 0), last)
     s = T - t[k]
     h = t[k + 1] - t[k] if k < last else 0.0
+    if method == CUBIC and h > 0.0:
+        _hermite_at(f, F, Phi, m, k, h, s, out)
+        return
     for i in range(3):
         slope = 0.0
         if method != RECTANGLE and h > 0.0:
@@ -69,7 +119,30 @@ def forcing_at_time(t, f, F, Phi, method, T, out):
 
 
 @njit(cache=True)
-def forcing_at(t, f, F, Phi, method, times):
+def _hermite_at(f, F, Phi, m, k, h, s, out):
+    """Value, integrals and slope of the Hermite cubic of segment ``k`` at offset ``s``."""
+    U = s / h
+    U2, U3 = U * U, U * U * U
+    U4, U5 = U3 * U, U3 * U2
+    # Basis H00, H10, H01, H11; their integrals I = int_0^U H and J = int_0^U I.
+    H = (2 * U3 - 3 * U2 + 1, U3 - 2 * U2 + U, -2 * U3 + 3 * U2, U3 - U2)
+    dH = (6 * U2 - 6 * U, 3 * U2 - 4 * U + 1, -6 * U2 + 6 * U, 3 * U2 - 2 * U)
+    I = (U4 / 2 - U3 + U, U4 / 4 - 2 * U3 / 3 + U2 / 2, -U4 / 2 + U3, U4 / 4 - U3 / 3)
+    J = (U5 / 10 - U4 / 4 + U2 / 2, U5 / 20 - U4 / 6 + U3 / 6, -U5 / 10 + U4 / 4, U5 / 20 - U4 / 12)
+    for i in range(3):
+        c = (f[k, i], h * m[k, i], f[k + 1, i], h * m[k + 1, i])
+        p = c[0] * H[0] + c[1] * H[1] + c[2] * H[2] + c[3] * H[3]
+        dp = (c[0] * dH[0] + c[1] * dH[1] + c[2] * dH[2] + c[3] * dH[3]) / h
+        ip = c[0] * I[0] + c[1] * I[1] + c[2] * I[2] + c[3] * I[3]
+        jp = c[0] * J[0] + c[1] * J[1] + c[2] * J[2] + c[3] * J[3]
+        out[0, i] = p
+        out[1, i] = F[k, i] + h * ip
+        out[2, i] = Phi[k, i] + s * F[k, i] + h * h * jp
+        out[3, i] = dp
+
+
+@njit(cache=True)
+def forcing_at(t, f, F, Phi, m, method, times):
     """``f, F, Phi`` at many times: three ``(n, 3)`` arrays."""
     n = times.size
     f_out = np.empty((n, 3))
@@ -77,7 +150,7 @@ def forcing_at(t, f, F, Phi, method, times):
     Phi_out = np.empty((n, 3))
     vals = np.empty((4, 3))
     for j in range(n):
-        forcing_at_time(t, f, F, Phi, method, times[j], vals)
+        forcing_at_time(t, f, F, Phi, m, method, times[j], vals)
         f_out[j] = vals[0]
         F_out[j] = vals[1]
         Phi_out[j] = vals[2]
@@ -98,10 +171,10 @@ def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
 
 
 @njit(cache=True)
-def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, method):
+def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method):
     """``H(T)`` of the free final time and its exact derivative ``dH/dT``."""
     vals = np.empty((4, 3))
-    forcing_at_time(t, f, F, Phi, method, T, vals)
+    forcing_at_time(t, f, F, Phi, m, method, T, vals)
     H = 0.0
     dH = 0.0
     for i in range(3):
@@ -122,14 +195,14 @@ def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, method):
 
 
 @njit(cache=True)
-def solve_time(r0, v0, rf, vf, t, f, F, Phi, method, T_guess, rtol, max_steps):
+def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps):
     """Zero of ``H(T)`` near ``T_guess``: Newton, steps capped at 20 % of ``T``,
     bisection once a sign change is bracketed (a jump of ``f`` makes ``H`` jump)."""
     T = T_guess
     below = np.nan  # latest T with H < 0
     above = np.nan  # latest T with H > 0
     for _ in range(max_steps):
-        H, dH = hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, method)
+        H, dH = hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method)
         if H == 0.0:
             return T, True
         if H < 0.0:
@@ -213,9 +286,9 @@ def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
 
 
 @njit(cache=True)
-def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, method):
+def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, m, method):
     """``r, v`` of the linear solution at arbitrary times (interpolating the forcing)."""
-    _, F_at, Phi_at = forcing_at(t, f, F, Phi, method, times)
+    _, F_at, Phi_at = forcing_at(t, f, F, Phi, m, method, times)
     return trajectory_at_nodes(times, r0, v0, a0, a1, F_at, Phi_at)
 
 
@@ -236,7 +309,7 @@ def _relative_change(T, a0, a1, T_new, a0_new, a1_new):
 
 
 @njit(cache=True)
-def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fmethod,
+def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fm, fmethod,
             N, M, tol, method, switch_nodes, gust_t, gust_w,
             kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent):
     """Iterations 2..N of Algorithm 1 from the solution ``(T, a0, a1)`` with forcing ``ft..``.
@@ -245,7 +318,7 @@ def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fmethod,
     leaves the last node spacing; on unchanged nodes the previous trajectory is
     read off the integrals directly (no interpolation).
 
-    Returns ``(T, a0, a1, iterations, T_history, change_history, status, ft, ff, fF, fPhi, fmethod)``.
+    Returns ``(T, a0, a1, iterations, T_history, change_history, status, ft, ff, fF, fPhi, fm, fmethod)``.
     """
     T_hist = np.empty(max(N, 1))
     change_hist = np.empty(max(N, 1))
@@ -261,21 +334,22 @@ def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fmethod,
             t_end = T * (1.0 + 0.5 / (M - 1))
             spacing = t_end / (M - 1)
             nodes, rows = build_nodes(t_end, M, switch_nodes, gust_t, t0)
-            r, v = trajectory_at(nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fmethod)
+            r, v = trajectory_at(nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fm, fmethod)
         else:
             r, v = trajectory_at_nodes(nodes, r0, v0, a0, a1, fF, fPhi)
         f = perturbation_at_nodes(r, v, gust_w, rows, kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent)
         if not np.all(np.isfinite(f)):
             status = K_NON_FINITE_F
             break
-        F, Phi = integrate(nodes, f, method)
-        ft, ff, fF, fPhi, fmethod = nodes, f, F, Phi, method
-        T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fmethod, T, 1e-13, 50)
+        m = node_slopes(nodes, f) if method == CUBIC else np.zeros_like(f)
+        F, Phi = integrate(nodes, f, m, method)
+        ft, ff, fF, fPhi, fm, fmethod = nodes, f, F, Phi, m, method
+        T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50)
         if not (found and T_new > 0.0):
             status = K_NO_ROOT
             break
         vals = np.empty((4, 3))
-        forcing_at_time(ft, ff, fF, fPhi, fmethod, T_new, vals)
+        forcing_at_time(ft, ff, fF, fPhi, fm, fmethod, T_new, vals)
         a0_new, a1_new = coefficients_at(T_new, r0, v0, rf, vf, vals[1], vals[2])
         change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
         T, a0, a1 = T_new, a0_new, a1_new
@@ -288,4 +362,4 @@ def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fmethod,
         if tol > 0.0 and change <= tol:
             status = K_CONVERGED
             break
-    return T, a0, a1, n, T_hist[:n].copy(), change_hist[:n].copy(), status, ft, ff, fF, fPhi, fmethod
+    return T, a0, a1, n, T_hist[:n].copy(), change_hist[:n].copy(), status, ft, ff, fF, fPhi, fm, fmethod

@@ -9,9 +9,9 @@ Beyond the paper's pseudocode (all on by default, all optional):
 
 - a stopping tolerance: stop once ``T`` and the control coefficients change by
   less than ``tol`` (relative) from one iteration to the next;
-- integration exact for the piecewise-linear interpolant of the samples (the
-  paper's plain variant integrates with the trapezoidal rule twice, which is
-  exact for ``F`` but not for ``Phi``);
+- integration exact for a piecewise cubic through the samples, fourth order
+  in the node spacing (the paper's plain variant integrates with the
+  trapezoidal rule twice, second order; ``linear`` is also offered);
 - time nodes at the known gust switch times, doubled so that the jump of ``f``
   sits on a zero-length segment instead of being smeared over one interval.
 
@@ -34,7 +34,7 @@ from mavguide import _kernels as _k
 from mavguide.linear import Forcing, autonomous_time, coefficients, cost, linear_trajectory, solve_nonautonomous_time
 from mavguide.physics import GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Environment
 
-INTEGRATION_METHODS = ("linear", "trapezoid", "rectangle")
+INTEGRATION_METHODS = ("cubic", "linear", "trapezoid", "rectangle")
 STATUS_CONVERGED = 0  # the stopping tolerance was met
 STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
 STATUS_FAILED = 2  # no optimal time, or non-finite numbers
@@ -63,7 +63,7 @@ class PlanOptions:
     tol : float or None
         Relative change of ``T`` and of the control below which to stop early;
         ``None`` always runs the N iterations.
-    integration : {"linear", "trapezoid", "rectangle"}
+    integration : {"cubic", "linear", "trapezoid", "rectangle"}
         How the samples of ``f`` are integrated (see :meth:`Forcing.from_samples`).
     switch_nodes : bool
         Put doubled nodes at the gust switch times inside ``(0, T)``.
@@ -71,8 +71,8 @@ class PlanOptions:
 
     N: int = 50
     M: int = 1000
-    tol: float | None = 1e-8
-    integration: str = "linear"
+    tol: float | None = 1e-10
+    integration: str = "cubic"
     switch_nodes: bool = True
 
     def __post_init__(self):
@@ -190,7 +190,7 @@ def plan_landing(
     a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
     gusts, vehicle = env.gusts, env.vehicle
     (T, a0, a1, iterations, T_hist, change_hist, code,
-     t, f, F, Phi, method_code) = _k.iterate(
+     t, f, F, Phi, m, method_code) = _k.iterate(
         r0, v0, rf, vf, float(t0), float(T), a0, a1, *forcing.arrays,
         max(options.N, 1), options.M, options.tol or 0.0, _k.METHOD_CODES[options.integration],
         options.switch_nodes, gusts.t, gusts.w,
@@ -203,7 +203,7 @@ def plan_landing(
         T=float(T), a0=a0, a1=a1, iterations=int(iterations),
         T_history=T_hist, change_history=change_hist,
         cost=cost(T, a0, a1), compute_s=time.perf_counter() - start,
-        status=status, message=message, forcing=Forcing(t, f, F, Phi, method),
+        status=status, message=message, forcing=Forcing(t, f, F, Phi, m, method),
         r0=r0, v0=v0, t0=t0,
     )
 
@@ -228,7 +228,7 @@ def _shift_forcing(forcing: Forcing, shift: float) -> Forcing:
     f_start = forcing.at(np.array([shift]))[0]
     t = np.concatenate([[0.0], forcing.t[keep] - shift])
     f = np.concatenate([f_start, forcing.f[keep]])
-    return Forcing.from_samples(t, f, "linear") if t.size > 1 else Forcing.constant(f[0])
+    return Forcing.from_samples(t, f, forcing.method) if t.size > 1 else Forcing.constant(f[0])
 
 
 def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):

@@ -33,7 +33,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the gust profile (default 0)")
     p.add_argument("--N", type=int, default=50, help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
     p.add_argument("--M", type=int, default=1000, help="time nodes (default 1000)")
-    p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-8; the paper variant has none)")
+    p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-10; the paper variant has none)")
     p.add_argument("--paper", action="store_true", help="the paper's plain variant: fixed N, uniform nodes, trapezoidal rule")
     p.add_argument("--solver", choices=("alg1", "bvp"), default="alg1", help="Algorithm 1 or the solve_bvp reference")
     p.add_argument("--repeat", type=int, default=1, help="solve K times and report the median compute time")

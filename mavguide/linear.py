@@ -21,8 +21,8 @@ For constant ``f`` the condition ``2 T^4 H = 0`` is the quartic of Eq. 18,
 with ``dr = r0 - r_f`` (derived in ``docs/derivations.md`` and tested).
 
 The forcing ``f(t)`` of the non-autonomous problem is a :class:`Forcing`: samples
-on time nodes with exact integrals of its piecewise-linear interpolant (default),
-the trapezoidal rule applied twice (the paper's plain variant, MATLAB-style
+on time nodes with exact integrals of a piecewise Hermite cubic through them
+(default), of its piecewise-linear interpolant, the trapezoidal rule applied twice (the paper's plain variant, MATLAB-style
 ``cumtrapz``), or the rectangle rule. Nodes may repeat: a zero-length segment carries a jump of ``f``.
 """
 from __future__ import annotations
@@ -49,6 +49,8 @@ class Forcing:
         Non-decreasing nodes, ``t[0] = 0``.
     f, F, Phi : ndarray, shape (K, 3)
         ``f`` at the nodes, ``F = int f`` and ``Phi = int int f`` from 0.
+    m : ndarray, shape (K, 3)
+        Slopes ``df/dt`` at the nodes (cubic method; zeros otherwise).
     method : str
         The integration rule that produced ``F`` and ``Phi``.
     """
@@ -57,18 +59,22 @@ class Forcing:
     f: np.ndarray
     F: np.ndarray
     Phi: np.ndarray
-    method: str = "linear"
+    m: np.ndarray
+    method: str = "cubic"
 
     @classmethod
-    def from_samples(cls, t, f, method: str = "linear") -> "Forcing":
+    def from_samples(cls, t, f, method: str = "cubic") -> "Forcing":
         """Integrate samples ``f`` on nodes ``t``.
 
         Parameters
         ----------
         t : ndarray, shape (K,)
         f : ndarray, shape (K, 3)
-        method : {"linear", "trapezoid", "rectangle"}
-            ``linear``: exact integrals of the piecewise-linear interpolant.
+        method : {"cubic", "linear", "trapezoid", "rectangle"}
+            ``cubic``: exact integrals of the piecewise Hermite cubic whose node
+            slopes come from local quadratics (O(h^4) on smooth pieces; jumps at
+            doubled nodes are respected). ``linear``: exact integrals of the
+            piecewise-linear interpolant (O(h^2)).
             ``trapezoid``: the trapezoidal rule applied twice (MATLAB's
             ``cumtrapz`` of ``cumtrapz``). ``rectangle``: exact integrals of the
             piecewise-constant (left value) interpolant, the rectangle rule.
@@ -77,19 +83,21 @@ class Forcing:
             raise ValueError(f"unknown integration method {method!r}")
         t = np.ascontiguousarray(t, dtype=float)
         f = np.ascontiguousarray(f, dtype=float)
-        F, Phi = _k.integrate(t, f, _k.METHOD_CODES[method])
-        return cls(t, f, F, Phi, method)
+        code = _k.METHOD_CODES[method]
+        m = _k.node_slopes(t, f) if code == _k.CUBIC else np.zeros_like(f)
+        F, Phi = _k.integrate(t, f, m, code)
+        return cls(t, f, F, Phi, m, method)
 
     @classmethod
     def constant(cls, f0) -> "Forcing":
         """A constant forcing (the autonomous problem)."""
         f0 = np.asarray(f0, dtype=float).reshape(1, 3)
-        return cls(np.zeros(1), f0, np.zeros((1, 3)), np.zeros((1, 3)))
+        return cls(np.zeros(1), f0, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)))
 
     @property
     def arrays(self):
-        """``(t, f, F, Phi, method_code)``, the kernels' form."""
-        return self.t, self.f, self.F, self.Phi, _k.METHOD_CODES[self.method]
+        """``(t, f, F, Phi, m, method_code)``, the kernels' form."""
+        return self.t, self.f, self.F, self.Phi, self.m, _k.METHOD_CODES[self.method]
 
     def at(self, t):
         """``f(t), F(t), Phi(t)`` for times ``t`` (each of shape ``t.shape + (3,)``)."""

@@ -62,12 +62,23 @@ def test_switch_nodes_lower_the_error_with_gusts():
     assert np.mean(with_nodes) < 0.5 * np.mean(without)
 
 
-def test_error_falls_as_the_square_of_the_node_spacing():
-    env = Environment(gusts=generate_gusts("uni", 2))
-    eps = [evaluate_plan(plan_landing(R0, V0, RF, VF, env, PlanOptions(M=m, tol=1e-12)), RF, VF, env).eps_r
-           for m in (250, 500, 1000)]
-    assert eps[0] / eps[1] == pytest.approx(4.0, rel=0.15)
-    assert eps[1] / eps[2] == pytest.approx(4.0, rel=0.15)
+@pytest.mark.parametrize("integration, order", [("linear", 2), ("cubic", 4)])
+def test_error_falls_with_the_order_of_the_integration(integration, order):
+    # Windless: f is smooth along the whole flight (with gusts the pieces between
+    # switches are short and M = 125 is not yet asymptotic for the cubic).
+    env = Environment()
+    eps = [evaluate_plan(plan_landing(R0, V0, RF, VF, env, PlanOptions(M=m, tol=1e-13, integration=integration)),
+                         RF, VF, env).eps_r for m in (125, 250, 500)]
+    # Halving the node spacing divides the error by 2^order.
+    assert eps[0] / eps[1] == pytest.approx(2.0**order, rel=0.25)
+    assert eps[1] / eps[2] == pytest.approx(2.0**order, rel=0.25)
+
+
+def test_default_beats_the_paper_variant_by_orders_of_magnitude():
+    env = Environment(gusts=generate_gusts("any", 4))
+    paper = evaluate_plan(plan_landing(R0, V0, RF, VF, env, PlanOptions.paper()), RF, VF, env).eps_r
+    ours = evaluate_plan(plan_landing(R0, V0, RF, VF, env), RF, VF, env).eps_r
+    assert ours < 1e-6 < 1e-3 < paper
 
 
 def test_warm_start_from_the_plan_itself_agrees_with_a_cold_start():

@@ -199,3 +199,38 @@ def test_hamiltonian_slope_matches_finite_differences():
         fd = (hamiltonian_and_slope(T + h, r0, v0, RF, VF, forcing)[0]
               - hamiltonian_and_slope(T - h, r0, v0, RF, VF, forcing)[0]) / (2 * h)
         assert dH == pytest.approx(fd, rel=1e-6)
+
+
+def test_cubic_forcing_is_exact_for_quadratics_on_uneven_nodes_with_a_jump():
+    # Two quadratic pieces with a jump at t = 12 (doubled node), uneven spacing.
+    t = np.array([0.0, 1.5, 4.0, 6.0, 9.5, 12.0, 12.0, 13.0, 17.0, 20.0, 26.0])
+    qa = np.array([[0.2, -0.1, -9.8], [0.03, 0.01, -0.02], [-0.004, 0.002, 0.001]])
+    qb = np.array([[1.0, 0.5, -9.0], [-0.05, 0.02, 0.01], [0.001, -0.003, 0.0005]])
+
+    def piece(s):
+        q = qa if s < 12.0 else qb
+        return q[0] + q[1] * s + q[2] * s * s
+
+    f = np.array([piece(s) if k != 5 else qa[0] + qa[1] * 12 + qa[2] * 144 for k, s in enumerate(t)])
+    forcing = Forcing.from_samples(t, f, "cubic")
+    for T in (0.7, 5.1, 11.99, 12.0, 15.3, 26.0):
+        F_ref = [quad(lambda s: piece(s)[i], 0, T, points=[12.0], epsabs=1e-14)[0] for i in range(3)]
+        Phi_ref = [quad(lambda u: quad(lambda s: piece(s)[i], 0, u, points=[12.0], epsabs=1e-14)[0],
+                        0, T, points=[12.0], epsabs=1e-13)[0] for i in range(3)]
+        f_T, F_T, Phi_T, slope = forcing.at_time(T)
+        assert f_T == pytest.approx(piece(T), rel=1e-12, abs=1e-14)
+        assert F_T == pytest.approx(F_ref, rel=1e-11, abs=1e-12)
+        assert Phi_T == pytest.approx(Phi_ref, rel=1e-10, abs=1e-10)
+        q = qa if T < 12.0 else qb
+        if T < t[-1]:  # from the last node on, f is held: slope 0
+            assert slope == pytest.approx(q[1] + 2 * q[2] * T, rel=1e-10, abs=1e-13)
+
+
+def test_cubic_forcing_converges_at_fourth_order_on_a_smooth_forcing():
+    errors = []
+    for n in (21, 41, 81):
+        t = np.linspace(0.0, 44.0, n)
+        forcing = Forcing.from_samples(t, np.array([f_smooth(s) for s in t]), "cubic")
+        errors.append(np.abs(forcing.Phi[-1] - Phi_smooth(44.0)).max())
+    assert errors[0] / errors[1] == pytest.approx(16.0, rel=0.3)
+    assert errors[1] / errors[2] == pytest.approx(16.0, rel=0.3)
