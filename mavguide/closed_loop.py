@@ -7,7 +7,11 @@
 - once the time to go drops below ``freeze_tgo`` it stops replanning and flies
   the last plan, so the gains (``a0 ~ 6 dr / T^2``) never blow up;
 - the command for a step ``[t, t + dt]`` is the plan's control averaged over the
-  step, so a zero-order-hold vehicle gets exactly the planned velocity change.
+  step, so a zero-order-hold vehicle gets exactly the planned velocity change;
+- a disturbance observer (on by default) estimates the acceleration the model
+  does not know (the gusts, unknown to the guidance) from the measured velocity
+  change over the last step, and the command cancels it: between gust switches
+  the vehicle then flies the plan exactly, including while the plan is frozen.
 
 The guidance node (MAVLink I/O) and :func:`fly` (a reference closed-loop
 simulation of the true dynamics with the same zero-order hold) both use it.
@@ -41,6 +45,9 @@ class GuidanceSettings:
         Below this time to go (s) the last plan is flown without replanning.
     options : PlanOptions
         Algorithm 1 settings for every plan.
+    observer_gain : float
+        Weight of each new disturbance measurement in the estimate (1: the
+        last step's estimate alone, 0: observer off).
     """
 
     rf: tuple = DEFAULT_RF
@@ -48,8 +55,11 @@ class GuidanceSettings:
     replan_rate: float = 10.0
     freeze_tgo: float = 0.2
     options: PlanOptions = PlanOptions()
+    observer_gain: float = 1.0
 
     def __post_init__(self):
+        if not 0.0 <= self.observer_gain <= 1.0:
+            raise ValueError(f"observer gain must be in [0, 1] (got {self.observer_gain})")
         if not self.replan_rate > 0.0:
             raise ValueError(f"replan rate must be positive (got {self.replan_rate})")
         if not self.freeze_tgo >= 0.0:
@@ -92,7 +102,9 @@ class ClosedLoopGuidance:
         self.vf = np.asarray(settings.vf, dtype=float)
         self.plan: Plan | None = None
         self.stats = GuidanceStats()
+        self.disturbance = np.zeros(3)  # estimated unmodelled acceleration (ENU)
         self._last_replan_t = -np.inf
+        self._previous = None  # (t, r, v, a_c issued) of the last observed step
 
     def time_to_go(self, t: float) -> float:
         """Remaining time of the current plan at scenario time ``t`` (inf before any plan)."""
@@ -119,20 +131,50 @@ class ClosedLoopGuidance:
         return new
 
     def command(self, t: float, dt: float) -> np.ndarray:
-        """Control ``a_c`` (ENU) to hold over ``[t, t + dt]``: the plan's mean over the step.
+        """Control ``a_c`` (ENU) to hold over ``[t, t + dt]``.
 
-        Past the plan's end the final control is held (the vehicle is within
-        centimetres of the pad, sinking at ``v_f``).
+        The plan's mean over the step, minus the estimated disturbance. Past the
+        plan's end the final control is held (the vehicle is within millimetres
+        of the pad, sinking at ``v_f``).
         """
         if self.plan is None:
             raise RuntimeError("no plan yet: call update() with a state first")
         tau = min(max(t - self.plan.t0 + 0.5 * dt, 0.0), self.plan.T)
-        return self.plan.control(tau)
+        return self.plan.control(tau) - self.disturbance
 
-    def record(self, a_c, dt: float) -> None:
-        """Account the energy of a command that was actually issued for ``dt``."""
-        a_c = np.asarray(a_c, dtype=float)
-        self.stats.energy += 0.5 * float(a_c @ a_c) * dt
+    def observe(self, t: float, r, v) -> None:
+        """Take the state measured at scenario time ``t``.
+
+        Accounts the energy of the command issued at the previous state, held
+        until now, and updates the disturbance estimate: over the last step the
+        velocity changed by ``int (f + a_c + d)``; with the model's ``f``
+        averaged over the step's ends (trapezoid) the rest is ``d``.
+        """
+        r, v = np.asarray(r, dtype=float), np.asarray(v, dtype=float)
+        if self._previous is not None and self._previous[3] is not None:
+            t_prev, r_prev, v_prev, a_prev = self._previous
+            dt = t - t_prev
+            if dt > 0.0:
+                self.stats.energy += 0.5 * float(a_prev @ a_prev) * dt
+                gain = self.settings.observer_gain
+                if gain > 0.0:
+                    f = self.env.accel(np.array([t_prev, t]), np.stack([r_prev, r]), np.stack([v_prev, v]),
+                                       left=np.array([False, True]))
+                    measured = (v - v_prev) / dt - a_prev - 0.5 * (f[0] + f[1])
+                    self.disturbance = self.disturbance + gain * (measured - self.disturbance)
+        self._previous = (t, r, v, None)
+
+    def issue(self, a_c) -> None:
+        """The command sent for the state last observed (held until the next one)."""
+        if self._previous is not None:
+            self._previous = (*self._previous[:3], np.asarray(a_c, dtype=float))
+
+    def finish(self, t_end: float) -> None:
+        """Account the last command up to the end of the flight (touchdown)."""
+        if self._previous is not None and self._previous[3] is not None:
+            a_prev = self._previous[3]
+            self.stats.energy += 0.5 * float(a_prev @ a_prev) * max(t_end - self._previous[0], 0.0)
+            self._previous = (*self._previous[:3], None)
 
 
 def fly(r0, v0, truth: Environment, guidance: ClosedLoopGuidance, rate: float = 50.0,
@@ -154,14 +196,15 @@ def fly(r0, v0, truth: Environment, guidance: ClosedLoopGuidance, rate: float = 
     r, v = np.asarray(r0, dtype=float), np.asarray(v0, dtype=float)
     t = 0.0
     while t < max_time:
+        guidance.observe(t, r, v)
         guidance.update(t, r, v)
         a_c = guidance.command(t, dt)
         y, _ = simulate(lambda _s, a=a_c: a, dt, r, v, truth, t0=t)
+        guidance.issue(a_c)
         if y[2] <= 0.0:
             h, y = _crossing(a_c, r, v, truth, t, dt)
-            guidance.record(a_c, h)
+            guidance.finish(t + h)
             return _touchdown(t + h, y, guidance, landed=True)
-        guidance.record(a_c, dt)
         r, v, t = y[:3], y[3:], t + dt
     return _touchdown(t, np.concatenate([r, v]), guidance, landed=False)
 

@@ -1,0 +1,449 @@
+"""``mavguide node``: closed-loop Algorithm 1 guidance over MAVLink (offboard).
+
+The node follows PX4's offboard conventions, so it flies plant_sim and any
+vehicle that behaves like PX4:
+
+1. listen on the offboard link, wait for a vehicle heartbeat and a valid
+   LOCAL_POSITION_NED; target that system and component explicitly;
+2. stream SET_POSITION_TARGET_LOCAL_NED acceleration setpoints (type_mask 3135)
+   for at least a second, request the offboard mode (MAV_CMD_DO_SET_MODE,
+   custom main mode 6) and arm, checking every COMMAND_ACK and the heartbeat;
+3. fly: on every new state, replan when due (:mod:`mavguide.closed_loop`) and
+   send the command for the next step, converted to NED with standard gravity
+   compensated; every setpoint echoes the state's ``time_boot_ms`` (lockstep);
+4. at touchdown (landed state ON_GROUND, or disarmed in flight) print a summary.
+
+Scenario time: plant_sim sends a NAMED_VALUE_FLOAT ``scen_t`` with each state;
+a vehicle without it gets t = 0 at the first state seen armed in offboard.
+Touchdown errors: the vehicle's own ``td_eps_r`` / ``td_eps_v`` (plant_sim) when
+reported, else the node's estimate from the last state flown.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mavguide.closed_loop import ClosedLoopGuidance, GuidanceSettings
+from mavguide.cliutil import ArgumentParser, fail, finite_float
+from mavguide.frames import control_to_setpoint_ned, ned_to_enu
+from mavguide.gusts import GustProfile
+from mavguide.physics import Environment
+
+PROG = "mavguide node"
+TYPE_MASK_ACCEL = 3135  # accelerations only, yaw and yaw rate ignored
+FRAME_LOCAL_NED = 1
+OFFBOARD_MAIN_MODE = 6
+MODE_FLAG_CUSTOM = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+MODE_FLAG_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
+MAV_TYPE_GCS = 6
+MAV_STATE_CRITICAL = 5
+
+EXIT_LANDED = 0
+EXIT_NOT_LANDED = 1
+EXIT_REFUSED = 3
+EXIT_SILENT = 4
+EXIT_FAILSAFE = 5
+
+
+class NodeError(Exception):
+    """A failure the node reports in one line and exits on."""
+
+    def __init__(self, message: str, code: int):
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """Settings of the node (see ``mavguide node --help``)."""
+
+    connect: str = "udpin:0.0.0.0:14540"
+    rate: float = 50.0
+    guidance: GuidanceSettings = GuidanceSettings()
+    oracle_wind: GustProfile | None = None
+    stream_before_offboard: float = 1.0  # s of vehicle time
+    connect_timeout: float = 30.0  # s wall
+    ack_timeout: float = 3.0  # s wall per command attempt
+    command_attempts: int = 3
+    silence_timeout: float = 5.0  # s wall without any message from the vehicle
+    source_system: int = 245
+    source_component: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+    max_flight_time: float = 600.0  # s of scenario time
+
+
+@dataclass
+class _VehicleView:
+    """What the node knows of the vehicle, from its messages."""
+
+    time_boot_ms: int | None = None
+    r_enu: np.ndarray | None = None
+    v_enu: np.ndarray | None = None
+    scen_t: dict = field(default_factory=dict)  # time_boot_ms -> scenario time
+    armed: bool = False
+    custom_mode: int = 0
+    system_status: int = 0
+    landed_state: int = 0
+    touchdown: dict = field(default_factory=dict)  # td_t, td_eps_r, td_eps_v
+    last_heard: float = 0.0  # wall
+
+    @property
+    def offboard(self) -> bool:
+        return (self.custom_mode >> 16) & 0xFF == OFFBOARD_MAIN_MODE
+
+
+class GuidanceNode:
+    """The guidance process: one MAVLink connection, one closed-loop guidance law.
+
+    Parameters
+    ----------
+    config : NodeConfig
+    publisher : object, optional
+        Telemetry sink with ``state/setpoint/plan/event(dict)`` and
+        ``mavlink(name, bytes)`` methods (e.g. the Zenoh TelemetryPublisher).
+    log : callable
+        Progress lines (stderr by default).
+    """
+
+    def __init__(self, config: NodeConfig, publisher=None, log=None):
+        self.cfg = config
+        env = Environment(gusts=config.oracle_wind) if config.oracle_wind is not None else Environment()
+        self.guidance = ClosedLoopGuidance(config.guidance, env)
+        self.publisher = publisher
+        self.log = log or (lambda text: print(f"[node] {text}", file=sys.stderr, flush=True))
+        self.vehicle = _VehicleView()
+        self.conn = None
+        self.setpoints_sent = 0
+        self.events: list[dict] = []
+        self._last_flight_state = None  # (t, r, v) of the last state flown
+        self._t_zero_ms = None  # time_boot_ms of scenario t = 0 (vehicles without scen_t)
+        self._answered_ms = None
+        self._last_setpoint = None
+
+    # ------------------------------------------------------------------ I/O
+    def open(self) -> None:
+        os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks MAVLink 2 from the environment
+        from pymavlink import mavutil
+
+        try:
+            self.conn = mavutil.mavlink_connection(
+                self.cfg.connect, source_system=self.cfg.source_system,
+                source_component=self.cfg.source_component, dialect="common", autoreconnect=True)
+        except Exception as exc:  # pymavlink raises bare exceptions for bad devices
+            raise NodeError(f"cannot open {self.cfg.connect}: {exc}", 2) from None
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+            self.conn = None
+
+    def _send(self, msg) -> None:
+        self.conn.mav.send(msg)
+        if self.publisher is not None:
+            self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
+
+    def _receive(self, timeout: float):
+        """One message from the vehicle (or None after ``timeout``); keeps the view current."""
+        msg = self.conn.recv_match(blocking=True, timeout=timeout)
+        if msg is None:
+            return None
+        if msg.get_type() == "BAD_DATA":
+            return None
+        if self.conn.target_system and msg.get_srcSystem() != self.conn.target_system:
+            return None  # another system on the link (a GCS, another vehicle)
+        if self.publisher is not None:
+            self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
+        self.vehicle.last_heard = time.monotonic()
+        self._absorb(msg)
+        return msg
+
+    def _absorb(self, msg) -> None:
+        kind, view = msg.get_type(), self.vehicle
+        if kind == "HEARTBEAT":
+            armed = bool(msg.base_mode & MODE_FLAG_ARMED)
+            if armed != view.armed or msg.custom_mode != view.custom_mode:
+                self._event("armed" if armed else "disarmed", custom_mode=msg.custom_mode)
+            if msg.system_status == MAV_STATE_CRITICAL and view.system_status != msg.system_status:
+                self._event("failsafe")
+            view.armed, view.custom_mode, view.system_status = armed, msg.custom_mode, msg.system_status
+        elif kind == "LOCAL_POSITION_NED":
+            ned = np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz])
+            if all(np.all(np.isfinite(x)) for x in ned):
+                view.time_boot_ms = msg.time_boot_ms
+                view.r_enu, view.v_enu = ned_to_enu(ned[0]), ned_to_enu(ned[1])
+        elif kind == "NAMED_VALUE_FLOAT":
+            name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name
+            if name == "scen_t":
+                view.scen_t[msg.time_boot_ms] = float(msg.value)
+                if len(view.scen_t) > 64:
+                    view.scen_t.pop(next(iter(view.scen_t)))
+            elif name in ("td_t", "td_eps_r", "td_eps_v"):
+                view.touchdown[name] = float(msg.value)
+        elif kind == "EXTENDED_SYS_STATE":
+            view.landed_state = msg.landed_state
+        elif kind == "STATUSTEXT":
+            self.log(f"vehicle: {msg.text}")
+
+    def _event(self, name: str, **data) -> None:
+        event = {"event": name, "wall": time.time(), **data}
+        self.events.append(event)
+        if self.publisher is not None:
+            self.publisher.event(event)
+
+    # ------------------------------------------------------------------ phases
+    def run(self) -> dict:
+        """Connect, enter offboard, fly to touchdown. Returns the summary dictionary."""
+        self.open()
+        try:
+            self._wait_for_vehicle()
+            self._wait_for_state()
+            self._stream_for(self.cfg.stream_before_offboard)
+            self._command_until_accepted(176, [MODE_FLAG_CUSTOM, OFFBOARD_MAIN_MODE, 0, 0, 0, 0, 0], "offboard mode")
+            self._command_until_accepted(400, [1, 0, 0, 0, 0, 0, 0], "arm")
+            self._event("offboard_armed")
+            landed = self._fly()
+            return self._summary(landed)
+        finally:
+            self.close()
+
+    def _wait_for_vehicle(self) -> None:
+        deadline = time.monotonic() + self.cfg.connect_timeout
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if msg is not None and msg.type != MAV_TYPE_GCS and msg.get_srcSystem() != self.cfg.source_system:
+                self.conn.target_system = msg.get_srcSystem()
+                self.conn.target_component = msg.get_srcComponent()
+                self.vehicle.last_heard = time.monotonic()
+                self._absorb(msg)
+                self.log(f"vehicle {self.conn.target_system}/{self.conn.target_component} on {self.cfg.connect}")
+                self._event("connected", system=self.conn.target_system, component=self.conn.target_component)
+                return
+        raise NodeError(f"no vehicle heartbeat on {self.cfg.connect} within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
+
+    def _wait_for_state(self) -> None:
+        deadline = time.monotonic() + self.cfg.connect_timeout
+        while self.vehicle.r_enu is None:
+            if time.monotonic() > deadline:
+                raise NodeError(f"no LOCAL_POSITION_NED from the vehicle within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
+            self._receive(0.2)
+        if self.vehicle.r_enu[2] <= 0.0:
+            raise NodeError(f"the vehicle is not above the pad (altitude {self.vehicle.r_enu[2]:.3f} m)", EXIT_REFUSED)
+
+    def _stream_for(self, seconds: float) -> None:
+        """Answer states with setpoints until ``seconds`` of vehicle time passed."""
+        start_ms = self.vehicle.time_boot_ms
+        while self.vehicle.time_boot_ms - start_ms < seconds * 1000.0:
+            self._step(0.05)
+
+    def _command_until_accepted(self, command: int, params: list, what: str) -> None:
+        """COMMAND_LONG with retries; keeps streaming setpoints while waiting."""
+        for attempt in range(self.cfg.command_attempts):
+            self._send(self.conn.mav.command_long_encode(
+                self.conn.target_system, self.conn.target_component, command, attempt, *params))
+            deadline = time.monotonic() + self.cfg.ack_timeout
+            while time.monotonic() < deadline:
+                msg = self._step(0.05)
+                if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == command:
+                    if msg.result == 0:  # MAV_RESULT_ACCEPTED
+                        self.log(f"{what}: accepted")
+                        return
+                    raise NodeError(f"the vehicle refused {what} (MAV_RESULT {msg.result})", EXIT_REFUSED)
+        raise NodeError(f"no COMMAND_ACK for {what} after {self.cfg.command_attempts} attempts", EXIT_SILENT)
+
+    def _fly(self) -> bool:
+        """Answer every state until touchdown; True if the vehicle landed."""
+        armed_seen = self.vehicle.armed
+        while True:
+            self._step(0.05)
+            view = self.vehicle
+            armed_seen = armed_seen or view.armed
+            if view.landed_state == LANDED_ON_GROUND or (armed_seen and not view.armed):
+                self._event("touchdown")
+                self._collect_touchdown_report()
+                return True
+            t = self._scenario_time()
+            if t is not None and t > self.cfg.max_flight_time:
+                return False
+
+    def _collect_touchdown_report(self, wait: float = 0.3) -> None:
+        """The vehicle's own touchdown errors may follow the landed state by a frame."""
+        deadline = time.monotonic() + wait
+        while "td_eps_v" not in self.vehicle.touchdown and time.monotonic() < deadline:
+            self._receive(0.05)
+
+    # ------------------------------------------------------------------ the loop
+    def _step(self, timeout: float):
+        """Receive one message; on a new state, replan if due and send a setpoint."""
+        msg = self._receive(timeout)
+        if msg is None:
+            if time.monotonic() - self.vehicle.last_heard > self.cfg.silence_timeout:
+                raise NodeError(f"vehicle silent for {self.cfg.silence_timeout:g} s", EXIT_SILENT)
+            return None
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            if self.vehicle.time_boot_ms != self._answered_ms:
+                self._answer_state()
+            elif self._last_setpoint is not None:
+                self._send(self._last_setpoint)  # a re-sent frame: our answer may have been lost
+        return msg
+
+    def _scenario_time(self) -> float | None:
+        view = self.vehicle
+        if view.time_boot_ms in view.scen_t:
+            t = view.scen_t[view.time_boot_ms]
+            return t if t >= 0.0 else None
+        if view.armed and view.offboard:
+            if self._t_zero_ms is None:
+                self._t_zero_ms = view.time_boot_ms
+            return (view.time_boot_ms - self._t_zero_ms) / 1000.0
+        return None
+
+    def _answer_state(self) -> None:
+        view = self.vehicle
+        self._answered_ms = view.time_boot_ms
+        t = self._scenario_time()
+        flying = t is not None and view.landed_state != LANDED_ON_GROUND
+        t_plan = t if flying else 0.0  # before the scenario, fly-to-be: the plan from t = 0
+        if flying:
+            self.guidance.observe(t, view.r_enu, view.v_enu)
+        if self.guidance.plan is None or flying:
+            new = self.guidance.update(t_plan, view.r_enu, view.v_enu)
+            if new is not None:
+                self._publish_plan(new, t_plan)
+        if self.guidance.plan is None:
+            return  # no plan could be made yet; the vehicle is not flying on us
+        dt = 1.0 / self.cfg.rate
+        a_c = self.guidance.command(t_plan, dt)
+        if flying:
+            self.guidance.issue(a_c)
+            self._last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
+        self._send_setpoint(a_c, view.time_boot_ms, t_plan)
+
+    def _send_setpoint(self, a_c, time_boot_ms: int, t: float) -> None:
+        a_sp = control_to_setpoint_ned(a_c)
+        self._last_setpoint = self.conn.mav.set_position_target_local_ned_encode(
+            time_boot_ms, self.conn.target_system, self.conn.target_component,
+            FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *a_sp.tolist(), 0, 0)
+        self._send(self._last_setpoint)
+        self.setpoints_sent += 1
+        if self.publisher is not None:
+            self.publisher.setpoint({"t": t, "time_boot_ms": time_boot_ms, "a_sp_ned": a_sp.tolist(),
+                                     "a_c_enu": np.asarray(a_c).tolist()})
+            self.publisher.state({"t": t, "time_boot_ms": time_boot_ms,
+                                  "r_enu": self.vehicle.r_enu.tolist(), "v_enu": self.vehicle.v_enu.tolist(),
+                                  "armed": self.vehicle.armed, "custom_mode": self.vehicle.custom_mode,
+                                  "landed_state": self.vehicle.landed_state})
+
+    def _publish_plan(self, plan, t: float) -> None:
+        if not plan.success:
+            self.log(f"plan failed at t={t:.2f} s: {plan.message} (flying the last good plan)")
+        if self.publisher is not None:
+            self.publisher.plan({"t": t, "success": plan.success, "message": plan.message,
+                                 "T": plan.T, "time_to_go": plan.T, "a0": plan.a0.tolist(),
+                                 "a1": plan.a1.tolist(), "iterations": plan.iterations,
+                                 "compute_s": plan.compute_s, "cost": plan.cost})
+
+    # ------------------------------------------------------------------ summary
+    def _summary(self, landed: bool) -> dict:
+        rf, vf = self.guidance.rf, self.guidance.vf
+        report = self.vehicle.touchdown
+        if "td_t" in report:  # the last, partial step
+            self.guidance.finish(report["td_t"])
+        if "td_eps_r" in report and "td_eps_v" in report:
+            eps_r, eps_v, source = report["td_eps_r"], report["td_eps_v"], "vehicle"
+            t_td = report.get("td_t")
+        elif self._last_flight_state is not None:
+            t_td, r, v = self._last_flight_state
+            eps_r, eps_v, source = float(np.linalg.norm(r - rf)), float(np.linalg.norm(v - vf)), "node"
+        else:
+            t_td = eps_r = eps_v = None
+            source = "none"
+        summary = {
+            "event": "summary", "landed": landed, "t_touchdown": t_td, "eps_r": eps_r, "eps_v": eps_v,
+            "eps_source": source, **self.guidance.stats.summary(), "setpoints_sent": self.setpoints_sent,
+            "failsafe": any(e["event"] == "failsafe" for e in self.events),
+        }
+        if self.guidance.stats.last_failure:
+            summary["last_plan_failure"] = self.guidance.stats.last_failure
+        if self.publisher is not None:
+            self.publisher.event(summary)
+        return summary
+
+
+# ---------------------------------------------------------------------- CLI
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description="Closed-loop Algorithm 1 guidance over MAVLink (offboard).")
+    p.add_argument("--connect", default=NodeConfig.connect, help="pymavlink connection string (default %(default)s)")
+    p.add_argument("--rate", type=finite_float, default=50.0, help="setpoint rate, Hz (default 50)")
+    p.add_argument("--replan-rate", type=finite_float, default=10.0, help="replans per second of sim time (default 10)")
+    p.add_argument("--freeze-tgo", type=finite_float, default=GuidanceSettings.freeze_tgo,
+                   help="stop replanning below this time to go, s (default %(default)s)")
+    p.add_argument("--oracle-wind", type=Path, help="gust profile JSON known to the guidance (as in the paper)")
+    p.add_argument("--rf", nargs=3, type=finite_float, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"))
+    p.add_argument("--vf", nargs=3, type=finite_float, default=[0.0, 0.0, -0.1], metavar=("VX", "VY", "VZ"))
+    p.add_argument("--connect-timeout", type=finite_float, default=NodeConfig.connect_timeout,
+                   help="s to wait for the vehicle's heartbeat and state (default %(default)s)")
+    p.add_argument("--ack-timeout", type=finite_float, default=NodeConfig.ack_timeout,
+                   help="s to wait for each COMMAND_ACK (default %(default)s)")
+    p.add_argument("--silence-timeout", type=finite_float, default=NodeConfig.silence_timeout,
+                   help="give up after this many s without a message (default %(default)s)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    return p
+
+
+def config_from_args(args) -> NodeConfig:
+    """Validate the parsed flags; raises ValueError with a one-line reason."""
+    for name in ("rate", "replan_rate", "connect_timeout", "ack_timeout", "silence_timeout"):
+        if not getattr(args, name) > 0.0:
+            raise ValueError(f"--{name.replace('_', '-')} must be positive")
+    oracle = None
+    if args.oracle_wind is not None:
+        try:
+            oracle = GustProfile.from_dict(json.loads(args.oracle_wind.read_text()))
+        except OSError as exc:
+            raise ValueError(f"--oracle-wind: cannot read {args.oracle_wind}: {exc.strerror}") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--oracle-wind: {args.oracle_wind} is not JSON ({exc.msg}, line {exc.lineno})") from None
+    guidance = GuidanceSettings(rf=tuple(args.rf), vf=tuple(args.vf), replan_rate=args.replan_rate,
+                                freeze_tgo=args.freeze_tgo)
+    return NodeConfig(connect=args.connect, rate=args.rate, guidance=guidance, oracle_wind=oracle,
+                      connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
+                      silence_timeout=args.silence_timeout)
+
+
+def main(argv: list[str], publisher=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        return fail(PROG, str(exc))
+    node = GuidanceNode(config, publisher=publisher, log=(lambda _t: None) if args.quiet else None)
+    try:
+        summary = node.run()
+    except NodeError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        if args.json:
+            print(json.dumps({"event": "summary", "landed": False, "error": str(exc)}))
+        return exc.code
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        _print_summary(summary)
+    if summary["failsafe"]:
+        return EXIT_FAILSAFE
+    return EXIT_LANDED if summary["landed"] else EXIT_NOT_LANDED
+
+
+def _print_summary(summary: dict) -> None:
+    def fmt(x):
+        return f"{x:.6g}" if isinstance(x, float) and math.isfinite(x) else str(x)
+
+    for key, value in summary.items():
+        print(f"{key:<24} {fmt(value)}")
