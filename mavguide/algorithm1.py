@@ -208,6 +208,20 @@ def plan_landing(
     )
 
 
+def warm_up() -> None:
+    """Load (or compile, the first time) the kernels, so the first real plan is fast.
+
+    Processes with a deadline (the guidance node) call this before they start.
+    """
+    from mavguide.gusts import GustProfile
+
+    env = Environment(gusts=GustProfile([1.0], [[0.0, 0.0], [1.0, 1.0]]))
+    plan = plan_landing([10.0, 10.0, 1000.0], [0.0, 0.0, -50.0], np.zeros(3), np.array([0.0, 0.0, -0.1]),
+                        env, PlanOptions(N=3, M=20))
+    plan_landing(plan.r0, plan.v0, np.zeros(3), np.array([0.0, 0.0, -0.1]), env, PlanOptions(N=3, M=20),
+                 t0=0.5, warm_start=plan)
+
+
 def _first_step(r0, v0, rf, vf, env, t0, warm_start):
     """Initial ``T`` and forcing: the autonomous solution, or a shifted warm start."""
     if warm_start is not None and warm_start.success:

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mavguide.algorithm1 import warm_up
 from mavguide.closed_loop import ClosedLoopGuidance, GuidanceSettings
 from mavguide.cliutil import ArgumentParser, fail, finite_float
 from mavguide.frames import control_to_setpoint_ned, ned_to_enu
@@ -200,6 +201,7 @@ class GuidanceNode:
     # ------------------------------------------------------------------ phases
     def run(self) -> dict:
         """Connect, enter offboard, fly to touchdown. Returns the summary dictionary."""
+        warm_up()  # the first plan must not cost a kernel load inside the loop
         self.open()
         try:
             self._wait_for_vehicle()
@@ -208,8 +210,9 @@ class GuidanceNode:
             self._command_until_accepted(176, [MODE_FLAG_CUSTOM, OFFBOARD_MAIN_MODE, 0, 0, 0, 0, 0], "offboard mode")
             self._command_until_accepted(400, [1, 0, 0, 0, 0, 0, 0], "arm")
             self._event("offboard_armed")
+            start = time.monotonic()
             landed = self._fly()
-            return self._summary(landed)
+            return {**self._summary(landed), "wall_flight_s": time.monotonic() - start}
         finally:
             self.close()
 

@@ -1,0 +1,51 @@
+"""The closed-loop law flown on the true dynamics (no I/O): errors, energy, robustness."""
+import numpy as np
+import pytest
+
+from mavguide.algorithm1 import plan_landing
+from mavguide.closed_loop import ClosedLoopGuidance, GuidanceSettings, fly
+from mavguide.gusts import generate_gusts
+from mavguide.physics import Environment
+
+R0, V0 = np.array([400.0, -300.0, 8800.0]), np.array([40.0, -20.0, -420.0])
+RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
+
+
+def test_unknown_gusts_are_rejected_and_energy_matches_the_oracle_plan():
+    truth = Environment(gusts=generate_gusts("any", 11))
+    guidance = ClosedLoopGuidance(GuidanceSettings(), Environment())  # gusts unknown
+    out = fly(R0, V0, truth, guidance)
+    assert out["landed"] and out["plan_failures"] == 0
+    assert out["eps_r"] < 1e-3 and out["eps_v"] < 5e-3
+    oracle = plan_landing(R0, V0, RF, VF, truth)
+    assert out["energy"] == pytest.approx(oracle.cost, rel=1e-3)
+    assert out["t"] == pytest.approx(oracle.T, abs=0.05)
+
+
+def test_observer_is_what_rejects_the_gusts():
+    truth = Environment(gusts=generate_gusts("any", 12))
+    blind = fly(R0, V0, truth, ClosedLoopGuidance(GuidanceSettings(observer_gain=0.0), Environment()))
+    seeing = fly(R0, V0, truth, ClosedLoopGuidance(GuidanceSettings(), Environment()))
+    assert blind["landed"] and seeing["landed"]
+    assert seeing["eps_v"] < 0.2 * blind["eps_v"]
+
+
+def test_frozen_plan_stops_replanning_near_the_end():
+    truth = Environment()
+    settings = GuidanceSettings(freeze_tgo=3.0, replan_rate=5.0)
+    guidance = ClosedLoopGuidance(settings, Environment())
+    out = fly(R0, V0, truth, guidance)
+    # Replans every 0.2 s until 3 s to go: about (T - 3) * 5 + 1 of them.
+    assert out["plans"] == pytest.approx((out["t"] - 3.0) * 5.0 + 1, abs=2)
+    assert out["landed"] and out["eps_r"] < 1e-2
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError):
+        GuidanceSettings(replan_rate=0.0)
+    with pytest.raises(ValueError):
+        GuidanceSettings(freeze_tgo=-1.0)
+    with pytest.raises(ValueError):
+        GuidanceSettings(observer_gain=1.5)
+    with pytest.raises(RuntimeError):
+        ClosedLoopGuidance(GuidanceSettings(), Environment()).command(0.0, 0.02)
