@@ -127,6 +127,8 @@ class GuidanceNode:
         self._t_zero_ms = None  # time_boot_ms of scenario t = 0 (vehicles without scen_t)
         self._answered_ms = None
         self._last_setpoint = None
+        self._last_sent_wall = 0.0
+        self._previous_state_t = None  # scenario time of the previous state answered
 
     # ------------------------------------------------------------------ I/O
     def open(self) -> None:
@@ -284,7 +286,11 @@ class GuidanceNode:
     # ------------------------------------------------------------------ the loop
     def _step(self, timeout: float):
         """Receive one message; on a new state, replan if due and send a setpoint."""
-        msg = self._receive(timeout)
+        msg = self._receive(min(timeout, 1.0 / self.cfg.rate))
+        if self._last_setpoint is not None and time.monotonic() - self._last_sent_wall > 1.0 / self.cfg.rate:
+            # Keep the offboard stream alive at `rate` between states (PX4 needs > 2 Hz).
+            self._send(self._last_setpoint)
+            self._last_sent_wall = time.monotonic()
         if msg is None:
             if time.monotonic() - self.vehicle.last_heard > self.cfg.silence_timeout:
                 raise NodeError(f"vehicle silent for {self.cfg.silence_timeout:g} s", EXIT_SILENT)
@@ -321,12 +327,23 @@ class GuidanceNode:
                 self._publish_plan(new, t_plan)
         if self.guidance.plan is None:
             return  # no plan could be made yet; the vehicle is not flying on us
-        dt = 1.0 / self.cfg.rate
+        dt = self._step_length(t if flying else None)
         a_c = self.guidance.command(t_plan, dt)
         if flying:
             self.guidance.issue(a_c)
             self._last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
         self._send_setpoint(a_c, view.time_boot_ms, t_plan)
+
+    def _step_length(self, t: float | None) -> float:
+        """How long this command will be held: the vehicle's state interval as
+        measured (its step in lockstep), else the setpoint period."""
+        dt = 1.0 / self.cfg.rate
+        if t is not None and self._previous_state_t is not None:
+            measured = t - self._previous_state_t
+            if 1e-4 <= measured <= 0.5:
+                dt = measured
+        self._previous_state_t = t
+        return dt
 
     def _send_setpoint(self, a_c, time_boot_ms: int, t: float) -> None:
         a_sp = control_to_setpoint_ned(a_c)
@@ -334,6 +351,7 @@ class GuidanceNode:
             time_boot_ms, self.conn.target_system, self.conn.target_component,
             FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *a_sp.tolist(), 0, 0)
         self._send(self._last_setpoint)
+        self._last_sent_wall = time.monotonic()
         self.setpoints_sent += 1
         if self.publisher is not None:
             self.publisher.setpoint({"t": t, "time_boot_ms": time_boot_ms, "a_sp_ned": a_sp.tolist(),
@@ -346,11 +364,19 @@ class GuidanceNode:
     def _publish_plan(self, plan, t: float) -> None:
         if not plan.success:
             self.log(f"plan failed at t={t:.2f} s: {plan.message} (flying the last good plan)")
-        if self.publisher is not None:
-            self.publisher.plan({"t": t, "success": plan.success, "message": plan.message,
-                                 "T": plan.T, "time_to_go": plan.T, "a0": plan.a0.tolist(),
-                                 "a1": plan.a1.tolist(), "iterations": plan.iterations,
-                                 "compute_s": plan.compute_s, "cost": plan.cost})
+        if self.publisher is None:
+            return
+        fields = {"t": t, "success": plan.success, "message": plan.message, "iterations": plan.iterations,
+                  "compute_s": plan.compute_s}
+        if plan.success:
+            # How far the last iteration moved the end point: a bound on what
+            # further iterations could still change (the plan's own model lands exactly).
+            size = np.linalg.norm(plan.a0) + np.linalg.norm(plan.a1) * plan.T
+            fields.update({"T_final": t + plan.T, "time_to_go": plan.T, "a0": plan.a0.tolist(),
+                           "a1": plan.a1.tolist(), "cost": plan.cost,
+                           "predicted_eps_r": float(plan.change_history[-1] * size * plan.T**2 / 2)
+                           if plan.iterations > 1 else None})
+        self.publisher.plan(fields)
 
     # ------------------------------------------------------------------ summary
     def _summary(self, landed: bool) -> dict:
