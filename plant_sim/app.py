@@ -1,0 +1,128 @@
+"""The plant's single-threaded event loop: two UDP links, one vehicle, one clock.
+
+``select()`` waits on both sockets with a timeout set by the next deadline (the
+next real-time frame, at most 20 ms otherwise, for the wall-clock duties). Every
+datagram is handled in arrival order, so a lockstep run is a deterministic
+function of the messages the client sends.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import select
+import signal
+import sys
+import time
+from typing import TextIO
+
+from plant_sim.clock import RealTimePacer
+from plant_sim.config import PlantConfig
+from plant_sim.links import UdpLink
+from plant_sim.vehicle import LINKS, Origin, PlantVehicle
+
+log = logging.getLogger("plant_sim")
+
+IDLE_WAKE = 0.02  # s: the loop wakes at least this often for wall-clock duties
+MAX_CATCH_UP = 50  # real-time frames flown per loop turn when behind (sockets stay served)
+
+
+class PlantApp:
+    """Owns the links and the vehicle and runs them until stopped.
+
+    Parameters
+    ----------
+    config : PlantConfig
+    stdout : text stream
+        Where the touchdown JSON line goes (nothing else is written there).
+    """
+
+    def __init__(self, config: PlantConfig, stdout: TextIO = sys.stdout):
+        self.cfg = config
+        self.stdout = stdout
+        self.links = {"gcs": UdpLink("gcs", config.gcs), "offboard": UdpLink("offboard", config.offboard)}
+        self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
+        self.pacer: RealTimePacer | None = None
+        self.stop_reason: str | None = None
+        self.exit_at: float | None = None
+
+    def _link_stats(self) -> tuple[int, int]:
+        counters = [link.counters for link in self.links.values()]
+        return sum(c.malformed for c in counters), sum(c.unknown for c in counters)
+
+    def _print_event(self, event: dict) -> None:
+        self.stdout.write(json.dumps(event) + "\n")
+        self.stdout.flush()
+        log.info("touchdown: %s", json.dumps(event))
+
+    def _flush(self) -> None:
+        for out in self.vehicle.drain():
+            for name in [out.link] if out.link else LINKS:
+                self.links[name].send(out.msg, out.addr)
+
+    def _read(self, ready, wall: float) -> None:
+        for name, link in self.links.items():
+            if link.sock not in ready:
+                continue
+            for msg, addr in link.receive():
+                origin = Origin(name, addr, (msg.get_srcSystem(), msg.get_srcComponent()))
+                self.vehicle.handle(msg, origin, wall)
+                self._flush()  # keep replies in order with the frames they cause
+
+    def _real_time_frames(self, wall: float) -> None:
+        for _ in range(MAX_CATCH_UP):
+            if self.pacer.due(self.vehicle.k + 1) > wall:
+                return
+            self.vehicle.tick(wall)
+            self._flush()
+
+    def _timeout(self, wall: float) -> float:
+        wake = IDLE_WAKE
+        if self.pacer is not None:
+            wake = min(wake, self.pacer.due(self.vehicle.k + 1) - wall)
+        return max(0.0, wake)
+
+    def _check_exit(self, wall: float) -> None:
+        if not self.cfg.exit_on_touchdown or self.vehicle.event is None:
+            return
+        if self.exit_at is None:
+            self.exit_at = wall + self.cfg.exit_delay  # clients read the final frame meanwhile
+        elif wall >= self.exit_at:
+            self.stop_reason = self.vehicle.event["event"]
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.stop_reason = signal.Signals(signum).name
+
+    def run(self) -> int:
+        """Run until a signal, or touchdown with ``exit_on_touchdown``; the exit code."""
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._on_signal)
+        self._log_start()
+        wall = time.monotonic()
+        if not self.cfg.lockstep:
+            self.pacer = RealTimePacer(self.vehicle.grid, self.cfg.speedup, wall)
+        self.vehicle.start(wall)
+        self._flush()
+        socks = [link.sock for link in self.links.values()]
+        try:
+            while self.stop_reason is None:
+                ready, _, _ = select.select(socks, [], [], self._timeout(time.monotonic()))
+                wall = time.monotonic()
+                self._read(ready, wall)
+                if self.pacer is not None:
+                    self._real_time_frames(wall)
+                self.vehicle.wall_tasks(wall)
+                self._flush()
+                self._check_exit(wall)
+        finally:
+            for link in self.links.values():
+                link.close()
+        log.info("stopped (%s); malformed datagrams: %d", self.stop_reason, self._link_stats()[0])
+        return 1 if self.stop_reason == "lost" else 0
+
+    def _log_start(self) -> None:
+        c = self.cfg
+        clock = "lockstep" if c.lockstep else f"real time x{c.speedup:g}"
+        for name, link in self.links.items():
+            log.info("%s link: local UDP port %d, sending to %s:%d", name, link.local_port, *link.target)
+        log.info("r0=%s v0=%s wind=%s (%d switches) rate=%g Hz, %s",
+                 list(c.r0), list(c.v0), c.wind_label, c.gusts.t.size, c.rate, clock)

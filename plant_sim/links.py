@@ -1,0 +1,123 @@
+"""UDP MAVLink links: one socket per link, pymavlink encode/parse, garbage counting.
+
+Like PX4 SITL, a link sends to a configured address and also answers every peer
+that sent it a valid MAVLink packet. Datagrams are parsed one at a time with a
+parser reset per datagram (a UDP datagram holds whole packets; a partial packet
+must not leak into the next datagram). A datagram with anything wrong in it (bad
+prefix, CRC, length, trailing bytes) is dropped whole and counted.
+"""
+from __future__ import annotations
+
+import logging
+import socket
+from collections import OrderedDict
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from plant_sim.config import COMPID, SYSID, Address
+
+log = logging.getLogger("plant_sim.links")
+
+MAX_DATAGRAM = 65535
+MAX_PEERS = 8  # the configured target plus the most recent senders
+MAX_BURST = 256  # datagrams read per call, so one flooding peer cannot starve the loop
+
+
+@dataclass
+class LinkCounters:
+    datagrams: int = 0
+    messages: int = 0
+    malformed: int = 0  # datagrams dropped as corrupt
+    unknown: int = 0  # well-framed packets of an unknown message id
+    send_errors: int = 0
+
+
+class UdpLink:
+    """One MAVLink link over UDP.
+
+    Parameters
+    ----------
+    name : str
+        ``"gcs"`` or ``"offboard"`` (for logs and routing).
+    target : (host, port)
+        Where to send when nobody has talked to the link yet (and always).
+    bind_host : str
+        Local interface; the port is ephemeral.
+    """
+
+    def __init__(self, name: str, target: Address, bind_host: str = "0.0.0.0"):
+        self.name = name
+        self.target = target
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((bind_host, 0))
+        self.sock.setblocking(False)
+        self._encoder = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self._parser = mavlink2.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._peers: OrderedDict[Address, None] = OrderedDict()
+        self.counters = LinkCounters()
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def peers(self) -> list[Address]:
+        return [self.target, *[p for p in self._peers if p != self.target]]
+
+    def send(self, msg, addr: Address | None = None) -> None:
+        """Pack ``msg`` (MAVLink 2, this link's sequence) and send it to ``addr`` or
+        to every peer."""
+        buf = msg.pack(self._encoder)
+        self._encoder.seq = (self._encoder.seq + 1) % 256
+        for dest in [addr] if addr is not None else self.peers():
+            try:
+                self.sock.sendto(buf, dest)
+            except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP, unreachable host
+                self.counters.send_errors += 1
+                log.debug("%s: send to %s failed: %s", self.name, dest, exc)
+
+    def receive(self) -> list[tuple[object, Address]]:
+        """Read the pending datagrams; return the valid messages with their sender."""
+        out = []
+        for _ in range(MAX_BURST):
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except BlockingIOError:
+                break
+            except OSError as exc:  # ICMP port unreachable from a previous send, etc.
+                log.debug("%s: recv error: %s", self.name, exc)
+                continue
+            msgs = self.parse(data)
+            if msgs:
+                self._remember(addr)
+                out.extend((m, addr) for m in msgs)
+        return out
+
+    def parse(self, data: bytes) -> list:
+        """Decode one datagram; [] (and a count) if anything in it is malformed."""
+        self.counters.datagrams += 1
+        p = self._parser
+        p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
+        p.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        try:
+            msgs = p.parse_buffer(data) or []
+        except Exception as exc:  # pymavlink raises more than MAVError on odd input
+            log.debug("%s: parser error: %s", self.name, exc)
+            msgs = None
+        if msgs is None or not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
+            self.counters.malformed += 1
+            return []
+        good = [m for m in msgs if not isinstance(m, mavlink2.MAVLink_unknown)]
+        self.counters.unknown += len(msgs) - len(good)
+        self.counters.messages += len(good)
+        return good
+
+    def _remember(self, addr: Address) -> None:
+        self._peers[addr] = None
+        self._peers.move_to_end(addr)
+        while len(self._peers) > MAX_PEERS:
+            self._peers.popitem(last=False)
+
+    def close(self) -> None:
+        self.sock.close()

@@ -1,0 +1,96 @@
+"""The vehicle's parameter table (MAVLink parameter protocol data, no I/O).
+
+All parameters are REAL32 (MAV_PARAM_TYPE_REAL32), so no integer encoding
+convention (PX4 bytewise vs ArduPilot cast) is involved. Integers such as the seed
+are exact up to 2^24.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from plant_sim.config import PlantConfig
+
+PARAM_TYPE_REAL32 = 9
+WIND_CODES = {"none": 0, "uni": 1, "any": 2, "file": 3}
+
+
+@dataclass
+class Param:
+    """One parameter: value, whether a PARAM_SET may change it, and its range."""
+
+    name: str
+    value: float
+    writable: bool = False
+    minimum: float = -math.inf
+    maximum: float = math.inf
+    doc: str = ""
+
+
+class ParamTable:
+    """Ordered parameters; the order gives ``param_index``."""
+
+    def __init__(self, params: list[Param]):
+        self._params = list(params)
+        self._by_name = {p.name: p for p in self._params}
+
+    def __len__(self) -> int:
+        return len(self._params)
+
+    def __iter__(self):
+        return iter(self._params)
+
+    def index(self, name: str) -> int:
+        return self._params.index(self._by_name[name])
+
+    def by_index(self, index: int) -> Param | None:
+        return self._params[index] if 0 <= index < len(self._params) else None
+
+    def get(self, name: str) -> Param | None:
+        return self._by_name.get(name)
+
+    def value(self, name: str) -> float:
+        return self._by_name[name].value
+
+    def try_set(self, name: str, value: float) -> str | None:
+        """Set a parameter; returns None on success, else why it was refused."""
+        param = self._by_name.get(name)
+        if param is None:
+            return f"unknown parameter {name}"
+        if not param.writable:
+            return f"{name} is read-only"
+        if not math.isfinite(value) or not param.minimum <= value <= param.maximum:
+            return f"{name}: {value:g} out of [{param.minimum:g}, {param.maximum:g}]"
+        param.value = float(value)
+        return None
+
+
+def build_params(config: PlantConfig) -> ParamTable:
+    """The parameters of a run: vehicle and scenario settings (read-only), and the
+    few settings that can sensibly change during a run (writable)."""
+    veh = config.vehicle
+    ro = [
+        Param("SIM_RATE", config.rate, doc="dynamics step rate (Hz)"),
+        Param("SIM_LOCKSTEP", float(config.lockstep), doc="1 if lockstep"),
+        Param("SIM_SPEEDUP", config.speedup, doc="real-time speed-up factor"),
+        Param("SCN_WIND", WIND_CODES[config.wind_label], doc="0 none, 1 uni, 2 any, 3 file"),
+        Param("SCN_SEED", float(config.seed), doc="gust seed"),
+        Param("SCN_GUSTS", float(config.gusts.t.size), doc="number of gust switches"),
+        *[Param(f"SCN_R0_{a}", x, doc="initial position ENU (m)") for a, x in zip("XYZ", config.r0)],
+        *[Param(f"SCN_V0_{a}", x, doc="initial velocity ENU (m/s)") for a, x in zip("XYZ", config.v0)],
+        Param("VEH_MASS", veh.mass, doc="kg"),
+        Param("VEH_CD", veh.cd, doc="drag coefficient"),
+        Param("VEH_AREA_X", veh.area_x, doc="m^2"),
+        Param("VEH_AREA_Y", veh.area_y, doc="m^2"),
+        Param("VEH_AREA_Z", veh.area_z, doc="m^2"),
+        Param("HOME_LAT", config.home[0], doc="deg"),
+        Param("HOME_LON", config.home[1], doc="deg"),
+        Param("HOME_ALT", config.home[2], doc="m AMSL"),
+    ]
+    rw = [
+        Param("COM_OF_LOSS_T", config.loss_timeout, True, 0.01, 3600.0, "setpoint loss timeout (s)"),
+        Param("THR_LIMIT", config.thrust_limit, True, 0.0, 1.0e4, "thrust limit (m/s^2), 0 = off"),
+        *[Param(f"TD_RF_{a}", x, True, doc="target position ENU (m)") for a, x in zip("XYZ", config.r_f)],
+        *[Param(f"TD_VF_{a}", x, True, doc="target velocity ENU (m/s)") for a, x in zip("XYZ", config.v_f)],
+    ]
+    return ParamTable(rw + ro)

@@ -1,0 +1,93 @@
+"""Periodic message streams of one link and their MAV_CMD_SET_MESSAGE_INTERVAL state.
+
+State streams run on sim time (they describe the simulated vehicle: in lockstep
+they follow the client's pace); status streams (HEARTBEAT, SYS_STATUS,
+HOME_POSITION) run on wall time so that a ground station sees a live vehicle
+even while a lockstep client is paused.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+SIM = "sim"
+WALL = "wall"
+EVERY_FRAME = 0.0
+EPS = 1e-9
+
+HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+SYS_STATUS = mavlink2.MAVLINK_MSG_ID_SYS_STATUS
+ATTITUDE = mavlink2.MAVLINK_MSG_ID_ATTITUDE
+ATTITUDE_QUATERNION = mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+LOCAL_POSITION_NED = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+GLOBAL_POSITION_INT = mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+HOME_POSITION = mavlink2.MAVLINK_MSG_ID_HOME_POSITION
+EXTENDED_SYS_STATE = mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+NAMED_VALUE_FLOAT = mavlink2.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
+
+#: (default interval s, clock) of the GCS link's streams.
+GCS_DEFAULTS = {
+    HEARTBEAT: (1.0, WALL),
+    SYS_STATUS: (1.0, WALL),
+    HOME_POSITION: (1.0, WALL),
+    GLOBAL_POSITION_INT: (0.1, SIM),
+    LOCAL_POSITION_NED: (0.1, SIM),
+    ATTITUDE: (0.1, SIM),
+    ATTITUDE_QUATERNION: (0.1, SIM),
+    EXTENDED_SYS_STATE: (0.1, SIM),
+}
+#: The offboard link: the same, plus the state (LOCAL_POSITION_NED and the
+#: NAMED_VALUE_FLOAT ``scen_t``) in every frame.
+OFFBOARD_DEFAULTS = {**GCS_DEFAULTS, LOCAL_POSITION_NED: (EVERY_FRAME, SIM), NAMED_VALUE_FLOAT: (EVERY_FRAME, SIM)}
+FIXED = {HEARTBEAT}  # keeps the link alive; SET_MESSAGE_INTERVAL refuses to change it
+
+
+@dataclass
+class Stream:
+    default: float
+    clock: str
+    interval: float | None  # s; None = disabled; 0 = every frame
+    next_due: float = 0.0
+
+
+class StreamSet:
+    """The streams of one link."""
+
+    def __init__(self, defaults: dict[int, tuple[float, str]]):
+        self._streams = {mid: Stream(iv, clock, iv) for mid, (iv, clock) in defaults.items()}
+
+    def due(self, clock: str, now: float) -> list[int]:
+        """Message ids due at ``now`` on ``clock``; advances their deadlines."""
+        ready = []
+        for mid, s in self._streams.items():
+            if s.clock != clock or s.interval is None or now + EPS < s.next_due:
+                continue
+            ready.append(mid)
+            s.next_due = s.next_due + s.interval
+            if s.next_due + EPS < now:  # fell behind (paused clock): no burst
+                s.next_due = now + s.interval
+        return ready
+
+    def set_interval(self, message_id: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default.
+
+        Returns False if the message is not a stream of this link or is fixed.
+        """
+        s = self._streams.get(message_id)
+        if s is None or message_id in FIXED:
+            return False
+        if interval_us < 0:
+            s.interval = None
+        elif interval_us == 0:
+            s.interval = s.default
+        else:
+            s.interval = interval_us * 1e-6
+        return True
+
+    def interval_us(self, message_id: int) -> int | None:
+        """Current interval (us, -1 disabled, 0 every frame), None if not a stream."""
+        s = self._streams.get(message_id)
+        if s is None:
+            return None
+        return -1 if s.interval is None else int(round(s.interval * 1e6))
