@@ -488,6 +488,7 @@ class PlantVehicle:
             except Exception as exc:
                 log.warning("command %d failed: %s", msg.command, exc)
                 result, extra = mavlink2.MAV_RESULT_FAILED, []
+        log.info("%s link: command %d from %d/%d -> result %d", origin.link, msg.command, *origin.src, result)
         self._reply(mk.command_ack(msg.command, result, origin.src), origin)
         for m in extra:
             self._reply(m, origin)
