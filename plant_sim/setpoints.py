@@ -29,8 +29,10 @@ def check_setpoint(msg, sysid: int, compid: int) -> Rejection | np.ndarray:
         The acceleration setpoint ``(afx, afy, afz)`` (NED, m/s^2) if it can be
         honoured, else the reason it cannot.
     """
-    if msg.target_system not in (0, sysid) or msg.target_component not in (0, compid):
-        return Rejection("target", f"Setpoint rejected: target {msg.target_system}/{msg.target_component}")
+    if msg.target_system not in (0, sysid):
+        return Rejection("system", f"Setpoint rejected: target system {msg.target_system}")
+    if msg.target_component not in (0, compid):
+        return Rejection("component", f"Setpoint rejected: target component {msg.target_component}")
     if msg.coordinate_frame != FRAME_LOCAL_NED:
         return Rejection("frame", f"Setpoint rejected: frame {msg.coordinate_frame} (need 1)")
     if msg.type_mask & FORCE_SET:

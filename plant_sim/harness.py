@@ -1,0 +1,130 @@
+"""Start a plant process and talk to it: shared by the tests and handy for demos.
+
+:class:`PlantProcess` runs ``python -m plant_sim`` as a real subprocess on free
+ports (stdout and stderr go to temporary files, so a chatty plant can never block
+on a full pipe); :class:`PlantClient` is a pymavlink connection bound to the
+address the plant sends to, with the few helpers a client needs.
+"""
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+TYPE_MASK_ACCEL = 3135
+FRAME_LOCAL_NED = 1
+
+
+def free_udp_port() -> int:
+    """A UDP port that was free a moment ago on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def plant_env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class PlantProcess:
+    """``python -m plant_sim ARGS --offboard 127.0.0.1:P1 --gcs 127.0.0.1:P2``.
+
+    Use as a context manager: the process is always terminated (then killed) on exit.
+    """
+
+    def __init__(self, args: list[str] = (), offboard_port: int | None = None, gcs_port: int | None = None):
+        self.offboard_port = offboard_port or free_udp_port()
+        self.gcs_port = gcs_port or free_udp_port()
+        self._dir = tempfile.TemporaryDirectory(prefix="plant_")
+        self.stdout_path = Path(self._dir.name) / "stdout"
+        self.stderr_path = Path(self._dir.name) / "stderr"
+        self.args = [sys.executable, "-m", "plant_sim", *args, "-v",
+                     "--offboard", f"127.0.0.1:{self.offboard_port}", "--gcs", f"127.0.0.1:{self.gcs_port}"]
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> "PlantProcess":
+        with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
+            self.proc = subprocess.Popen(self.args, stdout=out, stderr=err, env=plant_env(), cwd=REPO_ROOT)
+        return self
+
+    def stop(self, timeout: float = 5.0) -> int | None:
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        return self.proc.returncode
+
+    def stdout(self) -> str:
+        return self.stdout_path.read_text()
+
+    def stderr(self) -> str:
+        return self.stderr_path.read_text()
+
+    def __enter__(self) -> "PlantProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+        self._dir.cleanup()
+
+
+class PlantClient:
+    """A pymavlink peer of one plant link (it binds the port the plant sends to)."""
+
+    def __init__(self, port: int, source_system: int = 255, source_component: int = 190):
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=source_system, source_component=source_component
+        )
+        self.mav = self.conn.mav
+
+    def recv(self, types=None, timeout: float = 2.0, cond=None):
+        """Next message of ``types`` (name or list) satisfying ``cond``, or None."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            msg = self.conn.recv_match(type=types, blocking=True, timeout=min(left, 0.1))
+            if msg is not None and (cond is None or cond(msg)):
+                return msg
+
+    def collect(self, duration: float, types=None) -> list:
+        """Every message (of ``types``) received during ``duration`` seconds."""
+        out, deadline = [], time.monotonic() + duration
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type=types, blocking=True, timeout=0.05)
+            if msg is not None:
+                out.append(msg)
+        return out
+
+    def command(self, command: int, *params: float, target=(1, 1), timeout: float = 2.0):
+        """COMMAND_LONG; returns its COMMAND_ACK (or None)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(target[0], target[1], command, 0, *p)
+        return self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
+
+    def setpoint(self, time_boot_ms: int, a_ned, target=(1, 1), frame: int = FRAME_LOCAL_NED,
+                 type_mask: int = TYPE_MASK_ACCEL) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED carrying an acceleration setpoint (NED)."""
+        ax, ay, az = (float(x) for x in a_ned)
+        self.mav.set_position_target_local_ned_send(
+            time_boot_ms, target[0], target[1], frame, type_mask, 0, 0, 0, 0, 0, 0, ax, ay, az, 0, 0
+        )
+
+    def close(self) -> None:
+        self.conn.close()
