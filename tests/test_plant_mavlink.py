@@ -66,13 +66,19 @@ def test_heartbeat_fields_on_both_links(launch):
 
 def test_streams_rates_and_contents(launch):
     plant, off, gcs = launch("--r0", "100", "-50", "9000", "--v0", "-10", "5", "-400")
-    msgs = off.collect(2.0)
-    gmsgs = gcs.collect(1.2)
+    off.collect(0.05)  # start with an empty socket buffer
+    t0 = time.monotonic()
+    msgs = off.collect(1.5)
+    elapsed = time.monotonic() - t0
+    gmsgs = gcs.collect(0.1)  # the backlog of the same 1.5 s
     count = lambda ms, t: sum(m.get_type() == t for m in ms)
-    # State every 20 ms sim time (real time here), the others at 10 Hz, status at 1 Hz.
-    assert 85 <= count(msgs, "LOCAL_POSITION_NED") <= 105
+    # State every 20 ms sim time (= wall time here), the others at 10 Hz, status at 1 Hz.
+    assert abs(count(msgs, "LOCAL_POSITION_NED") - 50 * elapsed) <= 8
     for t in ("ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE"):
-        assert 17 <= count(msgs, t) <= 22, t
+        assert abs(count(msgs, t) - 10 * elapsed) <= 3, t
+        if t != "EXTENDED_SYS_STATE":  # (it has no time field)
+            ms = stamps(msgs, t)
+            assert set(b - a for a, b in zip(ms, ms[1:])) == {100}, t
     for t in ("SYS_STATUS", "HOME_POSITION", "HEARTBEAT"):
         assert 1 <= count(msgs, t) <= 3, t
     gcs_ms = [m.time_boot_ms for m in gmsgs if m.get_type() == "LOCAL_POSITION_NED"]
@@ -84,7 +90,7 @@ def test_streams_rates_and_contents(launch):
     assert (lpn[-1].x, lpn[-1].y, lpn[-1].z) == (-50.0, 100.0, -9000.0)
     assert (lpn[-1].vx, lpn[-1].vy, lpn[-1].vz) == (5.0, -10.0, 400.0)
     scen = {m.time_boot_ms: m.value for m in msgs if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "scen_t"}
-    assert set(m.time_boot_ms for m in lpn) <= set(scen) and set(scen.values()) == {-1.0}
+    assert set(m.time_boot_ms for m in lpn[1:]) <= set(scen) and set(scen.values()) == {-1.0}
     att = next(m for m in msgs if m.get_type() == "ATTITUDE")
     assert att.pitch == pytest.approx(math.pi / 2) and att.roll == 0.0
     q = next(m for m in msgs if m.get_type() == "ATTITUDE_QUATERNION")
@@ -130,28 +136,35 @@ def test_commands_each_get_exactly_one_ack(launch):
     assert gcs.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, 148, target=(7, 1), timeout=0.5) is None
 
 
+def stamps(msgs, mtype):
+    return [m.time_boot_ms for m in msgs if m.get_type() == mtype]
+
+
 def test_set_and_get_message_interval(launch):
     plant, off, gcs = launch()
     att = mavlink2.MAVLINK_MSG_ID_ATTITUDE
-    assert gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, att, 500_000).result == 0
-    gcs.collect(0.6)
-    n = sum(m.get_type() == "ATTITUDE" for m in gcs.collect(2.0))
-    assert 3 <= n <= 5  # 2 Hz
+    assert gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, att, 200_000).result == 0
+    ms = stamps(gcs.collect(1.2), "ATTITUDE")[1:]  # the first may be from the old schedule
+    assert len(ms) >= 3 and set(b - a for a, b in zip(ms, ms[1:])) == {200}  # 5 Hz, sim time
     ack = gcs.command(mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, att)
-    assert ack.result == 0 and gcs.recv("MESSAGE_INTERVAL", 2.0).interval_us == 500_000
+    assert ack.result == 0 and gcs.recv("MESSAGE_INTERVAL", 2.0).interval_us == 200_000
     assert gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1).result == 0
-    gcs.collect(0.3)
-    assert not any(m.get_type() == "ATTITUDE" for m in gcs.collect(0.8))
-    # The offboard link's streams are separate: still 10 Hz there.
-    assert sum(m.get_type() == "ATTITUDE" for m in off.collect(1.0)) >= 8
+    gcs.collect(0.1)
+    assert stamps(gcs.collect(0.5), "ATTITUDE") == []
+    # The offboard link's streams are separate: still 10 Hz there. (Drop the
+    # backlog first: an unread client socket overflows after ~2 s of streams.)
+    off.collect(0.05)
+    ms = stamps(off.collect(0.5), "ATTITUDE")
+    assert len(ms) >= 3 and set(b - a for a, b in zip(ms, ms[1:])) == {100}, str(ms)
     assert gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100).result == mavlink2.MAV_RESULT_DENIED
 
 
 def test_parameters(launch):
     plant, off, gcs = launch("--loss-timeout", "0.7")
     gcs.mav.param_request_list_send(1, 1)
-    values = gcs.collect(1.0, "PARAM_VALUE")
+    values = [gcs.recv("PARAM_VALUE", 2.0)]
     count = values[0].param_count
+    values += [gcs.recv("PARAM_VALUE", 2.0) for _ in range(count - 1)]
     assert count >= 10 and sorted(m.param_index for m in values) == list(range(count))
     table = {m.param_id: m.param_value for m in values}
     assert table["COM_OF_LOSS_T"] == pytest.approx(0.7) and table["SCN_R0_Z"] == 9000.0
