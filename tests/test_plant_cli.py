@@ -1,0 +1,75 @@
+"""plant-sim command line: defaults, wind files, bad flags (one line, exit 2)."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from plant_sim.__main__ import main, parse_config
+from plant_sim.harness import REPO_ROOT, plant_env
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def test_defaults_are_inside_the_papers_ranges():
+    cfg, _ = parse_config([])
+    x, y, z = cfg.r0
+    vx, vy, vz = cfg.v0
+    assert abs(x) <= 1000 and abs(y) <= 1000 and 8000 <= z <= 10000
+    assert abs(vx) <= 100 and abs(vy) <= 100 and -500 <= vz <= -300
+    assert (cfg.rate, cfg.loss_timeout, cfg.lockstep, cfg.thrust_limit) == (50.0, 1.0, False, 0.0)
+    assert cfg.offboard == ("127.0.0.1", 14540) and cfg.gcs == ("127.0.0.1", 14550)
+    assert cfg.gusts.is_calm
+
+
+def test_wind_file_round_trip(tmp_path):
+    path = tmp_path / "w.json"
+    written, _ = parse_config(["--wind", "any", "--seed", "4", "--write-wind", str(path)])
+    read, _ = parse_config(["--wind-file", str(path)])
+    assert json.loads(path.read_text()) == written.gusts.to_dict()
+    assert np.array_equal(read.gusts.t, written.gusts.t) and np.array_equal(read.gusts.w, written.gusts.w)
+    assert read.wind_label == "file"
+
+
+BAD = [
+    ["--bogus"],
+    ["--r0", "1", "2"],
+    ["--r0", "0", "0", "-5"],
+    ["--v0", "0", "nan", "0"],
+    ["--wind", "storm"],
+    ["--rate", "0"],
+    ["--rate", "5000"],
+    ["--speedup", "-1"],
+    ["--gcs", "localhost"],
+    ["--offboard", "127.0.0.1:99999"],
+    ["--loss-timeout", "x"],
+    ["--seed", "1.5"],
+    ["--wind-file", "/nonexistent/wind.json"],
+    ["--wind", "uni", "--wind-file", "x.json"],
+    ["--home-lat", "95"],
+    ["--thrust-limit", "-3"],
+]
+
+
+@pytest.mark.parametrize("argv", BAD, ids=[" ".join(a) for a in BAD])
+def test_bad_flags_one_line_exit_2(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("plant-sim: error:") and "Traceback" not in err
+
+
+@pytest.mark.parametrize("content", ["{not json", '{"t": [1.0], "w": [[0, 0]]}', '{"t": [], "w": [["a", 0]]}', "[]"])
+def test_bad_wind_file_one_line_exit_2(tmp_path, capsys, content):
+    path = tmp_path / "bad.json"
+    path.write_text(content)
+    assert main(["--wind-file", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "wind file" in err
+
+
+def test_python_dash_m_bad_flag_exits_2():
+    proc = subprocess.run([sys.executable, "-m", "plant_sim", "--rate", "fast"], capture_output=True,
+                          text=True, env=plant_env(), cwd=REPO_ROOT, timeout=20)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip().splitlines() == ["plant-sim: error: argument --rate: not a number: 'fast'"]
