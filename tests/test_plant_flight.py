@@ -142,8 +142,10 @@ def fly_lockstep(client: PlantClient, sp, max_frames: int | None = None):
         assert m is not None, "the plant stopped answering"
         if m.get_type() == "NAMED_VALUE_FLOAT":
             if m.name == "td_t":
+                client.after_touchdown = client.collect(0.3)  # before --exit-on-touchdown exits
                 break
-            scen[m.time_boot_ms] = m.value
+            if m.name == "scen_t":
+                scen[m.time_boot_ms] = m.value
             continue
         s = scen[m.time_boot_ms]  # scen_t precedes LOCAL_POSITION_NED in a frame
         frames.append((m.time_boot_ms, s, m.x, m.y, m.z, m.vx, m.vy, m.vz))
@@ -152,9 +154,13 @@ def fly_lockstep(client: PlantClient, sp, max_frames: int | None = None):
     return frames
 
 
+LAST_CLIENT = []
+
+
 def run_flight(args, sp, max_frames=None):
     plant = PlantProcess(["--lockstep", "--exit-on-touchdown", *args])
     client = PlantClient(plant.offboard_port)
+    LAST_CLIENT[:] = [client]
     try:
         plant.start()
         try:
@@ -193,6 +199,12 @@ def test_open_loop_windless_flight_matches_independent_integration():
     # and float32 setpoints (~1e-6 m/s^2 over 44 s: ~1 mm).
     assert event["eps_r"] < 0.02 and event["eps_v"] < 0.005
     assert "Touchdown" in err
+    after = LAST_CLIENT[0].after_touchdown
+    hb = [m for m in after if m.get_type() == "HEARTBEAT"]
+    assert hb and not hb[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert any(m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+               for m in after)
+    assert any(m.get_type() == "STATUSTEXT" and m.text.startswith("Touchdown") for m in after)
 
 
 def test_open_loop_flight_with_known_gusts_lands(tmp_path):
@@ -225,3 +237,32 @@ def test_lockstep_runs_are_deterministic():
     assert a == b
     flown = [f for f in a.values() if f[1] >= 0]
     assert len(flown) > 200 and flown[-1][4] > -9000.0 + 1.0  # it moved (z up = -d)
+
+
+def test_lockstep_loss_failsafe_and_thrust_clip_telemetry():
+    """In lockstep the loss timeout is wall time; a clipped thrust is reported."""
+    plant = PlantProcess(["--lockstep", "--loss-timeout", "0.4", "--thrust-limit", "15"])
+    client = PlantClient(plant.offboard_port)
+    try:
+        plant.start()
+        sp = setpoints_ned(np.tile([0.0, 0.0, 20.0], (50, 1)))  # 20 m/s^2 > the 15 limit
+        frames = fly_lockstep(client, sp, max_frames=20)
+        assert len(frames) == 20
+        t_stop = time.monotonic()
+        msgs = client.collect(1.0)
+        clip = [m.value for m in msgs if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "thr_clip"]
+        assert clip and set(clip) == {1.0}
+        texts = [m for m in msgs if m.get_type() == "STATUSTEXT"]
+        critical = [m for m in texts if m.severity == mavlink2.MAV_SEVERITY_CRITICAL]
+        assert critical and "Failsafe" in critical[0].text
+        hb = [m for m in msgs if m.get_type() == "HEARTBEAT"]
+        assert hb[-1].system_status == mavlink2.MAV_STATE_CRITICAL
+        assert "Thrust limit" in plant.stderr()
+        # Sim time stood still while waiting: every re-sent frame is the last one.
+        last = {m.time_boot_ms for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
+        assert last == {frames[-1][0] + 20}
+        assert time.monotonic() - t_stop < 2.0
+    finally:
+        plant.stop()
+        client.close()
+        plant._dir.cleanup()

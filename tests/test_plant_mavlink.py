@@ -308,3 +308,13 @@ def plant_ports(client):
     msg = client.recv("HEARTBEAT", 3.0)
     assert msg is not None
     return next(iter(client.conn.clients))
+
+
+def test_speedup_runs_sim_time_faster(launch):
+    plant, off, gcs = launch("--speedup", "5")
+    off.collect(0.05)
+    t0 = time.monotonic()
+    ms = stamps(off.collect(0.6), "LOCAL_POSITION_NED")
+    wall = time.monotonic() - t0
+    assert set(b - a for a, b in zip(ms, ms[1:])) == {20}  # every step still reported
+    assert (ms[-1] - ms[0]) / 1000.0 == pytest.approx(5 * wall, rel=0.2)
