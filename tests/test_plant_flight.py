@@ -209,7 +209,6 @@ def test_open_loop_windless_flight_matches_independent_integration():
 
 def test_open_loop_flight_with_known_gusts_lands(tmp_path):
     wind_file = tmp_path / "wind.json"
-    frames, out, err = None, None, None
     # The plant writes the gust profile it flies; the plan uses that very file.
     with PlantProcess(["--wind", "uni", "--seed", "11", "--write-wind", str(wind_file)]):
         deadline = time.monotonic() + 10.0

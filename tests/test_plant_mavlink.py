@@ -17,7 +17,6 @@ pytestmark = pytest.mark.timeout(30)
 
 HOLD_MODE = (4 << 16) | (3 << 24)
 OFFBOARD_MODE = 6 << 16  # 393216
-G0 = 9.80665
 
 
 @pytest.fixture
