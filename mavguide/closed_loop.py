@@ -116,7 +116,9 @@ class ClosedLoopGuidance:
         Returns the new plan when one was made (successful or not), else None.
         A failed plan is counted and the previous one kept.
         """
-        due = self.plan is None or t - self._last_replan_t >= 1.0 / self.settings.replan_rate - 1e-9
+        # Slack for clocks that arrive rounded (float32 scenario time over MAVLink).
+        period = 1.0 / self.settings.replan_rate
+        due = self.plan is None or t - self._last_replan_t >= period - min(1e-3, 0.01 * period)
         if not due or self.time_to_go(t) < self.settings.freeze_tgo:
             return None
         new = plan_landing(r, v, self.rf, self.vf, self.env, self.settings.options, t0=t, warm_start=self.plan)

@@ -422,8 +422,19 @@ def build_parser() -> ArgumentParser:
                    help="s to wait for each COMMAND_ACK (default %(default)s)")
     p.add_argument("--silence-timeout", type=finite_float, default=NodeConfig.silence_timeout,
                    help="give up after this many s without a message (default %(default)s)")
+    p.add_argument("--observer-gain", type=finite_float, default=GuidanceSettings.observer_gain,
+                   help="disturbance observer gain in [0, 1]; 0 turns it off (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    t = p.add_argument_group("telemetry (Zenoh)")
+    t.add_argument("--vehicle", default="rocket1", help="vehicle name in the keys mavguide/<vehicle>/... (default %(default)s)")
+    t.add_argument("--no-telemetry", action="store_true", help="do not publish on Zenoh")
+    t.add_argument("--expect-loggers", type=int, default=0, help="wait for this many loggers before flying (default 0)")
+    t.add_argument("--logger-timeout", type=finite_float, default=5.0, help="s to wait for them (default 5)")
+    t.add_argument("--zenoh-config", metavar="FILE", help="zenoh json5 config file (default: loopback peers)")
+    t.add_argument("--zenoh-mode", choices=("peer", "client", "router"), help="zenoh mode")
+    t.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="zenoh endpoint to connect to (repeatable)")
+    t.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT", help="zenoh endpoint to listen on (repeatable)")
     return p
 
 
@@ -441,26 +452,35 @@ def config_from_args(args) -> NodeConfig:
         except json.JSONDecodeError as exc:
             raise ValueError(f"--oracle-wind: {args.oracle_wind} is not JSON ({exc.msg}, line {exc.lineno})") from None
     guidance = GuidanceSettings(rf=tuple(args.rf), vf=tuple(args.vf), replan_rate=args.replan_rate,
-                                freeze_tgo=args.freeze_tgo)
+                                freeze_tgo=args.freeze_tgo, observer_gain=args.observer_gain)
     return NodeConfig(connect=args.connect, rate=args.rate, guidance=guidance, oracle_wind=oracle,
                       connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
                       silence_timeout=args.silence_timeout)
 
 
-def main(argv: list[str], publisher=None) -> int:
+def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     try:
         config = config_from_args(args)
     except ValueError as exc:
         return fail(PROG, str(exc))
-    node = GuidanceNode(config, publisher=publisher, log=(lambda _t: None) if args.quiet else None)
+    log = (lambda _t: None) if args.quiet else None
     try:
-        summary = node.run()
+        publisher = None if args.no_telemetry else _open_publisher(args)
+    except ValueError as exc:  # a bad Zenoh configuration (ConfigError)
+        return fail(PROG, str(exc))
+    try:
+        summary = GuidanceNode(config, publisher=publisher, log=log).run()
     except NodeError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         if args.json:
             print(json.dumps({"event": "summary", "landed": False, "error": str(exc)}))
         return exc.code
+    finally:
+        if publisher is not None:
+            publisher.close()
+    if publisher is not None:
+        summary["telemetry_queue_high_water"] = publisher.high_water_mark
     if args.json:
         print(json.dumps(summary), flush=True)
     else:
@@ -468,6 +488,21 @@ def main(argv: list[str], publisher=None) -> int:
     if summary["failsafe"]:
         return EXIT_FAILSAFE
     return EXIT_LANDED if summary["landed"] else EXIT_NOT_LANDED
+
+
+def _open_publisher(args):
+    """The Zenoh publisher, open, after waiting for the expected loggers."""
+    from mavguide.telemetry.config import ZenohSettings, build_config
+    from mavguide.telemetry.publisher import TelemetryPublisher
+
+    settings = ZenohSettings(config_file=args.zenoh_config, mode=args.zenoh_mode,
+                             connect=list(args.zenoh_connect), listen=list(args.zenoh_listen))
+    publisher = TelemetryPublisher(args.vehicle, build_config(settings), expect_loggers=args.expect_loggers,
+                                   wait_timeout=args.logger_timeout)
+    if not publisher.open():
+        print(f"{PROG}: warning: {args.expect_loggers} logger(s) expected, not seen within "
+              f"{args.logger_timeout:g} s; flying anyway", file=sys.stderr)
+    return publisher
 
 
 def _print_summary(summary: dict) -> None:

@@ -1,0 +1,151 @@
+"""The guidance node end to end: real plant_sim and node processes over UDP (lockstep)."""
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from plant_sim.harness import PlantProcess, free_udp_port, plant_env
+
+ROOT = Path(__file__).resolve().parents[1]
+R0 = ["350", "-250", "8600"]
+V0 = ["25", "-40", "-380"]
+
+
+def run_node(port: int, *extra: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{port}", "--json",
+           "--no-telemetry", *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=plant_env(), cwd=ROOT)
+
+
+def land(plant_args, *node_args):
+    with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0, *plant_args]) as plant:
+        node = run_node(plant.offboard_port, *node_args)
+        plant.proc.wait(timeout=15)
+        touchdown = json.loads(plant.stdout().strip().splitlines()[-1])
+    assert node.returncode == 0, node.stderr[-2000:]
+    return json.loads(node.stdout.strip().splitlines()[-1]), touchdown
+
+
+def test_windless_landing():
+    summary, touchdown = land(["--wind", "none"])
+    assert summary["landed"] and not summary["failsafe"] and summary["plan_failures"] == 0
+    # The plant's own touchdown report (float32 over MAVLink) is what the node quotes.
+    assert summary["eps_source"] == "vehicle"
+    assert summary["eps_r"] == pytest.approx(touchdown["eps_r"], rel=1e-5, abs=1e-9)
+    assert touchdown["eps_r"] < 1e-3 and touchdown["eps_v"] < 5e-3
+    assert 40 < touchdown["t"] < 50
+    # 50 Hz setpoints over the flight plus the second of streaming before offboard.
+    assert summary["setpoints_sent"] >= 50 * touchdown["t"]
+    assert summary["plans"] == pytest.approx(10 * touchdown["t"], rel=0.05)
+
+
+def test_gusty_landing_with_gusts_unknown_to_the_guidance():
+    summary, touchdown = land(["--wind", "any", "--seed", "21"])
+    assert summary["landed"] and touchdown["eps_r"] < 1e-3 and touchdown["eps_v"] < 5e-3
+
+
+def test_oracle_wind_file_is_used(tmp_path):
+    wind = tmp_path / "wind.json"
+    with PlantProcess(["--wind", "uni", "--seed", "4", "--write-wind", str(wind), "--lockstep"]):
+        deadline = time.monotonic() + 10
+        while not wind.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    summary, touchdown = land(["--wind-file", str(wind)], "--oracle-wind", str(wind), "--observer-gain", "0")
+    # Knowing the gusts, even without the observer the landing is precise.
+    assert summary["landed"] and touchdown["eps_r"] < 1e-3 and touchdown["eps_v"] < 5e-3
+
+
+def test_silent_link_times_out_with_a_clear_message():
+    port = free_udp_port()
+    start = time.monotonic()
+    out = run_node(port, "--connect-timeout", "1.5")
+    assert out.returncode == 4 and time.monotonic() - start < 20
+    assert "no vehicle heartbeat" in out.stderr and "Traceback" not in out.stderr
+    assert json.loads(out.stdout)["landed"] is False
+
+
+def test_vehicle_going_silent_mid_flight():
+    with PlantProcess(["--lockstep", "--r0", *R0, "--v0", *V0]) as plant:
+        proc = subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--connect",
+                                 f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry",
+                                 "--silence-timeout", "1.5"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=ROOT)
+        try:
+            deadline = time.monotonic() + 30
+            while "Scenario started" not in plant.stderr() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            plant.proc.kill()  # the vehicle vanishes in flight
+            out, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 4 and "silent" in err and "Traceback" not in err
+
+
+class RefusingVehicle(threading.Thread):
+    """A minimal MAVLink vehicle (pymavlink on a real socket) that denies the offboard mode."""
+
+    def __init__(self, port: int):
+        super().__init__(daemon=True)
+        import socket
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.02)
+        self.target = ("127.0.0.1", port)
+        self.mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.stop = threading.Event()
+
+    def send(self, msg):
+        self.sock.sendto(msg.pack(self.mav), self.target)
+
+    def run(self):
+        parser = mavlink2.MAVLink(None)
+        k = 0
+        while not self.stop.is_set():
+            k += 1
+            if k % 25 == 1:
+                self.send(mavlink2.MAVLink_heartbeat_message(9, 0, 1, 0, 3, 3))
+            self.send(mavlink2.MAVLink_local_position_ned_message(20 * k, 0, 0, -9000.0, 0, 0, 400.0))
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except OSError:
+                continue
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() == "COMMAND_LONG":
+                    self.send(mavlink2.MAVLink_command_ack_message(msg.command, mavlink2.MAV_RESULT_DENIED))
+
+
+def test_refused_offboard_mode_is_reported():
+    port = free_udp_port()
+    vehicle = RefusingVehicle(port)
+    vehicle.start()
+    try:
+        out = run_node(port, "--connect-timeout", "5", timeout=30)
+    finally:
+        vehicle.stop.set()
+        vehicle.join(2)
+    assert out.returncode == 3
+    assert "refused offboard mode" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--rate", "0"], "--rate"),
+    (["--rate", "x"], "not a number"),
+    (["--oracle-wind", "/nonexistent/wind.json"], "cannot read"),
+    (["--freeze-tgo", "-1"], "freeze"),
+    (["--bogus"], "unrecognized"),
+])
+def test_bad_flags_exit_2_with_one_line(args, needle):
+    out = subprocess.run([sys.executable, "-m", "mavguide", "node", *args], capture_output=True, text=True,
+                         timeout=30, env=plant_env(), cwd=ROOT)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0]
