@@ -224,6 +224,38 @@ def test_open_loop_flight_with_known_gusts_lands(tmp_path):
     assert event["eps_r"] < 0.02 and event["eps_v"] < 0.005
 
 
+def test_open_loop_algorithm1_plan_with_known_gusts_lands(tmp_path):
+    from mavguide.algorithm1 import plan_landing
+    from mavguide.frames import control_to_setpoint_ned
+    from mavguide.physics import Environment
+
+    wind_file = tmp_path / "wind.json"
+    with PlantProcess(["--wind", "any", "--seed", "12", "--write-wind", str(wind_file)]):
+        deadline = time.monotonic() + 10.0
+        while not wind_file.exists() or not wind_file.read_text().endswith("\n"):
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+    gusts = GustProfile.from_dict(json.loads(wind_file.read_text()))
+    plan = plan_landing(R0, V0, RF, VF, Environment(gusts=gusts))
+    assert plan.success
+    # Each step holds the plan's mean control over the step: the velocity change
+    # of the linear control is then exact, and the position error of the hold is
+    # a1 dt^3 / 12 per step, |a1| dt^2 T / 12 ~ 1e-4 m in all (|a1| ~ 0.1 m/s^3).
+    steps = int(np.ceil(plan.T * RATE))
+    mid = (np.arange(steps) + 0.5) * DT
+    sp = control_to_setpoint_ned(plan.control(np.minimum(mid, plan.T))).astype(np.float32).astype(float)
+    frames, out, err = run_flight(["--wind-file", str(wind_file)], sp)
+    event = json.loads(out[0])
+    bound = 10 * np.linalg.norm(plan.a1) * DT**2 * plan.T / 12.0 + 1e-4  # 10x: float32 setpoints
+    assert event["eps_r"] < bound
+    # The pad is crossed at 0.1 m/s, so an altitude error dz shifts touchdown by
+    # dz / 0.1 and, under the final net deceleration, the velocity by a_net dz / 0.1.
+    dt_bound = bound / 0.1
+    a_net = np.linalg.norm(plan.forcing.at_time(plan.T)[0] + plan.control(plan.T))
+    assert event["t"] == pytest.approx(plan.T, abs=dt_bound)
+    assert event["eps_v"] < a_net * dt_bound + 1e-3
+
+
 def test_lockstep_runs_are_deterministic():
     sp = setpoints_ned(np.tile([0.5, -0.3, 30.0], (400, 1)))
     args = ["--wind", "any", "--seed", "5", "--r0", "0", "0", "9000"]

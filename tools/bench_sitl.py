@@ -47,7 +47,7 @@ def child_env() -> dict:
     return env
 
 
-def fly_once(r0, v0, wind: str, seed: int, workdir: Path, timeout: float = 120.0) -> dict:
+def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0) -> dict:
     """One lockstep landing; returns the plant's touchdown event and the node's summary."""
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
@@ -55,19 +55,21 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, timeout: float = 120.0
                  "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
                  "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
     node_cmd = [sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]
+    if not telemetry:
+        node_cmd.append("--no-telemetry")
     with open(workdir / "plant.err", "w") as plant_err:
         plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=plant_err, text=True, env=child_env())
         try:
             start = time.monotonic()
             node = subprocess.run(node_cmd, capture_output=True, text=True, timeout=timeout, env=child_env())
             wall = time.monotonic() - start
+            if node.returncode != 0:
+                raise RuntimeError(f"node exited {node.returncode}: {node.stderr.strip()[-300:]}")
             plant_out, _ = plant.communicate(timeout=10)
         finally:
             if plant.poll() is None:
                 plant.kill()
                 plant.wait()
-    if node.returncode != 0:
-        raise RuntimeError(f"node exited {node.returncode}: {node.stderr.strip()[-300:]}")
     touchdown = json.loads(plant_out.strip().splitlines()[-1])
     summary = json.loads(node.stdout.strip().splitlines()[-1])
     gusts = GustProfile.from_dict(json.loads(wind_file.read_text()))
@@ -79,6 +81,7 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--wind", choices=("none", "uni", "any"), default="any")
+    parser.add_argument("--telemetry", action="store_true", help="let the node publish on Zenoh (default off)")
     args = parser.parse_args(argv)
     rows = []
     print(f"{'run':>3} {'eps_r m':>10} {'eps_v m/s':>10} {'T s':>7} {'energy/oracle-1':>16} "
@@ -88,7 +91,7 @@ def main(argv=None) -> int:
             rng = np.random.default_rng([args.seed, k])
             r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]).round(3)
             v0 = rng.uniform([-100, -100, -500], [100, 100, -300]).round(3)
-            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp))
+            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry)
             oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"]))
             td, sm = out["touchdown"], out["summary"]
             row = (td["eps_r"], td["eps_v"], td["t"], sm["energy"] / oracle.cost - 1.0,
