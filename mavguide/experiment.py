@@ -538,7 +538,7 @@ def run_pool(tasks: list, tables: dict[str, CsvTable], workers: int) -> int:
         kinds[task.kind] = kinds.get(task.kind, 0) + 1
     progress = Progress(kinds, workers)
     handles = {name: table.open_append() for name, table in tables.items()}
-    writers = {name: csv.writer(handle) for name, handle in handles.items()}
+    writers = {name: csv.writer(handle, lineterminator="\n") for name, handle in handles.items()}
     # One BLAS thread per worker: the workers already fill the cores, and
     # oversubscription would distort the measured compute times.
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
