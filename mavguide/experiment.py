@@ -29,6 +29,7 @@ import signal
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -232,6 +233,13 @@ class CaseTask:
     def kind(self) -> str:
         return f"{self.solver}/{'calm' if self.scenario == 'none' else 'gusts'}"
 
+    @property
+    def prior_s(self) -> float:
+        """Rough wall time before any is measured (for the first time-left estimate)."""
+        if self.solver == "reference":
+            return 0.1 if self.scenario == "none" else 2.0
+        return 0.03
+
     def keys(self) -> list[tuple[str, ...]]:
         return [(self.scenario, str(self.case), self.solver)]
 
@@ -290,6 +298,11 @@ class SweepTask:
     @property
     def kind(self) -> str:
         return f"sweep-{self.sweep}/{self.variant}"
+
+    @property
+    def prior_s(self) -> float:
+        """Rough wall time: the true-dynamics check plus a plan that grows with N * M."""
+        return sum(0.015 + 1.5e-7 * N * M for N, M in self.points)
 
     def keys(self) -> list[tuple[str, ...]]:
         return [(self.sweep, self.variant, str(N), str(M), str(self.case)) for N, M in self.points]
@@ -474,7 +487,8 @@ class Progress:
     wall time seen so far for each kind, with a rough prior before the first.
     """
 
-    pending: dict[str, int]
+    pending: dict[str, int]  # kind -> tasks left
+    priors: dict[str, float]  # kind -> mean prior wall time of its tasks
     workers: int
     stream: object = field(default=sys.stderr)
     start: float = field(default_factory=time.monotonic)
@@ -482,8 +496,14 @@ class Progress:
     done: int = 0
     last_print: float = 0.0
 
-    PRIORS = {"reference/gusts": 1.5, "reference/calm": 0.1}
-    PRIOR = 0.05
+    @classmethod
+    def for_tasks(cls, tasks: list, workers: int, stream=sys.stderr) -> "Progress":
+        pending, prior_total = {}, {}
+        for task in tasks:
+            pending[task.kind] = pending.get(task.kind, 0) + 1
+            prior_total[task.kind] = prior_total.get(task.kind, 0.0) + task.prior_s
+        priors = {kind: prior_total[kind] / n for kind, n in pending.items()}
+        return cls(pending, priors, workers, stream)
 
     def update(self, kind: str, wall: float) -> None:
         self.pending[kind] -= 1
@@ -497,7 +517,7 @@ class Progress:
         def mean(kind):
             if kind in self.seen:
                 return self.seen[kind][1] / self.seen[kind][0]
-            return self.PRIORS.get(kind, self.PRIOR)
+            return self.priors[kind]
         return sum(n * mean(k) for k, n in self.pending.items()) / self.workers
 
     def show(self, final: bool = False) -> None:
@@ -508,10 +528,12 @@ class Progress:
             return
         self.last_print = now
         total = self.done + sum(self.pending.values())
-        frac = self.done / total if total else 1.0
+        elapsed, left = now - self.start, self.seconds_left()
+        # The bar shows the share of the estimated time: tasks differ too much to count them.
+        frac = 1.0 if final or elapsed + left <= 0 else elapsed / (elapsed + left)
         bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
         line = (f"[{bar}] {100 * frac:3.0f}% {self.done}/{total} tasks  "
-                f"elapsed {_clock(now - self.start)}  left ~{_clock(self.seconds_left())}")
+                f"elapsed {_clock(elapsed)}  left ~{_clock(left)}")
         self.stream.write(("\r" + line if tty else line + "\n") + ("\n" if tty and final else ""))
         self.stream.flush()
 
@@ -533,10 +555,7 @@ def run_pool(tasks: list, tables: dict[str, CsvTable], workers: int) -> int:
     """
     if not tasks:
         return 0
-    kinds: dict[str, int] = {}
-    for task in tasks:
-        kinds[task.kind] = kinds.get(task.kind, 0) + 1
-    progress = Progress(kinds, workers)
+    progress = Progress.for_tasks(tasks, workers)
     handles = {name: table.open_append() for name, table in tables.items()}
     writers = {name: csv.writer(handle, lineterminator="\n") for name, handle in handles.items()}
     # One BLAS thread per worker: the workers already fill the cores, and
@@ -595,6 +614,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{PROG}: interrupted; the finished rows are saved in {out}. "
               "Rerun the same command to resume.", file=sys.stderr)
         return 130
+    except BrokenProcessPool:
+        return fail(PROG, f"a worker process died (out of memory?); the finished rows are saved in {out}; "
+                          "rerun the same command to resume", code=1)
     from mavguide.experiment_report import RunInfo, write_report  # after the pool: keeps workers light
     from mavguide.experiment_plots import write_figures
 

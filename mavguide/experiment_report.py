@@ -317,7 +317,9 @@ def notes_lines(settings: Settings, info: RunInfo) -> list[str]:
         "## Notes", "",
         f"- Compute time is each solver's own wall time for the solve alone, measured while "
         f"{info.workers} worker process(es) ran in parallel on this machine (one BLAS thread each); "
-        "it is taken over every case attempted. The paper's times are MATLAB on the authors' machine.",
+        "it is taken over every case attempted; the workers compete for the memory system, so for "
+        "timings free of that contention rerun with --workers 1 (the errors do not change). "
+        "The paper's times are MATLAB on the authors' machine.",
         "- Errors (Eq. 33): the plan's control flown in the true dynamics (DOP853, rtol 1e-12, restarted "
         "at every gust switch), |r(T) - r_f| and |v(T) - v_f| and their absolute components; means and "
         "maxima over the usable cases. The reference's usable cases include those where solve_bvp kept "

@@ -154,8 +154,9 @@ def test_csv_table_repair_keeps_good_rows(tmp_path):
 
 def test_ranges_and_progress_estimate():
     assert _ranges([5, 0, 1, 2, 7, 8]) == "0-2, 5, 7-8"
-    progress = Progress({"slow": 3, "fast": 10}, workers=2, stream=io.StringIO())
+    progress = Progress({"slow": 3, "fast": 10, "new": 4}, {"slow": 1.0, "fast": 1.0, "new": 0.5},
+                        workers=2, stream=io.StringIO())
     progress.update("slow", 2.0)
     progress.update("fast", 0.1)
-    # 2 slow left at 2 s, 9 fast at 0.1 s, on 2 workers.
-    assert progress.seconds_left() == pytest.approx((2 * 2.0 + 9 * 0.1) / 2)
+    # Measured means where seen (2 slow at 2 s, 9 fast at 0.1 s), the prior elsewhere, on 2 workers.
+    assert progress.seconds_left() == pytest.approx((2 * 2.0 + 9 * 0.1 + 4 * 0.5) / 2)
