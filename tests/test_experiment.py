@@ -119,7 +119,7 @@ def test_bad_flags_exit_2_with_one_line(argv, tmp_path, capsys):
     assert exit_code(["--out", str(tmp_path / "o"), *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "error" in err and "Traceback" not in err
-    assert not (tmp_path / "o").exists() or argv[0] not in ("--runs", "--bogus")
+    assert not (tmp_path / "o").exists()  # flags are checked before anything is written
 
 
 def test_missing_out_exits_2(capsys):
