@@ -45,6 +45,8 @@ MODE_FLAG_CUSTOM = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 MODE_FLAG_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
 MAV_TYPE_GCS = 6
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_CRITICAL = 5
 
 EXIT_LANDED = 0
@@ -128,6 +130,7 @@ class GuidanceNode:
         self._answered_ms = None
         self._last_setpoint = None
         self._last_sent_wall = 0.0
+        self._last_heartbeat = 0.0
         self._previous_state_t = None  # scenario time of the previous state answered
 
     # ------------------------------------------------------------------ I/O
@@ -218,11 +221,26 @@ class GuidanceNode:
         finally:
             self.close()
 
+    def _heartbeat(self, force: bool = False) -> None:
+        """Our own HEARTBEAT (an onboard controller) at 1 Hz, as a companion computer sends."""
+        now = time.monotonic()
+        if force or now - self._last_heartbeat >= 1.0:
+            self._last_heartbeat = now
+            self._send(self.conn.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 0))
+
     def _wait_for_vehicle(self) -> None:
         deadline = time.monotonic() + self.cfg.connect_timeout
+        greeted = False
         while time.monotonic() < deadline:
-            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            if msg is not None and msg.type != MAV_TYPE_GCS and msg.get_srcSystem() != self.cfg.source_system:
+            msg = self.conn.recv_match(blocking=True, timeout=0.5)
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            if not greeted:
+                # udpin learns the peer from its first packet: say hello at once, so
+                # a vehicle that greets new peers answers without waiting its 1 Hz.
+                self._heartbeat(force=True)
+                greeted = True
+            if msg.get_type() == "HEARTBEAT" and msg.type != MAV_TYPE_GCS and msg.get_srcSystem() != self.cfg.source_system:
                 self.conn.target_system = msg.get_srcSystem()
                 self.conn.target_component = msg.get_srcComponent()
                 self.vehicle.last_heard = time.monotonic()
@@ -287,6 +305,7 @@ class GuidanceNode:
     def _step(self, timeout: float):
         """Receive one message; on a new state, replan if due and send a setpoint."""
         msg = self._receive(min(timeout, 1.0 / self.cfg.rate))
+        self._heartbeat()
         if self._last_setpoint is not None and time.monotonic() - self._last_sent_wall > 1.0 / self.cfg.rate:
             # Keep the offboard stream alive at `rate` between states (PX4 needs > 2 Hz).
             self._send(self._last_setpoint)

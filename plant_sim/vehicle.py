@@ -391,6 +391,9 @@ class PlantVehicle:
         if key not in self._peers_seen:
             self._peers_seen.add(key)
             log.info("%s link: peer %d/%d at %s:%d (type %d)", origin.link, *origin.src, *origin.addr, msg.type)
+            # Greet a new peer at once instead of at the next 1 Hz heartbeat, so a
+            # client that waits for a heartbeat to connect does not wait a second.
+            self._reply(self._heartbeat(), origin)
 
     def _on_setpoint(self, msg, origin: Origin, wall: float) -> None:
         checked = check_setpoint(msg, SYSID, COMPID)
