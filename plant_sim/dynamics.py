@@ -17,7 +17,8 @@ scales are long: the Jacobian of ``f`` has norm ~0.05 /s (drag ``2 k rho |v| A``
 density scale height ~ 1e4 m at 400 m/s), so ``h lambda ~ 3e-4`` and the local
 error ``(h lambda)^5 / 120`` is below double-precision round-off. What is left is
 round-off, as with the former adaptive DOP853 at ``rtol = 1e-11``: the tests find a
-whole 45 s flight within ~1e-9 m of one DOP853 integration at ``rtol = 1e-13``.
+whole 45 s flight with gusts within ~2e-11 m and m/s of a DOP853 integration at
+``rtol = 1e-13``, and its touchdown within ~1e-11 s.
 The integration restarts at every gust switch inside a step (the right-hand side
 is discontinuous there). Touchdown (a downward crossing of z = 0 at the end of a
 substep) is located inside that substep by a safeguarded Newton iteration on the
