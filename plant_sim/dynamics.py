@@ -26,8 +26,9 @@ length of a re-integrated RK4 step, to a few ulp of t, not by interpolating
 between steps.
 
 ``method="dop853"`` keeps the former integrator (``solve_ivp`` DOP853 at
-``rtol = 1e-11`` with its event root finder, ~0.6 ms a step): the independent
-reference of the tests and the baseline of ``tools/bench_plant_step.py``.
+``rtol = 1e-11`` with its event root finder, ~0.3 ms a step, twice that with a gust
+switch inside): the independent reference of the tests and the baseline of
+``tools/bench_plant_step.py``.
 """
 from __future__ import annotations
 
