@@ -120,7 +120,9 @@ class GuidanceNode:
         env = Environment(gusts=config.oracle_wind) if config.oracle_wind is not None else Environment()
         self.guidance = ClosedLoopGuidance(config.guidance, env)
         self.publisher = publisher
-        self.log = log or (lambda text: print(f"[node] {text}", file=sys.stderr, flush=True))
+        started = time.monotonic()
+        self.log = log or (lambda text: print(f"[node {time.monotonic() - started:6.2f} s] {text}",
+                                              file=sys.stderr, flush=True))
         self.vehicle = _VehicleView()
         self.conn = None
         self.setpoints_sent = 0

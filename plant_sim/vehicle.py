@@ -93,6 +93,9 @@ class PlantVehicle:
         self.grid = StepGrid(config.rate)
         self.params = build_params(config)
         self.dyn = Dynamics(config.vehicle, config.gusts, config.thrust_limit or None)
+        # Load the compiled step now (a result thrown away): the first flown
+        # step must not stall a lockstep client on a kernel load or compile.
+        self.dyn.step(0.0, np.asarray(config.r0, float), np.asarray(config.v0, float), 1e-3, ThrustLaw(COAST))
         self.streams = {"gcs": st.StreamSet(st.GCS_DEFAULTS), "offboard": st.StreamSet(st.OFFBOARD_DEFAULTS)}
         self.on_touchdown = on_touchdown or (lambda event: None)
         self.link_stats = link_stats or (lambda: (0, 0))
