@@ -8,10 +8,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import socket
 import sys
 
+from mavguide.cliutil import finite_float
 from mavguide.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import DEFAULT_HOME, DEFAULT_R0, DEFAULT_V0, DEFAULT_RF, DEFAULT_VF, PlantConfig
 from plant_sim.vehicle import MAX_ALTITUDE
@@ -28,14 +28,7 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
+finite = finite_float  # argparse type shared with the mavguide commands
 
 
 def positive(text: str) -> float:
