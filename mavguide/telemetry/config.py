@@ -1,0 +1,209 @@
+"""Zenoh session configuration shared by every telemetry process.
+
+The embedded default needs no configuration and stays on this machine: every
+process is a peer that tries to listen on a fixed loopback *rendezvous* port and
+also connects to it.  The first process to start owns the port; the others
+connect to it, and gossip scouting then tells them about each other so they form
+a full mesh of direct links (each also listens on an ephemeral loopback port).
+When the owner exits, the others keep their direct links and retry the
+rendezvous, so the next process to start owns it again.  Multicast scouting is
+off: nothing is announced on the network.
+
+To span machines, pass a json5 file (``--zenoh-config``) or the ``--mode`` /
+``--connect`` / ``--listen`` shortcuts, typically ``--mode client --connect
+tcp/ROUTER_HOST:7447`` with ``mavguide router`` (or zenohd) on the router host.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from dataclasses import dataclass, field
+
+import zenoh
+
+#: Loopback port the embedded default meets on (not 7447, the router's default,
+#: so that a local ``mavguide router`` can still bind it).
+RENDEZVOUS_PORT = 7449
+MODES = ("peer", "client", "router")
+
+
+class ConfigError(ValueError):
+    """A Zenoh configuration that cannot be used (bad file, key or endpoint)."""
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """One readable line from a Zenoh error (drops the Rust source location)."""
+    text = " ".join(str(exc).split())
+    return re.sub(r"\s+at /\S+:\d+\.?$", "", text)
+
+
+@dataclass
+class ZenohSettings:
+    """What the command line says about the Zenoh session.
+
+    Attributes
+    ----------
+    config_file : str or None
+        json5 Zenoh configuration file; the embedded default when None.
+    mode : str or None
+        ``peer``, ``client`` or ``router``; overrides the file.
+    connect, listen : list of str
+        Endpoints such as ``tcp/10.0.0.5:7447``; when given they replace the
+        file's (or the default's) endpoints.
+    """
+
+    config_file: str | None = None
+    mode: str | None = None
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+
+
+def _insert(cfg: zenoh.Config, key: str, value: object) -> None:
+    try:
+        cfg.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"zenoh config {key} = {json.dumps(value)}: {zenoh_error_text(exc)}") from None
+
+
+def default_config_dict(port: int = RENDEZVOUS_PORT) -> dict:
+    """The embedded default as a dict: loopback peers meeting on ``tcp/127.0.0.1:port``.
+
+    Parameters
+    ----------
+    port : int
+        Rendezvous port.
+    """
+    rendezvous = f"tcp/127.0.0.1:{port}"
+    return {
+        "mode": "peer",
+        # Gossip tells the peers met at the rendezvous about each other.
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+        # Only one process can own the rendezvous port; the others go on without it.
+        "listen": {"endpoints": [rendezvous, "tcp/127.0.0.1:0"], "exit_on_failure": False},
+        "connect": {"endpoints": [rendezvous], "exit_on_failure": False},
+    }
+
+
+def isolated_config_dict(port: int, *, listen: bool, connect: bool, mode: str = "peer") -> dict:
+    """A test configuration: no scouting at all, explicit loopback endpoints.
+
+    Parameters
+    ----------
+    port : int
+        The test's own port, ``tcp/127.0.0.1:port``.
+    listen, connect : bool
+        Listen on / connect to that endpoint.  A process that connects retries
+        in the background until the listener exists, so start order is free.
+    mode : str
+        Zenoh mode.
+    """
+    endpoint = f"tcp/127.0.0.1:{port}"
+    return {
+        "mode": mode,
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "listen": {"endpoints": [endpoint] if listen else [], "exit_on_failure": True},
+        "connect": {"endpoints": [endpoint] if connect else [], "exit_on_failure": False},
+    }
+
+
+def config_from_dict(values: dict) -> zenoh.Config:
+    """A zenoh.Config from a (partial) configuration dict.
+
+    Raises
+    ------
+    ConfigError
+        Zenoh rejects a value.
+    """
+    try:
+        return zenoh.Config.from_json5(json.dumps(values))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"zenoh config: {zenoh_error_text(exc)}") from None
+
+
+def default_config(port: int = RENDEZVOUS_PORT) -> zenoh.Config:
+    """The embedded default (see the module docstring and :func:`default_config_dict`)."""
+    return config_from_dict(default_config_dict(port))
+
+
+def isolated_config(port: int, *, listen: bool, connect: bool, mode: str = "peer") -> zenoh.Config:
+    """The zenoh.Config of :func:`isolated_config_dict`."""
+    return config_from_dict(isolated_config_dict(port, listen=listen, connect=connect, mode=mode))
+
+
+def build_config(settings: ZenohSettings) -> zenoh.Config:
+    """The zenoh.Config for these settings.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or invalid file, unknown mode, malformed endpoint.
+    """
+    if settings.config_file:
+        try:
+            cfg = zenoh.Config.from_file(settings.config_file)
+        except zenoh.ZError as exc:
+            raise ConfigError(f"zenoh config file {settings.config_file}: {zenoh_error_text(exc)}") from None
+    else:
+        cfg = default_config()
+    if settings.mode is not None:
+        if settings.mode not in MODES:
+            raise ConfigError(f"zenoh mode must be one of {', '.join(MODES)}, not {settings.mode!r}")
+        _insert(cfg, "mode", settings.mode)
+    if settings.listen:
+        _insert(cfg, "listen/endpoints", settings.listen)
+        # An explicit listen endpoint must work, or the user should hear of it.
+        _insert(cfg, "listen/exit_on_failure", True)
+    if settings.connect:
+        _insert(cfg, "connect/endpoints", settings.connect)
+        if not settings.config_file and not settings.listen:
+            # Joining a network elsewhere: do not also own the local rendezvous.
+            _insert(cfg, "listen/endpoints", [])
+    elif not settings.config_file and settings.mode == "client":
+        # A client only connects: to the local rendezvous, not listening on it.
+        _insert(cfg, "listen/endpoints", settings.listen)
+    return cfg
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with a one-line error (``prog: error: ...``, exit 2), no usage dump."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--zenoh-config``, ``--mode``, ``--connect`` and ``--listen``."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument("--zenoh-config", metavar="FILE",
+                       help="zenoh json5 config file (default: loopback peers, no configuration)")
+    group.add_argument("--mode", choices=MODES, help="zenoh mode (overrides the file)")
+    group.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
+                       help="endpoint to connect to, e.g. tcp/10.0.0.5:7447 (repeatable)")
+    group.add_argument("--listen", metavar="ENDPOINT", action="append", default=[],
+                       help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+
+
+def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
+    """The :class:`ZenohSettings` of arguments parsed with :func:`add_zenoh_arguments`."""
+    return ZenohSettings(config_file=args.zenoh_config, mode=args.mode,
+                         connect=list(args.connect), listen=list(args.listen))
+
+
+def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    """The zenoh.Config of arguments parsed with :func:`add_zenoh_arguments`.
+
+    Raises
+    ------
+    ConfigError
+        See :func:`build_config`.
+    """
+    return build_config(settings_from_args(args))
+
+
+def open_session(cfg: zenoh.Config) -> zenoh.Session:
+    """Open a session, turning Zenoh's error into a one-line :class:`ConfigError`."""
+    try:
+        return zenoh.open(cfg)
+    except zenoh.ZError as exc:
+        raise ConfigError(f"cannot open zenoh session: {zenoh_error_text(exc)}") from None

@@ -1,0 +1,121 @@
+"""Key layout, encodings, schema versions and the JSON encoding of payloads.
+
+See ``docs/telemetry.md`` for the documented layout and schemas.
+"""
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import math
+import re
+from collections.abc import Mapping
+
+import numpy as np
+
+PREFIX = "mavguide"
+#: Liveliness tokens: ``mavguide/@alive/<role>/<name>``.  The ``@alive`` chunk is
+#: a verbatim chunk, so ``mavguide/**`` subscribers never match it by accident.
+ALIVE = f"{PREFIX}/@alive"
+ROLES = ("node", "bridge", "logger")
+
+JSON_ENCODING = "application/json"
+MAVLINK_ENCODING = "application/x-mavlink"
+
+#: Schema version of each JSON topic; bump one when its fields change meaning.
+SCHEMA_VERSIONS = {"state": 1, "setpoint": 1, "plan": 1, "event": 1}
+#: Fields the publisher sets on every JSON payload (a caller's values are replaced).
+RESERVED_FIELDS = ("schema", "seq")
+
+_CHUNK = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
+
+
+def check_chunk(value: str, what: str) -> str:
+    """Return ``value`` if it is usable as one key chunk, else raise ValueError.
+
+    Letters, digits, ``_``, ``.`` and ``-``, not starting with ``.`` or ``-``:
+    safe both as a Zenoh key chunk and as a file name.
+    """
+    if not isinstance(value, str) or not _CHUNK.fullmatch(value):
+        raise ValueError(f"{what} must be letters, digits, '_', '.' or '-' "
+                         f"(not starting with '.' or '-'), got {value!r}")
+    return value
+
+
+def safe_chunk(value: str) -> str:
+    """``value`` with every character a key chunk cannot hold replaced by ``_``."""
+    cleaned = re.sub(r"[^A-Za-z0-9_.\-]", "_", value)
+    return cleaned if _CHUNK.fullmatch(cleaned) else f"_{cleaned}"
+
+
+def topic_key(vehicle: str, topic: str) -> str:
+    """``mavguide/<vehicle>/<topic>``."""
+    return f"{PREFIX}/{vehicle}/{topic}"
+
+
+def mavlink_key(vehicle: str, msg_name: str) -> str:
+    """``mavguide/<vehicle>/mavlink/<MESSAGE_NAME>``."""
+    return f"{PREFIX}/{vehicle}/mavlink/{msg_name}"
+
+
+def alive_key(role: str, name: str) -> str:
+    """Liveliness key ``mavguide/@alive/<role>/<name>``."""
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {', '.join(ROLES)}, got {role!r}")
+    return f"{ALIVE}/{role}/{check_chunk(name, 'name')}"
+
+
+def split_key(key: str) -> tuple[str | None, str]:
+    """``(vehicle, topic)`` of a ``mavguide/<vehicle>/<topic...>`` key.
+
+    Keys outside that layout give ``(None, key)``.
+    """
+    parts = key.split("/", 2)
+    if len(parts) == 3 and parts[0] == PREFIX and parts[1] and parts[2]:
+        return parts[1], parts[2]
+    return None, key
+
+
+def _plain(value):
+    """``value`` with numpy, dataclasses, enums and non-finite floats made JSON-plain."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return _plain(value.item())
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _plain(dataclasses.asdict(value))
+    if isinstance(value, enum.Enum):
+        return value.name
+    if value is None or isinstance(value, (str, int, bool)):
+        return value
+    raise TypeError(f"cannot encode {type(value).__name__} as JSON: {value!r:.60}")
+
+
+def _default(value):
+    # Fast path helper for json.dumps: only called for types JSON does not know.
+    if isinstance(value, (np.ndarray, np.generic)) or dataclasses.is_dataclass(value) \
+            or isinstance(value, enum.Enum):
+        return _plain(value)
+    raise TypeError(f"cannot encode {type(value).__name__} as JSON: {value!r:.60}")
+
+
+def encode_json(fields: Mapping) -> bytes:
+    """Compact JSON bytes of ``fields``; NaN and infinities become ``null``.
+
+    Raises
+    ------
+    TypeError
+        A value that has no JSON form.
+    """
+    try:
+        text = json.dumps(fields, separators=(",", ":"), allow_nan=False, default=_default)
+    except ValueError:
+        # Rare: a non-finite float somewhere.  Standard JSON has no NaN, so null.
+        text = json.dumps(_plain(fields), separators=(",", ":"), allow_nan=False)
+    return text.encode()

@@ -1,0 +1,342 @@
+"""TelemetryPublisher: what the guidance node and the bridge publish through.
+
+Publishing never blocks the caller: each call encodes its payload, stamps it
+with a Zenoh timestamp and enqueues it; one background thread delivers the
+queue in order with CongestionControl.BLOCK and reliable reliability, so a slow
+logger slows the delivery thread (and grows the queue), never the caller and
+never by dropping samples.
+
+Example
+-------
+>>> with TelemetryPublisher("rocket1", default_config(), expect_loggers=1) as tm:
+...     tm.state({"t": 0.0, "pos_enu": [0, 0, 9000]})
+...     tm.mavlink("HEARTBEAT", msg.get_msgbuf())
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import socket
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import zenoh
+
+from mavguide.telemetry import keys
+from mavguide.telemetry.config import open_session
+
+log = logging.getLogger(__name__)
+
+_STOP = object()
+
+
+@dataclass
+class PublisherStats:
+    """Counters of a :class:`TelemetryPublisher`.
+
+    Attributes
+    ----------
+    enqueued : int
+        Messages accepted by the publishing calls.
+    delivered : int
+        Messages handed to Zenoh by the delivery thread.
+    failed : int
+        Messages Zenoh refused (session closing); never retried.
+    high_water_mark : int
+        Largest number of messages waiting in the queue at once.
+    """
+
+    enqueued: int = 0
+    delivered: int = 0
+    failed: int = 0
+    high_water_mark: int = 0
+
+    @property
+    def pending(self) -> int:
+        """Messages enqueued but not yet delivered."""
+        return self.enqueued - self.delivered - self.failed
+
+
+def default_name(vehicle: str) -> str:
+    """A process-unique default name: ``<vehicle>-<host>-<pid>``."""
+    return keys.safe_chunk(f"{vehicle}-{socket.gethostname()}-{os.getpid()}")
+
+
+class TelemetryPublisher:
+    """Publish one vehicle's telemetry on Zenoh without blocking the caller.
+
+    Parameters
+    ----------
+    vehicle : str
+        Vehicle name, the second key chunk (``mavguide/<vehicle>/...``).
+    config : zenoh.Config
+        Session configuration (see :mod:`mavguide.telemetry.config`).
+    expect_loggers : int
+        On :meth:`open` (or entering the ``with`` block), wait until this many
+        loggers are alive before returning, so the first messages are not lost
+        to the startup race.  0: do not wait.
+    wait_timeout : float
+        How long :meth:`open` waits for those loggers, in seconds.
+    name : str, optional
+        This publisher's name in its liveliness token
+        ``mavguide/@alive/<role>/<name>``; default ``<vehicle>-<host>-<pid>``.
+    role : str
+        ``node`` (the guidance node) or ``bridge``.
+
+    Notes
+    -----
+    JSON payloads get two fields set by the publisher: ``schema`` (the topic's
+    schema version) and ``seq`` (this publisher's message counter, over all
+    keys).  Every sample, raw MAVLink included, carries the attachment
+    ``<name>/<seq>`` so that loggers can count gaps.
+    """
+
+    def __init__(self, vehicle: str, config: zenoh.Config, expect_loggers: int = 0,
+                 wait_timeout: float = 5.0, *, name: str | None = None, role: str = "node"):
+        self.vehicle = keys.check_chunk(vehicle, "vehicle")
+        self.name = keys.check_chunk(name, "name") if name else default_name(vehicle)
+        self.alive_key = keys.alive_key(role, self.name)
+        self.expect_loggers = int(expect_loggers)
+        self.wait_timeout = float(wait_timeout)
+        self.loggers_ready: bool | None = None
+        self._config = config
+        self._session: zenoh.Session | None = None
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+        self._stats = PublisherStats()
+        self._count_lock = threading.Lock()
+        self._drained = threading.Condition()
+        self._loggers: set[str] = set()
+        self._loggers_changed = threading.Condition()
+        self._closed = False
+
+    # -- life cycle ---------------------------------------------------------------
+
+    def open(self) -> bool:
+        """Open the session, announce this publisher and start delivering.
+
+        Returns
+        -------
+        bool
+            True when the expected loggers are alive (always True when none
+            are expected); False after ``wait_timeout`` without them.
+
+        Raises
+        ------
+        ConfigError
+            The session cannot be opened.
+        """
+        if self._session is not None:
+            raise RuntimeError("TelemetryPublisher is already open")
+        self._session = open_session(self._config)
+        try:
+            # Declared before anything else, so no logger token is missed.
+            self._logger_watch = self._session.liveliness().declare_subscriber(
+                f"{keys.ALIVE}/logger/*", self._on_logger_token, history=True)
+            self._token = self._session.liveliness().declare_token(self.alive_key)
+            self._thread = threading.Thread(target=self._deliver, name=f"telemetry-{self.name}",
+                                            daemon=True)
+            self._thread.start()
+        except BaseException:
+            self._session.close()
+            self._session = None
+            raise
+        self.loggers_ready = True
+        if self.expect_loggers > 0:
+            self.loggers_ready = self.wait_for_loggers(self.expect_loggers, self.wait_timeout)
+            if not self.loggers_ready:
+                log.warning("%s: %d of %d expected loggers after %.1f s; publishing anyway",
+                            self.name, len(self.loggers()), self.expect_loggers, self.wait_timeout)
+        return self.loggers_ready
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Deliver what is queued (up to ``timeout`` seconds), then close the session.
+
+        Safe to call twice.  Messages published after close are refused.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        if self._session is None:
+            return
+        if self._thread is not None:
+            self._queue.put(_STOP)
+            self._thread.join(timeout)
+            if self._thread.is_alive():
+                log.warning("%s: %d messages still queued at close", self.name, self._stats.pending)
+        # Closing the session also undeclares the token and the callback
+        # subscriber (a callback subscriber left open hangs the process at exit).
+        self._session.close()
+
+    def __enter__(self) -> "TelemetryPublisher":
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- publishing ---------------------------------------------------------------
+
+    def state(self, fields: Mapping) -> None:
+        """Publish the vehicle state on ``mavguide/<vehicle>/state``."""
+        self.publish_json("state", fields)
+
+    def setpoint(self, fields: Mapping) -> None:
+        """Publish the setpoint sent, on ``mavguide/<vehicle>/setpoint``."""
+        self.publish_json("setpoint", fields)
+
+    def plan(self, fields: Mapping) -> None:
+        """Publish a guidance plan, on ``mavguide/<vehicle>/plan``."""
+        self.publish_json("plan", fields)
+
+    def event(self, fields: Mapping) -> None:
+        """Publish an event (``{"event": "armed", ...}``), on ``mavguide/<vehicle>/event``."""
+        self.publish_json("event", fields)
+
+    def publish_json(self, topic: str, fields: Mapping) -> None:
+        """Publish ``fields`` as JSON on ``mavguide/<vehicle>/<topic>``.
+
+        The payload is encoded now (later changes to ``fields`` do not show).
+
+        Raises
+        ------
+        TypeError
+            ``fields`` is not a mapping or holds a value with no JSON form.
+        RuntimeError
+            The publisher is not open or already closed.
+        """
+        if not isinstance(fields, Mapping):
+            raise TypeError(f"{topic} payload must be a mapping, got {type(fields).__name__}")
+        self._check_open()
+        seq = self._next_seq()
+        body = dict(fields)
+        body["schema"] = keys.SCHEMA_VERSIONS.get(topic, 1)
+        body["seq"] = seq
+        try:
+            payload = keys.encode_json(body)
+        except TypeError:
+            self._count_failed()  # keeps pending (and flush) right
+            raise
+        self._enqueue(keys.topic_key(self.vehicle, topic), payload, keys.JSON_ENCODING, seq)
+
+    def mavlink(self, msg_name: str, packet: bytes) -> None:
+        """Publish one raw MAVLink packet (the wire bytes) under ``mavlink/<msg_name>``.
+
+        Raises
+        ------
+        ValueError
+            ``msg_name`` is not a usable key chunk.
+        TypeError
+            ``packet`` is not bytes-like.
+        """
+        key = keys.mavlink_key(self.vehicle, keys.check_chunk(msg_name, "MAVLink message name"))
+        if not isinstance(packet, (bytes, bytearray, memoryview)):
+            raise TypeError(f"packet must be bytes, got {type(packet).__name__}")
+        self._check_open()
+        self._enqueue(key, bytes(packet), keys.MAVLINK_ENCODING, self._next_seq())
+
+    # -- loggers handshake ----------------------------------------------------------
+
+    def loggers(self) -> list[str]:
+        """Names of the loggers alive now."""
+        with self._loggers_changed:
+            return sorted(self._loggers)
+
+    def wait_for_loggers(self, n: int, timeout: float) -> bool:
+        """Wait until at least ``n`` loggers are alive; False after ``timeout`` seconds.
+
+        A logger declares its token only once its subscriber is declared, and
+        both declarations reach this session over the same link in order, so a
+        logger seen here receives everything published from now on.
+        """
+        if self._session is None:
+            raise RuntimeError("TelemetryPublisher is not open")
+        with self._loggers_changed:
+            return self._loggers_changed.wait_for(lambda: len(self._loggers) >= n, timeout)
+
+    def _on_logger_token(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._loggers_changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._loggers.add(name)
+            else:
+                self._loggers.discard(name)
+            self._loggers_changed.notify_all()
+
+    # -- counters -----------------------------------------------------------------
+
+    @property
+    def stats(self) -> PublisherStats:
+        """A snapshot of the counters."""
+        s = self._stats
+        return PublisherStats(s.enqueued, s.delivered, s.failed, s.high_water_mark)
+
+    @property
+    def high_water_mark(self) -> int:
+        """Largest number of messages that waited in the queue at once."""
+        return self._stats.high_water_mark
+
+    @property
+    def pending(self) -> int:
+        """Messages waiting to be delivered now."""
+        return self._stats.pending
+
+    def flush(self, timeout: float = 5.0) -> bool:
+        """Wait until every message enqueued so far is delivered; False on timeout."""
+        target = self._stats.enqueued
+        with self._drained:
+            return self._drained.wait_for(
+                lambda: self._stats.delivered + self._stats.failed >= target, timeout)
+
+    # -- internals ----------------------------------------------------------------
+
+    def _next_seq(self) -> int:
+        with self._count_lock:
+            seq = self._stats.enqueued
+            self._stats.enqueued += 1
+        return seq
+
+    def _count_failed(self) -> None:
+        with self._count_lock:
+            self._stats.failed += 1
+
+    def _check_open(self) -> None:
+        if self._session is None or self._closed:
+            raise RuntimeError("TelemetryPublisher is not open (use it as a context manager)")
+
+    def _enqueue(self, key: str, payload: bytes, encoding: str, seq: int) -> None:
+        # Stamped here, not at delivery: the timestamp is the publish time.
+        stamp = self._session.new_timestamp()
+        self._queue.put((key, payload, encoding, stamp, f"{self.name}/{seq}".encode()))
+        pending = self._stats.pending
+        if pending > self._stats.high_water_mark:
+            self._stats.high_water_mark = pending
+
+    def _deliver(self) -> None:
+        """Delivery thread: put every queued message, in order, until _STOP."""
+        publishers: dict[str, zenoh.Publisher] = {}
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                break
+            key, payload, encoding, stamp, attachment = item
+            try:
+                pub = publishers.get(key)
+                if pub is None:
+                    pub = publishers[key] = self._session.declare_publisher(
+                        key, encoding=zenoh.Encoding(encoding),
+                        congestion_control=zenoh.CongestionControl.BLOCK,
+                        reliability=zenoh.Reliability.RELIABLE)
+                pub.put(payload, timestamp=stamp, attachment=attachment)
+                self._stats.delivered += 1
+            except zenoh.ZError as exc:
+                self._count_failed()
+                log.warning("%s: cannot deliver %s: %s", self.name, key, exc)
+            if self._queue.empty():
+                with self._drained:
+                    self._drained.notify_all()
+        with self._drained:
+            self._drained.notify_all()
