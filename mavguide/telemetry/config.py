@@ -35,7 +35,7 @@ class ConfigError(ValueError):
 def zenoh_error_text(exc: BaseException) -> str:
     """One readable line from a Zenoh error (drops the Rust source location)."""
     text = " ".join(str(exc).split())
-    return re.sub(r"\s+at /\S+:\d+\.?$", "", text)
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?", "", text)
 
 
 @dataclass

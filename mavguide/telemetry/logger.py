@@ -23,7 +23,6 @@ import argparse
 import fcntl
 import json
 import os
-import signal
 import socket
 import sys
 import threading
@@ -36,7 +35,9 @@ from pathlib import Path
 import zenoh
 
 from mavguide.telemetry import keys
-from mavguide.telemetry.config import ArgumentParser, ConfigError, add_zenoh_arguments, config_from_args, open_session
+from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_arguments,
+                                       config_from_args, open_session, zenoh_error_text)
+from mavguide.telemetry.signals import install_stop_handlers
 from mavguide.telemetry.files import (CsvAppender, LogFileError, TextAppender, TlogAppender,
                                       is_whole_frame, json_line)
 
@@ -293,7 +294,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
     try:
         zenoh.KeyExpr(options.key)
     except zenoh.ZError as exc:
-        raise ConfigError(f"invalid key expression {options.key!r}: {exc}") from None
+        raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
     writer = LogWriter(options.out)
     failure: list[BaseException] = []
     try:
@@ -349,12 +350,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help="flush at least this often under load, seconds (default: %(default)s)")
     add_zenoh_arguments(parser)
     return parser
-
-
-def install_stop_handlers(stop: threading.Event) -> None:
-    """SIGINT and SIGTERM set ``stop`` (the process then exits cleanly)."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
 
 
 def main(argv: list[str]) -> int:

@@ -1,0 +1,215 @@
+"""``mavguide bridge``: publish any MAVLink link on Zenoh.
+
+Taps a pymavlink connection (plant_sim's ground-station link, a real autopilot,
+a MAVProxy output) and publishes, for one vehicle, the same keys as the
+guidance node: ``state`` (at each LOCAL_POSITION_NED), ``event`` (connected,
+disconnected, armed, disarmed, mode, landed_state, landed, statustext) and
+every raw frame under ``mavlink/<MESSAGE_NAME>``.  The bridge only listens: it
+sends nothing on the link.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+from mavguide.telemetry import keys
+from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_arguments,
+                                       config_from_args)
+from mavguide.telemetry.signals import install_stop_handlers
+from mavguide.telemetry.publisher import TelemetryPublisher
+
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+# PX4 custom_mode: main mode in bits 16-23, sub mode in bits 24-31 (DESIGN.md section 4).
+PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+                  7: "STABILIZED", 8: "RATTITUDE"}
+PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
+                      8: "FOLLOW_TARGET", 9: "PRECLAND"}
+
+
+def mode_name(base_mode: int, custom_mode: int) -> str:
+    """A readable mode name from a HEARTBEAT, PX4-style (``OFFBOARD``, ``AUTO.LOITER``)."""
+    if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return f"BASE_{base_mode}"
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    name = PX4_MAIN_MODES.get(main)
+    if name is None:
+        return f"CUSTOM_{custom_mode}"
+    if main == 4 and sub:
+        return f"AUTO.{PX4_AUTO_SUB_MODES.get(sub, sub)}"
+    return name
+
+
+@dataclass
+class LinkMonitor:
+    """Vehicle state and events from the messages of one link (no I/O).
+
+    Parameters
+    ----------
+    sysid : int
+        The vehicle followed; 0 follows the first system whose HEARTBEAT is
+        neither a ground station nor an invalid autopilot.
+    heartbeat_timeout : float
+        Seconds without a HEARTBEAT from the vehicle before ``disconnected``.
+    """
+
+    sysid: int = 0
+    heartbeat_timeout: float = 3.0
+    connected: bool = False
+    armed: bool | None = None
+    mode: str | None = None
+    landed_state: str | None = None
+    t: float | None = None
+    last_heartbeat: float = field(default=0.0, repr=False)
+
+    def update(self, msg, wall: float) -> list[tuple[str, dict]]:
+        """The ``(topic, fields)`` to publish for one received message."""
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and self.sysid == 0 and msg.type != MAV_TYPE_GCS \
+                and msg.autopilot != MAV_AUTOPILOT_INVALID:
+            self.sysid = msg.get_srcSystem()
+        if self.sysid == 0 or msg.get_srcSystem() != self.sysid:
+            return []
+        handler = {"HEARTBEAT": self._heartbeat, "LOCAL_POSITION_NED": self._position,
+                   "EXTENDED_SYS_STATE": self._sys_state, "STATUSTEXT": self._statustext}.get(kind)
+        return handler(msg, wall) if handler else []
+
+    def check_timeout(self, wall: float) -> list[tuple[str, dict]]:
+        """A ``disconnected`` event once the heartbeats have stopped."""
+        if self.connected and wall - self.last_heartbeat > self.heartbeat_timeout:
+            self.connected = False
+            return [self._event("disconnected", silent_s=round(wall - self.last_heartbeat, 3))]
+        return []
+
+    def _event(self, name: str, **fields) -> tuple[str, dict]:
+        return "event", {"event": name, "t": self.t, "sysid": self.sysid, **fields}
+
+    def _heartbeat(self, msg, wall: float) -> list[tuple[str, dict]]:
+        out = []
+        self.last_heartbeat = wall
+        if not self.connected:
+            self.connected = True
+            out.append(self._event("connected", mav_type=msg.type, autopilot=msg.autopilot))
+        armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        if armed != self.armed:
+            if self.armed is not None or armed:
+                out.append(self._event("armed" if armed else "disarmed"))
+            self.armed = armed
+        mode = mode_name(msg.base_mode, msg.custom_mode)
+        if mode != self.mode:
+            out.append(self._event("mode", mode=mode, previous=self.mode,
+                                   custom_mode=msg.custom_mode))
+            self.mode = mode
+        return out
+
+    def _position(self, msg, wall: float) -> list[tuple[str, dict]]:
+        self.t = msg.time_boot_ms / 1000.0
+        ned = [msg.x, msg.y, msg.z]
+        vned = [msg.vx, msg.vy, msg.vz]
+        return [("state", {
+            "t": self.t,
+            "pos_enu": [ned[1], ned[0], -ned[2]], "vel_enu": [vned[1], vned[0], -vned[2]],
+            "pos_ned": ned, "vel_ned": vned,
+            "armed": self.armed, "mode": self.mode, "landed_state": self.landed_state,
+            "source": "bridge",
+        })]
+
+    def _sys_state(self, msg, wall: float) -> list[tuple[str, dict]]:
+        state = LANDED_STATES.get(msg.landed_state, f"UNKNOWN_{msg.landed_state}")
+        if state == self.landed_state:
+            return []
+        previous, self.landed_state = self.landed_state, state
+        out = [self._event("landed_state", landed_state=state, previous=previous)]
+        if state == "ON_GROUND" and previous in ("IN_AIR", "LANDING"):
+            out.append(self._event("landed"))
+        return out
+
+    def _statustext(self, msg, wall: float) -> list[tuple[str, dict]]:
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+        return [self._event("statustext", severity=msg.severity, text=text.rstrip("\x00"))]
+
+
+def connect_mavlink(connection: str):
+    """Open a pymavlink connection (MAVLink 2, ardupilotmega dialect).
+
+    Raises
+    ------
+    ValueError
+        pymavlink cannot open it.
+    """
+    # pymavlink picks MAVLink 1 or 2 modules from the environment at connect time.
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+    try:
+        return mavutil.mavlink_connection(connection, dialect="ardupilotmega",
+                                          autoreconnect=True)
+    except Exception as exc:  # serial, socket and parse errors alike
+        raise ValueError(f"cannot open MAVLink connection {connection!r}: {exc}") from None
+
+
+def run_bridge(conn, tm: TelemetryPublisher, monitor: LinkMonitor, stop: threading.Event) -> int:
+    """Forward the link to ``tm`` until ``stop`` is set; return the frames forwarded."""
+    frames = 0
+    while not stop.is_set():
+        msg = conn.recv_match(blocking=True, timeout=0.2)
+        wall = time.time()
+        if msg is not None and msg.get_type() != "BAD_DATA":
+            tm.mavlink(msg.get_type(), msg.get_msgbuf())
+            frames += 1
+            outputs = monitor.update(msg, wall)
+        else:
+            outputs = []
+        for topic, fields in outputs + monitor.check_timeout(wall):
+            tm.publish_json(topic, fields)
+    return frames
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="mavguide bridge", description=__doc__.split("\n")[0])
+    parser.add_argument("--mavlink", required=True, metavar="CONNECTION",
+                        help="pymavlink connection string, e.g. udpin:0.0.0.0:14550")
+    parser.add_argument("--vehicle", required=True, help="vehicle name in the keys")
+    parser.add_argument("--sysid", type=int, default=0,
+                        help="MAVLink system id followed (default: the first vehicle heard)")
+    parser.add_argument("--name", help="bridge name in its liveliness token")
+    parser.add_argument("--expect-loggers", type=int, default=0, metavar="N",
+                        help="wait for N loggers before forwarding (default: 0)")
+    parser.add_argument("--wait-timeout", type=float, default=5.0, metavar="S",
+                        help="how long to wait for them, seconds (default: %(default)s)")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        keys.check_chunk(args.vehicle, "--vehicle")
+        config = config_from_args(args)
+        tm = TelemetryPublisher(args.vehicle, config, args.expect_loggers, args.wait_timeout,
+                                name=args.name, role="bridge")
+        conn = connect_mavlink(args.mavlink)
+    except (ConfigError, ValueError) as exc:
+        print(f"mavguide bridge: {exc}", file=sys.stderr)
+        return 2
+    try:
+        with tm:
+            print(f"mavguide bridge: {args.mavlink} -> mavguide/{args.vehicle}/**",
+                  file=sys.stderr, flush=True)
+            frames = run_bridge(conn, tm, LinkMonitor(sysid=args.sysid), stop)
+            stats = tm.stats
+    except ConfigError as exc:
+        print(f"mavguide bridge: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        conn.close()
+    print(f"mavguide bridge: {frames} frames, {stats.delivered} messages delivered, "
+          f"queue high-water mark {stats.high_water_mark}", file=sys.stderr)
+    return 0
