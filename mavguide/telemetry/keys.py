@@ -14,8 +14,10 @@ from collections.abc import Mapping
 import numpy as np
 
 PREFIX = "mavguide"
-#: Liveliness tokens: ``mavguide/@alive/<role>/<name>``.  The ``@alive`` chunk is
-#: a verbatim chunk, so ``mavguide/**`` subscribers never match it by accident.
+#: Liveliness tokens: ``mavguide/@alive/<role>/<name>/<zid>``.  The ``@alive`` chunk
+#: is a verbatim chunk, so ``mavguide/**`` subscribers never match it by accident.
+#: The session id makes every token distinct: Zenoh merges tokens of one key, so
+#: a logger restarted under the same name would otherwise never be announced.
 ALIVE = f"{PREFIX}/@alive"
 ROLES = ("node", "bridge", "logger")
 
@@ -58,11 +60,16 @@ def mavlink_key(vehicle: str, msg_name: str) -> str:
     return f"{PREFIX}/{vehicle}/mavlink/{msg_name}"
 
 
-def alive_key(role: str, name: str) -> str:
-    """Liveliness key ``mavguide/@alive/<role>/<name>``."""
+def alive_key(role: str, name: str, zid: str) -> str:
+    """Liveliness key ``mavguide/@alive/<role>/<name>/<zid>``."""
     if role not in ROLES:
         raise ValueError(f"role must be one of {', '.join(ROLES)}, got {role!r}")
-    return f"{ALIVE}/{role}/{check_chunk(name, 'name')}"
+    return f"{ALIVE}/{role}/{check_chunk(name, 'name')}/{zid}"
+
+
+def alive_name(key: str) -> str:
+    """The ``<name>`` of a liveliness key."""
+    return key.split("/")[3]
 
 
 def split_key(key: str) -> tuple[str | None, str]:

@@ -13,7 +13,7 @@ Files in ``--out DIR`` (appended to, after repairing a torn end, when they exist
 Lossless path: publishers use CongestionControl.BLOCK and reliable delivery; the
 subscriber uses a FIFO channel (a full channel back-pressures the publishers, it
 never drops).  The logger announces itself with the liveliness token
-``mavguide/@alive/logger/<name>`` only once its subscriber is declared, which is
+``mavguide/@alive/logger/<name>/<zid>`` only once its subscriber is declared, which is
 what publishers wait for.  At exit it prints a JSON summary (counts per key) on
 stdout.
 """
@@ -230,7 +230,7 @@ class LoggerOptions:
     out : Path
         Output directory.
     name : str
-        Name in the liveliness token ``mavguide/@alive/logger/<name>``.
+        Name in the liveliness token ``mavguide/@alive/logger/<name>/<zid>``.
     flush_interval : float
         Longest time written samples wait in the buffers, in seconds, while
         samples keep arriving (the buffers are flushed whenever the channel is
@@ -290,7 +290,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
     ConfigError, LogFileError
         Unusable configuration or output directory.
     """
-    keys.check_chunk(options.name, "logger name")
+    keys.check_chunk(options.name, "--name")
     try:
         zenoh.KeyExpr(options.key)
     except zenoh.ZError as exc:
@@ -309,7 +309,8 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
                                         options.flush_interval))
         thread.start()
         # The token comes after the subscriber: seeing it means being subscribed.
-        token = session.liveliness().declare_token(keys.alive_key("logger", options.name))
+        token = session.liveliness().declare_token(
+            keys.alive_key("logger", options.name, str(session.zid())))
         if on_ready is not None:
             on_ready()
         while not stop.wait(0.2):

@@ -82,7 +82,7 @@ class TelemetryPublisher:
         How long :meth:`open` waits for those loggers, in seconds.
     name : str, optional
         This publisher's name in its liveliness token
-        ``mavguide/@alive/<role>/<name>``; default ``<vehicle>-<host>-<pid>``.
+        ``mavguide/@alive/<role>/<name>/<zid>``; default ``<vehicle>-<host>-<pid>``.
     role : str
         ``node`` (the guidance node) or ``bridge``.
 
@@ -98,7 +98,8 @@ class TelemetryPublisher:
                  wait_timeout: float = 5.0, *, name: str | None = None, role: str = "node"):
         self.vehicle = keys.check_chunk(vehicle, "vehicle")
         self.name = keys.check_chunk(name, "name") if name else default_name(vehicle)
-        self.alive_key = keys.alive_key(role, self.name)
+        self.role = role
+        keys.alive_key(role, self.name, "0")  # checks role and name now
         self.expect_loggers = int(expect_loggers)
         self.wait_timeout = float(wait_timeout)
         self.loggers_ready: bool | None = None
@@ -135,7 +136,8 @@ class TelemetryPublisher:
         try:
             # Declared before anything else, so no logger token is missed.
             self._logger_watch = self._session.liveliness().declare_subscriber(
-                f"{keys.ALIVE}/logger/*", self._on_logger_token, history=True)
+                f"{keys.ALIVE}/logger/**", self._on_logger_token, history=True)
+            self.alive_key = keys.alive_key(self.role, self.name, str(self._session.zid()))
             self._token = self._session.liveliness().declare_token(self.alive_key)
             self._thread = threading.Thread(target=self._deliver, name=f"telemetry-{self.name}",
                                             daemon=True)
@@ -241,9 +243,9 @@ class TelemetryPublisher:
     # -- loggers handshake ----------------------------------------------------------
 
     def loggers(self) -> list[str]:
-        """Names of the loggers alive now."""
+        """Names of the loggers alive now (one entry per logger session)."""
         with self._loggers_changed:
-            return sorted(self._loggers)
+            return sorted(keys.alive_name(k) for k in self._loggers)
 
     def wait_for_loggers(self, n: int, timeout: float) -> bool:
         """Wait until at least ``n`` loggers are alive; False after ``timeout`` seconds.
@@ -258,7 +260,7 @@ class TelemetryPublisher:
             return self._loggers_changed.wait_for(lambda: len(self._loggers) >= n, timeout)
 
     def _on_logger_token(self, sample: zenoh.Sample) -> None:
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        name = str(sample.key_expr)  # the full key: one per logger session
         with self._loggers_changed:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._loggers.add(name)

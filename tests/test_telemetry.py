@@ -1,0 +1,510 @@
+"""Telemetry over real Zenoh sessions on loopback: publisher, loggers, bridge, router.
+
+Every test uses its own port with multicast scouting and gossip off (so the
+sessions of different tests never meet), has a timeout, and kills the
+processes it started in a finally.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
+from mavguide.telemetry.files import scan_tlog
+from mavguide.telemetry.publisher import TelemetryPublisher
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+MAVGUIDE = [sys.executable, "-m", "mavguide"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Procs:
+    """Processes of one test; every one still running is killed at the end."""
+
+    def __init__(self, tmp: Path):
+        self.tmp = tmp
+        self.running: list[subprocess.Popen] = []
+
+    def start(self, *args: str, name: str = "proc") -> subprocess.Popen:
+        err = open(self.tmp / f"{name}-{len(self.running)}.err", "w")
+        proc = subprocess.Popen([*MAVGUIDE, *args], env=ENV, stdout=subprocess.PIPE, stderr=err,
+                                text=True)
+        proc.err_path = Path(err.name)
+        err.close()
+        self.running.append(proc)
+        return proc
+
+    def zenoh_file(self, values: dict, name: str) -> str:
+        path = self.tmp / f"{name}.json5"
+        path.write_text(json.dumps(values))
+        return str(path)
+
+    def logger(self, out: Path, name: str, zenoh_values: dict, *extra: str) -> subprocess.Popen:
+        cfg = self.zenoh_file(zenoh_values, name)
+        return self.start("log", "--out", str(out), "--name", name, "--zenoh-config", cfg, *extra,
+                          name=name)
+
+    def kill_all(self) -> None:
+        for proc in self.running:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(timeout=10)
+
+
+@pytest.fixture
+def procs(tmp_path):
+    p = Procs(tmp_path)
+    try:
+        yield p
+    finally:
+        p.kill_all()
+
+
+def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20.0) -> dict | None:
+    """Signal a process, wait for it (no hang at exit), return its final JSON line if any."""
+    proc.send_signal(sig)
+    out, _ = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, proc.err_path.read_text()
+    lines = [line for line in out.splitlines() if line.startswith("{")]
+    return json.loads(lines[-1]) if lines else None
+
+
+def jsonl(out: Path) -> list[dict]:
+    """Every line of the logger's jsonl (each must parse)."""
+    path = out / "telemetry.jsonl"
+    if not path.exists():
+        return []
+    text = path.read_text()
+    assert text == "" or text.endswith("\n")
+    return [json.loads(line) for line in text.splitlines()]
+
+
+def wait_lines(out: Path, n: int, timeout: float) -> int:
+    """Wait until the jsonl has at least ``n`` lines (written and flushed)."""
+    path = out / "telemetry.jsonl"
+    deadline = time.monotonic() + timeout
+    count = 0
+    while time.monotonic() < deadline:
+        if path.exists():
+            with open(path, "rb") as f:
+                count = sum(block.count(b"\n") for block in iter(lambda: f.read(1 << 20), b""))
+            if count >= n:
+                break
+        time.sleep(0.05)
+    return count
+
+
+def seqs(records: list[dict], name: str) -> list[int]:
+    """Sequence numbers from publisher ``name``, in file order."""
+    out = []
+    for r in records:
+        src_name, _, seq = (r.get("src") or "").rpartition("/")
+        if src_name == name:
+            out.append(int(seq))
+    return out
+
+
+def check_files(out: Path) -> None:
+    """Every file in ``out`` is whole: jsonl and CSV lines parse, the tlog scans to its end."""
+    jsonl(out)
+    for path in out.glob("*.csv"):
+        text = path.read_text()
+        assert text.endswith("\n"), path
+        rows = list(csv.reader(text.splitlines()))
+        assert all(len(row) == len(rows[0]) for row in rows), path
+    for path in out.glob("*.tlog"):
+        data = path.read_bytes()
+        assert scan_tlog(data)[1] == len(data), path
+
+
+MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def landing_step(tm: TelemetryPublisher, i: int) -> int:
+    """One 20 ms step of a landing's message mix; returns the messages published."""
+    t = i * 0.02
+    tm.state({"t": t, "pos_enu": [1.0, 2.0, 9000.0 - t], "vel_enu": [0.0, 0.0, -300.0],
+              "armed": True, "mode": "OFFBOARD", "landed_state": "IN_AIR"})
+    tm.setpoint({"t": t, "a_ned": [0.1, 0.2, 9.8]})
+    pos = mavlink2.MAVLink_local_position_ned_message(i * 20, 2.0, 1.0, t - 9000.0, 0, 0, 300.0)
+    tm.mavlink("LOCAL_POSITION_NED", pos.pack(MAV))
+    return 3
+
+
+@pytest.mark.timeout(60)
+def test_one_publisher_two_loggers_receive_all_20000(procs, tmp_path):
+    port = free_port()
+    log_cfg = isolated_config_dict(port, listen=False, connect=True)
+    outs = [tmp_path / "a", tmp_path / "b"]
+    loggers = [procs.logger(out, f"L{i}", log_cfg) for i, out in enumerate(outs)]
+    n = 20_000
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=2, wait_timeout=20, name="pub") as tm:
+        assert tm.loggers_ready, tm.loggers()
+        assert tm.loggers() == ["L0", "L1"]
+        sent = 0
+        while sent < n:
+            sent += landing_step(tm, sent)
+            if sent + 3 > n:
+                break
+        while sent < n:
+            tm.event({"event": "filler", "i": sent})
+            sent += 1
+        assert tm.flush(20)
+        assert tm.stats.delivered == n and tm.stats.failed == 0
+        for out in outs:
+            assert wait_lines(out, n, 30) == n
+    for proc, out in zip(loggers, outs):
+        report = stop(proc)
+        assert report["total"] == n and report["gaps"] == {} and report["errors"] == {}
+        records = jsonl(out)
+        assert seqs(records, "pub") == list(range(n))  # all of them, in order, once
+        check_files(out)
+        with open(out / "rocket1.state.csv") as f:
+            assert sum(1 for _ in f) == 1 + report["counts"]["mavguide/rocket1/state"]
+
+
+@pytest.mark.timeout(60)
+def test_late_logger_gets_everything_after_its_handshake(procs, tmp_path):
+    port = free_port()
+    log_cfg = isolated_config_dict(port, listen=False, connect=True)
+    early, late = tmp_path / "early", tmp_path / "late"
+    first = procs.logger(early, "early", log_cfg)
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20, name="pub") as tm:
+        assert tm.loggers_ready
+        running = threading.Event()
+        running.set()
+
+        def stream():
+            i = 0
+            while running.is_set():
+                tm.state({"t": i * 0.001})
+                i += 1
+                time.sleep(0.0005)
+
+        streamer = threading.Thread(target=stream)
+        streamer.start()
+        try:
+            time.sleep(0.5)
+            second = procs.logger(late, "late", log_cfg)
+            assert tm.wait_for_loggers(2, 20)
+            handshake = tm.stats.enqueued  # every message from here on must reach "late"
+            time.sleep(0.5)
+        finally:
+            running.clear()
+            streamer.join()
+        total = tm.stats.enqueued
+        assert tm.flush(10)
+        assert wait_lines(early, total, 20) == total
+        assert wait_lines(late, total - handshake, 20) >= total - handshake
+    stop(first)
+    stop(second)
+    got = seqs(jsonl(late), "pub")
+    assert got and got[0] <= handshake and got == list(range(got[0], total))
+    assert seqs(jsonl(early), "pub") == list(range(total))
+
+
+PUBLISHER_SCRIPT = """
+import sys, time
+from mavguide.telemetry.config import isolated_config
+from mavguide.telemetry.publisher import TelemetryPublisher
+from pymavlink.dialects.v20 import common as m
+port, name, n = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+with TelemetryPublisher("rocket1", isolated_config(port, listen=False, connect=True),
+                        expect_loggers=1, wait_timeout=20, name=name) as tm:
+    print("ready", flush=True)
+    for i in range(n):
+        tm.state({"t": i * 0.02, "note": "x" * 50})
+        hb = m.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3)
+        tm.mavlink("HEARTBEAT", hb.pack(mav))
+        time.sleep(0.0002)
+"""
+
+
+def start_publisher(port: int, name: str, n: int) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-c", PUBLISHER_SCRIPT, str(port), name, str(n)],
+                            env=ENV, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    return proc
+
+
+@pytest.mark.timeout(60)
+def test_publisher_restarted_mid_stream_does_not_corrupt_files(procs, tmp_path):
+    port = free_port()
+    out = tmp_path / "out"
+    # Here the logger listens and the publishers connect, so a restarted
+    # publisher reconnects at once.
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=True, connect=False))
+    first = start_publisher(port, "pub", 1_000_000)
+    try:
+        wait_lines(out, 2000, 20)
+        first.kill()  # SIGKILL mid-stream
+        first.wait(10)
+        second = start_publisher(port, "pub", 2000)  # same name: seq restarts at 0
+        assert second.wait(30) == 0
+    finally:
+        for p in (first, locals().get("second")):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    records = jsonl(out)
+    n_first = len(records)
+    assert wait_lines(out, n_first + 0, 1) >= n_first
+    report = stop(logger)
+    check_files(out)
+    got = seqs(jsonl(out), "pub")
+    restart = next(i for i in range(1, len(got)) if got[i] < got[i - 1])
+    assert got[:restart] == list(range(restart))  # first run: a whole prefix
+    assert got[restart:] == list(range(4000))  # second run: everything
+    assert report["gaps"] == {}
+    data = (out / "rocket1.tlog").read_bytes()
+    assert scan_tlog(data)[0] == report["counts"]["mavguide/rocket1/mavlink/HEARTBEAT"]
+
+
+@pytest.mark.timeout(60)
+def test_logger_killed_then_restarted_leaves_whole_files(procs, tmp_path):
+    port = free_port()
+    out = tmp_path / "out"
+    log_cfg = isolated_config_dict(port, listen=False, connect=True)
+    first = procs.logger(out, "L", log_cfg)
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20, name="pub") as tm:
+        for i in range(3000):
+            landing_step(tm, i)
+        wait_lines(out, 3000, 20)
+        first.kill()  # SIGKILL while samples are arriving
+        first.wait(10)
+        # Every complete line a killed logger left parses.
+        text = (out / "telemetry.jsonl").read_bytes()
+        for line in text[: text.rfind(b"\n") + 1].splitlines():
+            json.loads(line)
+        # Give every kind of file a torn end, as a kill can leave.
+        with open(out / "telemetry.jsonl", "ab") as f:
+            f.write(b'{"key":"mavguide/rocket1/st')
+        with open(out / "rocket1.state.csv", "ab") as f:
+            f.write(b"1797000000.0,17970")
+        with open(out / "rocket1.tlog", "ab") as f:
+            f.write(b"\x00" * 8 + b"\xfd\x1c\x00\x00")
+        deadline = time.monotonic() + 10
+        while tm.loggers() and time.monotonic() < deadline:  # the link drop removes its token
+            time.sleep(0.05)
+        second = procs.logger(out, "L", log_cfg)
+        assert tm.wait_for_loggers(1, 20)
+        for i in range(1000):
+            landing_step(tm, i)
+        assert tm.flush(10)
+        assert wait_lines(out, 3000, 20) >= 3000
+        time.sleep(0.5)
+    report = stop(second)
+    assert set(report["repaired"]) == {"telemetry.jsonl", "rocket1.state.csv", "rocket1.tlog"}
+    check_files(out)
+    assert seqs(jsonl(out), "pub")[-3000:] == list(range(9000, 12000))
+
+
+@pytest.mark.timeout(60)
+def test_tlog_round_trips_through_pymavlink(procs, tmp_path):
+    from pymavlink import mavutil
+    port = free_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
+    sent = []
+    for i in range(50):
+        sent.append(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
+        sent.append(mavlink2.MAVLink_local_position_ned_message(i * 20, i, 2.0, -3.0, 0.5, 0, -1))
+        sent.append(mavlink2.MAVLink_statustext_message(6, f"step {i}".encode()))
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20) as tm:
+        t0 = time.time()
+        for msg in sent:
+            tm.mavlink(msg.get_type(), msg.pack(MAV))
+        assert tm.flush(10)
+        assert wait_lines(out, len(sent), 20) == len(sent)
+    stop(logger)
+    tlog = out / "rocket1.tlog"
+    conn = mavutil.mavlink_connection(str(tlog), dialect="common")
+    back = []
+    while (msg := conn.recv_match()) is not None:
+        back.append(msg)
+    conn.close()
+    assert [m.get_type() for m in back] == [m.get_type() for m in sent]
+    assert [m.get_msgbuf() for m in back] == [m.get_msgbuf() for m in sent]
+    assert all(t0 - 1 < m._timestamp < time.time() for m in back)
+    dump = subprocess.run([sys.executable, str(Path(sys.executable).with_name("mavlogdump.py")),
+                           "--types", "LOCAL_POSITION_NED", str(tlog)],
+                          capture_output=True, text=True, timeout=30, env=ENV)
+    assert dump.returncode == 0, dump.stderr
+    assert dump.stdout.count("LOCAL_POSITION_NED") == 50
+
+
+@pytest.mark.timeout(60)
+def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path):
+    from pymavlink import mavutil
+    port, udp = free_port(), udp_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
+    bridge_cfg = procs.zenoh_file(isolated_config_dict(port, listen=True, connect=False), "bridge")
+    bridge = procs.start("bridge", "--mavlink", f"udpin:127.0.0.1:{udp}", "--vehicle", "rocket1",
+                         "--expect-loggers", "1", "--wait-timeout", "20",
+                         "--zenoh-config", bridge_cfg, name="bridge")
+    os.environ["MAVLINK20"] = "1"
+    sender = mavutil.mavlink_connection(f"udpout:127.0.0.1:{udp}", source_system=1,
+                                        source_component=1, dialect="common")
+    try:
+        deadline = time.monotonic() + 30
+        n = 0
+        while time.monotonic() < deadline and not (out / "rocket1.state.csv").exists():
+            sender.mav.heartbeat_send(9, 0, 1 | 128, 6 << 16, 4, 3)
+            for _ in range(10):
+                sender.mav.local_position_ned_send(n * 20, 10.0, 20.0, -30.0, 1.0, 2.0, -3.0)
+                n += 1
+                time.sleep(0.01)
+            sender.mav.extended_sys_state_send(0, 2)
+        assert (out / "rocket1.state.csv").exists(), bridge.err_path.read_text()
+        sender.mav.extended_sys_state_send(0, 1)
+        time.sleep(0.5)
+    finally:
+        sender.close()
+    stop(bridge, signal.SIGTERM)
+    report = stop(logger)
+    records = jsonl(out)
+    states = [r["payload"] for r in records if r["key"] == "mavguide/rocket1/state"]
+    assert states and states[-1]["pos_enu"] == [20.0, 10.0, 30.0]
+    assert states[-1]["pos_ned"] == [10.0, 20.0, -30.0]
+    assert states[-1]["armed"] is True and states[-1]["mode"] == "OFFBOARD"
+    assert states[-1]["schema"] == 1
+    events = [r["payload"]["event"] for r in records if r["key"] == "mavguide/rocket1/event"]
+    assert events[:3] == ["connected", "armed", "mode"] and "landed" in events
+    # A state per LOCAL_POSITION_NED once the vehicle is known (after its heartbeat).
+    raw = report["counts"]["mavguide/rocket1/mavlink/LOCAL_POSITION_NED"]
+    assert n >= raw >= len(states) > 0  # UDP sent before the bridge was up is lost
+    assert scan_tlog((out / "rocket1.tlog").read_bytes())[0] == sum(
+        c for k, c in report["counts"].items() if "/mavlink/" in k)
+    check_files(out)
+
+
+@pytest.mark.timeout(60)
+def test_router_connects_two_clients(procs, tmp_path):
+    port = free_port()
+    out = tmp_path / "out"
+    router = procs.start("router", "--listen", f"tcp/127.0.0.1:{port}", name="router")
+    endpoint = f"tcp/127.0.0.1:{port}"
+    logger = procs.start("log", "--out", str(out), "--name", "L", "--mode", "client",
+                         "--connect", endpoint, name="logger")
+    client = isolated_config(port, listen=False, connect=True, mode="client")
+    deadline = time.monotonic() + 20
+    while True:  # a client's session opens only once the router is up
+        try:
+            tm = TelemetryPublisher("rocket1", client, expect_loggers=1, wait_timeout=20,
+                                    name="pub")
+            tm.open()
+            break
+        except Exception:
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+    try:
+        assert tm.loggers_ready
+        for i in range(1000):
+            tm.state({"t": i})
+        assert tm.flush(10)
+        assert wait_lines(out, 1000, 20) == 1000
+    finally:
+        tm.close()
+    report = stop(logger)
+    assert report["total"] == 1000
+    assert seqs(jsonl(out), "pub") == list(range(1000))
+    stop(router, signal.SIGTERM)
+
+
+@pytest.mark.timeout(60)
+def test_default_config_peers_meet_at_the_rendezvous(procs, tmp_path):
+    # The embedded default (gossip on), on a private rendezvous port.
+    port = free_port()
+    cfg = default_config_dict(port)
+    outs = [tmp_path / "a", tmp_path / "b"]
+    loggers = [procs.logger(out, f"L{i}", cfg) for i, out in enumerate(outs)]
+    with TelemetryPublisher("rocket1", zenoh.Config.from_json5(json.dumps(cfg)),
+                            expect_loggers=2, wait_timeout=20, name="pub") as tm:
+        assert tm.loggers_ready, tm.loggers()
+        for i in range(500):
+            tm.state({"t": i})
+        assert tm.flush(10)
+        for out in outs:
+            assert wait_lines(out, 500, 20) == 500
+    for proc, out in zip(loggers, outs):
+        stop(proc)
+        assert seqs(jsonl(out), "pub") == list(range(500))
+
+
+@pytest.mark.timeout(60)
+def test_malformed_payloads_are_logged_not_fatal(procs, tmp_path):
+    port = free_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
+    with zenoh.open(isolated_config(port, listen=True, connect=False)) as session:
+        deadline = time.monotonic() + 20
+        while not list(session.liveliness().get("mavguide/@alive/logger/L/*", timeout=1)):
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        put = session.put
+        block = zenoh.CongestionControl.BLOCK
+        put("mavguide/rocket1/state", b"{not json", encoding="application/json",
+            congestion_control=block)
+        put("mavguide/rocket1/mavlink/HEARTBEAT", b"\xfd\x09garbage",
+            encoding="application/x-mavlink", congestion_control=block)
+        put("mavguide/rocket1/mavlink/HEARTBEAT", b"\xfe\x00\x00\x00\x00\x00\x00\x00",
+            encoding="application/x-mavlink", congestion_control=block)  # whole, bad CRC
+        put("mavguide/rocket1/state", b'{"t": 1}', encoding="application/json",
+            congestion_control=block)
+        put("mavguide/rocket1/raw", b"\xff\x00", congestion_control=block)
+        assert wait_lines(out, 5, 20) == 5
+    report = stop(logger)
+    assert report["errors"] == {"mavguide/rocket1/state": 1,
+                                "mavguide/rocket1/mavlink/HEARTBEAT": 2}
+    records = jsonl(out)
+    assert records[0]["error"].startswith("invalid JSON") and records[3]["payload"] == {"t": 1}
+    assert records[4]["payload_hex"] == "ff00"
+    # The fragment stayed out of the tlog; the whole (if undecodable) frame went in.
+    assert scan_tlog((out / "rocket1.tlog").read_bytes()) == (1, 16)
+    check_files(out)
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("args", [
+    ["log"], ["log", "--out", "x", "--bogus"], ["log", "--out", "x", "--mode", "nope"],
+    ["log", "--out", "x", "--zenoh-config", "/nonexistent.json5"],
+    ["log", "--out", "x", "--key", "a/**/**"], ["log", "--out", "x", "--name", "a/b"],
+    ["bridge", "--vehicle", "v"], ["bridge", "--vehicle", "a b", "--mavlink", "udpin:127.0.0.1:9"],
+    ["router", "--bogus"], ["router", "--connect", "nonsense"],
+])
+def test_bad_arguments_give_one_line_and_exit_2(args, tmp_path):
+    result = subprocess.run([*MAVGUIDE, *args], env=ENV, capture_output=True, text=True,
+                            timeout=20, cwd=tmp_path)
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert "Traceback" not in result.stderr

@@ -1,0 +1,151 @@
+"""Unit tests of the telemetry pieces that need no Zenoh session."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavguide.telemetry import keys
+from mavguide.telemetry.bridge import LinkMonitor, mode_name
+from mavguide.telemetry.files import (CsvAppender, LogFileError, TextAppender, TlogAppender, flatten,
+                                      frame_length, repair_text, repair_tlog, scan_tlog)
+
+pytestmark = pytest.mark.timeout(30)
+MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def _frame(msg) -> bytes:
+    return msg.pack(MAV)
+
+
+def test_encode_json_numpy_nan_and_bad_values():
+    body = {"v": np.array([1.0, 2.0]), "n": np.float64("nan"), "i": np.int64(3), "x": [math.inf]}
+    assert json.loads(keys.encode_json(body)) == {"v": [1.0, 2.0], "n": None, "i": 3, "x": [None]}
+    with pytest.raises(TypeError, match="cannot encode"):
+        keys.encode_json({"s": {1, 2}})
+
+
+def test_key_chunks():
+    assert keys.check_chunk("rocket-1.a_b", "vehicle") == "rocket-1.a_b"
+    for bad in ("", "a/b", "*", "@x", ".hidden", "a b"):
+        with pytest.raises(ValueError):
+            keys.check_chunk(bad, "vehicle")
+    assert keys.split_key("mavguide/r1/mavlink/HEARTBEAT") == ("r1", "mavlink/HEARTBEAT")
+    assert keys.split_key("other/x") == (None, "other/x")
+    assert keys.alive_key("logger", "L1", "ab12") == "mavguide/@alive/logger/L1/ab12"
+    assert keys.alive_name("mavguide/@alive/logger/L1/ab12") == "L1"
+
+
+def test_frame_length_v1_v2_signed():
+    v2 = _frame(mavlink2.MAVLink_heartbeat_message(9, 0, 1, 0, 3, 3))
+    assert frame_length(v2) == len(v2)
+    assert frame_length(b"\xfe\x05") == 6 + 5 + 2
+    assert frame_length(b"\xfd\x05\x01") == 10 + 5 + 2 + 13
+    assert frame_length(b"\x00abc") is None
+
+
+def test_repair_text_cuts_only_a_torn_last_line(tmp_path):
+    path = tmp_path / "a.jsonl"
+    path.write_bytes(b'{"a":1}\n{"a":2}\n{"a"')
+    assert repair_text(path) == 4
+    assert path.read_bytes() == b'{"a":1}\n{"a":2}\n'
+    assert repair_text(path) == 0
+    path.write_bytes(b"no newline at all")
+    repair_text(path)
+    assert path.read_bytes() == b""
+
+
+def test_repair_tlog_torn_and_foreign(tmp_path):
+    path = tmp_path / "v.tlog"
+    frame = _frame(mavlink2.MAVLink_local_position_ned_message(5, 1, 2, 3, 4, 5, 6))
+    tlog = TlogAppender(path)
+    for i in range(3):
+        tlog.write(1000.0 + i, frame)
+    tlog.close()
+    whole = path.read_bytes()
+    path.write_bytes(whole + whole[: 8 + 7])  # a record torn inside its frame
+    assert repair_tlog(path) == 15
+    assert path.read_bytes() == whole
+    assert scan_tlog(whole) == (3, len(whole))
+    path.write_bytes(b"x" * 1000)
+    with pytest.raises(LogFileError, match="not a .tlog"):
+        repair_tlog(path)
+
+
+def test_csv_fixed_columns_extra_and_reopen(tmp_path):
+    path = tmp_path / "v.event.csv"
+    csv_file = CsvAppender(path)
+    csv_file.write(1.0, None, {"event": "armed", "t": 0.5})
+    csv_file.write(2.0, 2.0, {"event": "mode", "t": 1.0, "mode": "line\nbreak"})
+    csv_file.close()
+    with open(path, "a") as f:
+        f.write("3.0,3.0,torn")
+    csv_file = CsvAppender(path)  # repairs, keeps the header
+    assert csv_file.repaired == len("3.0,3.0,torn")
+    csv_file.write(4.0, 4.0, {"event": "landed", "t": 2.0})
+    csv_file.close()
+    lines = path.read_text().splitlines()
+    assert lines[0] == "rx,ts,event,t,extra"
+    assert len(lines) == 4
+    assert '"{""mode"": ""line\\nbreak""}"' in lines[2]
+
+
+def test_csv_refuses_foreign_file(tmp_path):
+    path = tmp_path / "x.csv"
+    path.write_text("a,b\n1,2\n")
+    with pytest.raises(LogFileError):
+        CsvAppender(path)
+
+
+def test_flatten():
+    assert flatten({"p": [1, 2], "q": {"r": None}, "e": []}) == {"p.0": 1, "p.1": 2, "q.r": None,
+                                                                 "e": []}
+
+
+def test_text_appender_appends(tmp_path):
+    path = tmp_path / "t.jsonl"
+    path.write_text('{"a":1}\n{"b"')
+    out = TextAppender(path)
+    out.write('{"c":3}\n')
+    out.close()
+    assert path.read_text() == '{"a":1}\n{"c":3}\n'
+
+
+def test_mode_names():
+    custom = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert mode_name(custom, 6 << 16) == "OFFBOARD"
+    assert mode_name(custom, (4 << 16) | (3 << 24)) == "AUTO.LOITER"
+    assert mode_name(0, 0) == "BASE_0"
+    assert mode_name(custom, 99 << 16) == f"CUSTOM_{99 << 16}"
+
+
+def _msg(msg, sysid=1):
+    # A received message knows its source system from the header pack() wrote.
+    buf = msg.pack(mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1))
+    return mavlink2.MAVLink(None).decode(bytearray(buf))
+
+
+def test_link_monitor_state_and_events():
+    mon = LinkMonitor()
+    gcs = _msg(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), sysid=255)
+    assert mon.update(gcs, 0.0) == [] and mon.sysid == 0
+    hb = _msg(mavlink2.MAVLink_heartbeat_message(9, 0, 1, (4 << 16) | (3 << 24), 3, 3))
+    events = [f["event"] for _, f in mon.update(hb, 1.0)]
+    assert events == ["connected", "mode"] and mon.sysid == 1
+    armed = _msg(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
+    assert [f["event"] for _, f in mon.update(armed, 1.5)] == ["armed", "mode"]
+    (topic, state), = mon.update(_msg(mavlink2.MAVLink_local_position_ned_message(
+        2500, 10.0, 20.0, -30.0, 1.0, 2.0, -3.0)), 2.0)
+    assert topic == "state" and state["t"] == 2.5
+    assert state["pos_ned"] == [10.0, 20.0, -30.0] and state["pos_enu"] == [20.0, 10.0, 30.0]
+    assert state["vel_enu"] == pytest.approx([2.0, 1.0, 3.0])
+    assert state["armed"] is True and state["mode"] == "OFFBOARD"
+    in_air = _msg(mavlink2.MAVLink_extended_sys_state_message(0, 2))
+    on_ground = _msg(mavlink2.MAVLink_extended_sys_state_message(0, 1))
+    assert [f["event"] for _, f in mon.update(in_air, 3.0)] == ["landed_state"]
+    assert [f["event"] for _, f in mon.update(on_ground, 4.0)] == ["landed_state", "landed"]
+    assert mon.check_timeout(4.0) == []
+    assert [f["event"] for _, f in mon.check_timeout(10.0)] == ["disconnected"]
