@@ -171,30 +171,41 @@ class TlogAppender:
 
 
 def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
-    """Flatten nested dicts and lists: ``{"p": [1, 2]}`` -> ``{"p.0": 1, "p.1": 2}``."""
+    """Flatten nested dicts and lists: ``{"p": [1, 2]}`` -> ``{"p.0": 1, "p.1": 2}``.
+
+    Empty lists and dicts stay as values.
+    """
     out = {} if out is None else out
-    if isinstance(value, dict):
-        for k, v in value.items():
-            flatten(v, f"{prefix}.{k}" if prefix else str(k), out)
-    elif isinstance(value, list) and value:
-        for i, v in enumerate(value):
-            flatten(v, f"{prefix}.{i}" if prefix else str(i), out)
+    if type(value) is dict and value:
+        items = value.items()
+    elif type(value) is list and value:
+        items = enumerate(value)
     else:
         out[prefix or "value"] = value
+        return out
+    for k, v in items:
+        name = f"{prefix}.{k}" if prefix else str(k)
+        if (type(v) is dict or type(v) is list) and v:  # one level of calls per nesting level
+            flatten(v, name, out)
+        else:
+            out[name] = v
     return out
 
 
 def _cell(value) -> str:
+    kind = type(value)
+    if kind is float:
+        return repr(value)
+    if kind is str:
+        # One record per line, always: escape line breaks.
+        if "\n" in value or "\r" in value:
+            return value.replace("\r", "\\r").replace("\n", "\\n")
+        return value
     if value is None:
         return ""
-    if isinstance(value, bool):
+    if kind is bool:
         return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str):
-        # One record per line, always: escape line breaks.
-        return value.replace("\r", "\\r").replace("\n", "\\n")
-    return json.dumps(value) if isinstance(value, list) else str(value)
+    return json.dumps(value) if kind in (list, dict) else str(value)
 
 
 class CsvAppender:

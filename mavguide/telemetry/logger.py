@@ -39,7 +39,7 @@ from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_ar
                                        config_from_args, open_session, zenoh_error_text)
 from mavguide.telemetry.signals import install_stop_handlers
 from mavguide.telemetry.files import (CsvAppender, LogFileError, TextAppender, TlogAppender,
-                                      is_whole_frame, json_line)
+                                      is_whole_frame)
 
 JSONL_NAME = "telemetry.jsonl"
 LOCK_NAME = ".mavguide-log.lock"
@@ -65,6 +65,13 @@ class MavlinkDecoder:
         except Exception as exc:  # pymavlink raises its own MAVError and others
             raise ValueError(f"undecodable MAVLink frame: {exc}") from None
         return msg.to_dict()
+
+
+def _jsonable(value):
+    """JSON form of what pymavlink's to_dict can hold besides JSON types."""
+    if isinstance(value, (bytes, bytearray)):
+        return value.hex()
+    return repr(value)
 
 
 def _seconds(stamp: zenoh.Timestamp | None) -> float | None:
@@ -124,6 +131,7 @@ class LogWriter:
         self.stats = LogStats()
         self._files: dict[str, CsvAppender | TlogAppender] = {}
         self._last_seq: dict[str, int] = {}
+        self._keys: dict[str, tuple[str | None, str]] = {}
         self._mavlink = MavlinkDecoder()
         self._jsonl = TextAppender(out / JSONL_NAME)
         self._note_repair(self._jsonl)
@@ -151,49 +159,58 @@ class LogWriter:
               source: str | None) -> None:
         """Write one sample to the jsonl and to its CSV or tlog."""
         self.stats.counts[key] += 1
-        self._track_seq(source)
-        record = {"key": key, "rx": rx, "ts": ts, "src": source}
-        vehicle, topic = keys.split_key(key)
+        if source:
+            self._track_seq(source)
+        vehicle, topic = self._split(key)
+        # The line is assembled by hand: this runs for every sample, and a JSON
+        # payload is copied as received instead of being encoded a second time.
+        head = (f'{{"key":{json.dumps(key)},"rx":{rx!r},"ts":{"null" if ts is None else repr(ts)},'
+                f'"src":{"null" if source is None else json.dumps(source)}')
         if encoding.startswith(keys.JSON_ENCODING):
-            self._write_json(record, key, vehicle, topic, payload)
+            tail = self._write_json(key, vehicle, topic, rx, ts, payload)
         elif encoding.startswith(keys.MAVLINK_ENCODING):
-            self._write_mavlink(record, key, vehicle, ts if ts is not None else rx, payload)
+            tail = self._write_mavlink(key, vehicle, ts if ts is not None else rx, payload)
         else:
-            record["encoding"] = encoding
             try:
-                record["payload"] = payload.decode()
+                tail = f',"encoding":{json.dumps(encoding)},"payload":{json.dumps(payload.decode())}'
             except UnicodeDecodeError:
-                record["payload_hex"] = payload.hex()
-        self._jsonl.write(json_line(record))
+                tail = f',"encoding":{json.dumps(encoding)},"payload_hex":"{payload.hex()}"'
+        self._jsonl.write(head + tail + "}\n")
 
-    def _write_json(self, record: dict, key: str, vehicle: str | None, topic: str,
-                    payload: bytes) -> None:
+    def _split(self, key: str) -> tuple[str | None, str]:
+        parts = self._keys.get(key)
+        if parts is None:
+            parts = self._keys[key] = keys.split_key(key)
+        return parts
+
+    def _write_json(self, key: str, vehicle: str | None, topic: str, rx: float,
+                    ts: float | None, payload: bytes) -> str:
         try:
-            decoded = json.loads(payload)
-        except (ValueError, UnicodeDecodeError) as exc:
-            self._bad(record, key, payload, f"invalid JSON: {exc}")
-            return
-        record["payload"] = decoded
+            text = payload.decode("utf-8")
+            decoded = json.loads(text)
+        except ValueError as exc:  # UnicodeDecodeError and JSONDecodeError alike
+            return self._bad(key, payload, f"invalid JSON: {exc}")
+        if "\n" in text or "\r" in text:  # pretty-printed: must become one line
+            text = json.dumps(decoded)
         if isinstance(decoded, dict):
             base = f"{vehicle}.{topic}" if vehicle else key
-            self._appender(keys.safe_chunk(base.replace("/", ".")) + ".csv").write(
-                record["rx"], record["ts"], decoded)
+            self._appender(keys.safe_chunk(base.replace("/", ".")) + ".csv").write(rx, ts, decoded)
+        return ',"payload":' + text
 
-    def _write_mavlink(self, record: dict, key: str, vehicle: str | None, stamp: float,
-                       payload: bytes) -> None:
-        try:
-            record["payload"] = self._mavlink.decode(payload)
-        except ValueError as exc:
-            self._bad(record, key, payload, str(exc))
+    def _write_mavlink(self, key: str, vehicle: str | None, stamp: float, payload: bytes) -> str:
         # The tlog keeps every whole frame, even one our dialect cannot decode;
         # never a fragment, which would make the rest of the file unreadable.
         if vehicle and is_whole_frame(payload):
             self._appender(f"{vehicle}.tlog").write(stamp, payload)
+        try:
+            decoded = self._mavlink.decode(payload)
+        except ValueError as exc:
+            return self._bad(key, payload, str(exc))
+        return ',"payload":' + json.dumps(decoded, separators=(",", ":"), default=_jsonable)
 
-    def _bad(self, record: dict, key: str, payload: bytes, why: str) -> None:
+    def _bad(self, key: str, payload: bytes, why: str) -> str:
         self.stats.errors[key] += 1
-        record["error"] = why
-        record["payload_hex"] = payload.hex()
+        return f',"payload":null,"error":{json.dumps(why)},"payload_hex":"{payload.hex()}"'
 
     def _track_seq(self, source: str | None) -> None:
         name, _, seq_text = (source or "").rpartition("/")

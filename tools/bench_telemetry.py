@@ -1,0 +1,229 @@
+"""Benchmark: telemetry from TelemetryPublisher to a ``mavguide log`` process on loopback.
+
+Message mix of a landing, per 20 ms guidance step: state, setpoint and three raw
+MAVLink frames (LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT); a plan every fifth
+step (10 Hz).
+
+- throughput: the mix published as fast as the caller can, N messages; rate
+  from the first publish to the last sample the logger wrote, and the loss
+  (the logger's count and sequence gaps);
+- latency: the mix at the landing's rate (50 steps/s); for each message, from
+  its publish timestamp to the moment its line is in the logger's jsonl (read
+  back by a tail thread polling every 0.2 ms), and to the logger's receive time.
+
+Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
+from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
+
+MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+@dataclass
+class RunResult:
+    """One run's figures."""
+
+    rate: float
+    lost: int
+    enqueue_us: float
+    high_water: int
+    p50_file_ms: float
+    p99_file_ms: float
+    p50_rx_ms: float
+    p99_rx_ms: float
+    latency_samples: int
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def step(tm: TelemetryPublisher, i: int) -> int:
+    """Publish one 20 ms step of the landing mix; return the messages published."""
+    t = i * 0.02
+    tm.state({"t": t, "pos_enu": [12.0, -40.0, 9000.0 - 200 * t], "vel_enu": [1.0, -2.0, -300.0],
+              "pos_ned": [-40.0, 12.0, 200 * t - 9000.0], "vel_ned": [-2.0, 1.0, 300.0],
+              "armed": True, "mode": "OFFBOARD", "landed_state": "IN_AIR"})
+    tm.setpoint({"t": t, "a_ned": [0.12, -0.3, 9.2], "type_mask": 3135})
+    ms = int(t * 1000)
+    tm.mavlink("LOCAL_POSITION_NED", mavlink2.MAVLink_local_position_ned_message(
+        ms, -40.0, 12.0, 200 * t - 9000.0, -2.0, 1.0, 300.0).pack(MAV))
+    tm.mavlink("ATTITUDE", mavlink2.MAVLink_attitude_message(ms, 0.0, 1.57, 0.0, 0, 0, 0).pack(MAV))
+    tm.mavlink("HEARTBEAT", mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3).pack(MAV))
+    n = 5
+    if i % 5 == 0:
+        tm.plan({"t": t, "T": 44.5 - t, "a0": [0.1, 0.2, 9.7], "a1": [0.0, 0.01, -0.02],
+                 "iterations": 7, "compute_s": 0.004, "time_to_go": 44.5 - t,
+                 "eps": [3e-4, 2e-4, 1e-4]})
+        n += 1
+    return n
+
+
+def count_lines(path: Path) -> int:
+    if not path.exists():
+        return 0
+    with open(path, "rb") as f:
+        return sum(block.count(b"\n") for block in iter(lambda: f.read(1 << 20), b""))
+
+
+def wait_lines(path: Path, n: int, timeout: float) -> int:
+    deadline = time.monotonic() + timeout
+    while (count := count_lines(path)) < n and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return count
+
+
+class Tail(threading.Thread):
+    """Read a growing jsonl; for each new line, latency to now and to its ``rx``."""
+
+    def __init__(self, path: Path):
+        super().__init__(daemon=True)
+        self.path = path
+        self.file_lat: list[float] = []
+        self.rx_lat: list[float] = []
+        self.running = True
+
+    def run(self) -> None:
+        while not self.path.exists():
+            time.sleep(0.001)
+        with open(self.path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            pending = b""
+            while self.running:
+                chunk = f.read()
+                now = time.time()
+                if not chunk:
+                    time.sleep(0.0002)
+                    continue
+                pending += chunk
+                *lines, pending = pending.split(b"\n")
+                for line in lines:
+                    record = json.loads(line)
+                    if record["ts"] is not None:
+                        self.file_lat.append(now - record["ts"])
+                        self.rx_lat.append(record["rx"] - record["ts"])
+
+
+def percentile(values: list[float], q: float) -> float:
+    values = sorted(values)
+    return values[min(len(values) - 1, int(q * len(values)))] if values else float("nan")
+
+
+def one_run(messages: int, seconds: float, workdir: Path) -> RunResult:
+    port = free_port()
+    cfg_path = workdir / "logger.json5"
+    cfg_path.write_text(json.dumps(isolated_config_dict(port, listen=False, connect=True)))
+    out = workdir / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    logger = subprocess.Popen([sys.executable, "-m", "mavguide", "log", "--out", str(out),
+                               "--name", "bench", "--zenoh-config", str(cfg_path)],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    jsonl = out / "telemetry.jsonl"
+    try:
+        with TelemetryPublisher("bench", isolated_config(port, listen=True, connect=False),
+                                expect_loggers=1, wait_timeout=30, name="pub") as tm:
+            # Latency at the landing's rate first (an idle logger), then throughput.
+            tail = Tail(jsonl)
+            tail.start()
+            sent, i = 0, 0
+            next_step = time.monotonic()
+            end = next_step + seconds
+            while next_step < end:
+                sent += step(tm, i)
+                i += 1
+                next_step += 0.02
+                time.sleep(max(0.0, next_step - time.monotonic()))
+            wait_lines(jsonl, sent, 30)
+            time.sleep(0.05)
+            tail.running = False
+            tail.join()
+            t0 = time.perf_counter()
+            burst = 0
+            while burst < messages:
+                burst += step(tm, i)
+                i += 1
+            enqueue_us = (time.perf_counter() - t0) / burst * 1e6
+            high_water = tm.high_water_mark
+            total = sent + burst
+            tm.flush(60)
+            wait_lines(jsonl, total, 120)
+    finally:
+        logger.send_signal(signal.SIGINT)
+        stdout, _ = logger.communicate(timeout=60)
+    report = json.loads(stdout.strip().splitlines()[-1])
+    lost = total - report["total"] + sum(report["gaps"].values())
+    with open(jsonl, "rb") as f:
+        lines = f.read().splitlines()
+    first, last = json.loads(lines[sent]), json.loads(lines[-1])
+    rate = burst / (last["rx"] - first["ts"])
+    return RunResult(rate, lost, enqueue_us, high_water,
+                     percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
+                     percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
+                     len(tail.file_lat))
+
+
+COLUMNS = [("run", "{:>6}"), ("msg/s", "{:>9.0f}"), ("lost", "{:>5d}"), ("enq µs", "{:>7.1f}"),
+           ("hwm", "{:>7d}"), ("p50 file", "{:>9.2f}"), ("p99 file", "{:>9.2f}"),
+           ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}")]
+
+
+def row(label: str, r: RunResult) -> str:
+    values = [label, r.rate, r.lost, r.enqueue_us, r.high_water, r.p50_file_ms, r.p99_file_ms,
+              r.p50_rx_ms, r.p99_rx_ms, r.latency_samples]
+    return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--messages", type=int, default=100_000,
+                        help="messages in the throughput burst (default: %(default)s)")
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="duration of the landing-rate latency phase (default: %(default)s)")
+    args = parser.parse_args(argv)
+    print(f"{args.runs} runs: burst of {args.messages} messages; {args.seconds:g} s at 50 steps/s "
+          "(~260 msg/s); latencies in ms")
+    print("  ".join(f"{name:>{len(fmt.format(0) if 'd' in fmt or 'f' in fmt else name)}}"
+                    for name, fmt in COLUMNS))
+    results = []
+    for k in range(args.runs):
+        with tempfile.TemporaryDirectory(prefix="bench-telemetry-") as tmp:
+            results.append(one_run(args.messages, args.seconds, Path(tmp)))
+        print(row(str(k + 1), results[-1]), flush=True)
+    median = RunResult(*(statistics.median(getattr(r, f) for r in results)
+                         for f in RunResult.__dataclass_fields__))
+    median = RunResult(median.rate, int(median.lost), median.enqueue_us, int(median.high_water),
+                       median.p50_file_ms, median.p99_file_ms, median.p50_rx_ms, median.p99_rx_ms,
+                       int(median.latency_samples))
+    print(row("median", median))
+    targets = median.rate >= 20_000 and all(r.lost == 0 for r in results) \
+        and median.p99_file_ms < 5.0
+    print("targets (>= 20000 msg/s, zero loss, p99 < 5 ms):", "met" if targets else "NOT met")
+    return 0 if targets else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
