@@ -363,7 +363,7 @@ def test_tlog_round_trips_through_pymavlink(procs, tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path):
+def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path, monkeypatch):
     from pymavlink import mavutil
     port, udp = free_port(), udp_port()
     out = tmp_path / "out"
@@ -372,7 +372,7 @@ def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path):
     bridge = procs.start("bridge", "--mavlink", f"udpin:127.0.0.1:{udp}", "--vehicle", "rocket1",
                          "--expect-loggers", "1", "--wait-timeout", "20",
                          "--zenoh-config", bridge_cfg, name="bridge")
-    os.environ["MAVLINK20"] = "1"
+    monkeypatch.setenv("MAVLINK20", "1")  # pymavlink: send MAVLink 2
     sender = mavutil.mavlink_connection(f"udpout:127.0.0.1:{udp}", source_system=1,
                                         source_component=1, dialect="common")
     try:

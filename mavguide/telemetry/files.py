@@ -119,17 +119,6 @@ def repair_text(path: Path) -> int:
     return size - end
 
 
-def _json_default(value):
-    if isinstance(value, (bytes, bytearray)):
-        return value.hex()
-    return repr(value)
-
-
-def json_line(record: dict) -> str:
-    """One JSON Lines line (never contains a raw newline)."""
-    return json.dumps(record, separators=(",", ":"), default=_json_default) + "\n"
-
-
 class TextAppender:
     """A buffered append-only text file; writes whole lines only."""
 
