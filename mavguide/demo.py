@@ -105,6 +105,21 @@ class Processes:
         except subprocess.TimeoutExpired:
             raise PartFailed(f"{name} did not finish within {timeout:g} s (log: {self.log_path(name)})") from None
 
+    def wait_for(self, name: str, timeout: float, watch: tuple = ()) -> int:
+        """Wait for ``name`` to exit; fail at once if a watched process dies first."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            code = self.procs[name].poll()
+            if code is not None:
+                return code
+            for other in watch:
+                other_code = self.procs[other].poll()
+                if other_code is not None and other_code != 0:
+                    raise PartFailed(f"{other} exited with code {other_code} while the {name} was running "
+                                     f"(log: {self.log_path(other)})")
+            time.sleep(0.05)
+        raise PartFailed(f"{name} did not finish within {timeout:g} s (log: {self.log_path(name)})")
+
     def interrupt(self, name: str, timeout: float = 10.0) -> int | None:
         """SIGINT (a logger flushes and prints its counts), then SIGKILL if it hangs."""
         proc = self.procs.get(name)
@@ -139,27 +154,26 @@ def fly(settings: DemoSettings) -> dict:
     run.mkdir(parents=True, exist_ok=True)
     r0, v0 = (settings.r0, settings.v0) if settings.r0 is not None else initial_state(settings.seed)
     mav_port = _free_port(socket.SOCK_DGRAM)
-    zenoh_endpoint = f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
-    zenoh_listen = ["--mode", "peer", "--listen", zenoh_endpoint]
-    zenoh_connect = ["--mode", "peer", "--connect", zenoh_endpoint]
+    zenoh_cfg = _zenoh_configs(run)
     procs = Processes(run)
     monitor = None
     start = time.monotonic()
     try:
         procs.start("logger", ["-m", "mavguide", "log", "--key", f"mavguide/{VEHICLE}/**",
-                               "--out", str(run / "telemetry"), *zenoh_listen], stdout_file="logger.out")
+                               "--out", str(run / "telemetry"), "--zenoh-config", str(zenoh_cfg["logger"])],
+                    stdout_file="logger.out")
         plant_args = ["-m", "plant_sim", "--r0", *map(str, r0), "--v0", *map(str, v0),
                       "--wind", settings.wind, "--seed", str(settings.seed), "--write-wind", str(run / "wind.json"),
                       "--offboard", f"127.0.0.1:{mav_port}", "--gcs", settings.gcs, "--exit-on-touchdown"]
         plant_args += ["--lockstep"] if settings.lockstep else ["--speedup", str(settings.speedup)]
         procs.start("plant", plant_args, stdout_file="touchdown.json")
         if settings.progress:
-            monitor = ProgressMonitor(zenoh_connect, VEHICLE)
+            monitor = ProgressMonitor(zenoh_cfg["monitor"], VEHICLE)
             monitor.start()
         procs.start("node", ["-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{mav_port}", "--json",
-                             "--vehicle", VEHICLE, "--expect-loggers", "1", *zenoh_connect],
+                             "--vehicle", VEHICLE, "--expect-loggers", "1", "--zenoh-config", str(zenoh_cfg["node"])],
                     stdout_file="node_summary.json")
-        node_code = procs.wait("node", settings.timeout)
+        node_code = procs.wait_for("node", settings.timeout, watch=("plant", "logger"))
         if node_code != 0:
             raise PartFailed(f"node exited with code {node_code} (log: {procs.log_path('node')})")
         plant_code = procs.wait("plant", 15.0)
@@ -175,6 +189,24 @@ def fly(settings: DemoSettings) -> dict:
             monitor.stop()
         procs.stop_all()
     return _collect(settings, r0, v0, time.monotonic() - start)
+
+
+def _zenoh_configs(run: Path) -> dict[str, Path]:
+    """Zenoh config files of this run, one per role, no scouting (parallel demos and
+    other sessions never meet). The logger and the progress monitor listen; the
+    node connects to both (peers do not forward for each other)."""
+    from mavguide.telemetry.config import isolated_config_dict
+
+    ports = {role: _free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
+    configs = {role: isolated_config_dict(port, listen=True, connect=False) for role, port in ports.items()}
+    node = isolated_config_dict(ports["logger"], listen=False, connect=True)
+    node["connect"]["endpoints"] = [f"tcp/127.0.0.1:{port}" for port in ports.values()]
+    configs["node"] = node
+    paths = {}
+    for role, values in configs.items():
+        paths[role] = run / f"zenoh-{role}.json5"
+        paths[role].write_text(json.dumps(values, indent=2))
+    return paths
 
 
 def _read_json_line(path: Path, what: str) -> dict:
@@ -219,8 +251,8 @@ def _logger_counts(run: Path) -> dict:
 class ProgressMonitor:
     """Live progress from the Zenoh telemetry: one status line on stderr."""
 
-    def __init__(self, zenoh_args: list[str], vehicle: str):
-        self.zenoh_args = zenoh_args
+    def __init__(self, zenoh_config: Path, vehicle: str):
+        self.zenoh_config = zenoh_config
         self.vehicle = vehicle
         self._state = {}
         self._plan = {}
@@ -237,21 +269,14 @@ class ProgressMonitor:
             print(file=sys.stderr)
 
     def _run(self) -> None:
-        try:
-            import zenoh
+        from mavguide.telemetry.config import ZenohSettings, build_config, open_session
 
-            from mavguide.telemetry.config import config_from_args, zenoh_parser_for_args
-        except ImportError:
-            return
         try:
-            config = config_from_args(zenoh_parser_for_args(self.zenoh_args))
-            with zenoh.open(config) as session:
-                subs = [session.declare_subscriber(f"mavguide/{self.vehicle}/{topic}", self._on(topic))
-                        for topic in ("state", "plan")]
+            with open_session(build_config(ZenohSettings(config_file=str(self.zenoh_config)))) as session:
+                for topic in ("state", "plan"):
+                    session.declare_subscriber(f"mavguide/{self.vehicle}/{topic}", self._on(topic))
                 while not self._stop.wait(0.25):
                     self._print()
-                for sub in subs:
-                    sub.undeclare()
         except Exception as exc:  # progress is a nicety: never fail the landing for it
             print(f"\n{PROG}: no live progress ({exc})", file=sys.stderr)
 

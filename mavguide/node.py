@@ -289,13 +289,18 @@ class GuidanceNode:
             self._step(0.05)
             view = self.vehicle
             armed_seen = armed_seen or view.armed
-            if view.landed_state == LANDED_ON_GROUND or (armed_seen and not view.armed):
+            if self._landed() or (armed_seen and not view.armed):
                 self._event("touchdown")
                 self._collect_touchdown_report()
                 return True
             t = self._scenario_time()
             if t is not None and t > self.cfg.max_flight_time:
                 return False
+
+    def _landed(self) -> bool:
+        """On the ground: the landed state says so, or the vehicle reported its touchdown
+        (plant_sim sends td_* before the frame that shows it stopped on the pad)."""
+        return self.vehicle.landed_state == LANDED_ON_GROUND or "td_t" in self.vehicle.touchdown
 
     def _collect_touchdown_report(self, wait: float = 0.3) -> None:
         """The vehicle's own touchdown errors may follow the landed state by a frame."""
@@ -338,7 +343,7 @@ class GuidanceNode:
         view = self.vehicle
         self._answered_ms = view.time_boot_ms
         t = self._scenario_time()
-        flying = t is not None and view.landed_state != LANDED_ON_GROUND
+        flying = t is not None and not self._landed()
         t_plan = t if flying else 0.0  # before the scenario, fly-to-be: the plan from t = 0
         if flying:
             self.guidance.observe(t, view.r_enu, view.v_enu)

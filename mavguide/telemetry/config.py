@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import zenoh
 
+from mavguide.cliutil import ArgumentParser  # noqa: F401 - re-exported for the telemetry commands
+
 #: Loopback port the embedded default meets on (not 7447, the router's default,
 #: so that a local ``mavguide router`` can still bind it).
 RENDEZVOUS_PORT = 7449
@@ -163,13 +165,6 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
         # A client only connects: to the local rendezvous, not listening on it.
         _insert(cfg, "listen/endpoints", settings.listen)
     return cfg
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """argparse with a one-line error (``prog: error: ...``, exit 2), no usage dump."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,0 +1,89 @@
+"""`mavguide demo` end to end: real plant, node and logger processes in lockstep."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def env():
+    e = dict(os.environ)
+    e["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), e.get("PYTHONPATH")]))
+    return e
+
+
+def our_processes(marker: str) -> list[str]:
+    """Command lines of live processes that mention ``marker`` (the run folder)."""
+    out = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if marker in line and "ps -eo" not in line]
+
+
+def test_demo_lands_and_writes_the_run_folder(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--seed", "3"],
+                         capture_output=True, text=True, timeout=240, env=env(), cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    summary = json.loads((run / "summary.json").read_text())
+    td = summary["touchdown"]
+    assert td["event"] == "touchdown" and td["eps_r"] < 1e-3 and td["eps_v"] < 5e-3 and 30 < td["t"] < 60
+    assert summary["node"]["landed"] and summary["node"]["plans"] > 100
+    # The gust profile is the plant's, and the logger's files hold the flight.
+    wind = json.loads((run / "wind.json").read_text())
+    assert len(wind["w"]) == len(wind["t"]) + 1
+    counts = summary["messages_logged"]
+    assert counts["mavguide/rocket1/state"] == summary["node"]["setpoints_sent"]
+    assert counts["mavguide/rocket1/mavlink/SET_POSITION_TARGET_LOCAL_NED"] >= summary["node"]["setpoints_sent"]
+    lines = (run / "telemetry" / "telemetry.jsonl").read_text().splitlines()
+    assert len(lines) == sum(counts.values())
+    assert all(json.loads(line)["key"].startswith("mavguide/rocket1/") for line in lines)
+    assert (run / "telemetry" / "rocket1.tlog").stat().st_size > 10_000
+    for png in ("altitude_speed.png", "trajectory.png", "control.png", "replans.png"):
+        assert (run / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for log in ("plant.log", "node.log", "logger.log"):
+        assert (run / log).exists()
+    assert "touchdown eps_r" in out.stdout and "run folder" in out.stdout
+    assert our_processes(str(tmp_path)) == []
+
+
+def test_ctrl_c_stops_every_process(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--realtime",
+                             "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
+                            cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            logs = list(tmp_path.glob("*/node.log"))
+            if logs and "Scenario started" in logs[0].read_text():
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("the real-time flight did not start")
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    time.sleep(0.5)
+    assert our_processes(str(tmp_path)) == []
+
+
+def test_a_failing_part_is_named_with_its_log(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--no-plots",
+                          "--r0", "0", "0", "45000", "--v0", "0", "0", "-300"],
+                         capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
+    assert out.returncode == 1
+    assert "plant exited" in out.stderr and "plant.log" in out.stderr and "Traceback" not in out.stderr
+    assert our_processes(str(tmp_path)) == []
+
+
+def test_bad_flags(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--r0", "1", "2", "3"], capture_output=True,
+                         text=True, timeout=60, env=env(), cwd=ROOT)
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
