@@ -291,11 +291,13 @@ class ProgressMonitor:
 
     def _print(self) -> None:
         s, p = self._state, self._plan
-        if not s.get("r_enu"):
+        if not s.get("pos_enu") or p.get("t") is None or p.get("scenario_t") is None:
             return
-        r, v = np.array(s["r_enu"]), np.array(s["v_enu"])
-        tgo = p.get("T_final", float("nan")) - (s.get("t") or 0.0)
-        line = (f"\rt={s.get('t') or 0.0:6.2f} s  alt={r[2]:8.1f} m  speed={np.linalg.norm(v):6.1f} m/s  "
+        r, v = np.array(s["pos_enu"]), np.array(s["vel_enu"])
+        since_plan = (s.get("t") or 0.0) - p["t"]  # both on the vehicle's clock
+        t = p["scenario_t"] + since_plan
+        tgo = p.get("time_to_go", float("nan")) - since_plan
+        line = (f"\rt={t:6.2f} s  alt={r[2]:8.1f} m  speed={np.linalg.norm(v):6.1f} m/s  "
                 f"tgo={tgo:6.2f} s  plan={1e3 * p.get('compute_s', float('nan')):5.2f} ms  ")
         print(line, end="", file=sys.stderr, flush=True)
 

@@ -46,9 +46,15 @@ def plot_run(jsonl: Path, vehicle: str, out_dir: Path) -> list[Path]:
     except ImportError as exc:
         raise ImportError("plots need matplotlib: pip install 'mavguide[plot]'") from exc
     topics = read_topics(jsonl, vehicle)
-    t, r, v = _series([s for s in topics.get("state", []) if s.get("t") is not None and s["t"] >= 0], "t", "r_enu", "v_enu")
-    ts, a_c = _series(topics.get("setpoint", []), "t", "a_c_enu")
-    tp, T_final, compute = _series([p for p in topics.get("plan", []) if p.get("success")], "t", "T_final", "compute_s")
+    # States carry the vehicle's clock (time_boot_ms); the node's setpoints answer
+    # them one for one and carry the scenario time too: that maps one to the other.
+    setpoints = [p for p in topics.get("setpoint", []) if (p.get("scenario_t") or -1.0) >= 0.0]
+    scenario = {p["t"]: p["scenario_t"] for p in setpoints}
+    flown = [dict(s, scenario_t=scenario[s["t"]]) for s in topics.get("state", []) if s.get("t") in scenario]
+    t, r, v = _series(flown, "scenario_t", "pos_enu", "vel_enu")
+    ts, a_c = _series(setpoints, "scenario_t", "a_c_enu")
+    tp, T_final, compute = _series([p for p in topics.get("plan", []) if p.get("success")],
+                                   "scenario_t", "T_final", "compute_s")
     written = []
     if t.size:
         written.append(_altitude_speed(plt, t, r, v, out_dir / "altitude_speed.png"))

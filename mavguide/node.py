@@ -124,6 +124,7 @@ class GuidanceNode:
         self.log = log or (lambda text: print(f"[node {time.monotonic() - started:6.2f} s] {text}",
                                               file=sys.stderr, flush=True))
         self.vehicle = _VehicleView()
+        self.monitor = _link_monitor() if publisher is not None else None
         self.conn = None
         self.setpoints_sent = 0
         self.events: list[dict] = []
@@ -166,18 +167,19 @@ class GuidanceNode:
             return None
         if self.conn.target_system and msg.get_srcSystem() != self.conn.target_system:
             return None  # another system on the link (a GCS, another vehicle)
-        if self.publisher is not None:
-            self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
         self.vehicle.last_heard = time.monotonic()
         self._absorb(msg)
+        if self.publisher is not None:
+            self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
+            # state and the link events: the same schema as `mavguide bridge`
+            for topic, fields in self.monitor.update(msg, time.time()):
+                self.publisher.publish_json(topic, fields)
         return msg
 
     def _absorb(self, msg) -> None:
         kind, view = msg.get_type(), self.vehicle
         if kind == "HEARTBEAT":
             armed = bool(msg.base_mode & MODE_FLAG_ARMED)
-            if armed != view.armed or msg.custom_mode != view.custom_mode:
-                self._event("armed" if armed else "disarmed", custom_mode=msg.custom_mode)
             if msg.system_status == MAV_STATE_CRITICAL and view.system_status != msg.system_status:
                 self._event("failsafe")
             view.armed, view.custom_mode, view.system_status = armed, msg.custom_mode, msg.system_status
@@ -200,7 +202,8 @@ class GuidanceNode:
             self.log(f"vehicle: {msg.text}")
 
     def _event(self, name: str, **data) -> None:
-        event = {"event": name, "wall": time.time(), **data}
+        t = None if self.vehicle.time_boot_ms is None else self.vehicle.time_boot_ms / 1000.0
+        event = {"event": name, "t": t, "scenario_t": self._scenario_time(), "wall": time.time(), **data}
         self.events.append(event)
         if self.publisher is not None:
             self.publisher.event(event)
@@ -216,7 +219,7 @@ class GuidanceNode:
             self._stream_for(self.cfg.stream_before_offboard)
             self._command_until_accepted(176, [MODE_FLAG_CUSTOM, OFFBOARD_MAIN_MODE, 0, 0, 0, 0, 0], "offboard mode")
             self._command_until_accepted(400, [1, 0, 0, 0, 0, 0, 0], "arm")
-            self._event("offboard_armed")
+            self._event("offboard")
             start = time.monotonic()
             landed = self._fly()
             return {**self._summary(landed), "wall_flight_s": time.monotonic() - start}
@@ -248,7 +251,6 @@ class GuidanceNode:
                 self.vehicle.last_heard = time.monotonic()
                 self._absorb(msg)
                 self.log(f"vehicle {self.conn.target_system}/{self.conn.target_component} on {self.cfg.connect}")
-                self._event("connected", system=self.conn.target_system, component=self.conn.target_component)
                 return
         raise NodeError(f"no vehicle heartbeat on {self.cfg.connect} within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
 
@@ -290,7 +292,6 @@ class GuidanceNode:
             view = self.vehicle
             armed_seen = armed_seen or view.armed
             if self._landed() or (armed_seen and not view.armed):
-                self._event("touchdown")
                 self._collect_touchdown_report()
                 return True
             t = self._scenario_time()
@@ -380,28 +381,24 @@ class GuidanceNode:
         self._last_sent_wall = time.monotonic()
         self.setpoints_sent += 1
         if self.publisher is not None:
-            self.publisher.setpoint({"t": t, "time_boot_ms": time_boot_ms, "a_sp_ned": a_sp.tolist(),
+            self.publisher.setpoint({"t": time_boot_ms / 1000.0, "a_ned": a_sp.tolist(), "type_mask": TYPE_MASK_ACCEL,
+                                     "coordinate_frame": FRAME_LOCAL_NED, "scenario_t": t,
                                      "a_c_enu": np.asarray(a_c).tolist()})
-            self.publisher.state({"t": t, "time_boot_ms": time_boot_ms,
-                                  "r_enu": self.vehicle.r_enu.tolist(), "v_enu": self.vehicle.v_enu.tolist(),
-                                  "armed": self.vehicle.armed, "custom_mode": self.vehicle.custom_mode,
-                                  "landed_state": self.vehicle.landed_state})
 
     def _publish_plan(self, plan, t: float) -> None:
         if not plan.success:
             self.log(f"plan failed at t={t:.2f} s: {plan.message} (flying the last good plan)")
         if self.publisher is None:
             return
-        fields = {"t": t, "success": plan.success, "message": plan.message, "iterations": plan.iterations,
-                  "compute_s": plan.compute_s}
+        fields = {"t": self.vehicle.time_boot_ms / 1000.0, "scenario_t": t, "success": plan.success,
+                  "message": plan.message, "iterations": plan.iterations, "compute_s": plan.compute_s}
         if plan.success:
-            # How far the last iteration moved the end point: a bound on what
-            # further iterations could still change (the plan's own model lands exactly).
+            # How far the last iteration moved the end point: what further iterations
+            # could still change (the plan's own model lands exactly).
             size = np.linalg.norm(plan.a0) + np.linalg.norm(plan.a1) * plan.T
-            fields.update({"T_final": t + plan.T, "time_to_go": plan.T, "a0": plan.a0.tolist(),
-                           "a1": plan.a1.tolist(), "cost": plan.cost,
-                           "predicted_eps_r": float(plan.change_history[-1] * size * plan.T**2 / 2)
-                           if plan.iterations > 1 else None})
+            predicted = float(plan.change_history[-1] * size * plan.T**2 / 2) if plan.iterations > 1 else None
+            fields.update({"T": plan.T, "time_to_go": plan.T, "T_final": t + plan.T, "a0": plan.a0.tolist(),
+                           "a1": plan.a1.tolist(), "cost": plan.cost, "eps": {"eps_r": predicted}})
         self.publisher.plan(fields)
 
     # ------------------------------------------------------------------ summary
@@ -427,8 +424,14 @@ class GuidanceNode:
         if self.guidance.stats.last_failure:
             summary["last_plan_failure"] = self.guidance.stats.last_failure
         if self.publisher is not None:
-            self.publisher.event(summary)
+            self.publisher.event({**summary, "event": "touchdown" if landed else "not_landed"})
         return summary
+
+
+def _link_monitor():
+    from mavguide.telemetry.bridge import LinkMonitor
+
+    return LinkMonitor(source="node")
 
 
 # ---------------------------------------------------------------------- CLI

@@ -37,7 +37,10 @@ def test_demo_lands_and_writes_the_run_folder(tmp_path):
     wind = json.loads((run / "wind.json").read_text())
     assert len(wind["w"]) == len(wind["t"]) + 1
     counts = summary["messages_logged"]
-    assert counts["mavguide/rocket1/state"] == summary["node"]["setpoints_sent"]
+    # Lossless: one state per LOCAL_POSITION_NED the node received, one setpoint
+    # record per setpoint it computed (keep-alive repeats are raw frames only).
+    assert counts["mavguide/rocket1/state"] == counts["mavguide/rocket1/mavlink/LOCAL_POSITION_NED"]
+    assert counts["mavguide/rocket1/setpoint"] == summary["node"]["setpoints_sent"]
     assert counts["mavguide/rocket1/mavlink/SET_POSITION_TARGET_LOCAL_NED"] >= summary["node"]["setpoints_sent"]
     lines = (run / "telemetry" / "telemetry.jsonl").read_text().splitlines()
     assert len(lines) == sum(counts.values())

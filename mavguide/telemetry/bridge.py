@@ -57,10 +57,13 @@ class LinkMonitor:
         neither a ground station nor an invalid autopilot.
     heartbeat_timeout : float
         Seconds without a HEARTBEAT from the vehicle before ``disconnected``.
+    source : str
+        The ``source`` field of the states published (``bridge`` or ``node``).
     """
 
     sysid: int = 0
     heartbeat_timeout: float = 3.0
+    source: str = "bridge"
     connected: bool = False
     armed: bool | None = None
     mode: str | None = None
@@ -117,7 +120,7 @@ class LinkMonitor:
             "pos_enu": [ned[1], ned[0], -ned[2]], "vel_enu": [vned[1], vned[0], -vned[2]],
             "pos_ned": ned, "vel_ned": vned,
             "armed": self.armed, "mode": self.mode, "landed_state": self.landed_state,
-            "source": "bridge",
+            "source": self.source,
         })]
 
     def _sys_state(self, msg, wall: float) -> list[tuple[str, dict]]:
