@@ -169,12 +169,16 @@ class GuidanceNode:
             return None  # another system on the link (a GCS, another vehicle)
         self.vehicle.last_heard = time.monotonic()
         self._absorb(msg)
-        if self.publisher is not None:
-            self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
-            # state and the link events: the same schema as `mavguide bridge`
-            for topic, fields in self.monitor.update(msg, time.time()):
-                self.publisher.publish_json(topic, fields)
+        self._publish_received(msg)
         return msg
+
+    def _publish_received(self, msg) -> None:
+        """The raw frame, and the state and link events it makes (the bridge's schema)."""
+        if self.publisher is None:
+            return
+        self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
+        for topic, fields in self.monitor.update(msg, time.time()):
+            self.publisher.publish_json(topic, fields)
 
     def _absorb(self, msg) -> None:
         kind, view = msg.get_type(), self.vehicle
@@ -250,6 +254,7 @@ class GuidanceNode:
                 self.conn.target_component = msg.get_srcComponent()
                 self.vehicle.last_heard = time.monotonic()
                 self._absorb(msg)
+                self._publish_received(msg)
                 self.log(f"vehicle {self.conn.target_system}/{self.conn.target_component} on {self.cfg.connect}")
                 return
         raise NodeError(f"no vehicle heartbeat on {self.cfg.connect} within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
