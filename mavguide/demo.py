@@ -1,9 +1,10 @@
 """``mavguide demo``: one full SITL landing on loopback, with telemetry, logs and plots.
 
 Starts three processes — a Zenoh logger, plant_sim and the guidance node — wires
-them on free loopback ports (MAVLink over UDP, Zenoh over TCP with scouting
-off, so parallel demos never meet), shows live progress from the Zenoh
-telemetry, and writes a run folder:
+them on loopback (MAVLink over UDP on a free port; Zenoh with the embedded
+loopback default, so any subscriber on the machine sees the telemetry, or
+``--zenoh-isolated`` for a private network per run), shows live progress from
+the Zenoh telemetry, and writes a run folder:
 
     logger files (telemetry.jsonl, one CSV per topic, <vehicle>.tlog),
     touchdown.json (the plant's event), wind.json (the gust profile),
@@ -56,6 +57,7 @@ class DemoSettings:
     plots: bool = True
     timeout: float = 300.0  # s wall for the whole landing
     progress: bool = True
+    zenoh_isolated: bool = False  # private per-run Zenoh configs instead of the loopback default
 
 
 def initial_state(seed: int):
@@ -154,13 +156,16 @@ def fly(settings: DemoSettings) -> dict:
     run.mkdir(parents=True, exist_ok=True)
     r0, v0 = (settings.r0, settings.v0) if settings.r0 is not None else initial_state(settings.seed)
     mav_port = _free_port(socket.SOCK_DGRAM)
-    zenoh_cfg = _zenoh_configs(run)
+    zenoh_cfg = _zenoh_configs(run) if settings.zenoh_isolated else None
+
+    def zenoh_args(role: str) -> list[str]:
+        return [] if zenoh_cfg is None else ["--zenoh-config", str(zenoh_cfg[role])]
     procs = Processes(run)
     monitor = None
     start = time.monotonic()
     try:
         procs.start("logger", ["-m", "mavguide", "log", "--key", f"mavguide/{VEHICLE}/**",
-                               "--out", str(run / "telemetry"), "--zenoh-config", str(zenoh_cfg["logger"])],
+                               "--out", str(run / "telemetry"), *zenoh_args("logger")],
                     stdout_file="logger.out")
         plant_args = ["-m", "plant_sim", "--r0", *map(str, r0), "--v0", *map(str, v0),
                       "--wind", settings.wind, "--seed", str(settings.seed), "--write-wind", str(run / "wind.json"),
@@ -168,10 +173,10 @@ def fly(settings: DemoSettings) -> dict:
         plant_args += ["--lockstep"] if settings.lockstep else ["--speedup", str(settings.speedup)]
         procs.start("plant", plant_args, stdout_file="touchdown.json")
         if settings.progress:
-            monitor = ProgressMonitor(zenoh_cfg["monitor"], VEHICLE)
+            monitor = ProgressMonitor(None if zenoh_cfg is None else zenoh_cfg["monitor"], VEHICLE)
             monitor.start()
         procs.start("node", ["-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{mav_port}", "--json",
-                             "--vehicle", VEHICLE, "--expect-loggers", "1", "--zenoh-config", str(zenoh_cfg["node"])],
+                             "--vehicle", VEHICLE, "--expect-loggers", "1", *zenoh_args("node")],
                     stdout_file="node_summary.json")
         node_code = procs.wait_for("node", settings.timeout, watch=("plant", "logger"))
         if node_code != 0:
@@ -251,7 +256,7 @@ def _logger_counts(run: Path) -> dict:
 class ProgressMonitor:
     """Live progress from the Zenoh telemetry: one status line on stderr."""
 
-    def __init__(self, zenoh_config: Path, vehicle: str):
+    def __init__(self, zenoh_config: Path | None, vehicle: str):
         self.zenoh_config = zenoh_config
         self.vehicle = vehicle
         self._state = {}
@@ -272,7 +277,8 @@ class ProgressMonitor:
         from mavguide.telemetry.config import ZenohSettings, build_config, open_session
 
         try:
-            with open_session(build_config(ZenohSettings(config_file=str(self.zenoh_config)))) as session:
+            file = None if self.zenoh_config is None else str(self.zenoh_config)
+            with open_session(build_config(ZenohSettings(config_file=file))) as session:
                 for topic in ("state", "plan"):
                     session.declare_subscriber(f"mavguide/{self.vehicle}/{topic}", self._on(topic))
                 while not self._stop.wait(0.25):
@@ -331,6 +337,9 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--runs", type=int, default=1, help="fly N landings with seeds SEED..SEED+N-1")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--timeout", type=finite_float, default=300.0, help="wall seconds allowed per landing")
+    p.add_argument("--zenoh-isolated", action="store_true",
+                   help="private Zenoh network for this run (default: the loopback default, so any "
+                        "subscriber on this machine sees the telemetry)")
     return p
 
 
@@ -350,7 +359,8 @@ def main(argv: list[str]) -> int:
             run_dir=args.out / f"{stamp}-seed{seed}", seed=seed, wind=args.wind,
             r0=tuple(args.r0) if args.r0 else None, v0=tuple(args.v0) if args.v0 else None,
             lockstep=not args.realtime, speedup=args.speedup, gcs=args.gcs,
-            plots=not args.no_plots, timeout=args.timeout, progress=sys.stderr.isatty() or args.runs == 1)
+            plots=not args.no_plots, timeout=args.timeout, progress=sys.stderr.isatty() or args.runs == 1,
+            zenoh_isolated=args.zenoh_isolated)
         print(f"{PROG}: landing {k + 1}/{args.runs}, seed {seed}, wind {args.wind}, "
               f"{'real time' if args.realtime else 'lockstep'} -> {settings.run_dir}", file=sys.stderr)
         try:

@@ -25,7 +25,8 @@ def our_processes(marker: str) -> list[str]:
 
 
 def test_demo_lands_and_writes_the_run_folder(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--seed", "3"],
+    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--seed", "3",
+                          "--zenoh-isolated"],
                          capture_output=True, text=True, timeout=240, env=env(), cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
@@ -56,7 +57,7 @@ def test_demo_lands_and_writes_the_run_folder(tmp_path):
 
 def test_ctrl_c_stops_every_process(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--realtime",
-                             "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
+                             "--no-plots", "--zenoh-isolated"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
                             cwd=ROOT)
     try:
         deadline = time.monotonic() + 60
@@ -78,7 +79,7 @@ def test_ctrl_c_stops_every_process(tmp_path):
 
 
 def test_a_failing_part_is_named_with_its_log(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--no-plots",
+    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--no-plots", "--zenoh-isolated",
                           "--r0", "0", "0", "45000", "--v0", "0", "0", "-300"],
                          capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
     assert out.returncode == 1

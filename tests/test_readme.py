@@ -1,0 +1,80 @@
+"""The README's own snippets and multi-machine commands, run as written (on loopback)."""
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from plant_sim.harness import PlantProcess, plant_env
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start(args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "mavguide", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=ROOT, **kw)
+
+
+def stop(proc, sig=signal.SIGINT, timeout=10):
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            return proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return proc.communicate()
+
+
+def test_the_subscriber_snippet_prints_the_states(tmp_path):
+    snippet = re.search(r"```python\n(.*?)```", README, re.S).group(1)
+    script = tmp_path / "subscriber.py"
+    script.write_text(snippet)
+    sub = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True, env=plant_env(), cwd=ROOT)
+    try:
+        from mavguide.telemetry.config import default_config
+        from mavguide.telemetry.publisher import TelemetryPublisher
+
+        with TelemetryPublisher("readme1", default_config()) as tm:
+            for k in range(40):  # for 4 s: the subscriber's session needs a moment to join
+                tm.state({"t": k * 0.1, "pos_enu": [0.0, 0.0, 100.0 - k]})
+                time.sleep(0.1)
+    finally:
+        out, err = stop(sub)
+    assert "mavguide/readme1/state" in out, err[-2000:]
+    assert "pos_enu" in out
+
+
+def test_the_several_machines_commands_on_loopback(tmp_path):
+    port = free_tcp_port()
+    router = start(["router", "--listen", f"tcp/127.0.0.1:{port}"])
+    logger = start(["log", "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "logs")])
+    try:
+        with PlantProcess(["--lockstep", "--exit-on-touchdown", "--wind", "uni", "--seed", "2"]) as plant:
+            node = subprocess.run(
+                [sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{plant.offboard_port}",
+                 "--json", "--expect-loggers", "1", "--zenoh-mode", "client", "--zenoh-connect",
+                 f"tcp/127.0.0.1:{port}"], capture_output=True, text=True, timeout=120, env=plant_env(), cwd=ROOT)
+        assert node.returncode == 0, node.stderr[-2000:]
+        assert "logger(s) expected" not in node.stderr  # the handshake went through the router
+        summary = json.loads(node.stdout.strip().splitlines()[-1])
+        time.sleep(1.0)  # let the last samples reach the logger
+    finally:
+        out, _ = stop(logger)
+        stop(router)
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["counts"]["mavguide/rocket1/setpoint"] == summary["setpoints_sent"]
+    assert report["counts"]["mavguide/rocket1/event"] >= 3
