@@ -26,7 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from mavguide.algorithm1 import PlanOptions
 from mavguide.experiment import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
+
+_DEFAULT = PlanOptions()  # our default variant, described in the notes as it is
 
 SCENARIO_TITLES = {
     "none": "No wind (paper Table 2)",
@@ -325,8 +328,9 @@ def notes_lines(settings: Settings, info: RunInfo) -> list[str]:
         "maxima over the usable cases. The reference's usable cases include those where solve_bvp kept "
         "its last iterate with the tolerance unmet, as the paper's bvp4c reported errors for every case.",
         f"- Algorithm 1 for the tables: N = {settings.table_N}, M = {settings.table_M}. Paper variant: "
-        "fixed N, uniform nodes, trapezoidal rule. Our default: stops at a relative change of 1e-8, "
-        "integration exact for the piecewise-linear samples, doubled nodes at the gust switches.",
+        f"fixed N, uniform nodes, trapezoidal rule. Our default: stops at a relative change of "
+        f"{_DEFAULT.tol:g}, integration exact for a piecewise {_DEFAULT.integration} through the samples, "
+        f"{'doubled nodes at the gust switches' if _DEFAULT.switch_nodes else 'uniform nodes'}.",
         "- Reference: scipy.integrate.solve_bvp on the full nonlinear TPBVP (tol 1e-3, max 1000 nodes), "
         "our counterpart of bvp4c, with the paper's initial guess.",
         "- Paper figures: compute time and eps_x from DESIGN.md section 3; the other components "
