@@ -49,3 +49,15 @@ def test_settings_are_validated():
         GuidanceSettings(observer_gain=1.5)
     with pytest.raises(RuntimeError):
         ClosedLoopGuidance(GuidanceSettings(), Environment()).command(0.0, 0.02)
+
+
+def test_a_failed_replan_keeps_the_last_good_plan():
+    guidance = ClosedLoopGuidance(GuidanceSettings(), Environment())
+    first = guidance.update(0.0, R0, V0)
+    assert first.success and guidance.plan is first
+    # A corrupt state (above the ISA model's range: f is NaN) makes the replan fail.
+    failed = guidance.update(1.0, [0.0, 0.0, 60_000.0], V0)
+    assert failed is not None and not failed.success
+    assert guidance.plan is first and guidance.stats.plan_failures == 1
+    assert "finite" in guidance.stats.last_failure
+    assert np.all(np.isfinite(guidance.command(1.0, 0.02)))
