@@ -87,7 +87,8 @@ class ReferenceSolution:
 
 
 def solve_reference(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: float = 1e-3,
-                    initial_nodes: int = 100, max_nodes: int = 1000) -> ReferenceSolution:
+                    initial_nodes: int = 100, max_nodes: int = 1000,
+                    T_guess: float | None = None) -> ReferenceSolution:
     """Solve the nonlinear landing TPBVP with ``solve_bvp``.
 
     Parameters
@@ -102,6 +103,9 @@ def solve_reference(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: floa
         Nodes of the initial mesh (uniform in ``tau``).
     max_nodes : int
         Mesh size limit (scipy's default; bvp4c's default for 12 equations is 833).
+    T_guess : float, optional
+        Replace the guess's final time (the trajectory guess stays the paper's);
+        for studies of the solver's branches.
 
     Returns
     -------
@@ -110,7 +114,7 @@ def solve_reference(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: floa
     start = time.perf_counter()
     r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
     try:
-        tau, y_guess, T_guess = _initial_guess(r0, v0, rf, vf, env, t0, initial_nodes)
+        tau, y_guess, T_paper = _initial_guess(r0, v0, rf, vf, env, t0, initial_nodes)
     except ValueError as exc:
         return ReferenceSolution(STATUS_BAD_GUESS, str(exc), np.nan, np.nan, 0,
                                  time.perf_counter() - start)
@@ -122,7 +126,8 @@ def solve_reference(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: floa
         return _boundary_residuals(ya, yb, p[0], r0, v0, rf, vf, env, t0)
 
     with np.errstate(all="ignore"):
-        sol = solve_bvp(rhs, bc, tau, y_guess, p=[T_guess], tol=tol, max_nodes=max_nodes)
+        sol = solve_bvp(rhs, bc, tau, y_guess, p=[T_paper if T_guess is None else T_guess], tol=tol,
+                        max_nodes=max_nodes)
     elapsed = time.perf_counter() - start
     T = float(sol.p[0])
     nodes = int(sol.x.size)

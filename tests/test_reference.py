@@ -6,7 +6,9 @@ from mavguide.algorithm1 import plan_landing
 from mavguide.evaluate import errors_at_end, simulate
 from mavguide.gusts import generate_gusts
 from mavguide.physics import Environment
-from mavguide.reference import STATUS_BAD_GUESS, STATUS_NOT_CONVERGED, STATUS_OK, solve_reference
+from mavguide.reference import (
+    STATUS_BAD_GUESS, STATUS_NOT_CONVERGED, STATUS_OK, STATUS_SPURIOUS, solve_reference,
+)
 
 R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
@@ -47,3 +49,10 @@ def test_no_guess_is_reported():
     # Far above the model's range the density is NaN: no initial guess.
     ref = solve_reference([0, 0, 50_000.0], [0, 0, 10.0], RF, VF, env)
     assert ref.status == STATUS_BAD_GUESS and "non-finite" in ref.message
+
+
+def test_the_spurious_negative_time_branch_is_detected():
+    # Started from a negative final time, collocation settles on the T < 0 branch.
+    ref = solve_reference(R0, V0, RF, VF, Environment(), T_guess=-20.0)
+    assert ref.status == STATUS_SPURIOUS and not ref.usable
+    assert "spurious" in ref.message and np.isnan(ref.T)
