@@ -114,7 +114,11 @@ def forcing_at_time(t, f, F, Phi, m, method, T, out):
             slope = (f[k + 1, i] - f[k, i]) / h
         out[0, i] = f[k, i] + slope * s
         out[1, i] = F[k, i] + s * (f[k, i] + 0.5 * slope * s)
-        out[2, i] = Phi[k, i] + s * (F[k, i] + s * (0.5 * f[k, i] + slope * s / 6.0))
+        if method == TRAPEZOID:
+            # The rule's own Phi, so it is continuous at the nodes (the trapezoid on F).
+            out[2, i] = Phi[k, i] + 0.5 * s * (F[k, i] + out[1, i])
+        else:
+            out[2, i] = Phi[k, i] + s * (F[k, i] + s * (0.5 * f[k, i] + slope * s / 6.0))
         out[3, i] = slope
 
 

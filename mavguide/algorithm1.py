@@ -198,6 +198,8 @@ def plan_landing(
     status, message = _KERNEL_STATUS[code]
     if code == _k.K_NO_ROOT:
         message = f"no optimal time near T = {T:.6g} s"
+    if status == STATUS_FAILED:  # the last iterate is no plan: report none
+        return _failed(message, r0, v0, t0, start, iterations=int(iterations), T_history=T_hist)
     method = next(name for name, c in _k.METHOD_CODES.items() if c == method_code)
     return Plan(
         T=float(T), a0=a0, a1=a1, iterations=int(iterations),
@@ -250,11 +252,13 @@ def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
     return coefficients(T, r0, v0, rf, vf, F_T, Phi_T)
 
 
-def _failed(message: str, r0, v0, t0: float, start: float) -> Plan:
+def _failed(message: str, r0, v0, t0: float, start: float, iterations: int = 0,
+            T_history=np.empty(0)) -> Plan:
+    """A failed plan: NaN time and coefficients, the message, what was tried."""
     nan3 = np.full(3, np.nan)
     return Plan(
-        T=float("nan"), a0=nan3, a1=nan3.copy(), iterations=0,
-        T_history=np.empty(0), change_history=np.empty(0), cost=float("nan"),
+        T=float("nan"), a0=nan3, a1=nan3.copy(), iterations=iterations,
+        T_history=np.asarray(T_history), change_history=np.empty(0), cost=float("nan"),
         compute_s=time.perf_counter() - start, status=STATUS_FAILED, message=message,
         forcing=Forcing.constant(np.zeros(3)), r0=r0, v0=v0, t0=t0,
     )

@@ -4,7 +4,10 @@ Prints one JSON object (``--json``) or a short table. The JSON fields are a
 contract other parts rely on: ``T``, ``a0``, ``a1`` (ENU, absent for the
 reference solver), ``iterations``, ``compute_s`` (median of ``--repeat`` solves,
 the solve alone), ``cost``, ``eps_r``, ``eps_v``, ``eps_r_xyz``, ``eps_v_xyz``
-(true-dynamics errors, Eq. 33), ``status``, ``message`` and ``wind``.
+(true-dynamics errors, Eq. 33), ``status``, ``message``, ``success`` and ``wind``.
+``success`` is true for a usable plan: Algorithm 1 converged or ran its N
+iterations (status 0 or 1); the reference converged (status 0; its status 1
+means the tolerance was not met, and its last iterate is still evaluated).
 """
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ import statistics
 import numpy as np
 
 from mavguide.algorithm1 import PlanOptions, plan_landing
-from mavguide.cliutil import ArgumentParser, fail, finite_float
+from mavguide.cliutil import ArgumentParser, fail, finite_float, seed_type
 from mavguide.evaluate import errors_at_end, evaluate_control, simulate
 from mavguide.gusts import SCENARIOS, generate_gusts
 from mavguide.physics import Environment
@@ -30,7 +33,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--rf", nargs=3, type=finite_float, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"), help="target position (default 0 0 0)")
     p.add_argument("--vf", nargs=3, type=finite_float, default=[0.0, 0.0, -0.1], metavar=("VX", "VY", "VZ"), help="target velocity (default 0 0 -0.1)")
     p.add_argument("--wind", choices=SCENARIOS, default="none", help="gust scenario (default none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the gust profile (default 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of the gust profile (default 0)")
     p.add_argument("--N", type=int, default=50, help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
     p.add_argument("--M", type=int, default=1000, help="time nodes (default 1000)")
     p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-10; the paper variant has none)")
@@ -49,12 +52,14 @@ def main(argv: list[str]) -> int:
     env = Environment(gusts=generate_gusts(args.wind, args.seed))
     r0, v0, rf, vf = (np.array(x, dtype=float) for x in (args.r0, args.v0, args.rf, args.vf))
     result = _solve_alg1(args, env, r0, v0, rf, vf) if args.solver == "alg1" else _solve_bvp(args, env, r0, v0, rf, vf)
+    result["success"] = result["eps_r"] is not None and (result["status"] == 0 or
+                                                         (args.solver == "alg1" and result["status"] == 1))
     result["wind"] = env.gusts.to_dict()
     if args.json:
         print(json.dumps(result))
     else:
         _print_table(result)
-    return 0 if result["status"] in (0, 1) and result.get("eps_r") is not None else 1
+    return 0 if result["success"] else 1
 
 
 def _check(args):

@@ -24,6 +24,17 @@ def finite_float(text: str) -> float:
     return value
 
 
+def seed_type(text: str) -> int:
+    """argparse type: a random seed (an integer >= 0, as numpy requires)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
+    return value
+
+
 def fail(prog: str, message: str, code: int = 2) -> int:
     """Print a one-line error on stderr and return the exit code."""
     print(f"{prog}: error: {message}", file=sys.stderr)

@@ -47,7 +47,13 @@ class GuidanceSettings:
         Algorithm 1 settings for every plan.
     observer_gain : float
         Weight of each new disturbance measurement in the estimate (1: the
-        last step's estimate alone, 0: observer off).
+        last step's estimate alone, 0: observer off). Below 1 the estimate
+        stays stable when the vehicle applies commands a step late (real-time
+        vehicles): with a one-step delay the error obeys e' = e - g e'', whose
+        roots have modulus sqrt(g).
+    max_disturbance : float
+        Bound on the estimate's size (m/s^2): gusts push ~0.05 m/s^2, so a
+        larger estimate means the model is wrong, not the wind.
     """
 
     rf: tuple = DEFAULT_RF
@@ -55,11 +61,14 @@ class GuidanceSettings:
     replan_rate: float = 10.0
     freeze_tgo: float = 0.2
     options: PlanOptions = PlanOptions()
-    observer_gain: float = 1.0
+    observer_gain: float = 0.5
+    max_disturbance: float = 2.0
 
     def __post_init__(self):
         if not 0.0 <= self.observer_gain <= 1.0:
             raise ValueError(f"observer gain must be in [0, 1] (got {self.observer_gain})")
+        if not self.max_disturbance >= 0.0:
+            raise ValueError(f"max disturbance must be >= 0 (got {self.max_disturbance})")
         if not self.replan_rate > 0.0:
             raise ValueError(f"replan rate must be positive (got {self.replan_rate})")
         if not self.freeze_tgo >= 0.0:
@@ -77,10 +86,11 @@ class GuidanceStats:
     last_failure: str = ""
 
     def summary(self) -> dict:
-        times = self.compute_s or [float("nan")]
+        times = self.compute_s
         return {
             "plans": self.plans, "plan_failures": self.plan_failures,
-            "plan_compute_median_s": statistics.median(times), "plan_compute_max_s": max(times),
+            "plan_compute_median_s": statistics.median(times) if times else None,
+            "plan_compute_max_s": max(times) if times else None,
             "energy": self.energy,
         }
 
@@ -163,8 +173,15 @@ class ClosedLoopGuidance:
                     f = self.env.accel(np.array([t_prev, t]), np.stack([r_prev, r]), np.stack([v_prev, v]),
                                        left=np.array([False, True]))
                     measured = (v - v_prev) / dt - a_prev - 0.5 * (f[0] + f[1])
-                    self.disturbance = self.disturbance + gain * (measured - self.disturbance)
+                    estimate = self.disturbance + gain * (measured - self.disturbance)
+                    size = np.linalg.norm(estimate)
+                    limit = self.settings.max_disturbance
+                    self.disturbance = estimate if size <= limit else estimate * (limit / size)
         self._previous = (t, r, v, None)
+
+    def force_replan(self) -> None:
+        """Make the next :meth:`update` replan whatever the replan clock says."""
+        self._last_replan_t = -np.inf
 
     def issue(self, a_c) -> None:
         """The command sent for the state last observed (held until the next one)."""

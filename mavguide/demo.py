@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mavguide.cliutil import ArgumentParser, fail, finite_float
+from mavguide.cliutil import ArgumentParser, fail, finite_float, seed_type
 
 PROG = "mavguide demo"
 ROOT = Path(__file__).resolve().parents[1]
@@ -190,9 +190,14 @@ def fly(settings: DemoSettings) -> dict:
         if logger_code not in (0, None):
             raise PartFailed(f"logger exited with code {logger_code} (log: {procs.log_path('logger')})")
     finally:
-        if monitor is not None:
-            monitor.stop()
-        procs.stop_all()
+        # A second Ctrl-C must not cut the clean-up short.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            if monitor is not None:
+                monitor.stop()
+            procs.stop_all()
+        finally:
+            signal.signal(signal.SIGINT, previous)
     return _collect(settings, r0, v0, time.monotonic() - start)
 
 
@@ -226,21 +231,20 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
     run = settings.run_dir
     touchdown = _read_json_line(run / "touchdown.json", "touchdown event")
     node = _read_json_line(run / "node_summary.json", "node summary")
-    counts = _logger_counts(run)
-    plots = []
-    if settings.plots:
-        from mavguide.demo_plots import plot_run
-
-        try:
-            plots = [p.name for p in plot_run(run / "telemetry" / "telemetry.jsonl", VEHICLE, run)]
-        except (ImportError, OSError) as exc:
-            print(f"{PROG}: no plots: {exc}", file=sys.stderr)
     summary = {
         "seed": settings.seed, "wind": settings.wind, "lockstep": settings.lockstep,
         "r0": list(r0), "v0": list(v0), "touchdown": touchdown, "node": node,
-        "messages_logged": counts, "plots": plots, "wall_s": wall,
+        "messages_logged": _logger_counts(run), "plots": [], "wall_s": wall,
     }
-    (run / "summary.json").write_text(json.dumps(summary, indent=2))
+    (run / "summary.json").write_text(json.dumps(summary, indent=2))  # before the plots, which may fail
+    if settings.plots:
+        try:
+            from mavguide.demo_plots import plot_run
+
+            summary["plots"] = [p.name for p in plot_run(run / "telemetry" / "telemetry.jsonl", VEHICLE, run)]
+        except Exception as exc:  # plots are a view of the run: never lose the run for them
+            print(f"{PROG}: no plots: {exc}", file=sys.stderr)
+        (run / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 
@@ -327,7 +331,7 @@ def print_table(summary: dict) -> None:
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="One full SITL landing on loopback: plant, guidance, telemetry, plots.")
     p.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of the run folders (default runs/)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the gusts and of the initial state (default 1)")
+    p.add_argument("--seed", type=seed_type, default=1, help="seed of the gusts and of the initial state (default 1)")
     p.add_argument("--wind", choices=("none", "uni", "any"), default="any", help="gust scenario (default any)")
     p.add_argument("--r0", nargs=3, type=finite_float, metavar=("X", "Y", "Z"), help="initial position ENU (m)")
     p.add_argument("--v0", nargs=3, type=finite_float, metavar=("VX", "VY", "VZ"), help="initial velocity ENU (m/s)")
@@ -343,23 +347,46 @@ def build_parser() -> ArgumentParser:
     return p
 
 
+def _interrupt(signum, _frame):
+    """SIGTERM and SIGHUP end the demo like Ctrl-C: every process stopped."""
+    raise KeyboardInterrupt
+
+
+def _run_dir(parent: Path, seed: int) -> Path:
+    """A new run folder: ``<time>-seed<S>``, with a suffix if that exists already."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    for n in range(1000):
+        path = parent / f"{stamp}-seed{seed}{'' if n == 0 else f'-{n}'}"
+        try:
+            path.mkdir(parents=True)
+            return path
+        except FileExistsError:
+            continue
+    raise PartFailed(f"cannot make a new run folder in {parent}")
+
+
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _interrupt)
     if (args.r0 is None) != (args.v0 is None):
         return fail(PROG, "give both --r0 and --v0, or neither")
     if args.r0 is not None and args.r0[2] <= 0:
         return fail(PROG, "--r0: the altitude must be positive")
     if args.runs < 1 or args.speedup <= 0 or args.timeout <= 0:
         return fail(PROG, "--runs, --speedup and --timeout must be positive")
-    stamp = time.strftime("%Y%m%d-%H%M%S")
     summaries = []
     for k in range(args.runs):
         seed = args.seed + k
+        try:
+            run_dir = _run_dir(args.out, seed)
+        except (PartFailed, OSError) as exc:
+            return fail(PROG, f"--out {args.out}: {exc}")
         settings = DemoSettings(
-            run_dir=args.out / f"{stamp}-seed{seed}", seed=seed, wind=args.wind,
+            run_dir=run_dir, seed=seed, wind=args.wind,
             r0=tuple(args.r0) if args.r0 else None, v0=tuple(args.v0) if args.v0 else None,
             lockstep=not args.realtime, speedup=args.speedup, gcs=args.gcs,
-            plots=not args.no_plots, timeout=args.timeout, progress=sys.stderr.isatty() or args.runs == 1,
+            plots=not args.no_plots, timeout=args.timeout, progress=sys.stderr.isatty(),
             zenoh_isolated=args.zenoh_isolated)
         print(f"{PROG}: landing {k + 1}/{args.runs}, seed {seed}, wind {args.wind}, "
               f"{'real time' if args.realtime else 'lockstep'} -> {settings.run_dir}", file=sys.stderr)
@@ -374,7 +401,7 @@ def main(argv: list[str]) -> int:
         print_table(summary)
         print(f"run folder: {settings.run_dir}")
     if args.runs > 1:
-        _print_distribution(summaries, args.out / f"{stamp}-distribution.png")
+        _print_distribution(summaries, args.out / f"{time.strftime('%Y%m%d-%H%M%S')}-distribution.png")
     return 0
 
 

@@ -48,7 +48,7 @@ def plot_run(jsonl: Path, vehicle: str, out_dir: Path) -> list[Path]:
     topics = read_topics(jsonl, vehicle)
     # States carry the vehicle's clock (time_boot_ms); the node's setpoints answer
     # them one for one and carry the scenario time too: that maps one to the other.
-    setpoints = [p for p in topics.get("setpoint", []) if (p.get("scenario_t") or -1.0) >= 0.0]
+    setpoints = [p for p in topics.get("setpoint", []) if p.get("scenario_t") is not None]
     scenario = {p["t"]: p["scenario_t"] for p in setpoints}
     flown = [dict(s, scenario_t=scenario[s["t"]]) for s in topics.get("state", []) if s.get("t") in scenario]
     t, r, v = _series(flown, "scenario_t", "pos_enu", "vel_enu")

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from mavguide.algorithm1 import PlanOptions, plan_landing
-from mavguide.cliutil import ArgumentParser, fail
+from mavguide.cliutil import ArgumentParser, fail, seed_type
 from mavguide.evaluate import errors_at_end, evaluate_plan, simulate
 from mavguide.gusts import SCENARIOS, generate_gusts
 from mavguide.physics import Environment
@@ -134,7 +134,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; a rerun resumes it)")
     p.add_argument("--runs", type=int, default=None,
                    help=f"random cases per scenario (default {FULL['runs']}; --quick: {QUICK['runs']})")
-    p.add_argument("--seed", type=int, default=0, help="seed of all random draws (default 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of all random draws (default 0)")
     p.add_argument("--quick", action="store_true",
                    help="a small run that finishes in about a minute on two cores")
     p.add_argument("--workers", type=int, default=None,

@@ -39,9 +39,10 @@ class Forcing:
     """A sampled forcing ``f(t)`` with cumulative integrals at its nodes.
 
     Build it with :meth:`from_samples` or :meth:`constant`. Between nodes ``f``
-    is the linear interpolant of the samples (constant for the rectangle rule);
-    beyond the last node it is held at its last value (a new final time may
-    exceed the old one). A doubled node carries a jump.
+    is the Hermite cubic of the samples (cubic method), their linear
+    interpolant (linear, trapezoid) or constant (rectangle); beyond the last
+    node it is held at its last value (a new final time may exceed the old
+    one). A doubled node carries a jump.
 
     Attributes
     ----------

@@ -35,25 +35,22 @@ from mavguide.closed_loop import ClosedLoopGuidance, GuidanceSettings
 from mavguide.cliutil import ArgumentParser, fail, finite_float
 from mavguide.frames import control_to_setpoint_ned, ned_to_enu
 from mavguide.gusts import GustProfile
+from mavguide.mavconst import (
+    FRAME_LOCAL_NED, MAV_AUTOPILOT_INVALID, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE,
+    MAV_LANDED_STATE_ON_GROUND, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS, MAV_RESULT_TEMPORARILY_REJECTED, MAV_STATE_CRITICAL,
+    MAV_STATE_EMERGENCY, MAV_TYPE_ONBOARD_CONTROLLER, PX4_MAIN_MODE_OFFBOARD, TYPE_MASK_ACCEL,
+    is_autopilot_heartbeat,
+)
 from mavguide.physics import Environment
 
 PROG = "mavguide node"
-TYPE_MASK_ACCEL = 3135  # accelerations only, yaw and yaw rate ignored
-FRAME_LOCAL_NED = 1
-OFFBOARD_MAIN_MODE = 6
-MODE_FLAG_CUSTOM = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-MODE_FLAG_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
-LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
-MAV_TYPE_GCS = 6
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_CRITICAL = 5
-
 EXIT_LANDED = 0
 EXIT_NOT_LANDED = 1
 EXIT_REFUSED = 3
 EXIT_SILENT = 4
 EXIT_FAILSAFE = 5
+EXIT_NO_PLAN = 6
 
 
 class NodeError(Exception):
@@ -89,7 +86,8 @@ class _VehicleView:
     time_boot_ms: int | None = None
     r_enu: np.ndarray | None = None
     v_enu: np.ndarray | None = None
-    scen_t: dict = field(default_factory=dict)  # time_boot_ms -> scenario time
+    scen_t: dict = field(default_factory=dict)  # time_boot_ms -> scenario time (last few frames)
+    clock: tuple | None = None  # (time_boot_ms, scenario time) of the last frame that carried scen_t
     armed: bool = False
     custom_mode: int = 0
     system_status: int = 0
@@ -99,7 +97,7 @@ class _VehicleView:
 
     @property
     def offboard(self) -> bool:
-        return (self.custom_mode >> 16) & 0xFF == OFFBOARD_MAIN_MODE
+        return (self.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
 
 
 class GuidanceNode:
@@ -130,7 +128,9 @@ class GuidanceNode:
         self.events: list[dict] = []
         self._last_flight_state = None  # (t, r, v) of the last state flown
         self._t_zero_ms = None  # time_boot_ms of scenario t = 0 (vehicles without scen_t)
+        self._flying = False
         self._answered_ms = None
+        self._answered_wall = None  # wall time a new state was last answered
         self._last_setpoint = None
         self._last_sent_wall = 0.0
         self._last_heartbeat = 0.0
@@ -167,6 +167,8 @@ class GuidanceNode:
             return None
         if self.conn.target_system and msg.get_srcSystem() != self.conn.target_system:
             return None  # another system on the link (a GCS, another vehicle)
+        if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() != self.conn.target_component:
+            return None  # a camera or gimbal of the same system: its heartbeat is not the autopilot's
         self.vehicle.last_heard = time.monotonic()
         self._absorb(msg)
         self._publish_received(msg)
@@ -183,9 +185,9 @@ class GuidanceNode:
     def _absorb(self, msg) -> None:
         kind, view = msg.get_type(), self.vehicle
         if kind == "HEARTBEAT":
-            armed = bool(msg.base_mode & MODE_FLAG_ARMED)
-            if msg.system_status == MAV_STATE_CRITICAL and view.system_status != msg.system_status:
-                self._event("failsafe")
+            armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            if msg.system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY) and view.system_status != msg.system_status:
+                self._event("failsafe", system_status=msg.system_status)
             view.armed, view.custom_mode, view.system_status = armed, msg.custom_mode, msg.system_status
         elif kind == "LOCAL_POSITION_NED":
             ned = np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz])
@@ -196,6 +198,8 @@ class GuidanceNode:
             name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name
             if name == "scen_t":
                 view.scen_t[msg.time_boot_ms] = float(msg.value)
+                if msg.value >= 0.0:
+                    view.clock = (msg.time_boot_ms, float(msg.value))
                 if len(view.scen_t) > 64:
                     view.scen_t.pop(next(iter(view.scen_t)))
             elif name in ("td_t", "td_eps_r", "td_eps_v"):
@@ -207,7 +211,7 @@ class GuidanceNode:
 
     def _event(self, name: str, **data) -> None:
         t = None if self.vehicle.time_boot_ms is None else self.vehicle.time_boot_ms / 1000.0
-        event = {"event": name, "t": t, "scenario_t": self._scenario_time(), "wall": time.time(), **data}
+        event = {"event": name, "t": t, "scenario_t": self._scenario_time(latch=False), "wall": time.time(), **data}
         self.events.append(event)
         if self.publisher is not None:
             self.publisher.event(event)
@@ -220,9 +224,11 @@ class GuidanceNode:
         try:
             self._wait_for_vehicle()
             self._wait_for_state()
+            self._first_plan()
             self._stream_for(self.cfg.stream_before_offboard)
-            self._command_until_accepted(176, [MODE_FLAG_CUSTOM, OFFBOARD_MAIN_MODE, 0, 0, 0, 0, 0], "offboard mode")
-            self._command_until_accepted(400, [1, 0, 0, 0, 0, 0, 0], "arm")
+            self._command_until_accepted(MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                         PX4_MAIN_MODE_OFFBOARD, 0, 0, 0, 0, 0], "offboard mode")
+            self._command_until_accepted(MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], "arm")
             self._event("offboard")
             start = time.monotonic()
             landed = self._fly()
@@ -249,7 +255,7 @@ class GuidanceNode:
                 # a vehicle that greets new peers answers without waiting its 1 Hz.
                 self._heartbeat(force=True)
                 greeted = True
-            if msg.get_type() == "HEARTBEAT" and msg.type != MAV_TYPE_GCS and msg.get_srcSystem() != self.cfg.source_system:
+            if is_autopilot_heartbeat(msg) and msg.get_srcSystem() != self.cfg.source_system:
                 self.conn.target_system = msg.get_srcSystem()
                 self.conn.target_component = msg.get_srcComponent()
                 self.vehicle.last_heard = time.monotonic()
@@ -265,8 +271,17 @@ class GuidanceNode:
             if time.monotonic() > deadline:
                 raise NodeError(f"no LOCAL_POSITION_NED from the vehicle within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
             self._receive(0.2)
+            self._heartbeat()
         if self.vehicle.r_enu[2] <= 0.0:
             raise NodeError(f"the vehicle is not above the pad (altitude {self.vehicle.r_enu[2]:.3f} m)", EXIT_REFUSED)
+
+    def _first_plan(self) -> None:
+        """The plan flown from t = 0, from the held initial state; no plan, no flight."""
+        view = self.vehicle
+        first = self.guidance.update(0.0, view.r_enu, view.v_enu)
+        self._publish_plan(first, 0.0)
+        if self.guidance.plan is None:
+            raise NodeError(f"cannot plan a landing from the vehicle's state: {first.message}", EXIT_NO_PLAN)
 
     def _stream_for(self, seconds: float) -> None:
         """Answer states with setpoints until ``seconds`` of vehicle time passed."""
@@ -282,31 +297,53 @@ class GuidanceNode:
             deadline = time.monotonic() + self.cfg.ack_timeout
             while time.monotonic() < deadline:
                 msg = self._step(0.05)
-                if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == command:
-                    if msg.result == 0:  # MAV_RESULT_ACCEPTED
-                        self.log(f"{what}: accepted")
-                        return
+                if msg is None or msg.get_type() != "COMMAND_ACK" or msg.command != command:
+                    continue
+                if msg.result == MAV_RESULT_ACCEPTED:
+                    self.log(f"{what}: accepted")
+                    return
+                if msg.result == MAV_RESULT_IN_PROGRESS:
+                    deadline = time.monotonic() + self.cfg.ack_timeout  # the final ACK follows
+                elif msg.result == MAV_RESULT_TEMPORARILY_REJECTED:
+                    self.log(f"{what}: temporarily rejected, retrying")
+                    break
+                else:
                     raise NodeError(f"the vehicle refused {what} (MAV_RESULT {msg.result})", EXIT_REFUSED)
         raise NodeError(f"no COMMAND_ACK for {what} after {self.cfg.command_attempts} attempts", EXIT_SILENT)
 
     def _fly(self) -> bool:
-        """Answer every state until touchdown; True if the vehicle landed."""
-        armed_seen = self.vehicle.armed
+        """Answer every state until touchdown; True if the vehicle landed.
+
+        The flight ends without a landing (NodeError, EXIT_FAILSAFE) when the
+        vehicle disarms or leaves the offboard mode before touching down, or
+        reports a failsafe (CRITICAL or EMERGENCY).
+        """
         while True:
             self._step(0.05)
             view = self.vehicle
-            armed_seen = armed_seen or view.armed
-            if self._landed() or (armed_seen and not view.armed):
+            if self._landed():
                 self._collect_touchdown_report()
                 return True
-            t = self._scenario_time()
+            problem = None
+            if not view.armed:
+                problem = "the vehicle disarmed in flight"
+            elif not view.offboard:
+                problem = f"the vehicle left the offboard mode (custom_mode {view.custom_mode})"
+            elif view.system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY):
+                problem = f"the vehicle reports a failsafe (system_status {view.system_status})"
+            if problem is not None:
+                self._collect_touchdown_report(0.2)  # a touchdown may be on its way
+                if self._landed():
+                    return True
+                raise NodeError(f"{problem} at t={self._scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
+            t = self._scenario_time(latch=False)
             if t is not None and t > self.cfg.max_flight_time:
                 return False
 
     def _landed(self) -> bool:
         """On the ground: the landed state says so, or the vehicle reported its touchdown
         (plant_sim sends td_* before the frame that shows it stopped on the pad)."""
-        return self.vehicle.landed_state == LANDED_ON_GROUND or "td_t" in self.vehicle.touchdown
+        return self.vehicle.landed_state == MAV_LANDED_STATE_ON_GROUND or "td_t" in self.vehicle.touchdown
 
     def _collect_touchdown_report(self, wait: float = 0.3) -> None:
         """The vehicle's own touchdown errors may follow the landed state by a frame."""
@@ -323,24 +360,42 @@ class GuidanceNode:
             # Keep the offboard stream alive at `rate` between states (PX4 needs > 2 Hz).
             self._send(self._last_setpoint)
             self._last_sent_wall = time.monotonic()
+        now = time.monotonic()
+        if now - self.vehicle.last_heard > self.cfg.silence_timeout:
+            raise NodeError(f"vehicle silent for {self.cfg.silence_timeout:g} s", EXIT_SILENT)
+        if self._answered_wall is not None and now - self._answered_wall > self.cfg.silence_timeout:
+            # Heartbeats may go on (wall clock) while no new state comes: a stalled vehicle.
+            raise NodeError(f"no new state from the vehicle for {self.cfg.silence_timeout:g} s "
+                            f"(its clock stopped at time_boot_ms {self._answered_ms})", EXIT_SILENT)
         if msg is None:
-            if time.monotonic() - self.vehicle.last_heard > self.cfg.silence_timeout:
-                raise NodeError(f"vehicle silent for {self.cfg.silence_timeout:g} s", EXIT_SILENT)
             return None
         if msg.get_type() == "LOCAL_POSITION_NED":
             if self.vehicle.time_boot_ms != self._answered_ms:
                 self._answer_state()
+                self._answered_wall = now
             elif self._last_setpoint is not None:
                 self._send(self._last_setpoint)  # a re-sent frame: our answer may have been lost
         return msg
 
-    def _scenario_time(self) -> float | None:
+    def _scenario_time(self, latch: bool = True) -> float | None:
+        """Scenario time of the current state, None before the scenario.
+
+        plant_sim stamps each frame with ``scen_t``; a frame that lost it gets the
+        last stamp advanced by the ``time_boot_ms`` difference. A vehicle that
+        never sends it gets t = 0 at its first state armed in offboard (latched
+        then; ``latch=False`` only reads).
+        """
         view = self.vehicle
         if view.time_boot_ms in view.scen_t:
             t = view.scen_t[view.time_boot_ms]
             return t if t >= 0.0 else None
+        if view.clock is not None:
+            ms, t = view.clock
+            return t + (view.time_boot_ms - ms) / 1000.0
         if view.armed and view.offboard:
             if self._t_zero_ms is None:
+                if not latch:
+                    return None
                 self._t_zero_ms = view.time_boot_ms
             return (view.time_boot_ms - self._t_zero_ms) / 1000.0
         return None
@@ -349,22 +404,25 @@ class GuidanceNode:
         view = self.vehicle
         self._answered_ms = view.time_boot_ms
         t = self._scenario_time()
-        flying = t is not None and not self._landed()
-        t_plan = t if flying else 0.0  # before the scenario, fly-to-be: the plan from t = 0
+        # Flying on our commands: the scenario runs and the vehicle is armed in
+        # offboard. Otherwise the observer must not take ignored commands for a
+        # disturbance, and the pre-flight setpoint is the plan's first command.
+        flying = t is not None and view.armed and view.offboard and not self._landed()
         if flying:
+            if not self._flying:
+                self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
+                self._flying = True
             self.guidance.observe(t, view.r_enu, view.v_enu)
-        if self.guidance.plan is None or flying:
-            new = self.guidance.update(t_plan, view.r_enu, view.v_enu)
+            new = self.guidance.update(t, view.r_enu, view.v_enu)
             if new is not None:
-                self._publish_plan(new, t_plan)
-        if self.guidance.plan is None:
-            return  # no plan could be made yet; the vehicle is not flying on us
+                self._publish_plan(new, t)
+        t_plan = t if flying else 0.0
         dt = self._step_length(t if flying else None)
         a_c = self.guidance.command(t_plan, dt)
         if flying:
             self.guidance.issue(a_c)
             self._last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
-        self._send_setpoint(a_c, view.time_boot_ms, t_plan)
+        self._send_setpoint(a_c, view.time_boot_ms, t if flying else None)
 
     def _step_length(self, t: float | None) -> float:
         """How long this command will be held: the vehicle's state interval as
@@ -377,7 +435,7 @@ class GuidanceNode:
         self._previous_state_t = t
         return dt
 
-    def _send_setpoint(self, a_c, time_boot_ms: int, t: float) -> None:
+    def _send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
         a_sp = control_to_setpoint_ned(a_c)
         self._last_setpoint = self.conn.mav.set_position_target_local_ned_encode(
             time_boot_ms, self.conn.target_system, self.conn.target_component,
@@ -392,7 +450,8 @@ class GuidanceNode:
 
     def _publish_plan(self, plan, t: float) -> None:
         if not plan.success:
-            self.log(f"plan failed at t={t:.2f} s: {plan.message} (flying the last good plan)")
+            fallback = "flying the last good plan" if self.guidance.plan is not None else "no plan to fly"
+            self.log(f"plan failed at t={t:.2f} s: {plan.message} ({fallback})")
         if self.publisher is None:
             return
         fields = {"t": self.vehicle.time_boot_ms / 1000.0, "scenario_t": t, "success": plan.success,

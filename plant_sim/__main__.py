@@ -11,7 +11,7 @@ import logging
 import socket
 import sys
 
-from mavguide.cliutil import finite_float
+from mavguide.cliutil import finite_float, seed_type
 from mavguide.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import DEFAULT_HOME, DEFAULT_R0, DEFAULT_V0, DEFAULT_RF, DEFAULT_VF, PlantConfig
 from plant_sim.vehicle import MAX_ALTITUDE
@@ -58,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     wind = p.add_mutually_exclusive_group()
     wind.add_argument("--wind", choices=SCENARIOS, default=None, help="gust scenario (default none)")
     wind.add_argument("--wind-file", metavar="F", help='gust profile JSON {"t": [...], "w": [[wx, wy], ...]}')
-    p.add_argument("--seed", type=int, default=0, help="gust seed (default 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="gust seed, >= 0 (default 0)")
     p.add_argument("--write-wind", metavar="F", help="write the gust profile used to F (JSON)")
     p.add_argument("--lockstep", action="store_true", help="advance only on setpoints echoing time_boot_ms")
     p.add_argument("--rate", type=positive, default=50.0, metavar="HZ", help="step rate (default 50)")

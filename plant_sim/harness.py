@@ -18,8 +18,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-TYPE_MASK_ACCEL = 3135
-FRAME_LOCAL_NED = 1
+from mavguide.mavconst import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: E402
 
 
 def free_udp_port() -> int:

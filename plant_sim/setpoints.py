@@ -6,8 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-FRAME_LOCAL_NED = 1
-TYPE_MASK_ACCEL = 3135  # 0x0C3F: position, velocity, yaw, yaw rate ignored
+from mavguide.mavconst import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: F401 - also used by callers
 FORCE_SET = 512
 MAX_SETPOINT = 1.0e4  # m/s^2 (~1000 g): anything larger is a corrupted or absurd setpoint
 

@@ -109,3 +109,11 @@ def test_failure_is_reported_not_raised():
     assert plan.status == STATUS_FAILED and not plan.success
     assert "not finite" in plan.message or "non-finite" in plan.message
     assert np.isnan(plan.T)
+
+
+def test_a_failed_iteration_returns_no_plan():
+    # Falling at 400 m/s from 300 m: the optimal-time root is lost during the iterations.
+    plan = plan_landing([0, 0, 300.0], [0, 0, -400.0], RF, VF, Environment())
+    assert plan.status == STATUS_FAILED and not plan.success
+    assert "no optimal time" in plan.message
+    assert np.isnan(plan.T) and np.all(np.isnan(plan.a0)) and np.isnan(plan.cost)

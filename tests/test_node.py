@@ -149,3 +149,90 @@ def test_bad_flags_exit_2_with_one_line(args, needle):
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0]
+
+
+def start_node(port: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{port}",
+                             "--json", "--no-telemetry", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=plant_env(), cwd=ROOT)
+
+
+def wait_for_flight(plant: PlantProcess, seconds: float = 30.0) -> None:
+    deadline = time.monotonic() + seconds
+    while "Scenario started" not in plant.stderr():
+        assert time.monotonic() < deadline, "the flight did not start"
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("action, needle", [
+    ("disarm", "disarmed in flight"),
+    ("hold", "left the offboard mode"),
+])
+def test_losing_control_in_flight_is_a_failsafe_not_a_landing(action, needle):
+    from plant_sim.harness import PlantClient
+
+    with PlantProcess(["--lockstep", "--r0", *R0, "--v0", *V0]) as plant:
+        gcs = PlantClient(plant.gcs_port)
+        node = start_node(plant.offboard_port)
+        try:
+            wait_for_flight(plant)
+            gcs.recv("HEARTBEAT", 5.0)  # the plant now knows the GCS peer
+            if action == "disarm":  # a force disarm from the ground station
+                ack = gcs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+            else:  # the ground station switches the vehicle to hold (PX4 AUTO.LOITER)
+                ack = gcs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1, 4, 3)
+            assert ack is not None and ack.result == 0
+            out, err = node.communicate(timeout=30)
+        finally:
+            if node.poll() is None:
+                node.kill()
+            gcs.close()
+    assert node.returncode == 5, err[-2000:]
+    assert needle in err and "not landed" in err and "Traceback" not in err
+    assert json.loads(out.strip().splitlines()[-1])["landed"] is False
+
+
+def test_no_plan_from_the_initial_state_is_reported():
+    # Falling at 400 m/s from 300 m: no energy-optimal landing time exists near the guess.
+    with PlantProcess(["--lockstep", "--r0", "0", "0", "300", "--v0", "0", "0", "-400"]) as plant:
+        out = run_node(plant.offboard_port, timeout=60)
+    assert out.returncode == 6
+    assert "cannot plan" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_camera_heartbeat_of_the_same_system_is_not_the_autopilot():
+    import socket
+
+    with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0]) as plant:
+        node = start_node(plant.offboard_port)
+        try:
+            wait_for_flight(plant)
+            camera = mavlink2.MAVLink(None, srcSystem=1, srcComponent=100)  # MAV_COMP_ID_CAMERA
+            heartbeat = mavlink2.MAVLink_heartbeat_message(30, 8, 0, 0, 3, 3)  # camera, disarmed
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                for _ in range(3):
+                    sock.sendto(heartbeat.pack(camera), ("127.0.0.1", plant.offboard_port))
+                    time.sleep(0.05)
+            out, err = node.communicate(timeout=60)
+        finally:
+            if node.poll() is None:
+                node.kill()
+    assert node.returncode == 0, err[-2000:]
+    assert json.loads(out.strip().splitlines()[-1])["landed"] is True
+
+
+def test_scenario_time_survives_a_lost_stamp():
+    from mavguide.node import GuidanceNode, NodeConfig
+
+    node = GuidanceNode(NodeConfig(), log=lambda _t: None)
+    view = node.vehicle
+    view.armed, view.custom_mode = True, 6 << 16
+    view.scen_t = {1000: -1.0, 1020: 0.0, 1040: 0.02}
+    view.clock = (1040, 0.02)
+    view.time_boot_ms = 1040
+    assert node._scenario_time() == pytest.approx(0.02)
+    view.time_boot_ms = 1060  # this frame's scen_t was lost: advance the last stamp
+    assert node._scenario_time() == pytest.approx(0.04)
+    view.scen_t[1000] = -1.0
+    view.clock, view.time_boot_ms = None, 1000
+    assert node._scenario_time() is None or view.scen_t[1000] < 0

@@ -15,16 +15,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from mavguide.mavconst import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, is_autopilot_heartbeat
 from mavguide.telemetry import keys
 from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_arguments,
                                        config_from_args)
 from mavguide.telemetry.signals import install_stop_handlers
 from mavguide.telemetry.publisher import TelemetryPublisher
 
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_INVALID = 8
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 # PX4 custom_mode: main mode in bits 16-23, sub mode in bits 24-31 (DESIGN.md section 4).
 PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
@@ -74,8 +71,7 @@ class LinkMonitor:
     def update(self, msg, wall: float) -> list[tuple[str, dict]]:
         """The ``(topic, fields)`` to publish for one received message."""
         kind = msg.get_type()
-        if kind == "HEARTBEAT" and self.sysid == 0 and msg.type != MAV_TYPE_GCS \
-                and msg.autopilot != MAV_AUTOPILOT_INVALID:
+        if self.sysid == 0 and is_autopilot_heartbeat(msg):
             self.sysid = msg.get_srcSystem()
         if self.sysid == 0 or msg.get_srcSystem() != self.sysid:
             return []
