@@ -533,9 +533,11 @@ def build_parser() -> ArgumentParser:
 
 def config_from_args(args) -> NodeConfig:
     """Validate the parsed flags; raises ValueError with a one-line reason."""
-    for name in ("rate", "replan_rate", "connect_timeout", "ack_timeout", "silence_timeout"):
+    for name in ("rate", "replan_rate", "connect_timeout", "ack_timeout", "silence_timeout", "logger_timeout"):
         if not getattr(args, name) > 0.0:
             raise ValueError(f"--{name.replace('_', '-')} must be positive")
+    if args.expect_loggers < 0:
+        raise ValueError("--expect-loggers must be >= 0")
     oracle = None
     if args.oracle_wind is not None:
         try:

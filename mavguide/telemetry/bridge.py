@@ -15,6 +15,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from mavguide.frames import ned_to_enu
 from mavguide.mavconst import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, is_autopilot_heartbeat
 from mavguide.telemetry import keys
 from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_arguments,
@@ -113,7 +114,7 @@ class LinkMonitor:
         vned = [msg.vx, msg.vy, msg.vz]
         return [("state", {
             "t": self.t,
-            "pos_enu": [ned[1], ned[0], -ned[2]], "vel_enu": [vned[1], vned[0], -vned[2]],
+            "pos_enu": ned_to_enu(ned).tolist(), "vel_enu": ned_to_enu(vned).tolist(),
             "pos_ned": ned, "vel_ned": vned,
             "armed": self.armed, "mode": self.mode, "landed_state": self.landed_state,
             "source": self.source,
