@@ -16,6 +16,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Reassociation and contraction let the node loops vectorise; no "nnan"/"ninf",
+# so the checks for non-finite values still work.
+FAST = {"reassoc", "contract", "arcp", "nsz", "afn"}
+
 LINEAR, TRAPEZOID, RECTANGLE, CUBIC = 0, 1, 2, 3
 METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE}
 
@@ -23,7 +27,7 @@ METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "recta
 K_CONVERGED, K_ITERATION_LIMIT, K_NO_ROOT, K_NON_FINITE_F, K_DIVERGED = 0, 1, 2, 3, 4
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def node_slopes(t, f):
     """Slopes ``df/dt`` at the nodes for the cubic (Hermite) interpolant.
 
@@ -52,7 +56,7 @@ def node_slopes(t, f):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def _quadratic_slope(t, f, c, x, m, k):
     """Write into ``m[k]`` the slope at ``x`` of the quadratic through nodes c-1, c, c+1."""
     t0, t1, t2 = t[c - 1], t[c], t[c + 1]
@@ -64,7 +68,7 @@ def _quadratic_slope(t, f, c, x, m, k):
                    + f2 * (2 * x - t0 - t1) / ((t2 - t0) * (t2 - t1)))
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def integrate(t, f, m, method):
     """Cumulative ``F = int f`` and ``Phi = int F`` at the nodes (see Forcing.from_samples)."""
     K = t.size
@@ -92,7 +96,7 @@ def integrate(t, f, m, method):
     return F, Phi
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def forcing_at_time(t, f, F, Phi, m, method, T, out):
     """Write ``f, F, Phi, df/dt`` at time ``T`` into the rows of ``out`` (4, 3).
 
@@ -122,7 +126,7 @@ def forcing_at_time(t, f, F, Phi, m, method, T, out):
         out[3, i] = slope
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def _hermite_at(f, F, Phi, m, k, h, s, out):
     """Value, integrals and slope of the Hermite cubic of segment ``k`` at offset ``s``."""
     U = s / h
@@ -145,7 +149,7 @@ def _hermite_at(f, F, Phi, m, k, h, s, out):
         out[3, i] = dp
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def forcing_at(t, f, F, Phi, m, method, times):
     """``f, F, Phi`` at many times: three ``(n, 3)`` arrays."""
     n = times.size
@@ -161,7 +165,7 @@ def forcing_at(t, f, F, Phi, m, method, times):
     return f_out, F_out, Phi_out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
     """``(a0, a1)`` meeting the final conditions at ``T`` (linear.coefficients)."""
     a0 = np.empty(3)
@@ -174,7 +178,7 @@ def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
     return a0, a1
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method):
     """``H(T)`` of the free final time and its exact derivative ``dH/dT``."""
     vals = np.empty((4, 3))
@@ -198,7 +202,7 @@ def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method):
     return H, dH
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps):
     """Zero of ``H(T)`` near ``T_guess``: Newton, steps capped at 20 % of ``T``,
     bisection once a sign change is bracketed (a jump of ``f`` makes ``H`` jump)."""
@@ -226,7 +230,7 @@ def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps
     return T, False
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def build_nodes(t_end, M, switch_nodes, gust_t, t0):
     """``M`` uniform nodes on ``[0, t_end]`` plus a doubled node at each gust switch.
 
@@ -258,7 +262,7 @@ def build_nodes(t_end, M, switch_nodes, gust_t, t0):
     return nodes, rows
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def perturbation_at_nodes(r, v, gust_w, rows, kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent):
     """The paper's ``f = a_d + a_w + a_g`` at each node (physics.perturbation, as loops)."""
     n = r.shape[0]
@@ -275,7 +279,7 @@ def perturbation_at_nodes(r, v, gust_w, rows, kd, areas, gm, r_earth, rho0, laps
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
     """``r, v`` of the linear solution at the nodes of its own forcing."""
     K = t.size
@@ -289,14 +293,14 @@ def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
     return r, v
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, m, method):
     """``r, v`` of the linear solution at arbitrary times (interpolating the forcing)."""
     _, F_at, Phi_at = forcing_at(t, f, F, Phi, m, method, times)
     return trajectory_at_nodes(times, r0, v0, a0, a1, F_at, Phi_at)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def _relative_change(T, a0, a1, T_new, a0_new, a1_new):
     d0 = 0.0
     d1 = 0.0
@@ -312,7 +316,7 @@ def _relative_change(T, a0, a1, T_new, a0_new, a1_new):
     return max(abs(T_new - T) / T_new, control_change)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fm, fmethod,
             N, M, tol, method, switch_nodes, gust_t, gust_w,
             kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent):
