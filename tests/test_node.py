@@ -1,13 +1,11 @@
 """The guidance node end to end: real plant_sim and node processes over UDP (lockstep)."""
 import json
-import os
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -233,6 +231,5 @@ def test_scenario_time_survives_a_lost_stamp():
     assert node._scenario_time() == pytest.approx(0.02)
     view.time_boot_ms = 1060  # this frame's scen_t was lost: advance the last stamp
     assert node._scenario_time() == pytest.approx(0.04)
-    view.scen_t[1000] = -1.0
-    view.clock, view.time_boot_ms = None, 1000
-    assert node._scenario_time() is None or view.scen_t[1000] < 0
+    view.time_boot_ms = 1000  # a frame stamped before the scenario
+    assert node._scenario_time() is None

@@ -1,6 +1,5 @@
 """The README's own snippets and multi-machine commands, run as written (on loopback)."""
 import json
-import os
 import re
 import signal
 import socket
@@ -9,7 +8,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from plant_sim.harness import PlantProcess, plant_env
 

@@ -19,7 +19,6 @@ import os
 import queue
 import socket
 import threading
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 
