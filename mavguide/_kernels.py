@@ -236,8 +236,9 @@ def build_nodes(t_end, M, switch_nodes, gust_t, t0):
 
     Returns the nodes and the gust row in force at each: ``j`` (before switch
     ``j``) on the first of a pair, ``j + 1`` on the second, so a jump of ``f``
-    sits on a zero-length segment. Assigning rows here, rather than looking the
-    times up again, is immune to rounding of ``t0 + (switch - t0)``.
+    sits on a zero-length segment. Assigning the pairs' rows here, rather than
+    looking their times up again, is immune to rounding of ``t0 + (switch - t0)``
+    (a uniform node within an ulp of a switch is still looked up by its time).
     """
     base = np.linspace(0.0, t_end, M)
     lo = np.searchsorted(gust_t, t0, side="right")

@@ -11,7 +11,8 @@
 - a disturbance observer (on by default) estimates the acceleration the model
   does not know (the gusts, unknown to the guidance) from the measured velocity
   change over the last step, and the command cancels it: between gust switches
-  the vehicle then flies the plan exactly, including while the plan is frozen.
+  the vehicle then flies the plan (exactly, in lockstep, once the estimate has
+  settled), including while the plan is frozen.
 
 The guidance node (MAVLink I/O) and :func:`fly` (a reference closed-loop
 simulation of the true dynamics with the same zero-order hold) both use it.
