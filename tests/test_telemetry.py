@@ -225,7 +225,10 @@ def test_late_logger_gets_everything_after_its_handshake(procs, tmp_path):
     stop(first)
     stop(second)
     got = seqs(jsonl(late), "pub")
-    assert got and got[0] <= handshake and got == list(range(got[0], total))
+    # The guarantee starts at the handshake: before it the route may still be
+    # forming (samples then can be missed), after it nothing may be.
+    assert got and got[0] <= handshake
+    assert [s for s in got if s >= handshake] == list(range(handshake, total))
     assert seqs(jsonl(early), "pub") == list(range(total))
 
 
