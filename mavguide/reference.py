@@ -32,7 +32,7 @@ import numpy as np
 from scipy.integrate import simpson, solve_bvp
 
 from mavguide.linear import Forcing, autonomous_time, coefficients, linear_trajectory
-from mavguide.physics import Environment
+from mavguide.physics import Environment, perturbation, perturbation_jacobians
 
 STATUS_OK = 0
 STATUS_NOT_CONVERGED = 1  # tolerance not met within max_nodes: last iterate kept (bvp4c's warning)
@@ -69,6 +69,7 @@ class ReferenceSolution:
     compute_s: float
     sol: object = field(default=None, repr=False)
     t0: float = 0.0
+    lam_v: object = field(default=None, repr=False)  # plan time t (n,) -> lambda_v (n, 3); from sol when None
 
     @property
     def success(self) -> bool:
@@ -77,12 +78,13 @@ class ReferenceSolution:
     @property
     def usable(self) -> bool:
         """A finite positive-T iterate exists (converged, or tolerance not met)."""
-        return self.sol is not None
+        return self.sol is not None or self.lam_v is not None
 
     def control(self, t) -> np.ndarray:
         """``a_c(t) = -lambda_v(t)`` at plan time ``t`` (scalar -> (3,), array -> (n, 3))."""
         t = np.asarray(t, dtype=float)
-        lam_v = self.sol(np.atleast_1d(t) / self.T)[9:12].T
+        times = np.atleast_1d(t)
+        lam_v = self.lam_v(times) if self.lam_v is not None else self.sol(times / self.T)[9:12].T
         return -lam_v[0] if t.ndim == 0 else -lam_v
 
 
@@ -180,3 +182,126 @@ def _cost(sol, T: float, samples: int = 2001) -> float:
     tau = np.linspace(0.0, 1.0, samples)
     lam_v = sol.sol(tau)[9:12]
     return float(0.5 * T * simpson(np.sum(lam_v * lam_v, axis=0), x=tau))
+
+
+def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: float = 1e-5,
+                          initial_nodes: int = 50, max_nodes: int = 20000,
+                          T_expected: float | None = None) -> ReferenceSolution:
+    """The same TPBVP by multi-segment collocation, split at the gust switches.
+
+    Collocation cannot meet its tolerance across a jump of ``f`` (the gusts):
+    here every piece between two switches is its own segment (time scaled to
+    ``[0, 1]``, its gust constant), joined by continuity of the states and
+    costates (``f`` jumps in time only, so nothing else jumps). The last
+    segment ends at the unknown ``T``. This is the accurate reference for
+    gusty cases; :func:`solve_reference` stays the counterpart of bvp4c.
+
+    Parameters
+    ----------
+    r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes
+        As :func:`solve_reference`; the tolerance is tighter (1e-5: landing
+        errors of ~1e-8 m), since here it can be met.
+    T_expected : float, optional
+        Final time used to decide which switches fall inside the flight
+        (default: the paper's guess). A solution whose ``T`` ends before the
+        last switch assumed is reported as spurious, not returned.
+
+    Returns
+    -------
+    ReferenceSolution
+    """
+    start = time.perf_counter()
+    r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
+    try:
+        guess, T_paper = _initial_guess_function(r0, v0, rf, vf, env, t0)
+    except ValueError as exc:
+        return ReferenceSolution(STATUS_BAD_GUESS, str(exc), np.nan, np.nan, 0, time.perf_counter() - start)
+    T_exp = T_paper if T_expected is None else float(T_expected)
+    switches = env.gusts.switches_between(t0, t0 + T_exp) - t0
+    if switches.size == 0:
+        return solve_reference(r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes)
+    starts = np.concatenate([[0.0], switches])
+    K = starts.size
+    mids = 0.5 * (starts + np.append(switches, T_exp))
+    winds = env.gusts.at(t0 + mids)  # constant on each segment (interior point: no ambiguity)
+    vehicle = env.vehicle
+
+    def durations(T):
+        return np.append(np.diff(starts), T - starts[-1])
+
+    tau = np.linspace(0.0, 1.0, initial_nodes)
+    y_guess = np.vstack([guess(a + tau * d) for a, d in zip(starts, durations(T_exp))])
+
+    def rhs(x, y, p):
+        return np.vstack([d * _free_dynamics(y[12 * j:12 * j + 12], winds[j], vehicle)
+                          for j, d in enumerate(durations(p[0]))])
+
+    def bc(ya, yb, p):
+        joins = [yb[12 * j:12 * j + 12] - ya[12 * (j + 1):12 * (j + 1) + 12] for j in range(K - 1)]
+        last = yb[12 * (K - 1):]
+        f_end = perturbation(last[0:3], last[3:6], winds[-1], vehicle)
+        hamiltonian = -0.5 * last[9:12] @ last[9:12] + last[6:9] @ last[3:6] + last[9:12] @ f_end
+        return np.concatenate([ya[0:3] - r0, ya[3:6] - v0, *joins, last[0:3] - rf, last[3:6] - vf, [hamiltonian]])
+
+    with np.errstate(all="ignore"):
+        sol = solve_bvp(rhs, bc, tau, y_guess, p=[T_exp], tol=tol, max_nodes=max_nodes)
+    elapsed = time.perf_counter() - start
+    T, nodes = float(sol.p[0]), int(sol.x.size)
+    if not (np.isfinite(T) and T > starts[-1] and np.all(np.isfinite(sol.y))):
+        return ReferenceSolution(STATUS_SPURIOUS, f"spurious: T = {T:.6g} s, before the last gust switch "
+                                 f"assumed ({starts[-1]:.6g} s) or non-finite ({sol.message})",
+                                 np.nan, np.nan, nodes, elapsed)
+    if sol.status == 2:
+        return ReferenceSolution(STATUS_NOT_CONVERGED, f"solve_bvp: {sol.message}", np.nan, np.nan, nodes, elapsed)
+    lam_v = _segmented_costate(sol.sol, starts, durations(T))
+    cost = _segmented_cost(lam_v, starts, durations(T))
+    status, message = (STATUS_OK, f"converged ({K} segments)") if sol.success else \
+        (STATUS_NOT_CONVERGED, f"tolerance not met: {sol.message}")
+    return ReferenceSolution(status, message, T, cost, nodes, elapsed, None, t0, lam_v)
+
+
+def _free_dynamics(y, wind, vehicle):
+    """``d(r, v, l_r, l_v)/dt`` with the gust held at ``wind`` (one segment)."""
+    r, v, lam_r, lam_v = y[0:3].T, y[3:6].T, y[6:9].T, y[9:12].T
+    w = np.broadcast_to(wind, (r.shape[0], 2))
+    f = perturbation(r, v, w, vehicle)
+    dfdr, dfdv = perturbation_jacobians(r, v, w, vehicle)
+    dlam_r = -np.einsum("kij,ki->kj", dfdr, lam_v)
+    dlam_v = -(lam_r + np.einsum("kij,ki->kj", dfdv, lam_v))
+    return np.vstack([v.T, (f - lam_v).T, dlam_r.T, dlam_v.T])
+
+
+def _initial_guess_function(r0, v0, rf, vf, env, t0):
+    """The paper's guess as a function of plan time: ``guess(t) -> (12, n)``, and its T."""
+    f0 = env.accel(np.array([t0]), r0[None, :], v0[None, :])[0]
+    T = autonomous_time(r0, v0, rf, vf, f0)
+    forcing = Forcing.constant(f0)
+    a0, a1 = coefficients(T, r0, v0, rf, vf, f0 * T, 0.5 * f0 * T * T)
+
+    def guess(t):
+        r, v = linear_trajectory(t, r0, v0, a0, a1, forcing)
+        return np.hstack([r, v, np.tile(-a1, (t.size, 1)), a0 + a1 * t[:, None]]).T
+
+    return guess, T
+
+
+def _segmented_costate(sol, starts, durations):
+    """``lambda_v`` at plan times, from the segment each time falls in."""
+    def lam_v(t):
+        t = np.asarray(t, dtype=float)
+        j = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, starts.size - 1)
+        tau = np.clip((t - starts[j]) / durations[j], 0.0, 1.0)
+        values = sol(tau)  # (12 K, n)
+        rows = 12 * j[None, :] + np.arange(9, 12)[:, None]
+        return np.take_along_axis(values, rows, axis=0).T
+    return lam_v
+
+
+def _segmented_cost(lam_v, starts, durations, samples: int = 401) -> float:
+    """``1/2 int |lambda_v|^2 dt``, Simpson's rule on every segment."""
+    total = 0.0
+    for a, d in zip(starts, durations):
+        t = a + np.linspace(0.0, 1.0, samples) * d
+        lam = lam_v(t)
+        total += 0.5 * simpson(np.sum(lam * lam, axis=1), x=t)
+    return float(total)

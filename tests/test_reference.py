@@ -56,3 +56,30 @@ def test_the_spurious_negative_time_branch_is_detected():
     ref = solve_reference(R0, V0, RF, VF, Environment(), T_guess=-20.0)
     assert ref.status == STATUS_SPURIOUS and not ref.usable
     assert "spurious" in ref.message and np.isnan(ref.T)
+
+
+def test_split_reference_converges_in_gusts_and_is_the_optimum():
+    from mavguide.reference import solve_reference_split
+
+    env = Environment(gusts=generate_gusts("any", 3))
+    plan = plan_landing(R0, V0, RF, VF, env)
+    ref = solve_reference_split(R0, V0, RF, VF, env, T_expected=plan.T)
+    assert ref.status == STATUS_OK, ref.message
+    assert "segments" in ref.message
+    y_T, _ = simulate(ref.control, ref.T, R0, V0, env)
+    ev = errors_at_end(y_T, RF, VF)
+    assert ev.eps_r < 1e-6 and ev.eps_v < 1e-6
+    # Algorithm 1 freezes f along its trajectory: feasible, a little above the optimum.
+    assert ref.cost < plan.cost < 1.01 * ref.cost
+    t = np.linspace(0, ref.T, 20001)
+    a = ref.control(t)
+    assert 0.5 * np.trapezoid(np.sum(a * a, axis=1), t) == pytest.approx(ref.cost, rel=1e-6)
+
+
+def test_split_reference_without_gusts_is_the_plain_reference():
+    from mavguide.reference import solve_reference_split
+
+    env = Environment()
+    split = solve_reference_split(R0, V0, RF, VF, env)
+    plain = solve_reference(R0, V0, RF, VF, env, tol=1e-5, initial_nodes=50, max_nodes=20000)
+    assert split.status == plain.status == STATUS_OK and split.T == plain.T and split.cost == plain.cost

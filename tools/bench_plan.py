@@ -4,6 +4,9 @@
 On the same random cases of each scenario (DESIGN.md section 3 ranges), in one
 process, this prints the median solve time of each solver, the ratio to the
 reference, the mean iterations and the mean true-dynamics errors (Eq. 33).
+A last line per scenario gives the optimality gap of Algorithm 1 (our default)
+against the multi-segment reference split at the gust switches, which meets
+its tolerance in gusts too (``solve_reference_split``).
 The machine is shared and noisy: each Algorithm 1 solve is repeated and its
 median kept, and only medians and ratios are quoted.
 
@@ -18,11 +21,11 @@ import time
 
 import numpy as np
 
-from mavguide.algorithm1 import PlanOptions, plan_landing
+from mavguide.algorithm1 import PlanOptions, plan_landing, warm_up
 from mavguide.evaluate import errors_at_end, evaluate_plan, simulate
 from mavguide.gusts import SCENARIOS, generate_gusts
 from mavguide.physics import Environment
-from mavguide.reference import solve_reference
+from mavguide.reference import solve_reference, solve_reference_split
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 SOLVERS = ("alg1-paper", "alg1-default", "reference")
@@ -46,6 +49,9 @@ def run_case(r0, v0, env, repeat):
         ev = errors_at_end(simulate(ref.control, ref.T, r0, v0, env)[0], RF, VF)
         eps = (ev.eps_r, ev.eps_v)
     rows["reference"] = (ref.compute_s, ref.status, *eps)
+    default = plan_landing(r0, v0, RF, VF, env, PlanOptions())
+    split = solve_reference_split(r0, v0, RF, VF, env, T_expected=default.T)
+    rows["gap"] = (default.cost / split.cost - 1.0 if split.success else np.nan, split.compute_s, split.status)
     return rows
 
 
@@ -56,11 +62,12 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--scenarios", default=",".join(SCENARIOS))
     args = parser.parse_args(argv)
+    warm_up()  # load (or compile) the kernels before anything is timed
     print(f"{'scenario':<9} {'solver':<13} {'median ms':>10} {'ref/this':>9} {'iters':>6} "
           f"{'mean eps_r m':>13} {'mean eps_v m/s':>15} {'ref status 0/1/other':>21}")
     for s_index, scenario in enumerate(args.scenarios.split(",")):
         start = time.perf_counter()
-        results = {name: [] for name in SOLVERS}
+        results = {name: [] for name in (*SOLVERS, "gap")}
         for k in range(args.cases):
             rng = np.random.default_rng([args.seed, s_index, k])
             r0, v0 = random_case(rng)
@@ -79,6 +86,12 @@ def main(argv=None) -> int:
             print(f"{scenario:<9} {name:<13} {median * 1e3:>10.2f} {ref_median / median:>9.1f} {iters:>6} "
                   f"{np.nanmean([r[2] for r in rows]):>13.3e} {np.nanmean([r[3] for r in rows]):>15.3e} "
                   f"{status_text if name == 'reference' else '':>21}")
+        gaps = np.array([g[0] for g in results["gap"]])
+        ok = np.isfinite(gaps)
+        print(f"{scenario:<9} optimality gap of alg1-default over the split reference: mean {np.mean(gaps[ok]) * 100:+.3f} %, "
+              f"min {np.min(gaps[ok]) * 100:+.3f} %, max {np.max(gaps[ok]) * 100:+.3f} % "
+              f"({ok.sum()}/{gaps.size} converged; split reference median {statistics.median(g[1] for g in results['gap']):.2f} s)"
+              if ok.any() else f"{scenario:<9} split reference: no converged case")
         print(f"# {scenario}: {args.cases} cases in {time.perf_counter() - start:.1f} s", file=sys.stderr)
     return 0
 
