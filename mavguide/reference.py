@@ -146,17 +146,10 @@ def solve_reference(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: floa
 
 
 def _initial_guess(r0, v0, rf, vf, env, t0, n):
-    """The paper's guess: the constant-``f`` analytic solution on a uniform mesh."""
-    f0 = env.accel(np.array([t0]), r0[None, :], v0[None, :])[0]
-    T = autonomous_time(r0, v0, rf, vf, f0)
-    forcing = Forcing.constant(f0)
-    a0, a1 = coefficients(T, r0, v0, rf, vf, f0 * T, 0.5 * f0 * T * T)
+    """The paper's guess on a uniform mesh of ``n`` nodes: ``(tau, y, T)``."""
+    guess, T = _initial_guess_function(r0, v0, rf, vf, env, t0)
     tau = np.linspace(0.0, 1.0, n)
-    t = tau * T
-    r, v = linear_trajectory(t, r0, v0, a0, a1, forcing)
-    lam_r = np.tile(-a1, (n, 1))
-    lam_v = a0 + a1 * t[:, None]
-    return tau, np.hstack([r, v, lam_r, lam_v]).T, T
+    return tau, guess(tau * T), T
 
 
 def _rhs(tau, y, T, env: Environment, t0: float):
