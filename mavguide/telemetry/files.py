@@ -119,7 +119,21 @@ def repair_text(path: Path) -> int:
     return size - end
 
 
-class TextAppender:
+class _Appender:
+    """What every log file shares: flush often, fsync and close at the end."""
+
+    _file = None
+
+    def flush(self) -> None:
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._file.close()
+
+
+class TextAppender(_Appender):
     """A buffered append-only text file; writes whole lines only."""
 
     def __init__(self, path: Path):
@@ -130,16 +144,8 @@ class TextAppender:
     def write(self, line: str) -> None:
         self._file.write(line)
 
-    def flush(self) -> None:
-        self._file.flush()
 
-    def close(self) -> None:
-        self._file.flush()
-        os.fsync(self._file.fileno())
-        self._file.close()
-
-
-class TlogAppender:
+class TlogAppender(_Appender):
     """A buffered append-only .tlog."""
 
     def __init__(self, path: Path):
@@ -149,14 +155,6 @@ class TlogAppender:
 
     def write(self, stamp_s: float, packet: bytes) -> None:
         self._file.write(tlog_record(stamp_s, packet))
-
-    def flush(self) -> None:
-        self._file.flush()
-
-    def close(self) -> None:
-        self._file.flush()
-        os.fsync(self._file.fileno())
-        self._file.close()
 
 
 def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
@@ -197,7 +195,7 @@ def _cell(value) -> str:
     return json.dumps(value) if kind in (list, dict) else str(value)
 
 
-class CsvAppender:
+class CsvAppender(_Appender):
     """One CSV per topic: ``rx``, ``ts``, the flattened fields of the first row, ``extra``.
 
     The columns are fixed by the file's header (the first row's fields, or the
@@ -243,10 +241,3 @@ class CsvAppender:
         self._buf.seek(0)
         self._buf.truncate()
 
-    def flush(self) -> None:
-        self._file.flush()
-
-    def close(self) -> None:
-        self._file.flush()
-        os.fsync(self._file.fileno())
-        self._file.close()
