@@ -1,5 +1,5 @@
 import sys
 
-from mavguide.cli import main
+from mavguide.cli.main import main
 
 sys.exit(main())

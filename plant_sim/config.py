@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mavguide.gusts import GustProfile
-from mavguide.physics import FALCON9, Vehicle
+from mavguide.model.gusts import GustProfile
+from mavguide.model.physics import FALCON9, Vehicle
 
 Address = tuple[str, int]
 

@@ -1,6 +1,6 @@
 """Start a plant process and talk to it: shared by the tests and handy for demos.
 
-:class:`PlantProcess` runs ``python -m plant_sim`` as a real subprocess on free
+:class:`PlantProcess` runs ``python -m mavguide plant-sim`` as a real subprocess on free
 ports (stdout and stderr go to temporary files, so a chatty plant can never block
 on a full pipe); :class:`PlantClient` is a pymavlink connection bound to the
 address the plant sends to, with the few helpers a client needs.
@@ -18,7 +18,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-from mavguide.mavconst import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: E402
+from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: E402
 
 
 def free_udp_port() -> int:
@@ -36,7 +36,7 @@ def plant_env() -> dict:
 
 
 class PlantProcess:
-    """``python -m plant_sim ARGS --offboard 127.0.0.1:P1 --gcs 127.0.0.1:P2``.
+    """``python -m mavguide plant-sim ARGS --offboard 127.0.0.1:P1 --gcs 127.0.0.1:P2``.
 
     Use as a context manager: the process is always terminated (then killed) on exit.
     """
@@ -47,7 +47,7 @@ class PlantProcess:
         self._dir = tempfile.TemporaryDirectory(prefix="plant_")
         self.stdout_path = Path(self._dir.name) / "stdout"
         self.stderr_path = Path(self._dir.name) / "stderr"
-        self.args = [sys.executable, "-m", "plant_sim", *args, "-v",
+        self.args = [sys.executable, "-m", "mavguide", "plant-sim", *args, "-v",
                      "--offboard", f"127.0.0.1:{self.offboard_port}", "--gcs", f"127.0.0.1:{self.gcs_port}"]
         self.proc: subprocess.Popen | None = None
 

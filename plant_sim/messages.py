@@ -10,8 +10,8 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavguide.frames import enu_to_ned
-from mavguide.physics import R_EARTH
+from mavguide.model.frames import enu_to_ned
+from mavguide.model.physics import R_EARTH
 
 INT16_MAX = 32767
 UINT16_MAX = 65535

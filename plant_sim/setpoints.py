@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide.mavconst import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: F401 - also used by callers
+from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: F401 - also used by callers
 FORCE_SET = 512
 MAX_SETPOINT = 1.0e4  # m/s^2 (~1000 g): anything larger is a corrupted or absurd setpoint
 

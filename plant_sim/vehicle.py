@@ -1,6 +1,6 @@
 """The simulated autopilot: modes, arming, offboard rules, parameters, commands.
 
-:class:`PlantVehicle` is the MAVLink state machine around :mod:`plant_sim.dynamics`.
+:class:`PlantVehicle` is the MAVLink state machine around :mod:`mavguide.truth.dynamics`.
 It never touches a socket: decoded messages come in through :meth:`handle` with
 their :class:`Origin`, and everything to send is queued as :class:`Outgoing` for
 the event loop (:mod:`plant_sim.app`) to deliver. All timing decisions use the two
@@ -21,12 +21,12 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavguide.frames import setpoint_ned_to_thrust_enu
+from mavguide.model.frames import setpoint_ned_to_thrust_enu
 from plant_sim import messages as mk
 from plant_sim import streams as st
 from plant_sim.clock import StepGrid
 from plant_sim.config import COMPID, SYSID, Address, PlantConfig
-from plant_sim.dynamics import COAST, HOLD, VECTOR, Dynamics, ThrustLaw, touchdown_errors
+from mavguide.truth.dynamics import COAST, HOLD, VECTOR, Dynamics, ThrustLaw, touchdown_errors
 from plant_sim.params import build_params
 from plant_sim.setpoints import Rejection, SetpointMonitor, check_setpoint
 

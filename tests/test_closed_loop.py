@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from mavguide.algorithm1 import plan_landing
-from mavguide.closed_loop import ClosedLoopGuidance, GuidanceSettings, fly
-from mavguide.gusts import generate_gusts
-from mavguide.physics import Environment
+from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings, fly
+from mavguide.model.gusts import generate_gusts
+from mavguide.model.physics import Environment
 
 R0, V0 = np.array([400.0, -300.0, 8800.0]), np.array([40.0, -20.0, -420.0])
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])

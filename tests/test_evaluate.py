@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from mavguide.algorithm1 import plan_landing
-from mavguide.evaluate import evaluate_control, evaluate_plan, simulate
-from mavguide.gusts import GustProfile
-from mavguide.physics import Environment, perturbation
+from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.truth.evaluate import evaluate_control, evaluate_plan, simulate
+from mavguide.model.gusts import GustProfile
+from mavguide.model.physics import Environment, perturbation
 
 R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavguide import experiment
-from mavguide.experiment import CsvTable, Progress, draw_case
-from mavguide.experiment_report import _ranges
+from mavguide.experiment import run as experiment
+from mavguide.experiment.run import CsvTable, Progress, draw_case
+from mavguide.experiment.report import _ranges
 
 ROOT = Path(__file__).resolve().parents[1]
 # A --quick-like run made small: 4 cases per scenario and a tiny convergence sweep.

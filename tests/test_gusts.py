@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from mavguide.gusts import MEAN_GUST_DURATION, GustProfile, generate_gusts
+from mavguide.model.gusts import MEAN_GUST_DURATION, GustProfile, generate_gusts
 
 
 def test_lookup_before_at_and_after_switches():

@@ -1,9 +1,9 @@
 """The compiled kernels agree with the readable numpy models they mirror."""
 import numpy as np
 
-from mavguide import _kernels as k
-from mavguide.gusts import GustProfile, generate_gusts
-from mavguide.physics import FALCON9, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation
+from mavguide.guidance import _kernels as k
+from mavguide.model.gusts import GustProfile, generate_gusts
+from mavguide.model.physics import FALCON9, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation
 
 
 def test_kernel_perturbation_equals_the_physics_model():

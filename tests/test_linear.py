@@ -4,7 +4,7 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 from scipy.optimize import minimize_scalar
 
-from mavguide.linear import (
+from mavguide.guidance.linear import (
     Forcing, autonomous_quartic, autonomous_time, coefficients, cost, final_hamiltonian,
     hamiltonian_and_slope, linear_trajectory, solve_nonautonomous_time,
 )

@@ -220,7 +220,7 @@ def test_a_camera_heartbeat_of_the_same_system_is_not_the_autopilot():
 
 
 def test_scenario_time_survives_a_lost_stamp():
-    from mavguide.node import GuidanceNode, NodeConfig
+    from mavguide.node.node import GuidanceNode, NodeConfig
 
     node = GuidanceNode(NodeConfig(), log=lambda _t: None)
     view = node.vehicle

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from plant_sim.__main__ import main, parse_config
+from mavguide.cli.plant import main, parse_config
 from plant_sim.harness import REPO_ROOT, plant_env
 
 pytestmark = pytest.mark.timeout(30)
@@ -69,7 +69,7 @@ def test_bad_wind_file_one_line_exit_2(tmp_path, capsys, content):
 
 
 def test_python_dash_m_bad_flag_exits_2():
-    proc = subprocess.run([sys.executable, "-m", "plant_sim", "--rate", "fast"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "mavguide", "plant-sim", "--rate", "fast"], capture_output=True,
                           text=True, env=plant_env(), cwd=REPO_ROOT, timeout=20)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.strip().splitlines() == ["plant-sim: error: argument --rate: not a number: 'fast'"]

@@ -1,4 +1,4 @@
-"""plant_sim.dynamics: accuracy per step, gust restarts, touchdown, thrust limit.
+"""mavguide.truth.dynamics: accuracy per step, gust restarts, touchdown, thrust limit.
 
 Both integrators are tested: the compiled RK4 (default) and the former DOP853
 path; the whole-flight and touchdown tests hold the RK4 path against independent
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mavguide.gusts import GustProfile, generate_gusts
-from mavguide.physics import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation
-from plant_sim import _fast
-from plant_sim.dynamics import COAST, HOLD, METHODS, VECTOR, Dynamics, ThrustLaw, touchdown_errors
+from mavguide.model.gusts import GustProfile, generate_gusts
+from mavguide.model.physics import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation
+from mavguide.truth import _rk4 as _fast
+from mavguide.truth.dynamics import COAST, HOLD, METHODS, VECTOR, Dynamics, ThrustLaw, touchdown_errors
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -18,8 +18,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from scipy.integrate import solve_ivp
 
-from mavguide.gusts import GustProfile
-from mavguide.physics import FALCON9, G0, perturbation
+from mavguide.model.gusts import GustProfile
+from mavguide.model.physics import FALCON9, G0, perturbation
 from plant_sim.harness import PlantClient, PlantProcess
 
 pytestmark = pytest.mark.timeout(60)
@@ -225,9 +225,9 @@ def test_open_loop_flight_with_known_gusts_lands(tmp_path):
 
 
 def test_open_loop_algorithm1_plan_with_known_gusts_lands(tmp_path):
-    from mavguide.algorithm1 import plan_landing
-    from mavguide.frames import control_to_setpoint_ned
-    from mavguide.physics import Environment
+    from mavguide.guidance.algorithm1 import plan_landing
+    from mavguide.model.frames import control_to_setpoint_ned
+    from mavguide.model.physics import Environment
 
     wind_file = tmp_path / "wind.json"
     with PlantProcess(["--wind", "any", "--seed", "12", "--write-wind", str(wind_file)]):

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from mavguide.algorithm1 import plan_landing
-from mavguide.evaluate import errors_at_end, simulate
-from mavguide.gusts import generate_gusts
-from mavguide.physics import Environment
-from mavguide.reference import (
+from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.truth.evaluate import errors_at_end, simulate
+from mavguide.model.gusts import generate_gusts
+from mavguide.model.physics import Environment
+from mavguide.reference.bvp import (
     STATUS_BAD_GUESS, STATUS_NOT_CONVERGED, STATUS_OK, STATUS_SPURIOUS, solve_reference,
 )
 
@@ -59,7 +59,7 @@ def test_the_spurious_negative_time_branch_is_detected():
 
 
 def test_split_reference_converges_in_gusts_and_is_the_optimum():
-    from mavguide.reference import solve_reference_split
+    from mavguide.reference.bvp import solve_reference_split
 
     env = Environment(gusts=generate_gusts("any", 3))
     plan = plan_landing(R0, V0, RF, VF, env)
@@ -77,7 +77,7 @@ def test_split_reference_converges_in_gusts_and_is_the_optimum():
 
 
 def test_split_reference_without_gusts_is_the_plain_reference():
-    from mavguide.reference import solve_reference_split
+    from mavguide.reference.bvp import solve_reference_split
 
     env = Environment()
     split = solve_reference_split(R0, V0, RF, VF, env)

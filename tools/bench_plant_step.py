@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from mavguide.gusts import GustProfile
-from plant_sim.dynamics import HOLD, METHODS, VECTOR, Dynamics, ThrustLaw
+from mavguide.model.gusts import GustProfile
+from mavguide.truth.dynamics import HOLD, METHODS, VECTOR, Dynamics, ThrustLaw
 
 DT = 0.02
 R0 = np.array([300.0, -200.0, 9000.0])

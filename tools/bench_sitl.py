@@ -26,9 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mavguide.algorithm1 import plan_landing  # noqa: E402
-from mavguide.gusts import GustProfile  # noqa: E402
-from mavguide.physics import Environment  # noqa: E402
+from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
+from mavguide.model.gusts import GustProfile  # noqa: E402
+from mavguide.model.physics import Environment  # noqa: E402
 from plant_sim.harness import free_udp_port, plant_env as child_env  # noqa: E402
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
@@ -38,7 +38,7 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
     """One lockstep landing; returns the plant's touchdown event and the node's summary."""
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
-    plant_cmd = [sys.executable, "-m", "plant_sim", "--lockstep", "--exit-on-touchdown",
+    plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
                  "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
                  "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
     node_cmd = [sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]

@@ -15,8 +15,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from mavguide.frames import ned_to_enu
-from mavguide.mavconst import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, is_autopilot_heartbeat
+from mavguide.model.frames import ned_to_enu
+from mavguide.mavlink.vocabulary import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, is_autopilot_heartbeat
 from mavguide.telemetry import keys
 from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_arguments,
                                        config_from_args)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from mavguide.cliutil import ArgumentParser  # noqa: F401 - re-exported for the telemetry commands
+from mavguide.cli.common import ArgumentParser  # noqa: F401 - re-exported for the telemetry commands
 
 #: Loopback port the embedded default meets on (not 7447, the router's default,
 #: so that a local ``mavguide router`` can still bind it).

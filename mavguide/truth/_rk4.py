@@ -5,11 +5,11 @@ Why compiled: the state is six numbers, so as numpy calls (or through
 per-call overhead (~1 us each) dominates; one 20 ms step cost ~0.6 ms. As scalar
 loops a whole step (16 right-hand sides) costs well under a microsecond and the
 Python call around it a few microseconds. Everything here is private:
-:class:`plant_sim.dynamics.Dynamics` wraps it.
+:class:`mavguide.truth.dynamics.Dynamics` wraps it.
 
-The physics is :func:`mavguide.physics.perturbation` written out for one state
-(the pattern of :func:`mavguide._kernels.perturbation_at_nodes`); its constants
-are passed in by :func:`physics_params` from :mod:`mavguide.physics`, so there is
+The physics is :func:`mavguide.model.physics.perturbation` written out for one state
+(the pattern of :func:`mavguide.guidance._kernels.perturbation_at_nodes`); its constants
+are passed in by :func:`physics_params` from :mod:`mavguide.model.physics`, so there is
 one source for them. ``error_model="numpy"`` makes a bad state (e.g. above the
 ISA model's range, where the density is NaN) propagate NaN instead of raising
 inside the kernel; the caller checks the flag it returns.
@@ -21,9 +21,9 @@ import math
 import numpy as np
 from numba import njit
 
-from mavguide.physics import GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Vehicle
+from mavguide.model.physics import GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Vehicle
 
-#: Thrust law codes (plant_sim.dynamics.VECTOR, HOLD, COAST).
+#: Thrust law codes (mavguide.truth.dynamics.VECTOR, HOLD, COAST).
 K_VECTOR, K_HOLD, K_COAST = 0, 1, 2
 
 #: Root-finder limit for the touchdown instant; bisection alone needs ~55 halvings
@@ -32,7 +32,7 @@ _LOCATE_ITERATIONS = 100
 
 
 def physics_params(vehicle: Vehicle) -> np.ndarray:
-    """The constants the kernel needs, from :mod:`mavguide.physics`, as one array.
+    """The constants the kernel needs, from :mod:`mavguide.model.physics`, as one array.
 
     ``(C_D / 2m, A_x, A_y, A_z, GM, R_E, rho0, L / T0, ISA exponent)``.
     """

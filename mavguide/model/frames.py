@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mavguide.physics import G0
+from mavguide.model.physics import G0
 
 
 def enu_to_ned(vec) -> np.ndarray:

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide.algorithm1 import Plan, PlanOptions, plan_landing
-from mavguide.evaluate import simulate
-from mavguide.physics import Environment
+from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing
+from mavguide.truth.evaluate import simulate
+from mavguide.model.physics import Environment
 
 DEFAULT_RF = (0.0, 0.0, 0.0)
 DEFAULT_VF = (0.0, 0.0, -0.1)

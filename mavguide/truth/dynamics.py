@@ -5,13 +5,13 @@ the origin)::
 
     r' = v,    v' = f(t, r, v) + u
 
-with ``f`` the full perturbation model of :mod:`mavguide.physics` (ISA drag, gusts,
+with ``f`` the full perturbation model of :mod:`mavguide.model.physics` (ISA drag, gusts,
 inverse-square gravity) and ``u`` the thrust (specific force, m/s^2) of a
 :class:`ThrustLaw` held over the step (zero-order hold).
 
 Integration (``method="rk4"``, the default): classical RK4 with fixed substeps of at
 most :data:`SUBSTEP` (5 ms, four per 20 ms step), compiled with numba
-(:mod:`plant_sim._fast`). Inside a step the right-hand side is smooth (constant
+(:mod:`mavguide.truth._rk4`). Inside a step the right-hand side is smooth (constant
 thrust, constant gust between the switches where the step is cut), and its time
 scales are long: the Jacobian of ``f`` has norm ~0.05 /s (drag ``2 k rho |v| A``,
 density scale height ~ 1e4 m at 400 m/s), so ``h lambda ~ 3e-4`` and the local
@@ -37,9 +37,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from mavguide.gusts import GustProfile
-from mavguide.physics import FALCON9, Vehicle, perturbation
-from plant_sim import _fast
+from mavguide.model.gusts import GustProfile
+from mavguide.model.physics import FALCON9, Vehicle, perturbation
+from mavguide.truth import _rk4 as _fast
 
 #: Longest RK4 substep (s). Round-off, not truncation, limits the accuracy from
 #: 20 ms down (see the module docstring); 5 ms leaves a 4^4 = 256-fold margin on the

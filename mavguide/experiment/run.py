@@ -16,8 +16,8 @@ interrupted run loses only the solves in flight; rerunning the same command
 resumes. Case ``k`` of scenario ``s`` draws from ``default_rng([seed, s, k])``,
 so neither the resume nor the number of workers changes any number.
 
-At the end it writes ``report.md`` (see :mod:`mavguide.experiment_report`) and
-the PNG figures (see :mod:`mavguide.experiment_plots`).
+At the end it writes ``report.md`` (see :mod:`mavguide.experiment.report`) and
+the PNG figures (see :mod:`mavguide.experiment.plots`).
 """
 from __future__ import annotations
 
@@ -35,12 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mavguide.algorithm1 import PlanOptions, plan_landing
-from mavguide.cliutil import ArgumentParser, fail, seed_type
-from mavguide.evaluate import errors_at_end, evaluate_plan, simulate
-from mavguide.gusts import SCENARIOS, generate_gusts
-from mavguide.physics import Environment
-from mavguide.reference import solve_reference
+from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
+from mavguide.cli.common import ArgumentParser, fail, seed_type
+from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
+from mavguide.model.gusts import SCENARIOS, generate_gusts
+from mavguide.model.physics import Environment
+from mavguide.reference.bvp import solve_reference
 
 PROG = "mavguide experiment"
 SETTINGS_FORMAT = 1
@@ -617,8 +617,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenProcessPool:
         return fail(PROG, f"a worker process died (out of memory?); the finished rows are saved in {out}; "
                           "rerun the same command to resume", code=1)
-    from mavguide.experiment_report import RunInfo, write_report  # after the pool: keeps workers light
-    from mavguide.experiment_plots import write_figures
+    from mavguide.experiment.report import RunInfo, write_report  # after the pool: keeps workers light
+    from mavguide.experiment.plots import write_figures
 
     results, convergence = tables["results"].read(), tables["convergence"].read()
     figures, figure_note = write_figures(out, settings, results, convergence)

@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from mavguide.physics import Environment
+from mavguide.model.physics import Environment
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ def evaluate_control(T, a0, a1, r0, v0, rf, vf, env: Environment, t0: float = 0.
 
 
 def evaluate_plan(plan, rf, vf, env: Environment, rtol: float = 1e-12) -> Evaluation:
-    """:func:`evaluate_control` for a :class:`~mavguide.algorithm1.Plan`."""
+    """:func:`evaluate_control` for a :class:`~mavguide.guidance.algorithm1.Plan`."""
     return evaluate_control(plan.T, plan.a0, plan.a1, plan.r0, plan.v0, rf, vf, env, plan.t0, rtol)
 
 

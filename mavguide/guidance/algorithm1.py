@@ -18,7 +18,7 @@ Beyond the paper's pseudocode (all on by default, all optional):
 ``PlanOptions.paper()`` selects the paper's plain variant (fixed N, M uniform
 nodes, trapezoidal rule) for the reproduction of Section 5.
 
-The iterations run in compiled kernels (:mod:`mavguide._kernels`). The nodes
+The iterations run in compiled kernels (:mod:`mavguide.guidance._kernels`). The nodes
 are rebuilt only when ``T`` leaves them; while ``T`` stays within the last node
 spacing the previous trajectory is read off the forcing's integrals at the
 nodes directly, without interpolation.
@@ -30,9 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide import _kernels as _k
-from mavguide.linear import Forcing, autonomous_time, coefficients, cost, linear_trajectory, solve_nonautonomous_time
-from mavguide.physics import GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Environment
+from mavguide.guidance import _kernels as _k
+from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, cost, linear_trajectory, solve_nonautonomous_time
+from mavguide.model.physics import GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Environment
 
 INTEGRATION_METHODS = ("cubic", "linear", "trapezoid", "rectangle")
 STATUS_CONVERGED = 0  # the stopping tolerance was met
@@ -215,7 +215,7 @@ def warm_up() -> None:
 
     Processes with a deadline (the guidance node) call this before they start.
     """
-    from mavguide.gusts import GustProfile
+    from mavguide.model.gusts import GustProfile
 
     env = Environment(gusts=GustProfile([1.0], [[0.0, 0.0], [1.0, 1.0]]))
     plan = plan_landing([10.0, 10.0, 1000.0], [0.0, 0.0, -50.0], np.zeros(3), np.array([0.0, 0.0, -0.1]),

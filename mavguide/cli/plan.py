@@ -16,12 +16,12 @@ import statistics
 
 import numpy as np
 
-from mavguide.algorithm1 import PlanOptions, plan_landing
-from mavguide.cliutil import ArgumentParser, fail, finite_float, seed_type
-from mavguide.evaluate import errors_at_end, evaluate_control, simulate
-from mavguide.gusts import SCENARIOS, generate_gusts
-from mavguide.physics import Environment
-from mavguide.reference import solve_reference
+from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
+from mavguide.cli.common import ArgumentParser, fail, finite_float, seed_type
+from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
+from mavguide.model.gusts import SCENARIOS, generate_gusts
+from mavguide.model.physics import Environment
+from mavguide.reference.bvp import solve_reference
 
 PROG = "mavguide plan"
 

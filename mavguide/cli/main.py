@@ -9,13 +9,14 @@ import importlib
 import sys
 
 SUBCOMMANDS = {
-    "plan": ("mavguide.cli_plan", "plan one landing with Algorithm 1 or the reference solver"),
-    "node": ("mavguide.node", "closed-loop guidance node over MAVLink"),
+    "plan": ("mavguide.cli.plan", "plan one landing with Algorithm 1 or the reference solver"),
+    "node": ("mavguide.node.node", "closed-loop guidance node over MAVLink"),
     "bridge": ("mavguide.telemetry.bridge", "publish any MAVLink link on Zenoh"),
     "log": ("mavguide.telemetry.logger", "log Zenoh telemetry to files"),
     "router": ("mavguide.telemetry.router", "run a Zenoh router-mode session"),
-    "experiment": ("mavguide.experiment", "reproduce the paper's Section 5 (Monte Carlo)"),
-    "demo": ("mavguide.demo", "one full SITL landing: plant, guidance, telemetry, plots"),
+    "experiment": ("mavguide.experiment.run", "reproduce the paper's Section 5 (Monte Carlo)"),
+    "demo": ("mavguide.demo.run", "one full SITL landing: plant, guidance, telemetry, plots"),
+    "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
 }
 
 

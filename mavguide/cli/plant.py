@@ -11,8 +11,8 @@ import logging
 import socket
 import sys
 
-from mavguide.cliutil import finite_float, seed_type
-from mavguide.gusts import SCENARIOS, GustProfile, generate_gusts
+from mavguide.cli.common import finite_float, seed_type
+from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import DEFAULT_HOME, DEFAULT_R0, DEFAULT_V0, DEFAULT_RF, DEFAULT_VF, PlantConfig
 from plant_sim.vehicle import MAX_ALTITUDE
 

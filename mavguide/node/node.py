@@ -8,7 +8,7 @@ vehicle that behaves like PX4:
 2. stream SET_POSITION_TARGET_LOCAL_NED acceleration setpoints (type_mask 3135)
    for at least a second, request the offboard mode (MAV_CMD_DO_SET_MODE,
    custom main mode 6) and arm, checking every COMMAND_ACK and the heartbeat;
-3. fly: on every new state, replan when due (:mod:`mavguide.closed_loop`) and
+3. fly: on every new state, replan when due (:mod:`mavguide.guidance.closed_loop`) and
    send the command for the next step, converted to NED with standard gravity
    compensated; every setpoint echoes the state's ``time_boot_ms`` (lockstep);
 4. at touchdown (landed state ON_GROUND, or disarmed in flight) print a summary.
@@ -30,19 +30,19 @@ from pathlib import Path
 
 import numpy as np
 
-from mavguide.algorithm1 import warm_up
-from mavguide.closed_loop import ClosedLoopGuidance, GuidanceSettings
-from mavguide.cliutil import ArgumentParser, fail, finite_float
-from mavguide.frames import control_to_setpoint_ned, ned_to_enu
-from mavguide.gusts import GustProfile
-from mavguide.mavconst import (
+from mavguide.guidance.algorithm1 import warm_up
+from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
+from mavguide.cli.common import ArgumentParser, fail, finite_float
+from mavguide.model.frames import control_to_setpoint_ned, ned_to_enu
+from mavguide.model.gusts import GustProfile
+from mavguide.mavlink.vocabulary import (
     FRAME_LOCAL_NED, MAV_AUTOPILOT_INVALID, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE,
     MAV_LANDED_STATE_ON_GROUND, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS, MAV_RESULT_TEMPORARILY_REJECTED, MAV_STATE_CRITICAL,
     MAV_STATE_EMERGENCY, MAV_TYPE_ONBOARD_CONTROLLER, PX4_MAIN_MODE_OFFBOARD, TYPE_MASK_ACCEL,
     is_autopilot_heartbeat,
 )
-from mavguide.physics import Environment
+from mavguide.model.physics import Environment
 
 PROG = "mavguide node"
 EXIT_LANDED = 0

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mavguide.algorithm1 import PlanOptions
-from mavguide.experiment import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
+from mavguide.guidance.algorithm1 import PlanOptions
+from mavguide.experiment.run import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
 
 _DEFAULT = PlanOptions()  # our default variant, described in the notes as it is
 

@@ -3,8 +3,8 @@
 Why compiled: one iteration touches ~1000 nodes a dozen times; as numpy calls it
 is ~50 small-array operations whose per-call overhead (~5 us each) dominates, so
 a 50-iteration plan cost ~12 ms. The same arithmetic as loops runs in well under
-a millisecond. Everything here is private: :mod:`mavguide.linear` and
-:mod:`mavguide.algorithm1` wrap it in the public API.
+a millisecond. Everything here is private: :mod:`mavguide.guidance.linear` and
+:mod:`mavguide.guidance.algorithm1` wrap it in the public API.
 
 Conventions: a forcing is five arrays ``(t, f, F, Phi, m)`` (nodes, samples,
 cumulative integrals and, for the cubic method, the slopes ``df/dt`` at the

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import numpy as np
 
-from mavguide.gusts import GustProfile
+from mavguide.model.gusts import GustProfile
 
 # Pinned constants (DESIGN.md section 3).
 GM = 3.986004418e14  # m^3/s^2

@@ -13,7 +13,7 @@ with ``r(0) = r0``, ``v(0) = v0``, ``r(1) = r_f``, ``v(1) = v_f`` and, for the
 unknown parameter ``T``, the free-final-time condition ``H(1) = 0`` where
 ``H = -|l_v|^2 / 2 + l_r . v + l_v . f`` (the costate of time vanishes at the
 free final time). The Jacobians of ``f`` are analytic
-(:func:`mavguide.physics.perturbation_jacobians`). The initial guess is the
+(:func:`mavguide.model.physics.perturbation_jacobians`). The initial guess is the
 paper's: the analytic solution of the constant-``f`` problem (Eq. 8).
 
 Collocation can converge to a spurious branch (``T < 0``) or not at all; both
@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import simpson, solve_bvp
 
-from mavguide.linear import Forcing, autonomous_time, coefficients, linear_trajectory
-from mavguide.physics import Environment, perturbation, perturbation_jacobians
+from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, linear_trajectory
+from mavguide.model.physics import Environment, perturbation, perturbation_jacobians
 
 STATUS_OK = 0
 STATUS_NOT_CONVERGED = 1  # tolerance not met within max_nodes: last iterate kept (bvp4c's warning)

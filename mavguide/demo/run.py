@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mavguide.cliutil import ArgumentParser, fail, finite_float, seed_type
+from mavguide.cli.common import ArgumentParser, fail, finite_float, seed_type
 
 PROG = "mavguide demo"
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 VEHICLE = "rocket1"
 
 
@@ -167,7 +167,7 @@ def fly(settings: DemoSettings) -> dict:
         procs.start("logger", ["-m", "mavguide", "log", "--key", f"mavguide/{VEHICLE}/**",
                                "--out", str(run / "telemetry"), *zenoh_args("logger")],
                     stdout_file="logger.out")
-        plant_args = ["-m", "plant_sim", "--r0", *map(str, r0), "--v0", *map(str, v0),
+        plant_args = ["-m", "mavguide", "plant-sim", "--r0", *map(str, r0), "--v0", *map(str, v0),
                       "--wind", settings.wind, "--seed", str(settings.seed), "--write-wind", str(run / "wind.json"),
                       "--offboard", f"127.0.0.1:{mav_port}", "--gcs", settings.gcs, "--exit-on-touchdown"]
         plant_args += ["--lockstep"] if settings.lockstep else ["--speedup", str(settings.speedup)]
@@ -239,7 +239,7 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
     (run / "summary.json").write_text(json.dumps(summary, indent=2))  # before the plots, which may fail
     if settings.plots:
         try:
-            from mavguide.demo_plots import plot_run
+            from mavguide.demo.plots import plot_run
 
             summary["plots"] = [p.name for p in plot_run(run / "telemetry" / "telemetry.jsonl", VEHICLE, run)]
         except Exception as exc:  # plots are a view of the run: never lose the run for them
@@ -413,7 +413,7 @@ def _print_distribution(summaries: list[dict], png: Path) -> None:
         print(f"  {name}: mean {statistics.mean(values):.3e}  median {statistics.median(values):.3e}  "
               f"max {max(values):.3e} {unit}")
     try:
-        from mavguide.demo_plots import plot_distribution
+        from mavguide.demo.plots import plot_distribution
 
         print(f"  histogram: {plot_distribution(eps_r, eps_v, png)}")
     except ImportError:

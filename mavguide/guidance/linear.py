@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavguide import _kernels as _k
+from mavguide.guidance import _kernels as _k
 
 
 @dataclass(frozen=True)
