@@ -17,7 +17,7 @@ V0 = ["25", "-40", "-380"]
 
 
 def run_node(port: int, *extra: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{port}", "--json",
+    cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json",
            "--no-telemetry", *extra]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=plant_env(), cwd=ROOT)
 
@@ -71,7 +71,7 @@ def test_silent_link_times_out_with_a_clear_message():
 
 def test_vehicle_going_silent_mid_flight():
     with PlantProcess(["--lockstep", "--r0", *R0, "--v0", *V0]) as plant:
-        proc = subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--connect",
+        proc = subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--mavlink",
                                  f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry",
                                  "--silence-timeout", "1.5"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=ROOT)
@@ -150,7 +150,7 @@ def test_bad_flags_exit_2_with_one_line(args, needle):
 
 
 def start_node(port: int, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{port}",
+    return subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}",
                              "--json", "--no-telemetry", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=plant_env(), cwd=ROOT)
 

@@ -49,6 +49,15 @@ BAD = [
     ["--wind", "uni", "--wind-file", "x.json"],
     ["--home-lat", "95"],
     ["--thrust-limit", "-3"],
+    # Values that do not fit the MAVLink fields or the models (each crashed the plant once).
+    ["--r0", "1e39", "0", "9000"],
+    ["--v0", "1e300", "0", "-400"],
+    ["--home-alt", "3e6"],
+    ["--home-lat", "90"],
+    ["--loss-timeout", "1e39"],
+    ["--thrust-limit", "1e39"],
+    ["--rf", "1e39", "0", "0"],
+    ["--seed", str(2**200)],
 ]
 
 
@@ -56,7 +65,7 @@ BAD = [
 def test_bad_flags_one_line_exit_2(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("plant-sim: error:") and "Traceback" not in err
+    assert err.count("\n") == 1 and err.startswith("mavguide plant-sim: error:") and "Traceback" not in err
 
 
 @pytest.mark.parametrize("content", ["{not json", '{"t": [1.0], "w": [[0, 0]]}', '{"t": [], "w": [["a", 0]]}', "[]"])
@@ -65,11 +74,19 @@ def test_bad_wind_file_one_line_exit_2(tmp_path, capsys, content):
     path.write_text(content)
     assert main(["--wind-file", str(path)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "wind file" in err
+    assert err.count("\n") == 1 and "--wind-file" in err
+
+
+def test_deep_wind_file_one_line_exit_2(tmp_path, capsys):
+    path = tmp_path / "deep.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)  # once a RecursionError in the JSON parser
+    assert main(["--wind-file", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "nests deeper" in err
 
 
 def test_python_dash_m_bad_flag_exits_2():
     proc = subprocess.run([sys.executable, "-m", "mavguide", "plant-sim", "--rate", "fast"], capture_output=True,
                           text=True, env=plant_env(), cwd=REPO_ROOT, timeout=20)
     assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr.strip().splitlines() == ["plant-sim: error: argument --rate: not a number: 'fast'"]
+    assert proc.stderr.strip().splitlines() == ["mavguide plant-sim: error: argument --rate: not a number: 'fast'"]

@@ -58,12 +58,12 @@ def test_the_subscriber_snippet_prints_the_states(tmp_path):
 
 def test_the_several_machines_commands_on_loopback(tmp_path):
     port = free_tcp_port()
-    router = start(["router", "--listen", f"tcp/127.0.0.1:{port}"])
-    logger = start(["log", "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "logs")])
+    router = start(["router", "--zenoh-listen", f"tcp/127.0.0.1:{port}"])
+    logger = start(["log", "--zenoh-mode", "client", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "logs")])
     try:
         with PlantProcess(["--lockstep", "--exit-on-touchdown", "--wind", "uni", "--seed", "2"]) as plant:
             node = subprocess.run(
-                [sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{plant.offboard_port}",
+                [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{plant.offboard_port}",
                  "--json", "--expect-loggers", "1", "--zenoh-mode", "client", "--zenoh-connect",
                  f"tcp/127.0.0.1:{port}"], capture_output=True, text=True, timeout=120, env=plant_env(), cwd=ROOT)
         assert node.returncode == 0, node.stderr[-2000:]

@@ -415,10 +415,10 @@ def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path, monkeypat
 def test_router_connects_two_clients(procs, tmp_path):
     port = free_port()
     out = tmp_path / "out"
-    router = procs.start("router", "--listen", f"tcp/127.0.0.1:{port}", name="router")
+    router = procs.start("router", "--zenoh-listen", f"tcp/127.0.0.1:{port}", name="router")
     endpoint = f"tcp/127.0.0.1:{port}"
-    logger = procs.start("log", "--out", str(out), "--name", "L", "--mode", "client",
-                         "--connect", endpoint, name="logger")
+    logger = procs.start("log", "--out", str(out), "--name", "L", "--zenoh-mode", "client",
+                         "--zenoh-connect", endpoint, name="logger")
     client = isolated_config(port, listen=False, connect=True, mode="client")
     deadline = time.monotonic() + 20
     while True:  # a client's session opens only once the router is up
@@ -499,11 +499,11 @@ def test_malformed_payloads_are_logged_not_fatal(procs, tmp_path):
 
 @pytest.mark.timeout(30)
 @pytest.mark.parametrize("args", [
-    ["log"], ["log", "--out", "x", "--bogus"], ["log", "--out", "x", "--mode", "nope"],
+    ["log"], ["log", "--out", "x", "--bogus"], ["log", "--out", "x", "--zenoh-mode", "nope"],
     ["log", "--out", "x", "--zenoh-config", "/nonexistent.json5"],
     ["log", "--out", "x", "--key", "a/**/**"], ["log", "--out", "x", "--name", "a/b"],
     ["bridge", "--vehicle", "v"], ["bridge", "--vehicle", "a b", "--mavlink", "udpin:127.0.0.1:9"],
-    ["router", "--bogus"], ["router", "--connect", "nonsense"],
+    ["router", "--bogus"], ["router", "--zenoh-connect", "nonsense"],
 ])
 def test_bad_arguments_give_one_line_and_exit_2(args, tmp_path):
     result = subprocess.run([*MAVGUIDE, *args], env=ENV, capture_output=True, text=True,

@@ -41,7 +41,7 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
     plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
                  "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
                  "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
-    node_cmd = [sys.executable, "-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]
+    node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]
     if not telemetry:
         node_cmd.append("--no-telemetry")
     with open(workdir / "plant.err", "w") as plant_err:

@@ -1,15 +1,46 @@
-"""Small helpers shared by the command-line front ends."""
+"""One command-line convention for every ``mavguide`` command.
+
+- errors are one line, ``mavguide <cmd>: error: <message>``, exit code 2;
+- every MAVLink endpoint is ``--mavlink URL`` (a pymavlink connection string);
+- every Zenoh option is ``--zenoh-mode``, ``--zenoh-connect``, ``--zenoh-listen``,
+  ``--zenoh-config``, spelled the same in every command;
+- numbers are checked where they are parsed: finite, in range, and no bigger than
+  the field or the memory that will hold them.
+"""
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import signal
 import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NoReturn
+
+__all__ = [
+    "ArgumentParser", "UsageError", "finite_float", "positive_float", "nonnegative_float",
+    "float_range", "int_range", "seed_type", "fail", "add_mavlink_argument", "add_zenoh_arguments",
+    "zenoh_settings", "read_json_file", "install_stop_handlers", "MAX_JSON_BYTES", "MAX_JSON_DEPTH",
+]
+
+#: Largest JSON input file read (wind profiles, dispersions) and its deepest nesting.
+MAX_JSON_BYTES = 16 * 1024 * 1024
+MAX_JSON_DEPTH = 32
+
+#: Largest seed: numpy accepts any non-negative integer, the files that record it want 64 bits.
+MAX_SEED = 2**63 - 1
+
+
+class UsageError(Exception):
+    """A bad command line or input file: reported in one line, exit code 2."""
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse with a one-line error message and exit code 2 on bad input."""
+    """argparse with a one-line ``prog: error: message`` and exit code 2 on bad input."""
 
-    def error(self, message: str):  # noqa: D401 - argparse API
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
@@ -24,18 +55,124 @@ def finite_float(text: str) -> float:
     return value
 
 
-def seed_type(text: str) -> int:
-    """argparse type: a random seed (an integer >= 0, as numpy requires)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
-    return value
+def float_range(low: float | None = None, high: float | None = None, *,
+                open_low: bool = False) -> Callable[[str], float]:
+    """argparse type: a finite float in ``[low, high]`` (``(low, high]`` if ``open_low``)."""
+
+    def parse(text: str) -> float:
+        value = finite_float(text)
+        if low is not None and (value < low or (open_low and value == low)):
+            raise argparse.ArgumentTypeError(f"must be {'>' if open_low else '>='} {low:g}: {text!r}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high:g}: {text!r}")
+        return value
+
+    return parse
+
+
+positive_float = float_range(0.0, open_low=True)
+nonnegative_float = float_range(0.0)
+
+
+def int_range(low: int, high: int) -> Callable[[str], int]:
+    """argparse type: an integer in ``[low, high]`` (``1e3`` is refused: sizes are counted)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}]: {text!r}")
+        return value
+
+    return parse
+
+
+seed_type = int_range(0, MAX_SEED)
 
 
 def fail(prog: str, message: str, code: int = 2) -> int:
-    """Print a one-line error on stderr and return the exit code."""
+    """Print ``prog: error: message`` on stderr and return the exit code."""
     print(f"{prog}: error: {message}", file=sys.stderr)
     return code
+
+
+def add_mavlink_argument(parser: argparse.ArgumentParser, default: str | None,
+                         what: str = "the vehicle's MAVLink link") -> None:
+    """``--mavlink URL``: the command's MAVLink endpoint (required when ``default`` is None)."""
+    parser.add_argument("--mavlink", metavar="URL", default=default, required=default is None,
+                        help=f"{what}: pymavlink connection string, e.g. udpin:0.0.0.0:14540"
+                             + (" (default %(default)s)" if default else ""))
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, modes: tuple[str, ...] = ("peer", "client", "router"),
+                        what: str = "") -> argparse._ArgumentGroup:
+    """``--zenoh-config``, ``--zenoh-mode``, ``--zenoh-connect`` and ``--zenoh-listen``."""
+    group = parser.add_argument_group("zenoh" + (f" ({what})" if what else ""))
+    group.add_argument("--zenoh-config", metavar="FILE",
+                       help="zenoh json5 config file (default: loopback peers, no configuration)")
+    group.add_argument("--zenoh-mode", choices=modes, help="zenoh mode (overrides the file)")
+    group.add_argument("--zenoh-connect", metavar="ENDPOINT", action="append", default=[],
+                       help="endpoint to connect to, e.g. tcp/10.0.0.5:7447 (repeatable)")
+    group.add_argument("--zenoh-listen", metavar="ENDPOINT", action="append", default=[],
+                       help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    return group
+
+
+def zenoh_settings(args: argparse.Namespace, mode: str | None = None) -> Any:
+    """The ``ZenohSettings`` of arguments parsed with :func:`add_zenoh_arguments`."""
+    from mavguide.telemetry.config import ZenohSettings  # only the commands that use Zenoh load it
+
+    return ZenohSettings(config_file=args.zenoh_config, mode=mode or args.zenoh_mode,
+                         connect=list(args.zenoh_connect), listen=list(args.zenoh_listen))
+
+
+def read_json_file(path: Path | str, what: str) -> Any:
+    """A JSON file, size- and depth-limited; raises :class:`UsageError` with the reason."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_JSON_BYTES + 1)
+    except OSError as exc:
+        raise UsageError(f"{what}: cannot read {path}: {exc.strerror}") from None
+    if len(data) > MAX_JSON_BYTES:
+        raise UsageError(f"{what}: {path} is larger than {MAX_JSON_BYTES // (1024 * 1024)} MiB")
+    if _nesting(data) > MAX_JSON_DEPTH:
+        raise UsageError(f"{what}: {path} nests deeper than {MAX_JSON_DEPTH} levels")
+    try:
+        return json.loads(data)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{what}: {path} is not JSON ({exc})") from None
+
+
+def _nesting(data: bytes) -> int:
+    """Deepest bracket nesting outside strings (the parser would recurse that deep)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for byte in data:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif byte == 0x5C:  # backslash
+                escaped = True
+            elif byte == 0x22:  # quote
+                in_string = False
+        elif byte == 0x22:
+            in_string = True
+        elif byte in (0x5B, 0x7B):  # [ {
+            depth += 1
+            deepest = max(deepest, depth)
+        elif byte in (0x5D, 0x7D):
+            depth -= 1
+    return deepest
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """Make SIGINT and SIGTERM set ``stop``; the process then closes its session and exits.
+
+    The handlers run in the main thread, which must therefore wait with a
+    timeout (``stop.wait(0.2)``) rather than in a blocking call.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())

@@ -10,12 +10,12 @@ import sys
 
 SUBCOMMANDS = {
     "plan": ("mavguide.cli.plan", "plan one landing with Algorithm 1 or the reference solver"),
-    "node": ("mavguide.node.node", "closed-loop guidance node over MAVLink"),
-    "bridge": ("mavguide.telemetry.bridge", "publish any MAVLink link on Zenoh"),
-    "log": ("mavguide.telemetry.logger", "log Zenoh telemetry to files"),
-    "router": ("mavguide.telemetry.router", "run a Zenoh router-mode session"),
+    "node": ("mavguide.cli.node", "closed-loop guidance node over MAVLink"),
+    "bridge": ("mavguide.cli.bridge", "publish any MAVLink link on Zenoh"),
+    "log": ("mavguide.cli.log", "log Zenoh telemetry to files"),
+    "router": ("mavguide.cli.router", "run a Zenoh router-mode session"),
     "experiment": ("mavguide.experiment.run", "reproduce the paper's Section 5 (Monte Carlo)"),
-    "demo": ("mavguide.demo.run", "one full SITL landing: plant, guidance, telemetry, plots"),
+    "demo": ("mavguide.cli.demo", "one full SITL landing: plant, guidance, telemetry, plots"),
     "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
 }
 

@@ -1,4 +1,4 @@
-"""``plant-sim`` / ``python -m plant_sim``: the command line of the simulated vehicle.
+"""``mavguide plant-sim`` (also ``plant-sim``): the command line of the simulated vehicle.
 
 Bad flags, values or wind files give one line on stderr and exit code 2. Logs go to
 stderr; stdout carries only the touchdown JSON line.
@@ -11,16 +11,24 @@ import logging
 import socket
 import sys
 
-from mavguide.cli.common import finite_float, seed_type
+from mavguide.cli.common import UsageError, float_range, read_json_file, seed_type
+from mavguide.defaults import (DEMO_R0, DEMO_V0, GCS_PORT, HOME, LOSS_TIMEOUT, OFFBOARD_PORT, PLANT_RATE,
+                               TARGET_POSITION, TARGET_VELOCITY)
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
-from plant_sim.config import DEFAULT_HOME, DEFAULT_R0, DEFAULT_V0, DEFAULT_RF, DEFAULT_VF, PlantConfig
+from plant_sim.config import PlantConfig
 from plant_sim.vehicle import MAX_ALTITUDE
 
-PROG = "plant-sim"
+PROG = "mavguide plant-sim"
 
-
-class UsageError(Exception):
-    """A bad command line: reported in one line, exit code 2."""
+#: What the MAVLink fields and the models can hold: LOCAL_POSITION_NED and the parameters are
+#: float32, GLOBAL_POSITION_INT's altitude is int32 mm, its latitude degE7 (the poles make the
+#: east-west scale infinite), and the touchdown errors go out as float32 too.
+MAX_DISTANCE = 1e6  # m from the pad, horizontally and for the target
+MAX_SPEED = 1e4  # m/s
+MAX_HOME_LATITUDE = 85.0  # deg
+HOME_ALTITUDE = (-500.0, 1e5)  # m AMSL
+MAX_THRUST = 1e4  # m/s^2 (~1000 g)
+MAX_TIMEOUT = 3600.0  # s
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,14 +36,10 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-finite = finite_float  # argparse type shared with the mavguide commands
-
-
-def positive(text: str) -> float:
-    value = finite(text)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
-    return value
+finite = float_range()
+positive = float_range(0.0, open_low=True)
+distance = float_range(-MAX_DISTANCE, MAX_DISTANCE)
+speed = float_range(-MAX_SPEED, MAX_SPEED)
 
 
 def address(text: str) -> tuple[str, int]:
@@ -52,28 +56,38 @@ def address(text: str) -> tuple[str, int]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Simulated rocket that speaks MAVLink 2 over UDP like a PX4 autopilot.")
-    vec = dict(nargs=3, type=finite)
-    p.add_argument("--r0", **vec, metavar=("X", "Y", "Z"), default=list(DEFAULT_R0), help="initial position ENU (m)")
-    p.add_argument("--v0", **vec, metavar=("VX", "VY", "VZ"), default=list(DEFAULT_V0), help="initial velocity ENU (m/s)")
+    p.add_argument("--r0", nargs=3, type=distance, metavar=("X", "Y", "Z"), default=list(DEMO_R0),
+                   help="initial position ENU (m)")
+    p.add_argument("--v0", nargs=3, type=speed, metavar=("VX", "VY", "VZ"), default=list(DEMO_V0),
+                   help="initial velocity ENU (m/s)")
     wind = p.add_mutually_exclusive_group()
     wind.add_argument("--wind", choices=SCENARIOS, default=None, help="gust scenario (default none)")
     wind.add_argument("--wind-file", metavar="F", help='gust profile JSON {"t": [...], "w": [[wx, wy], ...]}')
     p.add_argument("--seed", type=seed_type, default=0, help="gust seed, >= 0 (default 0)")
     p.add_argument("--write-wind", metavar="F", help="write the gust profile used to F (JSON)")
     p.add_argument("--lockstep", action="store_true", help="advance only on setpoints echoing time_boot_ms")
-    p.add_argument("--rate", type=positive, default=50.0, metavar="HZ", help="step rate (default 50)")
-    p.add_argument("--speedup", type=positive, default=1.0, metavar="K", help="real-time speed-up (default 1)")
-    p.add_argument("--gcs", type=address, default=("127.0.0.1", 14550), metavar="HOST:PORT")
-    p.add_argument("--offboard", type=address, default=("127.0.0.1", 14540), metavar="HOST:PORT")
-    p.add_argument("--loss-timeout", type=positive, default=1.0, metavar="S",
+    p.add_argument("--rate", type=float_range(0.0, 1000.0, open_low=True), default=PLANT_RATE, metavar="HZ",
+                   help="step rate, at most 1000 (default %(default)s)")
+    p.add_argument("--speedup", type=float_range(0.0, 1000.0, open_low=True), default=1.0, metavar="K",
+                   help="real-time speed-up (default 1)")
+    p.add_argument("--gcs", type=address, default=("127.0.0.1", GCS_PORT), metavar="HOST:PORT",
+                   help="where the ground-station link goes (default 127.0.0.1:%(default)s)")
+    p.add_argument("--offboard", type=address, default=("127.0.0.1", OFFBOARD_PORT), metavar="HOST:PORT",
+                   help="where the offboard (companion) link goes")
+    p.add_argument("--loss-timeout", type=float_range(0.0, MAX_TIMEOUT, open_low=True), default=LOSS_TIMEOUT,
+                   metavar="S",
                    help="setpoint loss failsafe timeout (sim s; wall s in lockstep; default 1.0)")
     p.add_argument("--exit-on-touchdown", action="store_true", help="exit 0 about 0.5 s after touchdown")
-    p.add_argument("--rf", **vec, metavar=("X", "Y", "Z"), default=list(DEFAULT_RF), help="target position ENU")
-    p.add_argument("--vf", **vec, metavar=("VX", "VY", "VZ"), default=list(DEFAULT_VF), help="target velocity ENU")
-    p.add_argument("--home-lat", type=finite, default=DEFAULT_HOME[0], metavar="DEG")
-    p.add_argument("--home-lon", type=finite, default=DEFAULT_HOME[1], metavar="DEG")
-    p.add_argument("--home-alt", type=finite, default=DEFAULT_HOME[2], metavar="M", help="AMSL (m)")
-    p.add_argument("--thrust-limit", type=finite, default=0.0, metavar="A",
+    p.add_argument("--rf", nargs=3, type=distance, metavar=("X", "Y", "Z"), default=list(TARGET_POSITION),
+                   help="target position ENU")
+    p.add_argument("--vf", nargs=3, type=speed, metavar=("VX", "VY", "VZ"), default=list(TARGET_VELOCITY),
+                   help="target velocity ENU")
+    p.add_argument("--home-lat", type=float_range(-MAX_HOME_LATITUDE, MAX_HOME_LATITUDE), default=HOME[0],
+                   metavar="DEG", help=f"within +-{MAX_HOME_LATITUDE:g} deg")
+    p.add_argument("--home-lon", type=float_range(-180.0, 180.0), default=HOME[1], metavar="DEG")
+    p.add_argument("--home-alt", type=float_range(*HOME_ALTITUDE), default=HOME[2], metavar="M",
+                   help=f"AMSL (m), in [{HOME_ALTITUDE[0]:g}, {HOME_ALTITUDE[1]:g}]")
+    p.add_argument("--thrust-limit", type=float_range(0.0, MAX_THRUST), default=0.0, metavar="A",
                    help="thrust magnitude limit (m/s^2); 0 = unlimited (default)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr")
     return p
@@ -81,13 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def load_gusts(args) -> tuple[GustProfile, str]:
     if args.wind_file:
+        data = read_json_file(args.wind_file, "--wind-file")
         try:
-            with open(args.wind_file, encoding="utf-8") as fh:
-                return GustProfile.from_dict(json.load(fh)), "file"
-        except OSError as exc:
-            raise UsageError(f"wind file {args.wind_file}: {exc.strerror}") from None
-        except ValueError as exc:  # JSONDecodeError is a ValueError too
-            raise UsageError(f"wind file {args.wind_file}: {exc}") from None
+            return GustProfile.from_dict(data), "file"
+        except ValueError as exc:
+            raise UsageError(f"--wind-file {args.wind_file}: {exc}") from None
     scenario = args.wind or "none"
     return generate_gusts(scenario, args.seed), scenario
 
@@ -104,12 +116,6 @@ def write_gusts(path: str, gusts: GustProfile) -> None:
 def check_ranges(args) -> None:
     if not 0.0 < args.r0[2] <= MAX_ALTITUDE:
         raise UsageError(f"--r0: altitude must be in (0, {MAX_ALTITUDE:g}] m")
-    if args.rate > 1000.0:
-        raise UsageError("--rate: at most 1000 Hz (time_boot_ms must differ between steps)")
-    if not -90.0 <= args.home_lat <= 90.0 or not -180.0 <= args.home_lon <= 180.0:
-        raise UsageError("--home-lat/--home-lon out of range")
-    if args.thrust_limit < 0.0:
-        raise UsageError("--thrust-limit must be >= 0")
 
 
 def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:

@@ -21,21 +21,20 @@ import json
 import os
 import signal
 import socket
-import statistics
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from mavguide.cli.common import ArgumentParser, fail, finite_float, seed_type
+import mavguide
+from mavguide.defaults import GCS_PORT, PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, VEHICLE_NAME
+from mavguide.demo.progress import ProgressMonitor
 
 PROG = "mavguide demo"
-ROOT = Path(__file__).resolve().parents[2]
-VEHICLE = "rocket1"
+VEHICLE = VEHICLE_NAME
 
 
 class PartFailed(Exception):
@@ -53,7 +52,7 @@ class DemoSettings:
     v0: tuple | None = None
     lockstep: bool = True
     speedup: float = 1.0
-    gcs: str = "127.0.0.1:14550"
+    gcs: str = f"127.0.0.1:{GCS_PORT}"
     plots: bool = True
     timeout: float = 300.0  # s wall for the whole landing
     progress: bool = True
@@ -63,8 +62,8 @@ class DemoSettings:
 def initial_state(seed: int):
     """A random initial state inside the paper's ranges (DESIGN.md section 3)."""
     rng = np.random.default_rng([seed, 424242])
-    r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]).round(2)
-    v0 = rng.uniform([-100, -100, -500], [100, 100, -300]).round(2)
+    r0 = rng.uniform(PAPER_R0_LOW, PAPER_R0_HIGH).round(2)
+    v0 = rng.uniform(PAPER_V0_LOW, PAPER_V0_HIGH).round(2)
     return tuple(r0.tolist()), tuple(v0.tolist())
 
 
@@ -75,8 +74,11 @@ def _free_port(kind: int) -> int:
 
 
 def _child_env() -> dict:
+    """The caller's environment, with this package's import root first on the path, so each
+    child runs the very code of this process (installed or a checkout) from any folder."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    root = str(Path(mavguide.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -93,7 +95,7 @@ class Processes:
         log = open(self.run_dir / f"{name}.log", "w")
         out = open(self.run_dir / stdout_file, "w") if stdout_file else subprocess.DEVNULL
         self._files += [log] + ([out] if stdout_file else [])
-        proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=_child_env(), cwd=ROOT,
+        proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=_child_env(),
                                 start_new_session=True)  # Ctrl-C reaches the demo alone; it stops them in order
         self.procs[name] = proc
         return proc
@@ -152,7 +154,7 @@ class Processes:
 
 def fly(settings: DemoSettings) -> dict:
     """One landing end to end; returns the run summary (also written to summary.json)."""
-    run = settings.run_dir
+    run = settings.run_dir.resolve()  # the children get absolute paths: they may run anywhere
     run.mkdir(parents=True, exist_ok=True)
     r0, v0 = (settings.r0, settings.v0) if settings.r0 is not None else initial_state(settings.seed)
     mav_port = _free_port(socket.SOCK_DGRAM)
@@ -175,7 +177,7 @@ def fly(settings: DemoSettings) -> dict:
         if settings.progress:
             monitor = ProgressMonitor(None if zenoh_cfg is None else zenoh_cfg["monitor"], VEHICLE)
             monitor.start()
-        procs.start("node", ["-m", "mavguide", "node", "--connect", f"udpin:127.0.0.1:{mav_port}", "--json",
+        procs.start("node", ["-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{mav_port}", "--json",
                              "--vehicle", VEHICLE, "--expect-loggers", "1", *zenoh_args("node")],
                     stdout_file="node_summary.json")
         node_code = procs.wait_for("node", settings.timeout, watch=("plant", "logger"))
@@ -255,167 +257,3 @@ def _logger_counts(run: Path) -> dict:
     except PartFailed:
         return {}
     return report.get("counts", report)
-
-
-class ProgressMonitor:
-    """Live progress from the Zenoh telemetry: one status line on stderr."""
-
-    def __init__(self, zenoh_config: Path | None, vehicle: str):
-        self.zenoh_config = zenoh_config
-        self.vehicle = vehicle
-        self._state = {}
-        self._plan = {}
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        if not self._stop.is_set():
-            self._stop.set()
-            self._thread.join(timeout=5.0)
-            print(file=sys.stderr)
-
-    def _run(self) -> None:
-        from mavguide.telemetry.config import ZenohSettings, build_config, open_session
-
-        try:
-            file = None if self.zenoh_config is None else str(self.zenoh_config)
-            with open_session(build_config(ZenohSettings(config_file=file))) as session:
-                for topic in ("state", "plan"):
-                    session.declare_subscriber(f"mavguide/{self.vehicle}/{topic}", self._on(topic))
-                while not self._stop.wait(0.25):
-                    self._print()
-        except Exception as exc:  # progress is a nicety: never fail the landing for it
-            print(f"\n{PROG}: no live progress ({exc})", file=sys.stderr)
-
-    def _on(self, topic: str):
-        def handler(sample) -> None:
-            try:
-                data = json.loads(bytes(sample.payload.to_bytes()))
-            except (ValueError, AttributeError):
-                return
-            (self._state if topic == "state" else self._plan).update(data)
-        return handler
-
-    def _print(self) -> None:
-        s, p = self._state, self._plan
-        if not s.get("pos_enu") or p.get("t") is None or p.get("scenario_t") is None:
-            return
-        r, v = np.array(s["pos_enu"]), np.array(s["vel_enu"])
-        since_plan = (s.get("t") or 0.0) - p["t"]  # both on the vehicle's clock
-        t = p["scenario_t"] + since_plan
-        tgo = p.get("time_to_go", float("nan")) - since_plan
-        line = (f"\rt={t:6.2f} s  alt={r[2]:8.1f} m  speed={np.linalg.norm(v):6.1f} m/s  "
-                f"tgo={tgo:6.2f} s  plan={1e3 * p.get('compute_s', float('nan')):5.2f} ms  ")
-        print(line, end="", file=sys.stderr, flush=True)
-
-
-def print_table(summary: dict) -> None:
-    td, node = summary["touchdown"], summary["node"]
-    rows = [
-        ("touchdown eps_r", f"{td['eps_r']:.3e} m"), ("touchdown eps_v", f"{td['eps_v']:.3e} m/s"),
-        ("touchdown time", f"{td['t']:.3f} s"), ("energy 1/2 int|a_c|^2", f"{node['energy']:.3f} m^2/s^3"),
-        ("plans made", str(node["plans"])),
-        ("plan compute median / max", f"{node['plan_compute_median_s'] * 1e3:.2f} / {node['plan_compute_max_s'] * 1e3:.2f} ms"),
-        ("setpoints sent", str(node["setpoints_sent"])), ("wall time", f"{summary['wall_s']:.2f} s"),
-    ]
-    for key, count in sorted(summary["messages_logged"].items()):
-        rows.append((f"logged {key}", str(count)))
-    width = max(len(k) for k, _ in rows)
-    for key, value in rows:
-        print(f"{key:<{width}}  {value}")
-
-
-def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog=PROG, description="One full SITL landing on loopback: plant, guidance, telemetry, plots.")
-    p.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of the run folders (default runs/)")
-    p.add_argument("--seed", type=seed_type, default=1, help="seed of the gusts and of the initial state (default 1)")
-    p.add_argument("--wind", choices=("none", "uni", "any"), default="any", help="gust scenario (default any)")
-    p.add_argument("--r0", nargs=3, type=finite_float, metavar=("X", "Y", "Z"), help="initial position ENU (m)")
-    p.add_argument("--v0", nargs=3, type=finite_float, metavar=("VX", "VY", "VZ"), help="initial velocity ENU (m/s)")
-    p.add_argument("--realtime", action="store_true", help="real time instead of lockstep (to watch it in a GCS)")
-    p.add_argument("--speedup", type=finite_float, default=1.0, help="real-time speed-up (default 1)")
-    p.add_argument("--gcs", default="127.0.0.1:14550", help="where the plant sends its GCS link (default %(default)s)")
-    p.add_argument("--runs", type=int, default=1, help="fly N landings with seeds SEED..SEED+N-1")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.add_argument("--timeout", type=finite_float, default=300.0, help="wall seconds allowed per landing")
-    p.add_argument("--zenoh-isolated", action="store_true",
-                   help="private Zenoh network for this run (default: the loopback default, so any "
-                        "subscriber on this machine sees the telemetry)")
-    return p
-
-
-def _interrupt(signum, _frame):
-    """SIGTERM and SIGHUP end the demo like Ctrl-C: every process stopped."""
-    raise KeyboardInterrupt
-
-
-def _run_dir(parent: Path, seed: int) -> Path:
-    """A new run folder: ``<time>-seed<S>``, with a suffix if that exists already."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    for n in range(1000):
-        path = parent / f"{stamp}-seed{seed}{'' if n == 0 else f'-{n}'}"
-        try:
-            path.mkdir(parents=True)
-            return path
-        except FileExistsError:
-            continue
-    raise PartFailed(f"cannot make a new run folder in {parent}")
-
-
-def main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _interrupt)
-    if (args.r0 is None) != (args.v0 is None):
-        return fail(PROG, "give both --r0 and --v0, or neither")
-    if args.r0 is not None and args.r0[2] <= 0:
-        return fail(PROG, "--r0: the altitude must be positive")
-    if args.runs < 1 or args.speedup <= 0 or args.timeout <= 0:
-        return fail(PROG, "--runs, --speedup and --timeout must be positive")
-    summaries = []
-    for k in range(args.runs):
-        seed = args.seed + k
-        try:
-            run_dir = _run_dir(args.out, seed)
-        except (PartFailed, OSError) as exc:
-            return fail(PROG, f"--out {args.out}: {exc}")
-        settings = DemoSettings(
-            run_dir=run_dir, seed=seed, wind=args.wind,
-            r0=tuple(args.r0) if args.r0 else None, v0=tuple(args.v0) if args.v0 else None,
-            lockstep=not args.realtime, speedup=args.speedup, gcs=args.gcs,
-            plots=not args.no_plots, timeout=args.timeout, progress=sys.stderr.isatty(),
-            zenoh_isolated=args.zenoh_isolated)
-        print(f"{PROG}: landing {k + 1}/{args.runs}, seed {seed}, wind {args.wind}, "
-              f"{'real time' if args.realtime else 'lockstep'} -> {settings.run_dir}", file=sys.stderr)
-        try:
-            summary = fly(settings)
-        except PartFailed as exc:
-            return fail(PROG, str(exc), code=1)
-        except KeyboardInterrupt:
-            print(f"\n{PROG}: interrupted; every process stopped (run folder: {settings.run_dir})", file=sys.stderr)
-            return 130
-        summaries.append(summary)
-        print_table(summary)
-        print(f"run folder: {settings.run_dir}")
-    if args.runs > 1:
-        _print_distribution(summaries, args.out / f"{time.strftime('%Y%m%d-%H%M%S')}-distribution.png")
-    return 0
-
-
-def _print_distribution(summaries: list[dict], png: Path) -> None:
-    eps_r = [s["touchdown"]["eps_r"] for s in summaries]
-    eps_v = [s["touchdown"]["eps_v"] for s in summaries]
-    print(f"\n{len(summaries)} landings:")
-    for name, values, unit in (("eps_r", eps_r, "m"), ("eps_v", eps_v, "m/s")):
-        print(f"  {name}: mean {statistics.mean(values):.3e}  median {statistics.median(values):.3e}  "
-              f"max {max(values):.3e} {unit}")
-    try:
-        from mavguide.demo.plots import plot_distribution
-
-        print(f"  histogram: {plot_distribution(eps_r, eps_v, png)}")
-    except ImportError:
-        pass
-

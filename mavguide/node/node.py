@@ -1,4 +1,4 @@
-"""``mavguide node``: closed-loop Algorithm 1 guidance over MAVLink (offboard).
+"""The guidance node: closed-loop Algorithm 1 guidance over MAVLink (offboard).
 
 The node follows PX4's offboard conventions, so it flies plant_sim and any
 vehicle that behaves like PX4:
@@ -20,19 +20,16 @@ reported, else the node's estimate from the last state flown.
 """
 from __future__ import annotations
 
-import json
-import math
 import os
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from mavguide.guidance.algorithm1 import warm_up
 from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
-from mavguide.cli.common import ArgumentParser, fail, finite_float
+from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE
 from mavguide.model.frames import control_to_setpoint_ned, ned_to_enu
 from mavguide.model.gusts import GustProfile
 from mavguide.mavlink.vocabulary import (
@@ -44,7 +41,6 @@ from mavguide.mavlink.vocabulary import (
 )
 from mavguide.model.physics import Environment
 
-PROG = "mavguide node"
 EXIT_LANDED = 0
 EXIT_NOT_LANDED = 1
 EXIT_REFUSED = 3
@@ -65,8 +61,8 @@ class NodeError(Exception):
 class NodeConfig:
     """Settings of the node (see ``mavguide node --help``)."""
 
-    connect: str = "udpin:0.0.0.0:14540"
-    rate: float = 50.0
+    mavlink: str = NODE_MAVLINK
+    rate: float = SETPOINT_RATE
     guidance: GuidanceSettings = GuidanceSettings()
     oracle_wind: GustProfile | None = None
     stream_before_offboard: float = 1.0  # s of vehicle time
@@ -74,8 +70,8 @@ class NodeConfig:
     ack_timeout: float = 3.0  # s wall per command attempt
     command_attempts: int = 3
     silence_timeout: float = 5.0  # s wall without any message from the vehicle
-    source_system: int = 245
-    source_component: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+    source_system: int = NODE_SYSID
+    source_component: int = NODE_COMPID
     max_flight_time: float = 600.0  # s of scenario time
 
 
@@ -143,10 +139,10 @@ class GuidanceNode:
 
         try:
             self.conn = mavutil.mavlink_connection(
-                self.cfg.connect, source_system=self.cfg.source_system,
+                self.cfg.mavlink, source_system=self.cfg.source_system,
                 source_component=self.cfg.source_component, dialect="common", autoreconnect=True)
         except Exception as exc:  # pymavlink raises bare exceptions for bad devices
-            raise NodeError(f"cannot open {self.cfg.connect}: {exc}", 2) from None
+            raise NodeError(f"cannot open {self.cfg.mavlink}: {exc}", 2) from None
 
     def close(self) -> None:
         if self.conn is not None:
@@ -261,9 +257,9 @@ class GuidanceNode:
                 self.vehicle.last_heard = time.monotonic()
                 self._absorb(msg)
                 self._publish_received(msg)
-                self.log(f"vehicle {self.conn.target_system}/{self.conn.target_component} on {self.cfg.connect}")
+                self.log(f"vehicle {self.conn.target_system}/{self.conn.target_component} on {self.cfg.mavlink}")
                 return
-        raise NodeError(f"no vehicle heartbeat on {self.cfg.connect} within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
+        raise NodeError(f"no vehicle heartbeat on {self.cfg.mavlink} within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
 
     def _wait_for_state(self) -> None:
         deadline = time.monotonic() + self.cfg.connect_timeout
@@ -496,113 +492,3 @@ def _link_monitor():
     from mavguide.telemetry.bridge import LinkMonitor
 
     return LinkMonitor(source="node")
-
-
-# ---------------------------------------------------------------------- CLI
-def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog=PROG, description="Closed-loop Algorithm 1 guidance over MAVLink (offboard).")
-    p.add_argument("--connect", default=NodeConfig.connect, help="pymavlink connection string (default %(default)s)")
-    p.add_argument("--rate", type=finite_float, default=50.0, help="setpoint rate, Hz (default 50)")
-    p.add_argument("--replan-rate", type=finite_float, default=10.0, help="replans per second of sim time (default 10)")
-    p.add_argument("--freeze-tgo", type=finite_float, default=GuidanceSettings.freeze_tgo,
-                   help="stop replanning below this time to go, s (default %(default)s)")
-    p.add_argument("--oracle-wind", type=Path, help="gust profile JSON known to the guidance (as in the paper)")
-    p.add_argument("--rf", nargs=3, type=finite_float, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"))
-    p.add_argument("--vf", nargs=3, type=finite_float, default=[0.0, 0.0, -0.1], metavar=("VX", "VY", "VZ"))
-    p.add_argument("--connect-timeout", type=finite_float, default=NodeConfig.connect_timeout,
-                   help="s to wait for the vehicle's heartbeat and state (default %(default)s)")
-    p.add_argument("--ack-timeout", type=finite_float, default=NodeConfig.ack_timeout,
-                   help="s to wait for each COMMAND_ACK (default %(default)s)")
-    p.add_argument("--silence-timeout", type=finite_float, default=NodeConfig.silence_timeout,
-                   help="give up after this many s without a message (default %(default)s)")
-    p.add_argument("--observer-gain", type=finite_float, default=GuidanceSettings.observer_gain,
-                   help="disturbance observer gain in [0, 1]; 0 turns it off (default %(default)s)")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
-    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
-    t = p.add_argument_group("telemetry (Zenoh)")
-    t.add_argument("--vehicle", default="rocket1", help="vehicle name in the keys mavguide/<vehicle>/... (default %(default)s)")
-    t.add_argument("--no-telemetry", action="store_true", help="do not publish on Zenoh")
-    t.add_argument("--expect-loggers", type=int, default=0, help="wait for this many loggers before flying (default 0)")
-    t.add_argument("--logger-timeout", type=finite_float, default=5.0, help="s to wait for them (default 5)")
-    t.add_argument("--zenoh-config", metavar="FILE", help="zenoh json5 config file (default: loopback peers)")
-    t.add_argument("--zenoh-mode", choices=("peer", "client", "router"), help="zenoh mode")
-    t.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="zenoh endpoint to connect to (repeatable)")
-    t.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT", help="zenoh endpoint to listen on (repeatable)")
-    return p
-
-
-def config_from_args(args) -> NodeConfig:
-    """Validate the parsed flags; raises ValueError with a one-line reason."""
-    for name in ("rate", "replan_rate", "connect_timeout", "ack_timeout", "silence_timeout", "logger_timeout"):
-        if not getattr(args, name) > 0.0:
-            raise ValueError(f"--{name.replace('_', '-')} must be positive")
-    if args.expect_loggers < 0:
-        raise ValueError("--expect-loggers must be >= 0")
-    oracle = None
-    if args.oracle_wind is not None:
-        try:
-            oracle = GustProfile.from_dict(json.loads(args.oracle_wind.read_text()))
-        except OSError as exc:
-            raise ValueError(f"--oracle-wind: cannot read {args.oracle_wind}: {exc.strerror}") from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"--oracle-wind: {args.oracle_wind} is not JSON ({exc.msg}, line {exc.lineno})") from None
-    guidance = GuidanceSettings(rf=tuple(args.rf), vf=tuple(args.vf), replan_rate=args.replan_rate,
-                                freeze_tgo=args.freeze_tgo, observer_gain=args.observer_gain)
-    return NodeConfig(connect=args.connect, rate=args.rate, guidance=guidance, oracle_wind=oracle,
-                      connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
-                      silence_timeout=args.silence_timeout)
-
-
-def main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        config = config_from_args(args)
-    except ValueError as exc:
-        return fail(PROG, str(exc))
-    log = (lambda _t: None) if args.quiet else None
-    try:
-        publisher = None if args.no_telemetry else _open_publisher(args)
-    except ValueError as exc:  # a bad Zenoh configuration (ConfigError)
-        return fail(PROG, str(exc))
-    try:
-        summary = GuidanceNode(config, publisher=publisher, log=log).run()
-    except NodeError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        if args.json:
-            print(json.dumps({"event": "summary", "landed": False, "error": str(exc)}))
-        return exc.code
-    finally:
-        if publisher is not None:
-            publisher.close()
-    if publisher is not None:
-        summary["telemetry_queue_high_water"] = publisher.high_water_mark
-    if args.json:
-        print(json.dumps(summary), flush=True)
-    else:
-        _print_summary(summary)
-    if summary["failsafe"]:
-        return EXIT_FAILSAFE
-    return EXIT_LANDED if summary["landed"] else EXIT_NOT_LANDED
-
-
-def _open_publisher(args):
-    """The Zenoh publisher, open, after waiting for the expected loggers."""
-    from mavguide.telemetry.config import ZenohSettings, build_config
-    from mavguide.telemetry.publisher import TelemetryPublisher
-
-    settings = ZenohSettings(config_file=args.zenoh_config, mode=args.zenoh_mode,
-                             connect=list(args.zenoh_connect), listen=list(args.zenoh_listen))
-    publisher = TelemetryPublisher(args.vehicle, build_config(settings), expect_loggers=args.expect_loggers,
-                                   wait_timeout=args.logger_timeout)
-    if not publisher.open():
-        print(f"{PROG}: warning: {args.expect_loggers} logger(s) expected, not seen within "
-              f"{args.logger_timeout:g} s; flying anyway", file=sys.stderr)
-    return publisher
-
-
-def _print_summary(summary: dict) -> None:
-    def fmt(x):
-        return f"{x:.6g}" if isinstance(x, float) and math.isfinite(x) else str(x)
-
-    for key, value in summary.items():
-        print(f"{key:<24} {fmt(value)}")

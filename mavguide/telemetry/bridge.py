@@ -1,4 +1,4 @@
-"""``mavguide bridge``: publish any MAVLink link on Zenoh.
+"""Publish any MAVLink link on Zenoh (the engine of ``mavguide bridge``).
 
 Taps a pymavlink connection (plant_sim's ground-station link, a real autopilot,
 a MAVProxy output) and publishes, for one vehicle, the same keys as the
@@ -10,17 +10,12 @@ sends nothing on the link.
 from __future__ import annotations
 
 import os
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
 
 from mavguide.model.frames import ned_to_enu
 from mavguide.mavlink.vocabulary import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, is_autopilot_heartbeat
-from mavguide.telemetry import keys
-from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_arguments,
-                                       config_from_args)
-from mavguide.telemetry.signals import install_stop_handlers
 from mavguide.telemetry.publisher import TelemetryPublisher
 
 LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
@@ -168,48 +163,3 @@ def run_bridge(conn, tm: TelemetryPublisher, monitor: LinkMonitor, stop: threadi
         for topic, fields in outputs + monitor.check_timeout(wall):
             tm.publish_json(topic, fields)
     return frames
-
-
-def build_parser() -> ArgumentParser:
-    parser = ArgumentParser(prog="mavguide bridge", description=__doc__.split("\n")[0])
-    parser.add_argument("--mavlink", required=True, metavar="CONNECTION",
-                        help="pymavlink connection string, e.g. udpin:0.0.0.0:14550")
-    parser.add_argument("--vehicle", required=True, help="vehicle name in the keys")
-    parser.add_argument("--sysid", type=int, default=0,
-                        help="MAVLink system id followed (default: the first vehicle heard)")
-    parser.add_argument("--name", help="bridge name in its liveliness token")
-    parser.add_argument("--expect-loggers", type=int, default=0, metavar="N",
-                        help="wait for N loggers before forwarding (default: 0)")
-    parser.add_argument("--wait-timeout", type=float, default=5.0, metavar="S",
-                        help="how long to wait for them, seconds (default: %(default)s)")
-    add_zenoh_arguments(parser)
-    return parser
-
-
-def main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
-    stop = threading.Event()
-    install_stop_handlers(stop)
-    try:
-        keys.check_chunk(args.vehicle, "--vehicle")
-        config = config_from_args(args)
-        tm = TelemetryPublisher(args.vehicle, config, args.expect_loggers, args.wait_timeout,
-                                name=args.name, role="bridge")
-        conn = connect_mavlink(args.mavlink)
-    except (ConfigError, ValueError) as exc:
-        print(f"mavguide bridge: {exc}", file=sys.stderr)
-        return 2
-    try:
-        with tm:
-            print(f"mavguide bridge: {args.mavlink} -> mavguide/{args.vehicle}/**",
-                  file=sys.stderr, flush=True)
-            frames = run_bridge(conn, tm, LinkMonitor(sysid=args.sysid), stop)
-            stats = tm.stats
-    except ConfigError as exc:
-        print(f"mavguide bridge: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        conn.close()
-    print(f"mavguide bridge: {frames} frames, {stats.delivered} messages delivered, "
-          f"queue high-water mark {stats.high_water_mark}", file=sys.stderr)
-    return 0

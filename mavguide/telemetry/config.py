@@ -9,24 +9,24 @@ When the owner exits, the others keep their direct links and retry the
 rendezvous, so the next process to start owns it again.  Multicast scouting is
 off: nothing is announced on the network.
 
-To span machines, pass a json5 file (``--zenoh-config``) or the ``--mode`` /
-``--connect`` / ``--listen`` shortcuts, typically ``--mode client --connect
-tcp/ROUTER_HOST:7447`` with ``mavguide router`` (or zenohd) on the router host.
+To span machines, pass a json5 file (``--zenoh-config``) or the ``--zenoh-mode`` /
+``--zenoh-connect`` / ``--zenoh-listen`` shortcuts, typically ``--zenoh-mode client
+--zenoh-connect tcp/ROUTER_HOST:7447`` with ``mavguide router`` (or zenohd) on the
+router host.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import re
 from dataclasses import dataclass, field
 
 import zenoh
 
-from mavguide.cli.common import ArgumentParser  # noqa: F401 - re-exported for the telemetry commands
+from mavguide.defaults import ZENOH_RENDEZVOUS_PORT
 
 #: Loopback port the embedded default meets on (not 7447, the router's default,
 #: so that a local ``mavguide router`` can still bind it).
-RENDEZVOUS_PORT = 7449
+RENDEZVOUS_PORT = ZENOH_RENDEZVOUS_PORT
 MODES = ("peer", "client", "router")
 
 
@@ -165,35 +165,6 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
         # A client only connects: to the local rendezvous, not listening on it.
         _insert(cfg, "listen/endpoints", settings.listen)
     return cfg
-
-
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--zenoh-config``, ``--mode``, ``--connect`` and ``--listen``."""
-    group = parser.add_argument_group("zenoh")
-    group.add_argument("--zenoh-config", metavar="FILE",
-                       help="zenoh json5 config file (default: loopback peers, no configuration)")
-    group.add_argument("--mode", choices=MODES, help="zenoh mode (overrides the file)")
-    group.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
-                       help="endpoint to connect to, e.g. tcp/10.0.0.5:7447 (repeatable)")
-    group.add_argument("--listen", metavar="ENDPOINT", action="append", default=[],
-                       help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
-
-
-def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
-    """The :class:`ZenohSettings` of arguments parsed with :func:`add_zenoh_arguments`."""
-    return ZenohSettings(config_file=args.zenoh_config, mode=args.mode,
-                         connect=list(args.connect), listen=list(args.listen))
-
-
-def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    """The zenoh.Config of arguments parsed with :func:`add_zenoh_arguments`.
-
-    Raises
-    ------
-    ConfigError
-        See :func:`build_config`.
-    """
-    return build_config(settings_from_args(args))
 
 
 def open_session(cfg: zenoh.Config) -> zenoh.Session:

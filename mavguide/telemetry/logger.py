@@ -19,12 +19,10 @@ stdout.
 """
 from __future__ import annotations
 
-import argparse
 import fcntl
 import json
 import os
 import socket
-import sys
 import threading
 import time
 from collections import Counter
@@ -35,9 +33,7 @@ from pathlib import Path
 import zenoh
 
 from mavguide.telemetry import keys
-from mavguide.telemetry.config import (ArgumentParser, ConfigError, add_zenoh_arguments,
-                                       config_from_args, open_session, zenoh_error_text)
-from mavguide.telemetry.signals import install_stop_handlers
+from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.files import (CsvAppender, LogFileError, TextAppender, TlogAppender,
                                       is_whole_frame)
 
@@ -357,41 +353,3 @@ def summary(options: LoggerOptions, stats: LogStats) -> dict:
     return {"logger": options.name, "out": str(options.out), "total": stats.total,
             "counts": dict(sorted(stats.counts.items())), "errors": dict(stats.errors),
             "gaps": stats.gaps, "repaired": stats.repaired}
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = ArgumentParser(prog="mavguide log", description=__doc__.split("\n")[0])
-    parser.add_argument("--key", default="mavguide/**", help="key expression (default: %(default)s)")
-    parser.add_argument("--out", required=True, type=Path, help="output directory")
-    parser.add_argument("--name", help="logger name in its liveliness token (default: log-<host>-<pid>)")
-    parser.add_argument("--flush-interval", type=float, default=0.05, metavar="S",
-                        help="flush at least this often under load, seconds (default: %(default)s)")
-    add_zenoh_arguments(parser)
-    return parser
-
-
-def main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
-    options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval)
-    if args.name:
-        options.name = args.name
-    stop = threading.Event()
-    install_stop_handlers(stop)
-    try:
-        config = config_from_args(args)
-        stats = run_logger(options, config, stop, lambda: print(
-            f"mavguide log: {options.name} logging {options.key} to {options.out}",
-            file=sys.stderr, flush=True))
-    except (ConfigError, LogFileError, ValueError) as exc:
-        print(f"mavguide log: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"mavguide log: {exc}", file=sys.stderr)
-        return 1
-    report = summary(options, stats)
-    for key, count in report["counts"].items():
-        print(f"{count:>10}  {key}", file=sys.stderr)
-    print(f"{report['total']:>10}  total -> {options.out}", file=sys.stderr)
-    print(json.dumps(report), flush=True)
-    return 0
-

@@ -1,0 +1,62 @@
+"""``mavguide bridge``: publish any MAVLink link on Zenoh.
+
+Taps a pymavlink connection (plant_sim's ground-station link, a real autopilot,
+a MAVProxy output) and publishes, for one vehicle, the same keys as the
+guidance node: ``state``, ``event`` and every raw frame under
+``mavlink/<MESSAGE_NAME>``. The bridge only listens: it sends nothing on the link.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+
+from mavguide.cli.common import (ArgumentParser, add_mavlink_argument, add_zenoh_arguments, fail,
+                                 install_stop_handlers, int_range, positive_float, zenoh_settings)
+from mavguide.defaults import VEHICLE_NAME
+
+PROG = "mavguide bridge"
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
+    add_mavlink_argument(parser, None, "the link to tap")
+    parser.add_argument("--vehicle", default=VEHICLE_NAME, help="vehicle name in the keys (default %(default)s)")
+    parser.add_argument("--sysid", type=int_range(0, 255), default=0,
+                        help="MAVLink system id followed, 1-255 (default 0: the first vehicle heard)")
+    parser.add_argument("--name", help="bridge name in its liveliness token")
+    parser.add_argument("--expect-loggers", type=int_range(0, 1000), default=0, metavar="N",
+                        help="wait for N loggers before forwarding (default: 0)")
+    parser.add_argument("--wait-timeout", type=positive_float, default=5.0, metavar="S",
+                        help="how long to wait for them, seconds (default: %(default)s)")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    from mavguide.telemetry import keys
+    from mavguide.telemetry.bridge import LinkMonitor, connect_mavlink, run_bridge
+    from mavguide.telemetry.config import ConfigError, build_config
+    from mavguide.telemetry.publisher import TelemetryPublisher
+
+    args = build_parser().parse_args(argv)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        keys.check_chunk(args.vehicle, "--vehicle")
+        tm = TelemetryPublisher(args.vehicle, build_config(zenoh_settings(args)), args.expect_loggers,
+                                args.wait_timeout, name=args.name, role="bridge")
+        conn = connect_mavlink(args.mavlink)
+    except (ConfigError, ValueError) as exc:
+        return fail(PROG, str(exc))
+    try:
+        with tm:
+            print(f"{PROG}: {args.mavlink} -> mavguide/{args.vehicle}/**", file=sys.stderr, flush=True)
+            frames = run_bridge(conn, tm, LinkMonitor(sysid=args.sysid), stop)
+            stats = tm.stats
+    except ConfigError as exc:
+        return fail(PROG, str(exc))
+    finally:
+        conn.close()
+    print(f"{PROG}: {frames} frames, {stats.delivered} messages delivered, "
+          f"queue high-water mark {stats.high_water_mark}", file=sys.stderr)
+    return 0

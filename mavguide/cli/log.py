@@ -1,0 +1,53 @@
+"""``mavguide log``: write Zenoh telemetry to files, losing nothing that arrives.
+
+The files are described in :mod:`mavguide.telemetry.logger`. At exit the logger
+prints a JSON summary (counts per key) on stdout.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+from pathlib import Path
+
+from mavguide.cli.common import (ArgumentParser, add_zenoh_arguments, fail, install_stop_handlers,
+                                 float_range, zenoh_settings)
+
+PROG = "mavguide log"
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
+    parser.add_argument("--key", default="mavguide/**", help="key expression (default: %(default)s)")
+    parser.add_argument("--out", required=True, type=Path, help="output directory")
+    parser.add_argument("--name", help="logger name in its liveliness token (default: log-<host>-<pid>)")
+    parser.add_argument("--flush-interval", type=float_range(1e-3, 60.0), default=0.05, metavar="S",
+                        help="flush at least this often under load, seconds, in [0.001, 60] (default: %(default)s)")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    from mavguide.telemetry.config import ConfigError, build_config
+    from mavguide.telemetry.files import LogFileError
+    from mavguide.telemetry.logger import LoggerOptions, run_logger, summary
+
+    args = build_parser().parse_args(argv)
+    options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval)
+    if args.name:
+        options.name = args.name
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        stats = run_logger(options, build_config(zenoh_settings(args)), stop, lambda: print(
+            f"{PROG}: {options.name} logging {options.key} to {options.out}", file=sys.stderr, flush=True))
+    except (ConfigError, LogFileError, ValueError) as exc:
+        return fail(PROG, str(exc))
+    except OSError as exc:  # the disk failed while logging (full, gone): not a usage error
+        return fail(PROG, str(exc), code=1)
+    report = summary(options, stats)
+    for key, count in report["counts"].items():
+        print(f"{count:>10}  {key}", file=sys.stderr)
+    print(f"{report['total']:>10}  total -> {options.out}", file=sys.stderr)
+    print(json.dumps(report), flush=True)
+    return 0

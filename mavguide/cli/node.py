@@ -1,0 +1,134 @@
+"""``mavguide node``: closed-loop Algorithm 1 guidance over MAVLink (offboard).
+
+Exit codes: see :mod:`mavguide.node.node` (``EXIT_*``) and ``docs/node.md``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from mavguide.cli.common import (ArgumentParser, UsageError, add_mavlink_argument, add_zenoh_arguments, fail,
+                                 float_range, int_range, positive_float, read_json_file, zenoh_settings)
+from mavguide.defaults import REPLAN_RATE, SETPOINT_RATE, TARGET_POSITION, TARGET_VELOCITY, VEHICLE_NAME
+
+PROG = "mavguide node"
+
+#: Positions and speeds a target can sensibly hold (m, m/s): beyond them MAVLink's float fields
+#: and the physics models stop meaning anything.
+MAX_TARGET_DISTANCE = 1e6
+MAX_TARGET_SPEED = 1e4
+
+
+def build_parser() -> ArgumentParser:
+    from mavguide.guidance.closed_loop import GuidanceSettings
+    from mavguide.node.node import NodeConfig
+
+    p = ArgumentParser(prog=PROG, description="Closed-loop Algorithm 1 guidance over MAVLink (offboard).")
+    add_mavlink_argument(p, NodeConfig.mavlink)
+    p.add_argument("--rate", type=float_range(1.0, 1000.0), default=SETPOINT_RATE,
+                   help="setpoint rate, Hz (default %(default)s)")
+    p.add_argument("--replan-rate", type=float_range(0.1, 1000.0), default=REPLAN_RATE,
+                   help="replans per second of sim time (default %(default)s)")
+    p.add_argument("--freeze-tgo", type=float_range(0.0, 60.0), default=GuidanceSettings.freeze_tgo,
+                   help="stop replanning below this time to go, s (default %(default)s)")
+    p.add_argument("--oracle-wind", type=Path, help="gust profile JSON known to the guidance (as in the paper)")
+    position = float_range(-MAX_TARGET_DISTANCE, MAX_TARGET_DISTANCE)
+    speed = float_range(-MAX_TARGET_SPEED, MAX_TARGET_SPEED)
+    p.add_argument("--rf", nargs=3, type=position, default=list(TARGET_POSITION), metavar=("X", "Y", "Z"),
+                   help="target position ENU, m (default %(default)s)")
+    p.add_argument("--vf", nargs=3, type=speed, default=list(TARGET_VELOCITY), metavar=("VX", "VY", "VZ"),
+                   help="target velocity ENU, m/s (default %(default)s)")
+    p.add_argument("--connect-timeout", type=float_range(0.1, 3600.0), default=NodeConfig.connect_timeout,
+                   help="s to wait for the vehicle's heartbeat and state (default %(default)s)")
+    p.add_argument("--ack-timeout", type=float_range(0.01, 60.0), default=NodeConfig.ack_timeout,
+                   help="s to wait for each COMMAND_ACK (default %(default)s)")
+    p.add_argument("--silence-timeout", type=float_range(0.1, 3600.0), default=NodeConfig.silence_timeout,
+                   help="give up after this many s without a message (default %(default)s)")
+    p.add_argument("--observer-gain", type=float_range(0.0, 1.0), default=GuidanceSettings.observer_gain,
+                   help="disturbance observer gain in [0, 1]; 0 turns it off (default %(default)s)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    t = add_zenoh_arguments(p, what="telemetry")
+    t.add_argument("--vehicle", default=VEHICLE_NAME,
+                   help="vehicle name in the keys mavguide/<vehicle>/... (default %(default)s)")
+    t.add_argument("--no-telemetry", action="store_true", help="do not publish on Zenoh")
+    t.add_argument("--expect-loggers", type=int_range(0, 1000), default=0,
+                   help="wait for this many loggers before flying (default 0)")
+    t.add_argument("--logger-timeout", type=positive_float, default=5.0, help="s to wait for them (default 5)")
+    return p
+
+
+def config_from_args(args):
+    """The node's configuration from the parsed flags; raises UsageError with a one-line reason."""
+    from mavguide.guidance.closed_loop import GuidanceSettings
+    from mavguide.model.gusts import GustProfile
+    from mavguide.node.node import NodeConfig
+
+    oracle = None
+    if args.oracle_wind is not None:
+        try:
+            oracle = GustProfile.from_dict(read_json_file(args.oracle_wind, "--oracle-wind"))
+        except ValueError as exc:
+            raise UsageError(f"--oracle-wind: {exc}") from None
+    guidance = GuidanceSettings(rf=tuple(args.rf), vf=tuple(args.vf), replan_rate=args.replan_rate,
+                                freeze_tgo=args.freeze_tgo, observer_gain=args.observer_gain)
+    return NodeConfig(mavlink=args.mavlink, rate=args.rate, guidance=guidance, oracle_wind=oracle,
+                      connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
+                      silence_timeout=args.silence_timeout)
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        config = config_from_args(args)
+    except UsageError as exc:
+        return fail(PROG, str(exc))
+    from mavguide.node.node import EXIT_FAILSAFE, EXIT_LANDED, EXIT_NOT_LANDED, GuidanceNode, NodeError
+
+    log = (lambda _t: None) if args.quiet else None
+    try:
+        publisher = None if args.no_telemetry else _open_publisher(args)
+    except ValueError as exc:  # a bad Zenoh configuration (ConfigError)
+        return fail(PROG, str(exc))
+    try:
+        summary = GuidanceNode(config, publisher=publisher, log=log).run()
+    except NodeError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        if args.json:
+            print(json.dumps({"event": "summary", "landed": False, "error": str(exc)}))
+        return exc.code
+    finally:
+        if publisher is not None:
+            publisher.close()
+    if publisher is not None:
+        summary["telemetry_queue_high_water"] = publisher.high_water_mark
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        _print_summary(summary)
+    if summary["failsafe"]:
+        return EXIT_FAILSAFE
+    return EXIT_LANDED if summary["landed"] else EXIT_NOT_LANDED
+
+
+def _open_publisher(args):
+    """The Zenoh publisher, open, after waiting for the expected loggers."""
+    from mavguide.telemetry.config import build_config
+    from mavguide.telemetry.publisher import TelemetryPublisher
+
+    publisher = TelemetryPublisher(args.vehicle, build_config(zenoh_settings(args)),
+                                   expect_loggers=args.expect_loggers, wait_timeout=args.logger_timeout)
+    if not publisher.open():
+        print(f"{PROG}: warning: {args.expect_loggers} logger(s) expected, not seen within "
+              f"{args.logger_timeout:g} s; flying anyway", file=sys.stderr)
+    return publisher
+
+
+def _print_summary(summary: dict) -> None:
+    def fmt(x):
+        return f"{x:.6g}" if isinstance(x, float) and math.isfinite(x) else str(x)
+
+    for key, value in summary.items():
+        print(f"{key:<24} {fmt(value)}")

@@ -1,0 +1,51 @@
+"""The project's defaults, in one place: dataclasses and command lines read them here.
+
+The bottom layer: it imports nothing, so every layer can use it. Frames and units
+as everywhere (ENU, landing pad at the origin, SI units; see ``docs/design.md``).
+"""
+from __future__ import annotations
+
+__all__ = [
+    "TARGET_POSITION", "TARGET_VELOCITY", "PAPER_R0_LOW", "PAPER_R0_HIGH", "PAPER_V0_LOW",
+    "PAPER_V0_HIGH", "DEMO_R0", "DEMO_V0", "HOME", "VEHICLE_NAME", "VEHICLE_SYSID", "VEHICLE_COMPID",
+    "NODE_SYSID", "NODE_COMPID", "OFFBOARD_PORT", "GCS_PORT", "NODE_MAVLINK",
+    "ZENOH_ROUTER_PORT", "ZENOH_RENDEZVOUS_PORT", "PLANT_RATE", "SETPOINT_RATE", "REPLAN_RATE",
+    "LOSS_TIMEOUT",
+]
+
+# The paper's landing target (Sec. 5): on the pad, sinking at 0.1 m/s.
+TARGET_POSITION = (0.0, 0.0, 0.0)  # m
+TARGET_VELOCITY = (0.0, 0.0, -0.1)  # m/s
+
+# The paper's box of initial states (Sec. 5), drawn uniformly.
+PAPER_R0_LOW = (-1000.0, -1000.0, 8000.0)  # m
+PAPER_R0_HIGH = (1000.0, 1000.0, 10000.0)
+PAPER_V0_LOW = (-100.0, -100.0, -500.0)  # m/s
+PAPER_V0_HIGH = (100.0, 100.0, -300.0)
+
+# One state inside that box: the plant's and the planner's default start.
+DEMO_R0 = (300.0, -200.0, 9000.0)
+DEMO_V0 = (-30.0, 20.0, -400.0)
+
+# Home = the landing pad (SpaceX LZ-1, Cape Canaveral): latitude, longitude (deg), altitude AMSL (m).
+HOME = (28.485833, -80.544444, 3.0)
+
+# Names and MAVLink identities.
+VEHICLE_NAME = "rocket1"  # in the Zenoh keys mavguide/<vehicle>/...
+VEHICLE_SYSID = 1
+VEHICLE_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
+NODE_SYSID = 245
+NODE_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+
+# Ports, as PX4 SITL: the offboard (companion) link and the ground-station link.
+OFFBOARD_PORT = 14540
+GCS_PORT = 14550
+NODE_MAVLINK = f"udpin:0.0.0.0:{OFFBOARD_PORT}"
+ZENOH_ROUTER_PORT = 7447  # what `mavguide router` listens on
+ZENOH_RENDEZVOUS_PORT = 7449  # the loopback peers of the embedded default configuration
+
+# Rates (Hz) and the vehicle's setpoint-loss timeout (s), as PX4's COM_OF_LOSS_T.
+PLANT_RATE = 50.0
+SETPOINT_RATE = 50.0
+REPLAN_RATE = 10.0
+LOSS_TIMEOUT = 1.0
