@@ -91,3 +91,29 @@ def test_bad_flags(tmp_path):
     out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--r0", "1", "2", "3"], capture_output=True,
                          text=True, timeout=60, env=env(), cwd=ROOT)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_installed_demo_runs_from_any_folder(tmp_path):
+    """`pip install .`, then `mavguide demo` from a folder outside the repository: the run
+    folder lands under that folder (relative --out), every child runs the installed copy."""
+    site = tmp_path / "site"
+    build = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                            "--target", str(site), str(ROOT)], capture_output=True, text=True, timeout=300)
+    assert build.returncode == 0, build.stderr[-2000:]
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    e = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    e["PYTHONPATH"] = str(site)
+    probe = subprocess.run([sys.executable, "-c", "import mavguide; print(mavguide.__file__)"],
+                           capture_output=True, text=True, env=e, cwd=work, timeout=60)
+    assert probe.stdout.startswith(str(site)), probe.stdout + probe.stderr
+    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", "runs", "--seed", "2", "--no-plots",
+                          "--zenoh-isolated"], capture_output=True, text=True, timeout=240, env=e, cwd=work)
+    assert out.returncode == 0, out.stderr[-3000:]
+    (run,) = [p for p in (work / "runs").iterdir() if p.is_dir()]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["node"]["landed"] and summary["touchdown"]["eps_r"] < 1e-3
+    assert (run / "telemetry" / "telemetry.jsonl").stat().st_size > 0
+    assert not (ROOT / "runs" / run.name).exists()

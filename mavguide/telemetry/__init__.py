@@ -3,9 +3,15 @@
 See ``docs/telemetry.md`` for the key layout, the schemas and deployment.
 
 - :mod:`~mavguide.telemetry.config`: zenoh.Config (embedded loopback default,
-  ``--zenoh-config`` / ``--mode`` / ``--connect`` / ``--listen``);
+  ``--zenoh-config`` / ``--zenoh-mode`` / ``--zenoh-connect`` / ``--zenoh-listen``);
 - :mod:`~mavguide.telemetry.publisher`: :class:`TelemetryPublisher`;
-- :mod:`~mavguide.telemetry.logger`: ``mavguide log``;
-- :mod:`~mavguide.telemetry.bridge`: ``mavguide bridge``;
-- :mod:`~mavguide.telemetry.router`: ``mavguide router``.
+- :mod:`~mavguide.telemetry.logger`: the engine of ``mavguide log``;
+- :mod:`~mavguide.telemetry.bridge`: the engine of ``mavguide bridge``;
+- :mod:`~mavguide.telemetry.router`: the configuration of ``mavguide router``.
 """
+from mavguide.telemetry.config import ConfigError, ZenohSettings, build_config, default_config
+from mavguide.telemetry.logger import LoggerOptions, run_logger
+from mavguide.telemetry.publisher import TelemetryPublisher
+
+__all__ = ["ConfigError", "ZenohSettings", "build_config", "default_config", "LoggerOptions", "run_logger",
+           "TelemetryPublisher"]
