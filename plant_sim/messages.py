@@ -61,6 +61,10 @@ def named_float(ms: int, name: str, value: float):
     return mavlink2.MAVLink_named_value_float_message(ms, name.encode("ascii"), float(value))
 
 
+def named_int(ms: int, name: str, value: int):
+    return mavlink2.MAVLink_named_value_int_message(ms, name.encode("ascii"), int(value))
+
+
 def _clamp16(x: float) -> int:
     """cm/s into int16 (the descent starts at -400 m/s = -40000 cm/s, beyond int16)."""
     return int(max(-INT16_MAX, min(INT16_MAX, round(x))))

@@ -108,6 +108,9 @@ class PlantVehicle:
         self.armed = False
         self.failsafe = False
         self.setpoint: np.ndarray | None = None  # NED acceleration setpoint
+        self.setpoint_ms: int | None = None  # the time_boot_ms that setpoint echoed
+        self.held_ms: int | None = None  # ... of the setpoint held over the step just flown
+        self.td_report: dict[str, float] = {}  # the touchdown report, repeated in every later frame
         self.monitor = SetpointMonitor()
         self.law: ThrustLaw | None = None
         self.thrust_dir = UP.copy()
@@ -220,6 +223,10 @@ class PlantVehicle:
             out = [mk.named_float(ms, "scen_t", self.scenario_time())]
             if self.dyn.thrust_limit:
                 out.append(mk.named_float(ms, "thr_clip", float(self.clipping)))
+            if self.held_ms is not None and self.phase == FLIGHT:
+                # Which setpoint flew the last step: the client measures its link's delay by it.
+                out.append(mk.named_int(ms, "sp_ms", self.held_ms))
+            out += [mk.named_float(ms, name, value) for name, value in self.td_report.items()]
             return out
         if mid == st.GLOBAL_POSITION_INT:
             return [mk.global_position(ms, self.r, self.v, self.cfg.home)]
@@ -294,6 +301,7 @@ class PlantVehicle:
             self.say(mavlink2.MAV_SEVERITY_INFO, "Scenario started (t=0)")
             self._state_changed()
         self.law = self._thrust_law()
+        self.held_ms = self.setpoint_ms if self.law is not None and self.law.kind == VECTOR else None
         self._flush_state_change(wall, resend=False)
 
     def _thrust_law(self) -> ThrustLaw | None:
@@ -335,13 +343,18 @@ class PlantVehicle:
         r_f = [self.params.value(f"TD_RF_{a}") for a in "XYZ"]
         v_f = [self.params.value(f"TD_VF_{a}") for a in "XYZ"]
         eps_r, eps_v = touchdown_errors(res.r, res.v, r_f, v_f)
+        v_z, v_h = float(res.v[2]), float(np.hypot(res.v[0], res.v[1]))
+        r_h = float(np.hypot(res.r[0] - r_f[0], res.r[1] - r_f[1]))
         self.event = {"event": "touchdown", "t": res.t, "r_enu": mk.as_float_list(res.r),
-                      "v_enu": mk.as_float_list(res.v), "eps_r": eps_r, "eps_v": eps_v}
+                      "v_enu": mk.as_float_list(res.v), "eps_r": eps_r, "eps_v": eps_v,
+                      "vertical_speed": abs(v_z), "horizontal_speed": v_h, "distance": r_h}
+        self.td_report = {"td_t": res.t, "td_eps_r": eps_r, "td_eps_v": eps_v, "td_vz": v_z, "td_vh": v_h,
+                          "td_rh": r_h}
         self.phase, self.t_end = LANDED, res.t
         self.r, self.v = res.r, np.zeros(3)  # the vehicle stops on the pad
         self.armed, self.failsafe, self.thrust_dir = False, False, UP.copy()
         ms = self.grid.ms(self.k + 1)  # stamped like the frame that follows
-        for name, value in (("td_t", res.t), ("td_eps_r", eps_r), ("td_eps_v", eps_v)):
+        for name, value in self.td_report.items():
             self._send(mk.named_float(ms, name, value))
         self.say(mavlink2.MAV_SEVERITY_NOTICE, f"Touchdown t={res.t:.3f}s er={eps_r:.3g}m ev={eps_v:.3g}m/s")
         self._state_changed()
@@ -404,7 +417,7 @@ class PlantVehicle:
             self.rejected += 1
             self.say(mavlink2.MAV_SEVERITY_WARNING, checked.text, "sp-" + checked.key, wall)
             return
-        self.setpoint = checked
+        self.setpoint, self.setpoint_ms = checked, msg.time_boot_ms
         self.monitor.record(self.sim_time, wall)
         if self.cfg.lockstep and msg.time_boot_ms == self.grid.ms(self.k):
             self.advance(wall)

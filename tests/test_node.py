@@ -220,16 +220,14 @@ def test_a_camera_heartbeat_of_the_same_system_is_not_the_autopilot():
 
 
 def test_scenario_time_survives_a_lost_stamp():
-    from mavguide.node.node import GuidanceNode, NodeConfig
+    from mavguide.node.view import VehicleView
 
-    node = GuidanceNode(NodeConfig(), log=lambda _t: None)
-    view = node.vehicle
+    view = VehicleView()
     view.armed, view.custom_mode = True, 6 << 16
     view.scen_t = {1000: -1.0, 1020: 0.0, 1040: 0.02}
     view.clock = (1040, 0.02)
-    view.time_boot_ms = 1040
-    assert node._scenario_time() == pytest.approx(0.02)
-    view.time_boot_ms = 1060  # this frame's scen_t was lost: advance the last stamp
-    assert node._scenario_time() == pytest.approx(0.04)
-    view.time_boot_ms = 1000  # a frame stamped before the scenario
-    assert node._scenario_time() is None
+    assert view.scenario_time(1040) == pytest.approx(0.02)
+    # This frame's scen_t was lost: advance the last stamp.
+    assert view.scenario_time(1060) == pytest.approx(0.04)
+    # A frame stamped before the scenario.
+    assert view.scenario_time(1000) is None

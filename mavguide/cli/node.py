@@ -1,6 +1,6 @@
 """``mavguide node``: closed-loop Algorithm 1 guidance over MAVLink (offboard).
 
-Exit codes: see :mod:`mavguide.node.node` (``EXIT_*``) and ``docs/node.md``.
+Exit codes: :data:`mavguide.node.config.EXIT_CODES` (listed in ``--help`` and ``docs/cli.md``).
 """
 from __future__ import annotations
 
@@ -23,10 +23,16 @@ MAX_TARGET_SPEED = 1e4
 
 def build_parser() -> ArgumentParser:
     from mavguide.guidance.closed_loop import GuidanceSettings
-    from mavguide.node.node import NodeConfig
+    from mavguide.node.config import EXIT_CODES, LandingBounds, NodeConfig
 
-    p = ArgumentParser(prog=PROG, description="Closed-loop Algorithm 1 guidance over MAVLink (offboard).")
+    codes = "; ".join(f"{code} {text}" for code, text in EXIT_CODES.items())
+    p = ArgumentParser(prog=PROG, description="Closed-loop Algorithm 1 guidance over MAVLink (offboard).",
+                       epilog=f"exit codes: {codes}")
     add_mavlink_argument(p, NodeConfig.mavlink)
+    p.add_argument("--sysid", type=int_range(0, 255), default=0,
+                   help="the vehicle's system id (default 0: the first vehicle that completes the handshake)")
+    p.add_argument("--compid", type=int_range(0, 255), default=0,
+                   help="its autopilot component id (default 0: the one whose heartbeat comes first)")
     p.add_argument("--rate", type=float_range(1.0, 1000.0), default=SETPOINT_RATE,
                    help="setpoint rate, Hz (default %(default)s)")
     p.add_argument("--replan-rate", type=float_range(0.1, 1000.0), default=REPLAN_RATE,
@@ -46,6 +52,19 @@ def build_parser() -> ArgumentParser:
                    help="s to wait for each COMMAND_ACK (default %(default)s)")
     p.add_argument("--silence-timeout", type=float_range(0.1, 3600.0), default=NodeConfig.silence_timeout,
                    help="give up after this many s without a message (default %(default)s)")
+    p.add_argument("--blind-timeout", type=float_range(0.01, 60.0), default=NodeConfig.blind_timeout,
+                   help="stop sending setpoints after this many s without hearing the vehicle, so its "
+                        "setpoint-loss failsafe can act; keep it below that timeout (default %(default)s)")
+    bounds = p.add_argument_group("landing bounds (what counts as landed, not crashed)")
+    bounds.add_argument("--max-touchdown-speed", type=float_range(0.0, 1e4, open_low=True),
+                        default=LandingBounds.max_vertical_speed,
+                        help="vertical speed at touchdown, m/s (default %(default)s)")
+    bounds.add_argument("--max-touchdown-drift", type=float_range(0.0, 1e4, open_low=True),
+                        default=LandingBounds.max_horizontal_speed,
+                        help="horizontal speed at touchdown, m/s (default %(default)s)")
+    bounds.add_argument("--max-touchdown-distance", type=float_range(0.0, 1e6, open_low=True),
+                        default=LandingBounds.max_distance,
+                        help="horizontal distance from the target at touchdown, m (default %(default)s)")
     p.add_argument("--observer-gain", type=float_range(0.0, 1.0), default=GuidanceSettings.observer_gain,
                    help="disturbance observer gain in [0, 1]; 0 turns it off (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
@@ -64,7 +83,7 @@ def config_from_args(args):
     """The node's configuration from the parsed flags; raises UsageError with a one-line reason."""
     from mavguide.guidance.closed_loop import GuidanceSettings
     from mavguide.model.gusts import GustProfile
-    from mavguide.node.node import NodeConfig
+    from mavguide.node.config import LandingBounds, NodeConfig
 
     oracle = None
     if args.oracle_wind is not None:
@@ -74,9 +93,15 @@ def config_from_args(args):
             raise UsageError(f"--oracle-wind: {exc}") from None
     guidance = GuidanceSettings(rf=tuple(args.rf), vf=tuple(args.vf), replan_rate=args.replan_rate,
                                 freeze_tgo=args.freeze_tgo, observer_gain=args.observer_gain)
-    return NodeConfig(mavlink=args.mavlink, rate=args.rate, guidance=guidance, oracle_wind=oracle,
-                      connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
-                      silence_timeout=args.silence_timeout)
+    bounds = LandingBounds(max_vertical_speed=args.max_touchdown_speed,
+                           max_horizontal_speed=args.max_touchdown_drift, max_distance=args.max_touchdown_distance)
+    try:
+        return NodeConfig(mavlink=args.mavlink, rate=args.rate, guidance=guidance, oracle_wind=oracle,
+                          sysid=args.sysid, compid=args.compid, bounds=bounds,
+                          connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
+                          silence_timeout=args.silence_timeout, blind_timeout=args.blind_timeout)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def main(argv: list[str]) -> int:
@@ -85,7 +110,9 @@ def main(argv: list[str]) -> int:
         config = config_from_args(args)
     except UsageError as exc:
         return fail(PROG, str(exc))
-    from mavguide.node.node import EXIT_FAILSAFE, EXIT_LANDED, EXIT_NOT_LANDED, GuidanceNode, NodeError
+    from mavguide.node.config import NodeError
+    from mavguide.node.flight import exit_code
+    from mavguide.node.node import GuidanceNode
 
     log = (lambda _t: None) if args.quiet else None
     try:
@@ -97,7 +124,8 @@ def main(argv: list[str]) -> int:
     except NodeError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         if args.json:
-            print(json.dumps({"event": "summary", "landed": False, "error": str(exc)}))
+            print(json.dumps({"event": "summary", "landed": False, "outcome": "not landed", "error": str(exc),
+                              "exit_code": exc.code}))
         return exc.code
     finally:
         if publisher is not None:
@@ -108,9 +136,7 @@ def main(argv: list[str]) -> int:
         print(json.dumps(summary), flush=True)
     else:
         _print_summary(summary)
-    if summary["failsafe"]:
-        return EXIT_FAILSAFE
-    return EXIT_LANDED if summary["landed"] else EXIT_NOT_LANDED
+    return exit_code(summary)
 
 
 def _open_publisher(args):

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing
+from mavguide.guidance.terminal import TerminalDescent
 from mavguide.truth.evaluate import simulate
 from mavguide.model.physics import Environment
 
@@ -55,6 +56,8 @@ class GuidanceSettings:
     max_disturbance : float
         Bound on the estimate's size (m/s^2): gusts push ~0.05 m/s^2, so a
         larger estimate means the model is wrong, not the wind.
+    terminal : TerminalDescent
+        What is flown once the plan has run out before touchdown.
     """
 
     rf: tuple = DEFAULT_RF
@@ -64,6 +67,7 @@ class GuidanceSettings:
     options: PlanOptions = PlanOptions()
     observer_gain: float = 0.5
     max_disturbance: float = 2.0
+    terminal: TerminalDescent = TerminalDescent()
 
     def __post_init__(self):
         if not 0.0 <= self.observer_gain <= 1.0:
@@ -116,6 +120,7 @@ class ClosedLoopGuidance:
         self.disturbance = np.zeros(3)  # estimated unmodelled acceleration (ENU)
         self._last_replan_t = -np.inf
         self._previous = None  # (t, r, v, a_c issued) of the last observed step
+        self.terminal_steps = 0  # commands of the terminal descent law
 
     def time_to_go(self, t: float) -> float:
         """Remaining time of the current plan at scenario time ``t`` (inf before any plan)."""
@@ -143,29 +148,43 @@ class ClosedLoopGuidance:
             self.stats.last_failure = new.message
         return new
 
-    def command(self, t: float, dt: float) -> np.ndarray:
-        """Control ``a_c`` (ENU) to hold over ``[t, t + dt]``.
+    def command(self, t: float, dt: float, r=None, v=None, lead: float = 0.0) -> np.ndarray:
+        """Control ``a_c`` (ENU) to hold over ``[t + lead, t + lead + dt]``.
 
-        The plan's mean over the step, minus the estimated disturbance. Past the
-        plan's end the final control is held (the vehicle is within millimetres
-        of the pad, sinking at ``v_f``).
+        ``t`` is the time of the state the command answers, ``lead`` how much later
+        the vehicle will start applying it (the link's delay, in vehicle time). The
+        command is the plan's mean over the step it will be applied on, minus the
+        estimated disturbance. Once the plan has run out (``t + lead`` past its end)
+        and the state ``(r, v)`` is given, the terminal descent law is flown instead;
+        without a state the final control is held (the reference simulation, which
+        lands at the plan's end).
         """
         if self.plan is None:
             raise RuntimeError("no plan yet: call update() with a state first")
-        tau = min(max(t - self.plan.t0 + 0.5 * dt, 0.0), self.plan.T)
+        start = t - self.plan.t0 + lead
+        if start > self.plan.T and r is not None and v is not None:
+            self.terminal_steps += 1
+            r, v = np.asarray(r, dtype=float), np.asarray(v, dtype=float)
+            f = self.env.accel(np.array([t]), r[None, :], v[None, :])[0]
+            return self.settings.terminal.command(r, v, self.rf, self.vf, f, self.disturbance)
+        tau = min(max(start + 0.5 * dt, 0.0), self.plan.T)
         return self.plan.control(tau) - self.disturbance
 
-    def observe(self, t: float, r, v) -> None:
+    def observe(self, t: float, r, v, applied=None) -> None:
         """Take the state measured at scenario time ``t``.
 
-        Accounts the energy of the command issued at the previous state, held
-        until now, and updates the disturbance estimate: over the last step the
-        velocity changed by ``int (f + a_c + d)``; with the model's ``f``
-        averaged over the step's ends (trapezoid) the rest is ``d``.
+        Accounts the energy of the command held since the previous state, and
+        updates the disturbance estimate: over the last step the velocity changed
+        by ``int (f + a_c + d)``; with the model's ``f`` averaged over the step's
+        ends (trapezoid) the rest is ``d``. ``applied`` is the command the vehicle
+        says it held over that step (through a delaying link it is not the one
+        issued at the previous state); by default the one issued then.
         """
         r, v = np.asarray(r, dtype=float), np.asarray(v, dtype=float)
         if self._previous is not None and self._previous[3] is not None:
             t_prev, r_prev, v_prev, a_prev = self._previous
+            if applied is not None:
+                a_prev = np.asarray(applied, dtype=float)
             dt = t - t_prev
             if dt > 0.0:
                 self.stats.energy += 0.5 * float(a_prev @ a_prev) * dt
@@ -175,6 +194,8 @@ class ClosedLoopGuidance:
                                        left=np.array([False, True]))
                     measured = (v - v_prev) / dt - a_prev - 0.5 * (f[0] + f[1])
                     estimate = self.disturbance + gain * (measured - self.disturbance)
+                    if not np.all(np.isfinite(estimate)):
+                        estimate = self.disturbance  # a corrupt measurement must not poison the estimate
                     size = np.linalg.norm(estimate)
                     limit = self.settings.max_disturbance
                     self.disturbance = estimate if size <= limit else estimate * (limit / size)

@@ -1,109 +1,53 @@
-"""The guidance node: closed-loop Algorithm 1 guidance over MAVLink (offboard).
+"""The guidance node: closed-loop Algorithm 1 over MAVLink (offboard), like a PX4 companion.
 
-The node follows PX4's offboard conventions, so it flies plant_sim and any
-vehicle that behaves like PX4:
+1. find the vehicle and pin it (:mod:`~mavguide.node.handshake`): one system, one
+   address; nobody else is answered;
+2. stream SET_POSITION_TARGET_LOCAL_NED acceleration setpoints, switch to offboard
+   and arm, each step confirmed by an ACK or by the vehicle's heartbeat;
+3. fly (:mod:`~mavguide.node.flight`): on every new state, replan when due and send
+   the command for the step it will be applied on (the link's delay measured from
+   the vehicle's ``sp_ms`` echo); every setpoint echoes the state's ``time_boot_ms``
+   (lockstep); setpoints stop when the vehicle has not been heard for the blind
+   timeout, so a blind node cannot hold the vehicle in offboard;
+4. at touchdown judge the landing (:mod:`~mavguide.node.verdict`) and summarise.
 
-1. listen on the offboard link, wait for a vehicle heartbeat and a valid
-   LOCAL_POSITION_NED; target that system and component explicitly;
-2. stream SET_POSITION_TARGET_LOCAL_NED acceleration setpoints (type_mask 3135)
-   for at least a second, request the offboard mode (MAV_CMD_DO_SET_MODE,
-   custom main mode 6) and arm, checking every COMMAND_ACK and the heartbeat;
-3. fly: on every new state, replan when due (:mod:`mavguide.guidance.closed_loop`) and
-   send the command for the next step, converted to NED with standard gravity
-   compensated; every setpoint echoes the state's ``time_boot_ms`` (lockstep);
-4. at touchdown (landed state ON_GROUND, or disarmed in flight) print a summary.
-
-Scenario time: plant_sim sends a NAMED_VALUE_FLOAT ``scen_t`` with each state;
-a vehicle without it gets t = 0 at the first state seen armed in offboard.
-Touchdown errors: the vehicle's own ``td_eps_r`` / ``td_eps_v`` (plant_sim) when
-reported, else the node's estimate from the last state flown.
+Scenario time: plant_sim sends a NAMED_VALUE_FLOAT ``scen_t`` with each state; a
+vehicle without it gets t = 0 at the first state seen armed in offboard.
 """
 from __future__ import annotations
 
-import os
+import statistics
 import sys
 import time
-from dataclasses import dataclass, field
+from collections import deque
 
 import numpy as np
 
 from mavguide.guidance.algorithm1 import warm_up
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
-from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE
-from mavguide.model.frames import control_to_setpoint_ned, ned_to_enu
-from mavguide.model.gusts import GustProfile
-from mavguide.mavlink.vocabulary import (
-    FRAME_LOCAL_NED, MAV_AUTOPILOT_INVALID, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE,
-    MAV_LANDED_STATE_ON_GROUND, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED,
-    MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS, MAV_RESULT_TEMPORARILY_REJECTED, MAV_STATE_CRITICAL,
-    MAV_STATE_EMERGENCY, MAV_TYPE_ONBOARD_CONTROLLER, PX4_MAIN_MODE_OFFBOARD, TYPE_MASK_ACCEL,
-    is_autopilot_heartbeat,
-)
+from mavguide.guidance.closed_loop import ClosedLoopGuidance
+from mavguide.mavlink.vocabulary import (FRAME_LOCAL_NED, MAV_AUTOPILOT_INVALID, MAV_TYPE_ONBOARD_CONTROLLER,
+                                         TYPE_MASK_ACCEL)
+from mavguide.model.frames import control_to_setpoint_ned
 from mavguide.model.physics import Environment
+from mavguide.node import flight, handshake
+from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeConfig, NodeError
+from mavguide.node.link import LinkError, NodeLink, Received
+from mavguide.node.view import VehicleView
 
-EXIT_LANDED = 0
-EXIT_NOT_LANDED = 1
-EXIT_REFUSED = 3
-EXIT_SILENT = 4
-EXIT_FAILSAFE = 5
-EXIT_NO_PLAN = 6
+__all__ = ["GuidanceNode"]
 
-
-class NodeError(Exception):
-    """A failure the node reports in one line and exits on."""
-
-    def __init__(self, message: str, code: int):
-        super().__init__(message)
-        self.code = code
-
-
-@dataclass(frozen=True)
-class NodeConfig:
-    """Settings of the node (see ``mavguide node --help``)."""
-
-    mavlink: str = NODE_MAVLINK
-    rate: float = SETPOINT_RATE
-    guidance: GuidanceSettings = GuidanceSettings()
-    oracle_wind: GustProfile | None = None
-    stream_before_offboard: float = 1.0  # s of vehicle time
-    connect_timeout: float = 30.0  # s wall
-    ack_timeout: float = 3.0  # s wall per command attempt
-    command_attempts: int = 3
-    silence_timeout: float = 5.0  # s wall without any message from the vehicle
-    source_system: int = NODE_SYSID
-    source_component: int = NODE_COMPID
-    max_flight_time: float = 600.0  # s of scenario time
-
-
-@dataclass
-class _VehicleView:
-    """What the node knows of the vehicle, from its messages."""
-
-    time_boot_ms: int | None = None
-    r_enu: np.ndarray | None = None
-    v_enu: np.ndarray | None = None
-    scen_t: dict = field(default_factory=dict)  # time_boot_ms -> scenario time (last few frames)
-    clock: tuple | None = None  # (time_boot_ms, scenario time) of the last frame that carried scen_t
-    armed: bool = False
-    custom_mode: int = 0
-    system_status: int = 0
-    landed_state: int = 0
-    touchdown: dict = field(default_factory=dict)  # td_t, td_eps_r, td_eps_v
-    last_heard: float = 0.0  # wall
-
-    @property
-    def offboard(self) -> bool:
-        return (self.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+ISSUED_KEPT = 256  # commands remembered by the stamp they answered (for the vehicle's sp_ms echo)
+LAG_SAMPLES = 25  # link-lag measurements in the running median
 
 
 class GuidanceNode:
-    """The guidance process: one MAVLink connection, one closed-loop guidance law.
+    """The guidance process: one pinned MAVLink link, one closed-loop guidance law.
 
     Parameters
     ----------
     config : NodeConfig
     publisher : object, optional
-        Telemetry sink with ``state/setpoint/plan/event(dict)`` and
+        Telemetry sink with ``state/setpoint/plan/event(dict)``, ``publish_json`` and
         ``mavlink(name, bytes)`` methods (e.g. the Zenoh TelemetryPublisher).
     log : callable
         Progress lines (stderr by default).
@@ -117,277 +61,165 @@ class GuidanceNode:
         started = time.monotonic()
         self.log = log or (lambda text: print(f"[node {time.monotonic() - started:6.2f} s] {text}",
                                               file=sys.stderr, flush=True))
-        self.vehicle = _VehicleView()
+        self.view = VehicleView()
         self.monitor = _link_monitor() if publisher is not None else None
-        self.conn = None
+        self.link: NodeLink | None = None
         self.setpoints_sent = 0
         self.events: list[dict] = []
-        self._last_flight_state = None  # (t, r, v) of the last state flown
+        self.last_flight_state = None  # (t, r, v) of the last state flown
+        self.flying = False
         self._t_zero_ms = None  # time_boot_ms of scenario t = 0 (vehicles without scen_t)
-        self._flying = False
         self._answered_ms = None
         self._answered_wall = None  # wall time a new state was last answered
         self._last_setpoint = None
         self._last_sent_wall = 0.0
         self._last_heartbeat = 0.0
-        self._previous_state_t = None  # scenario time of the previous state answered
+        self._last_heard = time.monotonic()
+        self._previous_state_t = None
+        self._previous_state_dt: float | None = None
+        self._issued: dict[int, np.ndarray] = {}  # answered time_boot_ms -> a_c sent
+        self._lags: deque[float] = deque(maxlen=LAG_SAMPLES)
+        self.blind = False
 
-    # ------------------------------------------------------------------ I/O
-    def open(self) -> None:
-        os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks MAVLink 2 from the environment
-        from pymavlink import mavutil
-
-        try:
-            self.conn = mavutil.mavlink_connection(
-                self.cfg.mavlink, source_system=self.cfg.source_system,
-                source_component=self.cfg.source_component, dialect="common", autoreconnect=True)
-        except Exception as exc:  # pymavlink raises bare exceptions for bad devices
-            raise NodeError(f"cannot open {self.cfg.mavlink}: {exc}", 2) from None
-
-    def close(self) -> None:
-        if self.conn is not None:
-            self.conn.close()
-            self.conn = None
-
-    def _send(self, msg) -> None:
-        self.conn.mav.send(msg)
-        if self.publisher is not None:
-            self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
-
-    def _receive(self, timeout: float):
-        """One message from the vehicle (or None after ``timeout``); keeps the view current."""
-        msg = self.conn.recv_match(blocking=True, timeout=timeout)
-        if msg is None:
-            return None
-        if msg.get_type() == "BAD_DATA":
-            return None
-        if self.conn.target_system and msg.get_srcSystem() != self.conn.target_system:
-            return None  # another system on the link (a GCS, another vehicle)
-        if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() != self.conn.target_component:
-            return None  # a camera or gimbal of the same system: its heartbeat is not the autopilot's
-        self.vehicle.last_heard = time.monotonic()
-        self._absorb(msg)
-        self._publish_received(msg)
-        return msg
-
-    def _publish_received(self, msg) -> None:
-        """The raw frame, and the state and link events it makes (the bridge's schema)."""
-        if self.publisher is None:
-            return
-        self.publisher.mavlink(msg.get_type(), bytes(msg.get_msgbuf()))
-        for topic, fields in self.monitor.update(msg, time.time()):
-            self.publisher.publish_json(topic, fields)
-
-    def _absorb(self, msg) -> None:
-        kind, view = msg.get_type(), self.vehicle
-        if kind == "HEARTBEAT":
-            armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-            if msg.system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY) and view.system_status != msg.system_status:
-                self._event("failsafe", system_status=msg.system_status)
-            view.armed, view.custom_mode, view.system_status = armed, msg.custom_mode, msg.system_status
-        elif kind == "LOCAL_POSITION_NED":
-            ned = np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz])
-            if all(np.all(np.isfinite(x)) for x in ned):
-                view.time_boot_ms = msg.time_boot_ms
-                view.r_enu, view.v_enu = ned_to_enu(ned[0]), ned_to_enu(ned[1])
-        elif kind == "NAMED_VALUE_FLOAT":
-            name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name
-            if name == "scen_t":
-                view.scen_t[msg.time_boot_ms] = float(msg.value)
-                if msg.value >= 0.0:
-                    view.clock = (msg.time_boot_ms, float(msg.value))
-                if len(view.scen_t) > 64:
-                    view.scen_t.pop(next(iter(view.scen_t)))
-            elif name in ("td_t", "td_eps_r", "td_eps_v"):
-                view.touchdown[name] = float(msg.value)
-        elif kind == "EXTENDED_SYS_STATE":
-            view.landed_state = msg.landed_state
-        elif kind == "STATUSTEXT":
-            self.log(f"vehicle: {msg.text}")
-
-    def _event(self, name: str, **data) -> None:
-        t = None if self.vehicle.time_boot_ms is None else self.vehicle.time_boot_ms / 1000.0
-        event = {"event": name, "t": t, "scenario_t": self._scenario_time(latch=False), "wall": time.time(), **data}
-        self.events.append(event)
-        if self.publisher is not None:
-            self.publisher.event(event)
-
-    # ------------------------------------------------------------------ phases
+    # ------------------------------------------------------------------ run
     def run(self) -> dict:
         """Connect, enter offboard, fly to touchdown. Returns the summary dictionary."""
         warm_up()  # the first plan must not cost a kernel load inside the loop
-        self.open()
         try:
-            self._wait_for_vehicle()
+            self.link = NodeLink(self.cfg.mavlink, self.cfg.source_system, self.cfg.source_component)
+        except LinkError as exc:
+            raise NodeError(str(exc), 2) from None
+        try:
+            handshake.find_vehicle(self)
             self._wait_for_state()
             self._first_plan()
-            self._stream_for(self.cfg.stream_before_offboard)
-            self._command_until_accepted(MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                         PX4_MAIN_MODE_OFFBOARD, 0, 0, 0, 0, 0], "offboard mode")
-            self._command_until_accepted(MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], "arm")
-            self._event("offboard")
+            handshake.enter_offboard(self)
+            self.event("offboard")
             start = time.monotonic()
-            landed = self._fly()
-            return {**self._summary(landed), "wall_flight_s": time.monotonic() - start}
+            summary = flight.fly(self)
+            return {**summary, "wall_flight_s": time.monotonic() - start}
         finally:
-            self.close()
+            self.link.close()
 
-    def _heartbeat(self, force: bool = False) -> None:
-        """Our own HEARTBEAT (an onboard controller) at 1 Hz, as a companion computer sends."""
-        now = time.monotonic()
-        if force or now - self._last_heartbeat >= 1.0:
-            self._last_heartbeat = now
-            self._send(self.conn.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 0))
-
-    def _wait_for_vehicle(self) -> None:
-        deadline = time.monotonic() + self.cfg.connect_timeout
-        greeted = False
-        while time.monotonic() < deadline:
-            msg = self.conn.recv_match(blocking=True, timeout=0.5)
-            if msg is None or msg.get_type() == "BAD_DATA":
-                continue
-            if not greeted:
-                # udpin learns the peer from its first packet: say hello at once, so
-                # a vehicle that greets new peers answers without waiting its 1 Hz.
-                self._heartbeat(force=True)
-                greeted = True
-            if is_autopilot_heartbeat(msg) and msg.get_srcSystem() != self.cfg.source_system:
-                self.conn.target_system = msg.get_srcSystem()
-                self.conn.target_component = msg.get_srcComponent()
-                self.vehicle.last_heard = time.monotonic()
-                self._absorb(msg)
-                self._publish_received(msg)
-                self.log(f"vehicle {self.conn.target_system}/{self.conn.target_component} on {self.cfg.mavlink}")
-                return
-        raise NodeError(f"no vehicle heartbeat on {self.cfg.mavlink} within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
+    @property
+    def target(self) -> tuple[int, int]:
+        sysid, compid, _ = self.link.pinned
+        return sysid, compid
 
     def _wait_for_state(self) -> None:
         deadline = time.monotonic() + self.cfg.connect_timeout
-        while self.vehicle.r_enu is None:
+        while self.view.r_enu is None:
             if time.monotonic() > deadline:
-                raise NodeError(f"no LOCAL_POSITION_NED from the vehicle within {self.cfg.connect_timeout:g} s", EXIT_SILENT)
-            self._receive(0.2)
-            self._heartbeat()
-        if self.vehicle.r_enu[2] <= 0.0:
-            raise NodeError(f"the vehicle is not above the pad (altitude {self.vehicle.r_enu[2]:.3f} m)", EXIT_REFUSED)
+                raise NodeError(f"no LOCAL_POSITION_NED from the vehicle within {self.cfg.connect_timeout:g} s",
+                                EXIT_SILENT)
+            self.step(0.2)
+        if self.view.r_enu[2] <= 0.0:
+            raise NodeError(f"the vehicle is not above the pad (altitude {self.view.r_enu[2]:.3f} m)", EXIT_REFUSED)
 
     def _first_plan(self) -> None:
         """The plan flown from t = 0, from the held initial state; no plan, no flight."""
-        view = self.vehicle
-        first = self.guidance.update(0.0, view.r_enu, view.v_enu)
-        self._publish_plan(first, 0.0)
+        first = self.guidance.update(0.0, self.view.r_enu, self.view.v_enu)
+        self.publish_plan(first, 0.0)
         if self.guidance.plan is None:
             raise NodeError(f"cannot plan a landing from the vehicle's state: {first.message}", EXIT_NO_PLAN)
 
-    def _stream_for(self, seconds: float) -> None:
-        """Answer states with setpoints until ``seconds`` of vehicle time passed."""
-        start_ms = self.vehicle.time_boot_ms
-        while self.vehicle.time_boot_ms - start_ms < seconds * 1000.0:
-            self._step(0.05)
+    # ------------------------------------------------------------------ I/O
+    def send(self, msg, to=None) -> None:
+        frame = self.link.send(msg, to)
+        if frame is not None and self.publisher is not None:
+            self.publisher.mavlink(msg.get_type(), frame)
 
-    def _command_until_accepted(self, command: int, params: list, what: str) -> None:
-        """COMMAND_LONG with retries; keeps streaming setpoints while waiting."""
-        for attempt in range(self.cfg.command_attempts):
-            self._send(self.conn.mav.command_long_encode(
-                self.conn.target_system, self.conn.target_component, command, attempt, *params))
-            deadline = time.monotonic() + self.cfg.ack_timeout
-            while time.monotonic() < deadline:
-                msg = self._step(0.05)
-                if msg is None or msg.get_type() != "COMMAND_ACK" or msg.command != command:
-                    continue
-                if msg.result == MAV_RESULT_ACCEPTED:
-                    self.log(f"{what}: accepted")
-                    return
-                if msg.result == MAV_RESULT_IN_PROGRESS:
-                    deadline = time.monotonic() + self.cfg.ack_timeout  # the final ACK follows
-                elif msg.result == MAV_RESULT_TEMPORARILY_REJECTED:
-                    self.log(f"{what}: temporarily rejected, retrying")
-                    break
-                else:
-                    raise NodeError(f"the vehicle refused {what} (MAV_RESULT {msg.result})", EXIT_REFUSED)
-        raise NodeError(f"no COMMAND_ACK for {what} after {self.cfg.command_attempts} attempts", EXIT_SILENT)
-
-    def _fly(self) -> bool:
-        """Answer every state until touchdown; True if the vehicle landed.
-
-        The flight ends without a landing (NodeError, EXIT_FAILSAFE) when the
-        vehicle disarms or leaves the offboard mode before touching down, or
-        reports a failsafe (CRITICAL or EMERGENCY).
-        """
-        while True:
-            self._step(0.05)
-            view = self.vehicle
-            if self._landed():
-                self._collect_touchdown_report()
-                return True
-            problem = None
-            if not view.armed:
-                problem = "the vehicle disarmed in flight"
-            elif not view.offboard:
-                problem = f"the vehicle left the offboard mode (custom_mode {view.custom_mode})"
-            elif view.system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY):
-                problem = f"the vehicle reports a failsafe (system_status {view.system_status})"
-            if problem is not None:
-                self._collect_touchdown_report(0.2)  # a touchdown may be on its way
-                if self._landed():
-                    return True
-                raise NodeError(f"{problem} at t={self._scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
-            t = self._scenario_time(latch=False)
-            if t is not None and t > self.cfg.max_flight_time:
-                return False
-
-    def _landed(self) -> bool:
-        """On the ground: the landed state says so, or the vehicle reported its touchdown
-        (plant_sim sends td_* before the frame that shows it stopped on the pad)."""
-        return self.vehicle.landed_state == MAV_LANDED_STATE_ON_GROUND or "td_t" in self.vehicle.touchdown
-
-    def _collect_touchdown_report(self, wait: float = 0.3) -> None:
-        """The vehicle's own touchdown errors may follow the landed state by a frame."""
-        deadline = time.monotonic() + wait
-        while "td_eps_v" not in self.vehicle.touchdown and time.monotonic() < deadline:
-            self._receive(0.05)
-
-    # ------------------------------------------------------------------ the loop
-    def _step(self, timeout: float):
-        """Receive one message; on a new state, replan if due and send a setpoint."""
-        msg = self._receive(min(timeout, 1.0 / self.cfg.rate))
-        self._heartbeat()
-        if self._last_setpoint is not None and time.monotonic() - self._last_sent_wall > 1.0 / self.cfg.rate:
-            # Keep the offboard stream alive at `rate` between states (PX4 needs > 2 Hz).
-            self._send(self._last_setpoint)
-            self._last_sent_wall = time.monotonic()
+    def heartbeat(self, force: bool = False, to=None) -> None:
+        """Our own HEARTBEAT (an onboard controller) at 1 Hz, as a companion computer sends."""
         now = time.monotonic()
-        if now - self.vehicle.last_heard > self.cfg.silence_timeout:
+        if force or to is not None or now - self._last_heartbeat >= 1.0:
+            self._last_heartbeat = now
+            self.send(self.link.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 0),
+                      to)
+
+    def heard(self) -> None:
+        self._last_heard = time.monotonic()
+        if self.blind:
+            self.blind = False
+            self.event("link_restored")
+
+    def silent_for(self) -> float:
+        return time.monotonic() - self._last_heard
+
+    def absorb(self, rx: Received) -> str | None:
+        """One message of the pinned vehicle into the view, and out on the telemetry."""
+        changed = self.view.absorb(rx.msg, rx.seq)
+        if changed == "status" and self.view.failsafe:
+            self.event("failsafe", system_status=self.view.system_status)
+        elif rx.msg.get_type() == "STATUSTEXT":
+            self.log(f"vehicle: {rx.msg.text}")
+        if self.publisher is not None:
+            self.publisher.mavlink(rx.msg.get_type(), bytes(rx.msg.get_msgbuf()))
+            for topic, fields in self.monitor.update(rx.msg, time.time()):
+                self.publisher.publish_json(topic, fields)
+        return changed
+
+    def step(self, timeout: float) -> list[Received]:
+        """Receive for up to ``timeout``; answer a new state with a setpoint; keep the stream alive.
+
+        Returns the messages received (for the handshake to look at ACKs).
+        """
+        received = self.link.receive(min(timeout, 1.0 / self.cfg.rate))
+        changes = set()
+        for rx in received:
+            self.heard()
+            changes.add(self.absorb(rx))
+        self.heartbeat()
+        now = time.monotonic()
+        if "state" in changes or ("repeat" in changes and self._answered_ms != self.view.time_boot_ms):
+            self._answer_state()
+            self._answered_wall = now
+        elif "repeat" in changes and self._last_setpoint is not None:
+            self.send(self._last_setpoint)  # the answer to this frame was lost: send it again
+            self._last_sent_wall = now
+        elif self._last_setpoint is not None and now - self._last_sent_wall > 1.0 / self.cfg.rate:
+            self._keep_alive()
+        self._check_silence(now)
+        return received
+
+    def _keep_alive(self) -> None:
+        """Re-send the last setpoint between states (PX4 wants > 2 Hz), unless blind."""
+        if self.silent_for() > self.cfg.blind_timeout:
+            if not self.blind:
+                self.blind = True
+                self.event("blind", silent_s=self.silent_for())
+                self.log(f"vehicle not heard for {self.cfg.blind_timeout:g} s: setpoints stopped")
+            return
+        self.send(self._last_setpoint)
+        self._last_sent_wall = time.monotonic()
+
+    def _check_silence(self, now: float) -> None:
+        if self.silent_for() > self.cfg.silence_timeout:
             raise NodeError(f"vehicle silent for {self.cfg.silence_timeout:g} s", EXIT_SILENT)
         if self._answered_wall is not None and now - self._answered_wall > self.cfg.silence_timeout:
             # Heartbeats may go on (wall clock) while no new state comes: a stalled vehicle.
             raise NodeError(f"no new state from the vehicle for {self.cfg.silence_timeout:g} s "
                             f"(its clock stopped at time_boot_ms {self._answered_ms})", EXIT_SILENT)
-        if msg is None:
-            return None
-        if msg.get_type() == "LOCAL_POSITION_NED":
-            if self.vehicle.time_boot_ms != self._answered_ms:
-                self._answer_state()
-                self._answered_wall = now
-            elif self._last_setpoint is not None:
-                self._send(self._last_setpoint)  # a re-sent frame: our answer may have been lost
-        return msg
 
-    def _scenario_time(self, latch: bool = True) -> float | None:
+    def stream_for(self, seconds: float) -> None:
+        """Answer states with setpoints until ``seconds`` of vehicle time passed."""
+        start_ms = self.view.time_boot_ms
+        while self.view.time_boot_ms - start_ms < seconds * 1000.0:
+            self.step(0.05)
+
+    # ------------------------------------------------------------------ the control step
+    def scenario_time(self, latch: bool = True) -> float | None:
         """Scenario time of the current state, None before the scenario.
 
-        plant_sim stamps each frame with ``scen_t``; a frame that lost it gets the
-        last stamp advanced by the ``time_boot_ms`` difference. A vehicle that
-        never sends it gets t = 0 at its first state armed in offboard (latched
-        then; ``latch=False`` only reads).
+        A vehicle that never stamps ``scen_t`` gets t = 0 at its first state armed in
+        offboard (latched then; ``latch=False`` only reads).
         """
-        view = self.vehicle
-        if view.time_boot_ms in view.scen_t:
-            t = view.scen_t[view.time_boot_ms]
-            return t if t >= 0.0 else None
-        if view.clock is not None:
-            ms, t = view.clock
-            return t + (view.time_boot_ms - ms) / 1000.0
+        view = self.view
+        if view.time_boot_ms is None:
+            return None
+        t = view.scenario_time(view.time_boot_ms)
+        if t is not None or view.clock is not None or view.scen_t:
+            return t
         if view.armed and view.offboard:
             if self._t_zero_ms is None:
                 if not latch:
@@ -397,60 +229,88 @@ class GuidanceNode:
         return None
 
     def _answer_state(self) -> None:
-        view = self.vehicle
+        view = self.view
         self._answered_ms = view.time_boot_ms
-        t = self._scenario_time()
-        # Flying on our commands: the scenario runs and the vehicle is armed in
-        # offboard. Otherwise the observer must not take ignored commands for a
-        # disturbance, and the pre-flight setpoint is the plan's first command.
-        flying = t is not None and view.armed and view.offboard and not self._landed()
+        t = self.scenario_time()
+        # Flying on our commands: the scenario runs and the vehicle is armed in offboard.
+        # Otherwise the observer must not take ignored commands for a disturbance, and the
+        # pre-flight setpoint is the plan's first command.
+        flying = t is not None and view.armed and view.offboard and not view.on_ground
+        dt = self._step_length(t if flying else None)
         if flying:
-            if not self._flying:
+            if not self.flying:
                 self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
-                self._flying = True
-            self.guidance.observe(t, view.r_enu, view.v_enu)
+                self.flying = True
+            self.guidance.observe(t, view.r_enu, view.v_enu, applied=self._applied(view.time_boot_ms))
             new = self.guidance.update(t, view.r_enu, view.v_enu)
             if new is not None:
-                self._publish_plan(new, t)
-        t_plan = t if flying else 0.0
-        dt = self._step_length(t if flying else None)
-        a_c = self.guidance.command(t_plan, dt)
-        if flying:
+                self.publish_plan(new, t)
+            a_c = self.guidance.command(t, dt, view.r_enu, view.v_enu, lead=self.lag())
             self.guidance.issue(a_c)
-            self._last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
+            self.last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
+        else:
+            a_c = self.guidance.command(0.0, dt)
         self._send_setpoint(a_c, view.time_boot_ms, t if flying else None)
 
+    def _applied(self, time_boot_ms: int) -> np.ndarray | None:
+        """The command the vehicle says it held over the step that ended at this frame."""
+        echoed = self.view.setpoint_ms.get(time_boot_ms)
+        if echoed is None:
+            return None
+        step_ms = 1000.0 * self._step_length_estimate()
+        self._lags.append(max((time_boot_ms - step_ms - echoed) / 1000.0, 0.0))
+        return self._issued.get(echoed)
+
+    def lag(self) -> float:
+        """The link's delay in vehicle time: how much later than in lockstep a command is applied."""
+        return statistics.median(self._lags) if self._lags else 0.0
+
+    def _step_length_estimate(self) -> float:
+        return self._previous_state_dt or 1.0 / self.cfg.rate
+
     def _step_length(self, t: float | None) -> float:
-        """How long this command will be held: the vehicle's state interval as
-        measured (its step in lockstep), else the setpoint period."""
+        """How long this command will be held: the vehicle's state interval as measured
+        (its step in lockstep), else the setpoint period."""
         dt = 1.0 / self.cfg.rate
         if t is not None and self._previous_state_t is not None:
             measured = t - self._previous_state_t
             if 1e-4 <= measured <= 0.5:
                 dt = measured
+                self._previous_state_dt = dt
         self._previous_state_t = t
         return dt
 
     def _send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
         a_sp = control_to_setpoint_ned(a_c)
-        self._last_setpoint = self.conn.mav.set_position_target_local_ned_encode(
-            time_boot_ms, self.conn.target_system, self.conn.target_component,
-            FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *a_sp.tolist(), 0, 0)
-        self._send(self._last_setpoint)
-        self._last_sent_wall = time.monotonic()
-        self.setpoints_sent += 1
+        self._last_setpoint = self.link.mav.set_position_target_local_ned_encode(
+            time_boot_ms, *self.target, FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *a_sp.tolist(), 0, 0)
+        self._issued[time_boot_ms] = np.asarray(a_c, dtype=float)
+        while len(self._issued) > ISSUED_KEPT:
+            self._issued.pop(next(iter(self._issued)))
+        if self.silent_for() <= self.cfg.blind_timeout:
+            self.send(self._last_setpoint)
+            self._last_sent_wall = time.monotonic()
+            self.setpoints_sent += 1
         if self.publisher is not None:
             self.publisher.setpoint({"t": time_boot_ms / 1000.0, "a_ned": a_sp.tolist(), "type_mask": TYPE_MASK_ACCEL,
                                      "coordinate_frame": FRAME_LOCAL_NED, "scenario_t": t,
                                      "a_c_enu": np.asarray(a_c).tolist()})
 
-    def _publish_plan(self, plan, t: float) -> None:
+    # ------------------------------------------------------------------ telemetry
+    def event(self, name: str, **data) -> None:
+        t = None if self.view.time_boot_ms is None else self.view.time_boot_ms / 1000.0
+        event = {"event": name, "t": t, "scenario_t": self.scenario_time(latch=False), "wall": time.time(), **data}
+        self.events.append(event)
+        if self.publisher is not None:
+            self.publisher.event(event)
+
+    def publish_plan(self, plan, t: float) -> None:
         if not plan.success:
             fallback = "flying the last good plan" if self.guidance.plan is not None else "no plan to fly"
             self.log(f"plan failed at t={t:.2f} s: {plan.message} ({fallback})")
         if self.publisher is None:
             return
-        fields = {"t": self.vehicle.time_boot_ms / 1000.0, "scenario_t": t, "success": plan.success,
+        fields = {"t": self.view.time_boot_ms / 1000.0, "scenario_t": t, "success": plan.success,
                   "message": plan.message, "iterations": plan.iterations, "compute_s": plan.compute_s}
         if plan.success:
             # How far the last iteration moved the end point: what further iterations
@@ -460,32 +320,6 @@ class GuidanceNode:
             fields.update({"T": plan.T, "time_to_go": plan.T, "T_final": t + plan.T, "a0": plan.a0.tolist(),
                            "a1": plan.a1.tolist(), "cost": plan.cost, "eps": {"eps_r": predicted}})
         self.publisher.plan(fields)
-
-    # ------------------------------------------------------------------ summary
-    def _summary(self, landed: bool) -> dict:
-        rf, vf = self.guidance.rf, self.guidance.vf
-        report = self.vehicle.touchdown
-        if "td_t" in report:  # the last, partial step
-            self.guidance.finish(report["td_t"])
-        if "td_eps_r" in report and "td_eps_v" in report:
-            eps_r, eps_v, source = report["td_eps_r"], report["td_eps_v"], "vehicle"
-            t_td = report.get("td_t")
-        elif self._last_flight_state is not None:
-            t_td, r, v = self._last_flight_state
-            eps_r, eps_v, source = float(np.linalg.norm(r - rf)), float(np.linalg.norm(v - vf)), "node"
-        else:
-            t_td = eps_r = eps_v = None
-            source = "none"
-        summary = {
-            "event": "summary", "landed": landed, "t_touchdown": t_td, "eps_r": eps_r, "eps_v": eps_v,
-            "eps_source": source, **self.guidance.stats.summary(), "setpoints_sent": self.setpoints_sent,
-            "failsafe": any(e["event"] == "failsafe" for e in self.events),
-        }
-        if self.guidance.stats.last_failure:
-            summary["last_plan_failure"] = self.guidance.stats.last_failure
-        if self.publisher is not None:
-            self.publisher.event({**summary, "event": "touchdown" if landed else "not_landed"})
-        return summary
 
 
 def _link_monitor():

@@ -1,0 +1,91 @@
+"""Settings and exit codes of the guidance node."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE
+from mavguide.guidance.closed_loop import GuidanceSettings
+from mavguide.model.gusts import GustProfile
+
+__all__ = ["EXIT_CODES", "EXIT_LANDED", "EXIT_NOT_LANDED", "EXIT_USAGE", "EXIT_REFUSED", "EXIT_SILENT",
+           "EXIT_FAILSAFE", "EXIT_NO_PLAN", "EXIT_CRASHED", "EXIT_ABORTED", "LandingBounds", "NodeConfig",
+           "NodeError"]
+
+EXIT_LANDED = 0
+EXIT_NOT_LANDED = 1
+EXIT_USAGE = 2
+EXIT_REFUSED = 3
+EXIT_SILENT = 4
+EXIT_FAILSAFE = 5
+EXIT_NO_PLAN = 6
+EXIT_CRASHED = 7
+EXIT_ABORTED = 8
+
+#: Every exit code of ``mavguide node`` and what it means (docs/cli.md repeats it).
+EXIT_CODES = {
+    EXIT_LANDED: "landed: touchdown reported within the landing bounds",
+    EXIT_NOT_LANDED: "not landed: the flight time ran out in the air",
+    EXIT_USAGE: "bad command line or input file",
+    EXIT_REFUSED: "the vehicle refused a command, or cannot be flown from where it is",
+    EXIT_SILENT: "the vehicle went silent, or never answered",
+    EXIT_FAILSAFE: "the vehicle left the flight (disarmed, left offboard, failsafe) before touchdown",
+    EXIT_NO_PLAN: "no landing plan from the vehicle's state",
+    EXIT_CRASHED: "crashed: touchdown outside the landing bounds",
+    EXIT_ABORTED: "aborted by the node: the terminal descent did not reach the ground in time",
+}
+
+
+class NodeError(Exception):
+    """A failure the node reports in one line and exits on."""
+
+    def __init__(self, message: str, code: int):
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class LandingBounds:
+    """What counts as a landing: touchdown speeds and distance from the target.
+
+    Defaults are a soft landing on a pad: a landing leg takes a couple of m/s
+    vertically, little sideways, and the pad is some metres across.
+    """
+
+    max_vertical_speed: float = 2.0  # m/s
+    max_horizontal_speed: float = 1.0  # m/s
+    max_distance: float = 10.0  # m, horizontally from the target
+
+    def __post_init__(self):
+        for name in ("max_vertical_speed", "max_horizontal_speed", "max_distance"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"landing bounds: {name} must be positive")
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """Settings of the node (see ``mavguide node --help``)."""
+
+    mavlink: str = NODE_MAVLINK
+    rate: float = SETPOINT_RATE
+    guidance: GuidanceSettings = GuidanceSettings()
+    oracle_wind: GustProfile | None = None
+    sysid: int = 0  # the vehicle flown; 0: the first that completes the handshake
+    compid: int = 0  # its autopilot component; 0: the one whose heartbeat came
+    bounds: LandingBounds = field(default_factory=LandingBounds)
+    stream_before_offboard: float = 1.0  # s of vehicle time
+    connect_timeout: float = 30.0  # s wall
+    ack_timeout: float = 1.0  # s wall, first attempt; later attempts wait longer
+    command_attempts: int = 6
+    silence_timeout: float = 5.0  # s wall without any message from the vehicle
+    blind_timeout: float = 0.25  # s wall without a message before the node stops sending setpoints
+    source_system: int = NODE_SYSID
+    source_component: int = NODE_COMPID
+    max_flight_time: float = 600.0  # s of scenario time
+    terminal_timeout: float = 120.0  # s of scenario time in the terminal descent before aborting
+    report_wait: float = 2.0  # s wall to wait for the vehicle's touchdown report
+
+    def __post_init__(self):
+        if not self.blind_timeout < self.silence_timeout:
+            raise ValueError("the blind timeout must be shorter than the silence timeout")
+        if self.command_attempts < 1:
+            raise ValueError("command attempts must be at least 1")

@@ -1,0 +1,112 @@
+"""The flight: answer every state until touchdown, then judge the landing.
+
+The flight ends with a verdict (:mod:`~mavguide.node.verdict`) when the vehicle
+reports it is on the ground; with a NodeError when it leaves the flight first
+(disarmed, out of offboard, failsafe), goes silent, or the terminal descent runs
+longer than its timeout (the node then stops sending, and the vehicle's own
+setpoint-loss failsafe takes over).
+"""
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+from mavguide.node.config import EXIT_ABORTED, EXIT_CRASHED, EXIT_FAILSAFE, EXIT_LANDED, EXIT_NOT_LANDED, NodeError
+from mavguide.node.verdict import CRASHED, LANDED, Touchdown, judge
+
+if TYPE_CHECKING:
+    from mavguide.node.node import GuidanceNode
+
+__all__ = ["fly", "exit_code"]
+
+#: Wall time to wait, once the vehicle looks out of the flight, for a touchdown that explains it
+#: (at touchdown the vehicle disarms; with reordering its heartbeat can come before the report).
+EXPLAIN_WAIT = 0.5
+
+
+def fly(node: GuidanceNode) -> dict:
+    """Fly to touchdown; returns the summary (``outcome`` landed / crashed / not landed)."""
+    terminal_start = None
+    while True:
+        node.step(0.05)
+        view = node.view
+        if view.on_ground or "td_t" in view.touchdown:
+            return _finish(node, touched_down=True)
+        problem = _out_of_flight(node)
+        if problem is not None:
+            _wait_for_touchdown(node, EXPLAIN_WAIT)
+            if node.view.on_ground or "td_t" in node.view.touchdown:
+                return _finish(node, touched_down=True)
+            raise NodeError(f"{problem} at t={node.scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
+        t = node.scenario_time(latch=False)
+        if t is None:
+            continue
+        if t > node.cfg.max_flight_time:
+            return _finish(node, touched_down=False)
+        if node.guidance.terminal_steps and terminal_start is None:
+            terminal_start = t
+            node.event("terminal_descent", altitude=float(view.r_enu[2]))
+            node.log(f"plan ran out {view.r_enu[2]:.3g} m above the pad: terminal descent")
+        if terminal_start is not None and t - terminal_start > node.cfg.terminal_timeout:
+            node.event("abort", reason="terminal descent timeout")
+            raise NodeError(f"aborted: the terminal descent did not reach the ground within "
+                            f"{node.cfg.terminal_timeout:g} s (altitude {view.r_enu[2]:.3g} m)", EXIT_ABORTED)
+
+
+def _out_of_flight(node: GuidanceNode) -> str | None:
+    view = node.view
+    if not view.armed:
+        return "the vehicle disarmed in flight"
+    if not view.offboard:
+        return f"the vehicle left the offboard mode (custom_mode {view.custom_mode})"
+    if view.failsafe:
+        return f"the vehicle reports a failsafe (system_status {view.system_status})"
+    return None
+
+
+def _wait_for_touchdown(node: GuidanceNode, seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and not (node.view.on_ground or "td_t" in node.view.touchdown):
+        node.step(0.05)
+
+
+def _wait_for_report(node: GuidanceNode) -> None:
+    """The vehicle's touchdown report may trail the landed state (and be lost): it repeats it."""
+    deadline = time.monotonic() + node.cfg.report_wait
+    while Touchdown.from_report(node.view.touchdown) is None and time.monotonic() < deadline:
+        node.step(0.05)
+
+
+def _finish(node: GuidanceNode, touched_down: bool) -> dict:
+    if touched_down:
+        _wait_for_report(node)
+    guidance, view = node.guidance, node.view
+    report = Touchdown.from_report(view.touchdown)
+    measured = None
+    if node.last_flight_state is not None:
+        t, r, v = node.last_flight_state
+        measured = Touchdown.from_state(t, r, v, guidance.rf, guidance.vf)
+    if "td_t" in view.touchdown:
+        guidance.finish(view.touchdown["td_t"])  # the last, partial step
+    verdict = judge(touched_down, report, measured, node.cfg.bounds)
+    summary = {
+        "event": "summary", **verdict.fields(), **guidance.stats.summary(),
+        "setpoints_sent": node.setpoints_sent, "terminal_steps": guidance.terminal_steps,
+        "link_lag_s": node.lag(), "failsafe": any(e["event"] == "failsafe" for e in node.events),
+        "link": vars(node.link.counters).copy(), "rejected_measurements": view.rejected,
+        "vehicle_report": dict(view.touchdown),
+    }
+    if guidance.stats.last_failure:
+        summary["last_plan_failure"] = guidance.stats.last_failure
+    node.event({LANDED: "touchdown", CRASHED: "crashed"}.get(verdict.outcome, "not_landed"), **verdict.fields())
+    node.log(f"{verdict.outcome}: {verdict.reason} (figures from the {verdict.source})")
+    return summary
+
+
+def exit_code(summary: dict) -> int:
+    """The exit code of a finished flight."""
+    if summary["outcome"] == LANDED:
+        return EXIT_LANDED
+    if summary["outcome"] == CRASHED:
+        return EXIT_CRASHED
+    return EXIT_NOT_LANDED

@@ -1,0 +1,199 @@
+"""The node's MAVLink link: one UDP socket, pinned to one vehicle at one address.
+
+Why not pymavlink's ``udpin`` connection: it answers every address that ever wrote
+to it (300 junk source ports made the node send everything 301 times) and its
+parser carries bytes across datagrams (random bytes made it read a false
+"disarmed"). Here:
+
+- each datagram is parsed on its own, and a datagram with anything malformed in
+  it is dropped whole (a frame split across datagrams is not MAVLink over UDP);
+- before the vehicle is pinned, the node answers only senders of a valid autopilot
+  HEARTBEAT (at most :data:`MAX_CANDIDATES` of them); after, only the pinned
+  address, and messages from any other system or address are counted and dropped;
+- each message gets an *extended sequence number* (its 8-bit ``seq`` unwrapped
+  against the highest seen), so the caller can tell a reordered, older message
+  from a newer one.
+"""
+from __future__ import annotations
+
+import select
+import socket
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+__all__ = ["LinkError", "Received", "LinkCounters", "NodeLink", "parse_endpoint"]
+
+Address = tuple[str, int]
+
+MAX_DATAGRAM = 65535
+MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
+MAX_BURST = 256  # datagrams read per call, so a flood cannot starve the caller
+
+
+class LinkError(Exception):
+    """The endpoint cannot be used (bad URL, port in use)."""
+
+
+@dataclass(frozen=True)
+class Received:
+    """One message with its sender and its extended sequence number."""
+
+    msg: object
+    addr: Address
+    seq: int
+
+    @property
+    def source(self) -> tuple[int, int]:
+        return self.msg.get_srcSystem(), self.msg.get_srcComponent()
+
+
+@dataclass
+class LinkCounters:
+    """What arrived and what was dropped, for the summary."""
+
+    datagrams: int = 0
+    messages: int = 0
+    malformed: int = 0  # datagrams with anything that is not a whole valid frame
+    foreign: int = 0  # messages from another system, component or address
+    send_errors: int = 0
+
+
+def parse_endpoint(url: str) -> tuple[str, Address]:
+    """``udpin:HOST:PORT`` (listen) or ``udpout:HOST:PORT`` (send there) -> (kind, address)."""
+    kind, _, rest = url.partition(":")
+    host, sep, port = rest.rpartition(":")
+    if kind not in ("udpin", "udpout", "udp") or not sep or not host or not port.isdigit() \
+            or not 0 < int(port) < 65536:
+        raise LinkError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
+    try:
+        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
+    except OSError:
+        raise LinkError(f"cannot resolve host {host!r} in {url!r}") from None
+    return ("udpin" if kind == "udp" else kind), (info[0][4][0], int(port))
+
+
+@dataclass
+class _Sequence:
+    """Unwraps one sender's 8-bit sequence numbers into a growing count."""
+
+    highest: int | None = None
+
+    def extend(self, seq: int) -> int:
+        if self.highest is None:
+            self.highest = seq
+            return seq
+        delta = (seq - self.highest) % 256
+        ext = self.highest + (delta if delta < 128 else delta - 256)
+        self.highest = max(self.highest, ext)
+        return ext
+
+
+@dataclass
+class NodeLink:
+    """A pinned MAVLink link over UDP.
+
+    Parameters
+    ----------
+    url : str
+        ``udpin:HOST:PORT`` or ``udpout:HOST:PORT``.
+    source_system, source_component : int
+        Our identity in the frames we send.
+    """
+
+    url: str
+    source_system: int
+    source_component: int
+    counters: LinkCounters = field(default_factory=LinkCounters)
+    pinned: tuple[int, int, Address] | None = None  # (sysid, compid, address) of the vehicle
+    candidates: list[Address] = field(default_factory=list)
+
+    def __post_init__(self):
+        kind, addr = parse_endpoint(self.url)
+        self._peer: Address | None = addr if kind == "udpout" else None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(addr if kind == "udpin" else ("0.0.0.0", 0))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"cannot listen on {self.url}: {exc.strerror}") from None
+        self.sock.setblocking(False)
+        self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
+        self._parser = mavlink2.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._sequences: dict[tuple[int, int], _Sequence] = {}
+
+    # ------------------------------------------------------------------ sending
+    def send(self, msg, to: Address | None = None) -> bytes | None:
+        """Pack ``msg`` and send it to the pinned vehicle (or ``to``, a candidate).
+
+        Returns the packed frame, or None when there is nobody to send to.
+        """
+        dest = to or (self.pinned[2] if self.pinned else self._peer)
+        if dest is None:
+            return None
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        try:
+            self.sock.sendto(buf, dest)
+        except OSError:  # ECONNREFUSED from an earlier ICMP, unreachable host: the link is UDP
+            self.counters.send_errors += 1
+        return bytes(buf)
+
+    def greet(self, addr: Address) -> bool:
+        """Whether ``addr`` may be answered before pinning (a bounded set of vehicles)."""
+        if addr in self.candidates:
+            return False
+        if len(self.candidates) >= MAX_CANDIDATES:
+            return False
+        self.candidates.append(addr)
+        return True
+
+    def pin(self, sysid: int, compid: int, addr: Address) -> None:
+        self.pinned = (sysid, compid, addr)
+
+    # ------------------------------------------------------------------ receiving
+    def receive(self, timeout: float) -> list[Received]:
+        """The messages that arrived within ``timeout`` s (all pending ones, at least one wait)."""
+        ready, _, _ = select.select([self.sock], [], [], max(timeout, 0.0))
+        if not ready:
+            return []
+        out: list[Received] = []
+        for _ in range(MAX_BURST):
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except BlockingIOError:
+                break
+            except OSError:  # ICMP port unreachable from a previous send, etc.
+                continue
+            out.extend(self._accept(m, addr) for m in self._parse(data))
+        return [r for r in out if r is not None]
+
+    def _parse(self, data: bytes) -> list:
+        """Decode one datagram on its own; [] (and a count) if anything in it is malformed."""
+        self.counters.datagrams += 1
+        p = self._parser
+        p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
+        p.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        try:
+            msgs = p.parse_buffer(data) or []
+        except Exception:  # pymavlink raises more than MAVError on odd input
+            msgs = []
+        if not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
+            self.counters.malformed += 1
+            return []
+        return [m for m in msgs if not isinstance(m, mavlink2.MAVLink_unknown)]
+
+    def _accept(self, msg, addr: Address) -> Received | None:
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        if source == (self.source_system, self.source_component):
+            return None  # our own frames looped back
+        if self.pinned is not None and (source[0] != self.pinned[0] or addr != self.pinned[2]):
+            self.counters.foreign += 1
+            return None
+        self.counters.messages += 1
+        seq = self._sequences.setdefault(source, _Sequence()).extend(msg.get_seq())
+        return Received(msg, addr, seq)
+
+    def close(self) -> None:
+        self.sock.close()

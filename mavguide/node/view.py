@@ -1,0 +1,150 @@
+"""What the node knows of the vehicle, from its messages (no I/O).
+
+Every fact carries the extended sequence number of the message it came from, so a
+reordered, older message never overwrites a newer fact (a heartbeat sent before
+the ARM was accepted, delivered after it, must not read as "disarmed"). States are
+also ordered by ``time_boot_ms``; duplicates and older states are dropped, and
+measurements that are not finite or not physical are rejected before they reach
+the estimator.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavguide.mavlink.vocabulary import (MAV_MODE_FLAG_SAFETY_ARMED, MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY,
+                                         PX4_MAIN_MODE_OFFBOARD, MAV_LANDED_STATE_ON_GROUND)
+from mavguide.model.frames import ned_to_enu
+
+__all__ = ["VehicleView", "MAX_POSITION", "MAX_SPEED", "TOUCHDOWN_NAMES"]
+
+#: Bounds of a believable measurement: beyond them the value is corrupt or forged.
+MAX_POSITION = 1.0e6  # m from the pad
+MAX_SPEED = 1.0e4  # m/s
+MAX_SCENARIO_TIME = 1.0e6  # s
+SCEN_T_KEPT = 64  # frames of scenario-time stamps remembered
+
+#: The vehicle's touchdown report (NAMED_VALUE_FLOAT): time, errors, speeds, distance.
+TOUCHDOWN_NAMES = ("td_t", "td_eps_r", "td_eps_v", "td_vz", "td_vh", "td_rh")
+
+
+def _name(msg) -> str:
+    name = msg.name
+    if isinstance(name, bytes):
+        name = name.decode("ascii", "replace")
+    return name.rstrip("\x00")
+
+
+@dataclass
+class VehicleView:
+    """The vehicle's state and status as last reported, newest facts only."""
+
+    compid: int = 1  # the autopilot component: only its HEARTBEAT is the vehicle's status
+    armed: bool = False
+    custom_mode: int = 0
+    system_status: int = 0
+    status_seq: int = -(2**62)  # extended seq of the fact behind armed / custom_mode
+    landed_state: int = 0
+    time_boot_ms: int | None = None
+    r_enu: np.ndarray | None = None
+    v_enu: np.ndarray | None = None
+    scen_t: dict = field(default_factory=dict)  # time_boot_ms -> scenario time
+    clock: tuple | None = None  # (time_boot_ms, scenario time) of the newest stamp
+    setpoint_ms: dict = field(default_factory=dict)  # time_boot_ms -> stamp echoed by the setpoint in force
+    touchdown: dict = field(default_factory=dict)
+    rejected: int = 0  # measurements refused as non-finite or absurd
+
+    @property
+    def offboard(self) -> bool:
+        return (self.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+
+    @property
+    def failsafe(self) -> bool:
+        return self.system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY)
+
+    @property
+    def on_ground(self) -> bool:
+        return self.landed_state == MAV_LANDED_STATE_ON_GROUND
+
+    def confirm(self, seq: int, armed: bool | None = None, offboard_mode: int | None = None) -> None:
+        """What an accepted COMMAND_ACK (at ``seq``) establishes, until a newer heartbeat says otherwise."""
+        if armed is not None:
+            self.armed = armed
+        if offboard_mode is not None:
+            self.custom_mode = offboard_mode
+        self.status_seq = max(self.status_seq, seq)
+
+    def absorb(self, msg, seq: int) -> str | None:
+        """Take one message; returns the kind of fact it changed (``status``, ``state``...) or None."""
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            return self._heartbeat(msg, seq)
+        if kind == "LOCAL_POSITION_NED":
+            return self._state(msg)
+        if kind == "NAMED_VALUE_FLOAT":
+            return self._named_float(msg)
+        if kind == "NAMED_VALUE_INT" and _name(msg) == "sp_ms":
+            self.setpoint_ms[msg.time_boot_ms] = int(msg.value)
+            _trim(self.setpoint_ms)
+            return None
+        if kind == "EXTENDED_SYS_STATE":
+            self.landed_state = msg.landed_state
+            return "landed_state"
+        return None
+
+    def _heartbeat(self, msg, seq: int) -> str | None:
+        if msg.get_srcComponent() != self.compid or seq <= self.status_seq:
+            return None  # another component's, or older than what we know
+        self.status_seq = seq
+        self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        self.custom_mode, self.system_status = msg.custom_mode, msg.system_status
+        return "status"
+
+    def _state(self, msg) -> str | None:
+        r = np.array([msg.x, msg.y, msg.z], dtype=float)
+        v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(v))
+                and np.linalg.norm(r) <= MAX_POSITION and np.linalg.norm(v) <= MAX_SPEED):
+            self.rejected += 1
+            return None
+        if self.time_boot_ms is not None and msg.time_boot_ms == self.time_boot_ms:
+            return "repeat"  # the vehicle re-sends a frame it waits on (lockstep): our answer was lost
+        if self.time_boot_ms is not None and msg.time_boot_ms < self.time_boot_ms:
+            return None  # a reordered older frame
+        self.time_boot_ms = msg.time_boot_ms
+        self.r_enu, self.v_enu = ned_to_enu(r), ned_to_enu(v)
+        return "state"
+
+    def _named_float(self, msg) -> str | None:
+        name, value = _name(msg), float(msg.value)
+        if not math.isfinite(value) or abs(value) > MAX_SCENARIO_TIME:
+            self.rejected += 1
+            return None
+        if name == "scen_t":
+            self.scen_t[msg.time_boot_ms] = value
+            if value >= 0.0 and (self.clock is None or msg.time_boot_ms >= self.clock[0]):
+                self.clock = (msg.time_boot_ms, value)
+            _trim(self.scen_t)
+            return None
+        if name in TOUCHDOWN_NAMES:
+            self.touchdown[name] = value
+            return "touchdown"
+        return None
+
+    def scenario_time(self, time_boot_ms: int) -> float | None:
+        """Scenario time of a frame: its own stamp, else the newest stamp advanced by the
+        ``time_boot_ms`` difference; None before the scenario (stamp < 0) or without stamps."""
+        if time_boot_ms in self.scen_t:
+            t = self.scen_t[time_boot_ms]
+            return t if t >= 0.0 else None
+        if self.clock is not None:
+            ms, t = self.clock
+            return t + (time_boot_ms - ms) / 1000.0
+        return None
+
+
+def _trim(table: dict) -> None:
+    while len(table) > SCEN_T_KEPT:
+        table.pop(next(iter(table)))
