@@ -18,7 +18,8 @@ from typing import TextIO
 from plant_sim.clock import RealTimePacer
 from plant_sim.config import PlantConfig
 from plant_sim.links import UdpLink
-from plant_sim.vehicle import LINKS, Origin, PlantVehicle
+from plant_sim.routing import Origin
+from plant_sim.vehicle import LINKS, PlantVehicle
 
 log = logging.getLogger("plant_sim")
 

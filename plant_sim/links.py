@@ -13,7 +13,7 @@ import socket
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import common as mavlink2
+from mavguide.mavlink.dialect import mavlink
 
 from plant_sim.config import COMPID, SYSID, Address
 
@@ -52,8 +52,8 @@ class UdpLink:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((bind_host, 0))
         self.sock.setblocking(False)
-        self._encoder = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
-        self._parser = mavlink2.MAVLink(None)
+        self._encoder = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self.counters = LinkCounters()
@@ -99,7 +99,7 @@ class UdpLink:
         self.counters.datagrams += 1
         p = self._parser
         p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
-        p.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
         try:
             msgs = p.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises more than MAVError on odd input
@@ -108,7 +108,7 @@ class UdpLink:
         if msgs is None or not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
             self.counters.malformed += 1
             return []
-        good = [m for m in msgs if not isinstance(m, mavlink2.MAVLink_unknown)]
+        good = [m for m in msgs if not isinstance(m, mavlink.MAVLink_unknown)]
         self.counters.unknown += len(msgs) - len(good)
         self.counters.messages += len(good)
         return good

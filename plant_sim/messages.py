@@ -8,57 +8,44 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink2
-
+from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.vocabulary import HEARTBEAT_MAVLINK_VERSION
 from mavguide.model.frames import enu_to_ned
 from mavguide.model.physics import R_EARTH
 
 INT16_MAX = 32767
 UINT16_MAX = 65535
 
-MAIN_AUTO = 4
-SUB_AUTO_LOITER = 3
-MAIN_OFFBOARD = 6
-
 # What the plant reports present/enabled/healthy in SYS_STATUS. GEOFENCE must be
-# healthy or MAVProxy reports a fence breach (DESIGN.md section 4).
-SENSORS = mavlink2.MAV_SYS_STATUS_GEOFENCE | mavlink2.MAV_SYS_STATUS_AHRS
+# healthy or MAVProxy reports a fence breach.
+SENSORS = mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_AHRS
 
 CAPABILITIES = (
-    mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
 )
-FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, official release
-
-
-def custom_mode(main: int, sub: int = 0) -> int:
-    """PX4 custom_mode: main mode in bits 16-23, sub mode in bits 24-31."""
-    return ((main & 0xFF) << 16) | ((sub & 0xFF) << 24)
-
-
-def decode_custom_mode(value: int) -> tuple[int, int]:
-    """Inverse of :func:`custom_mode`: ``(main, sub)``."""
-    return (value >> 16) & 0xFF, (value >> 24) & 0xFF
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 0.1.0
 
 
 def heartbeat(mode: int, armed: bool, system_status: int):
-    base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if armed:
-        base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-    return mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_ROCKET, mavlink2.MAV_AUTOPILOT_GENERIC, base, mode, system_status, 3
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_GENERIC, base, mode, system_status,
+        HEARTBEAT_MAVLINK_VERSION,
     )
 
 
 def local_position(ms: int, r_enu, v_enu):
     n, e, d = enu_to_ned(r_enu)
     vn, ve, vd = enu_to_ned(v_enu)
-    return mavlink2.MAVLink_local_position_ned_message(ms, n, e, d, vn, ve, vd)
+    return mavlink.MAVLink_local_position_ned_message(ms, n, e, d, vn, ve, vd)
 
 
 def named_float(ms: int, name: str, value: float):
-    return mavlink2.MAVLink_named_value_float_message(ms, name.encode("ascii"), float(value))
+    return mavlink.MAVLink_named_value_float_message(ms, name.encode("ascii"), float(value))
 
 
 def _clamp16(x: float) -> int:
@@ -76,7 +63,7 @@ def global_position(ms: int, r_enu, v_enu, home):
     vn, ve, vd = enu_to_ned(v_enu) * 100.0
     ground = math.hypot(vn, ve)
     hdg = UINT16_MAX if ground < 10.0 else int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
-    return mavlink2.MAVLink_global_position_int_message(
+    return mavlink.MAVLink_global_position_int_message(
         ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((alt0 + up) * 1000)),
         int(round(up * 1000)), _clamp16(vn), _clamp16(ve), _clamp16(vd), hdg,
     )
@@ -112,23 +99,23 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
 
 def attitude(ms: int, direction_enu):
     roll, pitch, yaw = thrust_attitude(direction_enu)
-    return mavlink2.MAVLink_attitude_message(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+    return mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
 
 
 def attitude_quaternion(ms: int, direction_enu):
     q = euler_to_quaternion(*thrust_attitude(direction_enu))
-    return mavlink2.MAVLink_attitude_quaternion_message(ms, *q, 0.0, 0.0, 0.0, [0.0] * 4)
+    return mavlink.MAVLink_attitude_quaternion_message(ms, *q, 0.0, 0.0, 0.0, [0.0] * 4)
 
 
 def extended_sys_state(landed_state: int):
-    return mavlink2.MAVLink_extended_sys_state_message(mavlink2.MAV_VTOL_STATE_UNDEFINED, landed_state)
+    return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed_state)
 
 
 def sys_status(errors_comm: int, rejected: int, unknown: int):
     def u16(x):
         return int(min(x, UINT16_MAX))
 
-    return mavlink2.MAVLink_sys_status_message(
+    return mavlink.MAVLink_sys_status_message(
         SENSORS, SENSORS, SENSORS, 0, UINT16_MAX, -1, -1, 0,
         u16(errors_comm), u16(rejected), u16(unknown), 0, 0,
     )
@@ -136,73 +123,47 @@ def sys_status(errors_comm: int, rejected: int, unknown: int):
 
 def home_position(home, usec: int):
     lat, lon, alt = home
-    return mavlink2.MAVLink_home_position_message(
+    return mavlink.MAVLink_home_position_message(
         int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
         0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, usec,
     )
 
 
 def autopilot_version():
-    return mavlink2.MAVLink_autopilot_version_message(
+    return mavlink.MAVLink_autopilot_version_message(
         CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
     )
 
 
 def statustext(severity: int, text: str):
     data = text.encode("ascii", errors="replace")[:50]
-    return mavlink2.MAVLink_statustext_message(severity, data, 0, 0)
+    return mavlink.MAVLink_statustext_message(severity, data, 0, 0)
 
 
 def command_ack(command: int, result: int, target: tuple[int, int]):
-    return mavlink2.MAVLink_command_ack_message(command, result, 0, 0, target[0], target[1])
+    return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target[0], target[1])
 
 
 def param_value(name: str, value: float, count: int, index: int):
-    return mavlink2.MAVLink_param_value_message(
-        name.encode("ascii"), float(value), 9, count, index  # 9 = MAV_PARAM_TYPE_REAL32
+    return mavlink.MAVLink_param_value_message(
+        name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32, count, index
     )
 
 
 def mission_count(target: tuple[int, int], mission_type: int):
-    return mavlink2.MAVLink_mission_count_message(target[0], target[1], 0, mission_type)
+    return mavlink.MAVLink_mission_count_message(target[0], target[1], 0, mission_type)
 
 
 def mission_ack(target: tuple[int, int], result: int, mission_type: int):
-    return mavlink2.MAVLink_mission_ack_message(target[0], target[1], result, mission_type)
+    return mavlink.MAVLink_mission_ack_message(target[0], target[1], result, mission_type)
 
 
 def message_interval(message_id: int, interval_us: int):
-    return mavlink2.MAVLink_message_interval_message(message_id, interval_us)
+    return mavlink.MAVLink_message_interval_message(message_id, interval_us)
 
 
 def timesync(tc1: int, ts1: int):
-    return mavlink2.MAVLink_timesync_message(tc1, ts1)
-
-
-# MAVFTP (payload header: seq u16, session u8, opcode u8, size u8, req_opcode u8,
-# burst_complete u8, padding u8, offset u32, then data).
-FTP_ACK = 128
-FTP_NAK = 129
-FTP_TERMINATE_SESSION = 1
-FTP_RESET_SESSIONS = 2
-FTP_ERR_FILE_NOT_FOUND = 10
-
-
-def ftp_reply(request_payload, target: tuple[int, int]):
-    """Answer any MAVFTP request: ACK session resets, NAK FileNotFound otherwise,
-    so that MAVProxy falls back to PARAM_REQUEST_LIST at once."""
-    req = bytes(request_payload[:12]).ljust(12, b"\0")
-    seq = req[0] | (req[1] << 8)
-    session, opcode = req[2], req[3]
-    out = bytearray(251)
-    out[0], out[1] = (seq + 1) & 0xFF, ((seq + 1) >> 8) & 0xFF
-    out[2] = session
-    out[5] = opcode  # req_opcode
-    if opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
-        out[3], out[4] = FTP_ACK, 0
-    else:
-        out[3], out[4], out[12] = FTP_NAK, 1, FTP_ERR_FILE_NOT_FOUND
-    return mavlink2.MAVLink_file_transfer_protocol_message(0, target[0], target[1], list(out))
+    return mavlink.MAVLink_timesync_message(tc1, ts1)
 
 
 def as_float_list(vec) -> list[float]:

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 from plant_sim.config import PlantConfig
 
-PARAM_TYPE_REAL32 = 9
 WIND_CODES = {"none": 0, "uni": 1, "any": 2, "file": 3}
 
 

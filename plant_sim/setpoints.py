@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: F401 - also used by callers
-FORCE_SET = 512
+from mavguide.mavlink.vocabulary import FORCE_SET, FRAME_LOCAL_NED, TYPE_MASK_ACCEL
+
 MAX_SETPOINT = 1.0e4  # m/s^2 (~1000 g): anything larger is a corrupted or absurd setpoint
 
 
@@ -33,11 +33,11 @@ def check_setpoint(msg, sysid: int, compid: int) -> Rejection | np.ndarray:
     if msg.target_component not in (0, compid):
         return Rejection("component", f"Setpoint rejected: target component {msg.target_component}")
     if msg.coordinate_frame != FRAME_LOCAL_NED:
-        return Rejection("frame", f"Setpoint rejected: frame {msg.coordinate_frame} (need 1)")
+        return Rejection("frame", f"Setpoint rejected: frame {msg.coordinate_frame} (need {FRAME_LOCAL_NED})")
     if msg.type_mask & FORCE_SET:
         return Rejection("force", "Setpoint rejected: FORCE_SET unsupported")
     if msg.type_mask != TYPE_MASK_ACCEL:
-        return Rejection("mask", f"Setpoint rejected: type_mask {msg.type_mask} (need 3135)")
+        return Rejection("mask", f"Setpoint rejected: type_mask {msg.type_mask} (need {TYPE_MASK_ACCEL})")
     accel = np.array([msg.afx, msg.afy, msg.afz], dtype=float)
     if not np.all(np.isfinite(accel)):
         return Rejection("nonfinite", "Setpoint rejected: non-finite acceleration")

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -35,6 +34,8 @@ from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
 from mavguide.cli.common import ArgumentParser, fail, finite_float
 from mavguide.model.frames import control_to_setpoint_ned, ned_to_enu
 from mavguide.model.gusts import GustProfile
+from mavguide.mavlink import px4_modes
+from mavguide.mavlink.dialect import connect
 from mavguide.mavlink.vocabulary import (
     FRAME_LOCAL_NED, MAV_AUTOPILOT_INVALID, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE,
     MAV_LANDED_STATE_ON_GROUND, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED,
@@ -97,7 +98,7 @@ class _VehicleView:
 
     @property
     def offboard(self) -> bool:
-        return (self.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+        return px4_modes.is_offboard(self.custom_mode)
 
 
 class GuidanceNode:
@@ -138,13 +139,9 @@ class GuidanceNode:
 
     # ------------------------------------------------------------------ I/O
     def open(self) -> None:
-        os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks MAVLink 2 from the environment
-        from pymavlink import mavutil
-
         try:
-            self.conn = mavutil.mavlink_connection(
-                self.cfg.connect, source_system=self.cfg.source_system,
-                source_component=self.cfg.source_component, dialect="common", autoreconnect=True)
+            self.conn = connect(self.cfg.connect, self.cfg.source_system, self.cfg.source_component,
+                                autoreconnect=True)
         except Exception as exc:  # pymavlink raises bare exceptions for bad devices
             raise NodeError(f"cannot open {self.cfg.connect}: {exc}", 2) from None
 
@@ -493,7 +490,7 @@ class GuidanceNode:
 
 
 def _link_monitor():
-    from mavguide.telemetry.bridge import LinkMonitor
+    from mavguide.mavlink.monitor import LinkMonitor
 
     return LinkMonitor(source="node")
 

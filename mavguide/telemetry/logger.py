@@ -46,11 +46,11 @@ LOCK_NAME = ".mavguide-log.lock"
 
 
 class MavlinkDecoder:
-    """Decode single raw MAVLink frames (MAVLink 1 or 2, ardupilotmega dialect)."""
+    """Decode single raw MAVLink frames (MAVLink 1 or 2, the project's dialect)."""
 
     def __init__(self):
-        from pymavlink.dialects.v20 import ardupilotmega  # a superset of common
-        self._mav = ardupilotmega.MAVLink(None)
+        from mavguide.mavlink.dialect import mavlink
+        self._mav = mavlink.MAVLink(None)
 
     def decode(self, packet: bytes) -> dict:
         """The message's fields (with ``mavpackettype``).

@@ -1,0 +1,31 @@
+"""Where a received message came from and where an outgoing one goes (no I/O)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from plant_sim.config import COMPID, SYSID, Address
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Where a message came from: link name, UDP address, MAVLink (sysid, compid)."""
+
+    link: str
+    addr: Address
+    src: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """A message to send: ``link`` None = every link, ``addr`` None = every peer."""
+
+    msg: object
+    link: str | None = None
+    addr: Address | None = None
+
+
+def for_me(target_system: int, target_component: int | None = None) -> bool:
+    """Whether a message's target is this vehicle (0 = broadcast)."""
+    if target_system not in (0, SYSID):
+        return False
+    return target_component is None or target_component in (0, COMPID)

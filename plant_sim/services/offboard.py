@@ -1,0 +1,51 @@
+"""Offboard: SET_POSITION_TARGET_LOCAL_NED acceleration setpoints and the
+setpoint-loss failsafe.
+
+An accepted setpoint becomes the vehicle's thrust command (used while armed in
+OFFBOARD) and, in lockstep, answers the waiting frame: it steps the vehicle.
+A refused one is counted (SYS_STATUS) and explained by a rate-limited STATUSTEXT.
+The checks themselves live in :mod:`plant_sim.setpoints`.
+"""
+from __future__ import annotations
+
+from mavguide.mavlink import px4_modes
+from mavguide.mavlink.dialect import mavlink
+from plant_sim.config import COMPID, SYSID
+from plant_sim.routing import Origin
+from plant_sim.services.base import Service
+from plant_sim.setpoints import Rejection, check_setpoint
+
+
+class OffboardService(Service):
+    @property
+    def messages(self):
+        return {"SET_POSITION_TARGET_LOCAL_NED": self.on_setpoint}
+
+    def on_setpoint(self, msg, origin: Origin, wall: float) -> None:
+        v = self.vehicle
+        checked = check_setpoint(msg, SYSID, COMPID)
+        if isinstance(checked, Rejection):
+            v.rejected += 1
+            v.say(mavlink.MAV_SEVERITY_WARNING, checked.text, "sp-" + checked.key, wall)
+            return
+        v.setpoint = checked
+        v.monitor.record(v.sim_time, wall)
+        if v.cfg.lockstep and msg.time_boot_ms == v.grid.ms(v.k):
+            v.advance(wall)
+
+    def check_loss(self, wall: float) -> None:
+        """Setpoint-loss failsafe (sim time in real-time mode, wall time in lockstep):
+        OFFBOARD without a setpoint for COM_OF_LOSS_T switches to Hold."""
+        v = self.vehicle
+        if v.mode != px4_modes.OFFBOARD:
+            return
+        timeout = v.params.value("COM_OF_LOSS_T")
+        if v.monitor.age(v.sim_time, wall, v.cfg.lockstep) <= timeout:
+            return
+        v.mode = px4_modes.AUTO_LOITER
+        if v.armed and v.flying:
+            v.failsafe = True
+            v.say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe: no setpoint for {timeout:g}s, hold vel")
+        else:
+            v.say(mavlink.MAV_SEVERITY_WARNING, "Offboard: setpoints stopped, mode HOLD")
+        v.state_changed()

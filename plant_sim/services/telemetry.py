@@ -1,0 +1,88 @@
+"""Telemetry: what each stream message holds, message intervals, one-off requests.
+
+MAV_CMD_SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL act on the streams of the
+link the command came on (:mod:`plant_sim.streams`); MAV_CMD_REQUEST_MESSAGE,
+REQUEST_AUTOPILOT_CAPABILITIES and GET_HOME_POSITION answer with the message
+after the ACK.
+"""
+from __future__ import annotations
+
+import math
+
+from mavguide.mavlink.dialect import mavlink
+from plant_sim import messages as mk
+from plant_sim import streams as st
+from plant_sim.routing import Origin
+from plant_sim.services.base import Service, as_int
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+
+
+class TelemetryService(Service):
+    @property
+    def commands(self):
+        return {
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self.set_interval,
+            mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_interval,
+            mavlink.MAV_CMD_REQUEST_MESSAGE: self.request_message,
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self.request_capabilities,
+            mavlink.MAV_CMD_GET_HOME_POSITION: self.get_home,
+        }
+
+    def build(self, mid: int) -> list:
+        """The current message(s) of one stream id ([] if it is not a stream)."""
+        v = self.vehicle
+        ms = v.grid.ms(v.k)
+        if mid == st.LOCAL_POSITION_NED:
+            return [mk.local_position(ms, v.r, v.v)]
+        if mid == st.NAMED_VALUE_FLOAT:
+            out = [mk.named_float(ms, "scen_t", v.scenario_time())]
+            if v.dyn.thrust_limit:
+                out.append(mk.named_float(ms, "thr_clip", float(v.clipping)))
+            return out
+        if mid == st.GLOBAL_POSITION_INT:
+            return [mk.global_position(ms, v.r, v.v, v.cfg.home)]
+        if mid == st.ATTITUDE:
+            return [mk.attitude(ms, v.thrust_dir)]
+        if mid == st.ATTITUDE_QUATERNION:
+            return [mk.attitude_quaternion(ms, v.thrust_dir)]
+        if mid == st.EXTENDED_SYS_STATE:
+            return [mk.extended_sys_state(v.landed_state())]
+        if mid == st.SYS_STATUS:
+            malformed, unknown = v.link_stats()
+            return [mk.sys_status(malformed, v.rejected, unknown)]
+        if mid == st.HOME_POSITION:
+            return [mk.home_position(v.cfg.home, v.grid.ns(v.k) // 1000)]
+        if mid == st.HEARTBEAT:
+            return [v.heartbeat()]
+        return []
+
+    def set_interval(self, p, origin: Origin, wall: float):
+        mid = as_int(p[0])
+        if mid is None or not math.isfinite(p[1]):
+            return DENIED, []
+        ok = self.vehicle.streams[origin.link].set_interval(mid, p[1])
+        return (ACCEPTED if ok else DENIED), []
+
+    def get_interval(self, p, origin: Origin, wall: float):
+        mid = as_int(p[0])
+        interval = self.vehicle.streams[origin.link].interval_us(mid) if mid is not None else None
+        if interval is None:
+            return DENIED, []
+        if interval == 0:  # every frame
+            interval = int(round(self.vehicle.grid.dt * 1e6))
+        return ACCEPTED, [mk.message_interval(mid, interval)]
+
+    def request_message(self, p, origin: Origin, wall: float):
+        mid = as_int(p[0])
+        if mid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return ACCEPTED, [mk.autopilot_version()]
+        built = self.build(mid) if mid is not None else []
+        return (ACCEPTED, built) if built else (DENIED, [])
+
+    def request_capabilities(self, p, origin: Origin, wall: float):
+        return ACCEPTED, [mk.autopilot_version()]
+
+    def get_home(self, p, origin: Origin, wall: float):
+        return ACCEPTED, self.build(st.HOME_POSITION)
