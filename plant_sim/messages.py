@@ -25,7 +25,8 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
 )
-FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 0.1.0
+# flight_sw_version bytes: major, minor, patch, release type (0.1.0, official)
+FLIGHT_SW_VERSION = int.from_bytes(bytes([0, 1, 0, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL]), "big")
 
 
 def heartbeat(mode: int, armed: bool, system_status: int):

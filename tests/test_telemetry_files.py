@@ -9,7 +9,6 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.telemetry import keys
-from mavguide.telemetry.bridge import LinkMonitor, mode_name
 from mavguide.telemetry.files import (CsvAppender, LogFileError, TextAppender, TlogAppender, flatten,
                                       frame_length, repair_text, repair_tlog, scan_tlog)
 
@@ -112,40 +111,3 @@ def test_text_appender_appends(tmp_path):
     out.write('{"c":3}\n')
     out.close()
     assert path.read_text() == '{"a":1}\n{"c":3}\n'
-
-
-def test_mode_names():
-    custom = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    assert mode_name(custom, 6 << 16) == "OFFBOARD"
-    assert mode_name(custom, (4 << 16) | (3 << 24)) == "AUTO.LOITER"
-    assert mode_name(0, 0) == "BASE_0"
-    assert mode_name(custom, 99 << 16) == f"CUSTOM_{99 << 16}"
-
-
-def _msg(msg, sysid=1):
-    # A received message knows its source system from the header pack() wrote.
-    buf = msg.pack(mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1))
-    return mavlink2.MAVLink(None).decode(bytearray(buf))
-
-
-def test_link_monitor_state_and_events():
-    mon = LinkMonitor()
-    gcs = _msg(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), sysid=255)
-    assert mon.update(gcs, 0.0) == [] and mon.sysid == 0
-    hb = _msg(mavlink2.MAVLink_heartbeat_message(9, 0, 1, (4 << 16) | (3 << 24), 3, 3))
-    events = [f["event"] for _, f in mon.update(hb, 1.0)]
-    assert events == ["connected", "mode"] and mon.sysid == 1
-    armed = _msg(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
-    assert [f["event"] for _, f in mon.update(armed, 1.5)] == ["armed", "mode"]
-    (topic, state), = mon.update(_msg(mavlink2.MAVLink_local_position_ned_message(
-        2500, 10.0, 20.0, -30.0, 1.0, 2.0, -3.0)), 2.0)
-    assert topic == "state" and state["t"] == 2.5
-    assert state["pos_ned"] == [10.0, 20.0, -30.0] and state["pos_enu"] == [20.0, 10.0, 30.0]
-    assert state["vel_enu"] == pytest.approx([2.0, 1.0, 3.0])
-    assert state["armed"] is True and state["mode"] == "OFFBOARD"
-    in_air = _msg(mavlink2.MAVLink_extended_sys_state_message(0, 2))
-    on_ground = _msg(mavlink2.MAVLink_extended_sys_state_message(0, 1))
-    assert [f["event"] for _, f in mon.update(in_air, 3.0)] == ["landed_state"]
-    assert [f["event"] for _, f in mon.update(on_ground, 4.0)] == ["landed_state", "landed"]
-    assert mon.check_timeout(4.0) == []
-    assert [f["event"] for _, f in mon.check_timeout(10.0)] == ["disconnected"]

@@ -13,7 +13,8 @@ from plant_sim.services.base import Service
 # Payload header: seq u16, session u8, opcode u8, size u8, req_opcode u8,
 # burst_complete u8, padding u8, offset u32; then the data.
 HEADER_SIZE = 12
-PAYLOAD_SIZE = 251
+_FTP = mavlink.MAVLink_file_transfer_protocol_message
+PAYLOAD_SIZE = _FTP.array_lengths[_FTP.fieldnames.index("payload")]
 SEQ, SESSION, OPCODE, SIZE, REQ_OPCODE, DATA = 0, 2, 3, 4, 5, 12
 SESSION_OPCODES = (mavlink.MAV_FTP_OPCODE_TERMINATESESSION, mavlink.MAV_FTP_OPCODE_RESETSESSION)
 
@@ -41,6 +42,5 @@ class FtpService(Service):
 
     def on_ftp(self, msg, origin: Origin, wall: float) -> None:
         if for_me(msg.target_system, msg.target_component):
-            reply = mavlink.MAVLink_file_transfer_protocol_message(
-                0, origin.src[0], origin.src[1], list(reply_payload(msg.payload)))
+            reply = _FTP(0, origin.src[0], origin.src[1], list(reply_payload(msg.payload)))
             self.vehicle.reply(reply, origin)
