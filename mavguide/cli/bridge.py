@@ -34,7 +34,8 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: list[str]) -> int:
     from mavguide.telemetry import keys
-    from mavguide.telemetry.bridge import LinkMonitor, connect_mavlink, run_bridge
+    from mavguide.mavlink.monitor import LinkMonitor
+    from mavguide.telemetry.bridge import connect_mavlink, run_bridge
     from mavguide.telemetry.config import ConfigError, build_config
     from mavguide.telemetry.publisher import TelemetryPublisher
 

@@ -323,6 +323,6 @@ class GuidanceNode:
 
 
 def _link_monitor():
-    from mavguide.telemetry.bridge import LinkMonitor
+    from mavguide.mavlink.monitor import LinkMonitor
 
     return LinkMonitor(source="node")
