@@ -50,7 +50,7 @@ def named_float(ms: int, name: str, value: float):
 
 
 def named_int(ms: int, name: str, value: int):
-    return mavlink2.MAVLink_named_value_int_message(ms, name.encode("ascii"), int(value))
+    return mavlink.MAVLink_named_value_int_message(ms, name.encode("ascii"), int(value))
 
 
 def _clamp16(x: float) -> int:

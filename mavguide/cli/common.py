@@ -26,7 +26,8 @@ __all__ = [
 ]
 
 #: Largest JSON input file read (wind profiles, dispersions) and its deepest nesting.
-MAX_JSON_BYTES = 16 * 1024 * 1024
+MIB = 2**20
+MAX_JSON_BYTES = 16 * MIB
 MAX_JSON_DEPTH = 32
 
 #: Largest seed: numpy accepts any non-negative integer, the files that record it want 64 bits.
@@ -137,7 +138,7 @@ def read_json_file(path: Path | str, what: str) -> Any:
     except OSError as exc:
         raise UsageError(f"{what}: cannot read {path}: {exc.strerror}") from None
     if len(data) > MAX_JSON_BYTES:
-        raise UsageError(f"{what}: {path} is larger than {MAX_JSON_BYTES // (1024 * 1024)} MiB")
+        raise UsageError(f"{what}: {path} is larger than {MAX_JSON_BYTES // MIB} MiB")
     if _nesting(data) > MAX_JSON_DEPTH:
         raise UsageError(f"{what}: {path} nests deeper than {MAX_JSON_DEPTH} levels")
     try:

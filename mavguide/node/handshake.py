@@ -14,6 +14,7 @@ from mavguide.mavlink.vocabulary import (MAV_AUTOPILOT_INVALID, MAV_CMD_COMPONEN
                                          MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_RESULT_ACCEPTED,
                                          MAV_RESULT_IN_PROGRESS, MAV_RESULT_TEMPORARILY_REJECTED, MAV_TYPE_GCS,
                                          PX4_MAIN_MODE_OFFBOARD)
+from mavguide.mavlink import px4_modes
 from mavguide.node.config import EXIT_REFUSED, EXIT_SILENT, NodeError
 
 if TYPE_CHECKING:
@@ -21,7 +22,6 @@ if TYPE_CHECKING:
 
 __all__ = ["find_vehicle", "enter_offboard", "backoff"]
 
-OFFBOARD_CUSTOM_MODE = PX4_MAIN_MODE_OFFBOARD << 16
 MAX_ACK_WAIT = 4.0  # s wall: the longest wait for one attempt
 
 
@@ -68,7 +68,7 @@ def enter_offboard(node: GuidanceNode) -> None:
     node.stream_for(node.cfg.stream_before_offboard)
     _until_confirmed(node, MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD],
                      "offboard mode", lambda view: view.offboard,
-                     lambda view, seq: view.confirm(seq, offboard_mode=OFFBOARD_CUSTOM_MODE))
+                     lambda view, seq: view.confirm(seq, offboard_mode=px4_modes.OFFBOARD))
     _until_confirmed(node, MAV_CMD_COMPONENT_ARM_DISARM, [1], "arm", lambda view: view.armed and view.offboard,
                      lambda view, seq: view.confirm(seq, armed=True))
 

@@ -20,7 +20,7 @@ import select
 import socket
 from dataclasses import dataclass, field
 
-from pymavlink.dialects.v20 import common as mavlink2
+from mavguide.mavlink.dialect import mavlink as mavlink2
 
 __all__ = ["LinkError", "Received", "LinkCounters", "NodeLink", "parse_endpoint"]
 

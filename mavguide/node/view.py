@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide.mavlink.vocabulary import (MAV_MODE_FLAG_SAFETY_ARMED, MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY,
-                                         PX4_MAIN_MODE_OFFBOARD, MAV_LANDED_STATE_ON_GROUND)
+from mavguide.mavlink import px4_modes
+from mavguide.mavlink.vocabulary import (MAV_LANDED_STATE_ON_GROUND, MAV_MODE_FLAG_SAFETY_ARMED, MAV_STATE_CRITICAL,
+                                         MAV_STATE_EMERGENCY)
 from mavguide.model.frames import ned_to_enu
 
 __all__ = ["VehicleView", "MAX_POSITION", "MAX_SPEED", "TOUCHDOWN_NAMES"]
@@ -58,7 +59,7 @@ class VehicleView:
 
     @property
     def offboard(self) -> bool:
-        return (self.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+        return px4_modes.is_offboard(self.custom_mode)
 
     @property
     def failsafe(self) -> bool:
