@@ -47,6 +47,7 @@ def find_vehicle(node: GuidanceNode) -> None:
         for rx in link.receive(0.2):
             sysid, compid = rx.source
             if cfg.sysid and sysid != cfg.sysid:
+                link.counters.foreign += 1
                 continue
             if _is_autopilot(rx.msg) and (not cfg.compid or compid == cfg.compid):
                 if (sysid, rx.addr) not in heard and link.greet(rx.addr):

@@ -1,0 +1,239 @@
+"""The node against the link a real network gives and against hostile senders.
+
+Each test is a regression test of a defect seen on the old node (issue 14): a
+plant process and a node process, with a scripted relay (tests/relay.py) or extra
+senders on loopback in between. Lockstep unless the fault is about time.
+"""
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import MAVGUIDE, child_env, free_port
+from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.vocabulary import MAV_MODE_FLAG_SAFETY_ARMED
+from plant_sim.harness import PlantProcess
+from relay import DOWN, UP, Relay
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
+
+R0 = ["350", "-250", "8600"]
+V0 = ["25", "-40", "-380"]
+
+
+def node_cmd(port: int, *extra: str) -> list[str]:
+    return [*MAVGUIDE, "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--no-telemetry", *extra]
+
+
+def fly(fault=None, plant_args=(), node_args=(), during=None, lockstep=True):
+    """One landing through a relay; returns (node exit code, summary, plant touchdown event, plant stderr)."""
+    node_port = free_port()
+    with Relay(node_port, fault) as relay:
+        mode = ["--lockstep"] if lockstep else []
+        with PlantProcess([*mode, "--exit-on-touchdown", "--r0", *R0, "--v0", *V0, *plant_args],
+                          offboard_port=relay.vehicle_port) as plant:
+            node = subprocess.Popen(node_cmd(node_port, *node_args), stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True, env=child_env())
+            try:
+                if during is not None:
+                    during(relay, plant, node)
+                out, err = node.communicate(timeout=150)
+            finally:
+                if node.poll() is None:
+                    node.kill()
+                    node.communicate()
+            try:
+                plant.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                pass  # a vehicle the node gave up on falls on; its touchdown is not this test's
+            lines = plant.stdout().strip().splitlines()
+            touchdown = json.loads(lines[-1]) if lines else None
+            summary = json.loads(out.strip().splitlines()[-1])
+            return node.returncode, summary, touchdown, plant.stderr(), err
+
+
+def test_a_lost_armed_heartbeat_does_not_abort_the_flight():
+    dropped = []
+
+    def fault(direction, data, msgs):
+        if direction == DOWN and not dropped and any(
+                m.get_type() == "HEARTBEAT" and m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED for m in msgs):
+            dropped.append(data)
+            return []
+        return [data]
+
+    code, summary, touchdown, _, err = fly(fault)
+    assert dropped, "the fault never fired"
+    assert code == 0, err[-2000:]
+    assert summary["outcome"] == "landed" and touchdown["eps_r"] < 1e-3
+
+
+def test_lost_command_acks_are_retried():
+    dropped = []
+
+    def fault(direction, data, msgs):
+        for m in msgs:
+            if direction == DOWN and m.get_type() == "COMMAND_ACK" and m.command not in dropped:
+                dropped.append(m.command)
+                return []
+        return [data]
+
+    code, summary, _, _, err = fly(fault)
+    assert len(dropped) == 2, dropped  # the first ACK of the mode switch and of the arming
+    assert code == 0, err[-2000:]
+    assert summary["landed"]
+
+
+def test_every_datagram_duplicated_both_ways():
+    code, summary, touchdown, _, err = fly(lambda direction, data, msgs: [data, data])
+    assert code == 0, err[-2000:]
+    assert summary["landed"] and touchdown["eps_r"] < 1e-3 and touchdown["eps_v"] < 5e-3
+
+
+def test_garbage_datagrams_do_not_corrupt_the_next_frames():
+    rng = np.random.default_rng(5)
+
+    def fault(direction, data, msgs):
+        if direction == DOWN and rng.random() < 0.3:
+            # Random bytes that end like the start of a MAVLink 2 frame, then the real datagram.
+            junk = rng.integers(0, 256, int(rng.integers(1, 40)), dtype=np.uint8).tobytes() + bytes([0xFD, 9])
+            return [junk, data]
+        return [data]
+
+    code, summary, _, _, err = fly(fault)
+    assert code == 0, err[-2000:]
+    assert summary["landed"] and summary["link"]["malformed"] > 10
+
+
+def test_junk_senders_are_never_answered_and_foreign_systems_ignored():
+    node_port = free_port()
+    junk = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(60)]
+    foreign = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                                                  mavlink.MAV_STATE_STANDBY, 3).pack(foreign)
+
+    def during(relay, plant, node):
+        deadline = time.monotonic() + 6  # before the vehicle is pinned and after
+        while time.monotonic() < deadline:
+            for k, s in enumerate(junk):
+                # Half send random bytes, half a foreign system's heartbeat: neither may be answered.
+                s.sendto(heartbeat if k % 2 else os.urandom(24), ("127.0.0.1", node_port))
+            time.sleep(0.05)
+
+    try:
+        with Relay(node_port) as relay:
+            with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0],
+                              offboard_port=relay.vehicle_port):
+                node = subprocess.Popen(node_cmd(node_port, "--sysid", "1"), stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True, env=child_env())
+                try:
+                    during(relay, None, node)
+                    out, err = node.communicate(timeout=150)
+                finally:
+                    if node.poll() is None:
+                        node.kill()
+        assert node.returncode == 0, err[-2000:]
+        answered = 0
+        for s in junk:
+            s.setblocking(False)
+            try:
+                while s.recvfrom(65535):
+                    answered += 1
+            except BlockingIOError:
+                pass
+        assert answered == 0
+        summary = json.loads(out.strip().splitlines()[-1])
+        assert summary["link"]["foreign"] > 0
+    finally:
+        for s in junk:
+            s.close()
+
+
+def test_a_foreign_vehicle_that_never_streams_a_state_is_not_pinned():
+    """Without --sysid the first vehicle to complete the handshake (heartbeat and state) is flown."""
+    node_port = free_port()
+    foreign = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                                                  mavlink.MAV_STATE_STANDBY, 3).pack(foreign)
+    try:
+        node = subprocess.Popen(node_cmd(node_port), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=child_env())
+        time.sleep(2.0)  # the node listens before any vehicle
+        for _ in range(5):
+            sender.sendto(heartbeat, ("127.0.0.1", node_port))
+            time.sleep(0.05)
+        with Relay(node_port) as relay:
+            with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0],
+                              offboard_port=relay.vehicle_port):
+                out, err = node.communicate(timeout=150)
+        assert node.returncode == 0, err[-2000:]
+        assert "vehicle 1/1" in err
+    finally:
+        sender.close()
+        if node.poll() is None:
+            node.kill()
+
+
+def test_a_forged_absurd_position_is_rejected():
+    forged = []
+    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def fault(direction, data, msgs):
+        for m in msgs:
+            if direction == DOWN and m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms > 10_000 and not forged:
+                bad = mavlink.MAVLink_local_position_ned_message(m.time_boot_ms, 3e38, m.y, m.z, m.vx, m.vy, m.vz)
+                forged.append(m.time_boot_ms)
+                return [bad.pack(encoder), data]
+        return [data]
+
+    code, summary, touchdown, _, err = fly(fault)
+    assert forged and code == 0, err[-2000:]
+    assert summary["rejected_measurements"] >= 1 and touchdown["eps_r"] < 1e-3
+
+
+def test_a_hard_touchdown_is_a_crash_even_when_the_report_is_forged():
+    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def fault(direction, data, msgs):
+        for m in msgs:
+            name = m.get_type() == "NAMED_VALUE_FLOAT" and m.name.rstrip("\x00")
+            if direction == DOWN and name and name.startswith("td_") and name != "td_t":
+                return [mavlink.MAVLink_named_value_float_message(m.time_boot_ms, m.name.encode(), 0.0).pack(encoder)]
+        return [data]
+
+    # 12 m/s^2 of thrust cannot stop 380 m/s in 8.6 km: the vehicle hits the ground hard.
+    code, summary, touchdown, _, err = fly(fault, plant_args=["--thrust-limit", "12"])
+    assert touchdown["vertical_speed"] > 50
+    assert code == 7, err[-2000:]
+    assert summary["outcome"] == "crashed" and not summary["landed"]
+    assert summary["touchdown_vertical_speed"] > 50 and "disagrees" in summary["eps_source"]
+
+
+def test_a_blind_node_stops_sending_so_the_vehicle_failsafe_fires():
+    marks = {}
+
+    def during(relay, plant, node):
+        deadline = time.monotonic() + 60
+        while "Scenario started" not in plant.stderr() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(2.0)
+        relay.blackout[DOWN] = True  # the node hears nothing; its setpoints would still go up
+        marks["blackout"] = time.monotonic()
+        while "Failsafe" not in plant.stderr() and time.monotonic() < marks["blackout"] + 10:
+            time.sleep(0.02)
+        marks["failsafe"] = time.monotonic()
+        relay.blackout[DOWN] = False
+
+    code, summary, _, stderr, err = fly(during=during, lockstep=False, plant_args=["--speedup", "1"])
+    assert "Failsafe" in stderr
+    # Node blind timeout 0.25 s + the vehicle's loss timeout 1 s, not the node's 5 s silence timeout.
+    assert marks["failsafe"] - marks["blackout"] < 2.5
+    assert code == 5 and summary["landed"] is False, err[-2000:]
