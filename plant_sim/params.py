@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from plant_sim.config import PlantConfig
 
 WIND_CODES = {"none": 0, "uni": 1, "any": 2, "file": 3}
+MAX_DISTANCE = 1.0e6  # m
+MAX_SPEED = 1.0e4  # m/s
 
 
 @dataclass
@@ -89,7 +91,10 @@ def build_params(config: PlantConfig) -> ParamTable:
     rw = [
         Param("COM_OF_LOSS_T", config.loss_timeout, True, 0.01, 3600.0, "setpoint loss timeout (s)"),
         Param("THR_LIMIT", config.thrust_limit, True, 0.0, 1.0e4, "thrust limit (m/s^2), 0 = off"),
-        *[Param(f"TD_RF_{a}", x, True, doc="target position ENU (m)") for a, x in zip("XYZ", config.r_f)],
-        *[Param(f"TD_VF_{a}", x, True, doc="target velocity ENU (m/s)") for a, x in zip("XYZ", config.v_f)],
+        # Bounded like the command line's --rf/--vf: the touchdown errors they make go out as float32.
+        *[Param(f"TD_RF_{a}", x, True, -MAX_DISTANCE, MAX_DISTANCE, "target position ENU (m)")
+          for a, x in zip("XYZ", config.r_f)],
+        *[Param(f"TD_VF_{a}", x, True, -MAX_SPEED, MAX_SPEED, "target velocity ENU (m/s)")
+          for a, x in zip("XYZ", config.v_f)],
     ]
     return ParamTable(rw + ro)

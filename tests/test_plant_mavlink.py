@@ -179,6 +179,11 @@ def test_parameters(launch):
     assert any("read-only" in m.text for m in answer if m.get_type() == "STATUSTEXT")
     gcs.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", float("nan"), 9)
     assert gcs.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == "COM_OF_LOSS_T").param_value == 2.5
+    # A target the touchdown errors cannot be computed and sent from (once crashed the plant at touchdown).
+    gcs.mav.param_set_send(1, 1, b"TD_RF_X", 3e38, 9)
+    answer = gcs.collect(0.5, ["PARAM_VALUE", "STATUSTEXT"])
+    assert [m.param_value for m in answer if m.get_type() == "PARAM_VALUE"] == [0.0]
+    assert any("out of" in m.text for m in answer if m.get_type() == "STATUSTEXT")
 
 
 def test_mission_ftp_timesync(launch):
