@@ -52,7 +52,9 @@ class ParamService(Service):
         v, name = self.vehicle, str(msg.param_id)
         why = v.params.try_set(name, float(msg.param_value))
         if why is not None:
-            v.say(mavlink.MAV_SEVERITY_WARNING, f"Param set refused: {why}"[:50], "param", wall)
+            # Rate-limited per known parameter (each refusal explained), and once for all unknown names.
+            key = f"param-{name}" if v.params.get(name) else "param"
+            v.say(mavlink.MAV_SEVERITY_WARNING, f"Param set refused: {why}"[:50], key, wall)
             if v.params.get(name):
                 v.reply(self._value(v.params.index(name)), origin)
             return
