@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavguide.experiment import run as experiment
-from mavguide.experiment.run import CsvTable, Progress, draw_case
+from mavguide.cli import experiment
+from mavguide.experiment import CsvTable, Progress, draw_case
 from mavguide.experiment.report import _ranges
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ SUBCOMMANDS = {
     "bridge": ("mavguide.telemetry.bridge", "publish any MAVLink link on Zenoh"),
     "log": ("mavguide.telemetry.logger", "log Zenoh telemetry to files"),
     "router": ("mavguide.telemetry.router", "run a Zenoh router-mode session"),
-    "experiment": ("mavguide.experiment.run", "reproduce the paper's Section 5 (Monte Carlo)"),
+    "experiment": ("mavguide.cli.experiment", "reproduce the paper's Section 5 (Monte Carlo)"),
     "demo": ("mavguide.demo.run", "one full SITL landing: plant, guidance, telemetry, plots"),
     "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
 }

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mavguide.experiment.run import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
+from mavguide.experiment.settings import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
 
 COLORS = {"alg1-paper": "tab:blue", "alg1-default": "tab:green", "reference": "tab:orange"}
 SCENARIO_NAMES = {"none": "no wind", "uni": "unidirectional gusts", "any": "random-direction gusts"}

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from mavguide.guidance.algorithm1 import PlanOptions
-from mavguide.experiment.run import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
+from mavguide.experiment.settings import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
 
 _DEFAULT = PlanOptions()  # our default variant, described in the notes as it is
 
@@ -40,7 +40,7 @@ COMPONENTS = (("eps_rx", "eps_x (m)"), ("eps_ry", "eps_y (m)"), ("eps_rz", "eps_
               ("eps_vx", "eps_vx (m/s)"), ("eps_vy", "eps_vy (m/s)"), ("eps_vz", "eps_vz (m/s)"))
 
 # The paper's Tables 2-4 as (Alg. 1 mean, bvp4c mean, Alg. 1 max, bvp4c max).
-# Time and eps_x are DESIGN.md section 3; the other rows are transcribed from
+# Time and eps_x are the paper's, as read from its tables; the other rows are transcribed from
 # the OCR text of the paper (seed/landing-paper.txt): "?" marks an exponent
 # the OCR lost, "†" a value as printed that cannot be right (max below mean).
 PAPER_TABLES = {
@@ -333,7 +333,7 @@ def notes_lines(settings: Settings, info: RunInfo) -> list[str]:
         f"{'doubled nodes at the gust switches' if _DEFAULT.switch_nodes else 'uniform nodes'}.",
         "- Reference: scipy.integrate.solve_bvp on the full nonlinear TPBVP (tol 1e-3, max 1000 nodes), "
         "our counterpart of bvp4c, with the paper's initial guess.",
-        "- Paper figures: compute time and eps_x from DESIGN.md section 3; the other components "
+        "- Paper figures: compute time and eps_x as read from the paper's tables; the other components "
         "transcribed from the paper's OCR text: '?' marks an exponent the OCR lost, '†' a value as "
         "printed that cannot be right (its maximum is below its mean).",
         "- Every number here is recomputed from results.csv and convergence.csv (one row per case and "

@@ -1,0 +1,139 @@
+"""``mavguide experiment``: the command line of :func:`mavguide.experiment.run_experiment`.
+
+Every flag is checked before anything is written; a bad one gives a one-line
+``mavguide experiment: error: ...`` and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+from mavguide.cli.common import ArgumentParser, fail, seed_type
+from mavguide.experiment.pool import clock
+from mavguide.experiment.run import run_experiment
+from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, Settings
+from mavguide.experiment.tables import FolderError
+from mavguide.model.gusts import SCENARIOS
+
+PROG = "mavguide experiment"
+
+
+def bounded_int(low: int, high: int) -> Callable[[str], int]:
+    """argparse type: an integer from ``low`` to ``high``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer from {low} to {high} (got {text!r})") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be from {low} to {high} (got {value})")
+        return value
+    return parse
+
+
+def int_list(low: int, high: int) -> Callable[[str], tuple[int, ...]]:
+    """argparse type: comma-separated integers from ``low`` to ``high``, sorted, without repeats."""
+    def parse(text: str) -> tuple[int, ...]:
+        try:
+            values = sorted({int(v) for v in text.split(",") if v.strip()})
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated integers (got {text!r})") from None
+        if not values or values[0] < low or values[-1] > high:
+            raise argparse.ArgumentTypeError(f"expected integers from {low} to {high} (got {text!r})")
+        return tuple(values)
+    return parse
+
+
+def scenario_list(text: str) -> tuple[str, ...]:
+    """argparse type: a comma-separated subset of the gust scenarios, in their canonical order."""
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names or any(s not in SCENARIOS for s in names):
+        raise argparse.ArgumentTypeError(f"choose from {','.join(SCENARIOS)} (got {text!r})")
+    # The canonical order, so that the report reads like the paper.
+    return tuple(s for s in SCENARIOS if s in names)
+
+
+def folder(text: str) -> Path:
+    """argparse type: an output folder (not the empty string, which would mean here)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder name")
+    return Path(text)
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(
+        prog=PROG,
+        description="Reproduce the paper's Section 5 Monte Carlo (Figs. 2-12, Tables 2-4) "
+                    "with Algorithm 1 and the solve_bvp reference solver.")
+    runs = bounded_int(1, MAX_RUNS)
+    p.add_argument("--out", required=True, type=folder, metavar="DIR",
+                   help="output folder (created; a rerun resumes it)")
+    p.add_argument("--runs", type=runs, default=None,
+                   help=f"random cases per scenario, at most {MAX_RUNS} "
+                        f"(default {FULL.runs}; --quick: {QUICK.runs})")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of all random draws (default 0)")
+    p.add_argument("--quick", action="store_true",
+                   help="a small run that finishes in a minute or two on two cores")
+    p.add_argument("--workers", type=bounded_int(1, MAX_WORKERS), default=None,
+                   help=f"worker processes, at most {MAX_WORKERS} (default: every core, here {os.cpu_count()})")
+    p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
+                   help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
+    p.add_argument("--skip-convergence", action="store_true", help="skip the convergence study (Figs. 2-3)")
+    p.add_argument("--convergence-runs", type=runs, default=None,
+                   help=f"random cases per convergence point, at most {MAX_RUNS} "
+                        f"(default {FULL.convergence_runs}; --quick: {QUICK.convergence_runs})")
+    p.add_argument("--n-values", type=int_list(1, MAX_N), default=None, metavar="N,N,...",
+                   help=f"values of N (1 to {MAX_N}) of the sweep at M = 100 (default "
+                        f"{','.join(map(str, FULL.n_values))})")
+    p.add_argument("--m-values", type=int_list(2, MAX_M), default=None, metavar="M,M,...",
+                   help=f"values of M (2 to {MAX_M}) of the sweep at N = 100 (default "
+                        f"{','.join(map(str, FULL.m_values))})")
+    return p
+
+
+def resolve_settings(args: argparse.Namespace) -> Settings:
+    """The settings of a command line (``--quick`` is a preset; explicit flags win)."""
+    preset = QUICK if args.quick else FULL
+
+    def pick(value, default):
+        return default if value is None else value
+
+    return Settings(
+        runs=pick(args.runs, preset.runs), seed=args.seed, scenarios=tuple(args.scenarios),
+        convergence=not args.skip_convergence,
+        convergence_runs=pick(args.convergence_runs, preset.convergence_runs),
+        n_values=pick(args.n_values, preset.n_values), m_values=pick(args.m_values, preset.m_values),
+    )
+
+
+def _log(message: str) -> None:
+    print(f"{PROG}: {message}", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    settings = resolve_settings(args)
+    try:
+        result = run_experiment(settings, args.out, args.workers, command=argv, log=_log)
+    except FolderError as exc:
+        return fail(PROG, str(exc))
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted; the finished rows are saved in {args.out}. "
+              "Rerun the same command to resume.", file=sys.stderr)
+        return 130
+    except BrokenProcessPool:
+        return fail(PROG, f"a worker process died (out of memory?); the finished rows are saved in "
+                          f"{args.out}; rerun the same command to resume", code=1)
+    if result.figure_note:
+        _log(result.figure_note)
+    _log(f"wrote {result.report} ({result.rows_written} new rows, {clock(result.wall_s)} wall)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""Random cases of ``mavguide experiment`` and the tasks that solve them.
+
+The tasks run in the worker processes: each returns the rows it computed.
+Case ``k`` of a random stream draws from ``default_rng([seed, stream, k])``, so
+neither a resume nor the number of workers changes any number.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavguide.experiment.settings import (
+    ALG1_VARIANTS, CONVERGENCE_STREAM, R0_HIGH, R0_LOW, R_F, V0_HIGH, V0_LOW, V_F, Settings, alg1_options,
+)
+from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.model.gusts import SCENARIOS, generate_gusts
+from mavguide.model.physics import Environment
+from mavguide.reference.bvp import solve_reference
+from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
+
+
+@dataclass(frozen=True)
+class Case:
+    """One random landing: initial state and gust profile."""
+
+    r0: np.ndarray
+    v0: np.ndarray
+    env: Environment
+
+
+def draw_case(seed: int, stream: int, k: int, scenario: str) -> Case:
+    """Case ``k`` of a random stream, reproducible on its own (Eq. 41 box)."""
+    rng = np.random.default_rng([seed, stream, k])
+    r0 = rng.uniform(R0_LOW, R0_HIGH)
+    v0 = rng.uniform(V0_LOW, V0_HIGH)
+    return Case(r0, v0, Environment(gusts=generate_gusts(scenario, rng=rng)))
+
+
+@dataclass(frozen=True)
+class CaseTask:
+    """One solver on one case of a scenario: one row of ``results.csv``."""
+
+    seed: int
+    scenario: str
+    case: int
+    solver: str
+    N: int
+    M: int
+    table: str = field(default="results", init=False)
+
+    @property
+    def kind(self) -> str:
+        return f"{self.solver}/{'calm' if self.scenario == 'none' else 'gusts'}"
+
+    @property
+    def prior_s(self) -> float:
+        """Rough wall time before any is measured (for the first time-left estimate)."""
+        if self.solver == "reference":
+            return 0.1 if self.scenario == "none" else 2.0
+        return 0.03
+
+    def keys(self) -> list[tuple[str, ...]]:
+        return [(self.scenario, str(self.case), self.solver)]
+
+    def run(self) -> list[dict]:
+        case = draw_case(self.seed, SCENARIOS.index(self.scenario), self.case, self.scenario)
+        row = {"scenario": self.scenario, "case": self.case, "solver": self.solver}
+        row.update(zip(("x0", "y0", "z0"), case.r0))
+        row.update(zip(("vx0", "vy0", "vz0"), case.v0))
+        try:
+            row.update(self._solve(case))
+        except Exception as exc:  # noqa: BLE001 - a crash is a listed failure, not a lost case
+            row.update(status=-1, outcome="failed", message=f"{type(exc).__name__}: {exc}")
+        return [row]
+
+    def _solve(self, case: Case) -> dict:
+        if self.solver == "reference":
+            return _solve_reference(case)
+        options = alg1_options(self.solver, self.N, self.M)
+        plan = plan_landing(case.r0, case.v0, R_F, V_F, case.env, options)
+        out = {"status": plan.status, "message": plan.message, "T": plan.T, "cost": plan.cost,
+               "compute_s": plan.compute_s, "iterations": plan.iterations}
+        if not plan.success:
+            return out | {"outcome": "failed"}
+        return out | {"outcome": "ok"} | _error_fields(evaluate_plan(plan, R_F, V_F, case.env))
+
+
+def _solve_reference(case: Case) -> dict:
+    sol = solve_reference(case.r0, case.v0, R_F, V_F, case.env)
+    out = {"status": sol.status, "message": sol.message, "compute_s": sol.compute_s, "nodes": sol.nodes}
+    if not sol.usable:
+        return out | {"outcome": "failed"}
+    y_T, _ = simulate(sol.control, sol.T, case.r0, case.v0, case.env)
+    out |= {"T": sol.T, "cost": sol.cost, "outcome": "ok" if sol.success else "not_converged"}
+    return out | _error_fields(errors_at_end(y_T, R_F, V_F))
+
+
+def _error_fields(ev) -> dict:
+    out = {"eps_r": ev.eps_r, "eps_v": ev.eps_v, "land_x": ev.r_T[0], "land_y": ev.r_T[1]}
+    out.update(zip(("eps_rx", "eps_ry", "eps_rz"), ev.eps_r_xyz))
+    out.update(zip(("eps_vx", "eps_vy", "eps_vz"), ev.eps_v_xyz))
+    return out
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One Algorithm 1 variant on one convergence case, at several (N, M) points."""
+
+    seed: int
+    sweep: str  # "N" or "M": the parameter that varies
+    variant: str
+    case: int
+    points: tuple[tuple[int, int], ...]  # (N, M)
+    scenario: str = "any"
+    table: str = field(default="convergence", init=False)
+
+    @property
+    def kind(self) -> str:
+        return f"sweep-{self.sweep}/{self.variant}"
+
+    @property
+    def prior_s(self) -> float:
+        """Rough wall time: the true-dynamics check plus a plan that grows with N * M."""
+        return sum(0.015 + 1.5e-7 * N * M for N, M in self.points)
+
+    def keys(self) -> list[tuple[str, ...]]:
+        return [(self.sweep, self.variant, str(N), str(M), str(self.case)) for N, M in self.points]
+
+    def run(self) -> list[dict]:
+        case = draw_case(self.seed, CONVERGENCE_STREAM, self.case, self.scenario)
+        return [self._point(case, N, M) for N, M in self.points]
+
+    def _point(self, case: Case, N: int, M: int) -> dict:
+        row = {"sweep": self.sweep, "variant": self.variant, "N": N, "M": M, "case": self.case}
+        try:
+            plan = plan_landing(case.r0, case.v0, R_F, V_F, case.env, alg1_options(self.variant, N, M))
+            row |= {"status": plan.status, "T": plan.T, "iterations": plan.iterations,
+                    "compute_s": plan.compute_s, "outcome": "ok" if plan.success else "failed"}
+            if plan.success:
+                ev = evaluate_plan(plan, R_F, V_F, case.env)
+                row |= {"eps_r": ev.eps_r, "eps_v": ev.eps_v}
+        except Exception:  # noqa: BLE001 - counted as a failed point in the report
+            row |= {"status": -1, "outcome": "failed"}
+        return row
+
+
+Task = CaseTask | SweepTask
+
+
+def run_task(task: Task) -> tuple[list[dict], float]:
+    """Worker entry point: the task's rows and its wall time (for the time estimate)."""
+    start = time.perf_counter()
+    rows = task.run()
+    return rows, time.perf_counter() - start
+
+
+def build_tasks(settings: Settings) -> list[Task]:
+    """All tasks of a run, the slowest kinds first (better load balance)."""
+    tasks: list[Task] = []
+    for solver in ("reference", *ALG1_VARIANTS):
+        for scenario in sorted(settings.scenarios, key=lambda s: s == "none"):
+            tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M)
+                      for k in range(settings.runs)]
+    if settings.convergence:
+        sweeps = {"M": tuple((settings.sweep_N, M) for M in settings.m_values),
+                  "N": tuple((N, settings.sweep_M) for N in settings.n_values)}
+        for sweep, points in sweeps.items():
+            for variant in ALG1_VARIANTS:
+                tasks += [SweepTask(settings.seed, sweep, variant, k, points, settings.convergence_scenario)
+                          for k in range(settings.convergence_runs)]
+    return tasks
+
+
+def pending_tasks(tasks: list[Task], done: dict[str, set]) -> list[Task]:
+    """The tasks (or the points of sweep tasks) whose rows are not in the CSVs yet."""
+    out: list[Task] = []
+    for task in tasks:
+        seen = done[task.table]
+        if isinstance(task, SweepTask):
+            points = tuple(p for p, key in zip(task.points, task.keys()) if key not in seen)
+            if points:
+                out.append(SweepTask(task.seed, task.sweep, task.variant, task.case, points, task.scenario))
+        elif task.keys()[0] not in seen:
+            out.append(task)
+    return out
