@@ -1,17 +1,24 @@
 """``mavguide experiment``: end to end (small), resume, torn-line repair, bad flags."""
+import ast
 import csv
+import dataclasses
 import io
+import json
 import os
+import re
 import shutil
 import subprocess
 import sys
+from argparse import ArgumentTypeError
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mavguide.cli import experiment
-from mavguide.experiment import CsvTable, Progress, draw_case
+from mavguide.experiment import (
+    MAX_M, MAX_RUNS, MAX_WORKERS, CsvTable, ExperimentResult, Progress, Settings, draw_case, run_experiment,
+)
 from mavguide.experiment.report import _ranges
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -160,3 +167,104 @@ def test_ranges_and_progress_estimate():
     progress.update("fast", 0.1)
     # Measured means where seen (2 slow at 2 s, 9 fast at 0.1 s), the prior elsewhere, on 2 workers.
     assert progress.seconds_left() == pytest.approx((2 * 2.0 + 9 * 0.1 + 4 * 0.5) / 2)
+
+
+# ----------------------------------------------------------------------------
+# Bounds of the sizes, the library entry point, the module layout
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--runs", "100000000000"], r"argument --runs: must be from 1 to 100000 \(got 100000000000\)"),
+    (["--runs", "1e11"], r"argument --runs: expected an integer from 1 to 100000 \(got '1e11'\)"),
+    (["--convergence-runs", "100001"], r"argument --convergence-runs: must be from 1 to 100000"),
+    (["--workers", "257"], r"argument --workers: must be from 1 to 256 \(got 257\)"),
+    (["--m-values", "10,2000000"], r"argument --m-values: expected integers from 2 to 1000000"),
+    (["--n-values", "1,10001"], r"argument --n-values: expected integers from 1 to 10000"),
+    (["--out", ""], r"argument --out: expected a folder name"),
+])
+def test_sizes_out_of_bounds_exit_2_with_their_bound(argv, message, tmp_path, capsys):
+    argv = ["--out", str(tmp_path / "o"), *argv]
+    with pytest.raises(SystemExit) as exc:
+        experiment.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("mavguide experiment: error: ")
+    assert re.search(message, err), err
+    assert not (tmp_path / "o").exists()
+
+
+def test_bound_types_name_the_range():
+    with pytest.raises(ArgumentTypeError, match=r"must be from 1 to 100000 \(got 0\)"):
+        experiment.bounded_int(1, MAX_RUNS)("0")
+    with pytest.raises(ArgumentTypeError, match=r"expected integers from 2 to 1000000 \(got '1'\)"):
+        experiment.int_list(2, MAX_M)("1")
+    assert experiment.int_list(2, MAX_M)("100, 10,100") == (10, 100)
+    assert experiment.scenario_list("any,none") == ("none", "any")
+
+
+def test_runs_too_large_from_the_dispatcher_exits_2(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-m", "mavguide", "experiment", "--out", str(tmp_path / "o"),
+                           "--runs", "100000000000"], capture_output=True, text=True, env=env, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr == ("mavguide experiment: error: argument --runs: "
+                           "must be from 1 to 100000 (got 100000000000)\n")
+    assert not (tmp_path / "o").exists()
+
+
+def test_run_experiment_resumes_a_finished_folder(small_run, tmp_path):
+    out = tmp_path / "again"
+    shutil.copytree(small_run, out)
+    stored = json.loads((out / "settings.json").read_text())
+    settings = Settings(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items()})
+    messages = []
+    result = run_experiment(settings, out, workers=2, log=messages.append)
+    assert isinstance(result, ExperimentResult)
+    assert (result.tasks_run, result.rows_written, result.rows_resumed) == (0, 0, 3 * 4 * 3 + 16)
+    assert result.report == out / "report.md" and result.report.is_file()
+    assert {name for name, _ in result.figures} == set(FIGURES)
+    assert messages == [f"0 tasks to run on 2 worker(s), {3 * 4 * 3 + 16} rows already in {out}"]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        result.wall_s = 0.0
+
+
+def test_run_experiment_refuses_a_bad_worker_count(tmp_path):
+    settings = Settings(runs=1, seed=0, scenarios=("none",), convergence=False, convergence_runs=1,
+                        n_values=(1,), m_values=(10,))
+    with pytest.raises(ValueError, match="workers must be from 1 to 256"):
+        run_experiment(settings, tmp_path / "o", workers=MAX_WORKERS + 1)
+    assert not (tmp_path / "o").exists()
+
+
+def experiment_imports() -> dict[str, set[str]]:
+    """Module -> the ``mavguide`` modules it imports, at the top or inside a function."""
+    graph = {}
+    for path in sorted((ROOT / "mavguide" / "experiment").glob("*.py")):
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                found.add(node.module)
+            elif isinstance(node, ast.Import):
+                found.update(alias.name for alias in node.names)
+        graph[path.stem] = {name for name in found if name.startswith("mavguide")}
+    return graph
+
+
+def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
+    for path in (ROOT / "mavguide" / "experiment").glob("*.py"):
+        assert len(path.read_text().splitlines()) <= 500, path.name
+    graph = experiment_imports()
+    allowed = ("mavguide.model.", "mavguide.truth.", "mavguide.guidance.", "mavguide.reference.",
+               "mavguide.experiment.")
+    for module, imports in graph.items():
+        assert all(name.startswith(allowed) for name in imports), (module, imports)
+    # The package's own modules (the __init__ aside, which gathers them) in an order
+    # where each imports only those before it: no cycle, lazy imports included.
+    inner = {m: {i.rsplit(".", 1)[1] for i in imports if i.startswith("mavguide.experiment.")}
+             for m, imports in graph.items() if m != "__init__"}
+    ordered: list[str] = []
+    while len(ordered) < len(inner):
+        ready = [m for m in inner if m not in ordered and inner[m] <= set(ordered)]
+        assert ready, f"import cycle among {sorted(set(inner) - set(ordered))}"
+        ordered += sorted(ready)
+    assert ordered[0] == "settings" and ordered[-1] == "run"

@@ -156,6 +156,20 @@ def run_task(task: Task) -> tuple[list[dict], float]:
     return rows, time.perf_counter() - start
 
 
+def compile_kernels() -> None:
+    """Compile Algorithm 1's numba kernels once, in this process, before the workers start.
+
+    numba's kernels freshly compiled in a process and those loaded from its
+    on-disk cache differ in the last bits (numba 0.68, fastmath kernels), and
+    Algorithm 1 amplifies that to ~1e-8 relative in the landing errors. With
+    the cache written here first, every worker loads the same machine code, so
+    a resumed row repeats the row it replaces bit for bit.
+    """
+    case = draw_case(0, CONVERGENCE_STREAM, 0, "any")
+    for variant in ALG1_VARIANTS:
+        plan_landing(case.r0, case.v0, R_F, V_F, case.env, alg1_options(variant, 3, 100))
+
+
 def build_tasks(settings: Settings) -> list[Task]:
     """All tasks of a run, the slowest kinds first (better load balance)."""
     tasks: list[Task] = []

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from mavguide.experiment.cases import build_tasks, pending_tasks
+from mavguide.experiment.cases import build_tasks, compile_kernels, pending_tasks
 from mavguide.experiment.plots import write_figures
 from mavguide.experiment.pool import run_pool
 from mavguide.experiment.report import RunInfo, write_report
@@ -80,6 +80,8 @@ def run_experiment(settings: Settings, out: Path | str, workers: int | None = No
     tasks = pending_tasks(build_tasks(settings), folder.done)
     resumed = folder.rows_present
     say(f"{len(tasks)} tasks to run on {workers} worker(s)" + (f", {resumed} rows already in {out}" if resumed else ""))
+    if tasks:
+        compile_kernels()
     written = run_pool(tasks, folder.tables, workers, progress or sys.stderr)
 
     results, convergence = folder.tables["results"].read(), folder.tables["convergence"].read()
