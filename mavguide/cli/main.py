@@ -14,7 +14,7 @@ SUBCOMMANDS = {
     "bridge": ("mavguide.cli.bridge", "publish any MAVLink link on Zenoh"),
     "log": ("mavguide.cli.log", "log Zenoh telemetry to files"),
     "router": ("mavguide.cli.router", "run a Zenoh router-mode session"),
-    "experiment": ("mavguide.experiment.run", "reproduce the paper's Section 5 (Monte Carlo)"),
+    "experiment": ("mavguide.cli.experiment", "reproduce the paper's Section 5 (Monte Carlo)"),
     "demo": ("mavguide.cli.demo", "one full SITL landing: plant, guidance, telemetry, plots"),
     "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
 }
