@@ -2,7 +2,8 @@
 
 Every import is read from the source with ``ast`` (function-level, lazy imports
 included), so a shortcut taken inside a function breaks this test as surely as one
-at the top of a module.
+at the top of a module. Only imports under ``if TYPE_CHECKING:`` are left out: they
+never run (a plant service names the vehicle type it serves that way).
 """
 from __future__ import annotations
 
@@ -53,7 +54,7 @@ def _imports(name: str, path: Path) -> set[str]:
     tree = ast.parse(path.read_text(), filename=str(path))
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     targets: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _executed(tree):
         if isinstance(node, ast.Import):
             targets.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -61,9 +62,23 @@ def _imports(name: str, path: Path) -> set[str]:
             if node.level:
                 anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join([*anchor, base] if base else anchor)
-            targets.add(base)
-            targets.update(f"{base}.{alias.name}" for alias in node.names)
+            for alias in node.names:  # `from pkg import submodule` imports the submodule
+                full = f"{base}.{alias.name}"
+                targets.add(full if full in MODULES else base)
     return {_known(t) for t in targets if _known(t) is not None} - {name}
+
+
+def _executed(tree: ast.AST):
+    """Every node that can run: all of them but the bodies of ``if TYPE_CHECKING:`` (type-only imports)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and ast.unparse(child.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+                stack.extend(child.orelse)
+                continue
+            stack.append(child)
 
 
 def _known(target: str) -> str | None:
@@ -137,7 +152,7 @@ def test_the_checker_sees_lazy_and_relative_imports(tmp_path):
     source = tmp_path / "probe.py"
     source.write_text("def f():\n    from mavguide.cli import main\n    from .physics import G0\n")
     found = _imports("mavguide.model.probe", source)
-    assert found == {"mavguide.cli", "mavguide.cli.main", "mavguide.model.physics"}
+    assert found == {"mavguide.cli.main", "mavguide.model.physics"}
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))

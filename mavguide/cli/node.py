@@ -9,9 +9,25 @@ import math
 import sys
 from pathlib import Path
 
-from mavguide.cli.common import (ArgumentParser, UsageError, add_mavlink_argument, add_zenoh_arguments, fail,
-                                 float_range, int_range, positive_float, read_json_file, zenoh_settings)
-from mavguide.defaults import REPLAN_RATE, SETPOINT_RATE, TARGET_POSITION, TARGET_VELOCITY, VEHICLE_NAME
+from mavguide.cli.common import (
+    ArgumentParser,
+    UsageError,
+    add_mavlink_argument,
+    add_zenoh_arguments,
+    fail,
+    float_range,
+    int_range,
+    positive_float,
+    read_json_file,
+    zenoh_settings,
+)
+from mavguide.defaults import (
+    REPLAN_RATE,
+    SETPOINT_RATE,
+    TARGET_POSITION,
+    TARGET_VELOCITY,
+    VEHICLE_NAME,
+)
 
 PROG = "mavguide node"
 
@@ -112,7 +128,7 @@ def main(argv: list[str]) -> int:
         return fail(PROG, str(exc))
     from mavguide.node.config import NodeError
     from mavguide.node.flight import exit_code
-    from mavguide.node.node import GuidanceNode
+    from mavguide.node.run import run_node
 
     log = (lambda _t: None) if args.quiet else None
     try:
@@ -120,7 +136,7 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:  # a bad Zenoh configuration (ConfigError)
         return fail(PROG, str(exc))
     try:
-        summary = GuidanceNode(config, publisher=publisher, log=log).run()
+        summary = run_node(config, publisher=publisher, log=log)
     except NodeError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         if args.json:

@@ -7,5 +7,6 @@ landing's verdict), :mod:`~mavguide.node.node` (the process that ties them).
 """
 from mavguide.node.config import EXIT_CODES, LandingBounds, NodeConfig, NodeError
 from mavguide.node.node import GuidanceNode
+from mavguide.node.run import run_node
 
-__all__ = ["EXIT_CODES", "GuidanceNode", "LandingBounds", "NodeConfig", "NodeError"]
+__all__ = ["EXIT_CODES", "GuidanceNode", "LandingBounds", "NodeConfig", "NodeError", "run_node"]

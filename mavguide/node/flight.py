@@ -9,13 +9,17 @@ setpoint-loss failsafe takes over).
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
-from mavguide.node.config import EXIT_ABORTED, EXIT_CRASHED, EXIT_FAILSAFE, EXIT_LANDED, EXIT_NOT_LANDED, NodeError
+from mavguide.node.config import (
+    EXIT_ABORTED,
+    EXIT_CRASHED,
+    EXIT_FAILSAFE,
+    EXIT_LANDED,
+    EXIT_NOT_LANDED,
+    NodeError,
+)
+from mavguide.node.node import GuidanceNode
 from mavguide.node.verdict import CRASHED, LANDED, Touchdown, judge
-
-if TYPE_CHECKING:
-    from mavguide.node.node import GuidanceNode
 
 __all__ = ["fly", "exit_code"]
 

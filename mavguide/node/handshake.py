@@ -8,17 +8,21 @@ duplicated datagram therefore costs a retry, never the flight.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
-from mavguide.mavlink.vocabulary import (MAV_AUTOPILOT_INVALID, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE,
-                                         MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_RESULT_ACCEPTED,
-                                         MAV_RESULT_IN_PROGRESS, MAV_RESULT_TEMPORARILY_REJECTED, MAV_TYPE_GCS,
-                                         PX4_MAIN_MODE_OFFBOARD)
 from mavguide.mavlink import px4_modes
+from mavguide.mavlink.vocabulary import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_TYPE_GCS,
+    PX4_MAIN_MODE_OFFBOARD,
+)
 from mavguide.node.config import EXIT_REFUSED, EXIT_SILENT, NodeError
-
-if TYPE_CHECKING:
-    from mavguide.node.node import GuidanceNode
+from mavguide.node.node import GuidanceNode
 
 __all__ = ["find_vehicle", "enter_offboard", "backoff"]
 

@@ -1,5 +1,7 @@
 """The guidance node: closed-loop Algorithm 1 over MAVLink (offboard), like a PX4 companion.
 
+The process is :func:`mavguide.node.run.run_node`; this module is its state and I/O.
+
 1. find the vehicle and pin it (:mod:`~mavguide.node.handshake`): one system, one
    address; nobody else is answered;
 2. stream SET_POSITION_TARGET_LOCAL_NED acceleration setpoints, switch to offboard
@@ -23,14 +25,22 @@ from collections import deque
 
 import numpy as np
 
-from mavguide.guidance.algorithm1 import warm_up
 from mavguide.guidance.closed_loop import ClosedLoopGuidance
-from mavguide.mavlink.vocabulary import (FRAME_LOCAL_NED, MAV_AUTOPILOT_INVALID, MAV_TYPE_ONBOARD_CONTROLLER,
-                                         TYPE_MASK_ACCEL)
+from mavguide.mavlink.vocabulary import (
+    FRAME_LOCAL_NED,
+    MAV_AUTOPILOT_INVALID,
+    MAV_TYPE_ONBOARD_CONTROLLER,
+    TYPE_MASK_ACCEL,
+)
 from mavguide.model.frames import control_to_setpoint_ned
 from mavguide.model.physics import Environment
-from mavguide.node import flight, handshake
-from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeConfig, NodeError
+from mavguide.node.config import (
+    EXIT_NO_PLAN,
+    EXIT_REFUSED,
+    EXIT_SILENT,
+    NodeConfig,
+    NodeError,
+)
 from mavguide.node.link import LinkError, NodeLink, Received
 from mavguide.node.view import VehicleView
 
@@ -81,24 +91,14 @@ class GuidanceNode:
         self._lags: deque[float] = deque(maxlen=LAG_SAMPLES)
         self.blind = False
 
-    # ------------------------------------------------------------------ run
-    def run(self) -> dict:
-        """Connect, enter offboard, fly to touchdown. Returns the summary dictionary."""
-        warm_up()  # the first plan must not cost a kernel load inside the loop
+    def open(self) -> None:
         try:
             self.link = NodeLink(self.cfg.mavlink, self.cfg.source_system, self.cfg.source_component)
         except LinkError as exc:
             raise NodeError(str(exc), 2) from None
-        try:
-            handshake.find_vehicle(self)
-            self._wait_for_state()
-            self._first_plan()
-            handshake.enter_offboard(self)
-            self.event("offboard")
-            start = time.monotonic()
-            summary = flight.fly(self)
-            return {**summary, "wall_flight_s": time.monotonic() - start}
-        finally:
+
+    def close(self) -> None:
+        if self.link is not None:
             self.link.close()
 
     @property
@@ -106,7 +106,7 @@ class GuidanceNode:
         sysid, compid, _ = self.link.pinned
         return sysid, compid
 
-    def _wait_for_state(self) -> None:
+    def wait_for_state(self) -> None:
         deadline = time.monotonic() + self.cfg.connect_timeout
         while self.view.r_enu is None:
             if time.monotonic() > deadline:
@@ -116,7 +116,7 @@ class GuidanceNode:
         if self.view.r_enu[2] <= 0.0:
             raise NodeError(f"the vehicle is not above the pad (altitude {self.view.r_enu[2]:.3f} m)", EXIT_REFUSED)
 
-    def _first_plan(self) -> None:
+    def first_plan(self) -> None:
         """The plan flown from t = 0, from the held initial state; no plan, no flight."""
         first = self.guidance.update(0.0, self.view.r_enu, self.view.v_enu)
         self.publish_plan(first, 0.0)

@@ -15,8 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.mavlink import px4_modes
-from mavguide.mavlink.vocabulary import (MAV_LANDED_STATE_ON_GROUND, MAV_MODE_FLAG_SAFETY_ARMED, MAV_STATE_CRITICAL,
-                                         MAV_STATE_EMERGENCY)
+from mavguide.mavlink.vocabulary import (
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_EMERGENCY,
+)
 from mavguide.model.frames import ned_to_enu
 
 __all__ = ["VehicleView", "MAX_POSITION", "MAX_SPEED", "TOUCHDOWN_NAMES"]
