@@ -47,6 +47,9 @@ def test_human_readable_table():
     (["--r0", "1", "2", "--v0", "0", "0", "-400"], "expected 3 arguments"),
     (["--r0", "1", "2", "-5", "--v0", "0", "0", "-400"], "altitude"),
     ([*CASE, "--M", "1"], "--M"),
+    ([*CASE, "--M", "300000000"], "--M"),  # once ran the machine out of memory
+    ([*CASE, "--N", "-1"], "--N"),
+    ([*CASE, "--repeat", "0"], "--repeat"),
     ([*CASE, "--r0", "1", "2", "nan"], "finite"),
     ([*CASE, "--wind", "storm"], "invalid choice"),
     ([*CASE, "--tol", "-1"], "--tol"),

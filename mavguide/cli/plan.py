@@ -17,29 +17,35 @@ import statistics
 import numpy as np
 
 from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
-from mavguide.cli.common import ArgumentParser, fail, finite_float, seed_type
+from mavguide.cli.common import ArgumentParser, fail, finite_float, int_range, seed_type
+from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
 from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference
 
 PROG = "mavguide plan"
+#: Sizes a plan can take without running the machine out of memory (each node holds ~100 bytes
+#: per iteration; a million nodes is far past where the integration error stops falling).
+MAX_ITERATIONS = 10_000
+MAX_NODES = 1_000_000
+MAX_REPEAT = 10_000
 
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Plan one energy-optimal landing (paper frame: ENU, pad at the origin).")
     p.add_argument("--r0", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="initial position (m)")
     p.add_argument("--v0", nargs=3, type=finite_float, required=True, metavar=("VX", "VY", "VZ"), help="initial velocity (m/s)")
-    p.add_argument("--rf", nargs=3, type=finite_float, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"), help="target position (default 0 0 0)")
-    p.add_argument("--vf", nargs=3, type=finite_float, default=[0.0, 0.0, -0.1], metavar=("VX", "VY", "VZ"), help="target velocity (default 0 0 -0.1)")
+    p.add_argument("--rf", nargs=3, type=finite_float, default=list(TARGET_POSITION), metavar=("X", "Y", "Z"), help="target position (default %(default)s)")
+    p.add_argument("--vf", nargs=3, type=finite_float, default=list(TARGET_VELOCITY), metavar=("VX", "VY", "VZ"), help="target velocity (default %(default)s)")
     p.add_argument("--wind", choices=SCENARIOS, default="none", help="gust scenario (default none)")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the gust profile (default 0)")
-    p.add_argument("--N", type=int, default=50, help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
-    p.add_argument("--M", type=int, default=1000, help="time nodes (default 1000)")
+    p.add_argument("--N", type=int_range(0, MAX_ITERATIONS), default=50, help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
+    p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000, help=f"time nodes, 2 to {MAX_NODES} (default 1000)")
     p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-10; the paper variant has none)")
     p.add_argument("--paper", action="store_true", help="the paper's plain variant: fixed N, uniform nodes, trapezoidal rule")
     p.add_argument("--solver", choices=("alg1", "bvp"), default="alg1", help="Algorithm 1 or the solve_bvp reference")
-    p.add_argument("--repeat", type=int, default=1, help="solve K times and report the median compute time")
+    p.add_argument("--repeat", type=int_range(1, MAX_REPEAT), default=1, help="solve K times and report the median compute time")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
@@ -65,12 +71,6 @@ def main(argv: list[str]) -> int:
 def _check(args):
     if args.r0[2] <= 0.0:
         return f"--r0: altitude z0 must be positive (got {args.r0[2]:g})"
-    if args.M < 2:
-        return f"--M must be at least 2 (got {args.M})"
-    if args.N < 0:
-        return f"--N must be >= 0 (got {args.N})"
-    if args.repeat < 1:
-        return f"--repeat must be >= 1 (got {args.repeat})"
     if args.tol is not None and args.tol <= 0.0:
         return f"--tol must be positive (got {args.tol:g})"
     if args.paper and args.tol is not None:
