@@ -12,8 +12,12 @@ believed perturbation and the estimated disturbance cancelled::
     a_c     = sat(k_v (v_ref - v), a_max) - f(t, r, v) - d
 
 It can only descend (``v_ref,z <= v_f,z < 0`` above the target), so it never climbs
-away, and it arrives at the target's vertical speed. The gains are slow against
-any link delay (``k_v = 1 /s`` keeps 80 degrees of phase at 0.2 s of delay).
+away. Vertically ``z'' + k_v z' + k_v k_z z = k_v v_f,z``: with ``k_v = 2``,
+``k_z = 0.25`` /s its modes are -0.29 and -1.71 /s, and on the slow one
+``v = lambda_1 (z - v_f,z / k_z)``, so the vehicle crosses the pad's height at
+``-0.117`` m/s for a target of ``-0.1``: the law arrives at the target's vertical
+speed without overshooting below it. The loop is slow against a link delay (0.2 s
+costs 23 degrees of phase at the 2 rad/s crossover).
 """
 from __future__ import annotations
 
@@ -33,9 +37,9 @@ def _saturate(vector: np.ndarray, limit: float) -> np.ndarray:
 class TerminalDescent:
     """The bounded-rate descent law (gains in 1/s, limits in m/s and m/s^2)."""
 
-    velocity_gain: float = 1.0
-    position_gain: float = 0.5
-    altitude_gain: float = 0.5
+    velocity_gain: float = 2.0
+    position_gain: float = 0.25
+    altitude_gain: float = 0.25
     max_horizontal_speed: float = 2.0
     max_descent_speed: float = 3.0
     max_correction: float = 5.0
