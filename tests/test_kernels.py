@@ -3,7 +3,7 @@ import numpy as np
 
 from mavguide.guidance import _kernels as k
 from mavguide.model.gusts import GustProfile, generate_gusts
-from mavguide.model.physics import FALCON9, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation
+from mavguide.model.physics import FALCON9, perturbation, physics_params
 
 
 def test_kernel_perturbation_equals_the_physics_model():
@@ -12,8 +12,7 @@ def test_kernel_perturbation_equals_the_physics_model():
     v = rng.uniform(-400, 400, (200, 3))
     gusts = generate_gusts("any", 5)
     rows = rng.integers(0, gusts.w.shape[0], 200)
-    fast = k.perturbation_at_nodes(r, v, gusts.w, rows, FALCON9.drag_factor, FALCON9.areas,
-                                   GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT)
+    fast = k.perturbation_at_nodes(r, v, gusts.w, rows, physics_params(FALCON9))
     np.testing.assert_allclose(fast, perturbation(r, v, gusts.w[rows]), rtol=1e-13, atol=1e-15)
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark: Algorithm 1 (paper settings and our defaults) against the reference solver.
 
-On the same random cases of each scenario (DESIGN.md section 3 ranges), in one
+On the same random cases of each scenario (the ranges of `random_case`), in one
 process, this prints the median solve time of each solver, the ratio to the
 reference, the mean iterations and the mean true-dynamics errors (Eq. 33).
 A last line per scenario gives the optimality gap of Algorithm 1 (our default)

@@ -8,17 +8,25 @@ a millisecond. Everything here is private: :mod:`mavguide.guidance.linear` and
 
 Conventions: a forcing is five arrays ``(t, f, F, Phi, m)`` (nodes, samples,
 cumulative integrals and, for the cubic method, the slopes ``df/dt`` at the
-nodes) plus an integration ``method`` code; vectors are
-``float64`` arrays of shape ``(3,)``; ``(K, 3)`` arrays hold one row per node.
+nodes) plus an integration ``method`` code (``Forcing.arrays``, passed splatted
+or, to :func:`iterate`, as one tuple); vectors are ``float64`` arrays of shape
+``(3,)``; ``(K, 3)`` arrays hold one row per node. The physics is the one
+compiled :func:`mavguide.model.perturbation.perturbation` with its packed
+constants ``phys`` (:func:`mavguide.model.physics.physics_params`); the numba
+settings are those of :mod:`mavguide.model.jit`.
 """
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+from collections import namedtuple
 
-# Reassociation and contraction let the node loops vectorise; no "nnan"/"ninf",
-# so the checks for non-finite values still work.
-FAST = {"reassoc", "contract", "arcp", "nsz", "afn"}
+import numpy as np
+
+from mavguide.model.jit import jit
+from mavguide.model.perturbation import perturbation
+
+#: Settings of :func:`iterate`: iteration count ``N``, uniform nodes ``M``, stopping
+#: tolerance ``tol`` (<= 0: none), integration ``method`` code, ``switch_nodes`` flag.
+IterateOptions = namedtuple("IterateOptions", "N M tol method switch_nodes")
 
 LINEAR, TRAPEZOID, RECTANGLE, CUBIC = 0, 1, 2, 3
 METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE}
@@ -27,7 +35,7 @@ METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "recta
 K_CONVERGED, K_ITERATION_LIMIT, K_NO_ROOT, K_NON_FINITE_F, K_DIVERGED = 0, 1, 2, 3, 4
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def node_slopes(t, f):
     """Slopes ``df/dt`` at the nodes for the cubic (Hermite) interpolant.
 
@@ -56,7 +64,7 @@ def node_slopes(t, f):
     return m
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def _quadratic_slope(t, f, c, x, m, k):
     """Write into ``m[k]`` the slope at ``x`` of the quadratic through nodes c-1, c, c+1."""
     t0, t1, t2 = t[c - 1], t[c], t[c + 1]
@@ -68,7 +76,7 @@ def _quadratic_slope(t, f, c, x, m, k):
                    + f2 * (2 * x - t0 - t1) / ((t2 - t0) * (t2 - t1)))
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def integrate(t, f, m, method):
     """Cumulative ``F = int f`` and ``Phi = int F`` at the nodes (see Forcing.from_samples)."""
     K = t.size
@@ -96,7 +104,7 @@ def integrate(t, f, m, method):
     return F, Phi
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def forcing_at_time(t, f, F, Phi, m, method, T, out):
     """Write ``f, F, Phi, df/dt`` at time ``T`` into the rows of ``out`` (4, 3).
 
@@ -126,7 +134,7 @@ def forcing_at_time(t, f, F, Phi, m, method, T, out):
         out[3, i] = slope
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def _hermite_at(f, F, Phi, m, k, h, s, out):
     """Value, integrals and slope of the Hermite cubic of segment ``k`` at offset ``s``."""
     U = s / h
@@ -149,7 +157,7 @@ def _hermite_at(f, F, Phi, m, k, h, s, out):
         out[3, i] = dp
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def forcing_at(t, f, F, Phi, m, method, times):
     """``f, F, Phi`` at many times: three ``(n, 3)`` arrays."""
     n = times.size
@@ -165,7 +173,7 @@ def forcing_at(t, f, F, Phi, m, method, times):
     return f_out, F_out, Phi_out
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
     """``(a0, a1)`` meeting the final conditions at ``T`` (linear.coefficients)."""
     a0 = np.empty(3)
@@ -178,7 +186,7 @@ def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
     return a0, a1
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method):
     """``H(T)`` of the free final time and its exact derivative ``dH/dT``."""
     vals = np.empty((4, 3))
@@ -202,7 +210,7 @@ def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method):
     return H, dH
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps):
     """Zero of ``H(T)`` near ``T_guess``: Newton, steps capped at 20 % of ``T``,
     bisection once a sign change is bracketed (a jump of ``f`` makes ``H`` jump)."""
@@ -230,7 +238,7 @@ def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps
     return T, False
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def build_nodes(t_end, M, switch_nodes, gust_t, t0):
     """``M`` uniform nodes on ``[0, t_end]`` plus a doubled node at each gust switch.
 
@@ -263,24 +271,19 @@ def build_nodes(t_end, M, switch_nodes, gust_t, t0):
     return nodes, rows
 
 
-@njit(cache=True, fastmath=FAST)
-def perturbation_at_nodes(r, v, gust_w, rows, kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent):
-    """The paper's ``f = a_d + a_w + a_g`` at each node (physics.perturbation, as loops)."""
+@jit
+def perturbation_at_nodes(r, v, gust_w, rows, phys):
+    """The paper's ``f = a_d + a_w + a_g`` at each node, node ``k`` in gust row ``rows[k]``."""
     n = r.shape[0]
     out = np.empty((n, 3))
     for k in range(n):
-        z = r[k, 2]
-        k_rho = kd * rho0 * (1.0 - lapse_over_t0 * z) ** exponent
-        speed = np.sqrt(v[k, 0] ** 2 + v[k, 1] ** 2 + v[k, 2] ** 2)
-        wx = gust_w[rows[k], 0]
-        wy = gust_w[rows[k], 1]
-        out[k, 0] = -k_rho * speed * areas[0] * v[k, 0] + k_rho * areas[0] * abs(wx) * wx
-        out[k, 1] = -k_rho * speed * areas[1] * v[k, 1] + k_rho * areas[1] * abs(wy) * wy
-        out[k, 2] = -k_rho * speed * areas[2] * v[k, 2] - gm / (r_earth + z) ** 2
+        j = rows[k]
+        out[k, 0], out[k, 1], out[k, 2] = perturbation(r[k, 2], v[k, 0], v[k, 1], v[k, 2],
+                                                       gust_w[j, 0], gust_w[j, 1], phys)
     return out
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
     """``r, v`` of the linear solution at the nodes of its own forcing."""
     K = t.size
@@ -294,14 +297,14 @@ def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
     return r, v
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, m, method):
     """``r, v`` of the linear solution at arbitrary times (interpolating the forcing)."""
     _, F_at, Phi_at = forcing_at(t, f, F, Phi, m, method, times)
     return trajectory_at_nodes(times, r0, v0, a0, a1, F_at, Phi_at)
 
 
-@njit(cache=True, fastmath=FAST)
+@jit
 def _relative_change(T, a0, a1, T_new, a0_new, a1_new):
     d0 = 0.0
     d1 = 0.0
@@ -317,22 +320,31 @@ def _relative_change(T, a0, a1, T_new, a0_new, a1_new):
     return max(abs(T_new - T) / T_new, control_change)
 
 
-@njit(cache=True, fastmath=FAST)
-def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fm, fmethod,
-            N, M, tol, method, switch_nodes, gust_t, gust_w,
-            kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent):
-    """Iterations 2..N of Algorithm 1 from the solution ``(T, a0, a1)`` with forcing ``ft..``.
+@jit
+def iterate(bc, t0, T, a, forcing, options, gusts, phys):
+    """Iterations 2..N of Algorithm 1 from the solution ``(T, a)`` with ``forcing``.
 
-    ``tol <= 0`` disables the stopping test. Nodes are rebuilt only when ``T``
-    leaves the last node spacing; on unchanged nodes the previous trajectory is
-    read off the integrals directly (no interpolation).
+    Parameters: ``bc`` (4, 3) rows ``r0, v0, rf, vf``; ``t0`` the scenario time of
+    plan time 0; ``a`` (2, 3) rows ``a0, a1``; ``forcing`` the tuple
+    ``(t, f, F, Phi, m, method)``; ``options`` an :data:`IterateOptions`;
+    ``gusts`` the tuple ``(switch times, values)``; ``phys`` the packed physics.
 
-    Returns ``(T, a0, a1, iterations, T_history, change_history, status, ft, ff, fF, fPhi, fm, fmethod)``.
+    Nodes are rebuilt only when ``T`` leaves the last node spacing; on unchanged
+    nodes the previous trajectory is read off the integrals directly (no
+    interpolation).
+
+    Returns ``(status, T, a, history, forcing)``: the last solution, ``history``
+    (2, iterations) holding ``T`` and the relative change after each iteration,
+    and the forcing of the last linear solution.
     """
-    T_hist = np.empty(max(N, 1))
-    change_hist = np.empty(max(N, 1))
-    T_hist[0] = T
-    change_hist[0] = np.inf
+    r0, v0, rf, vf = bc[0], bc[1], bc[2], bc[3]
+    a0, a1 = a[0].copy(), a[1].copy()
+    N, M, tol, method = max(options.N, 1), options.M, options.tol, options.method
+    gust_t, gust_w = gusts
+    ft, ff, fF, fPhi, fm, fmethod = forcing
+    history = np.empty((2, N))
+    history[0, 0] = T
+    history[1, 0] = np.inf
     n = 1
     status = K_ITERATION_LIMIT
     nodes = np.empty(0)
@@ -342,11 +354,11 @@ def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fm, fmethod,
         if nodes.size == 0 or not (nodes[-1] - spacing <= T <= nodes[-1]):
             t_end = T * (1.0 + 0.5 / (M - 1))
             spacing = t_end / (M - 1)
-            nodes, rows = build_nodes(t_end, M, switch_nodes, gust_t, t0)
+            nodes, rows = build_nodes(t_end, M, options.switch_nodes, gust_t, t0)
             r, v = trajectory_at(nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fm, fmethod)
         else:
             r, v = trajectory_at_nodes(nodes, r0, v0, a0, a1, fF, fPhi)
-        f = perturbation_at_nodes(r, v, gust_w, rows, kd, areas, gm, r_earth, rho0, lapse_over_t0, exponent)
+        f = perturbation_at_nodes(r, v, gust_w, rows, phys)
         if not np.all(np.isfinite(f)):
             status = K_NON_FINITE_F
             break
@@ -362,8 +374,8 @@ def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fm, fmethod,
         a0_new, a1_new = coefficients_at(T_new, r0, v0, rf, vf, vals[1], vals[2])
         change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
         T, a0, a1 = T_new, a0_new, a1_new
-        T_hist[n] = T
-        change_hist[n] = change
+        history[0, n] = T
+        history[1, n] = change
         n += 1
         if not np.isfinite(change):
             status = K_DIVERGED
@@ -371,4 +383,7 @@ def iterate(r0, v0, rf, vf, t0, T, a0, a1, ft, ff, fF, fPhi, fm, fmethod,
         if tol > 0.0 and change <= tol:
             status = K_CONVERGED
             break
-    return T, a0, a1, n, T_hist[:n].copy(), change_hist[:n].copy(), status, ft, ff, fF, fPhi, fm, fmethod
+    a_out = np.empty((2, 3))
+    a_out[0] = a0
+    a_out[1] = a1
+    return status, T, a_out, history[:, :n].copy(), (ft, ff, fF, fPhi, fm, fmethod)

@@ -32,7 +32,7 @@ import numpy as np
 
 from mavguide.guidance import _kernels as _k
 from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, cost, linear_trajectory, solve_nonautonomous_time
-from mavguide.model.physics import GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Environment
+from mavguide.model.physics import Environment
 
 INTEGRATION_METHODS = ("cubic", "linear", "trapezoid", "rectangle")
 STATUS_CONVERGED = 0  # the stopping tolerance was met
@@ -188,18 +188,20 @@ def plan_landing(
     if not np.all(np.isfinite(forcing.f)):
         return _failed(_NON_FINITE_F, r0, v0, t0, start)
     a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
-    gusts, vehicle = env.gusts, env.vehicle
-    (T, a0, a1, iterations, T_hist, change_hist, code,
-     t, f, F, Phi, m, method_code) = _k.iterate(
-        r0, v0, rf, vf, float(t0), float(T), a0, a1, *forcing.arrays,
-        max(options.N, 1), options.M, options.tol or 0.0, _k.METHOD_CODES[options.integration],
-        options.switch_nodes, gusts.t, gusts.w,
-        vehicle.drag_factor, vehicle.areas, GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT)
+    kernel_options = _k.IterateOptions(max(options.N, 1), options.M, options.tol or 0.0,
+                                       _k.METHOD_CODES[options.integration], options.switch_nodes)
+    code, T, a, history, arrays = _k.iterate(
+        np.stack([r0, v0, rf, vf]), float(t0), float(T), np.stack([a0, a1]), forcing.arrays,
+        kernel_options, (env.gusts.t, env.gusts.w), env.params)
+    a0, a1 = a[0], a[1]
+    T_hist, change_hist = history[0], history[1]
+    iterations = history.shape[1]
     status, message = _KERNEL_STATUS[code]
     if code == _k.K_NO_ROOT:
         message = f"no optimal time near T = {T:.6g} s"
     if status == STATUS_FAILED:  # the last iterate is no plan: report none
         return _failed(message, r0, v0, t0, start, iterations=int(iterations), T_history=T_hist)
+    t, f, F, Phi, m, method_code = arrays
     method = next(name for name, c in _k.METHOD_CODES.items() if c == method_code)
     return Plan(
         T=float(T), a0=a0, a1=a1, iterations=int(iterations),

@@ -1,7 +1,7 @@
 """Frame conversions between the paper's ENU frame and MAVLink's LOCAL_NED.
 
 ENU -> NED is ``(n, e, d) = (y, x, -z)``; the map is its own inverse and applies
-to positions, velocities and accelerations alike (DESIGN.md section 2).
+to positions, velocities and accelerations alike.
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ the gust values ``w`` with one more row than switch times: ``w[0]`` holds before
 switch times are public so that integrators can restart there and the guidance
 can put time nodes on them.
 
-Scenarios (DESIGN.md section 3): ``none`` (no wind), ``uni`` (w_x uniform in
+Scenarios: ``none`` (no wind), ``uni`` (w_x uniform in
 [0, 10] m/s, w_y = 0) and ``any`` (w_x, w_y independent, uniform in [-10, 10]).
 Gust durations are exponential with a mean of 5 s (a Poisson switching process,
 our reading of "the average duration of each gust is 5 s").

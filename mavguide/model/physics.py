@@ -10,17 +10,20 @@ The perturbation acceleration is ``f(t, r, v) = a_d + a_w + a_g`` (Eq. 40):
 - wind ``a_w = (C_D / 2m) rho(z) (A_x |w_x| w_x, A_y |w_y| w_y, 0)``;
 - gravity ``a_g = -GM / (R_E + z)^2`` along z.
 
-Constants are pinned in ``DESIGN.md`` section 3 so that every part of the project
-computes the same physics.
+The formula is written once, as a compiled function on plain numbers
+(:func:`mavguide.model.perturbation.perturbation`); :func:`perturbation` here is its
+vectorised numpy face and :func:`physics_params` the one packing of the constants
+that every compiled caller receives. The Jacobians are analytic (numpy).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 import numpy as np
 
+from mavguide.model import perturbation as _pert
 from mavguide.model.gusts import GustProfile
 
-# Pinned constants (DESIGN.md section 3).
+# Pinned constants: every part of the project computes the same physics.
 GM = 3.986004418e14  # m^3/s^2
 R_EARTH = 6.371e6  # m
 G0 = 9.80665  # m/s^2, standard gravity (density exponent, setpoint compensation)
@@ -82,6 +85,24 @@ def gravity(z):
     return -GM / (R_EARTH + np.asarray(z, dtype=float)) ** 2
 
 
+def physics_params(vehicle: Vehicle = FALCON9) -> np.ndarray:
+    """The constants of :func:`mavguide.model.perturbation.perturbation` packed in one array.
+
+    The index layout is documented in :mod:`mavguide.model.perturbation`
+    (``C_D / 2m``, areas, ``GM``, ``R_E``, ISA constants, wind model).
+    """
+    phys = np.empty(_pert.SIZE)
+    phys[_pert.I_KD] = vehicle.drag_factor
+    phys[_pert.I_AREA_X:_pert.I_AREA_Z + 1] = (vehicle.area_x, vehicle.area_y, vehicle.area_z)
+    phys[_pert.I_GM] = GM
+    phys[_pert.I_R_EARTH] = R_EARTH
+    phys[_pert.I_RHO0] = RHO0
+    phys[_pert.I_LAPSE_T0] = LAPSE / T0
+    phys[_pert.I_EXPONENT] = ISA_EXPONENT
+    phys[_pert.I_WIND_MODEL] = _pert.WIND_PUSH
+    return phys
+
+
 def perturbation(r, v, wind_xy, vehicle: Vehicle = FALCON9) -> np.ndarray:
     """External acceleration ``f = a_d + a_w + a_g`` (m/s^2).
 
@@ -97,19 +118,20 @@ def perturbation(r, v, wind_xy, vehicle: Vehicle = FALCON9) -> np.ndarray:
     Returns
     -------
     ndarray, shape (..., 3)
+        The leading dimensions of the inputs broadcast against each other.
     """
+    return perturbation_packed(r, v, wind_xy, physics_params(vehicle))
+
+
+def perturbation_packed(r, v, wind_xy, phys: np.ndarray) -> np.ndarray:
+    """:func:`perturbation` with the constants already packed by :func:`physics_params`."""
     r = np.asarray(r, dtype=float)
     v = np.asarray(v, dtype=float)
     w = np.asarray(wind_xy, dtype=float)
-    z = r[..., 2]
-    k_rho = vehicle.drag_factor * isa_density(z)
-    speed = np.sqrt(np.einsum("...i,...i->...", v, v))
-    areas = vehicle.areas
-    acc = (-k_rho * speed)[..., None] * (areas * v)
-    wind_push = (areas[:2] * np.abs(w)) * w
-    acc[..., :2] += k_rho[..., None] * wind_push
-    acc[..., 2] += gravity(z)
-    return acc
+    shape = np.broadcast_shapes(r.shape[:-1], v.shape[:-1], w.shape[:-1])
+    rows = [np.ascontiguousarray(np.broadcast_to(x, shape + x.shape[-1:]).reshape(-1, x.shape[-1]))
+            for x in (r, v, w)]
+    return _pert.perturbation_rows(*rows, phys).reshape(shape + (3,))
 
 
 def perturbation_jacobians(r, v, wind_xy, vehicle: Vehicle = FALCON9):
@@ -165,14 +187,19 @@ class Environment:
 
     vehicle: Vehicle = FALCON9
     gusts: GustProfile = field(default_factory=GustProfile.calm)
+    #: :func:`physics_params` of ``vehicle``, packed once for the compiled callers.
+    params: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "params", physics_params(self.vehicle))
 
     def accel(self, t, r, v, left=None) -> np.ndarray:
         """``f(t, r, v)``; ``left`` picks the gust before a switch at ``t``."""
-        return perturbation(r, v, self.gusts.at(t, left), self.vehicle)
+        return perturbation_packed(r, v, self.gusts.at(t, left), self.params)
 
     def vehicle_accel(self, r, v, wind_xy) -> np.ndarray:
         """``f`` with the gust given explicitly (integrators that hold it per segment)."""
-        return perturbation(r, v, wind_xy, self.vehicle)
+        return perturbation_packed(r, v, wind_xy, self.params)
 
     def jacobians(self, t, r, v):
         """``(df/dr, df/dv)``, each of shape ``(n, 3, 3)``."""
