@@ -9,8 +9,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mavguide.model.gusts import GustProfile, generate_gusts
-from mavguide.model.physics import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation
-from mavguide.truth import _rk4 as _fast
+from mavguide.model import perturbation as _compiled
+from mavguide.model.physics import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation, physics_params
 from mavguide.truth.dynamics import COAST, HOLD, METHODS, VECTOR, Dynamics, ThrustLaw, touchdown_errors
 
 pytestmark = pytest.mark.timeout(60)
@@ -94,14 +94,14 @@ def test_touchdown_errors():
 # ----------------------------------------------------------------------------- RK4 path
 def test_kernel_perturbation_equals_the_physics_model():
     rng = np.random.default_rng(3)
-    phys = _fast.physics_params(FALCON9)
+    phys = physics_params(FALCON9)
     for _ in range(200):
         r = rng.uniform([-1000, -1000, 0], [1000, 1000, 10000])
         v = rng.uniform(-400, 400, 3)
         w = rng.uniform(-10, 10, 2)
-        fast = _fast.perturbation(r[2], *v, *w, phys)
+        fast = _compiled.perturbation(r[2], *v, *w, phys)
         np.testing.assert_allclose(fast, perturbation(r, v, w), rtol=1e-13, atol=1e-15)
-    np.testing.assert_array_equal(phys[4:], [GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT])
+    np.testing.assert_array_equal(phys[_compiled.I_GM:_compiled.I_EXPONENT + 1], [GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT])
 
 
 TF = 44.5  # s, planned flight time; then coasting to touchdown (~0.3 s later)

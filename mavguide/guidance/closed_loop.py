@@ -15,7 +15,8 @@
   settled), including while the plan is frozen.
 
 The guidance node (MAVLink I/O) and :func:`fly` (a reference closed-loop
-simulation of the true dynamics with the same zero-order hold) both use it.
+simulation of the true dynamics with the same zero-order hold, through the one
+true-dynamics integrator of :mod:`mavguide.truth`) both use it.
 """
 from __future__ import annotations
 
@@ -25,8 +26,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing
-from mavguide.truth.evaluate import simulate
 from mavguide.model.physics import Environment
+from mavguide.truth.errors import errors_at_end
+from mavguide.truth.integrate import integrate
+from mavguide.truth.laws import VECTOR, ThrustLaw
 
 DEFAULT_RF = (0.0, 0.0, 0.0)
 DEFAULT_VF = (0.0, 0.0, -0.1)
@@ -198,12 +201,12 @@ class ClosedLoopGuidance:
 
 
 def fly(r0, v0, truth: Environment, guidance: ClosedLoopGuidance, rate: float = 50.0,
-        max_time: float = 200.0):
+        max_time: float = 200.0, method: str = "rk4"):
     """Reference closed-loop simulation: true dynamics, zero-order-hold commands.
 
-    Each step of ``1/rate`` s integrates the true dynamics with a tight DOP853
-    (restarted at gust switches) under the held command; touchdown is the
-    crossing of ``z = 0`` inside a step, located by bisection on the step.
+    Each step of ``1/rate`` s flies the held command through the one
+    true-dynamics integrator (:func:`mavguide.truth.integrate.integrate`, cut at
+    the gust switches), which stops at touchdown, located inside the step.
 
     Returns
     -------
@@ -219,36 +222,21 @@ def fly(r0, v0, truth: Environment, guidance: ClosedLoopGuidance, rate: float = 
         guidance.observe(t, r, v)
         guidance.update(t, r, v)
         a_c = guidance.command(t, dt)
-        y, _ = simulate(lambda _s, a=a_c: a, dt, r, v, truth, t0=t)
+        res = integrate(truth, ThrustLaw(VECTOR, a_c), (t, t + dt), r, v, method=method)
+        if not res.success:
+            raise FloatingPointError(f"true-dynamics integration failed at t = {t:.3f} s: {res.message}")
         guidance.issue(a_c)
-        if y[2] <= 0.0:
-            h, y = _crossing(a_c, r, v, truth, t, dt)
-            guidance.finish(t + h)
-            return _touchdown(t + h, y, guidance, landed=True)
-        r, v, t = y[:3], y[3:], t + dt
-    return _touchdown(t, np.concatenate([r, v]), guidance, landed=False)
+        if res.touchdown:
+            guidance.finish(res.t)
+            return _touchdown(res.t, res.r, res.v, guidance, landed=True)
+        r, v, t = res.r, res.v, t + dt
+    return _touchdown(t, r, v, guidance, landed=False)
 
 
-def _crossing(a_c, r, v, truth, t, dt, iterations: int = 60):
-    """Bisect the step for the instant where the altitude reaches zero."""
-    lo, hi = 0.0, dt
-    y_hi = None
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        y_mid, _ = simulate(lambda _s: a_c, mid, r, v, truth, t0=t)
-        if y_mid[2] > 0.0:
-            lo = mid
-        else:
-            hi, y_hi = mid, y_mid
-    if y_hi is None:
-        y_hi, _ = simulate(lambda _s: a_c, hi, r, v, truth, t0=t)
-    return hi, y_hi
-
-
-def _touchdown(t, y, guidance: ClosedLoopGuidance, landed: bool) -> dict:
-    r, v = y[:3], y[3:]
+def _touchdown(t, r, v, guidance: ClosedLoopGuidance, landed: bool) -> dict:
+    ev = errors_at_end(np.concatenate([r, v]), guidance.rf, guidance.vf)
     return {
         "landed": landed, "t": float(t), "r_enu": r.tolist(), "v_enu": v.tolist(),
-        "eps_r": float(np.linalg.norm(r - guidance.rf)), "eps_v": float(np.linalg.norm(v - guidance.vf)),
+        "eps_r": ev.eps_r, "eps_v": ev.eps_v,
         **guidance.stats.summary(),
     }

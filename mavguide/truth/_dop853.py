@@ -1,0 +1,72 @@
+"""The ``"dop853"`` method of :func:`mavguide.truth.integrate.integrate`.
+
+scipy's DOP853 stepper at a tight tolerance, one run per gust-constant piece, the
+touchdown located by the shared :func:`mavguide.truth.ground.locate_ground` on
+the step's dense output. It flies every thrust law, functions of time included,
+and is the independent reference of the compiled RK4 in the tests.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import DOP853
+
+from mavguide.model.perturbation import perturbation
+from mavguide.truth import _rk4
+from mavguide.truth.ground import locate_ground
+from mavguide.truth.laws import COAST, VECTOR, ThrustLaw, clip_thrust
+
+RTOL = 1e-11
+ATOL = 1e-9  # m and m/s; positions are O(1e3..1e4), so rtol dominates until the ground
+
+
+class _NonFinite(ArithmeticError):
+    """The right-hand side is not finite (the state left the model's range)."""
+
+
+def run(env, law: ThrustLaw, t0: float, y0: np.ndarray, t_end: float, limit: float, ground: bool,
+        rtol: float = RTOL, atol: float = ATOL):
+    """Integrate ``[t0, t_end]``: ``(status, t, y, clipped, message)`` (status codes of :mod:`._rk4`)."""
+    cuts = [t0, *env.gusts.switches_between(t0, t_end).tolist(), t_end]
+    y = np.array(y0, dtype=float)
+    clipped = [False]
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        # The gust is constant on (a, b): take it at the midpoint, never at a switch.
+        wx, wy = env.gusts.at(np.asarray(0.5 * (a + b)))
+        rhs = _rhs(law, float(wx), float(wy), env.params, limit, clipped)
+        try:
+            solver = DOP853(rhs, a, y, b, rtol=rtol, atol=atol)
+            while solver.status == "running":
+                t_old, y_old = solver.t, solver.y.copy()
+                message = solver.step()
+                if solver.status == "failed":
+                    return _rk4.S_NON_FINITE, solver.t, solver.y, clipped[0], f"DOP853 failed: {message}"
+                if ground and y_old[2] >= 0.0 >= solver.y[2]:
+                    dense = solver.dense_output()
+                    tau, y_hit = locate_ground(lambda s: dense(t_old + s), y_old, solver.y,
+                                               solver.t - t_old, solver.t)
+                    return _rk4.S_CROSSED, t_old + tau, y_hit, clipped[0], ""
+        except _NonFinite:
+            return _rk4.S_NON_FINITE, a, y, clipped[0], "non-finite right-hand side"
+        y = solver.y
+    return _rk4.S_END, t_end, y, clipped[0], ""
+
+
+def _rhs(law: ThrustLaw, wx: float, wy: float, phys: np.ndarray, limit: float, clipped: list):
+    """``(v, f + u)`` of one gust-constant piece; records in ``clipped[0]`` whether the limit acted."""
+    constant = law.kind in (VECTOR, COAST)
+    if constant:
+        u_const, hit = clip_thrust(law.unclipped(0.0, None), limit)
+        clipped[0] = clipped[0] or hit
+
+    def rhs(t, s):
+        f = np.array(perturbation(s[2], s[3], s[4], s[5], wx, wy, phys))
+        if not np.all(np.isfinite(f)):
+            raise _NonFinite
+        if constant:
+            u = u_const
+        else:
+            u, hit = clip_thrust(law.unclipped(t, f), limit)
+            clipped[0] = clipped[0] or hit
+        return np.concatenate([s[3:], f + u])
+
+    return rhs
