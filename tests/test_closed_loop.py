@@ -61,3 +61,14 @@ def test_a_failed_replan_keeps_the_last_good_plan():
     assert guidance.plan is first and guidance.stats.plan_failures == 1
     assert "finite" in guidance.stats.last_failure
     assert np.all(np.isfinite(guidance.command(1.0, 0.02)))
+
+
+def test_touchdown_of_the_closed_loop_agrees_between_truth_methods():
+    truth = Environment(gusts=generate_gusts("any", 13))
+    out = [fly(R0, V0, truth, ClosedLoopGuidance(GuidanceSettings(), Environment()), method=m)
+           for m in ("rk4", "dop853")]
+    assert out[0]["landed"] and out[1]["landed"]
+    # Measured: 1e-13 s, 1e-14 m, 5e-12 m/s.
+    assert abs(out[0]["t"] - out[1]["t"]) <= 1e-10
+    assert np.max(np.abs(np.subtract(out[0]["r_enu"], out[1]["r_enu"]))) <= 1e-10
+    assert out[0]["eps_v"] == pytest.approx(out[1]["eps_v"], abs=1e-9)

@@ -5,8 +5,9 @@ from scipy.integrate import solve_ivp
 
 from mavguide.model.physics import (
     FALCON9, G0, GM, LAPSE, R_EARTH, R_GAS, RHO0, T0, Environment, Vehicle,
-    gravity, isa_density, perturbation, perturbation_jacobians,
+    gravity, isa_density, perturbation, perturbation_jacobians, physics_params,
 )
+from mavguide.model import perturbation as compiled
 from mavguide.model.gusts import GustProfile
 
 
@@ -81,3 +82,86 @@ def test_environment_takes_the_gust_of_each_instant():
     v = np.zeros((3, 3))
     f = env.accel(np.array([1.0, 2.0, 2.0]), r, v, left=np.array([False, True, False]))
     assert f[0, 0] == 0.0 and f[1, 0] == 0.0 and f[2, 0] > 0.0
+
+
+# ------------------------------------------------------- the one compiled perturbation
+def numpy_perturbation(r, v, w, vehicle=FALCON9):
+    """Eq. 40 written independently with numpy from the pinned constants."""
+    z = r[..., 2]
+    rho = RHO0 * (1.0 - LAPSE * z / T0) ** (G0 / (LAPSE * R_GAS) - 1.0)
+    k = vehicle.cd / (2.0 * vehicle.mass) * rho
+    areas = np.array([vehicle.area_x, vehicle.area_y, vehicle.area_z])
+    speed = np.linalg.norm(v, axis=-1)
+    drag = -(k * speed)[..., None] * areas * v
+    wind = np.zeros_like(drag)
+    wind[..., :2] = k[..., None] * areas[:2] * np.abs(w) * w
+    grav = np.zeros_like(drag)
+    grav[..., 2] = -GM / (R_EARTH + z) ** 2
+    return drag + wind + grav
+
+
+def random_states(seed, n):
+    rng = np.random.default_rng(seed)
+    return (rng.uniform([-1000, -1000, 0], [1000, 1000, 11000], (n, 3)),
+            rng.uniform(-400, 400, (n, 3)), rng.uniform(-10, 10, (n, 2)))
+
+
+def test_compiled_perturbation_matches_an_independent_numpy_expression():
+    r, v, w = random_states(4, 300)
+    vehicle = Vehicle(mass=2.0e4, cd=1.1, area_x=30.0, area_y=45.0, area_z=4.0)
+    for veh in (FALCON9, vehicle):
+        phys = physics_params(veh)
+        expected = numpy_perturbation(r, v, w, veh)
+        scalar = np.array([compiled.perturbation(r[k, 2], *v[k], *w[k], phys) for k in range(len(r))])
+        np.testing.assert_allclose(scalar, expected, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(perturbation(r, v, w, veh), expected, rtol=1e-13, atol=1e-15)
+
+
+def test_numpy_api_broadcasts_leading_dimensions():
+    r, v, w = random_states(5, 6)
+    r_grid = np.broadcast_to(r[:, None, :], (6, 4, 3))  # (6, 4, 3) positions, one v per column
+    v_col = v[:4]  # (4, 3)
+    out = perturbation(r_grid, v_col, w[0])
+    assert out.shape == (6, 4, 3)
+    np.testing.assert_allclose(out, numpy_perturbation(r_grid, np.broadcast_to(v_col, (6, 4, 3)),
+                                                       np.broadcast_to(w[0], (6, 4, 2))), rtol=1e-13, atol=1e-15)
+    assert perturbation(r[0], v[0], w[0]).shape == (3,)
+
+
+def test_packing_follows_the_documented_layout():
+    veh = Vehicle(mass=1.0e3, cd=0.5, area_x=1.0, area_y=2.0, area_z=3.0)
+    phys = physics_params(veh)
+    assert phys.shape == (compiled.SIZE,)
+    assert phys[compiled.I_KD] == veh.drag_factor
+    assert list(phys[compiled.I_AREA_X:compiled.I_AREA_Z + 1]) == [1.0, 2.0, 3.0]
+    assert (phys[compiled.I_GM], phys[compiled.I_R_EARTH], phys[compiled.I_RHO0]) == (GM, R_EARTH, RHO0)
+    assert phys[compiled.I_LAPSE_T0] == LAPSE / T0
+    assert phys[compiled.I_EXPONENT] == pytest.approx(G0 / (LAPSE * R_GAS) - 1.0, rel=1e-15)
+    assert phys[compiled.I_WIND_MODEL] == compiled.WIND_PUSH
+    assert np.array_equal(Environment(veh).params, phys)
+
+
+def test_compiled_perturbation_is_nan_above_the_isa_range():
+    f = compiled.perturbation(5.0e4, 0.0, 0.0, -10.0, 0.0, 0.0, physics_params(FALCON9))
+    assert np.isnan(f[2])
+
+
+def test_jacobians_match_finite_differences_of_the_compiled_function():
+    r, v, w = random_states(6, 5)
+    r[:, 2] += 100.0
+    phys = physics_params(FALCON9)
+    dfdr, dfdv = perturbation_jacobians(r, v, w)
+
+    def f(rk, vk, wk):
+        return np.array(compiled.perturbation(rk[2], *vk, *wk, phys))
+
+    for k in range(5):
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = 1e-3 * max(1.0, abs(r[k, j]))
+            num_r = (f(r[k] + e, v[k], w[k]) - f(r[k] - e, v[k], w[k])) / (2 * e[j])
+            assert dfdr[k, :, j] == pytest.approx(num_r, rel=1e-6, abs=1e-12)
+            e = np.zeros(3)
+            e[j] = 1e-4 * max(1.0, abs(v[k, j]))
+            num_v = (f(r[k], v[k] + e, w[k]) - f(r[k], v[k] - e, w[k])) / (2 * e[j])
+            assert dfdv[k, :, j] == pytest.approx(num_v, rel=1e-6, abs=1e-12)
