@@ -23,11 +23,11 @@ class _NonFinite(ArithmeticError):
     """The right-hand side is not finite (the state left the model's range)."""
 
 
-def run(env, law: ThrustLaw, t0: float, y0: np.ndarray, t_end: float, limit: float, ground: bool,
-        rtol: float = RTOL, atol: float = ATOL):
-    """Integrate ``[t0, t_end]``: ``(status, t, y, clipped, message)`` (status codes of :mod:`._rk4`)."""
+def run(env, law: ThrustLaw, t0: float, r0: np.ndarray, v0: np.ndarray, t_end: float, limit: float,
+        ground: bool, rtol: float = RTOL, atol: float = ATOL):
+    """Integrate ``[t0, t_end]``: ``(status, t, r, v, clipped, message)`` (status codes of :mod:`._rk4`)."""
     cuts = [t0, *env.gusts.switches_between(t0, t_end).tolist(), t_end]
-    y = np.array(y0, dtype=float)
+    y = np.concatenate([r0, v0])
     clipped = [False]
     for a, b in zip(cuts[:-1], cuts[1:]):
         # The gust is constant on (a, b): take it at the midpoint, never at a switch.
@@ -39,16 +39,20 @@ def run(env, law: ThrustLaw, t0: float, y0: np.ndarray, t_end: float, limit: flo
                 t_old, y_old = solver.t, solver.y.copy()
                 message = solver.step()
                 if solver.status == "failed":
-                    return _rk4.S_NON_FINITE, solver.t, solver.y, clipped[0], f"DOP853 failed: {message}"
+                    return _rk4.S_NON_FINITE, solver.t, *_split(solver.y), clipped[0], f"DOP853 failed: {message}"
                 if ground and y_old[2] >= 0.0 >= solver.y[2]:
                     dense = solver.dense_output()
                     tau, y_hit = locate_ground(lambda s: dense(t_old + s), y_old, solver.y,
                                                solver.t - t_old, solver.t)
-                    return _rk4.S_CROSSED, t_old + tau, y_hit, clipped[0], ""
+                    return _rk4.S_CROSSED, t_old + tau, *_split(y_hit), clipped[0], ""
         except _NonFinite:
-            return _rk4.S_NON_FINITE, a, y, clipped[0], "non-finite right-hand side"
+            return _rk4.S_NON_FINITE, a, *_split(y), clipped[0], "non-finite right-hand side"
         y = solver.y
-    return _rk4.S_END, t_end, y, clipped[0], ""
+    return _rk4.S_END, t_end, *_split(y), clipped[0], ""
+
+
+def _split(y: np.ndarray):
+    return y[:3].copy(), y[3:].copy()
 
 
 def _rhs(law: ThrustLaw, wx: float, wy: float, phys: np.ndarray, limit: float, clipped: list):

@@ -101,8 +101,8 @@ def substep(t, y, h, kind, u0, u1, origin, limit, wx, wy, phys):
 
 
 @jit
-def run(t0, y0, t_end, kind, u0, u1, origin, limit, h_max, gust_t, gust_w, phys, ground):
-    """Integrate from ``(t0, y0)`` to ``t_end`` under a thrust law.
+def run(t0, r0, v0, t_end, kind, u0, u1, origin, limit, h_max, gust_t, gust_w, phys, ground):
+    """Integrate from ``(t0, r0, v0)`` to ``t_end`` under a thrust law.
 
     The interval is cut at the gust switches strictly inside it (the wind of a
     piece is the row in force at its start, as ``GustProfile.at``); each piece is
@@ -116,7 +116,7 @@ def run(t0, y0, t_end, kind, u0, u1, origin, limit, h_max, gust_t, gust_w, phys,
         :data:`S_END`, :data:`S_CROSSED` or :data:`S_NON_FINITE`.
     t : float
         ``t_end``, or the start of the crossing substep.
-    y : ndarray, shape (6,)
+    r, v : ndarray, shape (3,)
         The state at ``t``.
     clipped : bool
         The thrust limit acted (in the crossing substep included).
@@ -125,7 +125,9 @@ def run(t0, y0, t_end, kind, u0, u1, origin, limit, h_max, gust_t, gust_w, phys,
     row : int
         Gust row of the crossing substep.
     """
-    y = y0.copy()
+    y = np.empty(6)
+    y[:3] = r0
+    y[3:] = v0
     nxt = np.empty(6)
     work = np.empty((5, 6))
     u, clipped = _constant_thrust(kind, u0, limit)
@@ -141,13 +143,14 @@ def run(t0, y0, t_end, kind, u0, u1, origin, limit, h_max, gust_t, gust_w, phys,
             s = a + k * h
             clipped |= _rk4(s, y, h, nxt, work, kind, u, u1, origin, limit, wx, wy, phys)
             if ground and y[2] >= 0.0 and nxt[2] <= 0.0:
-                return S_CROSSED, s, y, clipped, h, j
+                return S_CROSSED, s, y[:3].copy(), y[3:].copy(), clipped, h, j
             y[:] = nxt
         if b == t_end:
             break
         a = b
         j += 1
+    status = S_END
     for i in range(6):
         if not math.isfinite(y[i]):
-            return S_NON_FINITE, t_end, y, clipped, 0.0, j
-    return S_END, t_end, y, clipped, 0.0, j
+            status = S_NON_FINITE
+    return status, t_end, y[:3].copy(), y[3:].copy(), clipped, 0.0, j

@@ -85,23 +85,23 @@ class TruthResult:
         return self.status != STATUS_FAILED
 
 
-def _run_rk4(env: Environment, law: ThrustLaw, t0: float, y0: np.ndarray, t_end: float, limit: float,
-             ground: bool, max_step: float = SUBSTEP):
-    """The ``"rk4"`` method: ``(status, t, y, clipped, message)``."""
+def _run_rk4(env: Environment, law: ThrustLaw, t0: float, r0: np.ndarray, v0: np.ndarray, t_end: float,
+             limit: float, ground: bool, max_step: float = SUBSTEP):
+    """The ``"rk4"`` method: ``(status, t, r, v, clipped, message)``."""
     code = _KIND_CODES.get(law.kind)
     if code is None:
         raise ValueError(f'the "rk4" method flies {", ".join(_KIND_CODES)} laws, not {law.kind!r} (use "dop853")')
-    status, t, y, clipped, h, row = _rk4.run(
-        t0, y0, t_end, code, law.vector, law.rate, law.origin, limit, max_step,
+    status, t, r, v, clipped, h, row = _rk4.run(
+        t0, r0, v0, t_end, code, law.vector, law.rate, law.origin, limit, max_step,
         env.gusts.t, env.gusts.w, env.params, ground)
     if status == _rk4.S_CROSSED:
         wx, wy = env.gusts.w[row]
         args = (code, law.vector, law.rate, law.origin, limit, wx, wy, env.params)
-        y_start = y
+        y_start = np.concatenate([r, v])
         y_end = _rk4.substep(t, y_start, h, *args)
         tau, y = locate_ground(lambda s: _rk4.substep(t, y_start, s, *args), y_start, y_end, h, t + h)
-        t = t + tau
-    return status, t, y, clipped, "non-finite state" if status == _rk4.S_NON_FINITE else ""
+        t, r, v = t + tau, y[:3].copy(), y[3:].copy()
+    return status, t, r, v, clipped, "non-finite state" if status == _rk4.S_NON_FINITE else ""
 
 
 #: Integration methods by name.
@@ -141,21 +141,21 @@ def integrate(env: Environment, law: ThrustLaw, t_span: tuple[float, float], r0,
         raise ValueError(f"unknown integration method {method!r} (choose from {', '.join(METHODS)})")
     t0, t_end = float(t_span[0]), float(t_span[1])
     limit = float(thrust_limit or 0.0)
-    y = np.concatenate([np.asarray(r0, dtype=float).reshape(3), np.asarray(v0, dtype=float).reshape(3)])
+    r = np.asarray(r0, dtype=float).reshape(3)
+    v = np.asarray(v0, dtype=float).reshape(3)
     if t_eval is None:
-        code, t, y, clipped, message = run(env, law, t0, y, t_end, limit, ground, **options)
+        code, t, r, v, clipped, message = run(env, law, t0, r, v, t_end, limit, ground, **options)
         samples = None
     else:
-        code, t, y, clipped, message, samples = _run_sampled(run, env, law, t0, y, t_end, limit, ground,
-                                                             np.asarray(t_eval, dtype=float), options)
+        code, t, r, v, clipped, message, samples = _run_sampled(run, env, law, t0, r, v, t_end, limit, ground,
+                                                                np.asarray(t_eval, dtype=float), options)
     status = _STATUS[code]
-    r, v = y[:3].copy(), y[3:].copy()
     if status == STATUS_TOUCHDOWN:
         r[2] = 0.0  # the event is z = 0; drop the root finder's ~1e-12 m residue
     return TruthResult(t, r, v, status, bool(clipped), message or _MESSAGES[status], samples)
 
 
-def _run_sampled(run, env, law, t0, y, t_end, limit, ground, times, options):
+def _run_sampled(run, env, law, t0, r, v, t_end, limit, ground, times, options):
     """``run`` piece by piece between the sample ``times``; also returns the samples (n, 6)."""
     if times.size and (np.any(np.diff(times) < 0.0) or times[0] < t0 or times[-1] > t_end):
         raise ValueError("t_eval must be increasing and inside t_span")
@@ -164,10 +164,10 @@ def _run_sampled(run, env, law, t0, y, t_end, limit, ground, times, options):
     for stop in [*times.tolist(), None]:
         target = t_end if stop is None else stop
         if target > t:
-            code, t, y, piece_clipped, message = run(env, law, t, y, target, limit, ground, **options)
+            code, t, r, v, piece_clipped, message = run(env, law, t, r, v, target, limit, ground, **options)
             clipped = clipped or piece_clipped
             if code != _rk4.S_END:
                 break
         if stop is not None:
-            samples.append(y.copy())
-    return code, t, y, clipped, message, np.array(samples).reshape(-1, 6)
+            samples.append(np.concatenate([r, v]))
+    return code, t, r, v, clipped, message, np.array(samples).reshape(-1, 6)
