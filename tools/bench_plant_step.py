@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark: wall time of one plant step, compiled RK4 against solve_ivp DOP853.
+"""Benchmark: wall time of one plant step, compiled RK4 against scipy's DOP853 (the two truth methods).
 
 In one process, for each integrator (``Dynamics(method=...)``), this prints the
 median microseconds per ``Dynamics.step`` (20 ms, Falcon 9 at 9 km, 400 m/s) for
