@@ -22,6 +22,7 @@ from mavguide.mavlink.vocabulary import (
     PX4_MAIN_MODE_OFFBOARD,
 )
 from mavguide.node.config import EXIT_REFUSED, EXIT_SILENT, NodeError
+from mavguide.node.link import Received
 from mavguide.node.node import GuidanceNode
 
 __all__ = ["find_vehicle", "enter_offboard", "backoff"]
@@ -46,7 +47,7 @@ def find_vehicle(node: GuidanceNode) -> None:
     """
     cfg, link = node.cfg, node.link
     deadline = time.monotonic() + cfg.connect_timeout
-    heard: dict[tuple[int, tuple[str, int]], int] = {}  # (sysid, address) -> autopilot compid
+    heard: dict[tuple[int, tuple[str, int]], Received] = {}  # (sysid, address) -> its autopilot's heartbeat
     while time.monotonic() < deadline:
         for rx in link.receive(0.2):
             sysid, compid = rx.source
@@ -54,12 +55,17 @@ def find_vehicle(node: GuidanceNode) -> None:
                 link.counters.foreign += 1
                 continue
             if _is_autopilot(rx.msg) and (not cfg.compid or compid == cfg.compid):
-                if (sysid, rx.addr) not in heard and link.greet(rx.addr):
-                    heard[(sysid, rx.addr)] = compid
+                key = (sysid, rx.addr)
+                if key not in heard:
+                    if not link.greet(rx.addr):
+                        continue  # beyond the few vehicles we answer before pinning one
                     node.heartbeat(to=rx.addr)
+                heard[key] = rx  # its newest heartbeat
             elif rx.msg.get_type() == "LOCAL_POSITION_NED" and (sysid, rx.addr) in heard:
-                link.pin(sysid, heard[(sysid, rx.addr)], rx.addr)
-                node.view.compid = heard[(sysid, rx.addr)]
+                beat = heard[(sysid, rx.addr)]
+                link.pin(sysid, beat.source[1], rx.addr)
+                node.view.compid = beat.source[1]
+                node.absorb(beat)  # its status, and the telemetry's link monitor learns the vehicle
                 node.absorb(rx)
                 node.log(f"vehicle {sysid}/{node.view.compid} at {rx.addr[0]}:{rx.addr[1]} on {cfg.mavlink}")
                 node.heard()
