@@ -10,8 +10,8 @@ import sys
 import threading
 from pathlib import Path
 
-from mavguide.cli.common import (ArgumentParser, add_zenoh_arguments, fail, install_stop_handlers,
-                                 float_range, zenoh_settings)
+from mavguide.cli.common import (ArgumentParser, add_zenoh_arguments, fail, float_range,
+                                 install_stop_handlers, int_range, zenoh_settings)
 
 PROG = "mavguide log"
 
@@ -23,6 +23,23 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--name", help="logger name in its liveliness token (default: log-<host>-<pid>)")
     parser.add_argument("--flush-interval", type=float_range(1e-3, 60.0), default=0.05, metavar="S",
                         help="flush at least this often under load, seconds, in [0.001, 60] (default: %(default)s)")
+    limits = parser.add_argument_group("resource limits")
+    limits.add_argument("--queue", type=int_range(16, 1 << 20), default=4096, metavar="N",
+                        help="samples the subscriber's channel holds before publishers are "
+                             "back-pressured, in [16, 1048576] (default: %(default)s)")
+    limits.add_argument("--max-open-files", type=int_range(1, 4096), default=64, metavar="N",
+                        help="CSV and tlog files open at once, in [1, 4096]; the least recently "
+                             "used is closed and reopened on demand (default: %(default)s)")
+    limits.add_argument("--max-files", type=int_range(1, 1 << 20), default=1024, metavar="N",
+                        help="distinct CSV and tlog files created, in [1, 1048576]; samples of "
+                             "further files go to the JSONL only, counted as refused "
+                             "(default: %(default)s)")
+    limits.add_argument("--max-keys", type=int_range(1, 1 << 20), default=10000, metavar="N",
+                        help="keys counted one by one in the summary, in [1, 1048576]; samples "
+                             "of further keys are counted as other_keys (default: %(default)s)")
+    limits.add_argument("--drain-timeout", type=float_range(0.0, 600.0), default=10.0, metavar="S",
+                        help="on SIGINT/SIGTERM, keep receiving until the link is quiet, at most "
+                             "this long, seconds, in [0, 600] (default: %(default)s)")
     add_zenoh_arguments(parser)
     return parser
 
@@ -33,7 +50,10 @@ def main(argv: list[str]) -> int:
     from mavguide.telemetry.logger import LoggerOptions, run_logger, summary
 
     args = build_parser().parse_args(argv)
-    options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval)
+    options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval,
+                            capacity=args.queue, max_open=args.max_open_files,
+                            max_files=args.max_files, max_keys=args.max_keys,
+                            drain_timeout=args.drain_timeout)
     if args.name:
         options.name = args.name
     stop = threading.Event()
@@ -48,6 +68,9 @@ def main(argv: list[str]) -> int:
     report = summary(options, stats)
     for key, count in report["counts"].items():
         print(f"{count:>10}  {key}", file=sys.stderr)
+    for what in ("other_keys", "refused", "dropped"):
+        if report[what]:
+            print(f"{report[what]:>10}  {what}", file=sys.stderr)
     print(f"{report['total']:>10}  total -> {options.out}", file=sys.stderr)
     print(json.dumps(report), flush=True)
     return 0

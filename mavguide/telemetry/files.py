@@ -1,19 +1,31 @@
 """The logger's files: JSON Lines, CSV and .tlog, with crash repair on reopen.
 
-Each writer appends whole records to a buffered file; the logger flushes them
-regularly.  A killed process can leave at most one torn record at the end of a
-file (the tail of a buffer written out in part); :func:`repair_text` and
+The JSONL appender is an ordinary buffered file.  The CSV and tlog appenders
+keep their records in memory until :meth:`flush`, which the logger calls only
+after flushing the JSONL: on disk a CSV or tlog never holds a record whose
+JSONL line is missing, so after a crash their missing tail can be rebuilt from
+the JSONL.  A killed process can leave at most one torn record at the end of a
+file (the tail of a write cut short); :func:`repair_text` and
 :func:`repair_tlog` cut it off before a new logger appends.  Every record that
 was complete stays as it was.
+
+:class:`AppenderPool` keeps at most ``max_open`` CSV and tlog files open (the
+least recently used is closed, and reopened in append mode when needed) and
+creates at most ``max_files`` of them.
 """
 from __future__ import annotations
 
 import csv
 import io
 import json
+import logging
 import os
 import struct
+from collections import OrderedDict
+from collections.abc import Callable
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 TLOG_STAMP = struct.Struct(">Q")  # microseconds since the Unix epoch, big-endian
 MAVLINK1_MAGIC = 0xFE
@@ -66,6 +78,48 @@ def scan_tlog(data: bytes) -> tuple[int, int]:
         pos += TLOG_STAMP.size + length
         count += 1
     return count, pos
+
+
+def last_tlog_record(data: bytes) -> tuple[int, bytes] | None:
+    """``(stamp_us, packet)`` of the last whole record in ``data``, or None."""
+    pos, last = 0, None
+    while pos + TLOG_STAMP.size < len(data):
+        length = frame_length(data, pos + TLOG_STAMP.size)
+        if length is None or pos + TLOG_STAMP.size + length > len(data):
+            break
+        last = pos
+        pos += TLOG_STAMP.size + length
+    if last is None:
+        return None
+    return TLOG_STAMP.unpack_from(data, last)[0], bytes(data[last + TLOG_STAMP.size:pos])
+
+
+def last_line(path: Path) -> bytes | None:
+    """The last newline-terminated line of ``path`` (without the newline), or None."""
+    size = path.stat().st_size if path.exists() else 0
+    if size == 0:
+        return None
+    with open(path, "rb") as f:
+        pos, tail = size, b""
+        while pos > 0:
+            step = min(65536, pos)
+            f.seek(pos - step)
+            tail = f.read(step) + tail
+            pos -= step
+            body = tail[:-1] if tail.endswith(b"\n") else tail
+            nl = body.rfind(b"\n")
+            if nl >= 0 or pos == 0:
+                return body[nl + 1:]
+    return None
+
+
+def last_csv_row(path: Path) -> list[str] | None:
+    """The last data row of a CSV on disk (its header excluded), or None when it has none."""
+    line = last_line(path)
+    if line is None:
+        return None
+    row = next(csv.reader([line.decode("utf-8", "replace")]), None)
+    return None if row is None or (row[:2] == ["rx", "ts"] and row[-1] == "extra") else row
 
 
 def repair_tlog(path: Path) -> int:
@@ -127,10 +181,27 @@ class _Appender:
     def flush(self) -> None:
         self._file.flush()
 
-    def close(self) -> None:
-        self._file.flush()
-        os.fsync(self._file.fileno())
+    def close(self, sync: bool = True) -> None:
+        """Flush and close; ``sync``: fsync first (the pool's evictions do not, for speed)."""
+        self.flush()
+        if sync:
+            os.fsync(self._file.fileno())
         self._file.close()
+
+
+class _HeldAppender(_Appender):
+    """An appender whose records reach the file only on :meth:`flush`."""
+
+    def _hold(self, record) -> None:
+        self._held.append(record)
+        self.held_bytes += len(record)
+
+    def flush(self) -> None:
+        if self._held:
+            self._file.write(self._joiner.join(self._held))
+            self._held.clear()
+            self.held_bytes = 0
+        self._file.flush()
 
 
 class TextAppender(_Appender):
@@ -144,17 +215,25 @@ class TextAppender(_Appender):
     def write(self, line: str) -> None:
         self._file.write(line)
 
+    def size(self) -> int:
+        """Bytes on disk (call after :meth:`flush`)."""
+        return os.fstat(self._file.fileno()).st_size
 
-class TlogAppender(_Appender):
-    """A buffered append-only .tlog."""
 
-    def __init__(self, path: Path):
+class TlogAppender(_HeldAppender):
+    """An append-only .tlog; ``repair=False`` when reopening a file this process closed."""
+
+    _joiner = b""
+
+    def __init__(self, path: Path, repair: bool = True):
         self.path = path
-        self.repaired = repair_tlog(path)
+        self.repaired = repair_tlog(path) if repair else 0
         self._file = open(path, "ab")
+        self._held: list[bytes] = []
+        self.held_bytes = 0
 
     def write(self, stamp_s: float, packet: bytes) -> None:
-        self._file.write(tlog_record(stamp_s, packet))
+        self._hold(tlog_record(stamp_s, packet))
 
 
 def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
@@ -195,20 +274,26 @@ def _cell(value) -> str:
     return json.dumps(value) if kind in (list, dict) else str(value)
 
 
-class CsvAppender(_Appender):
+class CsvAppender(_HeldAppender):
     """One CSV per topic: ``rx``, ``ts``, the flattened fields of the first row, ``extra``.
 
     The columns are fixed by the file's header (the first row's fields, or the
     existing header when appending); fields a later row adds go, as JSON, in
     the ``extra`` column, so nothing is lost and every row has every column.
+    ``repair=False, columns=...`` reopens a file this process closed, without
+    reading it again.
     """
 
-    def __init__(self, path: Path):
+    _joiner = ""
+
+    def __init__(self, path: Path, repair: bool = True, columns: list[str] | None = None):
         self.path = path
-        self.repaired = repair_text(path)
-        self.columns: list[str] | None = self._read_header()
+        self.repaired = repair_text(path) if repair else 0
+        self.columns: list[str] | None = columns or self._read_header()
         self._known: set[str] = set(self.columns[2:-1]) if self.columns else set()
         self._file = open(path, "a", encoding="utf-8", newline="")
+        self._held: list[str] = []
+        self.held_bytes = 0
         self._buf = io.StringIO()
         self._csv = csv.writer(self._buf, lineterminator="\n")
 
@@ -237,7 +322,88 @@ class CsvAppender(_Appender):
 
     def _emit(self, row: list[str]) -> None:
         self._csv.writerow(row)
-        self._file.write(self._buf.getvalue())
+        self._hold(self._buf.getvalue())
         self._buf.seek(0)
         self._buf.truncate()
+
+
+class AppenderPool:
+    """The CSV and tlog appenders of one directory, few of them open at once.
+
+    Parameters
+    ----------
+    out : Path
+        The directory.
+    max_open : int
+        Most files open at once; the least recently used is flushed and
+        closed, and reopened in append mode on its next record (records are
+        never lost or reordered: one thread writes, a file is flushed before
+        it is closed).
+    max_files : int
+        Most distinct files created (files already in ``out`` are always
+        used); a record for a further file is refused (:meth:`get` returns
+        None) and a warning is logged once.
+    before_flush : callable
+        Called before any appender writes its held records to its file: the
+        logger flushes the JSONL there, so the JSONL leads on disk.
+    """
+
+    def __init__(self, out: Path, max_open: int, max_files: int,
+                 before_flush: Callable[[], None]):
+        self.out = out
+        self.max_open = max_open
+        self.max_files = max_files
+        self._before_flush = before_flush
+        self._open: OrderedDict[str, CsvAppender | TlogAppender] = OrderedDict()
+        self._columns: dict[str, list[str] | None] = {}  # every file known: its CSV header
+        self.refused = 0
+        self.repaired: dict[str, int] = {}
+        for path in sorted(out.glob("*.csv")) + sorted(out.glob("*.tlog")):
+            self._add(path.name, repair=True)
+
+    def get(self, name: str) -> CsvAppender | TlogAppender | None:
+        """The appender of file ``name``, opened if needed; None when refused."""
+        appender = self._open.get(name)
+        if appender is not None:
+            self._open.move_to_end(name)
+            return appender
+        if name not in self._columns and len(self._columns) >= self.max_files:
+            if not self.refused:
+                log.warning("file limit of %d reached: %s and further new files refused; "
+                            "their samples are in the JSONL only", self.max_files, name)
+            self.refused += 1
+            return None
+        return self._add(name, repair=name not in self._columns)
+
+    def _add(self, name: str, repair: bool) -> CsvAppender | TlogAppender:
+        while len(self._open) >= self.max_open:
+            _, oldest = self._open.popitem(last=False)
+            self._close(oldest, sync=False)
+        path = self.out / name
+        if name.endswith(".tlog"):
+            appender = TlogAppender(path, repair=repair)
+        else:
+            appender = CsvAppender(path, repair=repair, columns=self._columns.get(name))
+        if appender.repaired:
+            self.repaired[name] = appender.repaired
+        self._columns[name] = getattr(appender, "columns", None)
+        self._open[name] = appender
+        return appender
+
+    def _close(self, appender: CsvAppender | TlogAppender, sync: bool) -> None:
+        if appender.held_bytes:
+            self._before_flush()
+        appender.close(sync=sync)
+        self._columns[appender.path.name] = getattr(appender, "columns", None)
+
+    def flush(self) -> None:
+        """Write every held record (the caller has flushed the JSONL)."""
+        for appender in self._open.values():
+            appender.flush()
+
+    def close(self) -> None:
+        """Flush, fsync and close every open file."""
+        self._before_flush()
+        while self._open:
+            self._close(self._open.popitem(last=False)[1], sync=True)
 

@@ -5,22 +5,28 @@ Files in ``--out DIR`` (appended to, after repairing a torn end, when they exist
 - ``telemetry.jsonl``: one line per sample: ``key``, ``rx`` (receive time, Unix
   s), ``ts`` (the publisher's Zenoh timestamp, Unix s, or null), ``src``
   (``<publisher>/<seq>`` when the publisher set it) and ``payload`` (decoded
-  JSON, or the decoded MAVLink message with its ``mavpackettype``);
+  JSON, or the decoded MAVLink message with its ``mavpackettype``, and then
+  ``frame``: the raw frame in hex);
 - ``<vehicle>.<topic>.csv``: one per JSON topic, flattened columns;
-- ``<vehicle>.tlog``: the raw MAVLink frames (DESIGN.md section 4 format),
-  stamped with the publisher's timestamp.
+- ``<vehicle>.tlog``: the raw MAVLink frames, stamped with the publisher's timestamp;
+- ``.mavguide-log.lock``: the lock of the directory, holding the JSONL size up
+  to which the CSV and tlog files are known complete (the recovery checkpoint).
 
 Lossless path: publishers use CongestionControl.BLOCK and reliable delivery; the
-subscriber uses a FIFO channel (a full channel back-pressures the publishers, it
-never drops).  The logger announces itself with the liveliness token
+subscriber uses a bounded FIFO channel (a full channel back-pressures the
+publishers, it never drops).  The logger announces itself with the liveliness token
 ``mavguide/@alive/logger/<name>/<zid>`` only once its subscriber is declared, which is
-what publishers wait for.  At exit it prints a JSON summary (counts per key) on
-stdout.
+what publishers wait for.  On stop it keeps the subscriber until no sample has
+arrived for ``drain_quiet`` seconds, then writes everything left in the channel.
+The JSONL always leads the CSV and tlog files on disk, so a restarted logger
+rebuilds their tail from the JSONL after a crash.  At exit it prints a JSON
+summary (counts per key) on stdout.
 """
 from __future__ import annotations
 
 import fcntl
 import json
+import logging
 import os
 import socket
 import threading
@@ -34,11 +40,15 @@ import zenoh
 
 from mavguide.telemetry import keys
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
-from mavguide.telemetry.files import (CsvAppender, LogFileError, TextAppender, TlogAppender,
-                                      is_whole_frame)
+from mavguide.telemetry.files import AppenderPool, LogFileError, TextAppender, is_whole_frame
+from mavguide.telemetry.recovery import csv_name, missing_records
+
+log = logging.getLogger(__name__)
 
 JSONL_NAME = "telemetry.jsonl"
 LOCK_NAME = ".mavguide-log.lock"
+#: Records the CSV and tlog appenders may hold in memory before a flush is forced.
+MAX_HELD_RECORDS = 16384
 
 
 class MavlinkDecoder:
@@ -80,24 +90,38 @@ class LogStats:
 
     Attributes
     ----------
+    total : int
+        Samples written to the JSONL.
     counts : Counter
-        Samples per key.
+        Samples per key, for the first ``max_keys`` distinct keys.
+    other_keys : int
+        Samples of further keys (in ``total`` and the JSONL, not in ``counts``).
     errors : Counter
         Samples per key that could not be decoded (kept in the jsonl, raw).
     gaps : dict
         Per publisher name, sequence numbers never received.
+    refused : int
+        Samples not written to a CSV or tlog because the file limit was
+        reached (they are in the JSONL).
+    dropped : int
+        Samples received but not written at all (a write failure stopped the
+        logger): zero unless the logger failed.
     repaired : dict
         Per file, the bytes of a torn end cut off before appending.
+    recovered : dict
+        Crash recovery at start: ``restored`` (per file, records rebuilt from the
+        JSONL) and ``unrestorable`` (per tlog, frames the JSONL holds no bytes of).
     """
 
+    total: int = 0
     counts: Counter = field(default_factory=Counter)
+    other_keys: int = 0
     errors: Counter = field(default_factory=Counter)
     gaps: dict = field(default_factory=dict)
+    refused: int = 0
+    dropped: int = 0
     repaired: dict = field(default_factory=dict)
-
-    @property
-    def total(self) -> int:
-        return sum(self.counts.values())
+    recovered: dict = field(default_factory=dict)
 
 
 class LogWriter:
@@ -108,6 +132,12 @@ class LogWriter:
     out : Path
         Output directory, created if needed.  One logger at a time per
         directory (enforced with a lock file).
+    max_open : int
+        Most CSV and tlog files open at once.
+    max_files : int
+        Most distinct CSV and tlog files (besides those already in ``out``).
+    max_keys : int
+        Most keys counted one by one (and publishers tracked for gaps).
 
     Raises
     ------
@@ -115,46 +145,45 @@ class LogWriter:
         Another logger holds the directory, or an existing file is not ours.
     """
 
-    def __init__(self, out: Path):
+    def __init__(self, out: Path, max_open: int = 64, max_files: int = 1024, max_keys: int = 10000):
         self.out = out
+        self.max_keys = max_keys
         out.mkdir(parents=True, exist_ok=True)
-        self._lock = open(out / LOCK_NAME, "w")
+        self._lock = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            self._lock.close()
+            os.close(self._lock)
             raise LogFileError(f"{out}: another mavguide log is writing there") from None
         self.stats = LogStats()
-        self._files: dict[str, CsvAppender | TlogAppender] = {}
+        self.last_sample = time.monotonic()
         self._last_seq: dict[str, int] = {}
         self._keys: dict[str, tuple[str | None, str]] = {}
         self._mavlink = MavlinkDecoder()
-        self._jsonl = TextAppender(out / JSONL_NAME)
-        self._note_repair(self._jsonl)
-        self._repair_existing()
-
-    def _repair_existing(self) -> None:
-        # Repair every file now, not when its first sample arrives: a file a
-        # killed logger tore is readable again even if its topic never returns.
-        for path in sorted(self.out.glob("*.csv")) + sorted(self.out.glob("*.tlog")):
-            self._appender(path.name)
-
-    def _note_repair(self, appender) -> None:
-        if appender.repaired:
-            self.stats.repaired[appender.path.name] = appender.repaired
-
-    def _appender(self, name: str):
-        appender = self._files.get(name)
-        if appender is None:
-            cls = TlogAppender if name.endswith(".tlog") else CsvAppender
-            appender = self._files[name] = cls(self.out / name)
-            self._note_repair(appender)
-        return appender
+        self._held = 0
+        self._unsaved = False
+        try:
+            self._jsonl = TextAppender(out / JSONL_NAME)
+        except BaseException:
+            os.close(self._lock)
+            raise
+        if self._jsonl.repaired:
+            self.stats.repaired[JSONL_NAME] = self._jsonl.repaired
+        try:
+            # Every file is repaired now, not when its first sample arrives: a file a
+            # killed logger tore is readable again even if its topic never returns.
+            self._files = AppenderPool(out, max_open, max_files, self._jsonl.flush)
+        except BaseException:
+            self._jsonl.close()
+            os.close(self._lock)
+            raise
+        self.stats.repaired.update(self._files.repaired)
+        self._recover(self._checkpoint())
 
     def write(self, key: str, rx: float, ts: float | None, encoding: str, payload: bytes,
               source: str | None) -> None:
         """Write one sample to the jsonl and to its CSV or tlog."""
-        self.stats.counts[key] += 1
+        self._count(key)
         if source:
             self._track_seq(source)
         vehicle, topic = self._split(key)
@@ -172,12 +201,33 @@ class LogWriter:
             except UnicodeDecodeError:
                 tail = f',"encoding":{json.dumps(encoding)},"payload_hex":"{payload.hex()}"'
         self._jsonl.write(head + tail + "}\n")
+        self._unsaved = True
+        if self._held > MAX_HELD_RECORDS:
+            self.flush()
+
+    def _count(self, key: str) -> None:
+        self.stats.total += 1
+        counts = self.stats.counts
+        if key in counts or len(counts) < self.max_keys:
+            counts[key] += 1
+        else:
+            self.stats.other_keys += 1
 
     def _split(self, key: str) -> tuple[str | None, str]:
         parts = self._keys.get(key)
         if parts is None:
-            parts = self._keys[key] = keys.split_key(key)
+            parts = keys.split_key(key)
+            if len(self._keys) < self.max_keys:
+                self._keys[key] = parts
         return parts
+
+    def _derived(self, name: str):
+        appender = self._files.get(name)
+        if appender is None:
+            self.stats.refused += 1
+        else:
+            self._held += 1
+        return appender
 
     def _write_json(self, key: str, vehicle: str | None, topic: str, rx: float,
                     ts: float | None, payload: bytes) -> str:
@@ -189,20 +239,25 @@ class LogWriter:
         if "\n" in text or "\r" in text:  # pretty-printed: must become one line
             text = json.dumps(decoded)
         if isinstance(decoded, dict):
-            base = f"{vehicle}.{topic}" if vehicle else key
-            self._appender(keys.safe_chunk(base.replace("/", ".")) + ".csv").write(rx, ts, decoded)
+            appender = self._derived(csv_name(key, vehicle, topic))
+            if appender is not None:
+                appender.write(rx, ts, decoded)
         return ',"payload":' + text
 
     def _write_mavlink(self, key: str, vehicle: str | None, stamp: float, payload: bytes) -> str:
         # The tlog keeps every whole frame, even one our dialect cannot decode;
         # never a fragment, which would make the rest of the file unreadable.
         if vehicle and is_whole_frame(payload):
-            self._appender(f"{vehicle}.tlog").write(stamp, payload)
+            appender = self._derived(f"{vehicle}.tlog")
+            if appender is not None:
+                appender.write(stamp, payload)
+        frame = f',"frame":"{payload.hex()}"'  # the bytes, from which a tlog can be rebuilt
         try:
             decoded = self._mavlink.decode(payload)
         except ValueError as exc:
-            return self._bad(key, payload, str(exc))
-        return ',"payload":' + json.dumps(decoded, separators=(",", ":"), default=_jsonable)
+            self.stats.errors[key] += 1
+            return f',"payload":null,"error":{json.dumps(str(exc))}{frame}'
+        return ',"payload":' + json.dumps(decoded, separators=(",", ":"), default=_jsonable) + frame
 
     def _bad(self, key: str, payload: bytes, why: str) -> str:
         self.stats.errors[key] += 1
@@ -214,22 +269,64 @@ class LogWriter:
             return
         seq = int(seq_text)
         last = self._last_seq.get(name)
+        if last is None and len(self._last_seq) >= self.max_keys:
+            return
         # A sequence number that goes back is a restarted publisher, not a gap.
         if last is not None and seq > last + 1:
             self.stats.gaps[name] = self.stats.gaps.get(name, 0) + seq - last - 1
         self._last_seq[name] = seq
 
     def flush(self) -> None:
-        """Hand everything written so far to the operating system."""
+        """Hand everything written so far to the operating system, the JSONL first."""
         self._jsonl.flush()
-        for appender in self._files.values():
-            appender.flush()
+        if self._held:
+            self._files.flush()
+            self._held = 0
+        if self._unsaved:
+            self._save_checkpoint()
 
     def close(self) -> None:
         """Flush, sync and close every file, then release the directory."""
-        for appender in [self._jsonl, *self._files.values()]:
-            appender.close()
-        self._lock.close()
+        try:
+            self._files.close()
+            self._jsonl.flush()
+            self._save_checkpoint()
+            self._jsonl.close()
+        finally:
+            os.close(self._lock)
+
+    # -- crash recovery -------------------------------------------------------------
+
+    def _checkpoint(self) -> int:
+        """JSONL offset up to which the CSV and tlog files were complete (0: unknown)."""
+        text = os.pread(self._lock, 64, 0).decode("ascii", "replace").strip()
+        offset = int(text) if text.isdigit() else 0
+        return offset if offset <= self._jsonl.size() else 0  # a JSONL replaced: check it all
+
+    def _save_checkpoint(self) -> None:
+        # Fixed width, one small write: a kill leaves the old value or the new one.
+        os.pwrite(self._lock, b"%020d\n" % self._jsonl.size(), 0)
+        self._unsaved = False
+
+    def _recover(self, start: int) -> None:
+        """Rebuild the CSV and tlog records missing after the JSONL offset ``start``."""
+        self._jsonl.flush()
+        if self._jsonl.size() <= start:
+            return
+        restored, lost = Counter(), Counter()
+        for name, args in missing_records(self.out, self.out / JSONL_NAME, start):
+            if args is None:
+                lost[name] += 1
+                continue
+            appender = self._derived(name)
+            if appender is not None:
+                appender.write(*args)
+                restored[name] += 1
+        self.flush()
+        self._save_checkpoint()
+        if restored or lost:
+            self.stats.recovered = {"restored": dict(restored), "unrestorable": dict(lost)}
+            log.warning("rebuilt from %s: %s", JSONL_NAME, self.stats.recovered)
 
 
 @dataclass
@@ -249,7 +346,19 @@ class LoggerOptions:
         samples keep arriving (the buffers are flushed whenever the channel is
         empty anyway).
     capacity : int
-        FIFO channel capacity; beyond it publishers are back-pressured.
+        FIFO channel capacity, samples; beyond it publishers are back-pressured.
+    max_open : int
+        Most CSV and tlog files open at once.
+    max_files : int
+        Most distinct CSV and tlog files created; samples of further files are
+        counted as ``refused`` (they are in the JSONL).
+    max_keys : int
+        Most keys counted one by one in the summary.
+    drain_quiet : float
+        On stop, the subscriber stays until no sample has arrived for this long,
+        seconds (what is in flight still gets in) ...
+    drain_timeout : float
+        ... but no longer than this, seconds.
     """
 
     key: str = "mavguide/**"
@@ -257,7 +366,12 @@ class LoggerOptions:
     name: str = field(default_factory=lambda: keys.safe_chunk(
         f"log-{socket.gethostname()}-{os.getpid()}"))
     flush_interval: float = 0.05
-    capacity: int = 16384
+    capacity: int = 4096
+    max_open: int = 64
+    max_files: int = 1024
+    max_keys: int = 10000
+    drain_quiet: float = 0.3
+    drain_timeout: float = 10.0
 
 
 def _drain(handler: zenoh.Handler, writer: LogWriter, flush_interval: float) -> None:
@@ -270,7 +384,7 @@ def _drain(handler: zenoh.Handler, writer: LogWriter, flush_interval: float) -> 
             break
         while sample is not None:
             _write_sample(writer, sample)
-            now = time.monotonic()
+            now = writer.last_sample = time.monotonic()
             if now - last_flush > flush_interval:
                 writer.flush()
                 last_flush = now
@@ -292,9 +406,36 @@ def _write_sample(writer: LogWriter, sample: zenoh.Sample) -> None:
                  str(sample.encoding), sample.payload.to_bytes(), source)
 
 
+def _settle(writer: LogWriter, thread: threading.Thread, quiet: float, timeout: float) -> None:
+    """Wait until no sample has arrived for ``quiet`` s, at most ``timeout`` s.
+
+    Samples the publishers already sent are still on their way (network,
+    Zenoh's queues); undeclaring the subscriber now would lose them unseen.
+    """
+    deadline = time.monotonic() + timeout
+    while thread.is_alive():
+        now = time.monotonic()
+        idle = now - writer.last_sample
+        if idle >= quiet or now >= deadline:
+            return
+        time.sleep(min(quiet - idle, deadline - now, 0.05))
+
+
+def _discard(handler: zenoh.Handler) -> int:
+    """Empty a closed channel; return how many samples it held."""
+    count = 0
+    while True:
+        try:
+            if handler.try_recv() is None:
+                return count
+        except zenoh.ZError:
+            return count
+        count += 1
+
+
 def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Event,
                on_ready: Callable[[], None] | None = None) -> LogStats:
-    """Log until ``stop`` is set; return what was written.
+    """Log until ``stop`` is set, then drain; return what was written.
 
     ``on_ready`` is called once the logger is subscribed and announced.
 
@@ -308,7 +449,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
         zenoh.KeyExpr(options.key)
     except zenoh.ZError as exc:
         raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
-    writer = LogWriter(options.out)
+    writer = LogWriter(options.out, options.max_open, options.max_files, options.max_keys)
     failure: list[BaseException] = []
     try:
         session = open_session(config)
@@ -328,9 +469,13 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
             on_ready()
         while not stop.wait(0.2):
             pass
-        token.undeclare()
+        _settle(writer, thread, options.drain_quiet, options.drain_timeout)
         sub.undeclare()  # ends _drain once the channel is empty
+        token.undeclare()
         thread.join()
+        if failure:
+            writer.stats.dropped += _discard(sub.handler)
+            log.error("%d samples received but not written", writer.stats.dropped)
     finally:
         session.close()
         writer.close()
@@ -351,5 +496,6 @@ def _guarded(failure: list, stop: threading.Event, fn, *args) -> None:
 def summary(options: LoggerOptions, stats: LogStats) -> dict:
     """The exit summary printed on stdout."""
     return {"logger": options.name, "out": str(options.out), "total": stats.total,
-            "counts": dict(sorted(stats.counts.items())), "errors": dict(stats.errors),
-            "gaps": stats.gaps, "repaired": stats.repaired}
+            "counts": dict(sorted(stats.counts.items())), "other_keys": stats.other_keys,
+            "errors": dict(stats.errors), "gaps": stats.gaps, "refused": stats.refused,
+            "dropped": stats.dropped, "repaired": stats.repaired, "recovered": stats.recovered}
