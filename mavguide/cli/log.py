@@ -6,6 +6,7 @@ prints a JSON summary (counts per key) on stdout.
 from __future__ import annotations
 
 import json
+import logging
 import sys
 import threading
 from pathlib import Path
@@ -50,6 +51,8 @@ def main(argv: list[str]) -> int:
     from mavguide.telemetry.logger import LoggerOptions, run_logger, summary
 
     args = build_parser().parse_args(argv)
+    # The engine's warnings (file limit reached, files rebuilt after a crash) as one line each.
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format=f"{PROG}: %(message)s")
     options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval,
                             capacity=args.queue, max_open=args.max_open_files,
                             max_files=args.max_files, max_keys=args.max_keys,

@@ -41,6 +41,7 @@ import zenoh
 from mavguide.telemetry import keys
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.files import AppenderPool, LogFileError, TextAppender, is_whole_frame
+from mavguide.telemetry.publisher import BARRIER
 from mavguide.telemetry.recovery import csv_name, missing_records
 
 log = logging.getLogger(__name__)
@@ -462,6 +463,10 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
                                   args=(failure, stop, _drain, sub.handler, writer,
                                         options.flush_interval))
         thread.start()
+        # Publishers query this before closing: the reply leaves once the samples
+        # sent before the query are in the channel.
+        barrier_key = f"{BARRIER}/{options.name}/{session.zid()}"
+        barrier = session.declare_queryable(barrier_key, lambda q: q.reply(barrier_key, b""))
         # The token comes after the subscriber: seeing it means being subscribed.
         token = session.liveliness().declare_token(
             keys.alive_key("logger", options.name, str(session.zid())))
@@ -471,6 +476,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
             pass
         _settle(writer, thread, options.drain_quiet, options.drain_timeout)
         sub.undeclare()  # ends _drain once the channel is empty
+        barrier.undeclare()
         token.undeclare()
         thread.join()
         if failure:

@@ -3,8 +3,10 @@
 Publishing never blocks the caller: each call encodes its payload, stamps it
 with a Zenoh timestamp and enqueues it; one background thread delivers the
 queue in order with CongestionControl.BLOCK and reliable reliability, so a slow
-logger slows the delivery thread (and grows the queue), never the caller and
-never by dropping samples.
+logger slows the delivery thread (and grows the queue), never the caller.  The
+queue is bounded (``max_queue`` messages): when it is full a message is
+dropped and counted (its sequence number is then a gap the loggers report), or,
+with ``when_full="block"``, the caller waits for room.
 
 Example
 -------
@@ -19,6 +21,7 @@ import os
 import queue
 import socket
 import threading
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -30,6 +33,10 @@ from mavguide.telemetry.config import open_session
 log = logging.getLogger(__name__)
 
 _STOP = object()
+WHEN_FULL = ("drop", "block")
+#: Each logger's queryable ``mavguide/@barrier/<name>/<zid>``: a query travels behind the
+#: samples sent before it, so a logger's reply means it has received all of them.
+BARRIER = f"{keys.PREFIX}/@barrier"
 
 
 @dataclass
@@ -46,17 +53,20 @@ class PublisherStats:
         Messages Zenoh refused (session closing); never retried.
     high_water_mark : int
         Largest number of messages waiting in the queue at once.
+    dropped : int
+        Messages dropped because the queue was full (``when_full="drop"``).
     """
 
     enqueued: int = 0
     delivered: int = 0
     failed: int = 0
     high_water_mark: int = 0
+    dropped: int = 0
 
     @property
     def pending(self) -> int:
         """Messages enqueued but not yet delivered."""
-        return self.enqueued - self.delivered - self.failed
+        return self.enqueued - self.delivered - self.failed - self.dropped
 
 
 def default_name(vehicle: str) -> str:
@@ -84,6 +94,11 @@ class TelemetryPublisher:
         ``mavguide/@alive/<role>/<name>/<zid>``; default ``<vehicle>-<host>-<pid>``.
     role : str
         ``node`` (the guidance node) or ``bridge``.
+    max_queue : int
+        Most messages waiting for delivery (about 0.5 kB each).
+    when_full : str
+        ``drop`` (default: the caller never waits; dropped messages are
+        counted and logged once) or ``block`` (the caller waits for room).
 
     Notes
     -----
@@ -94,11 +109,17 @@ class TelemetryPublisher:
     """
 
     def __init__(self, vehicle: str, config: zenoh.Config, expect_loggers: int = 0,
-                 wait_timeout: float = 5.0, *, name: str | None = None, role: str = "node"):
+                 wait_timeout: float = 5.0, *, name: str | None = None, role: str = "node",
+                 max_queue: int = 65536, when_full: str = "drop"):
         self.vehicle = keys.check_chunk(vehicle, "vehicle")
         self.name = keys.check_chunk(name, "name") if name else default_name(vehicle)
         self.role = role
         keys.alive_key(role, self.name, "0")  # checks role and name now
+        if when_full not in WHEN_FULL or int(max_queue) < 1:
+            raise ValueError(f"when_full must be one of {', '.join(WHEN_FULL)} and max_queue >= 1, "
+                             f"got {when_full!r} and {max_queue!r}")
+        self.max_queue = int(max_queue)
+        self.when_full = when_full
         self.expect_loggers = int(expect_loggers)
         self.wait_timeout = float(wait_timeout)
         self.loggers_ready: bool | None = None
@@ -109,6 +130,8 @@ class TelemetryPublisher:
         self._stats = PublisherStats()
         self._count_lock = threading.Lock()
         self._drained = threading.Condition()
+        self._room = threading.Condition()
+        self._waiting = 0  # callers waiting for room (when_full="block")
         self._loggers: set[str] = set()
         self._loggers_changed = threading.Condition()
         self._closed = False
@@ -154,20 +177,25 @@ class TelemetryPublisher:
         return self.loggers_ready
 
     def close(self, timeout: float = 5.0) -> None:
-        """Deliver what is queued (up to ``timeout`` seconds), then close the session.
+        """Deliver what is queued, wait until the loggers alive have received it, close the session.
 
-        Safe to call twice.  Messages published after close are refused.
+        Both waits together last ``timeout`` seconds at most (closing the
+        session drops what is still on its way).  Safe to call twice.
+        Messages published after close are refused.
         """
         if self._closed:
             return
         self._closed = True
         if self._session is None:
             return
+        deadline = time.monotonic() + timeout
         if self._thread is not None:
             self._queue.put(_STOP)
             self._thread.join(timeout)
             if self._thread.is_alive():
                 log.warning("%s: %d messages still queued at close", self.name, self._stats.pending)
+            else:
+                self.confirm_loggers(max(0.1, deadline - time.monotonic()))
         # Closing the session also undeclares the token and the callback
         # subscriber (a callback subscriber left open hangs the process at exit).
         self._session.close()
@@ -258,6 +286,19 @@ class TelemetryPublisher:
         with self._loggers_changed:
             return self._loggers_changed.wait_for(lambda: len(self._loggers) >= n, timeout)
 
+    def confirm_loggers(self, timeout: float) -> bool:
+        """Wait until every logger alive has received all that was delivered; False on timeout."""
+        expected = len(self.loggers())
+        if expected == 0:
+            return True
+        replies = self._session.get(f"{BARRIER}/**", target=zenoh.QueryTarget.ALL,
+                                    consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
+        confirmed = sum(1 for reply in replies if reply.ok is not None)
+        if confirmed < expected:
+            log.warning("%s: %d of %d loggers confirmed receipt within %.1f s", self.name, confirmed,
+                        expected, timeout)
+        return confirmed >= expected
+
     def _on_logger_token(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr)  # the full key: one per logger session
         with self._loggers_changed:
@@ -273,7 +314,7 @@ class TelemetryPublisher:
     def stats(self) -> PublisherStats:
         """A snapshot of the counters."""
         s = self._stats
-        return PublisherStats(s.enqueued, s.delivered, s.failed, s.high_water_mark)
+        return PublisherStats(s.enqueued, s.delivered, s.failed, s.high_water_mark, s.dropped)
 
     @property
     def high_water_mark(self) -> int:
@@ -289,8 +330,8 @@ class TelemetryPublisher:
         """Wait until every message enqueued so far is delivered; False on timeout."""
         target = self._stats.enqueued
         with self._drained:
-            return self._drained.wait_for(
-                lambda: self._stats.delivered + self._stats.failed >= target, timeout)
+            return self._drained.wait_for(lambda: self._stats.delivered + self._stats.failed
+                                          + self._stats.dropped >= target, timeout)
 
     # -- internals ----------------------------------------------------------------
 
@@ -309,12 +350,36 @@ class TelemetryPublisher:
             raise RuntimeError("TelemetryPublisher is not open (use it as a context manager)")
 
     def _enqueue(self, key: str, payload: bytes, encoding: str, seq: int) -> None:
+        # ``pending`` counts this message already: more than max_queue means no room.
+        if self._stats.pending > self.max_queue and not self._wait_for_room():
+            with self._count_lock:
+                self._stats.dropped += 1
+                first = self._stats.dropped == 1
+            if first:
+                log.warning("%s: %d messages queued: dropping (loggers count the gaps)",
+                            self.name, self.max_queue)
+            return
         # Stamped here, not at delivery: the timestamp is the publish time.
         stamp = self._session.new_timestamp()
         self._queue.put((key, payload, encoding, stamp, f"{self.name}/{seq}".encode()))
         pending = self._stats.pending
         if pending > self._stats.high_water_mark:
             self._stats.high_water_mark = pending
+
+    def _wait_for_room(self) -> bool:
+        """With ``when_full="block"``, wait until the queue has room; False to drop."""
+        if self.when_full != "block":
+            return False
+        with self._room:
+            self._waiting += 1
+            try:
+                while self._stats.pending > self.max_queue:
+                    if self._thread is None or not self._thread.is_alive():
+                        return False
+                    self._room.wait(0.1)
+            finally:
+                self._waiting -= 1
+        return True
 
     def _deliver(self) -> None:
         """Delivery thread: put every queued message, in order, until _STOP."""
@@ -336,6 +401,9 @@ class TelemetryPublisher:
             except zenoh.ZError as exc:
                 self._count_failed()
                 log.warning("%s: cannot deliver %s: %s", self.name, key, exc)
+            if self._waiting:
+                with self._room:
+                    self._room.notify_all()
             if self._queue.empty():
                 with self._drained:
                     self._drained.notify_all()

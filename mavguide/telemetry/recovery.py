@@ -36,11 +36,20 @@ def missing_records(out: Path, jsonl: Path, start: int) -> Iterator[tuple[str, t
     for i, (name, kind, match, _) in enumerate(_derived_lines(jsonl, start)):
         if name not in last:
             last[name] = _last_record(out / name)
-        if last[name] is not None and (kind, match) == last[name]:
+        if _same(last[name], kind, match):
             done[name] = i
     for i, (name, _, _, args) in enumerate(_derived_lines(jsonl, start)):
         if i > done.get(name, -1):
             yield name, args
+
+
+def _same(last: tuple | None, kind: str, match: tuple) -> bool:
+    """True if a JSONL line is the file's last record (a frame without bytes: by its stamp)."""
+    if last is None:
+        return False
+    if kind == "lost":
+        return last[0] == "tlog" and last[1][0] == match[0]
+    return (kind, match) == last
 
 
 def _last_record(path: Path) -> tuple | None:
@@ -71,7 +80,8 @@ def _derived_lines(jsonl: Path, start: int) -> Iterator[tuple[str, str, tuple | 
 def _derived(r: dict) -> tuple[str, str, tuple | None, tuple | None] | None:
     """The file and record of one JSONL line, as ``LogWriter.write`` made them."""
     key, payload, rx, ts = r.get("key"), r.get("payload"), r.get("rx"), r.get("ts")
-    if not isinstance(key, str) or not isinstance(rx, float) or "encoding" in r:
+    if not isinstance(key, str) or not isinstance(rx, float) or "encoding" in r \
+            or not (ts is None or isinstance(ts, float)):
         return None
     vehicle, topic = keys.split_key(key)
     frame = r.get("frame")
@@ -85,13 +95,12 @@ def _derived(r: dict) -> tuple[str, str, tuple | None, tuple | None] | None:
     if not vehicle:
         return None
     name = f"{vehicle}.tlog"
-    if not isinstance(frame, str):  # written by a logger that did not keep the bytes
-        return name, "lost", None, None
+    stamp = ts if ts is not None else rx
+    stamp_us = int(round(stamp * 1e6))
     try:
         packet = bytes.fromhex(frame)
-    except ValueError:
-        return name, "lost", None, None
+    except (TypeError, ValueError):  # written by a logger that did not keep the bytes
+        return name, "lost", (stamp_us, None), None
     if not is_whole_frame(packet):
         return None
-    stamp = ts if ts is not None else rx
-    return name, "tlog", (int(round(stamp * 1e6)), packet), (stamp, packet)
+    return name, "tlog", (stamp_us, packet), (stamp, packet)

@@ -1,0 +1,333 @@
+"""``mavguide log`` under load and abuse: bounded open files, a file cap, bounded queues,
+a drain on stop that loses nothing, and CSV/tlog rebuilt from the JSONL after kill -9.
+
+Real processes and real Zenoh sessions on loopback, isolated per test as in
+test_telemetry.py (whose helpers these tests share).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from mavguide.telemetry.config import isolated_config, isolated_config_dict
+from mavguide.telemetry.files import scan_tlog
+from mavguide.telemetry.logger import JSONL_NAME, LogWriter
+from mavguide.telemetry.publisher import TelemetryPublisher
+from test_telemetry import (ENV, MAV, MAVGUIDE, check_files, free_port, jsonl, landing_step,  # noqa: F401
+                            procs, seqs, stop, wait_lines)
+from pymavlink.dialects.v20 import common as mavlink2
+
+pytestmark = pytest.mark.integration
+
+
+def csv_rows(path: Path) -> list[list[str]]:
+    with open(path, newline="") as f:
+        return list(csv.reader(f))[1:]
+
+
+def tlog_frames(path: Path) -> list[bytes]:
+    """The packets of a tlog, in order."""
+    data, pos, out = path.read_bytes(), 0, []
+    count, end = scan_tlog(data)
+    assert end == len(data)
+    from mavguide.telemetry.files import frame_length
+    while pos < end:
+        length = frame_length(data, pos + 8)
+        out.append(data[pos + 8:pos + 8 + length])
+        pos += 8 + length
+    assert len(out) == count
+    return out
+
+
+def assert_in_step(out: Path) -> dict:
+    """Every CSV and tlog holds exactly the records of its JSONL lines, in order."""
+    records = jsonl(out)
+    by_csv: dict[str, list[str]] = {}
+    frames: list[bytes] = []
+    for r in records:
+        key = r["key"]
+        if "/mavlink/" in key:
+            frames.append(bytes.fromhex(r["frame"]))
+        else:
+            name = key.split("/", 1)[1].replace("/", ".") + ".csv"
+            by_csv.setdefault(name, []).append(repr(r["rx"]))
+    for name, rx in by_csv.items():
+        assert [row[0] for row in csv_rows(out / name)] == rx, name
+    if frames:
+        assert tlog_frames(out / "rocket1.tlog") == frames
+    return {"csv": {k: len(v) for k, v in by_csv.items()}, "frames": len(frames)}
+
+
+def wait_ready(proc: subprocess.Popen, timeout: float = 20.0) -> None:
+    """Wait until a logger says it is logging (its stop handlers are installed by then)."""
+    deadline = time.monotonic() + timeout
+    while "logging" not in proc.err_path.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.err_path.read_text()
+        time.sleep(0.05)
+
+
+def limit_files(n: int):
+    """preexec_fn: at most ``n`` open file descriptors in the child."""
+    return lambda: resource.setrlimit(resource.RLIMIT_NOFILE, (n, n))
+
+
+# -- open files and the file cap ---------------------------------------------------------------
+
+def test_writer_lru_keeps_order_with_few_open_files(tmp_path):
+    """In-process: 2000 topics, 64 open at once, rows interleaved: each file whole and in order."""
+    writer = LogWriter(tmp_path, max_open=64, max_files=5000)
+    try:
+        for rnd in range(3):
+            for k in range(2000):
+                body = json.dumps({"k": k, "round": rnd}).encode()
+                writer.write(f"mavguide/v/t{k}", 1000.0 + rnd * 2000 + k, None, "application/json",
+                             body, f"pub/{rnd * 2000 + k}")
+            assert len(writer._files._open) <= 64
+    finally:
+        writer.close()
+    assert len(list(tmp_path.glob("*.csv"))) == 2000
+    for k in (0, 1, 999, 1999):
+        rows = csv_rows(tmp_path / f"v.t{k}.csv")
+        assert [(r[2], r[3]) for r in rows] == [(str(k), str(rnd)) for rnd in range(3)]
+    assert writer.stats.total == 6000 and writer.stats.gaps == {} and writer.stats.refused == 0
+
+
+@pytest.mark.timeout(120)
+def test_2000_keys_with_64_open_files_under_a_low_fd_limit(tmp_path):
+    """A logger limited to 256 descriptors logs 2000 distinct topics (today: EMFILE)."""
+    port = free_port()
+    out = tmp_path / "out"
+    cfg = tmp_path / "log.json5"
+    cfg.write_text(json.dumps(isolated_config_dict(port, listen=False, connect=True)))
+    err = open(tmp_path / "log.err", "w")
+    logger = subprocess.Popen([*MAVGUIDE, "log", "--out", str(out), "--name", "L",
+                               "--zenoh-config", str(cfg), "--max-open-files", "64", "--max-files", "5000"],
+                              env=ENV, stdout=subprocess.PIPE, stderr=err, text=True,
+                              preexec_fn=limit_files(256))
+    try:
+        n_topics, rounds = 2000, 3
+        with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                                expect_loggers=1, wait_timeout=20, name="pub",
+                                when_full="block") as tm:
+            assert tm.loggers_ready
+            for rnd in range(rounds):
+                for k in range(n_topics):
+                    tm.publish_json(f"t{k}", {"k": k, "round": rnd})
+            assert tm.flush(60)
+        assert wait_lines(out, n_topics * rounds, 60) == n_topics * rounds, \
+            (tmp_path / "log.err").read_text()
+        logger.send_signal(signal.SIGINT)
+        stdout, _ = logger.communicate(timeout=30)
+    finally:
+        if logger.poll() is None:
+            logger.kill()
+            logger.wait()
+        err.close()
+    assert logger.returncode == 0, (tmp_path / "log.err").read_text()
+    report = json.loads(stdout.splitlines()[-1])
+    assert report["total"] == n_topics * rounds and report["gaps"] == {}
+    assert report["refused"] == 0 and report["dropped"] == 0
+    assert seqs(jsonl(out), "pub") == list(range(n_topics * rounds))
+    assert len(list(out.glob("*.csv"))) == n_topics
+    for k in range(n_topics):
+        rows = csv_rows(out / f"rocket1.t{k}.csv")
+        assert [(r[2], r[3]) for r in rows] == [(str(k), str(rnd)) for rnd in range(rounds)], k
+    check_files(out)
+
+
+@pytest.mark.timeout(60)
+def test_file_cap_refuses_further_files_and_says_so_once(procs, tmp_path):
+    port = free_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True),
+                          "--max-files", "10", "--max-keys", "20")
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20, name="pub") as tm:
+        for rnd in range(2):
+            for k in range(30):
+                tm.publish_json(f"t{k}", {"k": k})
+        assert tm.flush(10)
+        assert wait_lines(out, 60, 20) == 60
+    report = stop(logger)
+    assert report["total"] == 60 and report["gaps"] == {}
+    assert report["refused"] == 2 * 20  # topics 10..29, both rounds
+    assert len(report["counts"]) == 20 and report["other_keys"] == 2 * 10
+    assert sorted(p.name for p in out.glob("*.csv")) == sorted(f"rocket1.t{k}.csv" for k in range(10))
+    assert seqs(jsonl(out), "pub") == list(range(60))  # the JSONL has them all
+    err = logger.err_path.read_text()
+    assert err.count("file limit of 10 reached") == 1, err
+
+
+# -- bounded queues ----------------------------------------------------------------------------
+
+@pytest.mark.timeout(60)
+def test_publisher_queue_is_bounded_and_drops_show_as_gaps():
+    """A subscriber that does not read: the publisher's queue stops at max_queue, drops are counted."""
+    port = free_port()
+    with zenoh.open(isolated_config(port, listen=False, connect=True)) as session:
+        sub = session.declare_subscriber("mavguide/**", zenoh.handlers.FifoChannel(16))
+        with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                                name="pub", max_queue=1000) as tm:
+            deadline = time.monotonic() + 20
+            tm.state({"warm": 1})  # seq 0: once it arrives, the route is there
+            while sub.handler.try_recv() is None:
+                assert time.monotonic() < deadline
+                tm.state({"warm": 1})
+                time.sleep(0.05)
+            while sub.handler.try_recv() is not None:
+                pass
+            first = tm.stats.enqueued
+            n = 60_000
+            for i in range(n):
+                tm.state({"i": i, "pad": "x" * 200})
+                assert tm.pending <= 1000
+            stats = tm.stats
+            assert stats.dropped > 0 and stats.high_water_mark <= 1000
+            got = []
+            while len(got) + stats.dropped < n and time.monotonic() < deadline + 20:
+                sample = sub.handler.try_recv()
+                if sample is None:
+                    time.sleep(0.001)
+                    continue
+                seq = int(sample.attachment.to_bytes().decode().rpartition("/")[2])
+                if seq >= first:
+                    got.append(seq)
+            assert tm.flush(10)
+    # Every message was received or dropped, and exactly the dropped ones are gaps.
+    assert got == sorted(set(got)) and all(first <= s < first + n for s in got)
+    assert len(got) + stats.dropped == n
+
+
+@pytest.mark.timeout(60)
+def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
+    port = free_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
+    n = 30_000
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20, name="pub", max_queue=500,
+                            when_full="block") as tm:
+        for i in range(n):
+            tm.state({"i": i})
+        assert tm.high_water_mark <= 501 and tm.stats.dropped == 0
+        assert tm.flush(30)
+    assert wait_lines(out, n, 30) == n
+    report = stop(logger)
+    assert report["total"] == n and report["gaps"] == {} and report["dropped"] == 0
+
+
+# -- drain on stop -----------------------------------------------------------------------------
+
+@pytest.mark.timeout(120)
+def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):
+    """N samples as fast as possible; SIGINT the moment the publisher has closed: all N logged."""
+    port = free_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
+    n = 60_000
+    tm = TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20, name="pub", when_full="block")
+    try:
+        assert tm.open()
+        for i in range(n):
+            tm.state({"t": i * 0.02, "pos_enu": [1.0, 2.0, 3.0], "note": "x" * 40})
+    finally:
+        tm.close(timeout=60)
+    assert tm.stats.delivered == n  # close() returned with everything handed to Zenoh
+    report = stop(logger)  # right away: much of it is still in flight
+    got = seqs(jsonl(out), "pub")
+    missing = n - len(got)
+    assert got == sorted(got) and len(set(got)) == len(got)
+    # Every sample is in the JSONL; one never received would have to be a reported gap.
+    assert missing == sum(report["gaps"].values()) == 0, (missing, report["gaps"])
+    assert report["total"] == n and report["dropped"] == 0
+    with open(out / "rocket1.state.csv") as f:
+        assert sum(1 for _ in f) == 1 + n
+    check_files(out)
+
+
+# -- crash recovery ----------------------------------------------------------------------------
+
+@pytest.mark.timeout(120)
+def test_kill9_then_restart_brings_csv_and_tlog_in_step(procs, tmp_path):
+    port = free_port()
+    out = tmp_path / "out"
+    log_cfg = isolated_config_dict(port, listen=False, connect=True)
+    # A long flush interval: under load the CSV and tlog records wait in memory, so a
+    # kill leaves them behind the JSONL.
+    first = procs.logger(out, "L", log_cfg, "--flush-interval", "60")
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20, name="pub",
+                            when_full="block") as tm:
+        running = threading.Event()
+        running.set()
+
+        def stream():
+            i = 0
+            while running.is_set():
+                landing_step(tm, i)
+                i += 1
+
+        streamer = threading.Thread(target=stream)
+        streamer.start()
+        try:
+            wait_lines(out, 30_000, 40)
+            first.kill()  # SIGKILL under load
+            first.wait(10)
+        finally:
+            running.clear()
+            streamer.join()
+    records = jsonl(out)  # every whole JSONL line parses
+    lagging = len([r for r in records if r["key"] == "mavguide/rocket1/state"]) \
+        - len(csv_rows(out / "rocket1.state.csv"))
+    frames = len([r for r in records if "/mavlink/" in r["key"]]) \
+        - scan_tlog((out / "rocket1.tlog").read_bytes())[0]
+    assert lagging > 0 and frames > 0  # the kill left the CSV and the tlog behind
+    second = procs.logger(out, "L", log_cfg)
+    wait_ready(second)
+    report = stop(second)  # nothing more published: the restart alone must repair
+    check_files(out)
+    counts = assert_in_step(out)
+    restored = report["recovered"]["restored"]
+    assert restored["rocket1.state.csv"] == lagging
+    assert restored["rocket1.tlog"] == frames
+    assert report["recovered"]["unrestorable"] == {}
+    assert counts["frames"] == scan_tlog((out / "rocket1.tlog").read_bytes())[0]
+    # A third start finds nothing to do.
+    third = procs.logger(out, "L", log_cfg)
+    wait_ready(third)
+    assert stop(third)["recovered"] == {}
+
+
+def test_frames_without_bytes_are_reported_unrestorable(tmp_path):
+    """A JSONL from a logger that did not keep the frame bytes: the missing tlog tail is named."""
+    from mavguide.telemetry.files import tlog_record
+    lines = []
+    for i in range(5):
+        lines.append({"key": "mavguide/rocket1/state", "rx": 1000.0 + i, "ts": 999.0 + i,
+                      "src": f"pub/{2 * i}", "payload": {"t": i}})
+        lines.append({"key": "mavguide/rocket1/mavlink/HEARTBEAT", "rx": 1000.5 + i, "ts": None,
+                      "src": f"pub/{2 * i + 1}", "payload": {"mavpackettype": "HEARTBEAT", "type": 9}})
+    (tmp_path / JSONL_NAME).write_text("".join(json.dumps(r) + "\n" for r in lines))
+    # The files as a killed logger left them: one record each.
+    (tmp_path / "rocket1.state.csv").write_text("rx,ts,t,extra\n1000.0,999.0,0,\n")
+    hb = mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3).pack(MAV)
+    (tmp_path / "rocket1.tlog").write_bytes(tlog_record(1000.5, hb))
+    writer = LogWriter(tmp_path)
+    writer.close()
+    assert writer.stats.recovered == {"restored": {"rocket1.state.csv": 4},
+                                      "unrestorable": {"rocket1.tlog": 4}}
+    assert [r[0] for r in csv_rows(tmp_path / "rocket1.state.csv")] == \
+        [repr(1000.0 + i) for i in range(5)]
+    assert scan_tlog((tmp_path / "rocket1.tlog").read_bytes())[0] == 1
+    assert LogWriter(tmp_path).stats.recovered == {}  # the checkpoint: done once
