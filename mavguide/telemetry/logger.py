@@ -1,26 +1,17 @@
 """``mavguide log``: write Zenoh telemetry to files, losing nothing that arrives.
 
-Files in ``--out DIR`` (appended to, after repairing a torn end, when they exist):
-
-- ``telemetry.jsonl``: one line per sample: ``key``, ``rx`` (receive time, Unix
-  s), ``ts`` (the publisher's Zenoh timestamp, Unix s, or null), ``src``
-  (``<publisher>/<seq>`` when the publisher set it) and ``payload`` (decoded
-  JSON, or the decoded MAVLink message with its ``mavpackettype``, and then
-  ``frame``: the raw frame in hex);
-- ``<vehicle>.<topic>.csv``: one per JSON topic, flattened columns;
-- ``<vehicle>.tlog``: the raw MAVLink frames, stamped with the publisher's timestamp;
-- ``.mavguide-log.lock``: the lock of the directory, holding the JSONL size up
-  to which the CSV and tlog files are known complete (the recovery checkpoint).
+Files in ``--out DIR`` (formats in ``docs/telemetry.md``): ``telemetry.jsonl``
+(one line per sample), ``<vehicle>.<topic>.csv`` per JSON topic, ``<vehicle>.tlog``
+(raw MAVLink frames) and ``.mavguide-log.lock`` (the directory's lock, holding the
+recovery checkpoint).  Existing files are appended to, after repairing a torn end.
 
 Lossless path: publishers use CongestionControl.BLOCK and reliable delivery; the
 subscriber uses a bounded FIFO channel (a full channel back-pressures the
 publishers, it never drops).  The logger announces itself with the liveliness token
-``mavguide/@alive/logger/<name>/<zid>`` only once its subscriber is declared, which is
-what publishers wait for.  On stop it keeps the subscriber until no sample has
-arrived for ``drain_quiet`` seconds, then writes everything left in the channel.
-The JSONL always leads the CSV and tlog files on disk, so a restarted logger
-rebuilds their tail from the JSONL after a crash.  At exit it prints a JSON
-summary (counts per key) on stdout.
+``mavguide/@alive/logger/<name>/<zid>`` once subscribed, and answers the barrier
+query publishers send before closing.  On stop it keeps the subscriber until the
+link is quiet, then writes everything left in the channel.  The JSONL leads the
+CSV and tlog files on disk, so a restarted logger rebuilds their tail from it.
 """
 from __future__ import annotations
 
@@ -38,7 +29,7 @@ from pathlib import Path
 
 import zenoh
 
-from mavguide.telemetry import keys
+import mavguide.telemetry.keys as keys
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.files import AppenderPool, LogFileError, TextAppender, is_whole_frame
 from mavguide.telemetry.publisher import BARRIER

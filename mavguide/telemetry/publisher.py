@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from mavguide.telemetry import keys
+import mavguide.telemetry.keys as keys
 from mavguide.telemetry.config import open_session
 
 log = logging.getLogger(__name__)

@@ -13,7 +13,7 @@ import json
 from collections.abc import Iterator
 from pathlib import Path
 
-from mavguide.telemetry import keys
+import mavguide.telemetry.keys as keys
 from mavguide.telemetry.files import is_whole_frame, last_csv_row, last_tlog_record
 
 
