@@ -9,15 +9,20 @@ step (10 Hz).
   (the logger's count and sequence gaps);
 - latency: the mix at the landing's rate (50 steps/s); for each message, from
   its publish timestamp to the moment its line is in the logger's jsonl (read
-  back by a tail thread polling every 0.2 ms), and to the logger's receive time.
+  back by a tail thread polling every 0.2 ms), and to the logger's receive time;
+- memory: the logger's peak RSS (VmHWM) and this process's (the publisher's
+  queue lives here), the publisher's backlog (hwm: most messages queued at once)
+  and the messages dropped (publisher queue full, or received but not written).
 
-Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]``
+Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]
+[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096]``
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import resource
 import signal
 import socket
 import statistics
@@ -53,6 +58,9 @@ class RunResult:
     p50_rx_ms: float
     p99_rx_ms: float
     latency_samples: int
+    log_mb: float
+    pub_mb: float
+    dropped: int
 
 
 def free_port() -> int:
@@ -132,19 +140,30 @@ def percentile(values: list[float], q: float) -> float:
     return values[min(len(values) - 1, int(q * len(values)))] if values else float("nan")
 
 
-def one_run(messages: int, seconds: float, workdir: Path) -> RunResult:
+def peak_rss_mb(pid: int) -> float:
+    """Peak resident memory of a running process (VmHWM), MiB."""
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespace) -> RunResult:
     port = free_port()
     cfg_path = workdir / "logger.json5"
     cfg_path.write_text(json.dumps(isolated_config_dict(port, listen=False, connect=True)))
     out = workdir / "out"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     logger = subprocess.Popen([sys.executable, "-m", "mavguide", "log", "--out", str(out),
-                               "--name", "bench", "--zenoh-config", str(cfg_path)],
+                               "--name", "bench", "--zenoh-config", str(cfg_path),
+                               "--queue", str(args.logger_queue)],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     jsonl = out / "telemetry.jsonl"
     try:
         with TelemetryPublisher("bench", isolated_config(port, listen=True, connect=False),
-                                expect_loggers=1, wait_timeout=30, name="pub") as tm:
+                                expect_loggers=1, wait_timeout=30, name="pub",
+                                max_queue=args.max_queue, when_full=args.when_full) as tm:
             # Latency at the landing's rate first (an idle logger), then throughput.
             tail = Tail(jsonl)
             tail.start()
@@ -169,12 +188,14 @@ def one_run(messages: int, seconds: float, workdir: Path) -> RunResult:
             high_water = tm.high_water_mark
             total = sent + burst
             tm.flush(60)
-            wait_lines(jsonl, total, 120)
+            pub_dropped = tm.stats.dropped
+            wait_lines(jsonl, total - pub_dropped, 120)
+        log_mb = peak_rss_mb(logger.pid)
     finally:
         logger.send_signal(signal.SIGINT)
         stdout, _ = logger.communicate(timeout=60)
     report = json.loads(stdout.strip().splitlines()[-1])
-    lost = total - report["total"] + sum(report["gaps"].values())
+    lost = total - report["total"]  # published, not in the file (drops included)
     with open(jsonl, "rb") as f:
         lines = f.read().splitlines()
     first, last = json.loads(lines[sent]), json.loads(lines[-1])
@@ -182,17 +203,20 @@ def one_run(messages: int, seconds: float, workdir: Path) -> RunResult:
     return RunResult(rate, lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
-                     len(tail.file_lat))
+                     len(tail.file_lat), log_mb,
+                     resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                     pub_dropped + report["dropped"])
 
 
 COLUMNS = [("run", "{:>6}"), ("msg/s", "{:>9.0f}"), ("lost", "{:>5d}"), ("enq µs", "{:>7.1f}"),
            ("hwm", "{:>7d}"), ("p50 file", "{:>9.2f}"), ("p99 file", "{:>9.2f}"),
-           ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}")]
+           ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}"),
+           ("log MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"), ("drop", "{:>6d}")]
 
 
 def row(label: str, r: RunResult) -> str:
     values = [label, r.rate, r.lost, r.enqueue_us, r.high_water, r.p50_file_ms, r.p99_file_ms,
-              r.p50_rx_ms, r.p99_rx_ms, r.latency_samples]
+              r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb, r.pub_mb, r.dropped]
     return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values))
 
 
@@ -203,6 +227,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="messages in the throughput burst (default: %(default)s)")
     parser.add_argument("--seconds", type=float, default=10.0,
                         help="duration of the landing-rate latency phase (default: %(default)s)")
+    parser.add_argument("--max-queue", type=int, default=65536,
+                        help="publisher queue bound, messages (default: %(default)s)")
+    parser.add_argument("--when-full", choices=("block", "drop"), default="block",
+                        help="publisher policy when its queue is full (default: %(default)s)")
+    parser.add_argument("--logger-queue", type=int, default=4096,
+                        help="the logger's --queue (default: %(default)s)")
     args = parser.parse_args(argv)
     print(f"{args.runs} runs: burst of {args.messages} messages; {args.seconds:g} s at 50 steps/s "
           "(~260 msg/s); latencies in ms")
@@ -211,13 +241,14 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for k in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="bench-telemetry-") as tmp:
-            results.append(one_run(args.messages, args.seconds, Path(tmp)))
+            results.append(one_run(args.messages, args.seconds, Path(tmp), args))
         print(row(str(k + 1), results[-1]), flush=True)
     median = RunResult(*(statistics.median(getattr(r, f) for r in results)
                          for f in RunResult.__dataclass_fields__))
     median = RunResult(median.rate, int(median.lost), median.enqueue_us, int(median.high_water),
                        median.p50_file_ms, median.p99_file_ms, median.p50_rx_ms, median.p99_rx_ms,
-                       int(median.latency_samples))
+                       int(median.latency_samples), median.log_mb, median.pub_mb,
+                       int(median.dropped))
     print(row("median", median))
     targets = median.rate >= 20_000 and all(r.lost == 0 for r in results) \
         and median.p99_file_ms < 5.0
