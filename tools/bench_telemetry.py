@@ -196,16 +196,17 @@ def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespa
         stdout, _ = logger.communicate(timeout=60)
     report = json.loads(stdout.strip().splitlines()[-1])
     lost = total - report["total"]  # published, not in the file (drops included)
-    with open(jsonl, "rb") as f:
-        lines = f.read().splitlines()
-    first, last = json.loads(lines[sent]), json.loads(lines[-1])
+    pub_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before reading the file
+    with open(jsonl, "rb") as f:  # line by line: the file can be larger than the process
+        for n, line in enumerate(f):
+            if n == sent:
+                first = json.loads(line)
+    last = json.loads(line)
     rate = burst / (last["rx"] - first["ts"])
     return RunResult(rate, lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
-                     len(tail.file_lat), log_mb,
-                     resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                     pub_dropped + report["dropped"])
+                     len(tail.file_lat), log_mb, pub_mb, pub_dropped + report["dropped"])
 
 
 COLUMNS = [("run", "{:>6}"), ("msg/s", "{:>9.0f}"), ("lost", "{:>5d}"), ("enq µs", "{:>7.1f}"),
