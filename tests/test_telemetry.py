@@ -504,8 +504,14 @@ def test_malformed_payloads_are_logged_not_fatal(procs, tmp_path):
     ["log", "--out", "x", "--key", "a/**/**"], ["log", "--out", "x", "--name", "a/b"],
     ["bridge", "--vehicle", "v"], ["bridge", "--vehicle", "a b", "--mavlink", "udpin:127.0.0.1:9"],
     ["router", "--bogus"], ["router", "--zenoh-connect", "nonsense"],
+    # Values once accepted (or exiting 1): a NaN flush interval, negative counts, an unwritable --out.
+    ["log", "--out", "x", "--flush-interval", "nan"], ["log", "--out", "a-file/sub"],
+    ["bridge", "--mavlink", "udpin:127.0.0.1:9", "--sysid", "-7"],
+    ["bridge", "--mavlink", "udpin:127.0.0.1:9", "--expect-loggers", "-3"],
+    ["bridge", "--mavlink", "udpin:127.0.0.1:9", "--wait-timeout", "nan", "--expect-loggers", "1"],
 ])
 def test_bad_arguments_give_one_line_and_exit_2(args, tmp_path):
+    (tmp_path / "a-file").write_text("")
     result = subprocess.run([*MAVGUIDE, *args], env=ENV, capture_output=True, text=True,
                             timeout=20, cwd=tmp_path)
     assert result.returncode == 2

@@ -6,12 +6,13 @@ prints a JSON summary (counts per key) on stdout.
 from __future__ import annotations
 
 import json
+import os
 import logging
 import sys
 import threading
 from pathlib import Path
 
-from mavguide.cli.common import (ArgumentParser, add_zenoh_arguments, fail, float_range,
+from mavguide.cli.common import (ArgumentParser, UsageError, add_zenoh_arguments, fail, float_range,
                                  install_stop_handlers, int_range, zenoh_settings)
 
 PROG = "mavguide log"
@@ -45,6 +46,16 @@ def build_parser() -> ArgumentParser:
     return parser
 
 
+def _check_output_folder(out: Path) -> None:
+    """An output folder that cannot be made or written is a usage error (exit 2), found before logging."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot create it ({exc.strerror})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out}: not writable")
+
+
 def main(argv: list[str]) -> int:
     from mavguide.telemetry.config import ConfigError, build_config
     from mavguide.telemetry.files import LogFileError
@@ -59,6 +70,10 @@ def main(argv: list[str]) -> int:
                             drain_timeout=args.drain_timeout)
     if args.name:
         options.name = args.name
+    try:
+        _check_output_folder(args.out)
+    except UsageError as exc:
+        return fail(PROG, str(exc))
     stop = threading.Event()
     install_stop_handlers(stop)
     try:
