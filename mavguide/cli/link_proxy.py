@@ -1,0 +1,153 @@
+"""``mavguide link-proxy``: a faulty UDP link between the guidance node and a vehicle.
+
+The vehicle (plant-sim ``--offboard``) sends to ``--vehicle-side``; the proxy forwards
+to the node at ``--node`` (``mavguide node --connect udpin:HOST:PORT``) and back.
+Each impairment flag sets both directions; its ``-up`` (node -> vehicle) and
+``-down`` (vehicle -> node) forms override one. Times are wall-clock: a sim-time
+delay D at ``plant-sim --speedup K`` is ``--delay-ms D/K``.
+
+Runs until SIGINT/SIGTERM or ``--duration``; then prints the counters of both
+directions as one JSON line on stdout. Bad flags: one line on stderr, exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import sys
+import threading
+from dataclasses import asdict
+
+from mavguide.cli.common import ArgumentParser, fail, finite_float, seed_type
+from plant_sim.netem import FaultyLink, Impairments
+
+PROG = "mavguide link-proxy"
+# flag -> (Impairments field, argparse type, help)
+_PER_DIRECTION = {
+    "delay-ms": ("delay_ms", "milliseconds", "fixed one-way delay, ms (default 0)"),
+    "jitter-ms": ("jitter_ms", "milliseconds", "extra random delay on top, ms (default 0)"),
+    "loss": ("loss", "probability", "probability a datagram is lost (default 0)"),
+    "dup": ("duplicate", "probability", "probability a datagram is sent twice (default 0)"),
+    "reorder": ("reorder", "probability", "probability a datagram is held back by --reorder-ms (default 0)"),
+    "reorder-ms": ("reorder_ms", "milliseconds", "hold-back of a reordered datagram, ms (default 10)"),
+    "garbage-rate": ("garbage_rate", "rate", "random-byte datagrams per second injected (default 0)"),
+}
+
+
+def _ranged(low: float, high: float):
+    def parse(text: str) -> float:
+        value = finite_float(text)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}]: {text!r}")
+        return value
+    return parse
+
+
+TYPES = {"probability": _ranged(0.0, 1.0), "milliseconds": _ranged(0.0, 60_000.0), "rate": _ranged(0.0, 10_000.0)}
+
+
+def host_port(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` -> ``(ip, port)``; port 0 (bind an ephemeral port) is allowed."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    try:
+        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
+    except OSError:
+        raise argparse.ArgumentTypeError(f"cannot resolve host {host!r}") from None
+    return info[0][4][0], int(port)
+
+
+def window(text: str) -> tuple[float, float]:
+    """``START:DURATION`` (s since the proxy started) -> a blackout window."""
+    start, sep, duration = text.partition(":")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected START:DURATION in seconds, got {text!r}")
+    values = []
+    for part in (start, duration):
+        value = finite_float(part)
+        if value < 0.0:
+            raise argparse.ArgumentTypeError(f"blackout start and duration must be >= 0: {text!r}")
+        values.append(value)
+    return values[0], values[1]
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description="A faulty UDP link between the guidance node and a vehicle.")
+    p.add_argument("--vehicle-side", type=host_port, default=("127.0.0.1", 14540), metavar="HOST:PORT",
+                   help="where the vehicle sends (bound here; default 127.0.0.1:14540)")
+    p.add_argument("--node", type=host_port, required=True, metavar="HOST:PORT", help="where the node listens")
+    p.add_argument("--node-side", type=host_port, default=("127.0.0.1", 0), metavar="HOST:PORT",
+                   help="local address the node hears the proxy from (default 127.0.0.1:0, ephemeral)")
+    for flag, (_, kind, text) in _PER_DIRECTION.items():
+        p.add_argument(f"--{flag}", type=TYPES[kind], metavar="X", help=f"{text}; both directions")
+        for direction in ("up", "down"):
+            p.add_argument(f"--{flag}-{direction}", type=TYPES[kind], metavar="X", help=argparse.SUPPRESS)
+    p.add_argument("--jitter", choices=("uniform", "normal"), default="uniform",
+                   help="jitter distribution: uniform in [0, J] or |N(0, J)| (default uniform)")
+    p.add_argument("--blackout", type=window, action="append", default=[], metavar="START:DUR",
+                   help="drop everything in this window, s since start (repeatable; -up/-down forms too)")
+    for direction in ("up", "down"):
+        p.add_argument(f"--blackout-{direction}", type=window, action="append", default=[], help=argparse.SUPPRESS)
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of every random choice, >= 0 (default 0)")
+    p.add_argument("--max-queue", type=int, default=10_000, metavar="N", help="datagrams in flight at most")
+    p.add_argument("--duration", type=_ranged(0.0, 1e7), default=0.0, metavar="S",
+                   help="stop after S wall seconds (default 0: until SIGINT/SIGTERM)")
+    p.add_argument("--quiet", action="store_true", help="no start line on stderr")
+    p.epilog = ("Every impairment flag also has -up (node -> vehicle) and -down (vehicle -> node) forms, "
+                "e.g. --loss-up 0.05 --delay-ms-down 20.")
+    return p
+
+
+def impairments(args, direction: str) -> Impairments:
+    """The Impairments of one direction: its own flag, else the shared one, else the default."""
+    values = {}
+    for flag, (name, _, _) in _PER_DIRECTION.items():
+        attr = flag.replace("-", "_")
+        own, shared = getattr(args, f"{attr}_{direction}"), getattr(args, attr)
+        if own is not None or shared is not None:
+            values[name] = own if own is not None else shared
+    blackouts = tuple(args.blackout) + tuple(getattr(args, f"blackout_{direction}"))
+    return Impairments(jitter=args.jitter, blackouts=blackouts, **values)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if args.max_queue < 1:
+        return fail(PROG, "--max-queue must be >= 1")
+    try:
+        up, down = impairments(args, "up"), impairments(args, "down")
+        link = FaultyLink(args.node, up=up, down=down, seed=args.seed, vehicle_side=args.vehicle_side,
+                          node_side=args.node_side, max_queue=args.max_queue)
+    except ValueError as exc:
+        return fail(PROG, str(exc))
+    except OSError as exc:
+        return fail(PROG, f"cannot bind {args.vehicle_side[0]}:{args.vehicle_side[1]} or "
+                          f"{args.node_side[0]}:{args.node_side[1]}: {exc.strerror or exc}")
+    stop = threading.Event()
+    previous = _on_signals(lambda *_: stop.set())
+    try:
+        with link:
+            if not args.quiet:
+                vs, ns = link.vehicle_side_address, link.node_side_address
+                print(f"{PROG}: vehicle side {vs[0]}:{vs[1]}, node side {ns[0]}:{ns[1]} -> node "
+                      f"{args.node[0]}:{args.node[1]}", file=sys.stderr, flush=True)
+            stop.wait(args.duration or None)
+    finally:
+        _on_signals(previous)
+    print(json.dumps({name: asdict(c) for name, c in link.stats().items()}), flush=True)
+    return 0
+
+
+def _on_signals(handler):
+    """Install ``handler`` (one callable or a dict per signal) for SIGINT and SIGTERM;
+    return the previous handlers."""
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, handler[sig] if isinstance(handler, dict) else handler)
+    return previous
+
+
+if __name__ == "__main__":
+    sys.exit(main())
