@@ -34,6 +34,7 @@ __all__ = ["Impairments", "DirectionCounters", "FaultyLink", "fate", "DRAWS_PER_
 
 Address = tuple[str, int]
 MAX_DATAGRAM = 65535
+RECEIVE_BUFFER = 1 << 20  # bytes per socket
 DRAWS_PER_DATAGRAM = 6  # loss, duplicate, and per copy (2): jitter, reorder
 JITTER_DISTRIBUTIONS = ("uniform", "normal")
 DIRECTIONS = ("up", "down")
@@ -335,6 +336,8 @@ class FaultyLink:
 def _bound_socket(addr: Address) -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
+        # Room for bursts while the thread is busy (the kernel caps it at rmem_max).
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         sock.bind(addr)
     except OSError:
         sock.close()
