@@ -21,8 +21,11 @@ from __future__ import annotations
 
 import heapq
 import math
+import platform
 import selectors
 import socket
+import struct
+import sys
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -136,6 +139,10 @@ class DirectionCounters:
     delivered: int = 0
     send_errors: int = 0
     garbage: int = 0  # random datagrams injected
+    # Self-checks of the instrument (ms): the longest a datagram waited in the kernel
+    # before the proxy read it, and the latest a copy was sent after it was due.
+    max_lag_ms: float = 0.0
+    max_late_ms: float = 0.0
 
 
 @dataclass
@@ -146,6 +153,7 @@ class _Direction:
     garbage_rng: np.random.Generator
     counters: DirectionCounters = field(default_factory=DirectionCounters)
     next_garbage: float = math.inf  # monotonic time
+    last_arrival: float = -math.inf  # monotonic time
 
 
 class FaultyLink:
@@ -266,20 +274,27 @@ class FaultyLink:
         """Read what is pending on one socket (a bounded burst) and schedule it."""
         for _ in range(256):
             try:
-                data, addr = sock.recvfrom(MAX_DATAGRAM)
+                data, ancillary, _, addr = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
             except BlockingIOError:
                 return
             except OSError:  # ICMP port unreachable from an earlier send
                 continue
             if name == "down":
                 self._plant = addr
-            self._schedule(self._dirs[name], data, time.monotonic())
+            d = self._dirs[name]
+            lag = _kernel_lag(ancillary)
+            # Arrivals in queue order: the clock conversion's noise must not reorder them.
+            d.last_arrival = max(time.monotonic() - lag, d.last_arrival)
+            self._schedule(d, data, d.last_arrival, lag)
 
-    def _schedule(self, d: _Direction, data: bytes, now: float) -> None:
+    def _schedule(self, d: _Direction, data: bytes, now: float, lag: float = 0.0) -> None:
+        """Decide the fate of a datagram that arrived at ``now`` (monotonic) and
+        waited ``lag`` s in the kernel before we read it."""
         u = d.rng.random(DRAWS_PER_DATAGRAM)  # drawn for every datagram: fates stay aligned to n
         with self._lock:
             c = d.counters
             c.received += 1
+            c.max_lag_ms = max(c.max_lag_ms, lag * 1e3)
             if d.imp.blacked_out(now - self.started_at):
                 c.blacked_out += 1
                 return
@@ -299,8 +314,10 @@ class FaultyLink:
     def _send_due(self, now: float) -> None:
         while self._heap and self._heap[0][0] <= now:
             with self._lock:
-                _, _, name, data = heapq.heappop(self._heap)
-            self._deliver(self._dirs[name], data, count="delivered")
+                due, _, name, data = heapq.heappop(self._heap)
+                d = self._dirs[name]
+                d.counters.max_late_ms = max(d.counters.max_late_ms, float(now - due) * 1e3)
+            self._deliver(d, data, count="delivered")
 
     def _deliver(self, d: _Direction, data: bytes, count: str) -> None:
         if d.name == "down":
@@ -333,11 +350,33 @@ class FaultyLink:
         return after + float(d.garbage_rng.exponential(1.0 / d.imp.garbage_rate))
 
 
+# Kernel receive timestamps, so that delays and blackouts count from the datagram's
+# arrival, not from when this thread got to it. Python does not export the option:
+# SO_TIMESTAMPNS is 35 (a 64-bit timespec) on 64-bit Linux x86 and ARM; elsewhere
+# the arrival is when the datagram is read.
+_SO_TIMESTAMPNS = 35 if sys.platform == "linux" and platform.machine() in ("x86_64", "aarch64") else None
+_TIMESPEC = struct.Struct("@qq")
+MAX_LAG = 1.0  # s
+_ANCILLARY = socket.CMSG_SPACE(_TIMESPEC.size)
+
+
+def _kernel_lag(ancillary) -> float:
+    """Seconds between the kernel's arrival stamp and now (0 without a stamp)."""
+    for level, kind, raw in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(raw) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(raw)
+            # Clamped: a step of the realtime clock must not pass for a long wait.
+            return min(max(0.0, time.time() - (sec + nsec * 1e-9)), MAX_LAG)
+    return 0.0
+
+
 def _bound_socket(addr: Address) -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         # Room for bursts while the thread is busy (the kernel caps it at rmem_max).
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
+        if _SO_TIMESTAMPNS is not None:
+            sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
         sock.bind(addr)
     except OSError:
         sock.close()

@@ -3,6 +3,7 @@ binomial bounds, both directions, reproducibility, and its command line."""
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import struct
 import subprocess
@@ -48,7 +49,7 @@ class Ends:
         return times
 
     @contextmanager
-    def receiving(self, direction: str, quiet: float = 0.3):
+    def receiving(self, direction: str, quiet: float = 0.2):
         """Record (index, send time, receive time) of each datagram arriving in
         ``direction`` while the block runs and until ``quiet`` s of silence after it."""
         sock = self.node if direction == "down" else self.plant
@@ -126,6 +127,12 @@ def test_forwards_both_ways_in_order_from_the_proxy_addresses(ends):
     assert link.plant_address == ends.plant.getsockname()
     assert stats["down"].received == stats["down"].delivered == 50
     assert stats["up"].received == stats["up"].delivered == 50
+
+
+def test_a_fixed_delay_keeps_the_order_of_bursts(ends):
+    with proxy(ends, down=Impairments(delay_ms=10.0)) as link:
+        got = ends.exchange(link, "down", 300, burst=50)
+    assert [r[0] for r in got] == list(range(300))
 
 
 def test_replies_reach_the_plant_from_the_vehicle_side_and_the_node_hears_the_node_side(ends):
@@ -215,8 +222,8 @@ def test_reordering_makes_later_datagrams_overtake_the_held_ones(ends):
 
 
 def test_blackout_drops_everything_inside_the_window_and_nothing_outside(ends):
-    # margin: how late the proxy may see a datagram on a busy machine (it decides on arrival)
-    start, duration, margin = 0.3, 0.4, 0.05
+    # margin: between the send time taken here and the kernel's arrival stamp the proxy uses
+    start, duration, margin = 0.3, 0.4, 0.01
     with proxy(ends, down=Impairments(blackouts=((start, duration),))) as link:
         ends.prime(link)  # at t ~ 0, before the window
         times = []
@@ -362,12 +369,12 @@ def test_cli_bind_conflict_is_a_clean_error():
     assert out.returncode == 2 and out.stderr.startswith("mavguide link-proxy: error: cannot bind")
 
 
-def test_cli_forwards_with_the_flags_per_direction_and_reports_counters(ends):
+def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigint(ends):
     port = ends.plant.getsockname()[1]  # a known free port: hand it to the proxy
     ends.plant.close()
     proc = subprocess.Popen([sys.executable, "-m", "mavguide.cli.link_proxy", "--vehicle-side", f"127.0.0.1:{port}",
                              "--node", "%s:%d" % ends.node.getsockname(), "--loss", "1", "--loss-down", "0",
-                             "--dup-down", "1", "--duration", "2.5"],
+                             "--dup-down", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=REPO_ROOT)
     try:
         ends.plant = _socket()
@@ -382,6 +389,8 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters(ends):
                 pass
         assert [g[0] for g in got[:2]] == [b"x", b"x"]  # duplicated down
         ends.node.sendto(b"y", got[0][1])  # lost up
+        time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)  # runs until a signal: then the counters
         out, err = proc.communicate(timeout=10)
     finally:
         if proc.poll() is None:

@@ -121,18 +121,26 @@ def fly(cond: Condition, seed: int, speedup: float, endpoint_flag: str, timeout:
     start = time.monotonic()
     with link:
         node = subprocess.Popen(node_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env())
-        plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=plant_env())
+        plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env())
         try:
             node_out, node_err, code = _wait(node, timeout)
             # After an abort the vehicle flies on (failsafe); give it the rest of the time to come down.
-            plant_out, _, _ = _wait(plant, max(timeout - (time.monotonic() - start), 2.0))
+            plant_out, plant_err, _ = _wait(plant, max(timeout - (time.monotonic() - start), 2.0))
         finally:
             for proc in (node, plant):
                 _stop(proc)
         stats = link.stats()
     return Landing(cond.name, seed, code, VERDICTS.get(code, f"exit {code}"), error=_error_line(node_out, node_err),
-                   touchdown=_last_json(plant_out), wall=time.monotonic() - start,
+                   touchdown=_last_json(plant_out) or _lost(plant_err), wall=time.monotonic() - start,
                    link={d: vars(c) for d, c in stats.items()})
+
+
+def _lost(plant_err: str) -> dict | None:
+    """The plant logs a lost vehicle on stderr only (stdout has touchdowns)."""
+    for line in plant_err.splitlines():
+        if "vehicle lost:" in line:
+            return {"event": "lost", "reason": line.split("vehicle lost:", 1)[1].strip()}
+    return None
 
 
 def _wait(proc: subprocess.Popen, timeout: float) -> tuple[str, str, int | None]:
@@ -188,12 +196,14 @@ def progress_line(k: int, run: Landing) -> str:
     outcome = "touchdown" if run.touched_down else (f"lost: {td.get('reason')}" if td else "no touchdown")
     return (f"{k:>3} {run.condition:<24} seed {run.seed:<3} exit {str(run.exit_code):>4} {run.verdict:<10} "
             f"eps_r {_fmt(run.eps_r):>8} m  v_down {_fmt(run.v_down):>8} v_h {_fmt(run.v_horizontal):>8} m/s  "
-            f"{outcome:<12} wall {run.wall:5.1f} s  link down {down.get('delivered', 0)}/{down.get('received', 0)} "
-            f"up {up.get('delivered', 0)}/{up.get('received', 0)}" + (f"  [{run.error}]" if run.error else ""))
+            f"{outcome:<12} wall {run.wall:5.1f} s  delivered/received down {down.get('delivered', 0)}/"
+            f"{down.get('received', 0)} up {up.get('delivered', 0)}/{up.get('received', 0)}  proxy lag/late max "
+            f"{max(d.get('max_lag_ms', 0) for d in (down, up)):.1f}/{max(d.get('max_late_ms', 0) for d in (down, up)):.1f} ms"
+            + (f"  [{run.error}]" if run.error else ""))
 
 
 def table(runs: list[Landing], names: list[str]) -> list[str]:
-    head = (f"{'condition':<24} {'runs':>4} {'landed':>6} {'eps_r med m':>11} {'eps_r max m':>11} "
+    head = (f"{'condition':<24} {'runs':>4} {'landed':>6} {'td':>3} {'lost':>4} {'eps_r med m':>11} {'eps_r max m':>11} "
             f"{'v_down med':>10} {'v_h med':>9} {'exit codes':<14} verdicts")
     lines = [head, "-" * len(head)]
     for name in names:
@@ -202,7 +212,9 @@ def table(runs: list[Landing], names: list[str]) -> list[str]:
             continue
         eps = [r.eps_r for r in rs if not math.isnan(r.eps_r)]
         verdicts = Counter(r.verdict for r in rs)
+        lost = sum(r.touchdown is not None and r.touchdown.get("event") == "lost" for r in rs)
         lines.append(f"{name:<24} {len(rs):>4} {sum(r.exit_code == 0 for r in rs):>6} "
+                     f"{sum(r.touched_down for r in rs):>3} {lost:>4} "
                      f"{_fmt(_median(r.eps_r for r in rs)):>11} {_fmt(max(eps) if eps else math.nan):>11} "
                      f"{_fmt(_median(r.v_down for r in rs)):>10} {_fmt(_median(r.v_horizontal for r in rs)):>9} "
                      f"{','.join(str(r.exit_code) for r in rs):<14} "
@@ -252,8 +264,11 @@ def main(argv=None) -> int:
             print(progress_line(len(runs), run), flush=True)
     print()
     print("\n".join(table(runs, args.conditions)))
+    print("landed: node exit 0; td: the plant touched down (at any speed); lost: it left its model range")
     print("eps_r: touchdown position error |r - r_f| (m); v_down, v_h: touchdown descent and horizontal speed (m/s);"
           " '-': no touchdown")
+    print("proxy lag/late: the longest a datagram waited before the proxy read it / was sent after due "
+          "(the instrument's own error)")
     return 0
 
 
