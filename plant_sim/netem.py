@@ -227,7 +227,7 @@ class FaultyLink:
 
     def stop(self) -> None:
         """Stop the thread, drop what is still in flight, close the sockets."""
-        if self._thread is not None:
+        if self._thread is not None and self._thread.is_alive():
             self._stopping = True
             self._wake_w.send(b"x")
             self._thread.join()

@@ -17,14 +17,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 
-ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from plant_sim.harness import free_udp_port, plant_env  # noqa: E402
@@ -87,6 +89,11 @@ class Landing:
     @property
     def touched_down(self) -> bool:
         return self.touchdown is not None and self.touchdown.get("event") == "touchdown"
+
+    @property
+    def proxy_lag_ms(self) -> float:
+        """The instrument's worst error in this landing: wait before read or send after due."""
+        return max((d.get(k, 0.0) for d in self.link.values() for k in ("max_lag_ms", "max_late_ms")), default=0.0)
 
     @property
     def eps_r(self) -> float:
@@ -197,13 +204,14 @@ def progress_line(k: int, run: Landing) -> str:
     return (f"{k:>3} {run.condition:<24} seed {run.seed:<3} exit {str(run.exit_code):>4} {run.verdict:<10} "
             f"eps_r {_fmt(run.eps_r):>8} m  v_down {_fmt(run.v_down):>8} v_h {_fmt(run.v_horizontal):>8} m/s  "
             f"{outcome:<12} wall {run.wall:5.1f} s  delivered/received down {down.get('delivered', 0)}/"
-            f"{down.get('received', 0)} up {up.get('delivered', 0)}/{up.get('received', 0)}  proxy lag/late max "
-            f"{max(d.get('max_lag_ms', 0) for d in (down, up)):.1f}/{max(d.get('max_late_ms', 0) for d in (down, up)):.1f} ms"
+            f"{down.get('received', 0)} up {up.get('delivered', 0)}/{up.get('received', 0)}  proxy error max "
+            f"{run.proxy_lag_ms:.1f} ms"
             + (f"  [{run.error}]" if run.error else ""))
 
 
-def table(runs: list[Landing], names: list[str]) -> list[str]:
-    head = (f"{'condition':<24} {'runs':>4} {'landed':>6} {'td':>3} {'lost':>4} {'eps_r med m':>11} {'eps_r max m':>11} "
+def table(runs: list[Landing], names: list[str], max_error_ms: float) -> list[str]:
+    head = (f"{'condition':<24} {'runs':>4} {'landed':>6} {'td':>3} {'lost':>4} {'stalled':>7} "
+            f"{'eps_r med m':>11} {'eps_r max m':>11} "
             f"{'v_down med':>10} {'v_h med':>9} {'exit codes':<14} verdicts")
     lines = [head, "-" * len(head)]
     for name in names:
@@ -215,6 +223,7 @@ def table(runs: list[Landing], names: list[str]) -> list[str]:
         lost = sum(r.touchdown is not None and r.touchdown.get("event") == "lost" for r in rs)
         lines.append(f"{name:<24} {len(rs):>4} {sum(r.exit_code == 0 for r in rs):>6} "
                      f"{sum(r.touched_down for r in rs):>3} {lost:>4} "
+                     f"{sum(r.proxy_lag_ms > max_error_ms for r in rs):>7} "
                      f"{_fmt(_median(r.eps_r for r in rs)):>11} {_fmt(max(eps) if eps else math.nan):>11} "
                      f"{_fmt(_median(r.v_down for r in rs)):>10} {_fmt(_median(r.v_horizontal for r in rs)):>9} "
                      f"{','.join(str(r.exit_code) for r in rs):<14} "
@@ -252,9 +261,12 @@ def main(argv=None) -> int:
                         help=f"comma-separated, of: {', '.join(CONDITIONS)} (default: {','.join(DEFAULT_GRID)})")
     parser.add_argument("--speedup", type=positive(float), default=5.0, help="plant real-time speed-up (default 5)")
     parser.add_argument("--timeout", type=positive(float), default=90.0, help="wall s per landing (default 90)")
+    parser.add_argument("--max-error-ms", type=positive(float), default=10.0,
+                        help="proxy lateness (wall ms) above which a landing counts as stalled (default 10)")
     args = parser.parse_args(argv)
     flag = node_endpoint_flag()
-    print(f"speed-up {args.speedup:g}, node endpoint flag {flag}; sim-time delays are wall delays / {args.speedup:g}",
+    print(f"speed-up {args.speedup:g}, node endpoint flag {flag}; sim-time delays are wall delays / {args.speedup:g}; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (real time: a busy machine fails landings too)",
           flush=True)
     runs = []
     for name in args.conditions:
@@ -263,12 +275,14 @@ def main(argv=None) -> int:
             runs.append(run)
             print(progress_line(len(runs), run), flush=True)
     print()
-    print("\n".join(table(runs, args.conditions)))
+    print("\n".join(table(runs, args.conditions, args.max_error_ms)))
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
     print("landed: node exit 0; td: the plant touched down (at any speed); lost: it left its model range")
     print("eps_r: touchdown position error |r - r_f| (m); v_down, v_h: touchdown descent and horizontal speed (m/s);"
           " '-': no touchdown")
-    print("proxy lag/late: the longest a datagram waited before the proxy read it / was sent after due "
-          "(the instrument's own error)")
+    print(f"stalled: landings in which the proxy itself was late by more than {args.max_error_ms:g} ms wall "
+          "(a datagram waited before it was read, or was sent after due): the machine, not the link, "
+          "degraded those")
     return 0
 
 
