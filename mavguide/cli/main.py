@@ -17,12 +17,13 @@ SUBCOMMANDS = {
     "experiment": ("mavguide.cli.experiment", "reproduce the paper's Section 5 (Monte Carlo)"),
     "demo": ("mavguide.cli.demo", "one full SITL landing: plant, guidance, telemetry, plots"),
     "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
+    "link-proxy": ("mavguide.cli.link_proxy", "a faulty UDP link between the node and a vehicle"),
 }
 
 
 def _usage() -> str:
     lines = ["usage: mavguide <command> [options]", "", "commands:"]
-    lines += [f"  {name:<11} {text}" for name, (_, text) in SUBCOMMANDS.items()]
+    lines += [f"  {name:<12} {text}" for name, (_, text) in SUBCOMMANDS.items()]
     lines += ["", "Run 'mavguide <command> --help' for the options of a command."]
     return "\n".join(lines)
 
