@@ -191,9 +191,14 @@ def test_named_values_are_distinct_and_not_trivial():
     assert len(NAMED) == 17 and min(NAMED) > 128
 
 
+def _speaks_mavlink(text: str) -> bool:
+    """A module that builds or reads MAVLink (a 1024 elsewhere is a file count, not a type mask)."""
+    return re.search(r"^\s*(from|import)\s+(mavguide\.mavlink|pymavlink)", text, re.M) is not None
+
+
 def test_no_hand_typed_mavlink_numbers():
     found = [f"{path}:{line}: {value} is {NAMED[value]}"
-             for path, text in _sources() for value, line in _int_literals(text)
+             for path, text in _sources() if _speaks_mavlink(text) for value, line in _int_literals(text)
              if value in NAMED and DEFINED_IN.get(value) != path]
     assert found == []
 

@@ -37,7 +37,7 @@ NODE_ENDPOINT_FLAGS = ("--mavlink", "--connect")
 NODE = [sys.executable, "-m", "mavguide", "node"]
 PLANT = [sys.executable, "-m", "mavguide", "plant-sim"]
 VERDICTS = {0: "landed", 1: "not-landed", 2: "bad-usage", 3: "refused", 4: "silent", 5: "failsafe",
-            6: "no-plan", None: "timeout"}
+            6: "no-plan", 7: "crashed", 8: "aborted", None: "timeout"}
 
 
 @dataclass(frozen=True)

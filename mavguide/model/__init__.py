@@ -1,11 +1,13 @@
 """The Earth-landing models of the paper, pure numerics: physics, gusts, frames.
 
-Layer 1: imports nothing of the project but :mod:`mavguide.defaults`.
+Layer 1: imports nothing of the project but :mod:`mavguide.defaults`. The perturbation
+itself is :func:`mavguide.model.physics.perturbation` (numpy) over the compiled
+:mod:`mavguide.model.perturbation` (the submodule keeps that name here).
 """
 from mavguide.model.frames import control_to_setpoint_ned, enu_to_ned, ned_to_enu, setpoint_ned_to_thrust_enu
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
-from mavguide.model.physics import FALCON9, Environment, Vehicle, perturbation, perturbation_jacobians, physics_params
+from mavguide.model.physics import FALCON9, Environment, Vehicle, perturbation_jacobians, physics_params
 
 __all__ = ["FALCON9", "SCENARIOS", "Environment", "GustProfile", "Vehicle", "control_to_setpoint_ned", "enu_to_ned",
-           "generate_gusts", "ned_to_enu", "perturbation", "perturbation_jacobians", "physics_params",
+           "generate_gusts", "ned_to_enu", "perturbation_jacobians", "physics_params",
            "setpoint_ned_to_thrust_enu"]
