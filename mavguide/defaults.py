@@ -10,7 +10,7 @@ __all__ = [
     "PAPER_V0_HIGH", "DEMO_R0", "DEMO_V0", "HOME", "VEHICLE_NAME", "VEHICLE_SYSID", "VEHICLE_COMPID",
     "NODE_SYSID", "NODE_COMPID", "OFFBOARD_PORT", "GCS_PORT", "NODE_MAVLINK",
     "ZENOH_ROUTER_PORT", "ZENOH_RENDEZVOUS_PORT", "PLANT_RATE", "SETPOINT_RATE", "REPLAN_RATE",
-    "LOSS_TIMEOUT",
+    "LOSS_TIMEOUT", "LOG_MAX_OPEN_FILES", "LOG_MAX_FILES", "LOG_MAX_KEYS",
 ]
 
 # The paper's landing target (Sec. 5): on the pad, sinking at 0.1 m/s.
@@ -49,3 +49,8 @@ PLANT_RATE = 50.0
 SETPOINT_RATE = 50.0
 REPLAN_RATE = 10.0
 LOSS_TIMEOUT = 1.0
+
+# The logger's bounds: CSV/tlog files open at once, files created, keys counted one by one.
+LOG_MAX_OPEN_FILES = 64
+LOG_MAX_FILES = 1024
+LOG_MAX_KEYS = 10_000

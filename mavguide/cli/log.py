@@ -15,6 +15,8 @@ from pathlib import Path
 from mavguide.cli.common import (ArgumentParser, UsageError, add_zenoh_arguments, fail, float_range,
                                  install_stop_handlers, int_range, zenoh_settings)
 
+from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
+
 PROG = "mavguide log"
 
 
@@ -29,14 +31,14 @@ def build_parser() -> ArgumentParser:
     limits.add_argument("--queue", type=int_range(16, 1 << 20), default=4096, metavar="N",
                         help="samples the subscriber's channel holds before publishers are "
                              "back-pressured, in [16, 1048576] (default: %(default)s)")
-    limits.add_argument("--max-open-files", type=int_range(1, 4096), default=64, metavar="N",
+    limits.add_argument("--max-open-files", type=int_range(1, 4096), default=LOG_MAX_OPEN_FILES, metavar="N",
                         help="CSV and tlog files open at once, in [1, 4096]; the least recently "
                              "used is closed and reopened on demand (default: %(default)s)")
-    limits.add_argument("--max-files", type=int_range(1, 1 << 20), default=1024, metavar="N",
+    limits.add_argument("--max-files", type=int_range(1, 1 << 20), default=LOG_MAX_FILES, metavar="N",
                         help="distinct CSV and tlog files created, in [1, 1048576]; samples of "
                              "further files go to the JSONL only, counted as refused "
                              "(default: %(default)s)")
-    limits.add_argument("--max-keys", type=int_range(1, 1 << 20), default=10000, metavar="N",
+    limits.add_argument("--max-keys", type=int_range(1, 1 << 20), default=LOG_MAX_KEYS, metavar="N",
                         help="keys counted one by one in the summary, in [1, 1048576]; samples "
                              "of further keys are counted as other_keys (default: %(default)s)")
     limits.add_argument("--drain-timeout", type=float_range(0.0, 600.0), default=10.0, metavar="S",

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import zenoh
 
+from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
+
 import mavguide.telemetry.keys as keys
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.files import AppenderPool, LogFileError, TextAppender, is_whole_frame
@@ -137,7 +139,8 @@ class LogWriter:
         Another logger holds the directory, or an existing file is not ours.
     """
 
-    def __init__(self, out: Path, max_open: int = 64, max_files: int = 1024, max_keys: int = 10000):
+    def __init__(self, out: Path, max_open: int = LOG_MAX_OPEN_FILES, max_files: int = LOG_MAX_FILES,
+                 max_keys: int = LOG_MAX_KEYS):
         self.out = out
         self.max_keys = max_keys
         out.mkdir(parents=True, exist_ok=True)
@@ -359,9 +362,9 @@ class LoggerOptions:
         f"log-{socket.gethostname()}-{os.getpid()}"))
     flush_interval: float = 0.05
     capacity: int = 4096
-    max_open: int = 64
-    max_files: int = 1024
-    max_keys: int = 10000
+    max_open: int = LOG_MAX_OPEN_FILES
+    max_files: int = LOG_MAX_FILES
+    max_keys: int = LOG_MAX_KEYS
     drain_quiet: float = 0.3
     drain_timeout: float = 10.0
 
