@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 
-from plant_sim.harness import PlantProcess, plant_env
+from plant_sim.harness import PlantProcess, free_udp_port, plant_env
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -76,3 +76,24 @@ def test_the_several_machines_commands_on_loopback(tmp_path):
     report = json.loads(out.strip().splitlines()[-1])
     assert report["counts"]["mavguide/rocket1/setpoint"] == summary["setpoints_sent"]
     assert report["counts"]["mavguide/rocket1/event"] >= 3
+
+
+def test_the_faulty_link_commands_on_loopback():
+    """The README's 'Flying through a real link' commands, on free ports: the node lands through the proxy."""
+    block = re.search(r"## Flying through a real link.*?```sh\n(.*?)```", README, re.S).group(1)
+    assert "--delay-ms 20 --loss 0.05 --reorder 0.1" in block
+    vehicle_side, node_port = free_udp_port(), free_udp_port()
+    plant = start(["plant-sim", "--speedup", "5", "--offboard", f"127.0.0.1:{vehicle_side}", "--exit-on-touchdown"])
+    proxy = start(["link-proxy", "--vehicle-side", f"127.0.0.1:{vehicle_side}", "--node", f"127.0.0.1:{node_port}",
+                   "--delay-ms", "20", "--loss", "0.05", "--reorder", "0.1", "--seed", "4"])
+    try:
+        node = subprocess.run([sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{node_port}",
+                               "--json", "--no-telemetry"], capture_output=True, text=True, timeout=150,
+                              env=plant_env(), cwd=ROOT)
+    finally:
+        stop(proxy)
+        stop(plant, signal.SIGTERM)
+    assert node.returncode == 0, node.stderr[-2000:]
+    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "landed" and summary["eps_source"] == "vehicle"
+    assert summary["eps_r"] < 0.1 and summary["eps_v"] < 0.1
