@@ -10,17 +10,16 @@ import json
 import os
 import socket
 import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
-
 from conftest import MAVGUIDE, child_env, free_port
+from relay import DOWN, Relay
+
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.vocabulary import MAV_MODE_FLAG_SAFETY_ARMED
 from plant_sim.harness import PlantProcess
-from relay import DOWN, UP, Relay
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 

@@ -24,9 +24,9 @@ R0, V0 = np.array([350.0, -250.0, 8600.0]), np.array([25.0, -40.0, -380.0])
 
 
 def fly_delayed(delay_steps: int, compensate: bool, truth: Environment, max_time: float = 120.0,
-                r0=R0, v0=V0, settings: GuidanceSettings = GuidanceSettings()):
+                r0=R0, v0=V0, settings: GuidanceSettings | None = None):
     """Touchdown state of a flight whose commands reach the vehicle ``1 + delay_steps`` steps late."""
-    guidance = ClosedLoopGuidance(settings, Environment())
+    guidance = ClosedLoopGuidance(settings or GuidanceSettings(), Environment())
     dyn = Dynamics(truth.vehicle, truth.gusts)
     r, v, t = r0.copy(), v0.copy(), 0.0
     lag = (1 + delay_steps) * DT

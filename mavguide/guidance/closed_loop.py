@@ -123,7 +123,7 @@ class ClosedLoopGuidance:
         self.stats = GuidanceStats()
         self.disturbance = np.zeros(3)  # estimated unmodelled acceleration (ENU)
         self._last_replan_t = -np.inf
-        self._previous = None  # (t, r, v, a_c issued) of the last observed step
+        self._previous: tuple | None = None  # (t, r, v, a_c issued) of the last observed step
         self.terminal_steps = 0  # commands of the terminal descent law
 
     def time_to_go(self, t: float) -> float:

@@ -43,7 +43,7 @@ def fly(node: GuidanceNode) -> dict:
                 return _finish(node, touched_down=True)
             raise NodeError(f"{problem} at t={node.scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
         t = node.scenario_time(latch=False)
-        if t is None:
+        if t is None or view.r_enu is None:
             continue
         if t > node.cfg.max_flight_time:
             return _finish(node, touched_down=False)

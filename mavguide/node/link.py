@@ -19,6 +19,7 @@ from __future__ import annotations
 import select
 import socket
 from dataclasses import dataclass, field
+from typing import Any
 
 from mavguide.mavlink.dialect import mavlink as mavlink2
 
@@ -39,7 +40,7 @@ class LinkError(Exception):
 class Received:
     """One message with its sender and its extended sequence number."""
 
-    msg: object
+    msg: Any  # a pymavlink message
     addr: Address
     seq: int
 
@@ -70,7 +71,7 @@ def parse_endpoint(url: str) -> tuple[str, Address]:
         info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
     except OSError:
         raise LinkError(f"cannot resolve host {host!r} in {url!r}") from None
-    return ("udpin" if kind == "udp" else kind), (info[0][4][0], int(port))
+    return ("udpin" if kind == "udp" else kind), (str(info[0][4][0]), int(port))
 
 
 @dataclass
@@ -108,7 +109,7 @@ class NodeLink:
     pinned: tuple[int, int, Address] | None = None  # (sysid, compid, address) of the vehicle
     candidates: list[Address] = field(default_factory=list)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         kind, addr = parse_endpoint(self.url)
         self._peer: Address | None = addr if kind == "udpout" else None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -166,10 +167,13 @@ class NodeLink:
                 break
             except OSError:  # ICMP port unreachable from a previous send, etc.
                 continue
-            out.extend(self._accept(m, addr) for m in self._parse(data))
-        return [r for r in out if r is not None]
+            for msg in self._parse(data):
+                accepted = self._accept(msg, addr)
+                if accepted is not None:
+                    out.append(accepted)
+        return out
 
-    def _parse(self, data: bytes) -> list:
+    def _parse(self, data: bytes) -> list[Any]:
         """Decode one datagram on its own; [] (and a count) if anything in it is malformed."""
         self.counters.datagrams += 1
         p = self._parser

@@ -22,6 +22,7 @@ import statistics
 import sys
 import time
 from collections import deque
+from typing import Any
 
 import numpy as np
 
@@ -44,7 +45,7 @@ from mavguide.node.config import (
 from mavguide.node.link import LinkError, NodeLink, Received
 from mavguide.node.view import VehicleView
 
-__all__ = ["GuidanceNode"]
+__all__ = ["GuidanceNode", "open_link"]
 
 ISSUED_KEPT = 256  # commands remembered by the stamp they answered (for the vehicle's sp_ms echo)
 LAG_SAMPLES = 25  # link-lag measurements in the running median
@@ -56,6 +57,8 @@ class GuidanceNode:
     Parameters
     ----------
     config : NodeConfig
+    link : NodeLink
+        The open link (:func:`open_link`); the node closes it.
     publisher : object, optional
         Telemetry sink with ``state/setpoint/plan/event(dict)``, ``publish_json`` and
         ``mavlink(name, bytes)`` methods (e.g. the Zenoh TelemetryPublisher).
@@ -63,7 +66,7 @@ class GuidanceNode:
         Progress lines (stderr by default).
     """
 
-    def __init__(self, config: NodeConfig, publisher=None, log=None):
+    def __init__(self, config: NodeConfig, link: NodeLink, publisher=None, log=None):
         self.cfg = config
         env = Environment(gusts=config.oracle_wind) if config.oracle_wind is not None else Environment()
         self.guidance = ClosedLoopGuidance(config.guidance, env)
@@ -73,36 +76,30 @@ class GuidanceNode:
                                               file=sys.stderr, flush=True))
         self.view = VehicleView()
         self.monitor = _link_monitor() if publisher is not None else None
-        self.link: NodeLink | None = None
+        self.link = link
         self.setpoints_sent = 0
         self.events: list[dict] = []
-        self.last_flight_state = None  # (t, r, v) of the last state flown
+        self.last_flight_state: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, r, v) last flown
         self.flying = False
-        self._t_zero_ms = None  # time_boot_ms of scenario t = 0 (vehicles without scen_t)
-        self._answered_ms = None
-        self._answered_wall = None  # wall time a new state was last answered
-        self._last_setpoint = None
+        self._t_zero_ms: int | None = None  # time_boot_ms of scenario t = 0 (vehicles without scen_t)
+        self._answered_ms: int | None = None
+        self._answered_wall: float | None = None  # wall time a new state was last answered
+        self._last_setpoint: Any = None
         self._last_sent_wall = 0.0
         self._last_heartbeat = 0.0
         self._last_heard = time.monotonic()
-        self._previous_state_t = None
+        self._previous_state_t: float | None = None
         self._previous_state_dt: float | None = None
         self._issued: dict[int, np.ndarray] = {}  # answered time_boot_ms -> a_c sent
         self._lags: deque[float] = deque(maxlen=LAG_SAMPLES)
         self.blind = False
 
-    def open(self) -> None:
-        try:
-            self.link = NodeLink(self.cfg.mavlink, self.cfg.source_system, self.cfg.source_component)
-        except LinkError as exc:
-            raise NodeError(str(exc), 2) from None
-
     def close(self) -> None:
-        if self.link is not None:
-            self.link.close()
+        self.link.close()
 
     @property
     def target(self) -> tuple[int, int]:
+        assert self.link.pinned is not None, "no vehicle pinned yet"
         sysid, compid, _ = self.link.pinned
         return sysid, compid
 
@@ -113,12 +110,14 @@ class GuidanceNode:
                 raise NodeError(f"no LOCAL_POSITION_NED from the vehicle within {self.cfg.connect_timeout:g} s",
                                 EXIT_SILENT)
             self.step(0.2)
+        assert self.view.r_enu is not None
         if self.view.r_enu[2] <= 0.0:
             raise NodeError(f"the vehicle is not above the pad (altitude {self.view.r_enu[2]:.3f} m)", EXIT_REFUSED)
 
     def first_plan(self) -> None:
         """The plan flown from t = 0, from the held initial state; no plan, no flight."""
         first = self.guidance.update(0.0, self.view.r_enu, self.view.v_enu)
+        assert first is not None  # the first update always plans
         self.publish_plan(first, 0.0)
         if self.guidance.plan is None:
             raise NodeError(f"cannot plan a landing from the vehicle's state: {first.message}", EXIT_NO_PLAN)
@@ -153,7 +152,7 @@ class GuidanceNode:
             self.event("failsafe", system_status=self.view.system_status)
         elif rx.msg.get_type() == "STATUSTEXT":
             self.log(f"vehicle: {rx.msg.text}")
-        if self.publisher is not None:
+        if self.publisher is not None and self.monitor is not None:
             self.publisher.mavlink(rx.msg.get_type(), bytes(rx.msg.get_msgbuf()))
             for topic, fields in self.monitor.update(rx.msg, time.time()):
                 self.publisher.publish_json(topic, fields)
@@ -204,7 +203,8 @@ class GuidanceNode:
     def stream_for(self, seconds: float) -> None:
         """Answer states with setpoints until ``seconds`` of vehicle time passed."""
         start_ms = self.view.time_boot_ms
-        while self.view.time_boot_ms - start_ms < seconds * 1000.0:
+        assert start_ms is not None
+        while (self.view.time_boot_ms or start_ms) - start_ms < seconds * 1000.0:
             self.step(0.05)
 
     # ------------------------------------------------------------------ the control step
@@ -230,6 +230,7 @@ class GuidanceNode:
 
     def _answer_state(self) -> None:
         view = self.view
+        assert view.time_boot_ms is not None and view.r_enu is not None and view.v_enu is not None
         self._answered_ms = view.time_boot_ms
         t = self.scenario_time()
         # Flying on our commands: the scenario runs and the vehicle is armed in offboard.
@@ -237,7 +238,7 @@ class GuidanceNode:
         # pre-flight setpoint is the plan's first command.
         flying = t is not None and view.armed and view.offboard and not view.on_ground
         dt = self._step_length(t if flying else None)
-        if flying:
+        if flying and t is not None:
             if not self.flying:
                 self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
                 self.flying = True
@@ -310,7 +311,7 @@ class GuidanceNode:
             self.log(f"plan failed at t={t:.2f} s: {plan.message} ({fallback})")
         if self.publisher is None:
             return
-        fields = {"t": self.view.time_boot_ms / 1000.0, "scenario_t": t, "success": plan.success,
+        fields = {"t": (self.view.time_boot_ms or 0) / 1000.0, "scenario_t": t, "success": plan.success,
                   "message": plan.message, "iterations": plan.iterations, "compute_s": plan.compute_s}
         if plan.success:
             # How far the last iteration moved the end point: what further iterations
@@ -320,6 +321,14 @@ class GuidanceNode:
             fields.update({"T": plan.T, "time_to_go": plan.T, "T_final": t + plan.T, "a0": plan.a0.tolist(),
                            "a1": plan.a1.tolist(), "cost": plan.cost, "eps": {"eps_r": predicted}})
         self.publisher.plan(fields)
+
+
+def open_link(config: NodeConfig) -> NodeLink:
+    """The node's link, bound; a bad endpoint is a NodeError with exit code 2."""
+    try:
+        return NodeLink(config.mavlink, config.source_system, config.source_component)
+    except LinkError as exc:
+        raise NodeError(str(exc), 2) from None
 
 
 def _link_monitor():

@@ -6,7 +6,7 @@ import time
 from mavguide.guidance.algorithm1 import warm_up
 from mavguide.node import flight, handshake
 from mavguide.node.config import NodeConfig
-from mavguide.node.node import GuidanceNode
+from mavguide.node.node import GuidanceNode, open_link
 
 __all__ = ["run_node"]
 
@@ -20,8 +20,7 @@ def run_node(config: NodeConfig, publisher=None, log=None) -> dict:
         The flight could not start or ended without a touchdown (its ``code`` is the exit code).
     """
     warm_up()  # the first plan must not cost a kernel load inside the loop
-    node = GuidanceNode(config, publisher=publisher, log=log)
-    node.open()
+    node = GuidanceNode(config, open_link(config), publisher=publisher, log=log)
     try:
         handshake.find_vehicle(node)
         node.wait_for_state()

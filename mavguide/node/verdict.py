@@ -90,10 +90,12 @@ def judge(touched_down: bool, report: Touchdown | None, measured: Touchdown | No
         return Verdict(NOT_LANDED, measured, "node" if measured else "none", "no touchdown")
     if report is not None and (measured is None or report.agrees_with(measured)):
         witness, source = report, "vehicle"
-    elif report is not None:
+    elif report is not None and measured is not None:
         # Believe the worse account: a report of a soft landing must not hide a hard one.
-        witness = measured if not measured.within(bounds) else report
-        source = "node (the vehicle's report disagrees)" if witness is measured else "vehicle (the node's measurement disagrees)"
+        if not measured.within(bounds):
+            witness, source = measured, "node (the vehicle's report disagrees)"
+        else:
+            witness, source = report, "vehicle (the node's measurement disagrees)"
     elif measured is not None:
         witness, source = measured, "node (no touchdown report from the vehicle)"
     else:
