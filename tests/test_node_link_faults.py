@@ -236,3 +236,50 @@ def test_a_blind_node_stops_sending_so_the_vehicle_failsafe_fires():
     # Node blind timeout 0.25 s + the vehicle's loss timeout 1 s, not the node's 5 s silence timeout.
     assert marks["failsafe"] - marks["blackout"] < 2.5
     assert code == 5 and summary["landed"] is False, err[-2000:]
+
+
+def test_real_time_through_a_delaying_lossy_reordering_link_lands_within_10_cm():
+    """The defect: 20 ms of one-way delay at --speedup 5 (100 ms of sim time) became a fly-away.
+    Through the shipped proxy: 100 ms of sim time each way, 5 % loss, 10 % reordered, plus garbage."""
+    from plant_sim.netem import FaultyLink, Impairments
+
+    speedup = 5.0
+    link = Impairments(delay_ms=100.0 / speedup, loss=0.05, reorder=0.1, reorder_ms=40.0 / speedup,
+                       garbage_rate=20.0)
+    node_port = free_port()
+    with FaultyLink(("127.0.0.1", node_port), up=link, down=link, seed=7) as proxy:
+        with PlantProcess(["--speedup", str(speedup), "--exit-on-touchdown", "--r0", *R0, "--v0", *V0,
+                           "--wind", "any", "--seed", "5"], offboard_port=proxy.vehicle_side_address[1]) as plant:
+            node = subprocess.run(node_cmd(node_port), capture_output=True, text=True, timeout=150,
+                                  env=child_env())
+            plant.proc.wait(timeout=20)
+            touchdown = json.loads(plant.stdout().strip().splitlines()[-1])
+    assert node.returncode == 0, node.stderr[-2000:]
+    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "landed" and summary["link_lag_s"] > 0.1  # it measured the delay
+    assert touchdown["eps_r"] < 0.1 and touchdown["eps_v"] < 0.1
+
+
+def test_lost_touchdown_reports_are_repeated_until_one_arrives():
+    dropped = {}
+
+    def fault(direction, data, msgs):
+        for m in msgs:
+            if direction == DOWN and m.get_type() == "NAMED_VALUE_FLOAT" and m.name.startswith("td_"):
+                if dropped.get(m.name, 0) < 3:  # the first three of each figure are lost
+                    dropped[m.name] = dropped.get(m.name, 0) + 1
+                    return []
+        return [data]
+
+    code, summary, touchdown, _, err = fly(fault)
+    assert dropped and code == 0, err[-2000:]
+    assert summary["eps_source"] == "vehicle"
+    assert summary["eps_r"] == pytest.approx(touchdown["eps_r"], rel=1e-5, abs=1e-9)
+
+
+def test_a_deeply_nested_oracle_wind_file_is_a_usage_error(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)  # once a RecursionError
+    out = subprocess.run(node_cmd(free_port(), "--oracle-wind", str(deep)), capture_output=True, text=True,
+                         timeout=60, env=child_env())
+    assert out.returncode == 2 and "nests deeper" in out.stderr and "Traceback" not in out.stderr
