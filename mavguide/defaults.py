@@ -10,7 +10,7 @@ __all__ = [
     "PAPER_V0_HIGH", "DEMO_R0", "DEMO_V0", "HOME", "VEHICLE_NAME", "VEHICLE_SYSID", "VEHICLE_COMPID",
     "NODE_SYSID", "NODE_COMPID", "OFFBOARD_PORT", "GCS_PORT", "NODE_MAVLINK",
     "ZENOH_ROUTER_PORT", "ZENOH_RENDEZVOUS_PORT", "PLANT_RATE", "SETPOINT_RATE", "REPLAN_RATE",
-    "LOSS_TIMEOUT", "LOG_MAX_OPEN_FILES", "LOG_MAX_FILES", "LOG_MAX_KEYS",
+    "LOSS_TIMEOUT", "LOG_MAX_OPEN_FILES", "LOG_MAX_FILES", "LOG_MAX_KEYS", "WIND_MODEL",
 ]
 
 # The paper's landing target (Sec. 5): on the pad, sinking at 0.1 m/s.
@@ -22,6 +22,11 @@ PAPER_R0_LOW = (-1000.0, -1000.0, 8000.0)  # m
 PAPER_R0_HIGH = (1000.0, 1000.0, 10000.0)
 PAPER_V0_LOW = (-100.0, -100.0, -500.0)  # m/s
 PAPER_V0_HIGH = (100.0, 100.0, -300.0)
+
+# How the gusts enter the aerodynamics (the two readings of the paper's Eq. 38, docs/design.md
+# section 3): "push" (a force from the gust alone) or "airspeed" (drag on v - w). The default is
+# the one that reproduces the paper's gusty Tables 3-4 (docs/experiment.md).
+WIND_MODEL = "push"
 
 # One state inside that box: the plant's and the planner's default start.
 DEMO_R0 = (300.0, -200.0, 9000.0)

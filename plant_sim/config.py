@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from mavguide.defaults import WIND_MODEL
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Vehicle
 
@@ -43,6 +44,7 @@ class PlantConfig:
     home: tuple[float, float, float] = DEFAULT_HOME  # lat deg, lon deg, alt m AMSL
     thrust_limit: float = 0.0  # m/s^2; 0 = unlimited (the paper)
     vehicle: Vehicle = FALCON9
+    wind_model: str = WIND_MODEL  # how the gusts enter the drag: push | airspeed
     resend_period: float = 0.2  # s wall: lockstep re-sends the waiting state this often
     exit_delay: float = 0.5  # s wall between touchdown and exit (--exit-on-touchdown)
 

@@ -66,7 +66,8 @@ class PlantVehicle:
         self.cfg = config
         self.grid = StepGrid(config.rate)
         self.params = build_params(config)
-        self.dyn = Dynamics(config.vehicle, config.gusts, config.thrust_limit or None)
+        self.dyn = Dynamics(config.vehicle, config.gusts, config.thrust_limit or None,
+                            wind_model=config.wind_model)
         # Load the compiled step now (a result thrown away): the first flown
         # step must not stall a lockstep client on a kernel load or compile.
         self.dyn.step(0.0, np.asarray(config.r0, float), np.asarray(config.v0, float), 1e-3, ThrustLaw(COAST))

@@ -22,7 +22,7 @@ from typing import Any, NoReturn
 __all__ = [
     "ArgumentParser", "UsageError", "finite_float", "positive_float", "nonnegative_float",
     "float_range", "int_range", "seed_type", "fail", "add_mavlink_argument", "add_zenoh_arguments",
-    "zenoh_settings", "read_json_file", "install_stop_handlers", "MAX_JSON_BYTES", "MAX_JSON_DEPTH",
+    "zenoh_settings", "add_wind_model_argument", "read_json_file", "install_stop_handlers", "MAX_JSON_BYTES", "MAX_JSON_DEPTH",
 ]
 
 #: Largest JSON input file read (wind profiles, dispersions) and its deepest nesting.
@@ -127,6 +127,17 @@ def zenoh_settings(args: argparse.Namespace, mode: str | None = None) -> Any:
 
     return ZenohSettings(config_file=args.zenoh_config, mode=mode or args.zenoh_mode,
                          connect=list(args.zenoh_connect), listen=list(args.zenoh_listen))
+
+
+def add_wind_model_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+                            what: str = "how the gusts enter the drag") -> None:
+    """``--wind-model {push,airspeed}``: the two readings of the paper's Eq. 38 (docs/design.md)."""
+    from mavguide.defaults import WIND_MODEL
+    from mavguide.model.perturbation import WIND_MODELS  # the registry the physics checks against
+
+    parser.add_argument("--wind-model", choices=tuple(WIND_MODELS), default=WIND_MODEL,
+                        help=f"{what}: push (a force from the gust alone) or airspeed (drag on the "
+                             "air-relative velocity v - w) (default %(default)s)")
 
 
 def read_json_file(path: Path | str, what: str) -> Any:

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from mavguide.cli.common import ArgumentParser, fail, float_range, int_range, seed_type
+from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, float_range, int_range, seed_type
 from mavguide.defaults import GCS_PORT
 from mavguide.demo.run import DemoSettings, PartFailed, fly
 
@@ -42,6 +42,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of the run folders (default runs/)")
     p.add_argument("--seed", type=seed_type, default=1, help="seed of the gusts and of the initial state (default 1)")
     p.add_argument("--wind", choices=("none", "uni", "any"), default="any", help="gust scenario (default any)")
+    add_wind_model_argument(p, "how the gusts enter the drag, for the plant and the guidance alike")
     p.add_argument("--r0", nargs=3, type=float_range(-1e6, 1e6), metavar=("X", "Y", "Z"),
                    help="initial position ENU (m)")
     p.add_argument("--v0", nargs=3, type=float_range(-1e4, 1e4), metavar=("VX", "VY", "VZ"),
@@ -94,7 +95,7 @@ def main(argv: list[str]) -> int:
         except (PartFailed, OSError) as exc:
             return fail(PROG, f"--out {args.out}: {exc}")
         settings = DemoSettings(
-            run_dir=run_dir, seed=seed, wind=args.wind,
+            run_dir=run_dir, seed=seed, wind=args.wind, wind_model=args.wind_model,
             r0=tuple(args.r0) if args.r0 else None, v0=tuple(args.v0) if args.v0 else None,
             lockstep=not args.realtime, speedup=args.speedup, gcs=args.gcs,
             plots=not args.no_plots, timeout=args.timeout, progress=sys.stderr.isatty(),

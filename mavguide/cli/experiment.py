@@ -12,7 +12,7 @@ from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
-from mavguide.cli.common import ArgumentParser, fail, seed_type
+from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, seed_type
 from mavguide.experiment.pool import clock
 from mavguide.experiment.run import run_experiment
 from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, Settings
@@ -68,7 +68,7 @@ def build_parser() -> ArgumentParser:
     p = ArgumentParser(
         prog=PROG,
         description="Reproduce the paper's Section 5 Monte Carlo (Figs. 2-12, Tables 2-4) "
-                    "with Algorithm 1 and the solve_bvp reference solver.")
+                    "with Algorithm 1, the solve_bvp reference solver and the split reference.")
     runs = bounded_int(1, MAX_RUNS)
     p.add_argument("--out", required=True, type=folder, metavar="DIR",
                    help="output folder (created; a rerun resumes it)")
@@ -82,6 +82,8 @@ def build_parser() -> ArgumentParser:
                    help=f"worker processes, at most {MAX_WORKERS} (default: every core, here {os.cpu_count()})")
     p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
                    help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
+    add_wind_model_argument(p, "how the gusts enter the drag in the tables (Algorithm 1 also runs under "
+                               "the other model, for the comparison with the paper)")
     p.add_argument("--skip-convergence", action="store_true", help="skip the convergence study (Figs. 2-3)")
     p.add_argument("--convergence-runs", type=runs, default=None,
                    help=f"random cases per convergence point, at most {MAX_RUNS} "
@@ -107,6 +109,7 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
         convergence=not args.skip_convergence,
         convergence_runs=pick(args.convergence_runs, preset.convergence_runs),
         n_values=pick(args.n_values, preset.n_values), m_values=pick(args.m_values, preset.m_values),
+        wind_model=args.wind_model,
     )
 
 

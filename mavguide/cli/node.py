@@ -13,6 +13,7 @@ from mavguide.cli.common import (
     ArgumentParser,
     UsageError,
     add_mavlink_argument,
+    add_wind_model_argument,
     add_zenoh_arguments,
     fail,
     float_range,
@@ -56,6 +57,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--freeze-tgo", type=float_range(0.0, 60.0), default=GuidanceSettings.freeze_tgo,
                    help="stop replanning below this time to go, s (default %(default)s)")
     p.add_argument("--oracle-wind", type=Path, help="gust profile JSON known to the guidance (as in the paper)")
+    add_wind_model_argument(p, "how the guidance believes the gusts enter the drag")
     position = float_range(-MAX_TARGET_DISTANCE, MAX_TARGET_DISTANCE)
     speed = float_range(-MAX_TARGET_SPEED, MAX_TARGET_SPEED)
     p.add_argument("--rf", nargs=3, type=position, default=list(TARGET_POSITION), metavar=("X", "Y", "Z"),
@@ -113,6 +115,7 @@ def config_from_args(args):
                            max_horizontal_speed=args.max_touchdown_drift, max_distance=args.max_touchdown_distance)
     try:
         return NodeConfig(mavlink=args.mavlink, rate=args.rate, guidance=guidance, oracle_wind=oracle,
+                          wind_model=args.wind_model,
                           sysid=args.sysid, compid=args.compid, bounds=bounds,
                           connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
                           silence_timeout=args.silence_timeout, blind_timeout=args.blind_timeout)

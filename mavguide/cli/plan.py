@@ -17,7 +17,7 @@ import statistics
 import numpy as np
 
 from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
-from mavguide.cli.common import ArgumentParser, fail, finite_float, int_range, seed_type
+from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, finite_float, int_range, seed_type
 from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
 from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
 from mavguide.model.gusts import SCENARIOS, generate_gusts
@@ -40,6 +40,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--vf", nargs=3, type=finite_float, default=list(TARGET_VELOCITY), metavar=("VX", "VY", "VZ"), help="target velocity (default %(default)s)")
     p.add_argument("--wind", choices=SCENARIOS, default="none", help="gust scenario (default none)")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the gust profile (default 0)")
+    add_wind_model_argument(p)
     p.add_argument("--N", type=int_range(0, MAX_ITERATIONS), default=50, help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
     p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000, help=f"time nodes, 2 to {MAX_NODES} (default 1000)")
     p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-10; the paper variant has none)")
@@ -55,7 +56,7 @@ def main(argv: list[str]) -> int:
     problem = _check(args)
     if isinstance(problem, str):
         return fail(PROG, problem)
-    env = Environment(gusts=generate_gusts(args.wind, args.seed))
+    env = Environment(gusts=generate_gusts(args.wind, args.seed), wind_model=args.wind_model)
     r0, v0, rf, vf = (np.array(x, dtype=float) for x in (args.r0, args.v0, args.rf, args.vf))
     result = _solve_alg1(args, env, r0, v0, rf, vf) if args.solver == "alg1" else _solve_bvp(args, env, r0, v0, rf, vf)
     result["success"] = result["eps_r"] is not None and (result["status"] == 0 or

@@ -11,7 +11,7 @@ import logging
 import socket
 import sys
 
-from mavguide.cli.common import UsageError, float_range, read_json_file, seed_type
+from mavguide.cli.common import UsageError, add_wind_model_argument, float_range, read_json_file, seed_type
 from mavguide.defaults import (DEMO_R0, DEMO_V0, GCS_PORT, HOME, LOSS_TIMEOUT, OFFBOARD_PORT, PLANT_RATE,
                                TARGET_POSITION, TARGET_VELOCITY)
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
@@ -65,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     wind.add_argument("--wind-file", metavar="F", help='gust profile JSON {"t": [...], "w": [[wx, wy], ...]}')
     p.add_argument("--seed", type=seed_type, default=0, help="gust seed, >= 0 (default 0)")
     p.add_argument("--write-wind", metavar="F", help="write the gust profile used to F (JSON)")
+    add_wind_model_argument(p, "how the gusts enter the vehicle's drag (the truth)")
     p.add_argument("--lockstep", action="store_true", help="advance only on setpoints echoing time_boot_ms")
     p.add_argument("--rate", type=float_range(0.0, 1000.0, open_low=True), default=PLANT_RATE, metavar="HZ",
                    help="step rate, at most 1000 (default %(default)s)")
@@ -130,7 +131,7 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         lockstep=args.lockstep, rate=args.rate, speedup=args.speedup, gcs=args.gcs,
         offboard=args.offboard, loss_timeout=args.loss_timeout, exit_on_touchdown=args.exit_on_touchdown,
         r_f=tuple(args.rf), v_f=tuple(args.vf), home=(args.home_lat, args.home_lon, args.home_alt),
-        thrust_limit=args.thrust_limit,
+        thrust_limit=args.thrust_limit, wind_model=args.wind_model,
     )
     return config, args.verbose
 

@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 import mavguide
-from mavguide.defaults import GCS_PORT, PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, VEHICLE_NAME
+from mavguide.defaults import (GCS_PORT, PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, VEHICLE_NAME,
+                               WIND_MODEL)
 from mavguide.demo.progress import ProgressMonitor
 
 PROG = "mavguide demo"
@@ -48,6 +49,7 @@ class DemoSettings:
     run_dir: Path
     seed: int = 1
     wind: str = "any"
+    wind_model: str = WIND_MODEL  # the plant's truth and the guidance's belief alike
     r0: tuple | None = None  # drawn from the seed in the paper's ranges when None
     v0: tuple | None = None
     lockstep: bool = True
@@ -170,7 +172,7 @@ def fly(settings: DemoSettings) -> dict:
                                "--out", str(run / "telemetry"), *zenoh_args("logger")],
                     stdout_file="logger.out")
         plant_args = ["-m", "mavguide", "plant-sim", "--r0", *map(str, r0), "--v0", *map(str, v0),
-                      "--wind", settings.wind, "--seed", str(settings.seed), "--write-wind", str(run / "wind.json"),
+                      "--wind", settings.wind, "--wind-model", settings.wind_model, "--seed", str(settings.seed), "--write-wind", str(run / "wind.json"),
                       "--offboard", f"127.0.0.1:{mav_port}", "--gcs", settings.gcs, "--exit-on-touchdown"]
         plant_args += ["--lockstep"] if settings.lockstep else ["--speedup", str(settings.speedup)]
         procs.start("plant", plant_args, stdout_file="touchdown.json")
@@ -178,7 +180,8 @@ def fly(settings: DemoSettings) -> dict:
             monitor = ProgressMonitor(None if zenoh_cfg is None else zenoh_cfg["monitor"], VEHICLE)
             monitor.start()
         procs.start("node", ["-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{mav_port}", "--json",
-                             "--vehicle", VEHICLE, "--expect-loggers", "1", *zenoh_args("node")],
+                             "--vehicle", VEHICLE, "--expect-loggers", "1", "--wind-model", settings.wind_model,
+                             *zenoh_args("node")],
                     stdout_file="node_summary.json")
         node_code = procs.wait_for("node", settings.timeout, watch=("plant", "logger"))
         if node_code != 0:
@@ -234,7 +237,7 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
     touchdown = _read_json_line(run / "touchdown.json", "touchdown event")
     node = _read_json_line(run / "node_summary.json", "node summary")
     summary = {
-        "seed": settings.seed, "wind": settings.wind, "lockstep": settings.lockstep,
+        "seed": settings.seed, "wind": settings.wind, "wind_model": settings.wind_model, "lockstep": settings.lockstep,
         "r0": list(r0), "v0": list(v0), "touchdown": touchdown, "node": node,
         "messages_logged": _logger_counts(run), "plots": [], "wall_s": wall,
     }

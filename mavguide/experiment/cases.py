@@ -11,13 +11,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavguide.defaults import WIND_MODEL
 from mavguide.experiment.settings import (
     ALG1_VARIANTS, CONVERGENCE_STREAM, R0_HIGH, R0_LOW, R_F, V0_HIGH, V0_LOW, V_F, Settings, alg1_options,
 )
 from mavguide.guidance.algorithm1 import plan_landing
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
-from mavguide.reference.bvp import solve_reference
+from mavguide.reference.bvp import solve_reference, solve_reference_split
 from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
 
 
@@ -30,12 +31,15 @@ class Case:
     env: Environment
 
 
-def draw_case(seed: int, stream: int, k: int, scenario: str) -> Case:
-    """Case ``k`` of a random stream, reproducible on its own (Eq. 41 box)."""
+def draw_case(seed: int, stream: int, k: int, scenario: str, wind_model: str = WIND_MODEL) -> Case:
+    """Case ``k`` of a random stream, reproducible on its own (Eq. 41 box).
+
+    The wind model draws nothing: a case is the same landing and gusts under every model.
+    """
     rng = np.random.default_rng([seed, stream, k])
     r0 = rng.uniform(R0_LOW, R0_HIGH)
     v0 = rng.uniform(V0_LOW, V0_HIGH)
-    return Case(r0, v0, Environment(gusts=generate_gusts(scenario, rng=rng)))
+    return Case(r0, v0, Environment(gusts=generate_gusts(scenario, rng=rng), wind_model=wind_model))
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,7 @@ class CaseTask:
     solver: str
     N: int
     M: int
+    wind_model: str = WIND_MODEL
     table: str = field(default="results", init=False)
 
     @property
@@ -59,14 +64,16 @@ class CaseTask:
         """Rough wall time before any is measured (for the first time-left estimate)."""
         if self.solver == "reference":
             return 0.1 if self.scenario == "none" else 2.0
+        if self.solver == "reference-split":
+            return 0.3 if self.scenario == "none" else 3.5
         return 0.03
 
     def keys(self) -> list[tuple[str, ...]]:
-        return [(self.scenario, str(self.case), self.solver)]
+        return [(self.scenario, str(self.case), self.solver, self.wind_model)]
 
     def run(self) -> list[dict]:
-        case = draw_case(self.seed, SCENARIOS.index(self.scenario), self.case, self.scenario)
-        row = {"scenario": self.scenario, "case": self.case, "solver": self.solver}
+        case = draw_case(self.seed, SCENARIOS.index(self.scenario), self.case, self.scenario, self.wind_model)
+        row = {"scenario": self.scenario, "case": self.case, "solver": self.solver, "wind_model": self.wind_model}
         row.update(zip(("x0", "y0", "z0"), case.r0))
         row.update(zip(("vx0", "vy0", "vz0"), case.v0))
         try:
@@ -77,7 +84,9 @@ class CaseTask:
 
     def _solve(self, case: Case) -> dict:
         if self.solver == "reference":
-            return _solve_reference(case)
+            return _solve_reference(case, solve_reference)
+        if self.solver == "reference-split":
+            return _solve_reference(case, solve_reference_split)
         options = alg1_options(self.solver, self.N, self.M)
         plan = plan_landing(case.r0, case.v0, R_F, V_F, case.env, options)
         out = {"status": plan.status, "message": plan.message, "T": plan.T, "cost": plan.cost,
@@ -87,8 +96,8 @@ class CaseTask:
         return out | {"outcome": "ok"} | _error_fields(evaluate_plan(plan, R_F, V_F, case.env))
 
 
-def _solve_reference(case: Case) -> dict:
-    sol = solve_reference(case.r0, case.v0, R_F, V_F, case.env)
+def _solve_reference(case: Case, solver) -> dict:
+    sol = solver(case.r0, case.v0, R_F, V_F, case.env)
     out = {"status": sol.status, "message": sol.message, "compute_s": sol.compute_s, "nodes": sol.nodes}
     if not sol.usable:
         return out | {"outcome": "failed"}
@@ -114,6 +123,7 @@ class SweepTask:
     case: int
     points: tuple[tuple[int, int], ...]  # (N, M)
     scenario: str = "any"
+    wind_model: str = WIND_MODEL
     table: str = field(default="convergence", init=False)
 
     @property
@@ -129,7 +139,7 @@ class SweepTask:
         return [(self.sweep, self.variant, str(N), str(M), str(self.case)) for N, M in self.points]
 
     def run(self) -> list[dict]:
-        case = draw_case(self.seed, CONVERGENCE_STREAM, self.case, self.scenario)
+        case = draw_case(self.seed, CONVERGENCE_STREAM, self.case, self.scenario, self.wind_model)
         return [self._point(case, N, M) for N, M in self.points]
 
     def _point(self, case: Case, N: int, M: int) -> dict:
@@ -173,17 +183,23 @@ def compile_kernels() -> None:
 def build_tasks(settings: Settings) -> list[Task]:
     """All tasks of a run, the slowest kinds first (better load balance)."""
     tasks: list[Task] = []
-    for solver in ("reference", *ALG1_VARIANTS):
-        for scenario in sorted(settings.scenarios, key=lambda s: s == "none"):
-            tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M)
-                      for k in range(settings.runs)]
+    scenarios = sorted(settings.scenarios, key=lambda s: s == "none")
+    for solver in ("reference-split", "reference", *ALG1_VARIANTS):
+        for scenario in scenarios:
+            tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M,
+                               settings.wind_model) for k in range(settings.runs)]
+    # Algorithm 1 under the other wind models (cheap): the report's wind-model comparison.
+    for model in settings.other_wind_models:
+        for solver in ALG1_VARIANTS:
+            tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M, model)
+                      for scenario in scenarios if scenario != "none" for k in range(settings.runs)]
     if settings.convergence:
         sweeps = {"M": tuple((settings.sweep_N, M) for M in settings.m_values),
                   "N": tuple((N, settings.sweep_M) for N in settings.n_values)}
         for sweep, points in sweeps.items():
             for variant in ALG1_VARIANTS:
-                tasks += [SweepTask(settings.seed, sweep, variant, k, points, settings.convergence_scenario)
-                          for k in range(settings.convergence_runs)]
+                tasks += [SweepTask(settings.seed, sweep, variant, k, points, settings.convergence_scenario,
+                                    settings.wind_model) for k in range(settings.convergence_runs)]
     return tasks
 
 
@@ -195,7 +211,8 @@ def pending_tasks(tasks: list[Task], done: dict[str, set]) -> list[Task]:
         if isinstance(task, SweepTask):
             points = tuple(p for p, key in zip(task.points, task.keys()) if key not in seen)
             if points:
-                out.append(SweepTask(task.seed, task.sweep, task.variant, task.case, points, task.scenario))
+                out.append(SweepTask(task.seed, task.sweep, task.variant, task.case, points, task.scenario,
+                                     task.wind_model))
         elif task.keys()[0] not in seen:
             out.append(task)
     return out

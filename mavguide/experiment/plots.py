@@ -19,7 +19,8 @@ import numpy as np
 
 from mavguide.experiment.settings import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
 
-COLORS = {"alg1-paper": "tab:blue", "alg1-default": "tab:green", "reference": "tab:orange"}
+COLORS = {"alg1-paper": "tab:blue", "alg1-default": "tab:green", "reference": "tab:orange",
+          "reference-split": "tab:red"}
 SCENARIO_NAMES = {"none": "no wind", "uni": "unidirectional gusts", "any": "random-direction gusts"}
 DPI = 120
 

@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from mavguide.guidance.algorithm1 import PlanOptions
-from mavguide.experiment.settings import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
+from mavguide.experiment.settings import (ALG1_VARIANTS, REFERENCE_SOLVERS, SOLVER_LABELS, SOLVERS, USABLE,
+                                          Settings)
+from mavguide.model.perturbation import WIND_MODELS
 
 _DEFAULT = PlanOptions()  # our default variant, described in the notes as it is
 
@@ -228,7 +230,7 @@ def scenario_section(scenario: str, rows: list[dict]) -> list[str]:
     stats = {s: solver_stats(by_solver[s]) for s in SOLVERS}
     paper = PAPER_TABLES[scenario]
     header = ["", SOLVER_LABELS["alg1-paper"], "paper Alg. 1", SOLVER_LABELS["alg1-default"],
-              SOLVER_LABELS["reference"], "paper bvp4c"]
+              SOLVER_LABELS["reference"], "paper bvp4c", SOLVER_LABELS["reference-split"]]
     lines = [f"## {SCENARIO_TITLES[scenario]}", ""]
     for title, col, pick in (("Mean", 0, "mean"), ("Maximum", 2, "max")):
         def ours(field, pick=pick):
@@ -236,25 +238,26 @@ def scenario_section(scenario: str, rows: list[dict]) -> list[str]:
 
         time_key = "time_mean" if pick == "mean" else "time_max"
         t = [_f(getattr(stats[s], time_key)) for s in SOLVERS]
-        body = [["compute time (s)", t[0], paper["compute_s"][col], t[1], t[2], paper["compute_s"][col + 1]]]
+        body = [["compute time (s)", t[0], paper["compute_s"][col], t[1], t[2], paper["compute_s"][col + 1], t[3]]]
         for field, label in COMPONENTS:
             o = ours(field)
-            body.append([label, o[0], paper[field][col], o[1], o[2], paper[field][col + 1]])
+            body.append([label, o[0], paper[field][col], o[1], o[2], paper[field][col + 1], o[3]])
         for field, label in (("eps_r", "&#124;eps_r&#124; (m)"), ("eps_v", "&#124;eps_v&#124; (m/s)")):
             o = ours(field)
-            body.append([label, o[0], "", o[1], o[2], ""])
+            body.append([label, o[0], "", o[1], o[2], "", o[3]])
         if pick == "mean":
             T = [_f(stats[s].mean["T"], 2) for s in SOLVERS]
-            body.append(["T (s)", T[0], f"{PAPER_MEAN_T[scenario]:.2f}", T[1], T[2], ""])
+            body.append(["T (s)", T[0], f"{PAPER_MEAN_T[scenario]:.2f}", T[1], T[2], "", T[3]])
         lines += [f"**{title}**", ""] + _table(header, body) + [""]
     lines += ["Cases: " + "; ".join(
-        f"{SOLVER_LABELS[s]} {st.cases} ({st.ok} ok"
-        + (f", {st.not_converged} tolerance not met" if s == "reference" else "")
+        f"{SOLVER_LABELS[s]} {st.cases} ({st.ok} " + ("converged" if s in REFERENCE_SOLVERS else "ok")
+        + (f", {st.not_converged} tolerance not met" if s in REFERENCE_SOLVERS else "")
         + f", {st.failed} failed)" for s, st in stats.items()), ""]
-    not_conv = [r["case"] for r in by_solver["reference"] if r["outcome"] == "not_converged"]
-    if not_conv:
-        lines += [f"Reference cases with the tolerance not met (last iterate kept and evaluated, "
-                  f"included above): {len(not_conv)}: {_ranges(not_conv)}.", ""]
+    for solver in REFERENCE_SOLVERS:
+        not_conv = [r["case"] for r in by_solver[solver] if r["outcome"] == "not_converged"]
+        if not_conv:
+            lines += [f"{SOLVER_LABELS[solver]}: cases with the tolerance not met (last iterate kept and "
+                      f"evaluated, included above): {len(not_conv)}: {_ranges(not_conv)}.", ""]
     return lines
 
 
@@ -267,18 +270,110 @@ def gap_section(settings: Settings, results: list[dict]) -> list[str]:
               "gap max", "speed ratio (means)", "speed ratio (median)"]
     body = []
     for scenario in settings.scenarios:
-        ref = [r for r in results if r["scenario"] == scenario and r["solver"] == "reference"]
-        for variant in ALG1_VARIANTS:
-            alg = [r for r in results if r["scenario"] == scenario and r["solver"] == variant]
-            for label, outcomes in (("converged", ("ok",)), ("all usable", USABLE)):
-                c = compare(alg, ref, outcomes)
-                body.append([scenario, SOLVER_LABELS[variant], label, str(c.cases), _pct(c.gap_mean),
-                             _pct(c.gap_median), _pct(c.gap_min), _pct(c.gap_max),
-                             _f(c.speed_ratio, 1), _f(c.speed_ratio_median, 1)])
+        for solver in REFERENCE_SOLVERS:
+            ref = [r for r in results if r["scenario"] == scenario and r["solver"] == solver]
+            for variant in ALG1_VARIANTS:
+                alg = [r for r in results if r["scenario"] == scenario and r["solver"] == variant]
+                for label, outcomes in (("converged", ("ok",)), ("all usable", USABLE)):
+                    c = compare(alg, ref, outcomes)
+                    body.append([scenario, SOLVER_LABELS[variant], f"{SOLVER_LABELS[solver]}, {label}",
+                                 str(c.cases), _pct(c.gap_mean), _pct(c.gap_median), _pct(c.gap_min),
+                                 _pct(c.gap_max), _f(c.speed_ratio, 1), _f(c.speed_ratio_median, 1)])
     lines += _table(header, body) + [
         "", "On 'all usable' the reference's iterate did not meet its tolerance on some cases: its "
         "trajectory then misses the boundary conditions by its own residual, so its cost is not a "
-        "strict lower bound there.", ""]
+        "strict lower bound there. The split reference (one collocation segment per gust piece, "
+        "tolerance 1e-5) meets its tolerance in gusts, so its 'converged' rows measure Algorithm 1's "
+        "optimality gap.", ""]
+    return lines
+
+
+#: Wind-driven components whose paper means decide which wind model reproduces the paper.
+DECIDING = (("uni", "eps_rx"), ("any", "eps_rx"), ("any", "eps_ry"))
+#: A model reproduces the paper when each deciding ratio ours / paper is within this factor.
+REPRODUCTION_FACTOR = 2.0
+
+
+def paper_number(text: str) -> float:
+    """A transcribed paper figure as a number; NaN when the OCR lost it ('?') or it cannot be right ('†')."""
+    if "?" in text or "†" in text:
+        return math.nan
+    return float(text)
+
+
+def _ratio(ours: float, paper: str) -> float:
+    ref = paper_number(paper)
+    return ours / ref if math.isfinite(ours) and math.isfinite(ref) and ref > 0 else math.nan
+
+
+def _x(x: float) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.2g}x"
+
+
+def wind_model_stats(results: list[dict], scenario: str) -> dict[str, SolverStats]:
+    """Statistics of Algorithm 1's paper variant on ``scenario`` under each wind model present."""
+    out = {}
+    for model in WIND_MODELS:
+        rows = [r for r in results if r["scenario"] == scenario and r["solver"] == "alg1-paper"
+                and r["wind_model"] == model]
+        if rows:
+            out[model] = solver_stats(rows)
+    return out
+
+
+def reproduction_verdict(results: list[dict]) -> tuple[dict[str, list[float]], list[str]]:
+    """The deciding ratios per model, and the models whose ratios are all within the factor."""
+    ratios: dict[str, list[float]] = {}
+    for scenario, field in DECIDING:
+        for model, st in wind_model_stats(results, scenario).items():
+            ratios.setdefault(model, []).append(_ratio(st.mean[field], PAPER_TABLES[scenario][field][0]))
+    complete = {m: r for m, r in ratios.items() if len(r) == len(DECIDING) and all(map(math.isfinite, r))}
+    good = [m for m, r in complete.items()
+            if all(1.0 / REPRODUCTION_FACTOR <= x <= REPRODUCTION_FACTOR for x in r)]
+    return complete, good
+
+
+def wind_model_section(settings: Settings, results: list[dict]) -> list[str]:
+    """The paper's Tables 3-4 (Algorithm 1) beside our paper variant under each wind model."""
+    scenarios = [s for s in ("uni", "any") if s in settings.scenarios]
+    if not scenarios:
+        return []
+    lines = ["## Which wind model the paper flew (Tables 3-4)", "",
+             "The paper's Algorithm 1 (N = 50, M = 1000) beside our paper variant with the same settings, "
+             "on the same cases and gusts, under each reading of Eq. 38: `push` (a force from the gust "
+             "alone, added to the still-air drag) and `airspeed` (drag on v - w). Ratio = ours / paper; "
+             "n/a where the paper's figure is unreadable in the OCR.", ""]
+    models = [m for m in WIND_MODELS if any(r["wind_model"] == m for r in results)]
+    for scenario in scenarios:
+        stats = wind_model_stats(results, scenario)
+        paper = PAPER_TABLES[scenario]
+        header = ["", "paper mean"] + [f"{m} {q}" for m in models for q in ("mean", "ratio")] + \
+                 ["paper max"] + [f"{m} {q}" for m in models for q in ("max", "ratio")]
+        body = []
+        for field, label in COMPONENTS:
+            row = [label, paper[field][0]]
+            for m in models:
+                value = stats[m].mean[field] if m in stats else math.nan
+                row += [_e(value), _x(_ratio(value, paper[field][0]))]
+            row.append(paper[field][2])
+            for m in models:
+                value = stats[m].max[field] if m in stats else math.nan
+                row += [_e(value), _x(_ratio(value, paper[field][2]))]
+            body.append(row)
+        cases = ", ".join(f"{m} {stats[m].ok} of {stats[m].cases}" for m in models if m in stats)
+        lines += [f"**{SCENARIO_TITLES[scenario]}** (plans: {cases})", ""] + _table(header, body) + [""]
+    ratios, good = reproduction_verdict(results)
+    deciding = ", ".join(f"{f} of {s}" for s, f in DECIDING)
+    summary = "; ".join(f"{m}: " + ", ".join(_x(x) for x in r) for m, r in ratios.items())
+    if not ratios:
+        verdict = "No verdict: the run lacks one of the gusty scenarios."
+    elif good:
+        verdict = (f"**Verdict: {' and '.join(good)} reproduces the paper**: the mean {deciding} are within a "
+                   f"factor {REPRODUCTION_FACTOR:g} of the paper's ({summary}).")
+    else:
+        verdict = (f"**Verdict: neither model is within a factor {REPRODUCTION_FACTOR:g} of the paper** on the "
+                   f"mean {deciding} ({summary}).")
+    lines += [verdict, "", f"The tables above this section are of the `{settings.wind_model}` model.", ""]
     return lines
 
 
@@ -287,9 +382,10 @@ def failures_section(results: list[dict]) -> list[str]:
     lines = ["## Failures (no usable solution)", ""]
     if not failed:
         return lines + ["None: every solver returned a usable solution on every case.", ""]
-    body = [[r["scenario"], str(r["case"]), r["solver"], str(r["status"]), r["message"].replace("|", "/")]
-            for r in sorted(failed, key=lambda r: (r["scenario"], r["solver"], r["case"]))]
-    return lines + _table(["scenario", "case", "solver", "status", "message"], body) + [""]
+    body = [[r["scenario"], str(r["case"]), r["solver"], r["wind_model"], str(r["status"]),
+             r["message"].replace("|", "/")]
+            for r in sorted(failed, key=lambda r: (r["scenario"], r["solver"], r["wind_model"], r["case"]))]
+    return lines + _table(["scenario", "case", "solver", "wind model", "status", "message"], body) + [""]
 
 
 def convergence_section(settings: Settings, rows: list[dict]) -> list[str]:
@@ -351,7 +447,8 @@ def write_report(path: Path, settings: Settings, results: list[dict], convergenc
              "## Machine, versions, settings", ""]
     lines += machine_lines(info)
     lines += [f"- Seed {settings.seed}; {settings.runs} cases per scenario; scenarios "
-              f"{', '.join(settings.scenarios)}; convergence study "
+              f"{', '.join(settings.scenarios)}; wind model `{settings.wind_model}` (Algorithm 1 also under "
+              f"{', '.join(settings.other_wind_models) or 'no other'}); convergence study "
               + (f"{settings.convergence_runs} cases per point, N in {list(settings.n_values)} "
                  f"(M = {settings.sweep_M}), M in {list(settings.m_values)} (N = {settings.sweep_N})"
                  if settings.convergence else "skipped"),
@@ -359,9 +456,11 @@ def write_report(path: Path, settings: Settings, results: list[dict], convergenc
               f"{info.rows_resumed} resumed from earlier runs); all settings in settings.json", ""]
     if settings.convergence:
         lines += convergence_section(settings, convergence)
+    main = [r for r in results if r["wind_model"] == settings.wind_model]
     for scenario in settings.scenarios:
-        lines += scenario_section(scenario, [r for r in results if r["scenario"] == scenario])
-    lines += gap_section(settings, results)
+        lines += scenario_section(scenario, [r for r in main if r["scenario"] == scenario])
+    lines += wind_model_section(settings, results)
+    lines += gap_section(settings, main)
     lines += failures_section(results)
     lines += ["## Figures", ""]
     lines += [f"![{caption}]({name})" for name, caption in figures] or [figure_note or "No figures."]

@@ -85,7 +85,9 @@ def run_experiment(settings: Settings, out: Path | str, workers: int | None = No
     written = run_pool(tasks, folder.tables, workers, progress or sys.stderr)
 
     results, convergence = folder.tables["results"].read(), folder.tables["convergence"].read()
-    figures, figure_note = write_figures(out, settings, results, convergence)
+    # The tables and figures are of the run's wind model; the other models' rows feed the comparison.
+    main_rows = [r for r in results if r["wind_model"] == settings.wind_model]
+    figures, figure_note = write_figures(out, settings, main_rows, convergence)
     info = RunInfo(argv=list(command), workers=workers, wall_s=time.monotonic() - start,
                    rows_now=written, rows_resumed=resumed)
     write_report(out / "report.md", settings, results, convergence, info, figures, figure_note)

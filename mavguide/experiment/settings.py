@@ -9,9 +9,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from mavguide.defaults import WIND_MODEL
 from mavguide.guidance.algorithm1 import PlanOptions
+from mavguide.model.perturbation import WIND_MODELS
 
-SETTINGS_FORMAT = 1
+SETTINGS_FORMAT = 2  # 2: the wind model, the split reference
 
 # Target and initial-condition box of the paper (Eq. 41).
 R_F = np.zeros(3)
@@ -22,12 +24,16 @@ V0_LOW, V0_HIGH = np.array([-100.0, -100.0, -500.0]), np.array([100.0, 100.0, -3
 # Random stream of the convergence cases: apart from the scenarios' 0, 1, 2.
 CONVERGENCE_STREAM = 10
 
-SOLVERS = ("alg1-paper", "alg1-default", "reference")
+SOLVERS = ("alg1-paper", "alg1-default", "reference", "reference-split")
 ALG1_VARIANTS = ("alg1-paper", "alg1-default")
+#: ``reference``: one collocation across the gust jumps (our bvp4c); ``reference-split``: one
+#: segment per gust piece (:func:`~mavguide.reference.bvp.solve_reference_split`), the accurate one.
+REFERENCE_SOLVERS = ("reference", "reference-split")
 SOLVER_LABELS = {
     "alg1-paper": "Alg. 1, paper variant",
     "alg1-default": "Alg. 1, our default",
     "reference": "reference (solve_bvp)",
+    "reference-split": "split reference",
 }
 
 # Outcome of a row: "ok" (converged / ran its N iterations), "not_converged"
@@ -81,7 +87,18 @@ class Settings:
     sweep_M: int = 100  # M held fixed while N varies (Fig. 2)
     sweep_N: int = 100  # N held fixed while M varies (Fig. 3)
     convergence_scenario: str = "any"
+    #: How the gusts enter the drag in every table; Algorithm 1 is also run under the other
+    #: models on the gusty scenarios, for the report's wind-model comparison.
+    wind_model: str = WIND_MODEL
     format: int = SETTINGS_FORMAT
+
+    def __post_init__(self):
+        if self.wind_model not in WIND_MODELS:
+            raise ValueError(f"unknown wind model {self.wind_model!r} (choose from {', '.join(WIND_MODELS)})")
+
+    @property
+    def other_wind_models(self) -> tuple[str, ...]:
+        return tuple(m for m in WIND_MODELS if m != self.wind_model)
 
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}

@@ -16,18 +16,18 @@ import numpy as np
 from mavguide.experiment.settings import Settings
 
 RESULT_FIELDS = (
-    "scenario", "case", "solver", "status", "outcome", "message", "T", "cost", "compute_s",
+    "scenario", "case", "solver", "wind_model", "status", "outcome", "message", "T", "cost", "compute_s",
     "iterations", "nodes", "eps_r", "eps_v", "eps_rx", "eps_ry", "eps_rz", "eps_vx", "eps_vy",
     "eps_vz", "x0", "y0", "z0", "vx0", "vy0", "vz0", "land_x", "land_y",
 )
-RESULT_KEY = ("scenario", "case", "solver")
+RESULT_KEY = ("scenario", "case", "solver", "wind_model")
 CONVERGENCE_FIELDS = (
     "sweep", "variant", "N", "M", "case", "status", "outcome", "T", "iterations",
     "compute_s", "eps_r", "eps_v",
 )
 CONVERGENCE_KEY = ("sweep", "variant", "N", "M", "case")
 INT_FIELDS = ("case", "status", "iterations", "nodes", "N", "M")
-TEXT_FIELDS = ("scenario", "solver", "outcome", "message", "sweep", "variant")
+TEXT_FIELDS = ("scenario", "solver", "wind_model", "outcome", "message", "sweep", "variant")
 
 
 class FolderError(Exception):

@@ -16,11 +16,17 @@ index  name              value
 6      ``I_RHO0``        ISA sea-level density (kg/m^3)
 7      ``I_LAPSE_T0``    ``L / T0`` (1/m)
 8      ``I_EXPONENT``    ISA density exponent ``g0 / (L R) - 1``
-9      ``I_WIND_MODEL``  wind model selector: :data:`WIND_PUSH` (the only one)
+9      ``I_WIND_MODEL``  wind model code: :data:`WIND_PUSH` or :data:`WIND_AIRSPEED`
 =====  ================  ================================================
 
-New effects append indices (and raise :data:`SIZE`); a second wind model
-(drag on the airspeed ``v - w``) would branch on ``phys[I_WIND_MODEL]``.
+The two wind models (two readings of the paper's Eq. 38, see ``docs/design.md``):
+
+- ``push`` (:data:`WIND_PUSH`): still-air drag on ``v`` plus a push from the gust
+  alone, ``a_d + a_w = -k rho |v| A v + k rho (A_x |w_x| w_x, A_y |w_y| w_y, 0)``;
+- ``airspeed`` (:data:`WIND_AIRSPEED`): drag on the air-relative velocity
+  ``u = v - w`` with ``w = (w_x, w_y, 0)``: ``a_d + a_w = -k rho |u| A u``.
+
+New effects append indices (and raise :data:`SIZE`).
 """
 from __future__ import annotations
 
@@ -32,16 +38,26 @@ from mavguide.model.jit import jit
 
 __all__ = [
     "I_KD", "I_AREA_X", "I_AREA_Y", "I_AREA_Z", "I_GM", "I_R_EARTH", "I_RHO0", "I_LAPSE_T0", "I_EXPONENT",
-    "I_WIND_MODEL",
-    "SIZE", "WIND_PUSH", "density", "perturbation", "perturbation_rows",
+    "I_WIND_MODEL", "SIZE", "WIND_PUSH", "WIND_AIRSPEED", "WIND_MODELS", "wind_model_code",
+    "density", "perturbation", "perturbation_rows",
 ]
 
 I_KD, I_AREA_X, I_AREA_Y, I_AREA_Z, I_GM, I_R_EARTH, I_RHO0, I_LAPSE_T0, I_EXPONENT, I_WIND_MODEL = range(10)
 SIZE = 10
 
-#: Wind model codes (``phys[I_WIND_MODEL]``). "push": the paper's Eq. 37, a force
-#: ``k rho(z) A |w| w`` from the gust alone, added to the still-air drag.
+#: Wind model codes (``phys[I_WIND_MODEL]``).
 WIND_PUSH = 0.0
+WIND_AIRSPEED = 1.0
+#: The wind models by name, the registry every command line and dataclass checks against.
+WIND_MODELS = {"push": WIND_PUSH, "airspeed": WIND_AIRSPEED}
+
+
+def wind_model_code(name: str) -> float:
+    """The code of a wind model name; ``ValueError`` naming the choices otherwise."""
+    try:
+        return WIND_MODELS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown wind model {name!r} (choose from {', '.join(WIND_MODELS)})") from None
 
 
 @jit
@@ -54,14 +70,20 @@ def density(z, phys):
 def perturbation(z, vx, vy, vz, wx, wy, phys):
     """``f = a_d + a_w + a_g`` (Eq. 40) at altitude ``z``, velocity ``v``, gust ``w``.
 
-    Drag ``-k rho |v| A v``, wind push ``k rho (A_x |w_x| w_x, A_y |w_y| w_y, 0)``,
-    gravity ``-GM / (R_E + z)^2`` along z, with ``k = C_D / 2m``. Returns ``(fx, fy, fz)``.
+    Aerodynamics by ``phys[I_WIND_MODEL]`` (module docstring), gravity
+    ``-GM / (R_E + z)^2`` along z, with ``k = C_D / 2m``. Returns ``(fx, fy, fz)``.
     """
     k_rho = phys[I_KD] * density(z, phys)
+    gravity = -phys[I_GM] / (phys[I_R_EARTH] + z) ** 2
+    if phys[I_WIND_MODEL] == WIND_AIRSPEED:
+        ux, uy = vx - wx, vy - wy
+        air = math.sqrt(ux * ux + uy * uy + vz * vz)
+        return (-k_rho * air * (phys[I_AREA_X] * ux), -k_rho * air * (phys[I_AREA_Y] * uy),
+                -k_rho * air * (phys[I_AREA_Z] * vz) + gravity)
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
     fx = -k_rho * speed * (phys[I_AREA_X] * vx) + k_rho * (phys[I_AREA_X] * abs(wx) * wx)
     fy = -k_rho * speed * (phys[I_AREA_Y] * vy) + k_rho * (phys[I_AREA_Y] * abs(wy) * wy)
-    fz = -k_rho * speed * (phys[I_AREA_Z] * vz) - phys[I_GM] / (phys[I_R_EARTH] + z) ** 2
+    fz = -k_rho * speed * (phys[I_AREA_Z] * vz) + gravity
     return fx, fy, fz
 
 

@@ -6,8 +6,10 @@ arrays of shape ``(..., 3)``, wind values of shape ``(..., 2)``.
 
 The perturbation acceleration is ``f(t, r, v) = a_d + a_w + a_g`` (Eq. 40):
 
-- drag ``a_d = -(C_D / 2m) rho(z) |v| (A v)`` with ``A = diag(A_x, A_y, A_z)``;
-- wind ``a_w = (C_D / 2m) rho(z) (A_x |w_x| w_x, A_y |w_y| w_y, 0)``;
+- drag and wind by one of two models (``wind_model``, the two readings of Eq. 38):
+  ``"push"``: ``a_d = -(C_D / 2m) rho(z) |v| (A v)`` with ``A = diag(A_x, A_y, A_z)``
+  plus ``a_w = (C_D / 2m) rho(z) (A_x |w_x| w_x, A_y |w_y| w_y, 0)``;
+  ``"airspeed"``: ``a_d + a_w = -(C_D / 2m) rho(z) |u| (A u)``, ``u = v - (w_x, w_y, 0)``;
 - gravity ``a_g = -GM / (R_E + z)^2`` along z.
 
 The formula is written once, as a compiled function on plain numbers
@@ -18,8 +20,10 @@ that every compiled caller receives. The Jacobians are analytic (numpy).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import numpy as np
 
+from mavguide.defaults import WIND_MODEL
 from mavguide.model import perturbation as _pert
 from mavguide.model.gusts import GustProfile
 
@@ -85,11 +89,12 @@ def gravity(z):
     return -GM / (R_EARTH + np.asarray(z, dtype=float)) ** 2
 
 
-def physics_params(vehicle: Vehicle = FALCON9) -> np.ndarray:
+def physics_params(vehicle: Vehicle = FALCON9, wind_model: str = WIND_MODEL) -> np.ndarray:
     """The constants of :func:`mavguide.model.perturbation.perturbation` packed in one array.
 
     The index layout is documented in :mod:`mavguide.model.perturbation`
     (``C_D / 2m``, areas, ``GM``, ``R_E``, ISA constants, wind model).
+    ``ValueError`` for a wind model not in :data:`~mavguide.model.perturbation.WIND_MODELS`.
     """
     phys = np.empty(_pert.SIZE)
     phys[_pert.I_KD] = vehicle.drag_factor
@@ -99,11 +104,11 @@ def physics_params(vehicle: Vehicle = FALCON9) -> np.ndarray:
     phys[_pert.I_RHO0] = RHO0
     phys[_pert.I_LAPSE_T0] = LAPSE / T0
     phys[_pert.I_EXPONENT] = ISA_EXPONENT
-    phys[_pert.I_WIND_MODEL] = _pert.WIND_PUSH
+    phys[_pert.I_WIND_MODEL] = _pert.wind_model_code(wind_model)
     return phys
 
 
-def perturbation(r, v, wind_xy, vehicle: Vehicle = FALCON9) -> np.ndarray:
+def perturbation(r, v, wind_xy, vehicle: Vehicle = FALCON9, wind_model: str = WIND_MODEL) -> np.ndarray:
     """External acceleration ``f = a_d + a_w + a_g`` (m/s^2).
 
     Parameters
@@ -114,13 +119,15 @@ def perturbation(r, v, wind_xy, vehicle: Vehicle = FALCON9) -> np.ndarray:
         Horizontal gust speeds ``(w_x, w_y)`` at the same instants.
     vehicle : Vehicle
         Mass, drag coefficient and areas.
+    wind_model : {"push", "airspeed"}
+        How the gust enters (module docstring).
 
     Returns
     -------
     ndarray, shape (..., 3)
         The leading dimensions of the inputs broadcast against each other.
     """
-    return perturbation_packed(r, v, wind_xy, physics_params(vehicle))
+    return perturbation_packed(r, v, wind_xy, physics_params(vehicle, wind_model))
 
 
 def perturbation_packed(r, v, wind_xy, phys: np.ndarray) -> np.ndarray:
@@ -134,44 +141,54 @@ def perturbation_packed(r, v, wind_xy, phys: np.ndarray) -> np.ndarray:
     return _pert.perturbation_rows(*rows, phys).reshape(shape + (3,))
 
 
-def perturbation_jacobians(r, v, wind_xy, vehicle: Vehicle = FALCON9):
+def perturbation_jacobians(r, v, wind_xy, vehicle: Vehicle = FALCON9, wind_model: str = WIND_MODEL):
     """Analytic Jacobians ``df/dr`` and ``df/dv`` of :func:`perturbation`.
 
     Parameters
     ----------
     r, v : array_like, shape (n, 3)
     wind_xy : array_like, shape (n, 2)
+    vehicle : Vehicle
+    wind_model : {"push", "airspeed"}
 
     Returns
     -------
     dfdr, dfdv : ndarray, shape (n, 3, 3)
         ``dfdr[k, i, j] = d f_i / d r_j`` at sample ``k``; likewise for ``v``.
         Only the z column of ``dfdr`` is non-zero (density and gravity depend on
-        altitude alone). ``dfdv`` is undefined at ``v = 0``; it is returned with
-        the ``v v^T / |v|`` term dropped there.
+        altitude alone). With ``u`` the velocity the drag acts on (``v`` for the
+        push, ``v - w`` for the airspeed model; ``docs/derivations.md``),
+        ``dfdv = -k rho (|u| A + (A u) u^T / |u|)``. At ``u = 0`` the drag is
+        ``O(|u|^2)``, so its derivative there is exactly zero: both terms vanish.
     """
     r = np.atleast_2d(np.asarray(r, dtype=float))
     v = np.atleast_2d(np.asarray(v, dtype=float))
     w = np.atleast_2d(np.asarray(wind_xy, dtype=float))
-    z = r[:, 2]
+    code = _pert.wind_model_code(wind_model)
+    n = max(r.shape[0], v.shape[0], w.shape[0])
+    z = np.broadcast_to(r[:, 2], (n,))
     kd = vehicle.drag_factor
     areas = vehicle.areas
-    speed = np.sqrt(np.sum(v * v, axis=1))
     rho = isa_density(z)
     drho = isa_density_slope(z)
 
-    n = r.shape[0]
+    u = np.broadcast_to(v, (n, 3)).copy()
+    if code == _pert.WIND_AIRSPEED:
+        u[:, :2] -= np.broadcast_to(w, (n, 2))
+    speed = np.sqrt(np.sum(u * u, axis=1))
+
     dfdr = np.zeros((n, 3, 3))
-    # d/dz of drag + wind through rho(z), plus d/dz of gravity.
-    aero_per_rho = -kd * speed[:, None] * areas * v
-    aero_per_rho[:, 0] += kd * areas[0] * np.abs(w[:, 0]) * w[:, 0]
-    aero_per_rho[:, 1] += kd * areas[1] * np.abs(w[:, 1]) * w[:, 1]
+    # d/dz of the aerodynamic terms through rho(z), plus d/dz of gravity.
+    aero_per_rho = -kd * speed[:, None] * areas * u
+    if code == _pert.WIND_PUSH:
+        wb = np.broadcast_to(w, (n, 2))
+        aero_per_rho[:, :2] += kd * areas[:2] * np.abs(wb) * wb
     dfdr[:, :, 2] = drho[:, None] * aero_per_rho
     dfdr[:, 2, 2] += 2.0 * GM / (R_EARTH + z) ** 3
 
-    # d/dv of -kd rho |v| A v = -kd rho (|v| A + (A v) v^T / |v|).
+    # d/du of -kd rho |u| A u = -kd rho (|u| A + (A u) u^T / |u|); du/dv = I.
     safe_speed = np.where(speed > 0.0, speed, 1.0)
-    outer = (areas * v)[:, :, None] * (v / safe_speed[:, None])[:, None, :]
+    outer = (areas * u)[:, :, None] * (u / safe_speed[:, None])[:, None, :]
     outer[speed == 0.0] = 0.0
     dfdv = -(kd * rho)[:, None, None] * (speed[:, None, None] * np.diag(areas) + outer)
     return dfdr, dfdv
@@ -179,19 +196,22 @@ def perturbation_jacobians(r, v, wind_xy, vehicle: Vehicle = FALCON9):
 
 @dataclass(frozen=True)
 class Environment:
-    """The perturbation model of one scenario: vehicle plus gust profile.
+    """The perturbation model of one scenario: vehicle, gust profile, wind model.
 
     ``accel(t, r, v)`` is the paper's ``f(t, r, v)``; time is the scenario's
     time (t = 0 at the start of the landing), the time axis of ``gusts``.
+    ``wind_model`` is ``"push"`` or ``"airspeed"`` (module docstring); a name not
+    in :data:`~mavguide.model.perturbation.WIND_MODELS` is a ``ValueError``.
     """
 
     vehicle: Vehicle = FALCON9
     gusts: GustProfile = field(default_factory=GustProfile.calm)
-    #: :func:`physics_params` of ``vehicle``, packed once for the compiled callers.
+    wind_model: str = WIND_MODEL
+    #: :func:`physics_params` of ``vehicle`` and ``wind_model``, packed once for the compiled callers.
     params: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "params", physics_params(self.vehicle))
+        object.__setattr__(self, "params", physics_params(self.vehicle, self.wind_model))
 
     def accel(self, t, r, v, left=None) -> np.ndarray:
         """``f(t, r, v)``; ``left`` picks the gust before a switch at ``t``."""
@@ -203,4 +223,4 @@ class Environment:
 
     def jacobians(self, t, r, v):
         """``(df/dr, df/dv)``, each of shape ``(n, 3, 3)``."""
-        return perturbation_jacobians(r, v, self.gusts.at(t), self.vehicle)
+        return perturbation_jacobians(r, v, self.gusts.at(t), self.vehicle, self.wind_model)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE
+from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE, WIND_MODEL
 from mavguide.guidance.closed_loop import GuidanceSettings
 from mavguide.model.gusts import GustProfile
 
@@ -69,6 +69,7 @@ class NodeConfig:
     rate: float = SETPOINT_RATE
     guidance: GuidanceSettings = GuidanceSettings()
     oracle_wind: GustProfile | None = None
+    wind_model: str = WIND_MODEL  # how the guidance believes the gusts enter the drag
     sysid: int = 0  # the vehicle flown; 0: the first that completes the handshake
     compid: int = 0  # its autopilot component; 0: the one whose heartbeat came
     bounds: LandingBounds = field(default_factory=LandingBounds)

@@ -68,7 +68,8 @@ class GuidanceNode:
 
     def __init__(self, config: NodeConfig, link: NodeLink, publisher=None, log=None):
         self.cfg = config
-        env = Environment(gusts=config.oracle_wind) if config.oracle_wind is not None else Environment()
+        env = (Environment(gusts=config.oracle_wind, wind_model=config.wind_model)
+               if config.oracle_wind is not None else Environment(wind_model=config.wind_model))
         self.guidance = ClosedLoopGuidance(config.guidance, env)
         self.publisher = publisher
         started = time.monotonic()

@@ -32,7 +32,7 @@ import numpy as np
 from scipy.integrate import simpson, solve_bvp
 
 from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, linear_trajectory
-from mavguide.model.physics import Environment, perturbation, perturbation_jacobians
+from mavguide.model.physics import Environment, perturbation_jacobians
 
 STATUS_OK = 0
 STATUS_NOT_CONVERGED = 1  # tolerance not met within max_nodes: last iterate kept (bvp4c's warning)
@@ -217,7 +217,6 @@ def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol
     K = starts.size
     mids = 0.5 * (starts + np.append(switches, T_exp))
     winds = env.gusts.at(t0 + mids)  # constant on each segment (interior point: no ambiguity)
-    vehicle = env.vehicle
 
     def durations(T):
         return np.append(np.diff(starts), T - starts[-1])
@@ -226,13 +225,13 @@ def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol
     y_guess = np.vstack([guess(a + tau * d) for a, d in zip(starts, durations(T_exp))])
 
     def rhs(x, y, p):
-        return np.vstack([d * _free_dynamics(y[12 * j:12 * j + 12], winds[j], vehicle)
+        return np.vstack([d * _free_dynamics(y[12 * j:12 * j + 12], winds[j], env)
                           for j, d in enumerate(durations(p[0]))])
 
     def bc(ya, yb, p):
         joins = [yb[12 * j:12 * j + 12] - ya[12 * (j + 1):12 * (j + 1) + 12] for j in range(K - 1)]
         last = yb[12 * (K - 1):]
-        f_end = perturbation(last[0:3], last[3:6], winds[-1], vehicle)
+        f_end = env.vehicle_accel(last[0:3], last[3:6], winds[-1])
         hamiltonian = -0.5 * last[9:12] @ last[9:12] + last[6:9] @ last[3:6] + last[9:12] @ f_end
         return np.concatenate([ya[0:3] - r0, ya[3:6] - v0, *joins, last[0:3] - rf, last[3:6] - vf, [hamiltonian]])
 
@@ -253,12 +252,12 @@ def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol
     return ReferenceSolution(status, message, T, cost, nodes, elapsed, None, t0, lam_v)
 
 
-def _free_dynamics(y, wind, vehicle):
+def _free_dynamics(y, wind, env: Environment):
     """``d(r, v, l_r, l_v)/dt`` with the gust held at ``wind`` (one segment)."""
     r, v, lam_r, lam_v = y[0:3].T, y[3:6].T, y[6:9].T, y[9:12].T
     w = np.broadcast_to(wind, (r.shape[0], 2))
-    f = perturbation(r, v, w, vehicle)
-    dfdr, dfdv = perturbation_jacobians(r, v, w, vehicle)
+    f = env.vehicle_accel(r, v, w)
+    dfdr, dfdv = perturbation_jacobians(r, v, w, env.vehicle, env.wind_model)
     dlam_r = -np.einsum("kij,ki->kj", dfdr, lam_v)
     dlam_v = -(lam_r + np.einsum("kij,ki->kj", dfdv, lam_v))
     return np.vstack([v.T, (f - lam_v).T, dlam_r.T, dlam_v.T])

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavguide.defaults import WIND_MODEL
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Environment, Vehicle
 from mavguide.truth.errors import errors_at_end
@@ -50,12 +51,15 @@ class Dynamics:
         Maximum thrust magnitude (m/s^2); None or 0 means unlimited (the paper).
     method : {"rk4", "dop853"}
         Integrator: compiled fixed-substep RK4 (default) or DOP853 (the reference).
+    wind_model : {"push", "airspeed"}
+        How the gusts enter the drag (:class:`~mavguide.model.physics.Environment`).
     """
 
     vehicle: Vehicle = FALCON9
     gusts: GustProfile = field(default_factory=GustProfile.calm)
     thrust_limit: float | None = None
     method: str = RK4
+    wind_model: str = WIND_MODEL
     env: Environment = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -63,7 +67,7 @@ class Dynamics:
             raise ValueError(f"unknown integration method {self.method!r}")
         if self.thrust_limit is not None and self.thrust_limit < 0.0:
             raise ValueError("thrust limit must be >= 0 (0 or None: unlimited)")
-        object.__setattr__(self, "env", Environment(self.vehicle, self.gusts))
+        object.__setattr__(self, "env", Environment(self.vehicle, self.gusts, self.wind_model))
 
     def wind(self, t: float) -> np.ndarray:
         """Gust ``(w_x, w_y)`` in force at scenario time ``t``."""
