@@ -26,7 +26,7 @@ PAPER_V0_HIGH = (100.0, 100.0, -300.0)
 # How the gusts enter the aerodynamics (the two readings of the paper's Eq. 38, docs/design.md
 # section 3): "push" (a force from the gust alone) or "airspeed" (drag on v - w). The default is
 # the one that reproduces the paper's gusty Tables 3-4 (docs/experiment.md).
-WIND_MODEL = "push"
+WIND_MODEL = "airspeed"
 
 # One state inside that box: the plant's and the planner's default start.
 DEMO_R0 = (300.0, -200.0, 9000.0)

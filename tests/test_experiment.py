@@ -54,14 +54,19 @@ def test_outputs_exist_and_hold_sane_numbers(small_run):
     for name in FIGURES:
         assert (small_run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = read_rows(small_run / "results.csv")
-    # Every (scenario, case, solver) once: nothing dropped, nothing doubled.
-    keys = [(r["scenario"], r["case"], r["solver"]) for r in rows]
-    assert len(keys) == len(set(keys)) == 3 * 4 * 3
+    # Every (scenario, case, solver, wind model) once: nothing dropped, nothing doubled. The run's
+    # model: 3 scenarios x 4 cases x 4 solvers; the other model: Algorithm 1's 2 variants in gusts.
+    keys = [(r["scenario"], r["case"], r["solver"], r["wind_model"]) for r in rows]
+    assert len(keys) == len(set(keys)) == 3 * 4 * 4 + 2 * 4 * 2
     for r in rows:
         if r["solver"].startswith("alg1"):
             assert r["outcome"] == "ok", r
             assert 30.0 < float(r["T"]) < 60.0
-            assert float(r["eps_r"]) < 0.1 and float(r["eps_v"]) < 0.01
+            if r["solver"] == "alg1-paper" and r["wind_model"] == "airspeed":
+                # Drag on v - w: the paper variant's errors are the paper's size (its maxima 2.67 m, 0.13 m/s).
+                assert float(r["eps_r"]) < 3.0 and float(r["eps_v"]) < 0.2
+            else:
+                assert float(r["eps_r"]) < 0.1 and float(r["eps_v"]) < 0.01
             assert np.isfinite([float(r[f]) for f in ("eps_rx", "eps_vz", "land_x", "cost")]).all()
         else:
             assert r["outcome"] in ("ok", "not_converged", "failed")
@@ -71,7 +76,8 @@ def test_outputs_exist_and_hold_sane_numbers(small_run):
 
 def test_report_has_the_papers_tables_beside_ours(small_run):
     report = (small_run / "report.md").read_text()
-    for title in ("Table 2", "Table 3", "Table 4", "Convergence", "optimality gap", "Failures"):
+    for title in ("Table 2", "Table 3", "Table 4", "Convergence", "optimality gap", "Failures",
+                  "Which wind model the paper flew", "Verdict", "split reference"):
         assert title in report
     assert "0.1661" in report and "1.3180" in report  # the paper's mean times
     assert "Python" in report and "numpy" in report and "CPU" in report
@@ -254,8 +260,8 @@ def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
     for path in (ROOT / "mavguide" / "experiment").glob("*.py"):
         assert len(path.read_text().splitlines()) <= 500, path.name
     graph = experiment_imports()
-    allowed = ("mavguide.model.", "mavguide.truth.", "mavguide.guidance.", "mavguide.reference.",
-               "mavguide.experiment.")
+    allowed = ("mavguide.defaults", "mavguide.model.", "mavguide.truth.", "mavguide.guidance.",
+               "mavguide.reference.", "mavguide.experiment.")
     for module, imports in graph.items():
         assert all(name.startswith(allowed) for name in imports), (module, imports)
     # The package's own modules (the __init__ aside, which gathers them) in an order

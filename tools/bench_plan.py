@@ -10,7 +10,7 @@ its tolerance in gusts too (``solve_reference_split``).
 The machine is shared and noisy: each Algorithm 1 solve is repeated and its
 median kept, and only medians and ratios are quoted.
 
-    python tools/bench_plan.py [--cases 20] [--repeat 5] [--seed 1]
+    python tools/bench_plan.py [--cases 20] [--repeat 5] [--seed 1] [--wind-model airspeed]
 """
 from __future__ import annotations
 
@@ -23,7 +23,9 @@ import numpy as np
 
 from mavguide.guidance.algorithm1 import PlanOptions, plan_landing, warm_up
 from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
+from mavguide.defaults import WIND_MODEL
 from mavguide.model.gusts import SCENARIOS, generate_gusts
+from mavguide.model.perturbation import WIND_MODELS
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split
 
@@ -61,7 +63,10 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--scenarios", default=",".join(SCENARIOS))
+    parser.add_argument("--wind-model", choices=tuple(WIND_MODELS), default=WIND_MODEL,
+                        help="how the gusts enter the drag (default %(default)s)")
     args = parser.parse_args(argv)
+    print(f"# wind model: {args.wind_model}", file=sys.stderr)
     warm_up()  # load (or compile) the kernels before anything is timed
     print(f"{'scenario':<9} {'solver':<13} {'median ms':>10} {'ref/this':>9} {'iters':>6} "
           f"{'mean eps_r m':>13} {'mean eps_v m/s':>15} {'ref status 0/1/other':>21}")
@@ -71,7 +76,7 @@ def main(argv=None) -> int:
         for k in range(args.cases):
             rng = np.random.default_rng([args.seed, s_index, k])
             r0, v0 = random_case(rng)
-            env = Environment(gusts=generate_gusts(scenario, rng=rng))
+            env = Environment(gusts=generate_gusts(scenario, rng=rng), wind_model=args.wind_model)
             for name, row in run_case(r0, v0, env, args.repeat).items():
                 results[name].append(row)
             print(f"\r{scenario}: case {k + 1}/{args.cases}", end="", file=sys.stderr, flush=True)

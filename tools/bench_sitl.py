@@ -8,7 +8,7 @@ in summary: touchdown eps_r and eps_v (from the plant), the node's energy
 against the open-loop Algorithm 1 plan that knows the gusts (the paper's
 setting), and the wall time (whole node process, and the flight alone).
 
-    python tools/bench_sitl.py [--runs 20] [--seed 1] [--wind any]
+    python tools/bench_sitl.py [--runs 20] [--seed 1] [--wind any] [--wind-model airspeed]
 """
 from __future__ import annotations
 
@@ -26,7 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mavguide.defaults import WIND_MODEL  # noqa: E402
 from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
+from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
 from mavguide.model.physics import Environment  # noqa: E402
 from plant_sim.harness import free_udp_port, plant_env as child_env  # noqa: E402
@@ -34,14 +36,16 @@ from plant_sim.harness import free_udp_port, plant_env as child_env  # noqa: E40
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
 
-def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0) -> dict:
+def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0,
+             wind_model: str = WIND_MODEL) -> dict:
     """One lockstep landing; returns the plant's touchdown event and the node's summary."""
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
     plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
                  "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
-                 "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
-    node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]
+                 "--wind-model", wind_model, "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
+    node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet",
+                "--wind-model", wind_model]
     if not telemetry:
         node_cmd.append("--no-telemetry")
     with open(workdir / "plant.err", "w") as plant_err:
@@ -69,6 +73,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--wind", choices=("none", "uni", "any"), default="any")
     parser.add_argument("--telemetry", action="store_true", help="let the node publish on Zenoh (default off)")
+    parser.add_argument("--wind-model", choices=tuple(WIND_MODELS), default=WIND_MODEL,
+                        help="how the gusts enter the drag, for the plant (the truth), the node and the oracle plan")
     args = parser.parse_args(argv)
     rows = []
     print(f"{'run':>3} {'eps_r m':>10} {'eps_v m/s':>10} {'T s':>7} {'energy/oracle-1':>16} "
@@ -78,8 +84,9 @@ def main(argv=None) -> int:
             rng = np.random.default_rng([args.seed, k])
             r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]).round(3)
             v0 = rng.uniform([-100, -100, -500], [100, 100, -300]).round(3)
-            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry)
-            oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"]))
+            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry,
+                           wind_model=args.wind_model)
+            oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"], wind_model=args.wind_model))
             td, sm = out["touchdown"], out["summary"]
             row = (td["eps_r"], td["eps_v"], td["t"], sm["energy"] / oracle.cost - 1.0,
                    sm["plans"], sm["plan_compute_median_s"], sm["plan_compute_max_s"], out["wall"], sm["wall_flight_s"])
@@ -88,7 +95,7 @@ def main(argv=None) -> int:
                   f"{row[5] * 1e3:>7.2f}/{row[6] * 1e3:<8.2f} {row[7]:>7.2f} {row[8]:>9.2f}", flush=True)
     a = np.array(rows)
     print()
-    print(f"runs: {len(rows)}  wind: {args.wind} (unknown to the guidance)")
+    print(f"runs: {len(rows)}  wind: {args.wind} (unknown to the guidance), wind model {args.wind_model}")
     print(f"touchdown eps_r  mean {a[:, 0].mean():.3e} m    max {a[:, 0].max():.3e} m    (target mean <= 1e-2)")
     print(f"touchdown eps_v  mean {a[:, 1].mean():.3e} m/s  max {a[:, 1].max():.3e} m/s  (target mean <= 2e-2)")
     print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}  (target within 1e-3)")

@@ -4,7 +4,8 @@ Prints one JSON object (``--json``) or a short table. The JSON fields are a
 contract other parts rely on: ``T``, ``a0``, ``a1`` (ENU, absent for the
 reference solver), ``iterations``, ``compute_s`` (median of ``--repeat`` solves,
 the solve alone), ``cost``, ``eps_r``, ``eps_v``, ``eps_r_xyz``, ``eps_v_xyz``
-(true-dynamics errors, Eq. 33), ``status``, ``message``, ``success`` and ``wind``.
+(true-dynamics errors, Eq. 33), ``status``, ``message``, ``success``, ``wind`` and
+``wind_model``.
 ``success`` is true for a usable plan: Algorithm 1 converged or ran its N
 iterations (status 0 or 1); the reference converged (status 0; its status 1
 means the tolerance was not met, and its last iterate is still evaluated).
@@ -22,7 +23,7 @@ from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
 from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
-from mavguide.reference.bvp import solve_reference
+from mavguide.reference.bvp import solve_reference, solve_reference_split
 
 PROG = "mavguide plan"
 #: Sizes a plan can take without running the machine out of memory (each node holds ~100 bytes
@@ -45,7 +46,9 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000, help=f"time nodes, 2 to {MAX_NODES} (default 1000)")
     p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-10; the paper variant has none)")
     p.add_argument("--paper", action="store_true", help="the paper's plain variant: fixed N, uniform nodes, trapezoidal rule")
-    p.add_argument("--solver", choices=("alg1", "bvp"), default="alg1", help="Algorithm 1 or the solve_bvp reference")
+    p.add_argument("--solver", choices=("alg1", "bvp", "bvp-split"), default="alg1",
+                   help="Algorithm 1, the solve_bvp reference, or the split reference (one collocation "
+                        "segment per gust piece)")
     p.add_argument("--repeat", type=int_range(1, MAX_REPEAT), default=1, help="solve K times and report the median compute time")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     return p
@@ -62,6 +65,7 @@ def main(argv: list[str]) -> int:
     result["success"] = result["eps_r"] is not None and (result["status"] == 0 or
                                                          (args.solver == "alg1" and result["status"] == 1))
     result["wind"] = env.gusts.to_dict()
+    result["wind_model"] = env.wind_model
     if args.json:
         print(json.dumps(result))
     else:
@@ -107,10 +111,11 @@ def _solve_alg1(args, env, r0, v0, rf, vf) -> dict:
 
 
 def _solve_bvp(args, env, r0, v0, rf, vf) -> dict:
-    sols = [solve_reference(r0, v0, rf, vf, env) for _ in range(args.repeat)]
+    solve = solve_reference_split if args.solver == "bvp-split" else solve_reference
+    sols = [solve(r0, v0, rf, vf, env) for _ in range(args.repeat)]
     sol = sols[-1]
     out = {
-        "solver": "bvp", "T": sol.T if sol.usable else None, "nodes": sol.nodes,
+        "solver": args.solver, "T": sol.T if sol.usable else None, "nodes": sol.nodes,
         "iterations": None, "compute_s": statistics.median(s.compute_s for s in sols),
         "cost": sol.cost if sol.usable else None, "status": sol.status, "message": sol.message,
     }

@@ -25,6 +25,7 @@ A spurious or non-finite iterate is never returned as a solution.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -38,6 +39,8 @@ STATUS_OK = 0
 STATUS_NOT_CONVERGED = 1  # tolerance not met within max_nodes: last iterate kept (bvp4c's warning)
 STATUS_SPURIOUS = 2  # converged to a non-physical branch (T <= 0 or non-finite)
 STATUS_BAD_GUESS = 3  # no initial guess (the autonomous problem has no optimal time)
+#: Solves of :func:`solve_reference_split` at most: the switches are re-chosen after each.
+SPLIT_ATTEMPTS = 3
 
 
 @dataclass
@@ -196,23 +199,53 @@ def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol
         errors of ~1e-8 m), since here it can be met.
     T_expected : float, optional
         Final time used to decide which switches fall inside the flight
-        (default: the paper's guess). A solution whose ``T`` ends before the
-        last switch assumed is reported as spurious, not returned.
+        (default: the paper's guess). When the solve ends before the last
+        switch assumed, it is solved again with the switches before the ``T``
+        it found (up to :data:`SPLIT_ATTEMPTS` solves, the compute time of all
+        of them counted); a solution still ending before its last switch is
+        reported as spurious, not returned.
 
     Returns
     -------
     ReferenceSolution
     """
     start = time.perf_counter()
+    for _ in range(SPLIT_ATTEMPTS):
+        sol, T_found, assumed = _solve_split_once(r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes,
+                                                  T_expected)
+        # The switches inside the flight found are those assumed: done (a miss on the last attempt
+        # that converged past an unsplit switch is no solution of this problem).
+        if not (np.isfinite(T_found) and T_found > 0.0):
+            break
+        inside = env.gusts.switches_between(t0, t0 + T_found).size
+        if inside == assumed:
+            break
+        T_expected = T_found
+        if sol.status in (STATUS_OK, STATUS_NOT_CONVERGED):
+            sol = ReferenceSolution(STATUS_SPURIOUS, f"spurious: T = {T_found:.6g} s passes a gust switch "
+                                    "the segments did not assume", np.nan, np.nan, sol.nodes, sol.compute_s)
+    return dataclasses.replace(sol, compute_s=time.perf_counter() - start)
+
+
+def _solve_split_once(r0, v0, rf, vf, env: Environment, t0: float, tol: float, initial_nodes: int,
+                      max_nodes: int, T_expected: float | None) -> tuple[ReferenceSolution, float, int]:
+    """One multi-segment solve with the switches before ``T_expected`` (see :func:`solve_reference_split`).
+
+    Returns the solution, the final time the collocation ended at (NaN if none) and the number
+    of switches assumed inside the flight.
+    """
+    start = time.perf_counter()
     r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
     try:
         guess, T_paper = _initial_guess_function(r0, v0, rf, vf, env, t0)
     except ValueError as exc:
-        return ReferenceSolution(STATUS_BAD_GUESS, str(exc), np.nan, np.nan, 0, time.perf_counter() - start)
+        return ReferenceSolution(STATUS_BAD_GUESS, str(exc), np.nan, np.nan, 0,
+                                 time.perf_counter() - start), np.nan, 0
     T_exp = T_paper if T_expected is None else float(T_expected)
     switches = env.gusts.switches_between(t0, t0 + T_exp) - t0
     if switches.size == 0:
-        return solve_reference(r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes)
+        sol = solve_reference(r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes)
+        return sol, sol.T, 0
     starts = np.concatenate([[0.0], switches])
     K = starts.size
     mids = 0.5 * (starts + np.append(switches, T_exp))
@@ -242,14 +275,15 @@ def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol
     if not (np.isfinite(T) and T > starts[-1] and np.all(np.isfinite(sol.y))):
         return ReferenceSolution(STATUS_SPURIOUS, f"spurious: T = {T:.6g} s, before the last gust switch "
                                  f"assumed ({starts[-1]:.6g} s) or non-finite ({sol.message})",
-                                 np.nan, np.nan, nodes, elapsed)
+                                 np.nan, np.nan, nodes, elapsed), T, switches.size
     if sol.status == 2:
-        return ReferenceSolution(STATUS_NOT_CONVERGED, f"solve_bvp: {sol.message}", np.nan, np.nan, nodes, elapsed)
+        return (ReferenceSolution(STATUS_NOT_CONVERGED, f"solve_bvp: {sol.message}", np.nan, np.nan, nodes,
+                                  elapsed), np.nan, switches.size)
     lam_v = _segmented_costate(sol.sol, starts, durations(T))
     cost = _segmented_cost(lam_v, starts, durations(T))
     status, message = (STATUS_OK, f"converged ({K} segments)") if sol.success else \
         (STATUS_NOT_CONVERGED, f"tolerance not met: {sol.message}")
-    return ReferenceSolution(status, message, T, cost, nodes, elapsed, None, t0, lam_v)
+    return ReferenceSolution(status, message, T, cost, nodes, elapsed, None, t0, lam_v), T, switches.size
 
 
 def _free_dynamics(y, wind, env: Environment):
