@@ -51,7 +51,7 @@ class PlantProcess:
                      "--offboard", f"127.0.0.1:{self.offboard_port}", "--gcs", f"127.0.0.1:{self.gcs_port}"]
         self.proc: subprocess.Popen | None = None
 
-    def start(self) -> "PlantProcess":
+    def start(self) -> PlantProcess:
         with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen(self.args, stdout=out, stderr=err, env=plant_env(), cwd=REPO_ROOT)
         return self
@@ -74,7 +74,7 @@ class PlantProcess:
     def stderr(self) -> str:
         return self.stderr_path.read_text()
 
-    def __enter__(self) -> "PlantProcess":
+    def __enter__(self) -> PlantProcess:
         return self.start()
 
     def __exit__(self, *exc) -> None:

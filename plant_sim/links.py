@@ -14,7 +14,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 from mavguide.mavlink.dialect import mavlink
-
 from plant_sim.config import COMPID, SYSID, Address
 
 log = logging.getLogger("plant_sim.links")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.vocabulary import HEARTBEAT_MAVLINK_VERSION
 from mavguide.model.frames import enu_to_ned

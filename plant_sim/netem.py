@@ -215,7 +215,7 @@ class FaultyLink:
     def plant_address(self) -> Address | None:
         return self._plant
 
-    def start(self) -> "FaultyLink":
+    def start(self) -> FaultyLink:
         if self._thread is not None:
             raise RuntimeError("FaultyLink already started")
         self.started_at = time.monotonic()
@@ -234,7 +234,7 @@ class FaultyLink:
         for sock in (self._vehicle_sock, self._node_sock, self._wake_r, self._wake_w):
             sock.close()
 
-    def __enter__(self) -> "FaultyLink":
+    def __enter__(self) -> FaultyLink:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -31,8 +31,17 @@ from plant_sim.clock import StepGrid
 from plant_sim.config import COMPID, SYSID, Address, PlantConfig
 from plant_sim.params import build_params
 from plant_sim.routing import Origin, Outgoing
-from plant_sim.services import (ActionService, CommandService, FtpService, HeartbeatService, MissionService,
-                                OffboardService, ParamService, TelemetryService, TimesyncService)
+from plant_sim.services import (
+    ActionService,
+    CommandService,
+    FtpService,
+    HeartbeatService,
+    MissionService,
+    OffboardService,
+    ParamService,
+    TelemetryService,
+    TimesyncService,
+)
 from plant_sim.setpoints import SetpointMonitor
 
 log = logging.getLogger("plant_sim.vehicle")

@@ -3,12 +3,16 @@ import numpy as np
 import pytest
 
 from mavguide.guidance.algorithm1 import (
-    STATUS_CONVERGED, STATUS_FAILED, STATUS_ITERATION_LIMIT, PlanOptions, plan_landing,
+    STATUS_CONVERGED,
+    STATUS_FAILED,
+    STATUS_ITERATION_LIMIT,
+    PlanOptions,
+    plan_landing,
 )
-from mavguide.truth.evaluate import evaluate_plan
-from mavguide.model.gusts import generate_gusts
 from mavguide.guidance.linear import autonomous_time
+from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
+from mavguide.truth.evaluate import evaluate_plan
 
 R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 
 from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.model.gusts import GustProfile, generate_gusts
+from mavguide.model.physics import Environment, perturbation
 from mavguide.truth.evaluate import evaluate_control, evaluate_plan, simulate
 from mavguide.truth.integrate import METHODS, STATUS_END, STATUS_FAILED, STATUS_TOUCHDOWN, integrate
 from mavguide.truth.laws import ThrustLaw
-from mavguide.model.gusts import GustProfile, generate_gusts
-from mavguide.model.physics import Environment, perturbation
 
 R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])

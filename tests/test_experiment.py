@@ -17,7 +17,15 @@ import pytest
 
 from mavguide.cli import experiment
 from mavguide.experiment import (
-    MAX_M, MAX_RUNS, MAX_WORKERS, CsvTable, ExperimentResult, Progress, Settings, draw_case, run_experiment,
+    MAX_M,
+    MAX_RUNS,
+    MAX_WORKERS,
+    CsvTable,
+    ExperimentResult,
+    Progress,
+    Settings,
+    draw_case,
+    run_experiment,
 )
 from mavguide.experiment.report import _ranges
 

@@ -5,8 +5,15 @@ from scipy.integrate import quad, solve_ivp
 from scipy.optimize import minimize_scalar
 
 from mavguide.guidance.linear import (
-    Forcing, autonomous_quartic, autonomous_time, coefficients, cost, final_hamiltonian,
-    hamiltonian_and_slope, linear_trajectory, solve_nonautonomous_time,
+    Forcing,
+    autonomous_quartic,
+    autonomous_time,
+    coefficients,
+    cost,
+    final_hamiltonian,
+    hamiltonian_and_slope,
+    linear_trajectory,
+    solve_nonautonomous_time,
 )
 
 VF = np.array([0.0, 0.0, -0.1])

@@ -11,21 +11,31 @@ import json
 import resource
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
 import zenoh
+from pymavlink.dialects.v20 import common as mavlink2
+from test_telemetry import (  # noqa: F401
+    ENV,
+    MAV,
+    MAVGUIDE,
+    check_files,
+    free_port,
+    jsonl,
+    landing_step,
+    procs,
+    seqs,
+    stop,
+    wait_lines,
+)
 
 from mavguide.telemetry.config import isolated_config, isolated_config_dict
 from mavguide.telemetry.files import scan_tlog
 from mavguide.telemetry.logger import JSONL_NAME, LogWriter
 from mavguide.telemetry.publisher import TelemetryPublisher
-from test_telemetry import (ENV, MAV, MAVGUIDE, check_files, free_port, jsonl, landing_step,  # noqa: F401
-                            procs, seqs, stop, wait_lines)
-from pymavlink.dialects.v20 import common as mavlink2
 
 pytestmark = pytest.mark.integration
 

@@ -86,7 +86,7 @@ def _receive(sock: socket.socket, got: list, done: threading.Event, quiet: float
             finishing, last = True, time.monotonic()
         try:
             data = sock.recv(65535)
-        except socket.timeout:
+        except TimeoutError:
             continue
         last = time.monotonic()
         if len(data) == RECORD.size:
@@ -292,7 +292,7 @@ def test_garbage_is_random_bytes_at_the_configured_rate(ends):
     try:
         while True:
             sizes.append(len(ends.node.recv(65535)))
-    except socket.timeout:
+    except TimeoutError:
         pass
     assert len(sizes) == stats.garbage
     assert poisson.ppf(TAIL / 2, rate * duration) <= stats.garbage <= poisson.isf(TAIL / 2, rate * elapsed)
@@ -385,7 +385,7 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
             try:
                 got.append(ends.node.recvfrom(100))
                 got.append(ends.node.recvfrom(100))
-            except socket.timeout:
+            except TimeoutError:
                 pass
         assert [g[0] for g in got[:2]] == [b"x", b"x"]  # duplicated down
         ends.node.sendto(b"y", got[0][1])  # lost up

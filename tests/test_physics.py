@@ -3,12 +3,25 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mavguide.model.physics import (
-    FALCON9, G0, GM, LAPSE, R_EARTH, R_GAS, RHO0, T0, Environment, Vehicle,
-    gravity, isa_density, perturbation, perturbation_jacobians, physics_params,
-)
 from mavguide.model import perturbation as compiled
 from mavguide.model.gusts import GustProfile
+from mavguide.model.physics import (
+    FALCON9,
+    G0,
+    GM,
+    LAPSE,
+    R_EARTH,
+    R_GAS,
+    RHO0,
+    T0,
+    Environment,
+    Vehicle,
+    gravity,
+    isa_density,
+    perturbation,
+    perturbation_jacobians,
+    physics_params,
+)
 
 
 @pytest.mark.parametrize("z, rho_table", [(0.0, 1.2250), (5000.0, 0.73643), (10000.0, 0.41351)])

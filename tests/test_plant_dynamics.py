@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model import perturbation as _compiled
+from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation, physics_params
 from mavguide.truth.dynamics import COAST, HOLD, METHODS, VECTOR, Dynamics, ThrustLaw, touchdown_errors
 

@@ -8,7 +8,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from plant_sim.harness import PlantProcess, plant_env
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -3,12 +3,16 @@ import numpy as np
 import pytest
 
 from mavguide.guidance.algorithm1 import plan_landing
-from mavguide.truth.evaluate import errors_at_end, simulate
 from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import (
-    STATUS_BAD_GUESS, STATUS_NOT_CONVERGED, STATUS_OK, STATUS_SPURIOUS, solve_reference,
+    STATUS_BAD_GUESS,
+    STATUS_NOT_CONVERGED,
+    STATUS_OK,
+    STATUS_SPURIOUS,
+    solve_reference,
 )
+from mavguide.truth.evaluate import errors_at_end, simulate
 
 R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])

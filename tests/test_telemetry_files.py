@@ -9,8 +9,17 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.telemetry import keys
-from mavguide.telemetry.files import (CsvAppender, LogFileError, TextAppender, TlogAppender, flatten,
-                                      frame_length, repair_text, repair_tlog, scan_tlog)
+from mavguide.telemetry.files import (
+    CsvAppender,
+    LogFileError,
+    TextAppender,
+    TlogAppender,
+    flatten,
+    frame_length,
+    repair_text,
+    repair_tlog,
+    scan_tlog,
+)
 
 pytestmark = pytest.mark.timeout(30)
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)

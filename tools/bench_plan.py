@@ -22,10 +22,10 @@ import time
 import numpy as np
 
 from mavguide.guidance.algorithm1 import PlanOptions, plan_landing, warm_up
-from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split
+from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 SOLVERS = ("alg1-paper", "alg1-default", "reference")

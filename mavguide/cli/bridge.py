@@ -10,8 +10,16 @@ from __future__ import annotations
 import sys
 import threading
 
-from mavguide.cli.common import (ArgumentParser, add_mavlink_argument, add_zenoh_arguments, fail,
-                                 install_stop_handlers, int_range, positive_float, zenoh_settings)
+from mavguide.cli.common import (
+    ArgumentParser,
+    add_mavlink_argument,
+    add_zenoh_arguments,
+    fail,
+    install_stop_handlers,
+    int_range,
+    positive_float,
+    zenoh_settings,
+)
 from mavguide.defaults import VEHICLE_NAME
 
 PROG = "mavguide bridge"
@@ -33,8 +41,8 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
-    from mavguide.telemetry import keys
     from mavguide.mavlink.monitor import LinkMonitor
+    from mavguide.telemetry import keys
     from mavguide.telemetry.bridge import connect_mavlink, run_bridge
     from mavguide.telemetry.config import ConfigError, build_config
     from mavguide.telemetry.publisher import TelemetryPublisher

@@ -6,14 +6,22 @@ prints a JSON summary (counts per key) on stdout.
 from __future__ import annotations
 
 import json
-import os
 import logging
+import os
 import sys
 import threading
 from pathlib import Path
 
-from mavguide.cli.common import (ArgumentParser, UsageError, add_zenoh_arguments, fail, float_range,
-                                 install_stop_handlers, int_range, zenoh_settings)
+from mavguide.cli.common import (
+    ArgumentParser,
+    UsageError,
+    add_zenoh_arguments,
+    fail,
+    float_range,
+    install_stop_handlers,
+    int_range,
+    zenoh_settings,
+)
 
 PROG = "mavguide log"
 

@@ -16,13 +16,13 @@ import statistics
 
 import numpy as np
 
-from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
 from mavguide.cli.common import ArgumentParser, fail, finite_float, int_range, seed_type
 from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
-from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
+from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference
+from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
 
 PROG = "mavguide plan"
 #: Sizes a plan can take without running the machine out of memory (each node holds ~100 bytes

@@ -12,8 +12,17 @@ import socket
 import sys
 
 from mavguide.cli.common import UsageError, float_range, read_json_file, seed_type
-from mavguide.defaults import (DEMO_R0, DEMO_V0, GCS_PORT, HOME, LOSS_TIMEOUT, OFFBOARD_PORT, PLANT_RATE,
-                               TARGET_POSITION, TARGET_VELOCITY)
+from mavguide.defaults import (
+    DEMO_R0,
+    DEMO_V0,
+    GCS_PORT,
+    HOME,
+    LOSS_TIMEOUT,
+    OFFBOARD_PORT,
+    PLANT_RATE,
+    TARGET_POSITION,
+    TARGET_VELOCITY,
+)
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import PlantConfig
 from plant_sim.vehicle import MAX_ALTITUDE

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+
 class ProgressMonitor:
     """Live progress from the Zenoh telemetry: one status line on stderr."""
 

@@ -15,8 +15,19 @@ from mavguide.experiment.cases import Case, CaseTask, SweepTask, build_tasks, dr
 from mavguide.experiment.pool import Progress
 from mavguide.experiment.run import ExperimentResult, run_experiment
 from mavguide.experiment.settings import (
-    ALG1_VARIANTS, FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, SOLVER_LABELS, SOLVERS, USABLE,
-    Preset, Settings, alg1_options,
+    ALG1_VARIANTS,
+    FULL,
+    MAX_M,
+    MAX_N,
+    MAX_RUNS,
+    MAX_WORKERS,
+    QUICK,
+    SOLVER_LABELS,
+    SOLVERS,
+    USABLE,
+    Preset,
+    Settings,
+    alg1_options,
 )
 from mavguide.experiment.tables import CsvTable, FolderError
 

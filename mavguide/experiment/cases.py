@@ -12,7 +12,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.experiment.settings import (
-    ALG1_VARIANTS, CONVERGENCE_STREAM, R0_HIGH, R0_LOW, R_F, V0_HIGH, V0_LOW, V_F, Settings, alg1_options,
+    ALG1_VARIANTS,
+    CONVERGENCE_STREAM,
+    R0_HIGH,
+    R0_LOW,
+    R_F,
+    V0_HIGH,
+    V0_LOW,
+    V_F,
+    Settings,
+    alg1_options,
 )
 from mavguide.guidance.algorithm1 import plan_landing
 from mavguide.model.gusts import SCENARIOS, generate_gusts

@@ -42,7 +42,7 @@ class Progress:
     last_print: float = 0.0
 
     @classmethod
-    def for_tasks(cls, tasks: list[Task], workers: int, stream: TextIO) -> "Progress":
+    def for_tasks(cls, tasks: list[Task], workers: int, stream: TextIO) -> Progress:
         pending, prior_total = {}, {}
         for task in tasks:
             pending[task.kind] = pending.get(task.kind, 0) + 1

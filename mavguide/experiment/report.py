@@ -21,13 +21,13 @@ import os
 import platform
 import statistics
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
-from mavguide.guidance.algorithm1 import PlanOptions
 from mavguide.experiment.settings import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
+from mavguide.guidance.algorithm1 import PlanOptions
 
 _DEFAULT = PlanOptions()  # our default variant, described in the notes as it is
 
@@ -345,7 +345,7 @@ def notes_lines(settings: Settings, info: RunInfo) -> list[str]:
 def write_report(path: Path, settings: Settings, results: list[dict], convergence: list[dict],
                  info: RunInfo, figures: list[tuple[str, str]], figure_note: str | None) -> None:
     """Write ``report.md``."""
-    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# mavguide experiment: the paper's Section 5, reproduced", "",
              f"Generated {now} by `mavguide experiment {' '.join(info.argv)}`.", "",
              "## Machine, versions, settings", ""]

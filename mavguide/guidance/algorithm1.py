@@ -31,7 +31,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.guidance import _kernels as _k
-from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, cost, linear_trajectory, solve_nonautonomous_time
+from mavguide.guidance.linear import (
+    Forcing,
+    autonomous_time,
+    coefficients,
+    cost,
+    linear_trajectory,
+    solve_nonautonomous_time,
+)
 from mavguide.model.physics import Environment
 
 INTEGRATION_METHODS = ("cubic", "linear", "trapezoid", "rectangle")
@@ -86,7 +93,7 @@ class PlanOptions:
             raise ValueError(f"tol must be positive (got {self.tol})")
 
     @classmethod
-    def paper(cls, N: int = 50, M: int = 1000) -> "PlanOptions":
+    def paper(cls, N: int = 50, M: int = 1000) -> PlanOptions:
         """The paper's plain variant: fixed N, uniform nodes, trapezoidal rule."""
         return cls(N=N, M=M, tol=None, integration="trapezoid", switch_nodes=False)
 

@@ -64,7 +64,7 @@ class Forcing:
     method: str = "cubic"
 
     @classmethod
-    def from_samples(cls, t, f, method: str = "cubic") -> "Forcing":
+    def from_samples(cls, t, f, method: str = "cubic") -> Forcing:
         """Integrate samples ``f`` on nodes ``t``.
 
         Parameters
@@ -90,7 +90,7 @@ class Forcing:
         return cls(t, f, F, Phi, m, method)
 
     @classmethod
-    def constant(cls, f0) -> "Forcing":
+    def constant(cls, f0) -> Forcing:
         """A constant forcing (the autonomous problem)."""
         f0 = np.asarray(f0, dtype=float).reshape(1, 3)
         return cls(np.zeros(1), f0, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)))

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import os
 
-from pymavlink.dialects.v20 import common as mavlink
-
 NAME = "common"
 
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mavguide.model.frames import ned_to_enu
 from mavguide.mavlink.px4_modes import mode_name
 from mavguide.mavlink.vocabulary import MAV_MODE_FLAG_SAFETY_ARMED, enum_names, is_autopilot_heartbeat
+from mavguide.model.frames import ned_to_enu
 
 __all__ = ["LinkMonitor", "LANDED_STATES"]
 

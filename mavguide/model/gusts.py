@@ -54,7 +54,7 @@ class GustProfile:
         object.__setattr__(self, "w", w)
 
     @classmethod
-    def calm(cls) -> "GustProfile":
+    def calm(cls) -> GustProfile:
         """No wind at any time."""
         return cls(np.empty(0), np.zeros((1, 2)))
 
@@ -81,7 +81,7 @@ class GustProfile:
         """Switch times strictly inside ``(t_start, t_end)``."""
         return self.t[(self.t > t_start) & (self.t < t_end)]
 
-    def shifted(self, dt: float) -> "GustProfile":
+    def shifted(self, dt: float) -> GustProfile:
         """The same profile seen from a clock that starts ``dt`` seconds later."""
         keep = self.t > dt
         first = np.searchsorted(self.t, dt, side="right")
@@ -92,7 +92,7 @@ class GustProfile:
         return {"t": self.t.tolist(), "w": self.w.tolist()}
 
     @classmethod
-    def from_dict(cls, data) -> "GustProfile":
+    def from_dict(cls, data) -> GustProfile:
         """Inverse of :meth:`to_dict`; raises ``ValueError`` with the reason."""
         if not isinstance(data, dict) or "t" not in data or "w" not in data:
             raise ValueError('gust profile must be an object with keys "t" and "w"')

@@ -18,6 +18,7 @@ that every compiled caller receives. The Jacobians are analytic (numpy).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import numpy as np
 
 from mavguide.model import perturbation as _pert

@@ -200,7 +200,7 @@ class TelemetryPublisher:
         # subscriber (a callback subscriber left open hangs the process at exit).
         self._session.close()
 
-    def __enter__(self) -> "TelemetryPublisher":
+    def __enter__(self) -> TelemetryPublisher:
         self.open()
         return self
 

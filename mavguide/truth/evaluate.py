@@ -7,7 +7,7 @@ gust switches, no stop at the ground) and compare the end state with the target.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -8,7 +8,7 @@ interpolant), the DOP853 method evaluates its 7th-order dense output.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

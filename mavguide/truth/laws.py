@@ -7,8 +7,8 @@ any function of time (DOP853 only: e.g. a reference solution).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -59,12 +59,12 @@ class ThrustLaw:
         object.__setattr__(self, "rate", np.asarray(self.rate, dtype=float).reshape(3))
 
     @classmethod
-    def linear(cls, u0, u1, origin: float = 0.0) -> "ThrustLaw":
+    def linear(cls, u0, u1, origin: float = 0.0) -> ThrustLaw:
         """``u(t) = u0 + u1 (t - origin)``."""
         return cls(LINEAR, u0, u1, float(origin))
 
     @classmethod
-    def of(cls, function: Callable, origin: float = 0.0) -> "ThrustLaw":
+    def of(cls, function: Callable, origin: float = 0.0) -> ThrustLaw:
         """``u(t) = function(t - origin)``."""
         return cls(FUNCTION, origin=float(origin), function=function)
 
