@@ -27,7 +27,8 @@ def print_table(summary: dict) -> None:
         ("touchdown eps_r", f"{td['eps_r']:.3e} m"), ("touchdown eps_v", f"{td['eps_v']:.3e} m/s"),
         ("touchdown time", f"{td['t']:.3f} s"), ("energy 1/2 int|a_c|^2", f"{node['energy']:.3f} m^2/s^3"),
         ("plans made", str(node["plans"])),
-        ("plan compute median / max", f"{node['plan_compute_median_s'] * 1e3:.2f} / {node['plan_compute_max_s'] * 1e3:.2f} ms"),
+        ("plan compute median / max",
+         f"{node['plan_compute_median_s'] * 1e3:.2f} / {node['plan_compute_max_s'] * 1e3:.2f} ms"),
         ("setpoints sent", str(node["setpoints_sent"])), ("wall time", f"{summary['wall_s']:.2f} s"),
     ]
     for key, count in sorted(summary["messages_logged"].items()):
@@ -49,7 +50,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="real time instead of lockstep (to watch it in a GCS)")
     p.add_argument("--speedup", type=float_range(0.0, 1000.0, open_low=True), default=1.0,
                    help="real-time speed-up (default 1)")
-    p.add_argument("--gcs", default=f"127.0.0.1:{GCS_PORT}", help="where the plant sends its GCS link (default %(default)s)")
+    p.add_argument("--gcs", default=f"127.0.0.1:{GCS_PORT}",
+                   help="where the plant sends its GCS link (default %(default)s)")
     p.add_argument("--runs", type=int_range(1, MAX_RUNS), default=1, help="fly N landings with seeds SEED..SEED+N-1")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--timeout", type=float_range(0.0, 86400.0, open_low=True), default=300.0,

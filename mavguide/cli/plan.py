@@ -34,18 +34,27 @@ MAX_REPEAT = 10_000
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Plan one energy-optimal landing (paper frame: ENU, pad at the origin).")
-    p.add_argument("--r0", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="initial position (m)")
-    p.add_argument("--v0", nargs=3, type=finite_float, required=True, metavar=("VX", "VY", "VZ"), help="initial velocity (m/s)")
-    p.add_argument("--rf", nargs=3, type=finite_float, default=list(TARGET_POSITION), metavar=("X", "Y", "Z"), help="target position (default %(default)s)")
-    p.add_argument("--vf", nargs=3, type=finite_float, default=list(TARGET_VELOCITY), metavar=("VX", "VY", "VZ"), help="target velocity (default %(default)s)")
+    p.add_argument("--r0", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"),
+                   help="initial position (m)")
+    p.add_argument("--v0", nargs=3, type=finite_float, required=True, metavar=("VX", "VY", "VZ"),
+                   help="initial velocity (m/s)")
+    p.add_argument("--rf", nargs=3, type=finite_float, default=list(TARGET_POSITION), metavar=("X", "Y", "Z"),
+                   help="target position (default %(default)s)")
+    p.add_argument("--vf", nargs=3, type=finite_float, default=list(TARGET_VELOCITY), metavar=("VX", "VY", "VZ"),
+                   help="target velocity (default %(default)s)")
     p.add_argument("--wind", choices=SCENARIOS, default="none", help="gust scenario (default none)")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the gust profile (default 0)")
-    p.add_argument("--N", type=int_range(0, MAX_ITERATIONS), default=50, help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
-    p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000, help=f"time nodes, 2 to {MAX_NODES} (default 1000)")
-    p.add_argument("--tol", type=finite_float, default=None, help="stopping tolerance (default 1e-10; the paper variant has none)")
-    p.add_argument("--paper", action="store_true", help="the paper's plain variant: fixed N, uniform nodes, trapezoidal rule")
+    p.add_argument("--N", type=int_range(0, MAX_ITERATIONS), default=50,
+                   help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
+    p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000,
+                   help=f"time nodes, 2 to {MAX_NODES} (default 1000)")
+    p.add_argument("--tol", type=finite_float, default=None,
+                   help="stopping tolerance (default 1e-10; the paper variant has none)")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's plain variant: fixed N, uniform nodes, trapezoidal rule")
     p.add_argument("--solver", choices=("alg1", "bvp"), default="alg1", help="Algorithm 1 or the solve_bvp reference")
-    p.add_argument("--repeat", type=int_range(1, MAX_REPEAT), default=1, help="solve K times and report the median compute time")
+    p.add_argument("--repeat", type=int_range(1, MAX_REPEAT), default=1,
+                   help="solve K times and report the median compute time")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 

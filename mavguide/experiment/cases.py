@@ -76,8 +76,8 @@ class CaseTask:
     def run(self) -> list[dict]:
         case = draw_case(self.seed, SCENARIOS.index(self.scenario), self.case, self.scenario)
         row = {"scenario": self.scenario, "case": self.case, "solver": self.solver}
-        row.update(zip(("x0", "y0", "z0"), case.r0))
-        row.update(zip(("vx0", "vy0", "vz0"), case.v0))
+        row.update(zip(("x0", "y0", "z0"), case.r0, strict=True))
+        row.update(zip(("vx0", "vy0", "vz0"), case.v0, strict=True))
         try:
             row.update(self._solve(case))
         except Exception as exc:  # noqa: BLE001 - a crash is a listed failure, not a lost case
@@ -108,8 +108,8 @@ def _solve_reference(case: Case) -> dict:
 
 def _error_fields(ev) -> dict:
     out = {"eps_r": ev.eps_r, "eps_v": ev.eps_v, "land_x": ev.r_T[0], "land_y": ev.r_T[1]}
-    out.update(zip(("eps_rx", "eps_ry", "eps_rz"), ev.eps_r_xyz))
-    out.update(zip(("eps_vx", "eps_vy", "eps_vz"), ev.eps_v_xyz))
+    out.update(zip(("eps_rx", "eps_ry", "eps_rz"), ev.eps_r_xyz, strict=True))
+    out.update(zip(("eps_vx", "eps_vy", "eps_vz"), ev.eps_v_xyz, strict=True))
     return out
 
 
@@ -202,7 +202,7 @@ def pending_tasks(tasks: list[Task], done: dict[str, set]) -> list[Task]:
     for task in tasks:
         seen = done[task.table]
         if isinstance(task, SweepTask):
-            points = tuple(p for p, key in zip(task.points, task.keys()) if key not in seen)
+            points = tuple(p for p, key in zip(task.points, task.keys(), strict=True) if key not in seen)
             if points:
                 out.append(SweepTask(task.seed, task.sweep, task.variant, task.case, points, task.scenario))
         elif task.keys()[0] not in seen:

@@ -52,7 +52,7 @@ def _convergence(Figure, out, settings: Settings, rows, sweep: str):
     values = settings.n_values if sweep == "N" else settings.m_values
     fig = Figure(figsize=(10, 4), layout="constrained")
     axes = fig.subplots(1, 2)
-    for ax, field, unit in zip(axes, ("eps_r", "eps_v"), ("m", "m/s")):
+    for ax, field, unit in zip(axes, ("eps_r", "eps_v"), ("m", "m/s"), strict=True):
         for variant in ALG1_VARIANTS:
             means = []
             for value in values:
@@ -85,7 +85,7 @@ def _log_bins(values: list[float], count: int = 40) -> np.ndarray:
 def _histograms(Figure, out, scenario: str, rows):
     fig = Figure(figsize=(11, 4.8), layout="constrained")
     axes = fig.subplots(1, 2)
-    for ax, field, unit in zip(axes, ("eps_r", "eps_v"), ("m", "m/s")):
+    for ax, field, unit in zip(axes, ("eps_r", "eps_v"), ("m", "m/s"), strict=True):
         bins = _log_bins([r[field] for r in rows])
         for solver in SOLVERS:
             vals = [r[field] for r in rows if r["solver"] == solver and math.isfinite(r[field]) and r[field] > 0]
@@ -105,7 +105,7 @@ def _histograms(Figure, out, scenario: str, rows):
 def _landing(Figure, out, scenario: str, rows):
     fig = Figure(figsize=(13, 4.4), layout="constrained")
     axes = fig.subplots(1, len(SOLVERS))
-    for ax, solver in zip(axes, SOLVERS):
+    for ax, solver in zip(axes, SOLVERS, strict=True):
         pts = np.array([(r["land_x"], r["land_y"]) for r in rows if r["solver"] == solver], dtype=float)
         pts = pts[np.all(np.isfinite(pts), axis=1)] if pts.size else pts.reshape(0, 2)
         ax.scatter(pts[:, 0], pts[:, 1], s=8, alpha=0.6, color=COLORS[solver])

@@ -151,7 +151,8 @@ def compare(alg1: list[dict], reference: list[dict], outcomes: tuple[str, ...]) 
     return Comparison(
         cases=len(pairs), gap_mean=statistics.fmean(gaps), gap_median=statistics.median(gaps),
         gap_min=min(gaps), gap_max=max(gaps),
-        speed_ratio=statistics.fmean(r["compute_s"] for _, r in pairs) / statistics.fmean(a["compute_s"] for a, _ in pairs),
+        speed_ratio=(statistics.fmean(r["compute_s"] for _, r in pairs)
+                     / statistics.fmean(a["compute_s"] for a, _ in pairs)),
         speed_ratio_median=statistics.median(ratios),
     )
 

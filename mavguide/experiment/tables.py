@@ -71,7 +71,7 @@ class CsvTable:
         if len(values) != len(self.fields):
             return None
         try:
-            return {f: from_text(f, v) for f, v in zip(self.fields, values)}
+            return {f: from_text(f, v) for f, v in zip(self.fields, values, strict=True)}
         except ValueError:
             return None
 
@@ -80,7 +80,7 @@ class CsvTable:
         with self.path.open(newline="") as handle:
             reader = csv.reader(handle)
             next(reader)
-            return [{f: from_text(f, v) for f, v in zip(self.fields, values)} for values in reader]
+            return [{f: from_text(f, v) for f, v in zip(self.fields, values, strict=True)} for values in reader]
 
     def open_append(self):
         return self.path.open("a", newline="")

@@ -140,17 +140,17 @@ def _hermite_at(f, F, Phi, m, k, h, s, out):
     U = s / h
     U2, U3 = U * U, U * U * U
     U4, U5 = U3 * U, U3 * U2
-    # Basis H00, H10, H01, H11; their integrals I = int_0^U H and J = int_0^U I.
+    # Basis H00, H10, H01, H11; their integrals IH = int_0^U H and JH = int_0^U IH.
     H = (2 * U3 - 3 * U2 + 1, U3 - 2 * U2 + U, -2 * U3 + 3 * U2, U3 - U2)
     dH = (6 * U2 - 6 * U, 3 * U2 - 4 * U + 1, -6 * U2 + 6 * U, 3 * U2 - 2 * U)
-    I = (U4 / 2 - U3 + U, U4 / 4 - 2 * U3 / 3 + U2 / 2, -U4 / 2 + U3, U4 / 4 - U3 / 3)
-    J = (U5 / 10 - U4 / 4 + U2 / 2, U5 / 20 - U4 / 6 + U3 / 6, -U5 / 10 + U4 / 4, U5 / 20 - U4 / 12)
+    IH = (U4 / 2 - U3 + U, U4 / 4 - 2 * U3 / 3 + U2 / 2, -U4 / 2 + U3, U4 / 4 - U3 / 3)
+    JH = (U5 / 10 - U4 / 4 + U2 / 2, U5 / 20 - U4 / 6 + U3 / 6, -U5 / 10 + U4 / 4, U5 / 20 - U4 / 12)
     for i in range(3):
         c = (f[k, i], h * m[k, i], f[k + 1, i], h * m[k + 1, i])
         p = c[0] * H[0] + c[1] * H[1] + c[2] * H[2] + c[3] * H[3]
         dp = (c[0] * dH[0] + c[1] * dH[1] + c[2] * dH[2] + c[3] * dH[3]) / h
-        ip = c[0] * I[0] + c[1] * I[1] + c[2] * I[2] + c[3] * I[3]
-        jp = c[0] * J[0] + c[1] * J[1] + c[2] * J[2] + c[3] * J[3]
+        ip = c[0] * IH[0] + c[1] * IH[1] + c[2] * IH[2] + c[3] * IH[3]
+        jp = c[0] * JH[0] + c[1] * JH[1] + c[2] * JH[2] + c[3] * JH[3]
         out[0, i] = p
         out[1, i] = F[k, i] + h * ip
         out[2, i] = Phi[k, i] + s * F[k, i] + h * h * jp

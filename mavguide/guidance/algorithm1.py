@@ -262,7 +262,7 @@ def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
 
 
 def _failed(message: str, r0, v0, t0: float, start: float, iterations: int = 0,
-            T_history=np.empty(0)) -> Plan:
+            T_history=()) -> Plan:
     """A failed plan: NaN time and coefficients, the message, what was tried."""
     nan3 = np.full(3, np.nan)
     return Plan(

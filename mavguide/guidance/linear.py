@@ -22,8 +22,9 @@ with ``dr = r0 - r_f`` (derived in ``docs/derivations.md`` and tested).
 
 The forcing ``f(t)`` of the non-autonomous problem is a :class:`Forcing`: samples
 on time nodes with exact integrals of a piecewise Hermite cubic through them
-(default), of its piecewise-linear interpolant, the trapezoidal rule applied twice (the paper's plain variant, MATLAB-style
-``cumtrapz``), or the rectangle rule. Nodes may repeat: a zero-length segment carries a jump of ``f``.
+(default), of its piecewise-linear interpolant, the trapezoidal rule applied twice
+(the paper's plain variant, MATLAB-style ``cumtrapz``), or the rectangle rule.
+Nodes may repeat: a zero-length segment carries a jump of ``f``.
 """
 from __future__ import annotations
 
@@ -166,7 +167,8 @@ def autonomous_time(r0, v0, rf, vf, f) -> float:
     """
     r0, v0, rf, vf, f = (np.asarray(x, dtype=float) for x in (r0, v0, rf, vf, f))
     if not all(np.all(np.isfinite(x)) for x in (r0, v0, rf, vf, f)):
-        raise ValueError("non-finite boundary condition or perturbation (f is not finite: outside the model's altitude range?)")
+        raise ValueError("non-finite boundary condition or perturbation"
+                         " (f is not finite: outside the model's altitude range?)")
     roots = np.roots(autonomous_quartic(r0, v0, rf, vf, f))
     scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
     real = roots[np.abs(roots.imag) <= 1e-9 * scale].real

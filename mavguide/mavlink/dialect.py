@@ -17,6 +17,10 @@ from __future__ import annotations
 
 import os
 
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = ["NAME", "connect", "mavlink"]
+
 NAME = "common"
 
 

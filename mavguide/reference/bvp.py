@@ -223,7 +223,7 @@ def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol
         return np.append(np.diff(starts), T - starts[-1])
 
     tau = np.linspace(0.0, 1.0, initial_nodes)
-    y_guess = np.vstack([guess(a + tau * d) for a, d in zip(starts, durations(T_exp))])
+    y_guess = np.vstack([guess(a + tau * d) for a, d in zip(starts, durations(T_exp), strict=True)])
 
     def rhs(x, y, p):
         return np.vstack([d * _free_dynamics(y[12 * j:12 * j + 12], winds[j], vehicle)
@@ -293,7 +293,7 @@ def _segmented_costate(sol, starts, durations):
 def _segmented_cost(lam_v, starts, durations, samples: int = 401) -> float:
     """``1/2 int |lambda_v|^2 dt``, Simpson's rule on every segment."""
     total = 0.0
-    for a, d in zip(starts, durations):
+    for a, d in zip(starts, durations, strict=True):
         t = a + np.linspace(0.0, 1.0, samples) * d
         lam = lam_v(t)
         total += 0.5 * simpson(np.sum(lam * lam, axis=1), x=t)

@@ -7,6 +7,8 @@ and is the independent reference of the compiled RK4 in the tests.
 """
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 from scipy.integrate import DOP853
 
@@ -29,7 +31,7 @@ def run(env, law: ThrustLaw, t0: float, r0: np.ndarray, v0: np.ndarray, t_end: f
     cuts = [t0, *env.gusts.switches_between(t0, t_end).tolist(), t_end]
     y = np.concatenate([r0, v0])
     clipped = [False]
-    for a, b in zip(cuts[:-1], cuts[1:]):
+    for a, b in pairwise(cuts):
         # The gust is constant on (a, b): take it at the midpoint, never at a switch.
         wx, wy = env.gusts.at(np.asarray(0.5 * (a + b)))
         rhs = _rhs(law, float(wx), float(wy), env.params, limit, clipped)
@@ -42,7 +44,7 @@ def run(env, law: ThrustLaw, t0: float, r0: np.ndarray, v0: np.ndarray, t_end: f
                     return _rk4.S_NON_FINITE, solver.t, *_split(solver.y), clipped[0], f"DOP853 failed: {message}"
                 if ground and y_old[2] >= 0.0 >= solver.y[2]:
                     dense = solver.dense_output()
-                    tau, y_hit = locate_ground(lambda s: dense(t_old + s), y_old, solver.y,
+                    tau, y_hit = locate_ground(lambda s, dense=dense, t_old=t_old: dense(t_old + s), y_old, solver.y,
                                                solver.t - t_old, solver.t)
                     return _rk4.S_CROSSED, t_old + tau, *_split(y_hit), clipped[0], ""
         except _NonFinite:
