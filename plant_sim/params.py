@@ -77,8 +77,8 @@ def build_params(config: PlantConfig) -> ParamTable:
         Param("SCN_WIND", WIND_CODES[config.wind_label], doc="0 none, 1 uni, 2 any, 3 file"),
         Param("SCN_SEED", float(config.seed), doc="gust seed"),
         Param("SCN_GUSTS", float(config.gusts.t.size), doc="number of gust switches"),
-        *[Param(f"SCN_R0_{a}", x, doc="initial position ENU (m)") for a, x in zip("XYZ", config.r0)],
-        *[Param(f"SCN_V0_{a}", x, doc="initial velocity ENU (m/s)") for a, x in zip("XYZ", config.v0)],
+        *[Param(f"SCN_R0_{a}", x, doc="initial position ENU (m)") for a, x in zip("XYZ", config.r0, strict=True)],
+        *[Param(f"SCN_V0_{a}", x, doc="initial velocity ENU (m/s)") for a, x in zip("XYZ", config.v0, strict=True)],
         Param("VEH_MASS", veh.mass, doc="kg"),
         Param("VEH_CD", veh.cd, doc="drag coefficient"),
         Param("VEH_AREA_X", veh.area_x, doc="m^2"),
@@ -93,8 +93,8 @@ def build_params(config: PlantConfig) -> ParamTable:
         Param("THR_LIMIT", config.thrust_limit, True, 0.0, 1.0e4, "thrust limit (m/s^2), 0 = off"),
         # Bounded like the command line's --rf/--vf: the touchdown errors they make go out as float32.
         *[Param(f"TD_RF_{a}", x, True, -MAX_DISTANCE, MAX_DISTANCE, "target position ENU (m)")
-          for a, x in zip("XYZ", config.r_f)],
+          for a, x in zip("XYZ", config.r_f, strict=True)],
         *[Param(f"TD_VF_{a}", x, True, -MAX_SPEED, MAX_SPEED, "target velocity ENU (m/s)")
-          for a, x in zip("XYZ", config.v_f)],
+          for a, x in zip("XYZ", config.v_f, strict=True)],
     ]
     return ParamTable(rw + ro)
