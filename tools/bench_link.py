@@ -266,7 +266,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     flag = node_endpoint_flag()
     print(f"speed-up {args.speedup:g}, node endpoint flag {flag}; sim-time delays are wall delays / {args.speedup:g}; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (real time: a busy machine fails landings too)",
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
+          "(real time: a busy machine fails landings too)",
           flush=True)
     runs = []
     for name in args.conditions:

@@ -88,10 +88,14 @@ def main(argv=None) -> int:
                   f"{status_text if name == 'reference' else '':>21}")
         gaps = np.array([g[0] for g in results["gap"]])
         ok = np.isfinite(gaps)
-        print(f"{scenario:<9} optimality gap of alg1-default over the split reference: mean {np.mean(gaps[ok]) * 100:+.3f} %, "
-              f"min {np.min(gaps[ok]) * 100:+.3f} %, max {np.max(gaps[ok]) * 100:+.3f} % "
-              f"({ok.sum()}/{gaps.size} converged; split reference median {statistics.median(g[1] for g in results['gap']):.2f} s)"
-              if ok.any() else f"{scenario:<9} split reference: no converged case")
+        if ok.any():
+            split_median = statistics.median(g[1] for g in results["gap"])
+            print(f"{scenario:<9} optimality gap of alg1-default over the split reference: "
+                  f"mean {np.mean(gaps[ok]) * 100:+.3f} %, "
+                  f"min {np.min(gaps[ok]) * 100:+.3f} %, max {np.max(gaps[ok]) * 100:+.3f} % "
+                  f"({ok.sum()}/{gaps.size} converged; split reference median {split_median:.2f} s)")
+        else:
+            print(f"{scenario:<9} split reference: no converged case")
         print(f"# {scenario}: {args.cases} cases in {time.perf_counter() - start:.1f} s", file=sys.stderr)
     return 0
 

@@ -57,7 +57,8 @@ def main(argv=None) -> int:
     for name, (t0, law) in CASES.items():
         for m, dyn in dyns.items():
             steps = args.steps if m == "rk4" else max(1, args.steps // 20)
-            results[name, m] = median_us(lambda: dyn.step(t0, R0, V0, DT, law), steps, args.repeat)
+            results[name, m] = median_us(lambda dyn=dyn, t0=t0, law=law: dyn.step(t0, R0, V0, DT, law),
+                                         steps, args.repeat)
     print(f"{'case':<20} " + " ".join(f"{m + ' us/step':>16}" for m in METHODS) + f" {'speed-up':>9}")
     for name in CASES:
         old, new = results[name, "dop853"], results[name, "rk4"]

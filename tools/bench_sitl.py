@@ -92,11 +92,14 @@ def main(argv=None) -> int:
     print(f"runs: {len(rows)}  wind: {args.wind} (unknown to the guidance)")
     print(f"touchdown eps_r  mean {a[:, 0].mean():.3e} m    max {a[:, 0].max():.3e} m    (target mean <= 1e-2)")
     print(f"touchdown eps_v  mean {a[:, 1].mean():.3e} m/s  max {a[:, 1].max():.3e} m/s  (target mean <= 2e-2)")
-    print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}  (target within 1e-3)")
+    print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}"
+          "  (target within 1e-3)")
     print(f"plan compute: median {statistics.median(a[:, 5]) * 1e3:.2f} ms, max {a[:, 6].max() * 1e3:.2f} ms")
     per_45 = a[:, 7] / a[:, 2] * 45.0
-    print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s (flight alone {statistics.median(a[:, 8]):.2f} s); "
-          f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s (target < 5 s)")
+    print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s "
+          f"(flight alone {statistics.median(a[:, 8]):.2f} s); "
+          f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s "
+          "(target < 5 s)")
     return 0
 
 

@@ -218,7 +218,7 @@ COLUMNS = [("run", "{:>6}"), ("msg/s", "{:>9.0f}"), ("lost", "{:>5d}"), ("enq µ
 def row(label: str, r: RunResult) -> str:
     values = [label, r.rate, r.lost, r.enqueue_us, r.high_water, r.p50_file_ms, r.p99_file_ms,
               r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb, r.pub_mb, r.dropped]
-    return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values))
+    return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values, strict=True))
 
 
 def main(argv: list[str] | None = None) -> int:
