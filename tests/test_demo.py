@@ -57,8 +57,8 @@ def test_demo_lands_and_writes_the_run_folder(tmp_path):
 
 def test_ctrl_c_stops_every_process(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--realtime",
-                             "--no-plots", "--zenoh-isolated"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
-                            cwd=ROOT)
+                             "--no-plots", "--zenoh-isolated"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env(), cwd=ROOT)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -79,8 +79,8 @@ def test_ctrl_c_stops_every_process(tmp_path):
 
 
 def test_a_failing_part_is_named_with_its_log(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--no-plots", "--zenoh-isolated",
-                          "--r0", "0", "0", "45000", "--v0", "0", "0", "-300"],
+    out = subprocess.run([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--no-plots",
+                          "--zenoh-isolated", "--r0", "0", "0", "45000", "--v0", "0", "0", "-300"],
                          capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
     assert out.returncode == 1
     assert "plant exited" in out.stderr and "plant.log" in out.stderr and "Traceback" not in out.stderr

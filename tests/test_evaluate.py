@@ -1,4 +1,6 @@
 """The true-dynamics evaluator against an independent fixed-step integrator."""
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -17,12 +19,12 @@ def rk4_with_gusts(a0, a1, T, env, steps_per_second=400):
     """Classic RK4 on a grid that contains every gust switch (independent of DOP853)."""
     breaks = np.concatenate([[0.0], env.gusts.switches_between(0, T), [T]])
     y = np.concatenate([R0, V0])
-    for start, end in zip(breaks[:-1], breaks[1:]):
+    for start, end in pairwise(breaks):
         w = env.gusts.at(0.5 * (start + end))
         n = max(1, int(np.ceil((end - start) * steps_per_second)))
         h = (end - start) / n
 
-        def rhs(t, y):
+        def rhs(t, y, w=w):
             return np.concatenate([y[3:], perturbation(y[:3], y[3:], w) - (a0 + a1 * t)])
 
         t = start
@@ -91,7 +93,7 @@ def test_samples_are_the_states_of_separate_integrations():
     times = [0.0, 0.5, 1.2, 2.0]
     res = integrate(env, DROP_LAW, (0.0, 2.0), DROP_R0, DROP_V0, t_eval=times)
     assert res.samples.shape == (4, 6) and res.status == STATUS_END
-    for t, row in zip(times[1:], res.samples[1:]):
+    for t, row in zip(times[1:], res.samples[1:], strict=True):
         alone = integrate(env, DROP_LAW, (0.0, t), DROP_R0, DROP_V0)
         np.testing.assert_allclose(row, np.concatenate([alone.r, alone.v]), rtol=0, atol=1e-10)
     np.testing.assert_array_equal(res.samples[0], np.concatenate([DROP_R0, DROP_V0]))

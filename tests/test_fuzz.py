@@ -121,8 +121,8 @@ def messages(draw, names=HANDLED):
     """A message of one of ``names`` with random field values and a random sender."""
     name = draw(st.sampled_from(names))
     cls = mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{name}")]
-    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
-    msg = cls(*[draw(_value(ftype, lengths[f])) for f, ftype in zip(cls.fieldnames, cls.fieldtypes)])
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    msg = cls(*[draw(_value(ftype, lengths[f])) for f, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True)])
     msg._header = mavlink.MAVLink_header(msg.id, 0, 0, draw(st.integers(0, 255)),
                                          draw(st.sampled_from([1, 7, 255])), draw(st.sampled_from([1, 190])))
     return msg

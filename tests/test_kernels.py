@@ -26,7 +26,8 @@ def test_nodes_double_every_switch_with_the_gust_before_and_after():
         idx = np.flatnonzero(np.isclose(nodes, s - t0, rtol=0, atol=1e-12))
         assert idx.size == 2 and rows[idx[0]] == j and rows[idx[1]] == j + 1
     # Uniform nodes take the gust in force at their scenario time.
-    uniform = ~np.isin(np.arange(nodes.size), [i for s in gusts.t[:3] for i in np.flatnonzero(np.isclose(nodes, s - t0, atol=1e-12))])
+    at_switch = [i for s in gusts.t[:3] for i in np.flatnonzero(np.isclose(nodes, s - t0, atol=1e-12))]
+    uniform = ~np.isin(np.arange(nodes.size), at_switch)
     np.testing.assert_array_equal(rows[uniform], gusts.index(t0 + nodes[uniform]))
     plain, _ = k.build_nodes(10.0, 11, False, gusts.t, t0)
     np.testing.assert_allclose(plain, np.linspace(0, 10, 11))

@@ -45,7 +45,7 @@ def test_autonomous_solution_meets_all_four_boundary_conditions():
         scale_r, scale_v = np.linalg.norm(r0), np.linalg.norm(v0)
         assert np.linalg.norm(r[1] - RF) <= 1e-9 * scale_r
         assert np.linalg.norm(v[1] - VF) <= 1e-9 * scale_v
-        r_T, v_T = fly(lambda t: -(a0 + a1 * t), lambda t: f, T, r0, v0)
+        r_T, v_T = fly(lambda t, a0=a0, a1=a1: -(a0 + a1 * t), lambda t, f=f: f, T, r0, v0)
         assert np.linalg.norm(r_T - RF) <= 1e-9 * scale_r
         assert np.linalg.norm(v_T - VF) <= 1e-9 * scale_v
 
@@ -66,7 +66,7 @@ def test_autonomous_time_is_the_brute_force_minimiser_of_the_cost():
     for _ in range(20):
         r0, v0, f = random_case(rng)
 
-        def J(T):
+        def J(T, r0=r0, v0=v0, f=f):
             return cost(T, *coefficients(T, r0, v0, RF, VF, f * T, 0.5 * f * T * T))
 
         grid = np.linspace(1.0, 400.0, 4000)
@@ -109,8 +109,10 @@ def Phi_smooth(t):
 
 def test_analytic_integrals_of_the_test_forcing():
     for T in (3.0, 17.0, 44.0):
-        assert F_smooth(T) == pytest.approx([quad(lambda s: f_smooth(s)[i], 0, T, epsabs=1e-13)[0] for i in range(3)], rel=1e-10)
-        assert Phi_smooth(T) == pytest.approx([quad(lambda s: F_smooth(s)[i], 0, T, epsabs=1e-13)[0] for i in range(3)], rel=1e-10)
+        assert F_smooth(T) == pytest.approx([quad(lambda s, i=i: f_smooth(s)[i], 0, T, epsabs=1e-13)[0]
+                                             for i in range(3)], rel=1e-10)
+        assert Phi_smooth(T) == pytest.approx([quad(lambda s, i=i: F_smooth(s)[i], 0, T, epsabs=1e-13)[0]
+                                               for i in range(3)], rel=1e-10)
 
 
 def test_nonautonomous_solution_meets_all_four_boundary_conditions():
@@ -119,7 +121,7 @@ def test_nonautonomous_solution_meets_all_four_boundary_conditions():
         r0, v0, _ = random_case(rng)
         T = rng.uniform(30, 60)
         a0, a1 = coefficients(T, r0, v0, RF, VF, F_smooth(T), Phi_smooth(T))
-        r_T, v_T = fly(lambda t: -(a0 + a1 * t), f_smooth, T, r0, v0)
+        r_T, v_T = fly(lambda t, a0=a0, a1=a1: -(a0 + a1 * t), f_smooth, T, r0, v0)
         assert np.linalg.norm(r_T - RF) <= 1e-9 * np.linalg.norm(r0)
         assert np.linalg.norm(v_T - VF) <= 1e-9 * np.linalg.norm(v0)
 
@@ -158,8 +160,10 @@ def test_linear_forcing_integrals_are_exact_for_piecewise_linear_f_with_a_jump()
     t, f = piecewise_linear_case()
     forcing = Forcing.from_samples(t, f, "linear")
     for T in (7.0, 20.0, 26.5, 50.0, 58.0):
-        F_ref = [quad(lambda s: f_piecewise(s, t, f)[i], 0, T, points=[10, 20, 35, 50], epsabs=1e-13)[0] for i in range(3)]
-        Phi_ref = [quad(lambda u: quad(lambda s: f_piecewise(s, t, f)[i], 0, u, points=[10, 20, 35, 50], epsabs=1e-13)[0],
+        F_ref = [quad(lambda s, i=i: f_piecewise(s, t, f)[i], 0, T, points=[10, 20, 35, 50], epsabs=1e-13)[0]
+                 for i in range(3)]
+        Phi_ref = [quad(lambda u, i=i: quad(lambda s: f_piecewise(s, t, f)[i], 0, u, points=[10, 20, 35, 50],
+                                            epsabs=1e-13)[0],
                         0, T, points=[10, 20, 35, 50], epsabs=1e-12)[0] for i in range(3)]
         f_T, F_T, Phi_T = forcing.at(np.array([T]))
         assert f_T[0] == pytest.approx(f_piecewise(T, t, f), rel=1e-12)
@@ -175,7 +179,9 @@ def test_rectangle_rule_is_exact_for_the_piecewise_constant_interpolant():
     forcing = Forcing.from_samples(t, f, "rectangle")
     # int_0^15 = 5*1 + 4*2 + 6*(-1); Phi(15) = int of the piecewise-linear F.
     assert forcing.F[-1, 0] == pytest.approx(7.0)
-    F_at = lambda s: quad(lambda u: f[np.searchsorted(t, u, side="right") - 1, 0], 0, s, points=[5, 9])[0]
+    def F_at(s):
+        return quad(lambda u: f[np.searchsorted(t, u, side="right") - 1, 0], 0, s, points=[5, 9])[0]
+
     assert forcing.Phi[-1, 0] == pytest.approx(quad(F_at, 0, 15, points=[5, 9])[0], rel=1e-10)
 
 
@@ -221,8 +227,8 @@ def test_cubic_forcing_is_exact_for_quadratics_on_uneven_nodes_with_a_jump():
     f = np.array([piece(s) if k != 5 else qa[0] + qa[1] * 12 + qa[2] * 144 for k, s in enumerate(t)])
     forcing = Forcing.from_samples(t, f, "cubic")
     for T in (0.7, 5.1, 11.99, 12.0, 15.3, 26.0):
-        F_ref = [quad(lambda s: piece(s)[i], 0, T, points=[12.0], epsabs=1e-14)[0] for i in range(3)]
-        Phi_ref = [quad(lambda u: quad(lambda s: piece(s)[i], 0, u, points=[12.0], epsabs=1e-14)[0],
+        F_ref = [quad(lambda s, i=i: piece(s)[i], 0, T, points=[12.0], epsabs=1e-14)[0] for i in range(3)]
+        Phi_ref = [quad(lambda u, i=i: quad(lambda s: piece(s)[i], 0, u, points=[12.0], epsabs=1e-14)[0],
                         0, T, points=[12.0], epsabs=1e-13)[0] for i in range(3)]
         f_T, F_T, Phi_T, slope = forcing.at_time(T)
         assert f_T == pytest.approx(piece(T), rel=1e-12, abs=1e-14)

@@ -156,14 +156,14 @@ def test_2000_keys_with_64_open_files_under_a_low_fd_limit(tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_file_cap_refuses_further_files_and_says_so_once(procs, tmp_path):
+def test_file_cap_refuses_further_files_and_says_so_once(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
     port = free_port()
     out = tmp_path / "out"
     logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True),
                           "--max-files", "10", "--max-keys", "20")
     with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
                             expect_loggers=1, wait_timeout=20, name="pub") as tm:
-        for rnd in range(2):
+        for _ in range(2):
             for k in range(30):
                 tm.publish_json(f"t{k}", {"k": k})
         assert tm.flush(10)
@@ -219,7 +219,7 @@ def test_publisher_queue_is_bounded_and_drops_show_as_gaps():
 
 
 @pytest.mark.timeout(60)
-def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
+def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
     port = free_port()
     out = tmp_path / "out"
     logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
@@ -239,7 +239,7 @@ def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
 # -- drain on stop -----------------------------------------------------------------------------
 
 @pytest.mark.timeout(120)
-def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):
+def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
     """N samples as fast as possible; SIGINT the moment the publisher has closed: all N logged."""
     port = free_port()
     out = tmp_path / "out"
@@ -269,7 +269,7 @@ def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):
 # -- crash recovery ----------------------------------------------------------------------------
 
 @pytest.mark.timeout(120)
-def test_kill9_then_restart_brings_csv_and_tlog_in_step(procs, tmp_path):
+def test_kill9_then_restart_brings_csv_and_tlog_in_step(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
     port = free_port()
     out = tmp_path / "out"
     log_cfg = isolated_config_dict(port, listen=False, connect=True)

@@ -32,7 +32,8 @@ class Ends:
 
     def send_one(self, link: FaultyLink, direction: str, i: int) -> float:
         """Datagram number ``i`` in ``direction``; returns its send time."""
-        sock, dest = (self.plant, link.vehicle_side_address) if direction == "down" else (self.node, link.node_side_address)
+        sock, dest = ((self.plant, link.vehicle_side_address) if direction == "down"
+                      else (self.node, link.node_side_address))
         t = time.monotonic()
         sock.sendto(RECORD.pack(i, t), dest)
         return t
@@ -373,7 +374,7 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
     port = ends.plant.getsockname()[1]  # a known free port: hand it to the proxy
     ends.plant.close()
     proc = subprocess.Popen([sys.executable, "-m", "mavguide.cli.link_proxy", "--vehicle-side", f"127.0.0.1:{port}",
-                             "--node", "%s:%d" % ends.node.getsockname(), "--loss", "1", "--loss-down", "0",
+                             "--node", "{}:{}".format(*ends.node.getsockname()), "--loss", "1", "--loss-down", "0",
                              "--dup-down", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=REPO_ROOT)
     try:

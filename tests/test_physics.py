@@ -1,9 +1,10 @@
 """Perturbation models against tables, independent integrations and finite differences."""
+import importlib
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mavguide.model import perturbation as compiled
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import (
     FALCON9,
@@ -22,6 +23,10 @@ from mavguide.model.physics import (
     perturbation_jacobians,
     physics_params,
 )
+
+# The package re-exports the vector function ``perturbation``, which shadows its submodule
+# of compiled kernels of the same name: take the module itself.
+compiled = importlib.import_module("mavguide.model.perturbation")
 
 
 @pytest.mark.parametrize("z, rho_table", [(0.0, 1.2250), (5000.0, 0.73643), (10000.0, 0.41351)])

@@ -4,14 +4,20 @@ Both integrators are tested: the compiled RK4 (default) and the former DOP853
 path; the whole-flight and touchdown tests hold the RK4 path against independent
 ``solve_ivp`` DOP853 integrations at ``rtol = 1e-13``.
 """
+import importlib
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mavguide.model import perturbation as _compiled
 from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation, physics_params
 from mavguide.truth.dynamics import COAST, HOLD, METHODS, VECTOR, Dynamics, ThrustLaw, touchdown_errors
+
+# The package re-exports the vector function ``perturbation``, which shadows its submodule
+# of compiled kernels of the same name: take the module itself.
+_compiled = importlib.import_module("mavguide.model.perturbation")
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -24,9 +30,9 @@ def reference(t0, y0, t1, thrust, gusts):
     """One tight solve over [t0, t1] with the given constant thrust, split at switches."""
     cuts = [t0, *gusts.switches_between(t0, t1).tolist(), t1]
     y = np.array(y0, dtype=float)
-    for a, b in zip(cuts[:-1], cuts[1:]):
+    for a, b in pairwise(cuts):
         w = gusts.at(np.asarray(0.5 * (a + b)))
-        sol = solve_ivp(lambda _t, s: np.concatenate([s[3:], perturbation(s[:3], s[3:], w, FALCON9) + thrust]),
+        sol = solve_ivp(lambda _t, s, w=w: np.concatenate([s[3:], perturbation(s[:3], s[3:], w, FALCON9) + thrust]),
                         (a, b), y, method="Radau", rtol=1e-12, atol=1e-10)
         y = sol.y[:, -1]
     return y
@@ -101,7 +107,8 @@ def test_kernel_perturbation_equals_the_physics_model():
         w = rng.uniform(-10, 10, 2)
         fast = _compiled.perturbation(r[2], *v, *w, phys)
         np.testing.assert_allclose(fast, perturbation(r, v, w), rtol=1e-13, atol=1e-15)
-    np.testing.assert_array_equal(phys[_compiled.I_GM:_compiled.I_EXPONENT + 1], [GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT])
+    np.testing.assert_array_equal(phys[_compiled.I_GM:_compiled.I_EXPONENT + 1],
+                                  [GM, R_EARTH, RHO0, LAPSE / T0, ISA_EXPONENT])
 
 
 TF = 44.5  # s, planned flight time; then coasting to touchdown (~0.3 s later)
@@ -109,7 +116,10 @@ N_PLAN = int(round(TF / DT))
 FLIGHT_GUSTS = generate_gusts("any", 7)  # seven switches in the first 45 s
 
 
-def plan_zoh(dyn, r_f=np.array([0.0, 0.0, 0.5]), v_f=np.array([0.0, 0.0, -0.1])):
+PLAN_RF, PLAN_VF = np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, -0.1])
+
+
+def plan_zoh(dyn, r_f=PLAN_RF, v_f=PLAN_VF):
     """ZOH thrust ``u_k = lam1 b_k + lam2 dt`` (minimum-energy form) reaching
     ``(r_f, v_f)`` at TF, by Broyden shooting through ``dyn`` from the double
     integrator's exact Jacobian. Only needs to be a realistic thrust history."""
@@ -119,7 +129,7 @@ def plan_zoh(dyn, r_f=np.array([0.0, 0.0, 0.5]), v_f=np.array([0.0, 0.0, -0.1]))
     up = np.array([0.0, 0.0, 1.0])
     lam = np.linalg.solve(jac, np.concatenate([r_f - R0 - V0 * TF + 0.5 * G0 * TF**2 * up,
                                                v_f - V0 + G0 * TF * up]))
-    err_old = None
+    err_old = step = None
     for _ in range(30):
         u = np.outer(b, lam[:3]) + DT * lam[3:]
         _, r, v, _ = fly(dyn, u, coast=False)
@@ -158,7 +168,9 @@ def tight_reference(u, gusts):
     event root finder. Returns the state at TF and ``(t, y)`` at touchdown.
     """
     y = np.concatenate([R0, V0])
-    ground = lambda _t, s: s[2]
+    def ground(_t, s):
+        return s[2]
+
     ground.terminal, ground.direction = True, -1.0
     at_tf = None
     for k in range(10 * N_PLAN):
@@ -167,9 +179,10 @@ def tight_reference(u, gusts):
         uk = u[k] if k < len(u) else np.zeros(3)
         t0, t1 = k * DT, (k + 1) * DT
         cuts = [t0, *gusts.switches_between(t0, t1).tolist(), t1]
-        for a, b in zip(cuts[:-1], cuts[1:]):
+        for a, b in pairwise(cuts):
             w = gusts.at(np.asarray(0.5 * (a + b)))
-            sol = solve_ivp(lambda _t, s: np.concatenate([s[3:], perturbation(s[:3], s[3:], w, FALCON9) + uk]),
+            sol = solve_ivp(lambda _t, s, w=w, uk=uk: np.concatenate([s[3:],
+                                                                      perturbation(s[:3], s[3:], w, FALCON9) + uk]),
                             (a, b), y, method="DOP853", rtol=1e-13, atol=1e-12, events=ground)
             if sol.t_events[0].size:
                 return at_tf, float(sol.t_events[0][0]), sol.y_events[0][0]
@@ -215,7 +228,10 @@ def test_steps_are_deterministic(flight):
     assert np.array_equal(first[1], again[1]) and np.array_equal(first[2], again[2])
 
 
-def drop(dyn, law, r0=np.array([5.0, -3.0, 12.0]), v0=np.array([4.0, 2.0, -6.0])):
+DROP_R0, DROP_V0 = np.array([5.0, -3.0, 12.0]), np.array([4.0, 2.0, -6.0])
+
+
+def drop(dyn, law, r0=DROP_R0, v0=DROP_V0):
     """Steps from (r0, v0) under ``law`` until touchdown; the last step's result."""
     t, r, v = 0.0, r0, v0
     for _ in range(200):

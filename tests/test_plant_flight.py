@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -53,7 +54,7 @@ def propagate_rk4(u, gusts):
     for k, uk in enumerate(u):
         t0, t1 = k * DT, (k + 1) * DT
         cuts = [t0, *gusts.switches_between(t0, t1).tolist(), t1]
-        for a, b in zip(cuts[:-1], cuts[1:]):
+        for a, b in pairwise(cuts):
             y = _rk4(y, b - a, uk, gusts.at(np.asarray(0.5 * (a + b))))
         out.append(y)
     return np.array(out)
@@ -76,7 +77,7 @@ def plan_zoh(gusts, tol=1e-6, max_iter=20):
     rhs = np.concatenate([RF - R0 - V0 * T_FINAL + 0.5 * G0 * T_FINAL**2 * np.array([0, 0, 1.0]),
                           VF - V0 + G0 * T_FINAL * np.array([0, 0, 1.0])])
     lam = np.linalg.solve(jac, rhs)
-    err_old = None
+    err_old = step = None
     for _ in range(max_iter):
         u = np.outer(b, lam[:3]) + DT * lam[3:]
         states = propagate_rk4(u, gusts)
@@ -106,15 +107,17 @@ def thrust_from_setpoint(sp_ned):
 def reference_touchdown(sp, gusts):
     """Independent high-accuracy flight of the ZOH setpoints; the touchdown state."""
     y = np.concatenate([R0, V0])
-    ground = lambda _t, s: s[2]
+    def ground(_t, s):
+        return s[2]
+
     ground.terminal, ground.direction = True, -1.0
     for k in range(10 * len(sp)):
         u = thrust_from_setpoint(sp[k] if k < len(sp) else FREE_FALL)
         t0, t1 = k * DT, (k + 1) * DT
         cuts = [t0, *gusts.switches_between(t0, t1).tolist(), t1]
-        for a, b in zip(cuts[:-1], cuts[1:]):
+        for a, b in pairwise(cuts):
             w = gusts.at(np.asarray(0.5 * (a + b)))
-            sol = solve_ivp(lambda _t, s: np.concatenate([s[3:], perturbation(s[:3], s[3:], w, FALCON9) + u]),
+            sol = solve_ivp(lambda _t, s, w=w, u=u: np.concatenate([s[3:], perturbation(s[:3], s[3:], w, FALCON9) + u]),
                             (a, b), y, method="DOP853", rtol=1e-13, atol=1e-12, events=ground)
             if sol.t_events[0].size:
                 return float(sol.t_events[0][0]), sol.y_events[0][0]

@@ -7,6 +7,7 @@ import random
 import socket
 import struct
 import time
+from itertools import pairwise
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
@@ -70,21 +71,24 @@ def test_streams_rates_and_contents(launch):
     msgs = off.collect(1.5)
     elapsed = time.monotonic() - t0
     gmsgs = gcs.collect(0.1)  # the backlog of the same 1.5 s
-    count = lambda ms, t: sum(m.get_type() == t for m in ms)
+
+    def count(ms, t):
+        return sum(m.get_type() == t for m in ms)
+
     # State every 20 ms sim time (= wall time here), the others at 10 Hz, status at 1 Hz.
     assert abs(count(msgs, "LOCAL_POSITION_NED") - 50 * elapsed) <= 8
     for t in ("ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE"):
         assert abs(count(msgs, t) - 10 * elapsed) <= 3, t
         if t != "EXTENDED_SYS_STATE":  # (it has no time field)
             ms = stamps(msgs, t)
-            assert set(b - a for a, b in zip(ms, ms[1:])) == {100}, t
+            assert set(b - a for a, b in pairwise(ms)) == {100}, t
     for t in ("SYS_STATUS", "HOME_POSITION", "HEARTBEAT"):
         assert 1 <= count(msgs, t) <= 3, t
     gcs_ms = [m.time_boot_ms for m in gmsgs if m.get_type() == "LOCAL_POSITION_NED"]
-    assert len(gcs_ms) > 5 and set(b - a for a, b in zip(gcs_ms, gcs_ms[1:])) == {100}  # 10 Hz there
+    assert len(gcs_ms) > 5 and set(b - a for a, b in pairwise(gcs_ms)) == {100}  # 10 Hz there
     lpn = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
     assert all(m.time_boot_ms % 20 == 0 for m in lpn)
-    assert all(b.time_boot_ms - a.time_boot_ms == 20 for a, b in zip(lpn, lpn[1:]))
+    assert all(b.time_boot_ms - a.time_boot_ms == 20 for a, b in pairwise(lpn))
     # Frozen initial state, NED: (n, e, d) = (y, x, -z).
     assert (lpn[-1].x, lpn[-1].y, lpn[-1].z) == (-50.0, 100.0, -9000.0)
     assert (lpn[-1].vx, lpn[-1].vy, lpn[-1].vz) == (5.0, -10.0, 400.0)
@@ -144,7 +148,7 @@ def test_set_and_get_message_interval(launch):
     att = mavlink2.MAVLINK_MSG_ID_ATTITUDE
     assert gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, att, 200_000).result == 0
     ms = stamps(gcs.collect(1.2), "ATTITUDE")[1:]  # the first may be from the old schedule
-    assert len(ms) >= 3 and set(b - a for a, b in zip(ms, ms[1:])) == {200}  # 5 Hz, sim time
+    assert len(ms) >= 3 and set(b - a for a, b in pairwise(ms)) == {200}  # 5 Hz, sim time
     ack = gcs.command(mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, att)
     assert ack.result == 0 and gcs.recv("MESSAGE_INTERVAL", 2.0).interval_us == 200_000
     assert gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1).result == 0
@@ -154,7 +158,7 @@ def test_set_and_get_message_interval(launch):
     # backlog first: an unread client socket overflows after ~2 s of streams.)
     off.collect(0.05)
     ms = stamps(off.collect(0.5), "ATTITUDE")
-    assert len(ms) >= 3 and set(b - a for a, b in zip(ms, ms[1:])) == {100}, str(ms)
+    assert len(ms) >= 3 and set(b - a for a, b in pairwise(ms)) == {100}, str(ms)
     assert gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100).result == mavlink2.MAV_RESULT_DENIED
 
 
@@ -320,5 +324,5 @@ def test_speedup_runs_sim_time_faster(launch):
     t0 = time.monotonic()
     ms = stamps(off.collect(0.6), "LOCAL_POSITION_NED")
     wall = time.monotonic() - t0
-    assert set(b - a for a, b in zip(ms, ms[1:])) == {20}  # every step still reported
+    assert set(b - a for a, b in pairwise(ms)) == {20}  # every step still reported
     assert (ms[-1] - ms[0]) / 1000.0 == pytest.approx(5 * wall, rel=0.2)

@@ -58,7 +58,8 @@ def test_the_subscriber_snippet_prints_the_states(tmp_path):
 def test_the_several_machines_commands_on_loopback(tmp_path):
     port = free_tcp_port()
     router = start(["router", "--zenoh-listen", f"tcp/127.0.0.1:{port}"])
-    logger = start(["log", "--zenoh-mode", "client", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "logs")])
+    logger = start(["log", "--zenoh-mode", "client", "--zenoh-connect", f"tcp/127.0.0.1:{port}",
+                    "--out", str(tmp_path / "logs")])
     try:
         with PlantProcess(["--lockstep", "--exit-on-touchdown", "--wind", "uni", "--seed", "2"]) as plant:
             node = subprocess.run(

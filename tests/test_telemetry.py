@@ -178,7 +178,7 @@ def test_one_publisher_two_loggers_receive_all_20000(procs, tmp_path):
         assert tm.stats.delivered == n and tm.stats.failed == 0
         for out in outs:
             assert wait_lines(out, n, 30) == n
-    for proc, out in zip(loggers, outs):
+    for proc, out in zip(loggers, outs, strict=True):
         report = stop(proc)
         assert report["total"] == n and report["gaps"] == {} and report["errors"] == {}
         records = jsonl(out)
@@ -459,7 +459,7 @@ def test_default_config_peers_meet_at_the_rendezvous(procs, tmp_path):
         assert tm.flush(10)
         for out in outs:
             assert wait_lines(out, 500, 20) == 500
-    for proc, out in zip(loggers, outs):
+    for proc, out in zip(loggers, outs, strict=True):
         stop(proc)
         assert seqs(jsonl(out), "pub") == list(range(500))
 
