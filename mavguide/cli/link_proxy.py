@@ -56,7 +56,7 @@ def host_port(text: str) -> tuple[str, int]:
         info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
     except OSError:
         raise argparse.ArgumentTypeError(f"cannot resolve host {host!r}") from None
-    return info[0][4][0], int(port)
+    return str(info[0][4][0]), int(port)  # AF_INET: the address is an IP string
 
 
 def window(text: str) -> tuple[float, float]:

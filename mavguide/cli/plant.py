@@ -60,7 +60,7 @@ def address(text: str) -> tuple[str, int]:
         info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
     except OSError:
         raise argparse.ArgumentTypeError(f"cannot resolve host {host!r}") from None
-    return info[0][4][0], int(port)
+    return str(info[0][4][0]), int(port)  # AF_INET: the address is an IP string
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,6 +5,7 @@ import json
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -15,8 +16,8 @@ class ProgressMonitor:
     def __init__(self, zenoh_config: Path | None, vehicle: str):
         self.zenoh_config = zenoh_config
         self.vehicle = vehicle
-        self._state = {}
-        self._plan = {}
+        self._state: dict[str, Any] = {}  # the latest fields of the state and plan topics
+        self._plan: dict[str, Any] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 

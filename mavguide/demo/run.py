@@ -26,6 +26,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -59,7 +60,7 @@ class DemoSettings:
     zenoh_isolated: bool = False  # private per-run Zenoh configs instead of the loopback default
 
 
-def initial_state(seed: int):
+def initial_state(seed: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """A random initial state inside the paper's ranges (DESIGN.md section 3)."""
     rng = np.random.default_rng([seed, 424242])
     r0 = rng.uniform(PAPER_R0_LOW, PAPER_R0_HIGH).round(2)
@@ -89,12 +90,15 @@ class Processes:
     def __init__(self, run_dir: Path):
         self.run_dir = run_dir
         self.procs: dict[str, subprocess.Popen] = {}
-        self._files = []
+        self._files: list[IO[str]] = []
 
     def start(self, name: str, args: list[str], stdout_file: str | None = None) -> subprocess.Popen:
         log = open(self.run_dir / f"{name}.log", "w")
-        out = open(self.run_dir / stdout_file, "w") if stdout_file else subprocess.DEVNULL
-        self._files += [log] + ([out] if stdout_file else [])
+        self._files.append(log)
+        out: IO[str] | int = subprocess.DEVNULL
+        if stdout_file:
+            out = open(self.run_dir / stdout_file, "w")
+            self._files.append(out)
         proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=_child_env(),
                                 start_new_session=True)  # Ctrl-C reaches the demo alone; it stops them in order
         self.procs[name] = proc
@@ -157,6 +161,7 @@ def fly(settings: DemoSettings) -> dict:
     run = settings.run_dir.resolve()  # the children get absolute paths: they may run anywhere
     run.mkdir(parents=True, exist_ok=True)
     r0, v0 = (settings.r0, settings.v0) if settings.r0 is not None else initial_state(settings.seed)
+    assert v0 is not None, "give both r0 and v0, or neither"
     mav_port = _free_port(socket.SOCK_DGRAM)
     zenoh_cfg = _zenoh_configs(run) if settings.zenoh_isolated else None
 

@@ -43,7 +43,8 @@ class Progress:
 
     @classmethod
     def for_tasks(cls, tasks: list[Task], workers: int, stream: TextIO) -> Progress:
-        pending, prior_total = {}, {}
+        pending: dict[str, int] = {}  # kind -> tasks
+        prior_total: dict[str, float] = {}  # kind -> sum of the prior time estimates (s)
         for task in tasks:
             pending[task.kind] = pending.get(task.kind, 0) + 1
             prior_total[task.kind] = prior_total.get(task.kind, 0.0) + task.prior_s
@@ -112,7 +113,8 @@ def run_pool(tasks: list[Task], tables: dict[str, CsvTable], workers: int, strea
         os.environ.setdefault(var, "1")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init)
-    queue, in_flight = iter(tasks), {}
+    queue = iter(tasks)
+    in_flight: dict[Future, Task] = {}
     written = 0
     try:
         _submit(pool, queue, in_flight, TASKS_IN_FLIGHT_PER_WORKER * workers)

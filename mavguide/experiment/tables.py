@@ -54,16 +54,18 @@ class CsvTable:
         lines = text.splitlines(keepends=True)
         if not lines or lines[0].rstrip("\r\n").split(",") != list(self.fields):
             raise FolderError(f"{self.path} does not have the expected header; use another --out")
-        good, dropped = [lines[0]], 0
+        good, rows, dropped = [lines[0]], [], 0
         for line in lines[1:]:
             # A line without its newline was cut mid-write (Ctrl-C, kill, full disk).
-            if line.endswith("\n") and self._parse(line) is not None:
+            row = self._parse(line) if line.endswith("\n") else None
+            if row is not None:
                 good.append(line)
+                rows.append(row)
             else:
                 dropped += 1
         if dropped:
             self.path.write_text("".join(good))
-        keys = {self.key(self._parse(line)) for line in good[1:]}
+        keys = {self.key(row) for row in rows}
         return keys, dropped
 
     def _parse(self, line: str) -> dict | None:

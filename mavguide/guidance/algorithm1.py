@@ -226,7 +226,7 @@ def warm_up() -> None:
     """
     from mavguide.model.gusts import GustProfile
 
-    env = Environment(gusts=GustProfile([1.0], [[0.0, 0.0], [1.0, 1.0]]))
+    env = Environment(gusts=GustProfile(np.array([1.0]), np.array([[0.0, 0.0], [1.0, 1.0]])))
     plan = plan_landing([10.0, 10.0, 1000.0], [0.0, 0.0, -50.0], np.zeros(3), np.array([0.0, 0.0, -0.1]),
                         env, PlanOptions(N=3, M=20))
     plan_landing(plan.r0, plan.v0, np.zeros(3), np.array([0.0, 0.0, -0.1]), env, PlanOptions(N=3, M=20),

@@ -26,6 +26,7 @@ A spurious or non-finite iterate is never returned as a solution.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,9 +68,10 @@ class ReferenceSolution:
     cost: float
     nodes: int
     compute_s: float
-    sol: object = field(default=None, repr=False)
+    sol: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
     t0: float = 0.0
-    lam_v: object = field(default=None, repr=False)  # plan time t (n,) -> lambda_v (n, 3); from sol when None
+    # plan time t (n,) -> lambda_v (n, 3); from sol when None
+    lam_v: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def success(self) -> bool:
@@ -84,7 +86,11 @@ class ReferenceSolution:
         """``a_c(t) = -lambda_v(t)`` at plan time ``t`` (scalar -> (3,), array -> (n, 3))."""
         t = np.asarray(t, dtype=float)
         times = np.atleast_1d(t)
-        lam_v = self.lam_v(times) if self.lam_v is not None else self.sol(times / self.T)[9:12].T
+        if self.lam_v is not None:
+            lam_v = self.lam_v(times)
+        else:
+            assert self.sol is not None, "the reference solve has no usable solution"
+            lam_v = self.sol(times / self.T)[9:12].T
         return -lam_v[0] if t.ndim == 0 else -lam_v
 
 

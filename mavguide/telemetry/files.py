@@ -22,8 +22,9 @@ import logging
 import os
 import struct
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import IO, Any
 
 log = logging.getLogger(__name__)
 
@@ -176,7 +177,7 @@ def repair_text(path: Path) -> int:
 class _Appender:
     """What every log file shares: flush often, fsync and close at the end."""
 
-    _file = None
+    _file: IO[Any]  # opened by each subclass's __init__ (text or binary)
 
     def flush(self) -> None:
         self._file.flush()
@@ -191,6 +192,10 @@ class _Appender:
 
 class _HeldAppender(_Appender):
     """An appender whose records reach the file only on :meth:`flush`."""
+
+    _joiner: str | bytes  # joins the held records: str for text files, bytes for binary
+    _held: list
+    held_bytes: int
 
     def _hold(self, record) -> None:
         self._held.append(record)
@@ -242,6 +247,7 @@ def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
     Empty lists and dicts stay as values.
     """
     out = {} if out is None else out
+    items: Iterable[tuple[Any, Any]]
     if type(value) is dict and value:
         items = value.items()
     elif type(value) is list and value:
@@ -380,6 +386,7 @@ class AppenderPool:
             _, oldest = self._open.popitem(last=False)
             self._close(oldest, sync=False)
         path = self.out / name
+        appender: CsvAppender | TlogAppender
         if name.endswith(".tlog"):
             appender = TlogAppender(path, repair=repair)
         else:

@@ -305,7 +305,8 @@ class LogWriter:
         self._jsonl.flush()
         if self._jsonl.size() <= start:
             return
-        restored, lost = Counter(), Counter()
+        restored: Counter[str] = Counter()  # records rebuilt, per file
+        lost: Counter[str] = Counter()  # frames the JSONL has no bytes of, per file
         for name, args in missing_records(self.out, self.out / JSONL_NAME, start):
             if args is None:
                 lost[name] += 1

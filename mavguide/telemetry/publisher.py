@@ -291,6 +291,7 @@ class TelemetryPublisher:
         expected = len(self.loggers())
         if expected == 0:
             return True
+        assert self._session is not None  # loggers are seen only through an open session
         replies = self._session.get(f"{BARRIER}/**", target=zenoh.QueryTarget.ALL,
                                     consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
         confirmed = sum(1 for reply in replies if reply.ok is not None)
@@ -360,6 +361,7 @@ class TelemetryPublisher:
                             self.name, self.max_queue)
             return
         # Stamped here, not at delivery: the timestamp is the publish time.
+        assert self._session is not None  # the callers ran _check_open()
         stamp = self._session.new_timestamp()
         self._queue.put((key, payload, encoding, stamp, f"{self.name}/{seq}".encode()))
         pending = self._stats.pending
@@ -384,6 +386,8 @@ class TelemetryPublisher:
     def _deliver(self) -> None:
         """Delivery thread: put every queued message, in order, until _STOP."""
         publishers: dict[str, zenoh.Publisher] = {}
+        session = self._session
+        assert session is not None  # the thread starts once the session is open
         while True:
             item = self._queue.get()
             if item is _STOP:
@@ -392,7 +396,7 @@ class TelemetryPublisher:
             try:
                 pub = publishers.get(key)
                 if pub is None:
-                    pub = publishers[key] = self._session.declare_publisher(
+                    pub = publishers[key] = session.declare_publisher(
                         key, encoding=zenoh.Encoding(encoding),
                         congestion_control=zenoh.CongestionControl.BLOCK,
                         reliability=zenoh.Reliability.RELIABLE)

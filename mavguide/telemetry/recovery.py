@@ -63,7 +63,7 @@ def _last_record(path: Path) -> tuple | None:
     return None if row is None or len(row) < 2 else ("csv", (row[0], row[1]))
 
 
-def _derived_lines(jsonl: Path, start: int) -> Iterator[tuple[str, str, tuple | None, tuple | None]]:
+def _derived_lines(jsonl: Path, start: int) -> Iterator[tuple[str, str, tuple, tuple | None]]:
     """``(file, kind, match, write arguments)`` of each JSONL line from ``start`` with a record."""
     with open(jsonl, "rb") as f:
         f.seek(start)
@@ -77,7 +77,7 @@ def _derived_lines(jsonl: Path, start: int) -> Iterator[tuple[str, str, tuple | 
                 yield found
 
 
-def _derived(r: dict) -> tuple[str, str, tuple | None, tuple | None] | None:
+def _derived(r: dict) -> tuple[str, str, tuple, tuple | None] | None:
     """The file and record of one JSONL line, as ``LogWriter.write`` made them."""
     key, payload, rx, ts = r.get("key"), r.get("payload"), r.get("rx"), r.get("ts")
     if not isinstance(key, str) or not isinstance(rx, float) or "encoding" in r \
@@ -98,8 +98,10 @@ def _derived(r: dict) -> tuple[str, str, tuple | None, tuple | None] | None:
     stamp = ts if ts is not None else rx
     stamp_us = int(round(stamp * 1e6))
     try:
-        packet = bytes.fromhex(frame)
-    except (TypeError, ValueError):  # written by a logger that did not keep the bytes
+        packet = bytes.fromhex(frame) if isinstance(frame, str) else None
+    except ValueError:
+        packet = None
+    if packet is None:  # written by a logger that did not keep the bytes
         return name, "lost", (stamp_us, None), None
     if not is_whole_frame(packet):
         return None

@@ -7,6 +7,7 @@ and is the independent reference of the compiled RK4 in the tests.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from itertools import pairwise
 
 import numpy as np
@@ -43,14 +44,18 @@ def run(env, law: ThrustLaw, t0: float, r0: np.ndarray, v0: np.ndarray, t_end: f
                 if solver.status == "failed":
                     return _rk4.S_NON_FINITE, solver.t, *_split(solver.y), clipped[0], f"DOP853 failed: {message}"
                 if ground and y_old[2] >= 0.0 >= solver.y[2]:
-                    dense = solver.dense_output()
-                    tau, y_hit = locate_ground(lambda s, dense=dense, t_old=t_old: dense(t_old + s), y_old, solver.y,
+                    tau, y_hit = locate_ground(_from(solver.dense_output(), t_old), y_old, solver.y,
                                                solver.t - t_old, solver.t)
                     return _rk4.S_CROSSED, t_old + tau, *_split(y_hit), clipped[0], ""
         except _NonFinite:
             return _rk4.S_NON_FINITE, a, *_split(y), clipped[0], "non-finite right-hand side"
         y = solver.y
     return _rk4.S_END, t_end, *_split(y), clipped[0], ""
+
+
+def _from(dense, t0: float) -> Callable[[float], np.ndarray]:
+    """The dense output as a function of the offset from ``t0``."""
+    return lambda s: dense(t0 + s)
 
 
 def _split(y: np.ndarray):

@@ -25,6 +25,7 @@ Used by the plant (:class:`mavguide.truth.dynamics.Dynamics`), the evaluator
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,8 +105,9 @@ def _run_rk4(env: Environment, law: ThrustLaw, t0: float, r0: np.ndarray, v0: np
     return status, t, r, v, clipped, "non-finite state" if status == _rk4.S_NON_FINITE else ""
 
 
-#: Integration methods by name.
-METHODS = {"rk4": _run_rk4, "dop853": _dop853.run}
+#: Integration methods by name: ``(env, law, t0, r0, v0, t_end, limit, ground, **options)
+#: -> (status, t, r, v, clipped, message)``; the options differ per method.
+METHODS: dict[str, Callable[..., tuple]] = {"rk4": _run_rk4, "dop853": _dop853.run}
 
 
 def integrate(env: Environment, law: ThrustLaw, t_span: tuple[float, float], r0, v0,

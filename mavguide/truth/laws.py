@@ -68,15 +68,20 @@ class ThrustLaw:
         """``u(t) = function(t - origin)``."""
         return cls(FUNCTION, origin=float(origin), function=function)
 
-    def unclipped(self, t: float, f: np.ndarray) -> np.ndarray:
-        """The commanded thrust at time ``t`` where the perturbation is ``f``, before the limit."""
+    def unclipped(self, t: float, f: np.ndarray | None) -> np.ndarray:
+        """The commanded thrust at time ``t`` where the perturbation is ``f``, before the limit.
+
+        Only ``"hold"`` reads ``f``; the other laws take None.
+        """
         if self.kind == VECTOR:
             return self.vector
         if self.kind == HOLD:
+            assert f is not None, "a hold law needs the perturbation f"
             return -f
         if self.kind == LINEAR:
             return self.vector + self.rate * (t - self.origin)
         if self.kind == FUNCTION:
+            assert self.function is not None  # __post_init__: a function law has one
             return np.asarray(self.function(t - self.origin), dtype=float)
         return np.zeros(3)
 
