@@ -70,6 +70,7 @@ class PlantApp:
                 self._flush()  # keep replies in order with the frames they cause
 
     def _real_time_frames(self, wall: float) -> None:
+        assert self.pacer is not None  # real time only
         for _ in range(MAX_CATCH_UP):
             if self.pacer.due(self.vehicle.k + 1) > wall:
                 return

@@ -13,12 +13,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from pymavlink import mavutil
 
+from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
-from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: E402
 
 
 def free_udp_port() -> int:
@@ -41,7 +43,7 @@ class PlantProcess:
     Use as a context manager: the process is always terminated (then killed) on exit.
     """
 
-    def __init__(self, args: list[str] = (), offboard_port: int | None = None, gcs_port: int | None = None):
+    def __init__(self, args: Sequence[str] = (), offboard_port: int | None = None, gcs_port: int | None = None):
         self.offboard_port = offboard_port or free_udp_port()
         self.gcs_port = gcs_port or free_udp_port()
         self._dir = tempfile.TemporaryDirectory(prefix="plant_")

@@ -76,9 +76,9 @@ class UdpLink:
                 self.counters.send_errors += 1
                 log.debug("%s: send to %s failed: %s", self.name, dest, exc)
 
-    def receive(self) -> list[tuple[object, Address]]:
+    def receive(self) -> list[tuple[mavlink.MAVLink_message, Address]]:
         """Read the pending datagrams; return the valid messages with their sender."""
-        out = []
+        out: list[tuple[mavlink.MAVLink_message, Address]] = []
         for _ in range(MAX_BURST):
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)

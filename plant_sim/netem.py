@@ -261,6 +261,7 @@ class FaultyLink:
                 self._inject_garbage(now)
                 for key, _ in sel.select(self._timeout(time.monotonic())):
                     if key.data is not None:
+                        assert isinstance(key.fileobj, socket.socket)  # registered above: a data key is a socket
                         self._receive(key.fileobj, key.data)
 
     def _timeout(self, now: float) -> float | None:
@@ -291,6 +292,7 @@ class FaultyLink:
         """Decide the fate of a datagram that arrived at ``now`` (monotonic) and
         waited ``lag`` s in the kernel before we read it."""
         u = d.rng.random(DRAWS_PER_DATAGRAM)  # drawn for every datagram: fates stay aligned to n
+        assert self.started_at is not None  # set by start() before the thread runs
         with self._lock:
             c = d.counters
             c.received += 1
@@ -320,6 +322,7 @@ class FaultyLink:
             self._deliver(d, data, count="delivered")
 
     def _deliver(self, d: _Direction, data: bytes, count: str) -> None:
+        dest: Address | None
         if d.name == "down":
             sock, dest = self._node_sock, self.node
         else:

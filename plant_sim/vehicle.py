@@ -110,7 +110,7 @@ class PlantVehicle:
         services = [self.offboard, self.telemetry, ActionService(self), ParamService(self), MissionService(self),
                     FtpService(self), TimesyncService(self), HeartbeatService(self)]
         services.append(CommandService(self, services))
-        self._handlers = {}
+        self._handlers: dict[str, Callable] = {}  # MAVLink message type -> its service's handler
         for service in services:
             for name, handler in service.messages.items():
                 if name in self._handlers:
@@ -134,8 +134,10 @@ class PlantVehicle:
     def scenario_time(self) -> float:
         """``scen_t`` of the current frame (-1 before the scenario starts)."""
         if self.phase == FLIGHT:
+            assert self.k0 is not None  # set when the flight starts
             return (self.k - self.k0) / self.cfg.rate
         if self.over:
+            assert self.t_end is not None  # set at touchdown or loss
             return self.t_end
         return 0.0 if self.armed and self.mode == px4_modes.OFFBOARD else -1.0  # would start now
 

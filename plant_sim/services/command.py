@@ -45,7 +45,8 @@ class CommandService(Service):
         if not for_me(msg.target_system, msg.target_component):
             return  # for another system or component: not ours to answer
         handler = self._commands.get(msg.command)
-        result, extra = mavlink.MAV_RESULT_UNSUPPORTED, []
+        extra: list = []  # messages sent after the COMMAND_ACK
+        result = mavlink.MAV_RESULT_UNSUPPORTED
         if handler is not None:
             try:
                 result, extra = handler([float(x) for x in params], origin, wall)

@@ -15,7 +15,7 @@ log = logging.getLogger(__name__)
 
 
 class HeartbeatService(Service):
-    def __init__(self, vehicle):
+    def __init__(self, vehicle) -> None:
         super().__init__(vehicle)
         self._peers_seen: set = set()
 

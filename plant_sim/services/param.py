@@ -26,6 +26,7 @@ class ParamService(Service):
     def _value(self, index: int):
         params = self.vehicle.params
         param = params.by_index(index)
+        assert param is not None  # the callers pass the index of an existing parameter
         return mk.param_value(param.name, param.value, len(params), index)
 
     def on_request_list(self, msg, origin: Origin, wall: float) -> None:

@@ -71,7 +71,9 @@ class TelemetryService(Service):
 
     def get_interval(self, p, origin: Origin, wall: float):
         mid = as_int(p[0])
-        interval = self.vehicle.streams[origin.link].interval_us(mid) if mid is not None else None
+        if mid is None:
+            return DENIED, []
+        interval = self.vehicle.streams[origin.link].interval_us(mid)
         if interval is None:
             return DENIED, []
         if interval == 0:  # every frame
