@@ -14,7 +14,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 from mavguide.mavlink.dialect import mavlink
-
 from plant_sim.config import COMPID, SYSID, Address
 
 log = logging.getLogger("plant_sim.links")
@@ -77,9 +76,9 @@ class UdpLink:
                 self.counters.send_errors += 1
                 log.debug("%s: send to %s failed: %s", self.name, dest, exc)
 
-    def receive(self) -> list[tuple[object, Address]]:
+    def receive(self) -> list[tuple[mavlink.MAVLink_message, Address]]:
         """Read the pending datagrams; return the valid messages with their sender."""
-        out = []
+        out: list[tuple[mavlink.MAVLink_message, Address]] = []
         for _ in range(MAX_BURST):
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)

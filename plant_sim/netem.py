@@ -215,7 +215,7 @@ class FaultyLink:
     def plant_address(self) -> Address | None:
         return self._plant
 
-    def start(self) -> "FaultyLink":
+    def start(self) -> FaultyLink:
         if self._thread is not None:
             raise RuntimeError("FaultyLink already started")
         self.started_at = time.monotonic()
@@ -234,7 +234,7 @@ class FaultyLink:
         for sock in (self._vehicle_sock, self._node_sock, self._wake_r, self._wake_w):
             sock.close()
 
-    def __enter__(self) -> "FaultyLink":
+    def __enter__(self) -> FaultyLink:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -261,6 +261,7 @@ class FaultyLink:
                 self._inject_garbage(now)
                 for key, _ in sel.select(self._timeout(time.monotonic())):
                     if key.data is not None:
+                        assert isinstance(key.fileobj, socket.socket)  # registered above: a data key is a socket
                         self._receive(key.fileobj, key.data)
 
     def _timeout(self, now: float) -> float | None:
@@ -291,6 +292,7 @@ class FaultyLink:
         """Decide the fate of a datagram that arrived at ``now`` (monotonic) and
         waited ``lag`` s in the kernel before we read it."""
         u = d.rng.random(DRAWS_PER_DATAGRAM)  # drawn for every datagram: fates stay aligned to n
+        assert self.started_at is not None  # set by start() before the thread runs
         with self._lock:
             c = d.counters
             c.received += 1
@@ -320,6 +322,7 @@ class FaultyLink:
             self._deliver(d, data, count="delivered")
 
     def _deliver(self, d: _Direction, data: bytes, count: str) -> None:
+        dest: Address | None
         if d.name == "down":
             sock, dest = self._node_sock, self.node
         else:

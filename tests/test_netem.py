@@ -32,7 +32,8 @@ class Ends:
 
     def send_one(self, link: FaultyLink, direction: str, i: int) -> float:
         """Datagram number ``i`` in ``direction``; returns its send time."""
-        sock, dest = (self.plant, link.vehicle_side_address) if direction == "down" else (self.node, link.node_side_address)
+        sock, dest = ((self.plant, link.vehicle_side_address) if direction == "down"
+                      else (self.node, link.node_side_address))
         t = time.monotonic()
         sock.sendto(RECORD.pack(i, t), dest)
         return t
@@ -86,7 +87,7 @@ def _receive(sock: socket.socket, got: list, done: threading.Event, quiet: float
             finishing, last = True, time.monotonic()
         try:
             data = sock.recv(65535)
-        except socket.timeout:
+        except TimeoutError:
             continue
         last = time.monotonic()
         if len(data) == RECORD.size:
@@ -292,7 +293,7 @@ def test_garbage_is_random_bytes_at_the_configured_rate(ends):
     try:
         while True:
             sizes.append(len(ends.node.recv(65535)))
-    except socket.timeout:
+    except TimeoutError:
         pass
     assert len(sizes) == stats.garbage
     assert poisson.ppf(TAIL / 2, rate * duration) <= stats.garbage <= poisson.isf(TAIL / 2, rate * elapsed)
@@ -373,7 +374,7 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
     port = ends.plant.getsockname()[1]  # a known free port: hand it to the proxy
     ends.plant.close()
     proc = subprocess.Popen([sys.executable, "-m", "mavguide.cli.link_proxy", "--vehicle-side", f"127.0.0.1:{port}",
-                             "--node", "%s:%d" % ends.node.getsockname(), "--loss", "1", "--loss-down", "0",
+                             "--node", "{}:{}".format(*ends.node.getsockname()), "--loss", "1", "--loss-down", "0",
                              "--dup-down", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=REPO_ROOT)
     try:
@@ -385,7 +386,7 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
             try:
                 got.append(ends.node.recvfrom(100))
                 got.append(ends.node.recvfrom(100))
-            except socket.timeout:
+            except TimeoutError:
                 pass
         assert [g[0] for g in got[:2]] == [b"x", b"x"]  # duplicated down
         ends.node.sendto(b"y", got[0][1])  # lost up

@@ -31,7 +31,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.guidance import _kernels as _k
-from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, cost, linear_trajectory, solve_nonautonomous_time
+from mavguide.guidance.linear import (
+    Forcing,
+    autonomous_time,
+    coefficients,
+    cost,
+    linear_trajectory,
+    solve_nonautonomous_time,
+)
 from mavguide.model.physics import Environment
 
 INTEGRATION_METHODS = ("cubic", "linear", "trapezoid", "rectangle")
@@ -86,7 +93,7 @@ class PlanOptions:
             raise ValueError(f"tol must be positive (got {self.tol})")
 
     @classmethod
-    def paper(cls, N: int = 50, M: int = 1000) -> "PlanOptions":
+    def paper(cls, N: int = 50, M: int = 1000) -> PlanOptions:
         """The paper's plain variant: fixed N, uniform nodes, trapezoidal rule."""
         return cls(N=N, M=M, tol=None, integration="trapezoid", switch_nodes=False)
 
@@ -219,7 +226,7 @@ def warm_up() -> None:
     """
     from mavguide.model.gusts import GustProfile
 
-    env = Environment(gusts=GustProfile([1.0], [[0.0, 0.0], [1.0, 1.0]]))
+    env = Environment(gusts=GustProfile(np.array([1.0]), np.array([[0.0, 0.0], [1.0, 1.0]])))
     plan = plan_landing([10.0, 10.0, 1000.0], [0.0, 0.0, -50.0], np.zeros(3), np.array([0.0, 0.0, -0.1]),
                         env, PlanOptions(N=3, M=20))
     plan_landing(plan.r0, plan.v0, np.zeros(3), np.array([0.0, 0.0, -0.1]), env, PlanOptions(N=3, M=20),
@@ -255,7 +262,7 @@ def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
 
 
 def _failed(message: str, r0, v0, t0: float, start: float, iterations: int = 0,
-            T_history=np.empty(0)) -> Plan:
+            T_history=()) -> Plan:
     """A failed plan: NaN time and coefficients, the message, what was tried."""
     nan3 = np.full(3, np.nan)
     return Plan(
