@@ -352,7 +352,7 @@ def run_cli(*args: str, timeout: float = 20.0) -> subprocess.CompletedProcess:
     (["--node", "127.0.0.1:9", "--blackout", "3:-1"], "must be >= 0"),
     (["--node", "localhost"], "argument --node: expected HOST:PORT"),
     (["--node", "127.0.0.1:9", "--seed", "-4"], "argument --seed: must be >= 0"),
-    (["--node", "127.0.0.1:9", "--max-queue", "0"], "--max-queue must be >= 1"),
+    (["--node", "127.0.0.1:9", "--max-queue", "0"], "argument --max-queue: must be >= 1"),
     ([], "the following arguments are required: --node"),
 ])
 def test_cli_bad_input_is_one_line_and_exit_2(args, text):

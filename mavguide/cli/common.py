@@ -13,6 +13,7 @@ import argparse
 import json
 import math
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Callable
@@ -21,7 +22,7 @@ from typing import Any, NoReturn
 
 __all__ = [
     "ArgumentParser", "UsageError", "finite_float", "positive_float", "nonnegative_float",
-    "float_range", "int_range", "seed_type", "fail", "add_mavlink_argument", "add_zenoh_arguments",
+    "float_range", "int_range", "seed_type", "host_port", "fail", "add_mavlink_argument", "add_zenoh_arguments",
     "zenoh_settings", "read_json_file", "install_stop_handlers", "MAX_JSON_BYTES", "MAX_JSON_DEPTH",
 ]
 
@@ -62,7 +63,10 @@ def float_range(low: float | None = None, high: float | None = None, *,
 
     def parse(text: str) -> float:
         value = finite_float(text)
-        if low is not None and (value < low or (open_low and value == low)):
+        below = low is not None and (value < low or (open_low and value == low))
+        if (below or (high is not None and value > high)) and low is not None and high is not None:
+            raise argparse.ArgumentTypeError(f"must be in {'(' if open_low else '['}{low:g}, {high:g}]: {text!r}")
+        if below:
             raise argparse.ArgumentTypeError(f"must be {'>' if open_low else '>='} {low:g}: {text!r}")
         if high is not None and value > high:
             raise argparse.ArgumentTypeError(f"must be <= {high:g}: {text!r}")
@@ -83,14 +87,29 @@ def int_range(low: int, high: int) -> Callable[[str], int]:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}]: {text!r}")
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}: {text!r}")
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high}: {text!r}")
         return value
 
     return parse
 
 
 seed_type = int_range(0, MAX_SEED)
+
+
+def host_port(text: str, allow_zero: bool = False) -> tuple[str, int]:
+    """argparse type: ``HOST:PORT`` -> ``(ip, port)``, resolved once (port 0: an ephemeral port to bind)."""
+    host, sep, port = text.rpartition(":")
+    lowest = 0 if allow_zero else 1
+    if not sep or not host or not port.isdigit() or not lowest <= int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    try:
+        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
+    except OSError:
+        raise argparse.ArgumentTypeError(f"cannot resolve host {host!r}") from None
+    return str(info[0][4][0]), int(port)  # AF_INET: the address is an IP string
 
 
 def fail(prog: str, message: str, code: int = 2) -> int:

@@ -14,12 +14,12 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import socket
 import sys
 import threading
 from dataclasses import asdict
 
-from mavguide.cli.common import ArgumentParser, fail, finite_float, seed_type
+from mavguide.cli.common import ArgumentParser, fail, finite_float, float_range, host_port, int_range, seed_type
+from mavguide.defaults import OFFBOARD_PORT
 from plant_sim.netem import FaultyLink, Impairments
 
 PROG = "mavguide link-proxy"
@@ -35,28 +35,13 @@ _PER_DIRECTION = {
 }
 
 
-def _ranged(low: float, high: float):
-    def parse(text: str) -> float:
-        value = finite_float(text)
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}]: {text!r}")
-        return value
-    return parse
+TYPES = {"probability": float_range(0.0, 1.0), "milliseconds": float_range(0.0, 60_000.0),
+         "rate": float_range(0.0, 10_000.0)}
 
 
-TYPES = {"probability": _ranged(0.0, 1.0), "milliseconds": _ranged(0.0, 60_000.0), "rate": _ranged(0.0, 10_000.0)}
-
-
-def host_port(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` -> ``(ip, port)``; port 0 (bind an ephemeral port) is allowed."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    try:
-        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
-    except OSError:
-        raise argparse.ArgumentTypeError(f"cannot resolve host {host!r}") from None
-    return str(info[0][4][0]), int(port)  # AF_INET: the address is an IP string
+def _bindable(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` where port 0 (an ephemeral port) is allowed."""
+    return host_port(text, allow_zero=True)
 
 
 def window(text: str) -> tuple[float, float]:
@@ -75,10 +60,10 @@ def window(text: str) -> tuple[float, float]:
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="A faulty UDP link between the guidance node and a vehicle.")
-    p.add_argument("--vehicle-side", type=host_port, default=("127.0.0.1", 14540), metavar="HOST:PORT",
+    p.add_argument("--vehicle-side", type=_bindable, default=("127.0.0.1", OFFBOARD_PORT), metavar="HOST:PORT",
                    help="where the vehicle sends (bound here; default 127.0.0.1:14540)")
-    p.add_argument("--node", type=host_port, required=True, metavar="HOST:PORT", help="where the node listens")
-    p.add_argument("--node-side", type=host_port, default=("127.0.0.1", 0), metavar="HOST:PORT",
+    p.add_argument("--node", type=_bindable, required=True, metavar="HOST:PORT", help="where the node listens")
+    p.add_argument("--node-side", type=_bindable, default=("127.0.0.1", 0), metavar="HOST:PORT",
                    help="local address the node hears the proxy from (default 127.0.0.1:0, ephemeral)")
     for flag, (_, kind, text) in _PER_DIRECTION.items():
         p.add_argument(f"--{flag}", type=TYPES[kind], metavar="X", help=f"{text}; both directions")
@@ -91,8 +76,9 @@ def build_parser() -> ArgumentParser:
     for direction in ("up", "down"):
         p.add_argument(f"--blackout-{direction}", type=window, action="append", default=[], help=argparse.SUPPRESS)
     p.add_argument("--seed", type=seed_type, default=0, help="seed of every random choice, >= 0 (default 0)")
-    p.add_argument("--max-queue", type=int, default=10_000, metavar="N", help="datagrams in flight at most")
-    p.add_argument("--duration", type=_ranged(0.0, 1e7), default=0.0, metavar="S",
+    p.add_argument("--max-queue", type=int_range(1, 1_000_000), default=10_000, metavar="N",
+                   help="datagrams in flight at most")
+    p.add_argument("--duration", type=float_range(0.0, 1e7), default=0.0, metavar="S",
                    help="stop after S wall seconds (default 0: until SIGINT/SIGTERM)")
     p.add_argument("--quiet", action="store_true", help="no start line on stderr")
     p.epilog = ("Every impairment flag also has -up (node -> vehicle) and -down (vehicle -> node) forms, "
@@ -114,8 +100,6 @@ def impairments(args, direction: str) -> Impairments:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    if args.max_queue < 1:
-        return fail(PROG, "--max-queue must be >= 1")
     try:
         up, down = impairments(args, "up"), impairments(args, "down")
         link = FaultyLink(args.node, up=up, down=down, seed=args.seed, vehicle_side=args.vehicle_side,

@@ -22,7 +22,6 @@ from mavguide.cli.common import (
     int_range,
     zenoh_settings,
 )
-
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 
 PROG = "mavguide log"

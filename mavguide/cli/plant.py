@@ -8,10 +8,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import socket
 import sys
 
-from mavguide.cli.common import UsageError, float_range, read_json_file, seed_type
+from mavguide.cli.common import UsageError, float_range, host_port, read_json_file, seed_type
 from mavguide.defaults import (
     DEMO_R0,
     DEMO_V0,
@@ -51,18 +50,6 @@ distance = float_range(-MAX_DISTANCE, MAX_DISTANCE)
 speed = float_range(-MAX_SPEED, MAX_SPEED)
 
 
-def address(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` -> ``(ip, port)``, resolved once at start."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    try:
-        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
-    except OSError:
-        raise argparse.ArgumentTypeError(f"cannot resolve host {host!r}") from None
-    return str(info[0][4][0]), int(port)  # AF_INET: the address is an IP string
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Simulated rocket that speaks MAVLink 2 over UDP like a PX4 autopilot.")
     p.add_argument("--r0", nargs=3, type=distance, metavar=("X", "Y", "Z"), default=list(DEMO_R0),
@@ -79,9 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="step rate, at most 1000 (default %(default)s)")
     p.add_argument("--speedup", type=float_range(0.0, 1000.0, open_low=True), default=1.0, metavar="K",
                    help="real-time speed-up (default 1)")
-    p.add_argument("--gcs", type=address, default=("127.0.0.1", GCS_PORT), metavar="HOST:PORT",
+    p.add_argument("--gcs", type=host_port, default=("127.0.0.1", GCS_PORT), metavar="HOST:PORT",
                    help="where the ground-station link goes (default 127.0.0.1:%(default)s)")
-    p.add_argument("--offboard", type=address, default=("127.0.0.1", OFFBOARD_PORT), metavar="HOST:PORT",
+    p.add_argument("--offboard", type=host_port, default=("127.0.0.1", OFFBOARD_PORT), metavar="HOST:PORT",
                    help="where the offboard (companion) link goes")
     p.add_argument("--loss-timeout", type=float_range(0.0, MAX_TIMEOUT, open_low=True), default=LOSS_TIMEOUT,
                    metavar="S",

@@ -69,9 +69,13 @@ def _out_of_flight(node: GuidanceNode) -> str | None:
 
 
 def _wait_for_touchdown(node: GuidanceNode, seconds: float) -> None:
+    """Listen (without answering: a lockstep vehicle stays where it is) for a touchdown that
+    explains why the vehicle looks out of the flight."""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline and not (node.view.on_ground or "td_t" in node.view.touchdown):
-        node.step(0.05)
+        for rx in node.link.receive(0.05):
+            node.heard()
+            node.absorb(rx)
 
 
 def _wait_for_report(node: GuidanceNode) -> None:

@@ -29,9 +29,8 @@ from pathlib import Path
 
 import zenoh
 
-from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
-
 import mavguide.telemetry.keys as keys
+from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.files import AppenderPool, LogFileError, TextAppender, is_whole_frame
 from mavguide.telemetry.publisher import BARRIER
