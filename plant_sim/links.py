@@ -13,6 +13,7 @@ import socket
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink
 from plant_sim.config import COMPID, SYSID, Address
 
@@ -52,8 +53,7 @@ class UdpLink:
         self.sock.bind((bind_host, 0))
         self.sock.setblocking(False)
         self._encoder = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
-        self._parser = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
+        self._parser = DatagramParser()
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self.counters = LinkCounters()
 
@@ -96,21 +96,13 @@ class UdpLink:
     def parse(self, data: bytes) -> list:
         """Decode one datagram; [] (and a count) if anything in it is malformed."""
         self.counters.datagrams += 1
-        p = self._parser
-        p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
-        p.expected_length = mavlink.HEADER_LEN_V1 + 2
-        try:
-            msgs = p.parse_buffer(data) or []
-        except Exception as exc:  # pymavlink raises more than MAVError on odd input
-            log.debug("%s: parser error: %s", self.name, exc)
-            msgs = None
-        if msgs is None or not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
+        parsed = self._parser.parse(data)
+        if parsed is None:
             self.counters.malformed += 1
             return []
-        good = [m for m in msgs if not isinstance(m, mavlink.MAVLink_unknown)]
-        self.counters.unknown += len(msgs) - len(good)
-        self.counters.messages += len(good)
-        return good
+        self.counters.unknown += parsed.unknown
+        self.counters.messages += len(parsed.messages)
+        return parsed.messages
 
     def _remember(self, addr: Address) -> None:
         self._peers[addr] = None

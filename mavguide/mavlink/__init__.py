@@ -7,6 +7,7 @@
 - :mod:`~mavguide.mavlink.monitor`: :class:`LinkMonitor`, vehicle state and events from a link.
 """
 from mavguide.mavlink import px4_modes, vocabulary
+from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import NAME as DIALECT_NAME
 from mavguide.mavlink.dialect import connect, mavlink
 from mavguide.mavlink.monitor import LANDED_STATES, LinkMonitor
@@ -17,5 +18,5 @@ __all__ = [
     "DIALECT_NAME", "mavlink", "connect",
     "px4_modes", "MainMode", "AutoSubMode", "mode_name",
     "vocabulary", "TYPE_MASK_ACCEL", "FORCE_SET", "FRAME_LOCAL_NED", "is_autopilot_heartbeat",
-    "LinkMonitor", "LANDED_STATES",
+    "LinkMonitor", "LANDED_STATES", "DatagramParser",
 ]

@@ -21,6 +21,7 @@ import socket
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink as mavlink2
 
 __all__ = ["LinkError", "Received", "LinkCounters", "NodeLink", "parse_endpoint"]
@@ -120,8 +121,7 @@ class NodeLink:
             raise LinkError(f"cannot listen on {self.url}: {exc.strerror}") from None
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
-        self._parser = mavlink2.MAVLink(None)
-        self._parser.robust_parsing = True
+        self._parser = DatagramParser()
         self._sequences: dict[tuple[int, int], _Sequence] = {}
 
     # ------------------------------------------------------------------ sending
@@ -176,17 +176,11 @@ class NodeLink:
     def _parse(self, data: bytes) -> list[Any]:
         """Decode one datagram on its own; [] (and a count) if anything in it is malformed."""
         self.counters.datagrams += 1
-        p = self._parser
-        p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
-        p.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        try:
-            msgs = p.parse_buffer(data) or []
-        except Exception:  # pymavlink raises more than MAVError on odd input
-            msgs = []
-        if not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
+        parsed = self._parser.parse(data)
+        if parsed is None:
             self.counters.malformed += 1
             return []
-        return [m for m in msgs if not isinstance(m, mavlink2.MAVLink_unknown)]
+        return parsed.messages
 
     def _accept(self, msg, addr: Address) -> Received | None:
         source = (msg.get_srcSystem(), msg.get_srcComponent())

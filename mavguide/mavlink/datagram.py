@@ -1,0 +1,45 @@
+"""MAVLink over UDP: one datagram, one parse (no I/O).
+
+A datagram is whole frames or nothing: any byte that is not part of a valid frame
+makes the whole datagram malformed. The parser is reset before each datagram, so
+bytes of one can never join the next (pymavlink's parser otherwise carries them
+over, and random bytes followed by a real frame once read as a false "disarmed").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from mavguide.mavlink.dialect import mavlink
+
+__all__ = ["Parsed", "DatagramParser"]
+
+
+@dataclass(frozen=True)
+class Parsed:
+    """The frames of one datagram: the messages of our dialect, and how many were unknown to it."""
+
+    messages: list[Any]
+    unknown: int
+
+
+class DatagramParser:
+    """Parses datagrams one at a time with one reusable pymavlink parser."""
+
+    def __init__(self) -> None:
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+
+    def parse(self, data: bytes) -> Parsed | None:
+        """The datagram's frames, or None if anything in it is malformed."""
+        p = self._parser
+        p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        try:
+            msgs = p.parse_buffer(data) or []
+        except Exception:  # pymavlink raises more than MAVError on odd input
+            return None
+        if not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
+            return None
+        known = [m for m in msgs if not isinstance(m, mavlink.MAVLink_unknown)]
+        return Parsed(known, len(msgs) - len(known))
