@@ -21,18 +21,26 @@ from pymavlink import mavutil
 from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+IMPORT_ROOT = REPO_ROOT  # where plant_sim and mavguide are importable from (site-packages when installed)
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port (UDP by default) that was free a moment ago on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def free_udp_port() -> int:
-    """A UDP port that was free a moment ago on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_port(socket.SOCK_DGRAM)
 
 
-def plant_env() -> dict:
+def child_env() -> dict[str, str]:
+    """The caller's environment for a child process: this code's import root first on the path
+    (so the child runs the very code of this process, installed or a checkout, from any folder),
+    unbuffered output."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(IMPORT_ROOT), env.get("PYTHONPATH")]))
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -55,7 +63,7 @@ class PlantProcess:
 
     def start(self) -> PlantProcess:
         with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
-            self.proc = subprocess.Popen(self.args, stdout=out, stderr=err, env=plant_env(), cwd=REPO_ROOT)
+            self.proc = subprocess.Popen(self.args, stdout=out, stderr=err, env=child_env(), cwd=REPO_ROOT)
         return self
 
     def stop(self, timeout: float = 5.0) -> int | None:

@@ -9,13 +9,12 @@ from pathlib import Path
 
 import pytest
 
+from plant_sim.harness import child_env
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def env():
-    e = dict(os.environ)
-    e["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), e.get("PYTHONPATH")]))
-    return e
+env = child_env
 
 
 def our_processes(marker: str) -> list[str]:

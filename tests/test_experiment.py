@@ -4,7 +4,6 @@ import csv
 import dataclasses
 import io
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -28,6 +27,7 @@ from mavguide.experiment import (
     run_experiment,
 )
 from mavguide.experiment.report import _ranges
+from plant_sim.harness import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
 # A --quick-like run made small: 4 cases per scenario and a tiny convergence sweep.
@@ -37,7 +37,7 @@ FIGURES = ("convergence_N.png", "convergence_M.png", *(f"{kind}_{s}.png" for kin
 
 
 def run_cli(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = child_env()
     return subprocess.run([sys.executable, "-m", "mavguide", "experiment", "--out", str(out), *SMALL, *extra],
                           capture_output=True, text=True, env=env, timeout=240)
 
@@ -211,7 +211,7 @@ def test_bound_types_name_the_range():
 
 
 def test_runs_too_large_from_the_dispatcher_exits_2(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = child_env()
     proc = subprocess.run([sys.executable, "-m", "mavguide", "experiment", "--out", str(tmp_path / "o"),
                            "--runs", "100000000000"], capture_output=True, text=True, env=env, timeout=60)
     assert proc.returncode == 2

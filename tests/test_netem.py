@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.stats import binom, poisson
 
-from plant_sim.harness import REPO_ROOT, plant_env
+from plant_sim.harness import REPO_ROOT, child_env
 from plant_sim.netem import DRAWS_PER_DATAGRAM, FaultyLink, Impairments, fate
 
 RECORD = struct.Struct("!Id")  # index, send time (monotonic)
@@ -342,7 +342,7 @@ def test_bad_impairments_are_refused(kw):
 # ---------------------------------------------------------------------- command line
 def run_cli(*args: str, timeout: float = 20.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "mavguide.cli.link_proxy", *args], capture_output=True,
-                          text=True, timeout=timeout, env=plant_env(), cwd=REPO_ROOT)
+                          text=True, timeout=timeout, env=child_env(), cwd=REPO_ROOT)
 
 
 @pytest.mark.parametrize("args, text", [
@@ -376,7 +376,7 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
     proc = subprocess.Popen([sys.executable, "-m", "mavguide.cli.link_proxy", "--vehicle-side", f"127.0.0.1:{port}",
                              "--node", "{}:{}".format(*ends.node.getsockname()), "--loss", "1", "--loss-down", "0",
                              "--dup-down", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=REPO_ROOT)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env(), cwd=REPO_ROOT)
     try:
         ends.plant = _socket()
         ends.node.settimeout(0.2)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from plant_sim.harness import PlantProcess, free_udp_port, plant_env
+from plant_sim.harness import PlantProcess, child_env, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 R0 = ["350", "-250", "8600"]
@@ -19,7 +19,7 @@ V0 = ["25", "-40", "-380"]
 def run_node(port: int, *extra: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json",
            "--no-telemetry", *extra]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=plant_env(), cwd=ROOT)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=child_env(), cwd=ROOT)
 
 
 def land(plant_args, *node_args):
@@ -74,7 +74,7 @@ def test_vehicle_going_silent_mid_flight():
         proc = subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--mavlink",
                                  f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry",
                                  "--silence-timeout", "1.5"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=ROOT)
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env(), cwd=ROOT)
         try:
             deadline = time.monotonic() + 30
             while "Scenario started" not in plant.stderr() and time.monotonic() < deadline:
@@ -143,7 +143,7 @@ def test_refused_offboard_mode_is_reported():
 ])
 def test_bad_flags_exit_2_with_one_line(args, needle):
     out = subprocess.run([sys.executable, "-m", "mavguide", "node", *args], capture_output=True, text=True,
-                         timeout=30, env=plant_env(), cwd=ROOT)
+                         timeout=30, env=child_env(), cwd=ROOT)
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0]
@@ -152,7 +152,7 @@ def test_bad_flags_exit_2_with_one_line(args, needle):
 def start_node(port: int, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}",
                              "--json", "--no-telemetry", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=plant_env(), cwd=ROOT)
+                            text=True, env=child_env(), cwd=ROOT)
 
 
 def wait_for_flight(plant: PlantProcess, seconds: float = 30.0) -> None:

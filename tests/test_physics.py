@@ -32,7 +32,7 @@ compiled = importlib.import_module("mavguide.model.perturbation")
 @pytest.mark.parametrize("z, rho_table", [(0.0, 1.2250), (5000.0, 0.73643), (10000.0, 0.41351)])
 def test_isa_density_matches_standard_atmosphere_table(z, rho_table):
     # The table (US Standard Atmosphere 1976) uses R = 287.053; the pinned
-    # R = 287.1 (DESIGN.md) shifts the exponent, worth 0.17 % at 10 km.
+    # R = 287.1 (docs/design.md) shifts the exponent, worth 0.17 % at 10 km.
     assert isa_density(z) == pytest.approx(rho_table, rel=2e-3)
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mavguide.cli.plant import main, parse_config
-from plant_sim.harness import REPO_ROOT, plant_env
+from plant_sim.harness import REPO_ROOT, child_env
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -87,6 +87,6 @@ def test_deep_wind_file_one_line_exit_2(tmp_path, capsys):
 
 def test_python_dash_m_bad_flag_exits_2():
     proc = subprocess.run([sys.executable, "-m", "mavguide", "plant-sim", "--rate", "fast"], capture_output=True,
-                          text=True, env=plant_env(), cwd=REPO_ROOT, timeout=20)
+                          text=True, env=child_env(), cwd=REPO_ROOT, timeout=20)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.strip().splitlines() == ["mavguide plant-sim: error: argument --rate: not a number: 'fast'"]

@@ -8,21 +8,19 @@ import sys
 import time
 from pathlib import Path
 
-from plant_sim.harness import PlantProcess, free_udp_port, plant_env
+from plant_sim.harness import PlantProcess, child_env, free_port, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
 
 def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_port(socket.SOCK_STREAM)
 
 
 def start(args, **kw):
     return subprocess.Popen([sys.executable, "-m", "mavguide", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=ROOT, **kw)
+                            stderr=subprocess.PIPE, text=True, env=child_env(), cwd=ROOT, **kw)
 
 
 def stop(proc, sig=signal.SIGINT, timeout=10):
@@ -40,7 +38,7 @@ def test_the_subscriber_snippet_prints_the_states(tmp_path):
     script = tmp_path / "subscriber.py"
     script.write_text(snippet)
     sub = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, env=plant_env(), cwd=ROOT)
+                           text=True, env=child_env(), cwd=ROOT)
     try:
         from mavguide.telemetry.config import default_config
         from mavguide.telemetry.publisher import TelemetryPublisher
@@ -65,7 +63,7 @@ def test_the_several_machines_commands_on_loopback(tmp_path):
             node = subprocess.run(
                 [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{plant.offboard_port}",
                  "--json", "--expect-loggers", "1", "--zenoh-mode", "client", "--zenoh-connect",
-                 f"tcp/127.0.0.1:{port}"], capture_output=True, text=True, timeout=120, env=plant_env(), cwd=ROOT)
+                 f"tcp/127.0.0.1:{port}"], capture_output=True, text=True, timeout=120, env=child_env(), cwd=ROOT)
         assert node.returncode == 0, node.stderr[-2000:]
         assert "logger(s) expected" not in node.stderr  # the handshake went through the router
         summary = json.loads(node.stdout.strip().splitlines()[-1])
@@ -89,7 +87,7 @@ def test_the_faulty_link_commands_on_loopback():
     try:
         node = subprocess.run([sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{node_port}",
                                "--json", "--no-telemetry"], capture_output=True, text=True, timeout=150,
-                              env=plant_env(), cwd=ROOT)
+                              env=child_env(), cwd=ROOT)
     finally:
         stop(proxy)
         stop(plant, signal.SIGTERM)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -24,22 +23,20 @@ from pymavlink.dialects.v20 import common as mavlink2
 from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
 from mavguide.telemetry.files import scan_tlog
 from mavguide.telemetry.publisher import TelemetryPublisher
+from plant_sim.harness import child_env
+from plant_sim.harness import free_port as harness_free_port
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+ENV = child_env()
 MAVGUIDE = [sys.executable, "-m", "mavguide"]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def free_port() -> int:  # a TCP port, for Zenoh endpoints
+    return harness_free_port(socket.SOCK_STREAM)
 
 
 def udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return harness_free_port(socket.SOCK_DGRAM)
 
 
 class Procs:

@@ -29,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plant_sim.harness import free_udp_port, plant_env  # noqa: E402
+from plant_sim.harness import child_env, free_udp_port  # noqa: E402
 from plant_sim.netem import FaultyLink, Impairments  # noqa: E402
 
 # The node's MAVLink endpoint flag, newest name first (it was renamed from --connect).
@@ -110,7 +110,7 @@ class Landing:
 
 def node_endpoint_flag() -> str:
     """Which of NODE_ENDPOINT_FLAGS ``mavguide node --help`` offers."""
-    text = subprocess.run([*NODE, "--help"], capture_output=True, text=True, env=plant_env(), timeout=60).stdout
+    text = subprocess.run([*NODE, "--help"], capture_output=True, text=True, env=child_env(), timeout=60).stdout
     for flag in NODE_ENDPOINT_FLAGS:
         if f"{flag} " in text or f"{flag}=" in text:
             return flag
@@ -127,8 +127,8 @@ def fly(cond: Condition, seed: int, speedup: float, endpoint_flag: str, timeout:
                  "--offboard", f"127.0.0.1:{vehicle_port}", "--gcs", f"127.0.0.1:{gcs_port}"]
     start = time.monotonic()
     with link:
-        node = subprocess.Popen(node_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env())
-        plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env())
+        node = subprocess.Popen(node_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
+        plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
         try:
             node_out, node_err, code = _wait(node, timeout)
             # After an abort the vehicle flies on (failsafe); give it the rest of the time to come down.

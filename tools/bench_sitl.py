@@ -29,8 +29,7 @@ sys.path.insert(0, str(ROOT))
 from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
 from mavguide.model.physics import Environment  # noqa: E402
-from plant_sim.harness import free_udp_port  # noqa: E402
-from plant_sim.harness import plant_env as child_env  # noqa: E402
+from plant_sim.harness import child_env, free_udp_port  # noqa: E402
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 

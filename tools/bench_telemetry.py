@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 
 from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
 from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
+from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
 
@@ -63,10 +64,8 @@ class RunResult:
     dropped: int
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def free_port() -> int:  # a TCP port, for Zenoh endpoints
+    return harness_free_port(socket.SOCK_STREAM)
 
 
 def step(tm: TelemetryPublisher, i: int) -> int:

@@ -18,7 +18,6 @@ distribution of the touchdown errors.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -30,9 +29,9 @@ from typing import IO
 
 import numpy as np
 
-import mavguide
 from mavguide.defaults import GCS_PORT, PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, VEHICLE_NAME
 from mavguide.demo.progress import ProgressMonitor
+from plant_sim.harness import child_env, free_port
 
 PROG = "mavguide demo"
 VEHICLE = VEHICLE_NAME
@@ -61,27 +60,11 @@ class DemoSettings:
 
 
 def initial_state(seed: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """A random initial state inside the paper's ranges (DESIGN.md section 3)."""
+    """A random initial state inside the paper's ranges (docs/design.md section 3)."""
     rng = np.random.default_rng([seed, 424242])
     r0 = rng.uniform(PAPER_R0_LOW, PAPER_R0_HIGH).round(2)
     v0 = rng.uniform(PAPER_V0_LOW, PAPER_V0_HIGH).round(2)
     return tuple(r0.tolist()), tuple(v0.tolist())
-
-
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _child_env() -> dict:
-    """The caller's environment, with this package's import root first on the path, so each
-    child runs the very code of this process (installed or a checkout) from any folder."""
-    env = dict(os.environ)
-    root = str(Path(mavguide.__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 class Processes:
@@ -99,7 +82,7 @@ class Processes:
         if stdout_file:
             out = open(self.run_dir / stdout_file, "w")
             self._files.append(out)
-        proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=_child_env(),
+        proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=child_env(),
                                 start_new_session=True)  # Ctrl-C reaches the demo alone; it stops them in order
         self.procs[name] = proc
         return proc
@@ -162,7 +145,7 @@ def fly(settings: DemoSettings) -> dict:
     run.mkdir(parents=True, exist_ok=True)
     r0, v0 = (settings.r0, settings.v0) if settings.r0 is not None else initial_state(settings.seed)
     assert v0 is not None, "give both r0 and v0, or neither"
-    mav_port = _free_port(socket.SOCK_DGRAM)
+    mav_port = free_port(socket.SOCK_DGRAM)
     zenoh_cfg = _zenoh_configs(run) if settings.zenoh_isolated else None
 
     def zenoh_args(role: str) -> list[str]:
@@ -214,7 +197,7 @@ def _zenoh_configs(run: Path) -> dict[str, Path]:
     node connects to both (peers do not forward for each other)."""
     from mavguide.telemetry.config import isolated_config_dict
 
-    ports = {role: _free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
+    ports = {role: free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
     configs = {role: isolated_config_dict(port, listen=True, connect=False) for role, port in ports.items()}
     node = isolated_config_dict(ports["logger"], listen=False, connect=True)
     node["connect"]["endpoints"] = [f"tcp/127.0.0.1:{port}" for port in ports.values()]
