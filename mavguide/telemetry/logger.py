@@ -138,8 +138,7 @@ class LogWriter:
         Another logger holds the directory, or an existing file is not ours.
     """
 
-    def __init__(self, out: Path, max_open: int = LOG_MAX_OPEN_FILES, max_files: int = LOG_MAX_FILES,
-                 max_keys: int = LOG_MAX_KEYS):
+    def __init__(self, out: Path, max_open=LOG_MAX_OPEN_FILES, max_files=LOG_MAX_FILES, max_keys=LOG_MAX_KEYS):
         self.out = out
         self.max_keys = max_keys
         out.mkdir(parents=True, exist_ok=True)
