@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -31,8 +31,17 @@ from plant_sim.clock import StepGrid
 from plant_sim.config import COMPID, SYSID, Address, PlantConfig
 from plant_sim.params import build_params
 from plant_sim.routing import Origin, Outgoing
-from plant_sim.services import (ActionService, CommandService, FtpService, HeartbeatService, MissionService,
-                                OffboardService, ParamService, TelemetryService, TimesyncService)
+from plant_sim.services import (
+    ActionService,
+    CommandService,
+    FtpService,
+    HeartbeatService,
+    MissionService,
+    OffboardService,
+    ParamService,
+    TelemetryService,
+    TimesyncService,
+)
 from plant_sim.setpoints import SetpointMonitor
 
 log = logging.getLogger("plant_sim.vehicle")
@@ -102,7 +111,7 @@ class PlantVehicle:
         services = [self.offboard, self.telemetry, ActionService(self), ParamService(self), MissionService(self),
                     FtpService(self), TimesyncService(self), HeartbeatService(self)]
         services.append(CommandService(self, services))
-        self._handlers = {}
+        self._handlers: dict[str, Callable] = {}  # MAVLink message type -> its service's handler
         for service in services:
             for name, handler in service.messages.items():
                 if name in self._handlers:
@@ -126,8 +135,10 @@ class PlantVehicle:
     def scenario_time(self) -> float:
         """``scen_t`` of the current frame (-1 before the scenario starts)."""
         if self.phase == FLIGHT:
+            assert self.k0 is not None  # set when the flight starts
             return (self.k - self.k0) / self.cfg.rate
         if self.over:
+            assert self.t_end is not None  # set at touchdown or loss
             return self.t_end
         return 0.0 if self.armed and self.mode == px4_modes.OFFBOARD else -1.0  # would start now
 

@@ -92,7 +92,8 @@ def test_airspeed_jacobian_where_the_vehicle_moves_with_the_air():
     h = 1e-6
     for j in range(3):
         e = np.eye(3)[j] * h
-        num = (perturbation(r, v + e, w, wind_model="airspeed") - perturbation(r, v - e, w, wind_model="airspeed")) / (2 * h)
+        num = (perturbation(r, v + e, w, wind_model="airspeed")
+               - perturbation(r, v - e, w, wind_model="airspeed")) / (2 * h)
         assert np.abs(num).max() < 1e-9
 
 
@@ -100,7 +101,7 @@ def independent_flight(r0, v0, thrust, gusts: GustProfile, t_end, model):
     """The true dynamics by scipy's DOP853 on the independent f, restarted at every switch."""
     edges = [0.0, *gusts.switches_between(0.0, t_end), t_end]
     y = np.concatenate([r0, v0])
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         w = gusts.at(np.array(0.5 * (a + b)))
 
         def rhs(_t, s, w=w):
@@ -143,7 +144,7 @@ def test_algorithm1_and_the_split_reference_under_the_airspeed_model():
 def independent_flight_control(plan, gusts):
     edges = [0.0, *gusts.switches_between(0.0, plan.T), plan.T]
     y = np.concatenate([R0, V0])
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         w = gusts.at(np.array(0.5 * (a + b)))
 
         def rhs(t, s, w=w):

@@ -28,10 +28,10 @@ sys.path.insert(0, str(ROOT))
 
 from mavguide.defaults import WIND_MODEL  # noqa: E402
 from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
-from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
+from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
 from mavguide.model.physics import Environment  # noqa: E402
-from plant_sim.harness import free_udp_port, plant_env as child_env  # noqa: E402
+from plant_sim.harness import child_env, free_udp_port  # noqa: E402
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
@@ -43,7 +43,8 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
     wind_file = workdir / f"wind_{seed}.json"
     plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
                  "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
-                 "--wind-model", wind_model, "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
+                 "--wind-model", wind_model, "--write-wind", str(wind_file),
+                 "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
     node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet",
                 "--wind-model", wind_model]
     if not telemetry:
@@ -98,11 +99,14 @@ def main(argv=None) -> int:
     print(f"runs: {len(rows)}  wind: {args.wind} (unknown to the guidance), wind model {args.wind_model}")
     print(f"touchdown eps_r  mean {a[:, 0].mean():.3e} m    max {a[:, 0].max():.3e} m    (target mean <= 1e-2)")
     print(f"touchdown eps_v  mean {a[:, 1].mean():.3e} m/s  max {a[:, 1].max():.3e} m/s  (target mean <= 2e-2)")
-    print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}  (target within 1e-3)")
+    print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}"
+          "  (target within 1e-3)")
     print(f"plan compute: median {statistics.median(a[:, 5]) * 1e3:.2f} ms, max {a[:, 6].max() * 1e3:.2f} ms")
     per_45 = a[:, 7] / a[:, 2] * 45.0
-    print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s (flight alone {statistics.median(a[:, 8]):.2f} s); "
-          f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s (target < 5 s)")
+    print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s "
+          f"(flight alone {statistics.median(a[:, 8]):.2f} s); "
+          f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s "
+          "(target < 5 s)")
     return 0
 
 

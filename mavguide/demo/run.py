@@ -18,7 +18,6 @@ distribution of the touchdown errors.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -26,13 +25,21 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
-import mavguide
-from mavguide.defaults import (GCS_PORT, PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, VEHICLE_NAME,
-                               WIND_MODEL)
+from mavguide.defaults import (
+    GCS_PORT,
+    PAPER_R0_HIGH,
+    PAPER_R0_LOW,
+    PAPER_V0_HIGH,
+    PAPER_V0_LOW,
+    VEHICLE_NAME,
+    WIND_MODEL,
+)
 from mavguide.demo.progress import ProgressMonitor
+from plant_sim.harness import child_env, free_port
 
 PROG = "mavguide demo"
 VEHICLE = VEHICLE_NAME
@@ -61,28 +68,12 @@ class DemoSettings:
     zenoh_isolated: bool = False  # private per-run Zenoh configs instead of the loopback default
 
 
-def initial_state(seed: int):
-    """A random initial state inside the paper's ranges (DESIGN.md section 3)."""
+def initial_state(seed: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """A random initial state inside the paper's ranges (docs/design.md section 3)."""
     rng = np.random.default_rng([seed, 424242])
     r0 = rng.uniform(PAPER_R0_LOW, PAPER_R0_HIGH).round(2)
     v0 = rng.uniform(PAPER_V0_LOW, PAPER_V0_HIGH).round(2)
     return tuple(r0.tolist()), tuple(v0.tolist())
-
-
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _child_env() -> dict:
-    """The caller's environment, with this package's import root first on the path, so each
-    child runs the very code of this process (installed or a checkout) from any folder."""
-    env = dict(os.environ)
-    root = str(Path(mavguide.__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 class Processes:
@@ -91,13 +82,16 @@ class Processes:
     def __init__(self, run_dir: Path):
         self.run_dir = run_dir
         self.procs: dict[str, subprocess.Popen] = {}
-        self._files = []
+        self._files: list[IO[str]] = []
 
     def start(self, name: str, args: list[str], stdout_file: str | None = None) -> subprocess.Popen:
         log = open(self.run_dir / f"{name}.log", "w")
-        out = open(self.run_dir / stdout_file, "w") if stdout_file else subprocess.DEVNULL
-        self._files += [log] + ([out] if stdout_file else [])
-        proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=_child_env(),
+        self._files.append(log)
+        out: IO[str] | int = subprocess.DEVNULL
+        if stdout_file:
+            out = open(self.run_dir / stdout_file, "w")
+            self._files.append(out)
+        proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=child_env(),
                                 start_new_session=True)  # Ctrl-C reaches the demo alone; it stops them in order
         self.procs[name] = proc
         return proc
@@ -159,7 +153,8 @@ def fly(settings: DemoSettings) -> dict:
     run = settings.run_dir.resolve()  # the children get absolute paths: they may run anywhere
     run.mkdir(parents=True, exist_ok=True)
     r0, v0 = (settings.r0, settings.v0) if settings.r0 is not None else initial_state(settings.seed)
-    mav_port = _free_port(socket.SOCK_DGRAM)
+    assert v0 is not None, "give both r0 and v0, or neither"
+    mav_port = free_port(socket.SOCK_DGRAM)
     zenoh_cfg = _zenoh_configs(run) if settings.zenoh_isolated else None
 
     def zenoh_args(role: str) -> list[str]:
@@ -172,7 +167,8 @@ def fly(settings: DemoSettings) -> dict:
                                "--out", str(run / "telemetry"), *zenoh_args("logger")],
                     stdout_file="logger.out")
         plant_args = ["-m", "mavguide", "plant-sim", "--r0", *map(str, r0), "--v0", *map(str, v0),
-                      "--wind", settings.wind, "--wind-model", settings.wind_model, "--seed", str(settings.seed), "--write-wind", str(run / "wind.json"),
+                      "--wind", settings.wind, "--wind-model", settings.wind_model, "--seed", str(settings.seed),
+                      "--write-wind", str(run / "wind.json"),
                       "--offboard", f"127.0.0.1:{mav_port}", "--gcs", settings.gcs, "--exit-on-touchdown"]
         plant_args += ["--lockstep"] if settings.lockstep else ["--speedup", str(settings.speedup)]
         procs.start("plant", plant_args, stdout_file="touchdown.json")
@@ -212,7 +208,7 @@ def _zenoh_configs(run: Path) -> dict[str, Path]:
     node connects to both (peers do not forward for each other)."""
     from mavguide.telemetry.config import isolated_config_dict
 
-    ports = {role: _free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
+    ports = {role: free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
     configs = {role: isolated_config_dict(port, listen=True, connect=False) for role, port in ports.items()}
     node = isolated_config_dict(ports["logger"], listen=False, connect=True)
     node["connect"]["endpoints"] = [f"tcp/127.0.0.1:{port}" for port in ports.values()]

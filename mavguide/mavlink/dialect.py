@@ -19,6 +19,8 @@ import os
 
 from pymavlink.dialects.v20 import common as mavlink
 
+__all__ = ["NAME", "connect", "mavlink"]
+
 NAME = "common"
 
 

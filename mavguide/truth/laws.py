@@ -7,8 +7,8 @@ any function of time (DOP853 only: e.g. a reference solution).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -59,24 +59,29 @@ class ThrustLaw:
         object.__setattr__(self, "rate", np.asarray(self.rate, dtype=float).reshape(3))
 
     @classmethod
-    def linear(cls, u0, u1, origin: float = 0.0) -> "ThrustLaw":
+    def linear(cls, u0, u1, origin: float = 0.0) -> ThrustLaw:
         """``u(t) = u0 + u1 (t - origin)``."""
         return cls(LINEAR, u0, u1, float(origin))
 
     @classmethod
-    def of(cls, function: Callable, origin: float = 0.0) -> "ThrustLaw":
+    def of(cls, function: Callable, origin: float = 0.0) -> ThrustLaw:
         """``u(t) = function(t - origin)``."""
         return cls(FUNCTION, origin=float(origin), function=function)
 
-    def unclipped(self, t: float, f: np.ndarray) -> np.ndarray:
-        """The commanded thrust at time ``t`` where the perturbation is ``f``, before the limit."""
+    def unclipped(self, t: float, f: np.ndarray | None) -> np.ndarray:
+        """The commanded thrust at time ``t`` where the perturbation is ``f``, before the limit.
+
+        Only ``"hold"`` reads ``f``; the other laws take None.
+        """
         if self.kind == VECTOR:
             return self.vector
         if self.kind == HOLD:
+            assert f is not None, "a hold law needs the perturbation f"
             return -f
         if self.kind == LINEAR:
             return self.vector + self.rate * (t - self.origin)
         if self.kind == FUNCTION:
+            assert self.function is not None  # __post_init__: a function law has one
             return np.asarray(self.function(t - self.origin), dtype=float)
         return np.zeros(3)
 
