@@ -110,7 +110,7 @@ def test_torn_last_line_is_dropped_and_recomputed(small_run, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "dropped 1 torn line" in proc.stderr and "1 tasks to run" in proc.stderr
     repaired = path.read_text()
-    assert repaired.endswith("\n") and len(read_rows(path)) == 3 * 4 * 3
+    assert repaired.endswith("\n") and len(read_rows(path)) == 3 * 4 * 4 + 2 * 4 * 2
     # The recomputed row holds the same numbers (all but its measured time).
     def numbers(rows):
         return sorted(tuple(v for k, v in r.items() if k != "compute_s") for r in rows)
@@ -234,10 +234,10 @@ def test_run_experiment_resumes_a_finished_folder(small_run, tmp_path):
     messages = []
     result = run_experiment(settings, out, workers=2, log=messages.append)
     assert isinstance(result, ExperimentResult)
-    assert (result.tasks_run, result.rows_written, result.rows_resumed) == (0, 0, 3 * 4 * 3 + 16)
+    assert (result.tasks_run, result.rows_written, result.rows_resumed) == (0, 0, 3 * 4 * 4 + 2 * 4 * 2 + 16)
     assert result.report == out / "report.md" and result.report.is_file()
     assert {name for name, _ in result.figures} == set(FIGURES)
-    assert messages == [f"0 tasks to run on 2 worker(s), {3 * 4 * 3 + 16} rows already in {out}"]
+    assert messages == [f"0 tasks to run on 2 worker(s), {3 * 4 * 4 + 2 * 4 * 2 + 16} rows already in {out}"]
     with pytest.raises(dataclasses.FrozenInstanceError):
         result.wall_s = 0.0
 

@@ -53,6 +53,7 @@ def test_gravity_at_the_surface_and_inverse_square():
 
 
 def test_drag_opposes_velocity_and_wind_pushes_along_the_gust():
+    # The push model's gust force; the airspeed model is tested in test_wind_model.py.
     f_still = perturbation([0, 0, 1000.0], [0, 0, 0], [0, 0])
     assert f_still[:2] == pytest.approx([0, 0]) and f_still[2] == pytest.approx(gravity(1000.0))
     v = np.array([30.0, -20.0, -300.0])
@@ -61,7 +62,7 @@ def test_drag_opposes_velocity_and_wind_pushes_along_the_gust():
     k = FALCON9.drag_factor * isa_density(1000.0)
     expected = -k * np.linalg.norm(v) * FALCON9.areas * v
     assert drag == pytest.approx(expected, rel=1e-12)
-    push = perturbation([0, 0, 1000.0], [0, 0, 0], [10.0, -5.0]) - f_still
+    push = perturbation([0, 0, 1000.0], [0, 0, 0], [10.0, -5.0], wind_model="push") - f_still
     assert push == pytest.approx([k * 110.16 * 100, -k * 110.16 * 25, 0.0], rel=1e-12)
 
 
@@ -104,7 +105,7 @@ def test_environment_takes_the_gust_of_each_instant():
 
 # ------------------------------------------------------- the one compiled perturbation
 def numpy_perturbation(r, v, w, vehicle=FALCON9):
-    """Eq. 40 written independently with numpy from the pinned constants."""
+    """Eq. 40 (the push model) written independently with numpy from the pinned constants."""
     z = r[..., 2]
     rho = RHO0 * (1.0 - LAPSE * z / T0) ** (G0 / (LAPSE * R_GAS) - 1.0)
     k = vehicle.cd / (2.0 * vehicle.mass) * rho
@@ -128,18 +129,18 @@ def test_compiled_perturbation_matches_an_independent_numpy_expression():
     r, v, w = random_states(4, 300)
     vehicle = Vehicle(mass=2.0e4, cd=1.1, area_x=30.0, area_y=45.0, area_z=4.0)
     for veh in (FALCON9, vehicle):
-        phys = physics_params(veh)
+        phys = physics_params(veh, "push")
         expected = numpy_perturbation(r, v, w, veh)
         scalar = np.array([compiled.perturbation(r[k, 2], *v[k], *w[k], phys) for k in range(len(r))])
         np.testing.assert_allclose(scalar, expected, rtol=1e-13, atol=1e-15)
-        np.testing.assert_allclose(perturbation(r, v, w, veh), expected, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(perturbation(r, v, w, veh, "push"), expected, rtol=1e-13, atol=1e-15)
 
 
 def test_numpy_api_broadcasts_leading_dimensions():
     r, v, w = random_states(5, 6)
     r_grid = np.broadcast_to(r[:, None, :], (6, 4, 3))  # (6, 4, 3) positions, one v per column
     v_col = v[:4]  # (4, 3)
-    out = perturbation(r_grid, v_col, w[0])
+    out = perturbation(r_grid, v_col, w[0], wind_model="push")
     assert out.shape == (6, 4, 3)
     np.testing.assert_allclose(out, numpy_perturbation(r_grid, np.broadcast_to(v_col, (6, 4, 3)),
                                                        np.broadcast_to(w[0], (6, 4, 2))), rtol=1e-13, atol=1e-15)
@@ -148,7 +149,7 @@ def test_numpy_api_broadcasts_leading_dimensions():
 
 def test_packing_follows_the_documented_layout():
     veh = Vehicle(mass=1.0e3, cd=0.5, area_x=1.0, area_y=2.0, area_z=3.0)
-    phys = physics_params(veh)
+    phys = physics_params(veh, "push")
     assert phys.shape == (compiled.SIZE,)
     assert phys[compiled.I_KD] == veh.drag_factor
     assert list(phys[compiled.I_AREA_X:compiled.I_AREA_Z + 1]) == [1.0, 2.0, 3.0]
@@ -156,7 +157,8 @@ def test_packing_follows_the_documented_layout():
     assert phys[compiled.I_LAPSE_T0] == LAPSE / T0
     assert phys[compiled.I_EXPONENT] == pytest.approx(G0 / (LAPSE * R_GAS) - 1.0, rel=1e-15)
     assert phys[compiled.I_WIND_MODEL] == compiled.WIND_PUSH
-    assert np.array_equal(Environment(veh).params, phys)
+    assert np.array_equal(Environment(veh, wind_model="push").params, phys)
+    assert physics_params(veh, "airspeed")[compiled.I_WIND_MODEL] == compiled.WIND_AIRSPEED
 
 
 def test_compiled_perturbation_is_nan_above_the_isa_range():
