@@ -3,21 +3,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mavguide.defaults import WIND_MODEL
+from mavguide.defaults import (DEMO_R0, DEMO_V0, GCS_PORT, HOME, LOSS_TIMEOUT, OFFBOARD_PORT, PLANT_RATE,
+                               TARGET_POSITION, TARGET_VELOCITY, VEHICLE_COMPID, VEHICLE_SYSID, WIND_MODEL)
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Vehicle
 
 Address = tuple[str, int]
 
-DEFAULT_R0 = (300.0, -200.0, 9000.0)  # m, ENU, inside the paper's ranges
-DEFAULT_V0 = (-30.0, 20.0, -400.0)  # m/s
-DEFAULT_RF = (0.0, 0.0, 0.0)
-DEFAULT_VF = (0.0, 0.0, -0.1)
-# Home = the landing pad (SpaceX LZ-1, Cape Canaveral): the local frame's origin.
-DEFAULT_HOME = (28.485833, -80.544444, 3.0)
-
-SYSID = 1
-COMPID = 1
+SYSID = VEHICLE_SYSID
+COMPID = VEHICLE_COMPID
 
 
 @dataclass(frozen=True)
@@ -27,21 +21,21 @@ class PlantConfig:
     Positions and velocities are ENU (m, m/s); times in seconds.
     """
 
-    r0: tuple[float, float, float] = DEFAULT_R0
-    v0: tuple[float, float, float] = DEFAULT_V0
+    r0: tuple[float, float, float] = DEMO_R0
+    v0: tuple[float, float, float] = DEMO_V0
     gusts: GustProfile = field(default_factory=GustProfile.calm)
     wind_label: str = "none"  # none | uni | any | file (for the SCN_WIND parameter)
     seed: int = 0
     lockstep: bool = False
-    rate: float = 50.0  # Hz, dynamics step rate
+    rate: float = PLANT_RATE  # Hz, dynamics step rate
     speedup: float = 1.0  # real-time mode only
-    gcs: Address = ("127.0.0.1", 14550)
-    offboard: Address = ("127.0.0.1", 14540)
-    loss_timeout: float = 1.0  # s: sim time (real-time mode) or wall time (lockstep)
+    gcs: Address = ("127.0.0.1", GCS_PORT)
+    offboard: Address = ("127.0.0.1", OFFBOARD_PORT)
+    loss_timeout: float = LOSS_TIMEOUT  # s: sim time (real-time mode) or wall time (lockstep)
     exit_on_touchdown: bool = False
-    r_f: tuple[float, float, float] = DEFAULT_RF
-    v_f: tuple[float, float, float] = DEFAULT_VF
-    home: tuple[float, float, float] = DEFAULT_HOME  # lat deg, lon deg, alt m AMSL
+    r_f: tuple[float, float, float] = TARGET_POSITION
+    v_f: tuple[float, float, float] = TARGET_VELOCITY
+    home: tuple[float, float, float] = HOME  # lat deg, lon deg, alt m AMSL (the pad: SpaceX LZ-1)
     thrust_limit: float = 0.0  # m/s^2; 0 = unlimited (the paper)
     vehicle: Vehicle = FALCON9
     wind_model: str = WIND_MODEL  # how the gusts enter the drag: push | airspeed
