@@ -3,8 +3,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mavguide.defaults import (DEMO_R0, DEMO_V0, GCS_PORT, HOME, LOSS_TIMEOUT, OFFBOARD_PORT, PLANT_RATE,
-                               TARGET_POSITION, TARGET_VELOCITY, VEHICLE_COMPID, VEHICLE_SYSID, WIND_MODEL)
+from mavguide.defaults import (
+    DEMO_R0,
+    DEMO_V0,
+    GCS_PORT,
+    HOME,
+    LOSS_TIMEOUT,
+    OFFBOARD_PORT,
+    PLANT_RATE,
+    TARGET_POSITION,
+    TARGET_VELOCITY,
+    VEHICLE_COMPID,
+    VEHICLE_SYSID,
+    WIND_MODEL,
+)
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Vehicle
 
