@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Vehicle
+from plant_sim.profile import IDEAL, VehicleProfile
 
 Address = tuple[str, int]
 
@@ -42,10 +43,16 @@ class PlantConfig:
     v_f: tuple[float, float, float] = DEFAULT_VF
     home: tuple[float, float, float] = DEFAULT_HOME  # lat deg, lon deg, alt m AMSL
     thrust_limit: float = 0.0  # m/s^2; 0 = unlimited (the paper)
-    vehicle: Vehicle = FALCON9
+    vehicle: Vehicle = FALCON9  # nominal: what the guidance models; the profile makes the true one
+    profile: VehicleProfile = IDEAL  # the vehicle's imperfections (docs/plant_sim.md)
+    vehicle_seed: int | None = None  # seed of the sensors' noise; None: the gust seed
     resend_period: float = 0.2  # s wall: lockstep re-sends the waiting state this often
     exit_delay: float = 0.5  # s wall between touchdown and exit (--exit-on-touchdown)
 
     @property
     def dt(self) -> float:
         return 1.0 / self.rate
+
+    @property
+    def sensor_seed(self) -> int:
+        return self.seed if self.vehicle_seed is None else self.vehicle_seed

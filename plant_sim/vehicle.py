@@ -27,10 +27,12 @@ from mavguide.model.frames import setpoint_ned_to_thrust_enu
 from mavguide.truth.dynamics import COAST, HOLD, VECTOR, Dynamics, ThrustLaw, touchdown_errors
 from plant_sim import messages as mk
 from plant_sim import streams as st
+from plant_sim.actuator import Actuator
 from plant_sim.clock import StepGrid
 from plant_sim.config import COMPID, SYSID, Address, PlantConfig
 from plant_sim.params import build_params
 from plant_sim.routing import Origin, Outgoing
+from plant_sim.sensors import Sensors
 from plant_sim.services import (ActionService, CommandService, FtpService, HeartbeatService, MissionService,
                                 OffboardService, ParamService, TelemetryService, TimesyncService)
 from plant_sim.setpoints import SetpointMonitor
@@ -66,7 +68,12 @@ class PlantVehicle:
         self.cfg = config
         self.grid = StepGrid(config.rate)
         self.params = build_params(config)
-        self.dyn = Dynamics(config.vehicle, config.gusts, config.thrust_limit or None)
+        profile = config.profile
+        self.dyn = Dynamics(profile.true_vehicle(config.vehicle), config.gusts, config.thrust_limit or None)
+        # The imperfect parts exist only when the profile asks for them: the ideal vehicle flies the old path.
+        self.actuator = None if profile.actuator_ideal else Actuator(profile, config.rate)
+        self.sensors = None if profile.sensors_ideal else Sensors(profile, config.rate, config.sensor_seed,
+                                                                  config.r0, config.v0)
         # Load the compiled step now (a result thrown away): the first flown
         # step must not stall a lockstep client on a kernel load or compile.
         self.dyn.step(0.0, np.asarray(config.r0, float), np.asarray(config.v0, float), 1e-3, ThrustLaw(COAST))
@@ -88,7 +95,11 @@ class PlantVehicle:
         self.monitor = SetpointMonitor()
         self.law: ThrustLaw | None = None
         self.thrust_dir = UP.copy()
-        self.clipping = False
+        self.clipping = False  # the last step flown was clipped (thr_clip)
+        self.limit_clipping = False  # ... by the thrust limit
+        self.bound_said = False
+        self.command_clipped = False  # the latched command was out of the profile's bounds
+        self.saturated_steps = 0  # steps flown with a clipped command or thrust
         self.t_end: float | None = None  # scenario time of touchdown (or loss)
         self.event: dict | None = None
         self.rejected = 0
@@ -143,6 +154,12 @@ class PlantVehicle:
         if self.phase == LOST:
             return mavlink.MAV_LANDED_STATE_UNDEFINED
         return mavlink.MAV_LANDED_STATE_IN_AIR
+
+    def reported_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state the vehicle reports for the current frame (its sensors' reading)."""
+        if self.sensors is None:
+            return self.r, self.v
+        return self.sensors.reading[:3], self.sensors.reading[3:]
 
     def heartbeat(self):
         return mk.heartbeat(self.mode, self.armed, self.system_status())
@@ -241,7 +258,21 @@ class PlantVehicle:
             self.state_changed()
         self.law = self._thrust_law()
         self.held_ms = self.setpoint_ms if self.law is not None and self.law.kind == VECTOR else None
+        self.command_clipped = False
+        if self.actuator is not None and self.law is not None:
+            self._latch_actuator(self.actuator, self.law)
         self._flush_state_change(wall, resend=False)
+
+    def _latch_actuator(self, actuator: Actuator, law: ThrustLaw) -> None:
+        """Put the step's command on the engine's delay line; ``sp_ms`` names the newest that
+        reaches the engine over the step. Hold and coast fly as commanded (the vehicle's own
+        failsafe, not an offboard command) and restart the engine afterwards."""
+        if law.kind != VECTOR:
+            actuator.reset()
+            return
+        entry = actuator.latch(law.vector, self.setpoint_ms)
+        self.command_clipped = entry.clipped
+        self.held_ms = actuator.in_force()[-1][1].ms
 
     def _thrust_law(self) -> ThrustLaw | None:
         if self.phase != FLIGHT:
@@ -255,28 +286,48 @@ class PlantVehicle:
         if law is not None:
             self._fly(law, wall)
         self.k += 1
+        if self.sensors is not None:
+            self.sensors.frame(self.r, self.v, started=self.phase != PRE)
         self.emit_frame(wall)
         self._flush_state_change(wall, resend=False)
 
     def _fly(self, law: ThrustLaw, wall: float) -> None:
         t0 = self.scenario_time()
+        if self.actuator is not None and law.kind == VECTOR:
+            pieces = self.actuator.pieces(t0)  # the engine: delay, lag, scale, misalignment
+        else:
+            pieces = [(t0, self.grid.dt, law)]
+        r, v = self.r, self.v
         try:
-            res = self.dyn.step(t0, self.r, self.v, self.grid.dt, law)
+            for start, duration, piece_law in pieces:
+                res = self.dyn.step(start, r, v, duration, piece_law)
+                if res.touchdown:
+                    break
+                r, v = res.r, res.v
         except FloatingPointError as exc:
             self._lose(f"integration failed: {exc}", t0)
             return
-        thrust, _ = self.dyn.thrust(law, res.t, res.r, res.v)
+        thrust, _ = self.dyn.thrust(piece_law, res.t, res.r, res.v)
         if np.linalg.norm(thrust) > 0.0:
             self.thrust_dir = thrust / np.linalg.norm(thrust)
-        if res.clipped and not self.clipping:
-            self.say(mavlink.MAV_SEVERITY_WARNING, "Thrust limit reached: clipping", "clip", wall)
-        self.clipping = res.clipped
+        self._note_saturation(res.clipped, wall)
         if res.touchdown:
             self._touchdown(res)
         elif not (np.all(np.isfinite(res.v)) and res.r[2] <= MAX_ALTITUDE):
             self._lose(f"state out of model range (z={res.r[2]:.0f} m)", res.t)
         else:
             self.r, self.v = res.r, res.v
+
+    def _note_saturation(self, limit_clipped: bool, wall: float) -> None:
+        """Count the step if the thrust limit or the profile's bounds acted; say so (the bounds once)."""
+        if limit_clipped and not self.limit_clipping:
+            self.say(mavlink.MAV_SEVERITY_WARNING, "Thrust limit reached: clipping", "clip", wall)
+        if self.command_clipped and not self.bound_said:
+            self.say(mavlink.MAV_SEVERITY_WARNING, "Thrust bound reached: command clipped")
+            self.bound_said = True
+        self.limit_clipping = limit_clipped
+        self.clipping = limit_clipped or self.command_clipped
+        self.saturated_steps += self.clipping
 
     def _touchdown(self, res) -> None:
         r_f = [self.params.value(f"TD_RF_{a}") for a in "XYZ"]
@@ -286,7 +337,8 @@ class PlantVehicle:
         r_h = float(np.hypot(res.r[0] - r_f[0], res.r[1] - r_f[1]))
         self.event = {"event": "touchdown", "t": res.t, "r_enu": mk.as_float_list(res.r),
                       "v_enu": mk.as_float_list(res.v), "eps_r": eps_r, "eps_v": eps_v,
-                      "vertical_speed": abs(v_z), "horizontal_speed": v_h, "distance": r_h}
+                      "vertical_speed": abs(v_z), "horizontal_speed": v_h, "distance": r_h,
+                      "saturated_steps": self.saturated_steps}
         self.td_report = {"td_t": res.t, "td_eps_r": eps_r, "td_eps_v": eps_v, "td_vz": v_z, "td_vh": v_h,
                           "td_rh": r_h}
         self.phase, self.t_end = LANDED, res.t

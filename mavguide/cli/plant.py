@@ -16,6 +16,7 @@ from mavguide.defaults import (DEMO_R0, DEMO_V0, GCS_PORT, HOME, LOSS_TIMEOUT, O
                                TARGET_POSITION, TARGET_VELOCITY)
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import PlantConfig
+from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, profile_from_dict
 from plant_sim.vehicle import MAX_ALTITUDE
 
 PROG = "mavguide plant-sim"
@@ -89,8 +90,35 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"AMSL (m), in [{HOME_ALTITUDE[0]:g}, {HOME_ALTITUDE[1]:g}]")
     p.add_argument("--thrust-limit", type=float_range(0.0, MAX_THRUST), default=0.0, metavar="A",
                    help="thrust magnitude limit (m/s^2); 0 = unlimited (default)")
+    add_profile_arguments(p)
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr")
     return p
+
+
+def add_profile_arguments(p: argparse.ArgumentParser) -> None:
+    """``--profile NAME|FILE``, ``--vehicle-seed`` and one flag per profile field (overriding the profile)."""
+    group = p.add_argument_group("vehicle profile (imperfections; all off by default, docs/plant_sim.md)")
+    group.add_argument("--profile", metavar="NAME|FILE", default="ideal",
+                       help=f"a preset ({', '.join(PRESETS)}) or a JSON file of profile fields (default ideal)")
+    group.add_argument("--vehicle-seed", type=seed_type, default=None, metavar="S",
+                       help="seed of the sensor noise (default: --seed)")
+    for spec in FIELDS:
+        group.add_argument("--" + spec.name.replace("_", "-"), dest=spec.name, default=None, metavar="X",
+                           type=float_range(spec.low, spec.high, open_low=spec.open_low),
+                           help=f"{spec.help}, in {'(' if spec.open_low else '['}{spec.low:g}, {spec.high:g}]")
+
+
+def load_profile(args) -> VehicleProfile:
+    """The preset or file of ``--profile``, with the field flags given on top."""
+    overrides = {spec.name: getattr(args, spec.name) for spec in FIELDS if getattr(args, spec.name) is not None}
+    try:
+        if args.profile in PRESETS:
+            base = PRESETS[args.profile]
+        else:
+            base = profile_from_dict(read_json_file(args.profile, "--profile"))
+        return profile_from_dict(overrides, base)
+    except ProfileError as exc:
+        raise UsageError(f"--profile {args.profile}: {exc}") from None
 
 
 def load_gusts(args) -> tuple[GustProfile, str]:
@@ -130,7 +158,7 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         lockstep=args.lockstep, rate=args.rate, speedup=args.speedup, gcs=args.gcs,
         offboard=args.offboard, loss_timeout=args.loss_timeout, exit_on_touchdown=args.exit_on_touchdown,
         r_f=tuple(args.rf), v_f=tuple(args.vf), home=(args.home_lat, args.home_lon, args.home_alt),
-        thrust_limit=args.thrust_limit,
+        thrust_limit=args.thrust_limit, profile=load_profile(args), vehicle_seed=args.vehicle_seed,
     )
     return config, args.verbose
 

@@ -35,10 +35,10 @@ class TelemetryService(Service):
         v = self.vehicle
         ms = v.grid.ms(v.k)
         if mid == st.LOCAL_POSITION_NED:
-            return [mk.local_position(ms, v.r, v.v)]
+            return [mk.local_position(ms, *v.reported_state())]
         if mid == st.NAMED_VALUE_FLOAT:
             out = [mk.named_float(ms, "scen_t", v.scenario_time())]
-            if v.dyn.thrust_limit:
+            if v.dyn.thrust_limit or v.cfg.profile.bounded:
                 out.append(mk.named_float(ms, "thr_clip", float(v.clipping)))
             if v.held_ms is not None and v.flying:
                 # Which setpoint flew the last step: the client measures its link's delay by it.
@@ -46,7 +46,7 @@ class TelemetryService(Service):
             out += [mk.named_float(ms, name, value) for name, value in v.td_report.items()]
             return out
         if mid == st.GLOBAL_POSITION_INT:
-            return [mk.global_position(ms, v.r, v.v, v.cfg.home)]
+            return [mk.global_position(ms, *v.reported_state(), v.cfg.home)]
         if mid == st.ATTITUDE:
             return [mk.attitude(ms, v.thrust_dir)]
         if mid == st.ATTITUDE_QUATERNION:
