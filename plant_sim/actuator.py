@@ -98,7 +98,7 @@ class Latched:
     """One latched command: its bounded thrust, the setpoint stamp, whether the bounds acted."""
 
     thrust: np.ndarray
-    ms: int
+    ms: int | None
     clipped: bool
 
 
@@ -119,21 +119,21 @@ class Actuator:
         delay = delay_steps(profile.thrust_delay_ms, rate)
         self.whole, self.frac = int(math.floor(delay)), delay - math.floor(delay)
         self.gain = profile.thrust_scale * misalignment_matrix(profile.misalignment_deg, profile.misalignment_az_deg)
-        self.line: deque[Latched] = deque(maxlen=self.whole + 2)
-        self.output: np.ndarray | None = None  # the lag's state (bounded-command units)
+        self.depth = self.whole + 2
+        self.line: deque[Latched] = deque(maxlen=self.depth)
+        self.output = np.zeros(3)  # the lag's state (bounded-command units), set by the first command
 
     def reset(self) -> None:
         """Forget every command (the next one starts the actuator in steady state again)."""
         self.line.clear()
-        self.output = None
 
-    def latch(self, thrust, ms: int) -> Latched:
+    def latch(self, thrust, ms: int | None) -> Latched:
         """Bound the command of the step about to fly and put it on the delay line."""
         p = self.profile
         bounded, clipped = bound_command(thrust, p.thrust_min, p.thrust_max, p.tilt_max_deg)
         entry = Latched(bounded, ms, clipped)
         if not self.line:
-            self.line.extend([entry] * self.line.maxlen)  # steady state on the first command
+            self.line.extend([entry] * self.depth)  # steady state on the first command
             self.output = bounded
         else:
             self.line.append(entry)

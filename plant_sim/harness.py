@@ -3,7 +3,8 @@
 :class:`PlantProcess` runs ``python -m mavguide plant-sim`` as a real subprocess on free
 ports (stdout and stderr go to temporary files, so a chatty plant can never block
 on a full pipe); :class:`PlantClient` is a pymavlink connection bound to the
-address the plant sends to, with the few helpers a client needs.
+address the plant sends to, with the few helpers a client needs; :func:`fly_lockstep`
+flies a scenario open loop through it.
 """
 from __future__ import annotations
 
@@ -13,11 +14,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pymavlink import mavutil
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+from mavguide.mavlink.dialect import mavlink  # noqa: E402
 from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: E402
 
 
@@ -127,3 +131,65 @@ class PlantClient:
 
     def close(self) -> None:
         self.conn.close()
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One flown or waiting frame as a lockstep client saw it (NED state as sent, float32 values)."""
+
+    ms: int
+    scen_t: float
+    state: tuple[float, ...]  # x, y, z, vx, vy, vz of LOCAL_POSITION_NED
+    sp_ms: int | None  # the setpoint the vehicle says flew the step that ended at this frame
+
+
+@dataclass
+class LockstepFlight:
+    frames: list[Frame] = field(default_factory=list)
+    messages: list = field(default_factory=list)  # STATUSTEXT, NAMED_VALUE_FLOAT and HEARTBEAT seen
+    touchdown: dict[str, float] = field(default_factory=dict)  # the td_* report, if any
+
+
+def fly_lockstep(client: PlantClient, command: Callable[[int], Sequence[float]], max_frames: int | None = None,
+                 pre_frames: int = 3, timeout: float = 5.0) -> LockstepFlight:
+    """Stream, switch to offboard, arm, then answer every frame with ``command(j)`` (NED a_sp).
+
+    ``j`` is the scenario step the frame starts (``round(scen_t * 50)`` at 50 Hz; -1 before
+    the start). Stops at the touchdown report (reading 0.3 s more) or after ``max_frames``
+    frames of the scenario.
+    """
+    out = LockstepFlight()
+    lpn = client.recv("LOCAL_POSITION_NED", 10.0)
+    if lpn is None:
+        raise AssertionError("no LOCAL_POSITION_NED from the plant")
+    for _ in range(pre_frames):
+        client.setpoint(lpn.time_boot_ms, command(-1))
+        lpn = client.recv("LOCAL_POSITION_NED", 2.0, lambda m, ms=lpn.time_boot_ms: m.time_boot_ms != ms)
+    if client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6).result != mavlink.MAV_RESULT_ACCEPTED:
+        raise AssertionError("offboard refused")
+    if client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result != mavlink.MAV_RESULT_ACCEPTED:
+        raise AssertionError("arming refused")
+    scen: dict[int, float] = {}
+    sp_ms: dict[int, int] = {}
+    types = ["LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT", "NAMED_VALUE_INT", "STATUSTEXT", "HEARTBEAT"]
+    while max_frames is None or sum(f.scen_t >= 0 for f in out.frames) < max_frames:
+        m = client.recv(types, timeout)
+        if m is None:
+            raise AssertionError("the plant stopped answering")
+        kind = m.get_type()
+        if kind == "NAMED_VALUE_INT" and m.name == "sp_ms":
+            sp_ms[m.time_boot_ms] = m.value
+        elif kind == "NAMED_VALUE_FLOAT" and m.name == "scen_t":
+            scen[m.time_boot_ms] = m.value
+        elif kind == "NAMED_VALUE_FLOAT" and m.name.startswith("td_"):
+            out.touchdown[m.name] = m.value
+            if len(out.touchdown) == 6:
+                out.messages += client.collect(0.3)  # before --exit-on-touchdown exits
+                break
+        elif kind == "LOCAL_POSITION_NED":
+            s = scen[m.time_boot_ms]  # scen_t comes first in a frame
+            out.frames.append(Frame(m.time_boot_ms, s, (m.x, m.y, m.z, m.vx, m.vy, m.vz), sp_ms.get(m.time_boot_ms)))
+            client.setpoint(m.time_boot_ms, command(int(round(s * 50.0)) if s >= 0 else -1))
+            continue
+        out.messages.append(m)
+    return out

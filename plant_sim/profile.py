@@ -105,7 +105,7 @@ class VehicleProfile:
         for spec in FIELDS:
             _check(spec, getattr(self, spec.name))
         if 0.0 < self.thrust_lag_ms < MIN_LAG_MS:
-            raise ProfileError(f"thrust_lag_ms must be 0 (off) or at least {MIN_LAG_MS:g} ms, got {self.thrust_lag_ms:g}")
+            raise ProfileError(f"thrust_lag_ms must be 0 (off) or >= {MIN_LAG_MS:g} ms, got {self.thrust_lag_ms:g}")
         if self.thrust_max and self.thrust_min > self.thrust_max:
             raise ProfileError(f"thrust_min {self.thrust_min:g} is above thrust_max {self.thrust_max:g}")
 
