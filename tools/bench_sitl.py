@@ -3,12 +3,15 @@
 
 Each run starts a real plant process and a real guidance node (UDP on
 loopback, lockstep), with a random initial state in the paper's ranges and
-random-direction gusts that the guidance does not know. It prints, per run and
-in summary: touchdown eps_r and eps_v (from the plant), the node's energy
-against the open-loop Algorithm 1 plan that knows the gusts (the paper's
-setting), and the wall time (whole node process, and the flight alone).
+random-direction gusts that the guidance does not know, on a vehicle profile
+(``--profile``: ideal, realistic, harsh or a JSON file; docs/plant_sim.md). It
+prints, per run and in summary: touchdown eps_r and eps_v (from the plant, on the
+true state; mean, p95, max), the node's energy against the open-loop Algorithm 1
+plan that knows the gusts (the paper's setting), the steps flown with a clipped
+command, failures (the node's exit code not 0, or no touchdown), and the wall time
+(whole node process, and the flight alone).
 
-    python tools/bench_sitl.py [--runs 20] [--seed 1] [--wind any]
+    python tools/bench_sitl.py [--runs 20] [--seed 1] [--wind any] [--profile realistic]
 """
 from __future__ import annotations
 
@@ -34,13 +37,15 @@ from plant_sim.harness import free_udp_port, plant_env as child_env  # noqa: E40
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
 
-def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0) -> dict:
-    """One lockstep landing; returns the plant's touchdown event and the node's summary."""
+def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0,
+             profile: str = "ideal") -> dict:
+    """One lockstep landing; returns the plant's touchdown event, the node's summary and exit code."""
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
     plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
                  "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
                  "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
+    plant_cmd += ["--profile", profile]
     node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]
     if not telemetry:
         node_cmd.append("--no-telemetry")
@@ -51,16 +56,18 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
             node = subprocess.run(node_cmd, capture_output=True, text=True, timeout=timeout, env=child_env())
             wall = time.monotonic() - start
             if node.returncode != 0:
-                raise RuntimeError(f"node exited {node.returncode}: {node.stderr.strip()[-300:]}")
+                print(f"    node exited {node.returncode}: {node.stderr.strip()[-200:]}", flush=True)
+                plant.terminate()  # a node that stopped before touchdown leaves the plant waiting
             plant_out, _ = plant.communicate(timeout=10)
         finally:
             if plant.poll() is None:
                 plant.kill()
                 plant.wait()
-    touchdown = json.loads(plant_out.strip().splitlines()[-1])
-    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    lines = plant_out.strip().splitlines()
+    touchdown = json.loads(lines[-1]) if lines else {"event": "none"}
+    summary = json.loads(node.stdout.strip().splitlines()[-1]) if node.stdout.strip() else {}
     gusts = GustProfile.from_dict(json.loads(wind_file.read_text()))
-    return {"touchdown": touchdown, "summary": summary, "wall": wall, "gusts": gusts}
+    return {"touchdown": touchdown, "summary": summary, "wall": wall, "gusts": gusts, "code": node.returncode}
 
 
 def main(argv=None) -> int:
@@ -69,34 +76,55 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--wind", choices=("none", "uni", "any"), default="any")
     parser.add_argument("--telemetry", action="store_true", help="let the node publish on Zenoh (default off)")
+    parser.add_argument("--profile", default="ideal", help="vehicle profile: ideal, realistic, harsh or a JSON file")
     args = parser.parse_args(argv)
-    rows = []
+    rows, failures = [], []
     print(f"{'run':>3} {'eps_r m':>10} {'eps_v m/s':>10} {'T s':>7} {'energy/oracle-1':>16} "
-          f"{'plans':>6} {'plan ms med/max':>16} {'wall s':>7} {'flight s':>9}")
+          f"{'plans':>6} {'plan ms med/max':>16} {'wall s':>7} {'flight s':>9} {'sat':>5} {'exit':>4}")
     with tempfile.TemporaryDirectory(prefix="bench_sitl_") as tmp:
         for k in range(args.runs):
             rng = np.random.default_rng([args.seed, k])
             r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]).round(3)
             v0 = rng.uniform([-100, -100, -500], [100, 100, -300]).round(3)
-            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry)
-            oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"]))
+            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry, profile=args.profile)
             td, sm = out["touchdown"], out["summary"]
+            if out["code"] != 0:
+                failures.append((k, out["code"], td.get("event")))
+            if td.get("event") != "touchdown" or "energy" not in sm:
+                print(f"{k:>3} no touchdown ({td.get('event')}), node exit {out['code']}", flush=True)
+                continue
+            oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"]))
             row = (td["eps_r"], td["eps_v"], td["t"], sm["energy"] / oracle.cost - 1.0,
-                   sm["plans"], sm["plan_compute_median_s"], sm["plan_compute_max_s"], out["wall"], sm["wall_flight_s"])
+                   sm["plans"], sm["plan_compute_median_s"], sm["plan_compute_max_s"], out["wall"], sm["wall_flight_s"],
+                   td.get("saturated_steps", 0))
             rows.append(row)
             print(f"{k:>3} {row[0]:>10.3e} {row[1]:>10.3e} {row[2]:>7.2f} {row[3]:>+16.2e} {row[4]:>6d} "
-                  f"{row[5] * 1e3:>7.2f}/{row[6] * 1e3:<8.2f} {row[7]:>7.2f} {row[8]:>9.2f}", flush=True)
-    a = np.array(rows)
+                  f"{row[5] * 1e3:>7.2f}/{row[6] * 1e3:<8.2f} {row[7]:>7.2f} {row[8]:>9.2f} {row[9]:>5d} "
+                  f"{out['code']:>4d}", flush=True)
     print()
-    print(f"runs: {len(rows)}  wind: {args.wind} (unknown to the guidance)")
-    print(f"touchdown eps_r  mean {a[:, 0].mean():.3e} m    max {a[:, 0].max():.3e} m    (target mean <= 1e-2)")
-    print(f"touchdown eps_v  mean {a[:, 1].mean():.3e} m/s  max {a[:, 1].max():.3e} m/s  (target mean <= 2e-2)")
-    print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}  (target within 1e-3)")
+    print(f"runs: {args.runs}  touchdowns: {len(rows)}  profile: {args.profile}  wind: {args.wind} "
+          f"(unknown to the guidance)")
+    print(f"failures (node exit != 0 or no touchdown): {len(failures)}"
+          + "".join(f"  run {k}: exit {code} ({event})" for k, code, event in failures))
+    if not rows:
+        return 1
+    a = np.array(rows)
+
+    def spread(column) -> str:
+        return f"mean {column.mean():.3e}  p95 {np.percentile(column, 95):.3e}  max {column.max():.3e}"
+
+    print(f"touchdown eps_r  {spread(a[:, 0])} m    (targets: ideal mean <= 1e-2; realistic mean <= 0.1, p95 <= 0.25)")
+    print(f"touchdown eps_v  {spread(a[:, 1])} m/s  (targets: ideal mean <= 2e-2; realistic mean <= 0.1)")
+    print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}  "
+          f"(target within 1e-3)")
+    sat = a[:, 9]
+    print(f"saturated steps: {int((sat > 0).sum())} of {len(rows)} landings clipped, mean {sat.mean():.1f}, "
+          f"max {int(sat.max())}")
     print(f"plan compute: median {statistics.median(a[:, 5]) * 1e3:.2f} ms, max {a[:, 6].max() * 1e3:.2f} ms")
     per_45 = a[:, 7] / a[:, 2] * 45.0
     print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s (flight alone {statistics.median(a[:, 8]):.2f} s); "
           f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s (target < 5 s)")
-    return 0
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":
