@@ -20,21 +20,30 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
-from mavguide.mavlink.dialect import mavlink  # noqa: E402
-from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL  # noqa: E402
+IMPORT_ROOT = REPO_ROOT  # where plant_sim and mavguide are importable from (site-packages when installed)
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port (UDP by default) that was free a moment ago on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def free_udp_port() -> int:
-    """A UDP port that was free a moment ago on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_port(socket.SOCK_DGRAM)
 
 
-def plant_env() -> dict:
+def child_env() -> dict[str, str]:
+    """The caller's environment for a child process: this code's import root first on the path
+    (so the child runs the very code of this process, installed or a checkout, from any folder),
+    unbuffered output."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(IMPORT_ROOT), env.get("PYTHONPATH")]))
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -45,7 +54,7 @@ class PlantProcess:
     Use as a context manager: the process is always terminated (then killed) on exit.
     """
 
-    def __init__(self, args: list[str] = (), offboard_port: int | None = None, gcs_port: int | None = None):
+    def __init__(self, args: Sequence[str] = (), offboard_port: int | None = None, gcs_port: int | None = None):
         self.offboard_port = offboard_port or free_udp_port()
         self.gcs_port = gcs_port or free_udp_port()
         self._dir = tempfile.TemporaryDirectory(prefix="plant_")
@@ -55,9 +64,9 @@ class PlantProcess:
                      "--offboard", f"127.0.0.1:{self.offboard_port}", "--gcs", f"127.0.0.1:{self.gcs_port}"]
         self.proc: subprocess.Popen | None = None
 
-    def start(self) -> "PlantProcess":
+    def start(self) -> PlantProcess:
         with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
-            self.proc = subprocess.Popen(self.args, stdout=out, stderr=err, env=plant_env(), cwd=REPO_ROOT)
+            self.proc = subprocess.Popen(self.args, stdout=out, stderr=err, env=child_env(), cwd=REPO_ROOT)
         return self
 
     def stop(self, timeout: float = 5.0) -> int | None:
@@ -78,7 +87,7 @@ class PlantProcess:
     def stderr(self) -> str:
         return self.stderr_path.read_text()
 
-    def __enter__(self) -> "PlantProcess":
+    def __enter__(self) -> PlantProcess:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -1,13 +1,15 @@
 """The true-dynamics evaluator against an independent fixed-step integrator."""
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
 from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.model.gusts import GustProfile, generate_gusts
+from mavguide.model.physics import Environment, perturbation
 from mavguide.truth.evaluate import evaluate_control, evaluate_plan, simulate
 from mavguide.truth.integrate import METHODS, STATUS_END, STATUS_FAILED, STATUS_TOUCHDOWN, integrate
 from mavguide.truth.laws import ThrustLaw
-from mavguide.model.gusts import GustProfile, generate_gusts
-from mavguide.model.physics import Environment, perturbation
 
 R0, V0 = np.array([300.0, -200.0, 9000.0]), np.array([-30.0, 20.0, -400.0])
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
@@ -17,12 +19,12 @@ def rk4_with_gusts(a0, a1, T, env, steps_per_second=400):
     """Classic RK4 on a grid that contains every gust switch (independent of DOP853)."""
     breaks = np.concatenate([[0.0], env.gusts.switches_between(0, T), [T]])
     y = np.concatenate([R0, V0])
-    for start, end in zip(breaks[:-1], breaks[1:]):
+    for start, end in pairwise(breaks):
         w = env.gusts.at(0.5 * (start + end))
         n = max(1, int(np.ceil((end - start) * steps_per_second)))
         h = (end - start) / n
 
-        def rhs(t, y):
+        def rhs(t, y, w=w):
             return np.concatenate([y[3:], perturbation(y[:3], y[3:], w) - (a0 + a1 * t)])
 
         t = start
@@ -91,7 +93,7 @@ def test_samples_are_the_states_of_separate_integrations():
     times = [0.0, 0.5, 1.2, 2.0]
     res = integrate(env, DROP_LAW, (0.0, 2.0), DROP_R0, DROP_V0, t_eval=times)
     assert res.samples.shape == (4, 6) and res.status == STATUS_END
-    for t, row in zip(times[1:], res.samples[1:]):
+    for t, row in zip(times[1:], res.samples[1:], strict=True):
         alone = integrate(env, DROP_LAW, (0.0, t), DROP_R0, DROP_V0)
         np.testing.assert_allclose(row, np.concatenate([alone.r, alone.v]), rtol=0, atol=1e-10)
     np.testing.assert_array_equal(res.samples[0], np.concatenate([DROP_R0, DROP_V0]))

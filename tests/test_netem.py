@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.stats import binom, poisson
 
-from plant_sim.harness import REPO_ROOT, plant_env
+from plant_sim.harness import REPO_ROOT, child_env
 from plant_sim.netem import DRAWS_PER_DATAGRAM, FaultyLink, Impairments, fate
 
 RECORD = struct.Struct("!Id")  # index, send time (monotonic)
@@ -32,7 +32,8 @@ class Ends:
 
     def send_one(self, link: FaultyLink, direction: str, i: int) -> float:
         """Datagram number ``i`` in ``direction``; returns its send time."""
-        sock, dest = (self.plant, link.vehicle_side_address) if direction == "down" else (self.node, link.node_side_address)
+        sock, dest = ((self.plant, link.vehicle_side_address) if direction == "down"
+                      else (self.node, link.node_side_address))
         t = time.monotonic()
         sock.sendto(RECORD.pack(i, t), dest)
         return t
@@ -86,7 +87,7 @@ def _receive(sock: socket.socket, got: list, done: threading.Event, quiet: float
             finishing, last = True, time.monotonic()
         try:
             data = sock.recv(65535)
-        except socket.timeout:
+        except TimeoutError:
             continue
         last = time.monotonic()
         if len(data) == RECORD.size:
@@ -292,7 +293,7 @@ def test_garbage_is_random_bytes_at_the_configured_rate(ends):
     try:
         while True:
             sizes.append(len(ends.node.recv(65535)))
-    except socket.timeout:
+    except TimeoutError:
         pass
     assert len(sizes) == stats.garbage
     assert poisson.ppf(TAIL / 2, rate * duration) <= stats.garbage <= poisson.isf(TAIL / 2, rate * elapsed)
@@ -341,7 +342,7 @@ def test_bad_impairments_are_refused(kw):
 # ---------------------------------------------------------------------- command line
 def run_cli(*args: str, timeout: float = 20.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "mavguide.cli.link_proxy", *args], capture_output=True,
-                          text=True, timeout=timeout, env=plant_env(), cwd=REPO_ROOT)
+                          text=True, timeout=timeout, env=child_env(), cwd=REPO_ROOT)
 
 
 @pytest.mark.parametrize("args, text", [
@@ -351,7 +352,7 @@ def run_cli(*args: str, timeout: float = 20.0) -> subprocess.CompletedProcess:
     (["--node", "127.0.0.1:9", "--blackout", "3:-1"], "must be >= 0"),
     (["--node", "localhost"], "argument --node: expected HOST:PORT"),
     (["--node", "127.0.0.1:9", "--seed", "-4"], "argument --seed: must be >= 0"),
-    (["--node", "127.0.0.1:9", "--max-queue", "0"], "--max-queue must be >= 1"),
+    (["--node", "127.0.0.1:9", "--max-queue", "0"], "argument --max-queue: must be >= 1"),
     ([], "the following arguments are required: --node"),
 ])
 def test_cli_bad_input_is_one_line_and_exit_2(args, text):
@@ -373,9 +374,9 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
     port = ends.plant.getsockname()[1]  # a known free port: hand it to the proxy
     ends.plant.close()
     proc = subprocess.Popen([sys.executable, "-m", "mavguide.cli.link_proxy", "--vehicle-side", f"127.0.0.1:{port}",
-                             "--node", "%s:%d" % ends.node.getsockname(), "--loss", "1", "--loss-down", "0",
+                             "--node", "{}:{}".format(*ends.node.getsockname()), "--loss", "1", "--loss-down", "0",
                              "--dup-down", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=plant_env(), cwd=REPO_ROOT)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env(), cwd=REPO_ROOT)
     try:
         ends.plant = _socket()
         ends.node.settimeout(0.2)
@@ -385,7 +386,7 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
             try:
                 got.append(ends.node.recvfrom(100))
                 got.append(ends.node.recvfrom(100))
-            except socket.timeout:
+            except TimeoutError:
                 pass
         assert [g[0] for g in got[:2]] == [b"x", b"x"]  # duplicated down
         ends.node.sendto(b"y", got[0][1])  # lost up

@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
 from mavguide.model.physics import Environment  # noqa: E402
-from plant_sim.harness import free_udp_port, plant_env as child_env  # noqa: E402
+from plant_sim.harness import child_env, free_udp_port  # noqa: E402
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
@@ -113,7 +113,8 @@ def main(argv=None) -> int:
     def spread(column) -> str:
         return f"mean {column.mean():.3e}  p95 {np.percentile(column, 95):.3e}  max {column.max():.3e}"
 
-    print(f"touchdown eps_r  {spread(a[:, 0])} m    (targets: ideal mean <= 1e-2; realistic mean <= 0.1, p95 <= 0.25)")
+    print(f"touchdown eps_r  {spread(a[:, 0])} m    "
+          "(targets: ideal mean <= 1e-2; realistic mean <= 0.1, p95 <= 0.25)")
     print(f"touchdown eps_v  {spread(a[:, 1])} m/s  (targets: ideal mean <= 2e-2; realistic mean <= 0.1)")
     print(f"energy vs oracle open-loop plan: mean {a[:, 3].mean():+.2e}  max |.| {np.abs(a[:, 3]).max():.2e}  "
           f"(target within 1e-3)")
@@ -122,8 +123,10 @@ def main(argv=None) -> int:
           f"max {int(sat.max())}")
     print(f"plan compute: median {statistics.median(a[:, 5]) * 1e3:.2f} ms, max {a[:, 6].max() * 1e3:.2f} ms")
     per_45 = a[:, 7] / a[:, 2] * 45.0
-    print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s (flight alone {statistics.median(a[:, 8]):.2f} s); "
-          f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s (target < 5 s)")
+    print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s "
+          f"(flight alone {statistics.median(a[:, 8]):.2f} s); "
+          f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s "
+          "(target < 5 s)")
     return 1 if failures else 0
 
 

@@ -21,13 +21,13 @@ import os
 import platform
 import statistics
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
-from mavguide.guidance.algorithm1 import PlanOptions
 from mavguide.experiment.settings import ALG1_VARIANTS, SOLVER_LABELS, SOLVERS, USABLE, Settings
+from mavguide.guidance.algorithm1 import PlanOptions
 
 _DEFAULT = PlanOptions()  # our default variant, described in the notes as it is
 
@@ -151,7 +151,8 @@ def compare(alg1: list[dict], reference: list[dict], outcomes: tuple[str, ...]) 
     return Comparison(
         cases=len(pairs), gap_mean=statistics.fmean(gaps), gap_median=statistics.median(gaps),
         gap_min=min(gaps), gap_max=max(gaps),
-        speed_ratio=statistics.fmean(r["compute_s"] for _, r in pairs) / statistics.fmean(a["compute_s"] for a, _ in pairs),
+        speed_ratio=(statistics.fmean(r["compute_s"] for _, r in pairs)
+                     / statistics.fmean(a["compute_s"] for a, _ in pairs)),
         speed_ratio_median=statistics.median(ratios),
     )
 
@@ -345,7 +346,7 @@ def notes_lines(settings: Settings, info: RunInfo) -> list[str]:
 def write_report(path: Path, settings: Settings, results: list[dict], convergence: list[dict],
                  info: RunInfo, figures: list[tuple[str, str]], figure_note: str | None) -> None:
     """Write ``report.md``."""
-    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# mavguide experiment: the paper's Section 5, reproduced", "",
              f"Generated {now} by `mavguide experiment {' '.join(info.argv)}`.", "",
              "## Machine, versions, settings", ""]

@@ -26,6 +26,7 @@ A spurious or non-finite iterate is never returned as a solution.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,9 +68,10 @@ class ReferenceSolution:
     cost: float
     nodes: int
     compute_s: float
-    sol: object = field(default=None, repr=False)
+    sol: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
     t0: float = 0.0
-    lam_v: object = field(default=None, repr=False)  # plan time t (n,) -> lambda_v (n, 3); from sol when None
+    # plan time t (n,) -> lambda_v (n, 3); from sol when None
+    lam_v: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def success(self) -> bool:
@@ -84,7 +86,11 @@ class ReferenceSolution:
         """``a_c(t) = -lambda_v(t)`` at plan time ``t`` (scalar -> (3,), array -> (n, 3))."""
         t = np.asarray(t, dtype=float)
         times = np.atleast_1d(t)
-        lam_v = self.lam_v(times) if self.lam_v is not None else self.sol(times / self.T)[9:12].T
+        if self.lam_v is not None:
+            lam_v = self.lam_v(times)
+        else:
+            assert self.sol is not None, "the reference solve has no usable solution"
+            lam_v = self.sol(times / self.T)[9:12].T
         return -lam_v[0] if t.ndim == 0 else -lam_v
 
 
@@ -223,7 +229,7 @@ def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol
         return np.append(np.diff(starts), T - starts[-1])
 
     tau = np.linspace(0.0, 1.0, initial_nodes)
-    y_guess = np.vstack([guess(a + tau * d) for a, d in zip(starts, durations(T_exp))])
+    y_guess = np.vstack([guess(a + tau * d) for a, d in zip(starts, durations(T_exp), strict=True)])
 
     def rhs(x, y, p):
         return np.vstack([d * _free_dynamics(y[12 * j:12 * j + 12], winds[j], vehicle)
@@ -293,7 +299,7 @@ def _segmented_costate(sol, starts, durations):
 def _segmented_cost(lam_v, starts, durations, samples: int = 401) -> float:
     """``1/2 int |lambda_v|^2 dt``, Simpson's rule on every segment."""
     total = 0.0
-    for a, d in zip(starts, durations):
+    for a, d in zip(starts, durations, strict=True):
         t = a + np.linspace(0.0, 1.0, samples) * d
         lam = lam_v(t)
         total += 0.5 * simpson(np.sum(lam * lam, axis=1), x=t)

@@ -29,9 +29,8 @@ from pathlib import Path
 
 import zenoh
 
-from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
-
 import mavguide.telemetry.keys as keys
+from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.files import AppenderPool, LogFileError, TextAppender, is_whole_frame
 from mavguide.telemetry.publisher import BARRIER
@@ -139,8 +138,7 @@ class LogWriter:
         Another logger holds the directory, or an existing file is not ours.
     """
 
-    def __init__(self, out: Path, max_open: int = LOG_MAX_OPEN_FILES, max_files: int = LOG_MAX_FILES,
-                 max_keys: int = LOG_MAX_KEYS):
+    def __init__(self, out: Path, max_open=LOG_MAX_OPEN_FILES, max_files=LOG_MAX_FILES, max_keys=LOG_MAX_KEYS):
         self.out = out
         self.max_keys = max_keys
         out.mkdir(parents=True, exist_ok=True)
@@ -308,7 +306,8 @@ class LogWriter:
         self._jsonl.flush()
         if self._jsonl.size() <= start:
             return
-        restored, lost = Counter(), Counter()
+        restored: Counter[str] = Counter()  # records rebuilt, per file
+        lost: Counter[str] = Counter()  # frames the JSONL has no bytes of, per file
         for name, args in missing_records(self.out, self.out / JSONL_NAME, start):
             if args is None:
                 lost[name] += 1
