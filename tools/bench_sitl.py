@@ -38,7 +38,7 @@ RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
 
 def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0,
-             profile: str = "ideal") -> dict:
+             profile: str = "ideal", node_args: tuple[str, ...] = ()) -> dict:
     """One lockstep landing; returns the plant's touchdown event, the node's summary and exit code."""
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
@@ -49,6 +49,7 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
     node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]
     if not telemetry:
         node_cmd.append("--no-telemetry")
+    node_cmd += node_args
     with open(workdir / "plant.err", "w") as plant_err:
         plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=plant_err, text=True, env=child_env())
         try:
@@ -77,6 +78,8 @@ def main(argv=None) -> int:
     parser.add_argument("--wind", choices=("none", "uni", "any"), default="any")
     parser.add_argument("--telemetry", action="store_true", help="let the node publish on Zenoh (default off)")
     parser.add_argument("--profile", default="ideal", help="vehicle profile: ideal, realistic, harsh or a JSON file")
+    parser.add_argument("--node-arg", action="append", default=[], metavar="ARG",
+                        help="extra argument for the node, e.g. --node-arg=--observer-gain=0.1 (repeatable)")
     args = parser.parse_args(argv)
     rows, failures = [], []
     print(f"{'run':>3} {'eps_r m':>10} {'eps_v m/s':>10} {'T s':>7} {'energy/oracle-1':>16} "
@@ -86,7 +89,8 @@ def main(argv=None) -> int:
             rng = np.random.default_rng([args.seed, k])
             r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]).round(3)
             v0 = rng.uniform([-100, -100, -500], [100, 100, -300]).round(3)
-            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry, profile=args.profile)
+            out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry,
+                           profile=args.profile, node_args=tuple(args.node_arg))
             td, sm = out["touchdown"], out["summary"]
             if out["code"] != 0:
                 failures.append((k, out["code"], td.get("event")))
