@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from mavguide.defaults import WIND_MODEL
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Vehicle
 from plant_sim.profile import IDEAL, VehicleProfile
@@ -46,6 +47,7 @@ class PlantConfig:
     vehicle: Vehicle = FALCON9  # nominal: what the guidance models; the profile makes the true one
     profile: VehicleProfile = IDEAL  # the vehicle's imperfections (docs/plant_sim.md)
     vehicle_seed: int | None = None  # seed of the sensors' noise; None: the gust seed
+    wind_model: str = WIND_MODEL  # how the gusts enter the drag: push | airspeed
     resend_period: float = 0.2  # s wall: lockstep re-sends the waiting state this often
     exit_delay: float = 0.5  # s wall between touchdown and exit (--exit-on-touchdown)
 

@@ -78,7 +78,8 @@ class PlantVehicle:
         self.grid = StepGrid(config.rate)
         self.params = build_params(config)
         profile = config.profile
-        self.dyn = Dynamics(profile.true_vehicle(config.vehicle), config.gusts, config.thrust_limit or None)
+        self.dyn = Dynamics(profile.true_vehicle(config.vehicle), config.gusts, config.thrust_limit or None,
+                            wind_model=config.wind_model)
         # The imperfect parts exist only when the profile asks for them: the ideal vehicle flies the old path.
         self.actuator = None if profile.actuator_ideal else Actuator(profile, config.rate)
         self.sensors = None if profile.sensors_ideal else Sensors(profile, config.rate, config.sensor_seed,

@@ -62,14 +62,19 @@ def test_outputs_exist_and_hold_sane_numbers(small_run):
     for name in FIGURES:
         assert (small_run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = read_rows(small_run / "results.csv")
-    # Every (scenario, case, solver) once: nothing dropped, nothing doubled.
-    keys = [(r["scenario"], r["case"], r["solver"]) for r in rows]
-    assert len(keys) == len(set(keys)) == 3 * 4 * 3
+    # Every (scenario, case, solver, wind model) once: nothing dropped, nothing doubled. The run's
+    # model: 3 scenarios x 4 cases x 4 solvers; the other model: Algorithm 1's 2 variants in gusts.
+    keys = [(r["scenario"], r["case"], r["solver"], r["wind_model"]) for r in rows]
+    assert len(keys) == len(set(keys)) == 3 * 4 * 4 + 2 * 4 * 2
     for r in rows:
         if r["solver"].startswith("alg1"):
             assert r["outcome"] == "ok", r
             assert 30.0 < float(r["T"]) < 60.0
-            assert float(r["eps_r"]) < 0.1 and float(r["eps_v"]) < 0.01
+            if r["solver"] == "alg1-paper" and r["wind_model"] == "airspeed":
+                # Drag on v - w: the paper variant's errors are the paper's size (its maxima 2.67 m, 0.13 m/s).
+                assert float(r["eps_r"]) < 3.0 and float(r["eps_v"]) < 0.2
+            else:
+                assert float(r["eps_r"]) < 0.1 and float(r["eps_v"]) < 0.01
             assert np.isfinite([float(r[f]) for f in ("eps_rx", "eps_vz", "land_x", "cost")]).all()
         else:
             assert r["outcome"] in ("ok", "not_converged", "failed")
@@ -79,7 +84,8 @@ def test_outputs_exist_and_hold_sane_numbers(small_run):
 
 def test_report_has_the_papers_tables_beside_ours(small_run):
     report = (small_run / "report.md").read_text()
-    for title in ("Table 2", "Table 3", "Table 4", "Convergence", "optimality gap", "Failures"):
+    for title in ("Table 2", "Table 3", "Table 4", "Convergence", "optimality gap", "Failures",
+                  "Which wind model the paper flew", "Verdict", "split reference"):
         assert title in report
     assert "0.1661" in report and "1.3180" in report  # the paper's mean times
     assert "Python" in report and "numpy" in report and "CPU" in report
@@ -104,7 +110,7 @@ def test_torn_last_line_is_dropped_and_recomputed(small_run, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "dropped 1 torn line" in proc.stderr and "1 tasks to run" in proc.stderr
     repaired = path.read_text()
-    assert repaired.endswith("\n") and len(read_rows(path)) == 3 * 4 * 3
+    assert repaired.endswith("\n") and len(read_rows(path)) == 3 * 4 * 4 + 2 * 4 * 2
     # The recomputed row holds the same numbers (all but its measured time).
     def numbers(rows):
         return sorted(tuple(v for k, v in r.items() if k != "compute_s") for r in rows)
@@ -228,10 +234,10 @@ def test_run_experiment_resumes_a_finished_folder(small_run, tmp_path):
     messages = []
     result = run_experiment(settings, out, workers=2, log=messages.append)
     assert isinstance(result, ExperimentResult)
-    assert (result.tasks_run, result.rows_written, result.rows_resumed) == (0, 0, 3 * 4 * 3 + 16)
+    assert (result.tasks_run, result.rows_written, result.rows_resumed) == (0, 0, 3 * 4 * 4 + 2 * 4 * 2 + 16)
     assert result.report == out / "report.md" and result.report.is_file()
     assert {name for name, _ in result.figures} == set(FIGURES)
-    assert messages == [f"0 tasks to run on 2 worker(s), {3 * 4 * 3 + 16} rows already in {out}"]
+    assert messages == [f"0 tasks to run on 2 worker(s), {3 * 4 * 4 + 2 * 4 * 2 + 16} rows already in {out}"]
     with pytest.raises(dataclasses.FrozenInstanceError):
         result.wall_s = 0.0
 
@@ -262,8 +268,8 @@ def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
     for path in (ROOT / "mavguide" / "experiment").glob("*.py"):
         assert len(path.read_text().splitlines()) <= 500, path.name
     graph = experiment_imports()
-    allowed = ("mavguide.model.", "mavguide.truth.", "mavguide.guidance.", "mavguide.reference.",
-               "mavguide.experiment.")
+    allowed = ("mavguide.defaults", "mavguide.model.", "mavguide.truth.", "mavguide.guidance.",
+               "mavguide.reference.", "mavguide.experiment.")
     for module, imports in graph.items():
         assert all(name.startswith(allowed) for name in imports), (module, imports)
     # The package's own modules (the __init__ aside, which gathers them) in an order

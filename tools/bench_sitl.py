@@ -11,7 +11,7 @@ plan that knows the gusts (the paper's setting), the steps flown with a clipped
 command, failures (the node's exit code not 0, or no touchdown), and the wall time
 (whole node process, and the flight alone).
 
-    python tools/bench_sitl.py [--runs 20] [--seed 1] [--wind any] [--profile realistic]
+    python tools/bench_sitl.py [--runs 20] [--seed 1] [--wind any] [--wind-model airspeed] [--profile realistic]
 """
 from __future__ import annotations
 
@@ -29,8 +29,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mavguide.defaults import WIND_MODEL  # noqa: E402
 from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
+from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
 from mavguide.model.physics import Environment  # noqa: E402
 from plant_sim.harness import child_env, free_udp_port  # noqa: E402
 
@@ -38,15 +40,16 @@ RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
 
 def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0,
-             profile: str = "ideal", node_args: tuple[str, ...] = ()) -> dict:
+             wind_model: str = WIND_MODEL, profile: str = "ideal", node_args: tuple[str, ...] = ()) -> dict:
     """One lockstep landing; returns the plant's touchdown event, the node's summary and exit code."""
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
     plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
                  "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
-                 "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
-    plant_cmd += ["--profile", profile]
-    node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet"]
+                 "--wind-model", wind_model, "--profile", profile, "--write-wind", str(wind_file),
+                 "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
+    node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet",
+                "--wind-model", wind_model]
     if not telemetry:
         node_cmd.append("--no-telemetry")
     node_cmd += node_args
@@ -77,6 +80,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--wind", choices=("none", "uni", "any"), default="any")
     parser.add_argument("--telemetry", action="store_true", help="let the node publish on Zenoh (default off)")
+    parser.add_argument("--wind-model", choices=tuple(WIND_MODELS), default=WIND_MODEL,
+                        help="how the gusts enter the drag, for the plant (the truth), the node and the oracle plan")
     parser.add_argument("--profile", default="ideal", help="vehicle profile: ideal, realistic, harsh or a JSON file")
     parser.add_argument("--node-arg", action="append", default=[], metavar="ARG",
                         help="extra argument for the node, e.g. --node-arg=--observer-gain=0.1 (repeatable)")
@@ -90,14 +95,14 @@ def main(argv=None) -> int:
             r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]).round(3)
             v0 = rng.uniform([-100, -100, -500], [100, 100, -300]).round(3)
             out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry,
-                           profile=args.profile, node_args=tuple(args.node_arg))
+                           wind_model=args.wind_model, profile=args.profile, node_args=tuple(args.node_arg))
             td, sm = out["touchdown"], out["summary"]
             if out["code"] != 0:
                 failures.append((k, out["code"], td.get("event")))
             if td.get("event") != "touchdown" or "energy" not in sm:
                 print(f"{k:>3} no touchdown ({td.get('event')}), node exit {out['code']}", flush=True)
                 continue
-            oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"]))
+            oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"], wind_model=args.wind_model))
             row = (td["eps_r"], td["eps_v"], td["t"], sm["energy"] / oracle.cost - 1.0,
                    sm["plans"], sm["plan_compute_median_s"], sm["plan_compute_max_s"], out["wall"], sm["wall_flight_s"],
                    td.get("saturated_steps", 0))
@@ -107,7 +112,7 @@ def main(argv=None) -> int:
                   f"{out['code']:>4d}", flush=True)
     print()
     print(f"runs: {args.runs}  touchdowns: {len(rows)}  profile: {args.profile}  wind: {args.wind} "
-          f"(unknown to the guidance)")
+          f"(unknown to the guidance), wind model {args.wind_model}")
     print(f"failures (node exit != 0 or no touchdown): {len(failures)}"
           + "".join(f"  run {k}: exit {code} ({event})" for k, code, event in failures))
     if not rows:

@@ -4,7 +4,8 @@ Prints one JSON object (``--json``) or a short table. The JSON fields are a
 contract other parts rely on: ``T``, ``a0``, ``a1`` (ENU, absent for the
 reference solver), ``iterations``, ``compute_s`` (median of ``--repeat`` solves,
 the solve alone), ``cost``, ``eps_r``, ``eps_v``, ``eps_r_xyz``, ``eps_v_xyz``
-(true-dynamics errors, Eq. 33), ``status``, ``message``, ``success`` and ``wind``.
+(true-dynamics errors, Eq. 33), ``status``, ``message``, ``success``, ``wind`` and
+``wind_model``.
 ``success`` is true for a usable plan: Algorithm 1 converged or ran its N
 iterations (status 0 or 1); the reference converged (status 0; its status 1
 means the tolerance was not met, and its last iterate is still evaluated).
@@ -16,12 +17,12 @@ import statistics
 
 import numpy as np
 
-from mavguide.cli.common import ArgumentParser, fail, finite_float, int_range, seed_type
+from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, finite_float, int_range, seed_type
 from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
 from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
-from mavguide.reference.bvp import solve_reference
+from mavguide.reference.bvp import solve_reference, solve_reference_split
 from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
 
 PROG = "mavguide plan"
@@ -44,6 +45,7 @@ def build_parser() -> ArgumentParser:
                    help="target velocity (default %(default)s)")
     p.add_argument("--wind", choices=SCENARIOS, default="none", help="gust scenario (default none)")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the gust profile (default 0)")
+    add_wind_model_argument(p)
     p.add_argument("--N", type=int_range(0, MAX_ITERATIONS), default=50,
                    help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
     p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000,
@@ -52,7 +54,9 @@ def build_parser() -> ArgumentParser:
                    help="stopping tolerance (default 1e-10; the paper variant has none)")
     p.add_argument("--paper", action="store_true",
                    help="the paper's plain variant: fixed N, uniform nodes, trapezoidal rule")
-    p.add_argument("--solver", choices=("alg1", "bvp"), default="alg1", help="Algorithm 1 or the solve_bvp reference")
+    p.add_argument("--solver", choices=("alg1", "bvp", "bvp-split"), default="alg1",
+                   help="Algorithm 1, the solve_bvp reference, or the split reference (one collocation "
+                        "segment per gust piece)")
     p.add_argument("--repeat", type=int_range(1, MAX_REPEAT), default=1,
                    help="solve K times and report the median compute time")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -64,12 +68,13 @@ def main(argv: list[str]) -> int:
     problem = _check(args)
     if isinstance(problem, str):
         return fail(PROG, problem)
-    env = Environment(gusts=generate_gusts(args.wind, args.seed))
+    env = Environment(gusts=generate_gusts(args.wind, args.seed), wind_model=args.wind_model)
     r0, v0, rf, vf = (np.array(x, dtype=float) for x in (args.r0, args.v0, args.rf, args.vf))
     result = _solve_alg1(args, env, r0, v0, rf, vf) if args.solver == "alg1" else _solve_bvp(args, env, r0, v0, rf, vf)
     result["success"] = result["eps_r"] is not None and (result["status"] == 0 or
                                                          (args.solver == "alg1" and result["status"] == 1))
     result["wind"] = env.gusts.to_dict()
+    result["wind_model"] = env.wind_model
     if args.json:
         print(json.dumps(result))
     else:
@@ -115,10 +120,11 @@ def _solve_alg1(args, env, r0, v0, rf, vf) -> dict:
 
 
 def _solve_bvp(args, env, r0, v0, rf, vf) -> dict:
-    sols = [solve_reference(r0, v0, rf, vf, env) for _ in range(args.repeat)]
+    solve = solve_reference_split if args.solver == "bvp-split" else solve_reference
+    sols = [solve(r0, v0, rf, vf, env) for _ in range(args.repeat)]
     sol = sols[-1]
     out = {
-        "solver": "bvp", "T": sol.T if sol.usable else None, "nodes": sol.nodes,
+        "solver": args.solver, "T": sol.T if sol.usable else None, "nodes": sol.nodes,
         "iterations": None, "compute_s": statistics.median(s.compute_s for s in sols),
         "cost": sol.cost if sol.usable else None, "status": sol.status, "message": sol.message,
     }
