@@ -33,39 +33,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavguide.model.thrust import bound_command
 from mavguide.truth.laws import VECTOR, ThrustLaw
 from plant_sim.profile import VehicleProfile
 from plant_sim.sensors import delay_steps
 
 __all__ = ["Actuator", "Latched", "bound_command", "lag_moments", "misalignment_matrix"]
-
-UP = np.array([0.0, 0.0, 1.0])
-
-
-def bound_command(u, thrust_min: float = 0.0, thrust_max: float = 0.0,
-                  tilt_max_deg: float = 0.0) -> tuple[np.ndarray, bool]:
-    """``u`` inside the bounds (0 = no bound), and whether it had to change.
-
-    Outside the pointing cone the command keeps its magnitude and azimuth and is
-    tilted back onto the cone (a command pointing straight down goes straight
-    up); a zero command under a minimum thrust points up.
-    """
-    u = np.asarray(u, dtype=float)
-    out = u.copy()
-    norm = float(np.linalg.norm(out))
-    if tilt_max_deg and norm > 0.0 and math.degrees(math.acos(max(-1.0, min(1.0, out[2] / norm)))) > tilt_max_deg:
-        horizontal = math.hypot(out[0], out[1])
-        tilt = math.radians(tilt_max_deg)
-        side = out[:2] / horizontal if horizontal > 0.0 else np.zeros(2)
-        out = norm * np.array([math.sin(tilt) * side[0], math.sin(tilt) * side[1], math.cos(tilt)])
-        if horizontal == 0.0:
-            out = norm * UP
-    if thrust_max and norm > thrust_max:
-        out = out * (thrust_max / norm)
-    elif norm < thrust_min:
-        out = out * (thrust_min / norm) if norm > 0.0 else thrust_min * UP
-    return out, not np.array_equal(out, u)
-
 
 def misalignment_matrix(angle_deg: float, azimuth_deg: float) -> np.ndarray:
     """Rotation tilting a vector by ``angle_deg`` towards the azimuth (ENU; from north, to east).

@@ -40,7 +40,8 @@ RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
 
 def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeout: float = 120.0,
-             wind_model: str = WIND_MODEL, profile: str = "ideal", node_args: tuple[str, ...] = ()) -> dict:
+             wind_model: str = WIND_MODEL, profile: str = "ideal", node_args: tuple[str, ...] = (),
+             node_profile: str | None = None) -> dict:
     """One lockstep landing; returns the plant's touchdown event, the node's summary and exit code."""
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
@@ -49,7 +50,7 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
                  "--wind-model", wind_model, "--profile", profile, "--write-wind", str(wind_file),
                  "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
     node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet",
-                "--wind-model", wind_model]
+                "--wind-model", wind_model, "--profile", node_profile or profile]
     if not telemetry:
         node_cmd.append("--no-telemetry")
     node_cmd += node_args
@@ -83,6 +84,8 @@ def main(argv=None) -> int:
     parser.add_argument("--wind-model", choices=tuple(WIND_MODELS), default=WIND_MODEL,
                         help="how the gusts enter the drag, for the plant (the truth), the node and the oracle plan")
     parser.add_argument("--profile", default="ideal", help="vehicle profile: ideal, realistic, harsh or a JSON file")
+    parser.add_argument("--node-profile", default=None,
+                        help="the profile the node is told (default: the vehicle's; 'ideal' flies blind)")
     parser.add_argument("--node-arg", action="append", default=[], metavar="ARG",
                         help="extra argument for the node, e.g. --node-arg=--observer-gain=0.1 (repeatable)")
     args = parser.parse_args(argv)
@@ -95,7 +98,8 @@ def main(argv=None) -> int:
             r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]).round(3)
             v0 = rng.uniform([-100, -100, -500], [100, 100, -300]).round(3)
             out = fly_once(r0, v0, args.wind, args.seed * 1000 + k, Path(tmp), args.telemetry,
-                           wind_model=args.wind_model, profile=args.profile, node_args=tuple(args.node_arg))
+                           wind_model=args.wind_model, profile=args.profile, node_args=tuple(args.node_arg),
+                           node_profile=args.node_profile)
             td, sm = out["touchdown"], out["summary"]
             if out["code"] != 0:
                 failures.append((k, out["code"], td.get("event")))

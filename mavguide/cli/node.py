@@ -31,6 +31,9 @@ from mavguide.defaults import (
 )
 
 PROG = "mavguide node"
+ESTIMATORS = ("auto", "kalman", "observer")
+#: Noise floor of a Kalman filter asked for on exact sensors (m, m/s).
+MIN_SIGMA = 1e-3
 
 #: Positions and speeds a target can sensibly hold (m, m/s): beyond them MAVLink's float fields
 #: and the physics models stop meaning anything.
@@ -40,6 +43,7 @@ MAX_TARGET_SPEED = 1e4
 
 def build_parser() -> ArgumentParser:
     from mavguide.guidance.closed_loop import GuidanceSettings
+    from mavguide.guidance.estimator import EstimatorSettings
     from mavguide.node.config import EXIT_CODES, LandingBounds, NodeConfig
 
     codes = "; ".join(f"{code} {text}" for code, text in EXIT_CODES.items())
@@ -85,6 +89,19 @@ def build_parser() -> ArgumentParser:
                         help="horizontal distance from the target at touchdown, m (default %(default)s)")
     p.add_argument("--observer-gain", type=float_range(0.0, 1.0), default=GuidanceSettings.observer_gain,
                    help="disturbance observer gain in [0, 1]; 0 turns it off (default %(default)s)")
+    known = p.add_argument_group("what the guidance knows of the vehicle (docs/plant_sim.md: profiles)")
+    known.add_argument("--profile", metavar="NAME|FILE", default="ideal",
+                       help="the vehicle's nominal profile (a preset or a JSON file, as plant-sim takes): its "
+                            "sensor noise and delay, engine lag, delay and thrust bounds; not its unknown "
+                            "errors (default ideal)")
+    known.add_argument("--estimator", choices=ESTIMATORS, default="auto",
+                       help="kalman: the Kalman filter over (r, v, d); observer: exact state and the "
+                            "disturbance observer; auto: kalman when the profile's sensors are noisy "
+                            "(default %(default)s)")
+    known.add_argument("--disturbance-walk", type=float_range(0.0, 100.0, open_low=True),
+                       default=EstimatorSettings.disturbance_walk,
+                       help="how fast the filter lets the unknown acceleration change, m/s^2/sqrt(s) "
+                            "(default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     t = add_zenoh_arguments(p, what="telemetry")
@@ -109,8 +126,10 @@ def config_from_args(args):
             oracle = GustProfile.from_dict(read_json_file(args.oracle_wind, "--oracle-wind"))
         except ValueError as exc:
             raise UsageError(f"--oracle-wind: {exc}") from None
+    estimator, engine = known_vehicle(args)
     guidance = GuidanceSettings(rf=tuple(args.rf), vf=tuple(args.vf), replan_rate=args.replan_rate,
-                                freeze_tgo=args.freeze_tgo, observer_gain=args.observer_gain)
+                                freeze_tgo=args.freeze_tgo, observer_gain=args.observer_gain,
+                                estimator=estimator, engine=engine)
     bounds = LandingBounds(max_vertical_speed=args.max_touchdown_speed,
                            max_horizontal_speed=args.max_touchdown_drift, max_distance=args.max_touchdown_distance)
     try:
@@ -121,6 +140,30 @@ def config_from_args(args):
                           silence_timeout=args.silence_timeout, blind_timeout=args.blind_timeout)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+
+
+def known_vehicle(args):
+    """The estimator and engine settings the profile's nominal figures give; UsageError if bad."""
+    from mavguide.guidance.engine import EngineSettings
+    from mavguide.guidance.estimator import EstimatorSettings
+    from plant_sim.profile import PRESETS, ProfileError, profile_from_dict
+
+    try:
+        if args.profile in PRESETS:
+            profile = PRESETS[args.profile]
+        else:
+            profile = profile_from_dict(read_json_file(args.profile, "--profile"))
+    except (ProfileError, ValueError) as exc:
+        raise UsageError(f"--profile {args.profile}: {exc}") from None
+    engine = EngineSettings(lag=profile.thrust_lag_ms / 1000.0, delay=profile.thrust_delay_ms / 1000.0,
+                            thrust_min=profile.thrust_min, thrust_max=profile.thrust_max,
+                            tilt_max_deg=profile.tilt_max_deg)
+    noisy = profile.sigma_r > 0.0 or profile.sigma_v > 0.0
+    if args.estimator == "observer" or (args.estimator == "auto" and not noisy):
+        return None, engine
+    estimator = EstimatorSettings(sigma_r=max(profile.sigma_r, MIN_SIGMA), sigma_v=max(profile.sigma_v, MIN_SIGMA),
+                                  delay=profile.sensor_delay_ms / 1000.0, disturbance_walk=args.disturbance_walk)
+    return estimator, engine
 
 
 def main(argv: list[str]) -> int:

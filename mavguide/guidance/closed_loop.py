@@ -12,7 +12,14 @@
   does not know (the gusts, unknown to the guidance) from the measured velocity
   change over the last step, and the command cancels it: between gust switches
   the vehicle then flies the plan (exactly, in lockstep, once the estimate has
-  settled), including while the plan is frozen.
+  settled), including while the plan is frozen;
+- for a vehicle with noisy, late sensors an extended Kalman filter
+  (:mod:`~mavguide.guidance.estimator`, ``GuidanceSettings.estimator``) replaces the
+  observer: it estimates ``(r, v, d)`` on the measurements' delayed time base and
+  predicts the state to the time the next command reaches the engine, and the plan
+  is made and flown from there;
+- a known engine (:mod:`~mavguide.guidance.engine`: bounds, delay, lag) is modelled,
+  so the estimator's input is the thrust delivered, and the command leads the lag.
 
 The guidance node (MAVLink I/O) and :func:`fly` (a reference closed-loop
 simulation of the true dynamics with the same zero-order hold, through the one
@@ -27,6 +34,8 @@ import numpy as np
 
 from mavguide.defaults import REPLAN_RATE, TARGET_POSITION, TARGET_VELOCITY
 from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing
+from mavguide.guidance.engine import EngineModel, EngineSettings, lead_command
+from mavguide.guidance.estimator import EstimatorSettings, StateEstimator
 from mavguide.guidance.terminal import TerminalDescent
 from mavguide.model.physics import Environment
 from mavguide.truth.errors import errors_at_end
@@ -62,6 +71,14 @@ class GuidanceSettings:
         larger estimate means the model is wrong, not the wind.
     terminal : TerminalDescent
         What is flown once the plan has run out before touchdown.
+    estimator : EstimatorSettings or None
+        The Kalman filter's noise figures; None: the measured state is exact and
+        the observer estimates the disturbance.
+    engine : EngineSettings
+        The engine's nominal bounds, delay and lag (default: ideal).
+    aim_sigmas : float
+        With an estimator, the plans end this many standard deviations of the
+        altitude estimate above the target (:meth:`ClosedLoopGuidance.aim_point`).
     """
 
     rf: tuple = DEFAULT_RF
@@ -72,6 +89,9 @@ class GuidanceSettings:
     observer_gain: float = 0.5
     max_disturbance: float = 2.0
     terminal: TerminalDescent = TerminalDescent()
+    estimator: EstimatorSettings | None = None
+    engine: EngineSettings = EngineSettings()
+    aim_sigmas: float = 3.0
 
     def __post_init__(self):
         if not 0.0 <= self.observer_gain <= 1.0:
@@ -80,6 +100,8 @@ class GuidanceSettings:
             raise ValueError(f"max disturbance must be >= 0 (got {self.max_disturbance})")
         if not self.replan_rate > 0.0:
             raise ValueError(f"replan rate must be positive (got {self.replan_rate})")
+        if not self.aim_sigmas >= 0.0:
+            raise ValueError(f"aim sigmas must be >= 0 (got {self.aim_sigmas})")
         if not self.freeze_tgo >= 0.0:
             raise ValueError(f"freeze time to go must be >= 0 (got {self.freeze_tgo})")
 
@@ -125,6 +147,9 @@ class ClosedLoopGuidance:
         self._last_replan_t = -np.inf
         self._previous: tuple | None = None  # (t, r, v, a_c issued) of the last observed step
         self.terminal_steps = 0  # commands of the terminal descent law
+        self.engine = EngineModel(settings.engine)
+        self.estimator = None if settings.estimator is None else StateEstimator(settings.estimator, env)
+        self._modelled = settings.estimator is not None or settings.engine != EngineSettings()
 
     def time_to_go(self, t: float) -> float:
         """Remaining time of the current plan at scenario time ``t`` (inf before any plan)."""
@@ -141,7 +166,8 @@ class ClosedLoopGuidance:
         due = self.plan is None or t - self._last_replan_t >= period - min(1e-3, 0.01 * period)
         if not due or self.time_to_go(t) < self.settings.freeze_tgo:
             return None
-        new = plan_landing(r, v, self.rf, self.vf, self.env, self.settings.options, t0=t, warm_start=self.plan)
+        new = plan_landing(r, v, self.aim_point(), self.vf, self.env, self.settings.options, t0=t,
+                           warm_start=self.plan)
         self._last_replan_t = t
         self.stats.plans += 1
         self.stats.compute_s.append(new.compute_s)
@@ -172,7 +198,9 @@ class ClosedLoopGuidance:
             f = self.env.accel(np.array([t]), r[None, :], v[None, :])[0]
             return self.settings.terminal.command(r, v, self.rf, self.vf, f, self.disturbance)
         tau = min(max(start + 0.5 * dt, 0.0), self.plan.T)
-        return self.plan.control(tau) - self.disturbance
+        u = self.plan.control(tau) - self.disturbance
+        lag = self.settings.engine.lag
+        return lead_command(u, -self.plan.a1, lag) if lag and start + dt < self.plan.T else u
 
     def observe(self, t: float, r, v, applied=None) -> None:
         """Take the state measured at scenario time ``t``.
@@ -192,7 +220,9 @@ class ClosedLoopGuidance:
             dt = t - t_prev
             if dt > 0.0:
                 self.stats.energy += 0.5 * float(a_prev @ a_prev) * dt
-                gain = self.settings.observer_gain
+                if self._modelled:
+                    a_prev = self.engine.mean(t_prev, t)  # what the engine delivered, as far as is known
+                gain = 0.0 if self.estimator is not None else self.settings.observer_gain
                 if gain > 0.0:
                     f = self.env.accel(np.array([t_prev, t]), np.stack([r_prev, r]), np.stack([v_prev, v]),
                                        left=np.array([False, True]))
@@ -205,14 +235,63 @@ class ClosedLoopGuidance:
                     self.disturbance = estimate if size <= limit else estimate * (limit / size)
         self._previous = (t, r, v, None)
 
+    def answer(self, t: float, dt: float, r, v, lead: float = 0.0, applied=None) -> tuple[np.ndarray, Plan | None]:
+        """The whole control step for a measured state at scenario time ``t``: observe,
+        estimate, replan when due, command and issue. Returns the command and the new plan
+        (None when no plan was made).
+
+        Without an estimator the state is taken as exact (:meth:`observe`, :meth:`update`,
+        :meth:`command` with ``lead``). With one, the filter takes the measurement and
+        predicts the state to ``t + lead + engine delay``, when the command will reach the
+        engine; the plan is made and flown from there.
+        """
+        self.observe(t, r, v, applied=applied)
+        start = t + lead + self.settings.engine.delay
+        if self.estimator is None:
+            t_plan, r_plan, v_plan, plan_lead = t, np.asarray(r, dtype=float), np.asarray(v, dtype=float), lead
+            plan_lead += self.settings.engine.delay
+        else:
+            t_plan, (r_plan, v_plan) = start, self.estimate(t, r, v, start)
+            plan_lead = 0.0
+        new = self.update(t_plan, r_plan, v_plan)
+        a_c = self.command(t_plan, dt, r_plan, v_plan, lead=plan_lead)
+        self.issue(a_c, start=start)
+        return a_c, new
+
+    def estimate(self, t: float, r, v, until: float) -> tuple[np.ndarray, np.ndarray]:
+        """Filter the measurement stamped ``t`` (of the state ``delay`` earlier) and predict
+        the state at ``until``."""
+        assert self.estimator is not None
+        measured_at = t - self.estimator.settings.delay
+        if not self.estimator.ready:
+            self.estimator.start(measured_at, r, v)
+        else:
+            self.estimator.predict(measured_at, self.engine.mean)
+            self.estimator.update(r, v)
+        self.disturbance = self.estimator.disturbance
+        return self.estimator.predicted(until, self.engine.mean)
+
+    def aim_point(self) -> np.ndarray:
+        """Where the plans end: the target, raised by ``aim_sigmas`` standard deviations of the
+        estimated altitude. A vehicle lower than it believes would meet the ground before its
+        plan's end, still braking (at 2-4 m/s^2 in the last second); raised, it arrives a
+        little above the pad and the terminal descent sets it down at the target's speed."""
+        if self.estimator is None or not self.estimator.ready:
+            return self.rf
+        sigma_z = float(np.sqrt(max(self.estimator.P[2, 2], 0.0)))
+        return self.rf + np.array([0.0, 0.0, self.settings.aim_sigmas * sigma_z])
+
     def force_replan(self) -> None:
         """Make the next :meth:`update` replan whatever the replan clock says."""
         self._last_replan_t = -np.inf
 
-    def issue(self, a_c) -> None:
-        """The command sent for the state last observed (held until the next one)."""
+    def issue(self, a_c, start: float | None = None) -> None:
+        """The command sent for the state last observed (held until the next one); ``start``:
+        when it reaches the engine (for the engine model)."""
         if self._previous is not None:
             self._previous = (*self._previous[:3], np.asarray(a_c, dtype=float))
+        if self._modelled and start is not None:
+            self.engine.enter(start, a_c)
 
     def finish(self, t_end: float) -> None:
         """Account the last command up to the end of the flight (touchdown)."""

@@ -243,12 +243,10 @@ class GuidanceNode:
             if not self.flying:
                 self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
                 self.flying = True
-            self.guidance.observe(t, view.r_enu, view.v_enu, applied=self._applied(view.time_boot_ms))
-            new = self.guidance.update(t, view.r_enu, view.v_enu)
+            a_c, new = self.guidance.answer(t, dt, view.r_enu, view.v_enu, lead=self.lag(),
+                                            applied=self._applied(view.time_boot_ms))
             if new is not None:
-                self.publish_plan(new, t)
-            a_c = self.guidance.command(t, dt, view.r_enu, view.v_enu, lead=self.lag())
-            self.guidance.issue(a_c)
+                self.publish_plan(new, new.t0)
             self.last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
         else:
             a_c = self.guidance.command(0.0, dt)

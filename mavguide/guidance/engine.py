@@ -1,0 +1,164 @@
+"""What the guidance knows of its engine: thrust bounds, transport delay and lag (pure numerics).
+
+A real engine does not deliver the command it is sent: the command is clipped to
+the engine's bounds, reaches it ``delay`` later, and the thrust follows it with a
+first-order lag ``tau a' = c - a``. The guidance knows these nominal figures (not
+the engine's scale error or misalignment, which it cannot know) and uses this
+model twice:
+
+- the state estimator's input is the thrust the engine delivered, not the one
+  commanded (:meth:`EngineModel.mean`), so a lag or a clip is not taken for a
+  disturbance;
+- the command is compensated (:func:`lead_command`) so that the lagged thrust
+  follows the plan: for a plan control ``u(t)`` the command ``c = u + tau u'``
+  makes the lag's output exactly ``u`` once its start transient has decayed
+  (``tau a' = c - a`` with ``a = u``).
+
+Between commands the lag's output is exactly ``a(t) = c + (a_i - c) exp(-(t - t_i) / tau)``.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavguide.model.thrust import bound_command
+
+__all__ = ["EngineSettings", "EngineModel", "lag_mean_weight", "lead_command"]
+
+KEPT = 512  # commands remembered (seconds of history at the setpoint rate)
+
+
+@dataclass(frozen=True)
+class EngineSettings:
+    """The engine's nominal figures as the guidance knows them (0: ideal / no bound).
+
+    Parameters
+    ----------
+    lag : float
+        First-order lag time constant (s).
+    delay : float
+        Transport delay of a command to the engine (s).
+    thrust_min, thrust_max : float
+        Bounds of the specific thrust (m/s^2); ``thrust_max`` 0 for none.
+    tilt_max_deg : float
+        Pointing limit from vertical (deg); 0 for none.
+    """
+
+    lag: float = 0.0
+    delay: float = 0.0
+    thrust_min: float = 0.0
+    thrust_max: float = 0.0
+    tilt_max_deg: float = 0.0
+
+    def __post_init__(self):
+        for name in ("lag", "delay", "thrust_min", "thrust_max", "tilt_max_deg"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"engine: {name} must be a finite number >= 0 (got {value})")
+        if self.thrust_max and self.thrust_min > self.thrust_max:
+            raise ValueError(f"engine: thrust_min {self.thrust_min:g} is above thrust_max {self.thrust_max:g}")
+
+    @property
+    def bounded(self) -> bool:
+        return bool(self.thrust_min or self.thrust_max or self.tilt_max_deg)
+
+    def bound(self, c) -> tuple[np.ndarray, bool]:
+        """The command inside the bounds, and whether it had to change."""
+        return bound_command(c, self.thrust_min, self.thrust_max, self.tilt_max_deg)
+
+
+def lag_mean_weight(h: float, tau: float) -> float:
+    """``g`` with mean output ``c + (a0 - c) g`` over a step ``h`` held at ``c`` from ``a0``:
+    ``g = tau / h (1 - exp(-h / tau))`` (1 for no step, 0 for no lag)."""
+    if tau <= 0.0:
+        return 0.0
+    if h <= 0.0:
+        return 1.0
+    return -tau / h * math.expm1(-h / tau)
+
+
+class EngineModel:
+    """The engine's input history and the lag's output, as functions of scenario time.
+
+    Each command enters at the time it reaches the engine (sent + link lag + delay)
+    and holds until the next one; before the first, the first is held in steady state.
+    """
+
+    def __init__(self, settings: EngineSettings):
+        self.settings = settings
+        # (start, command in force from start, lag output at start)
+        self.history: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=KEPT)
+        self.clipped = 0  # commands the bounds changed
+
+    def enter(self, start: float, command) -> np.ndarray:
+        """The (bounded) command reaching the engine at ``start``; returns it."""
+        c, clipped = self.settings.bound(np.asarray(command, dtype=float))
+        self.clipped += int(clipped)
+        if not self.history:
+            self.history.append((start, c, c.copy()))
+            return c
+        start = max(start, self.history[-1][0])  # commands reach the engine in order
+        a = self.output(start)
+        if start == self.history[-1][0]:
+            self.history.pop()
+        self.history.append((start, c, a))
+        return c
+
+    def _segment(self, t: float) -> int:
+        for i in range(len(self.history) - 1, -1, -1):
+            if self.history[i][0] <= t:
+                return i
+        return 0
+
+    def output(self, t: float) -> np.ndarray:
+        """The lag's output (the thrust delivered, nominally) at time ``t``."""
+        if not self.history:
+            return np.zeros(3)
+        start, c, a = self.history[self._segment(t)]
+        tau = self.settings.lag
+        if tau <= 0.0 or t <= start:
+            return c.copy() if tau <= 0.0 else a.copy()
+        return c + (a - c) * math.exp(-(t - start) / tau)
+
+    def mean(self, t0: float, t1: float) -> np.ndarray:
+        """Mean thrust delivered over ``[t0, t1]`` (the output at ``t0`` if ``t1 <= t0``)."""
+        if not self.history:
+            return np.zeros(3)
+        if t1 <= t0:
+            return self.output(t0)
+        total = np.zeros(3)
+        i = self._segment(t0)
+        t = t0
+        while t < t1:
+            end = self.history[i + 1][0] if i + 1 < len(self.history) else math.inf
+            piece_end = min(end, t1)
+            if piece_end > t:
+                total += self._integral(i, t, piece_end)
+            t = piece_end
+            i += 1
+        return total / (t1 - t0)
+
+    def _integral(self, i: int, u0: float, u1: float) -> np.ndarray:
+        start, c, a = self.history[i]
+        tau = self.settings.lag
+        if tau <= 0.0:
+            return c * (u1 - u0)
+        # int_{u0}^{u1} (c + (a - c) e^{-(s - start)/tau}) ds, from the segment's start (also before it)
+        e0 = math.exp(-max(u0 - start, 0.0) / tau)
+        e1 = math.exp(-max(u1 - start, 0.0) / tau)
+        return c * (u1 - u0) + (a - c) * tau * (e0 - e1)
+
+
+def lead_command(u, u_slope, tau: float) -> np.ndarray:
+    """The command whose lagged output follows a control ``u`` changing at ``u_slope``:
+    ``c = u + tau u'`` (exact in steady state for a control linear in time, as a plan's is).
+
+    Unlike inverting the lag over one step (which multiplies every error by about
+    ``2 tau / h``), the lead adds no gain to the noise of the estimated state; the
+    transient after a replan, about ``tau`` times the jump, is the estimator's to see
+    (its input is the modelled output) and the next replan's to correct.
+    """
+    return np.asarray(u, dtype=float) + tau * np.asarray(u_slope, dtype=float)

@@ -1,0 +1,203 @@
+"""State estimator: an extended Kalman filter over position, velocity and the unknown acceleration.
+
+Pure numerics, no I/O. The state is ``x = (r, v, d)`` (ENU, 9 numbers), ``d`` the
+acceleration the model does not know (gusts, drag and mass errors, the engine's
+scale error), a random walk::
+
+    r' = v,   v' = f(t, r, v) + a + d,   d' = w,   E[w w^T] = q I delta(t)
+
+``a`` is the thrust the engine delivered (:class:`~mavguide.guidance.engine.EngineModel`:
+the commands, clipped, delayed and lagged as the engine does), ``q`` the
+disturbance's walk squared. The vehicle reports ``z = (r, v) + n``, ``n ~ N(0, R)``,
+``R = diag(sigma_r^2 I, sigma_v^2 I)``, of its state ``delay`` earlier than the
+frame's stamp: the filter lives on that delayed time base, and
+:meth:`StateEstimator.predicted` carries its estimate forward to the time the next
+command takes effect.
+
+- **Mean**: the nonlinear model over each piece of at most ``max_step``, Heun's
+  rule in ``v`` and the exact double integral of a linear acceleration in ``r``.
+- **Covariance**: ``P <- Phi P Phi^T + Q``, ``Phi = exp(A h)`` to third order
+  (exact for the kinematic part, which is nilpotent), ``A`` holding the model's
+  Jacobians ``df/dr`` and ``df/dv``; ``Q`` the exact discrete noise of the walk
+  through the kinematic chain, per axis ``q [[h^5/20, h^4/8, h^3/6],
+  [h^4/8, h^3/3, h^2/2], [h^3/6, h^2/2, h]]``.
+- **Update**: Joseph form. A measurement whose normalised innovation squared
+  exceeds ``gate`` (a chi-square with 6 degrees of freedom: 40 is a 1e-6 tail) is
+  refused; after ``max_refused`` refusals in a row the filter restarts from the
+  measurement (the vehicle, not the sensor, changed).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavguide.model.physics import Environment
+
+__all__ = ["EstimatorSettings", "StateEstimator", "walk_noise"]
+
+H = np.hstack([np.eye(6), np.zeros((6, 3))])
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Noise figures the filter assumes (see the module docstring).
+
+    Parameters
+    ----------
+    sigma_r, sigma_v : float
+        Measurement noise per axis (m, m/s); > 0.
+    delay : float
+        Age of each measurement against its stamp (s).
+    disturbance_walk : float
+        ``sqrt(q)``: how fast the unknown acceleration may change (m/s^2 per sqrt(s)).
+    initial_sigma_d : float
+        Prior standard deviation of the unknown acceleration per axis (m/s^2).
+    max_disturbance : float
+        Bound on the estimate's size (m/s^2), as for the observer.
+    max_step : float
+        Longest piece of one prediction (s).
+    gate, max_refused : float, int
+        Outlier gate on the normalised innovation squared, and refusals before a restart.
+    """
+
+    sigma_r: float = 0.1
+    sigma_v: float = 0.05
+    delay: float = 0.0
+    disturbance_walk: float = 0.05
+    initial_sigma_d: float = 0.5
+    max_disturbance: float = 2.0
+    max_step: float = 0.02
+    gate: float = 40.0
+    max_refused: int = 5
+
+    def __post_init__(self):
+        for name in ("sigma_r", "sigma_v", "disturbance_walk", "initial_sigma_d", "max_step", "gate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"estimator: {name} must be a positive finite number (got {value})")
+        for name in ("delay", "max_disturbance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"estimator: {name} must be a finite number >= 0 (got {value})")
+        if self.max_refused < 1:
+            raise ValueError("estimator: max_refused must be at least 1")
+
+    @property
+    def R(self) -> np.ndarray:
+        return np.diag(np.repeat([self.sigma_r**2, self.sigma_v**2], 3))
+
+
+def walk_noise(h: float, q: float) -> np.ndarray:
+    """Discrete process noise (9 x 9) of a white ``d'`` of density ``q`` over ``h``, for ``(r, v, d)``."""
+    axis = q * np.array([[h**5 / 20, h**4 / 8, h**3 / 6],
+                         [h**4 / 8, h**3 / 3, h**2 / 2],
+                         [h**3 / 6, h**2 / 2, h]])
+    return np.kron(axis, np.eye(3))
+
+
+class StateEstimator:
+    """The filter; ``x`` is ``(r, v, d)``, ``P`` its covariance, ``t`` its (delayed) time."""
+
+    def __init__(self, settings: EstimatorSettings, env: Environment):
+        self.settings = settings
+        self.env = env
+        self.x: np.ndarray | None = None
+        self.P = np.zeros((9, 9))
+        self.t = 0.0
+        self.refused = 0  # measurements refused in all
+        self._refused_in_row = 0
+
+    @property
+    def ready(self) -> bool:
+        return self.x is not None
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        return np.zeros(3) if self.x is None else self.x[6:].copy()
+
+    def start(self, t: float, r, v) -> None:
+        """Initialise from a measurement of the state at (delayed) time ``t``."""
+        s = self.settings
+        self.x = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float), np.zeros(3)])
+        self.P = np.diag(np.repeat([s.sigma_r**2, s.sigma_v**2, s.initial_sigma_d**2], 3))
+        self.t = t
+        self._refused_in_row = 0
+
+    # ------------------------------------------------------------------ prediction
+    def predict(self, t: float, thrust) -> None:
+        """Advance the filter to time ``t``; ``thrust(t0, t1)`` is the mean thrust delivered over a piece."""
+        assert self.x is not None, "start() the filter first"
+        self.x, self.P = self._propagate(self.x, self.P, self.t, t, thrust, with_covariance=True)
+        self.t = max(self.t, t)
+
+    def predicted(self, t: float, thrust) -> tuple[np.ndarray, np.ndarray]:
+        """``(r, v)`` predicted to time ``t`` without changing the filter."""
+        assert self.x is not None, "start() the filter first"
+        x, _ = self._propagate(self.x, self.P, self.t, t, thrust, with_covariance=False)
+        return x[:3], x[3:6]
+
+    def _propagate(self, x, P, t0, t1, thrust, with_covariance: bool):
+        x = x.copy()
+        if t1 <= t0:
+            return x, P
+        n = max(1, math.ceil((t1 - t0) / self.settings.max_step - 1e-9))
+        h = (t1 - t0) / n
+        q = self.settings.disturbance_walk**2
+        for i in range(n):
+            start = t0 + i * h
+            a = np.asarray(thrust(start, start + h), dtype=float)
+            if with_covariance:
+                P = self._covariance_step(x, P, start, h, q)
+            x = self._mean_step(x, start, h, a)
+        return x, P
+
+    def _mean_step(self, x, t, h, a):
+        r, v, d = x[:3], x[3:6], x[6:]
+        f0 = self._f(t, r, v)
+        acc0 = f0 + a + d
+        v1 = v + h * acc0
+        r1 = r + h * v + 0.5 * h * h * acc0
+        acc1 = self._f(t + h, r1, v1) + a + d
+        v_end = v + 0.5 * h * (acc0 + acc1)
+        r_end = r + h * v + h * h * (acc0 / 3.0 + acc1 / 6.0)
+        return np.concatenate([r_end, v_end, d])
+
+    def _covariance_step(self, x, P, t, h, q):
+        dfdr, dfdv = self.env.jacobians(np.array([t]), x[None, :3], x[None, 3:6])
+        A = np.zeros((9, 9))
+        A[0:3, 3:6] = np.eye(3)
+        A[3:6, 0:3], A[3:6, 3:6], A[3:6, 6:9] = dfdr[0], dfdv[0], np.eye(3)
+        Ah = A * h
+        Ah2 = Ah @ Ah
+        Phi = np.eye(9) + Ah + Ah2 / 2.0 + Ah2 @ Ah / 6.0
+        return Phi @ P @ Phi.T + walk_noise(h, q)
+
+    def _f(self, t, r, v):
+        return self.env.accel(np.array([t]), r[None, :], v[None, :])[0]
+
+    # ------------------------------------------------------------------ update
+    def update(self, r, v) -> bool:
+        """Take a measurement of the state at the filter's time; False if refused as an outlier."""
+        assert self.x is not None, "start() the filter first"
+        s = self.settings
+        z = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float)])
+        innovation = z - H @ self.x
+        S = H @ self.P @ H.T + s.R
+        nis = float(innovation @ np.linalg.solve(S, innovation))
+        if not math.isfinite(nis) or nis > s.gate:
+            self.refused += 1
+            self._refused_in_row += 1
+            if self._refused_in_row >= s.max_refused:
+                self.start(self.t, z[:3], z[3:])
+            return False
+        self._refused_in_row = 0
+        K = np.linalg.solve(S, H @ self.P).T  # P H^T S^-1 (S and P symmetric)
+        self.x = self.x + K @ innovation
+        IKH = np.eye(9) - K @ H
+        self.P = IKH @ self.P @ IKH.T + K @ s.R @ K.T
+        size = float(np.linalg.norm(self.x[6:]))
+        if size > s.max_disturbance:
+            self.x[6:] *= s.max_disturbance / size  # beyond this the model is wrong, not the wind
+        return True
