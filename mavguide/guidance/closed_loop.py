@@ -192,15 +192,20 @@ class ClosedLoopGuidance:
         if self.plan is None:
             raise RuntimeError("no plan yet: call update() with a state first")
         start = t - self.plan.t0 + lead
+        lag = self.settings.engine.lag
+        horizon = max(dt, lag)  # with a lag, the command sets the mean thrust over the lag's time
         if start > self.plan.T and r is not None and v is not None:
             self.terminal_steps += 1
             r, v = np.asarray(r, dtype=float), np.asarray(v, dtype=float)
             f = self.env.accel(np.array([t]), r[None, :], v[None, :])[0]
-            return self.settings.terminal.command(r, v, self.rf, self.vf, f, self.disturbance)
-        tau = min(max(start + 0.5 * dt, 0.0), self.plan.T)
-        u = self.plan.control(tau) - self.disturbance
-        lag = self.settings.engine.lag
-        return lead_command(u, -self.plan.a1, lag) if lag and start + dt < self.plan.T else u
+            u = self.settings.terminal.command(r, v, self.rf, self.vf, f, self.disturbance)
+        else:
+            u = self.plan.control(min(max(start + 0.5 * horizon, 0.0), self.plan.T)) - self.disturbance
+        if self.estimator is not None:
+            u = u / self.estimator.thrust_gain  # the engine delivers (1 + s) times what it is told
+        if not lag:
+            return u
+        return lead_command(u, self.engine.output(t + lead), lag, dt)
 
     def observe(self, t: float, r, v, applied=None) -> None:
         """Take the state measured at scenario time ``t``.

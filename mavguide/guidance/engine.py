@@ -9,10 +9,8 @@ model twice:
 - the state estimator's input is the thrust the engine delivered, not the one
   commanded (:meth:`EngineModel.mean`), so a lag or a clip is not taken for a
   disturbance;
-- the command is compensated (:func:`lead_command`) so that the lagged thrust
-  follows the plan: for a plan control ``u(t)`` the command ``c = u + tau u'``
-  makes the lag's output exactly ``u`` once its start transient has decayed
-  (``tau a' = c - a`` with ``a = u``).
+- the command is compensated (:func:`lead_command`) so that the thrust the lag
+  delivers over the next lag time has the mean the plan asks for.
 
 Between commands the lag's output is exactly ``a(t) = c + (a_i - c) exp(-(t - t_i) / tau)``.
 """
@@ -152,13 +150,18 @@ class EngineModel:
         return c * (u1 - u0) + (a - c) * tau * (e0 - e1)
 
 
-def lead_command(u, u_slope, tau: float) -> np.ndarray:
-    """The command whose lagged output follows a control ``u`` changing at ``u_slope``:
-    ``c = u + tau u'`` (exact in steady state for a control linear in time, as a plan's is).
+def lead_command(u_mean, a_start, tau: float, h: float) -> np.ndarray:
+    """The command that makes the lag's mean output over the next ``H = max(tau, h)`` equal
+    ``u_mean`` (the control's mean over that horizon), from the output ``a_start``:
+    ``c = (u_mean - g a_start) / (1 - g)``, ``g`` = :func:`lag_mean_weight` ``(H, tau)``.
 
-    Unlike inverting the lag over one step (which multiplies every error by about
-    ``2 tau / h``), the lead adds no gain to the noise of the estimated state; the
-    transient after a replan, about ``tau`` times the jump, is the estimator's to see
-    (its input is the modelled output) and the next replan's to correct.
+    The horizon is the lag's own time: inverting it over one step instead would multiply
+    every error by about ``2 tau / h`` (10 for a 100 ms lag at 50 Hz); over ``tau`` the
+    factor is ``1 / (1 - g) = e``, and a jump of the control (a replan, the switch to
+    the terminal descent) is settled in about ``tau`` instead of ringing on.
     """
-    return np.asarray(u, dtype=float) + tau * np.asarray(u_slope, dtype=float)
+    u_mean, a_start = np.asarray(u_mean, dtype=float), np.asarray(a_start, dtype=float)
+    if tau <= 0.0:
+        return u_mean
+    g = lag_mean_weight(max(tau, h), tau)
+    return (u_mean - g * a_start) / (1.0 - g)

@@ -1,10 +1,16 @@
-"""State estimator: an extended Kalman filter over position, velocity and the unknown acceleration.
+"""State estimator: an extended Kalman filter over position, velocity and the unknown accelerations.
 
-Pure numerics, no I/O. The state is ``x = (r, v, d)`` (ENU, 9 numbers), ``d`` the
-acceleration the model does not know (gusts, drag and mass errors, the engine's
-scale error), a random walk::
+Pure numerics, no I/O. The state is ``x = (r, v, d, s)`` (ENU, 10 numbers): ``d`` the
+acceleration the model does not know (gusts, drag and mass errors), ``s`` the
+engine's relative scale error (the thrust delivered is ``(1 + s) a``), both random
+walks::
 
-    r' = v,   v' = f(t, r, v) + a + d,   d' = w,   E[w w^T] = q I delta(t)
+    r' = v,   v' = f(t, r, v) + (1 + s) a + d,   d' = w,   s' = w_s
+    E[w w^T] = q I delta(t),   E[w_s^2] = q_s delta(t)
+
+The scale is a state of its own (off by default, see :class:`EstimatorSettings`)
+because its effect follows the thrust: when the thrust drops from braking to hover
+at the end of a plan, a scale error folded into ``d`` is partly gone.
 
 ``a`` is the thrust the engine delivered (:class:`~mavguide.guidance.engine.EngineModel`:
 the commands, clipped, delayed and lagged as the engine does), ``q`` the
@@ -18,9 +24,10 @@ command takes effect.
   rule in ``v`` and the exact double integral of a linear acceleration in ``r``.
 - **Covariance**: ``P <- Phi P Phi^T + Q``, ``Phi = exp(A h)`` to third order
   (exact for the kinematic part, which is nilpotent), ``A`` holding the model's
-  Jacobians ``df/dr`` and ``df/dv``; ``Q`` the exact discrete noise of the walk
-  through the kinematic chain, per axis ``q [[h^5/20, h^4/8, h^3/6],
-  [h^4/8, h^3/3, h^2/2], [h^3/6, h^2/2, h]]``.
+  Jacobians ``df/dr`` and ``df/dv`` and the thrust as the column of ``s``; ``Q`` the
+  exact discrete noise of the walk of ``d`` through the kinematic chain, per axis
+  ``q [[h^5/20, h^4/8, h^3/6], [h^4/8, h^3/3, h^2/2], [h^3/6, h^2/2, h]]``, and
+  ``q_s h`` for ``s`` (its path through the thrust is left to ``Phi``).
 - **Update**: Joseph form. A measurement whose normalised innovation squared
   exceeds ``gate`` (a chi-square with 6 degrees of freedom: 40 is a 1e-6 tail) is
   refused; after ``max_refused`` refusals in a row the filter restarts from the
@@ -37,7 +44,9 @@ from mavguide.model.physics import Environment
 
 __all__ = ["EstimatorSettings", "StateEstimator", "walk_noise"]
 
-H = np.hstack([np.eye(6), np.zeros((6, 3))])
+N = 10  # r, v, d (3 each) and the scale s
+MAX_SCALE_ERROR = 0.5  # an engine off by more than half is broken, not miscalibrated
+H = np.hstack([np.eye(6), np.zeros((6, N - 6))])
 
 
 @dataclass(frozen=True)
@@ -54,6 +63,13 @@ class EstimatorSettings:
         ``sqrt(q)``: how fast the unknown acceleration may change (m/s^2 per sqrt(s)).
     initial_sigma_d : float
         Prior standard deviation of the unknown acceleration per axis (m/s^2).
+    scale_walk, initial_sigma_scale : float
+        ``sqrt(q_s)`` (1/sqrt(s)) and the prior standard deviation of the engine's scale
+        error; 0 (the default) keeps ``s`` at 0. Under a steady thrust ``s a`` and ``d``
+        cannot be told apart, and a wrong split is paid when the thrust drops at the end
+        of the plan: on the realistic preset the scale state doubled the touchdown
+        velocity error (``tools/sim_imperfect.py``: 0.03 to 0.06 m/s); ``d``'s faster walk
+        follows the scale error well enough.
     max_disturbance : float
         Bound on the estimate's size (m/s^2), as for the observer.
     max_step : float
@@ -65,8 +81,10 @@ class EstimatorSettings:
     sigma_r: float = 0.1
     sigma_v: float = 0.05
     delay: float = 0.0
-    disturbance_walk: float = 0.05
+    disturbance_walk: float = 0.25
     initial_sigma_d: float = 0.5
+    scale_walk: float = 0.0
+    initial_sigma_scale: float = 0.0
     max_disturbance: float = 2.0
     max_step: float = 0.02
     gate: float = 40.0
@@ -77,7 +95,7 @@ class EstimatorSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"estimator: {name} must be a positive finite number (got {value})")
-        for name in ("delay", "max_disturbance"):
+        for name in ("delay", "max_disturbance", "scale_walk", "initial_sigma_scale"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"estimator: {name} must be a finite number >= 0 (got {value})")
@@ -89,22 +107,26 @@ class EstimatorSettings:
         return np.diag(np.repeat([self.sigma_r**2, self.sigma_v**2], 3))
 
 
-def walk_noise(h: float, q: float) -> np.ndarray:
-    """Discrete process noise (9 x 9) of a white ``d'`` of density ``q`` over ``h``, for ``(r, v, d)``."""
+def walk_noise(h: float, q: float, q_scale: float = 0.0) -> np.ndarray:
+    """Discrete process noise (10 x 10) over ``h`` of a white ``d'`` of density ``q`` for
+    ``(r, v, d)``, and of a white ``s'`` of density ``q_scale`` for ``s`` alone."""
     axis = q * np.array([[h**5 / 20, h**4 / 8, h**3 / 6],
                          [h**4 / 8, h**3 / 3, h**2 / 2],
                          [h**3 / 6, h**2 / 2, h]])
-    return np.kron(axis, np.eye(3))
+    Q = np.zeros((N, N))
+    Q[:9, :9] = np.kron(axis, np.eye(3))
+    Q[9, 9] = q_scale * h
+    return Q
 
 
 class StateEstimator:
-    """The filter; ``x`` is ``(r, v, d)``, ``P`` its covariance, ``t`` its (delayed) time."""
+    """The filter; ``x`` is ``(r, v, d, s)``, ``P`` its covariance, ``t`` its (delayed) time."""
 
     def __init__(self, settings: EstimatorSettings, env: Environment):
         self.settings = settings
         self.env = env
         self.x: np.ndarray | None = None
-        self.P = np.zeros((9, 9))
+        self.P = np.zeros((N, N))
         self.t = 0.0
         self.refused = 0  # measurements refused in all
         self._refused_in_row = 0
@@ -115,13 +137,19 @@ class StateEstimator:
 
     @property
     def disturbance(self) -> np.ndarray:
-        return np.zeros(3) if self.x is None else self.x[6:].copy()
+        return np.zeros(3) if self.x is None else self.x[6:9].copy()
+
+    @property
+    def thrust_gain(self) -> float:
+        """``1 + s``: the thrust delivered per unit of thrust commanded, as estimated."""
+        return 1.0 if self.x is None else 1.0 + float(self.x[9])
 
     def start(self, t: float, r, v) -> None:
         """Initialise from a measurement of the state at (delayed) time ``t``."""
         s = self.settings
-        self.x = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float), np.zeros(3)])
-        self.P = np.diag(np.repeat([s.sigma_r**2, s.sigma_v**2, s.initial_sigma_d**2], 3))
+        self.x = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float), np.zeros(4)])
+        self.P = np.diag([*np.repeat([s.sigma_r**2, s.sigma_v**2, s.initial_sigma_d**2], 3),
+                          s.initial_sigma_scale**2])
         self.t = t
         self._refused_in_row = 0
 
@@ -144,35 +172,35 @@ class StateEstimator:
             return x, P
         n = max(1, math.ceil((t1 - t0) / self.settings.max_step - 1e-9))
         h = (t1 - t0) / n
-        q = self.settings.disturbance_walk**2
+        q, q_scale = self.settings.disturbance_walk**2, self.settings.scale_walk**2
         for i in range(n):
             start = t0 + i * h
             a = np.asarray(thrust(start, start + h), dtype=float)
             if with_covariance:
-                P = self._covariance_step(x, P, start, h, q)
+                P = self._covariance_step(x, P, start, h, a, q, q_scale)
             x = self._mean_step(x, start, h, a)
         return x, P
 
     def _mean_step(self, x, t, h, a):
-        r, v, d = x[:3], x[3:6], x[6:]
-        f0 = self._f(t, r, v)
-        acc0 = f0 + a + d
+        r, v, d = x[:3], x[3:6], x[6:9]
+        push = (1.0 + x[9]) * a + d
+        acc0 = self._f(t, r, v) + push
         v1 = v + h * acc0
         r1 = r + h * v + 0.5 * h * h * acc0
-        acc1 = self._f(t + h, r1, v1) + a + d
+        acc1 = self._f(t + h, r1, v1) + push
         v_end = v + 0.5 * h * (acc0 + acc1)
         r_end = r + h * v + h * h * (acc0 / 3.0 + acc1 / 6.0)
-        return np.concatenate([r_end, v_end, d])
+        return np.concatenate([r_end, v_end, x[6:]])
 
-    def _covariance_step(self, x, P, t, h, q):
+    def _covariance_step(self, x, P, t, h, a, q, q_scale):
         dfdr, dfdv = self.env.jacobians(np.array([t]), x[None, :3], x[None, 3:6])
-        A = np.zeros((9, 9))
+        A = np.zeros((N, N))
         A[0:3, 3:6] = np.eye(3)
-        A[3:6, 0:3], A[3:6, 3:6], A[3:6, 6:9] = dfdr[0], dfdv[0], np.eye(3)
+        A[3:6, 0:3], A[3:6, 3:6], A[3:6, 6:9], A[3:6, 9] = dfdr[0], dfdv[0], np.eye(3), a
         Ah = A * h
         Ah2 = Ah @ Ah
-        Phi = np.eye(9) + Ah + Ah2 / 2.0 + Ah2 @ Ah / 6.0
-        return Phi @ P @ Phi.T + walk_noise(h, q)
+        Phi = np.eye(N) + Ah + Ah2 / 2.0 + Ah2 @ Ah / 6.0
+        return Phi @ P @ Phi.T + walk_noise(h, q, q_scale)
 
     def _f(self, t, r, v):
         return self.env.accel(np.array([t]), r[None, :], v[None, :])[0]
@@ -195,9 +223,10 @@ class StateEstimator:
         self._refused_in_row = 0
         K = np.linalg.solve(S, H @ self.P).T  # P H^T S^-1 (S and P symmetric)
         self.x = self.x + K @ innovation
-        IKH = np.eye(9) - K @ H
+        IKH = np.eye(N) - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ s.R @ K.T
-        size = float(np.linalg.norm(self.x[6:]))
+        size = float(np.linalg.norm(self.x[6:9]))
         if size > s.max_disturbance:
-            self.x[6:] *= s.max_disturbance / size  # beyond this the model is wrong, not the wind
+            self.x[6:9] *= s.max_disturbance / size  # beyond this the model is wrong, not the wind
+        self.x[9] = min(max(self.x[9], -MAX_SCALE_ERROR), MAX_SCALE_ERROR)
         return True
