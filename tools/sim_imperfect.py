@@ -69,11 +69,13 @@ def fly(r0, v0, profile: VehicleProfile, settings: GuidanceSettings, seed: int, 
                 eps_r, eps_v = touchdown_errors(res.r, res.v, RF, VF)
                 return {"landed": True, "t": res.t, "eps_r": eps_r, "eps_v": eps_v, "saturated": saturated,
                         "energy": guidance.stats.energy, "terminal": guidance.terminal_steps,
-                        "vz": float(res.v[2]), "gusts": gusts}
+                        "vz": float(res.v[2]), "gusts": gusts,
+                        "infeasible": guidance.stats.infeasible_plans, "bounded": guidance.stats.bounded_plans}
             r, v = res.r, res.v
         sensors.frame(r, v, started=True)
     return {"landed": False, "t": max_time, "eps_r": np.nan, "eps_v": np.nan, "saturated": saturated,
-            "energy": guidance.stats.energy, "terminal": guidance.terminal_steps, "vz": np.nan, "gusts": gusts}
+            "energy": guidance.stats.energy, "terminal": guidance.terminal_steps, "vz": np.nan, "gusts": gusts,
+            "infeasible": guidance.stats.infeasible_plans, "bounded": guidance.stats.bounded_plans}
 
 
 def main(argv=None) -> int:
@@ -98,7 +100,8 @@ def main(argv=None) -> int:
         out = fly(r0, v0, profile, settings, args.seed * 1000 + k)
         rows.append(out)
         print(f"{k:>3} eps_r {out['eps_r']:.3e} eps_v {out['eps_v']:.3e} vz {out['vz']:+.3f} t {out['t']:.2f} "
-              f"sat {out['saturated']} terminal {out['terminal']}", flush=True)
+              f"sat {out['saturated']} terminal {out['terminal']} bounded/infeasible plans "
+              f"{out['bounded']}/{out['infeasible']}", flush=True)
     a = np.array([[o["eps_r"], o["eps_v"]] for o in rows if o["landed"]])
     print(f"profile {args.profile}: {len(a)}/{args.runs} touched down in {time.perf_counter() - start:.1f} s")
     for name, col in (("eps_r", a[:, 0]), ("eps_v", a[:, 1])):

@@ -34,6 +34,7 @@ import numpy as np
 
 from mavguide.defaults import REPLAN_RATE, TARGET_POSITION, TARGET_VELOCITY
 from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing
+from mavguide.guidance.bounded import bounded_plan
 from mavguide.guidance.engine import EngineModel, EngineSettings, lead_command
 from mavguide.guidance.estimator import EstimatorSettings, StateEstimator
 from mavguide.guidance.terminal import TerminalDescent
@@ -115,6 +116,8 @@ class GuidanceStats:
     compute_s: list = field(default_factory=list)
     energy: float = 0.0  # 1/2 sum |a_c|^2 dt of the commands issued
     last_failure: str = ""
+    bounded_plans: int = 0  # plans flown in another final time than the optimal, to stay in the bounds
+    infeasible_plans: int = 0  # plans that could not be made to stay in the bounds
 
     def summary(self) -> dict:
         times = self.compute_s
@@ -122,7 +125,8 @@ class GuidanceStats:
             "plans": self.plans, "plan_failures": self.plan_failures,
             "plan_compute_median_s": statistics.median(times) if times else None,
             "plan_compute_max_s": max(times) if times else None,
-            "energy": self.energy,
+            "energy": self.energy, "bounded_plans": self.bounded_plans,
+            "infeasible_plans": self.infeasible_plans, "infeasible": self.infeasible_plans > 0,
         }
 
 
@@ -148,6 +152,9 @@ class ClosedLoopGuidance:
         self._previous: tuple | None = None  # (t, r, v, a_c issued) of the last observed step
         self.terminal_steps = 0  # commands of the terminal descent law
         self.engine = EngineModel(settings.engine)
+        self._optimal: Plan | None = None  # the last free-time optimal plan
+        self._bounded_end: float | None = None  # final time (scenario) of the bounded plan flown
+        self.infeasible: float | None = None  # by how much the last plan exceeds the bounds (None: inside)
         self.estimator = None if settings.estimator is None else StateEstimator(settings.estimator, env)
         self._modelled = settings.estimator is not None or settings.engine != EngineSettings()
 
@@ -166,8 +173,13 @@ class ClosedLoopGuidance:
         due = self.plan is None or t - self._last_replan_t >= period - min(1e-3, 0.01 * period)
         if not due or self.time_to_go(t) < self.settings.freeze_tgo:
             return None
-        new = plan_landing(r, v, self.aim_point(), self.vf, self.env, self.settings.options, t0=t,
-                           warm_start=self.plan)
+        aim = self.aim_point()
+        new = plan_landing(r, v, aim, self.vf, self.env, self.settings.options, t0=t,
+                           warm_start=self._optimal or self.plan)
+        if new.success:
+            self._optimal = new  # warm starts come from the free-time optimum, not a bounded plan
+            if self.settings.engine.bounded:
+                new = self._inside_bounds(new, aim)
         self._last_replan_t = t
         self.stats.plans += 1
         self.stats.compute_s.append(new.compute_s)
@@ -275,6 +287,17 @@ class ClosedLoopGuidance:
             self.estimator.update(r, v)
         self.disturbance = self.estimator.disturbance
         return self.estimator.predicted(until, self.engine.mean)
+
+    def _inside_bounds(self, optimal: Plan, aim: np.ndarray) -> Plan:
+        """The plan flown when the engine is bounded: the optimum, or the feasible final time
+        nearest it, or (no feasible one) the plan that exceeds the bounds least."""
+        keep = None if self._bounded_end is None else self._bounded_end - optimal.t0
+        bounded = bounded_plan(optimal, aim, self.vf, self.env, self.settings.engine, keep_T=keep)
+        self._bounded_end = None if bounded.plan is optimal else optimal.t0 + bounded.plan.T
+        self.stats.bounded_plans += int(bounded.plan is not optimal)
+        self.stats.infeasible_plans += int(not bounded.feasible)
+        self.infeasible = None if bounded.feasible else bounded.excess
+        return bounded.plan
 
     def aim_point(self) -> np.ndarray:
         """Where the plans end: the target, raised by ``aim_sigmas`` standard deviations of the

@@ -94,6 +94,7 @@ class GuidanceNode:
         self._issued: dict[int, np.ndarray] = {}  # answered time_boot_ms -> a_c sent
         self._lags: deque[float] = deque(maxlen=LAG_SAMPLES)
         self.blind = False
+        self._infeasible_said = False
 
     def close(self) -> None:
         self.link.close()
@@ -120,6 +121,7 @@ class GuidanceNode:
         first = self.guidance.update(0.0, self.view.r_enu, self.view.v_enu)
         assert first is not None  # the first update always plans
         self.publish_plan(first, 0.0)
+        self._report_feasibility()
         if self.guidance.plan is None:
             raise NodeError(f"cannot plan a landing from the vehicle's state: {first.message}", EXIT_NO_PLAN)
 
@@ -247,10 +249,24 @@ class GuidanceNode:
                                             applied=self._applied(view.time_boot_ms))
             if new is not None:
                 self.publish_plan(new, new.t0)
+                self._report_feasibility()
             self.last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
         else:
             a_c = self.guidance.command(0.0, dt)
         self._send_setpoint(a_c, view.time_boot_ms, t if flying else None)
+
+    def _report_feasibility(self) -> None:
+        """An ``infeasible`` event when the plans leave the thrust bounds, ``feasible`` when back."""
+        excess = self.guidance.infeasible
+        if (excess is not None) == self._infeasible_said:
+            return
+        self._infeasible_said = excess is not None
+        if excess is not None:
+            self.event("infeasible", excess=excess)
+            self.log(f"no landing inside the thrust bounds: the plan exceeds them by {excess:.3g} m/s^2 "
+                     "(the engine clips it)")
+        else:
+            self.event("feasible")
 
     def _applied(self, time_boot_ms: int) -> np.ndarray | None:
         """The command the vehicle says it held over the step that ended at this frame."""

@@ -1,0 +1,143 @@
+"""Plans inside the engine's thrust bounds: Algorithm 1's free final time, chosen among the feasible.
+
+Pure numerics, no I/O. Algorithm 1 picks the energy-optimal final time ``T*``. When
+that plan's control leaves the bounds (``thrust_max``, ``thrust_min``, the pointing
+limit), the same landing flown in another time ``T`` may stay inside them: for a
+fixed ``T`` the linear problem has one solution (:func:`~mavguide.guidance.linear.coefficients`),
+made consistent with the nonlinear perturbation by iterating the forcing along it
+(Algorithm 1's loop with ``T`` held). Its energy grows as ``T`` leaves ``T*``, so the
+bounded plan is the feasible fixed-``T`` plan nearest ``T*``: a grid of ``T / T*``
+on both sides, then bisection between the best feasible time and its infeasible
+neighbour towards ``T*``.
+
+When no time on the grid is feasible the landing cannot be flown inside the
+bounds; :func:`bounded_plan` then returns the plan that exceeds them least, marked
+``feasible=False``, so the caller can report it and fly the clipped command.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from mavguide.guidance.algorithm1 import STATUS_CONVERGED, Plan
+from mavguide.guidance.engine import EngineSettings
+from mavguide.guidance.linear import Forcing, coefficients, cost, linear_trajectory
+from mavguide.model.physics import Environment
+
+__all__ = ["BoundedPlan", "bounded_plan", "violation", "fixed_time_plan"]
+
+#: Final times tried, as multiples of the optimal one (nearest first on each side).
+T_FACTORS = (1.05, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.5, 0.95, 0.9, 0.8)
+BISECTIONS = 5
+NODES = 200  # nodes of a fixed-time plan's forcing
+ITERATIONS = 12
+TOL = 1e-9
+CONVERGED = 1e-6  # relative change of the last iteration for a plan to count
+GROUND_SLACK = 1e-6  # m below the target's height a plan may touch
+CHECKS = 64  # points of [0, T] where the bounds are checked (the control is linear in t)
+
+
+@dataclass(frozen=True)
+class BoundedPlan:
+    """A plan and whether it stays inside the bounds (``excess``: by how much it leaves them, m/s^2)."""
+
+    plan: Plan
+    feasible: bool
+    excess: float
+    searched: int  # fixed-time plans tried
+
+
+def violation(plan: Plan, engine: EngineSettings) -> float:
+    """How far the plan's control leaves the bounds (m/s^2 of thrust; 0 inside them)."""
+    t = np.linspace(0.0, plan.T, CHECKS)
+    u = plan.control(t)
+    norm = np.linalg.norm(u, axis=1)
+    excess = 0.0
+    if engine.thrust_max:
+        excess = max(excess, float(np.max(norm - engine.thrust_max)))
+    if engine.thrust_min:
+        excess = max(excess, float(np.max(engine.thrust_min - norm)))
+    if engine.tilt_max_deg:
+        cos_limit = math.cos(math.radians(engine.tilt_max_deg))
+        vertical_needed = cos_limit * norm  # the thrust's vertical part inside the cone
+        excess = max(excess, float(np.max(vertical_needed - u[:, 2])))
+    return max(excess, 0.0)
+
+
+def fixed_time_plan(T: float, start: Plan, rf, vf, env: Environment) -> Plan:
+    """The landing from ``start``'s initial state in exactly ``T``: Algorithm 1's iteration of
+    the forcing along the trajectory, with ``T`` held (the first forcing is ``start``'s,
+    stretched to ``[0, T]``)."""
+    began = time.perf_counter()
+    r0, v0, t0 = start.r0, start.v0, start.t0
+    rf, vf = np.asarray(rf, dtype=float), np.asarray(vf, dtype=float)
+    nodes = np.linspace(0.0, T, NODES)
+    forcing = Forcing.from_samples(nodes, start.forcing.at(nodes * (start.T / T))[0])
+    a0 = a1 = np.zeros(3)
+    changes = []
+    for i in range(ITERATIONS):
+        _, F_T, Phi_T, _ = forcing.at_time(T)
+        new0, new1 = coefficients(T, r0, v0, rf, vf, F_T, Phi_T)
+        scale = max(float(np.linalg.norm(new0)), 1e-12)
+        change = float(max(np.linalg.norm(new0 - a0), np.linalg.norm(new1 - a1) * T)) / scale
+        a0, a1 = new0, new1
+        changes.append(change)
+        if i and change < TOL:
+            break
+        r, v = linear_trajectory(nodes, r0, v0, a0, a1, forcing)
+        forcing = Forcing.from_samples(nodes, env.accel(t0 + nodes, r, v))
+    ok = bool(np.all(np.isfinite(a0)) and np.all(np.isfinite(a1))) and changes[-1] < CONVERGED
+    if ok:  # a slower landing can dip below the pad and climb back: the linear problem has no ground
+        r, _ = linear_trajectory(nodes, r0, v0, a0, a1, forcing)
+        ok = bool(np.min(r[:, 2]) >= rf[2] - GROUND_SLACK)
+    return replace(start, T=float(T), a0=a0, a1=a1, iterations=len(changes), T_history=np.full(len(changes), T),
+                   change_history=np.asarray(changes), cost=cost(T, a0, a1) if ok else float("nan"),
+                   compute_s=time.perf_counter() - began, status=STATUS_CONVERGED if ok else 2,
+                   message=f"fixed final time T = {T:.6g} s inside the thrust bounds", forcing=forcing)
+
+
+def bounded_plan(optimal: Plan, rf, vf, env: Environment, engine: EngineSettings,
+                 keep_T: float | None = None) -> BoundedPlan:
+    """The optimal plan if it is inside the bounds, else the feasible final time nearest it
+    (or, if there is none, the plan that leaves the bounds least).
+
+    ``keep_T``: the time to go of the bounded plan flown so far; if it is still feasible it is
+    kept, so that replans do not hop between final times (each hop is a new plan to fly).
+    """
+    excess = violation(optimal, engine)
+    if not optimal.success or excess == 0.0 or not engine.bounded:
+        return BoundedPlan(optimal, excess == 0.0, excess, 0)
+    began = time.perf_counter()
+    if keep_T is not None and keep_T > 0.0:
+        kept = fixed_time_plan(keep_T, optimal, rf, vf, env)
+        kept_excess = violation(kept, engine) if kept.success else math.inf
+        if kept_excess == 0.0 or (kept.success and keep_T < optimal.T):
+            # feasible; or the end is near, where a longer flight only prolongs the clipping
+            return BoundedPlan(_timed(kept, optimal, began), kept_excess == 0.0, kept_excess, 1)
+    tried: list[tuple[float, Plan, float]] = []  # (factor, plan, excess)
+    for factor in T_FACTORS:
+        plan = fixed_time_plan(optimal.T * factor, optimal, rf, vf, env)
+        if plan.success:
+            tried.append((factor, plan, violation(plan, engine)))
+    feasible = [item for item in tried if item[2] == 0.0]
+    if not feasible:
+        least = min(tried, key=lambda item: item[2], default=(1.0, optimal, excess))
+        return BoundedPlan(_timed(least[1], optimal, began), False, least[2], len(tried))
+    factor, best, _ = min(feasible, key=lambda item: item[1].cost)
+    inside, outside = factor, 1.0  # bisect towards T*, where the energy is lower
+    for _ in range(BISECTIONS):
+        middle = 0.5 * (inside + outside)
+        plan = fixed_time_plan(optimal.T * middle, optimal, rf, vf, env)
+        if plan.success and violation(plan, engine) == 0.0:
+            inside, best = middle, plan
+        else:
+            outside = middle
+    return BoundedPlan(_timed(best, optimal, began), True, 0.0, len(tried) + BISECTIONS)
+
+
+def _timed(plan: Plan, optimal: Plan, began: float) -> Plan:
+    """The plan with the whole solve's time: the optimal plan's and the search's."""
+    return replace(plan, compute_s=optimal.compute_s + (time.perf_counter() - began))
