@@ -6,9 +6,16 @@ limit), the same landing flown in another time ``T`` may stay inside them: for a
 fixed ``T`` the linear problem has one solution (:func:`~mavguide.guidance.linear.coefficients`),
 made consistent with the nonlinear perturbation by iterating the forcing along it
 (Algorithm 1's loop with ``T`` held). Its energy grows as ``T`` leaves ``T*``, so the
-bounded plan is the feasible fixed-``T`` plan nearest ``T*``: a grid of ``T / T*``
-on both sides, then bisection between the best feasible time and its infeasible
-neighbour towards ``T*``.
+bounded plan is the feasible fixed-``T`` plan of least energy: a grid of ``T / T*``
+on both sides, then bisection between the best feasible time and ``T*``.
+
+The control is linear in time, so its largest size is at one end: a shorter flight
+brakes less at the start and more at the end, a longer one the other way round
+(on the paper's initial states the start's peak is the larger one, and ``0.9 T*``
+to ``0.95 T*`` balances them). The family therefore rescues plans that exceed the
+bound by a few percent; beyond that the bounded optimum has a saturated arc, which
+no linear control has. Plans that dip below the pad on the way (a slow landing can)
+or whose iteration has not settled are not candidates.
 
 When no time on the grid is feasible the landing cannot be flown inside the
 bounds; :func:`bounded_plan` then returns the plan that exceeds them least, marked
@@ -30,7 +37,7 @@ from mavguide.model.physics import Environment
 __all__ = ["BoundedPlan", "bounded_plan", "violation", "fixed_time_plan"]
 
 #: Final times tried, as multiples of the optimal one (nearest first on each side).
-T_FACTORS = (1.05, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.5, 0.95, 0.9, 0.8)
+T_FACTORS = (0.98, 1.02, 0.95, 1.05, 0.9, 1.1, 0.85, 1.2, 0.8, 1.35, 1.5)
 BISECTIONS = 5
 NODES = 200  # nodes of a fixed-time plan's forcing
 ITERATIONS = 12
@@ -124,8 +131,9 @@ def bounded_plan(optimal: Plan, rf, vf, env: Environment, engine: EngineSettings
             tried.append((factor, plan, violation(plan, engine)))
     feasible = [item for item in tried if item[2] == 0.0]
     if not feasible:
-        least = min(tried, key=lambda item: item[2], default=(1.0, optimal, excess))
-        return BoundedPlan(_timed(least[1], optimal, began), False, least[2], len(tried))
+        least = min([(1.0, optimal, excess), *tried], key=lambda item: item[2])
+        plan = least[1] if least[1] is optimal else _timed(least[1], optimal, began)
+        return BoundedPlan(plan, False, least[2], len(tried))
     factor, best, _ = min(feasible, key=lambda item: item[1].cost)
     inside, outside = factor, 1.0  # bisect towards T*, where the energy is lower
     for _ in range(BISECTIONS):

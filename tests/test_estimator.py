@@ -1,0 +1,235 @@
+"""The guidance's state estimator, engine model and bounded plans, against independent computations."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.guidance.bounded import bounded_plan, fixed_time_plan, violation
+from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
+from mavguide.guidance.engine import EngineModel, EngineSettings, lag_mean_weight, lead_command
+from mavguide.guidance.estimator import EstimatorSettings, StateEstimator, walk_noise
+from mavguide.model.physics import Environment, Vehicle
+from mavguide.model.thrust import bound_command
+
+RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
+
+
+def _vacuum() -> Environment:
+    """No drag (zero areas): the model is the inverse-square gravity alone, nearly linear."""
+    return Environment(vehicle=Vehicle(mass=1.0, cd=0.0, area_x=0.0, area_y=0.0, area_z=0.0))
+
+
+# ---------------------------------------------------------------------- the filter
+def test_walk_noise_matches_integrated_covariance():
+    """Q is the covariance of (r, v, d) after h of a white d' (here by quadrature of Phi(s) G G^T Phi(s)^T)."""
+    h, q = 0.3, 0.7
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    s = np.linspace(0.0, h, 4001)
+    integrand = []
+    for si in s:
+        Phi = np.eye(3) + A * si + A @ A * si**2 / 2
+        g = Phi @ np.array([0.0, 0.0, 1.0])
+        integrand.append(q * np.outer(g, g))
+    expected = np.trapezoid(np.array(integrand), s, axis=0)
+    Q = walk_noise(h, q)
+    np.testing.assert_allclose(Q[np.ix_([0, 3, 6], [0, 3, 6])], expected, rtol=1e-6)
+
+
+def test_filter_covariance_matches_its_monte_carlo_error():
+    """On a model the filter describes exactly (random-walk disturbance, white noise, known
+    thrust), the sample covariance of its error over many runs is the filter's own P."""
+    env = _vacuum()
+    settings = EstimatorSettings(sigma_r=0.3, sigma_v=0.1, disturbance_walk=0.2, initial_sigma_d=0.3)
+    runs, steps, dt = 300, 150, 0.02
+    rng = np.random.default_rng(7)
+    thrust = np.array([0.3, -0.2, 9.8])
+    errors, P = [], None
+    for _ in range(runs):
+        est = StateEstimator(settings, env)
+        r = np.array([0.0, 0.0, 1000.0]) + rng.normal(0.0, settings.sigma_r, 3)
+        v = np.array([1.0, 0.0, -5.0]) + rng.normal(0.0, settings.sigma_v, 3)
+        d = rng.normal(0.0, settings.initial_sigma_d, 3)
+        noise = np.repeat([settings.sigma_r, settings.sigma_v], 3)
+        z = np.concatenate([r, v]) + rng.normal(0.0, 1.0, 6) * noise
+        est.start(0.0, z[:3], z[3:])
+        est.x[:6] = z  # start() takes the measurement: its error is the measurement's noise
+        truth = np.concatenate([r, v, d])
+        for k in range(1, steps + 1):
+            truth = _true_step(env, truth, (k - 1) * dt, dt, thrust, settings.disturbance_walk, rng)
+            est.predict(k * dt, lambda t0, t1: thrust)
+            z = truth[:6] + rng.normal(0.0, 1.0, 6) * noise
+            est.update(z[:3], z[3:])
+        errors.append(est.x[:9] - truth)
+        P = est.P[:9, :9]
+    errors = np.array(errors)
+    sample = np.cov(errors.T)
+    sd = np.sqrt(np.diag(P))
+    # each variance within 4 standard errors of its sampling distribution (chi-square, n - 1 dof)
+    ratio = np.diag(sample) / sd**2
+    assert np.all(np.abs(ratio - 1.0) < 4.0 * math.sqrt(2.0 / (runs - 1))), ratio
+    assert np.all(np.abs(errors.mean(axis=0)) < 4.0 * sd / math.sqrt(runs))
+
+
+def _true_step(env, x, t, h, thrust, walk, rng, pieces=20):
+    """The truth: the model's dynamics integrated finely, d a Brownian walk of density walk^2."""
+    dt = h / pieces
+    for i in range(pieces):
+        r, v, d = x[:3], x[3:6], x[6:9]
+        f = env.accel(np.array([t + i * dt]), r[None, :], v[None, :])[0]
+        dd = rng.normal(0.0, walk * math.sqrt(dt), 3)
+        # exact for d linear over the piece: r gets the double integral, v the single
+        acc = f + thrust + d
+        r = r + v * dt + 0.5 * acc * dt**2 + dd * dt**2 / 6.0
+        v = v + acc * dt + dd * dt / 2.0
+        x = np.concatenate([r, v, d + dd])
+    return x
+
+
+def test_filter_prediction_follows_the_model_like_a_tight_integrator():
+    env = Environment()
+    est = StateEstimator(EstimatorSettings(), env)
+    r0, v0 = np.array([100.0, -50.0, 3000.0]), np.array([10.0, 5.0, -150.0])
+    est.start(0.0, r0, v0)
+    thrust = np.array([0.5, 0.2, 14.0])
+    r, v = est.predicted(0.5, lambda t0, t1: thrust)
+
+    def rhs(t, y):
+        return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + thrust])
+
+    ref = solve_ivp(rhs, (0.0, 0.5), np.concatenate([r0, v0]), method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    np.testing.assert_allclose(r, ref[:3], atol=1e-6)
+    np.testing.assert_allclose(v, ref[3:], atol=1e-6)
+
+
+def test_filter_refuses_an_outlier_then_restarts_on_a_persistent_change():
+    settings = EstimatorSettings(sigma_r=0.1, sigma_v=0.05, max_refused=3)
+    est = StateEstimator(settings, _vacuum())
+    est.start(0.0, [0.0, 0.0, 100.0], [0.0, 0.0, 0.0])
+    assert not est.update([50.0, 0.0, 100.0], [0.0, 0.0, 0.0])
+    assert est.x[0] == pytest.approx(0.0)
+    assert not est.update([50.0, 0.0, 100.0], [0.0, 0.0, 0.0])
+    assert not est.update([50.0, 0.0, 100.0], [0.0, 0.0, 0.0])  # the third: restart on it
+    assert est.x[0] == pytest.approx(50.0) and est.refused == 3
+
+
+@pytest.mark.parametrize(("field", "value", "match"), [
+    ("sigma_r", 0.0, "sigma_r must be a positive"),
+    ("sigma_v", float("nan"), "sigma_v must be a positive"),
+    ("delay", -0.1, "delay must be a finite number >= 0"),
+    ("max_refused", 0, "max_refused must be at least 1"),
+])
+def test_estimator_settings_reject_bad_values(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        EstimatorSettings(**{field: value})
+
+
+# ---------------------------------------------------------------------- the engine model
+def test_engine_model_mean_is_the_integral_of_the_lag_output():
+    """Mean output over an interval spanning several commands, against quadrature of tau a' = c - a."""
+    tau = 0.08
+    model = EngineModel(EngineSettings(lag=tau))
+    commands = [(0.0, [0.0, 0.0, 10.0]), (0.05, [1.0, 0.0, 14.0]), (0.13, [0.0, -1.0, 6.0])]
+    for start, c in commands:
+        model.enter(start, c)
+
+    def c_at(t):
+        return np.array(next(c for start, c in reversed(commands) if start <= t), dtype=float)
+
+    sol = solve_ivp(lambda t, a: (c_at(t) - a) / tau, (0.0, 0.3), [0.0, 0.0, 10.0], max_step=1e-4,
+                    rtol=1e-11, atol=1e-12, dense_output=True)
+    s = np.linspace(0.02, 0.27, 20001)
+    expected = np.trapezoid(sol.sol(s), s, axis=1) / (0.27 - 0.02)
+    np.testing.assert_allclose(model.mean(0.02, 0.27), expected, atol=1e-6)
+    np.testing.assert_allclose(model.output(0.2), sol.sol(0.2), atol=1e-8)
+
+
+def test_engine_model_clips_like_the_plant():
+    settings = EngineSettings(thrust_max=20.0, tilt_max_deg=20.0)
+    model = EngineModel(settings)
+    c = model.enter(0.0, [10.0, 0.0, 30.0])
+    np.testing.assert_array_equal(c, bound_command([10.0, 0.0, 30.0], 0.0, 20.0, 20.0)[0])
+    assert model.clipped == 1 and np.linalg.norm(c) == pytest.approx(20.0)
+
+
+def test_lead_command_makes_the_mean_over_the_lag_time_what_was_asked():
+    tau, h = 0.1, 0.02
+    a_start, u = np.array([0.0, 0.0, 18.0]), np.array([0.3, 0.0, 9.8])
+    c = lead_command(u, a_start, tau, h)
+    model = EngineModel(EngineSettings(lag=tau))
+    model.history.append((0.0, a_start, a_start))  # the lag's output at 0 is a_start
+    model.enter(0.0, c)
+    np.testing.assert_allclose(model.mean(0.0, tau), u, atol=1e-12)
+    assert lag_mean_weight(tau, tau) == pytest.approx(1.0 - math.exp(-1.0))
+
+
+# ---------------------------------------------------------------------- bounded plans
+def _case(k: int):
+    rng = np.random.default_rng([1, k])
+    return rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000]), rng.uniform([-100, -100, -500], [100, 100, -300])
+
+
+def test_fixed_time_plan_at_the_optimal_time_is_the_optimal_plan():
+    env = Environment()
+    r0, v0 = _case(0)
+    optimal = plan_landing(r0, v0, RF, VF, env)
+    fixed = fixed_time_plan(optimal.T, optimal, RF, VF, env)
+    scale = np.linalg.norm(optimal.a0)
+    assert np.linalg.norm(fixed.a0 - optimal.a0) / scale < 1e-7
+    assert np.linalg.norm(fixed.a1 - optimal.a1) * optimal.T / scale < 1e-7
+
+
+def test_fixed_time_plan_lands_under_the_true_dynamics():
+    """A plan made for another final time still meets the target when flown through a tight integrator."""
+    env = Environment()
+    r0, v0 = _case(3)
+    optimal = plan_landing(r0, v0, RF, VF, env)
+    plan = fixed_time_plan(optimal.T * 1.2, optimal, RF, VF, env)
+
+    def rhs(t, y):
+        return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + plan.control(t)])
+
+    end = solve_ivp(rhs, (0.0, plan.T), np.concatenate([r0, v0]), method="DOP853", rtol=1e-11, atol=1e-9).y[:, -1]
+    assert np.linalg.norm(end[:3] - RF) < 1e-2 and np.linalg.norm(end[3:] - VF) < 1e-3
+    assert plan.cost > optimal.cost  # the optimum is the optimum
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_bounded_plan_stays_inside_the_bounds_or_says_it_cannot(k):
+    env = Environment()
+    r0, v0 = _case(k)
+    optimal = plan_landing(r0, v0, RF, VF, env)
+    u = np.linalg.norm(optimal.control(np.array([0.0, optimal.T])), axis=1)
+    peak = float(u.max())
+    for thrust_max in (peak * 1.01, peak * 0.99, peak * 0.7):
+        engine = EngineSettings(thrust_max=thrust_max)
+        result = bounded_plan(optimal, RF, VF, env, engine)
+        assert result.feasible == (violation(result.plan, engine) == 0.0)
+        if thrust_max > peak:
+            assert result.plan is optimal and result.feasible
+        elif result.feasible:  # another final time stays inside
+            # (not always at a higher energy: Algorithm 1's T solves the linear problem's free-time
+            # condition with the forcing frozen, and a slightly shorter flight can cost ~0.1 % less)
+            assert result.plan.T != optimal.T and result.plan.cost < 1.01 * optimal.cost
+        else:
+            assert 0.0 < result.excess <= violation(optimal, engine)
+    # a percent over at the start (cases 1 and 2 brake hardest first): a shorter flight is inside
+    engine = EngineSettings(thrust_max=peak * 0.99)
+    if u[0] > 1.1 * u[1]:
+        result = bounded_plan(optimal, RF, VF, env, engine)
+        assert result.feasible and result.plan.T < optimal.T
+    # far over: no linear control can, and the least excess is what is reported
+    assert not bounded_plan(optimal, RF, VF, env, EngineSettings(thrust_max=peak * 0.7)).feasible
+
+
+def test_guidance_reports_infeasible_plans():
+    settings = GuidanceSettings(engine=EngineSettings(thrust_max=12.0))
+    guidance = ClosedLoopGuidance(settings, Environment())
+    r0, v0 = _case(1)
+    guidance.update(0.0, r0, v0)
+    assert guidance.infeasible is not None and guidance.infeasible > 0.0
+    summary = guidance.stats.summary()
+    assert summary["infeasible"] is True and summary["infeasible_plans"] == 1
