@@ -5,9 +5,10 @@ that plan's control leaves the bounds (``thrust_max``, ``thrust_min``, the point
 limit), the same landing flown in another time ``T`` may stay inside them: for a
 fixed ``T`` the linear problem has one solution (:func:`~mavguide.guidance.linear.coefficients`),
 made consistent with the nonlinear perturbation by iterating the forcing along it
-(Algorithm 1's loop with ``T`` held). Its energy grows as ``T`` leaves ``T*``, so the
-bounded plan is the feasible fixed-``T`` plan of least energy: a grid of ``T / T*``
-on both sides, then bisection between the best feasible time and ``T*``.
+(Algorithm 1's loop with ``T`` held). The bounded plan is the feasible fixed-``T``
+plan of least energy: a grid of ``T / T*`` on both sides, then bisection between the
+best feasible time and ``T*``. (``T*`` meets the linear problem's free-time condition
+with the forcing frozen, so a fixed time next to it can cost slightly less, ~0.1 %.)
 
 The control is linear in time, so its largest size is at one end: a shorter flight
 brakes less at the start and more at the end, a longer one the other way round
