@@ -95,6 +95,7 @@ class Actuator:
         self.depth = self.whole + 2
         self.line: deque[Latched] = deque(maxlen=self.depth)
         self.output = np.zeros(3)  # the lag's state (bounded-command units), set by the first command
+        self.energy = 0.0  # 1/2 int |u|^2 dt of the true thrust flown
 
     def reset(self) -> None:
         """Forget every command (the next one starts the actuator in steady state again)."""
@@ -129,6 +130,7 @@ class Actuator:
         return out
 
     def _fly(self, t: float, h: float, command: np.ndarray) -> list[tuple[float, float, ThrustLaw]]:
+        self.energy += self._energy(h, command)
         if not self.tau:
             self.output = command
             return [(t, h, ThrustLaw(VECTOR, self.gain @ command))]
@@ -141,6 +143,17 @@ class Actuator:
             out.append((start, piece, ThrustLaw.linear(self.gain @ (command + p * gap), self.gain @ (q * gap), start)))
             self.output = command + decay * gap
         return out
+
+    def _energy(self, h: float, command: np.ndarray) -> float:
+        """``1/2 int |u|^2`` of the true thrust over ``h`` from the lag's present output (exact:
+        ``u = G (c + g e^{-s/tau})``, ``g`` the gap to the command)."""
+        c = self.gain @ command
+        if not self.tau:
+            return 0.5 * float(c @ c) * h
+        g = self.gain @ (self.output - command)
+        tau = self.tau
+        return 0.5 * (float(c @ c) * h - 2.0 * float(c @ g) * tau * math.expm1(-h / tau)
+                      - float(g @ g) * 0.5 * tau * math.expm1(-2.0 * h / tau))
 
     def true_thrust(self) -> np.ndarray:
         """The thrust flown now (ENU, m/s^2): ``s R a``."""

@@ -350,7 +350,8 @@ class PlantVehicle:
         self.event = {"event": "touchdown", "t": res.t, "r_enu": mk.as_float_list(res.r),
                       "v_enu": mk.as_float_list(res.v), "eps_r": eps_r, "eps_v": eps_v,
                       "vertical_speed": abs(v_z), "horizontal_speed": v_h, "distance": r_h,
-                      "saturated_steps": self.saturated_steps}
+                      "saturated_steps": self.saturated_steps,
+                      "thrust_energy": None if self.actuator is None else self.actuator.energy}
         self.td_report = {"td_t": res.t, "td_eps_r": eps_r, "td_eps_v": eps_v, "td_vz": v_z, "td_vh": v_h,
                           "td_rh": r_h}
         self.phase, self.t_end = LANDED, res.t

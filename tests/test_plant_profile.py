@@ -234,6 +234,30 @@ def test_the_lag_step_response_is_one_minus_exp():
         assert np.allclose(act.true_thrust(), expected, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("lag_ms", [0.0, 50.0])
+def test_the_engine_counts_the_energy_of_the_true_thrust(lag_ms):
+    """1/2 int |u|^2 of s R a(t), against quadrature of the exact exponential response."""
+    tau = lag_ms / 1000.0
+    profile = VehicleProfile(thrust_lag_ms=lag_ms, thrust_scale=1.05, misalignment_deg=0.5)
+    act = Actuator(profile, RATE)
+    gain = 1.05 * misalignment_matrix(0.5, 0.0)
+    commands = [np.array([0.0, 0.0, 10.0]), np.array([2.0, -1.0, 20.0]), np.array([0.5, 0.5, 12.0])] * 4
+    expected, output = 0.0, commands[0]
+    for k, c in enumerate(commands):
+        act.latch(c, 20 * k)
+        act.pieces(k * DT)
+        start = output
+
+        def size2(s, c=c, start=start):
+            a = c + (start - c) * math.exp(-s / tau) if tau else c
+            u = gain @ a
+            return float(u @ u)
+
+        expected += 0.5 * quad(size2, 0.0, DT, epsabs=0, epsrel=1e-12)[0]
+        output = c + (start - c) * math.exp(-DT / tau) if tau else c
+    assert act.energy == pytest.approx(expected, rel=1e-11)
+
+
 def test_misalignment_tilts_by_the_angle_towards_the_azimuth():
     r = misalignment_matrix(2.0, 90.0)  # towards east
     up = r @ [0.0, 0.0, 1.0]

@@ -107,7 +107,9 @@ def main(argv=None) -> int:
                 print(f"{k:>3} no touchdown ({td.get('event')}), node exit {out['code']}", flush=True)
                 continue
             oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"], wind_model=args.wind_model))
-            row = (td["eps_r"], td["eps_v"], td["t"], sm["energy"] / oracle.cost - 1.0,
+            # the thrust the engine delivered (the plant's account when it models an engine), not the commands
+            energy = td.get("thrust_energy") or sm["energy"]
+            row = (td["eps_r"], td["eps_v"], td["t"], energy / oracle.cost - 1.0,
                    sm["plans"], sm["plan_compute_median_s"], sm["plan_compute_max_s"], out["wall"], sm["wall_flight_s"],
                    td.get("saturated_steps", 0))
             rows.append(row)
