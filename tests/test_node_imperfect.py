@@ -12,9 +12,9 @@ import subprocess
 import sys
 
 import pytest
+from test_node import R0, ROOT, V0, run_node
 
 from plant_sim.harness import PlantProcess, child_env
-from test_node import R0, ROOT, V0, run_node
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(180)]
 

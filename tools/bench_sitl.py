@@ -7,7 +7,8 @@ random-direction gusts that the guidance does not know, on a vehicle profile
 (``--profile``: ideal, realistic, harsh or a JSON file; docs/plant_sim.md). It
 prints, per run and in summary: touchdown eps_r and eps_v (from the plant, on the
 true state; mean, p95, max), the node's energy against the open-loop Algorithm 1
-plan that knows the gusts (the paper's setting), the steps flown with a clipped
+plan that knows the gusts and the vehicle's true mass and drag (the paper's setting,
+with everything known), counted on the thrust the engine delivered; the steps flown with a clipped
 command, failures (the node's exit code not 0, or no touchdown), and the wall time
 (whole node process, and the flight alone).
 
@@ -33,8 +34,9 @@ from mavguide.defaults import WIND_MODEL  # noqa: E402
 from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
 from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
-from mavguide.model.physics import Environment  # noqa: E402
+from mavguide.model.physics import FALCON9, Environment  # noqa: E402
 from plant_sim.harness import child_env, free_udp_port  # noqa: E402
+from plant_sim.profile import PRESETS, profile_from_dict  # noqa: E402
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
@@ -90,6 +92,8 @@ def main(argv=None) -> int:
                         help="extra argument for the node, e.g. --node-arg=--observer-gain=0.1 (repeatable)")
     args = parser.parse_args(argv)
     rows, failures = [], []
+    profile = PRESETS.get(args.profile) or profile_from_dict(json.loads(Path(args.profile).read_text()))
+    true_vehicle = profile.true_vehicle(FALCON9)  # the oracle knows the vehicle's errors too
     print(f"{'run':>3} {'eps_r m':>10} {'eps_v m/s':>10} {'T s':>7} {'energy/oracle-1':>16} "
           f"{'plans':>6} {'plan ms med/max':>16} {'wall s':>7} {'flight s':>9} {'sat':>5} {'exit':>4}")
     with tempfile.TemporaryDirectory(prefix="bench_sitl_") as tmp:
@@ -106,7 +110,8 @@ def main(argv=None) -> int:
             if td.get("event") != "touchdown" or "energy" not in sm:
                 print(f"{k:>3} no touchdown ({td.get('event')}), node exit {out['code']}", flush=True)
                 continue
-            oracle = plan_landing(r0, v0, RF, VF, Environment(gusts=out["gusts"], wind_model=args.wind_model))
+            oracle = plan_landing(r0, v0, RF, VF, Environment(vehicle=true_vehicle, gusts=out["gusts"],
+                                                              wind_model=args.wind_model))
             # the thrust the engine delivered (the plant's account when it models an engine), not the commands
             energy = td.get("thrust_energy") or sm["energy"]
             row = (td["eps_r"], td["eps_v"], td["t"], energy / oracle.cost - 1.0,

@@ -28,7 +28,6 @@ from mavguide.guidance.estimator import EstimatorSettings  # noqa: E402
 from mavguide.model.gusts import generate_gusts  # noqa: E402
 from mavguide.model.physics import FALCON9, Environment  # noqa: E402
 from mavguide.truth.dynamics import Dynamics, touchdown_errors  # noqa: E402
-from mavguide.truth.laws import VECTOR, ThrustLaw  # noqa: E402
 from plant_sim.actuator import Actuator  # noqa: E402
 from plant_sim.profile import PRESETS, VehicleProfile  # noqa: E402
 from plant_sim.sensors import Sensors  # noqa: E402
