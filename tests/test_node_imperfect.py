@@ -83,3 +83,30 @@ def test_a_bad_profile_file_is_a_usage_error(tmp_path):
     out = subprocess.run([sys.executable, "-m", "mavguide", "node", "--profile", str(bad)], capture_output=True,
                          text=True, timeout=30, env=child_env(), cwd=ROOT)
     assert out.returncode == 2 and "sigma_r must be in" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_the_node_flies_as_the_pure_law_on_the_plants_own_models():
+    """Lockstep SITL and the in-process loop (tools/sim_imperfect.py: the plant's sensors, engine
+    and dynamics, the guidance law, no MAVLink) land alike: the node's handling of the sensor
+    delay, the engine and the step timing is the law's. What differs is MAVLink's float32.
+
+    Regression: the node answered the frame the vehicle re-sends at arming (now stamped as
+    the scenario's start) as a pre-flight frame whenever its first answer came before the
+    ARM; whether it did depended on datagram timing, so two lockstep runs of one flight
+    touched down 0.15 s apart."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sim_imperfect", ROOT / "tools" / "sim_imperfect.py")
+    sim = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sim)
+    from mavguide.guidance.closed_loop import GuidanceSettings
+    from plant_sim.profile import PRESETS
+
+    r0, v0 = [350.0, -250.0, 8600.0], [25.0, -40.0, -380.0]
+    estimator, engine = sim.known(PRESETS["realistic"], "auto", 0.25)
+    law = sim.fly(r0, v0, PRESETS["realistic"], GuidanceSettings(estimator=estimator, engine=engine), seed=5)
+    node, summary, touchdown = land(["--profile", "realistic"], "--profile", "realistic")
+    assert node.returncode == 0, node.stderr[-2000:]
+    assert touchdown["t"] == pytest.approx(law["t"], abs=0.021)
+    assert touchdown["eps_r"] == pytest.approx(law["eps_r"], rel=0.02, abs=1e-3)
+    assert touchdown["eps_v"] == pytest.approx(law["eps_v"], rel=0.02, abs=1e-3)

@@ -84,6 +84,7 @@ class GuidanceNode:
         self.flying = False
         self._t_zero_ms: int | None = None  # time_boot_ms of scenario t = 0 (vehicles without scen_t)
         self._answered_ms: int | None = None
+        self._answered_flying = False  # whether the frame answered last was answered as flown
         self._answered_wall: float | None = None  # wall time a new state was last answered
         self._last_setpoint: Any = None
         self._last_sent_wall = 0.0
@@ -173,7 +174,7 @@ class GuidanceNode:
             changes.add(self.absorb(rx))
         self.heartbeat()
         now = time.monotonic()
-        if "state" in changes or ("repeat" in changes and self._answered_ms != self.view.time_boot_ms):
+        if "state" in changes or ("repeat" in changes and not self._answered_as_is()):
             self._answer_state()
             self._answered_wall = now
         elif "repeat" in changes and self._last_setpoint is not None:
@@ -237,9 +238,13 @@ class GuidanceNode:
         self._answered_ms = view.time_boot_ms
         t = self.scenario_time()
         # Flying on our commands: the scenario runs and the vehicle is armed in offboard.
-        # Otherwise the observer must not take ignored commands for a disturbance, and the
-        # pre-flight setpoint is the plan's first command.
-        flying = t is not None and view.armed and view.offboard and not view.on_ground
+        # Otherwise the estimator must not take ignored commands for a disturbance, and the
+        # pre-flight setpoint is the plan's first command. A vehicle that stamps scenario
+        # time starts it only armed in offboard, so its stamp is the fact to go by: the ACK
+        # or heartbeat saying so may be read a frame earlier or later (how the datagrams
+        # happen to be batched), and a lockstep flight must not depend on that.
+        flying = self._flying(t)
+        self._answered_flying = flying
         dt = self._step_length(t if flying else None)
         if flying and t is not None:
             if not self.flying:
@@ -254,6 +259,18 @@ class GuidanceNode:
         else:
             a_c = self.guidance.command(0.0, dt)
         self._send_setpoint(a_c, view.time_boot_ms, t if flying else None)
+
+    def _flying(self, t: float | None) -> bool:
+        stamped = self.view.clock is not None
+        return t is not None and not self.view.on_ground and (stamped or (self.view.armed and self.view.offboard))
+
+    def _answered_as_is(self) -> bool:
+        """Whether a re-sent frame was answered as it stands. The vehicle re-sends the frame it
+        waits on after arming, now stamped as the scenario's start: an answer made before, as
+        a pre-flight frame, must be made again as the first flown one."""
+        if self._answered_ms != self.view.time_boot_ms:
+            return False
+        return self._answered_flying or not self._flying(self.scenario_time(latch=False))
 
     def _report_feasibility(self) -> None:
         """An ``infeasible`` event when the plans leave the thrust bounds, ``feasible`` when back."""
