@@ -108,23 +108,31 @@ def fixed_time_plan(T: float, start: Plan, rf, vf, env: Environment) -> Plan:
 
 
 def bounded_plan(optimal: Plan, rf, vf, env: Environment, engine: EngineSettings,
-                 keep_T: float | None = None) -> BoundedPlan:
-    """The optimal plan if it is inside the bounds, else the feasible final time nearest it
-    (or, if there is none, the plan that leaves the bounds least).
+                 keep_T: float | None = None, search: bool = True) -> BoundedPlan:
+    """The optimal plan if it is inside the bounds, else the feasible final time of least
+    energy (or, if there is none, the plan that leaves the bounds least).
 
     ``keep_T``: the time to go of the bounded plan flown so far; if it is still feasible it is
     kept, so that replans do not hop between final times (each hop is a new plan to fly).
+    ``search=False`` tries only the optimal plan and ``keep_T`` (one fixed-time plan instead
+    of a dozen: a replan must not stall a vehicle whose setpoints it feeds).
     """
     excess = violation(optimal, engine)
     if not optimal.success or excess == 0.0 or not engine.bounded:
         return BoundedPlan(optimal, excess == 0.0, excess, 0)
     began = time.perf_counter()
+    least: tuple[float, Plan, float] = (1.0, optimal, excess)
     if keep_T is not None and keep_T > 0.0:
         kept = fixed_time_plan(keep_T, optimal, rf, vf, env)
-        kept_excess = violation(kept, engine) if kept.success else math.inf
-        if kept_excess == 0.0 or (kept.success and keep_T < optimal.T):
-            # feasible; or the end is near, where a longer flight only prolongs the clipping
-            return BoundedPlan(_timed(kept, optimal, began), kept_excess == 0.0, kept_excess, 1)
+        if kept.success:
+            kept_excess = violation(kept, engine)
+            if kept_excess == 0.0:
+                return BoundedPlan(_timed(kept, optimal, began), True, 0.0, 1)
+            if kept_excess < excess:
+                least = (keep_T / optimal.T, kept, kept_excess)
+    if not search:
+        plan = least[1] if least[1] is optimal else _timed(least[1], optimal, began)
+        return BoundedPlan(plan, False, least[2], int(keep_T is not None))
     tried: list[tuple[float, Plan, float]] = []  # (factor, plan, excess)
     for factor in T_FACTORS:
         plan = fixed_time_plan(optimal.T * factor, optimal, rf, vf, env)
@@ -132,7 +140,7 @@ def bounded_plan(optimal: Plan, rf, vf, env: Environment, engine: EngineSettings
             tried.append((factor, plan, violation(plan, engine)))
     feasible = [item for item in tried if item[2] == 0.0]
     if not feasible:
-        least = min([(1.0, optimal, excess), *tried], key=lambda item: item[2])
+        least = min([least, *tried], key=lambda item: item[2])
         plan = least[1] if least[1] is optimal else _timed(least[1], optimal, began)
         return BoundedPlan(plan, False, least[2], len(tried))
     factor, best, _ = min(feasible, key=lambda item: item[1].cost)

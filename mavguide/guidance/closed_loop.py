@@ -43,6 +43,10 @@ from mavguide.truth.errors import errors_at_end
 from mavguide.truth.integrate import integrate
 from mavguide.truth.laws import VECTOR, ThrustLaw
 
+#: Scenario seconds between two searches over final times when the plans stay outside the
+#: bounds (between them a replan tries only the final time it flies).
+BOUNDS_SEARCH_PERIOD = 1.0
+
 DEFAULT_RF = TARGET_POSITION
 DEFAULT_VF = TARGET_VELOCITY
 
@@ -154,6 +158,7 @@ class ClosedLoopGuidance:
         self.engine = EngineModel(settings.engine)
         self._optimal: Plan | None = None  # the last free-time optimal plan
         self._bounded_end: float | None = None  # final time (scenario) of the bounded plan flown
+        self._last_search_t = -np.inf  # scenario time of the last search over final times
         self.infeasible: float | None = None  # by how much the last plan exceeds the bounds (None: inside)
         self.estimator = None if settings.estimator is None else StateEstimator(settings.estimator, env)
         self._modelled = settings.estimator is not None or settings.engine != EngineSettings()
@@ -292,7 +297,10 @@ class ClosedLoopGuidance:
         """The plan flown when the engine is bounded: the optimum, or the feasible final time
         nearest it, or (no feasible one) the plan that exceeds the bounds least."""
         keep = None if self._bounded_end is None else self._bounded_end - optimal.t0
-        bounded = bounded_plan(optimal, aim, self.vf, self.env, self.settings.engine, keep_T=keep)
+        search = optimal.t0 - self._last_search_t >= BOUNDS_SEARCH_PERIOD
+        bounded = bounded_plan(optimal, aim, self.vf, self.env, self.settings.engine, keep_T=keep, search=search)
+        if bounded.searched > 1:
+            self._last_search_t = optimal.t0
         self._bounded_end = None if bounded.plan is optimal else optimal.t0 + bounded.plan.T
         self.stats.bounded_plans += int(bounded.plan is not optimal)
         self.stats.infeasible_plans += int(not bounded.feasible)
