@@ -116,7 +116,7 @@ def main(argv=None) -> int:
             energy = td.get("thrust_energy") or sm["energy"]
             row = (td["eps_r"], td["eps_v"], td["t"], energy / oracle.cost - 1.0,
                    sm["plans"], sm["plan_compute_median_s"], sm["plan_compute_max_s"], out["wall"], sm["wall_flight_s"],
-                   td.get("saturated_steps", 0))
+                   td.get("saturated_steps", 0), sm.get("bounded_plans", 0), sm.get("infeasible_plans", 0))
             rows.append(row)
             print(f"{k:>3} {row[0]:>10.3e} {row[1]:>10.3e} {row[2]:>7.2f} {row[3]:>+16.2e} {row[4]:>6d} "
                   f"{row[5] * 1e3:>7.2f}/{row[6] * 1e3:<8.2f} {row[7]:>7.2f} {row[8]:>9.2f} {row[9]:>5d} "
@@ -141,6 +141,9 @@ def main(argv=None) -> int:
     sat = a[:, 9]
     print(f"saturated steps: {int((sat > 0).sum())} of {len(rows)} landings clipped, mean {sat.mean():.1f}, "
           f"max {int(sat.max())}")
+    print(f"plans outside the thrust bounds: {int((a[:, 10] > 0).sum())} landings flew a bounded final time "
+          f"(plans {int(a[:, 10].sum())}), {int((a[:, 11] > 0).sum())} met an infeasible plan "
+          f"(plans {int(a[:, 11].sum())})")
     print(f"plan compute: median {statistics.median(a[:, 5]) * 1e3:.2f} ms, max {a[:, 6].max() * 1e3:.2f} ms")
     per_45 = a[:, 7] / a[:, 2] * 45.0
     print(f"wall per landing: median {statistics.median(a[:, 7]):.2f} s "
