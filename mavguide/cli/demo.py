@@ -33,6 +33,8 @@ def print_table(summary: dict) -> None:
     ]
     for key, count in sorted(summary["messages_logged"].items()):
         rows.append((f"logged {key}", str(count)))
+    if summary.get("mcap"):
+        rows.append(("mcap (open in Foxglove)", summary["mcap"]))
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")

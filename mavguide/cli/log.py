@@ -32,6 +32,15 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--key", default="mavguide/**", help="key expression (default: %(default)s)")
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     parser.add_argument("--name", help="logger name in its liveliness token (default: log-<host>-<pid>)")
+    parser.add_argument("--no-mcap", action="store_true",
+                        help="do not write telemetry.mcap (written by default, beside the other files)")
+    parser.add_argument("--chunk-interval", type=float_range(0.01, 600.0), default=1.0, metavar="S",
+                        help="close an MCAP chunk at least this often, seconds, in [0.01, 600]: what a "
+                             "SIGKILL can cost the MCAP (default: %(default)s)")
+    parser.add_argument("--tlog-clock", choices=("wall", "vehicle"), default="wall",
+                        help="the tlog's time stamps: the publish time, or the vehicle's clock "
+                             "(time_boot_ms; for lockstep flights, so log tools see the flight's "
+                             "real duration) (default: %(default)s)")
     parser.add_argument("--flush-interval", type=float_range(1e-3, 60.0), default=0.05, metavar="S",
                         help="flush at least this often under load, seconds, in [0.001, 60] (default: %(default)s)")
     limits = parser.add_argument_group("resource limits")
@@ -76,7 +85,8 @@ def main(argv: list[str]) -> int:
     options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval,
                             capacity=args.queue, max_open=args.max_open_files,
                             max_files=args.max_files, max_keys=args.max_keys,
-                            drain_timeout=args.drain_timeout)
+                            drain_timeout=args.drain_timeout, mcap=not args.no_mcap,
+                            chunk_interval=args.chunk_interval, tlog_clock=args.tlog_clock)
     if args.name:
         options.name = args.name
     try:
@@ -99,5 +109,7 @@ def main(argv: list[str]) -> int:
         if report[what]:
             print(f"{report[what]:>10}  {what}", file=sys.stderr)
     print(f"{report['total']:>10}  total -> {options.out}", file=sys.stderr)
+    if report["mcap"]:
+        print(f"{'':>10}  mcap -> {report['mcap']}", file=sys.stderr)
     print(json.dumps(report), flush=True)
     return 0

@@ -6,7 +6,8 @@ loopback default, so any subscriber on the machine sees the telemetry, or
 ``--zenoh-isolated`` for a private network per run), shows live progress from
 the Zenoh telemetry, and writes a run folder:
 
-    logger files (telemetry.jsonl, one CSV per topic, <vehicle>.tlog),
+    logger files (telemetry.jsonl, one CSV per topic, <vehicle>.tlog, telemetry.mcap
+    for Foxglove: ``foxglove-studio <run>/telemetry/telemetry.mcap``),
     touchdown.json (the plant's event), wind.json (the gust profile),
     summary.json, PNG plots, and each process's log.
 
@@ -163,8 +164,10 @@ def fly(settings: DemoSettings) -> dict:
     monitor = None
     start = time.monotonic()
     try:
+        # In lockstep the vehicle's clock runs ahead of the wall: the tlog follows it.
+        clock = ["--tlog-clock", "vehicle"] if settings.lockstep else []
         procs.start("logger", ["-m", "mavguide", "log", "--key", f"mavguide/{VEHICLE}/**",
-                               "--out", str(run / "telemetry"), *zenoh_args("logger")],
+                               "--out", str(run / "telemetry"), *clock, *zenoh_args("logger")],
                     stdout_file="logger.out")
         plant_args = ["-m", "mavguide", "plant-sim", "--r0", *map(str, r0), "--v0", *map(str, v0),
                       "--wind", settings.wind, "--wind-model", settings.wind_model, "--seed", str(settings.seed),
@@ -236,6 +239,7 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
         "seed": settings.seed, "wind": settings.wind, "wind_model": settings.wind_model, "lockstep": settings.lockstep,
         "r0": list(r0), "v0": list(v0), "touchdown": touchdown, "node": node,
         "messages_logged": _logger_counts(run), "plots": [], "wall_s": wall,
+        "mcap": _mcap_path(run),
     }
     (run / "summary.json").write_text(json.dumps(summary, indent=2))  # before the plots, which may fail
     if settings.plots:
@@ -247,6 +251,14 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
             print(f"{PROG}: no plots: {exc}", file=sys.stderr)
         (run / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _mcap_path(run: Path) -> str | None:
+    """The run's MCAP file (every channel, for Foxglove), if the logger wrote one."""
+    from mavguide.telemetry.mcap_log import MCAP_NAME
+
+    path = run / "telemetry" / MCAP_NAME
+    return str(path) if path.exists() else None
 
 
 def _logger_counts(run: Path) -> dict:

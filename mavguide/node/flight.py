@@ -26,6 +26,11 @@ __all__ = ["fly", "exit_code"]
 #: Wall time to wait, once the vehicle looks out of the flight, for a touchdown that explains it
 #: (at touchdown the vehicle disarms; with reordering its heartbeat can come before the report).
 EXPLAIN_WAIT = 0.5
+#: Wall time to keep forwarding the vehicle's messages after touchdown, until it reports itself
+#: disarmed and on the ground (the logs then hold the flight's end, as log tools expect it) ...
+END_WAIT = 1.5
+#: ... and then a little longer, for the touchdown STATUSTEXT sent with them.
+END_LINGER = 0.2
 
 
 def fly(node: GuidanceNode) -> dict:
@@ -85,9 +90,22 @@ def _wait_for_report(node: GuidanceNode) -> None:
         node.step(0.05)
 
 
+def _wait_for_rest(node: GuidanceNode) -> None:
+    """Listen (without answering) until the vehicle is disarmed on the ground, so its last
+    messages (disarmed heartbeat, ON_GROUND, the touchdown text) reach the telemetry."""
+    deadline = time.monotonic() + END_WAIT
+    while time.monotonic() < deadline:
+        if not node.view.armed and node.view.on_ground:
+            deadline = min(deadline, time.monotonic() + END_LINGER)
+        for rx in node.link.receive(0.05):
+            node.heard()
+            node.absorb(rx)
+
+
 def _finish(node: GuidanceNode, touched_down: bool) -> dict:
     if touched_down:
         _wait_for_report(node)
+        _wait_for_rest(node)
     guidance, view = node.guidance, node.view
     report = Touchdown.from_report(view.touchdown)
     measured = None

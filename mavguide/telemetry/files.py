@@ -225,6 +225,20 @@ class TextAppender(_Appender):
         return os.fstat(self._file.fileno()).st_size
 
 
+class LineAppender(_Appender):
+    """A buffered append-only binary file of whole lines (the JSONL: bytes in, no re-encoding)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.repaired = repair_text(path)
+        self._file = open(path, "ab", buffering=1 << 20)
+        self.write = self._file.write
+
+    def size(self) -> int:
+        """Bytes on disk (call after :meth:`flush`)."""
+        return os.fstat(self._file.fileno()).st_size
+
+
 class TlogAppender(_HeldAppender):
     """An append-only .tlog; ``repair=False`` when reopening a file this process closed."""
 

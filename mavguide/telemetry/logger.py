@@ -1,9 +1,7 @@
 """``mavguide log``: write Zenoh telemetry to files, losing nothing that arrives.
 
-Files in ``--out DIR`` (formats in ``docs/telemetry.md``): ``telemetry.jsonl``
-(one line per sample), ``<vehicle>.<topic>.csv`` per JSON topic, ``<vehicle>.tlog``
-(raw MAVLink frames) and ``.mavguide-log.lock`` (the directory's lock, holding the
-recovery checkpoint).  Existing files are appended to, after repairing a torn end.
+The files (in ``--out DIR``) are :mod:`~mavguide.telemetry.writer`'s: the JSONL,
+a CSV per JSON topic, a tlog per vehicle and ``telemetry.mcap``.
 
 Lossless path: publishers use CongestionControl.BLOCK and reliable delivery; the
 subscriber uses a bounded FIFO channel (a full channel back-pressures the
@@ -15,14 +13,11 @@ CSV and tlog files on disk, so a restarted logger rebuilds their tail from it.
 """
 from __future__ import annotations
 
-import fcntl
-import json
 import logging
 import os
 import socket
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,295 +27,17 @@ import zenoh
 import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
-from mavguide.telemetry.files import AppenderPool, LogFileError, TextAppender, is_whole_frame
 from mavguide.telemetry.publisher import BARRIER
-from mavguide.telemetry.recovery import csv_name, missing_records
+from mavguide.telemetry.writer import JSONL_NAME, LOCK_NAME, MCAP_NAME, LogStats, LogWriter
+
+__all__ = ["LoggerOptions", "run_logger", "summary", "LogWriter", "LogStats", "JSONL_NAME", "LOCK_NAME",
+           "MCAP_NAME"]
 
 log = logging.getLogger(__name__)
-
-JSONL_NAME = "telemetry.jsonl"
-LOCK_NAME = ".mavguide-log.lock"
-#: Records the CSV and tlog appenders may hold in memory before a flush is forced.
-MAX_HELD_RECORDS = 16384
-
-
-class MavlinkDecoder:
-    """Decode single raw MAVLink frames (MAVLink 1 or 2, the project's dialect)."""
-
-    def __init__(self):
-        from mavguide.mavlink.dialect import mavlink
-        self._mav = mavlink.MAVLink(None)
-
-    def decode(self, packet: bytes) -> dict:
-        """The message's fields (with ``mavpackettype``).
-
-        Raises
-        ------
-        ValueError
-            Not one valid frame (bad magic, length or CRC).
-        """
-        try:
-            msg = self._mav.decode(bytearray(packet))
-        except Exception as exc:  # pymavlink raises its own MAVError and others
-            raise ValueError(f"undecodable MAVLink frame: {exc}") from None
-        return msg.to_dict()
-
-
-def _jsonable(value):
-    """JSON form of what pymavlink's to_dict can hold besides JSON types."""
-    if isinstance(value, (bytes, bytearray)):
-        return value.hex()
-    return repr(value)
 
 
 def _seconds(stamp: zenoh.Timestamp | None) -> float | None:
     return None if stamp is None else stamp.get_time_as_ntp64().as_secs_f64()
-
-
-@dataclass
-class LogStats:
-    """What a logger wrote.
-
-    Attributes
-    ----------
-    total : int
-        Samples written to the JSONL.
-    counts : Counter
-        Samples per key, for the first ``max_keys`` distinct keys.
-    other_keys : int
-        Samples of further keys (in ``total`` and the JSONL, not in ``counts``).
-    errors : Counter
-        Samples per key that could not be decoded (kept in the jsonl, raw).
-    gaps : dict
-        Per publisher name, sequence numbers never received.
-    refused : int
-        Samples not written to a CSV or tlog because the file limit was
-        reached (they are in the JSONL).
-    dropped : int
-        Samples received but not written at all (a write failure stopped the
-        logger): zero unless the logger failed.
-    repaired : dict
-        Per file, the bytes of a torn end cut off before appending.
-    recovered : dict
-        Crash recovery at start: ``restored`` (per file, records rebuilt from the
-        JSONL) and ``unrestorable`` (per tlog, frames the JSONL holds no bytes of).
-    """
-
-    total: int = 0
-    counts: Counter = field(default_factory=Counter)
-    other_keys: int = 0
-    errors: Counter = field(default_factory=Counter)
-    gaps: dict = field(default_factory=dict)
-    refused: int = 0
-    dropped: int = 0
-    repaired: dict = field(default_factory=dict)
-    recovered: dict = field(default_factory=dict)
-
-
-class LogWriter:
-    """The file side of the logger (no Zenoh): one call per sample.
-
-    Parameters
-    ----------
-    out : Path
-        Output directory, created if needed.  One logger at a time per
-        directory (enforced with a lock file).
-    max_open : int
-        Most CSV and tlog files open at once.
-    max_files : int
-        Most distinct CSV and tlog files (besides those already in ``out``).
-    max_keys : int
-        Most keys counted one by one (and publishers tracked for gaps).
-
-    Raises
-    ------
-    LogFileError
-        Another logger holds the directory, or an existing file is not ours.
-    """
-
-    def __init__(self, out: Path, max_open=LOG_MAX_OPEN_FILES, max_files=LOG_MAX_FILES, max_keys=LOG_MAX_KEYS):
-        self.out = out
-        self.max_keys = max_keys
-        out.mkdir(parents=True, exist_ok=True)
-        self._lock = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(self._lock)
-            raise LogFileError(f"{out}: another mavguide log is writing there") from None
-        self.stats = LogStats()
-        self.last_sample = time.monotonic()
-        self._last_seq: dict[str, int] = {}
-        self._keys: dict[str, tuple[str | None, str]] = {}
-        self._mavlink = MavlinkDecoder()
-        self._held = 0
-        self._unsaved = False
-        try:
-            self._jsonl = TextAppender(out / JSONL_NAME)
-        except BaseException:
-            os.close(self._lock)
-            raise
-        if self._jsonl.repaired:
-            self.stats.repaired[JSONL_NAME] = self._jsonl.repaired
-        try:
-            # Every file is repaired now, not when its first sample arrives: a file a
-            # killed logger tore is readable again even if its topic never returns.
-            self._files = AppenderPool(out, max_open, max_files, self._jsonl.flush)
-        except BaseException:
-            self._jsonl.close()
-            os.close(self._lock)
-            raise
-        self.stats.repaired.update(self._files.repaired)
-        self._recover(self._checkpoint())
-
-    def write(self, key: str, rx: float, ts: float | None, encoding: str, payload: bytes,
-              source: str | None) -> None:
-        """Write one sample to the jsonl and to its CSV or tlog."""
-        self._count(key)
-        if source:
-            self._track_seq(source)
-        vehicle, topic = self._split(key)
-        # The line is assembled by hand: this runs for every sample, and a JSON
-        # payload is copied as received instead of being encoded a second time.
-        head = (f'{{"key":{json.dumps(key)},"rx":{rx!r},"ts":{"null" if ts is None else repr(ts)},'
-                f'"src":{"null" if source is None else json.dumps(source)}')
-        if encoding.startswith(keys.JSON_ENCODING):
-            tail = self._write_json(key, vehicle, topic, rx, ts, payload)
-        elif encoding.startswith(keys.MAVLINK_ENCODING):
-            tail = self._write_mavlink(key, vehicle, ts if ts is not None else rx, payload)
-        else:
-            try:
-                tail = f',"encoding":{json.dumps(encoding)},"payload":{json.dumps(payload.decode())}'
-            except UnicodeDecodeError:
-                tail = f',"encoding":{json.dumps(encoding)},"payload_hex":"{payload.hex()}"'
-        self._jsonl.write(head + tail + "}\n")
-        self._unsaved = True
-        if self._held > MAX_HELD_RECORDS:
-            self.flush()
-
-    def _count(self, key: str) -> None:
-        self.stats.total += 1
-        counts = self.stats.counts
-        if key in counts or len(counts) < self.max_keys:
-            counts[key] += 1
-        else:
-            self.stats.other_keys += 1
-
-    def _split(self, key: str) -> tuple[str | None, str]:
-        parts = self._keys.get(key)
-        if parts is None:
-            parts = keys.split_key(key)
-            if len(self._keys) < self.max_keys:
-                self._keys[key] = parts
-        return parts
-
-    def _derived(self, name: str):
-        appender = self._files.get(name)
-        if appender is None:
-            self.stats.refused += 1
-        else:
-            self._held += 1
-        return appender
-
-    def _write_json(self, key: str, vehicle: str | None, topic: str, rx: float,
-                    ts: float | None, payload: bytes) -> str:
-        try:
-            text = payload.decode("utf-8")
-            decoded = json.loads(text)
-        except ValueError as exc:  # UnicodeDecodeError and JSONDecodeError alike
-            return self._bad(key, payload, f"invalid JSON: {exc}")
-        if "\n" in text or "\r" in text:  # pretty-printed: must become one line
-            text = json.dumps(decoded)
-        if isinstance(decoded, dict):
-            appender = self._derived(csv_name(key, vehicle, topic))
-            if appender is not None:
-                appender.write(rx, ts, decoded)
-        return ',"payload":' + text
-
-    def _write_mavlink(self, key: str, vehicle: str | None, stamp: float, payload: bytes) -> str:
-        # The tlog keeps every whole frame, even one our dialect cannot decode;
-        # never a fragment, which would make the rest of the file unreadable.
-        if vehicle and is_whole_frame(payload):
-            appender = self._derived(f"{vehicle}.tlog")
-            if appender is not None:
-                appender.write(stamp, payload)
-        frame = f',"frame":"{payload.hex()}"'  # the bytes, from which a tlog can be rebuilt
-        try:
-            decoded = self._mavlink.decode(payload)
-        except ValueError as exc:
-            self.stats.errors[key] += 1
-            return f',"payload":null,"error":{json.dumps(str(exc))}{frame}'
-        return ',"payload":' + json.dumps(decoded, separators=(",", ":"), default=_jsonable) + frame
-
-    def _bad(self, key: str, payload: bytes, why: str) -> str:
-        self.stats.errors[key] += 1
-        return f',"payload":null,"error":{json.dumps(why)},"payload_hex":"{payload.hex()}"'
-
-    def _track_seq(self, source: str | None) -> None:
-        name, _, seq_text = (source or "").rpartition("/")
-        if not name or not seq_text.isdigit():
-            return
-        seq = int(seq_text)
-        last = self._last_seq.get(name)
-        if last is None and len(self._last_seq) >= self.max_keys:
-            return
-        # A sequence number that goes back is a restarted publisher, not a gap.
-        if last is not None and seq > last + 1:
-            self.stats.gaps[name] = self.stats.gaps.get(name, 0) + seq - last - 1
-        self._last_seq[name] = seq
-
-    def flush(self) -> None:
-        """Hand everything written so far to the operating system, the JSONL first."""
-        self._jsonl.flush()
-        if self._held:
-            self._files.flush()
-            self._held = 0
-        if self._unsaved:
-            self._save_checkpoint()
-
-    def close(self) -> None:
-        """Flush, sync and close every file, then release the directory."""
-        try:
-            self._files.close()
-            self._jsonl.flush()
-            self._save_checkpoint()
-            self._jsonl.close()
-        finally:
-            os.close(self._lock)
-
-    # -- crash recovery -------------------------------------------------------------
-
-    def _checkpoint(self) -> int:
-        """JSONL offset up to which the CSV and tlog files were complete (0: unknown)."""
-        text = os.pread(self._lock, 64, 0).decode("ascii", "replace").strip()
-        offset = int(text) if text.isdigit() else 0
-        return offset if offset <= self._jsonl.size() else 0  # a JSONL replaced: check it all
-
-    def _save_checkpoint(self) -> None:
-        # Fixed width, one small write: a kill leaves the old value or the new one.
-        os.pwrite(self._lock, b"%020d\n" % self._jsonl.size(), 0)
-        self._unsaved = False
-
-    def _recover(self, start: int) -> None:
-        """Rebuild the CSV and tlog records missing after the JSONL offset ``start``."""
-        self._jsonl.flush()
-        if self._jsonl.size() <= start:
-            return
-        restored: Counter[str] = Counter()  # records rebuilt, per file
-        lost: Counter[str] = Counter()  # frames the JSONL has no bytes of, per file
-        for name, args in missing_records(self.out, self.out / JSONL_NAME, start):
-            if args is None:
-                lost[name] += 1
-                continue
-            appender = self._derived(name)
-            if appender is not None:
-                appender.write(*args)
-                restored[name] += 1
-        self.flush()
-        self._save_checkpoint()
-        if restored or lost:
-            self.stats.recovered = {"restored": dict(restored), "unrestorable": dict(lost)}
-            log.warning("rebuilt from %s: %s", JSONL_NAME, self.stats.recovered)
 
 
 @dataclass
@@ -353,6 +70,12 @@ class LoggerOptions:
         seconds (what is in flight still gets in) ...
     drain_timeout : float
         ... but no longer than this, seconds.
+    mcap : bool
+        Also write ``telemetry.mcap``.
+    chunk_interval : float
+        Longest time an MCAP chunk stays open, seconds (what a SIGKILL can cost the MCAP).
+    tlog_clock : str
+        ``wall`` or ``vehicle``: the tlog's time stamps (see :class:`LogWriter`).
     """
 
     key: str = "mavguide/**"
@@ -366,6 +89,9 @@ class LoggerOptions:
     max_keys: int = LOG_MAX_KEYS
     drain_quiet: float = 0.3
     drain_timeout: float = 10.0
+    mcap: bool = True
+    chunk_interval: float = 1.0
+    tlog_clock: str = "wall"
 
 
 def _drain(handler: zenoh.Handler, writer: LogWriter, flush_interval: float) -> None:
@@ -443,7 +169,8 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
         zenoh.KeyExpr(options.key)
     except zenoh.ZError as exc:
         raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
-    writer = LogWriter(options.out, options.max_open, options.max_files, options.max_keys)
+    writer = LogWriter(options.out, options.max_open, options.max_files, options.max_keys,
+                       mcap=options.mcap, chunk_interval=options.chunk_interval, tlog_clock=options.tlog_clock)
     failure: list[BaseException] = []
     try:
         session = open_session(config)
@@ -495,6 +222,7 @@ def _guarded(failure: list, stop: threading.Event, fn, *args) -> None:
 def summary(options: LoggerOptions, stats: LogStats) -> dict:
     """The exit summary printed on stdout."""
     return {"logger": options.name, "out": str(options.out), "total": stats.total,
+            "mcap": str(options.out / MCAP_NAME) if options.mcap else None,
             "counts": dict(sorted(stats.counts.items())), "other_keys": stats.other_keys,
             "errors": dict(stats.errors), "gaps": stats.gaps, "refused": stats.refused,
             "dropped": stats.dropped, "repaired": stats.repaired, "recovered": stats.recovered}

@@ -95,7 +95,9 @@ def _derived(r: dict) -> tuple[str, str, tuple, tuple | None] | None:
     if not vehicle:
         return None
     name = f"{vehicle}.tlog"
-    stamp = ts if ts is not None else rx
+    stamp = r.get("tlog_t")  # the vehicle's clock (see logger.VehicleClock)
+    if not isinstance(stamp, float):
+        stamp = ts if ts is not None else rx
     stamp_us = int(round(stamp * 1e6))
     try:
         packet = bytes.fromhex(frame) if isinstance(frame, str) else None

@@ -1,0 +1,250 @@
+"""The Foxglove view of the telemetry: channels, schemas and messages, for any sink.
+
+One :class:`TelemetryView` turns each received sample into messages on channels,
+the same for the MCAP file (:mod:`~mavguide.telemetry.mcap_log`) and the live
+WebSocket server (:mod:`~mavguide.telemetry.live`):
+
+- every JSON topic ``mavguide/<vehicle>/<topic>``: the payload as received, JSON
+  encoding, a JSON Schema (``mavguide.<topic>``) inferred from its first sample;
+- every MAVLink key ``mavguide/<vehicle>/mavlink/<NAME>``: the decoded fields, JSON,
+  schema ``mavlink.<NAME>``;
+- ``mavguide/<vehicle>/mavlink_frames``: every raw frame as received (message
+  encoding ``mavlink``, no schema), the tlog's content;
+- derived from each state, Foxglove's well-known schemas (protobuf):
+  ``view/transform`` (foxglove.FrameTransform ``pad`` -> ``<vehicle>``),
+  ``view/pose`` (foxglove.PoseInFrame in ``pad``), ``view/fix`` (foxglove.LocationFix
+  from the local position and the plant's home, :data:`mavguide.defaults.HOME`), and
+  ``view/scene`` (foxglove.SceneUpdate: the pad, the flown trajectory in pieces of
+  :data:`TRAJECTORY_PIECE` states, and the planned path of each plan).
+
+Frames: ``pad`` is the pad-centred ENU frame of the state's ``pos_enu``.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from foxglove import messages as fm
+
+import mavguide.telemetry.keys as keys
+from mavguide.defaults import HOME
+
+__all__ = ["TelemetryView", "Channel", "json_schema", "FRAMES_TOPIC", "DERIVED", "geodetic"]
+
+FRAMES_TOPIC = "mavlink_frames"
+#: Derived topic -> Foxglove schema class.
+DERIVED = {"view/transform": fm.FrameTransform, "view/pose": fm.PoseInFrame, "view/fix": fm.LocationFix,
+           "view/scene": fm.SceneUpdate}
+#: States per piece of the drawn trajectory (one SceneUpdate entity each).
+TRAJECTORY_PIECE = 10
+PATH_POINTS = 40  # points of a drawn planned path
+G0 = 9.80665
+EARTH_RADIUS = 6_378_137.0  # m, WGS-84 equatorial: the local tangent plane's scale
+PAD_RADIUS = 15.0  # m, as drawn
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One channel: what every sink needs to declare it."""
+
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str  # "" when schemaless
+    schema_data: bytes
+
+
+def json_schema(title: str, sample: Any) -> dict:
+    """A JSON Schema that ``sample`` (and samples like it) satisfies; nulls allowed everywhere."""
+    schema = _schema_of(sample)
+    schema["title"] = title
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    return schema
+
+
+def _schema_of(value: Any) -> dict:
+    if isinstance(value, bool):
+        return {"type": ["boolean", "null"]}
+    if isinstance(value, (int, float)):
+        return {"type": ["number", "null"]}
+    if isinstance(value, str):
+        return {"type": ["string", "null"]}
+    if isinstance(value, list):
+        return {"type": ["array", "null"], "items": _schema_of(value[0]) if value else {}}
+    if isinstance(value, dict):
+        return {"type": ["object", "null"], "properties": {str(k): _schema_of(v) for k, v in value.items()}}
+    return {}
+
+
+def geodetic(pos_enu, home=HOME) -> tuple[float, float, float]:
+    """Latitude, longitude (degrees) and altitude (m) of an ENU position about ``home``
+    on the local tangent plane (spherical Earth: metres off at tens of km)."""
+    lat0, lon0, alt0 = home
+    east, north, up = pos_enu
+    lat = lat0 + math.degrees(north / EARTH_RADIUS)
+    lon = lon0 + math.degrees(east / (EARTH_RADIUS * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 + up
+
+
+def _stamp(ns: int) -> fm.Timestamp:
+    return fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def _point(p) -> fm.Point3:
+    return fm.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+@dataclass
+class _Vehicle:
+    """What the view remembers of one vehicle: the last state and the trajectory piece."""
+
+    last_r: list | None = None
+    last_v: list | None = None
+    piece: list = field(default_factory=list)
+    pieces: int = 0
+
+
+Emit = Callable[[Channel, int, int, int, bytes], None]  # channel, log ns, publish ns, sequence, data
+
+
+class TelemetryView:
+    """Samples in, channel messages out through ``emit(channel, log_ns, publish_ns, seq, data)``.
+
+    ``emit`` is called with a :class:`Channel` the sink has not seen before as often as
+    with known ones: the sink declares a channel on its first message.
+    """
+
+    def __init__(self, emit: Emit):
+        self._emit = emit
+        self._channels: dict[str, Channel] = {}
+        self._vehicles: dict[str, _Vehicle] = {}
+
+    def json_sample(self, key: str, vehicle: str | None, topic: str, log_ns: int, pub_ns: int, seq: int,
+                    text: bytes, decoded: Any) -> None:
+        """A JSON sample: its payload bytes as received and as decoded."""
+        channel = self._channels.get(key)
+        if channel is None:
+            channel = self._json_channel(key, f"mavguide.{topic.replace('/', '.')}", decoded)
+        self._emit(channel, log_ns, pub_ns, seq, text)
+        if vehicle is not None and type(decoded) is dict:
+            if topic == "state":
+                self._state(vehicle, log_ns, pub_ns, seq, decoded)
+            elif topic == "plan":
+                self._plan(vehicle, log_ns, pub_ns, seq, decoded)
+
+    def mavlink_sample(self, key: str, vehicle: str | None, name: str, log_ns: int, pub_ns: int, seq: int,
+                       frame: bytes, fields: dict | None, text: bytes | None) -> None:
+        """A raw MAVLink frame, with its decoded fields (None when undecodable)."""
+        if vehicle is not None:
+            raw_key = keys.topic_key(vehicle, FRAMES_TOPIC)
+            raw = self._channels.get(raw_key)
+            if raw is None:
+                raw = self._channels[raw_key] = Channel(raw_key, "mavlink", "", "", b"")
+            self._emit(raw, log_ns, pub_ns, seq, frame)
+        if fields is not None and text is not None:
+            channel = self._channels.get(key)
+            if channel is None:
+                channel = self._json_channel(key, f"mavlink.{name}", fields)
+            self._emit(channel, log_ns, pub_ns, seq, text)
+
+    def _json_channel(self, key: str, name: str, sample: Any) -> Channel:
+        from mavguide.telemetry.decode import dumps
+
+        channel = self._channels[key] = Channel(key, "json", name, "jsonschema", dumps(json_schema(name, sample)))
+        return channel
+
+    def _derived(self, vehicle: str, topic: str) -> Channel:
+        key = keys.topic_key(vehicle, topic)
+        channel = self._channels.get(key)
+        if channel is None:
+            schema = DERIVED[topic].get_schema()
+            channel = self._channels[key] = Channel(key, schema.encoding, schema.name, schema.encoding,
+                                                    bytes(schema.data))
+        return channel
+
+    def _state(self, vehicle: str, log_ns: int, pub_ns: int, seq: int, state: dict) -> None:
+        r, v = state.get("pos_enu"), state.get("vel_enu")
+        if not _vector(r):
+            return
+        self._vehicle(vehicle, log_ns, pub_ns, seq, r, v if _vector(v) else None)
+        stamp = _stamp(log_ns)
+        position = fm.Vector3(x=float(r[0]), y=float(r[1]), z=float(r[2]))
+        identity = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        emit = self._emit
+        emit(self._derived(vehicle, "view/transform"), log_ns, pub_ns, seq, fm.FrameTransform(
+            timestamp=stamp, parent_frame_id="pad", child_frame_id=vehicle, translation=position,
+            rotation=identity).encode())
+        emit(self._derived(vehicle, "view/pose"), log_ns, pub_ns, seq, fm.PoseInFrame(
+            timestamp=stamp, frame_id="pad", pose=fm.Pose(position=position, orientation=identity)).encode())
+        lat, lon, alt = geodetic(r)
+        velocity = fm.Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2])) if _vector(v) else None
+        emit(self._derived(vehicle, "view/fix"), log_ns, pub_ns, seq, fm.LocationFix(
+            timestamp=stamp, frame_id=vehicle, latitude=lat, longitude=lon, altitude=alt,
+            velocity=velocity).encode())
+
+    def _vehicle(self, vehicle: str, log_ns: int, pub_ns: int, seq: int, r, v) -> None:
+        """Remember the state; every TRAJECTORY_PIECE states, draw the piece (and the pad again)."""
+        known = self._vehicles.get(vehicle)
+        if known is None:
+            known = self._vehicles[vehicle] = _Vehicle()
+        known.last_r, known.last_v = r, v
+        known.piece.append(_point(r))
+        if len(known.piece) < TRAJECTORY_PIECE:
+            return
+        stamp = _stamp(log_ns)
+        line = fm.LinePrimitive(thickness=3.0, scale_invariant=True, points=known.piece,
+                                color=fm.Color(r=0.1, g=0.6, b=1.0, a=1.0))
+        piece = fm.SceneEntity(timestamp=stamp, frame_id="pad", id=f"trajectory/{known.pieces}",
+                               frame_locked=True, lines=[line])
+        self._emit(self._derived(vehicle, "view/scene"), log_ns, pub_ns, seq,
+                   fm.SceneUpdate(entities=[_pad(stamp), piece]).encode())
+        known.pieces += 1
+        known.piece = [known.piece[-1]]  # the next piece starts where this one ends
+
+    def _plan(self, vehicle: str, log_ns: int, pub_ns: int, seq: int, plan: dict) -> None:
+        known = self._vehicles.get(vehicle)
+        a0, a1, T = plan.get("a0"), plan.get("a1"), plan.get("T")
+        if known is None or known.last_v is None or not (_vector(a0) and _vector(a1)) \
+                or not isinstance(T, (int, float)) or not 0 < T < 1e4:
+            return
+        points = [_point(p) for p in planned_path(known.last_r, known.last_v, a0, a1, float(T))]
+        line = fm.LinePrimitive(thickness=2.0, scale_invariant=True, points=points,
+                                color=fm.Color(r=1.0, g=0.55, b=0.0, a=0.9))
+        entity = fm.SceneEntity(timestamp=_stamp(log_ns), frame_id="pad", id="planned_path", frame_locked=True,
+                                lines=[line])
+        self._emit(self._derived(vehicle, "view/scene"), log_ns, pub_ns, seq,
+                   fm.SceneUpdate(entities=[entity]).encode())
+
+
+def planned_path(r, v, a0, a1, T: float, n: int = PATH_POINTS) -> list[tuple[float, float, float]]:
+    """Positions along a plan: its control ``a0 + a1 t`` plus constant gravity, from ``(r, v)``.
+
+    A sketch for the eye: drag, gusts and the change of gravity with altitude are
+    left out (the guidance's own model has them).
+    """
+    out = []
+    for k in range(n + 1):
+        t = T * k / n
+        acc = [a0[i] * t * t / 2 + a1[i] * t ** 3 / 6 for i in range(3)]
+        acc[2] -= G0 * t * t / 2
+        out.append((r[0] + v[0] * t + acc[0], r[1] + v[1] * t + acc[1], r[2] + v[2] * t + acc[2]))
+    return out
+
+
+def _pad(stamp) -> fm.SceneEntity:
+    disc = fm.CylinderPrimitive(pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=-0.25),
+                                             orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                                size=fm.Vector3(x=2 * PAD_RADIUS, y=2 * PAD_RADIUS, z=0.5),
+                                bottom_scale=1.0, top_scale=1.0, color=fm.Color(r=0.8, g=0.8, b=0.8, a=1.0))
+    label = fm.TextPrimitive(pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=2.0),
+                                          orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                             billboard=True, font_size=14.0, scale_invariant=True,
+                             color=fm.Color(r=1.0, g=1.0, b=1.0, a=1.0), text="pad")
+    return fm.SceneEntity(timestamp=stamp, frame_id="pad", id="pad", frame_locked=True, cylinders=[disc],
+                          texts=[label])
+
+
+def _vector(value) -> bool:
+    return type(value) is list and len(value) == 3 and all(type(x) in (int, float) for x in value)
