@@ -4,9 +4,12 @@ Message mix of a landing, per 20 ms guidance step: state, setpoint and three raw
 MAVLink frames (LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT); a plan every fifth
 step (10 Hz).
 
-- throughput: the mix published as fast as the caller can, N messages; rate
-  from the first publish to the last sample the logger wrote, and the loss
-  (the logger's count and sequence gaps);
+- raw Zenoh: the mix, encoded beforehand, put as fast as one Python loop can
+  (raw Zenoh publishers, BLOCK, reliable) to a subscriber process that only
+  counts (the same FIFO channel as the logger's): the rate Zenoh itself carries;
+- throughput: the same burst to a ``mavguide log`` process; rate from the first
+  publish to the last sample the logger wrote, the ratio to the raw rate, and the
+  loss (the logger's count and sequence gaps);
 - latency: the mix at the landing's rate (50 steps/s); for each message, from
   its publish timestamp to the moment its line is in the logger's jsonl (read
   back by a tail thread polling every 0.2 ms), and to the logger's receive time;
@@ -14,8 +17,11 @@ step (10 Hz).
   queue lives here), the publisher's backlog (hwm: most messages queued at once)
   and the messages dropped (publisher queue full, or received but not written).
 
+- codecs: the JSON decoders and encoders the logger could use (json, orjson,
+  msgspec), per payload of the mix, to show the choice (``--codecs``).
+
 Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]
-[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096]``
+[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--codecs]``
 """
 from __future__ import annotations
 
@@ -39,7 +45,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
+import zenoh  # noqa: E402
+
+from mavguide.telemetry import keys  # noqa: E402
+from mavguide.telemetry.config import config_from_dict, isolated_config, isolated_config_dict  # noqa: E402
 from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
 from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 
@@ -50,6 +59,7 @@ MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
 class RunResult:
     """One run's figures."""
 
+    raw_rate: float
     rate: float
     lost: int
     enqueue_us: float
@@ -148,15 +158,121 @@ def peak_rss_mb(pid: int) -> float:
     return float("nan")
 
 
+COUNTER = """
+import json, sys, time, zenoh
+cfg = zenoh.Config.from_json5(sys.argv[1])
+n = int(sys.argv[2])
+with zenoh.open(cfg) as session:
+    sub = session.declare_subscriber("mavguide/**", zenoh.handlers.FifoChannel(int(sys.argv[3])))
+    token = session.liveliness().declare_token("mavguide/@alive/logger/counter/" + str(session.zid()))
+    first = sub.handler.recv()
+    first_ts = first.timestamp.get_time_as_ntp64().as_secs_f64()
+    count = 1
+    while count < n:
+        sample = sub.handler.recv()
+        # What any subscriber touches: key, payload, attachment, timestamp.
+        str(sample.key_expr); sample.payload.to_bytes(); sample.attachment; sample.timestamp
+        count += 1
+    print(json.dumps({"count": count, "rate": (n - 1) / (time.time() - first_ts)}), flush=True)
+"""
+
+
+def burst_samples(n: int) -> list[tuple[str, str, bytes]]:
+    """``(key, encoding, payload)`` of ``n`` messages of the landing mix, encoded beforehand."""
+    out: list[tuple[str, str, bytes]] = []
+    i = 0
+    while len(out) < n:
+        t = i * 0.02
+        ms = int(t * 1000)
+        out.append(("mavguide/bench/state", keys.JSON_ENCODING, keys.encode_json({
+            "t": t, "pos_enu": [12.0, -40.0, 9000.0 - 200 * t], "vel_enu": [1.0, -2.0, -300.0],
+            "pos_ned": [-40.0, 12.0, 200 * t - 9000.0], "vel_ned": [-2.0, 1.0, 300.0], "armed": True,
+            "mode": "OFFBOARD", "landed_state": "IN_AIR", "schema": 1, "seq": len(out)})))
+        out.append(("mavguide/bench/setpoint", keys.JSON_ENCODING, keys.encode_json(
+            {"t": t, "a_ned": [0.12, -0.3, 9.2], "type_mask": 3135, "schema": 1, "seq": len(out)})))
+        for name, msg in (("LOCAL_POSITION_NED", mavlink2.MAVLink_local_position_ned_message(
+                ms, -40.0, 12.0, 200 * t - 9000.0, -2.0, 1.0, 300.0)),
+                ("ATTITUDE", mavlink2.MAVLink_attitude_message(ms, 0.0, 1.57, 0.0, 0, 0, 0)),
+                ("HEARTBEAT", mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))):
+            out.append((f"mavguide/bench/mavlink/{name}", keys.MAVLINK_ENCODING, msg.pack(MAV)))
+        if i % 5 == 0:
+            out.append(("mavguide/bench/plan", keys.JSON_ENCODING, keys.encode_json({
+                "t": t, "T": 44.5 - t, "a0": [0.1, 0.2, 9.7], "a1": [0.0, 0.01, -0.02], "iterations": 7,
+                "compute_s": 0.004, "time_to_go": 44.5 - t, "eps": [3e-4, 2e-4, 1e-4], "schema": 1,
+                "seq": len(out)})))
+        i += 1
+    return out[:n]
+
+
+class RawSource:
+    """A raw Zenoh session (no TelemetryPublisher) that puts a burst as fast as Python can."""
+
+    def __init__(self, port: int):
+        self.session = zenoh.open(isolated_config(port, listen=True, connect=False))
+        self.pubs: dict[str, zenoh.Publisher] = {}
+        self.seq = 0
+
+    def wait_for(self, name: str, timeout: float) -> None:
+        seen = threading.Event()
+        sub = self.session.liveliness().declare_subscriber(
+            f"mavguide/@alive/logger/{name}/**", lambda s: seen.set(), history=True)
+        if not seen.wait(timeout):
+            raise RuntimeError(f"no subscriber {name} within {timeout:g} s")
+        sub.undeclare()
+
+    def burst(self, samples: list[tuple[str, str, bytes]]) -> None:
+        session, pubs = self.session, self.pubs
+        for key, encoding, payload in samples:
+            pub = pubs.get(key)
+            if pub is None:
+                pub = pubs[key] = session.declare_publisher(
+                    key, encoding=zenoh.Encoding(encoding), congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE)
+            pub.put(payload, timestamp=session.new_timestamp(), attachment=f"raw/{self.seq}".encode())
+            self.seq += 1
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def raw_rate(raw: RawSource, raw_port: int, samples, args: argparse.Namespace) -> float:
+    """Messages per second a counting subscriber process receives from the raw burst."""
+    cfg = json.dumps(isolated_config_dict(raw_port, listen=False, connect=True))
+    counter = subprocess.Popen([sys.executable, "-c", COUNTER, cfg, str(len(samples)), str(args.logger_queue)],
+                               stdout=subprocess.PIPE, text=True)
+    try:
+        raw.wait_for("counter", 30)
+        raw.burst(samples)
+        out, _ = counter.communicate(timeout=120)
+    finally:
+        if counter.poll() is None:
+            counter.kill()
+            counter.wait()
+    return float(json.loads(out)["rate"])
+
+
 def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespace) -> RunResult:
-    port = free_port()
+    port, raw_port = free_port(), free_port()
+    samples = burst_samples(messages)
+    raw = RawSource(raw_port)
+    try:
+        raw_mps = raw_rate(raw, raw_port, samples, args)
+        return logger_run(raw, port, raw_port, raw_mps, samples, seconds, workdir, args)
+    finally:
+        raw.close()
+
+
+def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples, seconds: float,
+               workdir: Path, args: argparse.Namespace) -> RunResult:
+    cfg = isolated_config_dict(port, listen=False, connect=True)
+    cfg["connect"]["endpoints"].append(f"tcp/127.0.0.1:{raw_port}")  # the TelemetryPublisher and the raw source
     cfg_path = workdir / "logger.json5"
-    cfg_path.write_text(json.dumps(isolated_config_dict(port, listen=False, connect=True)))
+    cfg_path.write_text(json.dumps(cfg))
     out = workdir / "out"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     logger = subprocess.Popen([sys.executable, "-m", "mavguide", "log", "--out", str(out),
                                "--name", "bench", "--zenoh-config", str(cfg_path),
-                               "--queue", str(args.logger_queue)],
+                               "--queue", str(args.logger_queue), *(["--no-mcap"] if args.no_mcap else [])],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     jsonl = out / "telemetry.jsonl"
     try:
@@ -178,21 +294,19 @@ def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespa
             time.sleep(0.05)
             tail.running = False
             tail.join()
-            t0 = time.perf_counter()
-            burst = 0
-            while burst < messages:
-                burst += step(tm, i)
-                i += 1
-            enqueue_us = (time.perf_counter() - t0) / burst * 1e6
             high_water = tm.high_water_mark
-            total = sent + burst
-            tm.flush(60)
             pub_dropped = tm.stats.dropped
-            wait_lines(jsonl, total - pub_dropped, 120)
+        raw.wait_for("bench", 30)
+        t0 = time.perf_counter()
+        raw.burst(samples)
+        burst = len(samples)
+        enqueue_us = (time.perf_counter() - t0) / burst * 1e6
+        total = sent + burst
+        wait_lines(jsonl, total - pub_dropped, 120)
         log_mb = peak_rss_mb(logger.pid)
     finally:
         logger.send_signal(signal.SIGINT)
-        stdout, _ = logger.communicate(timeout=60)
+        stdout, _ = logger.communicate(timeout=120)
     report = json.loads(stdout.strip().splitlines()[-1])
     lost = total - report["total"]  # published, not in the file (drops included)
     pub_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before reading the file
@@ -202,22 +316,50 @@ def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespa
                 first = json.loads(line)
     last = json.loads(line)
     rate = burst / (last["rx"] - first["ts"])
-    return RunResult(rate, lost, enqueue_us, high_water,
+    return RunResult(raw_mps, rate, lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
                      len(tail.file_lat), log_mb, pub_mb, pub_dropped + report["dropped"])
 
 
-COLUMNS = [("run", "{:>6}"), ("msg/s", "{:>9.0f}"), ("lost", "{:>5d}"), ("enq µs", "{:>7.1f}"),
+COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"), ("ratio", "{:>5.2f}"),
+           ("lost", "{:>5d}"), ("put µs", "{:>7.1f}"),
            ("hwm", "{:>7d}"), ("p50 file", "{:>9.2f}"), ("p99 file", "{:>9.2f}"),
            ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}"),
            ("log MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"), ("drop", "{:>6d}")]
 
 
 def row(label: str, r: RunResult) -> str:
-    values = [label, r.rate, r.lost, r.enqueue_us, r.high_water, r.p50_file_ms, r.p99_file_ms,
-              r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb, r.pub_mb, r.dropped]
+    values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.lost, r.enqueue_us, r.high_water, r.p50_file_ms,
+              r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb, r.pub_mb, r.dropped]
     return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values, strict=True))
+
+
+def codecs(samples, repeat: int = 3) -> None:
+    """Median µs per payload of the mix to decode (bytes -> dict) and encode (dict -> bytes)."""
+    import msgspec
+    import orjson
+
+    payloads = [p for _, e, p in samples if e == keys.JSON_ENCODING][:20000]
+    dicts = [orjson.loads(p) for p in payloads]
+    decoder, encoder = msgspec.json.Decoder(), msgspec.json.Encoder()
+    cases = {"json": (json.loads, lambda d: json.dumps(d, separators=(",", ":")).encode()),
+             "orjson": (orjson.loads, orjson.dumps), "msgspec": (decoder.decode, encoder.encode)}
+    print(f"codecs, µs per JSON payload of the mix (median of {repeat}):")
+    for name, (loads, dumps) in cases.items():
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for p in payloads:
+                loads(p)
+            t1 = time.perf_counter()
+            for d in dicts:
+                dumps(d)
+            times.append(((t1 - t0) / len(payloads) * 1e6, (time.perf_counter() - t1) / len(dicts) * 1e6))
+        print(f"  {name:8s} decode {statistics.median(t[0] for t in times):5.2f}  "
+              f"encode {statistics.median(t[1] for t in times):5.2f}")
+    from mavguide.telemetry.decode import CODEC
+    print(f"  the logger uses: {CODEC}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -232,10 +374,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--when-full", choices=("block", "drop"), default="block",
                         help="publisher policy when its queue is full (default: %(default)s)")
     parser.add_argument("--logger-queue", type=int, default=4096,
-                        help="the logger's --queue (default: %(default)s)")
+                        help="the logger's --queue, and the raw counter's channel (default: %(default)s)")
+    parser.add_argument("--no-mcap", action="store_true", help="run the logger with --no-mcap")
+    parser.add_argument("--codecs", action="store_true", help="measure the JSON codecs first")
     args = parser.parse_args(argv)
+    if args.codecs:
+        codecs(burst_samples(50_000))
     print(f"{args.runs} runs: burst of {args.messages} messages; {args.seconds:g} s at 50 steps/s "
-          "(~260 msg/s); latencies in ms")
+          f"(~260 msg/s); latencies in ms; MCAP {'off' if args.no_mcap else 'on'}")
     print("  ".join(f"{name:>{len(fmt.format(0) if 'd' in fmt or 'f' in fmt else name)}}"
                     for name, fmt in COLUMNS))
     results = []
@@ -243,16 +389,15 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix="bench-telemetry-") as tmp:
             results.append(one_run(args.messages, args.seconds, Path(tmp), args))
         print(row(str(k + 1), results[-1]), flush=True)
-    median = RunResult(*(statistics.median(getattr(r, f) for r in results)
-                         for f in RunResult.__dataclass_fields__))
-    median = RunResult(median.rate, int(median.lost), median.enqueue_us, int(median.high_water),
-                       median.p50_file_ms, median.p99_file_ms, median.p50_rx_ms, median.p99_rx_ms,
-                       int(median.latency_samples), median.log_mb, median.pub_mb,
-                       int(median.dropped))
+    fields = RunResult.__dataclass_fields__
+    median = RunResult(*(statistics.median(getattr(r, f) for r in results) for f in fields))
+    median = RunResult(**{f: int(getattr(median, f)) if fields[f].type == "int" else getattr(median, f)
+                          for f in fields})
     print(row("median", median))
     lossless = all(r.lost == 0 for r in results)
-    targets = median.rate >= 20_000 and lossless and median.p99_file_ms < 5.0
-    print("targets (>= 20000 msg/s, zero loss, p99 < 5 ms):", "met" if targets else "NOT met")
+    targets = median.rate >= 100_000 and lossless and median.p99_file_ms <= 2.0
+    print(f"logger / raw Zenoh: {median.rate / median.raw_rate:.2f}")
+    print("targets (>= 100000 msg/s, zero loss, p99 <= 2 ms):", "met" if targets else "NOT met")
     # A loss is a defect; a slow figure on a shared machine is a figure, not a failure.
     return 0 if lossless else 1
 

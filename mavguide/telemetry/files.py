@@ -16,7 +16,6 @@ creates at most ``max_files`` of them.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import logging
 import os
@@ -278,6 +277,9 @@ def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
     return out
 
 
+_NUMBERS = (float, int)
+
+
 def _cell(value) -> str:
     kind = type(value)
     if kind is float:
@@ -314,8 +316,9 @@ class CsvAppender(_HeldAppender):
         self._file = open(path, "a", encoding="utf-8", newline="")
         self._held: list[str] = []
         self.held_bytes = 0
-        self._buf = io.StringIO()
-        self._csv = csv.writer(self._buf, lineterminator="\n")
+        self._cells = self.columns[2:-1] if self.columns else []
+        self._shape: tuple[list[str], list[int]] | None = None  # set by the first row this appender writes
+        self._csv = csv.writer(_HeldRows(self), lineterminator="\n")  # rows straight into the held list
 
     def _read_header(self) -> list[str] | None:
         if not self.path.exists() or self.path.stat().st_size == 0:
@@ -328,23 +331,75 @@ class CsvAppender(_HeldAppender):
         return header
 
     def write(self, rx: float, ts: float | None, payload: dict) -> None:
+        head = [repr(rx), "" if ts is None else repr(ts)]
+        cells = self._shaped(payload) if self._shape is not None else None
+        if cells is not None:
+            self._csv.writerow(head + cells)
+            return
         flat = flatten(payload)
         if self.columns is None:
             self.columns = ["rx", "ts", *flat, "extra"]
             self._known = set(flat)
-            self._emit(self.columns)
-        known = self.columns[2:-1]
-        extra = {k: v for k, v in flat.items() if k not in self._known}
-        row = [repr(rx), "" if ts is None else repr(ts)]
-        row += [_cell(flat.get(k)) for k in known]
-        row.append(json.dumps(extra, default=repr) if extra else "")
-        self._emit(row)
-
-    def _emit(self, row: list[str]) -> None:
+            self._cells = list(flat)
+            self._csv.writerow(self.columns)
+            self._shape = _shape_of(payload)
+        # Numbers go to the csv writer as they are (it writes floats with repr, like _cell).
+        row = head + [v if type(v) in _NUMBERS else _cell(v) for v in map(flat.get, self._cells)]
+        if flat.keys() == self._known:
+            row.append("")
+        else:
+            extra = {k: v for k, v in flat.items() if k not in self._known}
+            row.append(json.dumps(extra, default=repr) if extra else "")
         self._csv.writerow(row)
-        self._hold(self._buf.getvalue())
-        self._buf.seek(0)
-        self._buf.truncate()
+
+    def _shaped(self, payload: dict) -> list | None:
+        """The row's cells without flattening, for a payload shaped like the first row
+        (same keys in the same order, flat lists of the same lengths); else None."""
+        assert self._shape is not None
+        keys, lengths = self._shape
+        if list(payload) != keys:
+            return None
+        cells: list = []
+        for value, n in zip(payload.values(), lengths, strict=True):
+            kind = type(value)
+            if n < 0:
+                if kind is list or kind is dict:
+                    return None
+                cells.append(value if kind in _NUMBERS else _cell(value))
+                continue
+            if kind is not list or len(value) != n:
+                return None
+            for x in value:
+                kind = type(x)
+                if kind is list or kind is dict:
+                    return None
+                cells.append(x if kind in _NUMBERS else _cell(x))
+        cells.append("")  # nothing extra
+        return cells
+
+
+def _shape_of(payload: dict) -> tuple[list[str], list[int]] | None:
+    """Keys and list lengths (-1: a scalar) of a payload of scalars and flat non-empty lists, else None."""
+    lengths = []
+    for value in payload.values():
+        if type(value) is dict:
+            return None
+        if type(value) is list:
+            if not value or any(type(x) in (list, dict) for x in value):
+                return None
+            lengths.append(len(value))
+        else:
+            lengths.append(-1)
+    return list(payload), lengths
+
+
+class _HeldRows:
+    """The csv writer's file: each row it writes is held by the appender."""
+
+    __slots__ = ("write",)
+
+    def __init__(self, appender: _HeldAppender):
+        self.write = appender._hold
 
 
 class AppenderPool:

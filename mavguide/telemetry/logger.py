@@ -222,7 +222,7 @@ def _guarded(failure: list, stop: threading.Event, fn, *args) -> None:
 def summary(options: LoggerOptions, stats: LogStats) -> dict:
     """The exit summary printed on stdout."""
     return {"logger": options.name, "out": str(options.out), "total": stats.total,
-            "mcap": str(options.out / MCAP_NAME) if options.mcap else None,
+            "mcap": str(options.out / MCAP_NAME) if options.mcap else None, "mcap_samples": stats.mcap_samples,
             "counts": dict(sorted(stats.counts.items())), "other_keys": stats.other_keys,
             "errors": dict(stats.errors), "gaps": stats.gaps, "refused": stats.refused,
             "dropped": stats.dropped, "repaired": stats.repaired, "recovered": stats.recovered}

@@ -1,4 +1,4 @@
-"""Rebuilding the MCAP file from the JSONL (at a logger's start: an MCAP cannot be appended to).
+"""The MCAP file from the JSONL, line by line (what the MCAP writer process does).
 
 The JSONL holds every sample the MCAP holds: the JSON payloads, the decoded MAVLink
 fields and the frames' bytes, with the receive and publish times.
@@ -12,7 +12,7 @@ import mavguide.telemetry.keys as keys
 from mavguide.telemetry.decode import dumps, loads
 from mavguide.telemetry.mcap_log import McapLog, sequence_of
 
-__all__ = ["replay", "is_closed_mcap"]
+__all__ = ["replay", "feed_line", "is_closed_mcap"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -32,13 +32,17 @@ def replay(jsonl: Path, mcap: McapLog) -> int:
     count = 0
     with open(jsonl, "rb") as f:
         for line in f:
-            try:
-                r = loads(line)
-            except ValueError:
-                continue
-            if type(r) is dict and _feed(r, mcap):
-                count += 1
+            count += feed_line(line, mcap)
     return count
+
+
+def feed_line(line: bytes, mcap: McapLog) -> int:
+    """Feed one JSONL line into ``mcap``; 1 if it held an MCAP sample, else 0."""
+    try:
+        r = loads(line)
+    except ValueError:
+        return 0
+    return 1 if type(r) is dict and _feed(r, mcap) else 0
 
 
 def _feed(r: dict, mcap: McapLog) -> bool:

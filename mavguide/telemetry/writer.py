@@ -23,7 +23,8 @@ import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.decode import MavlinkDecoder, dumps, loads
 from mavguide.telemetry.files import AppenderPool, LineAppender, LogFileError, is_whole_frame
-from mavguide.telemetry.mcap_log import MCAP_NAME, McapLog, sequence_of
+from mavguide.telemetry.mcap_follow import McapFollower
+from mavguide.telemetry.mcap_log import MCAP_NAME
 from mavguide.telemetry.recovery import csv_name, missing_records
 
 __all__ = ["LogWriter", "LogStats", "VehicleClock", "JSONL_NAME", "LOCK_NAME", "MCAP_NAME", "TLOG_CLOCKS"]
@@ -66,7 +67,9 @@ class LogStats:
     recovered : dict
         Crash recovery at start: ``restored`` (per file, records rebuilt from the
         JSONL), ``unrestorable`` (per tlog, frames the JSONL holds no bytes of) and
-        ``mcap`` (messages of the MCAP rebuilt from the JSONL).
+        ``mcap`` (samples of a torn MCAP rewritten from the JSONL).
+    mcap_samples : int or None
+        Samples in the MCAP once it is finished (None: no MCAP, or its writer failed).
     """
 
     total: int = 0
@@ -78,6 +81,7 @@ class LogStats:
     dropped: int = 0
     repaired: dict = field(default_factory=dict)
     recovered: dict = field(default_factory=dict)
+    mcap_samples: int | None = None
 
 
 class VehicleClock:
@@ -158,7 +162,8 @@ class LogWriter:
         self._clock = VehicleClock() if tlog_clock == "vehicle" else None
         self._held = 0
         self._unsaved = False
-        self._mcap: McapLog | None = None
+        self._mcap: McapFollower | None = None
+        self._mcap_torn = False
         try:
             self._jsonl = LineAppender(out / JSONL_NAME)
         except BaseException:
@@ -181,7 +186,7 @@ class LogWriter:
 
     def write(self, key: str, rx: float, ts: float | None, encoding: str, payload: bytes,
               source: str | None) -> None:
-        """Write one sample to the jsonl, its CSV or tlog, and the MCAP."""
+        """Write one sample to the jsonl and to its CSV or tlog (the MCAP follows the JSONL)."""
         self._count(key)
         if source:
             self._track_seq(source)
@@ -191,9 +196,9 @@ class LogWriter:
         head = (f'{{"key":{key_json},"rx":{rx!r},"ts":{"null" if ts is None else repr(ts)},'
                 f'"src":{_src_json(source)}').encode()
         if encoding.startswith(keys.JSON_ENCODING):
-            tail = self._write_json(key, vehicle, topic, rx, ts, payload, source)
+            tail = self._write_json(key, vehicle, topic, rx, ts, payload)
         elif encoding.startswith(keys.MAVLINK_ENCODING):
-            tail = self._write_mavlink(key, vehicle, rx, ts, payload, source)
+            tail = self._write_mavlink(key, vehicle, rx, ts, payload)
         else:
             try:
                 tail = f',"encoding":{json.dumps(encoding)},"payload":{json.dumps(payload.decode())}'.encode()
@@ -229,7 +234,7 @@ class LogWriter:
         return appender
 
     def _write_json(self, key: str, vehicle: str | None, topic: str, rx: float,
-                    ts: float | None, payload: bytes, source: str | None) -> bytes:
+                    ts: float | None, payload: bytes) -> bytes:
         try:
             decoded = loads(payload)
         except ValueError as exc:  # invalid UTF-8 and invalid JSON alike
@@ -240,12 +245,9 @@ class LogWriter:
             appender = self._derived(csv_name(key, vehicle, topic))
             if appender is not None:
                 appender.write(rx, ts, decoded)
-        if self._mcap is not None:
-            self._mcap.json_sample(key, vehicle, topic, rx, ts, sequence_of(source), payload, decoded)
         return b',"payload":' + payload
 
-    def _write_mavlink(self, key: str, vehicle: str | None, rx: float, ts: float | None, payload: bytes,
-                       source: str | None) -> bytes:
+    def _write_mavlink(self, key: str, vehicle: str | None, rx: float, ts: float | None, payload: bytes) -> bytes:
         frame = b',"frame":"' + payload.hex().encode() + b'"'  # the bytes, from which a tlog can be rebuilt
         try:
             fields = self._mavlink.decode(payload)
@@ -264,8 +266,6 @@ class LogWriter:
             appender = self._derived(f"{vehicle}.tlog")
             if appender is not None:
                 appender.write(stamp, payload)
-        if self._mcap is not None:
-            self._mcap.mavlink_sample(key, vehicle, rx, ts, sequence_of(source), payload, fields, text)
         if text is None:
             return tail
         return b',"payload":' + text + frame
@@ -293,8 +293,6 @@ class LogWriter:
         if self._held:
             self._files.flush()
             self._held = 0
-        if self._mcap is not None:
-            self._mcap.flush()
         if self._unsaved:
             self._save_checkpoint()
 
@@ -304,9 +302,8 @@ class LogWriter:
             self._files.close()
             self._jsonl.flush()
             self._save_checkpoint()
-            if self._mcap is not None:
-                self._mcap.close()
             self._jsonl.close()
+            self._close_mcap()
         finally:
             os.close(self._lock)
 
@@ -345,19 +342,24 @@ class LogWriter:
             log.warning("rebuilt from %s: %s", JSONL_NAME, self.stats.recovered)
 
     def _open_mcap(self, chunk_interval: float) -> None:
-        """A new MCAP; one already there is rebuilt from the JSONL (it may be torn, or older)."""
-        from mavguide.telemetry.rebuild import is_closed_mcap, replay
+        """Start the MCAP writer process; an MCAP already there (torn or not) is rewritten from the JSONL."""
+        from mavguide.telemetry.rebuild import is_closed_mcap
 
         path = self.out / MCAP_NAME
-        torn = path.exists() and not is_closed_mcap(path)
-        self._mcap = McapLog(path, chunk_interval)
+        self._mcap_torn = path.exists() and not is_closed_mcap(path)
         self._jsonl.flush()
-        if self._jsonl.size() == 0:
+        self._mcap = McapFollower(self.out, chunk_interval)
+
+    def _close_mcap(self) -> None:
+        """Wait for the MCAP writer to read the closed JSONL to its end and finish the file."""
+        if self._mcap is None:
             return
-        count = replay(self.out / JSONL_NAME, self._mcap)
-        if torn:  # a killed logger's file: say so (a closed one is only extended)
-            self.stats.recovered = {**self.stats.recovered, "mcap": count}
-            log.warning("rebuilt %s from %s: %d samples", MCAP_NAME, JSONL_NAME, count)
+        self.stats.mcap_samples = self._mcap.close()
+        if self.stats.mcap_samples is None:
+            log.error("the MCAP writer failed: %s is incomplete (rebuilt at the next start)", MCAP_NAME)
+        elif self._mcap_torn:  # a killed logger's file: say so (a closed one is only rewritten)
+            self.stats.recovered = {**self.stats.recovered, "mcap": self.stats.mcap_samples}
+            log.warning("rebuilt %s from %s: %d samples", MCAP_NAME, JSONL_NAME, self.stats.mcap_samples)
 
 
 def _src_json(source: str | None) -> str:
