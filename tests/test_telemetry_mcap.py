@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import signal
 import subprocess
 import sys
 import threading
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -171,55 +174,102 @@ def test_mavflighttime_and_mavtogpx_see_the_track(demo_run):
     assert points >= counts["GPS_RAW_INT"] // 2
 
 
+def children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def stream_until_killed(tm: TelemetryPublisher, out: Path, lines: int, kill) -> None:
+    """Publish the landing mix until the JSONL has ``lines`` lines, then ``kill()``, under load."""
+    running = threading.Event()
+    running.set()
+
+    def stream():
+        i = 0
+        while running.is_set():
+            landing_step(tm, i)
+            i += 1
+
+    streamer = threading.Thread(target=stream)
+    streamer.start()
+    try:
+        wait_lines(out, lines, 40)
+        kill()
+    finally:
+        running.clear()
+        streamer.join()
+
+
+def mcap_counts(path: Path) -> dict[str, int]:
+    """Messages per topic, from the summary of a finished MCAP (the indexed reader)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+
+
 @pytest.mark.timeout(90)
 def test_mcap_of_a_logger_killed_with_sigkill_reads_to_its_last_chunk(procs, tmp_path):  # noqa: F811
     port = free_port()
     out = tmp_path / "out"
     cfg = isolated_config_dict(port, listen=False, connect=True)
     first = procs.logger(out, "L", cfg, "--chunk-interval", "0.2")
+    wait_ready(first)
+    (writer,) = children(first.pid)  # the MCAP writer process
+
+    def kill_both():  # kill -9 of the logger and its MCAP writer, mid-chunk
+        os.kill(writer, signal.SIGKILL)
+        first.kill()
+        first.wait(10)
+
     with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False), expect_loggers=1,
                             wait_timeout=20, name="pub", when_full="block") as tm:
-        running = threading.Event()
-        running.set()
-
-        def stream():
-            i = 0
-            while running.is_set():
-                landing_step(tm, i)
-                i += 1
-
-        streamer = threading.Thread(target=stream)
-        streamer.start()
-        try:
-            wait_lines(out, 20_000, 40)
-            first.kill()  # SIGKILL under load, a chunk being filled
-            first.wait(10)
-        finally:
-            running.clear()
-            streamer.join()
+        stream_until_killed(tm, out, 20_000, kill_both)
     path = out / "telemetry.mcap"
-    with pytest.raises(Exception):  # noqa: B017 - torn: the reader that insists on a whole file fails
+    with pytest.raises(Exception):  # noqa: B017 - torn: a reader that insists on a whole file fails
         list(read_messages(path, complete_only=False))
     read = list(read_messages(path))  # every whole chunk
     lines = {(r["key"], r["src"]): r for r in jsonl(out)}
     states = [m for _, c, m in read if c.topic == VEHICLE + "state"]
-    assert len(states) > 1000
-    # Every message read is whole: it is the JSONL's sample (the same payload and times).
+    assert len(states) > 100
+    # Every message read is whole: the JSONL's sample, the same payload and times.
+    checked = 0
     for _, channel, message in read:
         if channel.message_encoding == "json":
-            record = lines.get((channel.topic, f"pub/{message.sequence}"))
-            if record is not None:
-                assert json.loads(message.data) == record["payload"]
-                assert message.log_time == ns(record["rx"])
-    # A restarted logger rebuilds the MCAP from the JSONL: whole, indexed, every sample.
+            record = lines[(channel.topic, f"pub/{message.sequence}")]
+            assert json.loads(message.data) == record["payload"] and message.log_time == ns(record["rx"])
+            checked += 1
+    assert checked > 200
+    # A restarted logger rewrites the MCAP from the JSONL: whole, indexed, every sample.
     second = procs.logger(out, "L", cfg)
     wait_ready(second)
     report = stop(second)
-    assert report["recovered"]["mcap"] == len(jsonl(out))
-    with open(path, "rb") as f:
-        counts = make_reader(f).get_summary().statistics.channel_message_counts
-    channels = {c.id: c.topic for _, c, _ in read_messages(path, complete_only=False)}
-    by_topic = {channels[cid]: n for cid, n in counts.items()}
     records = jsonl(out)
-    assert by_topic[VEHICLE + "state"] == sum(r["key"] == VEHICLE + "state" for r in records)
-    assert by_topic[VEHICLE + "mavlink_frames"] == sum("frame" in r for r in records)
+    assert report["recovered"]["mcap"] == report["mcap_samples"] == len(records)
+    counts = mcap_counts(path)
+    assert counts[VEHICLE + "state"] == sum(r["key"] == VEHICLE + "state" for r in records)
+    assert counts[VEHICLE + "mavlink_frames"] == sum("frame" in r for r in records)
+
+
+@pytest.mark.timeout(90)
+def test_mcap_writer_finishes_the_file_when_the_logger_is_killed(procs, tmp_path):  # noqa: F811
+    from mavguide.telemetry.rebuild import is_closed_mcap
+
+    port = free_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
+    wait_ready(logger)
+    (writer,) = children(logger.pid)
+
+    def kill_logger():
+        logger.kill()
+        logger.wait(10)
+
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False), expect_loggers=1,
+                            wait_timeout=20, name="pub", when_full="block") as tm:
+        stream_until_killed(tm, out, 10_000, kill_logger)
+    deadline = time.monotonic() + 60
+    while Path(f"/proc/{writer}").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert is_closed_mcap(out / "telemetry.mcap")  # summary and footer: what the JSONL held at the kill
+    records = jsonl(out)
+    assert mcap_counts(out / "telemetry.mcap")[VEHICLE + "state"] == sum(r["key"] == VEHICLE + "state"
+                                                                         for r in records)

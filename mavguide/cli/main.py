@@ -13,6 +13,7 @@ SUBCOMMANDS = {
     "node": ("mavguide.cli.node", "closed-loop guidance node over MAVLink"),
     "bridge": ("mavguide.cli.bridge", "publish any MAVLink link on Zenoh"),
     "log": ("mavguide.cli.log", "log Zenoh telemetry to files"),
+    "foxglove": ("mavguide.cli.foxglove", "serve the live telemetry to Foxglove (WebSocket)"),
     "router": ("mavguide.cli.router", "run a Zenoh router-mode session"),
     "experiment": ("mavguide.cli.experiment", "reproduce the paper's Section 5 (Monte Carlo)"),
     "demo": ("mavguide.cli.demo", "one full SITL landing: plant, guidance, telemetry, plots"),

@@ -16,6 +16,7 @@ start rebuilds it from the JSONL (:func:`rebuild`), so it always matches it.
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import time
 from collections.abc import Iterator
@@ -52,7 +53,12 @@ class McapLog:
     def __init__(self, path: Path, chunk_interval: float = 1.0):
         self.path = path
         self.chunk_interval = chunk_interval
-        self._file = open(path, "wb")  # flushed to the OS as each chunk is closed (Writer.flush)
+        # One writer per file: a previous logger's writer may still be finishing it (its logger was
+        # killed); wait for it, then start the file anew.
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        os.ftruncate(fd, 0)
+        self._file = os.fdopen(fd, "wb")  # flushed to the OS as each chunk is closed (Writer.flush)
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="mavguide")
         self._ids: dict[str, int] = {}

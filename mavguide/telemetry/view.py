@@ -57,7 +57,8 @@ class Channel:
 
 
 def json_schema(title: str, sample: Any) -> dict:
-    """A JSON Schema that ``sample`` (and samples like it) satisfies; nulls allowed everywhere."""
+    """A JSON Schema of the fields of ``sample``: their types as in it (a field null there has
+    no type; other fields may come, ``additionalProperties`` is not restricted)."""
     schema = _schema_of(sample)
     schema["title"] = title
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
@@ -66,15 +67,15 @@ def json_schema(title: str, sample: Any) -> dict:
 
 def _schema_of(value: Any) -> dict:
     if isinstance(value, bool):
-        return {"type": ["boolean", "null"]}
+        return {"type": "boolean"}
     if isinstance(value, (int, float)):
-        return {"type": ["number", "null"]}
+        return {"type": "number"}
     if isinstance(value, str):
-        return {"type": ["string", "null"]}
+        return {"type": "string"}
     if isinstance(value, list):
-        return {"type": ["array", "null"], "items": _schema_of(value[0]) if value else {}}
+        return {"type": "array", "items": _schema_of(value[0]) if value else {}}
     if isinstance(value, dict):
-        return {"type": ["object", "null"], "properties": {str(k): _schema_of(v) for k, v in value.items()}}
+        return {"type": "object", "properties": {str(k): _schema_of(v) for k, v in value.items()}}
     return {}
 
 

@@ -1,0 +1,54 @@
+"""``mavguide foxglove``: serve the live Zenoh telemetry to Foxglove over its WebSocket protocol.
+
+Open Foxglove (desktop or https://app.foxglove.dev), "Open connection", Foxglove
+WebSocket, ``ws://localhost:8765``: the channels are those of ``mavguide log``'s
+MCAP file (see ``docs/telemetry.md``).  At exit it prints a JSON summary on stdout.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+
+from mavguide.cli.common import (
+    ArgumentParser,
+    add_zenoh_arguments,
+    fail,
+    install_stop_handlers,
+    int_range,
+    zenoh_settings,
+)
+
+PROG = "mavguide foxglove"
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
+    parser.add_argument("--key", default="mavguide/**", help="key expression (default: %(default)s)")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address the WebSocket server listens on (default: %(default)s; "
+                             "0.0.0.0 for other machines)")
+    parser.add_argument("--port", type=int_range(0, 65535), default=8765, metavar="N",
+                        help="WebSocket port, in [0, 65535]; 0: any free port (default: %(default)s)")
+    parser.add_argument("--queue", type=int_range(16, 1 << 22), default=65536, metavar="N",
+                        help="samples held while the viewer is behind, in [16, 4194304]; beyond "
+                             "it the oldest are dropped, the flight is never slowed (default: %(default)s)")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    from mavguide.telemetry.config import ConfigError, build_config
+    from mavguide.telemetry.live import LiveOptions, run_live
+
+    args = build_parser().parse_args(argv)
+    options = LiveOptions(key=args.key, host=args.host, port=args.port, capacity=args.queue)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        stats = run_live(options, build_config(zenoh_settings(args)), stop, lambda url: print(
+            f"{PROG}: serving {options.key} on {url}", file=sys.stderr, flush=True))
+    except ConfigError as exc:
+        return fail(PROG, str(exc))
+    print(json.dumps(vars(stats)), flush=True)
+    return 0

@@ -1,0 +1,147 @@
+"""``mavguide foxglove``: the live Zenoh telemetry over the Foxglove WebSocket protocol.
+
+A Zenoh subscriber feeds :class:`~mavguide.telemetry.view.TelemetryView` (the
+channels of the MCAP file, the same topics and schemas) into the Foxglove SDK's
+WebSocket server (``foxglove.websocket.v1``), so Foxglove (desktop or web)
+connected to ``ws://localhost:8765`` shows the landing as it flies.
+
+A viewer must never slow the flight: unlike the loggers, the subscriber uses a
+ring channel (when the viewer falls behind, the oldest samples are dropped and
+counted), and it is not announced as a logger (publishers do not wait for it).
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import foxglove
+import zenoh
+
+import mavguide.telemetry.keys as keys
+from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
+from mavguide.telemetry.decode import MavlinkDecoder, dumps, loads
+from mavguide.telemetry.mcap_log import sequence_of
+from mavguide.telemetry.view import Channel, TelemetryView
+
+__all__ = ["LiveOptions", "LiveStats", "run_live"]
+
+POLL = 0.005  # s between looks at an idle channel (and at the stop flag)
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    """Options of one live server.
+
+    Attributes
+    ----------
+    key : str
+        Key expression subscribed to.
+    host, port : str, int
+        Where the WebSocket server listens (``ws://host:port``).
+    capacity : int
+        Samples the ring channel holds; the oldest go first when the viewer is behind.
+    """
+
+    key: str = "mavguide/**"
+    host: str = "127.0.0.1"
+    port: int = 8765
+    capacity: int = 65536
+
+
+@dataclass
+class LiveStats:
+    """What a live server forwarded: ``samples`` received, ``messages`` logged on channels."""
+
+    samples: int = 0
+    messages: int = 0
+    undecodable: int = 0
+
+
+class _Sink:
+    """The view's channels as Foxglove SDK channels of one context."""
+
+    def __init__(self, context: foxglove.Context, stats: LiveStats):
+        self._context = context
+        self._stats = stats
+        self._channels: dict[str, foxglove.Channel] = {}
+
+    def emit(self, channel: Channel, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None:
+        fox = self._channels.get(channel.topic)
+        if fox is None:
+            schema = foxglove.Schema(name=channel.schema_name, encoding=channel.schema_encoding,
+                                     data=channel.schema_data)
+            fox = self._channels[channel.topic] = foxglove.Channel(
+                channel.topic, schema=schema, message_encoding=channel.message_encoding, context=self._context)
+        fox.log(data, log_time=log_ns)
+        self._stats.messages += 1
+
+
+def _forward(sample: zenoh.Sample, view: TelemetryView, mav: MavlinkDecoder, stats: LiveStats) -> None:
+    key = str(sample.key_expr)
+    vehicle, topic = keys.split_key(key)
+    payload = sample.payload.to_bytes()
+    log_ns = time.time_ns()
+    stamp = sample.timestamp
+    pub_ns = log_ns if stamp is None else int(stamp.get_time_as_ntp64().as_secs_f64() * 1e9)
+    attachment = sample.attachment
+    seq = sequence_of(None if attachment is None else attachment.to_bytes().decode("utf-8", "replace"))
+    encoding = str(sample.encoding)
+    stats.samples += 1
+    if encoding.startswith(keys.MAVLINK_ENCODING):
+        try:
+            fields: dict | None = mav.decode(payload)
+        except ValueError:
+            fields = None
+            stats.undecodable += 1
+        view.mavlink_sample(key, vehicle, key.rsplit("/", 1)[-1], log_ns, pub_ns, seq, payload, fields,
+                            None if fields is None else dumps(fields))
+    elif encoding.startswith(keys.JSON_ENCODING):
+        try:
+            decoded = loads(payload)
+        except ValueError:
+            stats.undecodable += 1
+            return
+        view.json_sample(key, vehicle, topic, log_ns, pub_ns, seq, payload, decoded)
+
+
+def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
+             on_ready: Callable[[str], None] | None = None) -> LiveStats:
+    """Serve until ``stop`` is set; ``on_ready(url)`` once listening and subscribed.
+
+    Raises
+    ------
+    ConfigError
+        Unusable key expression or Zenoh configuration, or the port cannot be listened on.
+    """
+    try:
+        zenoh.KeyExpr(options.key)
+    except zenoh.ZError as exc:
+        raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
+    context = foxglove.Context()
+    try:
+        server = foxglove.start_server(name="mavguide", host=options.host, port=options.port, context=context)
+    except Exception as exc:  # the SDK raises its own error type (address in use, bad host)
+        raise ConfigError(f"cannot serve on {options.host}:{options.port}: {exc}") from None
+    stats = LiveStats()
+    try:
+        session = open_session(config)
+        try:
+            sub = session.declare_subscriber(options.key, zenoh.handlers.RingChannel(options.capacity))
+            view = TelemetryView(_Sink(context, stats).emit)
+            mav = MavlinkDecoder()
+            if on_ready is not None:
+                on_ready(f"ws://{options.host}:{server.port}")
+            while not stop.is_set():
+                sample = sub.handler.try_recv()
+                if sample is None:
+                    stop.wait(POLL)
+                    continue
+                _forward(sample, view, mav, stats)
+            sub.undeclare()
+        finally:
+            session.close()
+    finally:
+        server.stop()
+    return stats

@@ -1,0 +1,120 @@
+"""`mavguide foxglove`: a real WebSocket client speaking foxglove.websocket.v1 watches a real flight
+(plant_sim and the guidance node in lockstep, the node's telemetry over Zenoh)."""
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from test_telemetry import ENV, MAVGUIDE, free_port
+from websockets.sync.client import connect
+
+from mavguide.defaults import DEMO_R0, DEMO_V0
+from mavguide.telemetry.config import isolated_config_dict
+from plant_sim.harness import free_port as harness_free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+# foxglove-sdk 0.30 speaks foxglove.sdk.v1, the successor of foxglove.websocket.v1 (the same
+# messages and opcodes); it refuses a client that offers only the older name. The client offers both.
+SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32), log time (u64), payload
+
+
+def start(args: list[str], log: Path, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([*MAVGUIDE, *args], env=ENV, cwd=ROOT, stderr=open(log, "w"), **kwargs)
+
+
+def wait_for_text(path: Path, text: str, proc: subprocess.Popen, timeout: float = 30) -> None:
+    deadline = time.monotonic() + timeout
+    while text not in path.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, path.read_text()
+        time.sleep(0.05)
+
+
+@pytest.mark.timeout(180)
+def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
+    zport, wsport, mav_port = free_port(), free_port(), harness_free_port(socket.SOCK_DGRAM)
+    server_cfg = tmp_path / "server.json5"
+    server_cfg.write_text(json.dumps(isolated_config_dict(zport, listen=True, connect=False)))
+    node_cfg = tmp_path / "node.json5"
+    node_cfg.write_text(json.dumps(isolated_config_dict(zport, listen=False, connect=True)))
+    procs = []
+    try:
+        server = start(["foxglove", "--port", str(wsport), "--zenoh-config", str(server_cfg)],
+                       tmp_path / "server.err", stdout=subprocess.PIPE, text=True)
+        procs.append(server)
+        wait_for_text(tmp_path / "server.err", "serving", server)
+        with connect(f"ws://127.0.0.1:{wsport}", subprotocols=SUBPROTOCOLS, open_timeout=10) as ws:
+            assert ws.subprotocol in SUBPROTOCOLS
+            info = json.loads(ws.recv(timeout=10))
+            assert info["op"] == "serverInfo"
+            procs.append(start(["plant-sim", "--r0", *map(str, DEMO_R0), "--v0", *map(str, DEMO_V0),
+                                "--wind", "none", "--offboard", f"127.0.0.1:{mav_port}", "--gcs", "127.0.0.1:9",
+                                "--exit-on-touchdown", "--lockstep"], tmp_path / "plant.err",
+                               stdout=subprocess.DEVNULL))
+            procs.append(start(["node", "--mavlink", f"udpin:127.0.0.1:{mav_port}", "--json", "--vehicle",
+                                "rocket1", "--zenoh-config", str(node_cfg)], tmp_path / "node.err",
+                               stdout=subprocess.DEVNULL))
+            channels: dict[int, dict] = {}
+            subscribed: dict[int, str] = {}
+            states: list[dict] = []
+            kinds: set[str] = set()
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and procs[2].poll() is None:
+                try:
+                    frame = ws.recv(timeout=1)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, str):
+                    message = json.loads(frame)
+                    if message["op"] == "advertise":
+                        new = [c for c in message["channels"] if c["id"] not in channels]
+                        channels.update({c["id"]: c for c in new})
+                        subs = [{"id": 100 + c["id"], "channelId": c["id"]} for c in new]
+                        subscribed.update({s["id"]: channels[s["channelId"]]["topic"] for s in subs})
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    continue
+                assert frame[0] == MESSAGE_DATA
+                sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
+                topic = subscribed[sub_id]
+                kinds.add(topic)
+                if topic == "mavguide/rocket1/state":
+                    states.append(json.loads(frame[13:]))
+                    assert abs(log_ns / 1e9 - time.time()) < 5
+            assert procs[2].wait(30) == 0, (tmp_path / "node.err").read_text()[-2000:]
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10)
+    by_topic = {c["topic"]: c for c in channels.values()}
+    state = by_topic["mavguide/rocket1/state"]
+    assert state["encoding"] == "json" and state["schemaName"] == "mavguide.state"
+    assert "pos_enu" in json.loads(state["schema"])["properties"]
+    assert by_topic["mavguide/rocket1/view/transform"]["schemaName"] == "foxglove.FrameTransform"
+    assert by_topic["mavguide/rocket1/view/fix"]["schemaName"] == "foxglove.LocationFix"
+    assert by_topic["mavguide/rocket1/view/scene"]["schemaName"] == "foxglove.SceneUpdate"
+    # The flight, as it flew: hundreds of states, descending from the start to the pad.
+    assert len(states) > 200, len(states)
+    altitudes = [s["pos_enu"][2] for s in states]
+    assert altitudes[0] > 1000 and altitudes[-1] < 1.0
+    assert {"mavguide/rocket1/setpoint", "mavguide/rocket1/view/transform", "mavguide/rocket1/mavlink_frames"} <= kinds
+
+
+def test_bad_flags_give_one_line_and_exit_2(tmp_path):
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    try:
+        for args in (["--port", "70000"], ["--bogus"], ["--key", "a/**/**"],
+                     ["--zenoh-config", "/nonexistent.json5"], ["--port", str(busy.getsockname()[1])]):
+            out = subprocess.run([*MAVGUIDE, "foxglove", *args], capture_output=True, text=True, timeout=30,
+                                 env=ENV, cwd=ROOT)
+            assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, (args, out.stderr)
+            assert "Traceback" not in out.stderr
+    finally:
+        busy.close()
