@@ -273,3 +273,25 @@ def test_mcap_writer_finishes_the_file_when_the_logger_is_killed(procs, tmp_path
     records = jsonl(out)
     assert mcap_counts(out / "telemetry.mcap")[VEHICLE + "state"] == sum(r["key"] == VEHICLE + "state"
                                                                          for r in records)
+
+
+def test_the_shipped_foxglove_layout_names_channels_and_fields_of_a_demo(demo_run):
+    """Every message path of the layout is a channel of the demo's MCAP and a field its samples hold."""
+    layout = json.loads((ROOT / "mavguide" / "telemetry" / "foxglove_layout.json").read_text())
+    text = json.dumps(layout)
+    topics = {c.topic for _, c, _ in read_messages(demo_run / "telemetry" / "telemetry.mcap")}
+    lines = jsonl(demo_run / "telemetry")
+    paths = re.findall(r'\\"(mavguide/[^"\\]+)\\"(?:\{event==\\"(\w+)\\"\})?((?:\.\w+|\[\d+\])*)', text)
+    assert len(paths) >= 10
+    for topic, event, fields in paths:
+        assert topic in topics, topic
+        samples = [r["payload"] for r in lines if r["key"] == topic
+                   and (not event or r["payload"].get("event") == event)]
+        assert samples, (topic, event)
+        for part in re.findall(r"\.(\w+)|\[(\d+)\]", fields):
+            samples = [s[part[0]] if part[0] else s[int(part[1])] for s in samples
+                       if (part[0] and isinstance(s, dict) and s.get(part[0]) is not None)
+                       or (part[1] and isinstance(s, list))]
+            assert samples, (topic, fields)
+    for topic in re.findall(r'"(mavguide/rocket1/view/\w+)"', text):
+        assert topic in topics, topic
