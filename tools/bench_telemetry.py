@@ -48,7 +48,7 @@ sys.path.insert(0, str(ROOT))
 import zenoh  # noqa: E402
 
 from mavguide.telemetry import keys  # noqa: E402
-from mavguide.telemetry.config import config_from_dict, isolated_config, isolated_config_dict  # noqa: E402
+from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
 from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
 from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 

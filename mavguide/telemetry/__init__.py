@@ -5,7 +5,10 @@ See ``docs/telemetry.md`` for the key layout, the schemas and deployment.
 - :mod:`~mavguide.telemetry.config`: zenoh.Config (embedded loopback default,
   ``--zenoh-config`` / ``--zenoh-mode`` / ``--zenoh-connect`` / ``--zenoh-listen``);
 - :mod:`~mavguide.telemetry.publisher`: :class:`TelemetryPublisher`;
-- :mod:`~mavguide.telemetry.logger`: the engine of ``mavguide log``;
+- :mod:`~mavguide.telemetry.logger`: the engine of ``mavguide log`` (its files:
+  :mod:`~mavguide.telemetry.writer`; its MCAP: :mod:`~mavguide.telemetry.mcap_log`, written
+  by :mod:`~mavguide.telemetry.mcap_follow`, channels from :mod:`~mavguide.telemetry.view`);
+- :mod:`~mavguide.telemetry.live`: the engine of ``mavguide foxglove`` (the same channels, live);
 - :mod:`~mavguide.telemetry.bridge`: the engine of ``mavguide bridge``;
 - :mod:`~mavguide.telemetry.router`: the configuration of ``mavguide router``.
 """

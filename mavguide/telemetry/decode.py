@@ -1,20 +1,21 @@
 """Decoding received samples: raw MAVLink frames to fields, JSON payloads to dicts.
 
 The JSON encoder and decoder are chosen by measurement (``tools/bench_telemetry.py
---codecs`` prints it): orjson when installed, else the standard library.
+--codecs`` prints it): orjson, ahead of msgspec and far ahead of the standard library
+on the mix of a landing (decoding JSON samples and encoding decoded MAVLink fields).
 """
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from typing import Any
 
-try:  # orjson: the fastest on this job (see the module docstring); json works without it
-    import orjson as _orjson
-except ImportError:  # pragma: no cover - orjson is a dependency
-    _orjson = None
+import orjson
 
 __all__ = ["MavlinkDecoder", "loads", "dumps", "CODEC"]
+
+CODEC = "orjson"  # measured against json and msgspec: tools/bench_telemetry.py --codecs
+#: JSON bytes (or str) to Python values; raises ValueError (orjson.JSONDecodeError) when invalid.
+loads: Callable[[bytes | str], Any] = orjson.loads
 
 
 def _jsonable(value):
@@ -24,22 +25,9 @@ def _jsonable(value):
     return repr(value)
 
 
-loads: Callable[[bytes | str], Any]
-dumps: Callable[[Any], bytes]
-if _orjson is not None:
-    CODEC = "orjson"
-    loads = _orjson.loads
-    _OPTIONS = _orjson.OPT_NON_STR_KEYS
-
-    def dumps(value) -> bytes:
-        """Compact JSON bytes; values JSON has no type for are made plain (bytes as hex)."""
-        return _orjson.dumps(value, default=_jsonable, option=_OPTIONS)
-else:  # pragma: no cover
-    CODEC = "json"
-    loads = json.loads
-
-    def dumps(value) -> bytes:
-        return json.dumps(value, separators=(",", ":"), default=_jsonable).encode()
+def dumps(value) -> bytes:
+    """Compact JSON bytes; NaN and infinities become null, bytes become hex."""
+    return orjson.dumps(value, default=_jsonable, option=orjson.OPT_NON_STR_KEYS)
 
 
 class MavlinkDecoder:

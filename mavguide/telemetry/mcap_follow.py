@@ -26,8 +26,8 @@ __all__ = ["McapFollower", "follow"]
 
 JSONL_NAME = "telemetry.jsonl"
 READ_BLOCK = 1 << 20
-IDLE_WAIT = 0.02  # s between looks at an idle JSONL
-NICENESS = 5
+IDLE_WAIT = 0.1  # s between looks at an idle JSONL (a chunk is closed at most this late)
+NICENESS = 10
 ENTRY = "import sys; from mavguide.telemetry.mcap_follow import main; sys.exit(main())"
 
 
@@ -40,8 +40,9 @@ class McapFollower:
         # The child imports this very copy of the package, wherever it came from.
         root = str(Path(mavguide.__file__).resolve().parents[1])
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
-        self.proc = subprocess.Popen([sys.executable, "-c", ENTRY, str(out), repr(chunk_interval)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     text=True, env=env, preexec_fn=lambda: os.nice(NICENESS))
+        self.proc = subprocess.Popen([sys.executable, "-c", ENTRY, str(out), repr(chunk_interval)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+                                     preexec_fn=lambda: os.nice(NICENESS))
 
     def close(self, timeout: float = 600.0) -> int | None:
         """Tell it the JSONL is complete; wait until the MCAP is finished; the samples written."""

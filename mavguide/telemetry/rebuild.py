@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
 import mavguide.telemetry.keys as keys
 from mavguide.telemetry.decode import dumps, loads
 from mavguide.telemetry.mcap_log import McapLog, sequence_of

@@ -35,7 +35,7 @@ __all__ = ["TelemetryView", "Channel", "json_schema", "FRAMES_TOPIC", "DERIVED",
 
 FRAMES_TOPIC = "mavlink_frames"
 #: Derived topic -> Foxglove schema class.
-DERIVED = {"view/transform": fm.FrameTransform, "view/pose": fm.PoseInFrame, "view/fix": fm.LocationFix,
+DERIVED: dict[str, Any] = {"view/transform": fm.FrameTransform, "view/pose": fm.PoseInFrame, "view/fix": fm.LocationFix,
            "view/scene": fm.SceneUpdate}
 #: States per piece of the drawn trajectory (one SceneUpdate entity each).
 TRAJECTORY_PIECE = 10
@@ -166,7 +166,8 @@ class TelemetryView:
         return channel
 
     def _state(self, vehicle: str, log_ns: int, pub_ns: int, seq: int, state: dict) -> None:
-        r, v = state.get("pos_enu"), state.get("vel_enu")
+        r: Any = state.get("pos_enu")
+        v: Any = state.get("vel_enu")
         if not _vector(r):
             return
         self._vehicle(vehicle, log_ns, pub_ns, seq, r, v if _vector(v) else None)

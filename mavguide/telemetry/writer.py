@@ -93,7 +93,7 @@ class VehicleClock:
     last stamp of their vehicle (the wall time before any).
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._anchor: dict[str, tuple[float, float]] = {}  # vehicle -> (wall, vehicle s)
         self._last: dict[str, float] = {}
 
@@ -157,7 +157,7 @@ class LogWriter:
         self.stats = LogStats()
         self.last_sample = time.monotonic()
         self._last_seq: dict[str, int] = {}
-        self._keys: dict[str, tuple[str | None, str, bytes]] = {}
+        self._keys: dict[str, tuple[str | None, str, str]] = {}
         self._mavlink = MavlinkDecoder()
         self._clock = VehicleClock() if tlog_clock == "vehicle" else None
         self._held = 0
