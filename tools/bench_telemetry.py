@@ -18,10 +18,11 @@ step (10 Hz).
   and the messages dropped (publisher queue full, or received but not written).
 
 - codecs: the JSON decoders and encoders the logger could use (json, orjson,
-  msgspec), per payload of the mix, to show the choice (``--codecs``).
+  msgspec), per payload of the mix, to show the choice (``--codecs``);
+- the logger's file side alone, in this process (``--writer``): its Python cost per sample.
 
 Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]
-[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--codecs]``
+[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--codecs] [--writer]``
 """
 from __future__ import annotations
 
@@ -362,6 +363,26 @@ def codecs(samples, repeat: int = 3) -> None:
     print(f"  the logger uses: {CODEC}")
 
 
+def writer_rate(samples, repeat: int = 3) -> None:
+    """The logger's file side alone (LogWriter.write, no Zenoh, no MCAP): what Python costs per sample."""
+    from mavguide.telemetry.writer import LogWriter
+
+    rates = []
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory(prefix="bench-writer-") as tmp:
+            writer = LogWriter(Path(tmp), mcap=False)
+            now = time.time()
+            t0 = time.perf_counter()
+            for seq, (key, encoding, payload) in enumerate(samples):
+                writer.write(key, now, now, encoding, payload, f"raw/{seq}")
+            writer.flush()
+            rates.append(len(samples) / (time.perf_counter() - t0))
+            writer.close()
+    rate = statistics.median(rates)
+    print(f"LogWriter alone (JSONL, CSV, tlog; no Zenoh, no MCAP): {rate:.0f} msg/s, {1e6 / rate:.1f} µs/msg "
+          f"(median of {repeat})")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=5)
@@ -377,9 +398,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="the logger's --queue, and the raw counter's channel (default: %(default)s)")
     parser.add_argument("--no-mcap", action="store_true", help="run the logger with --no-mcap")
     parser.add_argument("--codecs", action="store_true", help="measure the JSON codecs first")
+    parser.add_argument("--writer", action="store_true", help="measure the logger's file side alone first")
     args = parser.parse_args(argv)
     if args.codecs:
         codecs(burst_samples(50_000))
+    if args.writer:
+        writer_rate(burst_samples(args.messages))
     print(f"{args.runs} runs: burst of {args.messages} messages; {args.seconds:g} s at 50 steps/s "
           f"(~260 msg/s); latencies in ms; MCAP {'off' if args.no_mcap else 'on'}")
     print("  ".join(f"{name:>{len(fmt.format(0) if 'd' in fmt or 'f' in fmt else name)}}"
