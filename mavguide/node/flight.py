@@ -1,5 +1,8 @@
 """The flight: answer every state until touchdown, then judge the landing.
 
+After touchdown the node keeps listening (without answering) until the vehicle reports
+itself disarmed on the ground, so the telemetry and the logs hold the flight's end.
+
 The flight ends with a verdict (:mod:`~mavguide.node.verdict`) when the vehicle
 reports it is on the ground; with a NodeError when it leaves the flight first
 (disarmed, out of offboard, failsafe), goes silent, or the terminal descent runs

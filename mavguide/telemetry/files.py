@@ -230,7 +230,7 @@ class LineAppender(_Appender):
     def __init__(self, path: Path):
         self.path = path
         self.repaired = repair_text(path)
-        self._file = open(path, "ab", buffering=1 << 20)
+        self._file = open(path, "ab")
         self.write = self._file.write
 
     def size(self) -> int:
