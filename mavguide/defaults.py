@@ -10,7 +10,8 @@ __all__ = [
     "PAPER_V0_HIGH", "DEMO_R0", "DEMO_V0", "HOME", "VEHICLE_NAME", "VEHICLE_SYSID", "VEHICLE_COMPID",
     "NODE_SYSID", "NODE_COMPID", "OFFBOARD_PORT", "GCS_PORT", "NODE_MAVLINK",
     "ZENOH_ROUTER_PORT", "ZENOH_RENDEZVOUS_PORT", "PLANT_RATE", "SETPOINT_RATE", "REPLAN_RATE",
-    "LOSS_TIMEOUT", "LOG_MAX_OPEN_FILES", "LOG_MAX_FILES", "LOG_MAX_KEYS", "WIND_MODEL",
+    "LOSS_TIMEOUT", "AUTOPILOT", "BIND_HOST", "PX4_GCS_LOCAL_PORT", "PX4_OFFBOARD_LOCAL_PORT",
+    "LOG_MAX_OPEN_FILES", "LOG_MAX_FILES", "LOG_MAX_KEYS", "WIND_MODEL",
 ]
 
 # The paper's landing target (Sec. 5): on the pad, sinking at 0.1 m/s.
@@ -46,6 +47,11 @@ NODE_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 OFFBOARD_PORT = 14540
 GCS_PORT = 14550
 NODE_MAVLINK = f"udpin:0.0.0.0:{OFFBOARD_PORT}"
+# PX4 SITL instance I binds 18570 + I (ground station) and 14580 + I (offboard) locally.
+PX4_GCS_LOCAL_PORT = 18570
+PX4_OFFBOARD_LOCAL_PORT = 14580
+BIND_HOST = "127.0.0.1"  # the plant's sockets: loopback unless told otherwise
+AUTOPILOT = "px4"  # the identity the plant shows: px4 | generic
 ZENOH_ROUTER_PORT = 7447  # what `mavguide router` listens on
 ZENOH_RENDEZVOUS_PORT = 7449  # the loopback peers of the embedded default configuration
 

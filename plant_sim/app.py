@@ -40,7 +40,10 @@ class PlantApp:
     def __init__(self, config: PlantConfig, stdout: TextIO = sys.stdout):
         self.cfg = config
         self.stdout = stdout
-        self.links = {"gcs": UdpLink("gcs", config.gcs), "offboard": UdpLink("offboard", config.offboard)}
+        self.links = {
+            "gcs": UdpLink("gcs", config.gcs, (config.bind, config.gcs_local_port), config.sysid),
+            "offboard": UdpLink("offboard", config.offboard, (config.bind, config.offboard_local_port), config.sysid),
+        }
         self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         self.pacer: RealTimePacer | None = None
         self.stop_reason: str | None = None
@@ -126,5 +129,6 @@ class PlantApp:
         clock = "lockstep" if c.lockstep else f"real time x{c.speedup:g}"
         for name, link in self.links.items():
             log.info("%s link: local UDP port %d, sending to %s:%d", name, link.local_port, *link.target)
+        log.info("sysid %d, instance %d, autopilot %s", c.sysid, c.instance, c.autopilot)
         log.info("r0=%s v0=%s wind=%s (%d switches) rate=%g Hz, %s",
                  list(c.r0), list(c.v0), c.wind_label, c.gusts.t.size, c.rate, clock)

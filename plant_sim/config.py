@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from mavguide.defaults import (
+    AUTOPILOT,
+    BIND_HOST,
     DEMO_R0,
     DEMO_V0,
     GCS_PORT,
@@ -56,6 +58,13 @@ class PlantConfig:
     wind_model: str = WIND_MODEL  # how the gusts enter the drag: push | airspeed
     resend_period: float = 0.2  # s wall: lockstep re-sends the waiting state this often
     exit_delay: float = 0.5  # s wall between touchdown and exit (--exit-on-touchdown)
+    autopilot: str = AUTOPILOT  # identity: px4 | generic (plant_sim.identity)
+    sysid: int = SYSID  # MAVLink system id (1 + instance with --instance)
+    instance: int = 0  # PX4 SITL instance number (AUTOPILOT_VERSION uid = instance + 1)
+    bind: str = BIND_HOST  # local interface of both sockets
+    gcs_local_port: int = 0  # local UDP port of each link; 0 = ephemeral
+    offboard_local_port: int = 0
+    lockstep_trigger: str = "echo"  # lockstep steps on: echo (time_boot_ms echoed) | setpoint (any)
 
     @property
     def dt(self) -> float:

@@ -42,17 +42,23 @@ class UdpLink:
         ``"gcs"`` or ``"offboard"`` (for logs and routing).
     target : (host, port)
         Where to send when nobody has talked to the link yet (and always).
-    bind_host : str
-        Local interface; the port is ephemeral.
+    local : (host, port)
+        Local address to bind; port 0 = ephemeral.
+    sysid : int
+        The vehicle's system id (the packets' source).
     """
 
-    def __init__(self, name: str, target: Address, bind_host: str = "0.0.0.0"):
+    def __init__(self, name: str, target: Address, local: Address = ("127.0.0.1", 0), sysid: int = SYSID):
         self.name = name
         self.target = target
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((bind_host, 0))
+        try:
+            self.sock.bind(local)
+        except OSError:
+            self.sock.close()
+            raise
         self.sock.setblocking(False)
-        self._encoder = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self._encoder = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
         self._parser = DatagramParser()
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self.counters = LinkCounters()

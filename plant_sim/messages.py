@@ -10,32 +10,25 @@ import math
 import numpy as np
 
 from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.protocol_version import ProtocolVersionMessage
 from mavguide.mavlink.vocabulary import HEARTBEAT_MAVLINK_VERSION
 from mavguide.model.frames import enu_to_ned
 from mavguide.model.physics import R_EARTH
+from plant_sim.identity import Identity
 
 INT16_MAX = 32767
 UINT16_MAX = 65535
 
-# What the plant reports present/enabled/healthy in SYS_STATUS. GEOFENCE must be
-# healthy or MAVProxy reports a fence breach.
-SENSORS = mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_AHRS
-
-CAPABILITIES = (
-    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-)
 # flight_sw_version bytes: major, minor, patch, release type (0.1.0, official)
 FLIGHT_SW_VERSION = int.from_bytes(bytes([0, 1, 0, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL]), "big")
+MAVLINK_VERSION = 200  # PROTOCOL_VERSION: MAVLink 2 (x100), and 1 is understood
+GPS_SATELLITES = 12
+GPS_DOP = 80  # HDOP, VDOP x100 (0.8: a good fix)
 
 
-def heartbeat(mode: int, armed: bool, system_status: int):
-    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if armed:
-        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+def heartbeat(identity: Identity, mode: int, armed: bool, system_status: int):
     return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_GENERIC, base, mode, system_status,
+        identity.mav_type, identity.autopilot, identity.base_mode(mode, armed), mode, system_status,
         HEARTBEAT_MAVLINK_VERSION,
     )
 
@@ -59,20 +52,52 @@ def _clamp16(x: float) -> int:
     return int(max(-INT16_MAX, min(INT16_MAX, round(x))))
 
 
-def global_position(ms: int, r_enu, v_enu, home):
-    """GLOBAL_POSITION_INT from the local position around home (flat Earth: the
-    landing happens within a few km of the pad)."""
-    lat0, lon0, alt0 = home
-    east, north, up = (float(x) for x in r_enu)
+def lat_lon_e7(r_enu, home) -> tuple[int, int]:
+    """Latitude, longitude (degE7) of a local position around home (flat Earth: the landing
+    happens within a few km of the pad)."""
+    lat0, lon0, _ = home
+    east, north = float(r_enu[0]), float(r_enu[1])
     lat = lat0 + math.degrees(north / R_EARTH)
     lon = lon0 + math.degrees(east / (R_EARTH * math.cos(math.radians(lat0))))
+    return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+def _course_cdeg(vn: float, ve: float) -> int:
+    """Course over ground in cdeg, 65535 (unknown) below 0.1 m/s."""
+    return UINT16_MAX if math.hypot(vn, ve) < 10.0 else int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
+
+
+def global_position(ms: int, r_enu, v_enu, home):
+    """GLOBAL_POSITION_INT from the local position around home."""
+    lat, lon = lat_lon_e7(r_enu, home)
+    up = float(r_enu[2])
     vn, ve, vd = enu_to_ned(v_enu) * 100.0
-    ground = math.hypot(vn, ve)
-    hdg = UINT16_MAX if ground < 10.0 else int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
     return mavlink.MAVLink_global_position_int_message(
-        ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((alt0 + up) * 1000)),
-        int(round(up * 1000)), _clamp16(vn), _clamp16(ve), _clamp16(vd), hdg,
+        ms, lat, lon, int(round((home[2] + up) * 1000)),
+        int(round(up * 1000)), _clamp16(vn), _clamp16(ve), _clamp16(vd), _course_cdeg(vn, ve),
     )
+
+
+def gps_raw_int(usec: int, r_enu, v_enu, home, sigma_r: float, sigma_v: float):
+    """GPS_RAW_INT of a 3D fix at the reported position: ground speed and course from the
+    velocity, accuracies from the sensors' noise (1 mm, 1 mm/s at least)."""
+    lat, lon = lat_lon_e7(r_enu, home)
+    vn, ve, _ = enu_to_ned(v_enu) * 100.0
+    speed = int(min(round(math.hypot(vn, ve)), UINT16_MAX - 1))
+    alt = int(round((home[2] + float(r_enu[2])) * 1000))
+    acc_r, acc_v = max(1, int(round(sigma_r * 1000))), max(1, int(round(sigma_v * 1000)))
+    return mavlink.MAVLink_gps_raw_int_message(
+        usec, mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, GPS_DOP, GPS_DOP, speed, _course_cdeg(vn, ve),
+        GPS_SATELLITES, alt, acc_r, acc_r, acc_v, 0, 0,
+    )
+
+
+def system_time(unix_usec: int, ms: int):
+    return mavlink.MAVLink_system_time_message(unix_usec, ms)
+
+
+def protocol_version():
+    return ProtocolVersionMessage(MAVLINK_VERSION, 100, MAVLINK_VERSION, [0] * 8, [0] * 8)
 
 
 def thrust_attitude(direction_enu) -> tuple[float, float, float]:
@@ -117,12 +142,13 @@ def extended_sys_state(landed_state: int):
     return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed_state)
 
 
-def sys_status(errors_comm: int, rejected: int, unknown: int):
+def sys_status(identity: Identity, armable: bool, errors_comm: int, rejected: int, unknown: int):
     def u16(x):
         return int(min(x, UINT16_MAX))
 
+    present, health = identity.sensors(armable)
     return mavlink.MAVLink_sys_status_message(
-        SENSORS, SENSORS, SENSORS, 0, UINT16_MAX, -1, -1, 0,
+        present, present, health, 0, UINT16_MAX, -1, -1, 0,
         u16(errors_comm), u16(rejected), u16(unknown), 0, 0,
     )
 
@@ -135,9 +161,9 @@ def home_position(home, usec: int):
     )
 
 
-def autopilot_version():
+def autopilot_version(capabilities: int, uid: int):
     return mavlink.MAVLink_autopilot_version_message(
-        CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
+        capabilities, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
     )
 
 
@@ -150,10 +176,9 @@ def command_ack(command: int, result: int, target: tuple[int, int]):
     return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target[0], target[1])
 
 
-def param_value(name: str, value: float, count: int, index: int):
-    return mavlink.MAVLink_param_value_message(
-        name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32, count, index
-    )
+def param_value(name: str, wire: tuple[float, int], count: int, index: int):
+    """PARAM_VALUE; ``wire`` is ``(param_value, param_type)`` as the identity encodes it."""
+    return mavlink.MAVLink_param_value_message(name.encode("ascii"), wire[0], wire[1], count, index)
 
 
 def mission_count(target: tuple[int, int], mission_type: int):

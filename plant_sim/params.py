@@ -1,8 +1,8 @@
 """The vehicle's parameter table (MAVLink parameter protocol data, no I/O).
 
-All parameters are REAL32 (MAV_PARAM_TYPE_REAL32), so no integer encoding
-convention (PX4 bytewise vs ArduPilot cast) is involved. Integers such as the seed
-are exact up to 2^24.
+Integer parameters (flags, codes, counts, the seed, home in degE7, the system id) are marked
+``integer``; the identity (:mod:`plant_sim.identity`) sends them as INT32 in PX4's bytewise
+encoding, or (``generic``) every parameter as REAL32, exact up to 2^24.
 """
 from __future__ import annotations
 
@@ -14,6 +14,9 @@ from plant_sim.config import PlantConfig
 WIND_CODES = {"none": 0, "uni": 1, "any": 2, "file": 3}
 MAX_DISTANCE = 1.0e6  # m
 MAX_SPEED = 1.0e4  # m/s
+# Larger seeds are reported as -1: above this an int32's bytes can read as a float NaN,
+# which a float32 round trip (pymavlink's packer) need not preserve.
+MAX_REPORTED_SEED = 2**31 - 2**24
 
 
 @dataclass
@@ -26,6 +29,7 @@ class Param:
     minimum: float = -math.inf
     maximum: float = math.inf
     doc: str = ""
+    integer: bool = False  # INT32 on the wire (px4 identity)
 
 
 class ParamTable:
@@ -72,11 +76,13 @@ def build_params(config: PlantConfig) -> ParamTable:
     veh = config.vehicle
     ro = [
         Param("SIM_RATE", config.rate, doc="dynamics step rate (Hz)"),
-        Param("SIM_LOCKSTEP", float(config.lockstep), doc="1 if lockstep"),
+        Param("MAV_SYS_ID", config.sysid, doc="MAVLink system id", integer=True),
+        Param("SIM_LOCKSTEP", float(config.lockstep), doc="1 if lockstep", integer=True),
         Param("SIM_SPEEDUP", config.speedup, doc="real-time speed-up factor"),
-        Param("SCN_WIND", WIND_CODES[config.wind_label], doc="0 none, 1 uni, 2 any, 3 file"),
-        Param("SCN_SEED", float(config.seed), doc="gust seed"),
-        Param("SCN_GUSTS", float(config.gusts.t.size), doc="number of gust switches"),
+        Param("SCN_WIND", WIND_CODES[config.wind_label], doc="0 none, 1 uni, 2 any, 3 file", integer=True),
+        Param("SCN_SEED", config.seed if config.seed < MAX_REPORTED_SEED else -1,
+              doc="gust seed (-1: too large for INT32)", integer=True),
+        Param("SCN_GUSTS", config.gusts.t.size, doc="number of gust switches", integer=True),
         *[Param(f"SCN_R0_{a}", x, doc="initial position ENU (m)") for a, x in zip("XYZ", config.r0, strict=True)],
         *[Param(f"SCN_V0_{a}", x, doc="initial velocity ENU (m/s)") for a, x in zip("XYZ", config.v0, strict=True)],
         Param("VEH_MASS", veh.mass, doc="kg"),
@@ -84,8 +90,8 @@ def build_params(config: PlantConfig) -> ParamTable:
         Param("VEH_AREA_X", veh.area_x, doc="m^2"),
         Param("VEH_AREA_Y", veh.area_y, doc="m^2"),
         Param("VEH_AREA_Z", veh.area_z, doc="m^2"),
-        Param("HOME_LAT", config.home[0], doc="deg"),
-        Param("HOME_LON", config.home[1], doc="deg"),
+        Param("HOME_LAT", round(config.home[0] * 1e7), doc="degE7", integer=True),
+        Param("HOME_LON", round(config.home[1] * 1e7), doc="degE7", integer=True),
         Param("HOME_ALT", config.home[2], doc="m AMSL"),
     ]
     rw = [

@@ -24,8 +24,8 @@ class Outgoing:
     addr: Address | None = None
 
 
-def for_me(target_system: int, target_component: int | None = None) -> bool:
-    """Whether a message's target is this vehicle (0 = broadcast)."""
-    if target_system not in (0, SYSID):
+def for_me(target_system: int, target_component: int | None = None, sysid: int = SYSID) -> bool:
+    """Whether a message's target is vehicle ``sysid`` (0 = broadcast)."""
+    if target_system not in (0, sysid):
         return False
     return target_component is None or target_component in (0, COMPID)

@@ -29,9 +29,10 @@ from plant_sim import messages as mk
 from plant_sim import streams as st
 from plant_sim.actuator import Actuator
 from plant_sim.clock import StepGrid
-from plant_sim.config import COMPID, SYSID, Address, PlantConfig
+from plant_sim.config import COMPID, Address, PlantConfig
+from plant_sim.identity import IDENTITIES
 from plant_sim.params import build_params
-from plant_sim.routing import Origin, Outgoing
+from plant_sim.routing import Origin, Outgoing, for_me
 from plant_sim.sensors import Sensors
 from plant_sim.services import (
     ActionService,
@@ -55,7 +56,7 @@ STATUSTEXT_PERIOD = 1.0  # s wall, per reason
 UP = np.array([0.0, 0.0, 1.0])
 
 SIM_ORDER = [  # order inside a frame: the offboard state (scen_t, LOCAL_POSITION_NED) last
-    st.ATTITUDE, st.ATTITUDE_QUATERNION, st.GLOBAL_POSITION_INT, st.EXTENDED_SYS_STATE,
+    st.ATTITUDE, st.ATTITUDE_QUATERNION, st.GLOBAL_POSITION_INT, st.GPS_RAW_INT, st.EXTENDED_SYS_STATE,
     st.NAMED_VALUE_FLOAT, st.LOCAL_POSITION_NED,
 ]
 
@@ -76,6 +77,7 @@ class PlantVehicle:
                  link_stats: Callable[[], tuple[int, int]] | None = None):
         self.cfg = config
         self.grid = StepGrid(config.rate)
+        self.identity = IDENTITIES[config.autopilot]
         self.params = build_params(config)
         profile = config.profile
         self.dyn = Dynamics(profile.true_vehicle(config.vehicle), config.gusts, config.thrust_limit or None,
@@ -174,7 +176,11 @@ class PlantVehicle:
         return self.sensors.reading[:3], self.sensors.reading[3:]
 
     def heartbeat(self):
-        return mk.heartbeat(self.mode, self.armed, self.system_status())
+        return mk.heartbeat(self.identity, self.mode, self.armed, self.system_status())
+
+    def for_me(self, target_system: int, target_component: int | None = None) -> bool:
+        """Whether a message's target is this vehicle (0 = broadcast)."""
+        return for_me(target_system, target_component, self.cfg.sysid)
 
     # ------------------------------------------------------------------ output
     def send(self, msg, link: str | None = None, addr: Address | None = None) -> None:
@@ -373,7 +379,7 @@ class PlantVehicle:
     # ------------------------------------------------------------------ input
     def handle(self, msg, origin: Origin, wall: float) -> None:
         """Process one decoded message; never raises."""
-        if origin.src == (SYSID, COMPID):
+        if origin.src == (self.cfg.sysid, COMPID):
             return  # our own packets looped back
         handler = self._handlers.get(msg.get_type())
         if handler is None:

@@ -50,8 +50,12 @@ def stream_setpoints(client, duration, a_ned=(0.0, 0.0, 0.0), rate=25.0):
         client.collect(1.0 / rate)
 
 
-def test_heartbeat_fields_on_both_links(launch):
-    plant, off, gcs = launch()
+def test_heartbeat_fields_on_both_links_generic(launch):
+    plant, off, gcs = launch("--autopilot", "generic")
+    sys_status = gcs.recv("SYS_STATUS", 3.0)
+    geofence = mavlink2.MAV_SYS_STATUS_GEOFENCE
+    assert sys_status.onboard_control_sensors_health & geofence
+    assert sys_status.onboard_control_sensors_present & geofence
     for client in (off, gcs):
         hb = client.recv("HEARTBEAT", 3.0)
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
@@ -104,9 +108,8 @@ def test_streams_rates_and_contents(launch):
     assert gpi.lat < home.latitude and gpi.lon > home.longitude  # 50 m south, 100 m east
     assert gpi.vz == 32767  # 400 m/s down is beyond int16 cm/s: clamped
     sys_status = next(m for m in msgs if m.get_type() == "SYS_STATUS")
-    geofence = mavlink2.MAV_SYS_STATUS_GEOFENCE
-    assert sys_status.onboard_control_sensors_health & geofence
-    assert sys_status.onboard_control_sensors_present & geofence
+    assert not sys_status.onboard_control_sensors_present & mavlink2.MAV_SYS_STATUS_GEOFENCE  # px4: no fence
+    assert sys_status.onboard_control_sensors_health & mavlink2.MAV_SYS_STATUS_SENSOR_GPS
     ess = next(m for m in msgs if m.get_type() == "EXTENDED_SYS_STATE")
     assert ess.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR
 

@@ -10,8 +10,18 @@ import json
 import logging
 import sys
 
-from mavguide.cli.common import UsageError, add_wind_model_argument, float_range, host_port, read_json_file, seed_type
+from mavguide.cli.common import (
+    UsageError,
+    add_wind_model_argument,
+    float_range,
+    host_port,
+    int_range,
+    read_json_file,
+    seed_type,
+)
 from mavguide.defaults import (
+    AUTOPILOT,
+    BIND_HOST,
     DEMO_R0,
     DEMO_V0,
     GCS_PORT,
@@ -19,11 +29,15 @@ from mavguide.defaults import (
     LOSS_TIMEOUT,
     OFFBOARD_PORT,
     PLANT_RATE,
+    PX4_GCS_LOCAL_PORT,
+    PX4_OFFBOARD_LOCAL_PORT,
     TARGET_POSITION,
     TARGET_VELOCITY,
+    VEHICLE_SYSID,
 )
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import PlantConfig
+from plant_sim.identity import IDENTITIES
 from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, profile_from_dict
 from plant_sim.vehicle import MAX_ALTITUDE
 
@@ -38,6 +52,8 @@ MAX_HOME_LATITUDE = 85.0  # deg
 HOME_ALTITUDE = (-500.0, 1e5)  # m AMSL
 MAX_THRUST = 1e4  # m/s^2 (~1000 g)
 MAX_TIMEOUT = 3600.0  # s
+MAX_INSTANCE = 253  # sysid 1 + I stays a valid autopilot id (1..254)
+LOCKSTEP_TRIGGERS = ("echo", "setpoint")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -68,10 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="step rate, at most 1000 (default %(default)s)")
     p.add_argument("--speedup", type=float_range(0.0, 1000.0, open_low=True), default=1.0, metavar="K",
                    help="real-time speed-up (default 1)")
-    p.add_argument("--gcs", type=host_port, default=("127.0.0.1", GCS_PORT), metavar="HOST:PORT",
-                   help="where the ground-station link goes (default 127.0.0.1:%(default)s)")
-    p.add_argument("--offboard", type=host_port, default=("127.0.0.1", OFFBOARD_PORT), metavar="HOST:PORT",
-                   help="where the offboard (companion) link goes")
+    p.add_argument("--gcs", type=host_port, default=None, metavar="HOST:PORT",
+                   help=f"where the ground-station link goes (default 127.0.0.1:{GCS_PORT})")
+    p.add_argument("--offboard", type=host_port, default=None, metavar="HOST:PORT",
+                   help=f"where the offboard (companion) link goes (default 127.0.0.1:{OFFBOARD_PORT} + instance)")
+    add_identity_arguments(p)
     p.add_argument("--loss-timeout", type=float_range(0.0, MAX_TIMEOUT, open_low=True), default=LOSS_TIMEOUT,
                    metavar="S",
                    help="setpoint loss failsafe timeout (sim s; wall s in lockstep; default 1.0)")
@@ -90,6 +107,45 @@ def build_parser() -> argparse.ArgumentParser:
     add_profile_arguments(p)
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr")
     return p
+
+
+def add_identity_arguments(p: argparse.ArgumentParser) -> None:
+    """Identity, PX4 SITL instance, local sockets and the lockstep trigger."""
+    p.add_argument("--autopilot", choices=sorted(IDENTITIES), default=AUTOPILOT,
+                   help="the autopilot the plant looks like (default %(default)s)")
+    p.add_argument("--instance", type=int_range(0, MAX_INSTANCE), default=None, metavar="I",
+                   help=f"PX4 SITL instance: sysid 1+I, offboard to {OFFBOARD_PORT}+I, local ports "
+                        f"{PX4_GCS_LOCAL_PORT}+I (GCS) and {PX4_OFFBOARD_LOCAL_PORT}+I (offboard)")
+    p.add_argument("--bind", type=bind_host, default=BIND_HOST, metavar="HOST",
+                   help="local interface of both sockets (default %(default)s)")
+    p.add_argument("--gcs-local-port", type=int_range(0, 65535), default=None, metavar="P",
+                   help="local UDP port of the ground-station link (default ephemeral, or PX4's with --instance)")
+    p.add_argument("--offboard-local-port", type=int_range(0, 65535), default=None, metavar="P",
+                   help="local UDP port of the offboard link (default ephemeral, or PX4's with --instance)")
+    p.add_argument("--lockstep-trigger", choices=LOCKSTEP_TRIGGERS, default="echo",
+                   help="lockstep steps on a setpoint echoing the frame's time_boot_ms (echo, default) "
+                        "or on every accepted setpoint (setpoint: for clients that echo nothing)")
+
+
+def bind_host(text: str) -> str:
+    """argparse type: a local IPv4 interface (resolved once)."""
+    return host_port(f"{text}:1")[0]
+
+
+def link_addresses(args) -> dict:
+    """Targets, local ports and sysid from ``--instance`` and the explicit flags (they win)."""
+    i = args.instance
+    local = (lambda base: base + i) if i is not None else (lambda base: 0)
+    gcs_local = args.gcs_local_port if args.gcs_local_port is not None else local(PX4_GCS_LOCAL_PORT)
+    off_local = args.offboard_local_port if args.offboard_local_port is not None else local(PX4_OFFBOARD_LOCAL_PORT)
+    if gcs_local and gcs_local == off_local:
+        raise UsageError(f"the two links cannot share local port {gcs_local}")
+    return dict(
+        gcs=args.gcs or ("127.0.0.1", GCS_PORT),
+        offboard=args.offboard or ("127.0.0.1", OFFBOARD_PORT + (i or 0)),
+        gcs_local_port=gcs_local, offboard_local_port=off_local,
+        sysid=VEHICLE_SYSID + (i or 0), instance=i or 0,
+    )
 
 
 def add_profile_arguments(p: argparse.ArgumentParser) -> None:
@@ -152,8 +208,9 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         write_gusts(args.write_wind, gusts)
     config = PlantConfig(
         r0=tuple(args.r0), v0=tuple(args.v0), gusts=gusts, wind_label=label, seed=args.seed,
-        lockstep=args.lockstep, rate=args.rate, speedup=args.speedup, gcs=args.gcs,
-        offboard=args.offboard, loss_timeout=args.loss_timeout, exit_on_touchdown=args.exit_on_touchdown,
+        lockstep=args.lockstep, rate=args.rate, speedup=args.speedup, **link_addresses(args),
+        autopilot=args.autopilot, bind=args.bind, lockstep_trigger=args.lockstep_trigger,
+        loss_timeout=args.loss_timeout, exit_on_touchdown=args.exit_on_touchdown,
         r_f=tuple(args.rf), v_f=tuple(args.vf), home=(args.home_lat, args.home_lon, args.home_alt),
         thrust_limit=args.thrust_limit, wind_model=args.wind_model, profile=load_profile(args),
         vehicle_seed=args.vehicle_seed,

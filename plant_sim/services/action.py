@@ -11,7 +11,7 @@ from mavguide.mavlink import px4_modes
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.px4_modes import AutoSubMode, MainMode
 from mavguide.mavlink.vocabulary import FORCE_ARM_DISARM
-from plant_sim.routing import Origin, for_me
+from plant_sim.routing import Origin
 from plant_sim.services.base import Service, as_int
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -50,7 +50,7 @@ class ActionService(Service):
         return ACCEPTED, None
 
     def on_set_mode(self, msg, origin: Origin, wall: float) -> None:
-        if not for_me(msg.target_system):
+        if not self.vehicle.for_me(msg.target_system):
             return
         if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.vehicle.say(WARNING, "SET_MODE needs the custom mode flag", "setmode", wall)

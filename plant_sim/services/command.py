@@ -11,7 +11,7 @@ import logging
 
 from mavguide.mavlink.dialect import mavlink
 from plant_sim import messages as mk
-from plant_sim.routing import Origin, for_me
+from plant_sim.routing import Origin
 from plant_sim.services.base import CommandHandler, Service
 
 log = logging.getLogger(__name__)
@@ -42,7 +42,7 @@ class CommandService(Service):
         self._dispatch(msg, params, origin, wall)
 
     def _dispatch(self, msg, params, origin: Origin, wall: float) -> None:
-        if not for_me(msg.target_system, msg.target_component):
+        if not self.vehicle.for_me(msg.target_system, msg.target_component):
             return  # for another system or component: not ours to answer
         handler = self._commands.get(msg.command)
         extra: list = []  # messages sent after the COMMAND_ACK

@@ -7,7 +7,7 @@ terminations get an ACK, everything else a NAK with FileNotFound.
 from __future__ import annotations
 
 from mavguide.mavlink.dialect import mavlink
-from plant_sim.routing import Origin, for_me
+from plant_sim.routing import Origin
 from plant_sim.services.base import Service
 
 # Payload header: seq u16, session u8, opcode u8, size u8, req_opcode u8,
@@ -41,6 +41,6 @@ class FtpService(Service):
         return {"FILE_TRANSFER_PROTOCOL": self.on_ftp}
 
     def on_ftp(self, msg, origin: Origin, wall: float) -> None:
-        if for_me(msg.target_system, msg.target_component):
+        if self.vehicle.for_me(msg.target_system, msg.target_component):
             reply = _FTP(0, origin.src[0], origin.src[1], list(reply_payload(msg.payload)))
             self.vehicle.reply(reply, origin)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from mavguide.mavlink.dialect import mavlink
 from plant_sim import messages as mk
-from plant_sim.routing import Origin, for_me
+from plant_sim.routing import Origin
 from plant_sim.services.base import Service
 
 
@@ -19,14 +19,14 @@ class MissionService(Service):
                 "MISSION_COUNT": self.on_upload}
 
     def on_request_list(self, msg, origin: Origin, wall: float) -> None:
-        if for_me(msg.target_system, msg.target_component):
+        if self.vehicle.for_me(msg.target_system, msg.target_component):
             self.vehicle.reply(mk.mission_count(origin.src, msg.mission_type), origin)
 
     def on_clear_all(self, msg, origin: Origin, wall: float) -> None:
-        if for_me(msg.target_system, msg.target_component):
+        if self.vehicle.for_me(msg.target_system, msg.target_component):
             self.vehicle.reply(mk.mission_ack(origin.src, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type), origin)
 
     def on_upload(self, msg, origin: Origin, wall: float) -> None:
-        if for_me(msg.target_system, msg.target_component):
+        if self.vehicle.for_me(msg.target_system, msg.target_component):
             self.vehicle.reply(mk.mission_ack(origin.src, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type),
                                origin)

@@ -2,7 +2,9 @@
 setpoint-loss failsafe.
 
 An accepted setpoint becomes the vehicle's thrust command (used while armed in
-OFFBOARD) and, in lockstep, answers the waiting frame: it steps the vehicle.
+OFFBOARD) and, in lockstep, answers the waiting frame: it steps the vehicle when it echoes
+the frame's time_boot_ms, or (``--lockstep-trigger setpoint``, for clients that echo nothing)
+whatever it carries.
 A refused one is counted (SYS_STATUS) and explained by a rate-limited STATUSTEXT.
 The checks themselves live in :mod:`plant_sim.setpoints`.
 """
@@ -10,10 +12,12 @@ from __future__ import annotations
 
 from mavguide.mavlink import px4_modes
 from mavguide.mavlink.dialect import mavlink
-from plant_sim.config import COMPID, SYSID
+from plant_sim.config import COMPID
 from plant_sim.routing import Origin
 from plant_sim.services.base import Service
 from plant_sim.setpoints import Rejection, check_setpoint
+
+SETPOINT = "setpoint"  # PlantConfig.lockstep_trigger: every accepted setpoint steps the lockstep
 
 
 class OffboardService(Service):
@@ -23,14 +27,14 @@ class OffboardService(Service):
 
     def on_setpoint(self, msg, origin: Origin, wall: float) -> None:
         v = self.vehicle
-        checked = check_setpoint(msg, SYSID, COMPID)
+        checked = check_setpoint(msg, v.cfg.sysid, COMPID)
         if isinstance(checked, Rejection):
             v.rejected += 1
             v.say(mavlink.MAV_SEVERITY_WARNING, checked.text, "sp-" + checked.key, wall)
             return
         v.setpoint, v.setpoint_ms = checked, msg.time_boot_ms
         v.monitor.record(v.sim_time, wall)
-        if v.cfg.lockstep and msg.time_boot_ms == v.grid.ms(v.k):
+        if v.cfg.lockstep and (v.cfg.lockstep_trigger == SETPOINT or msg.time_boot_ms == v.grid.ms(v.k)):
             v.advance(wall)
 
     def check_loss(self, wall: float) -> None:

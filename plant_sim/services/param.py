@@ -11,7 +11,7 @@ import logging
 
 from mavguide.mavlink.dialect import mavlink
 from plant_sim import messages as mk
-from plant_sim.routing import Origin, for_me
+from plant_sim.routing import Origin
 from plant_sim.services.base import Service
 
 log = logging.getLogger(__name__)
@@ -27,15 +27,16 @@ class ParamService(Service):
         params = self.vehicle.params
         param = params.by_index(index)
         assert param is not None  # the callers pass the index of an existing parameter
-        return mk.param_value(param.name, param.value, len(params), index)
+        wire = self.vehicle.identity.param_wire(param.value, param.integer)
+        return mk.param_value(param.name, wire, len(params), index)
 
     def on_request_list(self, msg, origin: Origin, wall: float) -> None:
-        if for_me(msg.target_system, msg.target_component):
+        if self.vehicle.for_me(msg.target_system, msg.target_component):
             for i in range(len(self.vehicle.params)):
                 self.vehicle.reply(self._value(i), origin)
 
     def on_request_read(self, msg, origin: Origin, wall: float) -> None:
-        if not for_me(msg.target_system, msg.target_component):
+        if not self.vehicle.for_me(msg.target_system, msg.target_component):
             return
         params = self.vehicle.params
         if msg.param_index >= 0:
@@ -48,10 +49,10 @@ class ParamService(Service):
         self.vehicle.reply(self._value(index), origin)
 
     def on_set(self, msg, origin: Origin, wall: float) -> None:
-        if not for_me(msg.target_system, msg.target_component):
+        if not self.vehicle.for_me(msg.target_system, msg.target_component):
             return
         v, name = self.vehicle, str(msg.param_id)
-        why = v.params.try_set(name, float(msg.param_value))
+        why = v.params.try_set(name, v.identity.param_from_wire(msg.param_value, msg.param_type))
         if why is not None:
             # Rate-limited per known parameter (each refusal explained), and once for all unknown names.
             key = f"param-{name}" if v.params.get(name) else "param"

@@ -8,8 +8,10 @@ after the ACK.
 from __future__ import annotations
 
 import math
+import time
 
 from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.protocol_version import MAVLINK_MSG_ID_PROTOCOL_VERSION
 from plant_sim import messages as mk
 from plant_sim import streams as st
 from plant_sim.routing import Origin
@@ -53,9 +55,14 @@ class TelemetryService(Service):
             return [mk.attitude_quaternion(ms, v.thrust_dir)]
         if mid == st.EXTENDED_SYS_STATE:
             return [mk.extended_sys_state(v.landed_state())]
+        if mid == st.GPS_RAW_INT:
+            prof = v.cfg.profile
+            return [mk.gps_raw_int(v.grid.ns(v.k) // 1000, *v.reported_state(), v.cfg.home, prof.sigma_r, prof.sigma_v)]
         if mid == st.SYS_STATUS:
             malformed, unknown = v.link_stats()
-            return [mk.sys_status(malformed, v.rejected, unknown)]
+            return [mk.sys_status(v.identity, not v.over, malformed, v.rejected, unknown)]
+        if mid == st.SYSTEM_TIME:
+            return [mk.system_time(time.time_ns() // 1000, ms)]
         if mid == st.HOME_POSITION:
             return [mk.home_position(v.cfg.home, v.grid.ns(v.k) // 1000)]
         if mid == st.HEARTBEAT:
@@ -83,12 +90,18 @@ class TelemetryService(Service):
     def request_message(self, p, origin: Origin, wall: float):
         mid = as_int(p[0])
         if mid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return ACCEPTED, [mk.autopilot_version()]
+            return ACCEPTED, [self.autopilot_version()]
+        if mid == MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            return ACCEPTED, [mk.protocol_version()]
         built = self.build(mid) if mid is not None else []
         return (ACCEPTED, built) if built else (DENIED, [])
 
+    def autopilot_version(self):
+        v = self.vehicle
+        return mk.autopilot_version(v.identity.capabilities, v.cfg.instance + 1)
+
     def request_capabilities(self, p, origin: Origin, wall: float):
-        return ACCEPTED, [mk.autopilot_version()]
+        return ACCEPTED, [self.autopilot_version()]
 
     def get_home(self, p, origin: Origin, wall: float):
         return ACCEPTED, self.build(st.HOME_POSITION)
