@@ -20,8 +20,9 @@ __all__ = ["Identity", "IDENTITIES", "PX4", "GENERIC", "PX4_SENSORS", "PREARM"]
 _S = mavlink
 #: SYS_STATUS of a healthy PX4 vehicle on GPS: the sensors (gyro, accelerometer, magnetometer,
 #: barometer, GPS), the controllers, the motor outputs and the AHRS present, enabled and healthy;
-#: PREARM_CHECK present and enabled, healthy while the vehicle can arm. No geofence: the plant has
-#: none (MAVProxy reports a fence when the bit is present, a breach when it is unhealthy).
+#: PREARM_CHECK present and enabled, healthy while the vehicle can arm. The plant has no geofence:
+#: GEOFENCE is neither present nor enabled, but healthy (nothing breached), which is how MAVProxy
+#: models "no fence" (present or enabled makes it report a fence, unhealthy a breach).
 PX4_SENSORS = (
     _S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | _S.MAV_SYS_STATUS_SENSOR_3D_MAG
     | _S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | _S.MAV_SYS_STATUS_SENSOR_GPS
@@ -73,8 +74,10 @@ class Identity:
 
     def sensors(self, armable: bool) -> tuple[int, int]:
         """SYS_STATUS ``(present = enabled, health)``."""
-        present = self.sensor_bits | (PREARM if self.prearm else 0)
-        return present, self.sensor_bits | (PREARM if self.prearm and armable else 0)
+        if not self.prearm:
+            return self.sensor_bits, self.sensor_bits
+        health = self.sensor_bits | _S.MAV_SYS_STATUS_GEOFENCE | (PREARM if armable else 0)
+        return self.sensor_bits | PREARM, health
 
     def base_mode(self, custom_mode: int, armed: bool) -> int:
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

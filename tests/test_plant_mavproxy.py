@@ -1,16 +1,17 @@
-"""MAVProxy (headless) as the ground station of plant_sim: it detects the vehicle,
-downloads the parameters and gets its arm command acknowledged."""
+"""MAVProxy as the ground station of plant_sim: it detects the vehicle, downloads the
+parameters, arms, switches PX4 modes and logs a flight that pymavlink's log tools read."""
 import os
 import re
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
-from plant_sim.harness import PlantProcess
+from plant_sim.harness import PlantClient, PlantProcess
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -54,3 +55,94 @@ def test_mavproxy_detects_fetches_params_and_arms(tmp_path):
             except subprocess.TimeoutExpired:
                 mp.kill()
                 mp.wait(5)
+
+
+class Streamer(threading.Thread):
+    """An offboard client streaming zero-acceleration setpoints at 25 Hz (real time)."""
+
+    def __init__(self, port: int):
+        super().__init__(daemon=True)
+        self.client, self.stop = PlantClient(port), threading.Event()
+
+    def run(self):
+        while not self.stop.is_set():
+            self.client.setpoint(0, (0.0, 0.0, 0.0))
+            self.client.collect(0.04)
+
+    def close(self):
+        self.stop.set()
+        self.join(5)
+        self.client.close()
+
+
+def wait_for(path: Path, pattern: str, proc, start: int = 0, timeout: float = 20.0) -> int:
+    """Wait until ``pattern`` appears in the file after offset ``start``; the end of its match."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = re.search(pattern, path.read_text()[start:])
+        if found:
+            return start + found.end()
+        assert proc.poll() is None, path.read_text()
+        time.sleep(0.1)
+    raise AssertionError(f"{pattern!r} not in MAVProxy output:\n{path.read_text()}")
+
+
+@pytest.mark.skipif(not os.path.exists(MAVPROXY), reason="mavproxy.py not installed")
+def test_mavproxy_px4_modes_arming_and_log_tools(tmp_path):
+    """MAVProxy's command line: PX4 mode names on its prompt, offboard refused until setpoints
+    stream, accepted then, arm, hold (LOITER), force disarm, SYSTEM_TIME; mavflightmodes names the
+    modes of the tlog MAVProxy wrote.
+
+    Modes are switched with ``long DO_SET_MODE 29 MAIN SUB`` (what pymavlink's px4_map holds for
+    OFFBOARD and LOITER): MAVProxy 1.8.75's ``mode OFFBOARD`` hands px4_map's tuple to
+    ``mavutil.set_mode``, which packs it as a float and fails in MAVProxy ("required argument is
+    not a float") for any PX4 vehicle, before anything is sent."""
+    out_path, tlog = tmp_path / "mavproxy.out", tmp_path / "flight.tlog"
+    with PlantProcess() as plant:
+        cmd = [sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{plant.gcs_port}", f"--logfile={tlog}"]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with open(out_path, "w") as out:
+            mp = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.PIPE, cwd=tmp_path,
+                                  env=env, text=True)
+        streamer = Streamer(plant.offboard_port)
+
+        def say(line: str) -> None:
+            assert mp.stdin is not None
+            mp.stdin.write(line + "\n")
+            mp.stdin.flush()
+
+        try:
+            at = wait_for(out_path, r"Received \d+ parameters", mp)
+            assert "LOITER>" in out_path.read_text()  # the prompt names PX4's Hold
+            say("long DO_SET_MODE 29 6 0")
+            at = wait_for(out_path, r"DO_SET_MODE: TEMPORARILY_REJECTED", mp, at)
+            streamer.start()
+            time.sleep(1.0)
+            say("long DO_SET_MODE 29 6 0")
+            at = wait_for(out_path, r"DO_SET_MODE: ACCEPTED", mp, at)
+            at = wait_for(out_path, r"OFFBOARD>", mp, at)
+            say("arm throttle")
+            at = wait_for(out_path, r"COMPONENT_ARM_DISARM: ACCEPTED", mp, at)
+            say("long DO_SET_MODE 29 4 3")
+            at = wait_for(out_path, r"DO_SET_MODE: ACCEPTED", mp, at)
+            at = wait_for(out_path, r"LOITER>", mp, at)
+            say("time")
+            time.sleep(1.0)
+            say("disarm force")
+            at = wait_for(out_path, r"COMPONENT_ARM_DISARM: ACCEPTED", mp, at)
+            time.sleep(1.5)  # a heartbeat of the disarmed vehicle into the log
+        finally:
+            streamer.close()
+            mp.terminate()
+            try:
+                mp.wait(10)
+            except subprocess.TimeoutExpired:
+                mp.kill()
+                mp.wait(5)
+    text = out_path.read_text()
+    assert "No SYSTEM_TIME time available" not in text and "fence" not in text.lower(), text
+    modes = subprocess.run([sys.executable, str(Path(MAVPROXY).parent / "mavflightmodes.py"), str(tlog)],
+                           capture_output=True, text=True, timeout=60).stdout
+    for name in ("LOITER", "OFFBOARD"):
+        assert re.search(rf"^{name}\s", modes, re.M), modes
+    assert "Mode(" not in modes, modes
