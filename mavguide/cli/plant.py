@@ -230,7 +230,13 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("plant_sim").setLevel(min(level, logging.INFO))
     from plant_sim.app import PlantApp  # after the flags are checked: a bad flag costs no sockets
 
-    return PlantApp(config).run()
+    try:
+        app = PlantApp(config)
+    except OSError as exc:  # a local port in use, an address not of this host
+        ports = f"{config.gcs_local_port}/{config.offboard_local_port}"
+        print(f"{PROG}: error: cannot bind {config.bind} (ports {ports}): {exc.strerror}", file=sys.stderr)
+        return 2
+    return app.run()
 
 
 if __name__ == "__main__":
