@@ -46,6 +46,14 @@ def wait_healthy(telemetry: Telemetry, timeout: float = 15.0):
     raise AssertionError(f"never healthy: {vars(telemetry.health())}")
 
 
+def wait_mode(telemetry: Telemetry, name: str, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    while telemetry.flight_mode().name != name:
+        assert time.monotonic() < deadline, f"mode {telemetry.flight_mode().name}, not {name}"
+        time.sleep(0.05)
+    assert telemetry.armed()
+
+
 def _state(pv) -> tuple[float, ...]:
     return (pv.position.north_m, pv.position.east_m, pv.position.down_m,
             pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
@@ -92,22 +100,23 @@ def test_mavsdk_lands_the_plant_in_offboard():
         try:
             assert system.autopilot_type() == mavsdk.Autopilot.PX4
             telemetry, action, offboard, param = Telemetry(system), Action(system), Offboard(system), Param(system)
-            wait_healthy(telemetry)
-            assert telemetry.gps_info().fix_type.name == "FIX_3D"
-            assert param.get_param_int("SCN_SEED") == 0  # an INT32, read as one
-            assert param.get_param_int("HOME_LAT") == 284858330  # degE7, exact
-            pv0 = telemetry.position_velocity_ned()
-            r0, v0 = ned_to_enu([pv0.position.north_m, pv0.position.east_m, pv0.position.down_m]), \
-                ned_to_enu([pv0.velocity.north_m_s, pv0.velocity.east_m_s, pv0.velocity.down_m_s])
-            guidance = ClosedLoopGuidance(GuidanceSettings(), Environment())
-            guidance.update(0.0, r0, v0)
-            action.arm()
-            offboard.set_acceleration_ned(AccelerationNed(*control_to_setpoint_ned(guidance.command(0.0, DT))))
-            offboard.start()
-            assert telemetry.flight_mode().name == "OFFBOARD" or offboard.is_active()
             states: queue.Queue = queue.Queue()
             telemetry.subscribe_position_velocity_ned(lambda pv, _ud: states.put(pv))
+            wait_healthy(telemetry)
+            assert param.get_param_int("SCN_SEED") == 0  # an INT32, read as one
+            assert param.get_param_int("HOME_LAT") == 284858330  # degE7, exact
+            first = _state(states.get(timeout=5.0))  # the frozen initial state (the plant re-sends it)
+            guidance = ClosedLoopGuidance(GuidanceSettings(), Environment())
+            guidance.update(0.0, ned_to_enu(first[:3]), ned_to_enu(first[3:]))
+            assert telemetry.flight_mode().name == "HOLD"  # PX4's Hold (AUTO.LOITER), named by MAVSDK
+            action.arm()
+            offboard.set_acceleration_ned(AccelerationNed(*control_to_setpoint_ned(guidance.command(0.0, DT))))
+            time.sleep(0.3)  # MAVSDK re-sends it at 20 Hz: a stream (> 2 Hz), which offboard needs
+            offboard.start()
+            wait_mode(telemetry, "OFFBOARD")
             td = fly_offboard(offboard, states, guidance, plant, 200.0)
+            # GPS_RAW_INT runs on sim time: in lockstep it flows once the client steps the vehicle.
+            assert telemetry.gps_info().fix_type.name == "FIX_3D" and telemetry.gps_info().num_satellites == 12
         finally:
             sdk.destroy()
     print(json.dumps(td))
