@@ -146,3 +146,12 @@ def test_mavproxy_px4_modes_arming_and_log_tools(tmp_path):
     for name in ("LOITER", "OFFBOARD"):
         assert re.search(rf"^{name}\s", modes, re.M), modes
     assert "Mode(" not in modes, modes
+    # GPS_RAW_INT makes the flight visible to the GPS-based tools: time in air and a track.
+    tools = Path(MAVPROXY).parent
+    air = subprocess.run([sys.executable, str(tools / "mavflighttime.py"), str(tlog)], capture_output=True, text=True,
+                         timeout=60).stdout
+    seconds = re.search(r"Total time in air: (\d+):(\d+)", air)
+    assert seconds and 60 * int(seconds[1]) + int(seconds[2]) >= 1, air
+    subprocess.run([sys.executable, str(tools / "mavtogpx.py"), str(tlog)], capture_output=True, timeout=60, check=True)
+    gpx = Path(f"{tlog}.gpx").read_text()
+    assert gpx.count("<trkpt") >= 5, gpx[:500]
