@@ -41,8 +41,8 @@ class PlantApp:
         self.cfg = config
         self.stdout = stdout
         self.links = {
-            "gcs": UdpLink("gcs", config.gcs, (config.bind, config.gcs_local_port), config.sysid),
-            "offboard": UdpLink("offboard", config.offboard, (config.bind, config.offboard_local_port), config.sysid),
+            "gcs": UdpLink("gcs", config.gcs, config.bind, config.gcs_local_port, config.sysid),
+            "offboard": UdpLink("offboard", config.offboard, config.bind, config.offboard_local_port, config.sysid),
         }
         self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         self.pacer: RealTimePacer | None = None

@@ -42,18 +42,21 @@ class UdpLink:
         ``"gcs"`` or ``"offboard"`` (for logs and routing).
     target : (host, port)
         Where to send when nobody has talked to the link yet (and always).
-    local : (host, port)
-        Local address to bind; port 0 = ephemeral.
+    bind_host : str
+        Local interface.
+    local_port : int
+        Local UDP port; 0 = ephemeral.
     sysid : int
         The vehicle's system id (the packets' source).
     """
 
-    def __init__(self, name: str, target: Address, local: Address = ("127.0.0.1", 0), sysid: int = SYSID):
+    def __init__(self, name: str, target: Address, bind_host: str = "127.0.0.1", local_port: int = 0,
+                 sysid: int = SYSID):
         self.name = name
         self.target = target
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self.sock.bind(local)
+            self.sock.bind((bind_host, local_port))
         except OSError:
             self.sock.close()
             raise

@@ -105,9 +105,9 @@ def test_connect_sequence_answers(launch):
     plant, off, gcs = launch("--instance", "0", "--gcs-local-port", "0", "--offboard-local-port", "0")
     ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 300)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    pv = gcs.recv("UNKNOWN_300", 2.0)  # the client's dialect (pymavlink's "all") lacks it too: decode it
-    parser = mavlink2.MAVLink(None)
-    pv = parser.decode(bytearray(pv.get_msgbuf()))
+    # Without mavguide's dialect current, pymavlink's default ("all") lacks message 300 too: decode it.
+    pv = gcs.recv(["PROTOCOL_VERSION", "UNKNOWN_300"], 2.0)
+    pv = mavlink2.MAVLink(None).decode(bytearray(pv.get_msgbuf()))
     assert isinstance(pv, ProtocolVersionMessage)
     assert (pv.version, pv.min_version, pv.max_version) == (200, 100, 200)
     ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
