@@ -27,6 +27,9 @@ Address = tuple[str, int]
 
 SYSID = VEHICLE_SYSID
 COMPID = VEHICLE_COMPID
+#: What steps the lockstep: a setpoint echoing the waiting frame's time_boot_ms, or any accepted one.
+ECHO, SETPOINT = "echo", "setpoint"
+LOCKSTEP_TRIGGERS = (ECHO, SETPOINT)
 
 
 @dataclass(frozen=True)
@@ -64,7 +67,7 @@ class PlantConfig:
     bind: str = BIND_HOST  # local interface of both sockets
     gcs_local_port: int = 0  # local UDP port of each link; 0 = ephemeral
     offboard_local_port: int = 0
-    lockstep_trigger: str = "echo"  # lockstep steps on: echo (time_boot_ms echoed) | setpoint (any)
+    lockstep_trigger: str = ECHO  # lockstep steps on: echo (time_boot_ms echoed) | setpoint (any)
 
     @property
     def dt(self) -> float:

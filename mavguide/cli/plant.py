@@ -36,7 +36,7 @@ from mavguide.defaults import (
     VEHICLE_SYSID,
 )
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
-from plant_sim.config import PlantConfig
+from plant_sim.config import LOCKSTEP_TRIGGERS, PlantConfig
 from plant_sim.identity import IDENTITIES
 from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, profile_from_dict
 from plant_sim.vehicle import MAX_ALTITUDE
@@ -53,7 +53,6 @@ HOME_ALTITUDE = (-500.0, 1e5)  # m AMSL
 MAX_THRUST = 1e4  # m/s^2 (~1000 g)
 MAX_TIMEOUT = 3600.0  # s
 MAX_INSTANCE = 253  # sysid 1 + I stays a valid autopilot id (1..254)
-LOCKSTEP_TRIGGERS = ("echo", "setpoint")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -122,7 +121,7 @@ def add_identity_arguments(p: argparse.ArgumentParser) -> None:
                    help="local UDP port of the ground-station link (default ephemeral, or PX4's with --instance)")
     p.add_argument("--offboard-local-port", type=int_range(0, 65535), default=None, metavar="P",
                    help="local UDP port of the offboard link (default ephemeral, or PX4's with --instance)")
-    p.add_argument("--lockstep-trigger", choices=LOCKSTEP_TRIGGERS, default="echo",
+    p.add_argument("--lockstep-trigger", choices=LOCKSTEP_TRIGGERS, default=LOCKSTEP_TRIGGERS[0],
                    help="lockstep steps on a setpoint echoing the frame's time_boot_ms (echo, default) "
                         "or on every accepted setpoint (setpoint: for clients that echo nothing)")
 

@@ -12,12 +12,10 @@ from __future__ import annotations
 
 from mavguide.mavlink import px4_modes
 from mavguide.mavlink.dialect import mavlink
-from plant_sim.config import COMPID
+from plant_sim.config import COMPID, SETPOINT
 from plant_sim.routing import Origin
 from plant_sim.services.base import Service
 from plant_sim.setpoints import Rejection, check_setpoint
-
-SETPOINT = "setpoint"  # PlantConfig.lockstep_trigger: every accepted setpoint steps the lockstep
 
 
 class OffboardService(Service):
