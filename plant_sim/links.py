@@ -43,16 +43,25 @@ class UdpLink:
     target : (host, port)
         Where to send when nobody has talked to the link yet (and always).
     bind_host : str
-        Local interface; the port is ephemeral.
+        Local interface.
+    local_port : int
+        Local UDP port; 0 = ephemeral.
+    sysid : int
+        The vehicle's system id (the packets' source).
     """
 
-    def __init__(self, name: str, target: Address, bind_host: str = "0.0.0.0"):
+    def __init__(self, name: str, target: Address, bind_host: str = "127.0.0.1", local_port: int = 0,
+                 sysid: int = SYSID):
         self.name = name
         self.target = target
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((bind_host, 0))
+        try:
+            self.sock.bind((bind_host, local_port))
+        except OSError:
+            self.sock.close()
+            raise
         self.sock.setblocking(False)
-        self._encoder = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self._encoder = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
         self._parser = DatagramParser()
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self.counters = LinkCounters()
