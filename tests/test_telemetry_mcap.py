@@ -150,21 +150,19 @@ def test_mavflightmodes_sees_the_flight_in_vehicle_time(demo_run):
     stamps = [int(s) for s in re.findall(r"MAV\.timestamp=(\d+)", out)]
     touchdown_t = json.loads((demo_run / "summary.json").read_text())["touchdown"]["t"]
     # Mode changes seen over tens of seconds of a flight that took a few seconds of wall time: the
-    # vehicle's clock.  (The mode names wait for the PX4 identity, issue 16 item 1.)
+    # vehicle's clock, with PX4's mode names.
     assert len(stamps) >= 2 and 10 < stamps[-1] - stamps[0] < touchdown_t + 5, out
+    assert "OFFBOARD" in out and "Mode(" not in out, out
     # Its "Time per mode" is not checked: with the generic identity the node's own heartbeats
     # read as mode changes, and it extrapolates the last mode from the file size.
     assert "Time per mode" in out
 
 
 def test_mavflighttime_and_mavtogpx_see_the_track(demo_run):
-    """Needs GPS_RAW_INT from the plant (being added on another branch): skipped without it."""
+    """The plant's GPS_RAW_INT gives the log tools a flight: its time in air and its track."""
     tlog = demo_run / "telemetry" / "rocket1.tlog"
     counts = Counter(r["key"].rsplit("/", 1)[1] for r in jsonl(demo_run / "telemetry") if "frame" in r)
-    if not counts["GPS_RAW_INT"]:
-        out = log_tool("mavflighttime.py", tlog)
-        assert "Total time in air: 0:00" in out  # what a log without GPS gives today
-        pytest.skip("the plant sends no GPS_RAW_INT yet: mavflighttime and mavtogpx have no track")
+    assert counts["GPS_RAW_INT"] > 0
     out = log_tool("mavflighttime.py", tlog)
     minutes, seconds = map(int, re.search(r"Total time in air: (\d+):(\d+)", out).groups())
     touchdown_t = json.loads((demo_run / "summary.json").read_text())["touchdown"]["t"]
