@@ -208,15 +208,23 @@ class PlantVehicle:
 
     def _flush_state_change(self, wall: float, resend: bool = True) -> None:
         """Heartbeat and landed state at once on a change. In lockstep, a change
-        while waiting also re-sends the waiting frame (its scen_t may have turned
-        from -1 to 0); ``resend=False`` when a frame is being sent anyway."""
+        while waiting also re-sends the waiting frame, or, when the change starts the
+        scenario, sends the next frame (one frozen step on, stamped t = 0);
+        ``resend=False`` when a frame is being sent anyway."""
         if not self._changed:
             return
         self._changed = False
         self.send(self.heartbeat())
         self.send(mk.extended_sys_state(self.landed_state()))
         if resend and self.cfg.lockstep:
-            self.resend_state(wall)
+            if self.phase == PRE and self.armed and self.mode == px4_modes.OFFBOARD:
+                # The scenario starts at the next latch. An answer to the frame sent before the
+                # arming may be on its way; a new frame, one frozen step on, makes the first
+                # flown step the answer to a frame that says t = 0, whatever the timing.
+                self.law = None
+                self.integrate(wall)
+            else:
+                self.resend_state(wall)
 
     # ------------------------------------------------------------------ frames
     def emit_frame(self, wall: float) -> None:

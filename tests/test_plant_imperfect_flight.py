@@ -149,3 +149,36 @@ def test_bad_profile_flags_are_one_line_usage_errors(capsys, argv):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("mavguide plant-sim: error:") and "Traceback" not in err
+
+
+def test_an_answer_to_the_frame_before_arming_never_flies_the_first_step():
+    """Regression: in lockstep the scenario started at the frame waiting when ARM came, so an
+    answer to it sent before the ARM (a pre-flight command) flew the first step if it arrived
+    after the ARM, and a fresh answer if it arrived before: timing decided the flight. Now
+    the arming sends a new frame stamped t = 0, and only its answer starts the flight."""
+    from pymavlink import mavutil
+
+    mavlink = mavutil.mavlink
+    plant = PlantProcess(["--lockstep", "--r0", "0", "0", "500", "--v0", "0", "0", "-20"])
+    client = PlantClient(plant.offboard_port)
+    try:
+        plant.start()
+        lpn = client.recv("LOCAL_POSITION_NED", 10.0)
+        for _ in range(3):
+            client.setpoint(lpn.time_boot_ms, (0.0, 0.0, 0.0))
+            lpn = client.recv("LOCAL_POSITION_NED", 2.0, lambda m, ms=lpn.time_boot_ms: m.time_boot_ms != ms)
+        assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6).result == mavlink.MAV_RESULT_ACCEPTED
+        waiting = client.recv("LOCAL_POSITION_NED", 2.0).time_boot_ms  # the frame waiting now
+        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+        client.setpoint(waiting, (0.0, 0.0, -30.0))  # the late answer to the pre-arm frame
+        start = client.recv("LOCAL_POSITION_NED", 2.0, lambda m: m.time_boot_ms > waiting)
+        assert start is not None and start.time_boot_ms == waiting + 20  # one frozen step on
+        assert (start.z, start.vz) == (lpn.z, lpn.vz)  # still frozen at the initial state
+        client.setpoint(start.time_boot_ms, (0.0, 0.0, 0.0))  # a_sp 0: the thrust holds gravity
+        flown = client.recv("LOCAL_POSITION_NED", 2.0, lambda m: m.time_boot_ms > start.time_boot_ms)
+        # hover (the drag aside) at 20 m/s down; the late -30 m/s^2 would have braked it by 0.6 m/s
+        assert abs(flown.vz - start.vz) < 0.05, (start.vz, flown.vz)
+    finally:
+        plant.stop()
+        client.close()
+        plant._dir.cleanup()
