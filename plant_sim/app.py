@@ -15,6 +15,7 @@ import sys
 import time
 from typing import TextIO
 
+from mavguide.mavlink.signing import NOTHING_UNSIGNED, READ_ONLY, SigningPolicy
 from plant_sim.clock import RealTimePacer
 from plant_sim.config import PlantConfig
 from plant_sim.links import UdpLink
@@ -25,6 +26,19 @@ log = logging.getLogger("plant_sim")
 
 IDLE_WAKE = 0.02  # s: the loop wakes at least this often for wall-clock duties
 MAX_CATCH_UP = 50  # real-time frames flown per loop turn when behind (sockets stay served)
+
+
+#: What each link still takes unsigned when the plant signs (docs/plant_sim.md): the ground
+#: station its heartbeat and read-only requests; the offboard link nothing, since everything
+#: the controller sends steers the vehicle.
+UNSIGNED_POLICY = {"gcs": READ_ONLY, "offboard": NOTHING_UNSIGNED}
+LINK_IDS = {"gcs": 0, "offboard": 1}
+
+
+def link_policy(config: PlantConfig, name: str) -> SigningPolicy | None:
+    if config.signing_key is None:
+        return None
+    return SigningPolicy(config.signing_key, UNSIGNED_POLICY[name], LINK_IDS[name])
 
 
 class PlantApp:
@@ -41,9 +55,14 @@ class PlantApp:
         self.cfg = config
         self.stdout = stdout
         self.links = {
-            "gcs": UdpLink("gcs", config.gcs, config.bind, config.gcs_local_port, config.sysid),
-            "offboard": UdpLink("offboard", config.offboard, config.bind, config.offboard_local_port, config.sysid),
+            "gcs": UdpLink("gcs", config.gcs, config.bind, config.gcs_local_port, config.sysid,
+                           signing=link_policy(config, "gcs")),
+            "offboard": UdpLink("offboard", config.offboard, config.bind, config.offboard_local_port, config.sysid,
+                                signing=link_policy(config, "offboard")),
         }
+        if config.signing_key is None:
+            log.warning("links are unsigned: any process that reaches them can command the vehicle "
+                        "(--signing-key FILE signs them)")
         self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         self.pacer: RealTimePacer | None = None
         self.stop_reason: str | None = None

@@ -68,6 +68,7 @@ class PlantConfig:
     gcs_local_port: int = 0  # local UDP port of each link; 0 = ephemeral
     offboard_local_port: int = 0
     lockstep_trigger: str = ECHO  # lockstep steps on: echo (time_boot_ms echoed) | setpoint (any)
+    signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing on both links
 
     @property
     def dt(self) -> float:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.signing import SignatureCheck, SigningPolicy, sign_outgoing
 from plant_sim.config import COMPID, SYSID, Address
 
 log = logging.getLogger("plant_sim.links")
@@ -31,6 +32,7 @@ class LinkCounters:
     malformed: int = 0  # datagrams dropped as corrupt
     unknown: int = 0  # well-framed packets of an unknown message id
     send_errors: int = 0
+    refused: int = 0  # messages refused by the signing policy (unsigned, forged, replayed, stale)
 
 
 class UdpLink:
@@ -48,10 +50,12 @@ class UdpLink:
         Local UDP port; 0 = ephemeral.
     sysid : int
         The vehicle's system id (the packets' source).
+    signing : SigningPolicy, optional
+        Sign everything sent, and take only what the policy accepts (docs/plant_sim.md).
     """
 
     def __init__(self, name: str, target: Address, bind_host: str = "127.0.0.1", local_port: int = 0,
-                 sysid: int = SYSID):
+                 sysid: int = SYSID, signing: SigningPolicy | None = None):
         self.name = name
         self.target = target
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -62,6 +66,10 @@ class UdpLink:
             raise
         self.sock.setblocking(False)
         self._encoder = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
+        self.check = None if signing is None else SignatureCheck(signing)
+        self._refusals_said: set[str] = set()
+        if signing is not None:
+            sign_outgoing(self._encoder, signing.key, signing.link_id)
         self._parser = DatagramParser()
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self.counters = LinkCounters()
@@ -97,10 +105,29 @@ class UdpLink:
                 log.debug("%s: recv error: %s", self.name, exc)
                 continue
             msgs = self.parse(data)
-            if msgs:
+            if self.check is not None:
+                msgs = self._signed_only(msgs, addr)
+            if msgs:  # a sender the policy refused entirely is not a peer: nothing is sent to it
                 self._remember(addr)
                 out.extend((m, addr) for m in msgs)
         return out
+
+    def _signed_only(self, msgs: list, addr: Address) -> list:
+        """The messages the signing policy takes; each kind of refusal is logged once."""
+        assert self.check is not None
+        taken = []
+        for m in msgs:
+            before = dict(self.check.refused)
+            if self.check.accept(m):
+                taken.append(m)
+                continue
+            self.counters.refused += 1
+            reason = next(r for r, n in self.check.refused.items() if n != before.get(r, 0))
+            if reason not in self._refusals_said:
+                self._refusals_said.add(reason)
+                log.warning("%s: refused %s %s from %s (further refusals counted, not logged)",
+                            self.name, reason, m.get_type(), addr)
+        return taken
 
     def parse(self, data: bytes) -> list:
         """Decode one datagram; [] (and a count) if anything in it is malformed."""

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 __all__ = [
+    "signing_key",
     "ArgumentParser", "UsageError", "finite_float", "positive_float", "nonnegative_float",
     "float_range", "int_range", "seed_type", "host_port", "fail", "add_mavlink_argument", "add_zenoh_arguments",
     "zenoh_settings", "add_wind_model_argument", "read_json_file", "install_stop_handlers", "MAX_JSON_BYTES",
@@ -208,3 +209,15 @@ def install_stop_handlers(stop: threading.Event) -> None:
     """
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+
+
+def signing_key(path: str | Path | None) -> bytes | None:
+    """The key of ``--signing-key`` (None without it); UsageError if it cannot be used."""
+    from mavguide.mavlink.signing import SigningKeyError, load_key
+
+    if path is None:
+        return None
+    try:
+        return load_key(path)
+    except SigningKeyError as exc:
+        raise UsageError(f"--signing-key: {exc}") from None

@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     "demo": ("mavguide.cli.demo", "one full SITL landing: plant, guidance, telemetry, plots"),
     "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
     "link-proxy": ("mavguide.cli.link_proxy", "a faulty UDP link between the node and a vehicle"),
+    "keygen": ("mavguide.cli.keygen", "write a MAVLink 2 signing key"),
 }
 
 

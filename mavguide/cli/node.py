@@ -20,6 +20,7 @@ from mavguide.cli.common import (
     int_range,
     positive_float,
     read_json_file,
+    signing_key,
     zenoh_settings,
 )
 from mavguide.defaults import (
@@ -102,6 +103,9 @@ def build_parser() -> ArgumentParser:
                        default=EstimatorSettings.disturbance_walk,
                        help="how fast the filter lets the unknown acceleration change, m/s^2/sqrt(s) "
                             "(default %(default)s)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key (mavguide keygen): sign everything sent and take only frames "
+                        "signed with it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     t = add_zenoh_arguments(p, what="telemetry")
@@ -137,7 +141,8 @@ def config_from_args(args):
                           wind_model=args.wind_model,
                           sysid=args.sysid, compid=args.compid, bounds=bounds,
                           connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
-                          silence_timeout=args.silence_timeout, blind_timeout=args.blind_timeout)
+                          silence_timeout=args.silence_timeout, blind_timeout=args.blind_timeout,
+                          signing_key=signing_key(args.signing_key))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

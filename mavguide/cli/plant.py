@@ -18,6 +18,7 @@ from mavguide.cli.common import (
     int_range,
     read_json_file,
     seed_type,
+    signing_key,
 )
 from mavguide.defaults import (
     AUTOPILOT,
@@ -121,6 +122,9 @@ def add_identity_arguments(p: argparse.ArgumentParser) -> None:
                    help="local UDP port of the ground-station link (default ephemeral, or PX4's with --instance)")
     p.add_argument("--offboard-local-port", type=int_range(0, 65535), default=None, metavar="P",
                    help="local UDP port of the offboard link (default ephemeral, or PX4's with --instance)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key (mavguide keygen): sign both links and take only signed "
+                        "frames, besides a ground station's heartbeat and read-only requests")
     p.add_argument("--lockstep-trigger", choices=LOCKSTEP_TRIGGERS, default=LOCKSTEP_TRIGGERS[0],
                    help="lockstep steps on a setpoint echoing the frame's time_boot_ms (echo, default) "
                         "or on every accepted setpoint (setpoint: for clients that echo nothing)")
@@ -212,9 +216,10 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         loss_timeout=args.loss_timeout, exit_on_touchdown=args.exit_on_touchdown,
         r_f=tuple(args.rf), v_f=tuple(args.vf), home=(args.home_lat, args.home_lon, args.home_alt),
         thrust_limit=args.thrust_limit, wind_model=args.wind_model, profile=load_profile(args),
-        vehicle_seed=args.vehicle_seed,
+        vehicle_seed=args.vehicle_seed, signing_key=signing_key(args.signing_key),
     )
     return config, args.verbose
+
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -84,6 +84,7 @@ class NodeConfig:
     max_flight_time: float = 600.0  # s of scenario time
     terminal_timeout: float = 120.0  # s of scenario time in the terminal descent before aborting
     report_wait: float = 2.0  # s wall to wait for the vehicle's touchdown report
+    signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing of the link
 
     def __post_init__(self):
         if not self.blind_timeout < self.silence_timeout:

@@ -23,6 +23,7 @@ from typing import Any
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink as mavlink2
+from mavguide.mavlink.signing import NOTHING_UNSIGNED, SignatureCheck, SigningPolicy, sign_outgoing
 
 __all__ = ["LinkError", "Received", "LinkCounters", "NodeLink", "parse_endpoint"]
 
@@ -31,6 +32,7 @@ Address = tuple[str, int]
 MAX_DATAGRAM = 65535
 MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
 MAX_BURST = 256  # datagrams read per call, so a flood cannot starve the caller
+NODE_LINK_ID = 2  # the signing link id of the node's frames (the plant's links are 0 and 1)
 
 
 class LinkError(Exception):
@@ -59,6 +61,7 @@ class LinkCounters:
     malformed: int = 0  # datagrams with anything that is not a whole valid frame
     foreign: int = 0  # messages from another system, component or address
     send_errors: int = 0
+    refused: int = 0  # messages refused unsigned, forged, replayed or stale (signing on)
 
 
 def parse_endpoint(url: str) -> tuple[str, Address]:
@@ -101,6 +104,9 @@ class NodeLink:
         ``udpin:HOST:PORT`` or ``udpout:HOST:PORT``.
     source_system, source_component : int
         Our identity in the frames we send.
+    signing_key : bytes, optional
+        MAVLink 2 signing: everything sent is signed, and only frames signed with
+        this key (and fresh) are taken; nothing unsigned, not even a heartbeat.
     """
 
     url: str
@@ -109,6 +115,7 @@ class NodeLink:
     counters: LinkCounters = field(default_factory=LinkCounters)
     pinned: tuple[int, int, Address] | None = None  # (sysid, compid, address) of the vehicle
     candidates: list[Address] = field(default_factory=list)
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         kind, addr = parse_endpoint(self.url)
@@ -122,6 +129,10 @@ class NodeLink:
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
         self._parser = DatagramParser()
+        self._check = None
+        if self.signing_key is not None:
+            self._check = SignatureCheck(SigningPolicy(self.signing_key, NOTHING_UNSIGNED, NODE_LINK_ID))
+            sign_outgoing(self.mav, self.signing_key, NODE_LINK_ID)
         self._sequences: dict[tuple[int, int], _Sequence] = {}
 
     # ------------------------------------------------------------------ sending
@@ -180,7 +191,11 @@ class NodeLink:
         if parsed is None:
             self.counters.malformed += 1
             return []
-        return parsed.messages
+        if self._check is None:
+            return parsed.messages
+        taken = [m for m in parsed.messages if self._check.accept(m)]
+        self.counters.refused += len(parsed.messages) - len(taken)
+        return taken
 
     def _accept(self, msg, addr: Address) -> Received | None:
         source = (msg.get_srcSystem(), msg.get_srcComponent())

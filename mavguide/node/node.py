@@ -358,7 +358,8 @@ class GuidanceNode:
 def open_link(config: NodeConfig) -> NodeLink:
     """The node's link, bound; a bad endpoint is a NodeError with exit code 2."""
     try:
-        return NodeLink(config.mavlink, config.source_system, config.source_component)
+        return NodeLink(config.mavlink, config.source_system, config.source_component,
+                        signing_key=config.signing_key)
     except LinkError as exc:
         raise NodeError(str(exc), 2) from None
 

@@ -1,0 +1,281 @@
+"""MAVLink 2 signing: the check against pymavlink's signer, key files, and real plant and node processes."""
+from __future__ import annotations
+
+import json
+import os
+import socket
+import stat
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.signing import (
+    MAX_STREAMS,
+    READ_ONLY,
+    SignatureCheck,
+    SigningKeyError,
+    SigningPolicy,
+    load_key,
+    sign_outgoing,
+    timestamp_now,
+    write_key,
+)
+from plant_sim.harness import PlantProcess, child_env, free_udp_port
+
+KEY = bytes(range(32))
+OTHER = bytes(range(1, 33))
+
+
+def encoder(key: bytes | None, system: int = 255, link_id: int = 0):
+    mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=190)
+    if key is not None:
+        sign_outgoing(mav, key, link_id)
+    return mav
+
+
+def decoded(frame: bytes):
+    parser = mavlink.MAVLink(None)
+    return parser.parse_buffer(frame)[0]
+
+
+def heartbeat(mav) -> bytes:
+    return bytes(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav))
+
+
+def arm(mav) -> bytes:
+    return bytes(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav))
+
+
+# ---------------------------------------------------------------------- the check
+def test_frames_signed_by_pymavlink_with_our_key_pass_and_others_do_not():
+    check = SignatureCheck(SigningPolicy(KEY))
+    assert check.accept(decoded(arm(encoder(KEY))))
+    assert not check.accept(decoded(arm(encoder(OTHER))))
+    assert not check.accept(decoded(arm(encoder(None))))
+    assert check.refused == {"bad signature": 1, "unsigned": 1}
+
+
+def test_a_replayed_frame_is_refused():
+    check = SignatureCheck(SigningPolicy(KEY))
+    frame = arm(encoder(KEY))
+    assert check.accept(decoded(frame))
+    assert not check.accept(decoded(frame))
+    assert check.refused == {"replayed": 1}
+
+
+def test_a_new_stream_more_than_a_minute_old_is_refused():
+    mav = encoder(KEY)
+    mav.signing.timestamp = timestamp_now() - 2 * 60 * 100_000  # a recording two minutes old
+    check = SignatureCheck(SigningPolicy(KEY))
+    assert not check.accept(decoded(arm(mav)))
+    assert check.refused == {"stale": 1}
+
+
+def test_a_forged_future_timestamp_does_not_lock_the_sender_out():
+    """pymavlink's own check stores a stream's timestamp before comparing the signature: one
+    forged frame stamped in the future makes every real frame "old". Ours compares first."""
+    forger = encoder(OTHER)
+    forger.signing.timestamp = timestamp_now() + 10**9
+    check = SignatureCheck(SigningPolicy(KEY))
+    assert not check.accept(decoded(arm(forger)))
+    assert check.accept(decoded(arm(encoder(KEY))))
+
+    victim = mavlink.MAVLink(None)  # pymavlink's check, for the record
+    victim.signing.secret_key = KEY
+    with pytest.raises(mavlink.MAVError, match="signature"):
+        victim.parse_buffer(arm(forger))  # refused, but its timestamp is kept
+    with pytest.raises(mavlink.MAVError, match="signature"):
+        victim.parse_buffer(arm(encoder(KEY)))
+
+
+def test_unsigned_messages_pass_only_by_name_and_never_a_command():
+    check = SignatureCheck(SigningPolicy(KEY, READ_ONLY))
+    plain = encoder(None)
+    assert check.accept(decoded(heartbeat(plain)))
+    assert not check.accept(decoded(arm(plain)))
+    assert not {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET", "SET_POSITION_TARGET_LOCAL_NED",
+                "SET_MESSAGE_INTERVAL", "REQUEST_DATA_STREAM"} & READ_ONLY
+
+
+def test_streams_remembered_are_bounded():
+    check = SignatureCheck(SigningPolicy(KEY))
+    for system in range(1, 3 * MAX_STREAMS):
+        assert check.accept(decoded(heartbeat(encoder(KEY, system=system))))
+    assert len(check.streams) == MAX_STREAMS
+
+
+# ---------------------------------------------------------------------- key files
+def test_keygen_writes_a_private_key_and_refuses_to_overwrite(tmp_path):
+    path = tmp_path / "key"
+    out = subprocess.run([sys.executable, "-m", "mavguide", "keygen", str(path)], capture_output=True, text=True,
+                         env=child_env(), timeout=30)
+    assert out.returncode == 0, out.stderr
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    key = load_key(path)
+    assert len(key) == 32 and key != load_key_written_again(tmp_path)
+    again = subprocess.run([sys.executable, "-m", "mavguide", "keygen", str(path)], capture_output=True,
+                           text=True, env=child_env(), timeout=30)
+    assert again.returncode == 2 and "exists" in again.stderr and len(again.stderr.strip().splitlines()) == 1
+
+
+def load_key_written_again(tmp_path):
+    write_key(tmp_path / "second")
+    return load_key(tmp_path / "second")
+
+
+def test_raw_keys_load_and_bad_files_are_clear_errors(tmp_path):
+    (tmp_path / "raw").write_bytes(KEY)
+    assert load_key(tmp_path / "raw") == KEY
+    (tmp_path / "short").write_text("abcd")
+    with pytest.raises(SigningKeyError, match="not a signing key"):
+        load_key(tmp_path / "short")
+    with pytest.raises(SigningKeyError, match="cannot read"):
+        load_key(tmp_path / "missing")
+
+
+@pytest.mark.parametrize("command", [["plant-sim"], ["node"]])
+def test_a_bad_key_file_is_a_usage_error(tmp_path, command):
+    (tmp_path / "bad").write_text("not a key")
+    out = subprocess.run([sys.executable, "-m", "mavguide", *command, "--signing-key", str(tmp_path / "bad")],
+                         capture_output=True, text=True, env=child_env(), timeout=30)
+    assert out.returncode == 2
+    assert "--signing-key" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------------- real processes
+@pytest.fixture
+def key_file(tmp_path):
+    path = tmp_path / "signing.key"
+    write_key(path)
+    return path
+
+
+def signed_plant(key_file, *args):
+    """A plant with both links signed, on known local ports: (process, {link: local port})."""
+    ports = {"gcs": free_udp_port(), "offboard": free_udp_port()}
+    plant = PlantProcess(["--signing-key", str(key_file), "--gcs-local-port", str(ports["gcs"]),
+                          "--offboard-local-port", str(ports["offboard"]), *args])
+    return plant, ports
+
+
+def wait_ready(plant: PlantProcess, timeout: float = 30.0) -> None:
+    """Until the plant has bound its sockets (a datagram sent before is lost)."""
+    deadline = time.monotonic() + timeout
+    while "offboard link: local UDP port" not in plant.stderr():
+        assert time.monotonic() < deadline and plant.proc.poll() is None, plant.stderr()[-2000:]
+        time.sleep(0.1)
+
+
+def client(port: int, key: bytes | None, system: int = 250):
+    """A sender to the plant's local ``port`` (its answers come back to this socket)."""
+    previous = os.environ.get("MAVLINK20")
+    os.environ["MAVLINK20"] = "1"  # signing is MAVLink 2 only; mavutil picks the wire version from this
+    try:
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=system, source_component=190,
+                                          dialect="common")
+    finally:
+        if previous is None:
+            del os.environ["MAVLINK20"]
+        else:
+            os.environ["MAVLINK20"] = previous
+    if key is not None:
+        conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: True)
+    return conn
+
+
+def replies(conn, seconds: float) -> list:
+    out, deadline = [], time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=["COMMAND_ACK", "PARAM_VALUE"], blocking=True, timeout=0.1)
+        if msg is not None:
+            out.append(msg)
+    return out
+
+
+def set_hold(conn) -> None:
+    conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 29, 4, 3, 0, 0, 0, 0)
+
+
+@pytest.mark.integration
+def test_a_signed_plant_takes_only_signed_commands_and_read_only_requests(key_file):
+    key = load_key(key_file)
+    plant, ports = signed_plant(key_file)
+    with plant:
+        wait_ready(plant)
+        assert "unsigned" not in plant.stderr()
+        for link, unsigned_reads in (("gcs", True), ("offboard", False)):
+            # each client reads at once after it sends: a peer that does not read for a second
+            # or two overflows its socket buffer with the vehicle's streams, and a reply is lost
+            stranger = client(ports[link], None, 250)
+            try:
+                stranger.mav.heartbeat_send(6, 8, 0, 0, 0)
+                set_hold(stranger)
+                stranger.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+                stranger.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 0.02, mavlink.MAV_PARAM_TYPE_REAL32)
+                seen = replies(stranger, 1.0)
+            finally:
+                stranger.close()
+            assert not [m for m in seen if m.get_type() == "COMMAND_ACK"]  # no answer to an unsigned command
+            values = [round(m.param_value, 3) for m in seen if m.get_type() == "PARAM_VALUE"]
+            assert values == ([1.0] if unsigned_reads else [])  # the read answered, the write ignored
+            for key_used, system, accepted in ((OTHER, 251, False), (key, 252 + (link == "offboard"), True)):
+                conn = client(ports[link], key_used, system)
+                try:
+                    conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+                    set_hold(conn)
+                    reply = [m for m in replies(conn, 1.0) if m.get_type() == "COMMAND_ACK"]
+                finally:
+                    conn.close()
+                if accepted:
+                    assert reply and reply[0].result == mavlink.MAV_RESULT_ACCEPTED and reply[0].get_signed()
+                else:
+                    assert not reply
+
+
+@pytest.mark.integration
+def test_a_replayed_signed_command_is_refused(key_file):
+    key = load_key(key_file)
+    plant, ports = signed_plant(key_file)
+    with plant:
+        wait_ready(plant)
+        owner = client(ports["offboard"], key)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            frame = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 29, 4, 3, 0, 0, 0,
+                                                         0).pack(owner.mav)
+            owner.write(frame)
+            assert [m for m in replies(owner, 1.0) if m.get_type() == "COMMAND_ACK"]
+            sock.bind(("127.0.0.1", 0))
+            sock.sendto(frame, ("127.0.0.1", ports["offboard"]))  # the same bytes, from another port
+            owner.write(frame)  # and again from the owner's
+            assert not [m for m in replies(owner, 1.0) if m.get_type() == "COMMAND_ACK"]
+        finally:
+            owner.close()
+            sock.close()
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_signed_node_lands_a_signed_plant_and_an_unsigned_plant_is_silent(key_file):
+    plant_args = ["--lockstep", "--exit-on-touchdown", "--r0", "30", "-20", "800", "--v0", "2", "1", "-60"]
+    node_args = ["--json", "--no-telemetry", "--signing-key", str(key_file)]
+    with PlantProcess([*plant_args, "--signing-key", str(key_file)]) as plant:
+        node = subprocess.run([sys.executable, "-m", "mavguide", "node", "--mavlink",
+                               f"udpin:127.0.0.1:{plant.offboard_port}", *node_args], capture_output=True,
+                              text=True, timeout=120, env=child_env())
+        plant.proc.wait(timeout=15)
+    assert node.returncode == 0, node.stderr[-2000:]
+    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    assert summary["landed"] and summary["eps_r"] < 1e-2 and summary["link"]["refused"] == 0
+
+    with PlantProcess(plant_args) as plant:  # unsigned: the node hears nothing it may believe
+        node = subprocess.run([sys.executable, "-m", "mavguide", "node", "--mavlink",
+                               f"udpin:127.0.0.1:{plant.offboard_port}", *node_args, "--connect-timeout", "3"],
+                              capture_output=True, text=True, timeout=60, env=child_env())
+        assert "links are unsigned" in plant.stderr()
+    assert node.returncode == 4, node.stderr[-2000:]
+    assert json.loads(node.stdout.strip().splitlines()[-1])["exit_code"] == 4
