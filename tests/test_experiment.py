@@ -269,7 +269,7 @@ def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
         assert len(path.read_text().splitlines()) <= 500, path.name
     graph = experiment_imports()
     allowed = ("mavguide.defaults", "mavguide.model.", "mavguide.truth.", "mavguide.guidance.",
-               "mavguide.reference.", "mavguide.experiment.")
+               "mavguide.reference.", "mavguide.executor", "mavguide.experiment.")
     for module, imports in graph.items():
         assert all(name.startswith(allowed) for name in imports), (module, imports)
     # The package's own modules (the __init__ aside, which gathers them) in an order

@@ -6,14 +6,13 @@ Every flag is checked before anything is written; a bad one gives a one-line
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Callable
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
+from mavguide.cli.cluster import add_scheduler_arguments, check_scheduler_arguments
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, seed_type
-from mavguide.experiment.pool import clock
+from mavguide.executor import ExecutorError, clock
 from mavguide.experiment.run import run_experiment
 from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, Settings
 from mavguide.experiment.tables import FolderError
@@ -78,8 +77,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--seed", type=seed_type, default=0, help="seed of all random draws (default 0)")
     p.add_argument("--quick", action="store_true",
                    help="a small run that finishes in a minute or two on two cores")
-    p.add_argument("--workers", type=bounded_int(1, MAX_WORKERS), default=None,
-                   help=f"worker processes, at most {MAX_WORKERS} (default: every core, here {os.cpu_count()})")
+    add_scheduler_arguments(p, bounded_int(1, MAX_WORKERS), MAX_WORKERS)
     p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
                    help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
     add_wind_model_argument(p, "how the gusts enter the drag in the tables (Algorithm 1 also runs under "
@@ -119,22 +117,24 @@ def _log(message: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    check_scheduler_arguments(parser, args)
     settings = resolve_settings(args)
     try:
-        result = run_experiment(settings, args.out, args.workers, command=argv, log=_log)
-    except FolderError as exc:
+        result = run_experiment(settings, args.out, args.workers, scheduler=args.scheduler, command=argv, log=_log)
+    except (FolderError, ExecutorError) as exc:
         return fail(PROG, str(exc))
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted; the finished rows are saved in {args.out}. "
               "Rerun the same command to resume.", file=sys.stderr)
         return 130
-    except BrokenProcessPool:
-        return fail(PROG, f"a worker process died (out of memory?); the finished rows are saved in "
-                          f"{args.out}; rerun the same command to resume", code=1)
     if result.figure_note:
         _log(result.figure_note)
     _log(f"wrote {result.report} ({result.rows_written} new rows, {clock(result.wall_s)} wall)")
+    if result.tasks_lost:
+        return fail(PROG, f"{result.tasks_lost} task(s) lost: every worker that ran them died (out of memory?); "
+                          f"the finished rows are saved in {args.out}; rerun the same command to resume", code=1)
     return 0
 
 

@@ -15,6 +15,7 @@ SUBCOMMANDS = {
     "log": ("mavguide.cli.log", "log Zenoh telemetry to files"),
     "router": ("mavguide.cli.router", "run a Zenoh router-mode session"),
     "experiment": ("mavguide.cli.experiment", "reproduce the paper's Section 5 (Monte Carlo)"),
+    "campaign": ("mavguide.cli.campaign", "thousands of dispersed SITL landings, on Dask"),
     "demo": ("mavguide.cli.demo", "one full SITL landing: plant, guidance, telemetry, plots"),
     "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
     "link-proxy": ("mavguide.cli.link_proxy", "a faulty UDP link between the node and a vehicle"),

@@ -1,6 +1,7 @@
 """``run_experiment``: the paper's Section 5 Monte Carlo, beside the reference solver.
 
-Runs, in a process pool (spawn start method, every core by default):
+Runs on the Dask executor (:mod:`mavguide.executor`: an embedded ``LocalCluster``
+of one worker process per core by default, or a running Dask scheduler):
 
 - the convergence study (Figs. 2-3): mean ``eps_r`` and ``eps_v`` of Algorithm 1
   against ``N`` (at ``M = 100``) and against ``M`` (at ``N = 100``), random
@@ -30,9 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
+from mavguide.executor import open_client, worker_count
 from mavguide.experiment.cases import build_tasks, compile_kernels, pending_tasks
 from mavguide.experiment.plots import write_figures
-from mavguide.experiment.pool import run_pool
+from mavguide.experiment.pool import PoolResult, run_pool, warm_workers
 from mavguide.experiment.report import RunInfo, write_report
 from mavguide.experiment.settings import MAX_WORKERS, Settings
 from mavguide.experiment.tables import open_folder
@@ -48,6 +50,7 @@ class ExperimentResult:
     tasks_run: int
     rows_written: int  # rows computed by this call
     rows_resumed: int  # rows found in ``out`` from earlier calls
+    tasks_lost: int  # tasks whose every worker died (not written: a rerun resumes them)
     lines_dropped: int  # torn lines repaired before resuming
     wall_s: float
     figures: tuple[tuple[str, str], ...]  # (file name, caption)
@@ -55,17 +58,21 @@ class ExperimentResult:
 
 
 def run_experiment(settings: Settings, out: Path | str, workers: int | None = None, *,
-                   command: Sequence[str] = (), log: Callable[[str], None] | None = None,
-                   progress: TextIO | None = None) -> ExperimentResult:
+                   scheduler: str | None = None, command: Sequence[str] = (),
+                   log: Callable[[str], None] | None = None, progress: TextIO | None = None) -> ExperimentResult:
     """Run (or resume) the experiment of ``settings`` in folder ``out``.
 
-    ``workers`` defaults to every core; ``command`` is the command line named in
-    the report; ``log`` receives one-line messages (torn lines dropped, tasks to
-    run); the progress bar goes to ``progress`` (default stderr).
+    The tasks run on an embedded Dask ``LocalCluster`` of ``workers`` processes
+    (default every core), or on the running Dask cluster whose scheduler is at
+    ``scheduler`` (``tcp://HOST:PORT``; ``workers`` is then ignored). ``command``
+    is the command line named in the report; ``log`` receives one-line messages
+    (torn lines dropped, tasks to run); the progress bar goes to ``progress``
+    (default stderr).
 
     Raises :class:`~mavguide.experiment.tables.FolderError` if ``out`` cannot
-    hold the run, ``KeyboardInterrupt`` after the queued tasks are cancelled
-    (the finished rows are saved), and ``BrokenProcessPool`` if a worker dies.
+    hold the run, :class:`~mavguide.executor.ExecutorError` if the scheduler
+    cannot be reached, and ``KeyboardInterrupt`` after the queued tasks are
+    cancelled (the finished rows are saved).
     """
     start = time.monotonic()
     workers = workers or os.cpu_count() or 1
@@ -79,10 +86,20 @@ def run_experiment(settings: Settings, out: Path | str, workers: int | None = No
             say(f"dropped {dropped} torn line(s) from {folder.tables[name].path}")
     tasks = pending_tasks(build_tasks(settings), folder.done)
     resumed = folder.rows_present
-    say(f"{len(tasks)} tasks to run on {workers} worker(s)" + (f", {resumed} rows already in {out}" if resumed else ""))
+    already = f", {resumed} rows already in {out}" if resumed else ""
+    pool = PoolResult(0, 0)
+    if not tasks or scheduler is None:
+        say(f"{len(tasks)} tasks to run on {workers} worker(s)" + already)
     if tasks:
-        compile_kernels()
-    written = run_pool(tasks, folder.tables, workers, progress or sys.stderr)
+        compile_kernels()  # the embedded cluster's workers load these from the cache
+        with open_client(scheduler, workers) as client:
+            if scheduler is not None:
+                workers = worker_count(client)
+                say(f"{len(tasks)} tasks to run on the Dask cluster at {scheduler} ({workers} worker thread(s))"
+                    + already)
+            warm_workers(client)
+            pool = run_pool(tasks, folder.tables, client, progress or sys.stderr)
+    written = pool.written
 
     results, convergence = folder.tables["results"].read(), folder.tables["convergence"].read()
     # The tables and figures are of the run's wind model; the other models' rows feed the comparison.
@@ -92,6 +109,6 @@ def run_experiment(settings: Settings, out: Path | str, workers: int | None = No
                    rows_now=written, rows_resumed=resumed)
     write_report(out / "report.md", settings, results, convergence, info, figures, figure_note)
     return ExperimentResult(out=out, report=out / "report.md", workers=workers, tasks_run=len(tasks),
-                            rows_written=written, rows_resumed=resumed,
+                            rows_written=written, rows_resumed=resumed, tasks_lost=pool.lost,
                             lines_dropped=sum(folder.dropped.values()), wall_s=info.wall_s,
                             figures=tuple(figures), figure_note=figure_note)
