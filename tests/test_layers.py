@@ -24,8 +24,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("mavguide.truth",),
     ("mavguide.guidance", "mavguide.mavlink"),
     ("mavguide.reference", "mavguide.telemetry"),
-    ("plant_sim", "mavguide.node"),
-    ("mavguide.experiment", "mavguide.demo"),
+    ("plant_sim", "mavguide.node", "mavguide.executor"),
+    ("mavguide.experiment", "mavguide.demo", "mavguide.campaign"),
     ("mavguide.cli",),
     ("mavguide.__main__",),
 )

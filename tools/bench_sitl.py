@@ -16,12 +16,9 @@ command, failures (the node's exit code not 0, or no touchdown), and the wall ti
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,12 +26,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mavguide.campaign.landing import fly  # noqa: E402
 from mavguide.defaults import WIND_MODEL  # noqa: E402
 from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
 from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
 from mavguide.model.physics import Environment  # noqa: E402
-from plant_sim.harness import child_env, free_udp_port  # noqa: E402
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
@@ -43,36 +40,12 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
              wind_model: str = WIND_MODEL, profile: str = "ideal", node_args: tuple[str, ...] = (),
              node_profile: str | None = None) -> dict:
     """One lockstep landing; returns the plant's touchdown event, the node's summary and exit code."""
-    port, gcs = free_udp_port(), free_udp_port()
-    wind_file = workdir / f"wind_{seed}.json"
-    plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
-                 "--r0", *map(str, r0), "--v0", *map(str, v0), "--wind", wind, "--seed", str(seed),
-                 "--wind-model", wind_model, "--profile", profile, "--write-wind", str(wind_file),
-                 "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
-    node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet",
-                "--wind-model", wind_model, "--profile", node_profile or profile]
-    if not telemetry:
-        node_cmd.append("--no-telemetry")
-    node_cmd += node_args
-    with open(workdir / "plant.err", "w") as plant_err:
-        plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=plant_err, text=True, env=child_env())
-        try:
-            start = time.monotonic()
-            node = subprocess.run(node_cmd, capture_output=True, text=True, timeout=timeout, env=child_env())
-            wall = time.monotonic() - start
-            if node.returncode != 0:
-                print(f"    node exited {node.returncode}: {node.stderr.strip()[-200:]}", flush=True)
-                plant.terminate()  # a node that stopped before touchdown leaves the plant waiting
-            plant_out, _ = plant.communicate(timeout=10)
-        finally:
-            if plant.poll() is None:
-                plant.kill()
-                plant.wait()
-    lines = plant_out.strip().splitlines()
-    touchdown = json.loads(lines[-1]) if lines else {"event": "none"}
-    summary = json.loads(node.stdout.strip().splitlines()[-1]) if node.stdout.strip() else {}
-    gusts = GustProfile.from_dict(json.loads(wind_file.read_text()))
-    return {"touchdown": touchdown, "summary": summary, "wall": wall, "gusts": gusts, "code": node.returncode}
+    flight = fly(r0, v0, workdir, wind=wind, seed=seed, wind_model=wind_model, profile=profile,
+                 node_profile=node_profile, node_args=node_args, telemetry=telemetry, timeout=timeout)
+    if flight.node_code != 0:
+        print(f"    node exited {flight.node_code}: {flight.node_stderr.strip()[-200:]}", flush=True)
+    return {"touchdown": flight.touchdown, "summary": flight.summary, "wall": flight.wall_s,
+            "gusts": GustProfile.from_dict(flight.wind), "code": flight.node_code}
 
 
 def main(argv=None) -> int:
