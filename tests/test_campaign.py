@@ -173,7 +173,7 @@ def test_a_rerun_resumes_a_torn_folder_without_a_row_twice(embedded, low_file, t
     proc = campaign("--runs", str(RUNS), "--out", str(copy), "--seed", str(SEED), "--dispersions", str(low_file),
                     "--workers", "1")
     assert proc.returncode == 0, proc.stderr
-    assert "dropped 1 torn line(s)" in proc.stderr and f"1 runs to fly" in proc.stderr
+    assert "dropped 1 torn line(s)" in proc.stderr and "1 runs to fly" in proc.stderr
     rows = read_rows(copy)
     assert sorted(int(r["run"]) for r in rows) == list(range(RUNS))
     before = {r["run"]: [r[f] for f in INPUT_FIELDS] for r in read_rows(out)}

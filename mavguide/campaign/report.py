@@ -105,7 +105,7 @@ def write_figures(out: Path, rows: list[dict[str, Any]]) -> tuple[list[str], str
         ax.hist(values, bins=min(50, max(5, len(values) // 5)))
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
-        p50, p95, p99, _ = percentiles(values)
+        p50, p95, p99, _ = percentiles(values.tolist())
         ax.set_title(f"{len(values)} landings: p50 {p50:.3g}, p95 {p95:.3g}, p99 {p99:.3g}")
         fig.tight_layout()
         fig.savefig(out / f"hist_{name}.png", dpi=100)
@@ -115,7 +115,8 @@ def write_figures(out: Path, rows: list[dict[str, Any]]) -> tuple[list[str], str
     for status, colour in ((LANDED, "tab:blue"), (NOT_LANDED, "tab:red")):
         pts = [(r["land_x"], r["land_y"]) for r in touched if r["status"] == status]
         if pts:
-            ax.scatter(*zip(*pts, strict=True), s=8, c=colour, label=f"{status} ({len(pts)})")
+            xs, ys = zip(*pts, strict=True)
+            ax.scatter(xs, ys, s=8, c=colour, label=f"{status} ({len(pts)})")
     ax.plot([0.0], [0.0], "k+", markersize=12, label="target")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")

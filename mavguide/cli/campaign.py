@@ -1,4 +1,4 @@
-"""``mavguide campaign``: the command line of :func:`mavguide.campaign.run_campaign` and :func:`~mavguide.campaign.rerun`.
+"""``mavguide campaign``: the command line of :func:`mavguide.campaign.run_campaign` and ``rerun``.
 
 Every flag and the dispersions file are checked before anything is written; bad
 input gives a one-line ``mavguide campaign: error: ...`` and exit code 2.
