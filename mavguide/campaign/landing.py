@@ -66,10 +66,9 @@ def fly(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: str = 
         node_cmd.append("--no-telemetry")
     node_cmd += list(node_args)
     env = child_env()
-    plant_err_path = workdir / "plant.err"
-    with open(plant_err_path, "w") as plant_err:
-        plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=plant_err, text=True, env=env)
-        plant_out = ""
+    plant_out_path, plant_err_path = workdir / "plant.out", workdir / "plant.err"
+    with open(plant_out_path, "w") as plant_out, open(plant_err_path, "w") as plant_err:
+        plant = subprocess.Popen(plant_cmd, stdout=plant_out, stderr=plant_err, env=env)
         try:
             start = time.monotonic()
             try:
@@ -79,16 +78,18 @@ def fly(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: str = 
                 node_code, node_out = None, _text(exc.stdout)
                 node_err = _text(exc.stderr) + f"\nthe node ran longer than {timeout:g} s and was killed"
             wall = time.monotonic() - start
-            if node_code != 0:
-                plant.terminate()  # a node that stopped before touchdown leaves the plant waiting
-            plant_out, _ = plant.communicate(timeout=PLANT_EXIT_TIMEOUT)
+            # A node that stopped before touchdown leaves the plant waiting; after a touchdown the
+            # plant has printed its line and would only idle out its exit delay.
+            if node_code != 0 or plant_out_path.read_text().strip():
+                plant.terminate()
+            plant.wait(timeout=PLANT_EXIT_TIMEOUT)
         except subprocess.TimeoutExpired:
             pass
         finally:
             if plant.poll() is None:
                 plant.kill()
                 plant.wait()
-    lines = plant_out.strip().splitlines()
+    lines = plant_out_path.read_text().strip().splitlines()
     return Flight(touchdown=_last_json(lines, {"event": "none"}), summary=_last_json(node_out.strip().splitlines(), {}),
                   node_code=node_code, plant_code=plant.returncode, wall_s=wall,
                   node_stderr=node_err[-STDERR_TAIL:], plant_stderr=plant_err_path.read_text()[-STDERR_TAIL:],

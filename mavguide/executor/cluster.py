@@ -5,6 +5,7 @@ import contextlib
 import logging
 import os
 import re
+import signal
 from collections.abc import Iterator
 
 __all__ = ["CONNECT_TIMEOUT", "ExecutorError", "check_address", "open_client", "worker_count"]
@@ -63,9 +64,19 @@ def open_client(scheduler: str | None = None, workers: int | None = None,
                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.CRITICAL)
     try:
         with Client(cluster, timeout=timeout) as client:
+            client.run(_ignore_interrupt)
             yield client
     finally:
         cluster.close()
+
+
+def _ignore_interrupt() -> None:
+    # Ctrl-C reaches the whole process group: the embedded workers leave it to this
+    # process, which cancels the runs and closes them, instead of printing tracebacks.
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the worker's main thread: it keeps the default
+        pass
 
 
 def worker_count(client) -> int:
