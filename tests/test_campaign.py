@@ -125,7 +125,7 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_2(tmp_path):
     proc = campaign("--out", str(tmp_path / "o"), "--runs", "1", "--scheduler", f"tcp://127.0.0.1:{port}", timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"mavguide campaign: error: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}")
-    assert proc.stderr.count("\n") == 1
+    assert proc.stderr.count("\n") == 1 and not (tmp_path / "o").exists()
 
 
 def test_an_unwritable_folder_is_one_line_and_exit_2(tmp_path):

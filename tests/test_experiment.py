@@ -282,3 +282,65 @@ def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
         assert ready, f"import cycle among {sorted(set(inner) - set(ordered))}"
         ordered += sorted(ready)
     assert ordered[0] == "settings" and ordered[-1] == "run"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scheduler", "nohost"], "argument --scheduler: expected a scheduler address tcp://HOST:PORT, got 'nohost'"),
+    (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"], "--workers sizes the embedded cluster"),
+])
+def test_bad_scheduler_flags_exit_2_with_one_line(args, message, tmp_path, capsys):
+    assert exit_code(["--out", str(tmp_path / "o"), "--quick", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"mavguide experiment: error: {message}") and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_unreachable_scheduler_exits_2_before_writing(tmp_path, capsys):
+    from plant_sim.harness import free_port
+
+    port = free_port(__import__("socket").SOCK_STREAM)
+    assert experiment.main(["--out", str(tmp_path / "o"), "--quick", "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"mavguide experiment: error: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}: ")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_the_experiment_on_a_dask_cluster_gives_the_embedded_numbers(tmp_path):
+    """``dask scheduler`` + ``dask worker`` on loopback: the same rows as the embedded cluster."""
+    import socket
+    import time
+
+    from plant_sim.harness import free_port
+
+    port = free_port(socket.SOCK_STREAM)
+    dask = str(Path(sys.executable).with_name("dask"))
+    small = ["--runs", "1", "--skip-convergence", "--scenarios", "none,uni"]
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=child_env())]
+    try:
+        deadline = time.monotonic() + 30
+        while socket.socket().connect_ex(("127.0.0.1", port)) != 0:
+            assert time.monotonic() < deadline, "no scheduler"
+            time.sleep(0.2)
+        procs.append(subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
+                                       "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      env=child_env()))
+        cluster = subprocess.run([sys.executable, "-m", "mavguide", "experiment", "--out", str(tmp_path / "c"),
+                                  *small, "--scheduler", f"tcp://127.0.0.1:{port}"],
+                                 capture_output=True, text=True, env=child_env(), timeout=300)
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            proc.wait(20)
+    assert cluster.returncode == 0, cluster.stderr
+    assert f"tasks to run on the Dask cluster at tcp://127.0.0.1:{port}" in cluster.stderr
+    embedded = subprocess.run([sys.executable, "-m", "mavguide", "experiment", "--out", str(tmp_path / "e"),
+                               *small, "--workers", "1"], capture_output=True, text=True, env=child_env(), timeout=300)
+    assert embedded.returncode == 0, embedded.stderr
+
+    def numbers(out):  # every column but the compute times, by key
+        return sorted(tuple(v for k, v in r.items() if k != "compute_s") for r in read_rows(out / "results.csv"))
+
+    assert numbers(tmp_path / "c") == numbers(tmp_path / "e")

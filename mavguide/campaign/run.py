@@ -21,7 +21,7 @@ from mavguide.campaign.dispersions import Dispersions, RunInputs, draw_run
 from mavguide.campaign.folder import FolderError, open_folder, settings_json, to_text
 from mavguide.campaign.report import ReportInfo, write_figures, write_report
 from mavguide.campaign.task import COMPARED_FIELDS, FAILED, RUN_TIMEOUT, RunResult, fly_run
-from mavguide.executor import Lost, Progress, open_client, run_stream, worker_count
+from mavguide.executor import Lost, Progress, open_client, probe, run_stream, worker_count
 
 __all__ = ["CampaignResult", "Replay", "rerun", "run_campaign"]
 
@@ -63,6 +63,8 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
     say = log or (lambda message: None)
     out = Path(out)
     settings = settings_json(seed, dispersions)
+    if scheduler is not None:
+        scheduler = probe(scheduler)
     folder = open_folder(out, settings)
     if folder.dropped:
         say(f"dropped {folder.dropped} torn line(s) from {folder.results}")

@@ -10,9 +10,16 @@ run on it.
 - :mod:`~mavguide.executor.stream`: :func:`run_stream`, tasks in flight and their results as they end;
 - :mod:`~mavguide.executor.progress`: the progress bar with the time left.
 """
-from mavguide.executor.cluster import CONNECT_TIMEOUT, ExecutorError, check_address, open_client, worker_count
+from mavguide.executor.cluster import (
+    CONNECT_TIMEOUT,
+    ExecutorError,
+    check_address,
+    open_client,
+    probe,
+    worker_count,
+)
 from mavguide.executor.progress import Progress, clock
 from mavguide.executor.stream import Lost, run_stream
 
 __all__ = ["CONNECT_TIMEOUT", "ExecutorError", "Lost", "Progress", "check_address", "clock", "open_client",
-           "run_stream", "worker_count"]
+           "probe", "run_stream", "worker_count"]

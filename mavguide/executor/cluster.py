@@ -6,9 +6,10 @@ import logging
 import os
 import re
 import signal
+import socket
 from collections.abc import Iterator
 
-__all__ = ["CONNECT_TIMEOUT", "ExecutorError", "check_address", "open_client", "worker_count"]
+__all__ = ["CONNECT_TIMEOUT", "ExecutorError", "check_address", "open_client", "probe", "worker_count"]
 
 #: Seconds to wait for a scheduler (and, on an embedded cluster, for its workers to start).
 CONNECT_TIMEOUT = 10.0
@@ -31,6 +32,21 @@ def check_address(text: str) -> str:
     if scheme not in SCHEMES:
         raise ExecutorError(f"unknown scheme {scheme!r} in {text!r} (choose from {', '.join(SCHEMES)})")
     return f"{scheme}://{match['host']}:{int(match['port'])}"
+
+
+def probe(scheduler: str, timeout: float = CONNECT_TIMEOUT) -> str:
+    """The checked address of ``scheduler``, after a TCP connection to it succeeded (before anything is
+    written: an unreachable scheduler is an error of the command line); :class:`ExecutorError` if not."""
+    address = check_address(scheduler)
+    scheme, _, rest = address.partition("://")
+    if scheme in ("tcp", "tls", "ws", "wss"):
+        host, _, port = rest.rpartition(":")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+        except OSError as exc:
+            reason = exc.strerror or str(exc) or type(exc).__name__
+            raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {reason}") from None
+    return address
 
 
 @contextlib.contextmanager

@@ -5,7 +5,7 @@ Modules, each importing only those above it:
 - :mod:`~mavguide.experiment.settings`: :class:`Settings`, the presets, the solvers compared;
 - :mod:`~mavguide.experiment.cases`: the random cases and the tasks that solve them;
 - :mod:`~mavguide.experiment.tables`: the CSV tables of the output folder and the resume;
-- :mod:`~mavguide.experiment.pool`: the process pool and its progress bar;
+- :mod:`~mavguide.experiment.pool`: the tasks on the Dask executor (:mod:`mavguide.executor`);
 - :mod:`~mavguide.experiment.report`, :mod:`~mavguide.experiment.plots`: ``report.md``, the PNGs;
 - :mod:`~mavguide.experiment.run`: :func:`run_experiment`, all of it in one call.
 

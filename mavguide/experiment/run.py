@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from mavguide.executor import open_client, worker_count
+from mavguide.executor import open_client, probe, worker_count
 from mavguide.experiment.cases import build_tasks, compile_kernels, pending_tasks
 from mavguide.experiment.plots import write_figures
 from mavguide.experiment.pool import PoolResult, run_pool, warm_workers
@@ -80,6 +80,8 @@ def run_experiment(settings: Settings, out: Path | str, workers: int | None = No
         raise ValueError(f"workers must be from 1 to {MAX_WORKERS} (got {workers})")
     out = Path(out)
     say = log or (lambda message: None)
+    if scheduler is not None:
+        scheduler = probe(scheduler)  # before anything is written
     folder = open_folder(out, settings)
     for name, dropped in folder.dropped.items():
         if dropped:
