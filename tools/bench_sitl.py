@@ -17,6 +17,7 @@ command, failures (the node's exit code not 0, or no touchdown), and the wall ti
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
