@@ -199,11 +199,11 @@ def test_a_run_is_replayed_alone_from_its_inputs(embedded):
     out, _ = embedded
     before = (out / "results.csv").read_text()
     proc = campaign("--out", str(out), "--rerun", "2")
-    assert proc.returncode in (0, 1), proc.stderr
+    assert proc.returncode == 0, proc.stdout + proc.stderr  # bit for bit: no field differs
     assert proc.stdout.startswith("run 2: landed eps_r ")
     replay = json.loads((out / "runs" / "000002" / "rerun.json").read_text())
     recorded = next(r for r in read_rows(out) if r["run"] == "2")
     assert [str(replay["row"][f]) for f in INPUT_FIELDS] == [recorded[f] for f in INPUT_FIELDS]
     assert replay["row"]["status"] == "landed"
     assert (out / "results.csv").read_text() == before  # a replay writes no row
-    assert (proc.returncode == 0) == (replay["differences"] == [])
+    assert replay["differences"] == []

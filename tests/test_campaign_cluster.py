@@ -1,5 +1,6 @@
 """A campaign on a real two-line Dask cluster on loopback (``dask scheduler``, ``dask worker``),
-one worker killed mid-run: every run lands exactly once, with the inputs of the embedded campaign."""
+one worker killed mid-run: every run lands exactly once, with the inputs of the embedded campaign, and
+flies bit for bit as it does alone."""
 import csv
 import json
 import os
@@ -108,3 +109,8 @@ def test_a_campaign_survives_a_worker_killed_mid_run(tmp_path):
         assert [float(r[f]) for f in ("x0", "y0", "z0", "vx0", "vy0", "vz0")] == [
             *draw_run(d, SEED, k).r0, *draw_run(d, SEED, k).v0]
     assert os.path.exists(out / "report.md")
+    # And each flew as it flies alone here: a replay of every run (its retry included) is bit for bit.
+    replay = subprocess.run([sys.executable, "-m", "mavguide", "campaign", "--out", str(out), "--rerun",
+                             ",".join(str(k) for k in range(RUNS))], capture_output=True, text=True,
+                            env=child_env(), timeout=400)
+    assert replay.returncode == 0, replay.stdout + replay.stderr
