@@ -46,7 +46,7 @@ NODE_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 # Ports, as PX4 SITL: the offboard (companion) link and the ground-station link.
 OFFBOARD_PORT = 14540
 GCS_PORT = 14550
-NODE_MAVLINK = f"udpin:0.0.0.0:{OFFBOARD_PORT}"
+NODE_MAVLINK = f"udpin:127.0.0.1:{OFFBOARD_PORT}"  # loopback for SITL: another host must be asked for
 # PX4 SITL instance I binds 18570 + I (ground station) and 14580 + I (offboard) locally.
 PX4_GCS_LOCAL_PORT = 18570
 PX4_OFFBOARD_LOCAL_PORT = 14580

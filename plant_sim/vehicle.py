@@ -100,6 +100,8 @@ class PlantVehicle:
         self.mode = px4_modes.AUTO_LOITER
         self.armed = False
         self.failsafe = False
+        self.controller: tuple | None = None  # (src, link, address) of the setpoint source flying offboard
+        self.setpoint_source: tuple | None = None  # the same, of the latest accepted setpoint
         self.setpoint: np.ndarray | None = None  # NED acceleration setpoint
         self.setpoint_ms: int | None = None  # the time_boot_ms that setpoint echoed
         self.held_ms: int | None = None  # ... of the setpoint held over the step just flown

@@ -7,6 +7,7 @@ socket is a real one on loopback, on a port the kernel just handed out.
 """
 from __future__ import annotations
 
+import os
 import socket
 import sys
 from pathlib import Path
@@ -19,6 +20,27 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 MAVGUIDE = [sys.executable, "-m", "mavguide"]
+
+
+def mavlink2_sender(port: int, system: int, key: bytes | None = None):
+    """A pymavlink connection sending MAVLink 2 to a plant's local ``port`` from its own socket
+    (replies come back to it); signed with ``key`` if given. mavutil picks the wire version
+    from the environment, so it is set around the call and restored."""
+    from pymavlink import mavutil
+
+    previous = os.environ.get("MAVLINK20")
+    os.environ["MAVLINK20"] = "1"
+    try:
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=system, source_component=190,
+                                          dialect="common")
+    finally:
+        if previous is None:
+            del os.environ["MAVLINK20"]
+        else:
+            os.environ["MAVLINK20"] = previous
+    if key is not None:
+        conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: True)
+    return conn
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ import sys
 import time
 
 import pytest
-from pymavlink import mavutil
+from conftest import mavlink2_sender
 
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.signing import (
@@ -172,19 +172,7 @@ def wait_ready(plant: PlantProcess, timeout: float = 30.0) -> None:
 
 def client(port: int, key: bytes | None, system: int = 250):
     """A sender to the plant's local ``port`` (its answers come back to this socket)."""
-    previous = os.environ.get("MAVLINK20")
-    os.environ["MAVLINK20"] = "1"  # signing is MAVLink 2 only; mavutil picks the wire version from this
-    try:
-        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=system, source_component=190,
-                                          dialect="common")
-    finally:
-        if previous is None:
-            del os.environ["MAVLINK20"]
-        else:
-            os.environ["MAVLINK20"] = previous
-    if key is not None:
-        conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: True)
-    return conn
+    return mavlink2_sender(port, system, key)
 
 
 def replies(conn, seconds: float) -> list:

@@ -78,6 +78,11 @@ def parse_endpoint(url: str) -> tuple[str, Address]:
     return ("udpin" if kind == "udp" else kind), (str(info[0][4][0]), int(port))
 
 
+def _local_for(host: str) -> str:
+    """The interface to send from: loopback for a loopback peer (nothing else can reach us then)."""
+    return "127.0.0.1" if host.startswith("127.") else "0.0.0.0"
+
+
 @dataclass
 class _Sequence:
     """Unwraps one sender's 8-bit sequence numbers into a growing count."""
@@ -122,7 +127,7 @@ class NodeLink:
         self._peer: Address | None = addr if kind == "udpout" else None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self.sock.bind(addr if kind == "udpin" else ("0.0.0.0", 0))
+            self.sock.bind(addr if kind == "udpin" else (_local_for(addr[0]), 0))
         except OSError as exc:
             self.sock.close()
             raise LinkError(f"cannot listen on {self.url}: {exc.strerror}") from None

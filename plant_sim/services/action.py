@@ -29,18 +29,26 @@ class ActionService(Service):
     def commands(self):
         return {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self.arm, mavlink.MAV_CMD_DO_SET_MODE: self.set_mode}
 
-    def request_mode(self, main: int, sub: int, wall: float) -> tuple[int, str | None]:
-        """Switch mode; returns the MAV_RESULT and, if refused, why."""
+    def request_mode(self, main: int, sub: int, wall: float, origin: Origin) -> tuple[int, str | None]:
+        """Switch mode; returns the MAV_RESULT and, if refused, why.
+
+        The source of the setpoint stream at the offboard entry becomes the vehicle's one
+        controller until it leaves offboard (whoever asked for the mode: a ground station
+        may switch a companion's vehicle): another source's setpoints are refused."""
         v = self.vehicle
         if main == MainMode.OFFBOARD:
             if not v.monitor.streaming(v.sim_time, wall, v.cfg.lockstep, v.params.value("COM_OF_LOSS_T")):
                 return TEMP_REJECTED, "Offboard rejected: no setpoint stream >2 Hz"
+            if v.mode != px4_modes.OFFBOARD or v.controller is None:
+                v.controller = v.setpoint_source
             new = px4_modes.OFFBOARD
         elif (main, sub) == (MainMode.AUTO, AutoSubMode.LOITER):
             new = px4_modes.AUTO_LOITER
         else:
             return DENIED, (f"Mode {main}/{sub} unsupported (offboard {MainMode.OFFBOARD:d}, "
                             f"hold {MainMode.AUTO:d}/{AutoSubMode.LOITER:d})")
+        if new != px4_modes.OFFBOARD:
+            v.controller = None
         if new != v.mode:
             v.mode = new
             v.state_changed()
@@ -55,7 +63,7 @@ class ActionService(Service):
         if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.vehicle.say(WARNING, "SET_MODE needs the custom mode flag", "setmode", wall)
             return
-        result, why = self.request_mode(*px4_modes.decode(msg.custom_mode), wall)
+        result, why = self.request_mode(*px4_modes.decode(msg.custom_mode), wall, origin)
         if why:
             self.vehicle.say(WARNING, why, "mode", wall)
 
@@ -67,7 +75,7 @@ class ActionService(Service):
             self.vehicle.say(WARNING, "DO_SET_MODE needs param1 custom flag "
                              f"({mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED})", "mode", wall)
             return DENIED, []
-        result, why = self.request_mode(main, sub, wall)
+        result, why = self.request_mode(main, sub, wall, origin)
         if why:
             self.vehicle.say(WARNING, why, "mode", wall)
         return result, []

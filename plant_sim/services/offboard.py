@@ -5,7 +5,9 @@ An accepted setpoint becomes the vehicle's thrust command (used while armed in
 OFFBOARD) and, in lockstep, answers the waiting frame: it steps the vehicle when it echoes
 the frame's time_boot_ms, or (``--lockstep-trigger setpoint``, for clients that echo nothing)
 whatever it carries.
-A refused one is counted (SYS_STATUS) and explained by a rate-limited STATUSTEXT.
+A refused one is counted (SYS_STATUS) and explained by a rate-limited STATUSTEXT; so
+is one from anybody but the controller that entered offboard (one controller at a
+time, like a PX4 vehicle flown by one companion).
 The checks themselves live in :mod:`plant_sim.setpoints`.
 """
 from __future__ import annotations
@@ -30,7 +32,12 @@ class OffboardService(Service):
             v.rejected += 1
             v.say(mavlink.MAV_SEVERITY_WARNING, checked.text, "sp-" + checked.key, wall)
             return
-        v.setpoint, v.setpoint_ms = checked, msg.time_boot_ms
+        source = (origin.src, origin.link, origin.addr)
+        if v.controller is not None and source != v.controller:
+            v.rejected += 1  # the vehicle is flown by the one that entered offboard
+            v.say(mavlink.MAV_SEVERITY_WARNING, "Setpoint refused: another controller flies", "sp-foreign", wall)
+            return
+        v.setpoint, v.setpoint_ms, v.setpoint_source = checked, msg.time_boot_ms, source
         v.monitor.record(v.sim_time, wall)
         if v.cfg.lockstep and (v.cfg.lockstep_trigger == SETPOINT or msg.time_boot_ms == v.grid.ms(v.k)):
             v.advance(wall)
@@ -45,6 +52,7 @@ class OffboardService(Service):
         if v.monitor.age(v.sim_time, wall, v.cfg.lockstep) <= timeout:
             return
         v.mode = px4_modes.AUTO_LOITER
+        v.controller = None
         if v.armed and v.flying:
             v.failsafe = True
             v.say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe: no setpoint for {timeout:g}s, hold vel")
