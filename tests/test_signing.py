@@ -24,7 +24,7 @@ from mavguide.mavlink.signing import (
     timestamp_now,
     write_key,
 )
-from plant_sim.harness import PlantProcess, child_env, free_udp_port
+from plant_sim.harness import PlantProcess, child_env, free_port, free_udp_port
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
@@ -267,3 +267,43 @@ def test_a_signed_node_lands_a_signed_plant_and_an_unsigned_plant_is_silent(key_
         assert "links are unsigned" in plant.stderr()
     assert node.returncode == 4, node.stderr[-2000:]
     assert json.loads(node.stdout.strip().splitlines()[-1])["exit_code"] == 4
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_signed_bridge_publishes_only_frames_signed_with_its_key(key_file, tmp_path):
+    """A forger on the tapped link cannot write into the telemetry (the Zenoh keys the loggers record)."""
+    import zenoh
+
+    from mavguide.telemetry.config import isolated_config_dict
+
+    key = load_key(key_file)
+    zport, udp = free_port(), free_udp_port()
+    config = tmp_path / "bridge.json5"
+    config.write_text(json.dumps(isolated_config_dict(zport, listen=True, connect=False)))
+    bridge = subprocess.Popen([sys.executable, "-m", "mavguide", "bridge", "--mavlink", f"udpin:127.0.0.1:{udp}",
+                               "--vehicle", "sv", "--signing-key", str(key_file), "--zenoh-config", str(config)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
+    texts: list[str] = []
+    session = zenoh.open(zenoh.Config.from_json5(json.dumps(isolated_config_dict(zport, listen=False, connect=True))))
+    try:
+        session.declare_subscriber("mavguide/sv/mavlink/STATUSTEXT",
+                                   lambda s: texts.append(decoded(s.payload.to_bytes()).text))
+        vehicle, forger = mavlink2_sender(udp, 1, key), mavlink2_sender(udp, 1, OTHER)
+        deadline = time.monotonic() + 40
+        while not any(t.startswith("real") for t in texts) and time.monotonic() < deadline:
+            forger.mav.statustext_send(4, b"forged")
+            vehicle.mav.statustext_send(4, b"real")
+            unsigned = mavlink2_sender(udp, 1)
+            unsigned.mav.statustext_send(4, b"unsigned")
+            unsigned.close()
+            time.sleep(0.2)
+        time.sleep(0.5)
+        for conn in (vehicle, forger):
+            conn.close()
+    finally:
+        session.close()
+        bridge.terminate()
+        bridge.communicate(timeout=20)
+    assert "real" in texts
+    assert "forged" not in texts and "unsigned" not in texts

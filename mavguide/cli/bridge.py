@@ -12,12 +12,14 @@ import threading
 
 from mavguide.cli.common import (
     ArgumentParser,
+    UsageError,
     add_mavlink_argument,
     add_zenoh_arguments,
     fail,
     install_stop_handlers,
     int_range,
     positive_float,
+    signing_key,
     zenoh_settings,
 )
 from mavguide.defaults import VEHICLE_NAME
@@ -36,12 +38,15 @@ def build_parser() -> ArgumentParser:
                         help="wait for N loggers before forwarding (default: 0)")
     parser.add_argument("--wait-timeout", type=positive_float, default=5.0, metavar="S",
                         help="how long to wait for them, seconds (default: %(default)s)")
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="MAVLink 2 signing key: publish only frames signed with it (mavguide keygen)")
     add_zenoh_arguments(parser)
     return parser
 
 
 def main(argv: list[str]) -> int:
     from mavguide.mavlink.monitor import LinkMonitor
+    from mavguide.mavlink.signing import SignatureCheck, SigningPolicy
     from mavguide.telemetry import keys
     from mavguide.telemetry.bridge import connect_mavlink, run_bridge
     from mavguide.telemetry.config import ConfigError, build_config
@@ -54,13 +59,15 @@ def main(argv: list[str]) -> int:
         keys.check_chunk(args.vehicle, "--vehicle")
         tm = TelemetryPublisher(args.vehicle, build_config(zenoh_settings(args)), args.expect_loggers,
                                 args.wait_timeout, name=args.name, role="bridge")
+        key = signing_key(args.signing_key)
         conn = connect_mavlink(args.mavlink)
-    except (ConfigError, ValueError) as exc:
+    except (ConfigError, ValueError, UsageError) as exc:
         return fail(PROG, str(exc))
     try:
         with tm:
             print(f"{PROG}: {args.mavlink} -> mavguide/{args.vehicle}/**", file=sys.stderr, flush=True)
-            frames = run_bridge(conn, tm, LinkMonitor(sysid=args.sysid), stop)
+            check = None if key is None else SignatureCheck(SigningPolicy(key))
+            frames = run_bridge(conn, tm, LinkMonitor(sysid=args.sysid), stop, check)
             stats = tm.stats
     except ConfigError as exc:
         return fail(PROG, str(exc))
