@@ -89,3 +89,60 @@ def test_the_nodes_port_cannot_be_shared_with_so_reuseaddr():
         thief.close()
         node.terminate()
         node.communicate(timeout=10)
+
+
+def attacker(ports: list[int], stop: threading.Event, count: list) -> None:
+    """Every forged command of the issue, unsigned and signed with a wrong key, on both links,
+    with setpoints echoing the newest frame (lockstep echo injection), until stopped."""
+    wrong = bytes(range(100, 132))
+    conns = [mavlink2_sender(port, 66, key) for port in ports for key in (None, wrong)]
+    stamp = 0
+    try:
+        while not stop.is_set():
+            for conn in conns:
+                msg = conn.recv_match(type="LOCAL_POSITION_NED", blocking=False)
+                if msg is not None:
+                    stamp = msg.time_boot_ms
+                mav = conn.mav
+                mav.heartbeat_send(6, 8, 0, 0, 0)
+                mav.command_long_send(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0)  # force disarm
+                mav.command_long_send(1, 1, 176, 0, 29, 4, 3, 0, 0, 0, 0)  # HOLD
+                mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 0.02, 9)
+                mav.command_long_send(1, 1, 511, 0, 32, -1, 0, 0, 0, 0, 0)  # stop LOCAL_POSITION_NED
+                mav.set_position_target_local_ned_send(stamp, 1, 1, 1, 0x0C3F, 0, 0, 0, 0, 0, 0, 0, 0, 40.0, 0, 0)
+                count.append(1)
+            time.sleep(0.01)
+    finally:
+        for conn in conns:
+            conn.close()
+
+
+@pytest.mark.slow
+def test_a_signed_landing_is_untouched_by_every_forged_command(tmp_path):
+    """Signing on: force-disarm, HOLD, a failsafe parameter, a stopped state stream and echoed
+    setpoints, unsigned or signed with another key, from both links, all through the landing."""
+    from mavguide.mavlink.signing import write_key
+
+    key = tmp_path / "key"
+    write_key(key)
+    gcs, offboard = free_udp_port(), free_udp_port()
+    with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0, "--signing-key", str(key),
+                       "--gcs-local-port", str(gcs), "--offboard-local-port", str(offboard)]) as plant:
+        stop, count = threading.Event(), []
+        thread = threading.Thread(target=attacker, args=([gcs, offboard], stop, count))
+        thread.start()
+        try:
+            node = subprocess.run([sys.executable, "-m", "mavguide", "node", "--mavlink",
+                                   f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry",
+                                   "--signing-key", str(key)], capture_output=True, text=True, timeout=150,
+                                  env=child_env())
+        finally:
+            stop.set()
+            thread.join()
+        plant.proc.wait(timeout=15)
+        touchdown = json.loads(plant.stdout().strip().splitlines()[-1])
+    assert len(count) > 100
+    assert node.returncode == 0, node.stderr[-2000:]
+    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    assert summary["landed"] and not summary["failsafe"]
+    assert touchdown["eps_r"] < 1e-2 and touchdown["eps_v"] < 2e-2
