@@ -69,6 +69,7 @@ class PlantConfig:
     offboard_local_port: int = 0
     lockstep_trigger: str = ECHO  # lockstep steps on: echo (time_boot_ms echoed) | setpoint (any)
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing on both links
+    offboard_controller: tuple[int, int] | None = None  # (sysid, compid) of the only setpoint source; None: first
 
     @property
     def dt(self) -> float:

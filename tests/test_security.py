@@ -146,3 +146,22 @@ def test_a_signed_landing_is_untouched_by_every_forged_command(tmp_path):
     summary = json.loads(node.stdout.strip().splitlines()[-1])
     assert summary["landed"] and not summary["failsafe"]
     assert touchdown["eps_r"] < 1e-2 and touchdown["eps_v"] < 2e-2
+
+
+@pytest.mark.parametrize("named, lands", [("245:191", True), ("250:190", False)])
+def test_a_named_controller_is_the_only_one(named, lands):
+    from mavguide.defaults import NODE_COMPID, NODE_SYSID
+
+    if lands:
+        named = f"{NODE_SYSID}:{NODE_COMPID}"
+    with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0,
+                       "--offboard-controller", named]) as plant:
+        node = subprocess.run([sys.executable, "-m", "mavguide", "node", "--mavlink",
+                               f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry",
+                               "--connect-timeout", "10"], capture_output=True, text=True, timeout=120,
+                              env=child_env())
+        log = plant.stderr()
+    if lands:
+        assert node.returncode == 0, node.stderr[-2000:]
+    else:
+        assert node.returncode != 0 and "Setpoint refused: another controller flies" in log

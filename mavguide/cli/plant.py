@@ -122,12 +122,27 @@ def add_identity_arguments(p: argparse.ArgumentParser) -> None:
                    help="local UDP port of the ground-station link (default ephemeral, or PX4's with --instance)")
     p.add_argument("--offboard-local-port", type=int_range(0, 65535), default=None, metavar="P",
                    help="local UDP port of the offboard link (default ephemeral, or PX4's with --instance)")
+    p.add_argument("--offboard-controller", type=system_component, metavar="SYSID:COMPID",
+                   help="the only source whose setpoints are taken (default: the setpoint source at the "
+                        "offboard entry)")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key (mavguide keygen): sign both links and take only signed "
                         "frames, besides a ground station's heartbeat and read-only requests")
     p.add_argument("--lockstep-trigger", choices=LOCKSTEP_TRIGGERS, default=LOCKSTEP_TRIGGERS[0],
                    help="lockstep steps on a setpoint echoing the frame's time_boot_ms (echo, default) "
                         "or on every accepted setpoint (setpoint: for clients that echo nothing)")
+
+
+def system_component(text: str) -> tuple[int, int]:
+    """argparse type: ``SYSID:COMPID``, each 1-255."""
+    sysid, sep, compid = text.partition(":")
+    try:
+        pair = int(sysid), int(compid)
+    except ValueError:
+        pair = (0, 0)
+    if not sep or not all(1 <= x <= 255 for x in pair):
+        raise argparse.ArgumentTypeError(f"expected SYSID:COMPID (1-255 each), got {text!r}")
+    return pair
 
 
 def bind_host(text: str) -> str:
@@ -217,6 +232,7 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         r_f=tuple(args.rf), v_f=tuple(args.vf), home=(args.home_lat, args.home_lon, args.home_alt),
         thrust_limit=args.thrust_limit, wind_model=args.wind_model, profile=load_profile(args),
         vehicle_seed=args.vehicle_seed, signing_key=signing_key(args.signing_key),
+        offboard_controller=args.offboard_controller,
     )
     return config, args.verbose
 

@@ -7,7 +7,8 @@ the frame's time_boot_ms, or (``--lockstep-trigger setpoint``, for clients that 
 whatever it carries.
 A refused one is counted (SYS_STATUS) and explained by a rate-limited STATUSTEXT; so
 is one from anybody but the controller that entered offboard (one controller at a
-time, like a PX4 vehicle flown by one companion).
+time, like a PX4 vehicle flown by one companion), or but the one named
+(``--offboard-controller SYSID:COMPID``).
 The checks themselves live in :mod:`plant_sim.setpoints`.
 """
 from __future__ import annotations
@@ -33,7 +34,8 @@ class OffboardService(Service):
             v.say(mavlink.MAV_SEVERITY_WARNING, checked.text, "sp-" + checked.key, wall)
             return
         source = (origin.src, origin.link, origin.addr)
-        if v.controller is not None and source != v.controller:
+        named = v.cfg.offboard_controller
+        if (named is not None and origin.src != named) or (v.controller is not None and source != v.controller):
             v.rejected += 1  # the vehicle is flown by the one that entered offboard
             v.say(mavlink.MAV_SEVERITY_WARNING, "Setpoint refused: another controller flies", "sp-foreign", wall)
             return
