@@ -173,7 +173,11 @@ def test_mavflighttime_and_mavtogpx_see_the_track(demo_run):
 
 
 def children(pid: int) -> list[int]:
-    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    """The logger's MCAP writer process (a child of its deriving process), as a one-element list."""
+    found = []
+    for child in [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]:
+        found += [int(c) for c in Path(f"/proc/{child}/task/{child}/children").read_text().split()]
+    return [c for c in found if b"mcap_follow" in Path(f"/proc/{c}/cmdline").read_bytes()]
 
 
 def stream_until_killed(tm: TelemetryPublisher, out: Path, lines: int, kill) -> None:

@@ -51,6 +51,7 @@ import zenoh  # noqa: E402
 from mavguide.telemetry import keys  # noqa: E402
 from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
 from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
+from mavguide.telemetry.raw import HEADER, RAW_NAME, parse_records  # noqa: E402
 from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -62,6 +63,7 @@ class RunResult:
 
     raw_rate: float
     rate: float
+    derived_rate: float
     lost: int
     enqueue_us: float
     high_water: int
@@ -71,6 +73,7 @@ class RunResult:
     p99_rx_ms: float
     latency_samples: int
     log_mb: float
+    derive_mb: float
     pub_mb: float
     dropped: int
 
@@ -114,40 +117,81 @@ def wait_lines(path: Path, n: int, timeout: float) -> int:
     return count
 
 
+class RawReader:
+    """The records of a growing ``telemetry.raw`` (the logger's primary file), read incrementally."""
+
+    def __init__(self, path: Path, from_end: bool = False):
+        self.path = path
+        self.count = 0
+        self._pending = b""
+        self._file = None
+        self._from_end = from_end
+
+    def read(self) -> list:
+        """The records written since the last call."""
+        if self._file is None:
+            if not self.path.exists():
+                return []
+            self._file = open(self.path, "rb")
+            self._file.seek(0, os.SEEK_END) if self._from_end else self._file.seek(HEADER.size)
+        chunk = self._file.read()
+        if not chunk:
+            return []
+        data = memoryview(self._pending + chunk)
+        end, records = 0, []
+        for stop, record in parse_records(data):
+            records.append(record)
+            end = stop
+        self._pending = bytes(data[end:])
+        self.count += len(records)
+        return records
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+
+
+def wait_records(path: Path, n: int, timeout: float) -> int:
+    reader = RawReader(path)
+    deadline = time.monotonic() + timeout
+    while reader.read() or reader.count < n and time.monotonic() < deadline:
+        if reader.count < n:
+            time.sleep(0.01)
+    reader.close()
+    return reader.count
+
+
 class Tail(threading.Thread):
-    """Read a growing jsonl; for each new line, latency to now and to its ``rx``."""
+    """Read the logger's growing primary file; for each new record, latency to now and to its ``rx``."""
 
     def __init__(self, path: Path):
         super().__init__(daemon=True)
-        self.path = path
+        self.reader = RawReader(path, from_end=True)
         self.file_lat: list[float] = []
         self.rx_lat: list[float] = []
         self.running = True
 
     def run(self) -> None:
-        while not self.path.exists():
-            time.sleep(0.001)
-        with open(self.path, "rb") as f:
-            f.seek(0, os.SEEK_END)
-            pending = b""
-            while self.running:
-                chunk = f.read()
-                now = time.time()
-                if not chunk:
-                    time.sleep(0.0002)
-                    continue
-                pending += chunk
-                *lines, pending = pending.split(b"\n")
-                for line in lines:
-                    record = json.loads(line)
-                    if record["ts"] is not None:
-                        self.file_lat.append(now - record["ts"])
-                        self.rx_lat.append(record["rx"] - record["ts"])
+        while self.running:
+            records = self.reader.read()
+            now = time.time()
+            if not records:
+                time.sleep(0.0002)
+                continue
+            for _key, rx, ts, *_ in records:
+                if ts is not None:
+                    self.file_lat.append(now - ts)
+                    self.rx_lat.append(rx - ts)
+        self.reader.close()
 
 
 def percentile(values: list[float], q: float) -> float:
     values = sorted(values)
     return values[min(len(values) - 1, int(q * len(values)))] if values else float("nan")
+
+
+def children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
 def peak_rss_mb(pid: int) -> float:
@@ -275,13 +319,13 @@ def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples
                                "--name", "bench", "--zenoh-config", str(cfg_path),
                                "--queue", str(args.logger_queue), *(["--no-mcap"] if args.no_mcap else [])],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    jsonl = out / "telemetry.jsonl"
+    jsonl, primary = out / "telemetry.jsonl", out / RAW_NAME
     try:
         with TelemetryPublisher("bench", isolated_config(port, listen=True, connect=False),
                                 expect_loggers=1, wait_timeout=30, name="pub",
                                 max_queue=args.max_queue, when_full=args.when_full) as tm:
             # Latency at the landing's rate first (an idle logger), then throughput.
-            tail = Tail(jsonl)
+            tail = Tail(primary)
             tail.start()
             sent, i = 0, 0
             next_step = time.monotonic()
@@ -291,7 +335,7 @@ def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples
                 i += 1
                 next_step += 0.02
                 time.sleep(max(0.0, next_step - time.monotonic()))
-            wait_lines(jsonl, sent, 30)
+            wait_records(primary, sent, 30)
             time.sleep(0.05)
             tail.running = False
             tail.join()
@@ -303,36 +347,44 @@ def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples
         burst = len(samples)
         enqueue_us = (time.perf_counter() - t0) / burst * 1e6
         total = sent + burst
+        wait_records(primary, total - pub_dropped, 120)
         wait_lines(jsonl, total - pub_dropped, 120)
+        derived_at = time.time()  # the JSONL (and so the CSV and tlog) complete, 0.1 s resolution
         log_mb = peak_rss_mb(logger.pid)
+        derive_mb = sum(peak_rss_mb(pid) for pid in children(logger.pid))
     finally:
         logger.send_signal(signal.SIGINT)
         stdout, _ = logger.communicate(timeout=120)
     report = json.loads(stdout.strip().splitlines()[-1])
     lost = total - report["total"]  # published, not in the file (drops included)
     pub_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before reading the file
-    with open(jsonl, "rb") as f:  # line by line: the file can be larger than the process
-        for n, line in enumerate(f):
-            if n == sent:
-                first = json.loads(line)
-    last = json.loads(line)
-    rate = burst / (last["rx"] - first["ts"])
-    return RunResult(raw_mps, rate, lost, enqueue_us, high_water,
+    reader, first, last = RawReader(primary), None, None
+    while records := reader.read():  # block by block: the file can be larger than the process
+        if first is None and reader.count > sent:
+            first = records[sent - (reader.count - len(records))]
+        last = records[-1]
+    reader.close()
+    assert first is not None and last is not None
+    lost = max(lost, total - reader.count)
+    rate = burst / (last[1] - first[2])  # last receive time - first publish time
+    return RunResult(raw_mps, rate, burst / (derived_at - first[2]), lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
-                     len(tail.file_lat), log_mb, pub_mb, pub_dropped + report["dropped"])
+                     len(tail.file_lat), log_mb, derive_mb, pub_mb, pub_dropped + report["dropped"])
 
 
 COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"), ("ratio", "{:>5.2f}"),
+           ("jsonl msg/s", "{:>11.0f}"),
            ("lost", "{:>5d}"), ("put µs", "{:>7.1f}"),
            ("hwm", "{:>7d}"), ("p50 file", "{:>9.2f}"), ("p99 file", "{:>9.2f}"),
            ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}"),
-           ("log MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"), ("drop", "{:>6d}")]
+           ("log MB", "{:>7.0f}"), ("drv MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"), ("drop", "{:>6d}")]
 
 
 def row(label: str, r: RunResult) -> str:
-    values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.lost, r.enqueue_us, r.high_water, r.p50_file_ms,
-              r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb, r.pub_mb, r.dropped]
+    values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.derived_rate, r.lost, r.enqueue_us, r.high_water,
+              r.p50_file_ms, r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb,
+              r.derive_mb, r.pub_mb, r.dropped]
     return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values, strict=True))
 
 

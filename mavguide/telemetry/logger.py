@@ -14,6 +14,7 @@ CSV and tlog files on disk, so a restarted logger rebuilds their tail from it.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import socket
 import threading
@@ -27,17 +28,16 @@ import zenoh
 import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
+from mavguide.telemetry.derive import Deriver
+from mavguide.telemetry.files import LogFileError
 from mavguide.telemetry.publisher import BARRIER
+from mavguide.telemetry.raw import MAX_HELD_BYTES, RAW_NAME, RawAppender, count_lines
 from mavguide.telemetry.writer import JSONL_NAME, LOCK_NAME, MCAP_NAME, LogStats, LogWriter
 
 __all__ = ["LoggerOptions", "run_logger", "summary", "LogWriter", "LogStats", "JSONL_NAME", "LOCK_NAME",
-           "MCAP_NAME"]
+           "MCAP_NAME", "RAW_NAME"]
 
 log = logging.getLogger(__name__)
-
-
-def _seconds(stamp: zenoh.Timestamp | None) -> float | None:
-    return None if stamp is None else stamp.get_time_as_ntp64().as_secs_f64()
 
 
 @dataclass
@@ -94,39 +94,71 @@ class LoggerOptions:
     tlog_clock: str = "wall"
 
 
-def _drain(handler: zenoh.Handler, writer: LogWriter, flush_interval: float) -> None:
-    """Write samples until the channel is closed and empty; flush regularly."""
+class _Receiver:
+    """The receive loop's state: the raw file, the deriver to wake, the last arrival."""
+
+    def __init__(self, raw: RawAppender, deriver: Deriver):
+        self.raw = raw
+        self.deriver = deriver
+        self.last_sample = time.monotonic()
+        self.received = 0
+
+    def flush(self) -> None:
+        if self.raw.flush():
+            self.deriver.wake()
+            self.deriver.keep_up(self.raw.size)
+
+
+def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None:
+    """Append samples to the raw file until the channel is closed and empty; flush regularly.
+
+    This loop is the logger's throughput: it touches each sample once and decodes nothing.
+    """
+    raw = rx.raw
+    write = raw.write
+    nan = math.nan
+    key_bytes: dict[str, bytes] = {}
     last_flush = time.monotonic()
+    recv, try_recv = handler.recv, handler.try_recv
     while True:
         try:
-            sample = handler.recv()
+            sample = recv()
         except zenoh.ZError:  # "channel is empty and closed": the subscriber is gone
             break
+        count = 0
         while sample is not None:
-            _write_sample(writer, sample)
-            now = writer.last_sample = time.monotonic()
-            if now - last_flush > flush_interval:
-                writer.flush()
-                last_flush = now
+            key = str(sample.key_expr)
+            kb = key_bytes.get(key)
+            if kb is None:
+                kb = key.encode()
+                if len(key_bytes) < LOG_MAX_KEYS:
+                    key_bytes[key] = kb
+            stamp = sample.timestamp
+            attachment = sample.attachment
+            write(kb, time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
+                  str(sample.encoding).encode(), sample.payload.to_bytes(),
+                  None if attachment is None else attachment.to_bytes())
+            count += 1
+            if raw.held_bytes > MAX_HELD_BYTES:
+                rx.flush()
+            if not count & 255:
+                now = time.monotonic()
+                rx.last_sample = now
+                if now - last_flush > flush_interval:
+                    rx.flush()
+                    last_flush = now
             try:
-                sample = handler.try_recv()
+                sample = try_recv()
             except zenoh.ZError:
                 sample = None
+        rx.received += count
+        rx.last_sample = time.monotonic()
         # The channel is empty: what arrived is on its way to disk at once.
-        writer.flush()
-        last_flush = time.monotonic()
+        rx.flush()
+        last_flush = rx.last_sample
 
 
-def _write_sample(writer: LogWriter, sample: zenoh.Sample) -> None:
-    attachment = sample.attachment
-    source = None
-    if attachment is not None:
-        source = attachment.to_bytes().decode("utf-8", "replace")
-    writer.write(str(sample.key_expr), time.time(), _seconds(sample.timestamp),
-                 str(sample.encoding), sample.payload.to_bytes(), source)
-
-
-def _settle(writer: LogWriter, thread: threading.Thread, quiet: float, timeout: float) -> None:
+def _settle(writer: _Receiver, thread: threading.Thread, quiet: float, timeout: float) -> None:
     """Wait until no sample has arrived for ``quiet`` s, at most ``timeout`` s.
 
     Samples the publishers already sent are still on their way (network,
@@ -169,19 +201,45 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
         zenoh.KeyExpr(options.key)
     except zenoh.ZError as exc:
         raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
-    writer = LogWriter(options.out, options.max_open, options.max_files, options.max_keys,
-                       mcap=options.mcap, chunk_interval=options.chunk_interval, tlog_clock=options.tlog_clock)
-    failure: list[BaseException] = []
+    options.out.mkdir(parents=True, exist_ok=True)
+    raw = RawAppender(options.out / RAW_NAME, count_lines(options.out / JSONL_NAME))
     try:
-        session = open_session(config)
+        deriver = Deriver(options.out, {
+            "max_open": options.max_open, "max_files": options.max_files, "max_keys": options.max_keys,
+            "mcap": options.mcap, "chunk_interval": options.chunk_interval, "tlog_clock": options.tlog_clock,
+            "flush_interval": options.flush_interval})
     except BaseException:
-        writer.close()
+        raw.close()
         raise
+    rx = _Receiver(raw, deriver)
+    try:
+        failure, dropped = _receive(options, config, stop, on_ready, rx)
+    finally:
+        try:
+            raw.close()
+        finally:
+            stats = deriver.close()
+    if stats is None:
+        raise LogFileError(f"{options.out}: the deriving process failed; the JSONL, CSV and tlog files are "
+                           f"completed from {RAW_NAME} at the next start")
+    if raw.repaired:
+        stats.repaired = {RAW_NAME: raw.repaired, **stats.repaired}
+    stats.dropped += dropped
+    if failure is not None:
+        raise failure
+    return stats
+
+
+def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event,
+             on_ready: Callable[[], None] | None, rx: _Receiver) -> tuple[BaseException | None, int]:
+    """Subscribe, announce, receive until ``stop``, drain; ``(the receive loop's error, samples dropped)``."""
+    failure: list[BaseException] = []
+    dropped = 0
+    session = open_session(config)
     try:
         sub = session.declare_subscriber(options.key, zenoh.handlers.FifoChannel(options.capacity))
-        thread = threading.Thread(target=_guarded, name="logger-writer", daemon=True,
-                                  args=(failure, stop, _drain, sub.handler, writer,
-                                        options.flush_interval))
+        thread = threading.Thread(target=_guarded, name="logger-receive", daemon=True,
+                                  args=(failure, stop, _drain, sub.handler, rx, options.flush_interval))
         thread.start()
         # Publishers query this before closing: the reply leaves once the samples
         # sent before the query are in the channel.
@@ -194,20 +252,17 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
             on_ready()
         while not stop.wait(0.2):
             pass
-        _settle(writer, thread, options.drain_quiet, options.drain_timeout)
+        _settle(rx, thread, options.drain_quiet, options.drain_timeout)
         sub.undeclare()  # ends _drain once the channel is empty
         barrier.undeclare()
         token.undeclare()
         thread.join()
         if failure:
-            writer.stats.dropped += _discard(sub.handler)
-            log.error("%d samples received but not written", writer.stats.dropped)
+            dropped = _discard(sub.handler)
+            log.error("%d samples received but not written", dropped)
     finally:
         session.close()
-        writer.close()
-    if failure:
-        raise failure[0]
-    return writer.stats
+    return (failure[0] if failure else None), dropped
 
 
 def _guarded(failure: list, stop: threading.Event, fn, *args) -> None:
