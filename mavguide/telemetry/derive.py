@@ -43,6 +43,7 @@ READ_BLOCK = 1 << 20
 #: landing): a burst up to that is taken at the receive loop's speed, longer ones at the deriver's.
 MAX_LAG = 16 << 20
 NICENESS = 5
+COALESCE = 0.01  # s, the longest a caught-up deriver waits after a wake-up
 ENTRY = "import sys; from mavguide.telemetry.derive import main; sys.exit(main())"
 PR_SET_PDEATHSIG = 1
 
@@ -197,6 +198,10 @@ def derive(writer: LogWriter, raw_path: Path, start: int, wake_fd: int, flush_in
             select.select([wake_fd], [], [])
             if not os.read(wake_fd, 65536):
                 stopping = True  # read to the end once more, then finish
+            else:
+                # Woken at every flush of the receive loop: take a few at a time, so that at a
+                # landing's rate this process does not wake for each sample and crowd the receive loop.
+                time.sleep(COALESCE)
 
 
 def main(argv: list[str] | None = None) -> int:
