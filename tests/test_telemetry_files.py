@@ -120,3 +120,30 @@ def test_text_appender_appends(tmp_path):
     out.write('{"c":3}\n')
     out.close()
     assert path.read_text() == '{"a":1}\n{"c":3}\n'
+
+
+def test_raw_file_round_trips_and_a_torn_record_is_cut(tmp_path):
+    from mavguide.telemetry.raw import RAW_NAME, RawAppender, parse_records, read_base
+
+    path = tmp_path / RAW_NAME
+    frame = _frame(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
+    raw = RawAppender(path, jsonl_lines=7)
+    raw.write(b"mavguide/r/state", 1.5, 1.25, b"application/json", b'{"t":1}', b"pub/0")
+    raw.write(b"mavguide/r/mavlink/HEARTBEAT", 2.5, math.nan, b"application/mavlink", frame, None)
+    with pytest.raises(LogFileError, match="another mavguide log"):
+        RawAppender(path, 0)
+    raw.close()
+    assert read_base(path) == 7
+    data = path.read_bytes()
+    records = [r for _, r in parse_records(data, 16)]
+    assert records == [("mavguide/r/state", 1.5, 1.25, "application/json", b'{"t":1}', "pub/0"),
+                       ("mavguide/r/mavlink/HEARTBEAT", 2.5, None, "application/mavlink", frame, None)]
+    with open(path, "ab") as f:  # a record cut short, as a kill can leave
+        f.write(data[16:30])
+    again = RawAppender(path, jsonl_lines=0)
+    assert again.repaired == 14 and again.size == len(data)
+    again.close()
+    assert read_base(path) == 7 and path.read_bytes() == data
+    path.write_bytes(b"not ours, longer than a header")
+    with pytest.raises(LogFileError, match="not a file written by mavguide log"):
+        RawAppender(path, 0)

@@ -1,15 +1,18 @@
 """``mavguide log``: write Zenoh telemetry to files, losing nothing that arrives.
 
-The files (in ``--out DIR``) are :mod:`~mavguide.telemetry.writer`'s: the JSONL,
-a CSV per JSON topic, a tlog per vehicle and ``telemetry.mcap``.
+The receive loop appends each sample, undecoded, to ``telemetry.raw``
+(:mod:`~mavguide.telemetry.raw`); a child process (:mod:`~mavguide.telemetry.derive`)
+writes :mod:`~mavguide.telemetry.writer`'s files from it: the JSONL, a CSV per JSON
+topic, a tlog per vehicle and ``telemetry.mcap``.
 
 Lossless path: publishers use CongestionControl.BLOCK and reliable delivery; the
 subscriber uses a bounded FIFO channel (a full channel back-pressures the
 publishers, it never drops).  The logger announces itself with the liveliness token
 ``mavguide/@alive/logger/<name>/<zid>`` once subscribed, and answers the barrier
 query publishers send before closing.  On stop it keeps the subscriber until the
-link is quiet, then writes everything left in the channel.  The JSONL leads the
-CSV and tlog files on disk, so a restarted logger rebuilds their tail from it.
+link is quiet, writes everything left in the channel, then waits for the deriver to
+have it all.  The raw file leads the JSONL, which leads the CSV and tlog files on
+disk, so a restarted logger rebuilds the tail of each from the one before.
 """
 from __future__ import annotations
 
