@@ -8,14 +8,17 @@ step (10 Hz).
   (raw Zenoh publishers, BLOCK, reliable) to a subscriber process that only
   counts (the same FIFO channel as the logger's): the rate Zenoh itself carries;
 - throughput: the same burst to a ``mavguide log`` process; rate from the first
-  publish to the last sample the logger wrote, the ratio to the raw rate, and the
-  loss (the logger's count and sequence gaps);
+  publish to the last sample the logger wrote to its primary file (``telemetry.raw``),
+  the ratio to the raw rate, and the loss (published but missing from the raw file or
+  the JSONL); ``jsonl msg/s``: the burst over the time until the deriving process has
+  written it all to the JSONL (and so the CSV and tlog; polled every 0.1 s);
 - latency: the mix at the landing's rate (50 steps/s); for each message, from
-  its publish timestamp to the moment its line is in the logger's jsonl (read
+  its publish timestamp to the moment its record is in the logger's raw file (read
   back by a tail thread polling every 0.2 ms), and to the logger's receive time;
-- memory: the logger's peak RSS (VmHWM) and this process's (the publisher's
-  queue lives here), the publisher's backlog (hwm: most messages queued at once)
-  and the messages dropped (publisher queue full, or received but not written).
+- memory: the peak RSS (VmHWM) of the logger's receive process, of its deriving process
+  and of this process (the publisher's queue lives here), the publisher's backlog (hwm:
+  most messages queued at once) and the messages dropped (publisher queue full, or
+  received but not written).
 
 - codecs: the JSON decoders and encoders the logger could use (json, orjson,
   msgspec), per payload of the mix, to show the choice (``--codecs``);

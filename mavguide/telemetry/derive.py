@@ -191,11 +191,16 @@ def derive(writer: LogWriter, raw_path: Path, start: int, wake_fd: int, flush_in
                     writer.flush()
                     last_flush = now
                 continue
-            writer.flush()  # caught up: what is derived is on its way to disk at once
-            last_flush = time.monotonic()
+            writer.flush_jsonl()  # caught up: the JSONL is on its way to disk at once
             if stopping:
+                writer.flush()
                 return
-            select.select([wake_fd], [], [])
+            if not select.select([wake_fd], [], [], flush_interval)[0]:
+                # Quiet for a flush interval: the CSV and tlog too (while samples keep coming,
+                # they are flushed every flush interval above).
+                writer.flush()
+                last_flush = time.monotonic()
+                select.select([wake_fd], [], [])
             if not os.read(wake_fd, 65536):
                 stopping = True  # read to the end once more, then finish
             else:

@@ -296,6 +296,10 @@ class LogWriter:
         if self._unsaved:
             self._save_checkpoint()
 
+    def flush_jsonl(self) -> None:
+        """Hand the JSONL alone to the operating system (the CSV and tlog records stay held)."""
+        self._jsonl.flush()
+
     def close(self) -> None:
         """Flush, sync and close every file, then release the directory."""
         try:
