@@ -32,7 +32,6 @@ import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.derive import Deriver
-from mavguide.telemetry.files import LogFileError
 from mavguide.telemetry.publisher import BARRIER
 from mavguide.telemetry.raw import MAX_HELD_BYTES, RAW_NAME, RawAppender, count_lines
 from mavguide.telemetry.writer import JSONL_NAME, LOCK_NAME, MCAP_NAME, LogStats, LogWriter
@@ -198,6 +197,8 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
     ------
     ConfigError, LogFileError
         Unusable configuration or output directory.
+    OSError
+        A write failed while logging (disk full), in this process or in the deriver.
     """
     keys.check_chunk(options.name, "--name")
     try:
@@ -223,8 +224,9 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
         finally:
             stats = deriver.close()
     if stats is None:
-        raise LogFileError(f"{options.out}: the deriving process failed; the JSONL, CSV and tlog files are "
-                           f"completed from {RAW_NAME} at the next start")
+        # A failure while logging (the disk), not a usage error: exit 1.
+        raise OSError(f"{options.out}: the deriving process failed; the JSONL, CSV and tlog files are "
+                      f"completed from {RAW_NAME} at the next start")
     if raw.repaired:
         stats.repaired = {RAW_NAME: raw.repaired, **stats.repaired}
     stats.dropped += dropped
