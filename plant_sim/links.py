@@ -117,12 +117,11 @@ class UdpLink:
         assert self.check is not None
         taken = []
         for m in msgs:
-            before = dict(self.check.refused)
-            if self.check.accept(m):
+            reason = self.check.refusal(m)
+            if reason is None:
                 taken.append(m)
                 continue
             self.counters.refused += 1
-            reason = next(r for r, n in self.check.refused.items() if n != before.get(r, 0))
             if reason not in self._refusals_said:
                 self._refusals_said.add(reason)
                 log.warning("%s: refused %s %s from %s (further refusals counted, not logged)",

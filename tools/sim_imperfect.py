@@ -21,9 +21,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mavguide.cli.node import guidance_knowledge  # noqa: E402
 from mavguide.defaults import PLANT_RATE, WIND_MODEL  # noqa: E402
 from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings  # noqa: E402
-from mavguide.guidance.engine import EngineSettings  # noqa: E402
 from mavguide.guidance.estimator import EstimatorSettings  # noqa: E402
 from mavguide.model.gusts import generate_gusts  # noqa: E402
 from mavguide.model.physics import FALCON9, Environment  # noqa: E402
@@ -36,14 +36,8 @@ RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 
 
 def known(profile: VehicleProfile, estimator: str, walk: float):
-    engine = EngineSettings(lag=profile.thrust_lag_ms / 1e3, delay=profile.thrust_delay_ms / 1e3,
-                            thrust_min=profile.thrust_min, thrust_max=profile.thrust_max,
-                            tilt_max_deg=profile.tilt_max_deg)
-    noisy = profile.sigma_r > 0 or profile.sigma_v > 0
-    if estimator == "observer" or (estimator == "auto" and not noisy):
-        return None, engine
-    return EstimatorSettings(sigma_r=max(profile.sigma_r, 1e-3), sigma_v=max(profile.sigma_v, 1e-3),
-                             delay=profile.sensor_delay_ms / 1e3, disturbance_walk=walk), engine
+    """What the node is told of the vehicle (the same function as ``mavguide node --profile``)."""
+    return guidance_knowledge(profile, estimator, walk)
 
 
 def fly(r0, v0, profile: VehicleProfile, settings: GuidanceSettings, seed: int, wind: str = "any",

@@ -149,8 +149,6 @@ def config_from_args(args):
 
 def known_vehicle(args):
     """The estimator and engine settings the profile's nominal figures give; UsageError if bad."""
-    from mavguide.guidance.engine import EngineSettings
-    from mavguide.guidance.estimator import EstimatorSettings
     from plant_sim.profile import PRESETS, ProfileError, profile_from_dict
 
     try:
@@ -160,15 +158,25 @@ def known_vehicle(args):
             profile = profile_from_dict(read_json_file(args.profile, "--profile"))
     except (ProfileError, ValueError) as exc:
         raise UsageError(f"--profile {args.profile}: {exc}") from None
+    return guidance_knowledge(profile, args.estimator, args.disturbance_walk)
+
+
+def guidance_knowledge(profile, estimator: str = "auto", disturbance_walk: float | None = None):
+    """``(EstimatorSettings or None, EngineSettings)`` from a profile's nominal figures: its sensor
+    noise and delay, engine lag, delay and bounds (never its errors). ``estimator``: auto
+    (the filter when the sensors are noisy), kalman or observer."""
+    from mavguide.guidance.engine import EngineSettings
+    from mavguide.guidance.estimator import EstimatorSettings
+
     engine = EngineSettings(lag=profile.thrust_lag_ms / 1000.0, delay=profile.thrust_delay_ms / 1000.0,
                             thrust_min=profile.thrust_min, thrust_max=profile.thrust_max,
                             tilt_max_deg=profile.tilt_max_deg)
     noisy = profile.sigma_r > 0.0 or profile.sigma_v > 0.0
-    if args.estimator == "observer" or (args.estimator == "auto" and not noisy):
+    if estimator == "observer" or (estimator == "auto" and not noisy):
         return None, engine
-    estimator = EstimatorSettings(sigma_r=max(profile.sigma_r, MIN_SIGMA), sigma_v=max(profile.sigma_v, MIN_SIGMA),
-                                  delay=profile.sensor_delay_ms / 1000.0, disturbance_walk=args.disturbance_walk)
-    return estimator, engine
+    walk = EstimatorSettings.disturbance_walk if disturbance_walk is None else disturbance_walk
+    return EstimatorSettings(sigma_r=max(profile.sigma_r, MIN_SIGMA), sigma_v=max(profile.sigma_v, MIN_SIGMA),
+                             delay=profile.sensor_delay_ms / 1000.0, disturbance_walk=walk), engine
 
 
 def main(argv: list[str]) -> int:

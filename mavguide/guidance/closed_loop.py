@@ -269,14 +269,12 @@ class ClosedLoopGuidance:
         """
         self.observe(t, r, v, applied=applied)
         start = t + lead + self.settings.engine.delay
-        if self.estimator is None:
-            t_plan, r_plan, v_plan, plan_lead = t, np.asarray(r, dtype=float), np.asarray(v, dtype=float), lead
-            plan_lead += self.settings.engine.delay
-        else:
+        if self.estimator is None:  # the state at t, the command applied from start
+            t_plan, r_plan, v_plan = t, np.asarray(r, dtype=float), np.asarray(v, dtype=float)
+        else:  # the state predicted to start
             t_plan, (r_plan, v_plan) = start, self.estimate(t, r, v, start)
-            plan_lead = 0.0
         new = self.update(t_plan, r_plan, v_plan)
-        a_c = self.command(t_plan, dt, r_plan, v_plan, lead=plan_lead)
+        a_c = self.command(t_plan, dt, r_plan, v_plan, lead=start - t_plan)
         self.issue(a_c, start=start)
         return a_c, new
 

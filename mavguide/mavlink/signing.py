@@ -120,14 +120,18 @@ class SignatureCheck:
 
     def accept(self, msg, wall: float | None = None) -> bool:
         """Whether to take ``msg``: signed with our key and fresh, or unsigned and allowed."""
+        return self.refusal(msg, wall) is None
+
+    def refusal(self, msg, wall: float | None = None) -> str | None:
+        """Why ``msg`` is refused (counted in ``refused``), or None if it is taken."""
         reason = self.check(bytes(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_srcComponent(), wall)
         if reason == "unsigned" and msg.get_type() in self.policy.unsigned:
-            return True
+            return None
         if reason is None:
             self.accepted_signed += 1
-            return True
+            return None
         self.refused[reason] = self.refused.get(reason, 0) + 1
-        return False
+        return reason
 
     def check(self, frame: bytes, system: int, component: int, wall: float | None = None) -> str | None:
         """None if ``frame`` is signed with our key and fresh; else ``unsigned``, ``bad signature``,
