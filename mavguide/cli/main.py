@@ -21,6 +21,7 @@ SUBCOMMANDS = {
     "plant-sim": ("mavguide.cli.plant", "the simulated vehicle (MAVLink 2 over UDP, like PX4 SITL)"),
     "link-proxy": ("mavguide.cli.link_proxy", "a faulty UDP link between the node and a vehicle"),
     "keygen": ("mavguide.cli.keygen", "write a MAVLink 2 signing key"),
+    "certs": ("mavguide.cli.certs", "write a CA and certificates for Zenoh TLS/mTLS"),
 }
 
 

@@ -1,0 +1,144 @@
+"""Certificates for Zenoh's TLS and mTLS transports: one private CA, one certificate per party.
+
+A small fleet's operator is its own certificate authority (the case Zenoh's TLS
+guide serves with minica): :func:`write_certificates` makes a CA, a server
+certificate for the router (its host names and addresses as subject alternative
+names, which clients verify), and a client certificate per party whose common
+name is what the router's access-control subjects match (``cert_common_names``).
+Keys are ECDSA P-256, which Zenoh's TLS library (rustls) accepts everywhere.
+Private keys are written readable by their owner only.
+"""
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from cryptography import x509
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+__all__ = ["CertificateError", "Issued", "write_certificates"]
+
+#: A party's name becomes a file name and a certificate common name.
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+CA_NAME = "ca"
+
+
+class CertificateError(ValueError):
+    """Certificates that cannot be written (bad name, existing file, unwritable folder)."""
+
+
+@dataclass(frozen=True)
+class Issued:
+    """The files written: the CA's certificate and each party's certificate and key."""
+
+    ca_certificate: Path
+    ca_key: Path
+    certificates: dict[str, tuple[Path, Path]]  # name -> (certificate, key)
+
+
+def _name(common_name: str) -> x509.Name:
+    return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
+
+
+def _alt_names(hosts: list[str]) -> list[x509.GeneralName]:
+    names: list[x509.GeneralName] = []
+    for host in hosts:
+        try:
+            names.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            names.append(x509.DNSName(host))
+    return names
+
+
+def _issue(common_name: str, issuer: tuple[x509.Name, ec.EllipticCurvePrivateKey] | None, days: int,
+           hosts: list[str] | None = None) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
+    """A certificate signed by ``issuer`` (self-signed CA when None); server usage when ``hosts``."""
+    key = ec.generate_private_key(ec.SECP256R1())
+    now = datetime.datetime.now(datetime.UTC)
+    subject = _name(common_name)
+    issuer_name, issuer_key = issuer if issuer else (subject, key)
+    builder = (x509.CertificateBuilder().subject_name(subject).issuer_name(issuer_name)
+               .public_key(key.public_key()).serial_number(x509.random_serial_number())
+               .not_valid_before(now - datetime.timedelta(minutes=5))
+               .not_valid_after(now + datetime.timedelta(days=days)))
+    is_ca = issuer is None
+    builder = builder.add_extension(x509.BasicConstraints(ca=is_ca, path_length=0 if is_ca else None), critical=True)
+    if is_ca:
+        builder = builder.add_extension(x509.KeyUsage(
+            digital_signature=True, key_cert_sign=True, crl_sign=True, content_commitment=False,
+            key_encipherment=False, data_encipherment=False, key_agreement=False, encipher_only=False,
+            decipher_only=False), critical=True)
+    else:
+        # Every party gets both usages: a Zenoh peer may be the listening or the connecting side.
+        builder = builder.add_extension(x509.ExtendedKeyUsage(
+            [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
+        alt = _alt_names(hosts or [common_name])
+        builder = builder.add_extension(x509.SubjectAlternativeName(alt), critical=False)
+    return builder.sign(issuer_key, hashes.SHA256()), key
+
+
+def _write(path: Path, data: bytes, secret: bool, overwrite: bool) -> None:
+    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | (0 if overwrite else os.O_EXCL)
+    try:
+        fd = os.open(path, flags, 0o600 if secret else 0o644)
+    except FileExistsError:
+        raise CertificateError(f"{path} exists (use --force to replace it)") from None
+    except OSError as exc:
+        raise CertificateError(f"cannot write {path}: {exc.strerror}") from None
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+
+
+def _pem(cert: x509.Certificate) -> bytes:
+    return cert.public_bytes(serialization.Encoding.PEM)
+
+
+def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
+    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                             serialization.NoEncryption())
+
+
+def write_certificates(folder: str | Path, names: list[str], hosts: list[str], *, days: int = 365,
+                       router: str = "router", overwrite: bool = False) -> Issued:
+    """Write ``ca.pem``/``ca.key`` and ``NAME.pem``/``NAME.key`` for ``router`` and each of ``names``.
+
+    The router's certificate names ``hosts`` (what clients dial, e.g. ``127.0.0.1``);
+    the others name their party, which is the common name an ACL subject matches.
+    """
+    parties = [router, *names]
+    for name in parties:
+        if not NAME_PATTERN.match(name) or name == CA_NAME:
+            raise CertificateError(f"certificate name {name!r}: use letters, digits, '_', '.', '-' (not 'ca')")
+    if len(set(parties)) != len(parties):
+        raise CertificateError(f"certificate names repeat: {', '.join(parties)}")
+    if not hosts:
+        raise CertificateError("the router needs at least one host name or address")
+    if not 1 <= days <= 3650:
+        raise CertificateError(f"days must be 1 to 3650, not {days}")
+    out = Path(folder)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CertificateError(f"cannot create {out}: {exc.strerror}") from None
+    if not overwrite:
+        existing = [p.name for name in [CA_NAME, *parties] for p in (out / f"{name}.pem", out / f"{name}.key")
+                    if p.exists()]
+        if existing:
+            raise CertificateError(f"{out} already has {', '.join(existing)} (use --force to replace them)")
+    ca_cert, ca_key = _issue("mavguide telemetry CA", None, days)
+    issued = Issued(out / f"{CA_NAME}.pem", out / f"{CA_NAME}.key", {})
+    _write(issued.ca_certificate, _pem(ca_cert), secret=False, overwrite=overwrite)
+    _write(issued.ca_key, _key_pem(ca_key), secret=True, overwrite=overwrite)
+    for name in parties:
+        cert, key = _issue(name, (ca_cert.subject, ca_key), days, hosts if name == router else None)
+        paths = (out / f"{name}.pem", out / f"{name}.key")
+        _write(paths[0], _pem(cert), secret=False, overwrite=overwrite)
+        _write(paths[1], _key_pem(key), secret=True, overwrite=overwrite)
+        issued.certificates[name] = paths
+    return issued
