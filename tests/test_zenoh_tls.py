@@ -11,18 +11,16 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import stat
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 import zenoh
 from conftest import MAVGUIDE
 from cryptography import x509
+from guarded import SAMPLES, attack_and_log, guarded_router
 
-from mavguide.telemetry.publisher import TelemetryPublisher
 from mavguide.telemetry.tls import CertificateError, write_certificates
 from plant_sim.harness import child_env, free_port
 
@@ -55,55 +53,21 @@ def configs(tmp_path: Path, port: int) -> dict[str, Path]:
     return out
 
 
-def session(path: Path) -> zenoh.Session:
-    # Relative certificate paths in the files resolve against the working directory, as for a user.
-    return zenoh.open(zenoh.Config.from_file(str(path)))
-
-
 @pytest.mark.integration
 @pytest.mark.timeout(120)
 def test_only_the_fleets_certified_publisher_is_logged(tmp_path, monkeypatch):
     files = configs(tmp_path, free_port())
-    monkeypatch.chdir(tmp_path)
-    out = tmp_path / "log"
-    router = subprocess.Popen([*MAVGUIDE, "router", "--zenoh-config", "router.json5"], cwd=tmp_path,
-                              env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    logger = None
-    try:
-        time.sleep(1.0)
-        logger = subprocess.Popen([*MAVGUIDE, "log", "--out", str(out), "--name", "L", "--zenoh-config",
-                                   "logger.json5"], cwd=tmp_path, env=child_env(), stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True)
+    monkeypatch.chdir(tmp_path)  # the configs name their certificates relative to their folder, as for a user
+
+    def strangers_do_not_connect():
         for stranger in ("rogue", "plain"):
             with pytest.raises(zenoh.ZError):
-                session(files[stranger])  # a certificate from another CA, or no TLS at all: no connection
-        guest = session(files["guest"])
-        try:
-            token = guest.liveliness().declare_token("mavguide/@alive/logger/fake/0")
-            with TelemetryPublisher("rocket1", zenoh.Config.from_file("node.json5"), expect_loggers=2,
-                                    wait_timeout=3.0, name="doubter") as doubter:
-                assert doubter.loggers_ready is False  # the guest's token does not pass for a logger
-            with TelemetryPublisher("rocket1", zenoh.Config.from_file("node.json5"), expect_loggers=1,
-                                    wait_timeout=20.0, name="node") as tm:
-                assert tm.loggers_ready
-                for i in range(20):
-                    tm.publish_json("state", {"i": i, "who": "node"})
-                    guest.put("mavguide/rocket1/state", json.dumps({"i": i, "who": "guest"}),
-                              encoding=zenoh.Encoding.APPLICATION_JSON)
-                    time.sleep(0.02)
-                time.sleep(1.0)
-            token.undeclare()
-        finally:
-            guest.close()
-    finally:
-        if logger is not None:
-            logger.send_signal(signal.SIGINT)
-            logger.communicate(timeout=20)
-        router.send_signal(signal.SIGINT)
-        router.communicate(timeout=20)
-    records = [json.loads(line) for line in (out / "telemetry.jsonl").read_text().splitlines()]
-    states = [r["payload"] for r in records if r["key"] == "mavguide/rocket1/state"]
-    assert [s["who"] for s in states] == ["node"] * 20, states[:3]
+                zenoh.open(zenoh.Config.from_file(str(files[stranger])))
+
+    router = guarded_router(files["router"], tmp_path)
+    states = attack_and_log(router, files["logger"], files["node"], files["guest"], tmp_path / "log", tmp_path,
+                            before_guest=strangers_do_not_connect)
+    assert [s["who"] for s in states] == ["node"] * SAMPLES, states[:3]
 
 
 def test_certificates_chain_to_the_ca_and_name_their_party(tmp_path):
