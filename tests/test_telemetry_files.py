@@ -86,7 +86,7 @@ def test_repair_tlog_torn_and_foreign(tmp_path):
 def test_csv_fixed_columns_extra_and_reopen(tmp_path):
     path = tmp_path / "v.event.csv"
     csv_file = CsvAppender(path)
-    csv_file.write(1.0, None, {"event": "armed", "t": 0.5})
+    csv_file.write(1.0, None, {"event": "armed", "t": 0.5}, "a1b2", 7)
     csv_file.write(2.0, 2.0, {"event": "mode", "t": 1.0, "mode": "line\nbreak"})
     csv_file.close()
     with open(path, "a") as f:
@@ -96,9 +96,20 @@ def test_csv_fixed_columns_extra_and_reopen(tmp_path):
     csv_file.write(4.0, 4.0, {"event": "landed", "t": 2.0})
     csv_file.close()
     lines = path.read_text().splitlines()
-    assert lines[0] == "rx,ts,event,t,extra"
+    assert lines[0] == "rx,ts,event,t,zid,eid,extra"
     assert len(lines) == 4
+    assert lines[1] == "1.0,,armed,0.5,a1b2,7,"  # the publisher of every row (empty: none known)
+    assert lines[2].startswith("2.0,2.0,mode,1.0,,,")
     assert '"{""mode"": ""line\\nbreak""}"' in lines[2]
+
+
+def test_csv_of_an_older_logger_keeps_its_columns(tmp_path):
+    path = tmp_path / "v.event.csv"
+    path.write_text("rx,ts,event,t,extra\n1.0,,armed,0.5,\n")
+    csv_file = CsvAppender(path)
+    csv_file.write(2.0, 2.0, {"event": "landed", "t": 2.0}, "a1b2", 7)
+    csv_file.close()
+    assert path.read_text().splitlines()[1:] == ["1.0,,armed,0.5,", "2.0,2.0,landed,2.0,"]
 
 
 def test_csv_refuses_foreign_file(tmp_path):
@@ -123,21 +134,21 @@ def test_text_appender_appends(tmp_path):
 
 
 def test_raw_file_round_trips_and_a_torn_record_is_cut(tmp_path):
-    from mavguide.telemetry.raw import RAW_NAME, RawAppender, parse_records, read_base
+    from mavguide.telemetry.raw import NONE, RAW_NAME, RawAppender, parse_records, read_base
 
     path = tmp_path / RAW_NAME
     frame = _frame(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
     raw = RawAppender(path, jsonl_lines=7)
-    raw.write(b"mavguide/r/state", 1.5, 1.25, b"application/json", b'{"t":1}', b"pub/0")
-    raw.write(b"mavguide/r/mavlink/HEARTBEAT", 2.5, math.nan, b"application/mavlink", frame, None)
+    raw.write(b"mavguide/r/state", 1.5, 1.25, b"application/json", b'{"t":1}', b"pub/0", b"a1b2", 7)
+    raw.write(b"mavguide/r/mavlink/HEARTBEAT", 2.5, math.nan, b"application/mavlink", frame, None, None, NONE)
     with pytest.raises(LogFileError, match="another mavguide log"):
         RawAppender(path, 0)
     raw.close()
     assert read_base(path) == 7
     data = path.read_bytes()
     records = [r for _, r in parse_records(data, 16)]
-    assert records == [("mavguide/r/state", 1.5, 1.25, "application/json", b'{"t":1}', "pub/0"),
-                       ("mavguide/r/mavlink/HEARTBEAT", 2.5, None, "application/mavlink", frame, None)]
+    assert records == [("mavguide/r/state", 1.5, 1.25, "application/json", b'{"t":1}', "pub/0", "a1b2", 7),
+                       ("mavguide/r/mavlink/HEARTBEAT", 2.5, None, "application/mavlink", frame, None, None, None)]
     with open(path, "ab") as f:  # a record cut short, as a kill can leave
         f.write(data[16:30])
     again = RawAppender(path, jsonl_lines=0)

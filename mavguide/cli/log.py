@@ -47,6 +47,11 @@ def build_parser() -> ArgumentParser:
     limits.add_argument("--queue", type=int_range(16, 1 << 20), default=4096, metavar="N",
                         help="samples the subscriber's channel holds before publishers are "
                              "back-pressured, in [16, 1048576] (default: %(default)s)")
+    limits.add_argument("--max-lag", type=int_range(1, 1 << 20), default=1024, metavar="MIB",
+                        help="MiB of telemetry.raw the deriving process (JSONL, CSV, tlog) may be behind "
+                             "the receive loop, in [1, 1048576]; beyond it publishers are back-pressured. "
+                             "On disk, not in memory: it bounds how late those files are and how long a "
+                             "stop waits for them (default: %(default)s)")
     limits.add_argument("--max-open-files", type=int_range(1, 4096), default=LOG_MAX_OPEN_FILES, metavar="N",
                         help="CSV and tlog files open at once, in [1, 4096]; the least recently "
                              "used is closed and reopened on demand (default: %(default)s)")
@@ -86,7 +91,8 @@ def main(argv: list[str]) -> int:
                             capacity=args.queue, max_open=args.max_open_files,
                             max_files=args.max_files, max_keys=args.max_keys,
                             drain_timeout=args.drain_timeout, mcap=not args.no_mcap,
-                            chunk_interval=args.chunk_interval, tlog_clock=args.tlog_clock)
+                            chunk_interval=args.chunk_interval, tlog_clock=args.tlog_clock,
+                            max_lag=args.max_lag << 20)
     if args.name:
         options.name = args.name
     try:

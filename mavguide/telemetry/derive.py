@@ -39,9 +39,10 @@ from mavguide.telemetry.writer import JSONL_NAME, LogStats, LogWriter
 __all__ = ["Deriver", "derive"]
 
 READ_BLOCK = 1 << 20
-#: Most bytes of the raw file the deriver may be behind the receive loop (about 95000 samples of a
-#: landing): a burst up to that is taken at the receive loop's speed, longer ones at the deriver's.
-MAX_LAG = 16 << 20
+#: Default of the most bytes of the raw file the deriver may be behind the receive loop (about 4.5
+#: million samples of a landing, 2-3 minutes of deriving): a burst up to that is taken at the receive
+#: loop's speed, longer ones at the deriver's.  The lag is on disk: the deriver reads 1 MiB at a time.
+MAX_LAG = 1 << 30
 NICENESS = 5
 COALESCE = 0.01  # s, the longest a caught-up deriver waits after a wake-up
 ENTRY = "import sys; from mavguide.telemetry.derive import main; sys.exit(main())"
@@ -106,14 +107,14 @@ class Deriver:
                 self.progress = int(lines[-1])
             block = False
 
-    def keep_up(self, written: int) -> None:
-        """Wait while it is more than ``MAX_LAG`` bytes of the raw file behind ``written``.
+    def keep_up(self, written: int, max_lag: int = MAX_LAG) -> None:
+        """Wait while it is more than ``max_lag`` bytes of the raw file behind ``written``.
 
         The receive loop then stops taking samples: the channel fills and the publishers
         are back-pressured, as when the receive loop itself is the slower.
         """
         self._read_progress(block=False)
-        while written - self.progress > MAX_LAG and not self._gone:
+        while written - self.progress > max_lag and not self._gone:
             self._read_progress(block=True)
 
     def wake(self) -> None:

@@ -278,6 +278,8 @@ def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
 
 
 _NUMBERS = (float, int)
+#: The CSV columns after the payload's: the publishing session and its publisher.
+IDENTITY_COLUMNS = ("zid", "eid")
 
 
 def _cell(value) -> str:
@@ -297,11 +299,13 @@ def _cell(value) -> str:
 
 
 class CsvAppender(_HeldAppender):
-    """One CSV per topic: ``rx``, ``ts``, the flattened fields of the first row, ``extra``.
+    """One CSV per topic: ``rx``, ``ts``, the flattened fields of the first row, ``zid``, ``eid``, ``extra``.
 
-    The columns are fixed by the file's header (the first row's fields, or the
-    existing header when appending); fields a later row adds go, as JSON, in
-    the ``extra`` column, so nothing is lost and every row has every column.
+    ``zid`` and ``eid`` name the publishing session and its publisher (empty when the
+    sample carried no source info); a file an older logger started, without them,
+    keeps its columns.  The columns are fixed by the file's header (the first row's
+    fields, or the existing header when appending); fields a later row adds go, as
+    JSON, in the ``extra`` column, so nothing is lost and every row has every column.
     ``repair=False, columns=...`` reopens a file this process closed, without
     reading it again.
     """
@@ -312,11 +316,12 @@ class CsvAppender(_HeldAppender):
         self.path = path
         self.repaired = repair_text(path) if repair else 0
         self.columns: list[str] | None = columns or self._read_header()
-        self._known: set[str] = set(self.columns[2:-1]) if self.columns else set()
+        self._identity = self.columns is None or self.columns[-3:] == [*IDENTITY_COLUMNS, "extra"]
+        self._cells = self.columns[2:-3 if self._identity else -1] if self.columns else []
+        self._known: set[str] = set(self._cells)
         self._file = open(path, "a", encoding="utf-8", newline="")
         self._held: list[str] = []
         self.held_bytes = 0
-        self._cells = self.columns[2:-1] if self.columns else []
         self._shape: tuple[list[str], list[int]] | None = None  # set by the first row this appender writes
         self._csv = csv.writer(_HeldRows(self), lineterminator="\n")  # rows straight into the held list
 
@@ -330,21 +335,23 @@ class CsvAppender(_HeldAppender):
                                "move it away or log to another directory")
         return header
 
-    def write(self, rx: float, ts: float | None, payload: dict) -> None:
+    def write(self, rx: float, ts: float | None, payload: dict, zid: str | None = None,
+              eid: int | None = None) -> None:
         head = [repr(rx), "" if ts is None else repr(ts)]
+        identity = ["" if zid is None else zid, "" if eid is None else eid] if self._identity else []
         cells = self._shaped(payload) if self._shape is not None else None
         if cells is not None:
-            self._csv.writerow(head + cells)
+            self._csv.writerow(head + cells + identity + [""])  # "": nothing extra
             return
         flat = flatten(payload)
         if self.columns is None:
-            self.columns = ["rx", "ts", *flat, "extra"]
+            self.columns = ["rx", "ts", *flat, *IDENTITY_COLUMNS, "extra"]
             self._known = set(flat)
             self._cells = list(flat)
             self._csv.writerow(self.columns)
             self._shape = _shape_of(payload)
         # Numbers go to the csv writer as they are (it writes floats with repr, like _cell).
-        row = head + [v if type(v) in _NUMBERS else _cell(v) for v in map(flat.get, self._cells)]
+        row = head + [v if type(v) in _NUMBERS else _cell(v) for v in map(flat.get, self._cells)] + identity
         if flat.keys() == self._known:
             row.append("")
         else:
@@ -374,7 +381,6 @@ class CsvAppender(_HeldAppender):
                 if kind is list or kind is dict:
                     return None
                 cells.append(x if kind in _NUMBERS else _cell(x))
-        cells.append("")  # nothing extra
         return cells
 
 

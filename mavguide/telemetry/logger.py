@@ -31,9 +31,9 @@ import zenoh
 import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
-from mavguide.telemetry.derive import Deriver
+from mavguide.telemetry.derive import MAX_LAG, Deriver
 from mavguide.telemetry.publisher import BARRIER
-from mavguide.telemetry.raw import MAX_HELD_BYTES, RAW_NAME, RawAppender, count_lines
+from mavguide.telemetry.raw import MAX_HELD_BYTES, NONE, RAW_NAME, RawAppender, count_lines
 from mavguide.telemetry.writer import JSONL_NAME, LOCK_NAME, MCAP_NAME, LogStats, LogWriter
 
 __all__ = ["LoggerOptions", "run_logger", "summary", "LogWriter", "LogStats", "JSONL_NAME", "LOCK_NAME",
@@ -78,6 +78,10 @@ class LoggerOptions:
         Longest time an MCAP chunk stays open, seconds (what a SIGKILL can cost the MCAP).
     tlog_clock : str
         ``wall`` or ``vehicle``: the tlog's time stamps (see :class:`LogWriter`).
+    max_lag : int
+        Most bytes of ``telemetry.raw`` the deriver may be behind the receive loop; beyond
+        it the receive loop waits (the publishers are back-pressured).  The lag is on disk,
+        not in memory: it bounds how late the derived files are and how long a stop takes.
     """
 
     key: str = "mavguide/**"
@@ -94,21 +98,23 @@ class LoggerOptions:
     mcap: bool = True
     chunk_interval: float = 1.0
     tlog_clock: str = "wall"
+    max_lag: int = MAX_LAG
 
 
 class _Receiver:
     """The receive loop's state: the raw file, the deriver to wake, the last arrival."""
 
-    def __init__(self, raw: RawAppender, deriver: Deriver):
+    def __init__(self, raw: RawAppender, deriver: Deriver, max_lag: int):
         self.raw = raw
         self.deriver = deriver
+        self.max_lag = max_lag
         self.last_sample = time.monotonic()
         self.received = 0
 
     def flush(self) -> None:
         if self.raw.flush():
             self.deriver.wake()
-            self.deriver.keep_up(self.raw.size)
+            self.deriver.keep_up(self.raw.size, self.max_lag)
 
 
 def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None:
@@ -120,6 +126,7 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None
     write = raw.write
     nan = math.nan
     key_bytes: dict[str, bytes] = {}
+    zid_bytes: dict[zenoh.ZenohId, bytes] = {}  # a ZenohId compares and hashes by value
     last_flush = time.monotonic()
     recv, try_recv = handler.recv, handler.try_recv
     while True:
@@ -135,11 +142,23 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None
                 kb = key.encode()
                 if len(key_bytes) < LOG_MAX_KEYS:
                     key_bytes[key] = kb
+            info = sample.source_info
+            if info is None:
+                zb, eid = None, NONE
+            else:
+                gid = info.source_id
+                zid = gid.zid
+                zb = zid_bytes.get(zid)
+                if zb is None:
+                    zb = str(zid).encode()
+                    if len(zid_bytes) < LOG_MAX_KEYS:
+                        zid_bytes[zid] = zb
+                eid = gid.eid
             stamp = sample.timestamp
             attachment = sample.attachment
             write(kb, time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
                   str(sample.encoding).encode(), sample.payload.to_bytes(),
-                  None if attachment is None else attachment.to_bytes())
+                  None if attachment is None else attachment.to_bytes(), zb, eid)
             count += 1
             if raw.held_bytes > MAX_HELD_BYTES:
                 rx.flush()
@@ -215,7 +234,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
     except BaseException:
         raw.close()
         raise
-    rx = _Receiver(raw, deriver)
+    rx = _Receiver(raw, deriver, options.max_lag)
     try:
         failure, dropped = _receive(options, config, stop, on_ready, rx)
     finally:

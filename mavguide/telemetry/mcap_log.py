@@ -10,6 +10,11 @@ stop the file gets its summary and footer (indexed: seekable in every tool).
 Every message carries ``log_time`` (the logger's receive time) and
 ``publish_time`` (the publisher's Zenoh timestamp; the receive time when there
 is none), in ns since the Unix epoch, and ``sequence`` (the publisher's counter).
+MCAP has no per-message metadata, so the publisher's identity is the channel's: each
+topic gets one channel per publisher (Zenoh session ``zid`` and publisher ``eid``,
+from the sample's source info), whose metadata ``zenoh.zid`` and ``zenoh.eid`` name
+it (empty: the samples had no source info).  With one publisher per topic, as in a
+landing, that is one channel per topic.
 
 The JSONL is the record the logger trusts: a logger that finds an MCAP file at
 start rebuilds it from the JSONL (:func:`rebuild`), so it always matches it.
@@ -61,7 +66,10 @@ class McapLog:
         self._file = os.fdopen(fd, "wb")  # flushed to the OS as each chunk is closed (Writer.flush)
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="mavguide")
-        self._ids: dict[str, int] = {}
+        self._ids: dict[tuple[str, tuple[str | None, int | None]], int] = {}
+        self._schemas: dict[tuple[str, str, bytes], int] = {}  # a schema is shared by its publishers' channels
+        #: ``(zid, eid)`` of the sample being fed: the channel of every message it makes.
+        self.origin: tuple[str | None, int | None] = (None, None)
         self._add = self._writer.add_message
         self._last_chunk = time.monotonic()
         self._pending = 0
@@ -69,18 +77,23 @@ class McapLog:
         self.view = TelemetryView(self._emit)
 
     def _emit(self, channel: Channel, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None:
-        cid = self._ids.get(channel.topic)
+        key = (channel.topic, self.origin)
+        cid = self._ids.get(key)
         if cid is None:
-            cid = self._ids[channel.topic] = self._register(channel)
+            cid = self._ids[key] = self._register(channel)
         self._add(cid, log_ns, data, pub_ns, seq)
         self._pending += 1
 
     def _register(self, channel: Channel) -> int:
         schema_id = 0
         if channel.schema_encoding:
-            schema_id = self._writer.register_schema(channel.schema_name, channel.schema_encoding,
-                                                     channel.schema_data)
-        return self._writer.register_channel(channel.topic, channel.message_encoding, schema_id)
+            schema = (channel.schema_name, channel.schema_encoding, channel.schema_data)
+            schema_id = self._schemas.get(schema, 0)
+            if not schema_id:
+                schema_id = self._schemas[schema] = self._writer.register_schema(*schema)
+        zid, eid = self.origin
+        metadata = {"zenoh.zid": zid or "", "zenoh.eid": "" if eid is None else str(eid)}
+        return self._writer.register_channel(channel.topic, channel.message_encoding, schema_id, metadata)
 
     def json_sample(self, key: str, vehicle: str | None, topic: str, rx: float, ts: float | None,
                     seq: int, text: bytes, decoded) -> None:

@@ -384,8 +384,13 @@ class TelemetryPublisher:
         return True
 
     def _deliver(self) -> None:
-        """Delivery thread: put every queued message, in order, until _STOP."""
-        publishers: dict[str, zenoh.Publisher] = {}
+        """Delivery thread: put every queued message, in order, until _STOP.
+
+        Every sample carries the source info ``(publisher id, count)``: the publisher id names
+        this session (its zid) and the key's publisher (its eid), which loggers record in every
+        record (Zenoh sends it only when the publisher sets it).
+        """
+        publishers: dict[str, tuple[zenoh.Publisher, zenoh.EntityGlobalId, list[int]]] = {}
         session = self._session
         assert session is not None  # the thread starts once the session is open
         while True:
@@ -394,13 +399,17 @@ class TelemetryPublisher:
                 break
             key, payload, encoding, stamp, attachment = item
             try:
-                pub = publishers.get(key)
-                if pub is None:
-                    pub = publishers[key] = session.declare_publisher(
+                entry = publishers.get(key)
+                if entry is None:
+                    pub = session.declare_publisher(
                         key, encoding=zenoh.Encoding(encoding),
                         congestion_control=zenoh.CongestionControl.BLOCK,
                         reliability=zenoh.Reliability.RELIABLE)
-                pub.put(payload, timestamp=stamp, attachment=attachment)
+                    entry = publishers[key] = (pub, pub.id, [0])
+                pub, gid, sn = entry
+                pub.put(payload, timestamp=stamp, attachment=attachment,
+                        source_info=zenoh.SourceInfo(gid, sn[0]))
+                sn[0] += 1
                 self._stats.delivered += 1
             except zenoh.ZError as exc:
                 self._count_failed()

@@ -4,9 +4,11 @@ The receive loop of ``mavguide log`` only appends here; the JSONL, CSV and tlog
 files are derived from it by a follower process (:mod:`~mavguide.telemetry.derive`).
 Layout: a header (``MAGIC``, then the JSONL's line count when the file was created,
 u64 little-endian: the JSONL lines no record of this file stands for), then records:
-``RECORD`` (payload, key, encoding and source lengths; receive and publish times,
-NaN for none; a source of length ``NO_SOURCE`` is none), then the key, encoding,
-source and payload bytes.  Records reach the file whole, in one ``write`` per
+``RECORD`` (payload, key, encoding, source and zid lengths, the publisher's entity id;
+receive and publish times, NaN for none; a source or zid of length ``NONE`` is none),
+then the key, encoding, source, zid and payload bytes.  ``zid`` and ``eid`` are the
+publishing session's Zenoh id and its publisher's entity id, from the sample's source
+info (``docs/telemetry.md``, "Who published it").  Records reach the file whole, in one ``write`` per
 flush, so a killed logger leaves whole records (a torn last one is cut off on
 reopen, :func:`repair_raw`).
 """
@@ -21,18 +23,18 @@ from pathlib import Path
 
 from mavguide.telemetry.files import LogFileError
 
-__all__ = ["RAW_NAME", "RawAppender", "RawRecord", "parse_records", "repair_raw", "read_base", "count_lines"]
+__all__ = ["RAW_NAME", "RawAppender", "RawRecord", "parse_records", "repair_raw", "read_base", "count_lines", "NONE"]
 
 RAW_NAME = "telemetry.raw"
-MAGIC = b"MGRAW1\n\0"
+MAGIC = b"MGRAW2\n\0"
 HEADER = struct.Struct("<8sQ")
-RECORD = struct.Struct("<IIIIdd")
-NO_SOURCE = 0xFFFFFFFF
+RECORD = struct.Struct("<IIIIIIdd")
+NONE = 0xFFFFFFFF  # the length of an absent source or zid, the eid of an absent source info
 #: Bytes of records held in memory before they are written (bounded memory under a burst).
 MAX_HELD_BYTES = 1 << 20
 
-#: ``(key, rx, ts, encoding, payload, source)``: the arguments of :meth:`LogWriter.write`.
-RawRecord = tuple[str, float, "float | None", str, bytes, "str | None"]
+#: ``(key, rx, ts, encoding, payload, source, zid, eid)``: the arguments of :meth:`LogWriter.write`.
+RawRecord = tuple[str, float, "float | None", str, bytes, "str | None", "str | None", "int | None"]
 
 
 def count_lines(path: Path) -> int:
@@ -50,20 +52,25 @@ def parse_records(data: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int,
     """``(end, record)`` for each whole record of ``data`` from ``pos`` (a torn last one is left)."""
     size = len(data)
     head = RECORD.size
+    unpack = RECORD.unpack_from
     while pos + head <= size:
-        n_payload, n_key, n_enc, n_src, rx, ts = RECORD.unpack_from(data, pos)
+        n_payload, n_key, n_enc, n_src, n_zid, eid, rx, ts = unpack(data, pos)
         start = pos + head
-        src_len = 0 if n_src == NO_SOURCE else n_src
-        end = start + n_key + n_enc + src_len + n_payload
+        src_len = 0 if n_src == NONE else n_src
+        zid_len = 0 if n_zid == NONE else n_zid
+        end = start + n_key + n_enc + src_len + zid_len + n_payload
         if end > size:
             return
         key = bytes(data[start:start + n_key]).decode()
         start += n_key
         encoding = bytes(data[start:start + n_enc]).decode()
         start += n_enc
-        source = None if n_src == NO_SOURCE else bytes(data[start:start + n_src]).decode()
+        source = None if n_src == NONE else bytes(data[start:start + n_src]).decode()
         start += src_len
-        yield end, (key, rx, None if math.isnan(ts) else ts, encoding, bytes(data[start:end]), source)
+        zid = None if n_zid == NONE else bytes(data[start:start + n_zid]).decode()
+        start += zid_len
+        yield end, (key, rx, None if math.isnan(ts) else ts, encoding, bytes(data[start:end]), source, zid,
+                    None if eid == NONE else eid)
         pos = end
 
 
@@ -76,6 +83,9 @@ def read_base(path: Path) -> int | None:
     if len(data) < HEADER.size:
         return None
     magic, base = HEADER.unpack(data)
+    if magic.startswith(b"MGRAW") and magic != MAGIC:
+        raise LogFileError(f"{path}: written by another version of mavguide log ({magic[:6].decode()}); "
+                           "move it away or log to another directory")
     if magic != MAGIC:
         raise LogFileError(f"{path}: not a file written by mavguide log; move it away or log to another directory")
     return base
@@ -127,20 +137,27 @@ class RawAppender:
         self.held_bytes = 0
         self.size = os.fstat(self._fd).st_size  # bytes written
 
-    def write(self, key: bytes, rx: float, ts: float, encoding: bytes, payload: bytes, source: bytes | None) -> None:
-        """Hold one record (``ts``: NaN for none); written whole at the next :meth:`flush`.
+    def write(self, key: bytes, rx: float, ts: float, encoding: bytes, payload: bytes, source: bytes | None,
+              zid: bytes | None, eid: int) -> None:
+        """Hold one record (``ts``: NaN for none; ``eid``: ``NONE`` for none); written whole at the next
+        :meth:`flush`.
 
         The caller flushes once ``held_bytes`` passes ``MAX_HELD_BYTES``.
         """
         # The parts are joined at the flush: no bytes are copied per sample here.
-        if source is None:
-            self._held += (RECORD.pack(len(payload), len(key), len(encoding), NO_SOURCE, rx, ts), key, encoding,
-                           payload)
-            self.held_bytes += RECORD.size + len(key) + len(encoding) + len(payload)
-        else:
-            self._held += (RECORD.pack(len(payload), len(key), len(encoding), len(source), rx, ts), key, encoding,
-                           source, payload)
-            self.held_bytes += RECORD.size + len(key) + len(encoding) + len(source) + len(payload)
+        parts = [b"", key, encoding]
+        size = RECORD.size + len(key) + len(encoding) + len(payload)
+        if source is not None:
+            parts.append(source)
+            size += len(source)
+        if zid is not None:
+            parts.append(zid)
+            size += len(zid)
+        parts[0] = RECORD.pack(len(payload), len(key), len(encoding), NONE if source is None else len(source),
+                               NONE if zid is None else len(zid), eid, rx, ts)
+        parts.append(payload)
+        self._held += parts
+        self.held_bytes += size
 
     def flush(self) -> bool:
         """Write the held records; True if there were any."""

@@ -50,6 +50,8 @@ def _feed(r: dict, mcap: McapLog) -> bool:
         return False
     vehicle, topic = keys.split_key(key)
     seq = sequence_of(r.get("src"))
+    zid, eid = r.get("zid"), r.get("eid")
+    mcap.origin = (zid if isinstance(zid, str) else None, eid if type(eid) is int else None)
     frame = r.get("frame")
     if isinstance(frame, str):  # undecodable frames too: the raw channel has every frame
         try:

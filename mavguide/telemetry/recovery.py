@@ -28,7 +28,7 @@ def missing_records(out: Path, jsonl: Path, start: int) -> Iterator[tuple[str, t
 
     Only the JSONL from byte ``start`` is read (twice: first to find, per file,
     the line of the last record the file holds, then to yield the lines after
-    it).  The arguments are ``(rx, ts, payload)`` for a CSV, ``(stamp, packet)``
+    it).  The arguments are ``(rx, ts, payload, zid, eid)`` for a CSV, ``(stamp, packet)``
     for a tlog, and None for a frame whose bytes the JSONL does not hold.
     """
     last: dict[str, tuple | None] = {}
@@ -91,7 +91,9 @@ def _derived(r: dict) -> tuple[str, str, tuple, tuple | None] | None:
         if not isinstance(payload, dict):
             return None
         match = (repr(rx), "" if ts is None else repr(ts))  # as the CSV writes them
-        return csv_name(key, vehicle, topic), "csv", match, (rx, ts, payload)
+        zid, eid = r.get("zid"), r.get("eid")
+        identity = (zid if isinstance(zid, str) else None, eid if type(eid) is int else None)
+        return csv_name(key, vehicle, topic), "csv", match, (rx, ts, payload, *identity)
     if not vehicle:
         return None
     name = f"{vehicle}.tlog"

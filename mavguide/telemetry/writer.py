@@ -185,8 +185,12 @@ class LogWriter:
             self._open_mcap(chunk_interval)
 
     def write(self, key: str, rx: float, ts: float | None, encoding: str, payload: bytes,
-              source: str | None) -> None:
-        """Write one sample to the jsonl and to its CSV or tlog (the MCAP follows the JSONL)."""
+              source: str | None, zid: str | None = None, eid: int | None = None) -> None:
+        """Write one sample to the jsonl and to its CSV or tlog (the MCAP follows the JSONL).
+
+        ``zid``, ``eid``: the publishing session and its publisher, from the sample's source info
+        (None: the sample had none), kept in every record.
+        """
         self._count(key)
         if source:
             self._track_seq(source)
@@ -194,9 +198,9 @@ class LogWriter:
         # The line is assembled by hand: this runs for every sample, and a JSON
         # payload is copied as received instead of being encoded a second time.
         head = (f'{{"key":{key_json},"rx":{rx!r},"ts":{"null" if ts is None else repr(ts)},'
-                f'"src":{_src_json(source)}').encode()
+                f'"src":{_src_json(source)},"zid":{_src_json(zid)},"eid":{"null" if eid is None else eid}').encode()
         if encoding.startswith(keys.JSON_ENCODING):
-            tail = self._write_json(key, vehicle, topic, rx, ts, payload)
+            tail = self._write_json(key, vehicle, topic, rx, ts, payload, zid, eid)
         elif encoding.startswith(keys.MAVLINK_ENCODING):
             tail = self._write_mavlink(key, vehicle, rx, ts, payload)
         else:
@@ -234,7 +238,7 @@ class LogWriter:
         return appender
 
     def _write_json(self, key: str, vehicle: str | None, topic: str, rx: float,
-                    ts: float | None, payload: bytes) -> bytes:
+                    ts: float | None, payload: bytes, zid: str | None, eid: int | None) -> bytes:
         try:
             decoded = loads(payload)
         except ValueError as exc:  # invalid UTF-8 and invalid JSON alike
@@ -244,7 +248,7 @@ class LogWriter:
         if type(decoded) is dict:
             appender = self._derived(csv_name(key, vehicle, topic))
             if appender is not None:
-                appender.write(rx, ts, decoded)
+                appender.write(rx, ts, decoded, zid, eid)
         return b',"payload":' + payload
 
     def _write_mavlink(self, key: str, vehicle: str | None, rx: float, ts: float | None, payload: bytes) -> bytes:
