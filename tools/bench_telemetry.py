@@ -15,8 +15,11 @@ step (10 Hz).
 - latency: the mix at the landing's rate (50 steps/s); for each message, from
   its publish timestamp to the moment its record is in the logger's raw file (read
   back by a tail thread polling every 0.2 ms), and to the logger's receive time;
-- memory: the peak RSS (VmHWM) of the logger's receive process, of its deriving process
-  and of this process (the publisher's queue lives here), the publisher's backlog (hwm:
+- sustained: with ``--messages 1000000`` (10 s at full rate) the burst is a long run: the
+  rate, its ratio to the raw rate of the same run, and the peak memory show whether the
+  logger keeps up for long (the burst repeats a cycle of 20000 messages encoded beforehand);
+- memory: the peak RSS (VmHWM) of the logger's receive process (taken once the burst is in
+  the raw file), of its deriving process, of the MCAP writer and of this process (the publisher's queue lives here), the publisher's backlog (hwm:
   most messages queued at once) and the messages dropped (publisher queue full, or
   received but not written).
 
@@ -58,6 +61,8 @@ from mavguide.telemetry.raw import HEADER, RAW_NAME, parse_records  # noqa: E402
 from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+READ_BLOCK = 16 << 20  # bytes of the raw file read at once (the file of a long run is larger than memory should be)
+CYCLE = 20_000  # distinct messages encoded beforehand; a longer burst repeats them (bounded memory here)
 
 
 @dataclass
@@ -77,8 +82,11 @@ class RunResult:
     latency_samples: int
     log_mb: float
     derive_mb: float
+    mcap_mb: float
     pub_mb: float
     dropped: int
+    burst_s: float
+    derived_s: float
 
 
 def free_port() -> int:  # a TCP port, for Zenoh endpoints
@@ -137,7 +145,7 @@ class RawReader:
                 return []
             self._file = open(self.path, "rb")
             self._file.seek(0, os.SEEK_END) if self._from_end else self._file.seek(HEADER.size)
-        chunk = self._file.read()
+        chunk = self._file.read(READ_BLOCK)
         if not chunk:
             return []
         data = memoryview(self._pending + chunk)
@@ -257,7 +265,7 @@ class RawSource:
 
     def __init__(self, port: int):
         self.session = zenoh.open(isolated_config(port, listen=True, connect=False))
-        self.pubs: dict[str, zenoh.Publisher] = {}
+        self.pubs: dict[str, tuple[zenoh.Publisher, zenoh.EntityGlobalId]] = {}
         self.seq = 0
 
     def wait_for(self, name: str, timeout: float) -> None:
@@ -268,15 +276,20 @@ class RawSource:
             raise RuntimeError(f"no subscriber {name} within {timeout:g} s")
         sub.undeclare()
 
-    def burst(self, samples: list[tuple[str, str, bytes]]) -> None:
+    def burst(self, samples: list[tuple[str, str, bytes]], n: int) -> None:
+        """Put ``n`` messages: ``samples`` over and over, each with its source info (as TelemetryPublisher)."""
         session, pubs = self.session, self.pubs
-        for key, encoding, payload in samples:
-            pub = pubs.get(key)
-            if pub is None:
-                pub = pubs[key] = session.declare_publisher(
+        source_info = zenoh.SourceInfo
+        for i in range(n):
+            key, encoding, payload = samples[i % len(samples)]
+            entry = pubs.get(key)
+            if entry is None:
+                pub = session.declare_publisher(
                     key, encoding=zenoh.Encoding(encoding), congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE)
-            pub.put(payload, timestamp=session.new_timestamp(), attachment=f"raw/{self.seq}".encode())
+                entry = pubs[key] = (pub, pub.id)
+            entry[0].put(payload, timestamp=session.new_timestamp(), attachment=f"raw/{self.seq}".encode(),
+                         source_info=source_info(entry[1], self.seq))
             self.seq += 1
 
     def close(self) -> None:
@@ -286,11 +299,11 @@ class RawSource:
 def raw_rate(raw: RawSource, raw_port: int, samples, args: argparse.Namespace) -> float:
     """Messages per second a counting subscriber process receives from the raw burst."""
     cfg = json.dumps(isolated_config_dict(raw_port, listen=False, connect=True))
-    counter = subprocess.Popen([sys.executable, "-c", COUNTER, cfg, str(len(samples)), str(args.logger_queue)],
+    counter = subprocess.Popen([sys.executable, "-c", COUNTER, cfg, str(args.messages), str(args.logger_queue)],
                                stdout=subprocess.PIPE, text=True)
     try:
         raw.wait_for("counter", 30)
-        raw.burst(samples)
+        raw.burst(samples, args.messages)
         out, _ = counter.communicate(timeout=120)
     finally:
         if counter.poll() is None:
@@ -301,7 +314,7 @@ def raw_rate(raw: RawSource, raw_port: int, samples, args: argparse.Namespace) -
 
 def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespace) -> RunResult:
     port, raw_port = free_port(), free_port()
-    samples = burst_samples(messages)
+    samples = burst_samples(min(messages, CYCLE))
     raw = RawSource(raw_port)
     try:
         raw_mps = raw_rate(raw, raw_port, samples, args)
@@ -346,15 +359,18 @@ def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples
             pub_dropped = tm.stats.dropped
         raw.wait_for("bench", 30)
         t0 = time.perf_counter()
-        raw.burst(samples)
-        burst = len(samples)
+        burst = args.messages
+        raw.burst(samples, burst)
         enqueue_us = (time.perf_counter() - t0) / burst * 1e6
         total = sent + burst
         wait_records(primary, total - pub_dropped, 120)
-        wait_lines(jsonl, total - pub_dropped, 120)
-        derived_at = time.time()  # the JSONL (and so the CSV and tlog) complete, 0.1 s resolution
         log_mb = peak_rss_mb(logger.pid)
-        derive_mb = sum(peak_rss_mb(pid) for pid in children(logger.pid))
+        # The deriver's pace is 20-50k msg/s: allow it that long, and more.
+        wait_lines(jsonl, total - pub_dropped, max(120.0, total / 5000))
+        derived_at = time.time()  # the JSONL (and so the CSV and tlog) complete, 0.1 s resolution
+        drv = children(logger.pid)
+        derive_mb = sum(peak_rss_mb(pid) for pid in drv)
+        mcap_mb = sum(peak_rss_mb(pid) for d in drv for pid in children(d))
     finally:
         logger.send_signal(signal.SIGINT)
         stdout, _ = logger.communicate(timeout=120)
@@ -373,7 +389,8 @@ def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples
     return RunResult(raw_mps, rate, burst / (derived_at - first[2]), lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
-                     len(tail.file_lat), log_mb, derive_mb, pub_mb, pub_dropped + report["dropped"])
+                     len(tail.file_lat), log_mb, derive_mb, mcap_mb, pub_mb, pub_dropped + report["dropped"],
+                     burst / rate, derived_at - first[2])
 
 
 COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"), ("ratio", "{:>5.2f}"),
@@ -381,13 +398,14 @@ COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"
            ("lost", "{:>5d}"), ("put µs", "{:>7.1f}"),
            ("hwm", "{:>7d}"), ("p50 file", "{:>9.2f}"), ("p99 file", "{:>9.2f}"),
            ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}"),
-           ("log MB", "{:>7.0f}"), ("drv MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"), ("drop", "{:>6d}")]
+           ("log MB", "{:>7.0f}"), ("drv MB", "{:>7.0f}"), ("mcap MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"),
+           ("drop", "{:>6d}"), ("burst s", "{:>7.1f}"), ("jsonl s", "{:>7.1f}")]
 
 
 def row(label: str, r: RunResult) -> str:
     values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.derived_rate, r.lost, r.enqueue_us, r.high_water,
               r.p50_file_ms, r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb,
-              r.derive_mb, r.pub_mb, r.dropped]
+              r.derive_mb, r.mcap_mb, r.pub_mb, r.dropped, r.burst_s, r.derived_s]
     return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values, strict=True))
 
 
@@ -458,8 +476,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.codecs:
         codecs(burst_samples(50_000))
     if args.writer:
-        writer_rate(burst_samples(args.messages))
-    print(f"{args.runs} runs: burst of {args.messages} messages; {args.seconds:g} s at 50 steps/s "
+        writer_rate(burst_samples(min(args.messages, 100_000)))
+    print(f"{args.runs} runs: burst of {args.messages} messages (raw Zenoh, then the logger); {args.seconds:g} s at 50 steps/s "
           f"(~260 msg/s); latencies in ms; MCAP {'off' if args.no_mcap else 'on'}")
     print("  ".join(f"{name:>{len(fmt.format(0) if 'd' in fmt or 'f' in fmt else name)}}"
                     for name, fmt in COLUMNS))
@@ -473,6 +491,11 @@ def main(argv: list[str] | None = None) -> int:
     median = RunResult(**{f: int(getattr(median, f)) if fields[f].type == "int" else getattr(median, f)
                           for f in fields})
     print(row("median", median))
+    print(f"sustained: {median.rate:.0f} msg/s over {args.messages} messages ({median.burst_s:.1f} s), "
+          f"{median.rate / median.raw_rate:.2f} of raw Zenoh's {median.raw_rate:.0f} msg/s in the same run; "
+          f"at the landing's rate p50 / p99 to the file {median.p50_file_ms:.2f} / {median.p99_file_ms:.2f} ms; "
+          f"peak RSS receive {median.log_mb:.0f} MB, deriver {median.derive_mb:.0f} MB, "
+          f"MCAP writer {median.mcap_mb:.0f} MB; JSONL complete {median.derived_s:.1f} s after the first publish")
     lossless = all(r.lost == 0 for r in results)
     targets = median.rate >= 100_000 and lossless and median.p99_file_ms <= 2.0
     print(f"logger / raw Zenoh: {median.rate / median.raw_rate:.2f}")
