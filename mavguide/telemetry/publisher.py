@@ -207,6 +207,13 @@ class TelemetryPublisher:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    @property
+    def zid(self) -> str:
+        """This publisher's Zenoh session id, as loggers record it (``zid`` of every record)."""
+        if self._session is None:
+            raise RuntimeError("TelemetryPublisher is not open")
+        return str(self._session.zid())
+
     # -- publishing ---------------------------------------------------------------
 
     def state(self, fields: Mapping) -> None:
