@@ -19,9 +19,9 @@ step (10 Hz).
   rate, its ratio to the raw rate of the same run, and the peak memory show whether the
   logger keeps up for long (the burst repeats a cycle of 20000 messages encoded beforehand);
 - memory: the peak RSS (VmHWM) of the logger's receive process (taken once the burst is in
-  the raw file), of its deriving process, of the MCAP writer and of this process (the publisher's queue lives here), the publisher's backlog (hwm:
-  most messages queued at once) and the messages dropped (publisher queue full, or
-  received but not written).
+  the raw file), of its deriving process, of the MCAP writer and of this process (the
+  publisher's queue lives here), the publisher's backlog (hwm: most messages queued at
+  once) and the messages dropped (publisher queue full, or received but not written).
 
 - codecs: the JSON decoders and encoders the logger could use (json, orjson,
   msgspec), per payload of the mix, to show the choice (``--codecs``);
@@ -477,8 +477,8 @@ def main(argv: list[str] | None = None) -> int:
         codecs(burst_samples(50_000))
     if args.writer:
         writer_rate(burst_samples(min(args.messages, 100_000)))
-    print(f"{args.runs} runs: burst of {args.messages} messages (raw Zenoh, then the logger); {args.seconds:g} s at 50 steps/s "
-          f"(~260 msg/s); latencies in ms; MCAP {'off' if args.no_mcap else 'on'}")
+    print(f"{args.runs} runs: burst of {args.messages} messages (raw Zenoh, then the logger); "
+          f"{args.seconds:g} s at 50 steps/s (~260 msg/s); latencies in ms; MCAP {'off' if args.no_mcap else 'on'}")
     print("  ".join(f"{name:>{len(fmt.format(0) if 'd' in fmt or 'f' in fmt else name)}}"
                     for name, fmt in COLUMNS))
     results = []
