@@ -19,7 +19,7 @@ import pytest
 import zenoh
 from conftest import MAVGUIDE
 from cryptography import x509
-from guarded import SAMPLES, attack_and_log, guarded_router
+from guarded import assert_only_the_node, attack
 
 from mavguide.telemetry.tls import CertificateError, write_certificates
 from plant_sim.harness import child_env, free_port
@@ -64,10 +64,9 @@ def test_only_the_fleets_certified_publisher_is_logged(tmp_path, monkeypatch):
             with pytest.raises(zenoh.ZError):
                 zenoh.open(zenoh.Config.from_file(str(files[stranger])))
 
-    router = guarded_router(files["router"], tmp_path)
-    states = attack_and_log(router, files["logger"], files["node"], files["guest"], tmp_path / "log", tmp_path,
-                            before_guest=strangers_do_not_connect)
-    assert [s["who"] for s in states] == ["node"] * SAMPLES, states[:3]
+    result = attack(files["router"], files["logger"], files["node"], files["guest"], tmp_path / "log", tmp_path,
+                    before_guest=strangers_do_not_connect)
+    assert_only_the_node(result)
 
 
 def test_certificates_chain_to_the_ca_and_name_their_party(tmp_path):
