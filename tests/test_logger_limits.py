@@ -268,6 +268,9 @@ def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path): 
 
 # -- crash recovery ----------------------------------------------------------------------------
 
+RESTART_STEPS = 20_000  # 60k samples; the kill comes at 30k JSONL lines
+
+
 @pytest.mark.timeout(120)
 def test_kill9_then_restart_brings_csv_and_tlog_in_step(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
     port = free_port()
@@ -283,8 +286,9 @@ def test_kill9_then_restart_brings_csv_and_tlog_in_step(procs, tmp_path):  # noq
         running.set()
 
         def stream():
+            # Bounded, so that the restart's backlog (the raw file ahead of the files derived) is too.
             i = 0
-            while running.is_set():
+            while running.is_set() and i < RESTART_STEPS:
                 landing_step(tm, i)
                 i += 1
 
