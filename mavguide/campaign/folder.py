@@ -4,8 +4,9 @@ Rows are appended and flushed as runs end; :func:`open_folder` checks that the
 folder holds the same settings, drops a torn last line and returns the runs
 already done, so that a rerun of the command resumes without a row twice.
 Beside each row, ``runs/NNNNNN/`` holds the run's ``inputs.json`` (enough to fly
-it again), ``result.json`` (the plant's touchdown line, the node's summary, their
-messages) and ``wind.json`` (the gusts flown).
+it again), ``result.json`` (the plant's touchdown line, the node's summary, where the
+wall time went, their messages), ``wind.json`` (the gusts flown) and, with
+``--telemetry``, ``telemetry/`` (the node's telemetry log).
 """
 from __future__ import annotations
 
@@ -62,9 +63,11 @@ class CampaignFolder:
         (folder / "inputs.json").write_text(json.dumps(inputs.to_json(), indent=1) + "\n")
         (folder / "result.json").write_text(json.dumps(
             {"row": result.row, "touchdown": result.touchdown, "summary": result.summary,
-             "node_stderr": result.node_stderr, "plant_stderr": result.plant_stderr}, indent=1, default=str) + "\n")
+             "timings": result.timings, "node_stderr": result.node_stderr, "plant_stderr": result.plant_stderr},
+            indent=1, default=str) + "\n")
         if result.wind is not None:
             (folder / "wind.json").write_text(json.dumps(result.wind) + "\n")
+        write_files(folder / "telemetry", result.files)
         writer.writerow([to_text(result.row.get(name)) for name in RESULT_FIELDS])
         handle.flush()
 
@@ -73,6 +76,16 @@ class CampaignFolder:
             reader = csv.reader(handle)
             next(reader)
             return [parse(values) for values in reader]
+
+
+def write_files(folder: Path, files: dict[str, bytes]) -> None:
+    """A run's files (its telemetry log, as the worker sent it) under ``folder``, by their relative paths."""
+    for name, data in files.items():
+        path = (folder / name).resolve()
+        if folder.resolve() not in path.parents:
+            raise FolderError(f"refusing to write {name!r} outside {folder}")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
 
 
 def open_folder(out: Path, settings: dict[str, Any]) -> CampaignFolder:

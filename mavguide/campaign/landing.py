@@ -1,9 +1,12 @@
 """One closed-loop SITL landing: a ``plant-sim`` process and a ``mavguide node`` process in lockstep.
 
 They talk MAVLink over UDP on loopback, on ports free a moment before (each
-landing its own), with the node's telemetry off, so that concurrent landings on
-one machine never hear each other. Shared by ``mavguide campaign`` and
-``tools/bench_sitl.py``.
+landing its own), so that concurrent landings on one machine never hear each
+other. The node's telemetry is off, or (``record``) published on a Zenoh network
+private to the landing and logged by a ``mavguide log`` process of its own
+(:mod:`~mavguide.campaign.recording`). :func:`fly` starts both processes afresh;
+:mod:`~mavguide.campaign.warm` flies the same :class:`Landing` on processes kept
+warm between landings. Shared by ``mavguide campaign`` and ``tools/bench_sitl.py``.
 """
 from __future__ import annotations
 
@@ -16,10 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mavguide.campaign.recording import Recording
 from mavguide.defaults import WIND_MODEL
 from plant_sim.harness import child_env, free_udp_port
 
-__all__ = ["Flight", "fly"]
+__all__ = ["Flight", "Landing", "fly", "flight_of", "landing"]
 
 #: Seconds the plant gets to print its touchdown line and exit once the node is done.
 PLANT_EXIT_TIMEOUT = 10.0
@@ -35,52 +39,93 @@ class Flight:
     summary: dict[str, Any]  # the node's summary line (empty if it printed none)
     node_code: int | None  # None: killed at the timeout
     plant_code: int | None
-    wall_s: float  # the node process, start to exit
+    wall_s: float  # the node's run, start to exit
     node_stderr: str = ""
     plant_stderr: str = ""
     wind: dict[str, Any] | None = field(default=None)  # the gust profile the plant flew
+    timings: dict[str, float] = field(default_factory=dict)  # where the wall time went (s)
+    files: dict[str, bytes] = field(default_factory=dict)  # the telemetry log, by path in its folder
 
 
-def fly(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: str = "none", seed: int = 0,
-        wind_model: str = WIND_MODEL, profile: str = "ideal", node_profile: str | None = None,
-        vehicle_seed: int | None = None, node_args: Sequence[str] = (), telemetry: bool = False,
-        timeout: float = 120.0) -> Flight:
-    """Fly one lockstep landing from ``r0``, ``v0`` (ENU); files go to ``workdir``.
+@dataclass(frozen=True)
+class Landing:
+    """The two command lines of one landing (``mavguide plant-sim ...``, ``mavguide node ...``), its files."""
+
+    plant_argv: tuple[str, ...]
+    node_argv: tuple[str, ...]
+    workdir: Path
+    wind_file: Path
+    recording: Recording | None = None
+
+    def out(self, part: str) -> Path:
+        return self.workdir / f"{part}.out"
+
+    def err(self, part: str) -> Path:
+        return self.workdir / f"{part}.err"
+
+
+def landing(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: str = "none", seed: int = 0,
+            wind_model: str = WIND_MODEL, profile: str = "ideal", node_profile: str | None = None,
+            vehicle_seed: int | None = None, node_args: Sequence[str] = (), telemetry: bool = False,
+            record: str | None = None) -> Landing:
+    """The landing from ``r0``, ``v0`` (ENU) on fresh ports; files go to ``workdir``.
 
     ``profile`` is the plant's vehicle (a preset or a JSON file), ``node_profile``
     the one the node is told (default the same); ``seed`` seeds the gusts,
-    ``vehicle_seed`` the sensor noise (default ``seed``). The node is killed after
-    ``timeout`` wall seconds.
+    ``vehicle_seed`` the sensor noise (default ``seed``). ``telemetry`` lets the node
+    publish on the default Zenoh network; ``record`` (a vehicle name) logs its
+    telemetry on a network of its own instead.
     """
     port, gcs = free_udp_port(), free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
-    plant_cmd = [sys.executable, "-m", "mavguide", "plant-sim", "--lockstep", "--exit-on-touchdown",
-                 "--r0", *map(repr, map(float, r0)), "--v0", *map(repr, map(float, v0)), "--wind", wind,
-                 "--seed", str(seed), "--wind-model", wind_model, "--profile", profile,
-                 "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}", "--gcs", f"127.0.0.1:{gcs}"]
+    plant = ["--lockstep", "--exit-on-touchdown", "--r0", *map(repr, map(float, r0)),
+             "--v0", *map(repr, map(float, v0)), "--wind", wind, "--seed", str(seed), "--wind-model", wind_model,
+             "--profile", profile, "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}",
+             "--gcs", f"127.0.0.1:{gcs}"]
     if vehicle_seed is not None:
-        plant_cmd += ["--vehicle-seed", str(vehicle_seed)]
-    node_cmd = [sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json",
-                "--quiet", "--wind-model", wind_model, "--profile", node_profile or profile]
-    if not telemetry:
-        node_cmd.append("--no-telemetry")
-    node_cmd += list(node_args)
+        plant += ["--vehicle-seed", str(vehicle_seed)]
+    node = ["--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet", "--wind-model", wind_model,
+            "--profile", node_profile or profile]
+    recording = Recording.prepare(workdir, record) if record is not None else None
+    if recording is not None:
+        node += recording.node_args()
+    elif not telemetry:
+        node.append("--no-telemetry")
+    return Landing(tuple(plant), tuple([*node, *node_args]), workdir, wind_file, recording)
+
+
+def fly(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, timeout: float = 120.0, **options) -> Flight:
+    """Fly one lockstep landing (:func:`landing` takes ``options``) on two new processes.
+
+    The node is killed after ``timeout`` wall seconds.
+    """
+    return fly_fresh(landing(r0, v0, workdir, **options), timeout)
+
+
+def fly_fresh(spec: Landing, timeout: float) -> Flight:
+    """``spec`` on a new plant process and a new node process."""
     env = child_env()
-    plant_out_path, plant_err_path = workdir / "plant.out", workdir / "plant.err"
-    with open(plant_out_path, "w") as plant_out, open(plant_err_path, "w") as plant_err:
-        plant = subprocess.Popen(plant_cmd, stdout=plant_out, stderr=plant_err, env=env)
+    mavguide = [sys.executable, "-m", "mavguide"]
+    timings: dict[str, float] = {}
+    with spec.out("plant").open("w") as plant_out, spec.err("plant").open("w") as plant_err, \
+            _recorded(spec, timings):
+        plant = subprocess.Popen([*mavguide, "plant-sim", *spec.plant_argv], stdout=plant_out, stderr=plant_err,
+                                 env=env)
         try:
             start = time.monotonic()
             try:
-                node = subprocess.run(node_cmd, capture_output=True, text=True, timeout=timeout, env=env)
+                node = subprocess.run([*mavguide, "node", *spec.node_argv], capture_output=True, text=True,
+                                      timeout=timeout, env=env)
                 node_code, node_out, node_err = node.returncode, node.stdout, node.stderr
             except subprocess.TimeoutExpired as exc:
                 node_code, node_out = None, _text(exc.stdout)
                 node_err = _text(exc.stderr) + f"\nthe node ran longer than {timeout:g} s and was killed"
             wall = time.monotonic() - start
+            spec.out("node").write_text(node_out)
+            spec.err("node").write_text(node_err)
             # A node that stopped before touchdown leaves the plant waiting; after a touchdown the
             # plant has printed its line and would only idle out its exit delay.
-            if node_code != 0 or plant_out_path.read_text().strip():
+            if node_code != 0 or spec.out("plant").read_text().strip():
                 plant.terminate()
             plant.wait(timeout=PLANT_EXIT_TIMEOUT)
         except subprocess.TimeoutExpired:
@@ -89,11 +134,43 @@ def fly(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: str = 
             if plant.poll() is None:
                 plant.kill()
                 plant.wait()
-    lines = plant_out_path.read_text().strip().splitlines()
-    return Flight(touchdown=_last_json(lines, {"event": "none"}), summary=_last_json(node_out.strip().splitlines(), {}),
-                  node_code=node_code, plant_code=plant.returncode, wall_s=wall,
-                  node_stderr=node_err[-STDERR_TAIL:], plant_stderr=plant_err_path.read_text()[-STDERR_TAIL:],
-                  wind=json.loads(wind_file.read_text()) if wind_file.exists() else None)
+        timings["stop_s"] = time.monotonic() - start - wall
+    return flight_of(spec, node_code, plant.returncode, wall, timings)
+
+
+class _recorded:
+    """The landing's telemetry logger, if it records: started before, stopped after the flight."""
+
+    def __init__(self, spec: Landing, timings: dict[str, float]):
+        self.recording, self.timings = spec.recording, timings
+
+    def __enter__(self):
+        if self.recording is not None:
+            self.recording.start()
+
+    def __exit__(self, *exc):
+        if self.recording is not None:
+            start = time.monotonic()
+            self.recording.stop()
+            self.timings["log_stop_s"] = time.monotonic() - start
+
+
+def flight_of(spec: Landing, node_code: int | None, plant_code: int | None, wall: float,
+              timings: dict[str, float]) -> Flight:
+    """The :class:`Flight` from the files the landing's processes left in its folder."""
+    def read(path: Path) -> str:
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    node_out, node_err = read(spec.out("node")), read(spec.err("node"))
+    summary = _last_json(node_out.strip().splitlines(), {})
+    if "wall_flight_s" in summary:
+        timings = {**timings, "flight_s": summary["wall_flight_s"], "handshake_s": wall - summary["wall_flight_s"]}
+    files = spec.recording.files() if spec.recording is not None else {}
+    return Flight(touchdown=_last_json(read(spec.out("plant")).strip().splitlines(), {"event": "none"}),
+                  summary=summary, node_code=node_code, plant_code=plant_code, wall_s=wall,
+                  node_stderr=node_err[-STDERR_TAIL:], plant_stderr=read(spec.err("plant"))[-STDERR_TAIL:],
+                  wind=json.loads(spec.wind_file.read_text()) if spec.wind_file.exists() else None,
+                  timings=timings, files=files)
 
 
 def _text(data: bytes | str | None) -> str:

@@ -51,11 +51,13 @@ class CampaignResult:
 def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int = 0, *,
                  scheduler: str | None = None, workers: int | None = None, command: Sequence[str] = (),
                  log: Callable[[str], None] | None = None, progress: TextIO | None = None,
-                 timeout: float = RUN_TIMEOUT) -> CampaignResult:
+                 timeout: float = RUN_TIMEOUT, telemetry: bool = False) -> CampaignResult:
     """Fly (or resume) runs ``0 .. runs-1`` of the campaign of ``seed`` and ``dispersions`` in ``out``.
 
     The runs go to an embedded ``LocalCluster`` of ``workers`` processes (default
-    one per core) or to the Dask scheduler at ``scheduler``. Raises
+    one per core) or to the Dask scheduler at ``scheduler``; each worker flies them on
+    its warm plant and node processes (:mod:`~mavguide.campaign.warm`). ``telemetry``
+    logs each run's node telemetry into ``runs/NNNNNN/telemetry/``. Raises
     :class:`~mavguide.campaign.folder.FolderError`, :class:`~mavguide.executor.ExecutorError`,
     or ``KeyboardInterrupt`` (every finished row is saved).
     """
@@ -79,9 +81,9 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
             say(f"{len(todo)} runs to fly on {where} ({count} worker(s))"
                 + (f", {len(folder.done)} already in {out}" if folder.done else ""))
             warm_s = _warm_up(client, dispersions)
-            say(f"warm-up: one short landing on every worker, {warm_s:.1f} s")
+            say(f"warm-up: one short landing on every worker, then its warm processes, {warm_s:.1f} s")
             bar = Progress({"run": len(todo)}, {"run": PRIOR_RUN_S}, count, progress or sys.stderr, unit="runs")
-            fly = functools.partial(fly_run, timeout=timeout)
+            fly = functools.partial(fly_on_worker, timeout=timeout, record=telemetry)
             inputs = (draw_run(dispersions, seed, k) for k in todo)
             with folder.results.open("a", newline="") as handle:
                 writer = csv.writer(handle, lineterminator="\n")
@@ -107,19 +109,40 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
 
 
 def _warm_up(client, dispersions: Dispersions) -> float:
-    """Fly one short landing on every worker: numba's caches are written before the first run.
+    """On every worker: fly one short landing on new processes, then start its warm processes.
 
     A kernel compiled in a process and one loaded from numba's on-disk cache differ
-    in the last bits; after this, every run's processes load the cache, so a run and
-    its replay agree bit for bit.
+    in the last bits. The short landing writes the caches (in the campaign's gusts and
+    wind model, so the same kernels); the warm processes, started after it, load them,
+    as every replay's new processes do, so a run and its replay agree bit for bit.
+    Workers that join later get the pool plugin too and start their pair at their first run.
     """
+    from mavguide.campaign.warm import PoolPlugin
+
     start = time.monotonic()
+    client.register_plugin(PoolPlugin())
     nominal = dispersions.vehicle.to_dict()
-    inputs = RunInputs(run=-1, r0=(0.0, 0.0, 150.0), v0=(0.0, 0.0, -15.0), wind="none",
+    inputs = RunInputs(run=-1, r0=(0.0, 0.0, 150.0), v0=(0.0, 0.0, -15.0), wind=dispersions.wind,
                        wind_model=dispersions.wind_model, gust_seed=0, vehicle_seed=0, vehicle=nominal,
                        nominal=nominal)
-    client.run(fly_run, inputs)
+    client.run(_warm_up_worker, inputs)
     return time.monotonic() - start
+
+
+def _warm_up_worker(inputs: RunInputs, dask_worker=None) -> None:
+    from mavguide.campaign.warm import worker_pool
+
+    fly_run(inputs)
+    pool = worker_pool(dask_worker)
+    if pool is not None:
+        pool.prestart()
+
+
+def fly_on_worker(inputs: RunInputs, timeout: float = RUN_TIMEOUT, record: bool = False) -> RunResult:
+    """The campaign's task (:func:`mavguide.campaign.warm.fly_on_worker`, imported on the worker)."""
+    from mavguide.campaign.warm import fly_on_worker as fly_warm
+
+    return fly_warm(inputs, timeout, record)
 
 
 def _lost_result(inputs: RunInputs, message: str) -> RunResult:

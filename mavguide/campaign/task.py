@@ -9,7 +9,8 @@ from __future__ import annotations
 import json
 import tempfile
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,8 @@ from mavguide.campaign.landing import Flight, fly
 from mavguide.node.config import EXIT_CODES, EXIT_CRASHED, EXIT_LANDED, EXIT_NOT_LANDED
 from plant_sim.profile import FIELDS
 
-__all__ = ["LANDED", "NOT_LANDED", "FAILED", "RESULT_FIELDS", "COMPARED_FIELDS", "RunResult", "fly_run"]
+__all__ = ["LANDED", "NOT_LANDED", "FAILED", "RESULT_FIELDS", "COMPARED_FIELDS", "RunResult", "fly_run",
+           "vehicle_name"]
 
 LANDED, NOT_LANDED, FAILED = "landed", "not landed", "failed"
 #: One row per run: its status, the touchdown, the guidance's figures, the wall times, the inputs.
@@ -46,10 +48,22 @@ class RunResult:
     node_stderr: str
     plant_stderr: str
     wall_s: float  # the whole task on the worker
+    timings: dict[str, float] = field(default_factory=dict)  # where the landing's wall time went (s)
+    files: dict[str, bytes] = field(default_factory=dict)  # its telemetry log, by path (``record``)
 
 
-def fly_run(inputs: RunInputs, timeout: float = RUN_TIMEOUT) -> RunResult:
-    """Fly the run of ``inputs`` in a temporary folder; any error of the run is in its row."""
+def vehicle_name(run: int) -> str:
+    """The vehicle name of run ``run`` in its telemetry keys (``mavguide/<name>/...``)."""
+    return f"run-{run:06d}" if run >= 0 else "warm-up"
+
+
+def fly_run(inputs: RunInputs, timeout: float = RUN_TIMEOUT, record: bool = False,
+            fly: Callable[..., Flight] = fly) -> RunResult:
+    """Fly the run of ``inputs`` in a temporary folder; any error of the run is in its row.
+
+    ``record`` logs the node's telemetry (:mod:`~mavguide.campaign.recording`); ``fly``
+    flies the landing (:func:`~mavguide.campaign.landing.fly`: on new processes).
+    """
     start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix=f"campaign_{inputs.run}_") as tmp:
         workdir = Path(tmp)
@@ -59,13 +73,14 @@ def fly_run(inputs: RunInputs, timeout: float = RUN_TIMEOUT) -> RunResult:
         try:
             flight = fly(inputs.r0, inputs.v0, workdir, wind=inputs.wind, seed=inputs.gust_seed,
                          wind_model=inputs.wind_model, profile=str(plant_profile), node_profile=str(node_profile),
-                         vehicle_seed=inputs.vehicle_seed, timeout=timeout)
+                         vehicle_seed=inputs.vehicle_seed, timeout=timeout,
+                         record=vehicle_name(inputs.run) if record else None)
         except OSError as exc:  # no process could start: the run fails, the campaign goes on
             flight = Flight({"event": "none"}, {}, None, None, 0.0, node_stderr=f"cannot start the run: {exc}")
     row = {**_input_cells(inputs), **_outcome_cells(flight)}
     return RunResult(row=row, touchdown=flight.touchdown, summary=flight.summary, wind=flight.wind,
                      node_stderr=flight.node_stderr, plant_stderr=flight.plant_stderr,
-                     wall_s=time.monotonic() - start)
+                     wall_s=time.monotonic() - start, timings=dict(flight.timings), files=dict(flight.files))
 
 
 def _input_cells(inputs: RunInputs) -> dict[str, Any]:

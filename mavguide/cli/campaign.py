@@ -4,11 +4,20 @@ Every flag and the dispersions file are checked before anything is written; bad
 input gives a one-line ``mavguide campaign: error: ...`` and exit code 2.
 Exit codes: 0 every run landed (or every replay repeated its row), 1 some did
 not, 2 bad input, 130 interrupted (the finished rows are saved).
+
+``mavguide campaign --serve plant-sim|node`` is a worker's warm process
+(:mod:`mavguide.campaign.warm`): it runs that command once per request, see :func:`serve`.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
+import json
+import logging
+import os
+import signal
 import sys
+import traceback
 from pathlib import Path
 
 from mavguide.cli.cluster import add_scheduler_arguments, check_scheduler_arguments
@@ -54,6 +63,9 @@ def build_parser() -> ArgumentParser:
                         "compare with their rows (results.csv is not touched)")
     p.add_argument("--timeout", type=float_range(1.0, 3600.0), default=300.0, metavar="S",
                    help="wall seconds a run may take before its node is killed (default %(default)s)")
+    p.add_argument("--telemetry", action="store_true",
+                   help="log each run's node telemetry (on a Zenoh network of the run's own) into "
+                        "runs/NNNNNN/telemetry/ (docs/campaign.md)")
     add_scheduler_arguments(p, int_range(1, MAX_WORKERS), MAX_WORKERS)
     return p
 
@@ -75,6 +87,8 @@ def _log(message: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--serve"]:
+        return serve(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     check_scheduler_arguments(parser, args)
@@ -88,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             return _replay(rerun(args.out, args.rerun, timeout=args.timeout))
         dispersions = load_dispersions(args.dispersions)
         result = run_campaign(dispersions, args.out, args.runs, args.seed, scheduler=args.scheduler,
-                              workers=args.workers, command=argv, log=_log, timeout=args.timeout)
+                              workers=args.workers, command=argv, log=_log, timeout=args.timeout,
+                              telemetry=args.telemetry)
     except (UsageError, FolderError, ExecutorError) as exc:
         return fail(PROG, str(exc))
     except KeyboardInterrupt:
@@ -112,6 +127,82 @@ def _replay(replays) -> int:
         verdict = "identical" if replay.identical else "DIFFERS: " + "; ".join(replay.differences)
         print(f"run {replay.run}: {row.get('status')} eps_r {row.get('eps_r')} eps_v {row.get('eps_v')}: {verdict}")
     return 0 if all(r.identical for r in replays) else 1
+
+
+#: The commands a warm process serves: their modules (each with ``main(argv) -> int``).
+SERVED = {"plant-sim": "mavguide.cli.plant", "node": "mavguide.cli.node"}
+#: What each imports lazily, loaded before the first request so that no run pays for it.
+PRELOAD = {"plant-sim": ("plant_sim.app",), "node": ("mavguide.node.run", "mavguide.node.handshake")}
+
+
+def serve(argv: list[str]) -> int:
+    """A warm process: ``mavguide COMMAND ARGV`` once per request line on stdin, the same code a new process runs.
+
+    A request is ``{"argv": [...], "stdout": PATH, "stderr": PATH}``: the run's file
+    descriptors 1 and 2 go to those files. Replies are JSON lines on the process's
+    stdout: ``{"serving": COMMAND}`` once the command's modules are loaded, then per run
+    ``{"ready": true}`` once the node's link is bound (node only) and ``{"exit": CODE}``.
+    Between runs SIGTERM is ignored: a stop meant for a run that just ended cannot end
+    the process. End of stdin ends the process; so does a run that raised (its traceback
+    is in the run's stderr), since its state is then unknown.
+    """
+    if len(argv) != 1 or argv[0] not in SERVED:
+        return fail(PROG, f"--serve takes one of {', '.join(SERVED)}")
+    command = argv[0]
+    module = importlib.import_module(SERVED[command])
+    for name in PRELOAD[command]:
+        importlib.import_module(name)
+    if command == "node":
+        from mavguide.guidance.algorithm1 import warm_up
+
+        warm_up()  # the kernels, as every node run loads them first
+    replies = os.fdopen(os.dup(1), "w")
+    own_stderr = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)  # nothing but replies on the channel, whatever a run prints between runs
+
+    def reply(**fields) -> None:
+        replies.write(json.dumps(fields) + "\n")
+        replies.flush()
+
+    default_int = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    reply(serving=command, pid=os.getpid())
+    try:
+        for line in sys.stdin:
+            request = json.loads(line)
+            code, broken = _serve_one(module, command, request, reply)
+            os.dup2(null, 1)
+            os.dup2(own_stderr, 2)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            signal.signal(signal.SIGINT, default_int)
+            reply(exit=code)
+            if broken:
+                return 1
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+def _serve_one(module, command: str, request: dict, reply) -> tuple[int, bool]:
+    """One run of the served command with its output in the request's files: (exit code, broken)."""
+    with open(request["stdout"], "w") as out, open(request["stderr"], "w") as err:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(out.fileno(), 1)
+        os.dup2(err.fileno(), 2)
+        logging.root.handlers.clear()  # the command's logging.basicConfig then holds this run's stderr
+        extra = {"ready": lambda: reply(ready=True)} if command == "node" else {}
+        try:
+            return int(module.main(list(request["argv"]), **extra) or 0), False
+        except SystemExit as exc:
+            return (exc.code if isinstance(exc.code, int) else 1), False
+        except BaseException:
+            traceback.print_exc()
+            return 1, True
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
 
 
 if __name__ == "__main__":

@@ -179,7 +179,8 @@ def guidance_knowledge(profile, estimator: str = "auto", disturbance_walk: float
                              delay=profile.sensor_delay_ms / 1000.0, disturbance_walk=walk), engine
 
 
-def main(argv: list[str]) -> int:
+def main(argv: list[str], ready=None) -> int:
+    """``ready``: called once the MAVLink link is bound (:func:`mavguide.node.run.run_node`)."""
     args = build_parser().parse_args(argv)
     try:
         config = config_from_args(args)
@@ -195,7 +196,7 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:  # a bad Zenoh configuration (ConfigError)
         return fail(PROG, str(exc))
     try:
-        summary = run_node(config, publisher=publisher, log=log)
+        summary = run_node(config, publisher=publisher, log=log, ready=ready)
     except NodeError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         if args.json:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from mavguide.guidance.algorithm1 import warm_up
 from mavguide.node import flight, handshake
@@ -11,8 +12,11 @@ from mavguide.node.node import GuidanceNode, open_link
 __all__ = ["run_node"]
 
 
-def run_node(config: NodeConfig, publisher=None, log=None) -> dict:
+def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], None] | None = None) -> dict:
     """Connect, enter offboard, fly to touchdown; returns the summary.
+
+    ``ready`` is called once the link is bound: a vehicle started after it is heard from
+    its first heartbeat on (one started before may wait for its next, a second later).
 
     Raises
     ------
@@ -22,6 +26,8 @@ def run_node(config: NodeConfig, publisher=None, log=None) -> dict:
     warm_up()  # the first plan must not cost a kernel load inside the loop
     node = GuidanceNode(config, open_link(config), publisher=publisher, log=log)
     try:
+        if ready is not None:
+            ready()
         handshake.find_vehicle(node)
         node.wait_for_state()
         node.first_plan()
