@@ -32,12 +32,14 @@ def test_a_run_flies_the_same_on_a_reused_pair_as_on_new_processes():
     d = dispersions_from_dict(LOW)
     pool = LandingPool()
     try:
-        pool.prestart()
+        pool.warm_up(draw_run(d, SEED, 2))
         pair = pool._idle[0]
+        assert pair.compiled == 0  # its kernels were all loaded from numba's cache
         pids = (pair.plant.proc.pid, pair.node.proc.pid)
         first = fly_run(draw_run(d, SEED, 0), fly=pool.fly)
         reused = fly_run(draw_run(d, SEED, 1), fly=pool.fly)
-        assert pool._idle == [pair] and (pair.plant.proc.pid, pair.node.proc.pid) == pids and pair.landings == 3
+        assert pool._idle == [pair] and (pair.plant.proc.pid, pair.node.proc.pid) == pids
+        assert pair.landings == 3 and pair.healthy
     finally:
         pool.close()
     assert pair.plant.proc.poll() is not None and pair.node.proc.poll() is not None  # closed: stdin's end

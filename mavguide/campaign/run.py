@@ -109,13 +109,15 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
 
 
 def _warm_up(client, dispersions: Dispersions) -> float:
-    """On every worker: fly one short landing on new processes, then start its warm processes.
+    """On every worker: start its warm processes and fly one short landing on them.
 
     A kernel compiled in a process and one loaded from numba's on-disk cache differ
-    in the last bits. The short landing writes the caches (in the campaign's gusts and
-    wind model, so the same kernels); the warm processes, started after it, load them,
+    in the last bits. The short landing (in the campaign's gusts and wind model, so
+    the same kernels) writes the caches if they are cold; a pair that had to compile
+    is replaced by one that loads them (:meth:`~mavguide.campaign.warm.LandingPool.warm_up`),
     as every replay's new processes do, so a run and its replay agree bit for bit.
-    Workers that join later get the pool plugin too and start their pair at their first run.
+    Workers that join later get the pool plugin too and start their pair at their first run
+    (the caches are written by then).
     """
     from mavguide.campaign.warm import PoolPlugin
 
@@ -132,10 +134,11 @@ def _warm_up(client, dispersions: Dispersions) -> float:
 def _warm_up_worker(inputs: RunInputs, dask_worker=None) -> None:
     from mavguide.campaign.warm import worker_pool
 
-    fly_run(inputs)
     pool = worker_pool(dask_worker)
     if pool is not None:
-        pool.prestart()
+        pool.warm_up(inputs)
+    else:
+        fly_run(inputs)
 
 
 def fly_on_worker(inputs: RunInputs, timeout: float = RUN_TIMEOUT, record: bool = False) -> RunResult:

@@ -22,6 +22,7 @@ a dead process, a run that raised) is killed and the next landing gets a new one
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import select
@@ -124,6 +125,7 @@ class WarmPair:
             raise
         self.start_s = time.monotonic() - start  # the processes' start: once per pair
         self.landings = 0
+        self.compiled = 0  # kernels its processes compiled rather than loaded from numba's cache
 
     def fly(self, spec: Landing, timeout: float) -> Flight:
         """Fly ``spec``; a pair that misbehaved is left unhealthy (the caller drops it)."""
@@ -137,13 +139,14 @@ class WarmPair:
             self.node.request(spec.node_argv, spec.out("node"), spec.err("node"))
             ready = self.node.reply(timeout, "ready", "exit")
             timings["node_ready_s"] = time.monotonic() - start
-            if "ready" in ready:
+            plant_asked = "ready" in ready
+            if plant_asked:
                 self.plant.request(spec.plant_argv, spec.out("plant"), spec.err("plant"))
-                node_code = self.node.reply(timeout, "exit")["exit"]
-            else:
-                node_code = ready["exit"]
+                ready = self.node.reply(timeout, "exit")
+            node_code = ready["exit"]
+            self.compiled = max(self.compiled, ready.get("compiled", 0))
             wall = time.monotonic() - start
-            if "ready" in ready:
+            if plant_asked:
                 plant_code = self._stop_plant(spec, node_code)
         except ServeError as exc:
             self.healthy = False
@@ -162,7 +165,9 @@ class WarmPair:
         """End the plant's run (its touchdown line is printed, or the node gave up); its exit code."""
         if node_code != 0 or spec.out("plant").read_text().strip():
             self.plant.signal(signal.SIGTERM)
-        return self.plant.reply(PLANT_EXIT_TIMEOUT, "exit")["exit"]
+        answer = self.plant.reply(PLANT_EXIT_TIMEOUT, "exit")
+        self.compiled = max(self.compiled, answer.get("compiled", 0))
+        return answer["exit"]
 
     def close(self) -> None:
         for server in (self.node, self.plant):
@@ -178,9 +183,19 @@ class LandingPool:
         self._idle: list[WarmPair] = []
         self._lock = threading.Lock()
 
-    def prestart(self) -> None:
-        """Start a pair now (the warm-up), so the first landing does not pay the start."""
+    def warm_up(self, inputs: RunInputs) -> None:
+        """Start a pair now and fly ``inputs`` on it, so the first landing pays neither.
+
+        A kernel compiled in a process and one loaded from numba's cache differ in the
+        last bits, and a replay's new processes load the cache. So a pair that compiled
+        anything (the cache was cold or stale; it is written now) is replaced by a new
+        one, which loads what the first wrote.
+        """
         pair = WarmPair()
+        fly_run(inputs, fly=functools.partial(_fly_on, pair))
+        if not pair.healthy or pair.compiled:
+            pair.close()
+            pair = WarmPair()
         pair.landings = 1  # its start is the warm-up's, not a landing's
         with self._lock:
             self._idle.append(pair)
@@ -208,6 +223,10 @@ class LandingPool:
             pairs, self._idle = self._idle, []
         for pair in pairs:
             pair.close()
+
+
+def _fly_on(pair: WarmPair, r0, v0, workdir, *, timeout: float = RUN_TIMEOUT, **options) -> Flight:
+    return pair.fly(landing(r0, v0, workdir, **options), timeout)
 
 
 class PoolPlugin(WorkerPlugin):

@@ -141,7 +141,8 @@ def serve(argv: list[str]) -> int:
     A request is ``{"argv": [...], "stdout": PATH, "stderr": PATH}``: the run's file
     descriptors 1 and 2 go to those files. Replies are JSON lines on the process's
     stdout: ``{"serving": COMMAND}`` once the command's modules are loaded, then per run
-    ``{"ready": true}`` once the node's link is bound (node only) and ``{"exit": CODE}``.
+    ``{"ready": true}`` once the node's link is bound (node only) and ``{"exit": CODE, "compiled": N}``
+    (N: kernels compiled so far rather than loaded from numba's cache).
     Between runs SIGTERM is ignored: a stop meant for a run that just ended cannot end
     the process. End of stdin ends the process; so does a run that raised (its traceback
     is in the run's stderr), since its state is then unknown.
@@ -176,12 +177,24 @@ def serve(argv: list[str]) -> int:
             os.dup2(own_stderr, 2)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             signal.signal(signal.SIGINT, default_int)
-            reply(exit=code)
+            reply(exit=code, compiled=_compiled())
             if broken:
                 return 1
     except KeyboardInterrupt:
         return 130
     return 0
+
+
+def _compiled() -> int:
+    """Kernels this process compiled rather than loaded from numba's cache (the project's dispatchers)."""
+    from numba.core.dispatcher import Dispatcher
+
+    count = 0
+    for module in list(sys.modules.values()):
+        if getattr(module, "__name__", "").startswith(("mavguide", "plant_sim")):
+            count += sum(sum(value.stats.cache_misses.values()) for value in vars(module).values()
+                         if isinstance(value, Dispatcher))
+    return count
 
 
 def _serve_one(module, command: str, request: dict, reply) -> tuple[int, bool]:
