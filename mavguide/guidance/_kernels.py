@@ -21,6 +21,7 @@ from collections import namedtuple
 
 import numpy as np
 
+from mavguide.guidance import _chebyshev as _cheb
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import perturbation
 
@@ -28,8 +29,9 @@ from mavguide.model.perturbation import perturbation
 #: tolerance ``tol`` (<= 0: none), integration ``method`` code, ``switch_nodes`` flag.
 IterateOptions = namedtuple("IterateOptions", "N M tol method switch_nodes")
 
-LINEAR, TRAPEZOID, RECTANGLE, CUBIC = 0, 1, 2, 3
-METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE}
+LINEAR, TRAPEZOID, RECTANGLE, CUBIC, SPECTRAL = 0, 1, 2, 3, 4
+METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE,
+                "spectral": SPECTRAL}
 
 # Kernel status codes (mapped to Plan.status / messages by algorithm1).
 K_CONVERGED, K_ITERATION_LIMIT, K_NO_ROOT, K_NON_FINITE_F, K_DIVERGED = 0, 1, 2, 3, 4
@@ -78,7 +80,13 @@ def _quadratic_slope(t, f, c, x, m, k):
 
 @jit
 def integrate(t, f, m, method):
-    """Cumulative ``F = int f`` and ``Phi = int F`` at the nodes (see Forcing.from_samples)."""
+    """Cumulative ``F = int f`` and ``Phi = int F`` at the nodes (see Forcing.from_samples).
+
+    Not for the spectral method, whose forcing also carries its coefficients
+    (:func:`spectral_forcing_arrays`).
+    """
+    if method == SPECTRAL:
+        raise ValueError("a spectral forcing is built by algorithm1.spectral_forcing, not from_samples")
     K = t.size
     F = np.zeros((K, 3))
     Phi = np.zeros((K, 3))
@@ -108,7 +116,9 @@ def integrate(t, f, m, method):
 def forcing_at_time(t, f, F, Phi, m, method, T, out):
     """Write ``f, F, Phi, df/dt`` at time ``T`` into the rows of ``out`` (4, 3).
 
-    Between nodes ``f`` is the Hermite cubic (cubic method), the linear
+    Between nodes ``f`` is the Chebyshev interpolant of the piece (spectral,
+    coefficients in ``m``; past the last node its polynomial goes on for a fraction
+    ``WINDOW`` of the span, then its value is held), the Hermite cubic (cubic method), the linear
     interpolant (linear, trapezoid) or constant (rectangle); it is held constant
     past the last node. At a doubled node the segment right of the jump is used.
     """
@@ -117,6 +127,10 @@ def forcing_at_time(t, f, F, Phi, m, method, T, out):
     k = min(max(k, 0), last)
     s = T - t[k]
     h = t[k + 1] - t[k] if k < last else 0.0
+    if method == SPECTRAL and (h > 0.0 or (k == last and last > 0 and t[last] > t[last - 1])):
+        start, n = _cheb.piece_of(t, min(k, last - 1))
+        _cheb.extended_at(t, F, Phi, m, start, n, T, out)
+        return
     if method == CUBIC and h > 0.0:
         _hermite_at(f, F, Phi, m, k, h, s, out)
         return
@@ -321,17 +335,19 @@ def _relative_change(T, a0, a1, T_new, a0_new, a1_new):
 
 
 @jit
-def iterate(bc, t0, T, a, forcing, options, gusts, phys):
+def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     """Iterations 2..N of Algorithm 1 from the solution ``(T, a)`` with ``forcing``.
 
     Parameters: ``bc`` (4, 3) rows ``r0, v0, rf, vf``; ``t0`` the scenario time of
     plan time 0; ``a`` (2, 3) rows ``a0, a1``; ``forcing`` the tuple
     ``(t, f, F, Phi, m, method)``; ``options`` an :data:`IterateOptions`;
-    ``gusts`` the tuple ``(switch times, values)``; ``phys`` the packed physics.
+    ``gusts`` the tuple ``(switch times, values)``; ``phys`` the packed physics;
+    ``tables`` the spectral matrices (:func:`mavguide.guidance._chebyshev.tables`).
 
-    Nodes are rebuilt only when ``T`` leaves the last node spacing; on unchanged
-    nodes the previous trajectory is read off the integrals directly (no
-    interpolation).
+    Nodes are rebuilt only when ``T`` leaves the last node spacing (spectral: the
+    window :data:`~mavguide.guidance._chebyshev.WINDOW`, or a piece needs more
+    nodes); on unchanged nodes the previous trajectory is read off the integrals
+    directly (no interpolation).
 
     Returns ``(status, T, a, history, forcing)``: the last solution, ``history``
     (2, iterations) holding ``T`` and the relative change after each iteration,
@@ -339,7 +355,7 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys):
     """
     r0, v0, rf, vf = bc[0], bc[1], bc[2], bc[3]
     a0, a1 = a[0].copy(), a[1].copy()
-    N, M, tol, method = max(options.N, 1), options.M, options.tol, options.method
+    N, tol, method = max(options.N, 1), options.tol, options.method
     gust_t, gust_w = gusts
     ft, ff, fF, fPhi, fm, fmethod = forcing
     history = np.empty((2, N))
@@ -347,23 +363,27 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys):
     history[1, 0] = np.inf
     n = 1
     status = K_ITERATION_LIMIT
-    nodes = np.empty(0)
-    rows = np.empty(0, dtype=np.int64)
-    spacing = 0.0
+    grid = NodeGrid(np.empty(0), np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64),
+                    np.empty(0, dtype=np.int64), 0.0, 0.0)
+    refine = np.zeros(gust_w.shape[0], dtype=np.int64)
+    pending = False  # a spectral piece asked for more nodes
     while n < N:
-        if nodes.size == 0 or not (nodes[-1] - spacing <= T <= nodes[-1]):
-            t_end = T * (1.0 + 0.5 / (M - 1))
-            spacing = t_end / (M - 1)
-            nodes, rows = build_nodes(t_end, M, options.switch_nodes, gust_t, t0)
-            r, v = trajectory_at(nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fm, fmethod)
+        if grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi):
+            grid = _grid(T, options, gust_t, t0, refine)
+            r, v = trajectory_at(grid.nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fm, fmethod)
         else:
-            r, v = trajectory_at_nodes(nodes, r0, v0, a0, a1, fF, fPhi)
-        f = perturbation_at_nodes(r, v, gust_w, rows, phys)
+            r, v = trajectory_at_nodes(grid.nodes, r0, v0, a0, a1, fF, fPhi)
+        nodes = grid.nodes
+        f = perturbation_at_nodes(r, v, gust_w, grid.rows, phys)
         if not np.all(np.isfinite(f)):
             status = K_NON_FINITE_F
             break
-        m = node_slopes(nodes, f) if method == CUBIC else np.zeros_like(f)
-        F, Phi = integrate(nodes, f, m, method)
+        if method == SPECTRAL:
+            F, Phi, m, err_F, err_Phi = _cheb.spectral_integrate(nodes, f, grid.seg_start, grid.seg_n, tables)
+            pending = _refine(grid, err_F, err_Phi, refine)
+        else:
+            m = node_slopes(nodes, f) if method == CUBIC else np.zeros_like(f)
+            F, Phi = integrate(nodes, f, m, method)
         ft, ff, fF, fPhi, fm, fmethod = nodes, f, F, Phi, m, method
         T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50)
         if not (found and T_new > 0.0):
@@ -380,10 +400,45 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys):
         if not np.isfinite(change):
             status = K_DIVERGED
             break
-        if tol > 0.0 and change <= tol:
+        if tol > 0.0 and change <= tol and not pending:
             status = K_CONVERGED
             break
     a_out = np.empty((2, 3))
     a_out[0] = a0
     a_out[1] = a1
     return status, T, a_out, history[:, :n].copy(), (ft, ff, fF, fPhi, fm, fmethod)
+
+
+#: The nodes of an iteration: times, gust rows, the spectral pieces (first node,
+#: degree; empty for the other methods) and the range ``[lo, hi]`` of ``T`` they serve.
+NodeGrid = namedtuple("NodeGrid", "nodes rows seg_start seg_n lo hi")
+
+
+@jit
+def _grid(T, options, gust_t, t0, refine):
+    """Nodes for a final time near ``T``: spectral pieces, or ``M`` uniform nodes (and switches)."""
+    if options.method == SPECTRAL:
+        # The pieces end at T: past it the last one is extrapolated (forcing_at_time), as
+        # far as the window or the next switch, never sampling the flight beyond the target.
+        nodes, rows, seg_start, seg_n = _cheb.spectral_nodes(T, gust_t, t0, refine)
+        hi = T * (1.0 + _cheb.WINDOW)
+        following = np.searchsorted(gust_t, t0 + T, side="left")
+        if following < gust_t.size:
+            hi = min(hi, gust_t[following] - t0)
+        return NodeGrid(nodes, rows, seg_start, seg_n, T * (1.0 - _cheb.WINDOW), hi)
+    M = options.M
+    t_end = T * (1.0 + 0.5 / (M - 1))
+    nodes, rows = build_nodes(t_end, M, options.switch_nodes, gust_t, t0)
+    empty = np.empty(0, dtype=np.int64)
+    return NodeGrid(nodes, rows, empty, empty, t_end - t_end / (M - 1), t_end)
+
+
+@jit
+def _refine(grid, err_F, err_Phi, refine):
+    """Double the nodes of every piece whose error estimate is above tolerance; True if any."""
+    more = False
+    for j in range(grid.seg_n.size):
+        if (err_F[j] > _cheb.TOL_F or err_Phi[j] > _cheb.TOL_PHI) and grid.seg_n[j] < _cheb.MAX_NODES:
+            refine[grid.rows[grid.seg_start[j]]] += 1
+            more = True
+    return more

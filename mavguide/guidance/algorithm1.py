@@ -30,7 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
+from mavguide.guidance import _plan
 from mavguide.guidance.linear import (
     Forcing,
     autonomous_time,
@@ -41,7 +43,7 @@ from mavguide.guidance.linear import (
 )
 from mavguide.model.physics import Environment
 
-INTEGRATION_METHODS = ("cubic", "linear", "trapezoid", "rectangle")
+INTEGRATION_METHODS = ("spectral", "cubic", "linear", "trapezoid", "rectangle")
 STATUS_CONVERGED = 0  # the stopping tolerance was met
 STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
 STATUS_FAILED = 2  # no optimal time, or non-finite numbers
@@ -53,6 +55,9 @@ _KERNEL_STATUS = {
     _k.K_NO_ROOT: (STATUS_FAILED, "no optimal time near the previous one"),
     _k.K_NON_FINITE_F: (STATUS_FAILED, _NON_FINITE_F),
     _k.K_DIVERGED: (STATUS_FAILED, "non-finite plan (diverged)"),
+    _plan.K_NO_AUTONOMOUS_TIME: (STATUS_FAILED, "no positive optimal time: the autonomous problem has no minimum"),
+    _plan.K_NON_FINITE_START: (STATUS_FAILED, "non-finite boundary condition or perturbation"
+                               " (f is not finite: outside the model's altitude range?)"),
 }
 
 
@@ -89,6 +94,9 @@ class PlanOptions:
             raise ValueError(f"N must be >= 0 (got {self.N})")
         if self.integration not in INTEGRATION_METHODS:
             raise ValueError(f"integration must be one of {', '.join(INTEGRATION_METHODS)}")
+        if self.integration == "spectral" and not self.switch_nodes:
+            raise ValueError("spectral integration works on the pieces between gust switches: "
+                             "it needs switch_nodes")
         if self.tol is not None and not self.tol > 0.0:
             raise ValueError(f"tol must be positive (got {self.tol})")
 
@@ -188,18 +196,32 @@ def plan_landing(
     """
     start = time.perf_counter()
     r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
-    try:
-        T, forcing = _first_step(r0, v0, rf, vf, env, t0, warm_start)
-    except ValueError as exc:
-        return _failed(str(exc), r0, v0, t0, start)
-    if not np.all(np.isfinite(forcing.f)):
-        return _failed(_NON_FINITE_F, r0, v0, t0, start)
-    a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
-    kernel_options = _k.IterateOptions(max(options.N, 1), options.M, options.tol or 0.0,
-                                       _k.METHOD_CODES[options.integration], options.switch_nodes)
-    code, T, a, history, arrays = _k.iterate(
-        np.stack([r0, v0, rf, vf]), float(t0), float(T), np.stack([a0, a1]), forcing.arrays,
-        kernel_options, (env.gusts.t, env.gusts.w), env.params)
+    bc = np.stack([r0, v0, rf, vf])
+    gusts = (env.gusts.t, env.gusts.w)
+    if warm_start is not None and warm_start.success:
+        try:
+            T, forcing = _first_step(r0, v0, rf, vf, env, t0, warm_start)
+        except ValueError as exc:
+            return _failed(str(exc), r0, v0, t0, start)
+        if not np.all(np.isfinite(forcing.f)):
+            return _failed(_NON_FINITE_F, r0, v0, t0, start)
+        a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
+        result = _k.iterate(bc, float(t0), float(T), np.stack([a0, a1]), forcing.arrays, kernel_options(options),
+                            gusts, env.params, _cheb.tables())
+    else:
+        result = _plan.plan_cold(bc, float(t0), kernel_options(options), gusts, env.params, _cheb.tables())
+    return _plan_of(result, r0, v0, t0, start)
+
+
+def kernel_options(options: PlanOptions) -> _k.IterateOptions:
+    """The kernels' form of ``options``."""
+    return _k.IterateOptions(max(options.N, 1), options.M, options.tol or 0.0,
+                             _k.METHOD_CODES[options.integration], options.switch_nodes)
+
+
+def _plan_of(result, r0, v0, t0: float, start: float) -> Plan:
+    """The :class:`Plan` of a kernel's ``(status, T, a, history, forcing)``."""
+    code, T, a, history, arrays = result
     a0, a1 = a[0], a[1]
     T_hist, change_hist = history[0], history[1]
     iterations = history.shape[1]
@@ -249,11 +271,28 @@ def _first_step(r0, v0, rf, vf, env, t0, warm_start):
 
 def _shift_forcing(forcing: Forcing, shift: float) -> Forcing:
     """The samples of ``forcing`` from plan time ``shift`` on, re-based to 0."""
+    if forcing.method == "spectral":
+        t, f = _cheb.shifted_samples(forcing.t, forcing.m, float(shift))
+        return spectral_forcing(t, f) if t.size > 1 else Forcing.constant(forcing.at(np.array([shift]))[0][0])
     keep = forcing.t > shift
     f_start = forcing.at(np.array([shift]))[0]
     t = np.concatenate([[0.0], forcing.t[keep] - shift])
     f = np.concatenate([f_start, forcing.f[keep]])
     return Forcing.from_samples(t, f, forcing.method) if t.size > 1 else Forcing.constant(f[0])
+
+
+def spectral_forcing(t, f) -> Forcing:
+    """The spectral :class:`Forcing` of samples ``f`` on Chebyshev-Lobatto pieces ``t``.
+
+    Each run of strictly increasing nodes is one piece (doubled nodes separate
+    them) whose nodes are the Chebyshev-Lobatto points of its degree; ``F`` and
+    ``Phi`` are the exact integrals of each piece's interpolant, ``m`` its coefficients.
+    """
+    t = np.ascontiguousarray(t, dtype=float)
+    f = np.ascontiguousarray(f, dtype=float)
+    seg_start, seg_n = _cheb.runs(t)
+    F, Phi, coef, _, _ = _cheb.spectral_integrate(t, f, seg_start, seg_n, _cheb.tables())
+    return Forcing(t, f, F, Phi, coef, "spectral")
 
 
 def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
