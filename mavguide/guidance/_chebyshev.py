@@ -112,34 +112,28 @@ def segment_integrate(t, f, start, n, tables, F, Phi, coef):
     base = offsets[n]
     half = 0.5 * (t[start + n] - t[start])
     a = t[start]
+    g = np.empty((3, n + 1))  # the samples axis by axis: contiguous dot products vectorise
+    for j in range(n + 1):
+        for i in range(3):
+            g[i, j] = f[start + j, i]
+    D = data[base:base + size].reshape((n + 1, n + 1))
+    S1 = data[base + size:base + 2 * size].reshape((n + 1, n + 1))
+    S2 = data[base + 2 * size:base + 3 * size].reshape((n + 1, n + 1))
     for k in range(n + 1):
-        row = base + k * (n + 1)
-        c0 = c1 = c2 = 0.0
-        p0 = p1 = p2 = 0.0
-        q0 = q1 = q2 = 0.0
-        for j in range(n + 1):
-            d = data[row + j]
-            s1 = data[row + size + j]
-            s2 = data[row + 2 * size + j]
-            f0, f1, f2 = f[start + j, 0], f[start + j, 1], f[start + j, 2]
-            c0 += d * f0
-            c1 += d * f1
-            c2 += d * f2
-            p0 += s1 * f0
-            p1 += s1 * f1
-            p2 += s1 * f2
-            q0 += s2 * f0
-            q1 += s2 * f1
-            q2 += s2 * f2
-        coef[start + k, 0], coef[start + k, 1], coef[start + k, 2] = c0, c1, c2
-        if k > 0:
-            ds = t[start + k] - a
-            F[start + k, 0] = F[start, 0] + half * p0
-            F[start + k, 1] = F[start, 1] + half * p1
-            F[start + k, 2] = F[start, 2] + half * p2
-            Phi[start + k, 0] = Phi[start, 0] + F[start, 0] * ds + half * half * q0
-            Phi[start + k, 1] = Phi[start, 1] + F[start, 1] * ds + half * half * q1
-            Phi[start + k, 2] = Phi[start, 2] + F[start, 2] * ds + half * half * q2
+        ds = t[start + k] - a
+        for i in range(3):
+            c = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            for j in range(n + 1):
+                gj = g[i, j]
+                c += D[k, j] * gj
+                s1 += S1[k, j] * gj
+                s2 += S2[k, j] * gj
+            coef[start + k, i] = c
+            if k > 0:
+                F[start + k, i] = F[start, i] + half * s1
+                Phi[start + k, i] = Phi[start, i] + F[start, i] * ds + half * half * s2
     e1 = 0.0
     e2 = 0.0
     rows = base + 3 * size
@@ -147,8 +141,8 @@ def segment_integrate(t, f, start, n, tables, F, Phi, coef):
         d1 = 0.0
         d2 = 0.0
         for j in range(n + 1):
-            d1 += data[rows + j] * f[start + j, i]
-            d2 += data[rows + n + 1 + j] * f[start + j, i]
+            d1 += data[rows + j] * g[i, j]
+            d2 += data[rows + n + 1 + j] * g[i, j]
         e1 = max(e1, abs(half * d1))
         e2 = max(e2, abs(half * half * d2))
     return e1, e2
@@ -250,9 +244,6 @@ TINY_SEGMENT = 1e-3
 #: error of the half rule; the full rule's is about its square over the scale of ``Phi``.
 TOL_F = 1e-6
 TOL_PHI = 1e-5
-#: The nodes are kept while ``T`` stays within this fraction of the ``T`` they were built for
-#: (and before the next switch); past its last node a forcing's last polynomial goes on that far.
-WINDOW = 0.01
 
 
 @jit
@@ -391,12 +382,23 @@ def shifted_samples(t, coef, shift):
 
 
 @jit
+def reach(t):
+    """How far past the last node the last piece's polynomial is used: one end spacing.
+
+    A degree-``n`` Chebyshev series continued by ``d`` past ``x = 1`` grows by up to
+    ``T_n(1 + d)``; one end spacing, ``d = 1 - cos(pi / n)``, bounds it by ``cosh(pi) ~ 12``
+    whatever ``n``, so the polynomial's tail errors are not amplified past that.
+    """
+    last = t.size - 1
+    return t[last] + (t[last] - t[last - 1])
+
+
+@jit
 def extended_at(t, F, Phi, coef, start, n, T, out):
     """:func:`segment_at`, past the last node continued by the polynomial up to
-    ``t[-1] (1 + WINDOW)``, and beyond that by the value held there."""
-    end = t[t.size - 1]
-    reach = end * (1.0 + WINDOW) if start + n == t.size - 1 else np.inf
-    Te = min(T, reach)
+    :func:`reach`, and beyond that by the value held there."""
+    reach_end = reach(t) if start + n == t.size - 1 else np.inf
+    Te = min(T, reach_end)
     segment_at(t, F, Phi, coef, start, n, Te, out)
     if T > Te:
         d = T - Te
@@ -404,3 +406,49 @@ def extended_at(t, F, Phi, coef, start, n, T, out):
             out[2, i] += d * (out[1, i] + 0.5 * d * out[0, i])
             out[1, i] += d * out[0, i]
             out[3, i] = 0.0
+
+
+@jit
+def integrals_at_sorted(t, f, F, Phi, coef, times):
+    """``F`` and ``Phi`` at increasing ``times`` (n, 3 each): one set of integrated
+    coefficients per piece, then Clenshaw sums (the trajectory on new nodes)."""
+    q = times.size
+    F_out = np.empty((q, 3))
+    Phi_out = np.empty((q, 3))
+    last = t.size - 1
+    c = np.empty(MAX_NODES + 1)
+    c1 = np.empty((3, MAX_NODES + 2))
+    c2 = np.empty((3, MAX_NODES + 3))
+    piece = -1
+    start = n = 0
+    vals = np.empty((4, 3))
+    for j in range(q):
+        T = times[j]
+        k = min(max(np.searchsorted(t, T, side="right") - 1, 0), last)
+        if k == last:  # past the last node: the continued polynomial, then held
+            if last == 0 or not t[last] > t[last - 1]:
+                d = T - t[last]
+                for i in range(3):
+                    F_out[j, i] = F[last, i] + d * f[last, i]
+                    Phi_out[j, i] = Phi[last, i] + d * (F[last, i] + 0.5 * d * f[last, i])
+                continue
+            s, m = piece_of(t, last - 1)
+            extended_at(t, F, Phi, coef, s, m, T, vals)
+            F_out[j] = vals[1]
+            Phi_out[j] = vals[2]
+            continue
+        s, m = piece_of(t, k)
+        if s != piece:
+            piece, start, n = s, s, m
+            for i in range(3):
+                for r in range(n + 1):
+                    c[r] = coef[start + r, i]
+                c1[i, :n + 2] = integral_coefficients(c, n)
+                c2[i, :n + 3] = integral_coefficients(c1[i], n + 1)
+        a = t[start]
+        half = 0.5 * (t[start + n] - a)
+        x = (T - a) / half - 1.0
+        for i in range(3):
+            F_out[j, i] = F[start, i] + half * clenshaw(c1[i], n + 1, x)
+            Phi_out[j, i] = Phi[start, i] + F[start, i] * (T - a) + half * half * clenshaw(c2[i], n + 2, x)
+    return F_out, Phi_out

@@ -117,8 +117,8 @@ def forcing_at_time(t, f, F, Phi, m, method, T, out):
     """Write ``f, F, Phi, df/dt`` at time ``T`` into the rows of ``out`` (4, 3).
 
     Between nodes ``f`` is the Chebyshev interpolant of the piece (spectral,
-    coefficients in ``m``; past the last node its polynomial goes on for a fraction
-    ``WINDOW`` of the span, then its value is held), the Hermite cubic (cubic method), the linear
+    coefficients in ``m``; past the last node its polynomial goes on for one end
+    spacing, then its value is held), the Hermite cubic (cubic method), the linear
     interpolant (linear, trapezoid) or constant (rectangle); it is held constant
     past the last node. At a doubled node the segment right of the jump is used.
     """
@@ -314,8 +314,19 @@ def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
 @jit
 def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, m, method):
     """``r, v`` of the linear solution at arbitrary times (interpolating the forcing)."""
-    _, F_at, Phi_at = forcing_at(t, f, F, Phi, m, method, times)
+    if method == SPECTRAL and _is_sorted(times):
+        F_at, Phi_at = _cheb.integrals_at_sorted(t, f, F, Phi, m, times)
+    else:
+        _, F_at, Phi_at = forcing_at(t, f, F, Phi, m, method, times)
     return trajectory_at_nodes(times, r0, v0, a0, a1, F_at, Phi_at)
+
+
+@jit
+def _is_sorted(x):
+    for k in range(1, x.size):
+        if x[k] < x[k - 1]:
+            return False
+    return True
 
 
 @jit
@@ -344,9 +355,8 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     ``gusts`` the tuple ``(switch times, values)``; ``phys`` the packed physics;
     ``tables`` the spectral matrices (:func:`mavguide.guidance._chebyshev.tables`).
 
-    Nodes are rebuilt only when ``T`` leaves the last node spacing (spectral: the
-    window :data:`~mavguide.guidance._chebyshev.WINDOW`, or a piece needs more
-    nodes); on unchanged nodes the previous trajectory is read off the integrals
+    Nodes are rebuilt only when ``T`` leaves the last node spacing (spectral: also
+    when a piece needs more nodes); on unchanged nodes the previous trajectory is read off the integrals
     directly (no interpolation).
 
     Returns ``(status, T, a, history, forcing)``: the last solution, ``history``
@@ -418,14 +428,16 @@ NodeGrid = namedtuple("NodeGrid", "nodes rows seg_start seg_n lo hi")
 def _grid(T, options, gust_t, t0, refine):
     """Nodes for a final time near ``T``: spectral pieces, or ``M`` uniform nodes (and switches)."""
     if options.method == SPECTRAL:
-        # The pieces end at T: past it the last one is extrapolated (forcing_at_time), as
-        # far as the window or the next switch, never sampling the flight beyond the target.
+        # The pieces end at T, and serve while T stays within one end spacing of it (the
+        # last polynomial is continued that far): the flight past the target, where the
+        # speed can pass through zero, is never sampled. Up to the next switch only.
         nodes, rows, seg_start, seg_n = _cheb.spectral_nodes(T, gust_t, t0, refine)
-        hi = T * (1.0 + _cheb.WINDOW)
+        spacing = _cheb.reach(nodes) - T
+        hi = T + spacing
         following = np.searchsorted(gust_t, t0 + T, side="left")
         if following < gust_t.size:
             hi = min(hi, gust_t[following] - t0)
-        return NodeGrid(nodes, rows, seg_start, seg_n, T * (1.0 - _cheb.WINDOW), hi)
+        return NodeGrid(nodes, rows, seg_start, seg_n, T - spacing, hi)
     M = options.M
     t_end = T * (1.0 + 0.5 / (M - 1))
     nodes, rows = build_nodes(t_end, M, options.switch_nodes, gust_t, t0)
