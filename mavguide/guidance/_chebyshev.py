@@ -242,8 +242,8 @@ TINY_SEGMENT = 1e-3
 #: A segment's node count doubles while the nested-rule estimate of ``F(b)`` exceeds
 #: ``TOL_F`` (m/s) or that of ``Phi(b)`` exceeds ``TOL_PHI`` (m). The estimate is the
 #: error of the half rule; the full rule's is about its square over the scale of ``Phi``.
-TOL_F = 1e-6
-TOL_PHI = 1e-5
+TOL_F = 1e-5
+TOL_PHI = 1e-4
 
 
 @jit

@@ -9,8 +9,12 @@ quartic, as :func:`~mavguide.guidance.linear.autonomous_time`), then
 """
 from __future__ import annotations
 
+import time
+
+import numba
 import numpy as np
 
+from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import perturbation
@@ -117,3 +121,93 @@ def plan_cold(bc, t0, options, gusts, phys, tables):
         history = np.full((2, 0), np.nan)
         return status, T, a, history, constant_forcing(f0)
     return _k.iterate(bc, t0, T, a, constant_forcing(f0), options, gusts, phys, tables)
+
+
+@jit
+def shift_forcing(forcing, shift, tables):
+    """The forcing from plan time ``shift`` on, re-based to 0 (same method).
+
+    Spectral: each piece resampled on its own degree's nodes (exact). Otherwise the
+    samples after ``shift`` with the value at ``shift`` in front, integrated again.
+    """
+    t, f, F, Phi, m, method = forcing
+    if method == _k.SPECTRAL:
+        nodes, values = _cheb.shifted_samples(t, m, shift)
+        if nodes.size > 1:
+            seg_start, seg_n = _cheb.runs(nodes)
+            F2, Phi2, coef, _, _ = _cheb.spectral_integrate(nodes, values, seg_start, seg_n, tables)
+            return nodes, values, F2, Phi2, coef, method
+    vals = np.empty((4, 3))
+    _k.forcing_at_time(t, f, F, Phi, m, method, shift, vals)
+    if method == _k.SPECTRAL:
+        return constant_forcing(vals[0])
+    keep = np.flatnonzero(t > shift)
+    nodes = np.empty(keep.size + 1)
+    values = np.empty((keep.size + 1, 3))
+    nodes[0] = 0.0
+    values[0] = vals[0]
+    for j in range(keep.size):
+        nodes[j + 1] = t[keep[j]] - shift
+        values[j + 1] = f[keep[j]]
+    if nodes.size == 1:
+        return constant_forcing(vals[0])
+    slopes = _k.node_slopes(nodes, values) if method == _k.CUBIC else np.zeros_like(values)
+    F2, Phi2 = _k.integrate(nodes, values, slopes, method)
+    return nodes, values, F2, Phi2, slopes, method
+
+
+@jit
+def plan_warm(bc, t0, options, gusts, phys, tables, warm_forcing, warm_t0, warm_T):
+    """A replan at ``t0`` from a previous plan (its forcing, start time and ``T``).
+
+    Its forcing shifted to ``t0`` and its remaining time seed the iterations (the
+    zero of ``H`` near the remaining time replaces the autonomous first step); if
+    that finds no positive time, this is :func:`plan_cold`.
+    """
+    shift = t0 - warm_t0
+    T_guess = warm_T - shift
+    if T_guess > 0.0:
+        forcing = shift_forcing(warm_forcing, shift, tables)
+        r0, v0, rf, vf = bc[0], bc[1], bc[2], bc[3]
+        ft, ff, fF, fPhi, fm, fmethod = forcing
+        if np.all(np.isfinite(ff)):
+            T, found = _k.solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T_guess, 1e-13, 50)
+            if found and T > 0.0:
+                vals = np.empty((4, 3))
+                _k.forcing_at_time(ft, ff, fF, fPhi, fm, fmethod, T, vals)
+                a = np.empty((2, 3))
+                a[0], a[1] = _k.coefficients_at(T, r0, v0, rf, vf, vals[1], vals[2])
+                return _k.iterate(bc, t0, T, a, forcing, options, gusts, phys, tables)
+    return plan_cold(bc, t0, options, gusts, phys, tables)
+
+
+@jit
+def _clock():
+    with numba.objmode(now="float64"):
+        now = time.perf_counter()
+    return now
+
+
+@jit
+def plan_many(bcs, t0s, options, gust_t, gust_t_start, gust_w, gust_w_start, phys, tables):
+    """:func:`plan_cold` for each case ``k``, in one call.
+
+    Case ``k``'s boundary conditions ``bcs[k]`` (4, 3), start time ``t0s[k]``, gust
+    switch times ``gust_t[gust_t_start[k]:gust_t_start[k + 1]]`` and values (rows of
+    ``gust_w`` likewise), packed physics ``phys[k]``. Returns per case the status,
+    ``T``, ``a`` (K, 2, 3), the iterations and the wall time of its solve.
+    """
+    K = bcs.shape[0]
+    status = np.empty(K, dtype=np.int64)
+    T = np.empty(K)
+    a = np.empty((K, 2, 3))
+    iterations = np.empty(K, dtype=np.int64)
+    elapsed = np.empty(K)
+    for k in range(K):
+        begin = _clock()
+        gusts = (gust_t[gust_t_start[k]:gust_t_start[k + 1]], gust_w[gust_w_start[k]:gust_w_start[k + 1]])
+        code, T_k, a_k, history, _ = plan_cold(bcs[k], t0s[k], options, gusts, phys[k], tables)
+        status[k], T[k], iterations[k] = code, T_k, history.shape[1]
+        a[k] = a_k
+        elapsed[k] = _clock() - begin
+    return status, T, a, iterations, elapsed

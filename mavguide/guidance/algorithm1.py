@@ -35,11 +35,8 @@ from mavguide.guidance import _kernels as _k
 from mavguide.guidance import _plan
 from mavguide.guidance.linear import (
     Forcing,
-    autonomous_time,
-    coefficients,
     cost,
     linear_trajectory,
-    solve_nonautonomous_time,
 )
 from mavguide.model.physics import Environment
 
@@ -199,15 +196,8 @@ def plan_landing(
     bc = np.stack([r0, v0, rf, vf])
     gusts = (env.gusts.t, env.gusts.w)
     if warm_start is not None and warm_start.success:
-        try:
-            T, forcing = _first_step(r0, v0, rf, vf, env, t0, warm_start)
-        except ValueError as exc:
-            return _failed(str(exc), r0, v0, t0, start)
-        if not np.all(np.isfinite(forcing.f)):
-            return _failed(_NON_FINITE_F, r0, v0, t0, start)
-        a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
-        result = _k.iterate(bc, float(t0), float(T), np.stack([a0, a1]), forcing.arrays, kernel_options(options),
-                            gusts, env.params, _cheb.tables())
+        result = _plan.plan_warm(bc, float(t0), kernel_options(options), gusts, env.params, _cheb.tables(),
+                                 warm_start.forcing.arrays, float(warm_start.t0), float(warm_start.T))
     else:
         result = _plan.plan_cold(bc, float(t0), kernel_options(options), gusts, env.params, _cheb.tables())
     return _plan_of(result, r0, v0, t0, start)
@@ -219,15 +209,21 @@ def kernel_options(options: PlanOptions) -> _k.IterateOptions:
                              _k.METHOD_CODES[options.integration], options.switch_nodes)
 
 
+def status_and_message(code: int, T: float) -> tuple[int, str]:
+    """``Plan.status`` and message of a kernel status ``code`` whose last time was ``T``."""
+    status, message = _KERNEL_STATUS[code]
+    if code == _k.K_NO_ROOT:
+        message = f"no optimal time near T = {T:.6g} s"
+    return status, message
+
+
 def _plan_of(result, r0, v0, t0: float, start: float) -> Plan:
     """The :class:`Plan` of a kernel's ``(status, T, a, history, forcing)``."""
     code, T, a, history, arrays = result
     a0, a1 = a[0], a[1]
     T_hist, change_hist = history[0], history[1]
     iterations = history.shape[1]
-    status, message = _KERNEL_STATUS[code]
-    if code == _k.K_NO_ROOT:
-        message = f"no optimal time near T = {T:.6g} s"
+    status, message = status_and_message(code, T)
     if status == STATUS_FAILED:  # the last iterate is no plan: report none
         return _failed(message, r0, v0, t0, start, iterations=int(iterations), T_history=T_hist)
     t, f, F, Phi, m, method_code = arrays
@@ -255,32 +251,6 @@ def warm_up() -> None:
                  t0=0.5, warm_start=plan)
 
 
-def _first_step(r0, v0, rf, vf, env, t0, warm_start):
-    """Initial ``T`` and forcing: the autonomous solution, or a shifted warm start."""
-    if warm_start is not None and warm_start.success:
-        shift = t0 - warm_start.t0
-        T_guess = warm_start.T - shift
-        if T_guess > 0.0:
-            forcing = _shift_forcing(warm_start.forcing, shift)
-            T, found = solve_nonautonomous_time(r0, v0, rf, vf, forcing, T_guess)
-            if found and T > 0.0:
-                return T, forcing
-    f0 = env.accel(np.array([t0]), r0[None, :], v0[None, :])[0]
-    return autonomous_time(r0, v0, rf, vf, f0), Forcing.constant(f0)
-
-
-def _shift_forcing(forcing: Forcing, shift: float) -> Forcing:
-    """The samples of ``forcing`` from plan time ``shift`` on, re-based to 0."""
-    if forcing.method == "spectral":
-        t, f = _cheb.shifted_samples(forcing.t, forcing.m, float(shift))
-        return spectral_forcing(t, f) if t.size > 1 else Forcing.constant(forcing.at(np.array([shift]))[0][0])
-    keep = forcing.t > shift
-    f_start = forcing.at(np.array([shift]))[0]
-    t = np.concatenate([[0.0], forcing.t[keep] - shift])
-    f = np.concatenate([f_start, forcing.f[keep]])
-    return Forcing.from_samples(t, f, forcing.method) if t.size > 1 else Forcing.constant(f[0])
-
-
 def spectral_forcing(t, f) -> Forcing:
     """The spectral :class:`Forcing` of samples ``f`` on Chebyshev-Lobatto pieces ``t``.
 
@@ -293,11 +263,6 @@ def spectral_forcing(t, f) -> Forcing:
     seg_start, seg_n = _cheb.runs(t)
     F, Phi, coef, _, _ = _cheb.spectral_integrate(t, f, seg_start, seg_n, _cheb.tables())
     return Forcing(t, f, F, Phi, coef, "spectral")
-
-
-def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
-    _, F_T, Phi_T, _ = forcing.at_time(T)
-    return coefficients(T, r0, v0, rf, vf, F_T, Phi_T)
 
 
 def _failed(message: str, r0, v0, t0: float, start: float, iterations: int = 0,
