@@ -64,7 +64,7 @@ class LandingPlans:
 
 
 def plan_landings(r0s, v0s, rf, vf, envs: Environment | Sequence[Environment],
-                  options: PlanOptions = PlanOptions(), t0s=None) -> LandingPlans:
+                  options: PlanOptions | None = None, t0s=None) -> LandingPlans:
     """Energy-optimal landing plans of ``K`` cases by Algorithm 1, in one compiled call.
 
     Parameters
@@ -75,7 +75,8 @@ def plan_landings(r0s, v0s, rf, vf, envs: Environment | Sequence[Environment],
         Targets (one for all, or one per case).
     envs : Environment or sequence of K Environments
         The perturbation model of each case (one for all, or one per case).
-    options : PlanOptions
+    options : PlanOptions, optional
+        Default ``PlanOptions()``.
     t0s : array_like, shape (K,), optional
         Scenario time of each initial state (default 0).
 
@@ -84,6 +85,7 @@ def plan_landings(r0s, v0s, rf, vf, envs: Environment | Sequence[Environment],
     LandingPlans
     """
     start = time.perf_counter()
+    options = PlanOptions() if options is None else options
     r0s = np.atleast_2d(np.asarray(r0s, dtype=float))
     K = r0s.shape[0]
     v0s, rfs, vfs = (np.broadcast_to(np.asarray(x, dtype=float), (K, 3)) for x in (v0s, rf, vf))
@@ -98,16 +100,16 @@ def plan_landings(r0s, v0s, rf, vf, envs: Environment | Sequence[Environment],
     phys = np.stack([env.params for env in envs]) if K else np.empty((0, 10))
     codes, T, a, iterations, elapsed = _plan.plan_many(
         bcs, t0s, kernel_options(options), gust_t, gust_t_start, gust_w, gust_w_start, phys, _cheb.tables())
-    statuses, messages = zip(*(status_and_message(int(c), float(t)) for c, t in zip(codes, T, strict=True))) \
-        if K else ((), ())
-    status = np.asarray(statuses, dtype=np.int64)
+    outcomes = [status_and_message(int(c), float(t)) for c, t in zip(codes, T, strict=True)]
+    status = np.array([o[0] for o in outcomes], dtype=np.int64)
+    messages = tuple(o[1] for o in outcomes)
     failed = status == STATUS_FAILED
     T = np.where(failed, np.nan, T)
     a = np.where(failed[:, None, None], np.nan, a)
     costs = np.array([cost(T[k], a[k, 0], a[k, 1]) for k in range(K)])
     overhead = (time.perf_counter() - start - float(np.sum(elapsed))) / max(K, 1)
     return LandingPlans(T=T, a0=a[:, 0], a1=a[:, 1], iterations=iterations, status=status,
-                        messages=tuple(messages), cost=costs, compute_s=elapsed + overhead)
+                        messages=messages, cost=costs, compute_s=elapsed + overhead)
 
 
 def _packed(arrays: list[np.ndarray]):
