@@ -11,7 +11,7 @@ Modules, each importing only those above it:
 
 The command line is :mod:`mavguide.cli.experiment`.
 """
-from mavguide.experiment.cases import Case, CaseTask, SweepTask, build_tasks, draw_case
+from mavguide.experiment.cases import BatchTask, Case, CaseTask, SweepTask, build_tasks, draw_case
 from mavguide.experiment.pool import Progress
 from mavguide.experiment.run import ExperimentResult, run_experiment
 from mavguide.experiment.settings import (
@@ -33,7 +33,7 @@ from mavguide.experiment.tables import CsvTable, FolderError
 
 __all__ = [
     "ALG1_VARIANTS", "FULL", "MAX_M", "MAX_N", "MAX_RUNS", "MAX_WORKERS", "QUICK", "SOLVERS",
-    "SOLVER_LABELS", "USABLE", "Case", "CaseTask", "CsvTable", "ExperimentResult", "FolderError",
+    "SOLVER_LABELS", "USABLE", "BatchTask", "Case", "CaseTask", "CsvTable", "ExperimentResult", "FolderError",
     "Preset", "Progress", "Settings", "SweepTask", "alg1_options", "build_tasks", "draw_case",
     "run_experiment",
 ]

@@ -25,10 +25,15 @@ from mavguide.experiment.settings import (
     alg1_options,
 )
 from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.guidance.batch import plan_landings
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split
-from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
+from mavguide.truth.evaluate import errors_at_end, evaluate_control, evaluate_plan, simulate
+
+#: Algorithm 1 cases planned together by one task (one compiled plan_landings call): few
+#: enough that the tasks spread over the workers and an interruption loses little.
+BATCH_CASES = 25
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,67 @@ class CaseTask:
         return out | {"outcome": "ok"} | _error_fields(evaluate_plan(plan, R_F, V_F, case.env))
 
 
+@dataclass(frozen=True)
+class BatchTask:
+    """Algorithm 1 on several cases of a scenario in one compiled call: one row of
+    ``results.csv`` per case, the same rows as one :class:`CaseTask` per case.
+
+    ``compute_s`` of a row is the case's own solve inside the call plus its share of
+    the call's overhead (:class:`~mavguide.guidance.batch.LandingPlans`).
+    """
+
+    seed: int
+    scenario: str
+    cases: tuple[int, ...]
+    solver: str
+    N: int
+    M: int
+    wind_model: str = WIND_MODEL
+    table: str = field(default="results", init=False)
+
+    @property
+    def kind(self) -> str:
+        return f"{self.solver}/{'calm' if self.scenario == 'none' else 'gusts'}"
+
+    @property
+    def prior_s(self) -> float:
+        return 0.03 * len(self.cases)
+
+    def keys(self) -> list[tuple[str, ...]]:
+        return [(self.scenario, str(k), self.solver, self.wind_model) for k in self.cases]
+
+    def run(self) -> list[dict]:
+        stream = SCENARIOS.index(self.scenario)
+        drawn = [draw_case(self.seed, stream, k, self.scenario, self.wind_model) for k in self.cases]
+        rows = []
+        for k, case in zip(self.cases, drawn, strict=True):
+            row = {"scenario": self.scenario, "case": k, "solver": self.solver, "wind_model": self.wind_model}
+            row.update(zip(("x0", "y0", "z0"), case.r0, strict=True))
+            row.update(zip(("vx0", "vy0", "vz0"), case.v0, strict=True))
+            rows.append(row)
+        try:
+            plans = plan_landings([c.r0 for c in drawn], [c.v0 for c in drawn], R_F, V_F, [c.env for c in drawn],
+                                  alg1_options(self.solver, self.N, self.M))
+        except Exception as exc:  # noqa: BLE001 - a crash is a listed failure, not a lost case
+            for row in rows:
+                row.update(status=-1, outcome="failed", message=f"{type(exc).__name__}: {exc}")
+            return rows
+        for j, (row, case) in enumerate(zip(rows, drawn, strict=True)):
+            row.update(status=int(plans.status[j]), message=plans.messages[j], T=float(plans.T[j]),
+                       cost=float(plans.cost[j]), compute_s=float(plans.compute_s[j]),
+                       iterations=int(plans.iterations[j]))
+            if not plans.success[j]:
+                row["outcome"] = "failed"
+                continue
+            try:
+                ev = evaluate_control(plans.T[j], plans.a0[j], plans.a1[j], case.r0, case.v0, R_F, V_F, case.env)
+            except Exception as exc:  # noqa: BLE001
+                row.update(status=-1, outcome="failed", message=f"{type(exc).__name__}: {exc}")
+                continue
+            row.update({"outcome": "ok"} | _error_fields(ev))
+        return rows
+
+
 def _solve_reference(case: Case, solver) -> dict:
     sol = solver(case.r0, case.v0, R_F, V_F, case.env)
     out = {"status": sol.status, "message": sol.message, "compute_s": sol.compute_s, "nodes": sol.nodes}
@@ -165,7 +231,7 @@ class SweepTask:
         return row
 
 
-Task = CaseTask | SweepTask
+Task = CaseTask | BatchTask | SweepTask
 
 
 def run_task(task: Task) -> tuple[list[dict], float]:
@@ -187,21 +253,26 @@ def compile_kernels() -> None:
     case = draw_case(0, CONVERGENCE_STREAM, 0, "any")
     for variant in ALG1_VARIANTS:
         plan_landing(case.r0, case.v0, R_F, V_F, case.env, alg1_options(variant, 3, 100))
+        plan_landings([case.r0], [case.v0], R_F, V_F, [case.env], alg1_options(variant, 3, 100))
 
 
 def build_tasks(settings: Settings) -> list[Task]:
     """All tasks of a run, the slowest kinds first (better load balance)."""
     tasks: list[Task] = []
     scenarios = sorted(settings.scenarios, key=lambda s: s == "none")
-    for solver in ("reference-split", "reference", *ALG1_VARIANTS):
+    for solver in ("reference-split", "reference"):
         for scenario in scenarios:
             tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M,
                                settings.wind_model) for k in range(settings.runs)]
+    for solver in ALG1_VARIANTS:
+        for scenario in scenarios:
+            tasks += _batches(settings, scenario, solver, settings.wind_model)
     # Algorithm 1 under the other wind models (cheap): the report's wind-model comparison.
     for model in settings.other_wind_models:
         for solver in ALG1_VARIANTS:
-            tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M, model)
-                      for scenario in scenarios if scenario != "none" for k in range(settings.runs)]
+            for scenario in scenarios:
+                if scenario != "none":
+                    tasks += _batches(settings, scenario, solver, model)
     if settings.convergence:
         sweeps = {"M": tuple((settings.sweep_N, M) for M in settings.m_values),
                   "N": tuple((N, settings.sweep_M) for N in settings.n_values)}
@@ -210,6 +281,12 @@ def build_tasks(settings: Settings) -> list[Task]:
                 tasks += [SweepTask(settings.seed, sweep, variant, k, points, settings.convergence_scenario,
                                     settings.wind_model) for k in range(settings.convergence_runs)]
     return tasks
+
+
+def _batches(settings: Settings, scenario: str, solver: str, wind_model: str) -> list[BatchTask]:
+    """The cases of a scenario in :data:`BATCH_CASES`-sized Algorithm 1 tasks."""
+    return [BatchTask(settings.seed, scenario, tuple(range(k, min(k + BATCH_CASES, settings.runs))), solver,
+                      settings.table_N, settings.table_M, wind_model) for k in range(0, settings.runs, BATCH_CASES)]
 
 
 def pending_tasks(tasks: list[Task], done: dict[str, set]) -> list[Task]:
@@ -222,6 +299,10 @@ def pending_tasks(tasks: list[Task], done: dict[str, set]) -> list[Task]:
             if points:
                 out.append(SweepTask(task.seed, task.sweep, task.variant, task.case, points, task.scenario,
                                      task.wind_model))
+        elif isinstance(task, BatchTask):
+            cases = tuple(k for k, key in zip(task.cases, task.keys(), strict=True) if key not in seen)
+            if cases:
+                out.append(BatchTask(task.seed, task.scenario, cases, task.solver, task.N, task.M, task.wind_model))
         elif task.keys()[0] not in seen:
             out.append(task)
     return out

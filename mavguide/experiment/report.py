@@ -202,6 +202,16 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 # Sections
 
 
+def _integration_note(options: PlanOptions) -> str:
+    """How a variant integrates the sampled forcing, for the notes."""
+    if options.integration == "spectral":
+        return ("spectral integration: Chebyshev-Lobatto nodes on each piece between gust switches, their "
+                "count from the piece's length and a nested error estimate (M unused), integrals exact "
+                "for the interpolating polynomial")
+    nodes = "doubled nodes at the gust switches" if options.switch_nodes else "uniform nodes"
+    return f"integration exact for a piecewise {options.integration} through the samples, {nodes}"
+
+
 def machine_lines(info: RunInfo) -> list[str]:
     import scipy
 
@@ -432,8 +442,7 @@ def notes_lines(settings: Settings, info: RunInfo) -> list[str]:
         "its last iterate with the tolerance unmet, as the paper's bvp4c reported errors for every case.",
         f"- Algorithm 1 for the tables: N = {settings.table_N}, M = {settings.table_M}. Paper variant: "
         f"fixed N, uniform nodes, trapezoidal rule. Our default: stops at a relative change of "
-        f"{_DEFAULT.tol:g}, integration exact for a piecewise {_DEFAULT.integration} through the samples, "
-        f"{'doubled nodes at the gust switches' if _DEFAULT.switch_nodes else 'uniform nodes'}.",
+        f"{_DEFAULT.tol:g}, {_integration_note(_DEFAULT)}.",
         "- Reference: scipy.integrate.solve_bvp on the full nonlinear TPBVP (tol 1e-3, max 1000 nodes), "
         "our counterpart of bvp4c, with the paper's initial guess.",
         "- Paper figures: compute time and eps_x as read from the paper's tables; the other components "
