@@ -31,3 +31,21 @@ def test_nodes_double_every_switch_with_the_gust_before_and_after():
     np.testing.assert_array_equal(rows[uniform], gusts.index(t0 + nodes[uniform]))
     plain, _ = k.build_nodes(10.0, 11, False, gusts.t, t0)
     np.testing.assert_allclose(plain, np.linspace(0, 10, 11))
+
+
+def test_compiled_autonomous_time_is_the_numpy_one():
+    from mavguide.guidance import _plan
+    from mavguide.guidance.linear import autonomous_time
+
+    rng = np.random.default_rng(8)
+    rf, vf = np.zeros(3), np.array([0.0, 0.0, -0.1])
+    for _ in range(50):
+        r0 = rng.uniform([-1000, -1000, 100], [1000, 1000, 10000])
+        v0 = rng.uniform([-100, -100, -500], [100, 100, 50])
+        f = rng.uniform([-1, -1, -11], [1, 1, -8])
+        T, found = _plan.autonomous_time(r0, v0, rf, vf, f)
+        assert found
+        assert T == autonomous_time(r0, v0, rf, vf, f) or abs(T / autonomous_time(r0, v0, rf, vf, f) - 1) < 1e-13
+    # f = 0 and a target reached ever more cheaply by waiting: no positive root, as the numpy one says.
+    T, found = _plan.autonomous_time(np.array([0, 0, 100.0]), np.zeros(3), rf, np.zeros(3), np.zeros(3))
+    assert not found

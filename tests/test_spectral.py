@@ -47,7 +47,7 @@ def test_integration_matrices_are_exact_for_polynomials_of_the_degree(n):
     F, Phi = np.zeros((n + 1, 3)), np.zeros((n + 1, 3))
     F[0], Phi[0] = [1.0, -2.0, 0.5], [4.0, 0.0, -1.0]
     coef = np.zeros((n + 1, 3))
-    cheb.segment_integrate(t, f, 0, n, cheb.tables(), F, Phi, coef)
+    cheb.segment_integrate(t, f, 0, n, cheb.tables(), F, Phi, coef, np.empty((3, n + 1)))
     for i, p in enumerate(polys):
         P1 = p.integ(lbnd=a)
         P2 = P1.integ(lbnd=a)
@@ -104,7 +104,7 @@ def test_forcing_integrals_match_quadrature_across_a_jump():
         fT, FT, PhiT = (x[0] for x in forcing.at(np.array([T])))
         for i in range(3):
             F_q = quad(exact_f, 0.0, T, args=(i,), points=[4.0], epsabs=1e-13, epsrel=1e-13, limit=200)[0]
-            Phi_q = quad(lambda s, i=i: (T - s) * exact_f(s, i), 0.0, T, points=[4.0], epsabs=1e-13,
+            Phi_q = quad(lambda s, i=i, T=T: (T - s) * exact_f(s, i), 0.0, T, points=[4.0], epsabs=1e-13,
                          epsrel=1e-13, limit=200)[0]
             assert FT[i] == pytest.approx(F_q, abs=1e-11)
             assert PhiT[i] == pytest.approx(Phi_q, abs=1e-10)
@@ -135,13 +135,13 @@ def test_nested_error_estimate_vanishes_for_low_degree_and_tracks_the_half_rule_
     t = _piece(a, b, n)
     F, Phi, coef = np.zeros((n + 1, 3)), np.zeros((n + 1, 3)), np.zeros((n + 1, 3))
     low = np.column_stack([t**3, t**5 / 1e4, 1.0 + 0 * t])  # degree <= n/2: both rules exact
-    assert max(cheb.segment_integrate(t, low, 0, n, cheb.tables(), F, Phi, coef)) < 1e-9
+    assert max(cheb.segment_integrate(t, low, 0, n, cheb.tables(), F, Phi, coef, np.empty((3, n + 1)))) < 1e-9
     smooth = _smooth(t)
-    e_F, _ = cheb.segment_integrate(t, smooth, 0, n, cheb.tables(), F, Phi, coef)
+    e_F, _ = cheb.segment_integrate(t, smooth, 0, n, cheb.tables(), F, Phi, coef, np.empty((3, n + 1)))
     half = _piece(a, b, n // 2)
     F_half, Phi_half = np.zeros((n // 2 + 1, 3)), np.zeros((n // 2 + 1, 3))
     cheb.segment_integrate(half, _smooth(half), 0, n // 2, cheb.tables(), F_half, Phi_half,
-                           np.zeros((n // 2 + 1, 3)))
+                           np.zeros((n // 2 + 1, 3)), np.empty((3, n + 1)))
     exact = [quad(lambda s, i=i: _smooth(np.array([s]))[0, i], a, b, epsabs=1e-13)[0] for i in range(3)]
     half_error = np.max(np.abs(F_half[-1] - exact))
     full_error = np.max(np.abs(F[-1] - exact))

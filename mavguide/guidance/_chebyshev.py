@@ -99,20 +99,20 @@ def segment_nodes(a, b, n, out, start):
 
 
 @jit
-def segment_integrate(t, f, start, n, tables, F, Phi, coef):
+def segment_integrate(t, f, start, n, tables, F, Phi, coef, g):
     """Integrals and coefficients on the segment of nodes ``start..start + n``.
 
     ``F[start]`` and ``Phi[start]`` hold the values at ``a`` (continuity across the
     previous segment); this writes ``F``, ``Phi`` at the other nodes and the
     coefficients into ``coef[start:start + n + 1]``. Returns the nested-rule error
-    estimates of ``F(b)`` and ``Phi(b)`` (largest axis).
+    estimates of ``F(b)`` and ``Phi(b)`` (largest axis). ``g`` is scratch space, at
+    least (3, n + 1): the samples axis by axis, so the dot products are contiguous and vectorise.
     """
     offsets, data = tables
     size = (n + 1) * (n + 1)
     base = offsets[n]
     half = 0.5 * (t[start + n] - t[start])
     a = t[start]
-    g = np.empty((3, n + 1))  # the samples axis by axis: contiguous dot products vectorise
     for j in range(n + 1):
         for i in range(3):
             g[i, j] = f[start + j, i]
@@ -233,10 +233,12 @@ def segment_at(t, F, Phi, coef, start, n, T, out):
         out[3, i] = dp / half
 
 
-#: Node count of a segment of length ``L`` (s) before any refinement:
-#: ``BASE_NODES + L / SECONDS_PER_NODE``, rounded up to even (the nested estimate needs it).
-BASE_NODES = 2
-SECONDS_PER_NODE = 2.0
+#: Node count of a piece of length ``L`` (s) before any refinement: the degree that the
+#: error estimate settles on in the bench's landings, ``min(5 sqrt(L), 10 + L / 3)``
+#: rounded up to even (the nested estimate needs it), 4 for a 0.6 s piece, 12 for 6 s, 26 for 45 s.
+NODES_PER_ROOT_SECOND = 5.0
+LONG_PIECE_NODES = 10.0
+LONG_PIECE_SECONDS_PER_NODE = 3.0
 #: Below this length (s) a segment is one linear piece: its integral is below round-off.
 TINY_SEGMENT = 1e-3
 #: A segment's node count doubles while the nested-rule estimate of ``F(b)`` exceeds
@@ -251,7 +253,8 @@ def node_count(length, refine):
     """Degree of a segment of ``length`` seconds refined ``refine`` times (doublings)."""
     if length < TINY_SEGMENT:
         return 1
-    n = int(np.ceil(0.5 * (BASE_NODES + length / SECONDS_PER_NODE))) * 2
+    raw = min(NODES_PER_ROOT_SECOND * np.sqrt(length), LONG_PIECE_NODES + length / LONG_PIECE_SECONDS_PER_NODE)
+    n = max(int(np.ceil(0.5 * raw)) * 2, 2)
     for _ in range(refine):
         n *= 2
     return min(n, MAX_NODES)
@@ -301,12 +304,13 @@ def spectral_integrate(t, f, seg_start, seg_n, tables):
     pieces = seg_n.size
     err_F = np.zeros(pieces)
     err_Phi = np.zeros(pieces)
+    g = np.empty((3, MAX_NODES + 1))
     for j in range(pieces):
         s = seg_start[j]
         if j > 0:
             F[s] = F[s - 1]
             Phi[s] = Phi[s - 1]
-        err_F[j], err_Phi[j] = segment_integrate(t, f, s, seg_n[j], tables, F, Phi, coef)
+        err_F[j], err_Phi[j] = segment_integrate(t, f, s, seg_n[j], tables, F, Phi, coef, g)
     return F, Phi, coef, err_F, err_Phi
 
 

@@ -322,6 +322,14 @@ def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, m, method):
 
 
 @jit
+def _all_finite(x):
+    for v in x.flat:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@jit
 def _is_sorted(x):
     for k in range(1, x.size):
         if x[k] < x[k - 1]:
@@ -385,7 +393,7 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             r, v = trajectory_at_nodes(grid.nodes, r0, v0, a0, a1, fF, fPhi)
         nodes = grid.nodes
         f = perturbation_at_nodes(r, v, gust_w, grid.rows, phys)
-        if not np.all(np.isfinite(f)):
+        if not _all_finite(f):
             status = K_NON_FINITE_F
             break
         if method == SPECTRAL:

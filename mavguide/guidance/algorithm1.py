@@ -41,6 +41,7 @@ from mavguide.guidance.linear import (
 from mavguide.model.physics import Environment
 
 INTEGRATION_METHODS = ("spectral", "cubic", "linear", "trapezoid", "rectangle")
+_METHOD_NAMES = {code: name for name, code in _k.METHOD_CODES.items()}
 STATUS_CONVERGED = 0  # the stopping tolerance was met
 STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
 STATUS_FAILED = 2  # no optimal time, or non-finite numbers
@@ -227,7 +228,7 @@ def _plan_of(result, r0, v0, t0: float, start: float) -> Plan:
     if status == STATUS_FAILED:  # the last iterate is no plan: report none
         return _failed(message, r0, v0, t0, start, iterations=int(iterations), T_history=T_hist)
     t, f, F, Phi, m, method_code = arrays
-    method = next(name for name, c in _k.METHOD_CODES.items() if c == method_code)
+    method = _METHOD_NAMES[method_code]
     return Plan(
         T=float(T), a0=a0, a1=a1, iterations=int(iterations),
         T_history=T_hist, change_history=change_hist,
