@@ -13,12 +13,19 @@ Beyond the paper's pseudocode (all on by default, all optional):
   in the node spacing (the paper's plain variant integrates with the
   trapezoidal rule twice, second order; ``linear`` is also offered);
 - time nodes at the known gust switch times, doubled so that the jump of ``f``
-  sits on a zero-length segment instead of being smeared over one interval.
+  sits on a zero-length segment instead of being smeared over one interval;
+- ``integration="spectral"``: instead of ``M`` uniform nodes, Chebyshev-Lobatto
+  nodes on each piece between gust switches, as many as the piece's length and a
+  nested error estimate ask for (tens instead of a thousand), with integrals exact
+  for each piece's interpolating polynomial (``docs/derivations.md``).
 
 ``PlanOptions.paper()`` selects the paper's plain variant (fixed N, M uniform
 nodes, trapezoidal rule) for the reproduction of Section 5.
 
-The iterations run in compiled kernels (:mod:`mavguide.guidance._kernels`). The nodes
+A plan is one call into compiled code (:mod:`mavguide.guidance._plan`: the first
+step, or the shifted warm start, then the iterations of
+:mod:`mavguide.guidance._kernels`); :mod:`mavguide.guidance.batch` plans many cases
+in one call. The nodes
 are rebuilt only when ``T`` leaves them; while ``T`` stays within the last node
 spacing the previous trajectory is read off the forcing's integrals at the
 nodes directly, without interpolation.
@@ -69,14 +76,17 @@ class PlanOptions:
         Number of linear solutions, the autonomous first one included (the
         paper's N). ``N <= 1`` returns the autonomous step alone.
     M : int
-        Number of uniform time nodes on ``[0, T]`` (>= 2).
+        Number of uniform time nodes on ``[0, T]`` (>= 2); unused by the spectral
+        method, which chooses its nodes per piece.
     tol : float or None
         Relative change of ``T`` and of the control below which to stop early;
         ``None`` always runs the N iterations.
-    integration : {"cubic", "linear", "trapezoid", "rectangle"}
-        How the samples of ``f`` are integrated (see :meth:`Forcing.from_samples`).
+    integration : {"cubic", "spectral", "linear", "trapezoid", "rectangle"}
+        How the samples of ``f`` are integrated (see :meth:`Forcing.from_samples`;
+        ``spectral``: :func:`spectral_forcing` on Chebyshev-Lobatto pieces).
     switch_nodes : bool
-        Put doubled nodes at the gust switch times inside ``(0, T)``.
+        Put doubled nodes at the gust switch times inside ``(0, T)`` (required by
+        the spectral method, whose pieces end there).
     """
 
     N: int = 50
