@@ -13,12 +13,19 @@ Beyond the paper's pseudocode (all on by default, all optional):
   in the node spacing (the paper's plain variant integrates with the
   trapezoidal rule twice, second order; ``linear`` is also offered);
 - time nodes at the known gust switch times, doubled so that the jump of ``f``
-  sits on a zero-length segment instead of being smeared over one interval.
+  sits on a zero-length segment instead of being smeared over one interval;
+- ``integration="spectral"``: instead of ``M`` uniform nodes, Chebyshev-Lobatto
+  nodes on each piece between gust switches, as many as the piece's length and a
+  nested error estimate ask for (tens instead of a thousand), with integrals exact
+  for each piece's interpolating polynomial (``docs/derivations.md``).
 
 ``PlanOptions.paper()`` selects the paper's plain variant (fixed N, M uniform
 nodes, trapezoidal rule) for the reproduction of Section 5.
 
-The iterations run in compiled kernels (:mod:`mavguide.guidance._kernels`). The nodes
+A plan is one call into compiled code (:mod:`mavguide.guidance._plan`: the first
+step, or the shifted warm start, then the iterations of
+:mod:`mavguide.guidance._kernels`); :mod:`mavguide.guidance.batch` plans many cases
+in one call. The nodes
 are rebuilt only when ``T`` leaves them; while ``T`` stays within the last node
 spacing the previous trajectory is read off the forcing's integrals at the
 nodes directly, without interpolation.
@@ -30,18 +37,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
+from mavguide.guidance import _plan
 from mavguide.guidance.linear import (
     Forcing,
-    autonomous_time,
-    coefficients,
     cost,
     linear_trajectory,
-    solve_nonautonomous_time,
 )
 from mavguide.model.physics import Environment
 
-INTEGRATION_METHODS = ("cubic", "linear", "trapezoid", "rectangle")
+INTEGRATION_METHODS = ("spectral", "cubic", "linear", "trapezoid", "rectangle")
+_METHOD_NAMES = {code: name for name, code in _k.METHOD_CODES.items()}
 STATUS_CONVERGED = 0  # the stopping tolerance was met
 STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
 STATUS_FAILED = 2  # no optimal time, or non-finite numbers
@@ -53,6 +60,9 @@ _KERNEL_STATUS = {
     _k.K_NO_ROOT: (STATUS_FAILED, "no optimal time near the previous one"),
     _k.K_NON_FINITE_F: (STATUS_FAILED, _NON_FINITE_F),
     _k.K_DIVERGED: (STATUS_FAILED, "non-finite plan (diverged)"),
+    _plan.K_NO_AUTONOMOUS_TIME: (STATUS_FAILED, "no positive optimal time: the autonomous problem has no minimum"),
+    _plan.K_NON_FINITE_START: (STATUS_FAILED, "non-finite boundary condition or perturbation"
+                               " (f is not finite: outside the model's altitude range?)"),
 }
 
 
@@ -66,14 +76,17 @@ class PlanOptions:
         Number of linear solutions, the autonomous first one included (the
         paper's N). ``N <= 1`` returns the autonomous step alone.
     M : int
-        Number of uniform time nodes on ``[0, T]`` (>= 2).
+        Number of uniform time nodes on ``[0, T]`` (>= 2); unused by the spectral
+        method, which chooses its nodes per piece.
     tol : float or None
         Relative change of ``T`` and of the control below which to stop early;
         ``None`` always runs the N iterations.
-    integration : {"cubic", "linear", "trapezoid", "rectangle"}
-        How the samples of ``f`` are integrated (see :meth:`Forcing.from_samples`).
+    integration : {"cubic", "spectral", "linear", "trapezoid", "rectangle"}
+        How the samples of ``f`` are integrated (see :meth:`Forcing.from_samples`;
+        ``spectral``: :func:`spectral_forcing` on Chebyshev-Lobatto pieces).
     switch_nodes : bool
-        Put doubled nodes at the gust switch times inside ``(0, T)``.
+        Put doubled nodes at the gust switch times inside ``(0, T)`` (required by
+        the spectral method, whose pieces end there).
     """
 
     N: int = 50
@@ -89,6 +102,9 @@ class PlanOptions:
             raise ValueError(f"N must be >= 0 (got {self.N})")
         if self.integration not in INTEGRATION_METHODS:
             raise ValueError(f"integration must be one of {', '.join(INTEGRATION_METHODS)}")
+        if self.integration == "spectral" and not self.switch_nodes:
+            raise ValueError("spectral integration works on the pieces between gust switches: "
+                             "it needs switch_nodes")
         if self.tol is not None and not self.tol > 0.0:
             raise ValueError(f"tol must be positive (got {self.tol})")
 
@@ -188,28 +204,41 @@ def plan_landing(
     """
     start = time.perf_counter()
     r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
-    try:
-        T, forcing = _first_step(r0, v0, rf, vf, env, t0, warm_start)
-    except ValueError as exc:
-        return _failed(str(exc), r0, v0, t0, start)
-    if not np.all(np.isfinite(forcing.f)):
-        return _failed(_NON_FINITE_F, r0, v0, t0, start)
-    a0, a1 = _coefficients_at(T, r0, v0, rf, vf, forcing)
-    kernel_options = _k.IterateOptions(max(options.N, 1), options.M, options.tol or 0.0,
-                                       _k.METHOD_CODES[options.integration], options.switch_nodes)
-    code, T, a, history, arrays = _k.iterate(
-        np.stack([r0, v0, rf, vf]), float(t0), float(T), np.stack([a0, a1]), forcing.arrays,
-        kernel_options, (env.gusts.t, env.gusts.w), env.params)
-    a0, a1 = a[0], a[1]
-    T_hist, change_hist = history[0], history[1]
-    iterations = history.shape[1]
+    bc = np.stack([r0, v0, rf, vf])
+    gusts = (env.gusts.t, env.gusts.w)
+    if warm_start is not None and warm_start.success:
+        result = _plan.plan_warm(bc, float(t0), kernel_options(options), gusts, env.params, _cheb.tables(),
+                                 warm_start.forcing.arrays, float(warm_start.t0), float(warm_start.T))
+    else:
+        result = _plan.plan_cold(bc, float(t0), kernel_options(options), gusts, env.params, _cheb.tables())
+    return _plan_of(result, r0, v0, t0, start)
+
+
+def kernel_options(options: PlanOptions) -> _k.IterateOptions:
+    """The kernels' form of ``options``."""
+    return _k.IterateOptions(max(options.N, 1), options.M, options.tol or 0.0,
+                             _k.METHOD_CODES[options.integration], options.switch_nodes)
+
+
+def status_and_message(code: int, T: float) -> tuple[int, str]:
+    """``Plan.status`` and message of a kernel status ``code`` whose last time was ``T``."""
     status, message = _KERNEL_STATUS[code]
     if code == _k.K_NO_ROOT:
         message = f"no optimal time near T = {T:.6g} s"
+    return status, message
+
+
+def _plan_of(result, r0, v0, t0: float, start: float) -> Plan:
+    """The :class:`Plan` of a kernel's ``(status, T, a, history, forcing)``."""
+    code, T, a, history, arrays = result
+    a0, a1 = a[0], a[1]
+    T_hist, change_hist = history[0], history[1]
+    iterations = history.shape[1]
+    status, message = status_and_message(code, T)
     if status == STATUS_FAILED:  # the last iterate is no plan: report none
         return _failed(message, r0, v0, t0, start, iterations=int(iterations), T_history=T_hist)
     t, f, F, Phi, m, method_code = arrays
-    method = next(name for name, c in _k.METHOD_CODES.items() if c == method_code)
+    method = _METHOD_NAMES[method_code]
     return Plan(
         T=float(T), a0=a0, a1=a1, iterations=int(iterations),
         T_history=T_hist, change_history=change_hist,
@@ -233,32 +262,18 @@ def warm_up() -> None:
                  t0=0.5, warm_start=plan)
 
 
-def _first_step(r0, v0, rf, vf, env, t0, warm_start):
-    """Initial ``T`` and forcing: the autonomous solution, or a shifted warm start."""
-    if warm_start is not None and warm_start.success:
-        shift = t0 - warm_start.t0
-        T_guess = warm_start.T - shift
-        if T_guess > 0.0:
-            forcing = _shift_forcing(warm_start.forcing, shift)
-            T, found = solve_nonautonomous_time(r0, v0, rf, vf, forcing, T_guess)
-            if found and T > 0.0:
-                return T, forcing
-    f0 = env.accel(np.array([t0]), r0[None, :], v0[None, :])[0]
-    return autonomous_time(r0, v0, rf, vf, f0), Forcing.constant(f0)
+def spectral_forcing(t, f) -> Forcing:
+    """The spectral :class:`Forcing` of samples ``f`` on Chebyshev-Lobatto pieces ``t``.
 
-
-def _shift_forcing(forcing: Forcing, shift: float) -> Forcing:
-    """The samples of ``forcing`` from plan time ``shift`` on, re-based to 0."""
-    keep = forcing.t > shift
-    f_start = forcing.at(np.array([shift]))[0]
-    t = np.concatenate([[0.0], forcing.t[keep] - shift])
-    f = np.concatenate([f_start, forcing.f[keep]])
-    return Forcing.from_samples(t, f, forcing.method) if t.size > 1 else Forcing.constant(f[0])
-
-
-def _coefficients_at(T, r0, v0, rf, vf, forcing: Forcing):
-    _, F_T, Phi_T, _ = forcing.at_time(T)
-    return coefficients(T, r0, v0, rf, vf, F_T, Phi_T)
+    Each run of strictly increasing nodes is one piece (doubled nodes separate
+    them) whose nodes are the Chebyshev-Lobatto points of its degree; ``F`` and
+    ``Phi`` are the exact integrals of each piece's interpolant, ``m`` its coefficients.
+    """
+    t = np.ascontiguousarray(t, dtype=float)
+    f = np.ascontiguousarray(f, dtype=float)
+    seg_start, seg_n = _cheb.runs(t)
+    F, Phi, coef, _, _ = _cheb.spectral_integrate(t, f, seg_start, seg_n, _cheb.tables())
+    return Forcing(t, f, F, Phi, coef, "spectral")
 
 
 def _failed(message: str, r0, v0, t0: float, start: float, iterations: int = 0,
