@@ -22,6 +22,7 @@ from collections import namedtuple
 import numpy as np
 
 from mavguide.guidance import _chebyshev as _cheb
+from mavguide.guidance._anderson import anderson_memory, anderson_step
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import perturbation
 
@@ -385,8 +386,10 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
                     np.empty(0, dtype=np.int64), 0.0, 0.0)
     refine = np.zeros(gust_w.shape[0], dtype=np.int64)
     pending = False  # a spectral piece asked for more nodes
+    memory = anderson_memory(0)
     while n < N:
-        if grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi):
+        rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi)
+        if rebuilt:
             grid = _grid(T, options, gust_t, t0, refine)
             r, v = trajectory_at(grid.nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fm, fmethod)
         else:
@@ -397,6 +400,10 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             status = K_NON_FINITE_F
             break
         if method == SPECTRAL:
+            if rebuilt or pending:
+                memory = anderson_memory(nodes.size)
+            else:
+                f = anderson_step(memory, ff, f)
             F, Phi, m, err_F, err_Phi = _cheb.spectral_integrate(nodes, f, grid.seg_start, grid.seg_n, tables)
             pending = _refine(grid, err_F, err_Phi, refine)
         else:
