@@ -25,41 +25,61 @@ DEPTH = 5
 #: Relative pivot below which the least-squares problem is singular: plain step.
 SINGULAR = 1e-12
 
-#: ``g`` (DEPTH, K, 3) and ``r`` likewise, newest first, and ``count`` (1,) of them stored.
-Memory = namedtuple("Memory", "g r count")
+#: ``g`` and ``r`` (DEPTH, K, 3), a ring whose newest slot is ``state[0]``; ``state[1]``
+#: residuals stored; ``dots`` (DEPTH, DEPTH) the products ``r_i . r_j`` of the slots.
+Memory = namedtuple("Memory", "g r dots state")
 
 
 @jit
 def anderson_memory(K):
     """An empty :data:`Memory` for ``K`` nodes."""
-    return Memory(np.zeros((DEPTH, K, 3)), np.zeros((DEPTH, K, 3)), np.zeros(1, dtype=np.int64))
+    return Memory(np.zeros((DEPTH, K, 3)), np.zeros((DEPTH, K, 3)), np.zeros((DEPTH, DEPTH)),
+                  np.array([DEPTH - 1, 0]))
 
 
 @jit
 def anderson_step(memory, x, g):
     """The next samples after ``x`` mapped to ``g``; ``g`` itself while one residual is stored."""
-    G, R, count = memory
-    for j in range(DEPTH - 1, 0, -1):
-        G[j] = G[j - 1]
-        R[j] = R[j - 1]
-    G[0] = g
-    R[0] = g - x
-    count[0] = min(count[0] + 1, DEPTH)
-    q = count[0] - 1  # unknowns
+    G, R, dots, state = memory
+    head = (state[0] + 1) % DEPTH
+    state[0] = head
+    state[1] = min(state[1] + 1, DEPTH)
+    K = g.shape[0]
+    for k in range(K):
+        for i in range(3):
+            G[head, k, i] = g[k, i]
+            R[head, k, i] = g[k, i] - x[k, i]
+    for j in range(DEPTH):
+        d = 0.0
+        for k in range(K):
+            for i in range(3):
+                d += R[head, k, i] * R[j, k, i]
+        dots[head, j] = dots[j, head] = d
+    q = state[1] - 1  # unknowns
     if q == 0:
         return g
-    dR = np.empty((q, g.size))
-    for j in range(q):
-        dR[j] = (R[j] - R[j + 1]).ravel()
-    A = dR @ dR.T
-    b = dR @ R[0].ravel()
+    # Column j of dR is r(age j) - r(age j + 1); its products follow from the slots' dots.
+    slot = np.empty(q + 1, dtype=np.int64)
+    for j in range(q + 1):
+        slot[j] = (head - j) % DEPTH
+    A = np.empty((q, q))
+    b = np.empty(q)
+    for i in range(q):
+        si, ti = slot[i], slot[i + 1]
+        b[i] = dots[si, head] - dots[ti, head]
+        for j in range(q):
+            sj, tj = slot[j], slot[j + 1]
+            A[i, j] = dots[si, sj] - dots[si, tj] - dots[ti, sj] + dots[ti, tj]
     gamma = _solve(A, b)
     if not np.all(np.isfinite(gamma)):
-        count[0] = 1  # the old residuals are (near) dependent: start again from this one
+        state[1] = 1  # the old residuals are (near) dependent: start again from this one
         return g
     out = g.copy()
     for j in range(q):
-        out -= gamma[j] * (G[j] - G[j + 1])
+        s_new, s_old = slot[j], slot[j + 1]
+        for k in range(K):
+            for i in range(3):
+                out[k, i] -= gamma[j] * (G[s_new, k, i] - G[s_old, k, i])
     return out
 
 
