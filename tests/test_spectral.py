@@ -246,3 +246,42 @@ def test_batched_plans_equal_separate_plans(options):
 def test_batch_input_shapes_are_checked():
     with pytest.raises(ValueError, match="environments"):
         plan_landings(np.zeros((3, 3)), np.zeros((3, 3)), RF, VF, [Environment()] * 2)
+
+
+def test_anderson_step_solves_a_linear_fixed_point_in_a_few_maps():
+    # g(x) = M x + c with M diagonal of three distinct eigenvalues: the residuals span
+    # three directions, so the type-II step with DEPTH >= 4 lands on the fixed point
+    # after a few maps (as GMRES would), where the plain iteration (|-0.9|^n) needs hundreds.
+    from mavguide.guidance import _anderson
+
+    rng = np.random.default_rng(4)
+    eig = np.array([-0.9, 0.5, 0.2])[rng.integers(0, 3, (40, 3))]
+    c = rng.normal(size=(40, 3))
+    fixed = c / (1.0 - eig)
+    x = np.zeros((40, 3))
+    memory = _anderson.anderson_memory(40)
+    for _ in range(_anderson.DEPTH + 1):
+        x = _anderson.anderson_step(memory, x, eig * x + c)
+    np.testing.assert_allclose(x, fixed, rtol=1e-9, atol=1e-9)
+    plain = np.zeros((40, 3))
+    for _ in range(_anderson.DEPTH + 1):
+        plain = eig * plain + c
+    assert np.abs(plain - fixed).max() > 0.1
+
+
+def test_spectral_plans_reach_the_cubic_plans_in_fewer_iterations():
+    # The accelerated fixed point is the same fixed point (T within 1e-7: both methods
+    # integrate to ~1e-8 here), reached in at least a quarter fewer iterations over gusty cases.
+    rng = np.random.default_rng(21)
+    spectral_its, cubic_its = [], []
+    for k in range(6):
+        r0 = rng.uniform([-1000, -1000, 8000], [1000, 1000, 10000])
+        v0 = rng.uniform([-100, -100, -500], [100, 100, -300])
+        env = Environment(gusts=generate_gusts(("uni", "any")[k % 2], seed=k))
+        spectral = plan_landing(r0, v0, RF, VF, env, SPECTRAL)
+        cubic = plan_landing(r0, v0, RF, VF, env, CUBIC)
+        assert spectral.status == cubic.status == STATUS_CONVERGED
+        assert spectral.T == pytest.approx(cubic.T, rel=1e-7)
+        spectral_its.append(spectral.iterations)
+        cubic_its.append(cubic.iterations)
+    assert np.mean(spectral_its) <= 0.75 * np.mean(cubic_its)
