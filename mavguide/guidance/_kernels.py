@@ -366,7 +366,8 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
 
     Nodes are rebuilt only when ``T`` leaves the last node spacing (spectral: also
     when a piece needs more nodes); on unchanged nodes the previous trajectory is read off the integrals
-    directly (no interpolation).
+    directly (no interpolation) and, spectral, the new samples are mixed with the previous
+    ones by Anderson acceleration (:mod:`mavguide.guidance._anderson`).
 
     Returns ``(status, T, a, history, forcing)``: the last solution, ``history``
     (2, iterations) holding ``T`` and the relative change after each iteration,
