@@ -61,7 +61,7 @@ def test_switch_nodes_lower_the_error_with_gusts():
     for seed in range(6):
         env = Environment(gusts=generate_gusts("any", seed))
         for flag, sink in ((True, with_nodes), (False, without)):
-            plan = plan_landing(R0, V0, RF, VF, env, PlanOptions(M=200, switch_nodes=flag))
+            plan = plan_landing(R0, V0, RF, VF, env, PlanOptions(M=200, integration="cubic", switch_nodes=flag))
             sink.append(evaluate_plan(plan, RF, VF, env).eps_r)
     assert np.mean(with_nodes) < 0.5 * np.mean(without)
 

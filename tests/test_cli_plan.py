@@ -37,6 +37,14 @@ def test_autonomous_step_paper_variant_and_reference():
     assert "a0" not in bvp and bvp["status"] == 0 and bvp["T"] > 0 and bvp["eps_r"] < 1e-2
 
 
+def test_the_integration_methods_plan_the_same_landing():
+    spectral = json.loads(run(*CASE, "--wind", "any", "--seed", "3", "--json").stdout)
+    cubic = json.loads(run(*CASE, "--wind", "any", "--seed", "3", "--integration", "cubic", "--json").stdout)
+    # Two integrations of the same problem: the same T to far better than either's landing error allows.
+    assert abs(spectral["T"] - cubic["T"]) < 1e-6 and max(spectral["eps_r"], cubic["eps_r"]) < 1e-6
+    assert spectral["iterations"] < cubic["iterations"]  # Anderson-accelerated
+
+
 def test_human_readable_table():
     out = run(*CASE)
     assert out.returncode == 0 and "eps_r (m)" in out.stdout and "T (s)" in out.stdout
@@ -53,6 +61,8 @@ def test_human_readable_table():
     ([*CASE, "--r0", "1", "2", "nan"], "finite"),
     ([*CASE, "--wind", "storm"], "invalid choice"),
     ([*CASE, "--tol", "-1"], "--tol"),
+    ([*CASE, "--integration", "simpson"], "invalid choice"),
+    ([*CASE, "--paper", "--integration", "cubic"], "no --integration"),
     (["--v0", "0", "0", "-400"], "--r0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, needle):

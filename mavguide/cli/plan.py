@@ -19,7 +19,7 @@ import numpy as np
 
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, finite_float, int_range, seed_type
 from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
-from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
+from mavguide.guidance.algorithm1 import INTEGRATION_METHODS, PlanOptions, plan_landing
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split
@@ -49,7 +49,10 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--N", type=int_range(0, MAX_ITERATIONS), default=50,
                    help="linear solutions, the autonomous one included (default 50; 0 or 1: autonomous only)")
     p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000,
-                   help=f"time nodes, 2 to {MAX_NODES} (default 1000)")
+                   help=f"time nodes of the uniform-node methods (--integration cubic and the others, "
+                        f"--paper), 2 to {MAX_NODES} (default 1000; the spectral default picks its own)")
+    p.add_argument("--integration", choices=INTEGRATION_METHODS, default=PlanOptions().integration,
+                   help=f"how the sampled perturbation is integrated (default {PlanOptions().integration})")
     p.add_argument("--tol", type=finite_float, default=None,
                    help="stopping tolerance (default 1e-10; the paper variant has none)")
     p.add_argument("--paper", action="store_true",
@@ -89,6 +92,8 @@ def _check(args):
         return f"--tol must be positive (got {args.tol:g})"
     if args.paper and args.tol is not None:
         return "--paper runs a fixed N: it takes no --tol"
+    if args.paper and args.integration != PlanOptions().integration:
+        return "--paper integrates with the trapezoidal rule: it takes no --integration"
     return None
 
 
@@ -96,8 +101,8 @@ def _options(args) -> PlanOptions:
     if args.paper:
         return PlanOptions.paper(N=args.N, M=args.M)
     if args.tol is None:
-        return PlanOptions(N=args.N, M=args.M)
-    return PlanOptions(N=args.N, M=args.M, tol=args.tol)
+        return PlanOptions(N=args.N, M=args.M, integration=args.integration)
+    return PlanOptions(N=args.N, M=args.M, tol=args.tol, integration=args.integration)
 
 
 def _solve_alg1(args, env, r0, v0, rf, vf) -> dict:

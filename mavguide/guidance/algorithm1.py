@@ -9,15 +9,17 @@ Beyond the paper's pseudocode (all on by default, all optional):
 
 - a stopping tolerance: stop once ``T`` and the control coefficients change by
   less than ``tol`` (relative) from one iteration to the next;
-- integration exact for a piecewise cubic through the samples, fourth order
-  in the node spacing (the paper's plain variant integrates with the
-  trapezoidal rule twice, second order; ``linear`` is also offered);
-- time nodes at the known gust switch times, doubled so that the jump of ``f``
-  sits on a zero-length segment instead of being smeared over one interval;
-- ``integration="spectral"``: instead of ``M`` uniform nodes, Chebyshev-Lobatto
-  nodes on each piece between gust switches, as many as the piece's length and a
-  nested error estimate ask for (tens instead of a thousand), with integrals exact
-  for each piece's interpolating polynomial (``docs/derivations.md``).
+- spectral integration (the default, ``integration="spectral"``): instead of ``M``
+  uniform nodes, Chebyshev-Lobatto nodes on each piece between the known gust
+  switches, as many as the piece's length and a nested error estimate ask for
+  (tens instead of a thousand), with integrals exact for each piece's
+  interpolating polynomial, and Anderson acceleration of the iteration
+  (``docs/derivations.md``);
+- or, on ``M`` nodes, integration exact for a piecewise cubic through the
+  samples (``"cubic"``, fourth order in the node spacing; the paper's plain variant
+  integrates with the trapezoidal rule twice, second order; ``linear`` is also
+  offered), with time nodes at the gust switch times, doubled so that the jump of
+  ``f`` sits on a zero-length segment instead of being smeared over one interval;
 
 ``PlanOptions.paper()`` selects the paper's plain variant (fixed N, M uniform
 nodes, trapezoidal rule) for the reproduction of Section 5.
@@ -92,7 +94,7 @@ class PlanOptions:
     N: int = 50
     M: int = 1000
     tol: float | None = 1e-10
-    integration: str = "cubic"
+    integration: str = "spectral"
     switch_nodes: bool = True
 
     def __post_init__(self):
