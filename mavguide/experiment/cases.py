@@ -56,6 +56,14 @@ def draw_case(seed: int, stream: int, k: int, scenario: str, wind_model: str = W
     return Case(r0, v0, Environment(gusts=generate_gusts(scenario, rng=rng), wind_model=wind_model))
 
 
+def _case_row(scenario: str, k: int, solver: str, wind_model: str, case: Case) -> dict:
+    """The columns of a results row that say which case it is and where it starts."""
+    row = {"scenario": scenario, "case": k, "solver": solver, "wind_model": wind_model}
+    row.update(zip(("x0", "y0", "z0"), case.r0, strict=True))
+    row.update(zip(("vx0", "vy0", "vz0"), case.v0, strict=True))
+    return row
+
+
 @dataclass(frozen=True)
 class CaseTask:
     """One solver on one case of a scenario: one row of ``results.csv``."""
@@ -87,9 +95,7 @@ class CaseTask:
 
     def run(self) -> list[dict]:
         case = draw_case(self.seed, SCENARIOS.index(self.scenario), self.case, self.scenario, self.wind_model)
-        row = {"scenario": self.scenario, "case": self.case, "solver": self.solver, "wind_model": self.wind_model}
-        row.update(zip(("x0", "y0", "z0"), case.r0, strict=True))
-        row.update(zip(("vx0", "vy0", "vz0"), case.v0, strict=True))
+        row = _case_row(self.scenario, self.case, self.solver, self.wind_model, case)
         try:
             row.update(self._solve(case))
         except Exception as exc:  # noqa: BLE001 - a crash is a listed failure, not a lost case
@@ -142,12 +148,8 @@ class BatchTask:
     def run(self) -> list[dict]:
         stream = SCENARIOS.index(self.scenario)
         drawn = [draw_case(self.seed, stream, k, self.scenario, self.wind_model) for k in self.cases]
-        rows = []
-        for k, case in zip(self.cases, drawn, strict=True):
-            row = {"scenario": self.scenario, "case": k, "solver": self.solver, "wind_model": self.wind_model}
-            row.update(zip(("x0", "y0", "z0"), case.r0, strict=True))
-            row.update(zip(("vx0", "vy0", "vz0"), case.v0, strict=True))
-            rows.append(row)
+        rows = [_case_row(self.scenario, k, self.solver, self.wind_model, case)
+                for k, case in zip(self.cases, drawn, strict=True)]
         try:
             plans = plan_landings([c.r0 for c in drawn], [c.v0 for c in drawn], R_F, V_F, [c.env for c in drawn],
                                   alg1_options(self.solver, self.N, self.M))
