@@ -285,3 +285,27 @@ def test_spectral_plans_reach_the_cubic_plans_in_fewer_iterations():
         spectral_its.append(spectral.iterations)
         cubic_its.append(cubic.iterations)
     assert np.mean(spectral_its) <= 0.75 * np.mean(cubic_its)
+
+
+def test_a_plans_forcing_carries_every_pieces_coefficients():
+    # The iterations compute only the last piece's coefficients; the plan's forcing
+    # must still be the complete piecewise polynomial of its samples.
+    env = Environment(gusts=generate_gusts("any", seed=4))
+    plan = plan_landing(R0, V0, RF, VF, env, SPECTRAL)
+    assert plan.success and np.count_nonzero(np.diff(plan.forcing.t) == 0.0) >= 1
+    full = spectral_forcing(plan.forcing.t, plan.forcing.f)
+    np.testing.assert_allclose(plan.forcing.m, full.m, rtol=0.0, atol=1e-14)
+
+
+def test_the_zero_of_h_sought_above_a_floor_gives_up_below_it():
+    from mavguide.guidance import _kernels
+
+    env = Environment(gusts=generate_gusts("any", seed=4))
+    plan = plan_landing(R0, V0, RF, VF, env, SPECTRAL)
+    args = (R0, V0, RF, VF, *plan.forcing.arrays)
+    T, found = _kernels.solve_time(*args, 0.7 * plan.T, 1e-13, 50)
+    assert found and T == pytest.approx(plan.T, rel=1e-9)
+    T2, found2, inside = _kernels.solve_time_above(*args, 0.7 * plan.T, 1e-13, 50, -np.inf)
+    assert (T2, found2, inside) == (T, found, True)
+    assert _kernels.solve_time_above(*args, 0.85 * plan.T, 1e-13, 50, 0.8 * plan.T)[1:] == (True, True)
+    assert not _kernels.solve_time_above(*args, 0.99 * plan.T, 1e-13, 50, 1.01 * plan.T)[2]

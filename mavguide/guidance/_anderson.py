@@ -25,7 +25,7 @@ DEPTH = 5
 #: Relative pivot below which the least-squares problem is singular: plain step.
 SINGULAR = 1e-12
 
-#: ``g`` and ``r`` (DEPTH, K, 3), a ring whose newest slot is ``state[0]``; ``state[1]``
+#: ``g`` and ``r`` (DEPTH, 3 K: the samples flat), a ring whose newest slot is ``state[0]``; ``state[1]``
 #: residuals stored; ``dots`` (DEPTH, DEPTH) the products ``r_i . r_j`` of the slots.
 Memory = namedtuple("Memory", "g r dots state")
 
@@ -33,7 +33,7 @@ Memory = namedtuple("Memory", "g r dots state")
 @jit
 def anderson_memory(K):
     """An empty :data:`Memory` for ``K`` nodes."""
-    return Memory(np.zeros((DEPTH, K, 3)), np.zeros((DEPTH, K, 3)), np.zeros((DEPTH, DEPTH)),
+    return Memory(np.zeros((DEPTH, 3 * K)), np.zeros((DEPTH, 3 * K)), np.zeros((DEPTH, DEPTH)),
                   np.array([DEPTH - 1, 0]))
 
 
@@ -44,16 +44,20 @@ def anderson_step(memory, x, g):
     head = (state[0] + 1) % DEPTH
     state[0] = head
     state[1] = min(state[1] + 1, DEPTH)
-    K = g.shape[0]
-    for k in range(K):
-        for i in range(3):
-            G[head, k, i] = g[k, i]
-            R[head, k, i] = g[k, i] - x[k, i]
+    # Flat views: one contiguous loop over all samples vectorises.
+    xs = np.ascontiguousarray(x).reshape(-1)
+    gs = np.ascontiguousarray(g).reshape(-1)
+    size = gs.size
+    G_head = G[head]
+    R_head = R[head]
+    for k in range(size):
+        G_head[k] = gs[k]
+        R_head[k] = gs[k] - xs[k]
     for j in range(DEPTH):
+        R_j = R[j]
         d = 0.0
-        for k in range(K):
-            for i in range(3):
-                d += R[head, k, i] * R[j, k, i]
+        for k in range(size):
+            d += R_head[k] * R_j[k]
         dots[head, j] = dots[j, head] = d
     q = state[1] - 1  # unknowns
     if q == 0:
@@ -74,13 +78,13 @@ def anderson_step(memory, x, g):
     if not np.all(np.isfinite(gamma)):
         state[1] = 1  # the old residuals are (near) dependent: start again from this one
         return g
-    out = g.copy()
+    out = gs.copy()
     for j in range(q):
-        s_new, s_old = slot[j], slot[j + 1]
-        for k in range(K):
-            for i in range(3):
-                out[k, i] -= gamma[j] * (G[s_new, k, i] - G[s_old, k, i])
-    return out
+        G_new, G_old = G[slot[j]], G[slot[j + 1]]
+        w = gamma[j]
+        for k in range(size):
+            out[k] -= w * (G_new[k] - G_old[k])
+    return out.reshape(g.shape)
 
 
 @jit

@@ -108,32 +108,41 @@ def segment_integrate(t, f, start, n, tables, F, Phi, coef, g):
     estimates of ``F(b)`` and ``Phi(b)`` (largest axis). ``g`` is scratch space, at
     least (3, n + 1): the samples axis by axis, so the dot products are contiguous and vectorise.
     """
+    errors = segment_integrals(t, f, start, n, tables, F, Phi, g)
+    segment_coefficients(f, start, n, tables, coef, g)
+    return errors
+
+
+@jit
+def _gather(f, start, n, g):
+    for j in range(n + 1):
+        for i in range(3):
+            g[i, j] = f[start + j, i]
+
+
+@jit
+def segment_integrals(t, f, start, n, tables, F, Phi, g):
+    """:func:`segment_integrate` without the coefficients (the iterations need them only
+    where ``H`` is evaluated); ``g`` holds the samples axis by axis afterwards."""
     offsets, data = tables
     size = (n + 1) * (n + 1)
     base = offsets[n]
     half = 0.5 * (t[start + n] - t[start])
     a = t[start]
-    for j in range(n + 1):
-        for i in range(3):
-            g[i, j] = f[start + j, i]
-    D = data[base:base + size].reshape((n + 1, n + 1))
+    _gather(f, start, n, g)
     S1 = data[base + size:base + 2 * size].reshape((n + 1, n + 1))
     S2 = data[base + 2 * size:base + 3 * size].reshape((n + 1, n + 1))
-    for k in range(n + 1):
+    for k in range(1, n + 1):
         ds = t[start + k] - a
         for i in range(3):
-            c = 0.0
             s1 = 0.0
             s2 = 0.0
             for j in range(n + 1):
                 gj = g[i, j]
-                c += D[k, j] * gj
                 s1 += S1[k, j] * gj
                 s2 += S2[k, j] * gj
-            coef[start + k, i] = c
-            if k > 0:
-                F[start + k, i] = F[start, i] + half * s1
-                Phi[start + k, i] = Phi[start, i] + F[start, i] * ds + half * half * s2
+            F[start + k, i] = F[start, i] + half * s1
+            Phi[start + k, i] = Phi[start, i] + F[start, i] * ds + half * half * s2
     e1 = 0.0
     e2 = 0.0
     rows = base + 3 * size
@@ -146,6 +155,21 @@ def segment_integrate(t, f, start, n, tables, F, Phi, coef, g):
         e1 = max(e1, abs(half * d1))
         e2 = max(e2, abs(half * half * d2))
     return e1, e2
+
+
+@jit
+def segment_coefficients(f, start, n, tables, coef, g):
+    """Chebyshev coefficients of the segment's interpolant into ``coef[start:start + n + 1]``
+    (``g`` as :func:`segment_integrals` leaves it)."""
+    offsets, data = tables
+    base = offsets[n]
+    D = data[base:base + (n + 1) * (n + 1)].reshape((n + 1, n + 1))
+    for k in range(n + 1):
+        for i in range(3):
+            c = 0.0
+            for j in range(n + 1):
+                c += D[k, j] * g[i, j]
+            coef[start + k, i] = c
 
 
 @jit
@@ -297,6 +321,13 @@ def spectral_integrate(t, f, seg_start, seg_n, tables):
 
     Returns ``(F, Phi, coef, err_F, err_Phi)``; ``err_*[j]`` is piece ``j``'s estimate.
     """
+    return spectral_integrate_from(t, f, seg_start, seg_n, tables, 0)
+
+
+@jit
+def spectral_integrate_from(t, f, seg_start, seg_n, tables, coef_from):
+    """:func:`spectral_integrate` with the coefficients of pieces ``coef_from`` on only
+    (the earlier rows of ``coef`` are zero: :func:`fill_coefficients` writes them)."""
     K = t.size
     F = np.zeros((K, 3))
     Phi = np.zeros((K, 3))
@@ -310,8 +341,19 @@ def spectral_integrate(t, f, seg_start, seg_n, tables):
         if j > 0:
             F[s] = F[s - 1]
             Phi[s] = Phi[s - 1]
-        err_F[j], err_Phi[j] = segment_integrate(t, f, s, seg_n[j], tables, F, Phi, coef, g)
+        err_F[j], err_Phi[j] = segment_integrals(t, f, s, seg_n[j], tables, F, Phi, g)
+        if j >= coef_from:
+            segment_coefficients(f, s, seg_n[j], tables, coef, g)
     return F, Phi, coef, err_F, err_Phi
+
+
+@jit
+def fill_coefficients(f, seg_start, seg_n, tables, coef, upto):
+    """The coefficients of pieces ``0..upto - 1`` into ``coef`` (see :func:`spectral_integrate_from`)."""
+    g = np.empty((3, MAX_NODES + 1))
+    for j in range(upto):
+        _gather(f, seg_start[j], seg_n[j], g)
+        segment_coefficients(f, seg_start[j], seg_n[j], tables, coef, g)
 
 
 @jit
@@ -345,7 +387,6 @@ def piece_of(t, k):
     while end + 1 < t.size and t[end + 1] > t[end]:
         end += 1
     return start, end - start
-
 
 
 @jit

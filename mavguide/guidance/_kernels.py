@@ -229,13 +229,23 @@ def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method):
 def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps):
     """Zero of ``H(T)`` near ``T_guess``: Newton, steps capped at 20 % of ``T``,
     bisection once a sign change is bracketed (a jump of ``f`` makes ``H`` jump)."""
+    T, found, _ = solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, -np.inf)
+    return T, found
+
+
+@jit
+def solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor):
+    """:func:`solve_time` that gives up (``inside`` False) as soon as ``H`` is wanted
+    below ``T_floor``, or the zero lies there: ``(T, found, inside)``."""
     T = T_guess
     below = np.nan  # latest T with H < 0
     above = np.nan  # latest T with H > 0
     for _ in range(max_steps):
+        if T < T_floor:
+            return T, False, False
         H, dH = hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method)
         if H == 0.0:
-            return T, True
+            return T, True, True
         if H < 0.0:
             below = T
         else:
@@ -248,9 +258,9 @@ def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps
             if not (lo < T_new < hi):
                 T_new = 0.5 * (lo + hi)
         if abs(T_new - T) <= rtol * T:
-            return T_new, True
+            return T_new, True, T_new >= T_floor
         T = T_new
-    return T, False
+    return T, False, True
 
 
 @jit
@@ -388,9 +398,12 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     refine = np.zeros(gust_w.shape[0], dtype=np.int64)
     pending = False  # a spectral piece asked for more nodes
     memory = anderson_memory(0)
+    partial = False  # only the last piece's coefficients are in fm
     while n < N:
         rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi)
         if rebuilt:
+            if partial:
+                partial = _complete(grid, ff, fm, tables)
             grid = _grid(T, options, gust_t, t0, refine)
             r, v = trajectory_at(grid.nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fm, fmethod)
         else:
@@ -405,13 +418,23 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
                 memory = anderson_memory(nodes.size)
             else:
                 f = anderson_step(memory, ff, f)
-            F, Phi, m, err_F, err_Phi = _cheb.spectral_integrate(nodes, f, grid.seg_start, grid.seg_n, tables)
+            # Only the last piece's coefficients: H is evaluated near T, in that piece
+            # (the others' are filled in when a zero is sought or the nodes move elsewhere).
+            last = grid.seg_n.size - 1
+            F, Phi, m, err_F, err_Phi = _cheb.spectral_integrate_from(nodes, f, grid.seg_start, grid.seg_n,
+                                                                      tables, last)
+            partial = last > 0
             pending = _refine(grid, err_F, err_Phi, refine)
         else:
             m = node_slopes(nodes, f) if method == CUBIC else np.zeros_like(f)
             F, Phi = integrate(nodes, f, m, method)
         ft, ff, fF, fPhi, fm, fmethod = nodes, f, F, Phi, m, method
-        T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50)
+        T_floor = nodes[grid.seg_start[grid.seg_n.size - 1]] if partial else -np.inf
+        T_new, found, inside = solve_time_above(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50,
+                                                T_floor)
+        if not inside:
+            partial = _complete(grid, ff, fm, tables)
+            T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50)
         if not (found and T_new > 0.0):
             status = K_NO_ROOT
             break
@@ -429,6 +452,8 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
         if tol > 0.0 and change <= tol and not pending:
             status = K_CONVERGED
             break
+    if partial:
+        partial = _complete(grid, ff, fm, tables)
     a_out = np.empty((2, 3))
     a_out[0] = a0
     a_out[1] = a1
@@ -459,6 +484,13 @@ def _grid(T, options, gust_t, t0, refine):
     nodes, rows = build_nodes(t_end, M, options.switch_nodes, gust_t, t0)
     empty = np.empty(0, dtype=np.int64)
     return NodeGrid(nodes, rows, empty, empty, t_end - t_end / (M - 1), t_end)
+
+
+@jit
+def _complete(grid, f, coef, tables):
+    """Fill in the coefficients of all but the last piece; False (no longer partial)."""
+    _cheb.fill_coefficients(f, grid.seg_start, grid.seg_n, tables, coef, grid.seg_n.size - 1)
+    return False
 
 
 @jit

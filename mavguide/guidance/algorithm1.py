@@ -206,7 +206,7 @@ def plan_landing(
     """
     start = time.perf_counter()
     r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
-    bc = np.stack([r0, v0, rf, vf])
+    bc = np.array((r0, v0, rf, vf))  # a third of np.stack's cost
     gusts = (env.gusts.t, env.gusts.w)
     if warm_start is not None and warm_start.success:
         result = _plan.plan_warm(bc, float(t0), kernel_options(options), gusts, env.params, _cheb.tables(),
