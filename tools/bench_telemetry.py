@@ -7,6 +7,8 @@ step (10 Hz).
 - raw Zenoh: the mix, encoded beforehand, put as fast as one Python loop can
   (raw Zenoh publishers, BLOCK, reliable) to a subscriber process that only
   counts (the same FIFO channel as the logger's): the rate Zenoh itself carries;
+  before the burst, the mix at the landing's rate: the publish -> receive latency
+  of raw Zenoh in this run (``raw p50``/``raw p99``), the floor beside the logger's;
 - throughput: the same burst to a ``mavguide log`` process; rate from the first
   publish to the last sample the logger wrote to its primary file (``telemetry.raw``),
   the ratio to the raw rate, and the loss (published but missing from the raw file or
@@ -33,7 +35,9 @@ Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--secon
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import os
 import resource
 import signal
@@ -80,6 +84,8 @@ class RunResult:
     p50_rx_ms: float
     p99_rx_ms: float
     latency_samples: int
+    p50_raw_ms: float
+    p99_raw_ms: float
     log_mb: float
     derive_mb: float
     mcap_mb: float
@@ -217,10 +223,16 @@ def peak_rss_mb(pid: int) -> float:
 COUNTER = """
 import json, sys, time, zenoh
 cfg = zenoh.Config.from_json5(sys.argv[1])
-n = int(sys.argv[2])
+n, paced = int(sys.argv[2]), int(sys.argv[4])
 with zenoh.open(cfg) as session:
     sub = session.declare_subscriber("mavguide/**", zenoh.handlers.FifoChannel(int(sys.argv[3])))
     token = session.liveliness().declare_token("mavguide/@alive/logger/counter/" + str(session.zid()))
+    # The landing's rate first: publish -> receive latency, same clock as the logger's rx.
+    lat = []
+    while len(lat) < paced:
+        sample = sub.handler.recv()
+        lat.append(time.time() - sample.timestamp.get_time_as_ntp64().as_secs_f64())
+    lat.sort()
     first = sub.handler.recv()
     first_ts = first.timestamp.get_time_as_ntp64().as_secs_f64()
     count = 1
@@ -229,7 +241,9 @@ with zenoh.open(cfg) as session:
         # What any subscriber touches: key, payload, attachment, timestamp.
         str(sample.key_expr); sample.payload.to_bytes(); sample.attachment; sample.timestamp
         count += 1
-    print(json.dumps({"count": count, "rate": (n - 1) / (time.time() - first_ts)}), flush=True)
+    p50, p99 = (lat[min(len(lat) - 1, int(q * len(lat)))] if lat else float("nan") for q in (0.5, 0.99))
+    print(json.dumps({"count": count, "rate": (n - 1) / (time.time() - first_ts), "p50": p50, "p99": p99}),
+          flush=True)
 """
 
 
@@ -277,7 +291,10 @@ class RawSource:
         sub.undeclare()
 
     def burst(self, samples: list[tuple[str, str, bytes]], n: int) -> None:
-        """Put ``n`` messages: ``samples`` over and over, each with its source info (as TelemetryPublisher)."""
+        """Put ``n`` messages: ``samples`` over and over, each with its source info (as TelemetryPublisher).
+
+        :meth:`put` inlined: a call per message would lower the raw rate the logger is compared with.
+        """
         session, pubs = self.session, self.pubs
         source_info = zenoh.SourceInfo
         for i in range(n):
@@ -292,24 +309,60 @@ class RawSource:
                          source_info=source_info(entry[1], self.seq))
             self.seq += 1
 
+    def paced(self, samples: list[tuple[str, str, bytes]], n: int) -> None:
+        """Put the first ``n`` of ``samples`` at the landing's rate: a 20 ms step starts at each state."""
+        next_step = time.monotonic()
+        for key, encoding, payload in samples[:n]:
+            if key.endswith("/state"):
+                time.sleep(max(0.0, next_step - time.monotonic()))
+                next_step += 0.02
+            self.put(key, encoding, payload)
+
+    def put(self, key: str, encoding: str, payload: bytes) -> None:
+        """One message, with a timestamp, an attachment and source info, as TelemetryPublisher sends it."""
+        session = self.session
+        entry = self.pubs.get(key)
+        if entry is None:
+            pub = session.declare_publisher(
+                key, encoding=zenoh.Encoding(encoding), congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+            entry = self.pubs[key] = (pub, pub.id)
+        entry[0].put(payload, timestamp=session.new_timestamp(), attachment=f"raw/{self.seq}".encode(),
+                     source_info=zenoh.SourceInfo(entry[1], self.seq))
+        self.seq += 1
+
     def close(self) -> None:
         self.session.close()
 
 
-def raw_rate(raw: RawSource, raw_port: int, samples, args: argparse.Namespace) -> float:
-    """Messages per second a counting subscriber process receives from the raw burst."""
+def paced_count(samples, seconds: float) -> int:
+    """How many of ``samples`` ``seconds`` of 20 ms steps hold (each step starts at a state)."""
+    steps = 0
+    for i, (key, _, _) in enumerate(samples):
+        if key.endswith("/state"):
+            if steps == round(seconds / 0.02):
+                return i
+            steps += 1
+    return len(samples)
+
+
+def raw_rate(raw: RawSource, raw_port: int, samples, args: argparse.Namespace) -> dict:
+    """A counting subscriber process: its publish -> receive latency at the landing's rate (``p50``,
+    ``p99``, s), then the rate it receives the burst at (``rate``, msg/s)."""
     cfg = json.dumps(isolated_config_dict(raw_port, listen=False, connect=True))
-    counter = subprocess.Popen([sys.executable, "-c", COUNTER, cfg, str(args.messages), str(args.logger_queue)],
-                               stdout=subprocess.PIPE, text=True)
+    paced = paced_count(samples, args.seconds)
+    counter = subprocess.Popen([sys.executable, "-c", COUNTER, cfg, str(args.messages), str(args.logger_queue),
+                                str(paced)], stdout=subprocess.PIPE, text=True)
     try:
         raw.wait_for("counter", 30)
+        raw.paced(samples, paced)
         raw.burst(samples, args.messages)
         out, _ = counter.communicate(timeout=120)
     finally:
         if counter.poll() is None:
             counter.kill()
             counter.wait()
-    return float(json.loads(out)["rate"])
+    return json.loads(out)
 
 
 def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespace) -> RunResult:
@@ -317,8 +370,9 @@ def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespa
     samples = burst_samples(min(messages, CYCLE))
     raw = RawSource(raw_port)
     try:
-        raw_mps = raw_rate(raw, raw_port, samples, args)
-        return logger_run(raw, port, raw_port, raw_mps, samples, seconds, workdir, args)
+        counted = raw_rate(raw, raw_port, samples, args)
+        result = logger_run(raw, port, raw_port, counted["rate"], samples, seconds, workdir, args)
+        return dataclasses.replace(result, p50_raw_ms=counted["p50"] * 1e3, p99_raw_ms=counted["p99"] * 1e3)
     finally:
         raw.close()
 
@@ -389,7 +443,7 @@ def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples
     return RunResult(raw_mps, rate, burst / (derived_at - first[2]), lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
-                     len(tail.file_lat), log_mb, derive_mb, mcap_mb, pub_mb, pub_dropped + report["dropped"],
+                     len(tail.file_lat), math.nan, math.nan, log_mb, derive_mb, mcap_mb, pub_mb, pub_dropped + report["dropped"],
                      burst / rate, derived_at - first[2])
 
 
@@ -398,13 +452,15 @@ COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"
            ("lost", "{:>5d}"), ("put µs", "{:>7.1f}"),
            ("hwm", "{:>7d}"), ("p50 file", "{:>9.2f}"), ("p99 file", "{:>9.2f}"),
            ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}"),
+           ("raw p50", "{:>7.2f}"), ("raw p99", "{:>7.2f}"),
            ("log MB", "{:>7.0f}"), ("drv MB", "{:>7.0f}"), ("mcap MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"),
            ("drop", "{:>6d}"), ("burst s", "{:>7.1f}"), ("jsonl s", "{:>7.1f}")]
 
 
 def row(label: str, r: RunResult) -> str:
     values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.derived_rate, r.lost, r.enqueue_us, r.high_water,
-              r.p50_file_ms, r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples, r.log_mb,
+              r.p50_file_ms, r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples,
+              r.p50_raw_ms, r.p99_raw_ms, r.log_mb,
               r.derive_mb, r.mcap_mb, r.pub_mb, r.dropped, r.burst_s, r.derived_s]
     return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values, strict=True))
 
@@ -493,7 +549,9 @@ def main(argv: list[str] | None = None) -> int:
     print(row("median", median))
     print(f"sustained: {median.rate:.0f} msg/s over {args.messages} messages ({median.burst_s:.1f} s), "
           f"{median.rate / median.raw_rate:.2f} of raw Zenoh's {median.raw_rate:.0f} msg/s in the same run; "
-          f"at the landing's rate p50 / p99 to the file {median.p50_file_ms:.2f} / {median.p99_file_ms:.2f} ms; "
+          f"at the landing's rate p50 / p99 to the file {median.p50_file_ms:.2f} / {median.p99_file_ms:.2f} ms "
+          f"(publish -> the logger's receive {median.p50_rx_ms:.2f} / {median.p99_rx_ms:.2f} ms, raw Zenoh "
+          f"publish -> a counting subscriber {median.p50_raw_ms:.2f} / {median.p99_raw_ms:.2f} ms); "
           f"peak RSS receive {median.log_mb:.0f} MB, deriver {median.derive_mb:.0f} MB, "
           f"MCAP writer {median.mcap_mb:.0f} MB; JSONL complete {median.derived_s:.1f} s after the first publish")
     lossless = all(r.lost == 0 for r in results)
