@@ -35,9 +35,7 @@ Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--secon
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import math
 import os
 import resource
 import signal
@@ -371,14 +369,14 @@ def one_run(messages: int, seconds: float, workdir: Path, args: argparse.Namespa
     raw = RawSource(raw_port)
     try:
         counted = raw_rate(raw, raw_port, samples, args)
-        result = logger_run(raw, port, raw_port, counted["rate"], samples, seconds, workdir, args)
-        return dataclasses.replace(result, p50_raw_ms=counted["p50"] * 1e3, p99_raw_ms=counted["p99"] * 1e3)
+        return logger_run(raw, port, raw_port, counted, samples, seconds, workdir, args)
     finally:
         raw.close()
 
 
-def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples, seconds: float,
+def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples, seconds: float,
                workdir: Path, args: argparse.Namespace) -> RunResult:
+    """The logger's run; ``counted``: :func:`raw_rate`'s figures of the same run."""
     cfg = isolated_config_dict(port, listen=False, connect=True)
     cfg["connect"]["endpoints"].append(f"tcp/127.0.0.1:{raw_port}")  # the TelemetryPublisher and the raw source
     cfg_path = workdir / "logger.json5"
@@ -440,11 +438,11 @@ def logger_run(raw: RawSource, port: int, raw_port: int, raw_mps: float, samples
     assert first is not None and last is not None
     lost = max(lost, total - reader.count)
     rate = burst / (last[1] - first[2])  # last receive time - first publish time
-    return RunResult(raw_mps, rate, burst / (derived_at - first[2]), lost, enqueue_us, high_water,
+    return RunResult(counted["rate"], rate, burst / (derived_at - first[2]), lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
-                     len(tail.file_lat), math.nan, math.nan, log_mb, derive_mb, mcap_mb, pub_mb, pub_dropped + report["dropped"],
-                     burst / rate, derived_at - first[2])
+                     len(tail.file_lat), counted["p50"] * 1e3, counted["p99"] * 1e3, log_mb, derive_mb, mcap_mb,
+                     pub_mb, pub_dropped + report["dropped"], burst / rate, derived_at - first[2])
 
 
 COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"), ("ratio", "{:>5.2f}"),
