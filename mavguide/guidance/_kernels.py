@@ -1,10 +1,8 @@
 """Compiled kernels of Algorithm 1 (numba), plain numbers in and out.
 
-Why compiled: one iteration touches ~1000 nodes a dozen times; as numpy calls it
-is ~50 small-array operations whose per-call overhead (~5 us each) dominates, so
-a 50-iteration plan cost ~12 ms. The same arithmetic as loops runs in well under
-a millisecond. Everything here is private: :mod:`mavguide.guidance.linear` and
-:mod:`mavguide.guidance.algorithm1` wrap it in the public API.
+Why compiled: an iteration is ~50 small-array operations, whose numpy per-call
+overhead (~5 us each) would dominate. Everything here is private:
+:mod:`mavguide.guidance.linear` and :mod:`mavguide.guidance.algorithm1` wrap it.
 
 Conventions: a forcing is five arrays ``(t, f, F, Phi, m)`` (nodes, samples,
 cumulative integrals and, for the cubic method, the slopes ``df/dt`` at the
@@ -237,9 +235,7 @@ def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps
 def solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor):
     """:func:`solve_time` that gives up (``inside`` False) as soon as ``H`` is wanted
     below ``T_floor``, or the zero lies there: ``(T, found, inside)``."""
-    T = T_guess
-    below = np.nan  # latest T with H < 0
-    above = np.nan  # latest T with H > 0
+    T, below, above = T_guess, np.nan, np.nan  # the latest T with H < 0, and with H > 0
     for _ in range(max_steps):
         if T < T_floor:
             return T, False, False
