@@ -104,6 +104,15 @@ def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
                              serialization.NoEncryption())
 
 
+def _save(out: Path, name: str, cert: x509.Certificate, key: ec.EllipticCurvePrivateKey,
+          overwrite: bool) -> tuple[Path, Path]:
+    """Write ``NAME.pem`` and the private ``NAME.key``; their paths."""
+    paths = (out / f"{name}.pem", out / f"{name}.key")
+    _write(paths[0], _pem(cert), secret=False, overwrite=overwrite)
+    _write(paths[1], _key_pem(key), secret=True, overwrite=overwrite)
+    return paths
+
+
 def write_certificates(folder: str | Path, names: list[str], hosts: list[str], *, days: int = 365,
                        router: str = "router", overwrite: bool = False) -> Issued:
     """Write ``ca.pem``/``ca.key`` and ``NAME.pem``/``NAME.key`` for ``router`` and each of ``names``.
@@ -132,13 +141,8 @@ def write_certificates(folder: str | Path, names: list[str], hosts: list[str], *
         if existing:
             raise CertificateError(f"{out} already has {', '.join(existing)} (use --force to replace them)")
     ca_cert, ca_key = _issue("mavguide telemetry CA", None, days)
-    issued = Issued(out / f"{CA_NAME}.pem", out / f"{CA_NAME}.key", {})
-    _write(issued.ca_certificate, _pem(ca_cert), secret=False, overwrite=overwrite)
-    _write(issued.ca_key, _key_pem(ca_key), secret=True, overwrite=overwrite)
-    for name in parties:
-        cert, key = _issue(name, (ca_cert.subject, ca_key), days, hosts if name == router else None)
-        paths = (out / f"{name}.pem", out / f"{name}.key")
-        _write(paths[0], _pem(cert), secret=False, overwrite=overwrite)
-        _write(paths[1], _key_pem(key), secret=True, overwrite=overwrite)
-        issued.certificates[name] = paths
-    return issued
+    ca = _save(out, CA_NAME, ca_cert, ca_key, overwrite)
+    certificates = {name: _save(out, name, *_issue(name, (ca_cert.subject, ca_key), days,
+                                                    hosts if name == router else None), overwrite)
+                    for name in parties}
+    return Issued(ca[0], ca[1], certificates)
