@@ -12,6 +12,7 @@ from numpy.polynomial import chebyshev as C
 from scipy.integrate import quad
 
 from mavguide.guidance import _chebyshev as cheb
+from mavguide.guidance import _pieces as pieces
 from mavguide.guidance.algorithm1 import (
     STATUS_CONVERGED,
     STATUS_FAILED,
@@ -116,7 +117,7 @@ def test_past_the_last_node_the_polynomial_goes_on_one_spacing_then_is_held():
     t = _piece(0.0, 10.0, 8)
     f = _smooth(t)
     forcing = spectral_forcing(t, f)
-    reach = cheb.reach(t)
+    reach = pieces.reach(t)
     assert reach - 10.0 == pytest.approx(t[-1] - t[-2])
     inside = 10.0 + 0.5 * (reach - 10.0)
     # Up to the reach: the interpolant itself, continued.
@@ -149,25 +150,28 @@ def test_nested_error_estimate_vanishes_for_low_degree_and_tracks_the_half_rule_
     assert full_error < 1e-3 * e_F  # and the full rule is far better
 
 
-def test_node_count_grows_with_length_doubles_when_refined_and_is_capped():
-    assert cheb.node_count(1e-4, 0) == 1
-    counts = [cheb.node_count(L, 0) for L in (0.5, 2.0, 10.0, 40.0)]
+def test_node_count_grows_with_length_and_when_refined_stays_even_and_is_capped():
+    assert pieces.node_count(1e-4, 0) == 1
+    counts = [pieces.node_count(L, 0) for L in (0.5, 2.0, 10.0, 40.0)]
     assert counts == sorted(counts) and all(c % 2 == 0 for c in counts)
-    assert cheb.node_count(10.0, 1) == 2 * cheb.node_count(10.0, 0)
-    assert cheb.node_count(10.0, 9) == cheb.MAX_NODES
+    refined = [pieces.node_count(10.0, r) for r in range(4)]
+    assert all(c % 2 == 0 for c in refined)  # the nested error estimate needs even degrees
+    for low, high in zip(refined, refined[1:], strict=False):
+        assert high >= pieces.REFINE_GROWTH * low
+    assert pieces.node_count(10.0, 9) == cheb.MAX_NODES
 
 
 def test_pieces_meet_at_doubled_nodes_with_the_gust_before_and_after():
     gusts = GustProfile([0.3, 2.0, 7.5, 20.0], [[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]])
     t0 = 0.1
-    nodes, rows, seg_start, seg_n = cheb.spectral_nodes(10.0, gusts.t, t0, np.zeros(5, dtype=np.int64))
+    nodes, rows, seg_start, seg_n = pieces.spectral_nodes(10.0, gusts.t, t0, np.zeros(5, dtype=np.int64))
     assert nodes[0] == 0.0 and nodes[-1] == 10.0 and np.all(np.diff(nodes) >= 0)
     assert seg_n.size == 4  # switches at 0.2, 1.9, 7.4 inside (0, 10)
     for j, s in enumerate(gusts.t[:3]):
         end = seg_start[j] + seg_n[j]
         assert nodes[end] == nodes[end + 1] == pytest.approx(s - t0, abs=1e-14)
         assert rows[end] == j and rows[end + 1] == j + 1
-    np.testing.assert_array_equal(cheb.runs(nodes)[0], seg_start)
+    np.testing.assert_array_equal(pieces.runs(nodes)[0], seg_start)
 
 
 def test_spectral_forcing_is_not_made_from_arbitrary_samples():
@@ -181,7 +185,7 @@ def test_a_shifted_forcing_is_the_same_piecewise_polynomial():
     t = np.concatenate([_piece(0.0, 4.0, 10), _piece(4.0, 20.0, 20)])
     forcing = spectral_forcing(t, _smooth(t))
     for shift in (1.7, 4.0, 15.0):
-        nodes, values = cheb.shifted_samples(forcing.t, forcing.m, shift)
+        nodes, values = pieces.shifted_samples(forcing.t, forcing.m, shift)
         moved = spectral_forcing(nodes, values)
         s = np.linspace(0.0, 20.0 - shift, 37)
         np.testing.assert_allclose(moved.at(s)[0], forcing.at(s + shift)[0], atol=1e-12)

@@ -21,7 +21,7 @@ import numpy as np
 from mavguide.model.jit import jit
 
 #: Residuals kept (the least-squares problem has ``DEPTH - 1`` unknowns).
-DEPTH = 5
+DEPTH = 8
 #: Relative pivot below which the least-squares problem is singular: plain step.
 SINGULAR = 1e-12
 

@@ -20,7 +20,19 @@ from collections import namedtuple
 import numpy as np
 
 from mavguide.guidance import _chebyshev as _cheb
+from mavguide.guidance import _pieces
 from mavguide.guidance._anderson import anderson_memory, anderson_step
+from mavguide.guidance._nodal import (  # noqa: F401 (the method codes are the kernels' API too)
+    CUBIC,
+    LINEAR,
+    METHOD_CODES,
+    RECTANGLE,
+    SPECTRAL,
+    TRAPEZOID,
+    hermite_at,
+    integrate,
+    node_slopes,
+)
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import perturbation
 
@@ -28,87 +40,8 @@ from mavguide.model.perturbation import perturbation
 #: tolerance ``tol`` (<= 0: none), integration ``method`` code, ``switch_nodes`` flag.
 IterateOptions = namedtuple("IterateOptions", "N M tol method switch_nodes")
 
-LINEAR, TRAPEZOID, RECTANGLE, CUBIC, SPECTRAL = 0, 1, 2, 3, 4
-METHOD_CODES = {"cubic": CUBIC, "linear": LINEAR, "trapezoid": TRAPEZOID, "rectangle": RECTANGLE,
-                "spectral": SPECTRAL}
-
 # Kernel status codes (mapped to Plan.status / messages by algorithm1).
 K_CONVERGED, K_ITERATION_LIMIT, K_NO_ROOT, K_NON_FINITE_F, K_DIVERGED = 0, 1, 2, 3, 4
-
-
-@jit
-def node_slopes(t, f):
-    """Slopes ``df/dt`` at the nodes for the cubic (Hermite) interpolant.
-
-    Each run of strictly increasing nodes (runs are separated by doubled nodes,
-    the jumps) gets the derivative of the quadratic through three neighbouring
-    samples: centred inside the run, one-sided at its ends. Both are exact for
-    quadratics, so the cubic method integrates quadratics exactly, and its
-    error is O(h^4) on smooth pieces.
-    """
-    K = t.size
-    m = np.zeros((K, 3))
-    start = 0
-    while start < K:
-        end = start  # last node of this run
-        while end + 1 < K and t[end + 1] > t[end]:
-            end += 1
-        n = end - start + 1
-        if n == 2:
-            for i in range(3):
-                m[start, i] = m[end, i] = (f[end, i] - f[start, i]) / (t[end] - t[start])
-        elif n >= 3:
-            for k in range(start, end + 1):
-                c = min(max(k, start + 1), end - 1)  # centre of the three samples
-                _quadratic_slope(t, f, c, t[k], m, k)
-        start = end + 1
-    return m
-
-
-@jit
-def _quadratic_slope(t, f, c, x, m, k):
-    """Write into ``m[k]`` the slope at ``x`` of the quadratic through nodes c-1, c, c+1."""
-    t0, t1, t2 = t[c - 1], t[c], t[c + 1]
-    for i in range(3):
-        f0, f1, f2 = f[c - 1, i], f[c, i], f[c + 1, i]
-        # Derivative of the Lagrange form.
-        m[k, i] = (f0 * (2 * x - t1 - t2) / ((t0 - t1) * (t0 - t2))
-                   + f1 * (2 * x - t0 - t2) / ((t1 - t0) * (t1 - t2))
-                   + f2 * (2 * x - t0 - t1) / ((t2 - t0) * (t2 - t1)))
-
-
-@jit
-def integrate(t, f, m, method):
-    """Cumulative ``F = int f`` and ``Phi = int F`` at the nodes (see Forcing.from_samples).
-
-    Not for the spectral method, whose forcing also carries its coefficients
-    (:func:`spectral_forcing_arrays`).
-    """
-    if method == SPECTRAL:
-        raise ValueError("a spectral forcing is built by algorithm1.spectral_forcing, not from_samples")
-    K = t.size
-    F = np.zeros((K, 3))
-    Phi = np.zeros((K, 3))
-    for k in range(K - 1):
-        h = t[k + 1] - t[k]
-        for i in range(3):
-            lo = f[k, i]
-            hi = f[k + 1, i]
-            if method == CUBIC:
-                # Exact integrals of the Hermite cubic with end slopes m[k], m[k+1].
-                F[k + 1, i] = F[k, i] + 0.5 * h * (lo + hi) + h * h * (m[k, i] - m[k + 1, i]) / 12.0
-                Phi[k + 1, i] = (Phi[k, i] + h * F[k, i] + h * h * (7.0 * lo + 3.0 * hi) / 20.0
-                                 + h ** 3 * (m[k, i] / 20.0 - m[k + 1, i] / 30.0))
-            elif method == RECTANGLE:
-                F[k + 1, i] = F[k, i] + h * lo
-                Phi[k + 1, i] = Phi[k, i] + h * (F[k, i] + 0.5 * h * lo)
-            else:
-                F[k + 1, i] = F[k, i] + 0.5 * h * (lo + hi)
-                if method == LINEAR:
-                    Phi[k + 1, i] = Phi[k, i] + h * (F[k, i] + h * (2.0 * lo + hi) / 6.0)
-                else:
-                    Phi[k + 1, i] = Phi[k, i] + 0.5 * h * (F[k, i] + F[k + 1, i])
-    return F, Phi
 
 
 @jit
@@ -127,11 +60,11 @@ def forcing_at_time(t, f, F, Phi, m, method, T, out):
     s = T - t[k]
     h = t[k + 1] - t[k] if k < last else 0.0
     if method == SPECTRAL and (h > 0.0 or (k == last and last > 0 and t[last] > t[last - 1])):
-        start, n = _cheb.piece_of(t, min(k, last - 1))
-        _cheb.extended_at(t, F, Phi, m, start, n, T, out)
+        start, n = _pieces.piece_of(t, min(k, last - 1))
+        _pieces.extended_at(t, F, Phi, m, start, n, T, out)
         return
     if method == CUBIC and h > 0.0:
-        _hermite_at(f, F, Phi, m, k, h, s, out)
+        hermite_at(f, F, Phi, m, k, h, s, out)
         return
     for i in range(3):
         slope = 0.0
@@ -145,29 +78,6 @@ def forcing_at_time(t, f, F, Phi, m, method, T, out):
         else:
             out[2, i] = Phi[k, i] + s * (F[k, i] + s * (0.5 * f[k, i] + slope * s / 6.0))
         out[3, i] = slope
-
-
-@jit
-def _hermite_at(f, F, Phi, m, k, h, s, out):
-    """Value, integrals and slope of the Hermite cubic of segment ``k`` at offset ``s``."""
-    U = s / h
-    U2, U3 = U * U, U * U * U
-    U4, U5 = U3 * U, U3 * U2
-    # Basis H00, H10, H01, H11; their integrals IH = int_0^U H and JH = int_0^U IH.
-    H = (2 * U3 - 3 * U2 + 1, U3 - 2 * U2 + U, -2 * U3 + 3 * U2, U3 - U2)
-    dH = (6 * U2 - 6 * U, 3 * U2 - 4 * U + 1, -6 * U2 + 6 * U, 3 * U2 - 2 * U)
-    IH = (U4 / 2 - U3 + U, U4 / 4 - 2 * U3 / 3 + U2 / 2, -U4 / 2 + U3, U4 / 4 - U3 / 3)
-    JH = (U5 / 10 - U4 / 4 + U2 / 2, U5 / 20 - U4 / 6 + U3 / 6, -U5 / 10 + U4 / 4, U5 / 20 - U4 / 12)
-    for i in range(3):
-        c = (f[k, i], h * m[k, i], f[k + 1, i], h * m[k + 1, i])
-        p = c[0] * H[0] + c[1] * H[1] + c[2] * H[2] + c[3] * H[3]
-        dp = (c[0] * dH[0] + c[1] * dH[1] + c[2] * dH[2] + c[3] * dH[3]) / h
-        ip = c[0] * IH[0] + c[1] * IH[1] + c[2] * IH[2] + c[3] * IH[3]
-        jp = c[0] * JH[0] + c[1] * JH[1] + c[2] * JH[2] + c[3] * JH[3]
-        out[0, i] = p
-        out[1, i] = F[k, i] + h * ip
-        out[2, i] = Phi[k, i] + s * F[k, i] + h * h * jp
-        out[3, i] = dp
 
 
 @jit
@@ -322,7 +232,7 @@ def trajectory_at_nodes(t, r0, v0, a0, a1, F, Phi):
 def trajectory_at(times, r0, v0, a0, a1, t, f, F, Phi, m, method):
     """``r, v`` of the linear solution at arbitrary times (interpolating the forcing)."""
     if method == SPECTRAL and _is_sorted(times):
-        F_at, Phi_at = _cheb.integrals_at_sorted(t, f, F, Phi, m, times)
+        F_at, Phi_at = _pieces.integrals_at_sorted(t, f, F, Phi, m, times)
     else:
         _, F_at, Phi_at = forcing_at(t, f, F, Phi, m, method, times)
     return trajectory_at_nodes(times, r0, v0, a0, a1, F_at, Phi_at)
@@ -397,10 +307,14 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     partial = False  # only the last piece's coefficients are in fm
     while n < N:
         rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi)
+        kept = KEPT_ALL
         if rebuilt:
-            if partial:
-                partial = _complete(grid, ff, fm, tables)
+            old = grid
             grid = _grid(T, options, gust_t, t0, refine)
+            kept = _kept_pieces(old.seg_n, grid.seg_n)
+            if partial and kept == KEPT_NONE:
+                partial = _complete(old, ff, fm, tables)
+            # On kept pieces the new nodes are the old ones: the trajectory is read off there.
             r, v = trajectory_at(grid.nodes, r0, v0, a0, a1, ft, ff, fF, fPhi, fm, fmethod)
         else:
             r, v = trajectory_at_nodes(grid.nodes, r0, v0, a0, a1, fF, fPhi)
@@ -410,14 +324,16 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             status = K_NON_FINITE_F
             break
         if method == SPECTRAL:
-            if rebuilt or pending:
+            if kept != KEPT_ALL:
                 memory = anderson_memory(nodes.size)
             else:
+                # Kept degrees: the last piece's nodes moved with T, by less than a node spacing,
+                # so the samples still stand for the same functions and the memory serves.
                 f = anderson_step(memory, ff, f)
             # Only the last piece's coefficients: H is evaluated near T, in that piece
             # (the others' are filled in when a zero is sought or the nodes move elsewhere).
             last = grid.seg_n.size - 1
-            F, Phi, m, err_F, err_Phi = _cheb.spectral_integrate_from(nodes, f, grid.seg_start, grid.seg_n,
+            F, Phi, m, err_F, err_Phi = _pieces.spectral_integrate_from(nodes, f, grid.seg_start, grid.seg_n,
                                                                       tables, last)
             partial = last > 0
             pending = _refine(grid, err_F, err_Phi, refine)
@@ -468,8 +384,8 @@ def _grid(T, options, gust_t, t0, refine):
         # The pieces end at T, and serve while T stays within one end spacing of it (the
         # last polynomial is continued that far): the flight past the target, where the
         # speed can pass through zero, is never sampled. Up to the next switch only.
-        nodes, rows, seg_start, seg_n = _cheb.spectral_nodes(T, gust_t, t0, refine)
-        spacing = _cheb.reach(nodes) - T
+        nodes, rows, seg_start, seg_n = _pieces.spectral_nodes(T, gust_t, t0, refine)
+        spacing = _pieces.reach(nodes) - T
         hi = T + spacing
         following = np.searchsorted(gust_t, t0 + T, side="left")
         if following < gust_t.size:
@@ -482,10 +398,25 @@ def _grid(T, options, gust_t, t0, refine):
     return NodeGrid(nodes, rows, empty, empty, t_end - t_end / (M - 1), t_end)
 
 
+#: What a rebuild kept of the previous pieces (:func:`_kept_pieces`).
+KEPT_NONE, KEPT_ALL_BUT_LAST, KEPT_ALL = 0, 1, 2
+
+
+@jit
+def _kept_pieces(old_n, new_n):
+    """The pieces' degrees before and after a rebuild: all the same, all but the last, or not."""
+    if old_n.size != new_n.size or old_n.size == 0:
+        return KEPT_NONE
+    for j in range(old_n.size - 1):
+        if old_n[j] != new_n[j]:
+            return KEPT_NONE
+    return KEPT_ALL if old_n[-1] == new_n[-1] else KEPT_ALL_BUT_LAST
+
+
 @jit
 def _complete(grid, f, coef, tables):
     """Fill in the coefficients of all but the last piece; False (no longer partial)."""
-    _cheb.fill_coefficients(f, grid.seg_start, grid.seg_n, tables, coef, grid.seg_n.size - 1)
+    _pieces.fill_coefficients(f, grid.seg_start, grid.seg_n, tables, coef, grid.seg_n.size - 1)
     return False
 
 
@@ -494,7 +425,7 @@ def _refine(grid, err_F, err_Phi, refine):
     """Double the nodes of every piece whose error estimate is above tolerance; True if any."""
     more = False
     for j in range(grid.seg_n.size):
-        if (err_F[j] > _cheb.TOL_F or err_Phi[j] > _cheb.TOL_PHI) and grid.seg_n[j] < _cheb.MAX_NODES:
+        if (err_F[j] > _pieces.TOL_F or err_Phi[j] > _pieces.TOL_PHI) and grid.seg_n[j] < _cheb.MAX_NODES:
             refine[grid.rows[grid.seg_start[j]]] += 1
             more = True
     return more

@@ -14,8 +14,8 @@ import time
 import numba
 import numpy as np
 
-from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
+from mavguide.guidance import _pieces
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import perturbation
 
@@ -132,10 +132,10 @@ def shift_forcing(forcing, shift, tables):
     """
     t, f, F, Phi, m, method = forcing
     if method == _k.SPECTRAL:
-        nodes, values = _cheb.shifted_samples(t, m, shift)
+        nodes, values = _pieces.shifted_samples(t, m, shift)
         if nodes.size > 1:
-            seg_start, seg_n = _cheb.runs(nodes)
-            F2, Phi2, coef, _, _ = _cheb.spectral_integrate(nodes, values, seg_start, seg_n, tables)
+            seg_start, seg_n = _pieces.runs(nodes)
+            F2, Phi2, coef, _, _ = _pieces.spectral_integrate(nodes, values, seg_start, seg_n, tables)
             return nodes, values, F2, Phi2, coef, method
     vals = np.empty((4, 3))
     _k.forcing_at_time(t, f, F, Phi, m, method, shift, vals)

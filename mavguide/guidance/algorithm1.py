@@ -41,7 +41,7 @@ import numpy as np
 
 from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
-from mavguide.guidance import _plan
+from mavguide.guidance import _pieces, _plan
 from mavguide.guidance.linear import (
     Forcing,
     cost,
@@ -273,8 +273,8 @@ def spectral_forcing(t, f) -> Forcing:
     """
     t = np.ascontiguousarray(t, dtype=float)
     f = np.ascontiguousarray(f, dtype=float)
-    seg_start, seg_n = _cheb.runs(t)
-    F, Phi, coef, _, _ = _cheb.spectral_integrate(t, f, seg_start, seg_n, _cheb.tables())
+    seg_start, seg_n = _pieces.runs(t)
+    F, Phi, coef, _, _ = _pieces.spectral_integrate(t, f, seg_start, seg_n, _cheb.tables())
     return Forcing(t, f, F, Phi, coef, "spectral")
 
 
