@@ -21,32 +21,35 @@ import numpy as np
 from mavguide.model.jit import jit
 
 #: Residuals kept (the least-squares problem has ``DEPTH - 1`` unknowns).
-DEPTH = 8
+DEPTH = 5
 #: Relative pivot below which the least-squares problem is singular: plain step.
 SINGULAR = 1e-12
 
 #: ``g`` and ``r`` (DEPTH, 3 K: the samples flat), a ring whose newest slot is ``state[0]``; ``state[1]``
-#: residuals stored; ``dots`` (DEPTH, DEPTH) the products ``r_i . r_j`` of the slots.
-Memory = namedtuple("Memory", "g r dots state")
+#: residuals stored; ``dots`` (DEPTH, DEPTH) the products ``r_i . r_j`` of the slots; ``A``, ``b``
+#: and ``slot`` the least-squares problem's work space (kept: a plan takes a step per iteration).
+Memory = namedtuple("Memory", "g r dots state A b slot")
 
 
 @jit
 def anderson_memory(K):
     """An empty :data:`Memory` for ``K`` nodes."""
     return Memory(np.zeros((DEPTH, 3 * K)), np.zeros((DEPTH, 3 * K)), np.zeros((DEPTH, DEPTH)),
-                  np.array([DEPTH - 1, 0]))
+                  np.array([DEPTH - 1, 0]), np.empty((DEPTH, DEPTH)), np.empty(DEPTH),
+                  np.empty(DEPTH + 1, dtype=np.int64))
 
 
 @jit
 def anderson_step(memory, x, g):
-    """The next samples after ``x`` mapped to ``g``; ``g`` itself while one residual is stored."""
-    G, R, dots, state = memory
+    """The next samples after ``x`` mapped to ``g``, written over ``g`` (a fresh map's samples,
+    which the memory has copied), and returned; ``g`` as it is while one residual is stored."""
+    G, R, dots, state, A, b, slot = memory
     head = (state[0] + 1) % DEPTH
     state[0] = head
     state[1] = min(state[1] + 1, DEPTH)
     # Flat views: one contiguous loop over all samples vectorises.
-    xs = np.ascontiguousarray(x).reshape(-1)
-    gs = np.ascontiguousarray(g).reshape(-1)
+    xs = x.reshape(-1)
+    gs = g.reshape(-1)
     size = gs.size
     G_head = G[head]
     R_head = R[head]
@@ -63,50 +66,46 @@ def anderson_step(memory, x, g):
     if q == 0:
         return g
     # Column j of dR is r(age j) - r(age j + 1); its products follow from the slots' dots.
-    slot = np.empty(q + 1, dtype=np.int64)
     for j in range(q + 1):
         slot[j] = (head - j) % DEPTH
-    A = np.empty((q, q))
-    b = np.empty(q)
     for i in range(q):
         si, ti = slot[i], slot[i + 1]
         b[i] = dots[si, head] - dots[ti, head]
         for j in range(q):
             sj, tj = slot[j], slot[j + 1]
             A[i, j] = dots[si, sj] - dots[si, tj] - dots[ti, sj] + dots[ti, tj]
-    gamma = _solve(A, b)
-    if not np.all(np.isfinite(gamma)):
+    if not _solve(A, b, q):
         state[1] = 1  # the old residuals are (near) dependent: start again from this one
         return g
-    out = gs.copy()
     for j in range(q):
         G_new, G_old = G[slot[j]], G[slot[j + 1]]
-        w = gamma[j]
+        w = b[j]
         for k in range(size):
-            out[k] -= w * (G_new[k] - G_old[k])
-    return out.reshape(g.shape)
+            gs[k] -= w * (G_new[k] - G_old[k])
+    return g
 
 
 @jit
-def _solve(A, b):
-    """``A^-1 b`` of a small symmetric positive semi-definite ``A`` (Gauss, no pivoting); NaN if singular."""
-    q = b.size
-    M = A.copy()
-    y = b.copy()
+def _solve(A, b, q):
+    """``b[:q] <- A[:q, :q]^-1 b[:q]`` in place, ``A`` small symmetric positive semi-definite
+    (Gauss, no pivoting); False, and ``A``, ``b`` spoilt, if it is singular."""
     scale = 0.0
     for i in range(q):
-        scale = max(scale, M[i, i])
+        scale = max(scale, A[i, i])
     for i in range(q):
-        if not M[i, i] > SINGULAR * scale:
-            return np.full(q, np.nan)
+        if not A[i, i] > SINGULAR * scale:
+            return False
         for k in range(i + 1, q):
-            w = M[k, i] / M[i, i]
-            M[k, i:] -= w * M[i, i:]
-            y[k] -= w * y[i]
-    out = np.empty(q)
+            w = A[k, i] / A[i, i]
+            for j in range(i, q):
+                A[k, j] -= w * A[i, j]
+            b[k] -= w * b[i]
     for i in range(q - 1, -1, -1):
-        s = y[i]
+        s = b[i]
         for k in range(i + 1, q):
-            s -= M[i, k] * out[k]
-        out[i] = s / M[i, i]
-    return out
+            s -= A[i, k] * b[k]
+        b[i] = s / A[i, i]
+    for i in range(q):
+        if not np.isfinite(b[i]):
+            return False
+    return True

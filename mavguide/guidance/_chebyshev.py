@@ -232,23 +232,38 @@ def _integrate_series(C, i, n):
 
 
 @jit
-def segment_at(t, F, Phi, coef, start, n, T, out):
-    """``f, F, Phi, df/dt`` at time ``T`` on the segment of nodes ``start..start + n`` into ``out`` (4, 3).
+def segment_series(coef, start, n, C):
+    """Per axis ``i``: ``C[i, 0]`` the series ``c`` of ``p`` on the segment of nodes
+    ``start..start + n``, ``C[i, 1]`` that of ``int_{-1}^x p``, ``C[i, 2]`` of its integral
+    (zero-padded; ``C`` at least (3, 3, n + 5)). What :func:`series_at` evaluates."""
+    for i in range(3):
+        for q in range(3):
+            for k in range(n + 5):
+                C[i, q, k] = 0.0
+        for k in range(n + 1):
+            C[i, 0, k] = coef[start + k, i]
+        _integrate_series(C, i, n)
 
-    Per axis the series ``c`` of ``p``, ``C1`` of ``int_{-1}^x p`` and ``C2`` of its
-    integral (:func:`integral_coefficients`, zero-padded), then one pass over ``k``
-    with ``T_k(x)`` and ``U_{k-1}(x)`` by their recurrences, shared by the axes:
-    ``p = sum c_k T_k``, ``p' = sum k c_k U_{k-1}``, ``int p = sum C1_k T_k``,
+
+@jit
+def segment_at(t, F, Phi, coef, start, n, T, out):
+    """``f, F, Phi, df/dt`` at time ``T`` on the segment of nodes ``start..start + n`` into ``out`` (4, 3)."""
+    C = np.empty((3, 3, n + 5))
+    segment_series(coef, start, n, C)
+    series_at(t, F, Phi, C, start, n, T, out)
+
+
+@jit
+def series_at(t, F, Phi, C, start, n, T, out):
+    """:func:`segment_at` from the segment's :func:`segment_series` ``C``.
+
+    One pass over ``k`` with ``T_k(x)`` and ``U_{k-1}(x)`` by their recurrences, shared
+    by the axes: ``p = sum c_k T_k``, ``p' = sum k c_k U_{k-1}``, ``int p = sum C1_k T_k``,
     ``int int p = sum C2_k T_k``. The twelve sums are independent, so they overlap.
     """
     a = t[start]
     half = 0.5 * (t[start + n] - a)
     x = (T - a) / half - 1.0
-    C = np.zeros((3, 3, n + 5))
-    for i in range(3):
-        for k in range(n + 1):
-            C[i, 0, k] = coef[start + k, i]
-        _integrate_series(C, i, n)
     px, py, pz = C[0, 0, 0], C[1, 0, 0], C[2, 0, 0]
     dx = dy = dz = 0.0
     ix, iy, iz = C[0, 1, 0], C[1, 1, 0], C[2, 1, 0]

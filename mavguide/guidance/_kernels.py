@@ -110,27 +110,66 @@ def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
 
 
 @jit
+def cost(T, a0, a1):
+    """Energy cost ``1/2 int_0^T |a0 + a1 t|^2 dt`` (:func:`mavguide.guidance.linear.cost`), compiled."""
+    J = 0.0
+    for i in range(3):
+        J += a0[i] * a0[i] * T + a0[i] * a1[i] * T * T + a1[i] * a1[i] * T**3 / 3.0
+    return 0.5 * J
+
+
+@jit
 def hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method):
     """``H(T)`` of the free final time and its exact derivative ``dH/dT``."""
     vals = np.empty((4, 3))
     forcing_at_time(t, f, F, Phi, m, method, T, vals)
+    return _hamiltonian(T, r0, v0, rf, vf, vals)
+
+
+@jit
+def _hamiltonian(T, r0, v0, rf, vf, vals):
+    """``H(T)`` and ``dH/dT`` from the forcing's ``f, F, Phi, df/dt`` at ``T`` (rows of ``vals``)."""
     H = 0.0
     dH = 0.0
+    i1 = 1.0 / T  # one division: the powers of 1/T by multiplication
+    i2 = i1 * i1
+    i3 = i2 * i1
+    i4 = i2 * i2
     for i in range(3):
         f_T, F_T, Phi_T, slope = vals[0, i], vals[1, i], vals[2, i], vals[3, i]
         Bv = v0[i] - vf[i] + F_T
         Br = r0[i] - rf[i] + v0[i] * T + Phi_T
-        a0 = 6.0 * Br / T**2 - 2.0 * Bv / T
-        a1 = 6.0 * Bv / T**2 - 12.0 * Br / T**3
+        a0 = 6.0 * Br * i2 - 2.0 * Bv * i1
+        a1 = 6.0 * Bv * i2 - 12.0 * Br * i3
         dBv = f_T  # d/dT of v0 - vf + F(T)
         dBr = v0[i] + F_T  # d/dT of r0 - rf + v0 T + Phi(T)
-        da0 = 6.0 * dBr / T**2 - 12.0 * Br / T**3 - 2.0 * dBv / T + 2.0 * Bv / T**2
-        da1 = 6.0 * dBv / T**2 - 12.0 * Bv / T**3 - 12.0 * dBr / T**3 + 36.0 * Br / T**4
+        da0 = 6.0 * dBr * i2 - 12.0 * Br * i3 - 2.0 * dBv * i1 + 2.0 * Bv * i2
+        da1 = 6.0 * dBv * i2 - 12.0 * Bv * i3 - 12.0 * dBr * i3 + 36.0 * Br * i4
         lam = a0 + a1 * T
         dlam = da0 + da1 * T + a1
         H += -0.5 * lam * lam - a1 * vf[i] + lam * f_T
         dH += -lam * dlam - da1 * vf[i] + dlam * f_T + lam * slope
     return H, dH
+
+
+#: The last spectral piece's series (:func:`mavguide.guidance._chebyshev.segment_series`): the
+#: zero of ``H`` is sought there, and the series is formed once per iteration, not per evaluation.
+#: ``start`` -1: none (every evaluation goes through :func:`forcing_at_time`).
+LastPiece = namedtuple("LastPiece", "start n series")
+
+
+@jit
+def _no_last_piece():
+    return LastPiece(-1, 0, np.empty((3, 3, 0)))
+
+
+@jit
+def _forcing_value(t, f, F, Phi, m, method, T, out, last):
+    """:func:`forcing_at_time`, from ``last``'s series in its piece."""
+    if last.start >= 0 and T >= t[last.start]:
+        _pieces.extended_series_at(t, F, Phi, last.series, last.start, last.n, T, out)
+    else:
+        forcing_at_time(t, f, F, Phi, m, method, T, out)
 
 
 @jit
@@ -145,11 +184,20 @@ def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps
 def solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor):
     """:func:`solve_time` that gives up (``inside`` False) as soon as ``H`` is wanted
     below ``T_floor``, or the zero lies there: ``(T, found, inside)``."""
+    return _solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor,
+                             _no_last_piece())
+
+
+@jit
+def _solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor, last):
+    """:func:`solve_time_above`, evaluating ``H`` in ``last`` from its series."""
     T, below, above = T_guess, np.nan, np.nan  # the latest T with H < 0, and with H > 0
+    vals = np.empty((4, 3))
     for _ in range(max_steps):
         if T < T_floor:
             return T, False, False
-        H, dH = hamiltonian_and_slope(T, r0, v0, rf, vf, t, f, F, Phi, m, method)
+        _forcing_value(t, f, F, Phi, m, method, T, vals, last)
+        H, dH = _hamiltonian(T, r0, v0, rf, vf, vals)
         if H == 0.0:
             return T, True, True
         if H < 0.0:
@@ -305,6 +353,7 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     pending = False  # a spectral piece asked for more nodes
     memory = anderson_memory(0)
     partial = False  # only the last piece's coefficients are in fm
+    series = np.empty((3, 3, _cheb.MAX_NODES + 5))
     while n < N:
         rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi)
         kept = KEPT_ALL
@@ -342,8 +391,13 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             F, Phi = integrate(nodes, f, m, method)
         ft, ff, fF, fPhi, fm, fmethod = nodes, f, F, Phi, m, method
         T_floor = nodes[grid.seg_start[grid.seg_n.size - 1]] if partial else -np.inf
-        T_new, found, inside = solve_time_above(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50,
-                                                T_floor)
+        last_piece = _no_last_piece()
+        if method == SPECTRAL:
+            s_last, n_last = grid.seg_start[grid.seg_n.size - 1], grid.seg_n[grid.seg_n.size - 1]
+            _cheb.segment_series(fm, s_last, n_last, series)
+            last_piece = LastPiece(s_last, n_last, series)
+        T_new, found, inside = _solve_time_above(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50,
+                                                 T_floor, last_piece)
         if not inside:
             partial = _complete(grid, ff, fm, tables)
             T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50)
@@ -351,7 +405,7 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             status = K_NO_ROOT
             break
         vals = np.empty((4, 3))
-        forcing_at_time(ft, ff, fF, fPhi, fm, fmethod, T_new, vals)
+        _forcing_value(ft, ff, fF, fPhi, fm, fmethod, T_new, vals, last_piece)
         a0_new, a1_new = coefficients_at(T_new, r0, v0, rf, vf, vals[1], vals[2])
         change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
         T, a0, a1 = T_new, a0_new, a1_new

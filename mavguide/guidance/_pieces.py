@@ -16,10 +16,11 @@ from mavguide.guidance._chebyshev import (
     clenshaw,
     gather_samples,
     integral_coefficients,
-    segment_at,
     segment_coefficients,
     segment_integrals,
     segment_nodes,
+    segment_series,
+    series_at,
 )
 from mavguide.model.jit import jit
 
@@ -212,9 +213,17 @@ def reach(t):
 def extended_at(t, F, Phi, coef, start, n, T, out):
     """:func:`segment_at`, past the last node continued by the polynomial up to
     :func:`reach`, and beyond that by the value held there."""
+    C = np.empty((3, 3, n + 5))
+    segment_series(coef, start, n, C)
+    extended_series_at(t, F, Phi, C, start, n, T, out)
+
+
+@jit
+def extended_series_at(t, F, Phi, C, start, n, T, out):
+    """:func:`extended_at` from the piece's :func:`~mavguide.guidance._chebyshev.segment_series` ``C``."""
     reach_end = reach(t) if start + n == t.size - 1 else np.inf
     Te = min(T, reach_end)
-    segment_at(t, F, Phi, coef, start, n, Te, out)
+    series_at(t, F, Phi, C, start, n, Te, out)
     if T > Te:
         d = T - Te
         for i in range(3):

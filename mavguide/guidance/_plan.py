@@ -25,14 +25,6 @@ K_NON_FINITE_START = 6  # a boundary condition or f(t0, r0, v0) is not finite
 
 
 @jit
-def _cost(T, a0, a1):
-    J = 0.0
-    for i in range(3):
-        J += a0[i] * a0[i] * T + a0[i] * a1[i] * T * T + a1[i] * a1[i] * T**3 / 3.0
-    return 0.5 * J
-
-
-@jit
 def autonomous_time(r0, v0, rf, vf, f):
     """``(T, found)``: the least-cost positive root of the autonomous quartic."""
     dr = r0 - rf
@@ -64,7 +56,7 @@ def autonomous_time(r0, v0, rf, vf, f):
         F_T = f * T
         Phi_T = 0.5 * f * T * T
         a0, a1 = _k.coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T)
-        J = _cost(T, a0, a1)
+        J = _k.cost(T, a0, a1)
         if J < best_J:
             best_T, best_J = T, J
     return best_T, np.isfinite(best_T)

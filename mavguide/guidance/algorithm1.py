@@ -34,6 +34,7 @@ nodes directly, without interpolation.
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -44,7 +45,6 @@ from mavguide.guidance import _kernels as _k
 from mavguide.guidance import _pieces, _plan
 from mavguide.guidance.linear import (
     Forcing,
-    cost,
     linear_trajectory,
 )
 from mavguide.model.physics import Environment
@@ -205,8 +205,8 @@ def plan_landing(
     Plan
     """
     start = time.perf_counter()
-    r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
-    bc = np.array((r0, v0, rf, vf))  # a third of np.stack's cost
+    bc = _boundary_conditions(r0, v0, rf, vf)
+    r0, v0 = bc[0], bc[1]
     gusts = (env.gusts.t, env.gusts.w)
     if warm_start is not None and warm_start.success:
         result = _plan.plan_warm(bc, float(t0), kernel_options(options), gusts, env.params, _cheb.tables(),
@@ -216,6 +216,18 @@ def plan_landing(
     return _plan_of(result, r0, v0, t0, start)
 
 
+def _boundary_conditions(r0, v0, rf, vf) -> np.ndarray:
+    """The rows ``r0, v0, rf, vf`` as one new (4, 3) float array (each given as 3 numbers)."""
+    try:
+        bc = np.array((r0, v0, rf, vf), dtype=float)  # one call: the common case
+    except ValueError:  # ragged: a vector given as (1, 3) or (3, 1)
+        bc = None
+    if bc is None or bc.shape != (4, 3):
+        bc = np.array([np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf)])
+    return bc
+
+
+@functools.cache
 def kernel_options(options: PlanOptions) -> _k.IterateOptions:
     """The kernels' form of ``options``."""
     return _k.IterateOptions(max(options.N, 1), options.M, options.tol or 0.0,
@@ -244,7 +256,7 @@ def _plan_of(result, r0, v0, t0: float, start: float) -> Plan:
     return Plan(
         T=float(T), a0=a0, a1=a1, iterations=int(iterations),
         T_history=T_hist, change_history=change_hist,
-        cost=cost(T, a0, a1), compute_s=time.perf_counter() - start,
+        cost=float(_k.cost(T, a0, a1)), compute_s=time.perf_counter() - start,
         status=status, message=message, forcing=Forcing(t, f, F, Phi, m, method),
         r0=r0, v0=v0, t0=t0,
     )

@@ -136,7 +136,7 @@ def final_hamiltonian(T, vf, a0, a1, f_T) -> float:
 
 def cost(T, a0, a1) -> float:
     """Energy cost ``J = 1/2 int_0^T |a0 + a1 t|^2 dt``."""
-    return float(0.5 * (a0 @ a0 * T + a0 @ a1 * T**2 + a1 @ a1 * T**3 / 3.0))
+    return float(_k.cost(float(T), *_vectors(a0, a1)))
 
 
 def hamiltonian_and_slope(T, r0, v0, rf, vf, forcing: Forcing):
