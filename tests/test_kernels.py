@@ -49,3 +49,31 @@ def test_compiled_autonomous_time_is_the_numpy_one():
     # f = 0 and a target reached ever more cheaply by waiting: no positive root, as the numpy one says.
     T, found = _plan.autonomous_time(np.array([0, 0, 100.0]), np.zeros(3), rf, np.zeros(3), np.zeros(3))
     assert not found
+
+
+def test_positive_roots_are_numpys_positive_real_roots():
+    # The compiled first step's root finder (brackets between the derivatives' roots)
+    # against the companion-matrix roots of np.roots, on random polynomials of degree
+    # 1-4 with coefficients over six decades.
+    from mavguide.guidance import _plan
+
+    rng = np.random.default_rng(3)
+    for _ in range(3000):
+        degree = rng.integers(1, 5)
+        p = np.zeros(5)
+        p[4 - degree:] = rng.normal(size=degree + 1) * 10.0 ** rng.uniform(-3, 3, size=degree + 1)
+        roots, count = _plan.positive_roots(p)
+        expected = np.roots(np.trim_zeros(p, "f"))
+        expected = np.sort(expected[(np.abs(expected.imag) <= 1e-6 * np.abs(expected)) & (expected.real > 0)].real)
+        assert count == expected.size
+        np.testing.assert_allclose(roots[:count], expected, rtol=1e-10)
+
+
+def test_positive_roots_find_a_double_root_and_none_of_a_monomial():
+    from mavguide.guidance import _plan
+
+    roots, count = _plan.positive_roots(np.poly([2.5, 2.5, -1.0, 7.0]))  # touches zero at 2.5
+    assert count >= 2
+    assert np.abs(roots[:count] - 2.5).min() < 1e-7 and np.abs(roots[:count] - 7.0).min() < 1e-12
+    assert _plan.positive_roots(np.array([0.0, 0.0, 3.0, 0.0, 0.0]))[1] == 0
+    assert _plan.positive_roots(np.zeros(5))[1] == 0

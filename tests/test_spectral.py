@@ -12,6 +12,7 @@ from numpy.polynomial import chebyshev as C
 from scipy.integrate import quad
 
 from mavguide.guidance import _chebyshev as cheb
+from mavguide.guidance import _kernels
 from mavguide.guidance import _pieces as pieces
 from mavguide.guidance.algorithm1 import (
     STATUS_CONVERGED,
@@ -302,8 +303,6 @@ def test_a_plans_forcing_carries_every_pieces_coefficients():
 
 
 def test_the_zero_of_h_sought_above_a_floor_gives_up_below_it():
-    from mavguide.guidance import _kernels
-
     env = Environment(gusts=generate_gusts("any", seed=4))
     plan = plan_landing(R0, V0, RF, VF, env, SPECTRAL)
     args = (R0, V0, RF, VF, *plan.forcing.arrays)
@@ -313,3 +312,24 @@ def test_the_zero_of_h_sought_above_a_floor_gives_up_below_it():
     assert (T2, found2, inside) == (T, found, True)
     assert _kernels.solve_time_above(*args, 0.85 * plan.T, 1e-13, 50, 0.8 * plan.T)[1:] == (True, True)
     assert not _kernels.solve_time_above(*args, 0.99 * plan.T, 1e-13, 50, 1.01 * plan.T)[2]
+
+
+def test_the_trajectory_on_a_rebuilt_grid_reads_kept_pieces_off_their_integrals():
+    # A rebuild for a new T keeps every piece but the last: there the new nodes are the
+    # old ones, and the integrals at them are taken as they are; in the last piece they
+    # come from its polynomial. Both agree with the polynomial evaluated everywhere.
+    env = Environment(gusts=generate_gusts("uni", seed=4))
+    plan = plan_landing([300.0, -200.0, 9000.0], [20.0, 10.0, -400.0], RF, VF, env, SPECTRAL)
+    t, f, F, Phi, m, method = plan.forcing.arrays
+    refine = np.zeros(env.gusts.w.shape[0], dtype=np.int64)
+    nodes, _, seg_start, seg_n = pieces.spectral_nodes(plan.T * 1.001, env.gusts.t, 0.0, refine)
+    kept = seg_start[-1]
+    np.testing.assert_array_equal(nodes[:kept], t[:kept])
+    F_at, Phi_at = pieces.integrals_at_sorted(t, f, F, Phi, m, nodes)
+    np.testing.assert_array_equal(F_at[:kept], F[:kept])
+    np.testing.assert_array_equal(Phi_at[:kept], Phi[:kept])
+    out = np.empty((4, 3))
+    for j in range(nodes.size):  # the polynomial, one time at a time
+        _kernels.forcing_at_time(t, f, F, Phi, m, _kernels.SPECTRAL, nodes[j], out)
+        np.testing.assert_allclose(F_at[j], out[1], rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(Phi_at[j], out[2], rtol=1e-12, atol=1e-9)

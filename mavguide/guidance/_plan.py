@@ -2,9 +2,8 @@
 
 Private to :mod:`mavguide.guidance.algorithm1` and :mod:`mavguide.guidance.batch`. The
 first step is the autonomous solution with the constant ``f(t0, r0, v0)``: the least-cost
-positive root of the quartic of :func:`mavguide.guidance.linear.autonomous_quartic` (the
-eigenvalues of its companion matrix, as ``np.roots``, then two Newton steps on the
-quartic, as :func:`~mavguide.guidance.linear.autonomous_time`), then
+positive root of the quartic of :func:`mavguide.guidance.linear.autonomous_quartic` (:func:`positive_roots`;
+:func:`~mavguide.guidance.linear.autonomous_time` is the numpy form, by ``np.roots``), then
 :func:`mavguide.guidance._kernels.iterate`.
 """
 from __future__ import annotations
@@ -30,32 +29,11 @@ def autonomous_time(r0, v0, rf, vf, f):
     dr = r0 - rf
     p = np.array([np.dot(f, f), 0.0, -4.0 * (np.dot(v0, v0) + np.dot(v0, vf) + np.dot(vf, vf)),
                   -24.0 * np.dot(dr, v0 + vf), -36.0 * np.dot(dr, dr)])
-    lead = 0
-    while lead < 5 and p[lead] == 0.0:
-        lead += 1
-    last = 4
-    while last > lead and p[last] == 0.0:
-        last -= 1  # trailing zeros are roots at 0, never positive
-    degree = last - lead
-    if degree < 1:
-        return np.nan, False
-    companion = np.zeros((degree, degree), dtype=np.complex128)
-    for j in range(degree):
-        companion[0, j] = -p[lead + 1 + j] / p[lead]
-    for j in range(1, degree):
-        companion[j, j - 1] = 1.0
-    roots = np.linalg.eigvals(companion)
-    scale = 1.0
-    for z in roots:
-        scale = max(scale, abs(z))
+    roots, count = positive_roots(p)
     best_T, best_J = np.nan, np.inf
-    for z in roots:
-        if abs(z.imag) > 1e-9 * scale or not z.real > 0.0:
-            continue
-        T = _polish(p, z.real)
-        F_T = f * T
-        Phi_T = 0.5 * f * T * T
-        a0, a1 = _k.coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T)
+    for j in range(count):
+        T = roots[j]
+        a0, a1 = _k.coefficients_at(T, r0, v0, rf, vf, f * T, 0.5 * f * T * T)
         J = _k.cost(T, a0, a1)
         if J < best_J:
             best_T, best_J = T, J
@@ -63,18 +41,107 @@ def autonomous_time(r0, v0, rf, vf, f):
 
 
 @jit
-def _polish(p, T):
-    """Two Newton steps on the quartic ``p`` (highest power first)."""
-    for _ in range(2):
-        q = 0.0
-        dq = 0.0
-        for c in p:
-            dq = dq * T + q
-            q = q * T + c
-        step = q / dq
-        if np.isfinite(step):
-            T -= step
-    return T
+def positive_roots(p):
+    """The positive real roots of the polynomial ``p`` (highest power first, degree <= 4), increasing.
+
+    Returns ``(roots, count)``. Between two consecutive positive roots of ``p'``
+    (and 0, and Fujiwara's bound on the roots) ``p`` is monotone, so each root is
+    bracketed by a sign change; the roots of ``p'`` come the same way from ``p''``,
+    down to a linear derivative. A root where ``p`` only touches zero (a double
+    root) is a root of ``p'`` with ``p`` zero to round-off there. Replaces a
+    companion matrix's eigenvalues (a LAPACK call, most of the first step's time).
+    """
+    lead = 0
+    while lead < p.size and p[lead] == 0.0:
+        lead += 1
+    degree = p.size - 1 - lead
+    roots = np.empty(4)
+    if degree < 1:
+        return roots, 0
+    q = p[lead:] / p[lead]  # monic
+    bound = 0.0  # Fujiwara's bound on the roots' moduli: far tighter than Cauchy's for these scales
+    for i in range(1, degree + 1):
+        bound = max(bound, (abs(q[i]) * (0.5 if i == degree else 1.0)) ** (1.0 / i))
+    bound = 2.01 * bound  # the bound can be met (degree 1): a margin keeps the brackets open
+    if not bound > 0.0:
+        return roots, 0  # p = c x^n: no positive root
+    # derivatives[d] holds the d-th derivative's coefficients (highest first) in its first degree + 1 - d.
+    derivatives = np.zeros((degree, degree + 1))
+    derivatives[0, :] = q
+    for d in range(1, degree):
+        m = degree - d + 1  # degree of the one before
+        for j in range(m):
+            derivatives[d, j] = derivatives[d - 1, j] * (m - j)
+    count = 0
+    top = derivatives[degree - 1]  # linear: its root in closed form
+    r = -top[1] / top[0]
+    if 0.0 < r < bound:
+        roots[0] = r
+        count = 1
+    for d in range(degree - 2, -1, -1):
+        coeffs = derivatives[d, :degree + 1 - d]
+        count = _roots_between(coeffs, roots, count, bound, d == 0)
+    return roots, count
+
+
+@jit
+def _horner(c, x):
+    value = 0.0
+    slope = 0.0
+    for a in c:
+        slope = slope * x + value
+        value = value * x + a
+    return value, slope
+
+
+@jit
+def _roots_between(c, roots, count, bound, touching):
+    """The roots of ``c`` in ``(0, bound)`` from its derivative's there (``roots[:count]``),
+    written back into ``roots``, increasing; with ``touching``, also where ``c`` only
+    touches zero (zero to round-off at a root of the derivative, no sign change)."""
+    edges = np.empty(count + 2)
+    edges[0] = 0.0
+    edges[1:count + 1] = roots[:count]
+    edges[count + 1] = bound
+    values = np.empty(count + 2)
+    for j in range(count + 2):
+        values[j], _ = _horner(c, edges[j])
+    found = 0
+    for j in range(count + 1):
+        lo, hi = edges[j], edges[j + 1]
+        if j > 0 and touching and (values[j - 1] < 0.0) == (values[j + 1] < 0.0):
+            size = 0.0
+            for a in c:
+                size = size * abs(lo) + abs(a)
+            if abs(values[j]) <= 1e-12 * size:
+                roots[found] = lo
+                found += 1
+        if lo < hi and (values[j] < 0.0 < values[j + 1] or values[j + 1] < 0.0 < values[j]):
+            roots[found] = _bracketed_root(c, lo, hi, values[j])
+            found += 1
+    return found
+
+
+@jit
+def _bracketed_root(c, lo, hi, v_lo):
+    """The root of ``c`` in ``[lo, hi]`` where it changes sign: Newton, kept in the bracket by bisection."""
+    x = 0.5 * (lo + hi)
+    for _ in range(200):
+        v, dv = _horner(c, x)
+        if v == 0.0:
+            return x
+        if (v < 0.0) == (v_lo < 0.0):
+            lo = x
+        else:
+            hi = x
+        step = v / dv if dv != 0.0 else np.inf
+        x_new = x - step
+        if not lo < x_new < hi:
+            x_new = 0.5 * (lo + hi)
+        if abs(x_new - x) <= 1e-14 * abs(x) or hi - lo <= 1e-15 * hi:  # quadratic: at round-off after it
+            return x_new
+        x = x_new
+    return x
 
 
 @jit
