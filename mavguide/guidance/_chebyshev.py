@@ -108,7 +108,7 @@ def segment_integrate(t, f, start, n, tables, F, Phi, coef, g):
     estimates of ``F(b)`` and ``Phi(b)`` (largest axis). ``g`` is scratch space, at
     least (3, n + 1): the samples axis by axis, so the dot products are contiguous and vectorise.
     """
-    errors = segment_integrals(t, f, start, n, tables, F, Phi, g)
+    errors = segment_integrals(t, f, start, n, tables, F, Phi, g, False)
     segment_coefficients(f, start, n, tables, coef, g)
     return errors
 
@@ -122,9 +122,14 @@ def gather_samples(f, start, n, g):
 
 
 @jit
-def segment_integrals(t, f, start, n, tables, F, Phi, g):
+def segment_integrals(t, f, start, n, tables, F, Phi, g, altitude_only):
     """:func:`segment_integrate` without the coefficients (the iterations need them only
-    where ``H`` is evaluated); ``g`` holds the samples axis by axis afterwards."""
+    where ``H`` is evaluated); ``g`` holds the samples axis by axis afterwards.
+
+    ``altitude_only``: ``Phi`` at the inner nodes of the vertical axis alone (the
+    perturbation depends on the position only through the altitude), at the end of all
+    three (the next segment starts there); what an iteration needs, a third less work.
+    """
     offsets, data = tables
     size = (n + 1) * (n + 1)
     base = offsets[n]
@@ -135,7 +140,13 @@ def segment_integrals(t, f, start, n, tables, F, Phi, g):
     S2 = data[base + 2 * size:base + 3 * size].reshape((n + 1, n + 1))
     for k in range(1, n + 1):
         ds = t[start + k] - a
-        for i in range(3):
+        skip = 2 if altitude_only and k < n else 0  # axes without Phi here
+        for i in range(skip):
+            s1 = 0.0
+            for j in range(n + 1):
+                s1 += S1[k, j] * g[i, j]
+            F[start + k, i] = F[start, i] + half * s1
+        for i in range(skip, 3):
             s1 = 0.0
             s2 = 0.0
             for j in range(n + 1):

@@ -382,8 +382,10 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             # Only the last piece's coefficients: H is evaluated near T, in that piece
             # (the others' are filled in when a zero is sought or the nodes move elsewhere).
             last = grid.seg_n.size - 1
+            # And Phi inside the pieces of the altitude alone: the next samples need no more (the
+            # returned forcing is integrated in full at the end).
             F, Phi, m, err_F, err_Phi = _pieces.spectral_integrate_from(nodes, f, grid.seg_start, grid.seg_n,
-                                                                      tables, last)
+                                                                      tables, last, True)
             partial = last > 0
             pending = _refine(grid, err_F, err_Phi, refine)
         else:
@@ -418,8 +420,9 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
         if tol > 0.0 and change <= tol and not pending:
             status = K_CONVERGED
             break
-    if partial:
-        partial = _complete(grid, ff, fm, tables)
+    if fmethod == SPECTRAL:  # every piece's coefficients, and Phi of every axis
+        seg_start, seg_n = _pieces.runs(ft)
+        fF, fPhi, fm, _, _ = _pieces.spectral_integrate(ft, ff, seg_start, seg_n, tables)
     a_out = np.empty((2, 3))
     a_out[0] = a0
     a_out[1] = a1

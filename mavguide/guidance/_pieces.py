@@ -92,13 +92,15 @@ def spectral_integrate(t, f, seg_start, seg_n, tables):
 
     Returns ``(F, Phi, coef, err_F, err_Phi)``; ``err_*[j]`` is piece ``j``'s estimate.
     """
-    return spectral_integrate_from(t, f, seg_start, seg_n, tables, 0)
+    return spectral_integrate_from(t, f, seg_start, seg_n, tables, 0, False)
 
 
 @jit
-def spectral_integrate_from(t, f, seg_start, seg_n, tables, coef_from):
+def spectral_integrate_from(t, f, seg_start, seg_n, tables, coef_from, altitude_only):
     """:func:`spectral_integrate` with the coefficients of pieces ``coef_from`` on only
-    (the earlier rows of ``coef`` are zero: :func:`fill_coefficients` writes them)."""
+    (the earlier rows of ``coef`` are zero: :func:`fill_coefficients` writes them) and,
+    with ``altitude_only``, ``Phi`` of the horizontal axes at the pieces' ends only (zero
+    inside; :func:`~mavguide.guidance._chebyshev.segment_integrals`)."""
     K = t.size
     F = np.zeros((K, 3))
     Phi = np.zeros((K, 3))
@@ -112,7 +114,7 @@ def spectral_integrate_from(t, f, seg_start, seg_n, tables, coef_from):
         if j > 0:
             F[s] = F[s - 1]
             Phi[s] = Phi[s - 1]
-        err_F[j], err_Phi[j] = segment_integrals(t, f, s, seg_n[j], tables, F, Phi, g)
+        err_F[j], err_Phi[j] = segment_integrals(t, f, s, seg_n[j], tables, F, Phi, g, altitude_only)
         if j >= coef_from:
             segment_coefficients(f, s, seg_n[j], tables, coef, g)
     return F, Phi, coef, err_F, err_Phi
