@@ -354,6 +354,8 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     memory = anderson_memory(0)
     partial = False  # only the last piece's coefficients are in fm
     series = np.empty((3, 3, _cheb.MAX_NODES + 5))
+    last_piece = _no_last_piece()
+    vals = np.empty((4, 3))
     while n < N:
         rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi)
         kept = KEPT_ALL
@@ -393,7 +395,6 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             F, Phi = integrate(nodes, f, m, method)
         ft, ff, fF, fPhi, fm, fmethod = nodes, f, F, Phi, m, method
         T_floor = nodes[grid.seg_start[grid.seg_n.size - 1]] if partial else -np.inf
-        last_piece = _no_last_piece()
         if method == SPECTRAL:
             s_last, n_last = grid.seg_start[grid.seg_n.size - 1], grid.seg_n[grid.seg_n.size - 1]
             _cheb.segment_series(fm, s_last, n_last, series)
@@ -406,7 +407,6 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
         if not (found and T_new > 0.0):
             status = K_NO_ROOT
             break
-        vals = np.empty((4, 3))
         _forcing_value(ft, ff, fF, fPhi, fm, fmethod, T_new, vals, last_piece)
         a0_new, a1_new = coefficients_at(T_new, r0, v0, rf, vf, vals[1], vals[2])
         change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
