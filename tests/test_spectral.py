@@ -333,3 +333,23 @@ def test_the_trajectory_on_a_rebuilt_grid_reads_kept_pieces_off_their_integrals(
         _kernels.forcing_at_time(t, f, F, Phi, m, _kernels.SPECTRAL, nodes[j], out)
         np.testing.assert_allclose(F_at[j], out[1], rtol=1e-12, atol=1e-11)
         np.testing.assert_allclose(Phi_at[j], out[2], rtol=1e-12, atol=1e-9)
+
+
+def test_the_iterations_integrals_are_the_full_ones_where_they_are_used():
+    # During the iterations Phi inside a piece is formed for the altitude only (the
+    # samples depend on the position through it alone) and the coefficients for the last
+    # piece only; F everywhere, Phi at every piece's end, and the last piece's
+    # coefficients are those of the full integration.
+    t = np.concatenate([_piece(0.0, 4.0, 8), _piece(4.0, 20.0, 14), _piece(20.0, 31.0, 10)])
+    f = _smooth(t)
+    seg_start, seg_n = pieces.runs(t)
+    F, Phi, coef, e_F, e_Phi = pieces.spectral_integrate(t, f, seg_start, seg_n, cheb.tables())
+    F2, Phi2, coef2, e_F2, e_Phi2 = pieces.spectral_integrate_from(t, f, seg_start, seg_n, cheb.tables(), 2, True)
+    np.testing.assert_array_equal(F2, F)
+    np.testing.assert_array_equal(Phi2[:, 2], Phi[:, 2])
+    ends = seg_start + seg_n
+    np.testing.assert_array_equal(Phi2[ends], Phi[ends])
+    assert np.all(Phi2[1:seg_n[0], :2] == 0.0)  # not formed
+    np.testing.assert_array_equal(coef2[seg_start[2]:], coef[seg_start[2]:])
+    np.testing.assert_array_equal(e_F2, e_F)
+    np.testing.assert_array_equal(e_Phi2, e_Phi)
