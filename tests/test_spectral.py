@@ -159,6 +159,9 @@ def test_node_count_grows_with_length_and_when_refined_stays_even_and_is_capped(
     assert all(c % 2 == 0 for c in refined)  # the nested error estimate needs even degrees
     for low, high in zip(refined, refined[1:], strict=False):
         assert high >= pieces.REFINE_GROWTH * low
+    coarse = [pieces.node_count(L, -1) for L in (0.5, 10.0, 40.0)]  # the first iterations' grid
+    assert all(c % 2 == 0 and c >= 2 for c in coarse)
+    assert all(c <= pieces.node_count(L, 0) // 2 + 1 for c, L in zip(coarse, (0.5, 10.0, 40.0), strict=True))
     assert pieces.node_count(10.0, 9) == cheb.MAX_NODES
 
 

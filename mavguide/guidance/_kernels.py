@@ -350,6 +350,9 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     grid = NodeGrid(np.empty(0), np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64),
                     np.empty(0, dtype=np.int64), 0.0, 0.0)
     refine = np.zeros(gust_w.shape[0], dtype=np.int64)
+    coarse_rows = np.full(gust_w.shape[0], -1, dtype=np.int64)
+    coarse = method == SPECTRAL  # half the degrees while the plan moves by more than COARSE_UNTIL
+    grid_coarse = False
     pending = False  # a spectral piece asked for more nodes
     memory = anderson_memory(0)
     partial = False  # only the last piece's coefficients are in fm
@@ -357,11 +360,12 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     last_piece = _no_last_piece()
     vals = np.empty((4, 3))
     while n < N:
-        rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi)
+        rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi) or (grid_coarse and not coarse)
         kept = KEPT_ALL
         if rebuilt:
             old = grid
-            grid = _grid(T, options, gust_t, t0, refine)
+            grid = _grid(T, options, gust_t, t0, coarse_rows if coarse else refine)
+            grid_coarse = coarse
             kept = _kept_pieces(old.seg_n, grid.seg_n)
             if partial and kept == KEPT_NONE:
                 partial = _complete(old, ff, fm, tables)
@@ -389,7 +393,7 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             F, Phi, m, err_F, err_Phi = _pieces.spectral_integrate_from(nodes, f, grid.seg_start, grid.seg_n,
                                                                       tables, last, True)
             partial = last > 0
-            pending = _refine(grid, err_F, err_Phi, refine)
+            pending = not grid_coarse and _refine(grid, err_F, err_Phi, refine)
         else:
             m = node_slopes(nodes, f) if method == CUBIC else np.zeros_like(f)
             F, Phi = integrate(nodes, f, m, method)
@@ -417,7 +421,8 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
         if not np.isfinite(change):
             status = K_DIVERGED
             break
-        if tol > 0.0 and change <= tol and not pending:
+        coarse = coarse and change > COARSE_UNTIL
+        if tol > 0.0 and change <= tol and not pending and not grid_coarse:
             status = K_CONVERGED
             break
     if fmethod == SPECTRAL:  # every piece's coefficients, and Phi of every axis
@@ -453,6 +458,10 @@ def _grid(T, options, gust_t, t0, refine):
     nodes, rows = build_nodes(t_end, M, options.switch_nodes, gust_t, t0)
     empty = np.empty(0, dtype=np.int64)
     return NodeGrid(nodes, rows, empty, empty, t_end - t_end / (M - 1), t_end)
+
+
+#: Relative change of the plan below which the spectral iterations leave their coarse first grid.
+COARSE_UNTIL = 1e-2
 
 
 #: What a rebuild kept of the previous pieces (:func:`_kept_pieces`).
