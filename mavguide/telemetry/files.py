@@ -322,7 +322,7 @@ class CsvAppender(_HeldAppender):
         self._file = open(path, "a", encoding="utf-8", newline="")
         self._held: list[str] = []
         self.held_bytes = 0
-        self._shape: tuple[list[str], list[int]] | None = None  # set by the first row this appender writes
+        self._shape: _Shape | None = None  # set by the first row this appender writes in the columns' order
         self._csv = csv.writer(_HeldRows(self), lineterminator="\n")  # rows straight into the held list
 
     def _read_header(self) -> list[str] | None:
@@ -337,19 +337,21 @@ class CsvAppender(_HeldAppender):
 
     def write(self, rx: float, ts: float | None, payload: dict, zid: str | None = None,
               eid: int | None = None) -> None:
+        if self._shape is not None:
+            line = self._shaped(rx, ts, payload, zid, eid)
+            if line is not None:
+                self._hold(line)
+                return
         head = [repr(rx), "" if ts is None else repr(ts)]
         identity = ["" if zid is None else zid, "" if eid is None else eid] if self._identity else []
-        cells = self._shaped(payload) if self._shape is not None else None
-        if cells is not None:
-            self._csv.writerow(head + cells + identity + [""])  # "": nothing extra
-            return
         flat = flatten(payload)
         if self.columns is None:
             self.columns = ["rx", "ts", *flat, *IDENTITY_COLUMNS, "extra"]
             self._known = set(flat)
             self._cells = list(flat)
             self._csv.writerow(self.columns)
-            self._shape = _shape_of(payload)
+        if self._shape is None and list(flat) == self._cells:
+            self._shape = _Shape.of(payload)  # later rows shaped like this one take the short way
         # Numbers go to the csv writer as they are (it writes floats with repr, like _cell).
         row = head + [v if type(v) in _NUMBERS else _cell(v) for v in map(flat.get, self._cells)] + identity
         if flat.keys() == self._known:
@@ -359,44 +361,72 @@ class CsvAppender(_HeldAppender):
             row.append(json.dumps(extra, default=repr) if extra else "")
         self._csv.writerow(row)
 
-    def _shaped(self, payload: dict) -> list | None:
-        """The row's cells without flattening, for a payload shaped like the first row
-        (same keys in the same order, flat lists of the same lengths); else None."""
-        assert self._shape is not None
-        keys, lengths = self._shape
-        if list(payload) != keys:
+    def _shaped(self, rx: float, ts: float | None, payload: dict, zid: str | None, eid: int | None) -> str | None:
+        """The row's line, without flattening or the csv writer, for a payload shaped like the row
+        the shape was taken from (same keys in the same order, same value types, flat lists of the
+        same lengths) whose cells need no quoting; else None (the general path writes it)."""
+        shape = self._shape
+        assert shape is not None
+        values = list(payload.values())
+        if tuple(map(type, values)) != shape.kinds or list(payload) != shape.keys:
             return None
         cells: list = []
-        for value, n in zip(payload.values(), lengths, strict=True):
-            kind = type(value)
+        for value, n in zip(values, shape.lengths, strict=True):
             if n < 0:
-                if kind is list or kind is dict:
-                    return None
-                cells.append(value if kind in _NUMBERS else _cell(value))
-                continue
-            if kind is not list or len(value) != n:
+                cells.append(value)
+            elif len(value) == n:
+                cells += value
+            else:
                 return None
-            for x in value:
-                kind = type(x)
-                if kind is list or kind is dict:
-                    return None
-                cells.append(x if kind in _NUMBERS else _cell(x))
-        return cells
-
-
-def _shape_of(payload: dict) -> tuple[list[str], list[int]] | None:
-    """Keys and list lengths (-1: a scalar) of a payload of scalars and flat non-empty lists, else None."""
-    lengths = []
-    for value in payload.values():
-        if type(value) is dict:
+        if tuple(map(type, cells)) != shape.cells:  # a nested list, or an element of another type
             return None
-        if type(value) is list:
-            if not value or any(type(x) in (list, dict) for x in value):
+        for k in shape.texts:
+            text = cells[k] = _cell(cells[k])
+            if not _plain(text):
                 return None
-            lengths.append(len(value))
-        else:
-            lengths.append(-1)
-    return list(payload), lengths
+        if self._identity:
+            if zid is not None and not _plain(zid):
+                return None
+            cells += ("" if zid is None else zid, "" if eid is None else eid)
+        cells.append("")  # nothing extra
+        # str of a float is its repr, as the csv writer writes it.
+        return f"{rx!r},{'' if ts is None else repr(ts)}," + ",".join(map(str, cells)) + "\n"
+
+
+def _plain(text: str) -> bool:
+    """True if the csv writer writes ``text`` as it is (no quoting)."""
+    return "," not in text and '"' not in text and "\n" not in text
+
+
+class _Shape:
+    """What :meth:`CsvAppender._shaped` compares a payload with: keys, value types, list lengths
+    (-1: a scalar), the types of the row's payload cells and which of them are not numbers."""
+
+    __slots__ = ("keys", "kinds", "lengths", "cells", "texts")
+
+    def __init__(self, keys: list[str], kinds: tuple, lengths: list[int], cells: tuple):
+        self.keys, self.kinds, self.lengths, self.cells = keys, kinds, lengths, cells
+        self.texts = [k for k, kind in enumerate(cells) if kind not in _NUMBERS]
+
+    @classmethod
+    def of(cls, payload: dict) -> _Shape | None:
+        """The shape of a non-empty payload of scalars and flat non-empty lists; None for any other."""
+        if not payload:
+            return None  # flattened to one "value" cell
+        lengths = []
+        cells: list[type] = []
+        for value in payload.values():
+            if type(value) is dict:
+                return None
+            if type(value) is list:
+                if not value or any(type(x) in (list, dict) for x in value):
+                    return None
+                lengths.append(len(value))
+                cells += map(type, value)
+            else:
+                lengths.append(-1)
+                cells.append(type(value))
+        return cls(list(payload), tuple(map(type, payload.values())), lengths, tuple(cells))
 
 
 class _HeldRows:

@@ -84,6 +84,15 @@ class LogStats:
     mcap_samples: int | None = None
 
 
+class _Route:
+    """What a key's samples share: its vehicle, its CSV's name, the start of its JSONL lines."""
+
+    __slots__ = ("vehicle", "csv", "head")
+
+    def __init__(self, vehicle: str | None, csv: str, head: str):
+        self.vehicle, self.csv, self.head = vehicle, csv, head
+
+
 class VehicleClock:
     """The tlog's time stamps: the vehicle's own clock (``time_boot_ms``), anchored at the
     receive time of its first stamped message.
@@ -157,7 +166,8 @@ class LogWriter:
         self.stats = LogStats()
         self.last_sample = time.monotonic()
         self._last_seq: dict[str, int] = {}
-        self._keys: dict[str, tuple[str | None, str, str]] = {}
+        self._routes: dict[str, _Route] = {}
+        self._zids: dict[str | None, str] = {}  # zid -> its JSON
         self._mavlink = MavlinkDecoder()
         self._clock = VehicleClock() if tlog_clock == "vehicle" else None
         self._held = 0
@@ -191,18 +201,27 @@ class LogWriter:
         ``zid``, ``eid``: the publishing session and its publisher, from the sample's source info
         (None: the sample had none), kept in every record.
         """
-        self._count(key)
+        route = self._routes.get(key)
+        if route is None:
+            route = self._route(key)
+        else:  # a key with a route is one of the first max_keys: counted one by one
+            self.stats.counts[key] += 1
+        self.stats.total += 1
         if source:
             self._track_seq(source)
-        vehicle, topic, key_json = self._split(key)
         # The line is assembled by hand: this runs for every sample, and a JSON
         # payload is copied as received instead of being encoded a second time.
-        head = (f'{{"key":{key_json},"rx":{rx!r},"ts":{"null" if ts is None else repr(ts)},'
-                f'"src":{_src_json(source)},"zid":{_src_json(zid)},"eid":{"null" if eid is None else eid}').encode()
+        zid_json = self._zids.get(zid)
+        if zid_json is None:
+            zid_json = _src_json(zid)
+            if len(self._zids) < self.max_keys:
+                self._zids[zid] = zid_json
+        head = (f'{route.head}{rx!r},"ts":{"null" if ts is None else repr(ts)},"src":{_src_json(source)},'
+                f'"zid":{zid_json},"eid":{"null" if eid is None else eid}').encode()
         if encoding.startswith(keys.JSON_ENCODING):
-            tail = self._write_json(key, vehicle, topic, rx, ts, payload, zid, eid)
+            tail = self._write_json(key, route, rx, ts, payload, zid, eid)
         elif encoding.startswith(keys.MAVLINK_ENCODING):
-            tail = self._write_mavlink(key, vehicle, rx, ts, payload)
+            tail = self._write_mavlink(key, route.vehicle, rx, ts, payload)
         else:
             try:
                 tail = f',"encoding":{json.dumps(encoding)},"payload":{json.dumps(payload.decode())}'.encode()
@@ -213,21 +232,18 @@ class LogWriter:
         if self._held > MAX_HELD_RECORDS:
             self.flush()
 
-    def _count(self, key: str) -> None:
-        self.stats.total += 1
+    def _route(self, key: str) -> _Route:
+        """A key's first sample: its route, kept for the first ``max_keys`` keys (the ones counted)."""
         counts = self.stats.counts
         if key in counts or len(counts) < self.max_keys:
             counts[key] += 1
         else:
             self.stats.other_keys += 1
-
-    def _split(self, key: str) -> tuple[str | None, str, str]:
-        parts = self._keys.get(key)
-        if parts is None:
-            parts = (*keys.split_key(key), json.dumps(key))
-            if len(self._keys) < self.max_keys:
-                self._keys[key] = parts
-        return parts
+        vehicle, topic = keys.split_key(key)
+        route = _Route(vehicle, csv_name(key, vehicle, topic), f'{{"key":{json.dumps(key)},"rx":')
+        if len(self._routes) < self.max_keys:
+            self._routes[key] = route
+        return route
 
     def _derived(self, name: str):
         appender = self._files.get(name)
@@ -237,7 +253,7 @@ class LogWriter:
             self._held += 1
         return appender
 
-    def _write_json(self, key: str, vehicle: str | None, topic: str, rx: float,
+    def _write_json(self, key: str, route: _Route, rx: float,
                     ts: float | None, payload: bytes, zid: str | None, eid: int | None) -> bytes:
         try:
             decoded = loads(payload)
@@ -246,7 +262,7 @@ class LogWriter:
         if b"\n" in payload or b"\r" in payload:  # pretty-printed: must become one line
             payload = dumps(decoded)
         if type(decoded) is dict:
-            appender = self._derived(csv_name(key, vehicle, topic))
+            appender = self._derived(route.csv)
             if appender is not None:
                 appender.write(rx, ts, decoded, zid, eid)
         return b',"payload":' + payload
