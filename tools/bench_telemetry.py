@@ -13,7 +13,7 @@ step (10 Hz).
   publish to the last sample the logger wrote to its primary file (``telemetry.raw``),
   the ratio to the raw rate, and the loss (published but missing from the raw file or
   the JSONL); ``jsonl msg/s``: the burst over the time until the deriving process has
-  written it all to the JSONL (and so the CSV and tlog; polled every 0.1 s);
+  written it all to the JSONL (and so the CSV and tlog; polled every 0.01 s);
 - latency: the mix at the landing's rate (50 steps/s); for each message, from
   its publish timestamp to the moment its record is in the logger's raw file (read
   back by a tail thread polling every 0.2 ms), and to the logger's receive time;
@@ -118,18 +118,20 @@ def step(tm: TelemetryPublisher, i: int) -> int:
     return n
 
 
-def count_lines(path: Path) -> int:
-    if not path.exists():
-        return 0
-    with open(path, "rb") as f:
-        return sum(block.count(b"\n") for block in iter(lambda: f.read(1 << 20), b""))
-
-
-def wait_lines(path: Path, n: int, timeout: float) -> int:
+def wait_lines(path: Path, n: int, timeout: float, poll: float = 0.01) -> int:
+    """Wait until ``path`` has ``n`` lines; the lines it has.  Reads only what was appended since the
+    last look: a poll that read the whole JSONL again would take the deriver's CPU on this 2-core machine."""
     deadline = time.monotonic() + timeout
-    while (count := count_lines(path)) < n and time.monotonic() < deadline:
-        time.sleep(0.1)
-    return count
+    count = 0
+    while not path.exists() and time.monotonic() < deadline:
+        time.sleep(poll)
+    with open(path, "rb") as f:
+        while True:
+            while block := f.read(1 << 20):
+                count += block.count(b"\n")
+            if count >= n or time.monotonic() >= deadline:
+                return count
+            time.sleep(poll)
 
 
 class RawReader:
@@ -419,7 +421,7 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
         log_mb = peak_rss_mb(logger.pid)
         # The deriver's pace is 20-50k msg/s: allow it that long, and more.
         wait_lines(jsonl, total - pub_dropped, max(120.0, total / 5000))
-        derived_at = time.time()  # the JSONL (and so the CSV and tlog) complete, 0.1 s resolution
+        derived_at = time.time()  # the JSONL (and so the CSV and tlog) complete, 0.01 s resolution
         drv = children(logger.pid)
         derive_mb = sum(peak_rss_mb(pid) for pid in drv)
         mcap_mb = sum(peak_rss_mb(pid) for d in drv for pid in children(d))

@@ -51,9 +51,9 @@ class _Layout:
 
     def __init__(self, cls):
         self.name: str = cls.msgname
-        self.crc_extra: int = cls.crc_extra
+        self.crc_extra = bytes((cls.crc_extra,))
         self.size: int = cls.unpacker.size
-        self.unpack = cls.unpacker.unpack
+        self.unpack = cls.unpacker.unpack_from
         self.fields: list[str] = list(cls.fieldnames)
         lengths, orders = cls.lengths, cls.orders
         # Where each field (declaration order) starts in the unpacked tuple (wire order).
@@ -67,11 +67,12 @@ class _Layout:
         self.arrays = [(k, start, lengths[order]) for k, (start, order) in enumerate(zip(starts, orders, strict=True))
                        if lengths[order] > 1 and cls.fieldtypes[k] != "char"]
 
-    def fields_of(self, payload: bytes) -> dict:
-        """``to_dict`` of the message with this payload (zero-extended to full length, as pymavlink does)."""
-        if len(payload) < self.size:
-            payload += bytes(self.size - len(payload))
-        t = self.unpack(payload[:self.size])
+    def fields_of(self, frame: bytes, start: int, end: int) -> dict:
+        """``to_dict`` of the message whose payload is ``frame[start:end]`` (zero-extended to full
+        length, as pymavlink does)."""
+        if end - start < self.size:
+            frame, start = frame[start:end] + bytes(self.size - (end - start)), 0
+        t = self.unpack(frame, start)
         values = list(self.get(t))
         for k, start, n in self.arrays:
             values[k] = list(t[start:start + n])
@@ -91,7 +92,9 @@ class MavlinkDecoder:
         from mavguide.mavlink.dialect import mavlink
         self._mav = mavlink.MAVLink(None)
         self._map = mavlink.mavlink_map
-        self._crc = mavlink.x25crc
+        crc = mavlink.x25crc
+        # pymavlink's CRC function itself when it has one (fastcrc), else its x25crc class.
+        self._crc = mavlink.mcrf4xx or (lambda data, start: crc(data).crc)
         self._layouts: dict[int, _Layout] = {}
 
     def decode(self, packet: bytes) -> dict:
@@ -135,6 +138,6 @@ class MavlinkDecoder:
             if cls is None:
                 return None
             layout = self._layouts[msgid] = _Layout(cls)
-        if self._crc(packet[1:end] + bytes((layout.crc_extra,))).crc != _CRC.unpack_from(packet, end)[0]:
+        if self._crc(packet[1:end] + layout.crc_extra, 0xFFFF) != _CRC.unpack_from(packet, end)[0]:
             return None
-        return layout.fields_of(packet[header:end])
+        return layout.fields_of(packet, header, end)

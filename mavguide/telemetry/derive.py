@@ -178,7 +178,7 @@ def derive(writer: LogWriter, raw_path: Path, start: int, wake_fd: int, flush_in
         while True:
             block = f.read(READ_BLOCK)
             if block:
-                data = memoryview(pending + block) if pending else memoryview(block)
+                data = pending + block if pending else block
                 end = 0
                 write = writer.write
                 for stop, record in parse_records(data):

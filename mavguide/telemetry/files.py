@@ -337,12 +337,16 @@ class CsvAppender(_HeldAppender):
 
     def write(self, rx: float, ts: float | None, payload: dict, zid: str | None = None,
               eid: int | None = None) -> None:
+        self.write_row(f"{rx!r},{'' if ts is None else repr(ts)},", payload, zid, eid)
+
+    def write_row(self, times: str, payload: dict, zid: str | None = None, eid: int | None = None) -> None:
+        """:meth:`write` with ``rx`` and ``ts`` as the row's text already: ``"<rx>,<ts>,"``."""
         if self._shape is not None:
-            line = self._shaped(rx, ts, payload, zid, eid)
+            line = self._shaped(times, payload, zid, eid)
             if line is not None:
                 self._hold(line)
                 return
-        head = [repr(rx), "" if ts is None else repr(ts)]
+        head = times.split(",", 2)[:2]
         identity = ["" if zid is None else zid, "" if eid is None else eid] if self._identity else []
         flat = flatten(payload)
         if self.columns is None:
@@ -361,7 +365,7 @@ class CsvAppender(_HeldAppender):
             row.append(json.dumps(extra, default=repr) if extra else "")
         self._csv.writerow(row)
 
-    def _shaped(self, rx: float, ts: float | None, payload: dict, zid: str | None, eid: int | None) -> str | None:
+    def _shaped(self, times: str, payload: dict, zid: str | None, eid: int | None) -> str | None:
         """The row's line, without flattening or the csv writer, for a payload shaped like the row
         the shape was taken from (same keys in the same order, same value types, flat lists of the
         same lengths) whose cells need no quoting; else None (the general path writes it)."""
@@ -381,8 +385,11 @@ class CsvAppender(_HeldAppender):
         if tuple(map(type, cells)) != shape.cells:  # a nested list, or an element of another type
             return None
         for k in shape.texts:
-            text = cells[k] = _cell(cells[k])
-            if not _plain(text):
+            text = cells[k]
+            if type(text) is not str:
+                text = cells[k] = _cell(text)
+            # A text _cell would escape, or the csv writer quote: the general path.
+            if "," in text or '"' in text or "\n" in text or "\r" in text:
                 return None
         if self._identity:
             if zid is not None and not _plain(zid):
@@ -390,7 +397,7 @@ class CsvAppender(_HeldAppender):
             cells += ("" if zid is None else zid, "" if eid is None else eid)
         cells.append("")  # nothing extra
         # str of a float is its repr, as the csv writer writes it.
-        return f"{rx!r},{'' if ts is None else repr(ts)}," + ",".join(map(str, cells)) + "\n"
+        return times + ",".join(map(str, cells)) + "\n"
 
 
 def _plain(text: str) -> bool:

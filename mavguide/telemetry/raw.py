@@ -15,7 +15,6 @@ reopen, :func:`repair_raw`).
 from __future__ import annotations
 
 import fcntl
-import math
 import os
 import struct
 from collections.abc import Iterator
@@ -61,15 +60,15 @@ def parse_records(data: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int,
         end = start + n_key + n_enc + src_len + zid_len + n_payload
         if end > size:
             return
-        key = bytes(data[start:start + n_key]).decode()
+        key = str(data[start:start + n_key], "utf-8")
         start += n_key
-        encoding = bytes(data[start:start + n_enc]).decode()
+        encoding = str(data[start:start + n_enc], "utf-8")
         start += n_enc
-        source = None if n_src == NONE else bytes(data[start:start + n_src]).decode()
+        source = None if n_src == NONE else str(data[start:start + n_src], "utf-8")
         start += src_len
-        zid = None if n_zid == NONE else bytes(data[start:start + n_zid]).decode()
+        zid = None if n_zid == NONE else str(data[start:start + n_zid], "utf-8")
         start += zid_len
-        yield end, (key, rx, None if math.isnan(ts) else ts, encoding, bytes(data[start:end]), source, zid,
+        yield end, (key, rx, ts if ts == ts else None, encoding, bytes(data[start:end]), source, zid,  # NaN: none
                     None if eid == NONE else eid)
         pos = end
 

@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import time
+from binascii import hexlify
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,8 @@ from mavguide.telemetry.recovery import csv_name, missing_records
 __all__ = ["LogWriter", "LogStats", "VehicleClock", "JSONL_NAME", "LOCK_NAME", "MCAP_NAME", "TLOG_CLOCKS"]
 
 log = logging.getLogger(__name__)
+
+JSON_ENCODING, MAVLINK_ENCODING = keys.JSON_ENCODING, keys.MAVLINK_ENCODING
 
 JSONL_NAME = "telemetry.jsonl"
 LOCK_NAME = ".mavguide-log.lock"
@@ -85,12 +88,13 @@ class LogStats:
 
 
 class _Route:
-    """What a key's samples share: its vehicle, its CSV's name, the start of its JSONL lines."""
+    """What a key's samples share: its vehicle, its CSV's and tlog's names, the start of its JSONL lines."""
 
-    __slots__ = ("vehicle", "csv", "head")
+    __slots__ = ("vehicle", "csv", "tlog", "head")
 
     def __init__(self, vehicle: str | None, csv: str, head: str):
         self.vehicle, self.csv, self.head = vehicle, csv, head
+        self.tlog = f"{vehicle}.tlog" if vehicle else None
 
 
 class VehicleClock:
@@ -216,12 +220,17 @@ class LogWriter:
             zid_json = _src_json(zid)
             if len(self._zids) < self.max_keys:
                 self._zids[zid] = zid_json
-        head = (f'{route.head}{rx!r},"ts":{"null" if ts is None else repr(ts)},"src":{_src_json(source)},'
+        rx_text, ts_text = repr(rx), "" if ts is None else repr(ts)  # for the JSONL and the CSV
+        if source is not None and source.isprintable() and '"' not in source and "\\" not in source:
+            src_json = f'"{source}"'
+        else:
+            src_json = _src_json(source)
+        head = (f'{route.head}{rx_text},"ts":{ts_text or "null"},"src":{src_json},'
                 f'"zid":{zid_json},"eid":{"null" if eid is None else eid}').encode()
-        if encoding.startswith(keys.JSON_ENCODING):
-            tail = self._write_json(key, route, rx, ts, payload, zid, eid)
-        elif encoding.startswith(keys.MAVLINK_ENCODING):
-            tail = self._write_mavlink(key, route.vehicle, rx, ts, payload)
+        if encoding.startswith(JSON_ENCODING):
+            tail = self._write_json(key, route, f"{rx_text},{ts_text},", payload, zid, eid)
+        elif encoding.startswith(MAVLINK_ENCODING):
+            tail = self._write_mavlink(key, route, rx, ts, payload)
         else:
             try:
                 tail = f',"encoding":{json.dumps(encoding)},"payload":{json.dumps(payload.decode())}'.encode()
@@ -253,8 +262,9 @@ class LogWriter:
             self._held += 1
         return appender
 
-    def _write_json(self, key: str, route: _Route, rx: float,
-                    ts: float | None, payload: bytes, zid: str | None, eid: int | None) -> bytes:
+    def _write_json(self, key: str, route: _Route, times: str, payload: bytes, zid: str | None,
+                    eid: int | None) -> bytes:
+        """``times``: the CSV row's first two cells, ``rx`` and ``ts``, and their commas."""
         try:
             decoded = loads(payload)
         except ValueError as exc:  # invalid UTF-8 and invalid JSON alike
@@ -264,11 +274,11 @@ class LogWriter:
         if type(decoded) is dict:
             appender = self._derived(route.csv)
             if appender is not None:
-                appender.write(rx, ts, decoded, zid, eid)
+                appender.write_row(times, decoded, zid, eid)
         return b',"payload":' + payload
 
-    def _write_mavlink(self, key: str, vehicle: str | None, rx: float, ts: float | None, payload: bytes) -> bytes:
-        frame = b',"frame":"' + payload.hex().encode() + b'"'  # the bytes, from which a tlog can be rebuilt
+    def _write_mavlink(self, key: str, route: _Route, rx: float, ts: float | None, payload: bytes) -> bytes:
+        frame = b',"frame":"' + hexlify(payload) + b'"'  # the bytes, from which a tlog can be rebuilt
         try:
             fields = self._mavlink.decode(payload)
         except ValueError as exc:
@@ -278,12 +288,13 @@ class LogWriter:
         text = None if fields is None else dumps(fields)
         # The tlog keeps every whole frame, even one our dialect cannot decode;
         # never a fragment, which would make the rest of the file unreadable.
-        if vehicle and is_whole_frame(payload):
+        # (A decoded frame is whole: both decoders check its length against its header.)
+        if route.tlog and (fields is not None or is_whole_frame(payload)):
             stamp = ts if ts is not None else rx
             if self._clock is not None:
-                stamp = self._clock.stamp(vehicle, stamp, fields)
+                stamp = self._clock.stamp(route.vehicle, stamp, fields)
                 frame += b',"tlog_t":' + repr(stamp).encode()
-            appender = self._derived(f"{vehicle}.tlog")
+            appender = self._derived(route.tlog)
             if appender is not None:
                 appender.write(stamp, payload)
         if text is None:
