@@ -16,7 +16,8 @@ step (10 Hz).
   written it all to the JSONL (and so the CSV and tlog; polled every 0.01 s);
 - latency: the mix at the landing's rate (50 steps/s); for each message, from
   its publish timestamp to the moment its record is in the logger's raw file (read
-  back by a tail thread polling every 0.2 ms), and to the logger's receive time;
+  back by a tail thread woken by inotify at each write, or polling every 0.2 ms with ``--tail poll``),
+  and to the logger's receive time;
 - sustained: with ``--messages 1000000`` (10 s at full rate) the burst is a long run: the
   rate, its ratio to the raw rate of the same run, and the peak memory show whether the
   logger keeps up for long (the burst repeats a cycle of 20000 messages encoded beforehand);
@@ -30,7 +31,7 @@ step (10 Hz).
 - the logger's file side alone, in this process (``--writer``): its Python cost per sample.
 
 Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]
-[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--codecs] [--writer]``
+[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--tail inotify|poll] [--codecs] [--writer]``
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ import argparse
 import json
 import os
 import resource
+import select
 import signal
 import socket
 import statistics
@@ -179,27 +181,59 @@ def wait_records(path: Path, n: int, timeout: float) -> int:
 
 
 class Tail(threading.Thread):
-    """Read the logger's growing primary file; for each new record, latency to now and to its ``rx``."""
+    """Read the logger's growing primary file; for each new record, latency to now and to its ``rx``.
 
-    def __init__(self, path: Path):
+    ``inotify``: woken by the kernel at each write to the file (no delay, no CPU while idle); ``poll``:
+    a look every 0.2 ms (up to 0.2 ms late, and 5000 wake-ups a second beside the logger).
+    """
+
+    def __init__(self, path: Path, mode: str = "inotify"):
         super().__init__(daemon=True)
         self.reader = RawReader(path, from_end=True)
         self.file_lat: list[float] = []
         self.rx_lat: list[float] = []
         self.running = True
+        self._watch = Inotify(path) if mode == "inotify" else None
+
+    def _wait(self) -> None:
+        if self._watch is None:
+            time.sleep(0.0002)
+        else:
+            self._watch.wait(0.05)
 
     def run(self) -> None:
         while self.running:
             records = self.reader.read()
             now = time.time()
             if not records:
-                time.sleep(0.0002)
+                self._wait()
                 continue
             for _key, rx, ts, *_ in records:
                 if ts is not None:
                     self.file_lat.append(now - ts)
                     self.rx_lat.append(rx - ts)
         self.reader.close()
+
+
+class Inotify:
+    """Block until a file is written to (Linux inotify, IN_MODIFY), or a timeout."""
+
+    IN_MODIFY = 0x2
+
+    def __init__(self, path: Path):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        self.fd = libc.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
+        if self.fd < 0 or libc.inotify_add_watch(self.fd, str(path).encode(), self.IN_MODIFY) < 0:
+            raise OSError(ctypes.get_errno(), f"inotify on {path}")
+
+    def wait(self, timeout: float) -> None:
+        if select.select([self.fd], [], [], timeout)[0]:
+            try:
+                os.read(self.fd, 65536)  # the events: only their arrival matters
+            except BlockingIOError:
+                pass
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -395,12 +429,16 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
                                 expect_loggers=1, wait_timeout=30, name="pub",
                                 max_queue=args.max_queue, when_full=args.when_full) as tm:
             # Latency at the landing's rate first (an idle logger), then throughput.
-            tail = Tail(primary)
+            tail = Tail(primary, args.tail)
             tail.start()
             sent, i = 0, 0
+            if args.paced_source == "raw":  # the raw floor's own source: the logger's share alone
+                raw.wait_for("bench", 30)
+                sent = paced_count(samples, seconds)
+                raw.paced(samples, sent)
             next_step = time.monotonic()
             end = next_step + seconds
-            while next_step < end:
+            while next_step < end and args.paced_source == "telemetry":
                 sent += step(tm, i)
                 i += 1
                 next_step += 0.02
@@ -492,24 +530,34 @@ def codecs(samples, repeat: int = 3) -> None:
     print(f"  the logger uses: {CODEC}")
 
 
-def writer_rate(samples, repeat: int = 3) -> None:
-    """The logger's file side alone (LogWriter.write, no Zenoh, no MCAP): what Python costs per sample."""
+def writer_rate(samples, repeat: int = 5) -> None:
+    """The deriver's work alone, in this process: parse a ``telemetry.raw`` of the mix and write the
+    JSONL, CSV and tlog files (no Zenoh, no MCAP): what Python costs per sample (CPU time, so that
+    other processes on the machine count less)."""
+    from mavguide.telemetry.raw import RawAppender
     from mavguide.telemetry.writer import LogWriter
 
     rates = []
-    for _ in range(repeat):
-        with tempfile.TemporaryDirectory(prefix="bench-writer-") as tmp:
-            writer = LogWriter(Path(tmp), mcap=False)
-            now = time.time()
-            t0 = time.perf_counter()
-            for seq, (key, encoding, payload) in enumerate(samples):
-                writer.write(key, now, now, encoding, payload, f"raw/{seq}")
+    with tempfile.TemporaryDirectory(prefix="bench-writer-") as tmp:
+        raw = RawAppender(Path(tmp) / RAW_NAME, 0)
+        now = time.time()
+        for seq, (key, encoding, payload) in enumerate(samples):
+            raw.write(key.encode(), now, now, encoding.encode(), payload, f"raw/{seq}".encode(),
+                      b"0123456789abcdef0123456789abcdef", 7)
+        raw.close()
+        data = (Path(tmp) / RAW_NAME).read_bytes()
+        for k in range(repeat):
+            writer = LogWriter(Path(tmp) / str(k), mcap=False)
+            write = writer.write
+            t0 = time.process_time()
+            for _, record in parse_records(data, HEADER.size):
+                write(*record)
             writer.flush()
-            rates.append(len(samples) / (time.perf_counter() - t0))
+            rates.append(len(samples) / (time.process_time() - t0))
             writer.close()
     rate = statistics.median(rates)
-    print(f"LogWriter alone (JSONL, CSV, tlog; no Zenoh, no MCAP): {rate:.0f} msg/s, {1e6 / rate:.1f} µs/msg "
-          f"(median of {repeat})")
+    print(f"deriver alone (telemetry.raw -> JSONL, CSV, tlog; no Zenoh, no MCAP): {rate:.0f} msg/s, "
+          f"{1e6 / rate:.1f} µs/msg of CPU (median of {repeat})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -526,6 +574,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--logger-queue", type=int, default=4096,
                         help="the logger's --queue, and the raw counter's channel (default: %(default)s)")
     parser.add_argument("--no-mcap", action="store_true", help="run the logger with --no-mcap")
+    parser.add_argument("--paced-source", choices=("telemetry", "raw"), default="telemetry",
+                        help="who publishes the latency phase: a TelemetryPublisher (its queue and delivery "
+                             "thread included, as in a flight) or the raw floor's direct puts (default: %(default)s)")
+    parser.add_argument("--tail", choices=("inotify", "poll"), default="inotify",
+                        help="how the latency phase sees records reach the raw file (default: %(default)s)")
     parser.add_argument("--codecs", action="store_true", help="measure the JSON codecs first")
     parser.add_argument("--writer", action="store_true", help="measure the logger's file side alone first")
     args = parser.parse_args(argv)
@@ -557,6 +610,9 @@ def main(argv: list[str] | None = None) -> int:
     lossless = all(r.lost == 0 for r in results)
     targets = median.rate >= 100_000 and lossless and median.p99_file_ms <= 2.0
     print(f"logger / raw Zenoh: {median.rate / median.raw_rate:.2f}")
+    print(f"receive: {median.rate:.0f} msg/s into {RAW_NAME}; deriver: {median.derived_rate:.0f} msg/s into the "
+          f"JSONL, CSV and tlog (the burst over its first publish -> last JSONL line, "
+          f"{median.derived_rate / median.rate:.2f} of the receive rate)")
     print("targets (>= 100000 msg/s, zero loss, p99 <= 2 ms):", "met" if targets else "NOT met")
     # A loss is a defect; a slow figure on a shared machine is a figure, not a failure.
     return 0 if lossless else 1
