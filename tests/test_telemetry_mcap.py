@@ -180,8 +180,9 @@ def children(pid: int) -> list[int]:
     return [c for c in found if b"mcap_follow" in Path(f"/proc/{c}/cmdline").read_bytes()]
 
 
-def stream_until_killed(tm: TelemetryPublisher, out: Path, lines: int, kill) -> None:
-    """Publish the landing mix until the JSONL has ``lines`` lines, then ``kill()``, under load."""
+def stream_until_killed(tm: TelemetryPublisher, out: Path, lines: int, kill, mcap_bytes: int = 0) -> None:
+    """Publish the landing mix until the JSONL has ``lines`` lines (and the MCAP ``mcap_bytes``),
+    then ``kill()``, under load."""
     running = threading.Event()
     running.set()
 
@@ -195,6 +196,11 @@ def stream_until_killed(tm: TelemetryPublisher, out: Path, lines: int, kill) -> 
     streamer.start()
     try:
         wait_lines(out, lines, 40)
+        # The deriver can reach ``lines`` before the niced MCAP writer has written a chunk.
+        deadline = time.monotonic() + 40
+        mcap = out / "telemetry.mcap"
+        while (not mcap.exists() or mcap.stat().st_size < mcap_bytes) and time.monotonic() < deadline:
+            time.sleep(0.05)
         kill()
     finally:
         running.clear()
@@ -224,7 +230,7 @@ def test_mcap_of_a_logger_killed_with_sigkill_reads_to_its_last_chunk(procs, tmp
 
     with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False), expect_loggers=1,
                             wait_timeout=20, name="pub", when_full="block") as tm:
-        stream_until_killed(tm, out, 20_000, kill_both)
+        stream_until_killed(tm, out, 20_000, kill_both, mcap_bytes=256 << 10)
     path = out / "telemetry.mcap"
     with pytest.raises(Exception):  # noqa: B017 - torn: a reader that insists on a whole file fails
         list(read_messages(path, complete_only=False))

@@ -31,7 +31,8 @@ step (10 Hz).
 - the logger's file side alone, in this process (``--writer``): its Python cost per sample.
 
 Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]
-[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--tail inotify|poll] [--codecs] [--writer]``
+[--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--tail inotify|poll]
+[--paced-source telemetry|raw] [--codecs] [--writer]``
 """
 from __future__ import annotations
 

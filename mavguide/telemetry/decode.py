@@ -49,7 +49,7 @@ class _Layout:
 
     __slots__ = ("name", "crc_extra", "size", "unpack", "fields", "get", "chars", "arrays", "cls")
 
-    def __init__(self, cls):
+    def __init__(self, cls: Any) -> None:
         self.name: str = cls.msgname
         self.crc_extra = bytes((cls.crc_extra,))
         self.size: int = cls.unpacker.size
@@ -74,8 +74,8 @@ class _Layout:
             frame, start = frame[start:end] + bytes(self.size - (end - start)), 0
         t = self.unpack(frame, start)
         values = list(self.get(t))
-        for k, start, n in self.arrays:
-            values[k] = list(t[start:start + n])
+        for k, first, n in self.arrays:
+            values[k] = list(t[first:first + n])
         if self.chars:
             for k in self.chars:
                 values[k] = values[k].rstrip(b"\x00")
@@ -88,7 +88,7 @@ class _Layout:
 class MavlinkDecoder:
     """Decode single raw MAVLink frames (MAVLink 1 or 2, the project's dialect)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         from mavguide.mavlink.dialect import mavlink
         self._mav = mavlink.MAVLink(None)
         self._map = mavlink.mavlink_map

@@ -88,13 +88,12 @@ class LogStats:
 
 
 class _Route:
-    """What a key's samples share: its vehicle, its CSV's and tlog's names, the start of its JSONL lines."""
+    """What a key's samples share: its vehicle, its CSV's name, the start of its JSONL lines."""
 
-    __slots__ = ("vehicle", "csv", "tlog", "head")
+    __slots__ = ("vehicle", "csv", "head")
 
     def __init__(self, vehicle: str | None, csv: str, head: str):
         self.vehicle, self.csv, self.head = vehicle, csv, head
-        self.tlog = f"{vehicle}.tlog" if vehicle else None
 
 
 class VehicleClock:
@@ -289,12 +288,13 @@ class LogWriter:
         # The tlog keeps every whole frame, even one our dialect cannot decode;
         # never a fragment, which would make the rest of the file unreadable.
         # (A decoded frame is whole: both decoders check its length against its header.)
-        if route.tlog and (fields is not None or is_whole_frame(payload)):
+        vehicle = route.vehicle
+        if vehicle and (fields is not None or is_whole_frame(payload)):
             stamp = ts if ts is not None else rx
             if self._clock is not None:
-                stamp = self._clock.stamp(route.vehicle, stamp, fields)
+                stamp = self._clock.stamp(vehicle, stamp, fields)
                 frame += b',"tlog_t":' + repr(stamp).encode()
-            appender = self._derived(route.tlog)
+            appender = self._derived(f"{vehicle}.tlog")
             if appender is not None:
                 appender.write(stamp, payload)
         if text is None:
