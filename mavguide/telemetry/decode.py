@@ -123,7 +123,7 @@ class MavlinkDecoder:
         if magic == _V2:
             if n < 12:
                 return None
-            header, msgid = 10, packet[7] | packet[8] << 8 | packet[9] << 16
+            header, msgid = 10, int.from_bytes(packet[7:10], "little")
             signature = _SIGNATURE if packet[2] & _SIGNED else 0
         elif magic == _V1:
             header, msgid, signature = 6, packet[5], 0

@@ -25,6 +25,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import IO, Any
 
+from mavguide.telemetry.csvrow import NUMBERS, Shape, cell, shaped_row
+
 log = logging.getLogger(__name__)
 
 TLOG_STAMP = struct.Struct(">Q")  # microseconds since the Unix epoch, big-endian
@@ -277,25 +279,8 @@ def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
     return out
 
 
-_NUMBERS = (float, int)
 #: The CSV columns after the payload's: the publishing session and its publisher.
 IDENTITY_COLUMNS = ("zid", "eid")
-
-
-def _cell(value) -> str:
-    kind = type(value)
-    if kind is float:
-        return repr(value)
-    if kind is str:
-        # One record per line, always: escape line breaks.
-        if "\n" in value or "\r" in value:
-            return value.replace("\r", "\\r").replace("\n", "\\n")
-        return value
-    if value is None:
-        return ""
-    if kind is bool:
-        return "true" if value else "false"
-    return json.dumps(value) if kind in (list, dict) else str(value)
 
 
 class CsvAppender(_HeldAppender):
@@ -322,7 +307,7 @@ class CsvAppender(_HeldAppender):
         self._file = open(path, "a", encoding="utf-8", newline="")
         self._held: list[str] = []
         self.held_bytes = 0
-        self._shape: _Shape | None = None  # set by the first row this appender writes in the columns' order
+        self._shape: Shape | None = None  # set by the first row this appender writes in the columns' order
         self._csv = csv.writer(_HeldRows(self), lineterminator="\n")  # rows straight into the held list
 
     def _read_header(self) -> list[str] | None:
@@ -342,7 +327,7 @@ class CsvAppender(_HeldAppender):
     def write_row(self, times: str, payload: dict, zid: str | None = None, eid: int | None = None) -> None:
         """:meth:`write` with ``rx`` and ``ts`` as the row's text already: ``"<rx>,<ts>,"``."""
         if self._shape is not None:
-            line = self._shaped(times, payload, zid, eid)
+            line = shaped_row(self._shape, times, payload, (zid, eid) if self._identity else None)
             if line is not None:
                 self._hold(line)
                 return
@@ -355,86 +340,15 @@ class CsvAppender(_HeldAppender):
             self._cells = list(flat)
             self._csv.writerow(self.columns)
         if self._shape is None and list(flat) == self._cells:
-            self._shape = _Shape.of(payload)  # later rows shaped like this one take the short way
-        # Numbers go to the csv writer as they are (it writes floats with repr, like _cell).
-        row = head + [v if type(v) in _NUMBERS else _cell(v) for v in map(flat.get, self._cells)] + identity
+            self._shape = Shape.of(payload)  # later rows shaped like this one take the short way
+        # Numbers go to the csv writer as they are (it writes floats with repr, like cell).
+        row = head + [v if type(v) in NUMBERS else cell(v) for v in map(flat.get, self._cells)] + identity
         if flat.keys() == self._known:
             row.append("")
         else:
             extra = {k: v for k, v in flat.items() if k not in self._known}
             row.append(json.dumps(extra, default=repr) if extra else "")
         self._csv.writerow(row)
-
-    def _shaped(self, times: str, payload: dict, zid: str | None, eid: int | None) -> str | None:
-        """The row's line, without flattening or the csv writer, for a payload shaped like the row
-        the shape was taken from (same keys in the same order, same value types, flat lists of the
-        same lengths) whose cells need no quoting; else None (the general path writes it)."""
-        shape = self._shape
-        assert shape is not None
-        values = list(payload.values())
-        if tuple(map(type, values)) != shape.kinds or list(payload) != shape.keys:
-            return None
-        cells: list = []
-        for value, n in zip(values, shape.lengths, strict=True):
-            if n < 0:
-                cells.append(value)
-            elif len(value) == n:
-                cells += value
-            else:
-                return None
-        if tuple(map(type, cells)) != shape.cells:  # a nested list, or an element of another type
-            return None
-        for k in shape.texts:
-            text = cells[k]
-            if type(text) is not str:
-                text = cells[k] = _cell(text)
-            # A text _cell would escape, or the csv writer quote: the general path.
-            if "," in text or '"' in text or "\n" in text or "\r" in text:
-                return None
-        if self._identity:
-            if zid is not None and not _plain(zid):
-                return None
-            cells += ("" if zid is None else zid, "" if eid is None else eid)
-        cells.append("")  # nothing extra
-        # str of a float is its repr, as the csv writer writes it.
-        return times + ",".join(map(str, cells)) + "\n"
-
-
-def _plain(text: str) -> bool:
-    """True if the csv writer writes ``text`` as it is (no quoting)."""
-    return "," not in text and '"' not in text and "\n" not in text
-
-
-class _Shape:
-    """What :meth:`CsvAppender._shaped` compares a payload with: keys, value types, list lengths
-    (-1: a scalar), the types of the row's payload cells and which of them are not numbers."""
-
-    __slots__ = ("keys", "kinds", "lengths", "cells", "texts")
-
-    def __init__(self, keys: list[str], kinds: tuple, lengths: list[int], cells: tuple):
-        self.keys, self.kinds, self.lengths, self.cells = keys, kinds, lengths, cells
-        self.texts = [k for k, kind in enumerate(cells) if kind not in _NUMBERS]
-
-    @classmethod
-    def of(cls, payload: dict) -> _Shape | None:
-        """The shape of a non-empty payload of scalars and flat non-empty lists; None for any other."""
-        if not payload:
-            return None  # flattened to one "value" cell
-        lengths = []
-        cells: list[type] = []
-        for value in payload.values():
-            if type(value) is dict:
-                return None
-            if type(value) is list:
-                if not value or any(type(x) in (list, dict) for x in value):
-                    return None
-                lengths.append(len(value))
-                cells += map(type, value)
-            else:
-                lengths.append(-1)
-                cells.append(type(value))
-        return cls(list(payload), tuple(map(type, payload.values())), lengths, tuple(cells))
-
 
 class _HeldRows:
     """The csv writer's file: each row it writes is held by the appender."""
