@@ -25,6 +25,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import IO, Any
 
+from mavguide.telemetry.csvrow import NUMBERS, Shape, cell, shaped_row
+
 log = logging.getLogger(__name__)
 
 TLOG_STAMP = struct.Struct(">Q")  # microseconds since the Unix epoch, big-endian
@@ -277,25 +279,8 @@ def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
     return out
 
 
-_NUMBERS = (float, int)
 #: The CSV columns after the payload's: the publishing session and its publisher.
 IDENTITY_COLUMNS = ("zid", "eid")
-
-
-def _cell(value) -> str:
-    kind = type(value)
-    if kind is float:
-        return repr(value)
-    if kind is str:
-        # One record per line, always: escape line breaks.
-        if "\n" in value or "\r" in value:
-            return value.replace("\r", "\\r").replace("\n", "\\n")
-        return value
-    if value is None:
-        return ""
-    if kind is bool:
-        return "true" if value else "false"
-    return json.dumps(value) if kind in (list, dict) else str(value)
 
 
 class CsvAppender(_HeldAppender):
@@ -322,7 +307,7 @@ class CsvAppender(_HeldAppender):
         self._file = open(path, "a", encoding="utf-8", newline="")
         self._held: list[str] = []
         self.held_bytes = 0
-        self._shape: tuple[list[str], list[int]] | None = None  # set by the first row this appender writes
+        self._shape: Shape | None = None  # set by the first row this appender writes in the columns' order
         self._csv = csv.writer(_HeldRows(self), lineterminator="\n")  # rows straight into the held list
 
     def _read_header(self) -> list[str] | None:
@@ -337,67 +322,33 @@ class CsvAppender(_HeldAppender):
 
     def write(self, rx: float, ts: float | None, payload: dict, zid: str | None = None,
               eid: int | None = None) -> None:
-        head = [repr(rx), "" if ts is None else repr(ts)]
+        self.write_row(f"{rx!r},{'' if ts is None else repr(ts)},", payload, zid, eid)
+
+    def write_row(self, times: str, payload: dict, zid: str | None = None, eid: int | None = None) -> None:
+        """:meth:`write` with ``rx`` and ``ts`` as the row's text already: ``"<rx>,<ts>,"``."""
+        if self._shape is not None:
+            line = shaped_row(self._shape, times, payload, (zid, eid) if self._identity else None)
+            if line is not None:
+                self._hold(line)
+                return
+        head = times.split(",", 2)[:2]
         identity = ["" if zid is None else zid, "" if eid is None else eid] if self._identity else []
-        cells = self._shaped(payload) if self._shape is not None else None
-        if cells is not None:
-            self._csv.writerow(head + cells + identity + [""])  # "": nothing extra
-            return
         flat = flatten(payload)
         if self.columns is None:
             self.columns = ["rx", "ts", *flat, *IDENTITY_COLUMNS, "extra"]
             self._known = set(flat)
             self._cells = list(flat)
             self._csv.writerow(self.columns)
-            self._shape = _shape_of(payload)
-        # Numbers go to the csv writer as they are (it writes floats with repr, like _cell).
-        row = head + [v if type(v) in _NUMBERS else _cell(v) for v in map(flat.get, self._cells)] + identity
+        if self._shape is None and list(flat) == self._cells:
+            self._shape = Shape.of(payload)  # later rows shaped like this one take the short way
+        # Numbers go to the csv writer as they are (it writes floats with repr, like cell).
+        row = head + [v if type(v) in NUMBERS else cell(v) for v in map(flat.get, self._cells)] + identity
         if flat.keys() == self._known:
             row.append("")
         else:
             extra = {k: v for k, v in flat.items() if k not in self._known}
             row.append(json.dumps(extra, default=repr) if extra else "")
         self._csv.writerow(row)
-
-    def _shaped(self, payload: dict) -> list | None:
-        """The row's cells without flattening, for a payload shaped like the first row
-        (same keys in the same order, flat lists of the same lengths); else None."""
-        assert self._shape is not None
-        keys, lengths = self._shape
-        if list(payload) != keys:
-            return None
-        cells: list = []
-        for value, n in zip(payload.values(), lengths, strict=True):
-            kind = type(value)
-            if n < 0:
-                if kind is list or kind is dict:
-                    return None
-                cells.append(value if kind in _NUMBERS else _cell(value))
-                continue
-            if kind is not list or len(value) != n:
-                return None
-            for x in value:
-                kind = type(x)
-                if kind is list or kind is dict:
-                    return None
-                cells.append(x if kind in _NUMBERS else _cell(x))
-        return cells
-
-
-def _shape_of(payload: dict) -> tuple[list[str], list[int]] | None:
-    """Keys and list lengths (-1: a scalar) of a payload of scalars and flat non-empty lists, else None."""
-    lengths = []
-    for value in payload.values():
-        if type(value) is dict:
-            return None
-        if type(value) is list:
-            if not value or any(type(x) in (list, dict) for x in value):
-                return None
-            lengths.append(len(value))
-        else:
-            lengths.append(-1)
-    return list(payload), lengths
-
 
 class _HeldRows:
     """The csv writer's file: each row it writes is held by the appender."""

@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import time
+from binascii import hexlify
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,8 @@ from mavguide.telemetry.recovery import csv_name, missing_records
 __all__ = ["LogWriter", "LogStats", "VehicleClock", "JSONL_NAME", "LOCK_NAME", "MCAP_NAME", "TLOG_CLOCKS"]
 
 log = logging.getLogger(__name__)
+
+JSON_ENCODING, MAVLINK_ENCODING = keys.JSON_ENCODING, keys.MAVLINK_ENCODING
 
 JSONL_NAME = "telemetry.jsonl"
 LOCK_NAME = ".mavguide-log.lock"
@@ -82,6 +85,15 @@ class LogStats:
     repaired: dict = field(default_factory=dict)
     recovered: dict = field(default_factory=dict)
     mcap_samples: int | None = None
+
+
+class _Route:
+    """What a key's samples share: its vehicle, its CSV's name, the start of its JSONL lines."""
+
+    __slots__ = ("vehicle", "csv", "head")
+
+    def __init__(self, vehicle: str | None, csv: str, head: str):
+        self.vehicle, self.csv, self.head = vehicle, csv, head
 
 
 class VehicleClock:
@@ -157,7 +169,8 @@ class LogWriter:
         self.stats = LogStats()
         self.last_sample = time.monotonic()
         self._last_seq: dict[str, int] = {}
-        self._keys: dict[str, tuple[str | None, str, str]] = {}
+        self._routes: dict[str, _Route] = {}
+        self._zids: dict[str | None, str] = {}  # zid -> its JSON
         self._mavlink = MavlinkDecoder()
         self._clock = VehicleClock() if tlog_clock == "vehicle" else None
         self._held = 0
@@ -191,18 +204,32 @@ class LogWriter:
         ``zid``, ``eid``: the publishing session and its publisher, from the sample's source info
         (None: the sample had none), kept in every record.
         """
-        self._count(key)
+        route = self._routes.get(key)
+        if route is None:
+            route = self._route(key)
+        else:  # a key with a route is one of the first max_keys: counted one by one
+            self.stats.counts[key] += 1
+        self.stats.total += 1
         if source:
             self._track_seq(source)
-        vehicle, topic, key_json = self._split(key)
         # The line is assembled by hand: this runs for every sample, and a JSON
         # payload is copied as received instead of being encoded a second time.
-        head = (f'{{"key":{key_json},"rx":{rx!r},"ts":{"null" if ts is None else repr(ts)},'
-                f'"src":{_src_json(source)},"zid":{_src_json(zid)},"eid":{"null" if eid is None else eid}').encode()
-        if encoding.startswith(keys.JSON_ENCODING):
-            tail = self._write_json(key, vehicle, topic, rx, ts, payload, zid, eid)
-        elif encoding.startswith(keys.MAVLINK_ENCODING):
-            tail = self._write_mavlink(key, vehicle, rx, ts, payload)
+        zid_json = self._zids.get(zid)
+        if zid_json is None:
+            zid_json = _src_json(zid)
+            if len(self._zids) < self.max_keys:
+                self._zids[zid] = zid_json
+        rx_text, ts_text = repr(rx), "" if ts is None else repr(ts)  # for the JSONL and the CSV
+        if source is not None and source.isprintable() and '"' not in source and "\\" not in source:
+            src_json = f'"{source}"'
+        else:
+            src_json = _src_json(source)
+        head = (f'{route.head}{rx_text},"ts":{ts_text or "null"},"src":{src_json},'
+                f'"zid":{zid_json},"eid":{"null" if eid is None else eid}').encode()
+        if encoding.startswith(JSON_ENCODING):
+            tail = self._write_json(key, route, f"{rx_text},{ts_text},", payload, zid, eid)
+        elif encoding.startswith(MAVLINK_ENCODING):
+            tail = self._write_mavlink(key, route, rx, ts, payload)
         else:
             try:
                 tail = f',"encoding":{json.dumps(encoding)},"payload":{json.dumps(payload.decode())}'.encode()
@@ -213,21 +240,18 @@ class LogWriter:
         if self._held > MAX_HELD_RECORDS:
             self.flush()
 
-    def _count(self, key: str) -> None:
-        self.stats.total += 1
+    def _route(self, key: str) -> _Route:
+        """A key's first sample: its route, kept for the first ``max_keys`` keys (the ones counted)."""
         counts = self.stats.counts
         if key in counts or len(counts) < self.max_keys:
             counts[key] += 1
         else:
             self.stats.other_keys += 1
-
-    def _split(self, key: str) -> tuple[str | None, str, str]:
-        parts = self._keys.get(key)
-        if parts is None:
-            parts = (*keys.split_key(key), json.dumps(key))
-            if len(self._keys) < self.max_keys:
-                self._keys[key] = parts
-        return parts
+        vehicle, topic = keys.split_key(key)
+        route = _Route(vehicle, csv_name(key, vehicle, topic), f'{{"key":{json.dumps(key)},"rx":')
+        if len(self._routes) < self.max_keys:
+            self._routes[key] = route
+        return route
 
     def _derived(self, name: str):
         appender = self._files.get(name)
@@ -237,8 +261,9 @@ class LogWriter:
             self._held += 1
         return appender
 
-    def _write_json(self, key: str, vehicle: str | None, topic: str, rx: float,
-                    ts: float | None, payload: bytes, zid: str | None, eid: int | None) -> bytes:
+    def _write_json(self, key: str, route: _Route, times: str, payload: bytes, zid: str | None,
+                    eid: int | None) -> bytes:
+        """``times``: the CSV row's first two cells, ``rx`` and ``ts``, and their commas."""
         try:
             decoded = loads(payload)
         except ValueError as exc:  # invalid UTF-8 and invalid JSON alike
@@ -246,13 +271,13 @@ class LogWriter:
         if b"\n" in payload or b"\r" in payload:  # pretty-printed: must become one line
             payload = dumps(decoded)
         if type(decoded) is dict:
-            appender = self._derived(csv_name(key, vehicle, topic))
+            appender = self._derived(route.csv)
             if appender is not None:
-                appender.write(rx, ts, decoded, zid, eid)
+                appender.write_row(times, decoded, zid, eid)
         return b',"payload":' + payload
 
-    def _write_mavlink(self, key: str, vehicle: str | None, rx: float, ts: float | None, payload: bytes) -> bytes:
-        frame = b',"frame":"' + payload.hex().encode() + b'"'  # the bytes, from which a tlog can be rebuilt
+    def _write_mavlink(self, key: str, route: _Route, rx: float, ts: float | None, payload: bytes) -> bytes:
+        frame = b',"frame":"' + hexlify(payload) + b'"'  # the bytes, from which a tlog can be rebuilt
         try:
             fields = self._mavlink.decode(payload)
         except ValueError as exc:
@@ -262,7 +287,9 @@ class LogWriter:
         text = None if fields is None else dumps(fields)
         # The tlog keeps every whole frame, even one our dialect cannot decode;
         # never a fragment, which would make the rest of the file unreadable.
-        if vehicle and is_whole_frame(payload):
+        # (A decoded frame is whole: both decoders check its length against its header.)
+        vehicle = route.vehicle
+        if vehicle and (fields is not None or is_whole_frame(payload)):
             stamp = ts if ts is not None else rx
             if self._clock is not None:
                 stamp = self._clock.stamp(vehicle, stamp, fields)
