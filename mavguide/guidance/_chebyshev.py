@@ -184,43 +184,6 @@ def segment_coefficients(f, start, n, tables, coef, g):
             coef[start + k, i] = c
 
 
-@jit
-def integral_coefficients(c, n):
-    """Coefficients (``n + 2``) of ``int_{-1}^x`` of the series ``c[0..n]`` (zero at -1)."""
-    out = np.zeros(n + 2)
-    for k in range(1, n + 2):
-        lo = c[k - 1] * (2.0 if k == 1 else 1.0)
-        hi = c[k + 1] if k + 1 <= n else 0.0
-        out[k] = (lo - hi) / (2.0 * k)
-    sign = -1.0
-    total = 0.0
-    for k in range(1, n + 2):
-        total += sign * out[k]
-        sign = -sign
-    out[0] = -total
-    return out
-
-
-@jit
-def derivative_coefficients(c, n):
-    """Coefficients (``n + 1``, the last zero) of ``d/dx`` of the series ``c[0..n]``."""
-    out = np.zeros(n + 1)
-    for k in range(n, 0, -1):
-        out[k - 1] = (out[k + 1] if k + 1 <= n else 0.0) + 2.0 * k * c[k]
-    out[0] *= 0.5
-    return out
-
-
-@jit
-def clenshaw(c, n, x):
-    """``sum_{j=0}^{n} c_j T_j(x)``."""
-    b1 = 0.0
-    b2 = 0.0
-    for j in range(n, 0, -1):
-        b1, b2 = 2.0 * x * b1 - b2 + c[j], b1
-    return x * b1 - b2 + c[0]
-
-
 #: ``1 / (2 k)`` for ``k = 1..MAX_NODES + 2``, at index ``k - 1``: the integrated series divide by it,
 #: and a division costs several multiplications (compiled in as a constant).
 INVERSE_2K = 0.5 / np.arange(1, MAX_NODES + 3)
@@ -305,3 +268,16 @@ def series_at(t, F, Phi, C, start, n, T, out):
     out[2, 1] = Phi[start, 1] + F[start, 1] * ds + half2 * jy
     out[2, 2] = Phi[start, 2] + F[start, 2] * ds + half2 * jz
     out[3, 0], out[3, 1], out[3, 2] = dx / half, dy / half, dz / half
+
+
+@jit
+def series_value(C, n, x, out, row):
+    """``p(x)`` of the three axes' series ``C[i, 0]`` (:func:`segment_series`) into ``out[row]``."""
+    px, py, pz = C[0, 0, 0], C[1, 0, 0], C[2, 0, 0]
+    t_prev, t_k = 1.0, x
+    for k in range(1, n + 1):
+        px += C[0, 0, k] * t_k
+        py += C[1, 0, k] * t_k
+        pz += C[2, 0, k] * t_k
+        t_prev, t_k = t_k, 2.0 * x * t_k - t_prev
+    out[row, 0], out[row, 1], out[row, 2] = px, py, pz

@@ -164,6 +164,17 @@ def _no_last_piece():
 
 
 @jit
+def last_piece(t, m, method, series):
+    """The :data:`LastPiece` of a spectral forcing ``(t, m)``, its series written into
+    ``series`` (3, 3, at least the degree + 5); none for the other methods."""
+    if method != SPECTRAL or t.size < 2 or not t[-1] > t[-2]:
+        return _no_last_piece()
+    start, n = _pieces.piece_of(t, t.size - 2)
+    _cheb.segment_series(m, start, n, series)
+    return LastPiece(start, n, series)
+
+
+@jit
 def _forcing_value(t, f, F, Phi, m, method, T, out, last):
     """:func:`forcing_at_time`, from ``last``'s series in its piece."""
     if last.start >= 0 and T >= t[last.start]:
@@ -184,13 +195,13 @@ def solve_time(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps
 def solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor):
     """:func:`solve_time` that gives up (``inside`` False) as soon as ``H`` is wanted
     below ``T_floor``, or the zero lies there: ``(T, found, inside)``."""
-    return _solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor,
-                             _no_last_piece())
+    return solve_time_near(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor,
+                           _no_last_piece())
 
 
 @jit
-def _solve_time_above(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor, last):
-    """:func:`solve_time_above`, evaluating ``H`` in ``last`` from its series."""
+def solve_time_near(r0, v0, rf, vf, t, f, F, Phi, m, method, T_guess, rtol, max_steps, T_floor, last):
+    """:func:`solve_time_above`, evaluating ``H`` in the :data:`LastPiece` ``last`` from its series."""
     T, below, above = T_guess, np.nan, np.nan  # the latest T with H < 0, and with H > 0
     vals = np.empty((4, 3))
     for _ in range(max_steps):
@@ -359,7 +370,6 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     memory = anderson_memory(0)
     partial = False  # only the last piece's coefficients are in fm
     series = np.empty((3, 3, _cheb.MAX_NODES + 5))
-    last_piece = _no_last_piece()
     vals = np.empty((4, 3))
     while n < N:
         rebuilt = grid.nodes.size == 0 or pending or not (grid.lo <= T <= grid.hi) or (grid_coarse and not coarse)
@@ -401,19 +411,16 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
             F, Phi = integrate(nodes, f, m, method)
         ft, ff, fF, fPhi, fm, fmethod = nodes, f, F, Phi, m, method
         T_floor = nodes[grid.seg_start[grid.seg_n.size - 1]] if partial else -np.inf
-        if method == SPECTRAL:
-            s_last, n_last = grid.seg_start[grid.seg_n.size - 1], grid.seg_n[grid.seg_n.size - 1]
-            _cheb.segment_series(fm, s_last, n_last, series)
-            last_piece = LastPiece(s_last, n_last, series)
-        T_new, found, inside = _solve_time_above(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50,
-                                                 T_floor, last_piece)
+        piece = last_piece(ft, fm, fmethod, series)
+        T_new, found, inside = solve_time_near(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50,
+                                               T_floor, piece)
         if not inside:
             partial = _complete(grid, ff, fm, tables)
             T_new, found = solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T, 1e-13, 50)
         if not (found and T_new > 0.0):
             status = K_NO_ROOT
             break
-        _forcing_value(ft, ff, fF, fPhi, fm, fmethod, T_new, vals, last_piece)
+        _forcing_value(ft, ff, fF, fPhi, fm, fmethod, T_new, vals, piece)
         a0_new, a1_new = coefficients_at(T_new, r0, v0, rf, vf, vals[1], vals[2])
         change = _relative_change(T, a0, a1, T_new, a0_new, a1_new)
         T, a0, a1 = T_new, a0_new, a1_new

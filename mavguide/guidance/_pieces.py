@@ -13,14 +13,13 @@ import numpy as np
 
 from mavguide.guidance._chebyshev import (
     MAX_NODES,
-    clenshaw,
     gather_samples,
-    integral_coefficients,
     segment_coefficients,
     segment_integrals,
     segment_nodes,
     segment_series,
     series_at,
+    series_value,
 )
 from mavguide.model.jit import jit
 
@@ -182,7 +181,7 @@ def shifted_samples(t, coef, shift):
     nodes = np.empty(keep)
     values = np.empty((keep, 3))
     out = 0
-    c = np.empty(MAX_NODES + 1)
+    C = np.empty((3, 3, MAX_NODES + 5))
     for j in range(seg_n.size):
         s, n = seg_start[j], seg_n[j]
         a, b = t[s], t[s + n]
@@ -190,13 +189,10 @@ def shifted_samples(t, coef, shift):
             continue
         new_a = 0.0 if out == 0 else max(a - shift, 0.0)
         segment_nodes(new_a, b - shift, n, nodes, out)
+        segment_series(coef, s, n, C)
         half = 0.5 * (b - a)
         for k in range(n + 1):
-            x = (nodes[out + k] + shift - a) / half - 1.0
-            for i in range(3):
-                for q in range(n + 1):
-                    c[q] = coef[s + q, i]
-                values[out + k, i] = clenshaw(c, n, x)
+            series_value(C, n, (nodes[out + k] + shift - a) / half - 1.0, values, out + k)
         out += n + 1
     return nodes, values
 
@@ -238,8 +234,9 @@ def extended_series_at(t, F, Phi, C, start, n, T, out):
 
 @jit
 def integrals_at_sorted(t, f, F, Phi, coef, times):
-    """``F`` and ``Phi`` at increasing ``times`` (n, 3 each): one set of integrated
-    coefficients per piece, then Clenshaw sums (the trajectory on new nodes).
+    """``F`` and ``Phi`` at increasing ``times`` (n, 3 each): each piece's series formed
+    once (:func:`~mavguide.guidance._chebyshev.segment_series`), then one shared pass
+    per time (the trajectory on new nodes).
 
     A time that is one of the nodes takes ``F`` and ``Phi`` there as they are: when
     new nodes are built for a new ``T``, only the last piece's have moved.
@@ -248,12 +245,9 @@ def integrals_at_sorted(t, f, F, Phi, coef, times):
     F_out = np.empty((q, 3))
     Phi_out = np.empty((q, 3))
     last = t.size - 1
-    c = np.empty(MAX_NODES + 1)
-    c1 = np.empty((3, MAX_NODES + 2))
-    c2 = np.empty((3, MAX_NODES + 3))
-    piece = -1
-    start = n = 0
+    C = np.empty((3, 3, MAX_NODES + 5))
     vals = np.empty((4, 3))
+    start = n = -1  # the piece whose series is in C
     k = 0
     for j in range(q):
         T = times[j]
@@ -264,30 +258,18 @@ def integrals_at_sorted(t, f, F, Phi, coef, times):
                 F_out[j, i] = F[k, i]
                 Phi_out[j, i] = Phi[k, i]
             continue
-        if k == last:  # past the last node: the continued polynomial, then held
-            if last == 0 or not t[last] > t[last - 1]:
-                d = T - t[last]
-                for i in range(3):
-                    F_out[j, i] = F[last, i] + d * f[last, i]
-                    Phi_out[j, i] = Phi[last, i] + d * (F[last, i] + 0.5 * d * f[last, i])
-                continue
-            s, m = piece_of(t, last - 1)
-            extended_at(t, F, Phi, coef, s, m, T, vals)
-            F_out[j] = vals[1]
-            Phi_out[j] = vals[2]
-            continue
-        if piece < 0 or not start <= k < start + n:
-            piece = 0
-            start, n = piece_of(t, k)
+        if k == last and (last == 0 or not t[last] > t[last - 1]):  # past a lone or doubled last node: held
+            d = T - t[last]
             for i in range(3):
-                for r in range(n + 1):
-                    c[r] = coef[start + r, i]
-                c1[i, :n + 2] = integral_coefficients(c, n)
-                c2[i, :n + 3] = integral_coefficients(c1[i], n + 1)
-        a = t[start]
-        half = 0.5 * (t[start + n] - a)
-        x = (T - a) / half - 1.0
+                F_out[j, i] = F[last, i] + d * f[last, i]
+                Phi_out[j, i] = Phi[last, i] + d * (F[last, i] + 0.5 * d * f[last, i])
+            continue
+        segment = min(k, last - 1)
+        if not start <= segment < start + n:
+            start, n = piece_of(t, segment)
+            segment_series(coef, start, n, C)
+        extended_series_at(t, F, Phi, C, start, n, T, vals)  # past the last node: continued, then held
         for i in range(3):
-            F_out[j, i] = F[start, i] + half * clenshaw(c1[i], n + 1, x)
-            Phi_out[j, i] = Phi[start, i] + F[start, i] * (T - a) + half * half * clenshaw(c2[i], n + 2, x)
+            F_out[j, i] = vals[1, i]
+            Phi_out[j, i] = vals[2, i]
     return F_out, Phi_out

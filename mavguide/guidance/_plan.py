@@ -13,6 +13,7 @@ import time
 import numba
 import numpy as np
 
+from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
 from mavguide.guidance import _pieces
 from mavguide.model.jit import jit
@@ -230,7 +231,9 @@ def plan_warm(bc, t0, options, gusts, phys, tables, warm_forcing, warm_t0, warm_
         r0, v0, rf, vf = bc[0], bc[1], bc[2], bc[3]
         ft, ff, fF, fPhi, fm, fmethod = forcing
         if np.all(np.isfinite(ff)):
-            T, found = _k.solve_time(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T_guess, 1e-13, 50)
+            piece = _k.last_piece(ft, fm, fmethod, np.empty((3, 3, _cheb.MAX_NODES + 5)))
+            T, found, _ = _k.solve_time_near(r0, v0, rf, vf, ft, ff, fF, fPhi, fm, fmethod, T_guess, 1e-13, 50,
+                                             -np.inf, piece)
             if found and T > 0.0:
                 vals = np.empty((4, 3))
                 _k.forcing_at_time(ft, ff, fF, fPhi, fm, fmethod, T, vals)
