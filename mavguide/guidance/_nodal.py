@@ -113,3 +113,36 @@ def hermite_at(f, F, Phi, m, k, h, s, out):
         out[1, i] = F[k, i] + h * ip
         out[2, i] = Phi[k, i] + s * F[k, i] + h * h * jp
         out[3, i] = dp
+
+
+@jit
+def build_nodes(t_end, M, switch_nodes, gust_t, t0):
+    """``M`` uniform nodes on ``[0, t_end]`` plus a doubled node at each gust switch.
+
+    Returns the nodes and the gust row in force at each: ``j`` (before switch
+    ``j``) on the first of a pair, ``j + 1`` on the second, so a jump of ``f``
+    sits on a zero-length segment. Assigning the pairs' rows here, rather than
+    looking their times up again, is immune to rounding of ``t0 + (switch - t0)``
+    (a uniform node within an ulp of a switch is still looked up by its time).
+    """
+    base = np.linspace(0.0, t_end, M)
+    lo = np.searchsorted(gust_t, t0, side="right")
+    hi = np.searchsorted(gust_t, t0 + t_end, side="left")
+    n_sw = hi - lo if switch_nodes else 0
+    nodes = np.empty(M + 2 * n_sw)
+    rows = np.empty(M + 2 * n_sw, dtype=np.int64)
+    j = lo  # next switch to insert
+    out = 0
+    for b in range(M):
+        while j < lo + n_sw and gust_t[j] - t0 <= base[b]:
+            s = gust_t[j] - t0
+            nodes[out] = s
+            rows[out] = j
+            nodes[out + 1] = s
+            rows[out + 1] = j + 1
+            out += 2
+            j += 1
+        nodes[out] = base[b]
+        rows[out] = np.searchsorted(gust_t, t0 + base[b], side="right")
+        out += 1
+    return nodes, rows
