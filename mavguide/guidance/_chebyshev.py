@@ -12,6 +12,8 @@ rows of the segment, so ``f, f', F, Phi`` at any time are exact for ``p`` too
 
 The matrices for every ``n`` up to :data:`MAX_NODES` are built once with numpy
 (:func:`build_tables`) and handed to the kernels as one flat array and offsets.
+One segment at a time here; the run of pieces a forcing is made of is
+:mod:`mavguide.guidance._pieces`.
 """
 from __future__ import annotations
 
