@@ -332,7 +332,7 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     coarse_rows = np.full(gust_w.shape[0], -1, dtype=np.int64)
     # Cold starts (from the autonomous step) on half the degrees while the plan moves by more than
     # COARSE_UNTIL; a warm start (a spectral forcing) is close already.
-    coarse = method == SPECTRAL and forcing[5] != SPECTRAL
+    coarse = method == SPECTRAL and fmethod != SPECTRAL
     grid_coarse = False
     pending = False  # a spectral piece asked for more nodes
     memory = anderson_memory(0)

@@ -114,10 +114,11 @@ def _roots_between(c, roots, count, bound, touching):
             size = 0.0
             for a in c:
                 size = size * abs(lo) + abs(a)
-            if abs(values[j]) <= 1e-12 * size:
+            if abs(values[j]) <= 1e-12 * size and found < roots.size:
                 roots[found] = lo
                 found += 1
-        if lo < hi and (values[j] < 0.0 < values[j + 1] or values[j + 1] < 0.0 < values[j]):
+        # At most roots.size: a double root near round-off can show as touching and crossing both.
+        if lo < hi and (values[j] < 0.0 < values[j + 1] or values[j + 1] < 0.0 < values[j]) and found < roots.size:
             roots[found] = _bracketed_root(c, lo, hi, values[j])
             found += 1
     return found
