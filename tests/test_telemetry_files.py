@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.telemetry import keys
@@ -34,6 +36,38 @@ def test_encode_json_numpy_nan_and_bad_values():
     assert json.loads(keys.encode_json(body)) == {"v": [1.0, 2.0], "n": None, "i": 3, "x": [None]}
     with pytest.raises(TypeError, match="cannot encode"):
         keys.encode_json({"s": {1, 2}})
+
+
+_JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1) | st.floats() | st.text(),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(), inner, max_size=4), max_leaves=20)
+
+
+def _nan_to_none(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_nan_to_none(v) for v in value]
+    return value
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.dictionaries(st.text(), _JSON_VALUES, max_size=6))
+def test_encode_json_reads_back_as_the_standard_librarys_encoding(fields):
+    """orjson's bytes differ from json.dumps' (UTF-8, exponent style) but mean the same values."""
+    text = keys.encode_json(fields)
+    assert b"\n" not in text
+    assert json.loads(text) == _nan_to_none(fields)
+
+
+def test_encode_json_falls_back_to_the_standard_library_for_what_orjson_refuses():
+    # A key that is not a string, an integer past 64 bits: orjson refuses both, json writes them.
+    assert json.loads(keys.encode_json({1: 2, "big": 2**70, "n": [math.nan]})) == \
+        {"1": 2, "big": 2**70, "n": [None]}
+    with pytest.raises(TypeError, match="cannot encode object as JSON"):
+        keys.encode_json({"o": object()})
 
 
 def test_key_chunks():

@@ -100,19 +100,27 @@ def free_port() -> int:  # a TCP port, for Zenoh endpoints
     return harness_free_port(socket.SOCK_STREAM)
 
 
-def step(tm: TelemetryPublisher, i: int) -> int:
-    """Publish one 20 ms step of the landing mix; return the messages published."""
+def step_frames(i: int) -> list[tuple[str, bytes]]:
+    """The raw MAVLink frames of step ``i``, packed beforehand: the node forwards frames as they came off
+    the link, so packing them is not the publisher's work (it would hold the GIL while a message waits)."""
+    t = i * 0.02
+    ms = int(t * 1000)
+    return [("LOCAL_POSITION_NED", mavlink2.MAVLink_local_position_ned_message(
+                ms, -40.0, 12.0, 200 * t - 9000.0, -2.0, 1.0, 300.0).pack(MAV)),
+            ("ATTITUDE", mavlink2.MAVLink_attitude_message(ms, 0.0, 1.57, 0.0, 0, 0, 0).pack(MAV)),
+            ("HEARTBEAT", mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3).pack(MAV))]
+
+
+def step(tm: TelemetryPublisher, i: int, frames: list[tuple[str, bytes]]) -> int:
+    """Publish one 20 ms step of the landing mix (``frames``: :func:`step_frames`); the messages published."""
     t = i * 0.02
     tm.state({"t": t, "pos_enu": [12.0, -40.0, 9000.0 - 200 * t], "vel_enu": [1.0, -2.0, -300.0],
               "pos_ned": [-40.0, 12.0, 200 * t - 9000.0], "vel_ned": [-2.0, 1.0, 300.0],
               "armed": True, "mode": "OFFBOARD", "landed_state": "IN_AIR"})
     tm.setpoint({"t": t, "a_ned": [0.12, -0.3, 9.2], "type_mask": 3135})
-    ms = int(t * 1000)
-    tm.mavlink("LOCAL_POSITION_NED", mavlink2.MAVLink_local_position_ned_message(
-        ms, -40.0, 12.0, 200 * t - 9000.0, -2.0, 1.0, 300.0).pack(MAV))
-    tm.mavlink("ATTITUDE", mavlink2.MAVLink_attitude_message(ms, 0.0, 1.57, 0.0, 0, 0, 0).pack(MAV))
-    tm.mavlink("HEARTBEAT", mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3).pack(MAV))
-    n = 5
+    for name, frame in frames:
+        tm.mavlink(name, frame)
+    n = 2 + len(frames)
     if i % 5 == 0:
         tm.plan({"t": t, "T": 44.5 - t, "a0": [0.1, 0.2, 9.7], "a1": [0.0, 0.01, -0.02],
                  "iterations": 7, "compute_s": 0.004, "time_to_go": 44.5 - t,
@@ -437,10 +445,11 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
                 raw.wait_for("bench", 30)
                 sent = paced_count(samples, seconds)
                 raw.paced(samples, sent)
+            steps = round(seconds / 0.02) if args.paced_source == "telemetry" else 0
+            frames = [step_frames(k) for k in range(steps)]
             next_step = time.monotonic()
-            end = next_step + seconds
-            while next_step < end and args.paced_source == "telemetry":
-                sent += step(tm, i)
+            while i < steps:
+                sent += step(tm, i, frames[i])
                 i += 1
                 next_step += 0.02
                 time.sleep(max(0.0, next_step - time.monotonic()))
@@ -527,8 +536,15 @@ def codecs(samples, repeat: int = 3) -> None:
             times.append(((t1 - t0) / len(payloads) * 1e6, (time.perf_counter() - t1) / len(dicts) * 1e6))
         print(f"  {name:8s} decode {statistics.median(t[0] for t in times):5.2f}  "
               f"encode {statistics.median(t[1] for t in times):5.2f}")
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for d in dicts:
+            keys.encode_json(d)
+        times.append((time.perf_counter() - t0) / len(dicts) * 1e6)
     from mavguide.telemetry.decode import CODEC
-    print(f"  the logger uses: {CODEC}")
+    print(f"  the logger uses: {CODEC}; the publisher's keys.encode_json (orjson, the standard library for "
+          f"what orjson refuses): encode {statistics.median(times):5.2f}")
 
 
 def writer_rate(samples, repeat: int = 5) -> None:
@@ -563,7 +579,8 @@ def writer_rate(samples, repeat: int = 5) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--runs", type=int, default=5,
+                        help="logger runs; 0: only --codecs and --writer (default: %(default)s)")
     parser.add_argument("--messages", type=int, default=100_000,
                         help="messages in the throughput burst (default: %(default)s)")
     parser.add_argument("--seconds", type=float, default=10.0,
@@ -583,10 +600,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--codecs", action="store_true", help="measure the JSON codecs first")
     parser.add_argument("--writer", action="store_true", help="measure the logger's file side alone first")
     args = parser.parse_args(argv)
+    for name in ("runs", "messages", "seconds", "max_queue", "logger_queue"):
+        if getattr(args, name) < (0 if name == "runs" else 1):
+            parser.error(f"--{name.replace('_', '-')} must be {'>= 0' if name == 'runs' else 'positive'}")
     if args.codecs:
         codecs(burst_samples(50_000))
     if args.writer:
         writer_rate(burst_samples(min(args.messages, 100_000)))
+    if not args.runs:
+        return 0
     print(f"{args.runs} runs: burst of {args.messages} messages (raw Zenoh, then the logger); "
           f"{args.seconds:g} s at 50 steps/s (~260 msg/s); latencies in ms; MCAP {'off' if args.no_mcap else 'on'}")
     print("  ".join(f"{name:>{len(fmt.format(0) if 'd' in fmt or 'f' in fmt else name)}}"

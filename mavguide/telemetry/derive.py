@@ -43,7 +43,9 @@ READ_BLOCK = 1 << 20
 #: million samples of a landing, 2-3 minutes of deriving): a burst up to that is taken at the receive
 #: loop's speed, longer ones at the deriver's.  The lag is on disk: the deriver reads 1 MiB at a time.
 MAX_LAG = 1 << 30
-NICENESS = 5
+#: Far below the receive loop (nice 0): a woken receive loop, publisher or reader of the files
+#: takes the CPU from it at once (at nice 5 the p99 to file was ~0.2 ms longer).
+NICENESS = 15
 COALESCE = 0.01  # s, the longest a caught-up deriver waits after a wake-up
 ENTRY = "import sys; from mavguide.telemetry.derive import main; sys.exit(main())"
 PR_SET_PDEATHSIG = 1
@@ -220,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     except (LogFileError, ValueError, OSError) as exc:
         print(f"error {exc}", flush=True)
         return 2
-    # Niced after the writer started the MCAP writer, which is niced by as much again on its own.
+    # Niced after the writer started the MCAP writer, which nices itself further, on its own.
     os.nice(NICENESS)
     print("ready", flush=True)
     try:

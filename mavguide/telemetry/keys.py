@@ -12,6 +12,7 @@ import re
 from collections.abc import Mapping
 
 import numpy as np
+import orjson
 
 PREFIX = "mavguide"
 #: Liveliness tokens: ``mavguide/@alive/<role>/<name>/<zid>``.  The ``@alive`` chunk
@@ -98,7 +99,7 @@ def _plain(value):
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return _plain(dataclasses.asdict(value))
     if isinstance(value, enum.Enum):
-        return value.name
+        return _plain(value.value)  # as orjson writes an enum
     if value is None or isinstance(value, (str, int, bool)):
         return value
     raise TypeError(f"cannot encode {type(value).__name__} as JSON: {value!r:.60}")
@@ -115,11 +116,19 @@ def _default(value):
 def encode_json(fields: Mapping) -> bytes:
     """Compact JSON bytes of ``fields``; NaN and infinities become ``null``.
 
+    orjson first (the publisher's cost per message, ``tools/bench_telemetry.py --codecs``); what it
+    refuses (a key that is not a string, an integer past 64 bits, a type neither it nor
+    :func:`_default` knows) goes through the standard library, which words the errors.
+
     Raises
     ------
     TypeError
         A value that has no JSON form.
     """
+    try:
+        return orjson.dumps(fields, default=_default)
+    except TypeError:  # orjson.JSONEncodeError
+        pass
     try:
         text = json.dumps(fields, separators=(",", ":"), allow_nan=False, default=_default)
     except ValueError:

@@ -27,7 +27,7 @@ __all__ = ["McapFollower", "follow"]
 JSONL_NAME = "telemetry.jsonl"
 READ_BLOCK = 1 << 20
 IDLE_WAIT = 0.1  # s between looks at an idle JSONL (a chunk is closed at most this late)
-NICENESS = 10
+NICENESS = 19  # below the deriver: the JSONL, which the MCAP follows, comes first
 ENTRY = "import sys; from mavguide.telemetry.mcap_follow import main; sys.exit(main())"
 
 
