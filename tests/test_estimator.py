@@ -47,23 +47,24 @@ def test_filter_covariance_matches_its_monte_carlo_error():
     runs, steps, dt = 300, 150, 0.02
     rng = np.random.default_rng(7)
     thrust = np.array([0.3, -0.2, 9.8])
+    noise = np.repeat([settings.sigma_r, settings.sigma_v], 3)
+    # The truths of all runs at once, then their measurements; the filters run one by one.
+    r = np.array([0.0, 0.0, 1000.0]) + rng.normal(0.0, settings.sigma_r, (runs, 3))
+    v = np.array([1.0, 0.0, -5.0]) + rng.normal(0.0, settings.sigma_v, (runs, 3))
+    d = rng.normal(0.0, settings.initial_sigma_d, (runs, 3))
+    truth = [np.hstack([r, v, d])]
+    for k in range(1, steps + 1):
+        truth.append(_true_step(env, truth[-1], (k - 1) * dt, dt, thrust, settings.disturbance_walk, rng))
+    z = np.array(truth)[:, :, :6] + rng.normal(0.0, 1.0, (steps + 1, runs, 6)) * noise
     errors, P = [], None
-    for _ in range(runs):
+    for j in range(runs):
         est = StateEstimator(settings, env)
-        r = np.array([0.0, 0.0, 1000.0]) + rng.normal(0.0, settings.sigma_r, 3)
-        v = np.array([1.0, 0.0, -5.0]) + rng.normal(0.0, settings.sigma_v, 3)
-        d = rng.normal(0.0, settings.initial_sigma_d, 3)
-        noise = np.repeat([settings.sigma_r, settings.sigma_v], 3)
-        z = np.concatenate([r, v]) + rng.normal(0.0, 1.0, 6) * noise
-        est.start(0.0, z[:3], z[3:])
-        est.x[:6] = z  # start() takes the measurement: its error is the measurement's noise
-        truth = np.concatenate([r, v, d])
+        est.start(0.0, z[0, j, :3], z[0, j, 3:])
+        est.x[:6] = z[0, j]  # start() takes the measurement: its error is the measurement's noise
         for k in range(1, steps + 1):
-            truth = _true_step(env, truth, (k - 1) * dt, dt, thrust, settings.disturbance_walk, rng)
             est.predict(k * dt, lambda t0, t1: thrust)
-            z = truth[:6] + rng.normal(0.0, 1.0, 6) * noise
-            est.update(z[:3], z[3:])
-        errors.append(est.x[:9] - truth)
+            est.update(z[k, j, :3], z[k, j, 3:])
+        errors.append(est.x[:9] - truth[-1][j])
         P = est.P[:9, :9]
     errors = np.array(errors)
     sample = np.cov(errors.T)
@@ -75,17 +76,19 @@ def test_filter_covariance_matches_its_monte_carlo_error():
 
 
 def _true_step(env, x, t, h, thrust, walk, rng, pieces=20):
-    """The truth: the model's dynamics integrated finely, d a Brownian walk of density walk^2."""
+    """The truths ``x`` (one row per run) after ``h``: the model's dynamics integrated finely, d a
+    Brownian walk of density walk^2."""
     dt = h / pieces
+    n = len(x)
     for i in range(pieces):
-        r, v, d = x[:3], x[3:6], x[6:9]
-        f = env.accel(np.array([t + i * dt]), r[None, :], v[None, :])[0]
-        dd = rng.normal(0.0, walk * math.sqrt(dt), 3)
+        r, v, d = x[:, :3], x[:, 3:6], x[:, 6:9]
+        f = env.accel(np.full(n, t + i * dt), r, v)
+        dd = rng.normal(0.0, walk * math.sqrt(dt), (n, 3))
         # exact for d linear over the piece: r gets the double integral, v the single
         acc = f + thrust + d
         r = r + v * dt + 0.5 * acc * dt**2 + dd * dt**2 / 6.0
         v = v + acc * dt + dd * dt / 2.0
-        x = np.concatenate([r, v, d + dd])
+        x = np.hstack([r, v, d + dd])
     return x
 
 

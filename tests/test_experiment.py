@@ -30,8 +30,10 @@ from mavguide.experiment.report import _ranges
 from plant_sim.harness import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
-# A --quick-like run made small: 4 cases per scenario and a tiny convergence sweep.
-SMALL = ["--runs", "4", "--convergence-runs", "2", "--n-values", "1,10", "--m-values", "10,100", "--workers", "2"]
+# A --quick-like run made small: CASES cases per scenario and a tiny convergence sweep (CI runs
+# `experiment --quick --runs 4` besides).
+CASES = 2
+SMALL = ["--runs", str(CASES), "--convergence-runs", "2", "--n-values", "1,10", "--m-values", "10,100", "--workers", "2"]
 FIGURES = ("convergence_N.png", "convergence_M.png", *(f"{kind}_{s}.png" for kind in ("hist", "landing")
                                                        for s in ("none", "uni", "any")))
 
@@ -63,9 +65,9 @@ def test_outputs_exist_and_hold_sane_numbers(small_run):
         assert (small_run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = read_rows(small_run / "results.csv")
     # Every (scenario, case, solver, wind model) once: nothing dropped, nothing doubled. The run's
-    # model: 3 scenarios x 4 cases x 4 solvers; the other model: Algorithm 1's 2 variants in gusts.
+    # model: 3 scenarios x CASES cases x 4 solvers; the other model: Algorithm 1's 2 variants in gusts.
     keys = [(r["scenario"], r["case"], r["solver"], r["wind_model"]) for r in rows]
-    assert len(keys) == len(set(keys)) == 3 * 4 * 4 + 2 * 4 * 2
+    assert len(keys) == len(set(keys)) == 3 * CASES * 4 + 2 * CASES * 2
     for r in rows:
         if r["solver"].startswith("alg1"):
             assert r["outcome"] == "ok", r
@@ -110,7 +112,7 @@ def test_torn_last_line_is_dropped_and_recomputed(small_run, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "dropped 1 torn line" in proc.stderr and "1 tasks to run" in proc.stderr
     repaired = path.read_text()
-    assert repaired.endswith("\n") and len(read_rows(path)) == 3 * 4 * 4 + 2 * 4 * 2
+    assert repaired.endswith("\n") and len(read_rows(path)) == 3 * CASES * 4 + 2 * CASES * 2
     # The recomputed row holds the same numbers (all but its measured time).
     def numbers(rows):
         return sorted(tuple(v for k, v in r.items() if k != "compute_s") for r in rows)
@@ -234,10 +236,10 @@ def test_run_experiment_resumes_a_finished_folder(small_run, tmp_path):
     messages = []
     result = run_experiment(settings, out, workers=2, log=messages.append)
     assert isinstance(result, ExperimentResult)
-    assert (result.tasks_run, result.rows_written, result.rows_resumed) == (0, 0, 3 * 4 * 4 + 2 * 4 * 2 + 16)
+    assert (result.tasks_run, result.rows_written, result.rows_resumed) == (0, 0, 3 * CASES * 4 + 2 * CASES * 2 + 16)
     assert result.report == out / "report.md" and result.report.is_file()
     assert {name for name, _ in result.figures} == set(FIGURES)
-    assert messages == [f"0 tasks to run on 2 worker(s), {3 * 4 * 4 + 2 * 4 * 2 + 16} rows already in {out}"]
+    assert messages == [f"0 tasks to run on 2 worker(s), {3 * CASES * 4 + 2 * CASES * 2 + 16} rows already in {out}"]
     with pytest.raises(dataclasses.FrozenInstanceError):
         result.wall_s = 0.0
 
