@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -68,6 +70,24 @@ def test_encode_json_falls_back_to_the_standard_library_for_what_orjson_refuses(
         {"1": 2, "big": 2**70, "n": [None]}
     with pytest.raises(TypeError, match="cannot encode object as JSON"):
         keys.encode_json({"o": object()})
+
+
+def test_encoded_payloads_take_their_own_size_in_memory():
+    """A publisher's queue holds up to 65536 payloads: each must cost its length, not the 4 KiB
+    orjson wrote it into (20000 states took 80 MB before the copy, 5 MB after)."""
+    code = """
+import re
+from mavguide.telemetry import keys
+def rss():
+    return int(re.search(r"VmRSS:\\s+(\\d+)", open("/proc/self/status").read()).group(1)) / 1024
+state = {"t": 1.0, "pos_ned": [1.0, 2.0, -900.0], "vel_ned": [0.1, 0.2, 30.0], "mode": "OFFBOARD", "seq": 7}
+before = rss()
+held = [keys.encode_json({**state, "seq": i}) for i in range(20000)]
+print(rss() - before, sum(map(len, held)) / 2**20)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    grown, payload_mb = map(float, out.stdout.split())
+    assert grown < 4 * payload_mb + 4, (grown, payload_mb)
 
 
 def test_key_chunks():

@@ -160,7 +160,9 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None
                   str(sample.encoding).encode(), sample.payload.to_bytes(),
                   None if attachment is None else attachment.to_bytes(), zb, eid)
             count += 1
-            if raw.held_bytes > MAX_HELD_BYTES:
+            # The first sample after a quiet channel goes to disk at once: at a landing's rate the
+            # rest of its step is still arriving, and would hold it back until the channel is empty.
+            if count == 1 or raw.held_bytes > MAX_HELD_BYTES:
                 rx.flush()
             if not count & 255:
                 now = time.monotonic()
