@@ -110,9 +110,16 @@ class _Receiver:
         self.max_lag = max_lag
         self.last_sample = time.monotonic()
         self.received = 0
+        self.untold = False  # records on disk the deriver was not woken for
+
+    def write_now(self) -> None:
+        """The held records to the file; the deriver hears of them at the next :meth:`flush`."""
+        self.untold |= self.raw.flush()
 
     def flush(self) -> None:
-        if self.raw.flush():
+        """The held records to the file, and the deriver woken (held back while it lags too far)."""
+        if self.raw.flush() or self.untold:
+            self.untold = False
             self.deriver.wake()
             self.deriver.keep_up(self.raw.size, self.max_lag)
 
@@ -160,9 +167,12 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None
                   str(sample.encoding).encode(), sample.payload.to_bytes(),
                   None if attachment is None else attachment.to_bytes(), zb, eid)
             count += 1
-            # The first sample after a quiet channel goes to disk at once: at a landing's rate the
-            # rest of its step is still arriving, and would hold it back until the channel is empty.
-            if count == 1 or raw.held_bytes > MAX_HELD_BYTES:
+            if count == 1:
+                # The first sample after a quiet channel goes to disk at once: at a landing's rate the
+                # rest of its step is still arriving and would hold it back until the channel is empty.
+                # One write: the deriver is woken at the batch's end.
+                rx.write_now()
+            elif raw.held_bytes > MAX_HELD_BYTES:
                 rx.flush()
             if not count & 255:
                 now = time.monotonic()

@@ -400,6 +400,20 @@ class TelemetryPublisher:
         publishers: dict[str, tuple[zenoh.Publisher, zenoh.EntityGlobalId, list[int]]] = {}
         session = self._session
         assert session is not None  # the thread starts once the session is open
+
+        def declare(key: str, encoding: str) -> tuple[zenoh.Publisher, zenoh.EntityGlobalId, list[int]]:
+            pub = session.declare_publisher(key, encoding=zenoh.Encoding(encoding),
+                                            congestion_control=zenoh.CongestionControl.BLOCK,
+                                            reliability=zenoh.Reliability.RELIABLE)
+            entry = publishers[key] = (pub, pub.id, [0])
+            return entry
+
+        # The JSON topics now: a declaration takes milliseconds, which a flight's first state would wait.
+        for topic in keys.SCHEMA_VERSIONS:
+            try:
+                declare(keys.topic_key(self.vehicle, topic), keys.JSON_ENCODING)
+            except zenoh.ZError:
+                pass  # declared again at the topic's first message, which reports the failure
         while True:
             item = self._queue.get()
             if item is _STOP:
@@ -408,11 +422,7 @@ class TelemetryPublisher:
             try:
                 entry = publishers.get(key)
                 if entry is None:
-                    pub = session.declare_publisher(
-                        key, encoding=zenoh.Encoding(encoding),
-                        congestion_control=zenoh.CongestionControl.BLOCK,
-                        reliability=zenoh.Reliability.RELIABLE)
-                    entry = publishers[key] = (pub, pub.id, [0])
+                    entry = declare(key, encoding)
                 pub, gid, sn = entry
                 pub.put(payload, timestamp=stamp, attachment=attachment,
                         source_info=zenoh.SourceInfo(gid, sn[0]))
