@@ -33,7 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # A --quick-like run made small: CASES cases per scenario and a tiny convergence sweep (CI runs
 # `experiment --quick --runs 4` besides).
 CASES = 2
-SMALL = ["--runs", str(CASES), "--convergence-runs", "2", "--n-values", "1,10", "--m-values", "10,100", "--workers", "2"]
+SMALL = ["--runs", str(CASES), "--convergence-runs", "2", "--n-values", "1,10", "--m-values", "10,100",
+         "--workers", "2"]
 FIGURES = ("convergence_N.png", "convergence_M.png", *(f"{kind}_{s}.png" for kind in ("hist", "landing")
                                                        for s in ("none", "uni", "any")))
 
