@@ -363,6 +363,23 @@ def test_tlog_round_trips_through_pymavlink(procs, tmp_path):
 
 
 @pytest.mark.timeout(60)
+def test_a_lone_sample_reaches_the_jsonl_while_the_logger_runs(procs, tmp_path):
+    """A sample alone in its batch goes to the raw file at once; the deriver must still be woken for
+    it, or the JSONL would hold it only at the next sample or at the stop."""
+    port = free_port()
+    out = tmp_path / "out"
+    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                            expect_loggers=1, wait_timeout=20) as tm:
+        for k in range(1, 4):
+            tm.state({"t": float(k)})
+            assert tm.flush(10)
+            assert wait_lines(out, k, 5) == k, f"sample {k} is not in the JSONL while the logger runs"
+            time.sleep(0.3)  # the channel goes quiet: the next sample is a batch of one again
+    stop(logger)
+
+
+@pytest.mark.timeout(60)
 def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path, monkeypatch):
     from pymavlink import mavutil
     port, udp = free_port(), udp_port()
