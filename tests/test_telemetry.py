@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -377,6 +378,36 @@ def test_a_lone_sample_reaches_the_jsonl_while_the_logger_runs(procs, tmp_path):
             assert wait_lines(out, k, 5) == k, f"sample {k} is not in the JSONL while the logger runs"
             time.sleep(0.3)  # the channel goes quiet: the next sample is a batch of one again
     stop(logger)
+
+
+@pytest.mark.timeout(60)
+def test_ctrl_c_to_the_loggers_process_group_stops_it_cleanly(tmp_path):
+    """A terminal's Ctrl-C reaches the logger's children too: they must leave the stop to the logger
+    (before, the deriver and the MCAP writer died of KeyboardInterrupt and the logger exited 1)."""
+    port = free_port()
+    out = tmp_path / "out"
+    cfg = tmp_path / "log.json5"
+    cfg.write_text(json.dumps(isolated_config_dict(port, listen=False, connect=True)))
+    logger = subprocess.Popen([*MAVGUIDE, "log", "--out", str(out), "--name", "L", "--zenoh-config", str(cfg)],
+                              env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              start_new_session=True)  # its own group, as a terminal's foreground job
+    try:
+        with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
+                                expect_loggers=1, wait_timeout=20) as tm:
+            for i in range(100):
+                landing_step(tm, i)
+        assert wait_lines(out, 300, 20) == 300
+        os.killpg(logger.pid, signal.SIGINT)
+        stdout, stderr = logger.communicate(timeout=30)
+    finally:
+        if logger.poll() is None:
+            os.killpg(logger.pid, signal.SIGKILL)
+            logger.wait()
+    assert logger.returncode == 0, stderr
+    assert "Traceback" not in stderr and "failed" not in stderr, stderr
+    report = json.loads(stdout.strip().splitlines()[-1])
+    assert report["total"] == 300 and report["mcap_samples"] == 300
+    assert len(jsonl(out)) == 300
 
 
 @pytest.mark.timeout(60)

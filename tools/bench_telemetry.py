@@ -24,7 +24,9 @@ step (10 Hz).
 - memory: the peak RSS (VmHWM) of the logger's receive process (taken once the burst is in
   the raw file), of its deriving process, of the MCAP writer and of this process (the
   publisher's queue lives here), the publisher's backlog (hwm: most messages queued at
-  once) and the messages dropped (publisher queue full, or received but not written).
+  once) and the messages dropped (publisher queue full, or received but not written);
+- stop: from the SIGINT sent once the JSONL is complete to the logger's exit (``stop s``): the MCAP
+  writer finishing its file, which a user waits for after a burst.
 
 - codecs: the JSON decoders and encoders the logger could use (json, orjson,
   msgspec), per payload of the mix, to show the choice (``--codecs``);
@@ -94,6 +96,7 @@ class RunResult:
     dropped: int
     burst_s: float
     derived_s: float
+    stop_s: float  # SIGINT -> the logger's exit, the JSONL complete: the MCAP writer finishing
 
 
 def free_port() -> int:  # a TCP port, for Zenoh endpoints
@@ -474,8 +477,10 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
         derive_mb = sum(peak_rss_mb(pid) for pid in drv)
         mcap_mb = sum(peak_rss_mb(pid) for d in drv for pid in children(d))
     finally:
+        stop_at = time.monotonic()
         logger.send_signal(signal.SIGINT)
-        stdout, _ = logger.communicate(timeout=120)
+        stdout, _ = logger.communicate(timeout=600)
+        stop_s = time.monotonic() - stop_at
     report = json.loads(stdout.strip().splitlines()[-1])
     lost = total - report["total"]  # published, not in the file (drops included)
     pub_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before reading the file
@@ -492,7 +497,7 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
                      len(tail.file_lat), counted["p50"] * 1e3, counted["p99"] * 1e3, log_mb, derive_mb, mcap_mb,
-                     pub_mb, pub_dropped + report["dropped"], burst / rate, derived_at - first[2])
+                     pub_mb, pub_dropped + report["dropped"], burst / rate, derived_at - first[2], stop_s)
 
 
 COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"), ("ratio", "{:>5.2f}"),
@@ -502,14 +507,14 @@ COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"
            ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}"),
            ("raw p50", "{:>7.2f}"), ("raw p99", "{:>7.2f}"),
            ("log MB", "{:>7.0f}"), ("drv MB", "{:>7.0f}"), ("mcap MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"),
-           ("drop", "{:>6d}"), ("burst s", "{:>7.1f}"), ("jsonl s", "{:>7.1f}")]
+           ("drop", "{:>6d}"), ("burst s", "{:>7.1f}"), ("jsonl s", "{:>7.1f}"), ("stop s", "{:>6.1f}")]
 
 
 def row(label: str, r: RunResult) -> str:
     values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.derived_rate, r.lost, r.enqueue_us, r.high_water,
               r.p50_file_ms, r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples,
               r.p50_raw_ms, r.p99_raw_ms, r.log_mb,
-              r.derive_mb, r.mcap_mb, r.pub_mb, r.dropped, r.burst_s, r.derived_s]
+              r.derive_mb, r.mcap_mb, r.pub_mb, r.dropped, r.burst_s, r.derived_s, r.stop_s]
     return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values, strict=True))
 
 
@@ -629,7 +634,8 @@ def main(argv: list[str] | None = None) -> int:
           f"(publish -> the logger's receive {median.p50_rx_ms:.2f} / {median.p99_rx_ms:.2f} ms, raw Zenoh "
           f"publish -> a counting subscriber {median.p50_raw_ms:.2f} / {median.p99_raw_ms:.2f} ms); "
           f"peak RSS receive {median.log_mb:.0f} MB, deriver {median.derive_mb:.0f} MB, "
-          f"MCAP writer {median.mcap_mb:.0f} MB; JSONL complete {median.derived_s:.1f} s after the first publish")
+          f"MCAP writer {median.mcap_mb:.0f} MB; JSONL complete {median.derived_s:.1f} s after the first publish, "
+          f"the logger stopped {median.stop_s:.1f} s after that (the MCAP writer finishing)")
     lossless = all(r.lost == 0 for r in results)
     targets = median.rate >= 100_000 and lossless and median.p99_file_ms <= 2.0
     print(f"logger / raw Zenoh: {median.rate / median.raw_rate:.2f}")

@@ -7,10 +7,13 @@ does, so the logger's receive loop only appends raw samples
 writer).  A burst makes it lag, never the receive loop; it catches up once the
 burst is over.  The logger writes a byte on its standard input after each flush
 (a wake-up) and closes it to stop: the deriver then reads the raw file to its end,
-closes the files and prints the writer's statistics as JSON.  It dies with the
-logger (a kill -9 of the logger leaves what a killed writer leaves; the next start
-derives the JSONL lines still missing from the raw file, then rebuilds the CSV and
-tlog tail from the JSONL as before).
+closes the files and prints the writer's statistics as JSON.  SIGINT and SIGTERM
+are ignored (a Ctrl-C reaches the terminal's whole process group; the logger handles
+it and stops the deriver as above).  It dies with the logger: the kernel sends it
+``PARENT_DIED`` and it exits once any write in progress is done, so a kill -9 of the
+logger leaves whole JSONL lines, and what a killed writer leaves otherwise; the next
+start derives the JSONL lines still missing from the raw file, then rebuilds the CSV
+and tlog tail from the JSONL as before.
 
 The n-th record of the raw file is JSONL line ``base + n`` (``base``: the header's
 line count), so a restart skips the records the JSONL already holds.
@@ -51,8 +54,24 @@ ENTRY = "import sys; from mavguide.telemetry.derive import main; sys.exit(main()
 PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+#: Sent by the kernel when the logger dies (PR_SET_PDEATHSIG); the handler exits at once.
+PARENT_DIED = signal.SIGUSR1
+
+
+def _child_signals() -> None:
+    """In the child before it runs: the logger alone decides when it stops (it closes the child's
+    standard input), so a Ctrl-C or a SIGTERM to the terminal's whole process group does not
+    kill it mid-file; and it hears of the logger's death."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # kept by the new interpreter: it sees SIGINT ignored
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, PARENT_DIED)
+
+
+def _parent_died(signum, frame) -> None:
+    # Not SIGKILL from the kernel: a fatal signal cuts a regular file's write short, and a killed
+    # logger's deriver, preempted in a large write under load, left half a JSONL line. A handled
+    # signal lets the write finish; this runs after it, and leaves what a killed writer leaves.
+    os._exit(3)
 
 
 class Deriver:
@@ -71,7 +90,7 @@ class Deriver:
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
         self.proc = subprocess.Popen([sys.executable, "-c", ENTRY, json.dumps({"out": str(out), **writer_options})],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
-                                     preexec_fn=_die_with_parent)
+                                     preexec_fn=_child_signals)
         assert self.proc.stdin is not None and self.proc.stdout is not None
         self._out = self.proc.stdout.fileno()
         first = self._line()
@@ -213,6 +232,7 @@ def derive(writer: LogWriter, raw_path: Path, start: int, wake_fd: int, flush_in
 
 
 def main(argv: list[str] | None = None) -> int:
+    signal.signal(PARENT_DIED, _parent_died)
     options = json.loads((sys.argv[1:] if argv is None else argv)[0])
     out = Path(options.pop("out"))
     flush_interval = options.pop("flush_interval")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import select
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -31,6 +32,14 @@ NICENESS = 19  # below the deriver: the JSONL, which the MCAP follows, comes fir
 ENTRY = "import sys; from mavguide.telemetry.mcap_follow import main; sys.exit(main())"
 
 
+def _child_setup() -> None:
+    """Niced; and deaf to a Ctrl-C or SIGTERM sent to the whole process group: it finishes the file
+    once its standard input closes, whoever stops the logger."""
+    os.nice(NICENESS)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
 class McapFollower:
     """The logger's handle on its MCAP writer process."""
 
@@ -42,7 +51,7 @@ class McapFollower:
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
         self.proc = subprocess.Popen([sys.executable, "-c", ENTRY, str(out), repr(chunk_interval)],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
-                                     preexec_fn=lambda: os.nice(NICENESS))
+                                     preexec_fn=_child_setup)
 
     def close(self, timeout: float = 600.0) -> int | None:
         """Tell it the JSONL is complete; wait until the MCAP is finished; the samples written."""
