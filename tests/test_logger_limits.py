@@ -345,3 +345,20 @@ def test_frames_without_bytes_are_reported_unrestorable(tmp_path):
         [repr(1000.0 + i) for i in range(5)]
     assert scan_tlog((tmp_path / "rocket1.tlog").read_bytes())[0] == 1
     assert LogWriter(tmp_path).stats.recovered == {}  # the checkpoint: done once
+
+
+def test_a_slow_stop_says_what_it_waits_for_and_a_quick_one_says_nothing(monkeypatch, capsys):
+    """After a burst the stop waits for the deriver and the MCAP writer: one line says so."""
+    from mavguide.cli import log as log_cli
+
+    monkeypatch.setattr(log_cli, "SLOW_STOP", 0.2)
+    for quick in (True, False):
+        stop, done = threading.Event(), threading.Event()
+        watcher = threading.Thread(target=log_cli._say_when_stopping_is_slow, args=(stop, done))
+        watcher.start()
+        stop.set()
+        if quick:
+            done.set()
+        watcher.join(5)
+        said = capsys.readouterr().err
+        assert ("stopping: writing the rest" in said) is not quick, said

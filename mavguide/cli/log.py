@@ -79,6 +79,19 @@ def _check_output_folder(out: Path) -> None:
         raise UsageError(f"--out {out}: not writable")
 
 
+#: Seconds a stop may take before the logger says what it is waiting for.
+SLOW_STOP = 2.0
+
+
+def _say_when_stopping_is_slow(stop: threading.Event, done: threading.Event) -> None:
+    """After a burst the stop waits for the deriver and the MCAP writer (tens of seconds after a
+    million samples): say so once, rather than seem hung."""
+    stop.wait()
+    if not done.wait(SLOW_STOP):
+        print(f"{PROG}: stopping: writing the rest of the JSONL, CSV, tlog and MCAP from telemetry.raw "
+              "(after a burst this takes a while; nothing is lost)", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str]) -> int:
     from mavguide.telemetry.config import ConfigError, build_config
     from mavguide.telemetry.files import LogFileError
@@ -101,6 +114,8 @@ def main(argv: list[str]) -> int:
         return fail(PROG, str(exc))
     stop = threading.Event()
     install_stop_handlers(stop)
+    done = threading.Event()
+    threading.Thread(target=_say_when_stopping_is_slow, args=(stop, done), daemon=True).start()
     try:
         stats = run_logger(options, build_config(zenoh_settings(args)), stop, lambda: print(
             f"{PROG}: {options.name} logging {options.key} to {options.out}", file=sys.stderr, flush=True))
@@ -108,6 +123,8 @@ def main(argv: list[str]) -> int:
         return fail(PROG, str(exc))
     except OSError as exc:  # the disk failed while logging (full, gone): not a usage error
         return fail(PROG, str(exc), code=1)
+    finally:
+        done.set()
     report = summary(options, stats)
     for key, count in report["counts"].items():
         print(f"{count:>10}  {key}", file=sys.stderr)
