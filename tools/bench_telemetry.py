@@ -299,18 +299,14 @@ def burst_samples(n: int) -> list[tuple[str, str, bytes]]:
     i = 0
     while len(out) < n:
         t = i * 0.02
-        ms = int(t * 1000)
         out.append(("mavguide/bench/state", keys.JSON_ENCODING, keys.encode_json({
             "t": t, "pos_enu": [12.0, -40.0, 9000.0 - 200 * t], "vel_enu": [1.0, -2.0, -300.0],
             "pos_ned": [-40.0, 12.0, 200 * t - 9000.0], "vel_ned": [-2.0, 1.0, 300.0], "armed": True,
             "mode": "OFFBOARD", "landed_state": "IN_AIR", "schema": 1, "seq": len(out)})))
         out.append(("mavguide/bench/setpoint", keys.JSON_ENCODING, keys.encode_json(
             {"t": t, "a_ned": [0.12, -0.3, 9.2], "type_mask": 3135, "schema": 1, "seq": len(out)})))
-        for name, msg in (("LOCAL_POSITION_NED", mavlink2.MAVLink_local_position_ned_message(
-                ms, -40.0, 12.0, 200 * t - 9000.0, -2.0, 1.0, 300.0)),
-                ("ATTITUDE", mavlink2.MAVLink_attitude_message(ms, 0.0, 1.57, 0.0, 0, 0, 0)),
-                ("HEARTBEAT", mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))):
-            out.append((f"mavguide/bench/mavlink/{name}", keys.MAVLINK_ENCODING, msg.pack(MAV)))
+        for name, frame in step_frames(i):
+            out.append((f"mavguide/bench/mavlink/{name}", keys.MAVLINK_ENCODING, frame))
         if i % 5 == 0:
             out.append(("mavguide/bench/plan", keys.JSON_ENCODING, keys.encode_json({
                 "t": t, "T": 44.5 - t, "a0": [0.1, 0.2, 9.7], "a1": [0.0, 0.01, -0.02], "iterations": 7,

@@ -220,11 +220,7 @@ class LogWriter:
             if len(self._zids) < self.max_keys:
                 self._zids[zid] = zid_json
         rx_text, ts_text = repr(rx), "" if ts is None else repr(ts)  # for the JSONL and the CSV
-        if source is not None and source.isprintable() and '"' not in source and "\\" not in source:
-            src_json = f'"{source}"'
-        else:
-            src_json = _src_json(source)
-        head = (f'{route.head}{rx_text},"ts":{ts_text or "null"},"src":{src_json},'
+        head = (f'{route.head}{rx_text},"ts":{ts_text or "null"},"src":{_src_json(source)},'
                 f'"zid":{zid_json},"eid":{"null" if eid is None else eid}').encode()
         if encoding.startswith(JSON_ENCODING):
             tail = self._write_json(key, route, f"{rx_text},{ts_text},", payload, zid, eid)
