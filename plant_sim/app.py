@@ -15,7 +15,14 @@ import sys
 import time
 from typing import TextIO
 
-from mavguide.mavlink.signing import NOTHING_UNSIGNED, READ_ONLY, SigningPolicy
+from mavguide.mavlink.signing import (
+    GCS_LINK_ID,
+    NOTHING_UNSIGNED,
+    OFFBOARD_LINK_ID,
+    READ_ONLY,
+    SigningPolicy,
+    StreamTable,
+)
 from plant_sim.clock import RealTimePacer
 from plant_sim.config import PlantConfig
 from plant_sim.links import UdpLink
@@ -32,7 +39,7 @@ MAX_CATCH_UP = 50  # real-time frames flown per loop turn when behind (sockets s
 #: station its heartbeat and read-only requests; the offboard link nothing, since everything
 #: the controller sends steers the vehicle.
 UNSIGNED_POLICY = {"gcs": READ_ONLY, "offboard": NOTHING_UNSIGNED}
-LINK_IDS = {"gcs": 0, "offboard": 1}
+LINK_IDS = {"gcs": GCS_LINK_ID, "offboard": OFFBOARD_LINK_ID}
 
 
 def link_policy(config: PlantConfig, name: str) -> SigningPolicy | None:
@@ -54,11 +61,12 @@ class PlantApp:
     def __init__(self, config: PlantConfig, stdout: TextIO = sys.stdout):
         self.cfg = config
         self.stdout = stdout
+        replays = StreamTable()  # one for the vehicle: a frame recorded on one link is a replay on the other
         self.links = {
             "gcs": UdpLink("gcs", config.gcs, config.bind, config.gcs_local_port, config.sysid,
-                           signing=link_policy(config, "gcs")),
+                           signing=link_policy(config, "gcs"), replay_table=replays),
             "offboard": UdpLink("offboard", config.offboard, config.bind, config.offboard_local_port, config.sysid,
-                                signing=link_policy(config, "offboard")),
+                                signing=link_policy(config, "offboard"), replay_table=replays),
         }
         if config.signing_key is None:
             log.warning("links are unsigned: any process that reaches them can command the vehicle "

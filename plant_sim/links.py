@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink
-from mavguide.mavlink.signing import SignatureCheck, SigningPolicy, sign_outgoing
+from mavguide.mavlink.signing import SignatureCheck, SigningPolicy, StreamTable, follow_clock, sign_outgoing
 from plant_sim.config import COMPID, SYSID, Address
 
 log = logging.getLogger("plant_sim.links")
@@ -52,10 +52,13 @@ class UdpLink:
         The vehicle's system id (the packets' source).
     signing : SigningPolicy, optional
         Sign everything sent, and take only what the policy accepts (docs/plant_sim.md).
+    replay_table : StreamTable, optional
+        The signing streams seen, shared by all the vehicle's links (a frame taken on one
+        link is a replay on another); a table of its own without it.
     """
 
     def __init__(self, name: str, target: Address, bind_host: str = "127.0.0.1", local_port: int = 0,
-                 sysid: int = SYSID, signing: SigningPolicy | None = None):
+                 sysid: int = SYSID, signing: SigningPolicy | None = None, replay_table: StreamTable | None = None):
         self.name = name
         self.target = target
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -66,7 +69,7 @@ class UdpLink:
             raise
         self.sock.setblocking(False)
         self._encoder = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
-        self.check = None if signing is None else SignatureCheck(signing)
+        self.check = None if signing is None else SignatureCheck(signing, replay_table or StreamTable())
         self._refusals_said: set[str] = set()
         if signing is not None:
             sign_outgoing(self._encoder, signing.key, signing.link_id)
@@ -84,6 +87,7 @@ class UdpLink:
     def send(self, msg, addr: Address | None = None) -> None:
         """Pack ``msg`` (MAVLink 2, this link's sequence) and send it to ``addr`` or
         to every peer."""
+        follow_clock(self._encoder)
         buf = msg.pack(self._encoder)
         self._encoder.seq = (self._encoder.seq + 1) % 256
         for dest in [addr] if addr is not None else self.peers():

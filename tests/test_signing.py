@@ -105,7 +105,7 @@ def test_streams_remembered_are_bounded():
     check = SignatureCheck(SigningPolicy(KEY))
     for system in range(1, 3 * MAX_STREAMS):
         assert check.accept(decoded(heartbeat(encoder(KEY, system=system))))
-    assert len(check.streams) == MAX_STREAMS
+    assert len(check.table) == MAX_STREAMS
 
 
 # ---------------------------------------------------------------------- key files

@@ -45,6 +45,7 @@ MAX_TARGET_SPEED = 1e4
 def build_parser() -> ArgumentParser:
     from mavguide.guidance.closed_loop import GuidanceSettings
     from mavguide.guidance.estimator import EstimatorSettings
+    from mavguide.mavlink.signing import OFFBOARD_LINK_ID
     from mavguide.node.config import EXIT_CODES, LandingBounds, NodeConfig
 
     codes = "; ".join(f"{code} {text}" for code, text in EXIT_CODES.items())
@@ -105,7 +106,11 @@ def build_parser() -> ArgumentParser:
                             "(default %(default)s)")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key (mavguide keygen): sign everything sent and take only frames "
-                        "signed with it")
+                        "signed with it, on the vehicle's link id")
+    p.add_argument("--vehicle-link-id", type=int_range(0, 255), default=OFFBOARD_LINK_ID,
+                   help="with --signing-key: the signing link id the vehicle signs this link's frames with "
+                        "(its channel; plant-sim's offboard link: %(default)s); frames it signed for another "
+                        "link are refused")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     t = add_zenoh_arguments(p, what="telemetry")
@@ -142,7 +147,7 @@ def config_from_args(args):
                           sysid=args.sysid, compid=args.compid, bounds=bounds,
                           connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
                           silence_timeout=args.silence_timeout, blind_timeout=args.blind_timeout,
-                          signing_key=signing_key(args.signing_key))
+                          signing_key=signing_key(args.signing_key), vehicle_link_id=args.vehicle_link_id)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

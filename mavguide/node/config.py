@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE, WIND_MODEL
 from mavguide.guidance.closed_loop import GuidanceSettings
+from mavguide.mavlink.signing import OFFBOARD_LINK_ID
 from mavguide.model.gusts import GustProfile
 
 __all__ = ["EXIT_CODES", "EXIT_LANDED", "EXIT_NOT_LANDED", "EXIT_USAGE", "EXIT_REFUSED", "EXIT_SILENT",
@@ -85,6 +86,7 @@ class NodeConfig:
     terminal_timeout: float = 120.0  # s of scenario time in the terminal descent before aborting
     report_wait: float = 2.0  # s wall to wait for the vehicle's touchdown report
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing of the link
+    vehicle_link_id: int = OFFBOARD_LINK_ID  # the signing link id of the vehicle's frames to us
 
     def __post_init__(self):
         if not self.blind_timeout < self.silence_timeout:

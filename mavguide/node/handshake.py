@@ -49,7 +49,10 @@ def find_vehicle(node: GuidanceNode) -> None:
     deadline = time.monotonic() + cfg.connect_timeout
     heard: dict[tuple[int, tuple[str, int]], Received] = {}  # (sysid, address) -> its autopilot's heartbeat
     while time.monotonic() < deadline:
-        for rx in link.receive(0.2):
+        received = link.receive(0.2)
+        for line in link.new_refusals():
+            node.log(line)
+        for rx in received:
             sysid, compid = rx.source
             if cfg.sysid and sysid != cfg.sysid:
                 link.counters.foreign += 1
@@ -71,7 +74,9 @@ def find_vehicle(node: GuidanceNode) -> None:
                 node.heard()
                 return
     what = "heartbeat" if not heard else "LOCAL_POSITION_NED"
-    raise NodeError(f"no vehicle {what} on {cfg.mavlink} within {cfg.connect_timeout:g} s", EXIT_SILENT)
+    refused = link.refusal_summary()
+    raise NodeError(f"no vehicle {what} on {cfg.mavlink} within {cfg.connect_timeout:g} s"
+                    + (f"; signed frames refused: {refused}" if refused else ""), EXIT_SILENT)
 
 
 def enter_offboard(node: GuidanceNode) -> None:

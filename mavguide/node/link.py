@@ -10,6 +10,10 @@ parser carries bytes across datagrams (random bytes made it read a false
 - before the vehicle is pinned, the node answers only senders of a valid autopilot
   HEARTBEAT (at most :data:`MAX_CANDIDATES` of them); after, only the pinned
   address, and messages from any other system or address are counted and dropped;
+- with a signing key, only frames signed with it are taken, and only as signed on the
+  vehicle's own link to us (its link id, ``vehicle_link_id``): a frame the vehicle
+  signed for another link, relayed here, is refused, so its relay is never pinned;
+  each refusal's reason is counted and said once (:meth:`NodeLink.new_refusals`);
 - each message gets an *extended sequence number* (its 8-bit ``seq`` unwrapped
   against the highest seen), so the caller can tell a reordered, older message
   from a newer one.
@@ -23,7 +27,14 @@ from typing import Any
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink as mavlink2
-from mavguide.mavlink.signing import NOTHING_UNSIGNED, SignatureCheck, SigningPolicy, sign_outgoing
+from mavguide.mavlink.signing import (
+    NOTHING_UNSIGNED,
+    OFFBOARD_LINK_ID,
+    SignatureCheck,
+    SigningPolicy,
+    follow_clock,
+    sign_outgoing,
+)
 
 __all__ = ["LinkError", "Received", "LinkCounters", "NodeLink", "parse_endpoint"]
 
@@ -33,6 +44,15 @@ MAX_DATAGRAM = 65535
 MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
 MAX_BURST = 256  # datagrams read per call, so a flood cannot starve the caller
 NODE_LINK_ID = 2  # the signing link id of the node's frames (the plant's links are 0 and 1)
+
+#: What each refusal of a signed link means, for the log and the error that ends the search.
+REFUSAL_MEANING = {
+    "unsigned": "not signed (does the vehicle have the key?)",
+    "bad signature": "signed with another key",
+    "wrong link id": "signed for another of the vehicle's links and relayed here (see --vehicle-link-id)",
+    "replayed": "a timestamp already seen (a replay)",
+    "stale": "signed more than a minute before our clock (the sender's clock is behind, or a recording)",
+}
 
 
 class LinkError(Exception):
@@ -61,7 +81,8 @@ class LinkCounters:
     malformed: int = 0  # datagrams with anything that is not a whole valid frame
     foreign: int = 0  # messages from another system, component or address
     send_errors: int = 0
-    refused: int = 0  # messages refused unsigned, forged, replayed or stale (signing on)
+    refused: int = 0  # messages refused unsigned, forged, relayed, replayed or stale (signing on)
+    refusals: dict = field(default_factory=dict)  # the refused messages by reason
 
 
 def parse_endpoint(url: str) -> tuple[str, Address]:
@@ -112,6 +133,9 @@ class NodeLink:
     signing_key : bytes, optional
         MAVLink 2 signing: everything sent is signed, and only frames signed with
         this key (and fresh) are taken; nothing unsigned, not even a heartbeat.
+    vehicle_link_id : int
+        The signing link id the vehicle signs its frames to us with (its link to us);
+        signed frames with any other link id are refused.
     """
 
     url: str
@@ -121,6 +145,7 @@ class NodeLink:
     pinned: tuple[int, int, Address] | None = None  # (sysid, compid, address) of the vehicle
     candidates: list[Address] = field(default_factory=list)
     signing_key: bytes | None = field(default=None, repr=False)
+    vehicle_link_id: int = OFFBOARD_LINK_ID
 
     def __post_init__(self) -> None:
         kind, addr = parse_endpoint(self.url)
@@ -135,8 +160,11 @@ class NodeLink:
         self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
         self._parser = DatagramParser()
         self._check = None
+        self._refusals_said: dict[str, str] = {}  # reason -> the first refused message, described
+        self._refusals_new: list[str] = []
         if self.signing_key is not None:
-            self._check = SignatureCheck(SigningPolicy(self.signing_key, NOTHING_UNSIGNED, NODE_LINK_ID))
+            self._check = SignatureCheck(SigningPolicy(self.signing_key, NOTHING_UNSIGNED, NODE_LINK_ID,
+                                                       peer_link_id=self.vehicle_link_id))
             sign_outgoing(self.mav, self.signing_key, NODE_LINK_ID)
         self._sequences: dict[tuple[int, int], _Sequence] = {}
 
@@ -149,6 +177,7 @@ class NodeLink:
         dest = to or (self.pinned[2] if self.pinned else self._peer)
         if dest is None:
             return None
+        follow_clock(self.mav)
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         try:
@@ -183,13 +212,13 @@ class NodeLink:
                 break
             except OSError:  # ICMP port unreachable from a previous send, etc.
                 continue
-            for msg in self._parse(data):
+            for msg in self._parse(data, addr):
                 accepted = self._accept(msg, addr)
                 if accepted is not None:
                     out.append(accepted)
         return out
 
-    def _parse(self, data: bytes) -> list[Any]:
+    def _parse(self, data: bytes, addr: Address) -> list[Any]:
         """Decode one datagram on its own; [] (and a count) if anything in it is malformed."""
         self.counters.datagrams += 1
         parsed = self._parser.parse(data)
@@ -198,9 +227,33 @@ class NodeLink:
             return []
         if self._check is None:
             return parsed.messages
-        taken = [m for m in parsed.messages if self._check.accept(m)]
-        self.counters.refused += len(parsed.messages) - len(taken)
+        taken = []
+        for msg in parsed.messages:
+            reason = self._check.refusal(msg)
+            if reason is None:
+                taken.append(msg)
+            else:
+                self._refused(reason, msg, addr)
         return taken
+
+    def _refused(self, reason: str, msg, addr: Address) -> None:
+        self.counters.refused += 1
+        self.counters.refusals[reason] = self.counters.refusals.get(reason, 0) + 1
+        if reason not in self._refusals_said:
+            what = (f"{msg.get_type()} of {msg.get_srcSystem()}/{msg.get_srcComponent()} from {addr[0]}:{addr[1]}: "
+                    f"{REFUSAL_MEANING.get(reason, reason)}")
+            self._refusals_said[reason] = what
+            self._refusals_new.append(f"refused {reason} {what}")
+
+    def new_refusals(self) -> list[str]:
+        """One line for each kind of refusal seen for the first time since the last call."""
+        lines, self._refusals_new = self._refusals_new, []
+        return lines
+
+    def refusal_summary(self) -> str:
+        """The refusals so far, by reason, each with its first message (empty if none)."""
+        return "; ".join(f"{self.counters.refusals[reason]} {reason} (first: {what})"
+                         for reason, what in self._refusals_said.items())
 
     def _accept(self, msg, addr: Address) -> Received | None:
         source = (msg.get_srcSystem(), msg.get_srcComponent())

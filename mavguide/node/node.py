@@ -168,6 +168,8 @@ class GuidanceNode:
         Returns the messages received (for the handshake to look at ACKs).
         """
         received = self.link.receive(min(timeout, 1.0 / self.cfg.rate))
+        for line in self.link.new_refusals():
+            self.log(line)
         changes = set()
         for rx in received:
             self.heard()
@@ -359,7 +361,7 @@ def open_link(config: NodeConfig) -> NodeLink:
     """The node's link, bound; a bad endpoint is a NodeError with exit code 2."""
     try:
         return NodeLink(config.mavlink, config.source_system, config.source_component,
-                        signing_key=config.signing_key)
+                        signing_key=config.signing_key, vehicle_link_id=config.vehicle_link_id)
     except LinkError as exc:
         raise NodeError(str(exc), 2) from None
 

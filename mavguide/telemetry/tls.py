@@ -6,7 +6,11 @@ certificate for the router (its host names and addresses as subject alternative
 names, which clients verify), and a client certificate per party whose common
 name is what the router's access-control subjects match (``cert_common_names``).
 Keys are ECDSA P-256, which Zenoh's TLS library (rustls) accepts everywhere.
-Private keys are written readable by their owner only.
+Private keys are written readable by their owner only, each file through a fresh file
+renamed into place (:func:`mavguide.keyfiles.write_file`: ``--force`` leaves no old mode
+behind and never writes through a symbolic link). The router's host names are checked
+before anything is written: IP addresses, or DNS names (internationalised names are
+written as their IDNA A-labels, ``xn--...``, which is what a certificate holds).
 """
 from __future__ import annotations
 
@@ -22,11 +26,16 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from mavguide.keyfiles import KeyFileError, write_file
+
 __all__ = ["CertificateError", "Issued", "write_certificates"]
 
 #: A party's name becomes a file name and a certificate common name.
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 CA_NAME = "ca"
+#: One label of a DNS name (letters, digits, hyphens inside; RFC 1123), and a name's longest length.
+DNS_LABEL = re.compile(r"^[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?$")
+MAX_DNS_NAME = 253
 
 
 class CertificateError(ValueError):
@@ -46,14 +55,22 @@ def _name(common_name: str) -> x509.Name:
     return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
 
 
-def _alt_names(hosts: list[str]) -> list[x509.GeneralName]:
-    names: list[x509.GeneralName] = []
-    for host in hosts:
-        try:
-            names.append(x509.IPAddress(ipaddress.ip_address(host)))
-        except ValueError:
-            names.append(x509.DNSName(host))
-    return names
+def host_name(host: str) -> x509.GeneralName:
+    """The subject alternative name of a host: an IP address, or a DNS name in ASCII (IDNA)."""
+    try:
+        return x509.IPAddress(ipaddress.ip_address(host))
+    except ValueError:
+        pass
+    try:
+        ascii_name = host.encode("idna").decode("ascii").rstrip(".")
+    except UnicodeError:
+        ascii_name = ""
+    labels = ascii_name.split(".")
+    if not ascii_name or len(ascii_name) > MAX_DNS_NAME or not all(DNS_LABEL.match(label) for label in labels) \
+            or labels[-1].isdigit():
+        raise CertificateError(f"host {host!r} is neither an IP address nor a DNS name "
+                               "(letters, digits and '-' in dot-separated labels)")
+    return x509.DNSName(ascii_name)
 
 
 def _issue(common_name: str, issuer: tuple[x509.Name, ec.EllipticCurvePrivateKey] | None, days: int,
@@ -78,21 +95,16 @@ def _issue(common_name: str, issuer: tuple[x509.Name, ec.EllipticCurvePrivateKey
         # Every party gets both usages: a Zenoh peer may be the listening or the connecting side.
         builder = builder.add_extension(x509.ExtendedKeyUsage(
             [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
-        alt = _alt_names(hosts or [common_name])
+        alt = [host_name(host) for host in hosts or [common_name]]
         builder = builder.add_extension(x509.SubjectAlternativeName(alt), critical=False)
     return builder.sign(issuer_key, hashes.SHA256()), key
 
 
 def _write(path: Path, data: bytes, secret: bool, overwrite: bool) -> None:
-    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | (0 if overwrite else os.O_EXCL)
     try:
-        fd = os.open(path, flags, 0o600 if secret else 0o644)
-    except FileExistsError:
-        raise CertificateError(f"{path} exists (use --force to replace it)") from None
-    except OSError as exc:
-        raise CertificateError(f"cannot write {path}: {exc.strerror}") from None
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
+        write_file(path, data, mode=0o600 if secret else 0o644, overwrite=overwrite)
+    except KeyFileError as exc:
+        raise CertificateError(str(exc)) from None
 
 
 def _pem(cert: x509.Certificate) -> bytes:
@@ -128,6 +140,8 @@ def write_certificates(folder: str | Path, names: list[str], hosts: list[str], *
         raise CertificateError(f"certificate names repeat: {', '.join(parties)}")
     if not hosts:
         raise CertificateError("the router needs at least one host name or address")
+    for host in hosts:
+        host_name(host)  # every host checked before anything is written
     if not 1 <= days <= 3650:
         raise CertificateError(f"days must be 1 to 3650, not {days}")
     out = Path(folder)
@@ -137,7 +151,7 @@ def write_certificates(folder: str | Path, names: list[str], hosts: list[str], *
         raise CertificateError(f"cannot create {out}: {exc.strerror}") from None
     if not overwrite:
         existing = [p.name for name in [CA_NAME, *parties] for p in (out / f"{name}.pem", out / f"{name}.key")
-                    if p.exists()]
+                    if os.path.lexists(p)]
         if existing:
             raise CertificateError(f"{out} already has {', '.join(existing)} (use --force to replace them)")
     ca_cert, ca_key = _issue("mavguide telemetry CA", None, days)
