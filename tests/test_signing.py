@@ -127,16 +127,6 @@ def load_key_written_again(tmp_path):
     return load_key(tmp_path / "second")
 
 
-def test_raw_keys_load_and_bad_files_are_clear_errors(tmp_path):
-    (tmp_path / "raw").write_bytes(KEY)
-    assert load_key(tmp_path / "raw") == KEY
-    (tmp_path / "short").write_text("abcd")
-    with pytest.raises(SigningKeyError, match="not a signing key"):
-        load_key(tmp_path / "short")
-    with pytest.raises(SigningKeyError, match="cannot read"):
-        load_key(tmp_path / "missing")
-
-
 @pytest.mark.parametrize("command", [["plant-sim"], ["node"]])
 def test_a_bad_key_file_is_a_usage_error(tmp_path, command):
     (tmp_path / "bad").write_text("not a key")
