@@ -69,7 +69,8 @@ class UdpLink:
             raise
         self.sock.setblocking(False)
         self._encoder = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
-        self.check = None if signing is None else SignatureCheck(signing, replay_table or StreamTable())
+        table = StreamTable() if replay_table is None else replay_table
+        self.check = None if signing is None else SignatureCheck(signing, table)
         self._refusals_said: set[str] = set()
         if signing is not None:
             sign_outgoing(self._encoder, signing.key, signing.link_id)

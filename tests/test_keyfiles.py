@@ -5,7 +5,6 @@ import os
 import resource
 import stat
 import subprocess
-import sys
 
 import pytest
 from conftest import MAVGUIDE

@@ -7,17 +7,17 @@ import socket
 import stat
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
-from conftest import mavlink2_sender
+from conftest import MAVGUIDE, mavlink2_sender
 
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.signing import (
     MAX_STREAMS,
     READ_ONLY,
     SignatureCheck,
-    SigningKeyError,
     SigningPolicy,
     load_key,
     sign_outgoing,
@@ -297,3 +297,146 @@ def test_a_signed_bridge_publishes_only_frames_signed_with_its_key(key_file, tmp
         bridge.communicate(timeout=20)
     assert "real" in texts
     assert "forged" not in texts and "unsigned" not in texts
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("recorded, replayed", [("gcs", "offboard"), ("offboard", "gcs")])
+def test_a_signed_command_recorded_on_one_link_is_refused_on_the_other(key_file, recorded, replayed):
+    """The links share the vehicle's replay table: a ground station's signed SET_MESSAGE_INTERVAL,
+    replayed to the offboard link, would stop the state stream the node flies on."""
+    key = load_key(key_file)
+    plant, ports = signed_plant(key_file)
+    with plant:
+        wait_ready(plant)
+        owner, replayer = client(ports[recorded], key, 252), client(ports[replayed], None, 250)
+        try:
+            frame = mavlink.MAVLink_command_long_message(
+                1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1,
+                0, 0, 0, 0, 0).pack(owner.mav)
+            owner.write(frame)
+            assert [m for m in replies(owner, 1.0) if m.get_type() == "COMMAND_ACK"]
+            replayer.write(frame)
+            assert not [m for m in replies(replayer, 1.0) if m.get_type() == "COMMAND_ACK"]
+        finally:
+            owner.close()
+            replayer.close()
+        assert f"{replayed}: refused replayed COMMAND_LONG" in plant.stderr()
+
+
+#: Runs a mavguide command in which the objects of one class (argv[1], module.Class) are made
+#: with the wall clock two minutes back: a plant or node whose links were made two minutes
+#: before they talk (one started long before its peer, or that waited for it).
+MADE_EARLIER = """
+import importlib, sys, time
+module, name = sys.argv[1].rsplit(".", 1)
+cls = getattr(importlib.import_module(module), name)
+made, real = cls.__init__, time.time
+def made_earlier(self, *args, **kwargs):
+    time.time = lambda: real() - 120.0
+    try:
+        made(self, *args, **kwargs)
+    finally:
+        time.time = real
+cls.__init__ = made_earlier
+from mavguide.cli.main import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_plant_and_a_node_whose_links_were_made_two_minutes_before_they_talk_still_fly(key_file):
+    """Signing timestamps follow the clock on every send: a plant that has run for two minutes
+    (or a node that waited that long) is not "stale" to a peer that is new to it."""
+    plant_args = ["--lockstep", "--exit-on-touchdown", "--r0", "30", "-20", "800", "--v0", "2", "1", "-60",
+                  "--signing-key", str(key_file)]
+    plant = PlantProcess(plant_args)
+    plant.args[1:3] = ["-c", MADE_EARLIER, "plant_sim.app.PlantApp"]
+    with plant:
+        node = subprocess.run([sys.executable, "-c", MADE_EARLIER, "mavguide.node.link.NodeLink", "node",
+                               "--mavlink", f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry",
+                               "--signing-key", str(key_file), "--connect-timeout", "20"],
+                              capture_output=True, text=True, timeout=120, env=child_env())
+        plant.proc.wait(timeout=15)
+        assert "refused stale" not in plant.stderr()
+    assert node.returncode == 0, node.stderr[-2000:]
+    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    assert summary["landed"] and summary["link"]["refused"] == 0
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_keyless_relay_of_the_gcs_link_is_not_pinned_and_the_vehicle_is_flown(key_file):
+    """A process without the key joins the ground-station link (an unsigned heartbeat is allowed
+    there) and relays the vehicle's signed frames to the node's port, its newest heartbeat
+    over and over so that it is heard first: the node refuses frames the vehicle signed for
+    another link, pins the vehicle's own address and lands it."""
+    node_port = free_udp_port()
+    ports = {"gcs": free_udp_port(), "offboard": free_udp_port()}
+    plant = PlantProcess(["--signing-key", str(key_file), "--gcs-local-port", str(ports["gcs"]),
+                          "--offboard-local-port", str(ports["offboard"]), "--exit-on-touchdown",
+                          "--r0", "10", "-5", "200", "--v0", "1", "0", "-25"], offboard_port=node_port)
+    stop = threading.Event()
+    relayed = []
+
+    def relay() -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(0.02)
+        hello = bytes(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(
+            mavlink.MAVLink(None, srcSystem=250, srcComponent=190)))
+        newest_heartbeat, said_hello, said_beat = None, 0.0, 0.0
+        try:
+            while not stop.is_set():
+                if time.monotonic() - said_hello > 0.5:
+                    sock.sendto(hello, ("127.0.0.1", ports["gcs"]))
+                    said_hello = time.monotonic()
+                try:
+                    data, _ = sock.recvfrom(65535)
+                except TimeoutError:
+                    data = b""
+                if data:
+                    sock.sendto(data, ("127.0.0.1", node_port))
+                    relayed.append(len(data))
+                    msgs = mavlink.MAVLink(None).parse_buffer(data) or []
+                    beats = [m for m in msgs if m.get_type() == "HEARTBEAT"]
+                    newest_heartbeat = bytes(beats[-1].get_msgbuf()) if beats else newest_heartbeat
+                if newest_heartbeat is not None and time.monotonic() - said_beat > 0.02:
+                    sock.sendto(newest_heartbeat, ("127.0.0.1", node_port))
+                    said_beat = time.monotonic()
+        finally:
+            sock.close()
+
+    thread = threading.Thread(target=relay, daemon=True)
+    with plant:
+        wait_ready(plant)
+        thread.start()
+        try:
+            time.sleep(1.5)  # the relay hears the vehicle's heartbeat before the node starts
+            node = subprocess.run([*MAVGUIDE, "node", "--mavlink", f"udpin:127.0.0.1:{node_port}", "--json",
+                                   "--no-telemetry", "--signing-key", str(key_file), "--connect-timeout", "15"],
+                                  capture_output=True, text=True, timeout=120, env=child_env())
+        finally:
+            stop.set()
+            thread.join(timeout=5)
+    assert relayed
+    assert node.returncode == 0, node.stderr[-2000:]
+    assert f"at 127.0.0.1:{ports['offboard']} " in node.stderr
+    assert "refused wrong link id HEARTBEAT of 1/1" in node.stderr
+    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    assert summary["landed"] and summary["link"]["refusals"].get("wrong link id", 0) > 0
+
+
+@pytest.mark.integration
+def test_a_node_says_why_it_refused_the_vehicles_signed_frames(key_file, tmp_path):
+    other = tmp_path / "other.key"
+    write_key(other)
+    with PlantProcess(["--signing-key", str(other)]) as plant:
+        node = subprocess.run([*MAVGUIDE, "node", "--mavlink", f"udpin:127.0.0.1:{plant.offboard_port}", "--json",
+                               "--no-telemetry", "--signing-key", str(key_file), "--connect-timeout", "3"],
+                              capture_output=True, text=True, timeout=60, env=child_env())
+    assert node.returncode == 4, node.stderr[-2000:]
+    lines = node.stderr.strip().splitlines()
+    assert lines[0].startswith("[node") and "refused bad signature " in lines[0] and " of 1/1 " in lines[0]
+    assert lines[-1].startswith("mavguide node: error: no vehicle heartbeat")
+    assert "; signed frames refused: " in lines[-1] and " bad signature (first: " in lines[-1]
