@@ -357,9 +357,9 @@ def test_a_plant_and_a_node_whose_links_were_made_two_minutes_before_they_talk_s
                                "--mavlink", f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry",
                                "--signing-key", str(key_file), "--connect-timeout", "20"],
                               capture_output=True, text=True, timeout=120, env=child_env())
+        assert node.returncode == 0, node.stderr[-2000:] + plant.stderr()[-2000:]
         plant.proc.wait(timeout=15)
         assert "refused stale" not in plant.stderr()
-    assert node.returncode == 0, node.stderr[-2000:]
     summary = json.loads(node.stdout.strip().splitlines()[-1])
     assert summary["landed"] and summary["link"]["refused"] == 0
 
