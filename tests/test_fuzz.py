@@ -189,4 +189,4 @@ def parsers():
 def test_random_bytes_never_crash_either_parser(parsers, data):
     plant_link, node_link = parsers
     assert isinstance(plant_link.parse(data), list)
-    assert isinstance(node_link._parse(data), list)
+    assert isinstance(node_link._parse(data, ("127.0.0.1", 9)), list)
