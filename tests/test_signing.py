@@ -19,6 +19,8 @@ from mavguide.mavlink.signing import (
     READ_ONLY,
     SignatureCheck,
     SigningPolicy,
+    StreamTable,
+    follow_clock,
     load_key,
     sign_outgoing,
     timestamp_now,
@@ -99,6 +101,34 @@ def test_unsigned_messages_pass_only_by_name_and_never_a_command():
     assert not check.accept(decoded(arm(plain)))
     assert not {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET", "SET_POSITION_TARGET_LOCAL_NED",
                 "SET_MESSAGE_INTERVAL", "REQUEST_DATA_STREAM"} & READ_ONLY
+
+
+def test_timestamps_follow_the_clock_on_every_send():
+    """pymavlink adds 10 us per frame to a timestamp set once: a sender made two minutes ago
+    is "stale" to every new peer unless each frame takes the clock."""
+    mav = encoder(KEY)
+    mav.signing.timestamp = timestamp_now() - 2 * 60 * 100_000  # its state two minutes after it was made
+    follow_clock(mav)
+    assert SignatureCheck(SigningPolicy(KEY)).accept(decoded(arm(mav)))
+    ahead = mav.signing.timestamp + 10**6  # never decreasing, even when the clock is behind
+    mav.signing.timestamp = ahead
+    follow_clock(mav)
+    assert mav.signing.timestamp == ahead
+
+
+def test_checks_sharing_a_table_refuse_a_frame_the_other_took():
+    table = StreamTable()
+    gcs, offboard = SignatureCheck(SigningPolicy(KEY), table), SignatureCheck(SigningPolicy(KEY), table)
+    frame = arm(encoder(KEY))
+    assert gcs.accept(decoded(frame))
+    assert offboard.refusal(decoded(frame)) == "replayed"
+
+
+def test_a_peer_link_id_refuses_frames_signed_for_another_link():
+    check = SignatureCheck(SigningPolicy(KEY, peer_link_id=1))
+    assert check.refusal(decoded(heartbeat(encoder(KEY, link_id=0)))) == "wrong link id"
+    assert check.accept(decoded(heartbeat(encoder(KEY, link_id=1))))
+    assert len(check.table) == 1  # the refused frame left no stream behind
 
 
 def test_streams_remembered_are_bounded():
