@@ -20,9 +20,11 @@ def build_parser() -> ArgumentParser:
                    help="comma-separated client parties (default: node,logger)")
     p.add_argument("--router", default="router", help="the router's certificate name (default: router)")
     p.add_argument("--hosts", type=_names, default=["127.0.0.1", "localhost"],
-                   help="names and addresses clients dial the router by (default: 127.0.0.1,localhost)")
+                   help="names and addresses clients dial the router by: IP addresses or DNS names, an "
+                        "internationalised name written as its IDNA A-label (default: 127.0.0.1,localhost)")
     p.add_argument("--days", type=int, default=365, help="validity in days (default: 365)")
-    p.add_argument("--force", action="store_true", help="replace existing files")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing files (with new ones: keys 0600, symbolic links replaced, not followed)")
     return p
 
 

@@ -10,7 +10,8 @@ def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Write a new 32-byte MAVLink 2 signing key (mode 0600). Give the "
                                               "same file to plant-sim, node and bridge as --signing-key.")
     p.add_argument("file", help="where to write the key")
-    p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing file (with a new 0600 file; a symbolic link is replaced, not followed)")
     return p
 
 
