@@ -161,3 +161,29 @@ def test_certs_writes_an_internationalised_host_as_its_a_label(tmp_path):
     names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert names.get_values_for_type(x509.DNSName) == ["xn--ruter-jua.example"]
     assert [str(ip) for ip in names.get_values_for_type(x509.IPAddress)] == ["127.0.0.1"]
+
+
+# ---------------------------------------------------------------------- TLS keys named in a Zenoh config
+@pytest.mark.integration
+@pytest.mark.parametrize("kind", ["open", "fifo"])
+def test_a_zenoh_tls_private_key_others_can_read_is_refused(tmp_path, kind):
+    """The router's config names its private key (Zenoh reads it): a key others can read, or a
+    FIFO in its place, is a one-line error before any session is opened."""
+    from conftest import ROOT
+
+    from plant_sim.harness import free_port
+
+    text = (ROOT / "docs" / "zenoh-tls" / "router.json5").read_text()
+    (tmp_path / "router.json5").write_text(text.replace("127.0.0.1:7447", f"127.0.0.1:{free_port()}"))
+    made = subprocess.run([*MAVGUIDE, "certs", "--out", "certs"], cwd=tmp_path, env=child_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert made.returncode == 0, made.stderr
+    key = tmp_path / "certs" / "router.key"
+    if kind == "open":
+        key.chmod(0o644)
+    else:
+        key.unlink()
+        os.mkfifo(key, 0o600)
+    out = subprocess.run([*MAVGUIDE, "router", "--zenoh-config", "router.json5"], cwd=tmp_path, env=child_env(),
+                         capture_output=True, text=True, timeout=30)
+    one_line_error(out, "listen_private_key", "certs/router.key")

@@ -13,6 +13,11 @@ To span machines, pass a json5 file (``--zenoh-config``) or the ``--zenoh-mode``
 ``--zenoh-connect`` / ``--zenoh-listen`` shortcuts, typically ``--zenoh-mode client
 --zenoh-connect tcp/ROUTER_HOST:7447`` with ``mavguide router`` (or zenohd) on the
 router host.
+
+A configuration whose TLS transport names private key files (``listen_private_key``,
+``connect_private_key``; Zenoh reads them itself, relative to the working folder) is
+refused unless each is a regular file readable by its owner only, as ssh requires of
+its keys (:func:`mavguide.keyfiles.read_private`).
 """
 from __future__ import annotations
 
@@ -23,11 +28,14 @@ from dataclasses import dataclass, field
 import zenoh
 
 from mavguide.defaults import ZENOH_RENDEZVOUS_PORT
+from mavguide.keyfiles import KeyFileError, read_private
 
 #: Loopback port the embedded default meets on (not 7447, the router's default,
 #: so that a local ``mavguide router`` can still bind it).
 RENDEZVOUS_PORT = ZENOH_RENDEZVOUS_PORT
 MODES = ("peer", "client", "router")
+TLS_PRIVATE_KEYS = ("listen_private_key", "connect_private_key")
+MAX_TLS_KEY = 64 * 1024  # bytes: a PEM private key is a few hundred
 
 
 class ConfigError(ValueError):
@@ -164,7 +172,23 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
     elif not settings.config_file and settings.mode == "client":
         # A client only connects: to the local rendezvous, not listening on it.
         _insert(cfg, "listen/endpoints", settings.listen)
+    _check_tls_keys(cfg)
     return cfg
+
+
+def _check_tls_keys(cfg: zenoh.Config) -> None:
+    """ConfigError unless every TLS private key file the config names is private and regular."""
+    try:
+        tls = json.loads(cfg.get_json("transport/link/tls"))
+    except (zenoh.ZError, ValueError):
+        return
+    for name in TLS_PRIVATE_KEYS:
+        path = tls.get(name) if isinstance(tls, dict) else None
+        if isinstance(path, str):
+            try:
+                read_private(path, MAX_TLS_KEY)
+            except KeyFileError as exc:
+                raise ConfigError(f"zenoh TLS {name}: {exc}") from None
 
 
 def open_session(cfg: zenoh.Config) -> zenoh.Session:
