@@ -287,6 +287,7 @@ def test_a_signed_node_lands_a_signed_plant_and_an_unsigned_plant_is_silent(key_
         assert "links are unsigned" in plant.stderr()
     assert node.returncode == 4, node.stderr[-2000:]
     assert json.loads(node.stdout.strip().splitlines()[-1])["exit_code"] == 4
+    assert "; signed frames refused: " in node.stderr and " unsigned (first: " in node.stderr  # and why
 
 
 @pytest.mark.integration
