@@ -7,7 +7,8 @@ in 10 us units since 2015-01-01 (6), and the first 6 bytes of
 Sending: pymavlink signs what we send (``MAVLink.signing``) but only adds one to the
 timestamp per frame; :func:`follow_clock`, called before every frame is packed, moves
 it up to the wall clock, so a sender's timestamps never decrease and are never behind
-the clock (a process that had run for a minute was otherwise "stale" to every new peer).
+the clock (with one more per frame, a process that has run a minute is "stale" to
+every new peer).
 
 Checking is done here, because pymavlink's own check records a stream's timestamp
 *before* it compares the signature, so one forged frame with a far-future timestamp
