@@ -6,8 +6,13 @@ Topology (the plant sends first; the node listens with pymavlink ``udpin``)::
     plant --(its offboard target)--> [vehicle side]  FaultyLink  [node side] --> node
     plant <--(learned source addr)-- [vehicle side]              [node side] <-- node
 
-``down`` is vehicle -> node, ``up`` is node -> vehicle. No MAVLink parsing: every
-datagram is forwarded (or not) whole. Each direction draws from its own random
+``down`` is vehicle -> node, ``up`` is node -> vehicle. Every datagram is forwarded
+(or not) whole, and only between the two ends: up, only datagrams from the node's
+address; down, only from the vehicle's. The vehicle's address is given, or learned
+once, from the first datagram that is valid MAVLink (parsed with pymavlink, CRC
+checked) of the vehicle's system id; before that, and from any other sender after,
+datagrams are dropped and counted as ``foreign`` (a forged "disarmed" heartbeat from
+another port once redirected the relay and crashed the vehicle). Each direction draws from its own random
 stream, a fixed number of draws per datagram received, so the fate of the n-th
 datagram of a direction depends only on the seed and n, not on timing or on the
 other direction.
@@ -32,6 +37,9 @@ from dataclasses import asdict, dataclass, field
 from statistics import NormalDist
 
 import numpy as np
+
+from mavguide.defaults import VEHICLE_SYSID
+from mavguide.mavlink.datagram import DatagramParser
 
 __all__ = ["Impairments", "DirectionCounters", "FaultyLink", "fate", "DRAWS_PER_DATAGRAM"]
 
@@ -136,6 +144,7 @@ class DirectionCounters:
     reordered: int = 0  # copies held back by the reordering delay
     overflow: int = 0  # copies dropped because the queue was full
     no_route: int = 0  # up datagrams before the plant's address was learned
+    foreign: int = 0  # from another sender than this direction's end; dropped, not in received
     delivered: int = 0
     send_errors: int = 0
     garbage: int = 0  # random datagrams injected
@@ -161,8 +170,8 @@ class FaultyLink:
 
     Parameters
     ----------
-    node : (host, port)
-        Where the node listens (its ``udpin`` address).
+    node : (ip, port)
+        Where the node listens (its ``udpin`` address); only datagrams from it go up.
     up, down : Impairments
         node -> vehicle and vehicle -> node.
     seed : int
@@ -172,13 +181,21 @@ class FaultyLink:
         must send to the vehicle side.
     max_queue : int
         Datagrams in flight at most.
+    vehicle : (ip, port), optional
+        The vehicle's address (the plant's offboard local port); default: learned.
+    vehicle_sysid : int
+        The system id whose valid MAVLink teaches the vehicle's address.
     """
 
     def __init__(self, node: Address, up: Impairments = Impairments(), down: Impairments = Impairments(),
                  seed: int = 0, vehicle_side: Address = ("127.0.0.1", 0), node_side: Address = ("127.0.0.1", 0),
-                 max_queue: int = 10_000):
+                 max_queue: int = 10_000, vehicle: Address | None = None, vehicle_sysid: int = VEHICLE_SYSID):
         if max_queue < 1:
             raise ValueError("max_queue must be >= 1")
+        if not 1 <= vehicle_sysid <= 255:
+            raise ValueError(f"vehicle_sysid must be in [1, 255], got {vehicle_sysid!r}")
+        self.vehicle_sysid = vehicle_sysid
+        self._parser = DatagramParser()
         self.node = node
         self.max_queue = max_queue
         streams = np.random.SeedSequence(seed).spawn(4)
@@ -194,7 +211,7 @@ class FaultyLink:
             raise
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
-        self._plant: Address | None = None  # learned from the plant's datagrams
+        self._plant: Address | None = vehicle  # given, or learned from the plant's first valid frame
         self._heap: list[tuple[float, int, str, bytes]] = []  # (due, seq, direction, data)
         self._seq = 0
         self._lock = threading.Lock()  # counters: written by the thread, read by stats()
@@ -280,13 +297,29 @@ class FaultyLink:
                 return
             except OSError:  # ICMP port unreachable from an earlier send
                 continue
-            if name == "down":
-                self._plant = addr
             d = self._dirs[name]
+            if not self._from_its_end(name, data, addr):
+                with self._lock:
+                    d.counters.foreign += 1
+                continue
             lag = _kernel_lag(ancillary)
             # Arrivals in queue order: the clock conversion's noise must not reorder them.
             d.last_arrival = max(time.monotonic() - lag, d.last_arrival)
             self._schedule(d, data, d.last_arrival, lag)
+
+    def _from_its_end(self, name: str, data: bytes, addr: Address) -> bool:
+        """Whether a datagram comes from the end it may come from (learning the vehicle's address once)."""
+        if name == "up":
+            return addr == self.node
+        if self._plant is None and self._teaches(data):
+            self._plant = addr
+        return addr == self._plant
+
+    def _teaches(self, data: bytes) -> bool:
+        """Whether a datagram is valid MAVLink, every frame of it from the vehicle's system."""
+        parsed = self._parser.parse(data)
+        return (parsed is not None and not parsed.unknown and bool(parsed.messages)
+                and all(m.get_srcSystem() == self.vehicle_sysid for m in parsed.messages))
 
     def _schedule(self, d: _Direction, data: bytes, now: float, lag: float = 0.0) -> None:
         """Decide the fate of a datagram that arrived at ``now`` (monotonic) and

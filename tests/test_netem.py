@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from scipy.stats import binom, poisson
 
+from mavguide.mavlink.dialect import mavlink
 from plant_sim.harness import REPO_ROOT, child_env
 from plant_sim.netem import DRAWS_PER_DATAGRAM, FaultyLink, Impairments, fate
 
@@ -69,7 +70,7 @@ class Ends:
         return got
 
     def prime(self, link: FaultyLink) -> None:
-        """One datagram down, so that the proxy learns the plant's address (up needs it)."""
+        """One datagram down through a proxy that already knows the plant's address."""
         self.plant.sendto(b"hello", link.vehicle_side_address)
         self.node.settimeout(1.0)
         assert self.node.recv(100) == b"hello"
@@ -110,7 +111,17 @@ def ends():
 
 
 def proxy(ends: Ends, **kw) -> FaultyLink:
+    """A proxy between ``ends`` that knows the plant's address (``vehicle=None``: it learns it)."""
+    kw.setdefault("vehicle", ends.plant.getsockname())
     return FaultyLink(ends.node.getsockname(), **kw)
+
+
+def heartbeat(sysid: int, armed: bool = True) -> bytes:
+    """An autopilot HEARTBEAT of ``sysid``, packed by pymavlink (armed or disarmed)."""
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return bytes(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_PX4, base_mode,
+                                                   6 << 16, mavlink.MAV_STATE_ACTIVE, 3).pack(mav))
 
 
 def binomial_interval(n: int, p: float) -> tuple[float, float]:
@@ -119,15 +130,52 @@ def binomial_interval(n: int, p: float) -> tuple[float, float]:
 
 # ---------------------------------------------------------------------- forwarding
 def test_forwards_both_ways_in_order_from_the_proxy_addresses(ends):
-    with proxy(ends) as link:
+    with proxy(ends, vehicle=None) as link:
+        ends.plant.sendto(heartbeat(1), link.vehicle_side_address)  # teaches the plant's address
+        ends.node.settimeout(1.0)
+        assert ends.node.recv(1000) == heartbeat(1)
         down = ends.exchange(link, "down", 50)
         assert [r[0] for r in down] == list(range(50))
         up = ends.exchange(link, "up", 50)
         assert [r[0] for r in up] == list(range(50))
         stats = link.stats()
     assert link.plant_address == ends.plant.getsockname()
-    assert stats["down"].received == stats["down"].delivered == 50
+    assert stats["down"].received == stats["down"].delivered == 51
     assert stats["up"].received == stats["up"].delivered == 50
+    assert stats["down"].foreign == stats["up"].foreign == 0
+
+
+def test_forgers_on_either_side_neither_redirect_nor_reach_through_the_relay(ends):
+    """Garbage, another system's frames and forged "disarmed" heartbeats of the vehicle's system, sent to
+    the proxy from other sockets before and after the real vehicle: the relay keeps to the real vehicle."""
+    forger = _socket()
+    try:
+        with proxy(ends, vehicle=None) as link, ends.receiving("down") as down, ends.receiving("up") as up:
+            garbage = [b"\xfd" + bytes(20), b"junk", heartbeat(1)[:-1] + b"\x00", heartbeat(7, armed=False)]
+            for data in garbage:  # before the vehicle: nobody learned
+                forger.sendto(data, link.vehicle_side_address)
+            ends.plant.sendto(heartbeat(7), link.vehicle_side_address)  # the real plant, another system first
+            time.sleep(0.1)
+            assert link.plant_address is None
+            ends.plant.sendto(heartbeat(1), link.vehicle_side_address)
+            time.sleep(0.1)
+            for _ in range(20):  # after: forged disarmed heartbeats of the vehicle's own system
+                forger.sendto(heartbeat(1, armed=False), link.vehicle_side_address)
+                forger.sendto(RECORD.pack(999, 0.0), link.node_side_address)  # and setpoints up
+            time.sleep(0.1)
+            ends.send(link, "up", 10)
+            ends.send(link, "down", 10)
+        stats = link.stats()
+        forger.settimeout(0.2)
+        with pytest.raises(TimeoutError):
+            forger.recv(1000)
+    finally:
+        forger.close()
+    assert link.plant_address == ends.plant.getsockname()
+    assert [r[0] for r in up] == list(range(10))  # every datagram up reached the real vehicle
+    assert [r[0] for r in down] == list(range(10))  # and only the vehicle's reached the node
+    assert stats["down"].foreign == len(garbage) + 1 + 20 and stats["up"].foreign == 20
+    assert stats["down"].received == 1 + 10 and stats["up"].received == 10
 
 
 def test_a_fixed_delay_keeps_the_order_of_bursts(ends):
@@ -149,7 +197,7 @@ def test_replies_reach_the_plant_from_the_vehicle_side_and_the_node_hears_the_no
 
 
 def test_up_before_the_plant_is_known_is_counted_not_sent(ends):
-    with proxy(ends) as link:
+    with proxy(ends, vehicle=None) as link:
         ends.send(link, "up", 5)
         time.sleep(0.1)
         stats = link.stats()["up"]
@@ -380,15 +428,15 @@ def test_cli_forwards_with_the_flags_per_direction_and_reports_counters_on_sigin
     try:
         ends.plant = _socket()
         ends.node.settimeout(0.2)
-        got, deadline = [], time.monotonic() + 2.0
+        got, deadline = [], time.monotonic() + 10.0
         while len(got) < 2 and time.monotonic() < deadline:  # the proxy needs a moment to bind
-            ends.plant.sendto(b"x", ("127.0.0.1", port))
+            ends.plant.sendto(heartbeat(1), ("127.0.0.1", port))
             try:
                 got.append(ends.node.recvfrom(100))
                 got.append(ends.node.recvfrom(100))
             except TimeoutError:
                 pass
-        assert [g[0] for g in got[:2]] == [b"x", b"x"]  # duplicated down
+        assert [g[0] for g in got[:2]] == [heartbeat(1)] * 2  # duplicated down
         ends.node.sendto(b"y", got[0][1])  # lost up
         time.sleep(0.1)
         proc.send_signal(signal.SIGINT)  # runs until a signal: then the counters

@@ -6,6 +6,11 @@ Each impairment flag sets both directions; its ``-up`` (node -> vehicle) and
 ``-down`` (vehicle -> node) forms override one. Times are wall-clock: a sim-time
 delay D at ``plant-sim --speedup K`` is ``--delay-ms D/K``.
 
+It relays only between the two ends: up, datagrams from ``--node``; down, from the
+vehicle, whose address is ``--vehicle`` or else learned once, from the first valid
+MAVLink datagram of ``--vehicle-sysid``. Datagrams from anyone else are dropped and
+counted (``foreign``).
+
 Runs until SIGINT/SIGTERM or ``--duration``; then prints the counters of both
 directions as one JSON line on stdout. Bad flags: one line on stderr, exit 2.
 """
@@ -19,7 +24,7 @@ import threading
 from dataclasses import asdict
 
 from mavguide.cli.common import ArgumentParser, fail, finite_float, float_range, host_port, int_range, seed_type
-from mavguide.defaults import OFFBOARD_PORT
+from mavguide.defaults import OFFBOARD_PORT, VEHICLE_SYSID
 from plant_sim.netem import FaultyLink, Impairments
 
 PROG = "mavguide link-proxy"
@@ -63,6 +68,11 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--vehicle-side", type=_bindable, default=("127.0.0.1", OFFBOARD_PORT), metavar="HOST:PORT",
                    help="where the vehicle sends (bound here; default 127.0.0.1:14540)")
     p.add_argument("--node", type=_bindable, required=True, metavar="HOST:PORT", help="where the node listens")
+    p.add_argument("--vehicle", type=host_port, default=None, metavar="HOST:PORT",
+                   help="the vehicle's own address (plant-sim --offboard-local-port); default: learned from "
+                        "its first valid MAVLink datagram")
+    p.add_argument("--vehicle-sysid", type=int_range(1, 255), default=VEHICLE_SYSID, metavar="N",
+                   help="system id of the vehicle whose frames teach its address (default %(default)s)")
     p.add_argument("--node-side", type=_bindable, default=("127.0.0.1", 0), metavar="HOST:PORT",
                    help="local address the node hears the proxy from (default 127.0.0.1:0, ephemeral)")
     for flag, (_, kind, text) in _PER_DIRECTION.items():
@@ -103,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         up, down = impairments(args, "up"), impairments(args, "down")
         link = FaultyLink(args.node, up=up, down=down, seed=args.seed, vehicle_side=args.vehicle_side,
-                          node_side=args.node_side, max_queue=args.max_queue)
+                          node_side=args.node_side, max_queue=args.max_queue, vehicle=args.vehicle,
+                          vehicle_sysid=args.vehicle_sysid)
     except ValueError as exc:
         return fail(PROG, str(exc))
     except OSError as exc:
@@ -120,7 +131,12 @@ def main(argv: list[str] | None = None) -> int:
             stop.wait(args.duration or None)
     finally:
         _on_signals(previous)
-    print(json.dumps({name: asdict(c) for name, c in link.stats().items()}), flush=True)
+    stats = link.stats()
+    foreign = stats["up"].foreign + stats["down"].foreign
+    if foreign and not args.quiet:
+        print(f"{PROG}: dropped {stats['down'].foreign} datagrams on the vehicle side not from the vehicle "
+              f"and {stats['up'].foreign} on the node side not from the node", file=sys.stderr)
+    print(json.dumps({name: asdict(c) for name, c in stats.items()}), flush=True)
     return 0
 
 
