@@ -91,6 +91,52 @@ def test_the_nodes_port_cannot_be_shared_with_so_reuseaddr():
         node.communicate(timeout=10)
 
 
+def _bridge(udp: int, tcp: int, tmp_path) -> subprocess.Popen:
+    """``mavguide bridge`` on ``udpin:127.0.0.1:udp``, its Zenoh session alone on ``tcp``."""
+    from mavguide.telemetry.config import isolated_config_dict
+
+    cfg = tmp_path / "bridge.json5"
+    cfg.write_text(json.dumps(isolated_config_dict(tcp, listen=True, connect=False)))
+    return subprocess.Popen([sys.executable, "-m", "mavguide", "bridge", "--mavlink", f"udpin:127.0.0.1:{udp}",
+                             "--zenoh-config", str(cfg)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=child_env())
+
+
+def test_the_bridges_port_cannot_be_shared_with_so_reuseaddr(tmp_path, tcp_port):
+    """Regression: the bridge's pymavlink udpin socket set SO_REUSEADDR; a second socket with it shared
+    the port and took 50 of 50 datagrams. The bridge's socket is ours: the second bind fails."""
+    port = free_udp_port()
+    bridge = _bridge(port, tcp_port, tmp_path)
+    thief = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        line = bridge.stderr.readline()  # printed once the link and the session are open
+        assert f"udpin:127.0.0.1:{port} -> mavguide/" in line, line + bridge.stderr.read()
+        thief.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        with pytest.raises(OSError):
+            thief.bind(("127.0.0.1", port))
+    finally:
+        thief.close()
+        bridge.terminate()
+        bridge.communicate(timeout=10)
+
+
+def test_a_bridge_whose_port_is_taken_says_so_and_exits_2(tmp_path, tcp_port):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # what let pymavlink's socket share it
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        bridge = _bridge(port, tcp_port, tmp_path)
+        try:
+            out, err = bridge.communicate(timeout=30)
+        finally:
+            if bridge.poll() is None:
+                bridge.kill()
+                bridge.communicate()
+    assert bridge.returncode == 2
+    assert err.strip().splitlines() == [f"mavguide bridge: error: cannot listen on udpin:127.0.0.1:{port}: "
+                                        "Address already in use"], err
+
+
 def attacker(ports: list[int], stop: threading.Event, count: list) -> None:
     """Every forged command of the issue, unsigned and signed with a wrong key, on both links,
     with setpoints echoing the newest frame (lockstep echo injection), until stopped."""

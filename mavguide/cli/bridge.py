@@ -1,9 +1,9 @@
 """``mavguide bridge``: publish any MAVLink link on Zenoh.
 
-Taps a pymavlink connection (plant_sim's ground-station link, a real autopilot,
-a MAVProxy output) and publishes, for one vehicle, the same keys as the
-guidance node: ``state``, ``event`` and every raw frame under
-``mavlink/<MESSAGE_NAME>``. The bridge only listens: it sends nothing on the link.
+Taps a MAVLink link (plant_sim's ground-station link, a real autopilot, a MAVProxy
+output; ``udpin:`` on a socket no other process can share) and publishes, for one
+vehicle, the same keys as the guidance node: ``state``, ``event`` and every raw frame
+under ``mavlink/<MESSAGE_NAME>``. The bridge only listens: it sends nothing on the link.
 """
 from __future__ import annotations
 
@@ -60,19 +60,19 @@ def main(argv: list[str]) -> int:
         tm = TelemetryPublisher(args.vehicle, build_config(zenoh_settings(args)), args.expect_loggers,
                                 args.wait_timeout, name=args.name, role="bridge")
         key = signing_key(args.signing_key)
-        conn = connect_mavlink(args.mavlink)
+        tap = connect_mavlink(args.mavlink)
     except (ConfigError, ValueError, UsageError) as exc:
         return fail(PROG, str(exc))
     try:
         with tm:
             print(f"{PROG}: {args.mavlink} -> mavguide/{args.vehicle}/**", file=sys.stderr, flush=True)
             check = None if key is None else SignatureCheck(SigningPolicy(key))
-            frames = run_bridge(conn, tm, LinkMonitor(sysid=args.sysid), stop, check)
+            frames = run_bridge(tap, tm, LinkMonitor(sysid=args.sysid), stop, check)
             stats = tm.stats
     except ConfigError as exc:
         return fail(PROG, str(exc))
     finally:
-        conn.close()
-    print(f"{PROG}: {frames} frames, {stats.delivered} messages delivered, "
+        tap.close()
+    print(f"{PROG}: {frames} frames, {tap.malformed} malformed dropped, {stats.delivered} messages delivered, "
           f"queue high-water mark {stats.high_water_mark}", file=sys.stderr)
     return 0

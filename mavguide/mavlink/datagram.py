@@ -17,10 +17,12 @@ __all__ = ["Parsed", "DatagramParser"]
 
 @dataclass(frozen=True)
 class Parsed:
-    """The frames of one datagram: the messages of our dialect, and how many were unknown to it."""
+    """The frames of one datagram: the messages of our dialect, how many were unknown to it, and
+    every frame in order (those of another dialect as pymavlink's ``UNKNOWN_<id>``)."""
 
     messages: list[Any]
     unknown: int
+    frames: list[Any]
 
 
 class DatagramParser:
@@ -42,4 +44,4 @@ class DatagramParser:
         if not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
             return None
         known = [m for m in msgs if not isinstance(m, mavlink.MAVLink_unknown)]
-        return Parsed(known, len(msgs) - len(known))
+        return Parsed(known, len(msgs) - len(known), msgs)

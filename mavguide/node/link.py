@@ -16,27 +16,18 @@ parser carries bytes across datagrams (random bytes made it read a false
 """
 from __future__ import annotations
 
-import select
-import socket
 from dataclasses import dataclass, field
 from typing import Any
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink as mavlink2
 from mavguide.mavlink.signing import NOTHING_UNSIGNED, SignatureCheck, SigningPolicy, sign_outgoing
+from mavguide.mavlink.udp import Address, bind_udp, parse_endpoint, receive_datagrams
 
-__all__ = ["LinkError", "Received", "LinkCounters", "NodeLink", "parse_endpoint"]
+__all__ = ["Received", "LinkCounters", "NodeLink"]
 
-Address = tuple[str, int]
-
-MAX_DATAGRAM = 65535
 MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
-MAX_BURST = 256  # datagrams read per call, so a flood cannot starve the caller
 NODE_LINK_ID = 2  # the signing link id of the node's frames (the plant's links are 0 and 1)
-
-
-class LinkError(Exception):
-    """The endpoint cannot be used (bad URL, port in use)."""
 
 
 @dataclass(frozen=True)
@@ -62,20 +53,6 @@ class LinkCounters:
     foreign: int = 0  # messages from another system, component or address
     send_errors: int = 0
     refused: int = 0  # messages refused unsigned, forged, replayed or stale (signing on)
-
-
-def parse_endpoint(url: str) -> tuple[str, Address]:
-    """``udpin:HOST:PORT`` (listen) or ``udpout:HOST:PORT`` (send there) -> (kind, address)."""
-    kind, _, rest = url.partition(":")
-    host, sep, port = rest.rpartition(":")
-    if kind not in ("udpin", "udpout", "udp") or not sep or not host or not port.isdigit() \
-            or not 0 < int(port) < 65536:
-        raise LinkError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
-    try:
-        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
-    except OSError:
-        raise LinkError(f"cannot resolve host {host!r} in {url!r}") from None
-    return ("udpin" if kind == "udp" else kind), (str(info[0][4][0]), int(port))
 
 
 def _local_for(host: str) -> str:
@@ -125,13 +102,7 @@ class NodeLink:
     def __post_init__(self) -> None:
         kind, addr = parse_endpoint(self.url)
         self._peer: Address | None = addr if kind == "udpout" else None
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.bind(addr if kind == "udpin" else (_local_for(addr[0]), 0))
-        except OSError as exc:
-            self.sock.close()
-            raise LinkError(f"cannot listen on {self.url}: {exc.strerror}") from None
-        self.sock.setblocking(False)
+        self.sock = bind_udp(addr if kind == "udpin" else (_local_for(addr[0]), 0), self.url)
         self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
         self._parser = DatagramParser()
         self._check = None
@@ -172,17 +143,8 @@ class NodeLink:
     # ------------------------------------------------------------------ receiving
     def receive(self, timeout: float) -> list[Received]:
         """The messages that arrived within ``timeout`` s (all pending ones, at least one wait)."""
-        ready, _, _ = select.select([self.sock], [], [], max(timeout, 0.0))
-        if not ready:
-            return []
         out: list[Received] = []
-        for _ in range(MAX_BURST):
-            try:
-                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-            except BlockingIOError:
-                break
-            except OSError:  # ICMP port unreachable from a previous send, etc.
-                continue
+        for data, addr in receive_datagrams(self.sock, timeout):
             for msg in self._parse(data):
                 accepted = self._accept(msg, addr)
                 if accepted is not None:

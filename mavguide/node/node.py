@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from mavguide.guidance.closed_loop import ClosedLoopGuidance
+from mavguide.mavlink.udp import LinkError
 from mavguide.mavlink.vocabulary import (
     FRAME_LOCAL_NED,
     MAV_AUTOPILOT_INVALID,
@@ -42,7 +43,7 @@ from mavguide.node.config import (
     NodeConfig,
     NodeError,
 )
-from mavguide.node.link import LinkError, NodeLink, Received
+from mavguide.node.link import NodeLink, Received
 from mavguide.node.view import VehicleView
 
 __all__ = ["GuidanceNode", "open_link"]
