@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import struct
 import subprocess
@@ -11,10 +12,12 @@ from pathlib import Path
 
 import pytest
 from test_telemetry import ENV, MAVGUIDE, free_port
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from mavguide.defaults import DEMO_R0, DEMO_V0
-from mavguide.telemetry.config import isolated_config_dict
+from mavguide.telemetry.config import isolated_config, isolated_config_dict
+from mavguide.telemetry.publisher import TelemetryPublisher
 from plant_sim.harness import free_port as harness_free_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,7 +113,8 @@ def test_bad_flags_give_one_line_and_exit_2(tmp_path):
     busy.bind(("127.0.0.1", 0))
     busy.listen()
     try:
-        for args in (["--port", "70000"], ["--bogus"], ["--key", "a/**/**"],
+        for args in (["--port", "70000"], ["--bogus"], ["--key", "a/**/**"], ["--allow-origin", "https://a.b/c"],
+                     ["--allow-origin", "null"],
                      ["--zenoh-config", "/nonexistent.json5"], ["--port", str(busy.getsockname()[1])]):
             out = subprocess.run([*MAVGUIDE, "foxglove", *args], capture_output=True, text=True, timeout=30,
                                  env=ENV, cwd=ROOT)
@@ -118,3 +122,52 @@ def test_bad_flags_give_one_line_and_exit_2(tmp_path):
             assert "Traceback" not in out.stderr
     finally:
         busy.close()
+
+
+def _advertised(url: str, origin: str | None, tm: TelemetryPublisher) -> set[str]:
+    """The topics advertised to a client sending ``origin``, publishing states until one is."""
+    with connect(url, subprotocols=SUBPROTOCOLS, origin=origin, open_timeout=10) as ws:
+        assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            tm.state({"t": 0.0, "pos_enu": [1.0, 2.0, 3.0]})
+            try:
+                message = json.loads(ws.recv(timeout=0.2))
+            except TimeoutError:
+                continue
+            if message["op"] == "advertise":
+                return {c["topic"] for c in message["channels"]}
+    return set()
+
+
+@pytest.mark.timeout(120)
+def test_a_browser_page_of_another_site_cannot_read_the_telemetry(tmp_path):
+    """Regression: the server checked no Origin, so any web page open in a browser on the machine read the
+    telemetry over a cross-site WebSocket. Now only no Origin, this machine's pages and --allow-origin."""
+    zport, wsport = free_port(), free_port()
+    cfg = tmp_path / "server.json5"
+    cfg.write_text(json.dumps(isolated_config_dict(zport, listen=True, connect=False)))
+    server = start(["foxglove", "--port", str(wsport), "--zenoh-config", str(cfg),
+                    "--allow-origin", "https://App.Foxglove.dev/"], tmp_path / "server.err",
+                   stdout=subprocess.PIPE, text=True)
+    url = f"ws://127.0.0.1:{wsport}"
+    try:
+        wait_for_text(tmp_path / "server.err", "serving", server)
+        with TelemetryPublisher("rocket1", isolated_config(zport, listen=False, connect=True)) as tm:
+            for foreign in ("https://evil.example", "http://localhost.evil.example", "null",
+                            "https://app.foxglove.dev.evil.example"):
+                with pytest.raises(InvalidStatus) as refused:
+                    connect(url, subprotocols=SUBPROTOCOLS, origin=foreign, open_timeout=10)
+                assert refused.value.response.status_code == 403
+            for origin in (None, "http://localhost:3000", "http://127.0.0.1", "http://[::1]:8080",
+                           "https://app.foxglove.dev"):
+                assert "mavguide/rocket1/state" in _advertised(url, origin, tm), origin
+        server.send_signal(signal.SIGINT)
+        out, _ = server.communicate(timeout=30)
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.wait(10)
+    assert server.returncode == 0, (tmp_path / "server.err").read_text()
+    stats = json.loads(out.strip().splitlines()[-1])
+    assert stats["origins_refused"] == 4 and stats["viewers"] == 5

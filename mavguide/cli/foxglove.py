@@ -3,9 +3,14 @@
 Open Foxglove (desktop or https://app.foxglove.dev), "Open connection", Foxglove
 WebSocket, ``ws://localhost:8765``: the channels are those of ``mavguide log``'s
 MCAP file (see ``docs/telemetry.md``).  At exit it prints a JSON summary on stdout.
+
+A browser page of another site is refused (its Origin header): only clients that
+send none (Foxglove desktop, scripts), pages of this machine (localhost,
+127.0.0.1, [::1]) and the ``--allow-origin`` origins connect.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import threading
@@ -33,8 +38,20 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--queue", type=int_range(16, 1 << 22), default=65536, metavar="N",
                         help="samples held while the viewer is behind, in [16, 4194304]; beyond "
                              "it the oldest are dropped, the flight is never slowed (default: %(default)s)")
+    parser.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="ORIGIN",
+                        help="also let browser pages of ORIGIN connect, e.g. https://app.foxglove.dev "
+                             "(repeatable; default: only localhost, 127.0.0.1, [::1] and non-browser clients)")
     add_zenoh_arguments(parser)
     return parser
+
+
+def _origin(text: str) -> str:
+    from mavguide.telemetry.origin import normalize_origin
+
+    try:
+        return normalize_origin(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(argv: list[str]) -> int:
@@ -42,7 +59,8 @@ def main(argv: list[str]) -> int:
     from mavguide.telemetry.live import LiveOptions, run_live
 
     args = build_parser().parse_args(argv)
-    options = LiveOptions(key=args.key, host=args.host, port=args.port, capacity=args.queue)
+    options = LiveOptions(key=args.key, host=args.host, port=args.port, capacity=args.queue,
+                          allow_origins=frozenset(args.allow_origin))
     stop = threading.Event()
     install_stop_handlers(stop)
     try:

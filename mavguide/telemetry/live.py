@@ -8,6 +8,10 @@ connected to ``ws://localhost:8765`` shows the landing as it flies.
 A viewer must never slow the flight: unlike the loggers, the subscriber uses a
 ring channel (when the viewer falls behind, the oldest samples are dropped and
 counted), and it is not announced as a logger (publishers do not wait for it).
+
+Viewers connect through :class:`~mavguide.telemetry.origin.OriginGate`, which refuses
+a browser page of another site (its ``Origin`` header); the SDK's server behind it
+listens on loopback over TLS that only the gate trusts.
 """
 from __future__ import annotations
 
@@ -23,6 +27,8 @@ import mavguide.telemetry.keys as keys
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.decode import MavlinkDecoder, dumps, loads
 from mavguide.telemetry.mcap_log import sequence_of
+from mavguide.telemetry.origin import OriginGate
+from mavguide.telemetry.tls import loopback_certificate
 from mavguide.telemetry.view import Channel, TelemetryView
 
 __all__ = ["LiveOptions", "LiveStats", "run_live"]
@@ -42,21 +48,27 @@ class LiveOptions:
         Where the WebSocket server listens (``ws://host:port``).
     capacity : int
         Samples the ring channel holds; the oldest go first when the viewer is behind.
+    allow_origins : frozenset of str
+        Browser origins (``scheme://host[:port]``, normalized) let in besides this machine's.
     """
 
     key: str = "mavguide/**"
     host: str = "127.0.0.1"
     port: int = 8765
     capacity: int = 65536
+    allow_origins: frozenset[str] = frozenset()
 
 
 @dataclass
 class LiveStats:
-    """What a live server forwarded: ``samples`` received, ``messages`` logged on channels."""
+    """What a live server forwarded: ``samples`` received, ``messages`` logged on channels;
+    viewers let in and refused for their Origin."""
 
     samples: int = 0
     messages: int = 0
     undecodable: int = 0
+    viewers: int = 0
+    origins_refused: int = 0
 
 
 class _Sink:
@@ -120,10 +132,17 @@ def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
     except zenoh.ZError as exc:
         raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
     context = foxglove.Context()
+    ca, cert, private_key = loopback_certificate()
     try:
-        server = foxglove.start_server(name="mavguide", host=options.host, port=options.port, context=context)
-    except Exception as exc:  # the SDK raises its own error type (address in use, bad host)
-        raise ConfigError(f"cannot serve on {options.host}:{options.port}: {exc}") from None
+        server = foxglove.start_server(name="mavguide", host="127.0.0.1", port=0, context=context,
+                                       tls_cert=cert, tls_key=private_key)
+    except Exception as exc:  # the SDK raises its own error type
+        raise ConfigError(f"cannot start the Foxglove server: {exc}") from None
+    try:
+        gate = OriginGate(options.host, options.port, server.port, ca, options.allow_origins).start()
+    except OSError as exc:
+        server.stop()
+        raise ConfigError(f"cannot serve on {options.host}:{options.port}: {exc.strerror or exc}") from None
     stats = LiveStats()
     try:
         session = open_session(config)
@@ -132,7 +151,7 @@ def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
             view = TelemetryView(_Sink(context, stats).emit)
             mav = MavlinkDecoder()
             if on_ready is not None:
-                on_ready(f"ws://{options.host}:{server.port}")
+                on_ready(f"ws://{options.host}:{gate.port}")
             while not stop.is_set():
                 sample = sub.handler.try_recv()
                 if sample is None:
@@ -143,5 +162,7 @@ def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
         finally:
             session.close()
     finally:
+        gate.stop()
         server.stop()
+        stats.viewers, stats.origins_refused = gate.accepted, gate.refused
     return stats

@@ -146,3 +146,11 @@ def write_certificates(folder: str | Path, names: list[str], hosts: list[str], *
                                                     hosts if name == router else None), overwrite)
                     for name in parties}
     return Issued(ca[0], ca[1], certificates)
+
+
+def loopback_certificate() -> tuple[bytes, bytes, bytes]:
+    """A throwaway CA and a server certificate for 127.0.0.1 signed by it, valid one day, in memory:
+    (CA certificate, server certificate, server key in PKCS#8), PEM. For a TLS hop inside one process."""
+    ca_cert, ca_key = _issue("mavguide loopback", None, 1)
+    cert, key = _issue("127.0.0.1", (ca_cert.subject, ca_key), 1, hosts=["127.0.0.1"])
+    return _pem(ca_cert), _pem(cert), _key_pem(key)
