@@ -507,6 +507,63 @@ def test_default_config_peers_meet_at_the_rendezvous(procs, tmp_path):
     for proc, out in zip(loggers, outs, strict=True):
         stop(proc)
         assert seqs(jsonl(out), "pub") == list(range(500))
+        assert "rendezvous" not in proc.err_path.read_text()  # one owns it, the other reaches it
+
+
+@pytest.fixture
+def plain_listener():
+    """Another program (not Zenoh) listening on a TCP port: (its port, its process)."""
+    code = ("import socket, sys, time\ns = socket.socket()\ns.bind(('127.0.0.1', 0))\ns.listen()\n"
+            "print(s.getsockname()[1], flush=True)\ntime.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        yield int(proc.stdout.readline()), proc
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.mark.timeout(60)
+def test_a_plain_tcp_listener_on_the_rendezvous_is_reported(plain_listener, caplog):
+    """Regression: with another program on the rendezvous port nobody met anybody and nothing was ever
+    logged, without a word. Now the session says so within RENDEZVOUS_WAIT, and a publisher waiting
+    for loggers names the cause."""
+    from mavguide.telemetry.config import RENDEZVOUS_WAIT, default_config, open_session
+
+    port, _ = plain_listener
+    endpoint = f"tcp/127.0.0.1:{port}"
+    opened = time.monotonic()
+    session = open_session(default_config(port))
+    try:
+        while not any(endpoint in r.getMessage() for r in caplog.records):
+            assert time.monotonic() - opened < RENDEZVOUS_WAIT + 2.0, caplog.text
+            time.sleep(0.05)
+        print(f"rendezvous warning after {time.monotonic() - opened:.2f} s")
+    finally:
+        session.close()
+    assert "held by another program that is not a Zenoh peer" in caplog.text
+    tm = TelemetryPublisher("rocket1", default_config(port), expect_loggers=1, wait_timeout=1.0)
+    try:
+        assert tm.open() is False
+        assert tm.loggers_problem is not None and endpoint in tm.loggers_problem
+    finally:
+        tm.close()
+
+
+@pytest.mark.timeout(60)
+def test_a_bridge_expecting_loggers_names_the_unreachable_rendezvous(procs, plain_listener):
+    port, _ = plain_listener
+    cfg = procs.zenoh_file(default_config_dict(port), "bridge")
+    bridge = procs.start("bridge", "--mavlink", f"udpin:127.0.0.1:{udp_port()}", "--expect-loggers", "1",
+                         "--wait-timeout", "1", "--zenoh-config", cfg, name="bridge")
+    deadline = time.monotonic() + 40
+    while "publishing anyway" not in bridge.err_path.read_text():
+        assert bridge.poll() is None and time.monotonic() < deadline, bridge.err_path.read_text()
+        time.sleep(0.1)
+    stop(bridge, signal.SIGTERM)
+    lines = bridge.err_path.read_text().splitlines()
+    waited = [line for line in lines if "publishing anyway" in line]
+    assert f"tcp/127.0.0.1:{port} is held by another program" in waited[0], lines
 
 
 @pytest.mark.timeout(60)

@@ -223,8 +223,9 @@ def _open_publisher(args):
     publisher = TelemetryPublisher(args.vehicle, build_config(zenoh_settings(args)),
                                    expect_loggers=args.expect_loggers, wait_timeout=args.logger_timeout)
     if not publisher.open():
+        cause = f" ({publisher.loggers_problem})" if publisher.loggers_problem else ""
         print(f"{PROG}: warning: {args.expect_loggers} logger(s) expected, not seen within "
-              f"{args.logger_timeout:g} s; flying anyway", file=sys.stderr)
+              f"{args.logger_timeout:g} s; flying anyway{cause}", file=sys.stderr)
     return publisher
 
 

@@ -9,6 +9,11 @@ When the owner exits, the others keep their direct links and retry the
 rendezvous, so the next process to start owns it again.  Multicast scouting is
 off: nothing is announced on the network.
 
+A process that can neither own nor reach the rendezvous (another program, not a
+Zenoh peer, holds the port) meets nobody, and nothing it publishes is logged: it says
+so on stderr within :data:`RENDEZVOUS_WAIT` seconds of opening its session
+(:func:`rendezvous_problem`), and a publisher waiting for loggers names that cause.
+
 To span machines, pass a json5 file (``--zenoh-config``) or the ``--zenoh-mode`` /
 ``--zenoh-connect`` / ``--zenoh-listen`` shortcuts, typically ``--zenoh-mode client
 --zenoh-connect tcp/ROUTER_HOST:7447`` with ``mavguide router`` (or zenohd) on the
@@ -17,7 +22,11 @@ router host.
 from __future__ import annotations
 
 import json
+import logging
+import os
 import re
+import threading
+import time
 from dataclasses import dataclass, field
 
 import zenoh
@@ -28,6 +37,10 @@ from mavguide.defaults import ZENOH_RENDEZVOUS_PORT
 #: so that a local ``mavguide router`` can still bind it).
 RENDEZVOUS_PORT = ZENOH_RENDEZVOUS_PORT
 MODES = ("peer", "client", "router")
+#: Seconds a session of the embedded default has to own or reach the rendezvous before it warns.
+RENDEZVOUS_WAIT = 3.0
+
+log = logging.getLogger(__name__)
 
 
 class ConfigError(ValueError):
@@ -168,8 +181,100 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
 
 
 def open_session(cfg: zenoh.Config) -> zenoh.Session:
-    """Open a session, turning Zenoh's error into a one-line :class:`ConfigError`."""
+    """Open a session, turning Zenoh's error into a one-line :class:`ConfigError`.
+
+    With a rendezvous (:func:`rendezvous_of`), a thread checks it once within
+    :data:`RENDEZVOUS_WAIT` s and logs a warning if this session can neither own nor reach it.
+    """
     try:
-        return zenoh.open(cfg)
+        session = zenoh.open(cfg)
     except zenoh.ZError as exc:
         raise ConfigError(f"cannot open zenoh session: {zenoh_error_text(exc)}") from None
+    endpoint = rendezvous_of(cfg)
+    if endpoint is not None:
+        threading.Thread(target=_watch_rendezvous, args=(session, endpoint), name="zenoh-rendezvous",
+                         daemon=True).start()
+    return session
+
+
+def rendezvous_of(cfg: zenoh.Config) -> str | None:
+    """The loopback endpoint a configuration both listens on and connects to (the embedded
+    default's rendezvous), or None."""
+    try:
+        listen, connect = (json.loads(cfg.get_json(f"{kind}/endpoints")) for kind in ("listen", "connect"))
+    except (zenoh.ZError, ValueError):
+        return None
+    if not isinstance(listen, list) or not isinstance(connect, list):
+        return None
+    both = [e for e in connect if e in listen and re.fullmatch(r"tcp/127\.0\.0\.1:[1-9]\d*", str(e))]
+    return str(both[0]) if both else None
+
+
+def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
+    """Why this session can neither own nor reach the rendezvous ``endpoint``, or None if it can
+    (it holds the port, or has a link to some peer or router) or this cannot be told (no /proc)."""
+    try:
+        if session.info.links():
+            return None
+    except zenoh.ZError:  # closed meanwhile
+        return None
+    port = int(endpoint.rsplit(":", 1)[1])
+    try:
+        owner = _tcp_listener(port)
+    except OSError:
+        return None
+    if owner == "self":
+        return None
+    if owner == "other":
+        return (f"zenoh rendezvous {endpoint} is held by another program that is not a Zenoh peer: this process "
+                f"meets no other, and nothing it publishes is logged")
+    return f"zenoh rendezvous {endpoint}: nothing listens there and this process could not: it meets no other"
+
+
+def _watch_rendezvous(session: zenoh.Session, endpoint: str) -> None:
+    deadline = time.monotonic() + RENDEZVOUS_WAIT
+    while True:
+        problem = rendezvous_problem(session, endpoint)
+        if problem is None or time.monotonic() >= deadline:
+            break
+        time.sleep(0.1)
+    if problem is not None:
+        log.warning("warning: %s", problem)
+
+
+_LOOPBACK_OR_ANY = {"0100007F", "00000000", "00000000000000000000000000000000",
+                    "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
+
+
+def _tcp_listener(port: int) -> str | None:
+    """Who listens on TCP ``port`` of loopback: ``"self"`` (this process), ``"other"`` or None.
+
+    Read from Linux's /proc (socket inodes of the listeners, and of this process's descriptors).
+
+    Raises
+    ------
+    OSError
+        No /proc/net/tcp to read.
+    """
+    listeners = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            with open(table) as f:
+                rows = [line.split() for line in f.readlines()[1:]]
+        except FileNotFoundError:
+            if table.endswith("6"):
+                continue
+            raise
+        for row in rows:
+            address, _, hex_port = row[1].partition(":")
+            if row[3] == "0A" and int(hex_port, 16) == port and address in _LOOPBACK_OR_ANY:
+                listeners.add(row[9])
+    if not listeners:
+        return None
+    ours = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            ours.add(os.readlink(f"/proc/self/fd/{fd}").removeprefix("socket:[").removesuffix("]"))
+        except OSError:
+            continue
+    return "self" if listeners & ours else "other"

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import zenoh
 
 import mavguide.telemetry.keys as keys
-from mavguide.telemetry.config import open_session
+from mavguide.telemetry.config import open_session, rendezvous_of, rendezvous_problem
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +123,8 @@ class TelemetryPublisher:
         self.expect_loggers = int(expect_loggers)
         self.wait_timeout = float(wait_timeout)
         self.loggers_ready: bool | None = None
+        #: Why the expected loggers were not met, when it is known (a rendezvous nobody can reach).
+        self.loggers_problem: str | None = None
         self._config = config
         self._session: zenoh.Session | None = None
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -172,8 +174,11 @@ class TelemetryPublisher:
         if self.expect_loggers > 0:
             self.loggers_ready = self.wait_for_loggers(self.expect_loggers, self.wait_timeout)
             if not self.loggers_ready:
-                log.warning("%s: %d of %d expected loggers after %.1f s; publishing anyway",
-                            self.name, len(self.loggers()), self.expect_loggers, self.wait_timeout)
+                endpoint = rendezvous_of(self._config)
+                self.loggers_problem = None if endpoint is None else rendezvous_problem(self._session, endpoint)
+                log.warning("%s: %d of %d expected loggers after %.1f s; publishing anyway%s",
+                            self.name, len(self.loggers()), self.expect_loggers, self.wait_timeout,
+                            f" ({self.loggers_problem})" if self.loggers_problem else "")
         return self.loggers_ready
 
     def close(self, timeout: float = 5.0) -> None:
