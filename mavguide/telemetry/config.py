@@ -214,9 +214,9 @@ def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
     """Why this session can neither own nor reach the rendezvous ``endpoint``, or None if it can
     (it holds the port, or has a link to some peer or router) or this cannot be told (no /proc)."""
     try:
-        if session.info.links():
+        if session.is_closed() or session.info.links():
             return None
-    except zenoh.ZError:  # closed meanwhile
+    except zenoh.ZError:  # closing meanwhile
         return None
     port = int(endpoint.rsplit(":", 1)[1])
     try:
@@ -238,7 +238,7 @@ def _watch_rendezvous(session: zenoh.Session, endpoint: str) -> None:
         if problem is None or time.monotonic() >= deadline:
             break
         time.sleep(0.1)
-    if problem is not None:
+    if problem is not None and not session.is_closed():
         log.warning("warning: %s", problem)
 
 
