@@ -196,6 +196,21 @@ def test_replies_reach_the_plant_from_the_vehicle_side_and_the_node_hears_the_no
         assert data == b"pong" and heard_from == link.vehicle_side_address
 
 
+def test_a_given_vehicle_address_is_kept_even_from_a_forger_who_speaks_first(ends):
+    forger = _socket()
+    try:
+        with proxy(ends) as link, ends.receiving("down") as down:
+            for _ in range(5):
+                forger.sendto(heartbeat(1, armed=False), link.vehicle_side_address)
+            time.sleep(0.05)
+            ends.send(link, "down", 5)
+        stats = link.stats()["down"]
+    finally:
+        forger.close()
+    assert link.plant_address == ends.plant.getsockname()
+    assert [r[0] for r in down] == list(range(5)) and stats.foreign == 5 and stats.received == 5
+
+
 def test_up_before_the_plant_is_known_is_counted_not_sent(ends):
     with proxy(ends, vehicle=None) as link:
         ends.send(link, "up", 5)
