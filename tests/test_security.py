@@ -3,6 +3,7 @@ socket of ours can be shared (real plant and node processes)."""
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -89,6 +90,62 @@ def test_the_nodes_port_cannot_be_shared_with_so_reuseaddr():
         thief.close()
         node.terminate()
         node.communicate(timeout=10)
+
+
+def forged_disarmed(port: int, stop: threading.Event, sent: list) -> None:
+    """Bursts of forged "disarmed" heartbeats of the vehicle's system (1) from another socket, every 20 ms."""
+    from mavguide.mavlink.dialect import mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_PX4,
+                                              mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6 << 16,
+                                              mavlink.MAV_STATE_ACTIVE, 3).pack(mav)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        while not stop.is_set():
+            for _ in range(20):
+                sock.sendto(frame, ("127.0.0.1", port))
+                sent.append(1)
+            time.sleep(0.02)
+
+
+def test_forged_disarmed_heartbeats_at_the_link_proxy_do_not_take_over_the_relay():
+    """Regression: link-proxy learned the vehicle's address from every datagram on its vehicle side; a burst
+    of forged "disarmed" heartbeats from another port redirected the relay and the vehicle crashed. It now
+    learns the vehicle once, from valid MAVLink of its system, and drops the forger's datagrams."""
+    node_port = free_udp_port()
+    with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0]) as plant:
+        proxy = subprocess.Popen([sys.executable, "-m", "mavguide", "link-proxy", "--vehicle-side",
+                                  f"127.0.0.1:{plant.offboard_port}", "--node", f"127.0.0.1:{node_port}"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
+        node = subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--mavlink", f"udpin:127.0.0.1:{node_port}",
+                                 "--json", "--no-telemetry"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, env=child_env())
+        stop, sent = threading.Event(), []
+        thread = threading.Thread(target=forged_disarmed, args=(plant.offboard_port, stop, sent))
+        try:
+            deadline = time.monotonic() + 90
+            while "Scenario started" not in plant.stderr() and time.monotonic() < deadline and node.poll() is None:
+                time.sleep(0.05)
+            thread.start()
+            out, err = node.communicate(timeout=120)
+        finally:
+            stop.set()
+            if thread.is_alive():
+                thread.join()
+            proxy.send_signal(signal.SIGINT)
+            proxy_out, proxy_err = proxy.communicate(timeout=20)
+            for proc in (node, proxy):
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        assert node.returncode == 0, err[-2000:]
+        plant.proc.wait(timeout=15)
+        touchdown = json.loads(plant.stdout().strip().splitlines()[-1])
+    assert len(sent) > 100  # the forger was at it
+    assert touchdown["eps_r"] < 1e-2 and touchdown["eps_v"] < 2e-2
+    counters = json.loads(proxy_out.strip().splitlines()[-1])
+    assert 0.9 * len(sent) <= counters["down"]["foreign"] <= len(sent), (counters, len(sent))  # the last in flight
+    assert "datagrams on the vehicle side not from the vehicle" in proxy_err
 
 
 def _bridge(udp: int, tcp: int, tmp_path) -> subprocess.Popen:
