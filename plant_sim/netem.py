@@ -11,8 +11,8 @@ Topology (the plant sends first; the node listens with pymavlink ``udpin``)::
 address; down, only from the vehicle's. The vehicle's address is given, or learned
 once, from the first datagram that is valid MAVLink (parsed with pymavlink, CRC
 checked) of the vehicle's system id; before that, and from any other sender after,
-datagrams are dropped and counted as ``foreign`` (a forged "disarmed" heartbeat from
-another port once redirected the relay and crashed the vehicle). Each direction draws from its own random
+datagrams are dropped and counted as ``foreign``, so a forger on another port can
+neither redirect the relay nor reach through it. Each direction draws from its own random
 stream, a fixed number of draws per datagram received, so the fate of the n-th
 datagram of a direction depends only on the seed and n, not on timing or on the
 other direction.

@@ -1,8 +1,8 @@
 """The project's UDP sockets for MAVLink: endpoints, binding, bounded reads.
 
-Why not pymavlink's ``udpin``: it sets SO_REUSEADDR, so another process can bind the
-same port and take the datagrams (it took 50 of 50 from the bridge). A socket bound
-here sets no such option: while it is open the port is this process's alone, and a
+Why not pymavlink's ``udpin``: it sets SO_REUSEADDR, so another process that sets it
+too can bind the same port and take the datagrams. A socket bound here sets no such
+option: while it is open the port is this process's alone, and a
 second bind fails with "address in use".
 """
 from __future__ import annotations
