@@ -5,6 +5,8 @@
 - :mod:`~mavguide.mavlink.vocabulary`: the shared constants, built from the dialect's names;
 - :mod:`~mavguide.mavlink.px4_modes`: PX4's custom_mode codec and mode tables;
 - :mod:`~mavguide.mavlink.monitor`: :class:`LinkMonitor`, vehicle state and events from a link;
+- :mod:`~mavguide.mavlink.datagram`: one datagram, one parse; :mod:`~mavguide.mavlink.udp`: the
+  UDP sockets (endpoints, a bind without SO_REUSEADDR, bounded reads);
 - :mod:`~mavguide.mavlink.protocol_version`: PROTOCOL_VERSION (300), which pymavlink's ``common``
   lacks; importing this package registers it with the dialect.
 """

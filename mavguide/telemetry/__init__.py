@@ -8,7 +8,8 @@ See ``docs/telemetry.md`` for the key layout, the schemas and deployment.
 - :mod:`~mavguide.telemetry.logger`: the engine of ``mavguide log`` (its files:
   :mod:`~mavguide.telemetry.writer`; its MCAP: :mod:`~mavguide.telemetry.mcap_log`, written
   by :mod:`~mavguide.telemetry.mcap_follow`, channels from :mod:`~mavguide.telemetry.view`);
-- :mod:`~mavguide.telemetry.live`: the engine of ``mavguide foxglove`` (the same channels, live);
+- :mod:`~mavguide.telemetry.live`: the engine of ``mavguide foxglove`` (the same channels, live),
+  behind the Origin check of :mod:`~mavguide.telemetry.origin`;
 - :mod:`~mavguide.telemetry.bridge`: the engine of ``mavguide bridge``;
 - :mod:`~mavguide.telemetry.router`: the configuration of ``mavguide router``.
 """
