@@ -20,8 +20,6 @@ parser carries bytes across datagrams (random bytes made it read a false
 """
 from __future__ import annotations
 
-import select
-import socket
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,14 +33,11 @@ from mavguide.mavlink.signing import (
     follow_clock,
     sign_outgoing,
 )
+from mavguide.mavlink.udp import Address, bind_udp, parse_endpoint, receive_datagrams
 
-__all__ = ["LinkError", "Received", "LinkCounters", "NodeLink", "parse_endpoint"]
+__all__ = ["Received", "LinkCounters", "NodeLink"]
 
-Address = tuple[str, int]
-
-MAX_DATAGRAM = 65535
 MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
-MAX_BURST = 256  # datagrams read per call, so a flood cannot starve the caller
 NODE_LINK_ID = 2  # the signing link id of the node's frames (the plant's links are 0 and 1)
 
 #: What each refusal of a signed link means, for the log and the error that ends the search.
@@ -53,10 +48,6 @@ REFUSAL_MEANING = {
     "replayed": "a timestamp already seen (a replay)",
     "stale": "signed more than a minute before our clock (the sender's clock is behind, or a recording)",
 }
-
-
-class LinkError(Exception):
-    """The endpoint cannot be used (bad URL, port in use)."""
 
 
 @dataclass(frozen=True)
@@ -83,20 +74,6 @@ class LinkCounters:
     send_errors: int = 0
     refused: int = 0  # messages refused unsigned, forged, relayed, replayed or stale (signing on)
     refusals: dict = field(default_factory=dict)  # the refused messages by reason
-
-
-def parse_endpoint(url: str) -> tuple[str, Address]:
-    """``udpin:HOST:PORT`` (listen) or ``udpout:HOST:PORT`` (send there) -> (kind, address)."""
-    kind, _, rest = url.partition(":")
-    host, sep, port = rest.rpartition(":")
-    if kind not in ("udpin", "udpout", "udp") or not sep or not host or not port.isdigit() \
-            or not 0 < int(port) < 65536:
-        raise LinkError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
-    try:
-        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
-    except OSError:
-        raise LinkError(f"cannot resolve host {host!r} in {url!r}") from None
-    return ("udpin" if kind == "udp" else kind), (str(info[0][4][0]), int(port))
 
 
 def _local_for(host: str) -> str:
@@ -150,13 +127,7 @@ class NodeLink:
     def __post_init__(self) -> None:
         kind, addr = parse_endpoint(self.url)
         self._peer: Address | None = addr if kind == "udpout" else None
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.bind(addr if kind == "udpin" else (_local_for(addr[0]), 0))
-        except OSError as exc:
-            self.sock.close()
-            raise LinkError(f"cannot listen on {self.url}: {exc.strerror}") from None
-        self.sock.setblocking(False)
+        self.sock = bind_udp(addr if kind == "udpin" else (_local_for(addr[0]), 0), self.url)
         self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
         self._parser = DatagramParser()
         self._check = None
@@ -201,17 +172,8 @@ class NodeLink:
     # ------------------------------------------------------------------ receiving
     def receive(self, timeout: float) -> list[Received]:
         """The messages that arrived within ``timeout`` s (all pending ones, at least one wait)."""
-        ready, _, _ = select.select([self.sock], [], [], max(timeout, 0.0))
-        if not ready:
-            return []
         out: list[Received] = []
-        for _ in range(MAX_BURST):
-            try:
-                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-            except BlockingIOError:
-                break
-            except OSError:  # ICMP port unreachable from a previous send, etc.
-                continue
+        for data, addr in receive_datagrams(self.sock, timeout):
             for msg in self._parse(data, addr):
                 accepted = self._accept(msg, addr)
                 if accepted is not None:
