@@ -49,7 +49,7 @@ class PlantConfig:
     speedup: float = 1.0  # real-time mode only
     gcs: Address = ("127.0.0.1", GCS_PORT)
     offboard: Address = ("127.0.0.1", OFFBOARD_PORT)
-    loss_timeout: float = LOSS_TIMEOUT  # s: sim time (real-time mode) or wall time (lockstep)
+    loss_timeout: float = LOSS_TIMEOUT  # s: of both sim and wall time (real-time mode), of wall time (lockstep)
     exit_on_touchdown: bool = False
     r_f: tuple[float, float, float] = TARGET_POSITION
     v_f: tuple[float, float, float] = TARGET_VELOCITY

@@ -9,6 +9,7 @@ import numpy as np
 from mavguide.mavlink.vocabulary import FORCE_SET, FRAME_LOCAL_NED, TYPE_MASK_ACCEL
 
 MAX_SETPOINT = 1.0e4  # m/s^2 (~1000 g): anything larger is a corrupted or absurd setpoint
+EPS = 1e-9  # s: a frame's sim time k / rate exactly a span old is not older than it
 
 
 @dataclass(frozen=True)
@@ -48,38 +49,45 @@ def check_setpoint(msg, sysid: int, compid: int) -> Rejection | np.ndarray:
 
 @dataclass
 class SetpointMonitor:
-    """Arrival times of accepted setpoints, in sim time and wall time.
+    """Arrival times of accepted setpoints, each as (sim time, wall time).
 
-    A stream counts as "streaming" when at least ``min_count`` setpoints arrived
-    within the last ``window`` seconds of sim time (> 2 Hz over 0.5 s, like PX4's
-    offboard entry check). In lockstep, sim time stands still without setpoints,
-    so there the last setpoint must also be younger than the loss timeout in wall
-    time.
+    In real-time mode a setpoint goes stale only when it is older than a span in
+    both sim time and wall time: at ``--speedup K > 1`` a gap of 0.3 s of wall time on a
+    loaded machine (1.5 s of sim time at K = 5) is no silence of the sender, which could
+    not have sent in it; in slow motion (K < 1) the span is sim time, as in PX4 SITL; at
+    K = 1 the two clocks agree. In lockstep, sim time stands still without setpoints, so
+    there loss is wall time alone.
+
+    The stream counts as "streaming" when at least ``min_count`` setpoints are younger
+    than ``window`` (> 2 Hz over 0.5 s, like PX4's offboard entry check; in lockstep the
+    window is sim time and the last setpoint must also be younger than the loss timeout
+    in wall time).
     """
 
     window: float = 0.5
     min_count: int = 2
-    sim_stamps: deque = field(default_factory=lambda: deque(maxlen=64))
-    last_wall: float | None = None
+    stamps: deque = field(default_factory=lambda: deque(maxlen=64))
 
     def record(self, sim_t: float, wall_t: float) -> None:
-        self.sim_stamps.append(sim_t)
-        self.last_wall = wall_t
+        self.stamps.append((sim_t, wall_t))
 
-    def sim_age(self, sim_now: float) -> float:
-        """Sim time since the last setpoint (inf if none)."""
-        return sim_now - self.sim_stamps[-1] if self.sim_stamps else float("inf")
-
-    def wall_age(self, wall_now: float) -> float:
-        """Wall time since the last setpoint (inf if none)."""
-        return wall_now - self.last_wall if self.last_wall is not None else float("inf")
-
-    def age(self, sim_now: float, wall_now: float, lockstep: bool) -> float:
-        """Age used by the loss failsafe: wall time in lockstep, sim time otherwise."""
-        return self.wall_age(wall_now) if lockstep else self.sim_age(sim_now)
+    def lost(self, sim_now: float, wall_now: float, lockstep: bool, timeout: float) -> bool:
+        """Whether the last setpoint is older than ``timeout`` (or none came): the loss failsafe's test."""
+        if not self.stamps:
+            return True
+        sim_t, wall_t = self.stamps[-1]
+        if lockstep:
+            return wall_now - wall_t > timeout + EPS
+        return _stale(sim_now - sim_t, wall_now - wall_t, timeout)
 
     def streaming(self, sim_now: float, wall_now: float, lockstep: bool, loss_timeout: float) -> bool:
-        recent = sum(1 for s in self.sim_stamps if s > sim_now - self.window - 1e-9)
-        if recent < self.min_count:
-            return False
-        return not lockstep or self.wall_age(wall_now) <= loss_timeout
+        if lockstep:
+            recent = sum(1 for sim_t, _ in self.stamps if sim_now - sim_t <= self.window + EPS)
+            return recent >= self.min_count and not self.lost(sim_now, wall_now, lockstep, loss_timeout)
+        recent = sum(1 for sim_t, wall_t in self.stamps if not _stale(sim_now - sim_t, wall_now - wall_t, self.window))
+        return recent >= self.min_count
+
+
+def _stale(sim_age: float, wall_age: float, span: float) -> bool:
+    """Real-time mode: older than ``span`` in sim time and in wall time."""
+    return sim_age > span + EPS and wall_age > span + EPS

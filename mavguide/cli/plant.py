@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_identity_arguments(p)
     p.add_argument("--loss-timeout", type=float_range(0.0, MAX_TIMEOUT, open_low=True), default=LOSS_TIMEOUT,
                    metavar="S",
-                   help="setpoint loss failsafe timeout (sim s; wall s in lockstep; default 1.0)")
+                   help="setpoint loss failsafe timeout (s of both sim and wall time; wall s in lockstep; default 1.0)")
     p.add_argument("--exit-on-touchdown", action="store_true", help="exit 0 about 0.5 s after touchdown")
     p.add_argument("--rf", nargs=3, type=distance, metavar=("X", "Y", "Z"), default=list(TARGET_POSITION),
                    help="target position ENU")

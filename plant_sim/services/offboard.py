@@ -45,13 +45,13 @@ class OffboardService(Service):
             v.advance(wall)
 
     def check_loss(self, wall: float) -> None:
-        """Setpoint-loss failsafe (sim time in real-time mode, wall time in lockstep):
-        OFFBOARD without a setpoint for COM_OF_LOSS_T switches to Hold."""
+        """Setpoint-loss failsafe: OFFBOARD without a setpoint for COM_OF_LOSS_T switches to Hold
+        (in real-time mode COM_OF_LOSS_T of both sim and wall time, in lockstep of wall time)."""
         v = self.vehicle
         if v.mode != px4_modes.OFFBOARD:
             return
         timeout = v.params.value("COM_OF_LOSS_T")
-        if v.monitor.age(v.sim_time, wall, v.cfg.lockstep) <= timeout:
+        if not v.monitor.lost(v.sim_time, wall, v.cfg.lockstep, timeout):
             return
         v.mode = px4_modes.AUTO_LOITER
         v.controller = None
