@@ -7,8 +7,8 @@ proxy (in this process). Conditions are given in sim time; a sim-time delay D at
 speed-up K is a wall delay D/K. The initial state is the plant's default and
 there is no wind, so across seeds only the link's random choices (and the
 machine's timing) vary. Prints one line per landing, then a table per
-condition: the touchdown position error eps_r, the touchdown speeds (vertical
-and horizontal), the node's exit codes and verdicts, with medians.
+condition: the touchdown errors eps_r and eps_v (median and max), the touchdown
+speeds (vertical and horizontal), the node's exit codes and verdicts, with medians.
 
     python tools/bench_link.py [--runs 3] [--conditions perfect,loss5] [--speedup 5]
 """
@@ -98,6 +98,10 @@ class Landing:
     @property
     def eps_r(self) -> float:
         return self.touchdown["eps_r"] if self.touched_down else math.nan
+
+    @property
+    def eps_v(self) -> float:
+        return self.touchdown["eps_v"] if self.touched_down else math.nan
 
     @property
     def v_down(self) -> float:
@@ -202,7 +206,8 @@ def progress_line(k: int, run: Landing) -> str:
     td = run.touchdown or {}
     outcome = "touchdown" if run.touched_down else (f"lost: {td.get('reason')}" if td else "no touchdown")
     return (f"{k:>3} {run.condition:<24} seed {run.seed:<3} exit {str(run.exit_code):>4} {run.verdict:<10} "
-            f"eps_r {_fmt(run.eps_r):>8} m  v_down {_fmt(run.v_down):>8} v_h {_fmt(run.v_horizontal):>8} m/s  "
+            f"eps_r {_fmt(run.eps_r):>8} m  eps_v {_fmt(run.eps_v):>8} m/s  "
+            f"v_down {_fmt(run.v_down):>8} v_h {_fmt(run.v_horizontal):>8} m/s  "
             f"{outcome:<12} wall {run.wall:5.1f} s  delivered/received down {down.get('delivered', 0)}/"
             f"{down.get('received', 0)} up {up.get('delivered', 0)}/{up.get('received', 0)}  proxy error max "
             f"{run.proxy_lag_ms:.1f} ms"
@@ -211,7 +216,7 @@ def progress_line(k: int, run: Landing) -> str:
 
 def table(runs: list[Landing], names: list[str], max_error_ms: float) -> list[str]:
     head = (f"{'condition':<24} {'runs':>4} {'landed':>6} {'td':>3} {'lost':>4} {'stalled':>7} "
-            f"{'eps_r med m':>11} {'eps_r max m':>11} "
+            f"{'eps_r med m':>11} {'eps_r max m':>11} {'eps_v med':>9} {'eps_v max':>9} "
             f"{'v_down med':>10} {'v_h med':>9} {'exit codes':<14} verdicts")
     lines = [head, "-" * len(head)]
     for name in names:
@@ -219,12 +224,14 @@ def table(runs: list[Landing], names: list[str], max_error_ms: float) -> list[st
         if not rs:
             continue
         eps = [r.eps_r for r in rs if not math.isnan(r.eps_r)]
+        eps_v = [r.eps_v for r in rs if not math.isnan(r.eps_v)]
         verdicts = Counter(r.verdict for r in rs)
         lost = sum(r.touchdown is not None and r.touchdown.get("event") == "lost" for r in rs)
         lines.append(f"{name:<24} {len(rs):>4} {sum(r.exit_code == 0 for r in rs):>6} "
                      f"{sum(r.touched_down for r in rs):>3} {lost:>4} "
                      f"{sum(r.proxy_lag_ms > max_error_ms for r in rs):>7} "
                      f"{_fmt(_median(r.eps_r for r in rs)):>11} {_fmt(max(eps) if eps else math.nan):>11} "
+                     f"{_fmt(_median(eps_v)):>9} {_fmt(max(eps_v) if eps_v else math.nan):>9} "
                      f"{_fmt(_median(r.v_down for r in rs)):>10} {_fmt(_median(r.v_horizontal for r in rs)):>9} "
                      f"{','.join(str(r.exit_code) for r in rs):<14} "
                      + ", ".join(f"{v} x{n}" for v, n in verdicts.most_common()))
@@ -279,8 +286,8 @@ def main(argv=None) -> int:
     print("\n".join(table(runs, args.conditions, args.max_error_ms)))
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     print("landed: node exit 0; td: the plant touched down (at any speed); lost: it left its model range")
-    print("eps_r: touchdown position error |r - r_f| (m); v_down, v_h: touchdown descent and horizontal speed (m/s);"
-          " '-': no touchdown")
+    print("eps_r, eps_v: touchdown position error |r - r_f| (m) and velocity error |v - v_f| (m/s); "
+          "v_down, v_h: touchdown descent and horizontal speed (m/s); '-': no touchdown")
     print(f"stalled: landings in which the proxy itself was late by more than {args.max_error_ms:g} ms wall "
           "(a datagram waited before it was read, or was sent after due): the machine, not the link, "
           "degraded those")
