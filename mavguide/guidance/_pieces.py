@@ -50,7 +50,7 @@ def node_count(length, refine):
     raw = min(NODES_PER_ROOT_SECOND * np.sqrt(length), LONG_PIECE_NODES + length / LONG_PIECE_SECONDS_PER_NODE)
     n = max(int(np.ceil(0.5 * raw)) * 2, 2)
     if refine < 0:  # a coarse grid for the first iterations: half the degree
-        return max(int(np.ceil(0.25 * n)) * 2, 2)
+        n = max(int(np.ceil(0.25 * n)) * 2, 2)
     for _ in range(refine):
         n = int(np.ceil(0.5 * REFINE_GROWTH * n)) * 2
     return min(n, MAX_NODES)
