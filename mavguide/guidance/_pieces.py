@@ -44,14 +44,20 @@ REFINE_GROWTH = 1.5
 
 @jit
 def node_count(length, refine):
-    """Degree of a segment of ``length`` seconds refined ``refine`` times."""
+    """Degree of a segment of ``length`` seconds refined ``refine`` times (``refine < 0``: the
+    coarse first grid, half the degree); at most :data:`MAX_NODES`, the largest the tables hold,
+    whatever the length (a long or non-finite one is capped before it becomes an integer)."""
     if length < TINY_SEGMENT:
         return 1
     raw = min(NODES_PER_ROOT_SECOND * np.sqrt(length), LONG_PIECE_NODES + length / LONG_PIECE_SECONDS_PER_NODE)
+    if not raw < 2 * MAX_NODES:  # the coarse grid halves it: no degree below the cap is lost
+        raw = 2 * MAX_NODES
     n = max(int(np.ceil(0.5 * raw)) * 2, 2)
-    if refine < 0:  # a coarse grid for the first iterations: half the degree
+    if refine < 0:
         n = max(int(np.ceil(0.25 * n)) * 2, 2)
     for _ in range(refine):
+        if n >= MAX_NODES:
+            break
         n = int(np.ceil(0.5 * REFINE_GROWTH * n)) * 2
     return min(n, MAX_NODES)
 

@@ -45,6 +45,8 @@ from mavguide.guidance import _kernels as _k
 from mavguide.guidance import _pieces, _plan
 from mavguide.guidance.linear import (
     Forcing,
+    check_samples,
+    check_spectral_nodes,
     linear_trajectory,
 )
 from mavguide.model.physics import Environment
@@ -280,11 +282,14 @@ def spectral_forcing(t, f) -> Forcing:
     """The spectral :class:`Forcing` of samples ``f`` on Chebyshev-Lobatto pieces ``t``.
 
     Each run of strictly increasing nodes is one piece (doubled nodes separate
-    them) whose nodes are the Chebyshev-Lobatto points of its degree; ``F`` and
+    them) whose nodes are the Chebyshev-Lobatto points of its degree (at most
+    ``_chebyshev.MAX_NODES``, else ValueError); ``F`` and
     ``Phi`` are the exact integrals of each piece's interpolant, ``m`` its coefficients.
     """
     t = np.ascontiguousarray(t, dtype=float)
     f = np.ascontiguousarray(f, dtype=float)
+    check_samples(t, f)
+    check_spectral_nodes(t)
     seg_start, seg_n = _pieces.runs(t)
     F, Phi, coef, _, _ = _pieces.spectral_integrate(t, f, seg_start, seg_n, _cheb.tables())
     return Forcing(t, f, F, Phi, coef, "spectral")

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
 
 
@@ -64,6 +65,14 @@ class Forcing:
     m: np.ndarray
     method: str = "cubic"
 
+    def __post_init__(self):
+        for x in (self.f, self.F, self.Phi, self.m):
+            check_samples(self.t, x)
+        if self.method not in _k.METHOD_CODES:
+            raise ValueError(f"unknown integration method {self.method!r}")
+        if self.method == "spectral":
+            check_spectral_nodes(self.t)
+
     @classmethod
     def from_samples(cls, t, f, method: str = "cubic") -> Forcing:
         """Integrate samples ``f`` on nodes ``t``.
@@ -85,6 +94,7 @@ class Forcing:
             raise ValueError(f"unknown integration method {method!r}")
         t = np.ascontiguousarray(t, dtype=float)
         f = np.ascontiguousarray(f, dtype=float)
+        check_samples(t, f)
         code = _k.METHOD_CODES[method]
         m = _k.node_slopes(t, f) if code == _k.CUBIC else np.zeros_like(f)
         F, Phi = _k.integrate(t, f, m, code)
@@ -113,6 +123,23 @@ class Forcing:
         out = np.empty((4, 3))
         _k.forcing_at_time(*self.arrays, float(T), out)
         return out[0], out[1], out[2], out[3]
+
+
+def check_samples(t, f) -> None:
+    """Raise ValueError unless ``t`` holds K >= 1 nodes and ``f`` is (K, 3): what the kernels index."""
+    if np.ndim(t) != 1 or np.shape(t)[0] < 1 or np.shape(f) != (np.shape(t)[0], 3):
+        raise ValueError(f"a forcing needs K >= 1 nodes and (K, 3) samples (got {np.shape(t)} and {np.shape(f)})")
+
+
+def check_spectral_nodes(t) -> None:
+    """Raise ValueError unless every piece of spectral nodes ``t`` (a run of strictly increasing
+    nodes) has at most ``MAX_NODES + 1`` nodes: the kernels' tables and buffers hold no higher degree."""
+    t = np.asarray(t, dtype=float)
+    breaks = np.flatnonzero(~(t[1:] > t[:-1])) + 1
+    longest = int(np.max(np.diff(np.concatenate([[0], breaks, [t.size]])))) if t.size else 0
+    if longest > _cheb.MAX_NODES + 1:
+        raise ValueError(f"a spectral piece has at most {_cheb.MAX_NODES + 1} nodes (degree {_cheb.MAX_NODES}); "
+                         f"got a run of {longest} increasing nodes")
 
 
 def coefficients(T, r0, v0, rf, vf, F_T, Phi_T):

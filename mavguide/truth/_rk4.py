@@ -28,6 +28,8 @@ K_VECTOR, K_HOLD, K_COAST, K_LINEAR = 0, 1, 2, 3
 #: :func:`run` outcomes: the end was reached; z crossed 0 in the substep returned;
 #: the state turned non-finite.
 S_END, S_CROSSED, S_NON_FINITE = 0, 1, -1
+#: Substeps of one gust piece beyond which its count is taken as not a number (NaN or infinite span).
+MAX_SUBSTEPS = 2.0**62
 
 
 @jit
@@ -134,10 +136,15 @@ def run(t0, r0, v0, t_end, kind, u0, u1, origin, limit, h_max, gust_t, gust_w, p
     j = np.searchsorted(gust_t, t0, side="right")  # gust row in force at t0
     a = t0
     while True:
-        b = gust_t[j] if j < gust_t.size and gust_t[j] < t_end else t_end
+        # The last piece ends at t_end; the row index stops at gust_t.size (gust_w's last row)
+        # whatever t_end is, NaN included.
+        last = not (j < gust_t.size and gust_t[j] < t_end)
+        b = t_end if last else gust_t[j]
         wx, wy = gust_w[j, 0], gust_w[j, 1]
-        # The 1e-9 slack keeps 0.02 / 0.005 from becoming five substeps by rounding.
-        n = max(1, int(math.ceil((b - a) / h_max - 1e-9)))
+        # The 1e-9 slack keeps 0.02 / 0.005 from becoming five substeps by rounding; a count that
+        # is not a finite number (a NaN or infinite span) is one substep, whose state is then NaN.
+        steps = (b - a) / h_max - 1e-9
+        n = max(1, int(math.ceil(steps))) if steps < MAX_SUBSTEPS else 1
         h = (b - a) / n
         for k in range(n):
             s = a + k * h
@@ -145,7 +152,7 @@ def run(t0, r0, v0, t_end, kind, u0, u1, origin, limit, h_max, gust_t, gust_w, p
             if ground and y[2] >= 0.0 and nxt[2] <= 0.0:
                 return S_CROSSED, s, y[:3].copy(), y[3:].copy(), clipped, h, j
             y[:] = nxt
-        if b == t_end:
+        if last:
             break
         a = b
         j += 1
