@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
+from mavguide.defaults import TARGET_POSITION
 from mavguide.guidance import _chebyshev as cheb
 from mavguide.guidance import _pieces as pieces
 from mavguide.guidance.algorithm1 import STATUS_FAILED, Plan, plan_landing, spectral_forcing
@@ -70,11 +70,17 @@ print(json.dumps(out))
 """
 
 
+#: A fresh numba cache (the CI's bounds-checked run) compiles the planner in the first child: minutes
+#: on a loaded machine.
+COLD_COMPILE_TIMEOUT = 900
+
+
 @pytest.mark.integration
+@pytest.mark.timeout(COLD_COMPILE_TIMEOUT)
 @pytest.mark.parametrize("args", CLI_CASES, ids=["far-9km", "fast-20km", "vf-up-1e4"])
 def test_mavguide_plan_gives_a_plan_or_a_clean_no_plan(args):
     proc = subprocess.run([sys.executable, "-m", "mavguide", "plan", *args, "--json"], env=child_env(),
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=COLD_COMPILE_TIMEOUT)
     assert proc.returncode in (0, 1), f"exit {proc.returncode}: {proc.stderr[-2000:]}"
     assert "Traceback" not in proc.stderr and "free()" not in proc.stderr, proc.stderr[-2000:]
     result = json.loads(proc.stdout)
@@ -84,11 +90,13 @@ def test_mavguide_plan_gives_a_plan_or_a_clean_no_plan(args):
 
 
 @pytest.mark.integration
+@pytest.mark.timeout(COLD_COMPILE_TIMEOUT)
 def test_states_that_overran_the_tables_plan_or_fail_cleanly_without_the_jit():
     """Without the JIT numpy checks every index: the plans are refused cleanly, each piece's
     degree within the tables."""
     proc = subprocess.run([sys.executable, "-c", _NO_JIT_SCRIPT, json.dumps(PLAIN_STATES)],
-                          env={**child_env(), "NUMBA_DISABLE_JIT": "1"}, capture_output=True, text=True, timeout=600)
+                          env={**child_env(), "NUMBA_DISABLE_JIT": "1"}, capture_output=True, text=True,
+                          timeout=COLD_COMPILE_TIMEOUT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = json.loads(proc.stdout)
     assert len(results) == len(PLAIN_STATES)
