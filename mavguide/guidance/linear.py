@@ -40,7 +40,8 @@ from mavguide.guidance import _kernels as _k
 class Forcing:
     """A sampled forcing ``f(t)`` with cumulative integrals at its nodes.
 
-    Build it with :meth:`from_samples` or :meth:`constant`. Between nodes ``f``
+    Build it with :meth:`from_samples` or :meth:`constant` (the shapes, and a spectral
+    forcing's degrees, are checked: ValueError). Between nodes ``f``
     is the Hermite cubic of the samples (cubic method), their linear
     interpolant (linear, trapezoid) or constant (rectangle); beyond the last
     node it is held at its last value (a new final time may exceed the old
