@@ -198,6 +198,16 @@ def test_no_plan_from_the_initial_state_is_reported():
     assert "cannot plan" in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.parametrize("r0, v0", [(["50000", "0", "9000"], ["0", "0", "-50"]),
+                                    (["0", "0", "20000"], ["0", "0", "-2000"])], ids=["far", "fast"])
+def test_a_vehicle_whose_plan_would_outgrow_the_spectral_tables_gets_no_plan(r0, v0):
+    # The plans from these states ask for pieces of minutes (degree above 64): refused, not a SIGABRT.
+    with PlantProcess(["--lockstep", "--r0", *r0, "--v0", *v0]) as plant:
+        out = run_node(plant.offboard_port, timeout=120)
+    assert out.returncode == 6, out.stderr[-2000:]
+    assert "cannot plan" in out.stderr and "Traceback" not in out.stderr
+
+
 def test_a_camera_heartbeat_of_the_same_system_is_not_the_autopilot():
     import socket
 
