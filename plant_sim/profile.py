@@ -25,8 +25,19 @@ field                     default    meaning
 ``area_factor``           1          true areas / nominal (all three)
 ========================  =========  ==============================================
 
-The shipped presets are :data:`PRESETS` (``ideal``, ``realistic``, ``harsh``);
-:func:`profile_from_dict` checks a JSON object field by field.
+The shipped presets are :data:`PRESETS` (``ideal``, ``realistic``, ``harsh`` of the
+Falcon 9 first stage, and ``sih_quad``, PX4's SIH quadrotor); :func:`profile_from_dict`
+checks a JSON object field by field. A profile describes the vehicle's errors and
+bounds; the vehicle itself (mass, drag coefficient and areas) is the Falcon 9 unless
+the preset names another in :data:`NOMINAL_VEHICLES` (:func:`nominal_vehicle`).
+
+``sih_quad``: PX4 SITL's SIH quadrotor (airframe 10040). Its mass is ``SIH_MASS`` =
+1 kg; SIH's drag is linear, ``SIH_KDV`` = 1 N/(m/s), which the quadratic model takes as
+``C_D A rho / (2 m) = 5 / (4 v_max)`` (the least-squares fit of ``k |v| v`` to ``v`` over
+``[0, v_max]``, ``v_max`` = 6 m/s: ``C_D`` = 1, all areas 0.34 m^2); the rest is left to
+the estimator. Its bounds are PX4's own limits for its position control: thrust from
+``g - MPC_ACC_DOWN_MAX`` (3 m/s^2) to ``g + MPC_ACC_UP_MAX`` (4 m/s^2), tilt up to
+``MPC_TILTMAX_AIR`` (45 deg).
 """
 from __future__ import annotations
 
@@ -35,9 +46,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from mavguide.model.physics import Vehicle
+from mavguide.model.physics import FALCON9, G0, Vehicle
 
-__all__ = ["VehicleProfile", "FieldSpec", "FIELDS", "IDEAL", "PRESETS", "profile_from_dict", "ProfileError"]
+__all__ = ["VehicleProfile", "FieldSpec", "FIELDS", "IDEAL", "PRESETS", "NOMINAL_VEHICLES", "SIH_QUAD",
+           "nominal_vehicle", "profile_from_dict", "ProfileError"]
 
 
 #: Shortest lag time constant: each step is flown in pieces no longer than it.
@@ -169,4 +181,15 @@ PRESETS = {
     "harsh": VehicleProfile(sigma_r=0.5, sigma_v=0.2, sensor_delay_ms=50.0, thrust_lag_ms=100.0,
                             thrust_scale=1.05, misalignment_deg=0.5, thrust_max=21.0, mass_factor=1.05,
                             cd_factor=1.20),
+    "sih_quad": VehicleProfile(),
 }
+
+#: PX4's SIH quadrotor (module docstring).
+SIH_QUAD = Vehicle(mass=1.0, cd=1.0, area_x=0.05, area_y=0.05, area_z=0.05)
+#: The vehicle of each preset that is not the Falcon 9.
+NOMINAL_VEHICLES = {"sih_quad": SIH_QUAD}
+
+
+def nominal_vehicle(profile_name: str) -> Vehicle:
+    """The vehicle a profile (a preset's name, or a file: the Falcon 9) describes."""
+    return NOMINAL_VEHICLES.get(profile_name, FALCON9)

@@ -45,7 +45,7 @@ MAX_TARGET_SPEED = 1e4
 def build_parser() -> ArgumentParser:
     from mavguide.guidance.closed_loop import GuidanceSettings
     from mavguide.guidance.estimator import EstimatorSettings
-    from mavguide.node.config import EXIT_CODES, LandingBounds, NodeConfig
+    from mavguide.node.config import EXIT_CODES, VEHICLE_TYPES, LandingBounds, NodeConfig
 
     codes = "; ".join(f"{code} {text}" for code, text in EXIT_CODES.items())
     p = ArgumentParser(prog=PROG, description="Closed-loop Algorithm 1 guidance over MAVLink (offboard).",
@@ -103,6 +103,19 @@ def build_parser() -> ArgumentParser:
                        default=EstimatorSettings.disturbance_walk,
                        help="how fast the filter lets the unknown acceleration change, m/s^2/sqrt(s) "
                             "(default %(default)s)")
+    px4 = p.add_argument_group("standard MAVLink vehicles (PX4; docs/px4.md)")
+    px4.add_argument("--vehicle-type", choices=VEHICLE_TYPES, default=NodeConfig.vehicle_type,
+                     help="plant_sim: its scen_t/sp_ms stamps; px4: standard MAVLink alone (TIMESYNC, landed_state, "
+                          "auto-disarm); auto: px4 unless the vehicle stamps scen_t (default %(default)s)")
+    px4.add_argument("--start", nargs=3, type=position, metavar=("X", "Y", "Z"),
+                     help="a standard vehicle on the ground first climbs to this point, ENU m from the pad, "
+                          "and lands from its hover there")
+    px4.add_argument("--terminal-height", type=float_range(0.1, 100.0), default=NodeConfig.terminal_height,
+                     help="a standard vehicle's plans end this high above the pad, m; then a velocity descent "
+                          "(default %(default)s)")
+    px4.add_argument("--landing-speed", type=float_range(0.3, 3.0), default=NodeConfig.landing_speed,
+                     help="its velocity descent, m/s down: above PX4's land detector threshold (0.9 x "
+                          "MPC_LAND_CRWL = 0.27 m/s) (default %(default)s)")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key (mavguide keygen): sign everything sent and take only frames "
                         "signed with it")
@@ -130,6 +143,8 @@ def config_from_args(args):
             oracle = GustProfile.from_dict(read_json_file(args.oracle_wind, "--oracle-wind"))
         except ValueError as exc:
             raise UsageError(f"--oracle-wind: {exc}") from None
+    from plant_sim.profile import nominal_vehicle
+
     estimator, engine = known_vehicle(args)
     guidance = GuidanceSettings(rf=tuple(args.rf), vf=tuple(args.vf), replan_rate=args.replan_rate,
                                 freeze_tgo=args.freeze_tgo, observer_gain=args.observer_gain,
@@ -142,7 +157,9 @@ def config_from_args(args):
                           sysid=args.sysid, compid=args.compid, bounds=bounds,
                           connect_timeout=args.connect_timeout, ack_timeout=args.ack_timeout,
                           silence_timeout=args.silence_timeout, blind_timeout=args.blind_timeout,
-                          signing_key=signing_key(args.signing_key))
+                          signing_key=signing_key(args.signing_key), vehicle=nominal_vehicle(args.profile),
+                          vehicle_type=args.vehicle_type, start=None if args.start is None else tuple(args.start),
+                          terminal_height=args.terminal_height, landing_speed=args.landing_speed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

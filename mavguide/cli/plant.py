@@ -39,7 +39,7 @@ from mavguide.defaults import (
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import LOCKSTEP_TRIGGERS, PlantConfig
 from plant_sim.identity import IDENTITIES
-from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, profile_from_dict
+from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, nominal_vehicle, profile_from_dict
 from plant_sim.vehicle import MAX_ALTITUDE
 
 PROG = "mavguide plant-sim"
@@ -231,6 +231,7 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         loss_timeout=args.loss_timeout, exit_on_touchdown=args.exit_on_touchdown,
         r_f=tuple(args.rf), v_f=tuple(args.vf), home=(args.home_lat, args.home_lon, args.home_alt),
         thrust_limit=args.thrust_limit, wind_model=args.wind_model, profile=load_profile(args),
+        vehicle=nominal_vehicle(args.profile),
         vehicle_seed=args.vehicle_seed, signing_key=signing_key(args.signing_key),
         offboard_controller=args.offboard_controller,
     )

@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE, WIND_MODEL
 from mavguide.guidance.closed_loop import GuidanceSettings
 from mavguide.model.gusts import GustProfile
+from mavguide.model.physics import FALCON9, Vehicle
 
 __all__ = ["EXIT_CODES", "EXIT_LANDED", "EXIT_NOT_LANDED", "EXIT_USAGE", "EXIT_REFUSED", "EXIT_SILENT",
            "EXIT_FAILSAFE", "EXIT_NO_PLAN", "EXIT_CRASHED", "EXIT_ABORTED", "LandingBounds", "NodeConfig",
-           "NodeError"]
+           "NodeError", "VEHICLE_TYPES"]
 
 EXIT_LANDED = 0
 EXIT_NOT_LANDED = 1
@@ -33,6 +34,9 @@ EXIT_CODES = {
     EXIT_CRASHED: "crashed: touchdown outside the landing bounds",
     EXIT_ABORTED: "aborted by the node: the terminal descent did not reach the ground in time",
 }
+
+
+VEHICLE_TYPES = ("auto", "plant_sim", "px4")
 
 
 class NodeError(Exception):
@@ -85,9 +89,20 @@ class NodeConfig:
     terminal_timeout: float = 120.0  # s of scenario time in the terminal descent before aborting
     report_wait: float = 2.0  # s wall to wait for the vehicle's touchdown report
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing of the link
+    vehicle: Vehicle = FALCON9  # the vehicle the plans are made for (its mass and drag)
+    #: plant_sim (its scen_t/sp_ms extensions), px4 (standard MAVLink alone), auto: px4 unless the
+    #: vehicle stamps scen_t
+    vehicle_type: str = "auto"
+    start: tuple | None = None  # ENU point above the pad to climb to first (a vehicle on the ground)
+    terminal_height: float = 1.0  # m above the pad: the plans end there; then a velocity descent
+    landing_speed: float = 0.5  # m/s down, from the terminal height to the ground (standard vehicles)
+    climb_timeout: float = 120.0  # s of vehicle time to reach the start point and settle there
+    disarm_wait: float = 15.0  # s of vehicle time after touchdown for the vehicle to disarm itself
 
     def __post_init__(self):
         if not self.blind_timeout < self.silence_timeout:
             raise ValueError("the blind timeout must be shorter than the silence timeout")
         if self.command_attempts < 1:
             raise ValueError("command attempts must be at least 1")
+        if self.vehicle_type not in VEHICLE_TYPES:
+            raise ValueError(f"vehicle type must be one of {', '.join(VEHICLE_TYPES)} (got {self.vehicle_type!r})")

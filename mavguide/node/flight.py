@@ -11,8 +11,10 @@ setpoint-loss failsafe takes over).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
+from mavguide.node import standard
 from mavguide.node.config import (
     EXIT_ABORTED,
     EXIT_CRASHED,
@@ -42,12 +44,12 @@ def fly(node: GuidanceNode) -> dict:
     while True:
         node.step(0.05)
         view = node.view
-        if view.on_ground or "td_t" in view.touchdown:
+        if _touched_down(node):
             return _finish(node, touched_down=True)
         problem = _out_of_flight(node)
         if problem is not None:
             _wait_for_touchdown(node, EXPLAIN_WAIT)
-            if node.view.on_ground or "td_t" in node.view.touchdown:
+            if _touched_down(node):
                 return _finish(node, touched_down=True)
             raise NodeError(f"{problem} at t={node.scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
         t = node.scenario_time(latch=False)
@@ -55,14 +57,23 @@ def fly(node: GuidanceNode) -> dict:
             continue
         if t > node.cfg.max_flight_time:
             return _finish(node, touched_down=False)
-        if node.guidance.terminal_steps and terminal_start is None:
+        if (node.guidance.terminal_steps or node.velocity_descent) and terminal_start is None:
             terminal_start = t
-            node.event("terminal_descent", altitude=float(view.r_enu[2]))
-            node.log(f"plan ran out {view.r_enu[2]:.3g} m above the pad: terminal descent")
+            if not node.velocity_descent:
+                node.event("terminal_descent", altitude=float(view.r_enu[2]))
+                node.log(f"plan ran out {view.r_enu[2]:.3g} m above the pad: terminal descent")
         if terminal_start is not None and t - terminal_start > node.cfg.terminal_timeout:
             node.event("abort", reason="terminal descent timeout")
             raise NodeError(f"aborted: the terminal descent did not reach the ground within "
                             f"{node.cfg.terminal_timeout:g} s (altitude {view.r_enu[2]:.3g} m)", EXIT_ABORTED)
+
+
+def _touched_down(node: GuidanceNode) -> bool:
+    """plant_sim: its ON_GROUND or touchdown report; a standard vehicle: ON_GROUND that the measured
+    state agrees with (:func:`~mavguide.node.standard.landed`)."""
+    if node.standard:
+        return standard.landed(node)
+    return node.view.on_ground or "td_t" in node.view.touchdown
 
 
 def _out_of_flight(node: GuidanceNode) -> str | None:
@@ -80,7 +91,7 @@ def _wait_for_touchdown(node: GuidanceNode, seconds: float) -> None:
     """Listen (without answering: a lockstep vehicle stays where it is) for a touchdown that
     explains why the vehicle looks out of the flight."""
     deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline and not (node.view.on_ground or "td_t" in node.view.touchdown):
+    while time.monotonic() < deadline and not _touched_down(node):
         for rx in node.link.receive(0.05):
             node.heard()
             node.absorb(rx)
@@ -106,6 +117,8 @@ def _wait_for_rest(node: GuidanceNode) -> None:
 
 
 def _finish(node: GuidanceNode, touched_down: bool) -> dict:
+    if node.standard:
+        return _finish_standard(node, touched_down)
     if touched_down:
         _wait_for_report(node)
         _wait_for_rest(node)
@@ -118,8 +131,37 @@ def _finish(node: GuidanceNode, touched_down: bool) -> dict:
     if "td_t" in view.touchdown:
         guidance.finish(view.touchdown["td_t"])  # the last, partial step
     verdict = judge(touched_down, report, measured, node.cfg.bounds)
+    return _summary(node, verdict)
+
+
+def _finish_standard(node: GuidanceNode, touched_down: bool) -> dict:
+    """A standard vehicle's end: ON_GROUND seen, the vehicle disarms itself; the figures are the
+    measured state at ground contact (the vehicle reports none)."""
+    disarmed = standard.wait_for_disarm(node) if touched_down else False
+    if touched_down and not disarmed:
+        node.log(f"the vehicle did not disarm itself within {node.cfg.disarm_wait:g} s of touchdown")
+    measured = None
+    witness = standard.touchdown_state(node)
+    if witness is not None:
+        t, r, v = witness
+        measured = Touchdown.from_state(t, r, v, node.pad, node.cfg.guidance.vf)
+        node.guidance.finish(t)
+    verdict = judge(touched_down, None, measured, node.cfg.bounds)
+    if verdict.touchdown is not None and touched_down:
+        verdict = dataclasses.replace(verdict, source="node: LOCAL_POSITION_NED at ground contact "
+                                                      "(the vehicle reported ON_GROUND)")
+    ts = node.timesync
+    return {**_summary(node, verdict), "vehicle_disarmed": disarmed, "timesync_rtt_s": ts.rtt,
+            "timesync_clock_rate": ts.rate, "timesync_replies": ts.replies, "timesync_rejected": ts.rejected,
+            "landed_flickers": node.view.landed_flickers, "false_landings": node.false_landings,
+            "clock_jumps": node.view.clock_jumps}
+
+
+def _summary(node: GuidanceNode, verdict) -> dict:
+    guidance, view = node.guidance, node.view
     summary = {
         "event": "summary", **verdict.fields(), **guidance.stats.summary(),
+        "vehicle_type": "px4" if node.standard else "plant_sim",
         "setpoints_sent": node.setpoints_sent, "terminal_steps": guidance.terminal_steps,
         "link_lag_s": node.lag(), "failsafe": any(e["event"] == "failsafe" for e in node.events),
         "link": vars(node.link.counters).copy(), "rejected_measurements": view.rejected,

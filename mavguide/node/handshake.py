@@ -25,9 +25,20 @@ from mavguide.node.config import EXIT_REFUSED, EXIT_SILENT, NodeError
 from mavguide.node.link import Received
 from mavguide.node.node import GuidanceNode
 
-__all__ = ["find_vehicle", "enter_offboard", "backoff"]
+__all__ = ["find_vehicle", "enter_offboard", "backoff", "Stalled"]
 
 MAX_ACK_WAIT = 4.0  # s wall: the longest wait for one attempt
+STALL_TIMEOUT = 2.0  # s wall: a pinned system's clock must move while it is answered
+MAX_STAMPED = 64  # senders remembered as stamping scenario time
+
+
+class Stalled(NodeError):
+    """The pinned system's clock does not run while it is answered: not a vehicle to fly."""
+
+    def __init__(self, key: tuple[int, tuple[str, int]], stopped_ms: int | None):
+        super().__init__(f"system {key[0]} at {key[1][0]}:{key[1][1]}: its clock stands at time_boot_ms "
+                         f"{stopped_ms} while answered", EXIT_SILENT)
+        self.key = key
 
 
 def backoff(first: float, attempt: int) -> float:
@@ -39,49 +50,83 @@ def _is_autopilot(msg) -> bool:
     return msg.get_type() == "HEARTBEAT" and msg.type != MAV_TYPE_GCS and msg.autopilot != MAV_AUTOPILOT_INVALID
 
 
-def find_vehicle(node: GuidanceNode) -> None:
-    """Pin the first vehicle (matching ``--sysid``/``--compid``) that sends a HEARTBEAT and a state.
+def find_vehicle(node: GuidanceNode, passed: frozenset = frozenset()) -> None:
+    """Pin the first vehicle (matching ``--sysid``/``--compid``) that sends a HEARTBEAT and a state,
+    leaving out the ``passed`` ``(sysid, address)`` pairs (systems that failed the handshake:
+    :func:`enter_offboard` passes over a system whose clock does not run).
 
     Each new autopilot is greeted at once with our heartbeat (a vehicle that greets
     new peers then answers without waiting its 1 Hz); nothing else is ever answered.
+    Whether it stamps scenario time (``scen_t``) tells plant_sim from a standard vehicle.
     """
     cfg, link = node.cfg, node.link
     deadline = time.monotonic() + cfg.connect_timeout
     heard: dict[tuple[int, tuple[str, int]], Received] = {}  # (sysid, address) -> its autopilot's heartbeat
+    stamps: set[tuple[int, tuple[str, int]]] = set()  # senders that stamp scen_t
     while time.monotonic() < deadline:
         for rx in link.receive(0.2):
             sysid, compid = rx.source
-            if cfg.sysid and sysid != cfg.sysid:
+            key = (sysid, rx.addr)
+            if (cfg.sysid and sysid != cfg.sysid) or key in passed:
                 link.counters.foreign += 1
                 continue
             if _is_autopilot(rx.msg) and (not cfg.compid or compid == cfg.compid):
-                key = (sysid, rx.addr)
                 if key not in heard:
                     if not link.greet(rx.addr):
                         continue  # beyond the few vehicles we answer before pinning one
                     node.heartbeat(to=rx.addr)
                 heard[key] = rx  # its newest heartbeat
-            elif rx.msg.get_type() == "LOCAL_POSITION_NED" and (sysid, rx.addr) in heard:
-                beat = heard[(sysid, rx.addr)]
-                link.pin(sysid, beat.source[1], rx.addr)
-                node.view.compid = beat.source[1]
-                node.absorb(beat)  # its status, and the telemetry's link monitor learns the vehicle
-                node.absorb(rx)
-                node.log(f"vehicle {sysid}/{node.view.compid} at {rx.addr[0]}:{rx.addr[1]} on {cfg.mavlink}")
-                node.heard()
+            elif rx.msg.get_type() == "NAMED_VALUE_FLOAT" and _name(rx.msg) == "scen_t" and len(stamps) < MAX_STAMPED:
+                stamps.add(key)
+            elif rx.msg.get_type() == "LOCAL_POSITION_NED" and key in heard:
+                _pin(node, heard[key], rx, plant_sim=key in stamps)
                 return
     what = "heartbeat" if not heard else "LOCAL_POSITION_NED"
     raise NodeError(f"no vehicle {what} on {cfg.mavlink} within {cfg.connect_timeout:g} s", EXIT_SILENT)
 
 
-def enter_offboard(node: GuidanceNode) -> None:
-    """Stream setpoints, then switch to offboard and arm, each confirmed."""
-    node.stream_for(node.cfg.stream_before_offboard)
+def _name(msg) -> str:
+    name = msg.name
+    return (name.decode("ascii", "replace") if isinstance(name, bytes) else name).rstrip("\x00")
+
+
+def _pin(node: GuidanceNode, beat: Received, state: Received, plant_sim: bool) -> None:
+    sysid = beat.source[0]
+    node.link.pin(sysid, beat.source[1], state.addr)
+    node.view.compid = beat.source[1]
+    node.absorb(beat)  # its status, and the telemetry's link monitor learns the vehicle
+    node.absorb(state)
+    node.log(f"vehicle {sysid}/{node.view.compid} at {state.addr[0]}:{state.addr[1]} on {node.cfg.mavlink}")
+    node.heard()
+    kind = node.cfg.vehicle_type
+    node.use_standard(kind == "px4" or (kind == "auto" and not plant_sim))
+
+
+def enter_offboard(node: GuidanceNode, stream: float | None = None) -> None:
+    """Stream setpoints (``stream`` s of vehicle time, default the configured), then switch to
+    offboard and arm, each confirmed."""
+    _stream(node, node.cfg.stream_before_offboard if stream is None else stream)
     _until_confirmed(node, MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD],
                      "offboard mode", lambda view: view.offboard,
                      lambda view, seq: view.confirm(seq, offboard_mode=px4_modes.OFFBOARD))
     _until_confirmed(node, MAV_CMD_COMPONENT_ARM_DISARM, [1], "arm", lambda view: view.armed and view.offboard,
                      lambda view, seq: view.confirm(seq, armed=True))
+
+
+def _stream(node: GuidanceNode, seconds: float) -> None:
+    """Answer states for ``seconds`` of vehicle time; :class:`Stalled` if the clock stands still
+    for :data:`STALL_TIMEOUT` (a system that repeats one state whatever it is answered)."""
+    view = node.view
+    start_ms = last_ms = view.time_boot_ms
+    assert start_ms is not None
+    changed = time.monotonic()
+    while (view.time_boot_ms or start_ms) - start_ms < seconds * 1000.0:
+        node.step(0.05)
+        if view.time_boot_ms != last_ms:
+            last_ms, changed = view.time_boot_ms, time.monotonic()
+        elif time.monotonic() - changed > STALL_TIMEOUT:
+            assert node.link.pinned is not None
+            raise Stalled((node.link.pinned[0], node.link.pinned[2]), last_ms)
 
 
 def _until_confirmed(node: GuidanceNode, command: int, params: list, what: str, reached, accepted) -> None:

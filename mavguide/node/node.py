@@ -15,6 +15,13 @@ The process is :func:`mavguide.node.run.run_node`; this module is its state and 
 
 Scenario time: plant_sim sends a NAMED_VALUE_FLOAT ``scen_t`` with each state; a
 vehicle without it gets t = 0 at the first state seen armed in offboard.
+
+A standard vehicle (PX4: no ``scen_t``/``sp_ms``, or ``--vehicle-type px4``) is flown by
+standard MAVLink alone (:mod:`~mavguide.node.standard`): the link's delay and the
+vehicle's clock from TIMESYNC (:mod:`~mavguide.node.timesync`), a climb to the start
+point on position setpoints, the plan flown on acceleration setpoints to the terminal
+height, the last decimetres on a velocity setpoint (so PX4's land detector can see
+the ground), the touchdown from its ``landed_state`` with the measured state.
 """
 from __future__ import annotations
 
@@ -26,15 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from mavguide.guidance.closed_loop import ClosedLoopGuidance
+from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
 from mavguide.mavlink.vocabulary import (
     FRAME_LOCAL_NED,
     MAV_AUTOPILOT_INVALID,
     MAV_TYPE_ONBOARD_CONTROLLER,
     TYPE_MASK_ACCEL,
 )
-from mavguide.model.frames import control_to_setpoint_ned
-from mavguide.model.physics import Environment
+from mavguide.model.frames import control_to_setpoint_ned, enu_to_ned
+from mavguide.model.physics import G0, Environment
 from mavguide.node.config import (
     EXIT_NO_PLAN,
     EXIT_REFUSED,
@@ -43,12 +50,20 @@ from mavguide.node.config import (
     NodeError,
 )
 from mavguide.node.link import LinkError, NodeLink, Received
+from mavguide.node.timesync import TimeSync
 from mavguide.node.view import VehicleView
 
 __all__ = ["GuidanceNode", "open_link"]
 
 ISSUED_KEPT = 256  # commands remembered by the stamp they answered (for the vehicle's sp_ms echo)
 LAG_SAMPLES = 25  # link-lag measurements in the running median
+TIMESYNC_PERIOD = 0.25  # s wall between our TIMESYNC requests (standard vehicles)
+MAX_LEAD = 1.0  # s of vehicle time: a longer measured lead is not believed
+HISTORY = 1024  # states of the velocity descent kept (the touchdown's witness is among them)
+#: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only; the horizontal
+#: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
+TYPE_MASK_POSITION = 0b110111111000
+TYPE_MASK_DESCENT = 0b110111011100
 
 
 class GuidanceNode:
@@ -68,9 +83,18 @@ class GuidanceNode:
 
     def __init__(self, config: NodeConfig, link: NodeLink, publisher=None, log=None):
         self.cfg = config
-        env = (Environment(gusts=config.oracle_wind, wind_model=config.wind_model)
-               if config.oracle_wind is not None else Environment(wind_model=config.wind_model))
+        env = (Environment(vehicle=config.vehicle, gusts=config.oracle_wind, wind_model=config.wind_model)
+               if config.oracle_wind is not None else Environment(vehicle=config.vehicle, wind_model=config.wind_model))
+        self.env = env
         self.guidance = ClosedLoopGuidance(config.guidance, env)
+        self.pad = np.asarray(config.guidance.rf, dtype=float)  # the target on the ground
+        self.standard = False  # flown by standard MAVLink alone (no scen_t / sp_ms)
+        self.timesync = TimeSync()
+        self._last_timesync = 0.0
+        self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
+        self.velocity_descent = False  # the last decimetres, on a velocity setpoint
+        self.descent: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=HISTORY)  # velocity-descent states
+        self.false_landings = 0  # ON_GROUND reports the measured state contradicted
         self.publisher = publisher
         started = time.monotonic()
         self.log = log or (lambda text: print(f"[node {time.monotonic() - started:6.2f} s] {text}",
@@ -100,13 +124,37 @@ class GuidanceNode:
     def close(self) -> None:
         self.link.close()
 
+    def use_standard(self, standard: bool) -> None:
+        """Fly this vehicle by standard MAVLink alone (or with plant_sim's stamps)."""
+        self.standard = standard
+        self.view.landed_confirmations = 2 if standard else 1
+        self.log("standard MAVLink vehicle: TIMESYNC clock, landed_state touchdown" if standard
+                 else "plant_sim vehicle: scen_t clock, sp_ms echo")
+
+    def aim(self, ground_z: float) -> None:
+        """Plans end the terminal height above the pad (at the measured ground's height ``ground_z``),
+        descending at the landing speed; the velocity descent takes it from there."""
+        self.pad = np.array([self.pad[0], self.pad[1], ground_z])
+        g = self.cfg.guidance
+        settings = GuidanceSettings(
+            rf=(self.pad[0], self.pad[1], ground_z + self.cfg.terminal_height), vf=(0.0, 0.0, -self.cfg.landing_speed),
+            replan_rate=g.replan_rate, freeze_tgo=g.freeze_tgo, options=g.options, observer_gain=g.observer_gain,
+            max_disturbance=g.max_disturbance, terminal=g.terminal, estimator=g.estimator, engine=g.engine,
+            aim_sigmas=g.aim_sigmas)
+        self.guidance = ClosedLoopGuidance(settings, self.env)
+
+    def start_landing(self) -> None:
+        """Scenario time 0 at the current state: the landing starts from here."""
+        self.climb_target = None
+        self._t_zero_ms = self.view.time_boot_ms
+
     @property
     def target(self) -> tuple[int, int]:
         assert self.link.pinned is not None, "no vehicle pinned yet"
         sysid, compid, _ = self.link.pinned
         return sysid, compid
 
-    def wait_for_state(self) -> None:
+    def wait_for_state(self, on_ground_ok: bool = False) -> None:
         deadline = time.monotonic() + self.cfg.connect_timeout
         while self.view.r_enu is None:
             if time.monotonic() > deadline:
@@ -114,7 +162,7 @@ class GuidanceNode:
                                 EXIT_SILENT)
             self.step(0.2)
         assert self.view.r_enu is not None
-        if self.view.r_enu[2] <= 0.0:
+        if self.view.r_enu[2] <= 0.0 and not on_ground_ok:
             raise NodeError(f"the vehicle is not above the pad (altitude {self.view.r_enu[2]:.3f} m)", EXIT_REFUSED)
 
     def first_plan(self) -> None:
@@ -156,11 +204,29 @@ class GuidanceNode:
             self.event("failsafe", system_status=self.view.system_status)
         elif rx.msg.get_type() == "STATUSTEXT":
             self.log(f"vehicle: {rx.msg.text}")
+        elif rx.msg.get_type() == "TIMESYNC":
+            self._timesync(rx.msg)
         if self.publisher is not None and self.monitor is not None:
             self.publisher.mavlink(rx.msg.get_type(), bytes(rx.msg.get_msgbuf()))
             for topic, fields in self.monitor.update(rx.msg, time.time()):
                 self.publisher.publish_json(topic, fields)
         return changed
+
+    def _timesync(self, msg) -> None:
+        """Answer the vehicle's TIMESYNC request; take its reply to ours."""
+        now = time.monotonic_ns()
+        if msg.tc1 == 0:
+            tc1, ts1 = self.timesync.answer(msg.ts1, now)
+            self.send(self.link.mav.timesync_encode(tc1, ts1))
+        else:
+            self.timesync.reply(msg.tc1, msg.ts1, now)
+
+    def _request_timesync(self) -> None:
+        now = time.monotonic()
+        if self.standard and now - self._last_timesync >= TIMESYNC_PERIOD:
+            self._last_timesync = now
+            tc1, ts1 = self.timesync.request(time.monotonic_ns())
+            self.send(self.link.mav.timesync_encode(tc1, ts1))
 
     def step(self, timeout: float) -> list[Received]:
         """Receive for up to ``timeout``; answer a new state with a setpoint; keep the stream alive.
@@ -173,6 +239,7 @@ class GuidanceNode:
             self.heard()
             changes.add(self.absorb(rx))
         self.heartbeat()
+        self._request_timesync()
         now = time.monotonic()
         if "state" in changes or ("repeat" in changes and not self._answered_as_is()):
             self._answer_state()
@@ -224,6 +291,8 @@ class GuidanceNode:
         t = view.scenario_time(view.time_boot_ms)
         if t is not None or view.clock is not None or view.scen_t:
             return t
+        if self.standard:
+            return None if self._t_zero_ms is None else (view.time_boot_ms - self._t_zero_ms) / 1000.0
         if view.armed and view.offboard:
             if self._t_zero_ms is None:
                 if not latch:
@@ -236,6 +305,14 @@ class GuidanceNode:
         view = self.view
         assert view.time_boot_ms is not None and view.r_enu is not None and view.v_enu is not None
         self._answered_ms = view.time_boot_ms
+        if self.standard:
+            self._measure_lead(view.time_boot_ms)
+            if self.climb_target is not None:
+                self._send_target(TYPE_MASK_POSITION, view.time_boot_ms, position=self.climb_target)
+                return
+            if self.velocity_descent:  # down to the ground, and on it until the vehicle disarms
+                self._descend(view.time_boot_ms)
+                return
         t = self.scenario_time()
         # Flying on our commands: the scenario runs and the vehicle is armed in offboard.
         # Otherwise the estimator must not take ignored commands for a disturbance, and the
@@ -250,6 +327,9 @@ class GuidanceNode:
             if not self.flying:
                 self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
                 self.flying = True
+            if self.standard and self._at_terminal_height(t):
+                self._descend(view.time_boot_ms)
+                return
             a_c, new = self.guidance.answer(t, dt, view.r_enu, view.v_enu, lead=self.lag(),
                                             applied=self._applied(view.time_boot_ms))
             if new is not None:
@@ -259,6 +339,47 @@ class GuidanceNode:
         else:
             a_c = self.guidance.command(0.0, dt)
         self._send_setpoint(a_c, view.time_boot_ms, t if flying else None)
+
+    def _measure_lead(self, time_boot_ms: int) -> None:
+        """The lead of a command sent now, on the vehicle's clock (TIMESYNC)."""
+        lead = self.timesync.lead(time_boot_ms / 1000.0, time.monotonic())
+        if lead is not None:
+            self._lags.append(min(max(lead, 0.0), MAX_LEAD))
+
+    def _at_terminal_height(self, t: float) -> bool:
+        """Whether the velocity descent starts: at the plans' end height, or the plan has run out."""
+        assert self.view.r_enu is not None
+        if self.view.r_enu[2] > self.guidance.rf[2] and self.guidance.time_to_go(t + self.lag()) > 0.0:
+            return False
+        self.velocity_descent = True
+        self.event("velocity_descent", altitude=float(self.view.r_enu[2] - self.pad[2]))
+        self.log(f"{self.view.r_enu[2] - self.pad[2]:.2f} m above the pad: velocity descent at "
+                 f"{self.cfg.landing_speed:g} m/s")
+        return True
+
+    def _descend(self, time_boot_ms: int) -> None:
+        """Down at the landing speed over the pad: its horizontal position held by the vehicle."""
+        assert self.view.r_enu is not None and self.view.v_enu is not None
+        t = self.scenario_time(latch=False)
+        if t is not None:
+            self.descent.append((t, self.view.r_enu.copy(), self.view.v_enu.copy()))
+            self.last_flight_state = self.descent[-1]
+        self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad),
+                          velocity=np.array([0.0, 0.0, self.cfg.landing_speed]))
+
+    def _send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
+        p = np.zeros(3) if position is None else np.asarray(position, dtype=float)
+        v = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
+        self._last_setpoint = self.link.mav.set_position_target_local_ned_encode(
+            time_boot_ms, *self.target, FRAME_LOCAL_NED, type_mask, *p.tolist(), *v.tolist(), 0, 0, 0, 0, 0)
+        if self.silent_for() <= self.cfg.blind_timeout:
+            self.send(self._last_setpoint)
+            self._last_sent_wall = time.monotonic()
+            self.setpoints_sent += 1
+        if self.publisher is not None:
+            self.publisher.setpoint({"t": time_boot_ms / 1000.0, "type_mask": type_mask,
+                                     "coordinate_frame": FRAME_LOCAL_NED, "position_ned": p.tolist(),
+                                     "velocity_ned": v.tolist(), "scenario_t": self.scenario_time(latch=False)})
 
     def _flying(self, t: float | None) -> bool:
         stamped = self.view.clock is not None
@@ -315,6 +436,10 @@ class GuidanceNode:
 
     def _send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
         a_sp = control_to_setpoint_ned(a_c)
+        if self.standard:
+            # PX4 tilts to (-ax, -ay, g) and sets the vertical thrust for az (MPC_ACC_DECOUPLE = 1),
+            # so the horizontal acceleration it makes is a_h (g - az) / g: ask for a_h g / (g - az).
+            a_sp[:2] *= G0 / max(G0 - a_sp[2], 0.1 * G0)
         self._last_setpoint = self.link.mav.set_position_target_local_ned_encode(
             time_boot_ms, *self.target, FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *a_sp.tolist(), 0, 0)
         self._issued[time_boot_ms] = np.asarray(a_c, dtype=float)

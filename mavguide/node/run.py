@@ -5,7 +5,7 @@ import time
 from collections.abc import Callable
 
 from mavguide.guidance.algorithm1 import warm_up
-from mavguide.node import flight, handshake
+from mavguide.node import flight, handshake, standard
 from mavguide.node.config import NodeConfig
 from mavguide.node.node import GuidanceNode, open_link
 
@@ -24,17 +24,37 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
         The flight could not start or ended without a touchdown (its ``code`` is the exit code).
     """
     warm_up()  # the first plan must not cost a kernel load inside the loop
-    node = GuidanceNode(config, open_link(config), publisher=publisher, log=log)
+    link = open_link(config)
+    node = GuidanceNode(config, link, publisher=publisher, log=log)
+    passed: frozenset = frozenset()
     try:
         if ready is not None:
             ready()
-        handshake.find_vehicle(node)
-        node.wait_for_state()
-        node.first_plan()
-        handshake.enter_offboard(node)
-        node.event("offboard")
+        while True:
+            try:
+                _enter_flight(node, passed)
+                break
+            except handshake.Stalled as stalled:  # not a vehicle to fly: pin another
+                node.log(f"{stalled}: looking for another vehicle")
+                passed |= {stalled.key}
+                link.pinned = None
+                node = GuidanceNode(config, link, publisher=publisher, log=log)
         start = time.monotonic()
         summary = flight.fly(node)
         return {**summary, "wall_flight_s": time.monotonic() - start}
     finally:
         node.close()
+
+
+def _enter_flight(node: GuidanceNode, passed: frozenset) -> None:
+    """Pin the vehicle, plan, and enter offboard (a standard vehicle: climb to the start first)."""
+    handshake.find_vehicle(node, passed)
+    if node.standard:
+        node.wait_for_state(on_ground_ok=True)
+        standard.take_off(node)
+        node.first_plan()
+        return
+    node.wait_for_state()
+    node.first_plan()
+    handshake.enter_offboard(node)
+    node.event("offboard")

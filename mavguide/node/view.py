@@ -30,6 +30,10 @@ MAX_POSITION = 1.0e6  # m from the pad
 MAX_SPEED = 1.0e4  # m/s
 MAX_SCENARIO_TIME = 1.0e6  # s
 SCEN_T_KEPT = 64  # frames of scenario-time stamps remembered
+#: A state this much later than the last one (ms of vehicle time) is a clock jump: refused, unless
+#: :data:`JUMPS_BELIEVED` come in a row (the clock really moved on).
+MAX_STATE_GAP_MS = 2000
+JUMPS_BELIEVED = 3
 
 #: The vehicle's touchdown report (NAMED_VALUE_FLOAT): time, errors, speeds, distance.
 TOUCHDOWN_NAMES = ("td_t", "td_eps_r", "td_eps_v", "td_vz", "td_vh", "td_rh")
@@ -60,6 +64,11 @@ class VehicleView:
     setpoint_ms: dict = field(default_factory=dict)  # time_boot_ms -> stamp echoed by the setpoint in force
     touchdown: dict = field(default_factory=dict)
     rejected: int = 0  # measurements refused as non-finite or absurd
+    landed_confirmations: int = 1  # ON_GROUND reports in a row before the vehicle counts as on the ground
+    landed_reports: int = 0  # ON_GROUND reports in a row so far
+    landed_flickers: int = 0  # ON_GROUND reports withdrawn by the next report
+    clock_jumps: int = 0  # states refused for a jump of the clock
+    _jumps_in_row: int = 0
 
     @property
     def offboard(self) -> bool:
@@ -71,7 +80,7 @@ class VehicleView:
 
     @property
     def on_ground(self) -> bool:
-        return self.landed_state == MAV_LANDED_STATE_ON_GROUND
+        return self.landed_state == MAV_LANDED_STATE_ON_GROUND and self.landed_reports >= self.landed_confirmations
 
     def confirm(self, seq: int, armed: bool | None = None, offboard_mode: int | None = None) -> None:
         """What an accepted COMMAND_ACK (at ``seq``) establishes, until a newer heartbeat says otherwise."""
@@ -95,9 +104,18 @@ class VehicleView:
             _trim(self.setpoint_ms)
             return None
         if kind == "EXTENDED_SYS_STATE":
-            self.landed_state = msg.landed_state
-            return "landed_state"
+            return self._landed(msg.landed_state)
         return None
+
+    def _landed(self, state: int) -> str:
+        if state == MAV_LANDED_STATE_ON_GROUND:
+            self.landed_reports += 1
+        else:
+            if 0 < self.landed_reports < self.landed_confirmations:
+                self.landed_flickers += 1
+            self.landed_reports = 0
+        self.landed_state = state
+        return "landed_state"
 
     def _heartbeat(self, msg, seq: int) -> str | None:
         if msg.get_srcComponent() != self.compid or seq <= self.status_seq:
@@ -118,6 +136,13 @@ class VehicleView:
             return "repeat"  # the vehicle re-sends a frame it waits on (lockstep): our answer was lost
         if self.time_boot_ms is not None and msg.time_boot_ms < self.time_boot_ms:
             return None  # a reordered older frame
+        if self.time_boot_ms is not None and msg.time_boot_ms - self.time_boot_ms > MAX_STATE_GAP_MS:
+            self._jumps_in_row += 1
+            if self._jumps_in_row < JUMPS_BELIEVED:
+                self.clock_jumps += 1
+                self.rejected += 1
+                return None
+        self._jumps_in_row = 0
         self.time_boot_ms = msg.time_boot_ms
         self.r_enu, self.v_enu = ned_to_enu(r), ned_to_enu(v)
         return "state"

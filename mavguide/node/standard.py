@@ -1,0 +1,124 @@
+"""A standard MAVLink vehicle (PX4) from the ground to the start of the landing, and its end.
+
+PX4's offboard rules, as the node keeps them: setpoints are streamed for more than a
+second (of the vehicle's clock) before OFFBOARD is requested; every setpoint is a
+SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED; the stream goes on at the
+setpoint rate whether or not a state came (PX4's COM_OF_LOSS_T, 1 s by default).
+
+1. :func:`take_off`: the measured altitude on the ground is the pad's height (PX4's
+   estimate sits some decimetres off it); stream a position setpoint at the start
+   point, enter offboard, arm, climb there on PX4's position control and hover until
+   settled; scenario time 0 is that state, and the plans are made from it;
+2. the flight (:mod:`~mavguide.node.flight`) flies the plans on acceleration setpoints
+   to the terminal height and the last decimetres on a velocity setpoint;
+3. :func:`wait_for_disarm`: after the vehicle reports ON_GROUND, keep the descent
+   setpoint streaming until the vehicle disarms itself (PX4's COM_DISARM_LAND).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from mavguide.mavlink.vocabulary import MAV_LANDED_STATE_ON_GROUND
+from mavguide.model.frames import enu_to_ned
+from mavguide.node import handshake
+from mavguide.node.config import EXIT_ABORTED, EXIT_FAILSAFE, EXIT_REFUSED, NodeError
+from mavguide.node.node import GuidanceNode
+
+__all__ = ["take_off", "wait_for_disarm", "touchdown_state", "ON_GROUND_HEIGHT"]
+
+ARRIVED = 1.0  # m from the start point ...
+SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
+SETTLE_TIME = 2.0  # s of vehicle time ... for this long: the landing starts
+ON_GROUND_HEIGHT = 0.5  # m: a vehicle this close to the ground's measured height stands on it
+AT_SPEED = 0.8  # of the landing speed: still descending as commanded
+STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
+
+
+def take_off(node: GuidanceNode) -> None:
+    """From the ground (or a hover) to the start point, settled there; scenario time 0 then."""
+    view, cfg = node.view, node.cfg
+    assert view.r_enu is not None
+    standing = view.landed_state == MAV_LANDED_STATE_ON_GROUND
+    ground_z = float(view.r_enu[2]) if standing else 0.0
+    node.aim(ground_z)
+    if cfg.start is None:
+        if standing:
+            raise NodeError("the vehicle stands on the ground: give --start X Y Z to climb to first", EXIT_REFUSED)
+        start = view.r_enu.copy()
+    else:
+        start = np.asarray(cfg.start, dtype=float) + np.array([node.pad[0], node.pad[1], ground_z])
+    node.climb_target = enu_to_ned(start)
+    node.log(f"climbing to ({start[0]:.1f}, {start[1]:.1f}, {start[2]:.1f}) m ENU on position setpoints")
+    handshake.enter_offboard(node, stream=max(cfg.stream_before_offboard, STANDARD_STREAM))
+    node.event("offboard")
+    _settle(node, start)
+    node.start_landing()
+    node.log(f"settled at {np.round(view.r_enu, 2).tolist()} m: the landing starts")
+
+
+def _settle(node: GuidanceNode, start: np.ndarray) -> None:
+    view, cfg = node.view, node.cfg
+    assert view.time_boot_ms is not None
+    begin = view.time_boot_ms
+    settled_since: int | None = None
+    while True:
+        node.step(0.05)
+        assert view.r_enu is not None and view.v_enu is not None and view.time_boot_ms is not None
+        if not (view.armed and view.offboard):
+            raise NodeError(f"the vehicle left the climb (armed {view.armed}, custom_mode {view.custom_mode})",
+                            EXIT_FAILSAFE)
+        near = np.linalg.norm(view.r_enu - start) <= ARRIVED and np.linalg.norm(view.v_enu) <= SETTLED_SPEED
+        if not near:
+            settled_since = None
+        elif settled_since is None:
+            settled_since = view.time_boot_ms
+        elif view.time_boot_ms - settled_since >= SETTLE_TIME * 1000.0:
+            return
+        if view.time_boot_ms - begin > cfg.climb_timeout * 1000.0:
+            raise NodeError(f"the vehicle did not settle at the start point within {cfg.climb_timeout:g} s "
+                            f"(at {np.round(view.r_enu, 1).tolist()} m)", EXIT_ABORTED)
+
+
+def landed(node: GuidanceNode) -> bool:
+    """The vehicle says ON_GROUND (twice in a row) and the measured state agrees: slow, near the ground.
+    An ON_GROUND report the state contradicts is counted and not believed."""
+    view = node.view
+    if not view.on_ground or view.r_enu is None or view.v_enu is None:
+        return False
+    if view.r_enu[2] - node.pad[2] <= ON_GROUND_HEIGHT + node.cfg.terminal_height and np.linalg.norm(view.v_enu) < 1.0:
+        return True
+    node.false_landings += 1
+    view.landed_reports = 0  # wait for new reports
+    return False
+
+
+def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """The touchdown's measured state: in the velocity descent, the last state descending at the
+    landing speed (:data:`AT_SPEED` of it) before the descent slowed below half of it (the ground
+    stopped it; on the ground PX4's estimate of the vertical speed wanders by a few decimetres
+    per second), else the last flown state."""
+    speed = node.cfg.landing_speed
+    contact, previous, descending = None, None, False
+    for state in node.descent:
+        down = -state[2][2]
+        if down >= AT_SPEED * speed:
+            descending = True
+        elif descending and down < 0.5 * speed:
+            contact, descending = previous, False
+        previous = state
+    return contact or node.last_flight_state
+
+
+def wait_for_disarm(node: GuidanceNode) -> bool:
+    """Stream the descent setpoint until the vehicle disarms itself; whether it did within the wait."""
+    view = node.view
+    assert view.time_boot_ms is not None
+    begin = view.time_boot_ms
+    deadline = time.monotonic() + node.cfg.disarm_wait + node.cfg.silence_timeout
+    while view.armed:
+        node.step(0.05)
+        if view.time_boot_ms - begin > node.cfg.disarm_wait * 1000.0 or time.monotonic() > deadline:
+            return False
+    return True

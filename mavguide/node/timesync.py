@@ -1,0 +1,107 @@
+"""The vehicle's clock and the link's round trip from MAVLink TIMESYNC (v2), pure numerics (no I/O).
+
+TIMESYNC v2: a request carries ``tc1 = 0`` and ``ts1`` = the sender's clock in ns; the
+reply carries ``tc1`` = the responder's clock in ns and echoes ``ts1``. The node
+requests, and answers the vehicle's requests (PX4 sends them at 10 Hz).
+
+From each reply to one of our requests, received at ``now``: the round trip
+``rtt = now - ts1`` and one sample of the vehicle's clock, ``tc1`` at the local time
+``(ts1 + now) / 2``. The vehicle's clock may run faster than ours (a simulator at a
+speed factor): its rate is the least-squares slope over the kept samples, and the
+clock now is the median of the samples advanced at that rate. A reply that answers
+no request we sent, arrives before it was sent (from the future), took longer than
+:data:`MAX_RTT`, or puts the vehicle's clock far from where the others do (a jump) is
+counted in ``rejected`` and not used; a clock that stays jumped (the vehicle
+rebooted) replaces the samples after :data:`JUMPS_TO_RESET` replies in a row.
+"""
+from __future__ import annotations
+
+import statistics
+from collections import deque
+from dataclasses import dataclass, field
+
+__all__ = ["TimeSync", "MAX_RTT"]
+
+MAX_RTT = 2.0  # s: a slower reply says nothing useful about the clock
+KEPT = 16  # samples in the filter
+PENDING = 64  # requests remembered until answered
+MIN_SPAN = 0.5  # s of local time the samples must span before the rate is fitted
+JUMP = 0.25  # s of vehicle time (plus the round trip) a sample may stray from the prediction
+JUMPS_TO_RESET = 8
+MIN_RATE, MAX_RATE = 0.05, 100.0  # believable vehicle-clock rates (simulation speed factors)
+
+
+@dataclass
+class TimeSync:
+    """Filtered estimate of the vehicle's clock (s) and the link's round trip (s, local)."""
+
+    samples: deque = field(default_factory=lambda: deque(maxlen=KEPT))  # (local mid s, vehicle s, rtt s)
+    pending: deque = field(default_factory=lambda: deque(maxlen=PENDING))  # ts1 of our requests (ns)
+    rejected: int = 0
+    replies: int = 0
+    _jumps: list = field(default_factory=list)
+
+    def request(self, now_ns: int) -> tuple[int, int]:
+        """``(tc1, ts1)`` of a request sent at ``now_ns``."""
+        self.pending.append(now_ns)
+        return 0, now_ns
+
+    @staticmethod
+    def answer(ts1: int, now_ns: int) -> tuple[int, int]:
+        """``(tc1, ts1)`` of the reply to the vehicle's request ``ts1``."""
+        return now_ns, ts1
+
+    def reply(self, tc1: int, ts1: int, now_ns: int) -> bool:
+        """Take a reply to one of our requests; False (and counted) when it is not believed."""
+        rtt = (now_ns - ts1) / 1e9
+        if ts1 not in self.pending or not 0.0 <= rtt <= MAX_RTT or tc1 <= 0:
+            self.rejected += 1
+            return False
+        self.pending.remove(ts1)
+        sample = ((ts1 + now_ns) / 2e9, tc1 / 1e9, rtt)
+        if self.ready and abs(sample[1] - self.vehicle_time(sample[0])) > JUMP + self.rate * rtt:
+            self.rejected += 1
+            self._jumps.append(sample)
+            if len(self._jumps) >= JUMPS_TO_RESET:
+                self.samples.clear()
+                self.samples.extend(self._jumps)
+                self._jumps.clear()
+            return False
+        self._jumps.clear()
+        self.samples.append(sample)
+        self.replies += 1
+        return True
+
+    @property
+    def ready(self) -> bool:
+        return len(self.samples) >= 3
+
+    @property
+    def rtt(self) -> float | None:
+        """Median round trip (s of local time) of the kept samples."""
+        return statistics.median(s[2] for s in self.samples) if self.samples else None
+
+    @property
+    def rate(self) -> float:
+        """Vehicle seconds per local second (1 until the samples span :data:`MIN_SPAN`)."""
+        if len(self.samples) < 3 or self.samples[-1][0] - self.samples[0][0] < MIN_SPAN:
+            return 1.0
+        xs = [s[0] for s in self.samples]
+        ys = [s[1] for s in self.samples]
+        mx, my = statistics.fmean(xs), statistics.fmean(ys)
+        sxx = sum((x - mx) ** 2 for x in xs)
+        slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
+        return min(max(slope, MIN_RATE), MAX_RATE)
+
+    def vehicle_time(self, local_s: float) -> float:
+        """The vehicle's clock (s) at local time ``local_s`` (s)."""
+        rate = self.rate
+        return statistics.median(v + rate * (local_s - x) for x, v, _ in self.samples)
+
+    def lead(self, stamp_s: float, now_s: float) -> float | None:
+        """How much vehicle time after the state stamped ``stamp_s`` a command sent now reaches
+        the vehicle: the state's age on the vehicle's clock plus half the round trip."""
+        if not self.ready:
+            return None
+        rtt = self.rtt or 0.0
+        return self.vehicle_time(now_s) + 0.5 * self.rate * rtt - stamp_s
