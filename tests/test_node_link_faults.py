@@ -283,3 +283,44 @@ def test_a_deeply_nested_oracle_wind_file_is_a_usage_error(tmp_path):
     out = subprocess.run(node_cmd(free_port(), "--oracle-wind", str(deep)), capture_output=True, text=True,
                          timeout=60, env=child_env())
     assert out.returncode == 2 and "nests deeper" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_stray_system_with_a_stopped_clock_is_passed_over_for_the_vehicle():
+    """A system that sends a HEARTBEAT and a LOCAL_POSITION_NED before the vehicle, but whose clock
+    stands at time_boot_ms 0 whatever it is answered, is not the vehicle that completes the
+    handshake: the node passes over it and flies the vehicle."""
+    import threading
+
+    node_port = free_port()
+    stray = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stop = threading.Event()
+
+    def send_stray():
+        while not stop.is_set():
+            for msg in (mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                                                          mavlink.MAV_STATE_STANDBY, 3),
+                        mavlink.MAVLink_local_position_ned_message(0, 10.0, 20.0, -300.0, 0.0, 0.0, 5.0)):
+                sender.sendto(msg.pack(stray), ("127.0.0.1", node_port))
+            stop.wait(0.1)
+
+    thread = threading.Thread(target=send_stray, daemon=True)
+    node = subprocess.Popen(node_cmd(node_port), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=child_env())
+    try:
+        thread.start()
+        time.sleep(1.5)  # the stray is heard (and pinned first) before the vehicle starts
+        with Relay(node_port) as relay:
+            with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0],
+                              offboard_port=relay.vehicle_port):
+                out, err = node.communicate(timeout=150)
+        assert node.returncode == 0, err[-2000:]
+        assert "vehicle 2/1" in err and "vehicle 1/1" in err
+        assert json.loads(out.strip().splitlines()[-1])["outcome"] == "landed"
+    finally:
+        stop.set()
+        thread.join(2.0)
+        sender.close()
+        if node.poll() is None:
+            node.kill()
+            node.communicate()
