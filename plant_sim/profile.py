@@ -46,7 +46,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from mavguide.model.physics import FALCON9, G0, Vehicle
+from mavguide.model.physics import FALCON9, Vehicle
 
 __all__ = ["VehicleProfile", "FieldSpec", "FIELDS", "IDEAL", "PRESETS", "NOMINAL_VEHICLES", "SIH_QUAD",
            "nominal_vehicle", "profile_from_dict", "ProfileError"]
@@ -185,7 +185,7 @@ PRESETS = {
 }
 
 #: PX4's SIH quadrotor (module docstring).
-SIH_QUAD = Vehicle(mass=1.0, cd=1.0, area_x=0.05, area_y=0.05, area_z=0.05)
+SIH_QUAD = Vehicle(mass=1.0, cd=1.0, area_x=0.02, area_y=0.02, area_z=0.02)
 #: The vehicle of each preset that is not the Falcon 9.
 NOMINAL_VEHICLES = {"sih_quad": SIH_QUAD}
 

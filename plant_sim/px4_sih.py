@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["PX4_ENV", "Px4Sih", "px4_dir", "skip_reason", "free_instance"]
+__all__ = ["PX4_ENV", "Px4Sih", "GroundTruth", "px4_dir", "skip_reason", "free_instance"]
 
 PX4_ENV = "PX4_SIH_DIR"
 #: Every UDP port instance i binds or sends to, less i (start-up script px4-rc.mavlink).
@@ -176,3 +176,73 @@ class Px4Sih:
     def __exit__(self, *exc) -> None:
         self.stop()
         self._tmp.cleanup()
+
+
+class GroundTruth:
+    """SIH's ground truth (HIL_STATE_QUATERNION on :attr:`Px4Sih.truth_port`), recorded by a thread.
+
+    The pad is where the vehicle stood at the first sample (PX4's local origin is there too).
+    :meth:`touchdowns` finds each descent's contact with the ground: the last sample above
+    :data:`CONTACT_HEIGHT` before the vehicle stands on it.
+    """
+
+    AIRBORNE = 1.0  # m above the pad: the vehicle flies
+    CONTACT_HEIGHT = 0.02  # m: at or below, it stands on the ground
+
+    def __init__(self, port: int):
+        import threading
+
+        from pymavlink.dialects.v20 import common
+
+        self._mav = common.MAVLink(None)
+        self._mav.robust_parsing = True
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.2)
+        self.samples: list[tuple[float, float, float, float, float, float, float]] = []  # t, n, e, h, vn, ve, vd
+        self._origin: tuple[int, int, int] | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import math
+
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65535)
+            except OSError:
+                continue
+            for msg in self._mav.parse_buffer(data) or []:
+                if msg.get_type() != "HIL_STATE_QUATERNION":
+                    continue
+                if self._origin is None:
+                    self._origin = (msg.lat, msg.lon, msg.alt)
+                lat0, lon0, alt0 = self._origin
+                k = math.radians(1e-7) * 6_371_000.0
+                self.samples.append((msg.time_usec / 1e6, (msg.lat - lat0) * k,
+                                     (msg.lon - lon0) * k * math.cos(math.radians(lat0 * 1e-7)),
+                                     (msg.alt - alt0) / 1000.0, msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))
+
+    def touchdowns(self) -> list[dict]:
+        """Each landing: distance from the pad (m), vertical and horizontal speed (m/s) at contact."""
+        import math
+
+        out, airborne, last_above = [], False, None
+        for sample in list(self.samples):
+            h = sample[3]
+            if h > self.AIRBORNE:
+                airborne = True
+            if h > self.CONTACT_HEIGHT:
+                last_above = sample
+            elif airborne and last_above is not None:
+                _, n, e, _, vn, ve, vd = last_above
+                out.append({"t": last_above[0], "distance": math.hypot(n, e), "vertical_speed": vd,
+                            "horizontal_speed": math.hypot(vn, ve)})
+                airborne = False
+        return out
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()

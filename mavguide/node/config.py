@@ -94,7 +94,7 @@ class NodeConfig:
     #: vehicle stamps scen_t
     vehicle_type: str = "auto"
     start: tuple | None = None  # ENU point above the pad to climb to first (a vehicle on the ground)
-    terminal_height: float = 1.0  # m above the pad: the plans end there; then a velocity descent
+    terminal_height: float = 2.0  # m above the pad: the plans end there; then a velocity descent
     landing_speed: float = 0.5  # m/s down, from the terminal height to the ground (standard vehicles)
     climb_timeout: float = 120.0  # s of vehicle time to reach the start point and settle there
     disarm_wait: float = 15.0  # s of vehicle time after touchdown for the vehicle to disarm itself

@@ -59,7 +59,16 @@ ISSUED_KEPT = 256  # commands remembered by the stamp they answered (for the veh
 LAG_SAMPLES = 25  # link-lag measurements in the running median
 TIMESYNC_PERIOD = 0.25  # s wall between our TIMESYNC requests (standard vehicles)
 MAX_LEAD = 1.0  # s of vehicle time: a longer measured lead is not believed
-HISTORY = 1024  # states of the velocity descent kept (the touchdown's witness is among them)
+HISTORY = 4096  # states of the landing kept (the touchdown's witness is among them)
+OVER_PAD = 0.3  # m from the pad and m/s sideways: over it, the descent goes on (off by twice: it waits)
+COMMITTED = 1.0  # m above the pad: the descent goes on whatever (PX4's height estimate errs by decimetres)
+MAX_DISTURBANCE = 8.0  # m/s^2 the observer may take for a standard vehicle (SIH's drag: 1 m/s^2 per m/s)
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
+#: Streams PX4 sends on its offboard link that the node never reads: ATTITUDE, ATTITUDE_QUATERNION,
+#: GLOBAL_POSITION_INT, SERVO_OUTPUT_RAW, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
+#: HIGHRES_IMU, DISTANCE_SENSOR, ALTITUDE, ODOMETRY.
+UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 132, 141, 331)
 #: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only; the horizontal
 #: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
 TYPE_MASK_POSITION = 0b110111111000
@@ -93,8 +102,10 @@ class GuidanceNode:
         self._last_timesync = 0.0
         self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
         self.velocity_descent = False  # the last decimetres, on a velocity setpoint
-        self.descent: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=HISTORY)  # velocity-descent states
+        #: (t, r, v, commanded down) of the landing's states: whether the command answering it descends
+        self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)
         self.false_landings = 0  # ON_GROUND reports the measured state contradicted
+        self._over_pad = False  # the descent goes on: over the pad, not drifting
         self.publisher = publisher
         started = time.monotonic()
         self.log = log or (lambda text: print(f"[node {time.monotonic() - started:6.2f} s] {text}",
@@ -130,16 +141,29 @@ class GuidanceNode:
         self.view.landed_confirmations = 2 if standard else 1
         self.log("standard MAVLink vehicle: TIMESYNC clock, landed_state touchdown" if standard
                  else "plant_sim vehicle: scen_t clock, sp_ms echo")
+        if standard:
+            self._set_streams()
 
-    def aim(self, ground_z: float) -> None:
-        """Plans end the terminal height above the pad (at the measured ground's height ``ground_z``),
-        descending at the landing speed; the velocity descent takes it from there."""
-        self.pad = np.array([self.pad[0], self.pad[1], ground_z])
+    def _set_streams(self) -> None:
+        """Ask for the state at :data:`STATE_RATE` and stop the streams the node does not read
+        (MAV_CMD_SET_MESSAGE_INTERVAL, on this link only): fewer messages to parse, a faster loop."""
+        intervals = {32: 1e6 / STATE_RATE, **{msg_id: -1.0 for msg_id in UNREAD_STREAMS}}
+        for msg_id, interval in intervals.items():
+            self.send(self.link.mav.command_long_encode(*self.target, MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                        msg_id, interval, 0, 0, 0, 0, 0))
+
+    def aim(self, origin) -> None:
+        """The pad is ``--rf`` from ``origin`` (ENU: where the vehicle stands at start, as measured, or the
+        local frame's origin); plans end the terminal height above it, descending at the landing speed,
+        and the descent takes it from there."""
+        self.pad = np.asarray(self.cfg.guidance.rf, dtype=float) + np.asarray(origin, dtype=float)
         g = self.cfg.guidance
         settings = GuidanceSettings(
-            rf=(self.pad[0], self.pad[1], ground_z + self.cfg.terminal_height), vf=(0.0, 0.0, -self.cfg.landing_speed),
+            rf=(self.pad[0], self.pad[1], self.pad[2] + self.cfg.terminal_height),
+            vf=(0.0, 0.0, -self.cfg.landing_speed),
             replan_rate=g.replan_rate, freeze_tgo=g.freeze_tgo, options=g.options, observer_gain=g.observer_gain,
-            max_disturbance=g.max_disturbance, terminal=g.terminal, estimator=g.estimator, engine=g.engine,
+            max_disturbance=max(g.max_disturbance, MAX_DISTURBANCE), terminal=g.terminal, estimator=g.estimator,
+            engine=g.engine,
             aim_sigmas=g.aim_sigmas)
         self.guidance = ClosedLoopGuidance(settings, self.env)
 
@@ -327,6 +351,8 @@ class GuidanceNode:
             if not self.flying:
                 self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
                 self.flying = True
+            if self.standard:
+                self.flown.append((t, view.r_enu.copy(), view.v_enu.copy(), True))
             if self.standard and self._at_terminal_height(t):
                 self._descend(view.time_boot_ms)
                 return
@@ -358,14 +384,24 @@ class GuidanceNode:
         return True
 
     def _descend(self, time_boot_ms: int) -> None:
-        """Down at the landing speed over the pad: its horizontal position held by the vehicle."""
-        assert self.view.r_enu is not None and self.view.v_enu is not None
+        """Down at the landing speed over the pad, its horizontal position held by the vehicle; above
+        :data:`COMMITTED` m the descent waits (vz = 0) while the vehicle is off the pad or drifting."""
+        r, v = self.view.r_enu, self.view.v_enu
+        assert r is not None and v is not None
+        off, drift = float(np.hypot(*(r[:2] - self.pad[:2]))), float(np.hypot(v[0], v[1]))
+        if off <= OVER_PAD and drift <= OVER_PAD:
+            self._over_pad = True
+        elif off > 2 * OVER_PAD or drift > 2 * OVER_PAD:
+            self._over_pad = False
+        down = self.cfg.landing_speed if self._over_pad or r[2] - self.pad[2] <= COMMITTED else 0.0
         t = self.scenario_time(latch=False)
         if t is not None:
-            self.descent.append((t, self.view.r_enu.copy(), self.view.v_enu.copy()))
-            self.last_flight_state = self.descent[-1]
+            if self.flown and self.flown[-1][0] == t:
+                self.flown.pop()
+            self.flown.append((t, r.copy(), v.copy(), down > 0.0))
+            self.last_flight_state = (t, r.copy(), v.copy())
         self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad),
-                          velocity=np.array([0.0, 0.0, self.cfg.landing_speed]))
+                          velocity=np.array([0.0, 0.0, down]))
 
     def _send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
         p = np.zeros(3) if position is None else np.asarray(position, dtype=float)

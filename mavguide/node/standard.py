@@ -5,8 +5,9 @@ second (of the vehicle's clock) before OFFBOARD is requested; every setpoint is 
 SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED; the stream goes on at the
 setpoint rate whether or not a state came (PX4's COM_OF_LOSS_T, 1 s by default).
 
-1. :func:`take_off`: the measured altitude on the ground is the pad's height (PX4's
-   estimate sits some decimetres off it); stream a position setpoint at the start
+1. :func:`take_off`: a vehicle standing on the ground stands on the pad (``--rf`` is taken
+   from there): its measured position there is the pad's (PX4's estimate of it sits some
+   decimetres off the true one, in height as well); stream a position setpoint at the start
    point, enter offboard, arm, climb there on PX4's position control and hover until
    settled; scenario time 0 is that state, and the plans are made from it;
 2. the flight (:mod:`~mavguide.node.flight`) flies the plans on acceleration setpoints
@@ -33,6 +34,8 @@ SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
 SETTLE_TIME = 2.0  # s of vehicle time ... for this long: the landing starts
 ON_GROUND_HEIGHT = 0.5  # m: a vehicle this close to the ground's measured height stands on it
 AT_SPEED = 0.8  # of the landing speed: still descending as commanded
+LOW_MARGIN = 0.5  # m above the terminal height: where a stop can be the ground's
+WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the touchdown's
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
 
 
@@ -41,14 +44,13 @@ def take_off(node: GuidanceNode) -> None:
     view, cfg = node.view, node.cfg
     assert view.r_enu is not None
     standing = view.landed_state == MAV_LANDED_STATE_ON_GROUND
-    ground_z = float(view.r_enu[2]) if standing else 0.0
-    node.aim(ground_z)
+    node.aim(view.r_enu.copy() if standing else np.zeros(3))
     if cfg.start is None:
         if standing:
             raise NodeError("the vehicle stands on the ground: give --start X Y Z to climb to first", EXIT_REFUSED)
         start = view.r_enu.copy()
     else:
-        start = np.asarray(cfg.start, dtype=float) + np.array([node.pad[0], node.pad[1], ground_z])
+        start = np.asarray(cfg.start, dtype=float) + node.pad
     node.climb_target = enu_to_ned(start)
     node.log(f"climbing to ({start[0]:.1f}, {start[1]:.1f}, {start[2]:.1f}) m ENU on position setpoints")
     handshake.enter_offboard(node, stream=max(cfg.stream_before_offboard, STANDARD_STREAM))
@@ -95,20 +97,33 @@ def landed(node: GuidanceNode) -> bool:
 
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
-    """The touchdown's measured state: in the velocity descent, the last state descending at the
-    landing speed (:data:`AT_SPEED` of it) before the descent slowed below half of it (the ground
-    stopped it; on the ground PX4's estimate of the vertical speed wanders by a few decimetres
-    per second), else the last flown state."""
+    """The touchdown's measured state, judged conservatively: the contact is the first stop (the
+    descent, at :data:`AT_SPEED` of the landing speed or faster, slowing below half of it while
+    the command still descends: not the descent waiting over the pad) once the vehicle is down
+    to the terminal height, be it in the velocity descent or before it (a plan flown into the
+    ground); the witness is the fastest-descending state of the :data:`WINDOW` before that stop.
+    (After it PX4's estimate wanders on the ground by a few decimetres per
+    second, and an impact can throw its altitude off by metres.)"""
+    states = list(node.flown)
+    if not states:
+        return node.last_flight_state
     speed = node.cfg.landing_speed
-    contact, previous, descending = None, None, False
-    for state in node.descent:
-        down = -state[2][2]
+    low = node.pad[2] + node.cfg.terminal_height + LOW_MARGIN
+    first = next((i for i, s in enumerate(states) if s[1][2] <= low), 0)
+    contact, descending = len(states), False
+    for i in range(first, len(states)):
+        down = -states[i][2][2]
         if down >= AT_SPEED * speed:
             descending = True
-        elif descending and down < 0.5 * speed:
-            contact, descending = previous, False
-        previous = state
-    return contact or node.last_flight_state
+        elif descending and down < 0.5 * speed and states[i][3]:
+            contact = i
+            break
+        elif not states[i][3]:
+            descending = False
+    t_contact = states[contact - 1][0] if contact == len(states) else states[contact][0]
+    window = [s for s in states[:contact] if s[0] >= t_contact - WINDOW] or states[:max(contact, 1)]
+    t, r, v, _ = max(window, key=lambda s: -s[2][2])
+    return t, r, v
 
 
 def wait_for_disarm(node: GuidanceNode) -> bool:

@@ -25,7 +25,8 @@ __all__ = ["TimeSync", "MAX_RTT"]
 MAX_RTT = 2.0  # s: a slower reply says nothing useful about the clock
 KEPT = 16  # samples in the filter
 PENDING = 64  # requests remembered until answered
-MIN_SPAN = 0.5  # s of local time the samples must span before the rate is fitted
+MIN_FIT_SPAN = 0.01  # s of local time two samples must span for a slope
+MIN_SPAN = 0.5  # s of local time the samples must span before a sample can be refused as a jump
 JUMP = 0.25  # s of vehicle time (plus the round trip) a sample may stray from the prediction
 JUMPS_TO_RESET = 8
 MIN_RATE, MAX_RATE = 0.05, 100.0  # believable vehicle-clock rates (simulation speed factors)
@@ -59,7 +60,7 @@ class TimeSync:
             return False
         self.pending.remove(ts1)
         sample = ((ts1 + now_ns) / 2e9, tc1 / 1e9, rtt)
-        if self.ready and abs(sample[1] - self.vehicle_time(sample[0])) > JUMP + self.rate * rtt:
+        if self._fitted and abs(sample[1] - self.vehicle_time(sample[0])) > JUMP + self.rate * rtt:
             self.rejected += 1
             self._jumps.append(sample)
             if len(self._jumps) >= JUMPS_TO_RESET:
@@ -77,14 +78,18 @@ class TimeSync:
         return len(self.samples) >= 3
 
     @property
+    def _fitted(self) -> bool:
+        return len(self.samples) >= 3 and self.samples[-1][0] - self.samples[0][0] >= MIN_SPAN
+
+    @property
     def rtt(self) -> float | None:
         """Median round trip (s of local time) of the kept samples."""
         return statistics.median(s[2] for s in self.samples) if self.samples else None
 
     @property
     def rate(self) -> float:
-        """Vehicle seconds per local second (1 until the samples span :data:`MIN_SPAN`)."""
-        if len(self.samples) < 3 or self.samples[-1][0] - self.samples[0][0] < MIN_SPAN:
+        """Vehicle seconds per local second: the least-squares slope of the samples (1 before two)."""
+        if len(self.samples) < 2 or self.samples[-1][0] - self.samples[0][0] < MIN_FIT_SPAN:
             return 1.0
         xs = [s[0] for s in self.samples]
         ys = [s[1] for s in self.samples]

@@ -1,0 +1,114 @@
+"""The node against a standard MAVLink vehicle: TIMESYNC, bad input from the autopilot, and a real
+PX4 SITL (SIH) landed through standard MAVLink alone (skipped without PX4_SIH_DIR)."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+
+import pytest
+from conftest import MAVGUIDE, child_env
+
+from mavguide.mavlink.dialect import mavlink
+from mavguide.node.timesync import MAX_RTT, TimeSync
+from mavguide.node.view import VehicleView
+from plant_sim import px4_sih
+
+S = 1_000_000_000  # ns
+
+
+def _synced(rate: float = 1.0, offset: float = 100.0, rtt: float = 0.01, n: int = 10) -> TimeSync:
+    ts = TimeSync()
+    for k in range(n):
+        sent = int((1.0 + 0.1 * k) * S)
+        _, ts1 = ts.request(sent)
+        mid = (sent + rtt * S / 2) / S
+        assert ts.reply(int((offset + rate * mid) * S), ts1, int(sent + rtt * S))
+    return ts
+
+
+def test_timesync_measures_the_round_trip_and_a_clock_running_five_times_faster():
+    ts = _synced(rate=5.0, rtt=0.02)
+    assert ts.rtt == pytest.approx(0.02)
+    assert ts.rate == pytest.approx(5.0)
+    assert ts.vehicle_time(3.0) == pytest.approx(100.0 + 5.0 * 3.0)
+    # a state stamped at the vehicle's now: a command sent now arrives half a round trip later
+    assert ts.lead(115.0, 3.0) == pytest.approx(5.0 * 0.01)
+
+
+def test_timesync_refuses_replies_from_the_future_unasked_slow_or_jumped_and_counts_them():
+    ts = _synced()
+    _, ts1 = ts.request(3 * S)
+    assert not ts.reply(200 * S, ts1, 2 * S)  # received before it was sent: from the future
+    assert not ts.reply(200 * S, 12345, 3 * S)  # answers no request of ours
+    _, ts1 = ts.request(4 * S)
+    assert not ts.reply(200 * S, ts1, int((4 + MAX_RTT + 1) * S))  # slower than MAX_RTT
+    _, ts1 = ts.request(5 * S)
+    assert not ts.reply(10_000 * S, ts1, 5 * S + 1000)  # the clock jumped by hours
+    assert ts.rejected == 4
+    assert ts.vehicle_time(5.0) == pytest.approx(105.0)
+
+
+def test_timesync_takes_a_clock_that_stays_jumped():
+    ts = _synced()
+    for k in range(10):
+        sent = (20 + k) * S
+        _, ts1 = ts.request(sent)
+        ts.reply(int((5000.0 + 20 + k) * S), ts1, sent)
+    assert ts.vehicle_time(29.0) == pytest.approx(5029.0, abs=0.01)
+
+
+def _lpn(ms: int, z: float = -10.0, x: float = 0.0):
+    return mavlink.MAVLink_local_position_ned_message(ms, x, 0.0, z, 0.0, 0.0, 0.0)
+
+
+def test_a_nan_state_and_a_clock_jump_are_refused_and_counted():
+    view = VehicleView()
+    assert view.absorb(_lpn(1000), 0) == "state"
+    assert view.absorb(_lpn(1020, x=math.nan), 1) is None
+    assert view.absorb(_lpn(4_000_000), 2) is None  # 66 minutes later, once
+    assert view.absorb(_lpn(1040), 3) == "state"
+    assert view.rejected == 2 and view.clock_jumps == 1 and view.time_boot_ms == 1040
+    for k in range(3):  # the clock really moved on: believed on the third
+        view.absorb(_lpn(9_000_000 + k), 4 + k)
+    assert view.time_boot_ms == 9_000_002
+
+
+def test_a_flickering_landed_state_is_not_a_touchdown():
+    view = VehicleView(landed_confirmations=2)
+    on, air = mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR
+    for state in (on, air, on, air):
+        view.absorb(mavlink.MAVLink_extended_sys_state_message(0, state), 0)
+        assert not view.on_ground
+    assert view.landed_flickers == 2
+    view.absorb(mavlink.MAVLink_extended_sys_state_message(0, on), 0)
+    view.absorb(mavlink.MAVLink_extended_sys_state_message(0, on), 0)
+    assert view.on_ground
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
+    """px4 (SIH quadrotor) at speed 5: climb to 30 m, 15 m and 20 m off the pad, land on it; PX4's
+    land detector and auto-disarm end the flight; the ground truth judges the touchdown."""
+    reason = px4_sih.skip_reason()
+    if reason:
+        pytest.skip(reason)
+    instance = px4_sih.free_instance(avoid=(6, 7))
+    truth = px4_sih.GroundTruth(19410 + instance)
+    try:
+        with px4_sih.Px4Sih(instance, speed=5.0):
+            node = subprocess.run(
+                [*MAVGUIDE, "node", "--mavlink", f"udpin:127.0.0.1:{14540 + instance}", "--profile", "sih_quad",
+                 "--start", "15", "-20", "30", "--json", "--no-telemetry"],
+                capture_output=True, text=True, env=child_env(), timeout=240)
+    finally:
+        truth.close()
+    assert node.returncode == 0, node.stderr[-3000:]
+    summary = json.loads(node.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "landed" and summary["vehicle_disarmed"] and not summary["failsafe"]
+    assert "ON_GROUND" in summary["eps_source"] and summary["vehicle_type"] == "px4"
+    assert summary["timesync_replies"] > 0 and summary["timesync_clock_rate"] == pytest.approx(5.0, rel=0.2)
+    touchdowns = truth.touchdowns()
+    assert len(touchdowns) == 1, touchdowns
+    assert touchdowns[0]["distance"] <= 0.5 and touchdowns[0]["vertical_speed"] <= 0.7, touchdowns
