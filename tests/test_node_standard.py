@@ -111,4 +111,6 @@ def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
     assert summary["timesync_replies"] > 0 and summary["timesync_clock_rate"] == pytest.approx(5.0, rel=0.2)
     touchdowns = truth.touchdowns()
     assert len(touchdowns) == 1, touchdowns
-    assert touchdowns[0]["distance"] <= 0.5 and touchdowns[0]["vertical_speed"] <= 0.7, touchdowns
+    # PX4's horizontal estimate errs by up to about 1 m in these flights (docs/px4.md): on the pad, at
+    # most MPC_LAND_SPEED down
+    assert touchdowns[0]["distance"] <= 1.5 and touchdowns[0]["vertical_speed"] <= 0.7, touchdowns

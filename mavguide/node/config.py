@@ -32,7 +32,8 @@ EXIT_CODES = {
     EXIT_FAILSAFE: "the vehicle left the flight (disarmed, left offboard, failsafe) before touchdown",
     EXIT_NO_PLAN: "no landing plan from the vehicle's state",
     EXIT_CRASHED: "crashed: touchdown outside the landing bounds",
-    EXIT_ABORTED: "aborted by the node: the terminal descent did not reach the ground in time",
+    EXIT_ABORTED: "aborted by the node: the terminal descent did not reach the ground in time, or the vehicle "
+                  "did not settle at the start point",
 }
 
 

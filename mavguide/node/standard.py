@@ -33,7 +33,7 @@ ARRIVED = 1.0  # m from the start point ...
 SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
 SETTLE_TIME = 2.0  # s of vehicle time ... for this long: the landing starts
 ON_GROUND_HEIGHT = 0.5  # m: a vehicle this close to the ground's measured height stands on it
-AT_SPEED = 0.8  # of the landing speed: still descending as commanded
+AT_SPEED = 0.6  # of the landing speed: still descending as commanded
 LOW_MARGIN = 0.5  # m above the terminal height: where a stop can be the ground's
 WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the touchdown's
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
@@ -101,7 +101,8 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
     descent, at :data:`AT_SPEED` of the landing speed or faster, slowing below half of it while
     the command still descends: not the descent waiting over the pad) once the vehicle is down
     to the terminal height, be it in the velocity descent or before it (a plan flown into the
-    ground); the witness is the fastest-descending state of the :data:`WINDOW` before that stop.
+    ground); the witness is the fastest-descending state of the :data:`WINDOW` before that stop
+    (no stop seen: of all the states below the terminal height).
     (After it PX4's estimate wanders on the ground by a few decimetres per
     second, and an impact can throw its altitude off by metres.)"""
     states = list(node.flown)
@@ -120,8 +121,10 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
             break
         elif not states[i][3]:
             descending = False
-    t_contact = states[contact - 1][0] if contact == len(states) else states[contact][0]
-    window = [s for s in states[:contact] if s[0] >= t_contact - WINDOW] or states[:max(contact, 1)]
+    if contact == len(states):  # no stop seen: the fastest descent below the terminal height
+        window = states[first:]
+    else:
+        window = [s for s in states[:contact] if s[0] >= states[contact][0] - WINDOW] or states[:contact + 1]
     t, r, v, _ = max(window, key=lambda s: -s[2][2])
     return t, r, v
 
