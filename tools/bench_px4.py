@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import statistics
 import subprocess
 import sys
@@ -137,6 +138,7 @@ def main() -> int:
     p.add_argument("--json", help="write every run's figures to this file")
     p.add_argument("--logs", type=Path, help="write each run's node and px4 log to this folder")
     args = p.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # stop px4 on the way out
     reason = px4_sih.skip_reason()
     if reason:
         print(f"bench_px4: {reason}", file=sys.stderr)

@@ -16,15 +16,12 @@ The process is :func:`mavguide.node.run.run_node`; this module is its state and 
 Scenario time: plant_sim sends a NAMED_VALUE_FLOAT ``scen_t`` with each state; a
 vehicle without it gets t = 0 at the first state seen armed in offboard.
 
-A standard vehicle (PX4: no ``scen_t``/``sp_ms``, or ``--vehicle-type px4``) is flown by
-standard MAVLink alone (:mod:`~mavguide.node.standard`): the link's delay and the
-vehicle's clock from TIMESYNC (:mod:`~mavguide.node.timesync`), a climb to the start
-point on position setpoints, the plan flown on acceleration setpoints to the terminal
-height, the last decimetres on a velocity setpoint (so PX4's land detector can see
-the ground), the touchdown from its ``landed_state`` with the measured state.
+A standard vehicle (PX4: no ``scen_t``/``sp_ms``) is flown by standard MAVLink alone
+(:mod:`~mavguide.node.standard`, docs/px4.md): TIMESYNC for the clock and the link's delay.
 """
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import sys
 import time
@@ -33,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
+from mavguide.guidance.closed_loop import ClosedLoopGuidance
 from mavguide.mavlink.vocabulary import (
     FRAME_LOCAL_NED,
     MAV_AUTOPILOT_INVALID,
@@ -41,7 +38,7 @@ from mavguide.mavlink.vocabulary import (
     TYPE_MASK_ACCEL,
 )
 from mavguide.model.frames import control_to_setpoint_ned, enu_to_ned
-from mavguide.model.physics import G0, Environment
+from mavguide.model.physics import Environment
 from mavguide.node.config import (
     EXIT_NO_PLAN,
     EXIT_REFUSED,
@@ -50,6 +47,12 @@ from mavguide.node.config import (
     NodeError,
 )
 from mavguide.node.link import LinkError, NodeLink, Received
+from mavguide.node.px4_rules import (
+    MAX_DISTURBANCE,
+    TYPE_MASK_DESCENT,
+    TYPE_MASK_POSITION,
+    decoupled,
+)
 from mavguide.node.timesync import TimeSync
 from mavguide.node.view import VehicleView
 
@@ -60,19 +63,6 @@ LAG_SAMPLES = 25  # link-lag measurements in the running median
 TIMESYNC_PERIOD = 0.25  # s wall between our TIMESYNC requests (standard vehicles)
 MAX_LEAD = 1.0  # s of vehicle time: a longer measured lead is not believed
 HISTORY = 4096  # states of the landing kept (the touchdown's witness is among them)
-OVER_PAD = 0.3  # m from the pad and m/s sideways: over it, the descent goes on (off by twice: it waits)
-COMMITTED = 1.0  # m above the pad: the descent goes on whatever (PX4's height estimate errs by decimetres)
-MAX_DISTURBANCE = 8.0  # m/s^2 the observer may take for a standard vehicle (SIH's drag: 1 m/s^2 per m/s)
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
-#: Streams PX4 sends on its offboard link that the node never reads: ATTITUDE, ATTITUDE_QUATERNION,
-#: GLOBAL_POSITION_INT, SERVO_OUTPUT_RAW, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
-#: HIGHRES_IMU, DISTANCE_SENSOR, ALTITUDE, ODOMETRY.
-UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 132, 141, 331)
-#: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only; the horizontal
-#: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
-TYPE_MASK_POSITION = 0b110111111000
-TYPE_MASK_DESCENT = 0b110111011100
 
 
 class GuidanceNode:
@@ -102,10 +92,9 @@ class GuidanceNode:
         self._last_timesync = 0.0
         self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
         self.velocity_descent = False  # the last decimetres, on a velocity setpoint
-        #: (t, r, v, commanded down) of the landing's states: whether the command answering it descends
+        #: (t, r, v, in the plan) of the landing's states: answered by the plan (else by the descent)
         self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)
         self.false_landings = 0  # ON_GROUND reports the measured state contradicted
-        self._over_pad = False  # the descent goes on: over the pad, not drifting
         self.publisher = publisher
         started = time.monotonic()
         self.log = log or (lambda text: print(f"[node {time.monotonic() - started:6.2f} s] {text}",
@@ -141,16 +130,6 @@ class GuidanceNode:
         self.view.landed_confirmations = 2 if standard else 1
         self.log("standard MAVLink vehicle: TIMESYNC clock, landed_state touchdown" if standard
                  else "plant_sim vehicle: scen_t clock, sp_ms echo")
-        if standard:
-            self._set_streams()
-
-    def _set_streams(self) -> None:
-        """Ask for the state at :data:`STATE_RATE` and stop the streams the node does not read
-        (MAV_CMD_SET_MESSAGE_INTERVAL, on this link only): fewer messages to parse, a faster loop."""
-        intervals = {32: 1e6 / STATE_RATE, **{msg_id: -1.0 for msg_id in UNREAD_STREAMS}}
-        for msg_id, interval in intervals.items():
-            self.send(self.link.mav.command_long_encode(*self.target, MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                        msg_id, interval, 0, 0, 0, 0, 0))
 
     def aim(self, origin) -> None:
         """The pad is ``--rf`` from ``origin`` (ENU: where the vehicle stands at start, as measured, or the
@@ -158,13 +137,9 @@ class GuidanceNode:
         and the descent takes it from there."""
         self.pad = np.asarray(self.cfg.guidance.rf, dtype=float) + np.asarray(origin, dtype=float)
         g = self.cfg.guidance
-        settings = GuidanceSettings(
-            rf=(self.pad[0], self.pad[1], self.pad[2] + self.cfg.terminal_height),
-            vf=(0.0, 0.0, -self.cfg.landing_speed),
-            replan_rate=g.replan_rate, freeze_tgo=g.freeze_tgo, options=g.options, observer_gain=g.observer_gain,
-            max_disturbance=max(g.max_disturbance, MAX_DISTURBANCE), terminal=g.terminal, estimator=g.estimator,
-            engine=g.engine,
-            aim_sigmas=g.aim_sigmas)
+        settings = dataclasses.replace(g, rf=(self.pad[0], self.pad[1], self.pad[2] + self.cfg.terminal_height),
+                                       vf=(0.0, 0.0, -self.cfg.landing_speed),
+                                       max_disturbance=max(g.max_disturbance, MAX_DISTURBANCE))
         self.guidance = ClosedLoopGuidance(settings, self.env)
 
     def start_landing(self) -> None:
@@ -384,24 +359,17 @@ class GuidanceNode:
         return True
 
     def _descend(self, time_boot_ms: int) -> None:
-        """Down at the landing speed over the pad, its horizontal position held by the vehicle; above
-        :data:`COMMITTED` m the descent waits (vz = 0) while the vehicle is off the pad or drifting."""
+        """Down at the landing speed over the pad, its horizontal position held by the vehicle."""
         r, v = self.view.r_enu, self.view.v_enu
         assert r is not None and v is not None
-        off, drift = float(np.hypot(*(r[:2] - self.pad[:2]))), float(np.hypot(v[0], v[1]))
-        if off <= OVER_PAD and drift <= OVER_PAD:
-            self._over_pad = True
-        elif off > 2 * OVER_PAD or drift > 2 * OVER_PAD:
-            self._over_pad = False
-        down = self.cfg.landing_speed if self._over_pad or r[2] - self.pad[2] <= COMMITTED else 0.0
         t = self.scenario_time(latch=False)
         if t is not None:
             if self.flown and self.flown[-1][0] == t:
                 self.flown.pop()
-            self.flown.append((t, r.copy(), v.copy(), down > 0.0))
+            self.flown.append((t, r.copy(), v.copy(), False))
             self.last_flight_state = (t, r.copy(), v.copy())
         self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad),
-                          velocity=np.array([0.0, 0.0, down]))
+                          velocity=np.array([0.0, 0.0, self.cfg.landing_speed]))
 
     def _send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
         p = np.zeros(3) if position is None else np.asarray(position, dtype=float)
@@ -473,9 +441,7 @@ class GuidanceNode:
     def _send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
         a_sp = control_to_setpoint_ned(a_c)
         if self.standard:
-            # PX4 tilts to (-ax, -ay, g) and sets the vertical thrust for az (MPC_ACC_DECOUPLE = 1),
-            # so the horizontal acceleration it makes is a_h (g - az) / g: ask for a_h g / (g - az).
-            a_sp[:2] *= G0 / max(G0 - a_sp[2], 0.1 * G0)
+            a_sp = decoupled(a_sp)
         self._last_setpoint = self.link.mav.set_position_target_local_ned_encode(
             time_boot_ms, *self.target, FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *a_sp.tolist(), 0, 0)
         self._issued[time_boot_ms] = np.asarray(a_c, dtype=float)

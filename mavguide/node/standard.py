@@ -34,8 +34,8 @@ SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
 SETTLE_TIME = 2.0  # s of vehicle time ... for this long: the landing starts
 ON_GROUND_HEIGHT = 0.5  # m: a vehicle this close to the ground's measured height stands on it
 AT_SPEED = 0.6  # of the landing speed: still descending as commanded
-LOW_MARGIN = 0.5  # m above the terminal height: where a stop can be the ground's
 WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the touchdown's
+IMPACT_WINDOW = 3.0  # s of vehicle time before a descent that met the ground before it began
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
 
 
@@ -97,34 +97,27 @@ def landed(node: GuidanceNode) -> bool:
 
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
-    """The touchdown's measured state, judged conservatively: the contact is the first stop (the
-    descent, at :data:`AT_SPEED` of the landing speed or faster, slowing below half of it while
-    the command still descends: not the descent waiting over the pad) once the vehicle is down
-    to the terminal height, be it in the velocity descent or before it (a plan flown into the
-    ground); the witness is the fastest-descending state of the :data:`WINDOW` before that stop
-    (no stop seen: of all the states below the terminal height).
-    (After it PX4's estimate wanders on the ground by a few decimetres per
-    second, and an impact can throw its altitude off by metres.)"""
+    """The touchdown's measured state, judged conservatively. The contact is the first stop of the
+    descent (at :data:`AT_SPEED` of the landing speed or faster, then slower than half of it); the
+    witness is the fastest-descending state of the :data:`WINDOW` before it. A descent that never
+    descended met the ground before it (a plan flown into the ground): the witness is then the
+    fastest descent of the :data:`IMPACT_WINDOW` before the descent began. (PX4's height estimate is no
+    guide here: it drifts by up to a metre in these flights, and wanders on the ground.)"""
     states = list(node.flown)
     if not states:
         return node.last_flight_state
     speed = node.cfg.landing_speed
-    low = node.pad[2] + node.cfg.terminal_height + LOW_MARGIN
-    first = next((i for i, s in enumerate(states) if s[1][2] <= low), 0)
-    contact, descending = len(states), False
+    first = next((i for i, s in enumerate(states) if not s[3]), len(states) - 1)  # the descent's first
+    contact, descending = None, False
     for i in range(first, len(states)):
         down = -states[i][2][2]
         if down >= AT_SPEED * speed:
             descending = True
-        elif descending and down < 0.5 * speed and states[i][3]:
+        elif descending and down < 0.5 * speed:
             contact = i
             break
-        elif not states[i][3]:
-            descending = False
-    if contact == len(states):  # no stop seen: the fastest descent below the terminal height
-        window = states[first:]
-    else:
-        window = [s for s in states[:contact] if s[0] >= states[contact][0] - WINDOW] or states[:contact + 1]
+    end, span = (first, IMPACT_WINDOW) if contact is None else (contact, WINDOW)
+    window = [s for s in states[:end + 1] if s[0] >= states[end][0] - span]
     t, r, v, _ = max(window, key=lambda s: -s[2][2])
     return t, r, v
 

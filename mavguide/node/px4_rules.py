@@ -1,0 +1,37 @@
+"""PX4's offboard conventions, as the node keeps them for a standard vehicle (pure, no I/O)."""
+from __future__ import annotations
+
+import numpy as np
+
+from mavguide.model.physics import G0
+
+__all__ = ["TYPE_MASK_POSITION", "TYPE_MASK_DESCENT", "MAV_CMD_SET_MESSAGE_INTERVAL", "MAX_DISTURBANCE",
+           "stream_intervals", "decoupled"]
+
+#: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only; the horizontal
+#: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
+TYPE_MASK_POSITION = 0b110111111000
+TYPE_MASK_DESCENT = 0b110111011100
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
+#: Streams PX4 sends on its offboard link that the node never reads: ATTITUDE, ATTITUDE_QUATERNION,
+#: GLOBAL_POSITION_INT, SERVO_OUTPUT_RAW, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
+#: HIGHRES_IMU, DISTANCE_SENSOR, ALTITUDE, ODOMETRY.
+UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 132, 141, 331)
+MAX_DISTURBANCE = 8.0  # m/s^2 the observer may take for a standard vehicle (SIH's drag: 1 m/s^2 per m/s)
+
+
+def stream_intervals() -> dict[int, float]:
+    """MAV_CMD_SET_MESSAGE_INTERVAL's (message id -> interval in us, -1 off): the state at
+    :data:`STATE_RATE`, the unread streams off."""
+    return {32: 1e6 / STATE_RATE, **{msg_id: -1.0 for msg_id in UNREAD_STREAMS}}
+
+
+def decoupled(a_sp_ned) -> np.ndarray:
+    """The acceleration setpoint that makes PX4 fly ``a_sp_ned``: PX4 tilts to ``(-ax, -ay, g)`` and
+    sets the vertical thrust for ``az`` (MPC_ACC_DECOUPLE = 1), so the horizontal acceleration it
+    makes is ``a_h (g - az) / g``; ask for ``a_h g / (g - az)``."""
+    a = np.array(a_sp_ned, dtype=float)
+    a[:2] *= G0 / max(G0 - a[2], 0.1 * G0)
+    return a
+
