@@ -114,3 +114,56 @@ def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
     # PX4's horizontal estimate errs by up to about 1 m in these flights (docs/px4.md): on the pad, at
     # most MPC_LAND_SPEED down
     assert touchdowns[0]["distance"] <= 1.5 and touchdowns[0]["vertical_speed"] <= 0.7, touchdowns
+
+
+def _node_with(flown):
+    import numpy as np
+
+    from mavguide.node.config import NodeConfig
+    from mavguide.node.node import GuidanceNode, open_link
+    from plant_sim.harness import free_udp_port
+
+    config = NodeConfig(mavlink=f"udpin:127.0.0.1:{free_udp_port()}")
+    node = GuidanceNode(config, open_link(config), log=lambda _t: None)
+    for t, z, vz, in_plan in flown:
+        node.flown.append((t, np.array([0.1, 0.0, z]), np.array([0.0, 0.0, vz]), in_plan))
+    return node
+
+
+def _flight(arrival_vz: float, steady: bool):
+    """The plan's last second arriving at ``arrival_vz``, PX4 braking it (a stop in the air), then
+    the descent (2 s at 0.5 m/s if ``steady``) and the ground."""
+    flown = [(0.02 * k, 3.0 - 0.02 * k, arrival_vz, True) for k in range(50)]
+    t = 1.0
+    for vz in (-1.0, -0.3, 0.05, -0.2):  # braking: a moment stopped, in the air
+        flown.append((t, 2.0, vz, False))
+        t += 0.1
+    for _ in range(100 if steady else 0):
+        flown.append((t, 1.5, -0.5, False))
+        t += 0.02
+    for _ in range(50):
+        flown.append((t, 0.4, 0.0, False))
+        t += 0.02
+    return flown
+
+
+def test_the_touchdown_witness_is_the_held_descent_not_the_braking_of_the_plans_arrival():
+    from mavguide.node import standard
+
+    node = _node_with(_flight(arrival_vz=-2.7, steady=True))
+    try:
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.5)
+    finally:
+        node.close()
+
+
+def test_a_descent_that_never_descended_met_the_ground_before_it_at_the_plans_speed():
+    from mavguide.node import standard
+
+    node = _node_with(_flight(arrival_vz=-4.0, steady=False))
+    try:
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(4.0)
+    finally:
+        node.close()
