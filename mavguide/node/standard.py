@@ -33,7 +33,6 @@ ARRIVED = 1.0  # m from the start point ...
 SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
 SETTLE_TIME = 2.0  # s of vehicle time ... for this long: the landing starts
 ON_GROUND_HEIGHT = 0.5  # m: a vehicle this close to the ground's measured height stands on it
-STEADY = 0.3  # of the landing speed: descending at it
 STEADY_TIME = 0.5  # s of vehicle time at it: the descent holds the landing speed
 WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the touchdown's
 IMPACT_WINDOW = 3.0  # s of vehicle time before a descent that met the ground before it began
@@ -99,10 +98,10 @@ def landed(node: GuidanceNode) -> bool:
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The touchdown's measured state, judged conservatively. The contact is the first stop (slower
-    than half the landing speed) after the descent held the landing speed (within
-    :data:`STEADY` of it for :data:`STEADY_TIME`: not a transient of PX4 braking the plan's
-    arrival); the witness is the fastest-descending state of the :data:`WINDOW` before it. A
-    descent that never held its speed met the ground before it (a plan flown into the ground):
+    than half the landing speed) after the descent went down at half the landing speed or faster
+    for :data:`STEADY_TIME` (not a transient of PX4 braking the plan's arrival); the witness is
+    the fastest-descending state of the :data:`WINDOW` before it. A descent that never went
+    down met the ground before it (a plan flown into the ground):
     the witness is then the fastest descent of the :data:`IMPACT_WINDOW` before the descent
     began. (PX4's height estimate is no guide here: it drifts by up to a metre in these
     flights, and wanders on the ground.)"""
@@ -114,15 +113,18 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
     contact, steady_since, held = None, None, False
     for i in range(first, len(states)):
         t, down = states[i][0], -states[i][2][2]
-        if abs(down - speed) <= STEADY * speed:
+        if down >= 0.5 * speed:
             steady_since = t if steady_since is None else steady_since
             held = held or t - steady_since >= STEADY_TIME
         else:
             steady_since = None
-            if held and down < 0.5 * speed:
+            if held:
                 contact = i
                 break
-    end, span = (first, IMPACT_WINDOW) if contact is None else (contact, WINDOW)
+    if contact is not None:
+        end, span = contact, WINDOW
+    else:  # went down to the end (the last second), or never went down (the seconds before the descent)
+        end, span = (len(states) - 1, WINDOW) if held else (first, IMPACT_WINDOW)
     window = [s for s in states[:end + 1] if s[0] >= states[end][0] - span]
     t, r, v, _ = max(window, key=lambda s: -s[2][2])
     return t, r, v
