@@ -199,7 +199,8 @@ class GroundTruth:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
         self.sock.settimeout(0.2)
-        self.samples: list[tuple[float, float, float, float, float, float, float]] = []  # t, n, e, h, vn, ve, vd
+        #: (received, monotonic s; n, e, h m from the pad; vn, ve, vd m/s): SIH leaves time_usec 0
+        self.samples: list[tuple[float, float, float, float, float, float, float]] = []
         self._origin: tuple[int, int, int] | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -220,7 +221,7 @@ class GroundTruth:
                     self._origin = (msg.lat, msg.lon, msg.alt)
                 lat0, lon0, alt0 = self._origin
                 k = math.radians(1e-7) * 6_371_000.0
-                self.samples.append((msg.time_usec / 1e6, (msg.lat - lat0) * k,
+                self.samples.append((time.monotonic(), (msg.lat - lat0) * k,
                                      (msg.lon - lon0) * k * math.cos(math.radians(lat0 * 1e-7)),
                                      (msg.alt - alt0) / 1000.0, msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))
 

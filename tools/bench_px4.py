@@ -78,7 +78,7 @@ def px4_runs(speed: float, points, logs: Path | None) -> list[dict]:
                      "node_vz": summary.get("touchdown_vertical_speed"),
                      "rtt_ms": 1e3 * (summary.get("timesync_rtt_s") or float("nan")),
                      "plans": summary.get("plans"), "failsafe": summary.get("failsafe"),
-                     "offboard_loss": "left the offboard mode" in err, "disarmed": summary.get("vehicle_disarmed"),
+                     "offboard_loss": code == 5, "disarmed": summary.get("vehicle_disarmed"),
                      "error": summary.get("error", "")})
         print(_row(rows[-1]), flush=True)
     return rows
