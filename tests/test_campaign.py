@@ -141,7 +141,7 @@ def test_an_unwritable_folder_is_one_line_and_exit_2(tmp_path):
 def test_an_embedded_campaign_lands_and_reports(embedded):
     out, proc = embedded
     assert proc.returncode == 0, proc.stderr
-    assert f"{RUNS} runs to fly on an embedded LocalCluster (2 worker(s))" in proc.stderr
+    assert f"{RUNS} runs to fly on the embedded cluster (2 worker(s))" in proc.stderr
     assert f"{RUNS}/{RUNS} runs" in proc.stderr and "left ~" in proc.stderr  # the progress bar
     rows = read_rows(out)
     assert sorted(int(r["run"]) for r in rows) == list(range(RUNS))

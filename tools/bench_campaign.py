@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark: campaign throughput, embedded LocalCluster and a loopback ``dask scheduler`` with workers.
+"""Benchmark: campaign throughput, the embedded cluster and a loopback ``dask scheduler`` with workers.
 
 Flies the same small campaign (landings from 300 m by default, the default gusts
 and vehicle errors) twice: on the embedded cluster (one worker per core) and on a
@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mavguide.campaign import Dispersions, dispersions_from_dict, draw_run, fly_run, run_campaign  # noqa: E402
+from mavguide.executor import Remote  # noqa: E402
 from plant_sim.harness import child_env, free_port  # noqa: E402
 
 LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -40], "v0_high": [5, 5, -30]}
@@ -87,7 +88,7 @@ def main(argv=None) -> int:
     dask = str(Path(sys.executable).with_name("dask"))
     fresh(dispersions)
     with tempfile.TemporaryDirectory(prefix="bench_campaign_") as tmp:
-        measure("embedded LocalCluster", dispersions, args.runs, Path(tmp) / "embedded", workers=args.workers)
+        measure("embedded cluster", dispersions, args.runs, Path(tmp) / "embedded", workers=args.workers)
         port = free_port(socket.SOCK_STREAM)
         address = f"tcp://127.0.0.1:{port}"
         procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
@@ -98,7 +99,7 @@ def main(argv=None) -> int:
                       for _ in range(args.workers)]
             wait_for_workers(address, args.workers)
             measure(f"dask scheduler + {args.workers} dask worker", dispersions, args.runs, Path(tmp) / "cluster",
-                    scheduler=address)
+                    scheduler=Remote(address))
         finally:
             for proc in reversed(procs):
                 proc.terminate()

@@ -21,7 +21,7 @@ from mavguide.campaign.dispersions import Dispersions, RunInputs, draw_run
 from mavguide.campaign.folder import FolderError, open_folder, settings_json, to_text
 from mavguide.campaign.report import ReportInfo, write_figures, write_report
 from mavguide.campaign.task import COMPARED_FIELDS, FAILED, RUN_TIMEOUT, RunResult, fly_run
-from mavguide.executor import Lost, Progress, open_client, probe, run_stream, worker_count
+from mavguide.executor import Lost, Progress, Remote, open_client, probe, run_stream, worker_count
 
 __all__ = ["CampaignResult", "Replay", "rerun", "run_campaign"]
 
@@ -49,13 +49,13 @@ class CampaignResult:
 
 
 def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int = 0, *,
-                 scheduler: str | None = None, workers: int | None = None, command: Sequence[str] = (),
+                 scheduler: Remote | None = None, workers: int | None = None, command: Sequence[str] = (),
                  log: Callable[[str], None] | None = None, progress: TextIO | None = None,
                  timeout: float = RUN_TIMEOUT, telemetry: bool = False) -> CampaignResult:
     """Fly (or resume) runs ``0 .. runs-1`` of the campaign of ``seed`` and ``dispersions`` in ``out``.
 
-    The runs go to an embedded ``LocalCluster`` of ``workers`` processes (default
-    one per core) or to the Dask scheduler at ``scheduler``; each worker flies them on
+    The runs go to the embedded cluster of ``workers`` processes (default one per
+    core) or to the Dask scheduler ``scheduler`` (:func:`~mavguide.executor.remote`); each worker flies them on
     its warm plant and node processes (:mod:`~mavguide.campaign.warm`). ``telemetry``
     logs each run's node telemetry into ``runs/NNNNNN/telemetry/``. Raises
     :class:`~mavguide.campaign.folder.FolderError`, :class:`~mavguide.executor.ExecutorError`,
@@ -73,7 +73,7 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
     todo = [k for k in range(runs) if k not in folder.done]
     flown = lost = 0
     warm_s = 0.0
-    where = "an embedded LocalCluster" if scheduler is None else f"the Dask cluster at {scheduler}"
+    where = "the embedded cluster" if scheduler is None else f"the Dask cluster at {scheduler.address}"
     count = 0
     if todo:
         with open_client(scheduler, workers) as client:

@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         return serve(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
-    check_scheduler_arguments(parser, args)
+    scheduler = check_scheduler_arguments(parser, args)
     if args.rerun is None and args.runs is None:
         parser.error("--runs is required (or --rerun K,... to replay recorded runs)")
     from mavguide.campaign import FolderError, rerun, run_campaign
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.rerun is not None:
             return _replay(rerun(args.out, args.rerun, timeout=args.timeout))
         dispersions = load_dispersions(args.dispersions)
-        result = run_campaign(dispersions, args.out, args.runs, args.seed, scheduler=args.scheduler,
+        result = run_campaign(dispersions, args.out, args.runs, args.seed, scheduler=scheduler,
                               workers=args.workers, command=argv, log=_log, timeout=args.timeout,
                               telemetry=args.telemetry)
     except (UsageError, FolderError, ExecutorError) as exc:

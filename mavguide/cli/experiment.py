@@ -119,10 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
-    check_scheduler_arguments(parser, args)
+    scheduler = check_scheduler_arguments(parser, args)
     settings = resolve_settings(args)
     try:
-        result = run_experiment(settings, args.out, args.workers, scheduler=args.scheduler, command=argv, log=_log)
+        result = run_experiment(settings, args.out, args.workers, scheduler=scheduler, command=argv, log=_log)
     except (FolderError, ExecutorError) as exc:
         return fail(PROG, str(exc))
     except KeyboardInterrupt:

@@ -2,7 +2,7 @@
 
 Each finished row is appended to its CSV and flushed at once, so an interrupted
 run loses only the solves in flight. The executor is :mod:`mavguide.executor`:
-an embedded ``LocalCluster`` or a running Dask scheduler.
+the embedded cluster or a running Dask scheduler.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """``run_experiment``: the paper's Section 5 Monte Carlo, beside the reference solver.
 
-Runs on the Dask executor (:mod:`mavguide.executor`: an embedded ``LocalCluster``
-of one worker process per core by default, or a running Dask scheduler):
+Runs on the Dask executor (:mod:`mavguide.executor`: an embedded cluster of one
+worker process per core by default, or a running Dask scheduler):
 
 - the convergence study (Figs. 2-3): mean ``eps_r`` and ``eps_v`` of Algorithm 1
   against ``N`` (at ``M = 100``) and against ``M`` (at ``N = 100``), random
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from mavguide.executor import open_client, probe, worker_count
+from mavguide.executor import Remote, open_client, probe, worker_count
 from mavguide.experiment.cases import build_tasks, compile_kernels, pending_tasks
 from mavguide.experiment.plots import write_figures
 from mavguide.experiment.pool import PoolResult, run_pool, warm_workers
@@ -58,13 +58,13 @@ class ExperimentResult:
 
 
 def run_experiment(settings: Settings, out: Path | str, workers: int | None = None, *,
-                   scheduler: str | None = None, command: Sequence[str] = (),
+                   scheduler: Remote | None = None, command: Sequence[str] = (),
                    log: Callable[[str], None] | None = None, progress: TextIO | None = None) -> ExperimentResult:
     """Run (or resume) the experiment of ``settings`` in folder ``out``.
 
-    The tasks run on an embedded Dask ``LocalCluster`` of ``workers`` processes
-    (default every core), or on the running Dask cluster whose scheduler is at
-    ``scheduler`` (``tcp://HOST:PORT``; ``workers`` is then ignored). ``command``
+    The tasks run on the embedded Dask cluster of ``workers`` processes (default
+    every core), or on the running Dask cluster of ``scheduler``
+    (:func:`~mavguide.executor.remote`; ``workers`` is then ignored). ``command``
     is the command line named in the report; ``log`` receives one-line messages
     (torn lines dropped, tasks to run); the progress bar goes to ``progress``
     (default stderr).
@@ -97,7 +97,7 @@ def run_experiment(settings: Settings, out: Path | str, workers: int | None = No
         with open_client(scheduler, workers) as client:
             if scheduler is not None:
                 workers = worker_count(client)
-                say(f"{len(tasks)} tasks to run on the Dask cluster at {scheduler} ({workers} worker thread(s))"
+                say(f"{len(tasks)} tasks to run on the Dask cluster at {scheduler.address} ({workers} worker thread(s))"
                     + already)
             warm_workers(client)
             pool = run_pool(tasks, folder.tables, client, progress or sys.stderr)
