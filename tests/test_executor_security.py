@@ -20,6 +20,7 @@ import distributed  # noqa: F401  (imported before a clock starts: the timeout i
 import psutil
 import pytest
 
+import mavguide.campaign  # noqa: F401  (imported before a clock starts, as above)
 from mavguide.cli import campaign, experiment
 from mavguide.executor import CONNECT_TIMEOUT, ExecutorError, TlsFiles, remote
 from mavguide.telemetry.tls import write_certificates
@@ -126,7 +127,7 @@ def test_during_a_campaign_no_client_without_its_credential_gets_in_and_nothing_
         env = {**child_env(), "HOME": "/tmp"}
         attack = subprocess.run([sys.executable, "-c", ATTACKER, str(secret), *map(str, numbers)], cwd="/",
                                 capture_output=True, text=True, env=env, timeout=240)
-        assert camp.poll() is None, "the campaign ended before the attack did"
+        assert camp.poll() is None, f"the campaign ended before the attack did: {camp.communicate()[1]}"
         _, err = camp.communicate(timeout=300)
     finally:
         stop(camp)
