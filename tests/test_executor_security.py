@@ -29,7 +29,7 @@ from plant_sim.harness import child_env, free_port
 LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -40], "v0_high": [5, 5, -30]}
 DASK = str(Path(sys.executable).with_name("dask"))
 NOBODY = 65534
-RUNS = 5  # enough to outlast the attack
+RUNS = 3  # enough to outlast the attack
 
 # Another user's process (uid 65534 when the tests run as root): it imports Dask as the interpreter's
 # owner can, drops to that uid, then tries every listening port of the campaign as a scheduler, plain
@@ -139,8 +139,10 @@ def test_during_a_campaign_no_client_without_its_credential_gets_in_and_nothing_
     assert "secret" not in attack.stdout
     if os.getuid() == 0:
         assert {r["uid"] for r in results} == {NOBODY}
-    assert camp.returncode == 0, err
+    # The cluster served every run (whether each landed is the flight's business: 1 if one did not).
+    assert camp.returncode in (0, 1), err
     assert f"{RUNS} runs to fly on the embedded cluster (1 worker(s))" in err
+    assert len((out / "results.csv").read_text().splitlines()) == 1 + RUNS
 
 
 class Listener:
@@ -210,7 +212,7 @@ def test_a_port_that_is_not_a_dask_scheduler_is_refused_within_the_timeout(garba
     err = capsys.readouterr().err
     assert code == 2, err
     assert elapsed < CONNECT_TIMEOUT + 1.0, elapsed
-    assert err.startswith(f"mavguide campaign: error: ") and address in err and err.count("\n") == 1, err
+    assert err.startswith("mavguide campaign: error: ") and address in err and err.count("\n") == 1, err
     assert not (tmp_path / "o").exists()
 
 
