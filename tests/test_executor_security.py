@@ -119,11 +119,8 @@ def test_during_a_campaign_no_client_without_its_credential_gets_in_and_nothing_
             ports = listening(camp.pid)
         time.sleep(1.0)
         ports = listening(camp.pid)
-        assert all(ip == "127.0.0.1" for ip, _ in ports), ports
         numbers = sorted({port for _, port in ports})
-        assert 8787 not in numbers
         answers = {port: http_answer(port) for port in numbers}
-        assert not [port for port, answer in answers.items() if answer.startswith(b"HTTP/")], answers
         env = {**child_env(), "HOME": "/tmp"}
         attack = subprocess.run([sys.executable, "-c", ATTACKER, str(secret), *map(str, numbers)], cwd="/",
                                 capture_output=True, text=True, env=env, timeout=240)
@@ -131,6 +128,10 @@ def test_during_a_campaign_no_client_without_its_credential_gets_in_and_nothing_
         _, err = camp.communicate(timeout=300)
     finally:
         stop(camp)
+    # Only the TLS comm ports listen, on loopback: no HTTP server, none on 8787.
+    assert all(ip == "127.0.0.1" for ip, _ in ports), ports
+    assert 8787 not in numbers
+    assert not [port for port, answer in answers.items() if answer.startswith(b"HTTP/")], answers
     results = [json.loads(line) for line in attack.stdout.splitlines()]
     assert len(results) == 2 * len(numbers), attack.stdout + attack.stderr
     assert not [r for r in results if r["ok"]], results
