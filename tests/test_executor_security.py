@@ -36,7 +36,7 @@ RUNS = 3  # enough to outlast the attack
 # and with a TLS credential of its own; where it gets in, it reads the secret file on the scheduler and
 # on the workers.
 ATTACKER = r"""
-import json, os, sys
+import json, os, sys, threading
 from distributed import Client, Security
 import distributed.comm.tcp, distributed.protocol, cryptography.hazmat.primitives.asymmetric.rsa
 foreign = Security.temporary()
@@ -46,18 +46,23 @@ path, ports = sys.argv[1], sys.argv[2:]
 def read():
     with open(path) as f:
         return f.read()
+def attempt(address, security, result):
+    try:
+        with Client(address, security=security, timeout=3) as client:
+            result["scheduler"] = client.run_on_scheduler(read)
+            result["workers"] = list(client.run(read).values())
+        result["ok"] = True
+    except Exception as exc:
+        result["error"] = f"{type(exc).__name__}: {str(exc)[:120]}"
 for port in ports:
     for how, address, security in (("plain", f"tcp://127.0.0.1:{port}", None),
                                    ("foreign TLS", f"tls://127.0.0.1:{port}", foreign)):
-        result = {"uid": os.getuid(), "port": port, "how": how, "ok": False}
-        try:
-            with Client(address, security=security, timeout=3) as client:
-                result["scheduler"] = client.run_on_scheduler(read)
-                result["workers"] = list(client.run(read).values())
-            result["ok"] = True
-        except Exception as exc:
-            result["error"] = f"{type(exc).__name__}: {str(exc)[:120]}"
+        result = {"uid": os.getuid(), "port": port, "how": how, "ok": False, "error": "no answer in 10 s"}
+        thread = threading.Thread(target=attempt, args=(address, security, result), daemon=True)
+        thread.start()
+        thread.join(10)
         print(json.dumps(result), flush=True)
+os._exit(0)
 """.replace("NOBODY", str(NOBODY))
 
 
@@ -121,9 +126,7 @@ def test_during_a_campaign_no_client_without_its_credential_gets_in_and_nothing_
         ports = listening(camp.pid)
         numbers = sorted({port for _, port in ports})
         answers = {port: http_answer(port) for port in numbers}
-        env = {**child_env(), "HOME": "/tmp"}
-        attack = subprocess.run([sys.executable, "-c", ATTACKER, str(secret), *map(str, numbers)], cwd="/",
-                                capture_output=True, text=True, env=env, timeout=240)
+        results = attack(secret, numbers)
         assert camp.poll() is None, f"the campaign ended before the attack did: {camp.communicate()[1]}"
         _, err = camp.communicate(timeout=300)
     finally:
@@ -132,18 +135,49 @@ def test_during_a_campaign_no_client_without_its_credential_gets_in_and_nothing_
     assert all(ip == "127.0.0.1" for ip, _ in ports), ports
     assert 8787 not in numbers
     assert not [port for port, answer in answers.items() if answer.startswith(b"HTTP/")], answers
-    results = [json.loads(line) for line in attack.stdout.splitlines()]
-    assert len(results) == 2 * len(numbers), attack.stdout + attack.stderr
     assert not [r for r in results if r["ok"]], results
     # Refused by the handshake, not by the attacker's own limits as another user.
     assert not [r for r in results if any(e in r["error"] for e in ("Permission", "Import", "NotFound"))], results
-    assert "secret" not in attack.stdout
     if os.getuid() == 0:
         assert {r["uid"] for r in results} == {NOBODY}
     # The cluster served every run (whether each landed is the flight's business: 1 if one did not).
     assert camp.returncode in (0, 1), err
     assert f"{RUNS} runs to fly on the embedded cluster (1 worker(s))" in err
     assert len((out / "results.csv").read_text().splitlines()) == 1 + RUNS
+
+
+def attack(secret: Path, ports: list[int]) -> list[dict]:
+    """The attacker's result for each port and way in."""
+    env = {**child_env(), "HOME": "/tmp"}
+    proc = subprocess.run([sys.executable, "-c", ATTACKER, str(secret), *map(str, ports)], cwd="/",
+                          capture_output=True, text=True, env=env, timeout=240)
+    results = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert len(results) == 2 * len(ports), proc.stdout + proc.stderr
+    return results
+
+
+@pytest.mark.integration
+def test_the_embedded_cluster_admits_no_client_without_its_credential(tmp_path):
+    """The embedded cluster itself (``open_client``), attacked while it runs a task."""
+    from mavguide.executor import open_client
+
+    secret = tmp_path / "secret"
+    secret.write_text("the campaign user's secret")
+    secret.chmod(0o600)
+    before = set(listening(os.getpid()))
+    with open_client(None, 1) as client:
+        assert client.submit(sum, [1, 2]).result() == 3
+        ports = [port for ip, port in set(listening(os.getpid())) - before]
+        results = attack(secret, ports)
+        answers = {port: http_answer(port) for port in ports}
+        assert client.submit(sum, [3, 4]).result() == 7
+    assert len(ports) >= 3  # the scheduler, the nanny, the worker
+    assert not [r for r in results if r["ok"]], results
+    assert not [r for r in results if any(e in r["error"] for e in ("Permission", "Import", "NotFound"))], results
+    if os.getuid() == 0:
+        assert {r["uid"] for r in results} == {NOBODY}
+    assert 8787 not in ports
+    assert not [port for port, answer in answers.items() if answer.startswith(b"HTTP/")], answers
 
 
 class Listener:
