@@ -288,7 +288,8 @@ def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--scheduler", "nohost"], "argument --scheduler: expected a scheduler address tcp://HOST:PORT or tls://HOST:PORT, got 'nohost'"),
+    (["--scheduler", "nohost"],
+     "argument --scheduler: expected a scheduler address tcp://HOST:PORT or tls://HOST:PORT, got 'nohost'"),
     (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"], "--workers sizes the embedded cluster"),
 ])
 def test_bad_scheduler_flags_exit_2_with_one_line(args, message, tmp_path, capsys):
