@@ -54,6 +54,8 @@ class PlantApp:
     def __init__(self, config: PlantConfig, stdout: TextIO = sys.stdout):
         self.cfg = config
         self.stdout = stdout
+        # The vehicle first: one that cannot start (StartError) costs no sockets.
+        self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         self.links = {
             "gcs": UdpLink("gcs", config.gcs, config.bind, config.gcs_local_port, config.sysid,
                            signing=link_policy(config, "gcs")),
@@ -63,7 +65,6 @@ class PlantApp:
         if config.signing_key is None:
             log.warning("links are unsigned: any process that reaches them can command the vehicle "
                         "(--signing-key FILE signs them)")
-        self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         self.pacer: RealTimePacer | None = None
         self.stop_reason: str | None = None
         self.exit_at: float | None = None

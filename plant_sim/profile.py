@@ -20,9 +20,9 @@ field                     default    meaning
 ``thrust_min``            0          smallest specific thrust commanded, m/s^2
 ``thrust_max``            0          largest specific thrust commanded, m/s^2 (0: none)
 ``tilt_max_deg``          0          largest angle of the thrust from vertical (0: none)
-``mass_factor``           1          true mass / nominal
-``cd_factor``             1          true drag coefficient / nominal
-``area_factor``           1          true areas / nominal (all three)
+``mass_factor``           1          true mass / nominal, in [0.1, 10]
+``cd_factor``             1          true drag coefficient / nominal, in [0.1, 10]
+``area_factor``           1          true areas / nominal (all three), in [0.1, 10]
 ========================  =========  ==============================================
 
 The shipped presets are :data:`PRESETS` (``ideal``, ``realistic``, ``harsh``);
@@ -57,6 +57,14 @@ class FieldSpec:
     high: float
     help: str
     open_low: bool = False
+    why: str = ""  # why the range ends where it does, when that is not obvious
+
+
+#: The nominal vehicle is the paper's Falcon 9 first stage; its mass, drag coefficient and areas stay
+#: within a factor of 10 of it. Beyond, the drag-to-mass ratio is no rocket's, and the drag's time
+#: constant falls below the truth integrator's substep (a mass factor of 1e-300 overflowed it).
+FACTOR_RANGE = (0.1, 10.0)
+_FACTOR_WHY = "a factor of 10 either way of the nominal vehicle: beyond it the drag-to-mass ratio is no rocket's"
 
 
 FIELDS = (
@@ -73,9 +81,9 @@ FIELDS = (
     FieldSpec("thrust_min", 0.0, 1e4, "minimum specific thrust, m/s^2"),
     FieldSpec("thrust_max", 0.0, 1e4, "maximum specific thrust, m/s^2 (0: none)"),
     FieldSpec("tilt_max_deg", 0.0, 180.0, "pointing limit from vertical, deg (0: none)"),
-    FieldSpec("mass_factor", 0.0, 100.0, "true / nominal mass", open_low=True),
-    FieldSpec("cd_factor", 0.0, 100.0, "true / nominal drag coefficient", open_low=True),
-    FieldSpec("area_factor", 0.0, 100.0, "true / nominal areas", open_low=True),
+    FieldSpec("mass_factor", *FACTOR_RANGE, "true / nominal mass", why=_FACTOR_WHY),
+    FieldSpec("cd_factor", *FACTOR_RANGE, "true / nominal drag coefficient", why=_FACTOR_WHY),
+    FieldSpec("area_factor", *FACTOR_RANGE, "true / nominal areas", why=_FACTOR_WHY),
 )
 _SPECS = {spec.name: spec for spec in FIELDS}
 
@@ -144,7 +152,8 @@ def _check(spec: FieldSpec, value: Any) -> None:
         raise ProfileError(f"{spec.name} must be finite, got {value!r}")
     if value < spec.low or (spec.open_low and value == spec.low) or value > spec.high:
         low = "(" if spec.open_low else "["
-        raise ProfileError(f"{spec.name} must be in {low}{spec.low:g}, {spec.high:g}], got {value:g}")
+        why = f" ({spec.why})" if spec.why else ""
+        raise ProfileError(f"{spec.name} must be in {low}{spec.low:g}, {spec.high:g}], got {value:g}{why}")
 
 
 def profile_from_dict(data: Any, base: VehicleProfile | None = None) -> VehicleProfile:

@@ -61,6 +61,10 @@ SIM_ORDER = [  # order inside a frame: the offboard state (scen_t, LOCAL_POSITIO
 ]
 
 
+class StartError(ValueError):
+    """The vehicle cannot be flown from its initial state (the first step does not integrate)."""
+
+
 class PlantVehicle:
     """The vehicle's MAVLink state and its true dynamics.
 
@@ -88,7 +92,10 @@ class PlantVehicle:
                                                                   config.r0, config.v0)
         # Load the compiled step now (a result thrown away): the first flown
         # step must not stall a lockstep client on a kernel load or compile.
-        self.dyn.step(0.0, np.asarray(config.r0, float), np.asarray(config.v0, float), 1e-3, ThrustLaw(COAST))
+        try:
+            self.dyn.step(0.0, np.asarray(config.r0, float), np.asarray(config.v0, float), 1e-3, ThrustLaw(COAST))
+        except FloatingPointError as exc:
+            raise StartError(f"the initial state does not integrate with this vehicle ({exc})") from None
         self.streams = {"gcs": st.StreamSet(st.GCS_DEFAULTS), "offboard": st.StreamSet(st.OFFBOARD_DEFAULTS)}
         self.on_touchdown = on_touchdown or (lambda event: None)
         self.link_stats = link_stats or (lambda: (0, 0))

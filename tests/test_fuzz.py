@@ -20,9 +20,12 @@ from mavguide.cli.common import UsageError
 from mavguide.mavlink.dialect import mavlink
 from mavguide.node.link import NodeLink
 from mavguide.node.view import VehicleView
+from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
+from plant_sim.config import PlantConfig
 from plant_sim.links import UdpLink
+from plant_sim.profile import FIELDS, ProfileError, profile_from_dict
 from plant_sim.routing import Origin
-from plant_sim.vehicle import PlantVehicle
+from plant_sim.vehicle import MAX_ALTITUDE, PlantVehicle, StartError
 
 FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -77,7 +80,10 @@ def _parse_and_validate(name: str, argv: list[str]) -> None:
 
 
 def _pack_every_plant_message(config) -> None:
-    vehicle = PlantVehicle(config)
+    try:
+        vehicle = PlantVehicle(config)
+    except StartError:  # a refusal of the profile and initial state: one line, exit 2
+        return
     encoder = mavlink.MAVLink(None, 1, 1)
     vehicle.start(0.0)
     origin = Origin("gcs", ("127.0.0.1", 9), (255, 190))
@@ -94,6 +100,62 @@ def test_random_command_lines_give_a_usage_error_or_a_valid_configuration(name):
         _parse_and_validate(name, argv)
 
     check()
+
+
+# ---------------------------------------------------------------------- vehicle profiles
+def _field_value(spec):
+    """A value of the field's accepted range, its ends (and the smallest float above an open end) often."""
+    low = math.nextafter(spec.low, math.inf) if spec.open_low else spec.low
+    return st.one_of(st.sampled_from([low, spec.high]), st.floats(low, spec.high))
+
+
+@st.composite
+def extreme_flights(draw):
+    """A profile of any accepted fields and an initial state anywhere the command line takes."""
+    fields = {spec.name: draw(_field_value(spec)) for spec in FIELDS if draw(st.booleans())}
+    r0 = (draw(st.floats(-1e6, 1e6)), draw(st.floats(-1e6, 1e6)),
+          draw(st.one_of(st.sampled_from([1e-3, MAX_ALTITUDE]), st.floats(1e-3, MAX_ALTITUDE))))
+    v0 = tuple(draw(st.one_of(st.sampled_from([-1e4, 0.0, 1e4]), st.floats(-1e4, 1e4))) for _ in range(3))
+    return fields, r0, v0
+
+
+def _setpoint(ms: int, a_ned):
+    return mavlink.MAVLink_set_position_target_local_ned_message(
+        ms, 1, 1, FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *map(float, a_ned), 0, 0)
+
+
+def _command(command: int, *params: float):
+    return mavlink.MAVLink_command_long_message(1, 1, command, 0, *params, *[0.0] * (7 - len(params)))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(extreme_flights())
+def test_every_accepted_profile_flies_or_is_refused_cleanly(flight):
+    """A profile in every field's range from any initial state: the plant starts (or refuses it with
+    StartError) and flies in offboard, staying finite or losing the vehicle; nothing raises."""
+    fields, r0, v0 = flight
+    try:
+        profile = profile_from_dict(fields)
+    except ProfileError:  # the fields' joint rules (thrust_min above thrust_max, a lag below 1 ms)
+        return
+    try:
+        v = PlantVehicle(PlantConfig(lockstep=True, profile=profile, r0=r0, v0=v0))
+    except StartError:
+        return
+    origin = Origin("offboard", ("127.0.0.1", 9), (255, 190))
+    v.start(0.0)
+    for _ in range(3):
+        v.handle(_setpoint(v.grid.ms(v.k), (0.0, 0.0, -10.0)), origin, 0.0)
+    v.handle(_command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6), origin, 0.0)
+    v.handle(_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), origin, 0.0)
+    encoder = mavlink.MAVLink(None, 1, 1)
+    for j in range(25):
+        v.handle(_setpoint(v.grid.ms(v.k), (0.0, 0.0, -10.0)), origin, 1e-4 * (j + 1))
+        for out in v.drain():
+            out.msg.pack(encoder)
+        assert np.all(np.isfinite(v.r)) and np.all(np.isfinite(v.v))
+        if v.over:
+            break
 
 
 # ---------------------------------------------------------------------- MAVLink frames

@@ -19,6 +19,7 @@ from typing import Any
 
 from mavguide.campaign.dispersions import Dispersions, RunInputs
 from mavguide.campaign.task import RESULT_FIELDS, RunResult
+from mavguide.jsonfile import JsonFileError, read_json_object
 
 __all__ = ["FORMAT", "CampaignFolder", "FolderError", "open_folder", "settings_json"]
 
@@ -52,7 +53,7 @@ class CampaignFolder:
     def inputs(self, k: int) -> RunInputs:
         path = self.run_dir(k) / "inputs.json"
         try:
-            return RunInputs.from_json(json.loads(path.read_text()))
+            return RunInputs.from_json(read_json_object(path, f"run {k}"))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise FolderError(f"cannot read the inputs of run {k} from {path}: {exc}") from None
 
@@ -94,7 +95,7 @@ def open_folder(out: Path, settings: dict[str, Any]) -> CampaignFolder:
         out.mkdir(parents=True, exist_ok=True)
         path = out / "settings.json"
         if path.exists():
-            stored = json.loads(path.read_text())
+            stored = read_json_object(path, f"--out {out}")
             if stored != settings:
                 raise FolderError(f"{out} holds a campaign with other settings ({_differences(stored, settings)}); "
                                   "rerun with the same settings to resume, or use another --out")
@@ -103,8 +104,8 @@ def open_folder(out: Path, settings: dict[str, Any]) -> CampaignFolder:
         else:
             path.write_text(json.dumps(settings, indent=2) + "\n")
         done, dropped = _repair(out / "results.csv")
-    except json.JSONDecodeError:
-        raise FolderError(f"{out / 'settings.json'} is not valid JSON; use another --out") from None
+    except JsonFileError as exc:
+        raise FolderError(f"{exc}; use another --out") from None
     except UnicodeDecodeError:
         raise FolderError(f"{out / 'results.csv'} is not a text CSV; use another --out") from None
     except OSError as exc:

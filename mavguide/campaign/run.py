@@ -21,6 +21,7 @@ from mavguide.campaign.dispersions import Dispersions, RunInputs, draw_run
 from mavguide.campaign.folder import FolderError, open_folder, settings_json, to_text
 from mavguide.campaign.report import ReportInfo, write_figures, write_report
 from mavguide.campaign.task import COMPARED_FIELDS, FAILED, RUN_TIMEOUT, RunResult, fly_run
+from mavguide.jsonfile import JsonFileError, read_json_object
 from mavguide.executor import Lost, Progress, open_client, probe, run_stream, worker_count
 
 __all__ = ["CampaignResult", "Replay", "rerun", "run_campaign"]
@@ -174,9 +175,9 @@ def rerun(out: Path | str, runs: Sequence[int], timeout: float = RUN_TIMEOUT) ->
     """
     out = Path(out)
     try:
-        settings = json.loads((out / "settings.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise FolderError(f"{out} is not a campaign folder (settings.json: {exc})") from None
+        settings = read_json_object(out / "settings.json", f"--out {out}")
+    except JsonFileError as exc:
+        raise FolderError(f"{exc}: not a campaign folder") from None
     folder = open_folder(out, settings)
     recorded = _recorded_rows(folder.results)
     missing = [k for k in runs if k not in recorded]

@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import signal
 import socket
@@ -20,6 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
+from mavguide.jsonfile import MAX_JSON_BYTES, MAX_JSON_DEPTH, JsonFileError, read_json
+
 __all__ = [
     "signing_key",
     "ArgumentParser", "UsageError", "finite_float", "positive_float", "nonnegative_float",
@@ -27,11 +28,6 @@ __all__ = [
     "zenoh_settings", "add_wind_model_argument", "read_json_file", "install_stop_handlers", "MAX_JSON_BYTES",
     "MAX_JSON_DEPTH",
 ]
-
-#: Largest JSON input file read (wind profiles, dispersions) and its deepest nesting.
-MIB = 2**20
-MAX_JSON_BYTES = 16 * MIB
-MAX_JSON_DEPTH = 32
 
 #: Largest seed: numpy accepts any non-negative integer, the files that record it want 64 bits.
 MAX_SEED = 2**63 - 1
@@ -162,43 +158,11 @@ def add_wind_model_argument(parser: argparse.ArgumentParser | argparse._Argument
 
 
 def read_json_file(path: Path | str, what: str) -> Any:
-    """A JSON file, size- and depth-limited; raises :class:`UsageError` with the reason."""
-    path = Path(path)
+    """A JSON input file (:func:`mavguide.jsonfile.read_json`); raises :class:`UsageError` with the reason."""
     try:
-        with open(path, "rb") as fh:
-            data = fh.read(MAX_JSON_BYTES + 1)
-    except OSError as exc:
-        raise UsageError(f"{what}: cannot read {path}: {exc.strerror}") from None
-    if len(data) > MAX_JSON_BYTES:
-        raise UsageError(f"{what}: {path} is larger than {MAX_JSON_BYTES // MIB} MiB")
-    if _nesting(data) > MAX_JSON_DEPTH:
-        raise UsageError(f"{what}: {path} nests deeper than {MAX_JSON_DEPTH} levels")
-    try:
-        return json.loads(data)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{what}: {path} is not JSON ({exc})") from None
-
-
-def _nesting(data: bytes) -> int:
-    """Deepest bracket nesting outside strings (the parser would recurse that deep)."""
-    depth = deepest = 0
-    in_string = escaped = False
-    for byte in data:
-        if in_string:
-            if escaped:
-                escaped = False
-            elif byte == 0x5C:  # backslash
-                escaped = True
-            elif byte == 0x22:  # quote
-                in_string = False
-        elif byte == 0x22:
-            in_string = True
-        elif byte in (0x5B, 0x7B):  # [ {
-            depth += 1
-            deepest = max(deepest, depth)
-        elif byte in (0x5D, 0x7D):
-            depth -= 1
-    return deepest
+        return read_json(path, what)
+    except JsonFileError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def install_stop_handlers(stop: threading.Event) -> None:

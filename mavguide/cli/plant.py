@@ -249,9 +249,13 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, stream=sys.stderr, format="plant-sim %(levelname)s %(message)s")
     logging.getLogger("plant_sim").setLevel(min(level, logging.INFO))
     from plant_sim.app import PlantApp  # after the flags are checked: a bad flag costs no sockets
+    from plant_sim.vehicle import StartError
 
     try:
         app = PlantApp(config)
+    except StartError as exc:  # a profile and initial state beyond the truth model
+        print(f"{PROG}: error: --r0/--v0 and --profile: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:  # a local port in use, an address not of this host
         ports = f"{config.gcs_local_port}/{config.offboard_local_port}"
         print(f"{PROG}: error: cannot bind {config.bind} (ports {ports}): {exc.strerror}", file=sys.stderr)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from mavguide.experiment.settings import Settings
+from mavguide.jsonfile import JsonFileError, read_json_object
 
 RESULT_FIELDS = (
     "scenario", "case", "solver", "wind_model", "status", "outcome", "message", "T", "cost", "compute_s",
@@ -149,7 +150,7 @@ def prepare_folder(out: Path, settings: Settings) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
         if path.exists():
-            stored = json.loads(path.read_text())
+            stored = read_json_object(path, f"--out {out}")
             if stored != settings.to_json():
                 raise FolderError(f"{out} holds a run with different settings "
                                   f"({_differences(stored, settings.to_json())}); "
@@ -158,8 +159,8 @@ def prepare_folder(out: Path, settings: Settings) -> None:
             raise FolderError(f"{out} holds results but no settings.json; use another --out")
         else:
             path.write_text(json.dumps(settings.to_json(), indent=2) + "\n")
-    except json.JSONDecodeError:
-        raise FolderError(f"{path} is not valid JSON; use another --out") from None
+    except JsonFileError as exc:
+        raise FolderError(f"{exc}; use another --out") from None
     except OSError as exc:
         raise FolderError(f"cannot write to {out}: {exc.strerror or exc}") from None
 
