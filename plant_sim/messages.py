@@ -54,11 +54,11 @@ def _clamp16(x: float) -> int:
 
 def lat_lon_e7(r_enu, home) -> tuple[int, int]:
     """Latitude, longitude (degE7) of a local position around home (flat Earth: the landing
-    happens within a few km of the pad)."""
+    happens within a few km of the pad), the latitude held to the poles, the longitude wrapped."""
     lat0, lon0, _ = home
     east, north = float(r_enu[0]), float(r_enu[1])
-    lat = lat0 + math.degrees(north / R_EARTH)
-    lon = lon0 + math.degrees(east / (R_EARTH * math.cos(math.radians(lat0))))
+    lat = min(max(lat0 + math.degrees(north / R_EARTH), -90.0), 90.0)
+    lon = (lon0 + math.degrees(east / (R_EARTH * math.cos(math.radians(lat0)))) + 180.0) % 360.0 - 180.0
     return int(round(lat * 1e7)), int(round(lon * 1e7))
 
 

@@ -31,7 +31,7 @@ from plant_sim.actuator import Actuator
 from plant_sim.clock import StepGrid
 from plant_sim.config import COMPID, Address, PlantConfig
 from plant_sim.identity import IDENTITIES
-from plant_sim.params import build_params
+from plant_sim.params import MAX_DISTANCE, MAX_SPEED, build_params
 from plant_sim.routing import Origin, Outgoing, for_me
 from plant_sim.sensors import Sensors
 from plant_sim.services import (
@@ -52,6 +52,10 @@ log = logging.getLogger("plant_sim.vehicle")
 PRE, FLIGHT, LANDED, LOST = "pre", "flight", "landed", "lost"
 LINKS = ("gcs", "offboard")
 MAX_ALTITUDE = 40_000.0  # m; the ISA troposphere formula breaks down above ~44 km
+#: Beyond these the vehicle is lost: the flat Earth of its position messages, the float32 of
+#: LOCAL_POSITION_NED and the touchdown errors hold them (they are where it may start, x10 in speed).
+MAX_RANGE = MAX_DISTANCE  # m from the pad, per horizontal axis
+MAX_FLIGHT_SPEED = 10.0 * MAX_SPEED  # m/s per axis
 STATUSTEXT_PERIOD = 1.0  # s wall, per reason
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -59,6 +63,16 @@ SIM_ORDER = [  # order inside a frame: the offboard state (scen_t, LOCAL_POSITIO
     st.ATTITUDE, st.ATTITUDE_QUATERNION, st.GLOBAL_POSITION_INT, st.GPS_RAW_INT, st.EXTENDED_SYS_STATE,
     st.NAMED_VALUE_FLOAT, st.LOCAL_POSITION_NED,
 ]
+
+
+def in_model_range(r: np.ndarray, v: np.ndarray) -> bool:
+    """Whether the state is one the models and the messages hold (finite, below the ISA ceiling, ...)."""
+    return bool(np.all(np.isfinite(r)) and np.all(np.isfinite(v)) and r[2] <= MAX_ALTITUDE
+                and np.all(np.abs(r[:2]) <= MAX_RANGE) and np.all(np.abs(v) <= MAX_FLIGHT_SPEED))
+
+
+def _brief(x: np.ndarray) -> str:
+    return "[" + ", ".join(f"{value:.3g}" for value in x) + "]"
 
 
 class StartError(ValueError):
@@ -348,8 +362,8 @@ class PlantVehicle:
         self._note_saturation(res.clipped, wall)
         if res.touchdown:
             self._touchdown(res)
-        elif not (np.all(np.isfinite(res.v)) and res.r[2] <= MAX_ALTITUDE):
-            self._lose(f"state out of model range (z={res.r[2]:.0f} m)", res.t)
+        elif not in_model_range(res.r, res.v):
+            self._lose(f"state out of model range (r={_brief(res.r)} m, v={_brief(res.v)} m/s)", res.t)
         else:
             self.r, self.v = res.r, res.v
 

@@ -18,9 +18,9 @@ from hypothesis import strategies as st
 from mavguide.cli import bridge, demo, experiment, log, node, plan, plant, router
 from mavguide.cli.common import UsageError
 from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
 from mavguide.node.link import NodeLink
 from mavguide.node.view import VehicleView
-from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
 from plant_sim.config import PlantConfig
 from plant_sim.links import UdpLink
 from plant_sim.profile import FIELDS, ProfileError, profile_from_dict

@@ -13,6 +13,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -57,8 +60,40 @@ class CampaignFolder:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise FolderError(f"cannot read the inputs of run {k} from {path}: {exc}") from None
 
+    @contextmanager
+    def appending(self) -> Iterator[tuple[Any, Any]]:
+        """``(csv writer, file)`` of ``results.csv`` open to append rows; a failed write is a FolderError."""
+        try:
+            handle = self.results.open("a", newline="")
+        except OSError as exc:
+            raise self.write_error(exc) from None
+        failed = False
+        try:
+            yield csv.writer(handle, lineterminator="\n"), handle
+        except BaseException:
+            failed = True
+            raise
+        finally:
+            try:
+                handle.close()
+            except OSError as exc:  # the row that did not fit: its torn line is dropped at the resume
+                if not failed:
+                    raise self.write_error(exc) from None
+
+    def write_error(self, exc: OSError) -> FolderError:
+        """The one line of a write that failed (a full disk): what is saved stays, a rerun resumes."""
+        return FolderError(f"cannot write to {self.path}: {exc.strerror or exc}; the runs with a row in "
+                           f"{self.results} are saved, rerun the same command to resume")
+
     def save(self, inputs: RunInputs, result: RunResult, writer, handle) -> None:
-        """The run's files, then its row (the row is the mark of a finished run)."""
+        """The run's files, then its row (the row is the mark of a finished run); FolderError if they
+        cannot be written."""
+        try:
+            self._save(inputs, result, writer, handle)
+        except OSError as exc:
+            raise self.write_error(exc) from None
+
+    def _save(self, inputs: RunInputs, result: RunResult, writer, handle) -> None:
         folder = self.run_dir(inputs.run)
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "inputs.json").write_text(json.dumps(inputs.to_json(), indent=1) + "\n")
@@ -119,7 +154,10 @@ def _repair(path: Path) -> tuple[set[int], int]:
     if not path.exists():
         path.write_text(header)
         return set(), 0
-    lines = path.read_text().splitlines(keepends=True)
+    if not path.is_file():  # a FIFO would block the read
+        raise FolderError(f"{path} is not a regular file; use another --out")
+    text = path.read_bytes().decode()
+    lines = text.splitlines(keepends=True)
     if not lines or lines[0] != header:
         raise FolderError(f"{path} does not have the expected header; use another --out")
     good, done, dropped = [header], set(), 0
@@ -132,8 +170,19 @@ def _repair(path: Path) -> tuple[set[int], int]:
         good.append(line)
         done.add(run)
     if dropped:
-        path.write_text("".join(good))
+        _rewrite(path, text, "".join(good))
     return done, dropped
+
+
+def _rewrite(path: Path, text: str, kept: str) -> None:
+    """``path`` holding ``kept`` rather than ``text``, losing nothing if the disk is full: a cut tail
+    is truncated in place, anything else written beside and renamed over."""
+    if text.startswith(kept):
+        os.truncate(path, len(kept.encode()))
+        return
+    spare = path.with_name(path.name + ".repair")
+    spare.write_text(kept)
+    os.replace(spare, path)
 
 
 def _run_of(values: list[str]) -> int | None:

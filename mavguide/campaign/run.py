@@ -21,8 +21,8 @@ from mavguide.campaign.dispersions import Dispersions, RunInputs, draw_run
 from mavguide.campaign.folder import FolderError, open_folder, settings_json, to_text
 from mavguide.campaign.report import ReportInfo, write_figures, write_report
 from mavguide.campaign.task import COMPARED_FIELDS, FAILED, RUN_TIMEOUT, RunResult, fly_run
-from mavguide.jsonfile import JsonFileError, read_json_object
 from mavguide.executor import Lost, Progress, open_client, probe, run_stream, worker_count
+from mavguide.jsonfile import JsonFileError, read_json_object
 
 __all__ = ["CampaignResult", "Replay", "rerun", "run_campaign"]
 
@@ -86,8 +86,7 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
             bar = Progress({"run": len(todo)}, {"run": PRIOR_RUN_S}, count, progress or sys.stderr, unit="runs")
             fly = functools.partial(fly_on_worker, timeout=timeout, record=telemetry)
             inputs = (draw_run(dispersions, seed, k) for k in todo)
-            with folder.results.open("a", newline="") as handle:
-                writer = csv.writer(handle, lineterminator="\n")
+            with folder.appending() as (writer, handle):
                 for run_inputs, outcome in run_stream(client, fly, inputs, RUNS_IN_FLIGHT_PER_WORKER * count):
                     if isinstance(outcome, Lost):
                         lost += 1
@@ -97,10 +96,13 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
                     bar.update("run", outcome.wall_s)
             bar.show(final=True)
     rows = folder.read()
-    figures, note = write_figures(out, rows)
     wall = time.monotonic() - start
     info = ReportInfo(command=list(command), where=where, workers=count, runs_now=flown, wall_s=wall)
-    write_report(out / "report.md", settings, rows, info, figures, note)
+    try:
+        figures, note = write_figures(out, rows)
+        write_report(out / "report.md", settings, rows, info, figures, note)
+    except OSError as exc:
+        raise folder.write_error(exc) from None
     counts: dict[str, int] = {}
     for row in rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1

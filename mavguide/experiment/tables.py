@@ -51,6 +51,8 @@ class CsvTable:
         if not self.path.exists():
             self.path.write_text(",".join(self.fields) + "\n")
             return set(), 0
+        if not self.path.is_file():  # a FIFO would block the read
+            raise FolderError(f"{self.path} is not a regular file; use another --out")
         text = self.path.read_text()
         lines = text.splitlines(keepends=True)
         if not lines or lines[0].rstrip("\r\n").split(",") != list(self.fields):
