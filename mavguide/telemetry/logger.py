@@ -32,6 +32,7 @@ import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.derive import MAX_LAG, Deriver
+from mavguide.telemetry.files import LogFileError
 from mavguide.telemetry.publisher import BARRIER
 from mavguide.telemetry.raw import MAX_HELD_BYTES, NONE, RAW_NAME, RawAppender, count_lines
 from mavguide.telemetry.writer import JSONL_NAME, LOCK_NAME, MCAP_NAME, LogStats, LogWriter
@@ -236,8 +237,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
         zenoh.KeyExpr(options.key)
     except zenoh.ZError as exc:
         raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
-    options.out.mkdir(parents=True, exist_ok=True)
-    raw = RawAppender(options.out / RAW_NAME, count_lines(options.out / JSONL_NAME))
+    raw = _open_raw(options.out)
     try:
         deriver = Deriver(options.out, {
             "max_open": options.max_open, "max_files": options.max_files, "max_keys": options.max_keys,
@@ -264,6 +264,21 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
     if failure is not None:
         raise failure
     return stats
+
+
+def _open_raw(out: Path) -> RawAppender:
+    """The folder's raw file, open; LogFileError if the folder or a file of the logger's in it is unusable."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name in (RAW_NAME, JSONL_NAME, MCAP_NAME, LOCK_NAME):
+            path = out / name
+            # A FIFO would block its open (a SIGTERM cannot end the wait), a directory fail it.
+            if (path.exists() or path.is_symlink()) and not path.is_file():
+                raise LogFileError(f"{path} is not a regular file; use another --out")
+        return RawAppender(out / RAW_NAME, count_lines(out / JSONL_NAME))
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        raise LogFileError(f"{out}: cannot open the log files ({where}{exc.strerror or exc})") from None
 
 
 def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event,
