@@ -79,7 +79,7 @@ def test_drawn_errors_have_the_spreads_asked_for():
 @pytest.mark.parametrize("data, message", [
     ([1, 2], "the dispersions are a JSON object"),
     ({"gusts": "any"}, "unknown key(s) gusts"),
-    ({"spread": {"mass_factor": -0.1}}, "spread: mass_factor must be a standard deviation in [0, 100], got -0.1"),
+    ({"spread": {"mass_factor": -0.1}}, "spread: mass_factor must be a standard deviation in [0, 9.9], got -0.1"),
     ({"spread": {"mass": 0.1}}, "spread: unknown profile field(s) mass"),
     ({"vehicle": {"sigma_r": -1}}, "vehicle: sigma_r must be in [0, 1000], got -1"),
     ({"vehicle": "perfect"}, "vehicle: unknown preset 'perfect'"),
@@ -207,3 +207,52 @@ def test_a_run_is_replayed_alone_from_its_inputs(embedded):
     assert replay["row"]["status"] == "landed"
     assert (out / "results.csv").read_text() == before  # a replay writes no row
     assert replay["differences"] == []
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MiB tmpfs to fill; skipped where mounting is not permitted."""
+    point = tmp_path / "disk"
+    point.mkdir()
+    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(point)], capture_output=True,
+                          text=True)
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    try:
+        yield point
+    finally:
+        subprocess.run(["umount", str(point)], check=True)
+
+
+def fill(disk: Path) -> Path:
+    """Write zeros into ``disk`` until it is full; the filler file."""
+    filler = disk / "filler"
+    with filler.open("wb", buffering=0) as handle:
+        try:
+            while True:
+                handle.write(b"\0" * 4096)
+        except OSError as exc:
+            assert exc.errno == 28  # ENOSPC
+    return filler
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_a_full_disk_stops_the_campaign_in_one_line_and_the_rerun_resumes(small_disk, low_file):
+    out = small_disk / "c"
+    args = ("--out", str(out), "--seed", str(SEED), "--dispersions", str(low_file), "--workers", "1")
+    first = campaign("--runs", "1", *args)
+    assert first.returncode == 0, first.stderr
+    saved = (out / "results.csv").read_text()
+    filler = fill(small_disk)
+    full = campaign("--runs", "2", *args)
+    assert full.returncode == 2 and "Traceback" not in full.stderr, full.stderr
+    last = full.stderr.strip().splitlines()[-1]
+    assert full.stderr.count("error:") == 1 and last.startswith(f"mavguide campaign: error: cannot write to {out}: "
+                                                                "No space left on device; the runs with a row in ")
+    assert (out / "results.csv").read_text() == saved  # run 0's row is whole, no torn line
+    filler.unlink()
+    resumed = campaign("--runs", "2", *args)
+    assert resumed.returncode == 0 and "1 runs to fly" in resumed.stderr, resumed.stderr
+    rows = read_rows(out)
+    assert sorted(int(r["run"]) for r in rows) == [0, 1] and (out / "results.csv").read_text().startswith(saved)
