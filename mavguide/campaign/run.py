@@ -22,6 +22,7 @@ from mavguide.campaign.folder import FolderError, open_folder, settings_json, to
 from mavguide.campaign.report import ReportInfo, write_figures, write_report
 from mavguide.campaign.task import COMPARED_FIELDS, FAILED, RUN_TIMEOUT, RunResult, fly_run
 from mavguide.executor import Lost, Progress, Remote, open_client, probe, run_stream, worker_count
+from mavguide.jsonfile import JsonFileError, read_json_object
 
 __all__ = ["CampaignResult", "Replay", "rerun", "run_campaign"]
 
@@ -85,8 +86,7 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
             bar = Progress({"run": len(todo)}, {"run": PRIOR_RUN_S}, count, progress or sys.stderr, unit="runs")
             fly = functools.partial(fly_on_worker, timeout=timeout, record=telemetry)
             inputs = (draw_run(dispersions, seed, k) for k in todo)
-            with folder.results.open("a", newline="") as handle:
-                writer = csv.writer(handle, lineterminator="\n")
+            with folder.appending() as (writer, handle):
                 for run_inputs, outcome in run_stream(client, fly, inputs, RUNS_IN_FLIGHT_PER_WORKER * count):
                     if isinstance(outcome, Lost):
                         lost += 1
@@ -96,10 +96,13 @@ def run_campaign(dispersions: Dispersions, out: Path | str, runs: int, seed: int
                     bar.update("run", outcome.wall_s)
             bar.show(final=True)
     rows = folder.read()
-    figures, note = write_figures(out, rows)
     wall = time.monotonic() - start
     info = ReportInfo(command=list(command), where=where, workers=count, runs_now=flown, wall_s=wall)
-    write_report(out / "report.md", settings, rows, info, figures, note)
+    try:
+        figures, note = write_figures(out, rows)
+        write_report(out / "report.md", settings, rows, info, figures, note)
+    except OSError as exc:
+        raise folder.write_error(exc) from None
     counts: dict[str, int] = {}
     for row in rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1
@@ -174,9 +177,9 @@ def rerun(out: Path | str, runs: Sequence[int], timeout: float = RUN_TIMEOUT) ->
     """
     out = Path(out)
     try:
-        settings = json.loads((out / "settings.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise FolderError(f"{out} is not a campaign folder (settings.json: {exc})") from None
+        settings = read_json_object(out / "settings.json", f"--out {out}")
+    except JsonFileError as exc:
+        raise FolderError(f"{exc}: not a campaign folder") from None
     folder = open_folder(out, settings)
     recorded = _recorded_rows(folder.results)
     missing = [k for k in runs if k not in recorded]

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from mavguide.experiment.settings import Settings
+from mavguide.jsonfile import JsonFileError, read_json_object
 
 RESULT_FIELDS = (
     "scenario", "case", "solver", "wind_model", "status", "outcome", "message", "T", "cost", "compute_s",
@@ -50,6 +51,8 @@ class CsvTable:
         if not self.path.exists():
             self.path.write_text(",".join(self.fields) + "\n")
             return set(), 0
+        if not self.path.is_file():  # a FIFO would block the read
+            raise FolderError(f"{self.path} is not a regular file; use another --out")
         text = self.path.read_text()
         lines = text.splitlines(keepends=True)
         if not lines or lines[0].rstrip("\r\n").split(",") != list(self.fields):
@@ -149,7 +152,7 @@ def prepare_folder(out: Path, settings: Settings) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
         if path.exists():
-            stored = json.loads(path.read_text())
+            stored = read_json_object(path, f"--out {out}")
             if stored != settings.to_json():
                 raise FolderError(f"{out} holds a run with different settings "
                                   f"({_differences(stored, settings.to_json())}); "
@@ -158,8 +161,8 @@ def prepare_folder(out: Path, settings: Settings) -> None:
             raise FolderError(f"{out} holds results but no settings.json; use another --out")
         else:
             path.write_text(json.dumps(settings.to_json(), indent=2) + "\n")
-    except json.JSONDecodeError:
-        raise FolderError(f"{path} is not valid JSON; use another --out") from None
+    except JsonFileError as exc:
+        raise FolderError(f"{exc}; use another --out") from None
     except OSError as exc:
         raise FolderError(f"cannot write to {out}: {exc.strerror or exc}") from None
 
