@@ -106,12 +106,13 @@ class PlantApp:
         return max(0.0, wake)
 
     def _check_exit(self, wall: float) -> None:
-        if not self.cfg.exit_on_touchdown or self.vehicle.event is None:
+        event = self.vehicle.event
+        if not self.cfg.exit_on_touchdown or event is None or not self.vehicle.at_rest:
             return
         if self.exit_at is None:
             self.exit_at = wall + self.cfg.exit_delay  # clients read the final frame meanwhile
         elif wall >= self.exit_at:
-            self.stop_reason = self.vehicle.event["event"]
+            self.stop_reason = event["event"]
 
     def _on_signal(self, signum, _frame) -> None:
         self.stop_reason = signal.Signals(signum).name

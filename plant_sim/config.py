@@ -29,6 +29,8 @@ SYSID = VEHICLE_SYSID
 COMPID = VEHICLE_COMPID
 #: What steps the lockstep: a setpoint echoing the waiting frame's time_boot_ms, or any accepted one.
 ECHO, SETPOINT = "echo", "setpoint"
+#: PX4's COM_DISARM_LAND default: the vehicle disarms this long (s) after it detects its landing.
+DISARM_LAND = 2.0
 LOCKSTEP_TRIGGERS = (ECHO, SETPOINT)
 
 
@@ -70,6 +72,8 @@ class PlantConfig:
     lockstep_trigger: str = ECHO  # lockstep steps on: echo (time_boot_ms echoed) | setpoint (any)
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing on both links
     offboard_controller: tuple[int, int] | None = None  # (sysid, compid) of the only setpoint source; None: first
+    standard_only: bool = False  # send no private message (NAMED_VALUE scen_t, sp_ms, thr_clip, td_*)
+    disarm_land: float = DISARM_LAND  # s after touchdown until the auto-disarm (COM_DISARM_LAND); <= 0: never
 
     @property
     def dt(self) -> float:

@@ -39,6 +39,32 @@ def local_position(ms: int, r_enu, v_enu):
     return mavlink.MAVLink_local_position_ned_message(ms, n, e, d, vn, ve, vd)
 
 
+#: ODOMETRY's covariance layout: the upper-right triangle of a 6x6 matrix, row by row; the
+#: diagonal entries sit at these indices (x, y, z, then roll, pitch, yaw or their rates).
+COVARIANCE_DIAGONAL = (0, 6, 11, 15, 18, 20)
+
+
+def _covariance(sigma: float) -> list[float]:
+    """A 21-entry covariance: sigma^2 on the three linear axes, the rest unknown (NaN), as PX4 fills
+    what its estimator does not know."""
+    cov = [math.nan] * 21
+    for i in COVARIANCE_DIAGONAL[:3]:
+        cov[i] = sigma * sigma
+    return cov
+
+
+def odometry(usec: int, r_enu, v_enu, direction_enu, sigma_r: float, sigma_v: float):
+    """ODOMETRY as PX4 sends it: position and velocity in MAV_FRAME_LOCAL_NED (the child frame too,
+    which puts the velocity in the local frame), the attitude quaternion, the noise's variances."""
+    n, e, d = enu_to_ned(r_enu)
+    vn, ve, vd = enu_to_ned(v_enu)
+    q = euler_to_quaternion(*thrust_attitude(direction_enu))
+    return mavlink.MAVLink_odometry_message(
+        usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED, n, e, d, q, vn, ve, vd, 0.0, 0.0, 0.0,
+        _covariance(sigma_r), _covariance(sigma_v), 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 0,
+    )
+
+
 def named_float(ms: int, name: str, value: float):
     return mavlink.MAVLink_named_value_float_message(ms, name.encode("ascii"), float(value))
 

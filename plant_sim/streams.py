@@ -27,6 +27,9 @@ EXTENDED_SYS_STATE = mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
 NAMED_VALUE_FLOAT = mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
 GPS_RAW_INT = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT
 SYSTEM_TIME = mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
+ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
+TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC
+TIMESYNC_INTERVAL = 0.1  # s of sim time: PX4 sends a TIMESYNC request at 10 Hz on its offboard link
 
 #: (default interval s, clock) of the GCS link's streams.
 GCS_DEFAULTS = {
@@ -41,10 +44,21 @@ GCS_DEFAULTS = {
     ATTITUDE_QUATERNION: (0.1, SIM),
     EXTENDED_SYS_STATE: (0.1, SIM),
 }
-#: The offboard link: the same, plus the state (LOCAL_POSITION_NED and the
-#: NAMED_VALUE_FLOAT ``scen_t``) in every frame.
-OFFBOARD_DEFAULTS = {**GCS_DEFAULTS, LOCAL_POSITION_NED: (EVERY_FRAME, SIM), NAMED_VALUE_FLOAT: (EVERY_FRAME, SIM)}
-FIXED = {HEARTBEAT}  # keeps the link alive; SET_MESSAGE_INTERVAL refuses to change it
+#: The offboard link: the same, plus the state (LOCAL_POSITION_NED, ODOMETRY and the
+#: NAMED_VALUE_FLOAT ``scen_t``) in every frame and PX4's TIMESYNC requests.
+OFFBOARD_DEFAULTS = {**GCS_DEFAULTS, LOCAL_POSITION_NED: (EVERY_FRAME, SIM), ODOMETRY: (EVERY_FRAME, SIM),
+                     NAMED_VALUE_FLOAT: (EVERY_FRAME, SIM), TIMESYNC: (TIMESYNC_INTERVAL, SIM)}
+#: Not streams SET_MESSAGE_INTERVAL may change: HEARTBEAT keeps the link alive; the TIMESYNC
+#: requests are PX4's time-sync protocol, not a telemetry stream.
+FIXED = {HEARTBEAT, TIMESYNC}
+#: The private streams, which ``--standard-only`` leaves out.
+PRIVATE = {NAMED_VALUE_FLOAT}
+
+
+def link_defaults(link: str, standard_only: bool) -> dict[int, tuple[float, str]]:
+    """The streams of one link (``gcs`` or ``offboard``), without the private ones if asked."""
+    defaults = OFFBOARD_DEFAULTS if link == "offboard" else GCS_DEFAULTS
+    return {mid: iv for mid, iv in defaults.items() if not (standard_only and mid in PRIVATE)}
 
 
 @dataclass

@@ -55,10 +55,11 @@ MAX_ALTITUDE = 40_000.0  # m; the ISA troposphere formula breaks down above ~44 
 STATUSTEXT_PERIOD = 1.0  # s wall, per reason
 UP = np.array([0.0, 0.0, 1.0])
 
-SIM_ORDER = [  # order inside a frame: the offboard state (scen_t, LOCAL_POSITION_NED) last
+SIM_ORDER = [  # order inside a frame: the offboard state (ODOMETRY, scen_t, LOCAL_POSITION_NED) last
     st.ATTITUDE, st.ATTITUDE_QUATERNION, st.GLOBAL_POSITION_INT, st.GPS_RAW_INT, st.EXTENDED_SYS_STATE,
-    st.NAMED_VALUE_FLOAT, st.LOCAL_POSITION_NED,
+    st.TIMESYNC, st.ODOMETRY, st.NAMED_VALUE_FLOAT, st.LOCAL_POSITION_NED,
 ]
+STATE_ORDER = [st.ODOMETRY, st.NAMED_VALUE_FLOAT, st.LOCAL_POSITION_NED]  # what a lockstep re-send repeats
 
 
 class PlantVehicle:
@@ -89,7 +90,7 @@ class PlantVehicle:
         # Load the compiled step now (a result thrown away): the first flown
         # step must not stall a lockstep client on a kernel load or compile.
         self.dyn.step(0.0, np.asarray(config.r0, float), np.asarray(config.v0, float), 1e-3, ThrustLaw(COAST))
-        self.streams = {"gcs": st.StreamSet(st.GCS_DEFAULTS), "offboard": st.StreamSet(st.OFFBOARD_DEFAULTS)}
+        self.streams = {link: st.StreamSet(st.link_defaults(link, config.standard_only)) for link in LINKS}
         self.on_touchdown = on_touchdown or (lambda event: None)
         self.link_stats = link_stats or (lambda: (0, 0))
         self.k = 0
@@ -115,6 +116,8 @@ class PlantVehicle:
         self.command_clipped = False  # the latched command was out of the profile's bounds
         self.saturated_steps = 0  # steps flown with a clipped command or thrust
         self.t_end: float | None = None  # scenario time of touchdown (or loss)
+        self.landed_at: tuple[int, float] | None = None  # (frame, wall time) of the touchdown
+        self.start_wall = 0.0  # wall time of frame 0 (real time: the pacer's start)
         self.event: dict | None = None
         self.rejected = 0
         self.outbox: list[Outgoing] = []
@@ -157,12 +160,26 @@ class PlantVehicle:
             return self.t_end
         return 0.0 if self.armed and self.mode == px4_modes.OFFBOARD else -1.0  # would start now
 
+    @property
+    def at_rest(self) -> bool:
+        """The scenario is over and the vehicle will not change any more: lost, or landed and
+        disarmed (or landed with the auto-disarm off)."""
+        return self.phase == LOST or (self.phase == LANDED and not (self.armed and self._disarm_delay() > 0))
+
+    def clock_ns(self, wall: float) -> int:
+        """The vehicle's clock now (ns, TIMESYNC): sim time. In lockstep that is the time of the
+        newest frame; in real time it runs on between frames, paced like them."""
+        now = self.grid.ns(self.k)
+        if not self.cfg.lockstep:
+            now = max(now, int(round((wall - self.start_wall) * self.cfg.speedup * 1e9)))
+        return now
+
     def system_status(self) -> int:
         if self.phase == LOST:
             return mavlink.MAV_STATE_EMERGENCY
         if self.failsafe:
             return mavlink.MAV_STATE_CRITICAL
-        return mavlink.MAV_STATE_ACTIVE if self.phase == FLIGHT else mavlink.MAV_STATE_STANDBY
+        return mavlink.MAV_STATE_ACTIVE if self.phase == FLIGHT or self.armed else mavlink.MAV_STATE_STANDBY
 
     def landed_state(self) -> int:
         if self.phase == LANDED:
@@ -242,7 +259,7 @@ class PlantVehicle:
 
     def resend_state(self, wall: float) -> None:
         """Re-send the offboard state of the current frame (lockstep, while waiting)."""
-        for mid in (st.NAMED_VALUE_FLOAT, st.LOCAL_POSITION_NED):
+        for mid in STATE_ORDER:
             for msg in self.telemetry.build(mid):
                 self.send(msg, "offboard")
         self._last_state_wall = wall
@@ -251,6 +268,7 @@ class PlantVehicle:
         """Wall-clock duties: status streams, lockstep loss check and re-sends."""
         if self.cfg.lockstep:
             self.offboard.check_loss(wall)
+            self._auto_disarm(wall)
             if wall - self._last_state_wall >= self.cfg.resend_period:
                 self.resend_state(wall)
         for link in LINKS:
@@ -262,6 +280,7 @@ class PlantVehicle:
     # ------------------------------------------------------------------ stepping
     def start(self, wall: float) -> None:
         """Send frame 0 (and, in real time, latch the first step's thrust)."""
+        self.start_wall = wall
         self.send(self.heartbeat())
         self.emit_frame(wall)
         if not self.cfg.lockstep:
@@ -316,6 +335,8 @@ class PlantVehicle:
         self.k += 1
         if self.sensors is not None:
             self.sensors.frame(self.r, self.v, started=self.phase != PRE)
+        if not self.cfg.lockstep:
+            self._auto_disarm(wall)
         self.emit_frame(wall)
         self._flush_state_change(wall, resend=False)
 
@@ -340,7 +361,7 @@ class PlantVehicle:
             self.thrust_dir = thrust / np.linalg.norm(thrust)
         self._note_saturation(res.clipped, wall)
         if res.touchdown:
-            self._touchdown(res)
+            self._touchdown(res, wall)
         elif not (np.all(np.isfinite(res.v)) and res.r[2] <= MAX_ALTITUDE):
             self._lose(f"state out of model range (z={res.r[2]:.0f} m)", res.t)
         else:
@@ -357,7 +378,22 @@ class PlantVehicle:
         self.clipping = limit_clipped or self.command_clipped
         self.saturated_steps += self.clipping
 
-    def _touchdown(self, res) -> None:
+    def _disarm_delay(self) -> float:
+        return self.params.value("COM_DISARM_LAND")
+
+    def _auto_disarm(self, wall: float) -> None:
+        """Disarm COM_DISARM_LAND after touchdown, as PX4 does once it detects its landing: on sim
+        time in real time, on wall time in lockstep (a client need not step a landed vehicle)."""
+        if self.phase != LANDED or not self.armed or self.landed_at is None or self._disarm_delay() <= 0:
+            return
+        k, landed_wall = self.landed_at
+        waited = wall - landed_wall if self.cfg.lockstep else (self.k - k) / self.cfg.rate
+        if waited + 1e-9 >= self._disarm_delay():
+            log.info("auto-disarm %.3g s after touchdown", waited)
+            self.armed = False
+            self.state_changed()
+
+    def _touchdown(self, res, wall: float) -> None:
         r_f = [self.params.value(f"TD_RF_{a}") for a in "XYZ"]
         v_f = [self.params.value(f"TD_VF_{a}") for a in "XYZ"]
         eps_r, eps_v = touchdown_errors(res.r, res.v, r_f, v_f)
@@ -370,12 +406,13 @@ class PlantVehicle:
                       "thrust_energy": None if self.actuator is None else self.actuator.energy}
         self.td_report = {"td_t": res.t, "td_eps_r": eps_r, "td_eps_v": eps_v, "td_vz": v_z, "td_vh": v_h,
                           "td_rh": r_h}
-        self.phase, self.t_end = LANDED, res.t
+        self.phase, self.t_end, self.landed_at = LANDED, res.t, (self.k + 1, wall)
         self.r, self.v = res.r, np.zeros(3)  # the vehicle stops on the pad
-        self.armed, self.failsafe, self.thrust_dir = False, False, UP.copy()
+        self.failsafe, self.thrust_dir = False, UP.copy()  # armed until the auto-disarm
         ms = self.grid.ms(self.k + 1)  # stamped like the frame that follows
-        for name, value in self.td_report.items():
-            self.send(mk.named_float(ms, name, value))
+        if not self.cfg.standard_only:
+            for name, value in self.td_report.items():
+                self.send(mk.named_float(ms, name, value))
         self.say(mavlink.MAV_SEVERITY_NOTICE, f"Touchdown t={res.t:.3f}s er={eps_r:.3g}m ev={eps_v:.3g}m/s")
         self.state_changed()
         self.on_touchdown(self.event)

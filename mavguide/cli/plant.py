@@ -37,7 +37,7 @@ from mavguide.defaults import (
     VEHICLE_SYSID,
 )
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
-from plant_sim.config import LOCKSTEP_TRIGGERS, PlantConfig
+from plant_sim.config import DISARM_LAND, LOCKSTEP_TRIGGERS, PlantConfig
 from plant_sim.identity import IDENTITIES
 from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, profile_from_dict
 from plant_sim.vehicle import MAX_ALTITUDE
@@ -92,7 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loss-timeout", type=float_range(0.0, MAX_TIMEOUT, open_low=True), default=LOSS_TIMEOUT,
                    metavar="S",
                    help="setpoint loss failsafe timeout (sim s; wall s in lockstep; default 1.0)")
-    p.add_argument("--exit-on-touchdown", action="store_true", help="exit 0 about 0.5 s after touchdown")
+    p.add_argument("--exit-on-touchdown", action="store_true",
+                   help="exit 0 about 0.5 s after the vehicle comes to rest (touchdown and its auto-disarm)")
+    p.add_argument("--disarm-land", type=float_range(-1.0, 20.0), default=DISARM_LAND, metavar="S",
+                   help=f"auto-disarm S s after touchdown, <= 0 never (COM_DISARM_LAND, default {DISARM_LAND:g} "
+                        "as PX4)")
+    p.add_argument("--standard-only", action="store_true",
+                   help="send standard MAVLink only: no NAMED_VALUE scen_t, sp_ms, thr_clip or td_* report "
+                        "(lockstep, if asked for, still steps on setpoints)")
     p.add_argument("--rf", nargs=3, type=distance, metavar=("X", "Y", "Z"), default=list(TARGET_POSITION),
                    help="target position ENU")
     p.add_argument("--vf", nargs=3, type=speed, metavar=("VX", "VY", "VZ"), default=list(TARGET_VELOCITY),
@@ -232,7 +239,8 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         r_f=tuple(args.rf), v_f=tuple(args.vf), home=(args.home_lat, args.home_lon, args.home_alt),
         thrust_limit=args.thrust_limit, wind_model=args.wind_model, profile=load_profile(args),
         vehicle_seed=args.vehicle_seed, signing_key=signing_key(args.signing_key),
-        offboard_controller=args.offboard_controller,
+        offboard_controller=args.offboard_controller, standard_only=args.standard_only,
+        disarm_land=args.disarm_land,
     )
     return config, args.verbose
 

@@ -38,6 +38,13 @@ class TelemetryService(Service):
         ms = v.grid.ms(v.k)
         if mid == st.LOCAL_POSITION_NED:
             return [mk.local_position(ms, *v.reported_state())]
+        if mid in st.PRIVATE and v.cfg.standard_only:
+            return []
+        if mid == st.ODOMETRY:
+            prof = v.cfg.profile
+            return [mk.odometry(v.grid.ns(v.k) // 1000, *v.reported_state(), v.thrust_dir, prof.sigma_r, prof.sigma_v)]
+        if mid == st.TIMESYNC:
+            return [mk.timesync(0, v.grid.ns(v.k))]  # a request, stamped with the frame's time
         if mid == st.NAMED_VALUE_FLOAT:
             out = [mk.named_float(ms, "scen_t", v.scenario_time())]
             if v.dyn.thrust_limit or v.cfg.profile.bounded:
