@@ -147,7 +147,7 @@ class Frame:
     """One flown or waiting frame as a lockstep client saw it (NED state as sent, float32 values)."""
 
     ms: int
-    scen_t: float
+    scen_t: float  # the plant's scen_t, or (standard_only) the time since the first frame armed in offboard
     state: tuple[float, ...]  # x, y, z, vx, vy, vz of LOCAL_POSITION_NED
     sp_ms: int | None  # the setpoint the vehicle says flew the step that ended at this frame
 
@@ -160,12 +160,14 @@ class LockstepFlight:
 
 
 def fly_lockstep(client: PlantClient, command: Callable[[int], Sequence[float]], max_frames: int | None = None,
-                 pre_frames: int = 3, timeout: float = 5.0) -> LockstepFlight:
+                 pre_frames: int = 3, timeout: float = 5.0, standard_only: bool = False) -> LockstepFlight:
     """Stream, switch to offboard, arm, then answer every frame with ``command(j)`` (NED a_sp).
 
     ``j`` is the scenario step the frame starts (``round(scen_t * 50)`` at 50 Hz; -1 before
     the start). Stops at the touchdown report (reading 0.3 s more) or after ``max_frames``
-    frames of the scenario.
+    frames of the scenario. ``standard_only``: for ``plant-sim --standard-only``, which sends
+    no ``scen_t`` and no report: the first frame after the arming is t = 0 (the plant sends it
+    when the scenario starts), and the flight ends at EXTENDED_SYS_STATE ON_GROUND.
     """
     out = LockstepFlight()
     lpn = client.recv("LOCAL_POSITION_NED", 10.0)
@@ -180,7 +182,9 @@ def fly_lockstep(client: PlantClient, command: Callable[[int], Sequence[float]],
         raise AssertionError("arming refused")
     scen: dict[int, float] = {}
     sp_ms: dict[int, int] = {}
-    types = ["LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT", "NAMED_VALUE_INT", "STATUSTEXT", "HEARTBEAT"]
+    t0_ms: int | None = None  # standard_only: the frame of t = 0
+    types = ["LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT", "NAMED_VALUE_INT", "STATUSTEXT", "HEARTBEAT",
+             "EXTENDED_SYS_STATE"]
     while max_frames is None or sum(f.scen_t >= 0 for f in out.frames) < max_frames:
         m = client.recv(types, timeout)
         if m is None:
@@ -195,8 +199,17 @@ def fly_lockstep(client: PlantClient, command: Callable[[int], Sequence[float]],
             if len(out.touchdown) == 6:
                 out.messages += client.collect(0.3)  # before --exit-on-touchdown exits
                 break
+        elif kind == "EXTENDED_SYS_STATE" and standard_only and m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+            out.messages += [m, *client.collect(0.3)]
+            break
+        elif kind == "EXTENDED_SYS_STATE":
+            continue
         elif kind == "LOCAL_POSITION_NED":
-            s = scen[m.time_boot_ms]  # scen_t comes first in a frame
+            if standard_only:
+                t0_ms = m.time_boot_ms if t0_ms is None else t0_ms
+                s = (m.time_boot_ms - t0_ms) / 1000.0
+            else:
+                s = scen[m.time_boot_ms]  # scen_t comes first in a frame
             out.frames.append(Frame(m.time_boot_ms, s, (m.x, m.y, m.z, m.vx, m.vy, m.vz), sp_ms.get(m.time_boot_ms)))
             client.setpoint(m.time_boot_ms, command(int(round(s * 50.0)) if s >= 0 else -1))
             continue
