@@ -2,8 +2,10 @@
 :mod:`plant_sim.harness`'s, which the tools use too).
 
 Markers (declared in pyproject.toml): ``slow`` for tests that fly whole landings or
-install the package, ``integration`` for tests that start real processes. Every
-socket is a real one on loopback, on a port the kernel just handed out.
+install the package, ``integration`` for tests that start real processes,
+``needs_extensions(why)`` for node tests that cannot pass on standard MAVLink alone (see
+:func:`plant_variant`). Every socket is a real one on loopback, on a port the kernel just
+handed out.
 """
 from __future__ import annotations
 
@@ -56,3 +58,19 @@ def tcp_port() -> int:
 @pytest.fixture
 def env() -> dict[str, str]:
     return child_env()
+
+
+#: The plants a node-flying test can run against (extra ``plant-sim`` arguments): ``extended``,
+#: with plant_sim's private messages (scen_t, sp_ms, the td_* report), and ``standard``
+#: (``--standard-only``), where the node has only what PX4 would send it.
+PLANT_VARIANTS = {"extended": (), "standard": ("--standard-only",)}
+
+
+@pytest.fixture(params=sorted(PLANT_VARIANTS))
+def plant_variant(request) -> tuple[str, ...]:
+    """The extra plant arguments of one variant; a test marked ``needs_extensions(why)`` skips
+    ``standard``."""
+    marker = request.node.get_closest_marker("needs_extensions")
+    if request.param == "standard" and marker is not None:
+        pytest.skip(f"standard MAVLink only: {marker.args[0]}")
+    return PLANT_VARIANTS[request.param]

@@ -58,7 +58,7 @@ def fly(fault=None, plant_args=(), node_args=(), during=None, lockstep=True):
             return node.returncode, summary, touchdown, plant.stderr(), err
 
 
-def test_a_lost_armed_heartbeat_does_not_abort_the_flight():
+def test_a_lost_armed_heartbeat_does_not_abort_the_flight(plant_variant):
     dropped = []
 
     def fault(direction, data, msgs):
@@ -68,13 +68,13 @@ def test_a_lost_armed_heartbeat_does_not_abort_the_flight():
             return []
         return [data]
 
-    code, summary, touchdown, _, err = fly(fault)
+    code, summary, touchdown, _, err = fly(fault, plant_args=plant_variant)
     assert dropped, "the fault never fired"
     assert code == 0, err[-2000:]
     assert summary["outcome"] == "landed" and touchdown["eps_r"] < 1e-3
 
 
-def test_lost_command_acks_are_retried():
+def test_lost_command_acks_are_retried(plant_variant):
     dropped = []
 
     def fault(direction, data, msgs):
@@ -84,19 +84,19 @@ def test_lost_command_acks_are_retried():
                 return []
         return [data]
 
-    code, summary, _, _, err = fly(fault)
+    code, summary, _, _, err = fly(fault, plant_args=plant_variant)
     assert len(dropped) == 2, dropped  # the first ACK of the mode switch and of the arming
     assert code == 0, err[-2000:]
     assert summary["landed"]
 
 
-def test_every_datagram_duplicated_both_ways():
-    code, summary, touchdown, _, err = fly(lambda direction, data, msgs: [data, data])
+def test_every_datagram_duplicated_both_ways(plant_variant):
+    code, summary, touchdown, _, err = fly(lambda direction, data, msgs: [data, data], plant_args=plant_variant)
     assert code == 0, err[-2000:]
     assert summary["landed"] and touchdown["eps_r"] < 1e-3 and touchdown["eps_v"] < 5e-3
 
 
-def test_garbage_datagrams_do_not_corrupt_the_next_frames():
+def test_garbage_datagrams_do_not_corrupt_the_next_frames(plant_variant):
     rng = np.random.default_rng(5)
 
     def fault(direction, data, msgs):
@@ -106,12 +106,12 @@ def test_garbage_datagrams_do_not_corrupt_the_next_frames():
             return [junk, data]
         return [data]
 
-    code, summary, _, _, err = fly(fault)
+    code, summary, _, _, err = fly(fault, plant_args=plant_variant)
     assert code == 0, err[-2000:]
     assert summary["landed"] and summary["link"]["malformed"] > 10
 
 
-def test_junk_senders_are_never_answered_and_foreign_systems_ignored():
+def test_junk_senders_are_never_answered_and_foreign_systems_ignored(plant_variant):
     node_port = free_port()
     junk = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(60)]
     foreign = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
@@ -128,7 +128,7 @@ def test_junk_senders_are_never_answered_and_foreign_systems_ignored():
 
     try:
         with Relay(node_port) as relay:
-            with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0],
+            with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0, *plant_variant],
                               offboard_port=relay.vehicle_port):
                 node = subprocess.Popen(node_cmd(node_port, "--sysid", "1"), stdout=subprocess.PIPE,
                                         stderr=subprocess.PIPE, text=True, env=child_env())
@@ -155,7 +155,7 @@ def test_junk_senders_are_never_answered_and_foreign_systems_ignored():
             s.close()
 
 
-def test_a_foreign_vehicle_that_never_streams_a_state_is_not_pinned():
+def test_a_foreign_vehicle_that_never_streams_a_state_is_not_pinned(plant_variant):
     """Without --sysid the first vehicle to complete the handshake (heartbeat and state) is flown."""
     node_port = free_port()
     foreign = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
@@ -170,7 +170,7 @@ def test_a_foreign_vehicle_that_never_streams_a_state_is_not_pinned():
             sender.sendto(heartbeat, ("127.0.0.1", node_port))
             time.sleep(0.05)
         with Relay(node_port) as relay:
-            with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0],
+            with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0, *plant_variant],
                               offboard_port=relay.vehicle_port):
                 out, err = node.communicate(timeout=150)
         assert node.returncode == 0, err[-2000:]
@@ -181,7 +181,7 @@ def test_a_foreign_vehicle_that_never_streams_a_state_is_not_pinned():
             node.kill()
 
 
-def test_a_forged_absurd_position_is_rejected():
+def test_a_forged_absurd_position_is_rejected(plant_variant):
     forged = []
     encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 
@@ -193,7 +193,7 @@ def test_a_forged_absurd_position_is_rejected():
                 return [bad.pack(encoder), data]
         return [data]
 
-    code, summary, touchdown, _, err = fly(fault)
+    code, summary, touchdown, _, err = fly(fault, plant_args=plant_variant)
     assert forged and code == 0, err[-2000:]
     assert summary["rejected_measurements"] >= 1 and touchdown["eps_r"] < 1e-3
 
@@ -216,7 +216,7 @@ def test_a_hard_touchdown_is_a_crash_even_when_the_report_is_forged():
     assert summary["touchdown_vertical_speed"] > 50 and "disagrees" in summary["eps_source"]
 
 
-def test_a_blind_node_stops_sending_so_the_vehicle_failsafe_fires():
+def test_a_blind_node_stops_sending_so_the_vehicle_failsafe_fires(plant_variant):
     marks = {}
 
     def during(relay, plant, node):
@@ -231,14 +231,15 @@ def test_a_blind_node_stops_sending_so_the_vehicle_failsafe_fires():
         marks["failsafe"] = time.monotonic()
         relay.blackout[DOWN] = False
 
-    code, summary, _, stderr, err = fly(during=during, lockstep=False, plant_args=["--speedup", "1"])
+    code, summary, _, stderr, err = fly(during=during, lockstep=False, plant_args=["--speedup", "1", *plant_variant])
     assert "Failsafe" in stderr
     # Node blind timeout 0.25 s + the vehicle's loss timeout 1 s, not the node's 5 s silence timeout.
     assert marks["failsafe"] - marks["blackout"] < 2.5
     assert code == 5 and summary["landed"] is False, err[-2000:]
 
 
-def test_real_time_through_a_delaying_lossy_reordering_link_lands_within_10_cm():
+@pytest.mark.needs_extensions("the node measures the link delay by the vehicle's sp_ms echo")
+def test_real_time_through_a_delaying_lossy_reordering_link_lands_within_10_cm(plant_variant):
     """The defect: 20 ms of one-way delay at --speedup 5 (100 ms of sim time) became a fly-away.
     Through the shipped proxy: 100 ms of sim time each way, 5 % loss, 10 % reordered, plus garbage."""
     from plant_sim.netem import FaultyLink, Impairments
@@ -249,7 +250,8 @@ def test_real_time_through_a_delaying_lossy_reordering_link_lands_within_10_cm()
     node_port = free_port()
     with FaultyLink(("127.0.0.1", node_port), up=link, down=link, seed=7) as proxy:
         with PlantProcess(["--speedup", str(speedup), "--exit-on-touchdown", "--r0", *R0, "--v0", *V0,
-                           "--wind", "any", "--seed", "5"], offboard_port=proxy.vehicle_side_address[1]) as plant:
+                           "--wind", "any", "--seed", "5", *plant_variant],
+                          offboard_port=proxy.vehicle_side_address[1]) as plant:
             node = subprocess.run(node_cmd(node_port), capture_output=True, text=True, timeout=150,
                                   env=child_env())
             plant.proc.wait(timeout=20)

@@ -204,7 +204,8 @@ def test_open_loop_windless_flight_matches_independent_integration():
     assert "Touchdown" in err
     after = LAST_CLIENT[0].after_touchdown
     hb = [m for m in after if m.get_type() == "HEARTBEAT"]
-    assert hb and not hb[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb and hb[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED  # on the ground, armed, as PX4 ...
+    assert "auto-disarm" in err  # ... until its auto-disarm, before the exit
     assert any(m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
                for m in after)
     assert any(m.get_type() == "STATUSTEXT" and m.text.startswith("Touchdown") for m in after)
