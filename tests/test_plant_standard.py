@@ -116,6 +116,7 @@ def test_real_time_timesync_clock_runs_between_frames_at_the_speedup(launch):
         time.sleep(0.1)
     clocks = [tc1 for _, tc1 in replies]
     assert clocks == sorted(clocks) and len(set(clocks)) == len(clocks)
+    assert sum(tc1 % 20_000_000 != 0 for tc1 in clocks) >= 6  # the time now, not the last frame's
     rate = (replies[-1][1] - replies[0][1]) / 1e9 / (replies[-1][0] - replies[0][0])
     assert rate == pytest.approx(4.0, rel=0.2)
 
