@@ -356,8 +356,7 @@ class PlantVehicle:
         self.k += 1
         if self.sensors is not None:
             self.sensors.frame(self.r, self.v, started=self.phase != PRE)
-        if not self.cfg.lockstep:
-            self._auto_disarm(wall)
+        self._auto_disarm(wall)
         self.emit_frame(wall)
         self._flush_state_change(wall, resend=False)
 
@@ -404,13 +403,16 @@ class PlantVehicle:
 
     def _auto_disarm(self, wall: float) -> None:
         """Disarm COM_DISARM_LAND after touchdown, as PX4 does once it detects its landing: on sim
-        time in real time, on wall time in lockstep (a client need not step a landed vehicle)."""
+        time; in lockstep on sim time or wall time, whichever is first (a client that steps the
+        landed vehicle sees the disarm at once, one that stops stepping still sees it)."""
         if self.phase != LANDED or not self.armed or self.landed_at is None or self._disarm_delay() <= 0:
             return
         k, landed_wall = self.landed_at
-        waited = wall - landed_wall if self.cfg.lockstep else (self.k - k) / self.cfg.rate
+        sim_waited, wall_waited = (self.k - k) / self.cfg.rate, wall - landed_wall
+        waited = max(sim_waited, wall_waited) if self.cfg.lockstep else sim_waited
         if waited + 1e-9 >= self._disarm_delay():
-            log.info("auto-disarm %.3g s after touchdown", waited)
+            log.info("auto-disarm %.3g s after touchdown (%.3g s of sim time, %.3g s of wall time)",
+                     waited, sim_waited, wall_waited)
             self.armed = False
             self.state_changed()
 

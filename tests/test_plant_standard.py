@@ -248,7 +248,7 @@ def test_auto_disarm_after_touchdown_then_the_plant_exits(launch):
     in_air, on_ground = mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_ON_GROUND
     assert states == [(False, in_air), (True, in_air), (True, on_ground), (False, on_ground)], states
     waited = float(re.search(r"auto-disarm ([0-9.]+) s after touchdown", plant.stderr()).group(1))
-    assert 2.0 <= waited < 2.5  # COM_DISARM_LAND's default, on wall time in lockstep
+    assert 2.0 <= waited < 2.5  # COM_DISARM_LAND's default, on wall time: the client stopped stepping
 
 
 def test_disarm_land_off_keeps_the_vehicle_armed_and_exits_after_touchdown(launch):
@@ -281,6 +281,7 @@ def test_a_lockstep_landing_by_the_node_moves_landed_state_in_air_to_on_ground_t
             gcs.close()
         out, err = out_path.read_text(), err_path.read_text()
         touchdown = json.loads(plant.stdout().strip().splitlines()[-1])
+        plant_err = plant.stderr()
     assert node.returncode == 0, err[-2000:]
     states = _heartbeats_and_landed(heard)
     in_air, on_ground = mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -289,3 +290,7 @@ def test_a_lockstep_landing_by_the_node_moves_landed_state_in_air_to_on_ground_t
     assert states == [(False, in_air), (True, in_air), (True, on_ground), (False, on_ground)], states
     assert json.loads(out.strip().splitlines()[-1])["outcome"] == "landed"
     assert touchdown["event"] == "touchdown" and touchdown["eps_r"] < 1e-3
+    # The node steps the landed vehicle on to its disarm: 2 s of sim time, well before 2 s of wall time.
+    sim_s, wall_s = map(float, re.search(r"\(([0-9.]+) s of sim time, ([0-9.]+) s of wall time\)",
+                                        plant_err).groups())
+    assert sim_s >= 2.0 and wall_s < 1.5

@@ -32,8 +32,9 @@ __all__ = ["fly", "exit_code"]
 #: (at touchdown the vehicle disarms; with reordering its heartbeat can come before the report).
 EXPLAIN_WAIT = 0.5
 #: Wall time to keep forwarding the vehicle's messages after touchdown, until it reports itself
-#: disarmed and on the ground (the logs then hold the flight's end, as log tools expect it) ...
-END_WAIT = 1.5
+#: disarmed and on the ground (the logs then hold the flight's end, as log tools expect it):
+#: more than its auto-disarm delay in real time (COM_DISARM_LAND, 2 s) ...
+END_WAIT = 3.0
 #: ... and then a little longer, for the touchdown STATUSTEXT sent with them.
 END_LINGER = 0.2
 
@@ -105,15 +106,17 @@ def _wait_for_report(node: GuidanceNode) -> None:
 
 
 def _wait_for_rest(node: GuidanceNode) -> None:
-    """Listen (without answering) until the vehicle is disarmed on the ground, so its last
-    messages (disarmed heartbeat, ON_GROUND, the touchdown text) reach the telemetry."""
+    """Until the vehicle is disarmed on the ground, answer its states with a setpoint that leaves
+    the guidance alone (a lockstep vehicle steps on to its auto-disarm), so its last messages
+    (disarmed heartbeat, ON_GROUND, the touchdown text) reach the telemetry."""
     deadline = time.monotonic() + END_WAIT
     while time.monotonic() < deadline:
         if not node.view.armed and node.view.on_ground:
             deadline = min(deadline, time.monotonic() + END_LINGER)
         for rx in node.link.receive(0.05):
             node.heard()
-            node.absorb(rx)
+            if node.absorb(rx) == "state" and node.view.armed:
+                node.answer_on_ground()
 
 
 def _finish(node: GuidanceNode, touched_down: bool) -> dict:

@@ -441,6 +441,12 @@ class GuidanceNode:
         self._previous_state_t = t
         return dt
 
+    def answer_on_ground(self) -> None:
+        """Answer a state of the landed vehicle with no thrust asked, outside the guidance (whose
+        flight has ended): a lockstep vehicle takes the next step."""
+        assert self.view.time_boot_ms is not None
+        self._send_setpoint(np.zeros(3), self.view.time_boot_ms, None)
+
     def _send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
         a_sp = control_to_setpoint_ned(a_c)
         if self.standard:
