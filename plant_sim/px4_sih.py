@@ -192,9 +192,9 @@ class GroundTruth:
     def __init__(self, port: int):
         import threading
 
-        from pymavlink.dialects.v20 import common
+        from mavguide.mavlink.dialect import mavlink
 
-        self._mav = common.MAVLink(None)
+        self._mav = mavlink.MAVLink(None)
         self._mav.robust_parsing = True
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))

@@ -32,7 +32,7 @@ __all__ = ["LOCAL_HOSTS", "OriginGate", "normalize_origin", "origin_allowed"]
 LOCAL_HOSTS = ("localhost", "127.0.0.1", "::1")
 MAX_HEAD = 16 * 1024  # bytes of an upgrade request at most
 HEAD_TIMEOUT = 10.0  # s to send it
-CHUNK = 1 << 16
+CHUNK = 64 * 1024  # bytes relayed per read
 _REFUSAL = b"Origin not allowed\n"
 FORBIDDEN = (b"HTTP/1.1 403 Forbidden\r\nContent-Type: text/plain\r\nContent-Length: %d\r\n"
              b"Connection: close\r\n\r\n%s" % (len(_REFUSAL), _REFUSAL))
