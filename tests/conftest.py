@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -83,3 +85,17 @@ def plant_variant(request) -> tuple[str, ...]:
 #: setpoint), which plant_sim's rocket, taking acceleration setpoints only, refuses.
 STANDARD_ROCKET = ("standard MAVLink only: the node flies a standard vehicle as a PX4 multicopter "
                    "(position and velocity setpoints), which plant_sim's rocket refuses (docs/px4.md)")
+
+
+def mounted_tmpfs(point: Path, options: str) -> Iterator[Path]:
+    """A tmpfs mounted at ``point`` (made here) with ``options`` for the test's life, unmounted
+    after; the test skips where mounting is not permitted."""
+    point.mkdir()
+    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(point)], capture_output=True,
+                          text=True)
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    try:
+        yield point
+    finally:
+        subprocess.run(["umount", str(point)], check=True)

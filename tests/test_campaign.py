@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import mounted_tmpfs
 
 from mavguide.campaign import (
     DEFAULT_SPREAD,
@@ -212,16 +213,7 @@ def test_a_run_is_replayed_alone_from_its_inputs(embedded):
 @pytest.fixture
 def small_disk(tmp_path):
     """A 2 MiB tmpfs to fill; skipped where mounting is not permitted."""
-    point = tmp_path / "disk"
-    point.mkdir()
-    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(point)], capture_output=True,
-                          text=True)
-    if proc.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
-    try:
-        yield point
-    finally:
-        subprocess.run(["umount", str(point)], check=True)
+    yield from mounted_tmpfs(tmp_path / "disk", "size=2m")
 
 
 def fill(disk: Path) -> Path:

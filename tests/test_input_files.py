@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import mounted_tmpfs
 
 from plant_sim.harness import REPO_ROOT, child_env
 
@@ -147,16 +148,7 @@ def test_a_log_folder_on_or_under_a_file_is_one_line_exit_2(tmp_path, where, why
 @pytest.fixture
 def read_only_mount(tmp_path):
     """A read-only tmpfs (a read-only folder even for root); skipped where mounting is not permitted."""
-    point = tmp_path / "ro"
-    point.mkdir()
-    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs", str(point)], capture_output=True,
-                          text=True)
-    if proc.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
-    try:
-        yield point
-    finally:
-        subprocess.run(["umount", str(point)], check=True)
+    yield from mounted_tmpfs(tmp_path / "ro", "size=1m,ro")
 
 
 @pytest.mark.parametrize("below, why", [("", "not writable"), ("log", "cannot create it (Read-only file system)")])
