@@ -14,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import numpy as np
+
 from mavguide.node import standard
 from mavguide.node.config import (
     EXIT_ABORTED,
@@ -115,8 +117,8 @@ def _wait_for_rest(node: GuidanceNode) -> None:
             deadline = min(deadline, time.monotonic() + END_LINGER)
         for rx in node.link.receive(0.05):
             node.heard()
-            if node.absorb(rx) == "state" and node.view.armed:
-                node.answer_on_ground()
+            if node.absorb(rx) == "state" and node.view.armed and node.view.time_boot_ms is not None:
+                node.send_setpoint(np.zeros(3), node.view.time_boot_ms, None)  # no thrust, guidance untouched
 
 
 def _finish(node: GuidanceNode, touched_down: bool) -> dict:

@@ -342,7 +342,7 @@ class GuidanceNode:
             self.last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
         else:
             a_c = self.guidance.command(0.0, dt)
-        self._send_setpoint(a_c, view.time_boot_ms, t if flying else None)
+        self.send_setpoint(a_c, view.time_boot_ms, t if flying else None)
 
     def _measure_lead(self, time_boot_ms: int) -> None:
         """The lead of a command sent now, on the vehicle's clock (TIMESYNC)."""
@@ -441,13 +441,7 @@ class GuidanceNode:
         self._previous_state_t = t
         return dt
 
-    def answer_on_ground(self) -> None:
-        """Answer a state of the landed vehicle with no thrust asked, outside the guidance (whose
-        flight has ended): a lockstep vehicle takes the next step."""
-        assert self.view.time_boot_ms is not None
-        self._send_setpoint(np.zeros(3), self.view.time_boot_ms, None)
-
-    def _send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
+    def send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
         a_sp = control_to_setpoint_ned(a_c)
         if self.standard:
             a_sp = decoupled(a_sp)
