@@ -2,14 +2,14 @@
 import numpy as np
 import pytest
 
-from mavguide.guidance.algorithm1 import (
+from mavguide.guidance.planning.algorithm1 import (
     STATUS_CONVERGED,
     STATUS_FAILED,
     STATUS_ITERATION_LIMIT,
     PlanOptions,
     plan_landing,
 )
-from mavguide.guidance.linear import autonomous_time
+from mavguide.guidance.planning.linear import autonomous_time
 from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.truth.evaluate import evaluate_plan

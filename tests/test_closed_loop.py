@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from mavguide.guidance.algorithm1 import plan_landing
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings, fly
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings, fly
+from mavguide.guidance.planning.algorithm1 import plan_landing
 from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
 

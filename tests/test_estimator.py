@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mavguide.guidance.algorithm1 import plan_landing
-from mavguide.guidance.bounded import bounded_plan, fixed_time_plan, violation
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
-from mavguide.guidance.engine import EngineModel, EngineSettings, lag_mean_weight, lead_command
-from mavguide.guidance.estimator import EstimatorSettings, StateEstimator, walk_noise
+from mavguide.guidance.closed_loop.bounded import bounded_plan, fixed_time_plan, violation
+from mavguide.guidance.closed_loop.engine import EngineModel, EngineSettings, lag_mean_weight, lead_command
+from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator, walk_noise
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings
+from mavguide.guidance.planning.algorithm1 import plan_landing
 from mavguide.model.physics import Environment, Vehicle
 from mavguide.model.thrust import bound_command
 

@@ -4,7 +4,7 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.guidance.planning.algorithm1 import plan_landing
 from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import Environment, perturbation
 from mavguide.truth.evaluate import evaluate_control, evaluate_plan, simulate

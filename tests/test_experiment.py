@@ -271,8 +271,8 @@ def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
     for path in (ROOT / "mavguide" / "experiment").glob("*.py"):
         assert len(path.read_text().splitlines()) <= 500, path.name
     graph = experiment_imports()
-    allowed = ("mavguide.defaults", "mavguide.jsonfile", "mavguide.model.", "mavguide.truth.", "mavguide.guidance.",
-               "mavguide.reference.", "mavguide.executor", "mavguide.experiment.")
+    allowed = ("mavguide.defaults", "mavguide.jsonfile", "mavguide.model.", "mavguide.truth.",
+               "mavguide.guidance.planning.", "mavguide.reference.", "mavguide.executor", "mavguide.experiment.")
     for module, imports in graph.items():
         assert all(name.startswith(allowed) for name in imports), (module, imports)
     # The package's own modules (the __init__ aside, which gathers them) in an order

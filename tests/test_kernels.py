@@ -1,7 +1,7 @@
 """The compiled kernels agree with the readable numpy models they mirror."""
 import numpy as np
 
-from mavguide.guidance import _kernels as k
+from mavguide.guidance.planning import _kernels as k
 from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import FALCON9, perturbation, physics_params
 
@@ -34,8 +34,8 @@ def test_nodes_double_every_switch_with_the_gust_before_and_after():
 
 
 def test_compiled_autonomous_time_is_the_numpy_one():
-    from mavguide.guidance import _plan
-    from mavguide.guidance.linear import autonomous_time
+    from mavguide.guidance.planning import _plan
+    from mavguide.guidance.planning.linear import autonomous_time
 
     rng = np.random.default_rng(8)
     rf, vf = np.zeros(3), np.array([0.0, 0.0, -0.1])
@@ -55,7 +55,7 @@ def test_positive_roots_are_numpys_positive_real_roots():
     # The compiled first step's root finder (brackets between the derivatives' roots)
     # against the companion-matrix roots of np.roots, on random polynomials of degree
     # 1-4 with coefficients over six decades.
-    from mavguide.guidance import _plan
+    from mavguide.guidance.planning import _plan
 
     rng = np.random.default_rng(3)
     for _ in range(3000):
@@ -70,7 +70,7 @@ def test_positive_roots_are_numpys_positive_real_roots():
 
 
 def test_positive_roots_find_a_double_root_and_none_of_a_monomial():
-    from mavguide.guidance import _plan
+    from mavguide.guidance.planning import _plan
 
     roots, count = _plan.positive_roots(np.poly([2.5, 2.5, -1.0, 7.0]))  # touches zero at 2.5
     assert count >= 2

@@ -4,7 +4,7 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 from scipy.optimize import minimize_scalar
 
-from mavguide.guidance.linear import (
+from mavguide.guidance.planning.linear import (
     Forcing,
     autonomous_quartic,
     autonomous_time,

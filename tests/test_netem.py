@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy.stats import binom, poisson
 
+from mavguide.link_proxy import DRAWS_PER_DATAGRAM, FaultyLink, Impairments, fate
 from mavguide.mavlink.dialect import mavlink
 from plant_sim.harness import REPO_ROOT, child_env
-from plant_sim.netem import DRAWS_PER_DATAGRAM, FaultyLink, Impairments, fate
 
 RECORD = struct.Struct("!Id")  # index, send time (monotonic)
 TAIL = 1e-6  # two-sided probability left outside a binomial / Poisson interval

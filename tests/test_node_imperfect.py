@@ -99,7 +99,7 @@ def test_the_node_flies_as_the_pure_law_on_the_plants_own_models():
     spec = importlib.util.spec_from_file_location("sim_imperfect", ROOT / "tools" / "sim_imperfect.py")
     sim = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(sim)
-    from mavguide.guidance.closed_loop import GuidanceSettings
+    from mavguide.guidance.closed_loop.law import GuidanceSettings
     from plant_sim.profile import PRESETS
 
     r0, v0 = [350.0, -250.0, 8600.0], [25.0, -40.0, -380.0]

@@ -242,7 +242,7 @@ def test_a_blind_node_stops_sending_so_the_vehicle_failsafe_fires(plant_variant)
 def test_real_time_through_a_delaying_lossy_reordering_link_lands_within_10_cm(plant_variant):
     """The defect: 20 ms of one-way delay at --speedup 5 (100 ms of sim time) became a fly-away.
     Through the shipped proxy: 100 ms of sim time each way, 5 % loss, 10 % reordered, plus garbage."""
-    from plant_sim.netem import FaultyLink, Impairments
+    from mavguide.link_proxy import FaultyLink, Impairments
 
     speedup = 5.0
     link = Impairments(delay_ms=100.0 / speedup, loss=0.05, reorder=0.1, reorder_ms=40.0 / speedup,

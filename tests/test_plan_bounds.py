@@ -18,10 +18,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mavguide.defaults import TARGET_POSITION
-from mavguide.guidance import _chebyshev as cheb
-from mavguide.guidance import _pieces as pieces
-from mavguide.guidance.algorithm1 import STATUS_FAILED, Plan, plan_landing, spectral_forcing
-from mavguide.guidance.linear import Forcing
+from mavguide.guidance.planning import _chebyshev as cheb
+from mavguide.guidance.planning import _pieces as pieces
+from mavguide.guidance.planning.algorithm1 import STATUS_FAILED, Plan, plan_landing, spectral_forcing
+from mavguide.guidance.planning.linear import Forcing
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.node.view import MAX_POSITION, MAX_SPEED
@@ -59,7 +59,7 @@ import json, sys, warnings
 import numpy as np
 warnings.simplefilter("ignore")  # the ISA model above its range: NaN, which the planner reports
 from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
-from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.guidance.planning.algorithm1 import plan_landing
 from mavguide.model.physics import Environment
 out = []
 for r0, v0 in json.loads(sys.argv[1]):

@@ -229,7 +229,7 @@ def test_open_loop_flight_with_known_gusts_lands(tmp_path):
 
 
 def test_open_loop_algorithm1_plan_with_known_gusts_lands(tmp_path):
-    from mavguide.guidance.algorithm1 import plan_landing
+    from mavguide.guidance.planning.algorithm1 import plan_landing
     from mavguide.model.frames import control_to_setpoint_ned
     from mavguide.model.physics import Environment
 

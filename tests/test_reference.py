@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from mavguide.guidance.algorithm1 import plan_landing
+from mavguide.guidance.planning.algorithm1 import plan_landing
 from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import (

@@ -11,18 +11,18 @@ from numpy.polynomial import Polynomial
 from numpy.polynomial import chebyshev as C
 from scipy.integrate import quad
 
-from mavguide.guidance import _chebyshev as cheb
-from mavguide.guidance import _kernels
-from mavguide.guidance import _pieces as pieces
-from mavguide.guidance.algorithm1 import (
+from mavguide.guidance.planning import _chebyshev as cheb
+from mavguide.guidance.planning import _kernels
+from mavguide.guidance.planning import _pieces as pieces
+from mavguide.guidance.planning.algorithm1 import (
     STATUS_CONVERGED,
     STATUS_FAILED,
     PlanOptions,
     plan_landing,
     spectral_forcing,
 )
-from mavguide.guidance.batch import plan_landings
-from mavguide.guidance.linear import Forcing
+from mavguide.guidance.planning.batch import plan_landings
+from mavguide.guidance.planning.linear import Forcing
 from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.truth.evaluate import errors_at_end, evaluate_plan, simulate
@@ -260,7 +260,7 @@ def test_anderson_step_solves_a_linear_fixed_point_in_a_few_maps():
     # g(x) = M x + c with M diagonal of three distinct eigenvalues: the residuals span
     # three directions, so the type-II step with DEPTH >= 4 lands on the fixed point
     # after a few maps (as GMRES would), where the plain iteration (|-0.9|^n) needs hundreds.
-    from mavguide.guidance import _anderson
+    from mavguide.guidance.planning import _anderson
 
     rng = np.random.default_rng(4)
     eig = np.array([-0.9, 0.5, 0.2])[rng.integers(0, 3, (40, 3))]

@@ -13,8 +13,8 @@ from collections import deque
 import numpy as np
 import pytest
 
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
-from mavguide.guidance.terminal import TerminalDescent
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings
+from mavguide.guidance.closed_loop.terminal import TerminalDescent
 from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.truth.dynamics import VECTOR, Dynamics, ThrustLaw

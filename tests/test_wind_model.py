@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mavguide.guidance.algorithm1 import PlanOptions, plan_landing
+from mavguide.guidance.planning.algorithm1 import PlanOptions, plan_landing
 from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import FALCON9, Environment, perturbation, perturbation_jacobians
 from mavguide.reference.bvp import solve_reference_split

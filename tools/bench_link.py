@@ -2,7 +2,7 @@
 """Benchmark: closed-loop landings in real time through a faulty link.
 
 Each landing runs a real plant (``plant-sim --speedup K``, real-time, not lockstep),
-a real guidance node, and between them the :class:`plant_sim.netem.FaultyLink`
+a real guidance node, and between them the :class:`mavguide.link_proxy.FaultyLink`
 proxy (in this process). Conditions are given in sim time; a sim-time delay D at
 speed-up K is a wall delay D/K. The initial state is the plant's default and
 there is no wind, so across seeds only the link's random choices (and the
@@ -29,8 +29,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mavguide.link_proxy import FaultyLink, Impairments  # noqa: E402
 from plant_sim.harness import child_env, free_udp_port  # noqa: E402
-from plant_sim.netem import FaultyLink, Impairments  # noqa: E402
 
 # The node's MAVLink endpoint flag, newest name first (it was renamed from --connect).
 NODE_ENDPOINT_FLAGS = ("--mavlink", "--connect")

@@ -13,7 +13,7 @@ process, this prints per scenario and wind model:
   compiled kernels, per iteration and per node and iteration, and the share of
   the plan spent outside the kernels (Python: arguments, result objects);
 - warm-started replans as the guidance node makes them (`replan` lines): the
-  closed loop of `mavguide.guidance.closed_loop.fly` at 10 replans a second, its
+  closed loop of `mavguide.guidance.closed_loop.law.fly` at 10 replans a second, its
   plans' median compute time per method and the factor between them;
 - batched planning (`batch` line, once): K cases by `plan_landings` in one call
   against K separate `plan_landing` calls, per case.
@@ -34,10 +34,10 @@ import time
 import numpy as np
 
 from mavguide.defaults import WIND_MODEL
-from mavguide.guidance import _chebyshev, _plan
-from mavguide.guidance.algorithm1 import PlanOptions, kernel_options, plan_landing, warm_up
-from mavguide.guidance.batch import plan_landings
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings, fly
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings, fly
+from mavguide.guidance.planning import _chebyshev, _plan
+from mavguide.guidance.planning.algorithm1 import PlanOptions, kernel_options, plan_landing, warm_up
+from mavguide.guidance.planning.batch import plan_landings
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.perturbation import WIND_MODELS
 from mavguide.model.physics import Environment

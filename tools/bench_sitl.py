@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from mavguide.campaign.landing import fly  # noqa: E402
 from mavguide.defaults import WIND_MODEL  # noqa: E402
-from mavguide.guidance.algorithm1 import plan_landing  # noqa: E402
+from mavguide.guidance.planning.algorithm1 import plan_landing  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
 from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
 from mavguide.model.physics import FALCON9, Environment  # noqa: E402

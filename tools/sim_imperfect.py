@@ -23,8 +23,8 @@ sys.path.insert(0, str(ROOT))
 
 from mavguide.cli.node import guidance_knowledge  # noqa: E402
 from mavguide.defaults import PLANT_RATE, WIND_MODEL  # noqa: E402
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings  # noqa: E402
-from mavguide.guidance.estimator import EstimatorSettings  # noqa: E402
+from mavguide.guidance.closed_loop.estimator import EstimatorSettings  # noqa: E402
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings  # noqa: E402
 from mavguide.model.gusts import generate_gusts  # noqa: E402
 from mavguide.model.physics import FALCON9, Environment  # noqa: E402
 from mavguide.truth.dynamics import Dynamics, touchdown_errors  # noqa: E402

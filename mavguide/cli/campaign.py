@@ -154,7 +154,7 @@ def serve(argv: list[str]) -> int:
     for name in PRELOAD[command]:
         importlib.import_module(name)
     if command == "node":
-        from mavguide.guidance.algorithm1 import warm_up
+        from mavguide.guidance.planning.algorithm1 import warm_up
 
         warm_up()  # the kernels, as every node run loads them first
     replies = os.fdopen(os.dup(1), "w")

@@ -25,7 +25,7 @@ from dataclasses import asdict
 
 from mavguide.cli.common import ArgumentParser, fail, finite_float, float_range, host_port, int_range, seed_type
 from mavguide.defaults import OFFBOARD_PORT, VEHICLE_SYSID
-from plant_sim.netem import FaultyLink, Impairments
+from mavguide.link_proxy import FaultyLink, Impairments
 
 PROG = "mavguide link-proxy"
 # flag -> (Impairments field, argparse type, help)

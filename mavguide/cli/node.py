@@ -43,8 +43,8 @@ MAX_TARGET_SPEED = 1e4
 
 
 def build_parser() -> ArgumentParser:
-    from mavguide.guidance.closed_loop import GuidanceSettings
-    from mavguide.guidance.estimator import EstimatorSettings
+    from mavguide.guidance.closed_loop.estimator import EstimatorSettings
+    from mavguide.guidance.closed_loop.law import GuidanceSettings
     from mavguide.mavlink.signing import OFFBOARD_LINK_ID
     from mavguide.node.config import EXIT_CODES, VEHICLE_TYPES, LandingBounds, NodeConfig
 
@@ -138,7 +138,7 @@ def build_parser() -> ArgumentParser:
 
 def config_from_args(args):
     """The node's configuration from the parsed flags; raises UsageError with a one-line reason."""
-    from mavguide.guidance.closed_loop import GuidanceSettings
+    from mavguide.guidance.closed_loop.law import GuidanceSettings
     from mavguide.model.gusts import GustProfile
     from mavguide.node.config import LandingBounds, NodeConfig
 
@@ -188,8 +188,8 @@ def guidance_knowledge(profile, estimator: str = "auto", disturbance_walk: float
     """``(EstimatorSettings or None, EngineSettings)`` from a profile's nominal figures: its sensor
     noise and delay, engine lag, delay and bounds (never its errors). ``estimator``: auto
     (the filter when the sensors are noisy), kalman or observer."""
-    from mavguide.guidance.engine import EngineSettings
-    from mavguide.guidance.estimator import EstimatorSettings
+    from mavguide.guidance.closed_loop.engine import EngineSettings
+    from mavguide.guidance.closed_loop.estimator import EstimatorSettings
 
     engine = EngineSettings(lag=profile.thrust_lag_ms / 1000.0, delay=profile.thrust_delay_ms / 1000.0,
                             thrust_min=profile.thrust_min, thrust_max=profile.thrust_max,

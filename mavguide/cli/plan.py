@@ -19,7 +19,7 @@ import numpy as np
 
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, finite_float, int_range, seed_type
 from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
-from mavguide.guidance.algorithm1 import INTEGRATION_METHODS, PlanOptions, plan_landing
+from mavguide.guidance.planning.algorithm1 import INTEGRATION_METHODS, PlanOptions, plan_landing
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split

@@ -24,8 +24,8 @@ from mavguide.experiment.settings import (
     Settings,
     alg1_options,
 )
-from mavguide.guidance.algorithm1 import plan_landing
-from mavguide.guidance.batch import plan_landings
+from mavguide.guidance.planning.algorithm1 import plan_landing
+from mavguide.guidance.planning.batch import plan_landings
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split
@@ -122,7 +122,7 @@ class BatchTask:
     ``results.csv`` per case, the same rows as one :class:`CaseTask` per case.
 
     ``compute_s`` of a row is the case's own solve inside the call plus its share of
-    the call's overhead (:class:`~mavguide.guidance.batch.LandingPlans`).
+    the call's overhead (:class:`~mavguide.guidance.planning.batch.LandingPlans`).
     """
 
     seed: int

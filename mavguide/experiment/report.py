@@ -34,7 +34,7 @@ from mavguide.experiment.settings import (
     USABLE,
     Settings,
 )
-from mavguide.guidance.algorithm1 import PlanOptions
+from mavguide.guidance.planning.algorithm1 import PlanOptions
 from mavguide.model.perturbation import WIND_MODELS
 
 _DEFAULT = PlanOptions()  # our default variant, described in the notes as it is

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from mavguide.defaults import WIND_MODEL
-from mavguide.guidance.algorithm1 import PlanOptions
+from mavguide.guidance.planning.algorithm1 import PlanOptions
 from mavguide.model.perturbation import WIND_MODELS
 
 SETTINGS_FORMAT = 2  # 2: the wind model, the split reference

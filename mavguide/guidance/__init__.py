@@ -1,7 +1,8 @@
-"""Guidance: the closed forms, Algorithm 1, the closed-loop law and the terminal descent."""
-from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing, warm_up
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings, fly
-from mavguide.guidance.terminal import TerminalDescent
+"""Guidance in two rooms: :mod:`~mavguide.guidance.planning` (the closed forms, Algorithm 1 and its
+compiled kernels) and :mod:`~mavguide.guidance.closed_loop` (the law that replans from measured states,
+its estimator, engine model, bounded plans and terminal descent), which stands on the planning.
 
-__all__ = ["ClosedLoopGuidance", "GuidanceSettings", "Plan", "PlanOptions", "TerminalDescent", "fly",
-           "plan_landing", "warm_up"]
+Nothing is imported here, so loading one room never loads the other.
+"""
+
+__all__ = ["closed_loop", "planning"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from mavguide.defaults import NODE_COMPID, NODE_MAVLINK, NODE_SYSID, SETPOINT_RATE, WIND_MODEL
-from mavguide.guidance.closed_loop import GuidanceSettings
+from mavguide.guidance.closed_loop.law import GuidanceSettings
 from mavguide.mavlink.signing import OFFBOARD_LINK_ID
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Vehicle

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from mavguide.guidance.closed_loop import ClosedLoopGuidance
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance
 from mavguide.mavlink.udp import LinkError
 from mavguide.mavlink.vocabulary import (
     FRAME_LOCAL_NED,

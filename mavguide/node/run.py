@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from mavguide.guidance.algorithm1 import warm_up
+from mavguide.guidance.planning.algorithm1 import warm_up
 from mavguide.node import flight, handshake, standard
 from mavguide.node.config import NodeConfig
 from mavguide.node.node import GuidanceNode, open_link

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import simpson, solve_bvp
 
-from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, linear_trajectory
+from mavguide.guidance.planning.linear import Forcing, autonomous_time, coefficients, linear_trajectory
 from mavguide.model.physics import Environment, perturbation_jacobians
 
 STATUS_OK = 0

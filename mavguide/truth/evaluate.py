@@ -64,5 +64,5 @@ def evaluate_control(T, a0, a1, r0, v0, rf, vf, env: Environment, t0: float = 0.
 
 
 def evaluate_plan(plan, rf, vf, env: Environment, method: str = "rk4", **options) -> Evaluation:
-    """:func:`evaluate_control` for a :class:`~mavguide.guidance.algorithm1.Plan`."""
+    """:func:`evaluate_control` for a :class:`~mavguide.guidance.planning.algorithm1.Plan`."""
     return evaluate_control(plan.T, plan.a0, plan.a1, plan.r0, plan.v0, rf, vf, env, plan.t0, method, **options)

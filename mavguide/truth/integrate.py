@@ -21,7 +21,7 @@ Methods (:data:`METHODS`, as scipy's ``solve_ivp``):
 
 Used by the plant (:class:`mavguide.truth.dynamics.Dynamics`), the evaluator
 (:mod:`mavguide.truth.evaluate`) and the reference closed loop
-(:func:`mavguide.guidance.closed_loop.fly`).
+(:func:`mavguide.guidance.closed_loop.law.fly`).
 """
 from __future__ import annotations
 

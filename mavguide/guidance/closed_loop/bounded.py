@@ -3,7 +3,7 @@
 Pure numerics, no I/O. Algorithm 1 picks the energy-optimal final time ``T*``. When
 that plan's control leaves the bounds (``thrust_max``, ``thrust_min``, the pointing
 limit), the same landing flown in another time ``T`` may stay inside them: for a
-fixed ``T`` the linear problem has one solution (:func:`~mavguide.guidance.linear.coefficients`),
+fixed ``T`` the linear problem has one solution (:func:`~mavguide.guidance.planning.linear.coefficients`),
 made consistent with the nonlinear perturbation by iterating the forcing along it
 (Algorithm 1's loop with ``T`` held). The bounded plan is the feasible fixed-``T``
 plan of least energy: a grid of ``T / T*`` on both sides, then bisection between the
@@ -30,9 +30,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mavguide.guidance.algorithm1 import STATUS_CONVERGED, Plan
-from mavguide.guidance.engine import EngineSettings
-from mavguide.guidance.linear import Forcing, coefficients, cost, linear_trajectory
+from mavguide.guidance.closed_loop.engine import EngineSettings
+from mavguide.guidance.planning.algorithm1 import STATUS_CONVERGED, Plan
+from mavguide.guidance.planning.linear import Forcing, coefficients, cost, linear_trajectory
 from mavguide.model.physics import Environment
 
 __all__ = ["BoundedPlan", "bounded_plan", "violation", "fixed_time_plan"]

@@ -12,7 +12,7 @@ The scale is a state of its own (off by default, see :class:`EstimatorSettings`)
 because its effect follows the thrust: when the thrust drops from braking to hover
 at the end of a plan, a scale error folded into ``d`` is partly gone.
 
-``a`` is the thrust the engine delivered (:class:`~mavguide.guidance.engine.EngineModel`:
+``a`` is the thrust the engine delivered (:class:`~mavguide.guidance.closed_loop.engine.EngineModel`:
 the commands, clipped, delayed and lagged as the engine does), ``q`` the
 disturbance's walk squared. The vehicle reports ``z = (r, v) + n``, ``n ~ N(0, R)``,
 ``R = diag(sigma_r^2 I, sigma_v^2 I)``, of its state ``delay`` earlier than the

@@ -14,11 +14,11 @@
   the vehicle then flies the plan (exactly, in lockstep, once the estimate has
   settled), including while the plan is frozen;
 - for a vehicle with noisy, late sensors an extended Kalman filter
-  (:mod:`~mavguide.guidance.estimator`, ``GuidanceSettings.estimator``) replaces the
+  (:mod:`~mavguide.guidance.closed_loop.estimator`, ``GuidanceSettings.estimator``) replaces the
   observer: it estimates ``(r, v, d)`` on the measurements' delayed time base and
   predicts the state to the time the next command reaches the engine, and the plan
   is made and flown from there;
-- a known engine (:mod:`~mavguide.guidance.engine`: bounds, delay, lag) is modelled,
+- a known engine (:mod:`~mavguide.guidance.closed_loop.engine`: bounds, delay, lag) is modelled,
   so the estimator's input is the thrust delivered, and the command leads the lag.
 
 The guidance node (MAVLink I/O) and :func:`fly` (a reference closed-loop
@@ -33,11 +33,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.defaults import REPLAN_RATE, TARGET_POSITION, TARGET_VELOCITY
-from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing
-from mavguide.guidance.bounded import bounded_plan
-from mavguide.guidance.engine import EngineModel, EngineSettings, lead_command
-from mavguide.guidance.estimator import EstimatorSettings, StateEstimator
-from mavguide.guidance.terminal import TerminalDescent
+from mavguide.guidance.closed_loop.bounded import bounded_plan
+from mavguide.guidance.closed_loop.engine import EngineModel, EngineSettings, lead_command
+from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator
+from mavguide.guidance.closed_loop.terminal import TerminalDescent
+from mavguide.guidance.planning.algorithm1 import Plan, PlanOptions, plan_landing
 from mavguide.model.physics import Environment
 from mavguide.truth.errors import errors_at_end
 from mavguide.truth.integrate import integrate

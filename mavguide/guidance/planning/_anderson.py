@@ -1,6 +1,6 @@
 """Anderson acceleration of Algorithm 1's fixed point on the forcing samples, compiled.
 
-Private to :func:`mavguide.guidance._kernels.iterate` (spectral method). On fixed
+Private to :func:`mavguide.guidance.planning._kernels.iterate` (spectral method). On fixed
 nodes an iteration is a map ``g`` from the samples ``x`` of the forcing to the
 samples of ``f`` along the linear solution that forcing gives. The plain
 iteration ``x <- g(x)`` contracts by ~0.3 per step, with alternating signs;

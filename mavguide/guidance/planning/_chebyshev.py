@@ -1,6 +1,6 @@
 """Chebyshev (Clenshaw-Curtis) integration of a forcing on smooth segments, compiled.
 
-Private to the guidance kernels (:mod:`mavguide.guidance._kernels`). A segment
+Private to the guidance kernels (:mod:`mavguide.guidance.planning._kernels`). A segment
 ``[a, b]`` of a spectral forcing holds ``n + 1`` Chebyshev-Lobatto nodes
 ``t_k = a + (b - a) (x_k + 1) / 2``, ``x_k = -cos(k pi / n)`` (increasing, both
 ends included), so segments meet at doubled nodes like the other methods' jumps.
@@ -13,7 +13,7 @@ rows of the segment, so ``f, f', F, Phi`` at any time are exact for ``p`` too
 The matrices for every ``n`` up to :data:`MAX_NODES` are built once with numpy
 (:func:`build_tables`) and handed to the kernels as one flat array and offsets.
 One segment at a time here; the run of pieces a forcing is made of is
-:mod:`mavguide.guidance._pieces`.
+:mod:`mavguide.guidance.planning._pieces`.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Why compiled: an iteration is ~50 small-array operations, whose numpy per-call
 overhead (~5 us each) would dominate. Everything here is private:
-:mod:`mavguide.guidance.linear` and :mod:`mavguide.guidance.algorithm1` wrap it.
+:mod:`mavguide.guidance.planning.linear` and :mod:`mavguide.guidance.planning.algorithm1` wrap it.
 
 Conventions: a forcing is five arrays ``(t, f, F, Phi, m)`` (nodes, samples,
 cumulative integrals and, for the cubic method, the slopes ``df/dt`` at the
@@ -19,10 +19,10 @@ from collections import namedtuple
 
 import numpy as np
 
-from mavguide.guidance import _chebyshev as _cheb
-from mavguide.guidance import _pieces
-from mavguide.guidance._anderson import anderson_memory, anderson_step
-from mavguide.guidance._nodal import (  # noqa: F401 (the method codes are the kernels' API too)
+from mavguide.guidance.planning import _chebyshev as _cheb
+from mavguide.guidance.planning import _pieces
+from mavguide.guidance.planning._anderson import anderson_memory, anderson_step
+from mavguide.guidance.planning._nodal import (  # noqa: F401 (the method codes are the kernels' API too)
     CUBIC,
     LINEAR,
     METHOD_CODES,
@@ -112,7 +112,7 @@ def coefficients_at(T, r0, v0, rf, vf, F_T, Phi_T):
 
 @jit
 def cost(T, a0, a1):
-    """Energy cost ``1/2 int_0^T |a0 + a1 t|^2 dt`` (:func:`mavguide.guidance.linear.cost`), compiled."""
+    """Energy cost ``1/2 int_0^T |a0 + a1 t|^2 dt`` (:func:`mavguide.guidance.planning.linear.cost`), compiled."""
     J = 0.0
     for i in range(3):
         J += a0[i] * a0[i] * T + a0[i] * a1[i] * T * T + a1[i] * a1[i] * T**3 / 3.0
@@ -153,7 +153,7 @@ def _hamiltonian(T, r0, v0, rf, vf, vals):
     return H, dH
 
 
-#: The last spectral piece's series (:func:`mavguide.guidance._chebyshev.segment_series`): the
+#: The last spectral piece's series (:func:`mavguide.guidance.planning._chebyshev.segment_series`): the
 #: zero of ``H`` is sought there, and the series is formed once per iteration, not per evaluation.
 #: ``start`` -1: none (every evaluation goes through :func:`forcing_at_time`).
 LastPiece = namedtuple("LastPiece", "start n series")
@@ -305,12 +305,12 @@ def iterate(bc, t0, T, a, forcing, options, gusts, phys, tables):
     plan time 0; ``a`` (2, 3) rows ``a0, a1``; ``forcing`` the tuple
     ``(t, f, F, Phi, m, method)``; ``options`` an :data:`IterateOptions`;
     ``gusts`` the tuple ``(switch times, values)``; ``phys`` the packed physics;
-    ``tables`` the spectral matrices (:func:`mavguide.guidance._chebyshev.tables`).
+    ``tables`` the spectral matrices (:func:`mavguide.guidance.planning._chebyshev.tables`).
 
     Nodes are rebuilt only when ``T`` leaves the last node spacing (spectral: also
     when a piece needs more nodes); on unchanged nodes the previous trajectory is read off the integrals
     directly (no interpolation) and, spectral, the new samples are mixed with the previous
-    ones by Anderson acceleration (:mod:`mavguide.guidance._anderson`).
+    ones by Anderson acceleration (:mod:`mavguide.guidance.planning._anderson`).
 
     Returns ``(status, T, a, history, forcing)``: the last solution, ``history``
     (2, iterations) holding ``T`` and the relative change after each iteration,

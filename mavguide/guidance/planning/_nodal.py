@@ -1,10 +1,10 @@
 """Integration of samples on nodes: the cubic Hermite rule and the paper's simple rules, compiled.
 
-Private to the guidance kernels (:mod:`mavguide.guidance._kernels`, which re-exports
+Private to the guidance kernels (:mod:`mavguide.guidance.planning._kernels`, which re-exports
 these names). The nodes are ``M`` uniform ones with doubled nodes at the gust
 switches (a jump of ``f`` sits on a zero-length segment); ``F`` and ``Phi`` are the
 cumulative first and second integrals at the nodes of the method's interpolant.
-The spectral method's pieces are in :mod:`mavguide.guidance._pieces`.
+The spectral method's pieces are in :mod:`mavguide.guidance.planning._pieces`.
 """
 from __future__ import annotations
 

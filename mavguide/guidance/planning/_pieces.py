@@ -1,7 +1,7 @@
 """The piecewise Chebyshev forcing of the spectral method: pieces between gust switches, compiled.
 
-Private to the guidance kernels (:mod:`mavguide.guidance._kernels`). A spectral
-forcing is a run of segments (:mod:`mavguide.guidance._chebyshev`), one per piece
+Private to the guidance kernels (:mod:`mavguide.guidance.planning._kernels`). A spectral
+forcing is a run of segments (:mod:`mavguide.guidance.planning._chebyshev`), one per piece
 of ``[0, T]`` between gust switches, meeting at doubled nodes; its node array holds
 every segment's Chebyshev-Lobatto nodes, its ``m`` rows the coefficients. This module
 chooses the pieces and their degrees, integrates and evaluates the whole run, and
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mavguide.guidance._chebyshev import (
+from mavguide.guidance.planning._chebyshev import (
     MAX_NODES,
     gather_samples,
     segment_coefficients,
@@ -107,7 +107,7 @@ def spectral_integrate_from(t, f, seg_start, seg_n, tables, coef_from, altitude_
     """:func:`spectral_integrate` with the coefficients of pieces ``coef_from`` on only
     (the earlier rows of ``coef`` are zero: :func:`fill_coefficients` writes them) and,
     with ``altitude_only``, ``Phi`` of the horizontal axes at the pieces' ends only (zero
-    inside; :func:`~mavguide.guidance._chebyshev.segment_integrals`)."""
+    inside; :func:`~mavguide.guidance.planning._chebyshev.segment_integrals`)."""
     K = t.size
     F = np.zeros((K, 3))
     Phi = np.zeros((K, 3))
@@ -226,7 +226,7 @@ def extended_at(t, F, Phi, coef, start, n, T, out):
 
 @jit
 def extended_series_at(t, F, Phi, C, start, n, T, out):
-    """:func:`extended_at` from the piece's :func:`~mavguide.guidance._chebyshev.segment_series` ``C``."""
+    """:func:`extended_at` from the piece's :func:`~mavguide.guidance.planning._chebyshev.segment_series` ``C``."""
     reach_end = reach(t) if start + n == t.size - 1 else np.inf
     Te = min(T, reach_end)
     series_at(t, F, Phi, C, start, n, Te, out)
@@ -241,7 +241,7 @@ def extended_series_at(t, F, Phi, C, start, n, T, out):
 @jit
 def integrals_at_sorted(t, f, F, Phi, coef, times):
     """``F`` and ``Phi`` at increasing ``times`` (n, 3 each): each piece's series formed
-    once (:func:`~mavguide.guidance._chebyshev.segment_series`), then one shared pass
+    once (:func:`~mavguide.guidance.planning._chebyshev.segment_series`), then one shared pass
     per time (the trajectory on new nodes).
 
     A time that is one of the nodes takes ``F`` and ``Phi`` there as they are: when

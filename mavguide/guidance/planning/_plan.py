@@ -1,10 +1,10 @@
 """Whole plans of Algorithm 1 in one compiled call: the first step, and many cases at once.
 
-Private to :mod:`mavguide.guidance.algorithm1` and :mod:`mavguide.guidance.batch`. The
+Private to :mod:`mavguide.guidance.planning.algorithm1` and :mod:`mavguide.guidance.planning.batch`. The
 first step is the autonomous solution with the constant ``f(t0, r0, v0)``: the least-cost
-positive root of the quartic of :func:`mavguide.guidance.linear.autonomous_quartic` (:func:`positive_roots`;
-:func:`~mavguide.guidance.linear.autonomous_time` is the numpy form, by ``np.roots``), then
-:func:`mavguide.guidance._kernels.iterate`.
+positive root of the quartic of :func:`mavguide.guidance.planning.linear.autonomous_quartic` (:func:`positive_roots`;
+:func:`~mavguide.guidance.planning.linear.autonomous_time` is the numpy form, by ``np.roots``), then
+:func:`mavguide.guidance.planning._kernels.iterate`.
 """
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ import time
 import numba
 import numpy as np
 
-from mavguide.guidance import _chebyshev as _cheb
-from mavguide.guidance import _kernels as _k
-from mavguide.guidance import _pieces
+from mavguide.guidance.planning import _chebyshev as _cheb
+from mavguide.guidance.planning import _kernels as _k
+from mavguide.guidance.planning import _pieces
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import perturbation
 
@@ -176,7 +176,7 @@ def constant_forcing(f0):
 
 @jit
 def plan_cold(bc, t0, options, gusts, phys, tables):
-    """First step then :func:`~mavguide.guidance._kernels.iterate`: ``iterate``'s result."""
+    """First step then :func:`~mavguide.guidance.planning._kernels.iterate`: ``iterate``'s result."""
     status, T, a, f0 = first_step(bc, t0, gusts, phys)
     if status >= 0:
         history = np.full((2, 0), np.nan)

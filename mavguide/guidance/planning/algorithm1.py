@@ -24,9 +24,9 @@ Beyond the paper's pseudocode (all on by default, all optional):
 ``PlanOptions.paper()`` selects the paper's plain variant (fixed N, M uniform
 nodes, trapezoidal rule) for the reproduction of Section 5.
 
-A plan is one call into compiled code (:mod:`mavguide.guidance._plan`: the first
+A plan is one call into compiled code (:mod:`mavguide.guidance.planning._plan`: the first
 step, or the shifted warm start, then the iterations of
-:mod:`mavguide.guidance._kernels`); :mod:`mavguide.guidance.batch` plans many cases
+:mod:`mavguide.guidance.planning._kernels`); :mod:`mavguide.guidance.planning.batch` plans many cases
 in one call. The nodes
 are rebuilt only when ``T`` leaves them; while ``T`` stays within the last node
 spacing the previous trajectory is read off the forcing's integrals at the
@@ -40,10 +40,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide.guidance import _chebyshev as _cheb
-from mavguide.guidance import _kernels as _k
-from mavguide.guidance import _pieces, _plan
-from mavguide.guidance.linear import (
+from mavguide.guidance.planning import _chebyshev as _cheb
+from mavguide.guidance.planning import _kernels as _k
+from mavguide.guidance.planning import _pieces, _plan
+from mavguide.guidance.planning.linear import (
     Forcing,
     check_samples,
     check_spectral_nodes,

@@ -2,7 +2,7 @@
 
 :func:`plan_landings` plans ``K`` cold-started cases with one call into the kernels
 (a loop inside one compiled function), so the per-plan Python overhead of
-:func:`~mavguide.guidance.algorithm1.plan_landing` is paid once. Each case gets
+:func:`~mavguide.guidance.planning.algorithm1.plan_landing` is paid once. Each case gets
 the same numbers as a separate ``plan_landing`` call (tested), without the
 forcing of its last iteration (fly a case with :func:`mavguide.truth.evaluate.evaluate_control`).
 """
@@ -14,15 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavguide.guidance import _chebyshev as _cheb
-from mavguide.guidance import _plan
-from mavguide.guidance.algorithm1 import (
+from mavguide.guidance.planning import _chebyshev as _cheb
+from mavguide.guidance.planning import _plan
+from mavguide.guidance.planning.algorithm1 import (
     STATUS_FAILED,
     PlanOptions,
     kernel_options,
     status_and_message,
 )
-from mavguide.guidance.linear import cost
+from mavguide.guidance.planning.linear import cost
 from mavguide.model.physics import Environment
 
 __all__ = ["LandingPlans", "plan_landings"]

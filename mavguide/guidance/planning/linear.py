@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavguide.guidance import _chebyshev as _cheb
-from mavguide.guidance import _kernels as _k
+from mavguide.guidance.planning import _chebyshev as _cheb
+from mavguide.guidance.planning import _kernels as _k
 
 
 @dataclass(frozen=True)
