@@ -1,5 +1,5 @@
 """Shared fixtures and markers of the test suite (the port and environment helpers are
-:mod:`plant_sim.harness`'s, which the tools use too).
+:mod:`mavguide.launcher`'s, which the product and the tools use too).
 
 Markers (declared in pyproject.toml): ``slow`` for tests that fly whole landings or
 install the package, ``integration`` for tests that start real processes,
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from plant_sim.harness import child_env, free_port
+from mavguide.launcher import child_env, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,8 +19,8 @@ import zenoh
 from conftest import MAVGUIDE
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavguide.launcher import child_env
 from mavguide.telemetry.publisher import TelemetryPublisher
-from plant_sim.harness import child_env
 
 SAMPLES = 20
 HEARTBEAT = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mavlink2.MAVLink(None, 1, 1))

@@ -18,7 +18,7 @@ from mavguide.campaign import (
     draw_run,
     percentiles,
 )
-from plant_sim.harness import child_env, free_port
+from mavguide.launcher import child_env, free_port
 from plant_sim.profile import VehicleProfile
 
 #: Short landings (from 300 m, about 11 s of flight) with the default gusts and vehicle errors.

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from plant_sim.harness import child_env, free_port
+from mavguide.launcher import child_env, free_port
 
 RUNS, SEED = 4, 5
 LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -40], "v0_high": [5, 5, -30]}

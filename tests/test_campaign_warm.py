@@ -11,7 +11,7 @@ import pytest
 from mavguide.campaign import COMPARED_FIELDS, dispersions_from_dict, draw_run, fly_run
 from mavguide.campaign.task import vehicle_name
 from mavguide.campaign.warm import LandingPool
-from plant_sim.harness import child_env
+from mavguide.launcher import child_env
 
 LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -40], "v0_high": [5, 5, -30]}
 SEED = 5

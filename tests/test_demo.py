@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from plant_sim.harness import child_env
+from mavguide.launcher import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -27,7 +27,7 @@ from mavguide.experiment import (
     run_experiment,
 )
 from mavguide.experiment.report import _ranges
-from plant_sim.harness import child_env
+from mavguide.launcher import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
 # A --quick-like run made small: CASES cases per scenario and a tiny convergence sweep (CI runs
@@ -300,7 +300,7 @@ def test_bad_scheduler_flags_exit_2_with_one_line(args, message, tmp_path, capsy
 
 
 def test_an_unreachable_scheduler_exits_2_before_writing(tmp_path, capsys):
-    from plant_sim.harness import free_port
+    from mavguide.launcher import free_port
 
     port = free_port(__import__("socket").SOCK_STREAM)
     assert experiment.main(["--out", str(tmp_path / "o"), "--quick", "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
@@ -316,7 +316,7 @@ def test_the_experiment_on_a_dask_cluster_gives_the_embedded_numbers(tmp_path):
     import socket
     import time
 
-    from plant_sim.harness import free_port
+    from mavguide.launcher import free_port
 
     port = free_port(socket.SOCK_STREAM)
     dask = str(Path(sys.executable).with_name("dask"))

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import pytest
 from conftest import mounted_tmpfs
+from support.plant import REPO_ROOT
 
-from plant_sim.harness import REPO_ROOT, child_env
+from mavguide.launcher import child_env
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -9,8 +9,8 @@ import subprocess
 import pytest
 from conftest import MAVGUIDE
 
+from mavguide.launcher import child_env
 from mavguide.mavlink.signing import SigningKeyError, load_key, write_key
-from plant_sim.harness import child_env
 
 KEY = bytes(range(32))
 
@@ -171,7 +171,7 @@ def test_a_zenoh_tls_private_key_others_can_read_is_refused(tmp_path, kind):
     FIFO in its place, is a one-line error before any session is opened."""
     from conftest import ROOT
 
-    from plant_sim.harness import free_port
+    from mavguide.launcher import free_port
 
     text = (ROOT / "docs" / "zenoh-tls" / "router.json5").read_text()
     (tmp_path / "router.json5").write_text(text.replace("127.0.0.1:7447", f"127.0.0.1:{free_port()}"))

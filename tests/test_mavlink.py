@@ -210,10 +210,9 @@ def test_custom_mode_bits_only_in_the_codec():
 
 
 def test_one_dialect():
-    # Only the dialect module names a dialect or opens a pymavlink connection itself;
-    # the bench/test helper harness.py still opens its client with pymavlink's default.
+    # Only the dialect module names a dialect or opens a pymavlink connection itself.
     for path, text in _sources():
-        if path in ("mavguide/mavlink/dialect.py", "plant_sim/harness.py"):
+        if path == "mavguide/mavlink/dialect.py":
             continue
         assert "pymavlink.dialects" not in text and "ardupilotmega" not in text, path
         assert "mavlink_connection(" not in text and "dialect=" not in text, path

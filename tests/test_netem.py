@@ -15,10 +15,11 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 from scipy.stats import binom, poisson
+from support.plant import REPO_ROOT
 
+from mavguide.launcher import child_env
 from mavguide.link_proxy import DRAWS_PER_DATAGRAM, FaultyLink, Impairments, fate
 from mavguide.mavlink.dialect import mavlink
-from plant_sim.harness import REPO_ROOT, child_env
 
 RECORD = struct.Struct("!Id")  # index, send time (monotonic)
 TAIL = 1e-6  # two-sided probability left outside a binomial / Poisson interval

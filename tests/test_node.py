@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
+from support.plant import PlantProcess
 
-from plant_sim.harness import PlantProcess, child_env, free_udp_port
+from mavguide.launcher import child_env, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 R0 = ["350", "-250", "8600"]
@@ -167,7 +168,7 @@ def wait_for_flight(plant: PlantProcess, seconds: float = 30.0) -> None:
     ("hold", "left the offboard mode"),
 ])
 def test_losing_control_in_flight_is_a_failsafe_not_a_landing(action, needle):
-    from plant_sim.harness import PlantClient
+    from support.plant import PlantClient
 
     with PlantProcess(["--lockstep", "--r0", *R0, "--v0", *V0]) as plant:
         gcs = PlantClient(plant.gcs_port)

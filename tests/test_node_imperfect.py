@@ -12,9 +12,10 @@ import subprocess
 import sys
 
 import pytest
+from support.plant import PlantProcess
 from test_node import R0, ROOT, V0, run_node
 
-from plant_sim.harness import PlantProcess, child_env
+from mavguide.launcher import child_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(180)]
 

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from conftest import MAVGUIDE, child_env, free_port
 from relay import DOWN, Relay
+from support.plant import PlantProcess
 
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.vocabulary import MAV_MODE_FLAG_SAFETY_ARMED
-from plant_sim.harness import PlantProcess
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 

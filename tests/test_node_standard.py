@@ -121,9 +121,9 @@ def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
 def _node_with(flown):
     import numpy as np
 
+    from mavguide.launcher import free_udp_port
     from mavguide.node.config import NodeConfig
     from mavguide.node.node import GuidanceNode, open_link
-    from plant_sim.harness import free_udp_port
 
     config = NodeConfig(mavlink=f"udpin:127.0.0.1:{free_udp_port()}")
     node = GuidanceNode(config, open_link(config), log=lambda _t: None)

@@ -22,11 +22,11 @@ from mavguide.guidance.planning import _chebyshev as cheb
 from mavguide.guidance.planning import _pieces as pieces
 from mavguide.guidance.planning.algorithm1 import STATUS_FAILED, Plan, plan_landing, spectral_forcing
 from mavguide.guidance.planning.linear import Forcing
+from mavguide.launcher import child_env
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.node.view import MAX_POSITION, MAX_SPEED
 from mavguide.truth import _rk4
-from plant_sim.harness import child_env
 
 #: ``mavguide plan`` arguments whose default (spectral) plans asked for degrees 68..188.
 CLI_CASES = [

@@ -5,9 +5,10 @@ import sys
 
 import numpy as np
 import pytest
+from support.plant import REPO_ROOT
 
 from mavguide.cli.plant import main, parse_config
-from plant_sim.harness import REPO_ROOT, child_env
+from mavguide.launcher import child_env
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from scipy.integrate import solve_ivp
+from support.plant import PlantClient, PlantProcess
 
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, G0, perturbation
-from plant_sim.harness import PlantClient, PlantProcess
 
 pytestmark = pytest.mark.timeout(60)
 

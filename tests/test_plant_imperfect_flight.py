@@ -11,10 +11,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from support.plant import PlantClient, PlantProcess, fly_lockstep
 
 from mavguide.cli.common import MAX_JSON_BYTES
 from mavguide.cli.plant import main, parse_config
-from plant_sim.harness import PlantClient, PlantProcess, fly_lockstep
 from plant_sim.profile import PRESETS
 
 pytestmark = [pytest.mark.timeout(90), pytest.mark.integration]

@@ -13,8 +13,9 @@ import time
 from pathlib import Path
 
 import pytest
+from support.plant import REPO_ROOT, PlantProcess
 
-from plant_sim.harness import REPO_ROOT, PlantProcess, child_env, free_udp_port
+from mavguide.launcher import child_env, free_udp_port
 
 pytestmark = [pytest.mark.timeout(420), pytest.mark.slow, pytest.mark.integration]
 

@@ -14,8 +14,7 @@ import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
-
-from plant_sim.harness import PlantClient, PlantProcess
+from support.plant import PlantClient, PlantProcess
 
 pytestmark = pytest.mark.timeout(60)
 

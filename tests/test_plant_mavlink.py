@@ -11,8 +11,7 @@ from itertools import pairwise
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
-
-from plant_sim.harness import PlantClient, PlantProcess
+from support.plant import PlantClient, PlantProcess
 
 pytestmark = pytest.mark.timeout(30)
 

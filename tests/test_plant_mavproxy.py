@@ -10,8 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from plant_sim.harness import PlantClient, PlantProcess
+from support.plant import PlantClient, PlantProcess
 
 pytestmark = pytest.mark.timeout(60)
 

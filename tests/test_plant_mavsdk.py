@@ -9,11 +9,11 @@ import time
 
 import numpy as np
 import pytest
+from support.plant import PlantProcess
 
 from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings
 from mavguide.model.frames import control_to_setpoint_ned, ned_to_enu
 from mavguide.model.physics import Environment
-from plant_sim.harness import PlantProcess
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402

@@ -12,10 +12,11 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.generator import mavparse
+from support.plant import REPO_ROOT, PlantClient, PlantProcess
 
 from mavguide.cli.plant import parse_config
+from mavguide.launcher import child_env, free_udp_port
 from mavguide.mavlink import ProtocolVersionMessage
-from plant_sim.harness import REPO_ROOT, PlantClient, PlantProcess, child_env, free_udp_port
 from plant_sim.identity import PX4_SENSORS
 
 pytestmark = pytest.mark.timeout(60)

@@ -15,10 +15,10 @@ import time
 
 import pytest
 from conftest import MAVGUIDE, child_env, free_port
+from support.plant import PlantClient, PlantProcess, fly_lockstep
 
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.vocabulary import MAV_MODE_FLAG_SAFETY_ARMED
-from plant_sim.harness import PlantClient, PlantProcess, fly_lockstep
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 

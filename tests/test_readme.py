@@ -8,7 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from plant_sim.harness import PlantProcess, child_env, free_port, free_udp_port
+from support.plant import PlantProcess
+
+from mavguide.launcher import child_env, free_port, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

@@ -12,8 +12,9 @@ import time
 
 import pytest
 from conftest import mavlink2_sender
+from support.plant import PlantProcess
 
-from plant_sim.harness import PlantProcess, child_env, free_udp_port
+from mavguide.launcher import child_env, free_udp_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 

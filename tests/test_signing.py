@@ -12,7 +12,9 @@ import time
 
 import pytest
 from conftest import MAVGUIDE, mavlink2_sender
+from support.plant import PlantProcess
 
+from mavguide.launcher import child_env, free_port, free_udp_port
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.signing import (
     MAX_STREAMS,
@@ -26,7 +28,6 @@ from mavguide.mavlink.signing import (
     timestamp_now,
     write_key,
 )
-from plant_sim.harness import PlantProcess, child_env, free_port, free_udp_port
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))

@@ -21,11 +21,11 @@ import pytest
 import zenoh
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavguide.launcher import child_env
+from mavguide.launcher import free_port as harness_free_port
 from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
 from mavguide.telemetry.files import scan_tlog
 from mavguide.telemetry.publisher import TelemetryPublisher
-from plant_sim.harness import child_env
-from plant_sim.harness import free_port as harness_free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = child_env()

@@ -16,9 +16,9 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from mavguide.defaults import DEMO_R0, DEMO_V0
+from mavguide.launcher import free_port as harness_free_port
 from mavguide.telemetry.config import isolated_config, isolated_config_dict
 from mavguide.telemetry.publisher import TelemetryPublisher
-from plant_sim.harness import free_port as harness_free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 # foxglove-sdk 0.30 speaks foxglove.sdk.v1, the successor of foxglove.websocket.v1 (the same

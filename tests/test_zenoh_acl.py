@@ -17,7 +17,7 @@ import pytest
 import zenoh
 from guarded import assert_only_the_node, attack
 
-from plant_sim.harness import free_port
+from mavguide.launcher import free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 

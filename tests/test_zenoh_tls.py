@@ -21,8 +21,8 @@ from conftest import MAVGUIDE
 from cryptography import x509
 from guarded import assert_only_the_node, attack
 
+from mavguide.launcher import child_env, free_port
 from mavguide.telemetry.tls import CertificateError, write_certificates
-from plant_sim.harness import child_env, free_port
 
 TLS = Path(__file__).resolve().parents[1] / "docs" / "zenoh-tls"
 

@@ -19,7 +19,6 @@ import argparse
 import json
 import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -27,9 +26,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mavguide import launcher  # noqa: E402
 from mavguide.campaign import Dispersions, dispersions_from_dict, draw_run, fly_run, run_campaign  # noqa: E402
 from mavguide.executor import Remote  # noqa: E402
-from plant_sim.harness import child_env, free_port  # noqa: E402
+from mavguide.launcher import free_port  # noqa: E402
 
 LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -40], "v0_high": [5, 5, -30]}
 
@@ -91,19 +91,15 @@ def main(argv=None) -> int:
         measure("embedded cluster", dispersions, args.runs, Path(tmp) / "embedded", workers=args.workers)
         port = free_port(socket.SOCK_STREAM)
         address = f"tcp://127.0.0.1:{port}"
-        procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=child_env())]
+        procs = [launcher.start([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"])]
         try:
-            procs += [subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--no-dashboard"],
-                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=child_env())
+            procs += [launcher.start([dask, "worker", address, "--nthreads", "1", "--no-dashboard"])
                       for _ in range(args.workers)]
             wait_for_workers(address, args.workers)
             measure(f"dask scheduler + {args.workers} dask worker", dispersions, args.runs, Path(tmp) / "cluster",
                     scheduler=Remote(address))
         finally:
-            for proc in reversed(procs):
-                proc.terminate()
-                proc.wait(20)
+            launcher.stop(*reversed(procs), timeout=20.0)
     return 0
 
 

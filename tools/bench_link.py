@@ -29,8 +29,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mavguide import launcher  # noqa: E402
+from mavguide.launcher import child_env, free_udp_port  # noqa: E402
 from mavguide.link_proxy import FaultyLink, Impairments  # noqa: E402
-from plant_sim.harness import child_env, free_udp_port  # noqa: E402
 
 # The node's MAVLink endpoint flag, newest name first (it was renamed from --connect).
 NODE_ENDPOINT_FLAGS = ("--mavlink", "--connect")
@@ -131,15 +132,14 @@ def fly(cond: Condition, seed: int, speedup: float, endpoint_flag: str, timeout:
                  "--offboard", f"127.0.0.1:{vehicle_port}", "--gcs", f"127.0.0.1:{gcs_port}"]
     start = time.monotonic()
     with link:
-        node = subprocess.Popen(node_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
-        plant = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
+        node = launcher.start(node_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        plant = launcher.start(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             node_out, node_err, code = _wait(node, timeout)
             # After an abort the vehicle flies on (failsafe); give it the rest of the time to come down.
             plant_out, plant_err, _ = _wait(plant, max(timeout - (time.monotonic() - start), 2.0))
         finally:
-            for proc in (node, plant):
-                _stop(proc)
+            launcher.stop(node, plant)
         stats = link.stats()
     return Landing(cond.name, seed, code, VERDICTS.get(code, f"exit {code}"), error=_error_line(node_out, node_err),
                    touchdown=_last_json(plant_out) or _lost(plant_err), wall=time.monotonic() - start,
@@ -159,19 +159,10 @@ def _wait(proc: subprocess.Popen, timeout: float) -> tuple[str, str, int | None]
         out, err = proc.communicate(timeout=timeout)
         return out, err or "", proc.returncode
     except subprocess.TimeoutExpired:
-        _stop(proc)
+        launcher.stop(proc)
         out, err = proc.communicate()
         return out or "", err or "", None
 
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def _last_json(text: str) -> dict | None:

@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mavguide import launcher
+from mavguide.launcher import child_env, free_udp_port, mavguide_command
 from plant_sim import px4_sih
-from plant_sim.harness import PlantProcess, child_env
 
 MAVGUIDE = [sys.executable, "-m", "mavguide"]
 TARGET_DISTANCE, TARGET_VZ = 0.5, 0.7
@@ -87,9 +88,16 @@ def px4_runs(speed: float, points, logs: Path | None) -> list[dict]:
 def plant_runs(points) -> list[dict]:
     rows = []
     for k, start in enumerate(points):
-        with PlantProcess(["--lockstep", "--exit-on-touchdown", "--profile", "sih_quad", "--r0",
-                           *(f"{c:g}" for c in start), "--v0", "0", "0", "0"]) as plant:
-            code, summary, _ = node(plant.offboard_port, None, "--vehicle-type", "plant_sim")
+        port = free_udp_port()
+        plant = launcher.start(mavguide_command("plant-sim", "--lockstep", "--exit-on-touchdown",
+                                                "--profile", "sih_quad",
+                                                "--r0", *(f"{c:g}" for c in start), "--v0", "0", "0", "0",
+                                                "--offboard", f"127.0.0.1:{port}",
+                                                "--gcs", f"127.0.0.1:{free_udp_port()}"))
+        try:
+            code, summary, _ = node(port, None, "--vehicle-type", "plant_sim")
+        finally:
+            launcher.stop(plant)
         report = summary.get("vehicle_report", {})
         rows.append({"vehicle": "plant_sim", "run": k, "start": start, "exit": code, "wall_s": None,
                      "distance": report.get("td_rh"), "vz": abs(report.get("td_vz", float("nan"))),

@@ -61,11 +61,11 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 
+from mavguide.launcher import free_port as harness_free_port  # noqa: E402
 from mavguide.telemetry import keys  # noqa: E402
 from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
 from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
 from mavguide.telemetry.raw import HEADER, RAW_NAME, parse_records  # noqa: E402
-from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
 READ_BLOCK = 16 << 20  # bytes of the raw file read at once (the file of a long run is larger than memory should be)

@@ -12,16 +12,16 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mavguide import launcher
 from mavguide.campaign.recording import Recording
 from mavguide.defaults import WIND_MODEL
-from plant_sim.harness import child_env, free_udp_port
+from mavguide.launcher import child_env, free_udp_port, mavguide_command
 
 __all__ = ["Flight", "Landing", "fly", "flight_of", "landing"]
 
@@ -104,18 +104,15 @@ def fly(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, timeout: flo
 
 def fly_fresh(spec: Landing, timeout: float) -> Flight:
     """``spec`` on a new plant process and a new node process."""
-    env = child_env()
-    mavguide = [sys.executable, "-m", "mavguide"]
     timings: dict[str, float] = {}
-    with spec.out("plant").open("w") as plant_out, spec.err("plant").open("w") as plant_err, \
-            _recorded(spec, timings):
-        plant = subprocess.Popen([*mavguide, "plant-sim", *spec.plant_argv], stdout=plant_out, stderr=plant_err,
-                                 env=env)
+    with _recorded(spec, timings):
+        plant = launcher.start(mavguide_command("plant-sim", *spec.plant_argv), stdout=spec.out("plant"),
+                               stderr=spec.err("plant"))
         try:
             start = time.monotonic()
             try:
-                node = subprocess.run([*mavguide, "node", *spec.node_argv], capture_output=True, text=True,
-                                      timeout=timeout, env=env)
+                node = subprocess.run(mavguide_command("node", *spec.node_argv), capture_output=True, text=True,
+                                      timeout=timeout, env=child_env())
                 node_code, node_out, node_err = node.returncode, node.stdout, node.stderr
             except subprocess.TimeoutExpired as exc:
                 node_code, node_out = None, _text(exc.stdout)

@@ -18,13 +18,13 @@ import json
 import signal
 import socket
 import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mavguide import launcher
+from mavguide.launcher import free_port, mavguide_command
 from mavguide.telemetry.config import isolated_config_dict
 from mavguide.telemetry.logger import LOCK_NAME, RAW_NAME
-from plant_sim.harness import child_env, free_port
 
 __all__ = ["Recording"]
 
@@ -62,24 +62,16 @@ class Recording:
                 "--expect-loggers", "1", "--logger-timeout", f"{LOGGER_WAIT:g}"]
 
     def start(self) -> None:
-        command = [sys.executable, "-m", "mavguide", "log", "--out", str(self.out), "--key", f"mavguide/{self.name}/**",
-                   "--name", self.name, "--zenoh-config", str(self.folder / "zenoh_logger.json5"),
-                   "--tlog-clock", "vehicle"]
-        with (self.folder / "log.out").open("w") as out, (self.folder / "log.err").open("w") as err:
-            self.proc = subprocess.Popen(command, stdout=out, stderr=err, env=child_env())
+        command = mavguide_command("log", "--out", str(self.out), "--key", f"mavguide/{self.name}/**",
+                                   "--name", self.name, "--zenoh-config", str(self.folder / "zenoh_logger.json5"),
+                                   "--tlog-clock", "vehicle")
+        self.proc = launcher.start(command, stdout=self.folder / "log.out", stderr=self.folder / "log.err")
 
     def stop(self) -> int | None:
         """Stop the logger (it drains what is in flight first); its exit code, None if it had to be killed."""
         if self.proc is None:
             return None
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(LOGGER_WAIT)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-            return None
+        return self.proc.returncode if launcher.stop(self.proc, signum=signal.SIGINT, timeout=LOGGER_WAIT) else None
 
     def files(self) -> dict[str, bytes]:
         """The log's files by their path in its folder, and the logger's own messages."""

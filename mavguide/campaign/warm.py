@@ -28,17 +28,17 @@ import os
 import select
 import signal
 import subprocess
-import sys
 import threading
 import time
 from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
+from mavguide import launcher
 from mavguide.campaign.dispersions import RunInputs
 from mavguide.campaign.landing import PLANT_EXIT_TIMEOUT, Flight, Landing, flight_of, fly, landing
 from mavguide.campaign.task import RUN_TIMEOUT, RunResult, fly_run
-from plant_sim.harness import child_env
+from mavguide.launcher import mavguide_command
 
 __all__ = ["POOL_PLUGIN", "LandingPool", "PoolPlugin", "ServeError", "WarmPair", "fly_on_worker"]
 
@@ -56,8 +56,8 @@ class Server:
 
     def __init__(self, command: str):
         self.command = command
-        self.proc = subprocess.Popen([sys.executable, "-m", "mavguide", "campaign", "--serve", command],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=child_env())
+        self.proc = launcher.start(mavguide_command("campaign", "--serve", command), stdin=subprocess.PIPE,
+                                   stdout=subprocess.PIPE, stderr=None)
         self._buffer = b""
 
     def wait_serving(self, timeout: float) -> None:

@@ -26,10 +26,10 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 
+from mavguide import launcher
 from mavguide.defaults import (
     GCS_PORT,
     PAPER_R0_HIGH,
@@ -40,7 +40,6 @@ from mavguide.defaults import (
     WIND_MODEL,
 )
 from mavguide.demo.progress import ProgressMonitor
-from plant_sim.harness import child_env, free_port
 
 PROG = "mavguide demo"
 VEHICLE = VEHICLE_NAME
@@ -83,17 +82,11 @@ class Processes:
     def __init__(self, run_dir: Path):
         self.run_dir = run_dir
         self.procs: dict[str, subprocess.Popen] = {}
-        self._files: list[IO[str]] = []
 
     def start(self, name: str, args: list[str], stdout_file: str | None = None) -> subprocess.Popen:
-        log = open(self.run_dir / f"{name}.log", "w")
-        self._files.append(log)
-        out: IO[str] | int = subprocess.DEVNULL
-        if stdout_file:
-            out = open(self.run_dir / stdout_file, "w")
-            self._files.append(out)
-        proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=log, env=child_env(),
-                                start_new_session=True)  # Ctrl-C reaches the demo alone; it stops them in order
+        out = self.run_dir / stdout_file if stdout_file else subprocess.DEVNULL
+        proc = launcher.start([sys.executable, *args], stdout=out, stderr=self.log_path(name),
+                              new_session=True)  # Ctrl-C reaches the demo alone; it stops them in order
         self.procs[name] = proc
         return proc
 
@@ -126,27 +119,12 @@ class Processes:
         proc = self.procs.get(name)
         if proc is None or proc.poll() is not None:
             return None if proc is None else proc.returncode
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            raise PartFailed(f"{name} hung on exit and was killed (log: {self.log_path(name)})") from None
+        if not launcher.stop(proc, signum=signal.SIGINT, timeout=timeout):
+            raise PartFailed(f"{name} hung on exit and was killed (log: {self.log_path(name)})")
+        return proc.returncode
 
     def stop_all(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.terminate()
-        deadline = time.monotonic() + 5.0
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        for f in self._files:
-            f.close()
+        launcher.stop(*self.procs.values())
 
 
 def fly(settings: DemoSettings) -> dict:
@@ -155,7 +133,7 @@ def fly(settings: DemoSettings) -> dict:
     run.mkdir(parents=True, exist_ok=True)
     r0, v0 = (settings.r0, settings.v0) if settings.r0 is not None else initial_state(settings.seed)
     assert v0 is not None, "give both r0 and v0, or neither"
-    mav_port = free_port(socket.SOCK_DGRAM)
+    mav_port = launcher.free_port(socket.SOCK_DGRAM)
     zenoh_cfg = _zenoh_configs(run) if settings.zenoh_isolated else None
 
     def zenoh_args(role: str) -> list[str]:
@@ -211,7 +189,7 @@ def _zenoh_configs(run: Path) -> dict[str, Path]:
     node connects to both (peers do not forward for each other)."""
     from mavguide.telemetry.config import isolated_config_dict
 
-    ports = {role: free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
+    ports = {role: launcher.free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
     configs = {role: isolated_config_dict(port, listen=True, connect=False) for role, port in ports.items()}
     node = isolated_config_dict(ports["logger"], listen=False, connect=True)
     node["connect"]["endpoints"] = [f"tcp/127.0.0.1:{port}" for port in ports.values()]

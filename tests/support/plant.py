@@ -1,17 +1,13 @@
-"""Start a plant process and talk to it: shared by the tests and handy for demos.
+"""Start a plant process and talk to it, for the tests and the benchmarks.
 
-:class:`PlantProcess` runs ``python -m mavguide plant-sim`` as a real subprocess on free
-ports (stdout and stderr go to temporary files, so a chatty plant can never block
-on a full pipe); :class:`PlantClient` is a pymavlink connection bound to the
-address the plant sends to, with the few helpers a client needs; :func:`fly_lockstep`
-flies a scenario open loop through it.
+:class:`PlantProcess` runs ``python -m mavguide plant-sim`` through :mod:`mavguide.launcher` on
+free ports (stdout and stderr go to temporary files); :class:`PlantClient` is a pymavlink
+connection bound to the address the plant sends to, with the few helpers a client needs;
+:func:`fly_lockstep` flies a scenario open loop through it.
 """
 from __future__ import annotations
 
-import os
-import socket
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -20,32 +16,11 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from mavguide.launcher import free_udp_port, mavguide_command, start, stop
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-IMPORT_ROOT = REPO_ROOT  # where plant_sim and mavguide are importable from (site-packages when installed)
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    """A port (UDP by default) that was free a moment ago on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_port() -> int:
-    return free_port(socket.SOCK_DGRAM)
-
-
-def child_env() -> dict[str, str]:
-    """The caller's environment for a child process: this code's import root first on the path
-    (so the child runs the very code of this process, installed or a checkout, from any folder),
-    unbuffered output."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(IMPORT_ROOT), env.get("PYTHONPATH")]))
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 class PlantProcess:
@@ -60,25 +35,18 @@ class PlantProcess:
         self._dir = tempfile.TemporaryDirectory(prefix="plant_")
         self.stdout_path = Path(self._dir.name) / "stdout"
         self.stderr_path = Path(self._dir.name) / "stderr"
-        self.args = [sys.executable, "-m", "mavguide", "plant-sim", *args, "-v",
-                     "--offboard", f"127.0.0.1:{self.offboard_port}", "--gcs", f"127.0.0.1:{self.gcs_port}"]
+        self.args = mavguide_command("plant-sim", *args, "-v", "--offboard", f"127.0.0.1:{self.offboard_port}",
+                                     "--gcs", f"127.0.0.1:{self.gcs_port}")
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> PlantProcess:
-        with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
-            self.proc = subprocess.Popen(self.args, stdout=out, stderr=err, env=child_env(), cwd=REPO_ROOT)
+        self.proc = start(self.args, stdout=self.stdout_path, stderr=self.stderr_path, cwd=REPO_ROOT)
         return self
 
     def stop(self, timeout: float = 5.0) -> int | None:
         if self.proc is None:
             return None
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout)
+        stop(self.proc, timeout=timeout)
         return self.proc.returncode
 
     def stdout(self) -> str:
