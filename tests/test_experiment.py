@@ -123,7 +123,7 @@ def test_torn_last_line_is_dropped_and_recomputed(small_run, tmp_path):
 def test_other_settings_refuse_to_resume(small_run, capsys):
     code = experiment.main(["--out", str(small_run), *SMALL, "--seed", "7"])
     err = capsys.readouterr().err
-    assert code == 2 and "different settings" in err and "seed" in err
+    assert code == 2 and "other settings" in err and "seed" in err
     assert err.count("\n") == 1
 
 
@@ -271,8 +271,9 @@ def test_experiment_modules_are_short_acyclic_and_import_only_lower_layers():
     for path in (ROOT / "mavguide" / "experiment").glob("*.py"):
         assert len(path.read_text().splitlines()) <= 500, path.name
     graph = experiment_imports()
-    allowed = ("mavguide.defaults", "mavguide.jsonfile", "mavguide.model.", "mavguide.truth.",
-               "mavguide.guidance.planning.", "mavguide.reference.", "mavguide.executor", "mavguide.experiment.")
+    allowed = ("mavguide.defaults", "mavguide.jsonfile", "mavguide.results_folder", "mavguide.model.",
+               "mavguide.truth.", "mavguide.guidance.planning.", "mavguide.reference.", "mavguide.executor",
+               "mavguide.experiment.")
     for module, imports in graph.items():
         assert all(name.startswith(allowed) for name in imports), (module, imports)
     # The package's own modules (the __init__ aside, which gathers them) in an order

@@ -18,11 +18,12 @@ from pathlib import Path
 from typing import TextIO
 
 from mavguide.campaign.dispersions import Dispersions, RunInputs, draw_run
-from mavguide.campaign.folder import FolderError, open_folder, settings_json, to_text
+from mavguide.campaign.folder import FolderError, open_folder, settings_json
 from mavguide.campaign.report import ReportInfo, write_figures, write_report
 from mavguide.campaign.task import COMPARED_FIELDS, FAILED, RUN_TIMEOUT, RunResult, fly_run
 from mavguide.executor import Lost, Progress, Remote, open_client, probe, run_stream, worker_count
 from mavguide.jsonfile import JsonFileError, read_json_object
+from mavguide.results_folder import to_text
 
 __all__ = ["CampaignResult", "Replay", "rerun", "run_campaign"]
 

@@ -14,7 +14,7 @@ from typing import TextIO
 
 from mavguide.executor import Lost, Progress, clock, run_stream, worker_count
 from mavguide.experiment.cases import Task, run_task
-from mavguide.experiment.tables import CsvTable
+from mavguide.results_folder import CsvTable
 
 __all__ = ["PoolResult", "Progress", "clock", "run_pool", "warm_workers"]
 
