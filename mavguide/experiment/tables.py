@@ -5,9 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from mavguide import results_folder
 from mavguide.experiment.settings import Settings
+from mavguide.results_folder import CsvTable as Table
 from mavguide.results_folder import FolderError, ResultsFolder
+from mavguide.results_folder import open_folder as open_results_folder
 
 __all__ = ["CONVERGENCE_FIELDS", "RESULT_FIELDS", "CsvTable", "FolderError", "make_tables", "open_folder"]
 
@@ -27,14 +28,14 @@ TEXT_FIELDS = ("scenario", "solver", "wind_model", "outcome", "message", "sweep"
 
 
 @dataclass(frozen=True)
-class CsvTable(results_folder.CsvTable):
+class CsvTable(Table):
     """A table of the experiment: its text and integer columns by name."""
 
     text_fields: tuple[str, ...] = TEXT_FIELDS
     int_fields: tuple[str, ...] = INT_FIELDS
 
 
-def make_tables(out: Path) -> dict[str, results_folder.CsvTable]:
+def make_tables(out: Path) -> dict[str, Table]:
     return {
         "results": CsvTable(out / "results.csv", RESULT_FIELDS, RESULT_KEY),
         "convergence": CsvTable(out / "convergence.csv", CONVERGENCE_FIELDS, CONVERGENCE_KEY),
@@ -43,4 +44,4 @@ def make_tables(out: Path) -> dict[str, results_folder.CsvTable]:
 
 def open_folder(out: Path, settings: Settings) -> ResultsFolder:
     """Prepare ``out`` for ``settings`` (new or resumed); raise :class:`FolderError` if it cannot be."""
-    return results_folder.open_folder(out, settings.to_json(), make_tables(out), "a run")
+    return open_results_folder(out, settings.to_json(), make_tables(out), "a run")
