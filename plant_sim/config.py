@@ -21,6 +21,7 @@ from mavguide.defaults import (
 )
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import FALCON9, Vehicle
+from plant_sim.faults import Scheduled
 from plant_sim.profile import IDEAL, VehicleProfile
 
 Address = tuple[str, int]
@@ -73,6 +74,8 @@ class PlantConfig:
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing on both links
     offboard_controller: tuple[int, int] | None = None  # (sysid, compid) of the only setpoint source; None: first
     standard_only: bool = False  # send no private message (NAMED_VALUE scen_t, sp_ms, thr_clip, td_*)
+    faults: tuple[Scheduled, ...] = ()  # the fault schedule (--faults FILE, plant_sim.faults)
+    failure_injection: bool = False  # SYS_FAILURE_EN at start: MAV_CMD_INJECT_FAILURE allowed
     disarm_land: float = DISARM_LAND  # s after touchdown until the auto-disarm (COM_DISARM_LAND); <= 0: never
 
     @property

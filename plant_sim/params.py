@@ -97,6 +97,8 @@ def build_params(config: PlantConfig) -> ParamTable:
     rw = [
         Param("COM_OF_LOSS_T", config.loss_timeout, True, 0.01, 3600.0, "setpoint loss timeout (s)"),
         Param("COM_DISARM_LAND", config.disarm_land, True, -1.0, 20.0, "auto-disarm after touchdown (s), <= 0 = off"),
+        Param("SYS_FAILURE_EN", float(config.failure_injection), True, 0.0, 1.0,
+              "1: MAV_CMD_INJECT_FAILURE allowed (PX4's default 0)", integer=True),
         Param("THR_LIMIT", config.thrust_limit, True, 0.0, 1.0e4, "thrust limit (m/s^2), 0 = off"),
         # Bounded like the command line's --rf/--vf: the touchdown errors they make go out as float32.
         *[Param(f"TD_RF_{a}", x, True, -MAX_DISTANCE, MAX_DISTANCE, "target position ENU (m)")

@@ -37,6 +37,7 @@ from plant_sim.sensors import Sensors
 from plant_sim.services import (
     ActionService,
     CommandService,
+    FailureService,
     FtpService,
     HeartbeatService,
     MissionService,
@@ -46,6 +47,7 @@ from plant_sim.services import (
     TimesyncService,
 )
 from plant_sim.setpoints import SetpointMonitor
+from plant_sim.state import VehicleState
 
 log = logging.getLogger("plant_sim.vehicle")
 
@@ -119,13 +121,7 @@ class PlantVehicle:
         self.r = np.array(config.r0, dtype=float)
         self.v = np.array(config.v0, dtype=float)
         self.phase = PRE
-        self.mode = px4_modes.AUTO_LOITER
-        self.armed = False
-        self.failsafe = False
-        self.controller: tuple | None = None  # (src, link, address) of the setpoint source flying offboard
-        self.setpoint_source: tuple | None = None  # the same, of the latest accepted setpoint
-        self.setpoint: np.ndarray | None = None  # NED acceleration setpoint
-        self.setpoint_ms: int | None = None  # the time_boot_ms that setpoint echoed
+        self.state = VehicleState()  # what the services change
         self.held_ms: int | None = None  # ... of the setpoint held over the step just flown
         self.td_report: dict[str, float] = {}  # the touchdown report, repeated in every later frame
         self.monitor = SetpointMonitor()
@@ -140,15 +136,15 @@ class PlantVehicle:
         self.landed_at: tuple[int, float] | None = None  # (frame, wall time) of the touchdown
         self.start_wall = 0.0  # wall time of frame 0 (real time: the pacer's start)
         self.event: dict | None = None
-        self.rejected = 0
         self.outbox: list[Outgoing] = []
         self._said: dict[str, float] = {}
         self._last_state_wall = -math.inf
         self._changed = False
         self.offboard = OffboardService(self)
         self.telemetry = TelemetryService(self)
+        self.failure = FailureService(self)
         services = [self.offboard, self.telemetry, ActionService(self), ParamService(self), MissionService(self),
-                    FtpService(self), TimesyncService(self), HeartbeatService(self)]
+                    FtpService(self), TimesyncService(self), HeartbeatService(self), self.failure]
         services.append(CommandService(self, services))
         self._handlers: dict[str, Callable] = {}  # MAVLink message type -> its service's handler
         for service in services:
@@ -179,13 +175,13 @@ class PlantVehicle:
         if self.over:
             assert self.t_end is not None  # set at touchdown or loss
             return self.t_end
-        return 0.0 if self.armed and self.mode == px4_modes.OFFBOARD else -1.0  # would start now
+        return 0.0 if self.state.armed and self.state.mode == px4_modes.OFFBOARD else -1.0  # would start now
 
     @property
     def at_rest(self) -> bool:
         """The scenario is over and the vehicle will not change any more: lost, or landed and
         disarmed (or landed with the auto-disarm off)."""
-        return self.phase == LOST or (self.phase == LANDED and not (self.armed and self._disarm_delay() > 0))
+        return self.phase == LOST or (self.phase == LANDED and not (self.state.armed and self._disarm_delay() > 0))
 
     def clock_ns(self, wall: float) -> int:
         """The vehicle's clock now (ns, TIMESYNC): sim time. In lockstep that is the time of the
@@ -198,9 +194,9 @@ class PlantVehicle:
     def system_status(self) -> int:
         if self.phase == LOST:
             return mavlink.MAV_STATE_EMERGENCY
-        if self.failsafe:
+        if self.state.failsafe:
             return mavlink.MAV_STATE_CRITICAL
-        return mavlink.MAV_STATE_ACTIVE if self.phase == FLIGHT or self.armed else mavlink.MAV_STATE_STANDBY
+        return mavlink.MAV_STATE_ACTIVE if self.phase == FLIGHT or self.state.armed else mavlink.MAV_STATE_STANDBY
 
     def landed_state(self) -> int:
         if self.phase == LANDED:
@@ -210,13 +206,23 @@ class PlantVehicle:
         return mavlink.MAV_LANDED_STATE_IN_AIR
 
     def reported_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """The state the vehicle reports for the current frame (its sensors' reading)."""
+        """The state the vehicle reports for the current frame (its sensors' reading, through their faults)."""
+        faulty = self.failure.reading
+        if faulty is not None:
+            return faulty[:3], faulty[3:]
+        return self.raw_state()
+
+    def reported_finite(self) -> bool:
+        return self.failure.reading is None or bool(np.all(np.isfinite(self.failure.reading)))
+
+    def raw_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The sensors' reading of the current frame, before any fault."""
         if self.sensors is None:
             return self.r, self.v
         return self.sensors.reading[:3], self.sensors.reading[3:]
 
     def heartbeat(self):
-        return mk.heartbeat(self.identity, self.mode, self.armed, self.system_status())
+        return mk.heartbeat(self.identity, self.state.mode, self.state.armed, self.system_status())
 
     def for_me(self, target_system: int, target_component: int | None = None) -> bool:
         """Whether a message's target is this vehicle (0 = broadcast)."""
@@ -257,7 +263,7 @@ class PlantVehicle:
         self.send(self.heartbeat())
         self.send(mk.extended_sys_state(self.landed_state()))
         if resend and self.cfg.lockstep:
-            if self.phase == PRE and self.armed and self.mode == px4_modes.OFFBOARD:
+            if self.phase == PRE and self.state.armed and self.state.mode == px4_modes.OFFBOARD:
                 # The scenario starts at the next latch. An answer to the frame sent before the
                 # arming may be on its way; a new frame, one frozen step on, makes the first
                 # flown step the answer to a frame that says t = 0, whatever the timing.
@@ -290,6 +296,8 @@ class PlantVehicle:
         if self.cfg.lockstep:
             self.offboard.check_loss(wall)
             self._auto_disarm(wall)
+            if self.failure.in_outage:
+                self.failure.fly_outage(wall)
             if wall - self._last_state_wall >= self.cfg.resend_period:
                 self.resend_state(wall)
         for link in LINKS:
@@ -320,12 +328,14 @@ class PlantVehicle:
     def latch(self, wall: float) -> None:
         """Decide the thrust held over ``[t_k, t_k + dt]`` (zero-order hold)."""
         self.offboard.check_loss(wall)
-        if self.phase == PRE and self.armed and self.mode == px4_modes.OFFBOARD:
+        if self.phase == PRE and self.state.armed and self.state.mode == px4_modes.OFFBOARD:
             self.phase, self.k0 = FLIGHT, self.k
             self.say(mavlink.MAV_SEVERITY_INFO, "Scenario started (t=0)")
             self.state_changed()
         self.law = self._thrust_law()
-        self.held_ms = self.setpoint_ms if self.law is not None and self.law.kind == VECTOR else None
+        if self.failure.busy:
+            self.law = self.failure.latch(self.law)
+        self.held_ms = self.state.setpoint_ms if self.law is not None and self.law.kind == VECTOR else None
         self.command_clipped = False
         if self.actuator is not None and self.law is not None:
             self._latch_actuator(self.actuator, self.law)
@@ -338,16 +348,16 @@ class PlantVehicle:
         if law.kind != VECTOR:
             actuator.reset()
             return
-        entry = actuator.latch(law.vector, self.setpoint_ms)
+        entry = actuator.latch(law.vector, self.state.setpoint_ms)
         self.command_clipped = entry.clipped
         self.held_ms = actuator.in_force()[-1][1].ms
 
     def _thrust_law(self) -> ThrustLaw | None:
         if self.phase != FLIGHT:
             return None  # dynamics frozen (before the scenario) or stopped (after)
-        if self.armed and self.mode == px4_modes.OFFBOARD and self.setpoint is not None:
-            return ThrustLaw(VECTOR, setpoint_ned_to_thrust_enu(self.setpoint))
-        return ThrustLaw(HOLD if self.armed else COAST)
+        if self.state.armed and self.state.mode == px4_modes.OFFBOARD and self.state.setpoint is not None:
+            return ThrustLaw(VECTOR, setpoint_ned_to_thrust_enu(self.state.setpoint))
+        return ThrustLaw(HOLD if self.state.armed else COAST)
 
     def integrate(self, wall: float) -> None:
         law = self.law
@@ -356,6 +366,8 @@ class PlantVehicle:
         self.k += 1
         if self.sensors is not None:
             self.sensors.frame(self.r, self.v, started=self.phase != PRE)
+        if self.failure.busy:
+            self.failure.frame(wall)
         self._auto_disarm(wall)
         self.emit_frame(wall)
         self._flush_state_change(wall, resend=False)
@@ -405,7 +417,7 @@ class PlantVehicle:
         """Disarm COM_DISARM_LAND after touchdown, as PX4 does once it detects its landing: on sim
         time; in lockstep on sim time or wall time, whichever is first (a client that steps the
         landed vehicle sees the disarm at once, one that stops stepping still sees it)."""
-        if self.phase != LANDED or not self.armed or self.landed_at is None or self._disarm_delay() <= 0:
+        if self.phase != LANDED or not self.state.armed or self.landed_at is None or self._disarm_delay() <= 0:
             return
         k, landed_wall = self.landed_at
         sim_waited, wall_waited = (self.k - k) / self.cfg.rate, wall - landed_wall
@@ -413,7 +425,7 @@ class PlantVehicle:
         if waited + 1e-9 >= self._disarm_delay():
             log.info("auto-disarm %.3g s after touchdown (%.3g s of sim time, %.3g s of wall time)",
                      waited, sim_waited, wall_waited)
-            self.armed = False
+            self.state.armed = False
             self.state_changed()
 
     def _touchdown(self, res, wall: float) -> None:
@@ -426,12 +438,13 @@ class PlantVehicle:
                       "v_enu": mk.as_float_list(res.v), "eps_r": eps_r, "eps_v": eps_v,
                       "vertical_speed": abs(v_z), "horizontal_speed": v_h, "distance": r_h,
                       "saturated_steps": self.saturated_steps,
-                      "thrust_energy": None if self.actuator is None else self.actuator.energy}
+                      "thrust_energy": None if self.actuator is None or self.failure.engine_added
+                      else self.actuator.energy, "faults": self.failure.flown}
         self.td_report = {"td_t": res.t, "td_eps_r": eps_r, "td_eps_v": eps_v, "td_vz": v_z, "td_vh": v_h,
                           "td_rh": r_h}
         self.phase, self.t_end, self.landed_at = LANDED, res.t, (self.k + 1, wall)
         self.r, self.v = res.r, np.zeros(3)  # the vehicle stops on the pad
-        self.failsafe, self.thrust_dir = False, UP.copy()  # armed until the auto-disarm
+        self.state.failsafe, self.thrust_dir = False, UP.copy()  # armed until the auto-disarm
         ms = self.grid.ms(self.k + 1)  # stamped like the frame that follows
         if not self.cfg.standard_only:
             for name, value in self.td_report.items():
@@ -442,7 +455,7 @@ class PlantVehicle:
 
     def _lose(self, reason: str, t: float) -> None:
         log.error("vehicle lost: %s", reason)
-        self.phase, self.t_end, self.armed = LOST, t, False
+        self.phase, self.t_end, self.state.armed = LOST, t, False
         self.event = {"event": "lost", "t": t, "reason": reason}
         self.say(mavlink.MAV_SEVERITY_EMERGENCY, f"Vehicle lost: {reason}"[:50])
         self.state_changed()

@@ -216,8 +216,8 @@ def test_random_frames_never_crash_the_plant_and_refusals_change_nothing(vehicle
         for name in changed:  # an accepted PARAM_SET stays finite and in range
             p = vehicle.params.get(name)
             assert math.isfinite(p.value) and p.minimum <= p.value <= p.maximum
-        if vehicle.setpoint is not None:
-            assert np.all(np.isfinite(vehicle.setpoint))
+        if vehicle.state.setpoint is not None:
+            assert np.all(np.isfinite(vehicle.state.setpoint))
     vehicle.integrate(1.0)  # and it still steps
     for out in vehicle.drain():
         out.msg.pack(encoder)

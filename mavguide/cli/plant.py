@@ -38,6 +38,7 @@ from mavguide.defaults import (
 )
 from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
 from plant_sim.config import DISARM_LAND, LOCKSTEP_TRIGGERS, PlantConfig
+from plant_sim.faults import FaultError, parse_schedule
 from plant_sim.identity import IDENTITIES
 from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, nominal_vehicle, profile_from_dict
 from plant_sim.vehicle import MAX_ALTITUDE
@@ -112,6 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--thrust-limit", type=float_range(0.0, MAX_THRUST), default=0.0, metavar="A",
                    help="thrust magnitude limit (m/s^2); 0 = unlimited (default)")
     add_profile_arguments(p)
+    p.add_argument("--faults", metavar="FILE",
+                   help='fault schedule, a JSON list of {"unit", "type", "at_t" | "at_altitude", "duration"?, '
+                        '"parameter"?} (docs/plant_sim.md)')
+    p.add_argument("--failure-injection", action="store_true",
+                   help="allow MAV_CMD_INJECT_FAILURE from the start (SYS_FAILURE_EN 1; PX4's default is 0)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr")
     return p
 
@@ -219,6 +225,15 @@ def write_gusts(path: str, gusts: GustProfile) -> None:
         raise UsageError(f"cannot write wind file {path}: {exc.strerror}") from None
 
 
+def load_faults(path: str | None) -> tuple:
+    if path is None:
+        return ()
+    try:
+        return parse_schedule(read_json_file(path, "--faults"))
+    except FaultError as exc:
+        raise UsageError(f"--faults {path}: {exc}") from None
+
+
 def check_ranges(args) -> None:
     if not 0.0 < args.r0[2] <= MAX_ALTITUDE:
         raise UsageError(f"--r0: altitude must be in (0, {MAX_ALTITUDE:g}] m")
@@ -241,7 +256,7 @@ def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
         vehicle=nominal_vehicle(args.profile),
         vehicle_seed=args.vehicle_seed, signing_key=signing_key(args.signing_key),
         offboard_controller=args.offboard_controller, standard_only=args.standard_only,
-        disarm_land=args.disarm_land,
+        disarm_land=args.disarm_land, faults=load_faults(args.faults), failure_injection=args.failure_injection,
     )
     return config, args.verbose
 

@@ -39,8 +39,8 @@ class ActionService(Service):
         if main == MainMode.OFFBOARD:
             if not v.monitor.streaming(v.sim_time, wall, v.cfg.lockstep, v.params.value("COM_OF_LOSS_T")):
                 return TEMP_REJECTED, "Offboard rejected: no setpoint stream >2 Hz"
-            if v.mode != px4_modes.OFFBOARD or v.controller is None:
-                v.controller = v.setpoint_source
+            if v.state.mode != px4_modes.OFFBOARD or v.state.controller is None:
+                v.state.controller = v.state.setpoint_source
             new = px4_modes.OFFBOARD
         elif (main, sub) == (MainMode.AUTO, AutoSubMode.LOITER):
             new = px4_modes.AUTO_LOITER
@@ -48,12 +48,12 @@ class ActionService(Service):
             return DENIED, (f"Mode {main}/{sub} unsupported (offboard {MainMode.OFFBOARD:d}, "
                             f"hold {MainMode.AUTO:d}/{AutoSubMode.LOITER:d})")
         if new != px4_modes.OFFBOARD:
-            v.controller = None
-        if new != v.mode:
-            v.mode = new
+            v.state.controller = None
+        if new != v.state.mode:
+            v.state.mode = new
             v.state_changed()
-        if new == px4_modes.OFFBOARD and v.failsafe:
-            v.failsafe = False
+        if new == px4_modes.OFFBOARD and v.state.failsafe:
+            v.state.failsafe = False
             v.state_changed()
         return ACCEPTED, None
 
@@ -89,16 +89,16 @@ class ActionService(Service):
             if v.over:
                 v.say(WARNING, "Arming denied: scenario is over", "arm", wall)
                 return DENIED, []
-            if not v.armed:
-                v.armed = True
+            if not v.state.armed:
+                v.state.armed = True
                 v.say(mavlink.MAV_SEVERITY_INFO, "Armed")
                 v.state_changed()
             return ACCEPTED, []
-        if v.armed and v.flying and as_int(p[1]) != FORCE_ARM_DISARM:
+        if v.state.armed and v.flying and as_int(p[1]) != FORCE_ARM_DISARM:
             v.say(WARNING, f"Disarm denied: in flight (force {FORCE_ARM_DISARM})", "arm", wall)
             return DENIED, []
-        if v.armed:
-            v.armed = False
+        if v.state.armed:
+            v.state.armed = False
             v.say(mavlink.MAV_SEVERITY_INFO, "Disarmed")
             v.state_changed()
         return ACCEPTED, []

@@ -30,16 +30,17 @@ class OffboardService(Service):
         v = self.vehicle
         checked = check_setpoint(msg, v.cfg.sysid, COMPID)
         if isinstance(checked, Rejection):
-            v.rejected += 1
+            v.state.rejected += 1
             v.say(mavlink.MAV_SEVERITY_WARNING, checked.text, "sp-" + checked.key, wall)
             return
         source = (origin.src, origin.link, origin.addr)
         named = v.cfg.offboard_controller
-        if (named is not None and origin.src != named) or (v.controller is not None and source != v.controller):
-            v.rejected += 1  # the vehicle is flown by the one that entered offboard
+        controller = v.state.controller
+        if (named is not None and origin.src != named) or (controller is not None and source != controller):
+            v.state.rejected += 1  # the vehicle is flown by the one that entered offboard
             v.say(mavlink.MAV_SEVERITY_WARNING, "Setpoint refused: another controller flies", "sp-foreign", wall)
             return
-        v.setpoint, v.setpoint_ms, v.setpoint_source = checked, msg.time_boot_ms, source
+        v.state.setpoint, v.state.setpoint_ms, v.state.setpoint_source = checked, msg.time_boot_ms, source
         v.monitor.record(v.sim_time, wall)
         if v.cfg.lockstep and (v.cfg.lockstep_trigger == SETPOINT or msg.time_boot_ms == v.grid.ms(v.k)):
             v.advance(wall)
@@ -48,15 +49,15 @@ class OffboardService(Service):
         """Setpoint-loss failsafe: OFFBOARD without a setpoint for COM_OF_LOSS_T switches to Hold
         (in real-time mode COM_OF_LOSS_T of both sim and wall time, in lockstep of wall time)."""
         v = self.vehicle
-        if v.mode != px4_modes.OFFBOARD:
+        if v.state.mode != px4_modes.OFFBOARD:
             return
         timeout = v.params.value("COM_OF_LOSS_T")
         if not v.monitor.lost(v.sim_time, wall, v.cfg.lockstep, timeout):
             return
-        v.mode = px4_modes.AUTO_LOITER
-        v.controller = None
-        if v.armed and v.flying:
-            v.failsafe = True
+        v.state.mode = px4_modes.AUTO_LOITER
+        v.state.controller = None
+        if v.state.armed and v.flying:
+            v.state.failsafe = True
             v.say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe: no setpoint for {timeout:g}s, hold vel")
         else:
             v.say(mavlink.MAV_SEVERITY_WARNING, "Offboard: setpoints stopped, mode HOLD")

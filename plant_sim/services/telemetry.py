@@ -54,6 +54,8 @@ class TelemetryService(Service):
                 out.append(mk.named_int(ms, "sp_ms", v.held_ms))
             out += [mk.named_float(ms, name, value) for name, value in v.td_report.items()]
             return out
+        if mid in (st.GLOBAL_POSITION_INT, st.GPS_RAW_INT) and not v.reported_finite():
+            return []  # no fix (a gps or baro fault): PX4 sends no global position either
         if mid == st.GLOBAL_POSITION_INT:
             return [mk.global_position(ms, *v.reported_state(), v.cfg.home)]
         if mid == st.ATTITUDE:
@@ -67,7 +69,7 @@ class TelemetryService(Service):
             return [mk.gps_raw_int(v.grid.ns(v.k) // 1000, *v.reported_state(), v.cfg.home, prof.sigma_r, prof.sigma_v)]
         if mid == st.SYS_STATUS:
             malformed, unknown = v.link_stats()
-            return [mk.sys_status(v.identity, not v.over, malformed, v.rejected, unknown)]
+            return [mk.sys_status(v.identity, not v.over, malformed, v.state.rejected, unknown)]
         if mid == st.SYSTEM_TIME:
             return [mk.system_time(time.time_ns() // 1000, ms)]
         if mid == st.HOME_POSITION:
