@@ -87,11 +87,9 @@ class PlantApp:
         log.info("touchdown: %s", json.dumps(event))
 
     def _flush(self) -> None:
-        down = self.vehicle.failure.link_down  # a mavlink_signal fault: the offboard link carries nothing
         for out in self.vehicle.drain():
             for name in [out.link] if out.link else LINKS:
-                if not (down and name == "offboard"):
-                    self.links[name].send(out.msg, out.addr)
+                self.links[name].send(out.msg, out.addr)
 
     def _read(self, ready, wall: float) -> None:
         for name, link in self.links.items():
@@ -99,7 +97,7 @@ class PlantApp:
                 continue
             for msg, addr in link.receive():
                 if name == "offboard" and self.vehicle.failure.link_down:
-                    continue
+                    continue  # a mavlink_signal fault: the offboard link carries nothing
                 origin = Origin(name, addr, (msg.get_srcSystem(), msg.get_srcComponent()))
                 self.vehicle.handle(msg, origin, wall)
                 self._flush()  # keep replies in order with the frames they cause

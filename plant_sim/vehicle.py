@@ -230,6 +230,10 @@ class PlantVehicle:
 
     # ------------------------------------------------------------------ output
     def send(self, msg, link: str | None = None, addr: Address | None = None) -> None:
+        if self.failure.link_down:  # a mavlink_signal fault: the offboard link carries nothing
+            if link == "offboard":
+                return
+            link = link or "gcs"
         self.outbox.append(Outgoing(msg, link, addr))
 
     def reply(self, msg, origin: Origin) -> None:

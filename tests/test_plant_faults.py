@@ -7,6 +7,7 @@ import math
 import struct
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -22,7 +23,7 @@ GPS, BARO = mavlink.FAILURE_UNIT_SENSOR_GPS, mavlink.FAILURE_UNIT_SENSOR_BARO
 MOTOR, LINK = mavlink.FAILURE_UNIT_SYSTEM_MOTOR, mavlink.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL
 OK, OFF, WRONG = mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF, mavlink.FAILURE_TYPE_WRONG
 G = 9.80665
-HOVER = (0.0, 0.0, -G)  # NED acceleration setpoint holding the vehicle's weight (drag aside)
+HOVER = (0.0, 0.0, 0.0)  # NED acceleration setpoint: the net acceleration (the plant adds the weight)
 
 
 def set_int_param(client: PlantClient, name: str, value: int) -> int:
@@ -178,3 +179,58 @@ def test_bad_fault_file_exits_2(tmp_path, text):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("mavguide plant-sim: error: --faults"), proc.stderr
+
+
+def inject_when_enabled(failure, unit, kind, timeout: float = 10.0) -> None:
+    """MAVSDK's failure plugin learns SYS_FAILURE_EN from the PARAM_VALUE broadcast: until it has,
+    it refuses by itself (DISABLED) without sending anything."""
+    from mavsdk.plugins.failure import FailureError, FailureResult
+
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            failure.inject(unit, kind, 0)
+            return
+        except FailureError as exc:
+            if exc.result != FailureResult.DISABLED or time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+@pytest.mark.integration
+def test_mavsdk_failure_plugin_injects():
+    """MAVSDK's failure plugin, as on PX4: refused while SYS_FAILURE_EN is 0 (MAVSDK reads the INT32
+    itself, or the vehicle denies), then GPS off and the motor scaled are accepted and act, gyro off is unsupported."""
+    mavsdk = pytest.importorskip("mavsdk")
+    from mavsdk.plugins.failure import Failure, FailureError, FailureResult, FailureType, FailureUnit
+    from mavsdk.plugins.param import Param
+
+    with PlantProcess(["--speedup", "1"]) as plant:
+        gcs = PlantClient(plant.gcs_port)
+        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://127.0.0.1:{plant.offboard_port}") == mavsdk.ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(90.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            failure, param = Failure(system), Param(system)
+            with pytest.raises(FailureError) as refused:
+                failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+            # DISABLED if MAVSDK has read SYS_FAILURE_EN by then, else the vehicle's DENIED.
+            assert refused.value.result in (FailureResult.DISABLED, FailureResult.DENIED)
+            assert all(finite(state_after(gcs)))
+            param.set_param_int("SYS_FAILURE_EN", 1)
+            assert param.get_param_int("SYS_FAILURE_EN") == 1
+            failure = Failure(system)  # a new plugin reads the parameter again
+            inject_when_enabled(failure, FailureUnit.SENSOR_GPS, FailureType.OFF)
+            assert finite(state_after(gcs)) == [False, False, True, False, False, False]
+            failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.WRONG, 0)  # param4 NaN: the default 0.7
+            with pytest.raises(FailureError) as unsupported:
+                failure.inject(FailureUnit.SENSOR_GYRO, FailureType.OFF, 0)
+            assert unsupported.value.result == FailureResult.UNSUPPORTED
+            failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0)
+            assert all(finite(state_after(gcs)))
+            log = plant.stderr()
+        finally:
+            sdk.destroy()
+            gcs.close()
+    assert "Fault start: motor wrong 0.7" in log and "Fault end: gps off" in log
