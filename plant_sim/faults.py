@@ -29,7 +29,8 @@ import numpy as np
 
 from mavguide.mavlink.dialect import mavlink
 
-__all__ = ["Fault", "FaultError", "Scheduled", "FaultState", "parse_schedule", "SUPPORTED", "UNITS", "TYPES"]
+__all__ = ["Fault", "FaultError", "Scheduled", "FaultState", "parse_schedule", "schedule_label", "SUPPORTED",
+           "UNITS", "TYPES"]
 
 GPS, BARO, MOTOR, LINK = "gps", "baro", "motor", "mavlink_signal"
 OK, OFF, STUCK, WRONG, SLOW, DELAYED = "ok", "off", "stuck", "wrong", "slow", "delayed"
@@ -142,6 +143,13 @@ class Scheduled:
         return {**self.fault.as_dict(), **onset}
 
 
+def schedule_label(schedule: tuple[Scheduled, ...]) -> str:
+    """``motor wrong 0.7 @3000m + gps off 5s @t10``; ``none`` for an empty schedule."""
+    parts = [f"{s.fault.label} @" + (f"t{s.at_t:g}" if s.at_t is not None else f"{s.at_altitude:g}m")
+             for s in schedule]
+    return " + ".join(parts) or "none"
+
+
 ENTRY_KEYS = {"unit", "type", "parameter", "duration", "at_t", "at_altitude"}
 
 
@@ -179,8 +187,9 @@ def parse_schedule(data) -> tuple[Scheduled, ...]:
             raise FaultError(f"{where}: at_t {at_t:g} out of [0, {MAX_ONSET_TIME:g}] s")
         if at_alt is not None and not 0.0 <= at_alt <= MAX_ONSET_ALTITUDE:
             raise FaultError(f"{where}: at_altitude {at_alt:g} out of [0, {MAX_ONSET_ALTITUDE:g}] m")
+        parameter, duration = _number(entry, "parameter", where), _number(entry, "duration", where)
         try:
-            fault = Fault.make(unit, kind, _number(entry, "parameter", where), _number(entry, "duration", where))
+            fault = Fault.make(unit, kind, parameter, duration)
         except FaultError as exc:
             raise FaultError(f"{where}: {exc}") from None
         out.append(Scheduled(fault, at_t, at_alt))

@@ -26,6 +26,7 @@ LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -
 RUNS, SEED = 4, 5
 #: What a run drew (its inputs), as recorded in results.csv.
 INPUT_FIELDS = ("run", "x0", "y0", "z0", "vx0", "vy0", "vz0", "wind", "wind_model", "gust_seed", "vehicle_seed",
+                "fault",
                 *(f for f in RESULT_FIELDS if f.startswith("vehicle_")))
 
 
@@ -248,3 +249,30 @@ def test_a_full_disk_stops_the_campaign_in_one_line_and_the_rerun_resumes(small_
     assert resumed.returncode == 0 and "1 runs to fly" in resumed.stderr, resumed.stderr
     rows = read_rows(out)
     assert sorted(int(r["run"]) for r in rows) == [0, 1] and (out / "results.csv").read_text().startswith(saved)
+
+
+FAULT_CASES = [[], [{"unit": "motor", "type": "wrong", "parameter": 0.7, "at_altitude": 3000}],
+               [{"unit": "gps", "type": "off", "at_t": 10, "duration": 5}]]
+
+
+def test_a_campaign_sweeps_fault_cases_and_names_the_fault_flown():
+    d = dispersions_from_dict({"faults": FAULT_CASES})
+    runs = [draw_run(d, SEED, k) for k in range(6)]
+    assert [r.fault for r in runs] == ["none", "motor wrong 0.7 @3000m", "gps off 5s @t10"] * 2
+    plain = draw_run(dispersions_from_dict({}), SEED, 1)
+    assert (runs[1].r0, runs[1].vehicle) == (plain.r0, plain.vehicle)  # the faults draw nothing
+    again = type(runs[2]).from_json(json.loads(json.dumps(runs[2].to_json())))
+    assert again == runs[2] and again.fault == "gps off 5s @t10"
+    assert "fault" in RESULT_FIELDS
+
+
+@pytest.mark.parametrize("faults, message", [
+    ({"unit": "gps"}, "faults must be a list of fault schedules"),
+    ([[{"unit": "gps", "type": "off"}]], "faults case 0: fault 0: give exactly one onset"),
+    ([[], [{"unit": "engine", "type": "off", "at_t": 1}]], "faults case 1: fault 0: unit 'engine' not simulated"),
+    ([[{"unit": "motor", "type": "wrong", "at_t": 1, "parameter": float("nan")}]], "faults case 0: fault 0: parameter"),
+])
+def test_bad_fault_cases_are_refused(faults, message):
+    with pytest.raises(DispersionError) as info:
+        dispersions_from_dict({"faults": faults})
+    assert str(info.value).startswith(message), str(info.value)

@@ -144,7 +144,7 @@ def test_offboard_link_lost_in_lockstep(tmp_path):
     schedule = write_schedule(tmp_path, [{"unit": "mavlink_signal", "type": "off", "at_t": 0.2, "duration": 0.5}])
     flight, log = _fly(["--faults", schedule], 30)
     times = [round(f.scen_t, 3) for f in flight.frames if f.scen_t >= 0]
-    gaps = [round(b - a, 3) for a, b in zip(times, times[1:])]
+    gaps = [round(b - a, 3) for a, b in zip(times[:-1], times[1:], strict=True)]
     assert max(gaps) == pytest.approx(0.5, abs=0.021), gaps
     assert "Fault end: mavlink_signal off 0.5s" in log
 

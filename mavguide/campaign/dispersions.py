@@ -16,6 +16,9 @@ key                default                         meaning
                                                    the node is told it, the errors are drawn about it
 ``spread``         the spreads below               1-sigma Gaussian error per profile field, added
                                                    to the nominal value for the plant only
+``faults``         ``[]``                          fault cases swept: a list of fault schedules
+                                                   (``plant-sim --faults``, docs/plant_sim.md); run
+                                                   ``k`` flies case ``k mod len(faults)``, ``[]`` none
 =================  ==============================  =============================================
 
 The default nominal vehicle is the ``realistic`` preset's sensors and engine
@@ -41,6 +44,7 @@ import numpy as np
 from mavguide.defaults import PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, WIND_MODEL
 from mavguide.model.gusts import SCENARIOS
 from mavguide.model.perturbation import WIND_MODELS
+from plant_sim.faults import FaultError, Scheduled, parse_schedule, schedule_label
 from plant_sim.profile import FIELDS, MIN_LAG_MS, PRESETS, ProfileError, VehicleProfile, profile_from_dict
 
 __all__ = ["DEFAULT_NOMINAL", "DEFAULT_SPREAD", "DispersionError", "Dispersions", "RunInputs", "draw_run",
@@ -54,7 +58,7 @@ MAX_SEED = 2**63 - 1
 #: Positions and speeds the plant accepts (m from the pad, m/s) and the ISA model's ceiling (m).
 MAX_DISTANCE, MAX_SPEED, MAX_ALTITUDE = 1e6, 1e4, 11_000.0
 _SPECS = {spec.name: spec for spec in FIELDS}
-KEYS = ("r0_low", "r0_high", "v0_low", "v0_high", "wind", "wind_model", "vehicle", "spread")
+KEYS = ("r0_low", "r0_high", "v0_low", "v0_high", "wind", "wind_model", "vehicle", "spread", "faults")
 
 
 class DispersionError(ValueError):
@@ -73,11 +77,13 @@ class Dispersions:
     wind_model: str = WIND_MODEL
     vehicle: VehicleProfile = DEFAULT_NOMINAL
     spread: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_SPREAD))
+    faults: tuple[tuple[Scheduled, ...], ...] = ()  # the fault cases swept
 
     def to_json(self) -> dict[str, Any]:
         return {"r0_low": list(self.r0_low), "r0_high": list(self.r0_high), "v0_low": list(self.v0_low),
                 "v0_high": list(self.v0_high), "wind": self.wind, "wind_model": self.wind_model,
-                "vehicle": self.vehicle.to_dict(), "spread": dict(sorted(self.spread.items()))}
+                "vehicle": self.vehicle.to_dict(), "spread": dict(sorted(self.spread.items())),
+                "faults": [[s.as_dict() for s in case] for case in self.faults]}
 
 
 @dataclass(frozen=True)
@@ -93,18 +99,29 @@ class RunInputs:
     vehicle_seed: int
     vehicle: dict[str, float]  # the drawn vehicle, for the plant
     nominal: dict[str, float]  # what the node is told
+    faults: tuple[dict[str, Any], ...] = ()  # the fault schedule flown (plant-sim --faults)
+
+    @property
+    def fault(self) -> str:
+        """Which fault flew (the result row's ``fault``)."""
+        return schedule_label(parse_schedule([_entry(f) for f in self.faults]))
 
     def to_json(self) -> dict[str, Any]:
         return {"run": self.run, "r0": list(self.r0), "v0": list(self.v0), "wind": self.wind,
                 "wind_model": self.wind_model, "gust_seed": self.gust_seed, "vehicle_seed": self.vehicle_seed,
-                "vehicle": dict(self.vehicle), "nominal": dict(self.nominal)}
+                "vehicle": dict(self.vehicle), "nominal": dict(self.nominal), "faults": [dict(f) for f in self.faults]}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunInputs:
         return cls(run=int(data["run"]), r0=_triple(data["r0"]), v0=_triple(data["v0"]), wind=str(data["wind"]),
                    wind_model=str(data["wind_model"]), gust_seed=int(data["gust_seed"]),
                    vehicle_seed=int(data["vehicle_seed"]), vehicle=dict(data["vehicle"]),
-                   nominal=dict(data["nominal"]))
+                   nominal=dict(data["nominal"]), faults=tuple(dict(f) for f in data.get("faults", ())))
+
+
+def _entry(record: dict[str, Any]) -> dict[str, Any]:
+    """A fault's JSON record without its empty fields (the schedule's entry)."""
+    return {key: value for key, value in record.items() if value is not None}
 
 
 def _triple(values) -> tuple[float, float, float]:
@@ -127,8 +144,9 @@ def draw_run(d: Dispersions, seed: int, k: int) -> RunInputs:
             # An open lower bound (a factor) stays strictly above it.
             drawn[spec.name] = min(max(value, low if not spec.open_low else max(low, 1e-3)), spec.high)
     vehicle = d.vehicle.replace(**drawn)
+    faults = tuple(s.as_dict() for s in d.faults[k % len(d.faults)]) if d.faults else ()
     return RunInputs(run=k, r0=r0, v0=v0, wind=d.wind, wind_model=d.wind_model, gust_seed=gust_seed,
-                     vehicle_seed=vehicle_seed, vehicle=vehicle.to_dict(), nominal=d.vehicle.to_dict())
+                     vehicle_seed=vehicle_seed, vehicle=vehicle.to_dict(), nominal=d.vehicle.to_dict(), faults=faults)
 
 
 def dispersions_from_dict(data: Any) -> Dispersions:
@@ -156,7 +174,20 @@ def dispersions_from_dict(data: Any) -> Dispersions:
     vehicle = _vehicle(data.get("vehicle", base.vehicle))
     spread = _spread(data.get("spread", base.spread))
     return Dispersions(r0_low=boxes["r0_low"], r0_high=boxes["r0_high"], v0_low=boxes["v0_low"],
-                       v0_high=boxes["v0_high"], wind=wind, wind_model=wind_model, vehicle=vehicle, spread=spread)
+                       v0_high=boxes["v0_high"], wind=wind, wind_model=wind_model, vehicle=vehicle, spread=spread,
+                       faults=_fault_cases(data.get("faults", [])))
+
+
+def _fault_cases(value: Any) -> tuple[tuple[Scheduled, ...], ...]:
+    if not isinstance(value, list):
+        raise DispersionError("faults must be a list of fault schedules (each a list of faults)")
+    cases = []
+    for i, case in enumerate(value):
+        try:
+            cases.append(parse_schedule(case))
+        except FaultError as exc:
+            raise DispersionError(f"faults case {i}: {exc}") from None
+    return tuple(cases)
 
 
 def _vector(name: str, value: Any, bound: float) -> tuple[float, float, float]:

@@ -66,13 +66,15 @@ class Landing:
 
 def landing(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: str = "none", seed: int = 0,
             wind_model: str = WIND_MODEL, profile: str = "ideal", node_profile: str | None = None,
-            vehicle_seed: int | None = None, node_args: Sequence[str] = (), telemetry: bool = False,
+            vehicle_seed: int | None = None, node_args: Sequence[str] = (), plant_args: Sequence[str] = (),
+            telemetry: bool = False,
             record: str | None = None) -> Landing:
     """The landing from ``r0``, ``v0`` (ENU) on fresh ports; files go to ``workdir``.
 
     ``profile`` is the plant's vehicle (a preset or a JSON file), ``node_profile``
     the one the node is told (default the same); ``seed`` seeds the gusts,
-    ``vehicle_seed`` the sensor noise (default ``seed``). ``telemetry`` lets the node
+    ``vehicle_seed`` the sensor noise (default ``seed``); ``plant_args`` go to the plant as they
+    are (``--faults FILE``). ``telemetry`` lets the node
     publish on the default Zenoh network; ``record`` (a vehicle name) logs its
     telemetry on a network of its own instead.
     """
@@ -84,6 +86,7 @@ def landing(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: st
              "--gcs", f"127.0.0.1:{gcs}"]
     if vehicle_seed is not None:
         plant += ["--vehicle-seed", str(vehicle_seed)]
+    plant += list(plant_args)
     node = ["--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet", "--wind-model", wind_model,
             "--profile", node_profile or profile]
     recording = Recording.prepare(workdir, record) if record is not None else None

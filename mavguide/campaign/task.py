@@ -27,7 +27,7 @@ LANDED, NOT_LANDED, FAILED = "landed", "not landed", "failed"
 RESULT_FIELDS = (
     "run", "status", "message", "eps_r", "eps_v", "t", "land_x", "land_y", "vz", "energy", "plans",
     "plan_median_s", "plan_max_s", "saturated_steps", "wall_s", "flight_wall_s", "node_exit", "plant_exit",
-    "x0", "y0", "z0", "vx0", "vy0", "vz0", "wind", "wind_model", "gust_seed", "vehicle_seed",
+    "x0", "y0", "z0", "vx0", "vy0", "vz0", "wind", "wind_model", "gust_seed", "vehicle_seed", "fault",
     *(f"vehicle_{spec.name}" for spec in FIELDS),
 )
 #: The fields a replay in lockstep repeats bit for bit (the others are wall-clock times).
@@ -70,10 +70,15 @@ def fly_run(inputs: RunInputs, timeout: float = RUN_TIMEOUT, record: bool = Fals
         plant_profile, node_profile = workdir / "vehicle.json", workdir / "nominal.json"
         plant_profile.write_text(json.dumps(inputs.vehicle))
         node_profile.write_text(json.dumps(inputs.nominal))
+        plant_args: list[str] = []
+        if inputs.faults:
+            faults = workdir / "faults.json"
+            faults.write_text(json.dumps([{k: v for k, v in f.items() if v is not None} for f in inputs.faults]))
+            plant_args = ["--faults", str(faults)]
         try:
             flight = fly(inputs.r0, inputs.v0, workdir, wind=inputs.wind, seed=inputs.gust_seed,
                          wind_model=inputs.wind_model, profile=str(plant_profile), node_profile=str(node_profile),
-                         vehicle_seed=inputs.vehicle_seed, timeout=timeout,
+                         vehicle_seed=inputs.vehicle_seed, timeout=timeout, plant_args=plant_args,
                          record=vehicle_name(inputs.run) if record else None)
         except OSError as exc:  # no process could start: the run fails, the campaign goes on
             flight = Flight({"event": "none"}, {}, None, None, 0.0, node_stderr=f"cannot start the run: {exc}")
@@ -85,7 +90,7 @@ def fly_run(inputs: RunInputs, timeout: float = RUN_TIMEOUT, record: bool = Fals
 
 def _input_cells(inputs: RunInputs) -> dict[str, Any]:
     cells: dict[str, Any] = {"run": inputs.run, "wind": inputs.wind, "wind_model": inputs.wind_model,
-                             "gust_seed": inputs.gust_seed, "vehicle_seed": inputs.vehicle_seed}
+                             "gust_seed": inputs.gust_seed, "vehicle_seed": inputs.vehicle_seed, "fault": inputs.fault}
     cells.update(zip(("x0", "y0", "z0"), inputs.r0, strict=True))
     cells.update(zip(("vx0", "vy0", "vz0"), inputs.v0, strict=True))
     cells.update({f"vehicle_{name}": value for name, value in inputs.vehicle.items()})
