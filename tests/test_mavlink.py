@@ -112,6 +112,18 @@ def test_link_monitor_state_and_events():
     assert [f["event"] for _, f in mon.check_timeout(10.0)] == ["disconnected"]
 
 
+def test_link_monitor_publishes_the_plants_fault_events():
+    mon = LinkMonitor(sysid=1)
+    start = _msg(mavlink2.MAVLink_statustext_message(2, b"Fault start: motor wrong 0.7"))
+    (_, text), (topic, fault) = mon.update(start, 1.0)
+    assert text["event"] == "statustext" and topic == "event"
+    assert (fault["event"], fault["phase"], fault["fault"]) == ("fault", "start", "motor wrong 0.7")
+    end = _msg(mavlink2.MAVLink_statustext_message(5, b"Fault end: gps off 5s"))
+    assert [(f["event"], f.get("phase")) for _, f in mon.update(end, 2.0)] == [("statustext", None), ("fault", "end")]
+    other = _msg(mavlink2.MAVLink_statustext_message(6, b"Armed"))
+    assert [f["event"] for _, f in mon.update(other, 3.0)] == ["statustext"]
+
+
 # ---------------------------------------------------------------- constants against the dialect
 def test_dialect_is_common_mavlink2():
     assert dialect.NAME == "common" and dialect.mavlink is mavlink2

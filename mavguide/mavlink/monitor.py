@@ -2,7 +2,7 @@
 
 The guidance node and ``mavguide bridge`` both publish what :class:`LinkMonitor`
 makes of the vehicle's HEARTBEAT, LOCAL_POSITION_NED, EXTENDED_SYS_STATE and
-STATUSTEXT.
+STATUSTEXT (plant_sim's ``Fault start: ...`` / ``Fault end: ...`` also as a ``fault`` event).
 """
 from __future__ import annotations
 
@@ -15,6 +15,8 @@ from mavguide.model.frames import ned_to_enu
 __all__ = ["LinkMonitor", "LANDED_STATES"]
 
 LANDED_STATES = enum_names("MAV_LANDED_STATE")
+#: How plant_sim says a fault starts and ends (STATUSTEXT): published as a ``fault`` event too.
+FAULT_TEXTS = {"Fault start: ": "start", "Fault end: ": "end"}
 
 
 @dataclass
@@ -104,5 +106,9 @@ class LinkMonitor:
         return out
 
     def _statustext(self, msg, wall: float) -> list[tuple[str, dict]]:
-        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
-        return [self._event("statustext", severity=msg.severity, text=text.rstrip("\x00"))]
+        text = (msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")).rstrip("\x00")
+        out = [self._event("statustext", severity=msg.severity, text=text)]
+        for prefix, phase in FAULT_TEXTS.items():
+            if text.startswith(prefix):
+                out.append(self._event("fault", phase=phase, fault=text[len(prefix):]))
+        return out
