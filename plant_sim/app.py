@@ -96,6 +96,8 @@ class PlantApp:
             if link.sock not in ready:
                 continue
             for msg, addr in link.receive():
+                if name == "offboard" and self.vehicle.failure.link_down:
+                    continue  # a mavlink_signal fault: the offboard link carries nothing
                 origin = Origin(name, addr, (msg.get_srcSystem(), msg.get_srcComponent()))
                 self.vehicle.handle(msg, origin, wall)
                 self._flush()  # keep replies in order with the frames they cause
