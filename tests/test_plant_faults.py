@@ -10,10 +10,11 @@ import sys
 import time
 
 import pytest
+from support.plant import PlantClient, PlantProcess, fly_lockstep
 
+from mavguide.launcher import child_env
 from mavguide.mavlink.dialect import mavlink
 from plant_sim.faults import SUPPORTED, TYPES, UNITS, FaultError, parse_schedule
-from plant_sim.harness import PlantClient, PlantProcess, child_env, fly_lockstep
 
 pytestmark = pytest.mark.timeout(300)
 
