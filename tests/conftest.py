@@ -75,16 +75,7 @@ def plant_variant(request) -> tuple[str, ...]:
     marker = request.node.get_closest_marker("needs_extensions")
     if request.param == "standard" and marker is not None:
         pytest.skip(f"standard MAVLink only: {marker.args[0]}")
-    if request.param == "standard":
-        pytest.skip(STANDARD_ROCKET)
     return PLANT_VARIANTS[request.param]
-
-
-#: Why the ``standard`` variant does not fly yet: a vehicle without plant_sim's stamps is flown
-#: as PX4 flies a multicopter (a climb on position setpoints, the last metres on a velocity
-#: setpoint), which plant_sim's rocket, taking acceleration setpoints only, refuses.
-STANDARD_ROCKET = ("standard MAVLink only: the node flies a standard vehicle as a PX4 multicopter "
-                   "(position and velocity setpoints), which plant_sim's rocket refuses (docs/px4.md)")
 
 
 def mounted_tmpfs(point: Path, options: str) -> Iterator[Path]:

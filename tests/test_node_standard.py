@@ -122,7 +122,8 @@ def _node_with(flown):
     import numpy as np
 
     from mavguide.node.config import NodeConfig
-    from mavguide.node.node import GuidanceNode, open_link
+    from mavguide.node.link import open_link
+    from mavguide.node.node import GuidanceNode
     from plant_sim.harness import free_udp_port
 
     config = NodeConfig(mavlink=f"udpin:127.0.0.1:{free_udp_port()}")

@@ -142,18 +142,20 @@ def _finish(node: GuidanceNode, touched_down: bool) -> dict:
 def _finish_standard(node: GuidanceNode, touched_down: bool) -> dict:
     """A standard vehicle's end: ON_GROUND seen, the vehicle disarms itself; the figures are the
     measured state at ground contact (the vehicle reports none)."""
+    node.resting = True  # no more thrust from the guidance
     disarmed = standard.wait_for_disarm(node) if touched_down else False
     if touched_down and not disarmed:
         node.log(f"the vehicle did not disarm itself within {node.cfg.disarm_wait:g} s of touchdown")
     measured = None
-    witness = standard.touchdown_state(node)
+    witness = standard.touchdown_state(node) if node.multicopter else standard.contact_state(node)
     if witness is not None:
         t, r, v = witness
         measured = Touchdown.from_state(t, r, v, node.pad, node.cfg.guidance.vf)
         node.guidance.finish(t)
     verdict = judge(touched_down, None, measured, node.cfg.bounds)
     if verdict.touchdown is not None and touched_down:
-        verdict = dataclasses.replace(verdict, source="node: LOCAL_POSITION_NED at ground contact "
+        when = "at ground contact" if node.multicopter else "before ground contact"
+        verdict = dataclasses.replace(verdict, source=f"node: LOCAL_POSITION_NED {when} "
                                                       "(the vehicle reported ON_GROUND)")
     ts = node.timesync
     return {**_summary(node, verdict), "vehicle_disarmed": disarmed, "timesync_rtt_s": ts.rtt,
@@ -166,7 +168,7 @@ def _summary(node: GuidanceNode, verdict) -> dict:
     guidance, view = node.guidance, node.view
     summary = {
         "event": "summary", **verdict.fields(), **guidance.stats.summary(),
-        "vehicle_type": "px4" if node.standard else "plant_sim",
+        "vehicle_type": "px4" if node.standard else "plant_sim", "multicopter": node.multicopter,
         "setpoints_sent": node.setpoints_sent, "terminal_steps": guidance.terminal_steps,
         "link_lag_s": node.lag(), "failsafe": any(e["event"] == "failsafe" for e in node.events),
         "link": vars(node.link.counters).copy(), "rejected_measurements": view.rejected,

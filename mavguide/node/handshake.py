@@ -24,7 +24,7 @@ from mavguide.mavlink.vocabulary import (
 from mavguide.node.config import EXIT_REFUSED, EXIT_SILENT, NodeError
 from mavguide.node.link import Received
 from mavguide.node.node import GuidanceNode
-from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, stream_intervals
+from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, MULTICOPTERS, stream_intervals
 
 __all__ = ["find_vehicle", "enter_offboard", "backoff", "Stalled"]
 
@@ -105,8 +105,8 @@ def _pin(node: GuidanceNode, beat: Received, state: Received, plant_sim: bool) -
     node.log(f"vehicle {sysid}/{node.view.compid} at {state.addr[0]}:{state.addr[1]} on {node.cfg.mavlink}")
     node.heard()
     kind = node.cfg.vehicle_type
-    node.use_standard(kind == "px4" or (kind == "auto" and not plant_sim))
-    if node.standard:  # the state at 50 Hz, the streams the node does not read off (on this link only)
+    node.use_standard(kind == "px4" or (kind == "auto" and not plant_sim), multicopter=beat.msg.type in MULTICOPTERS)
+    if node.multicopter:  # PX4's: the state at 50 Hz, the streams the node does not read off (on this link only)
         for msg_id, interval in stream_intervals().items():
             node.send(node.link.mav.command_long_encode(sysid, beat.source[1], MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                         msg_id, interval, 0, 0, 0, 0, 0))

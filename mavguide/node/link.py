@@ -33,9 +33,10 @@ from mavguide.mavlink.signing import (
     follow_clock,
     sign_outgoing,
 )
-from mavguide.mavlink.udp import Address, bind_udp, parse_endpoint, receive_datagrams
+from mavguide.mavlink.udp import Address, LinkError, bind_udp, parse_endpoint, receive_datagrams
+from mavguide.node.config import NodeConfig, NodeError
 
-__all__ = ["Received", "LinkCounters", "NodeLink"]
+__all__ = ["Received", "LinkCounters", "NodeLink", "open_link"]
 
 MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
 NODE_LINK_ID = 2  # the signing link id of the node's frames (the plant's links are 0 and 1)
@@ -230,3 +231,12 @@ class NodeLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def open_link(config: NodeConfig) -> NodeLink:
+    """The node's link, bound; a bad endpoint is a NodeError with exit code 2."""
+    try:
+        return NodeLink(config.mavlink, config.source_system, config.source_component,
+                        signing_key=config.signing_key, vehicle_link_id=config.vehicle_link_id)
+    except LinkError as exc:
+        raise NodeError(str(exc), 2) from None

@@ -8,16 +8,16 @@ The process is :func:`mavguide.node.run.run_node`; this module is its state and 
    and arm, each step confirmed by an ACK or by the vehicle's heartbeat;
 3. fly (:mod:`~mavguide.node.flight`): on every new state, replan when due and send
    the command for the step it will be applied on (the link's delay measured from
-   the vehicle's ``sp_ms`` echo); every setpoint echoes the state's ``time_boot_ms``
-   (lockstep); setpoints stop when the vehicle has not been heard for the blind
-   timeout, so a blind node cannot hold the vehicle in offboard;
+   the vehicle's ``sp_ms`` echo, or by TIMESYNC); every setpoint echoes the state's
+   ``time_boot_ms`` (lockstep); setpoints stop when the vehicle has not been heard for
+   the blind timeout, so a blind node cannot hold the vehicle in offboard;
 4. at touchdown judge the landing (:mod:`~mavguide.node.verdict`) and summarise.
 
-Scenario time: plant_sim sends a NAMED_VALUE_FLOAT ``scen_t`` with each state; a
-vehicle without it gets t = 0 at the first state seen armed in offboard.
-
+Scenario time: plant_sim sends a NAMED_VALUE_FLOAT ``scen_t`` with each state; a vehicle
+without it gets t = 0 at the first state seen armed in offboard (a multicopter: once settled).
 A standard vehicle (PX4: no ``scen_t``/``sp_ms``) is flown by standard MAVLink alone
-(:mod:`~mavguide.node.standard`, docs/px4.md): TIMESYNC for the clock and the link's delay.
+(:mod:`~mavguide.node.standard`, docs/px4.md): TIMESYNC for the clock and the link's delay,
+a multicopter (by its HEARTBEAT type) as PX4 flies one, any other on acceleration setpoints.
 """
 from __future__ import annotations
 
@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from mavguide.guidance.closed_loop import ClosedLoopGuidance
-from mavguide.mavlink.udp import LinkError
 from mavguide.mavlink.vocabulary import (
     FRAME_LOCAL_NED,
     MAV_AUTOPILOT_INVALID,
@@ -40,29 +39,17 @@ from mavguide.mavlink.vocabulary import (
 )
 from mavguide.model.frames import control_to_setpoint_ned, enu_to_ned
 from mavguide.model.physics import Environment
-from mavguide.node.config import (
-    EXIT_NO_PLAN,
-    EXIT_REFUSED,
-    EXIT_SILENT,
-    NodeConfig,
-    NodeError,
-)
+from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeConfig, NodeError
 from mavguide.node.link import NodeLink, Received
-from mavguide.node.px4_rules import (
-    MAX_DISTURBANCE,
-    TYPE_MASK_DESCENT,
-    TYPE_MASK_POSITION,
-    decoupled,
-)
-from mavguide.node.timesync import TimeSync
+from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_DESCENT, TYPE_MASK_POSITION, decoupled
+from mavguide.node.timesync import MAX_LEAD, TimeSync
 from mavguide.node.view import VehicleView
 
-__all__ = ["GuidanceNode", "open_link"]
+__all__ = ["GuidanceNode"]
 
 ISSUED_KEPT = 256  # commands remembered by the stamp they answered (for the vehicle's sp_ms echo)
 LAG_SAMPLES = 25  # link-lag measurements in the running median
 TIMESYNC_PERIOD = 0.25  # s wall between our TIMESYNC requests (standard vehicles)
-MAX_LEAD = 1.0  # s of vehicle time: a longer measured lead is not believed
 HISTORY = 4096  # states of the landing kept (the touchdown's witness is among them)
 
 
@@ -73,7 +60,7 @@ class GuidanceNode:
     ----------
     config : NodeConfig
     link : NodeLink
-        The open link (:func:`open_link`); the node closes it.
+        The open link (:func:`~mavguide.node.link.open_link`); the node closes it.
     publisher : object, optional
         Telemetry sink with ``state/setpoint/plan/event(dict)``, ``publish_json`` and
         ``mavlink(name, bytes)`` methods (e.g. the Zenoh TelemetryPublisher).
@@ -89,6 +76,8 @@ class GuidanceNode:
         self.guidance = ClosedLoopGuidance(config.guidance, env)
         self.pad = np.asarray(config.guidance.rf, dtype=float)  # the target on the ground
         self.standard = False  # flown by standard MAVLink alone (no scen_t / sp_ms)
+        self.multicopter = False  # a standard multicopter: climb, velocity descent, PX4's tilt law
+        self.resting = False  # touched down (a standard vehicle): answered with no thrust until it disarms
         self.timesync = TimeSync()
         self._last_timesync = 0.0
         self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
@@ -125,11 +114,13 @@ class GuidanceNode:
     def close(self) -> None:
         self.link.close()
 
-    def use_standard(self, standard: bool) -> None:
-        """Fly this vehicle by standard MAVLink alone (or with plant_sim's stamps)."""
-        self.standard = standard
+    def use_standard(self, standard: bool, multicopter: bool = False) -> None:
+        """Fly this vehicle by standard MAVLink alone (or with plant_sim's stamps); a standard
+        multicopter as PX4 flies one."""
+        self.standard, self.multicopter = standard, standard and multicopter
         self.view.landed_confirmations = 2 if standard else 1
-        self.log("standard MAVLink vehicle: TIMESYNC clock, landed_state touchdown" if standard
+        kind = "multicopter: position climb, velocity descent" if self.multicopter else "acceleration setpoints only"
+        self.log(f"standard MAVLink vehicle ({kind}): TIMESYNC clock, landed_state touchdown" if standard
                  else "plant_sim vehicle: scen_t clock, sp_ms echo")
 
     def aim(self, origin) -> None:
@@ -221,11 +212,13 @@ class GuidanceNode:
         else:
             self.timesync.reply(msg.tc1, msg.ts1, now)
 
-    def _request_timesync(self) -> None:
+    def _request_timesync(self, stamp_ms: int | None = None) -> None:
+        """A TIMESYNC request, at most every TIMESYNC_PERIOD; sent with the command answering the
+        state stamped ``stamp_ms``, its reply measures that command's lead."""
         now = time.monotonic()
         if self.standard and now - self._last_timesync >= TIMESYNC_PERIOD:
             self._last_timesync = now
-            tc1, ts1 = self.timesync.request(time.monotonic_ns())
+            tc1, ts1 = self.timesync.request(time.monotonic_ns(), None if stamp_ms is None else stamp_ms / 1000.0)
             self.send(self.link.mav.timesync_encode(tc1, ts1))
 
     def step(self, timeout: float) -> list[Received]:
@@ -241,7 +234,8 @@ class GuidanceNode:
             self.heard()
             changes.add(self.absorb(rx))
         self.heartbeat()
-        self._request_timesync()
+        if self.multicopter:
+            self._request_timesync()
         now = time.monotonic()
         if "state" in changes or ("repeat" in changes and not self._answered_as_is()):
             self._answer_state()
@@ -285,7 +279,7 @@ class GuidanceNode:
         """Scenario time of the current state, None before the scenario.
 
         A vehicle that never stamps ``scen_t`` gets t = 0 at its first state armed in
-        offboard (latched then; ``latch=False`` only reads).
+        offboard (latched then; ``latch=False`` only reads: 0 for a state that would latch).
         """
         view = self.view
         if view.time_boot_ms is None:
@@ -293,12 +287,12 @@ class GuidanceNode:
         t = view.scenario_time(view.time_boot_ms)
         if t is not None or view.clock is not None or view.scen_t:
             return t
-        if self.standard:
+        if self.multicopter:
             return None if self._t_zero_ms is None else (view.time_boot_ms - self._t_zero_ms) / 1000.0
         if view.armed and view.offboard:
             if self._t_zero_ms is None:
                 if not latch:
-                    return None
+                    return 0.0
                 self._t_zero_ms = view.time_boot_ms
             return (view.time_boot_ms - self._t_zero_ms) / 1000.0
         return None
@@ -307,7 +301,7 @@ class GuidanceNode:
         view = self.view
         assert view.time_boot_ms is not None and view.r_enu is not None and view.v_enu is not None
         self._answered_ms = view.time_boot_ms
-        if self.standard:
+        if self.multicopter:
             self._measure_lead(view.time_boot_ms)
             if self.climb_target is not None:
                 self._send_target(TYPE_MASK_POSITION, view.time_boot_ms, position=self.climb_target)
@@ -315,6 +309,11 @@ class GuidanceNode:
             if self.velocity_descent:  # down to the ground, and on it until the vehicle disarms
                 self._descend(view.time_boot_ms)
                 return
+        elif self.standard:
+            self._request_timesync(view.time_boot_ms)  # goes with the answer: measures its lead
+        if self.resting:
+            self.send_setpoint(np.zeros(3), view.time_boot_ms, None)  # no thrust, guidance untouched
+            return
         t = self.scenario_time()
         # Flying on our commands: the scenario runs and the vehicle is armed in offboard.
         # Otherwise the estimator must not take ignored commands for a disturbance, and the
@@ -331,7 +330,7 @@ class GuidanceNode:
                 self.flying = True
             if self.standard:
                 self.flown.append((t, view.r_enu.copy(), view.v_enu.copy(), True))
-            if self.standard and self._at_terminal_height(t):
+            if self.multicopter and self._at_terminal_height(t):
                 self._descend(view.time_boot_ms)
                 return
             a_c, new = self.guidance.answer(t, dt, view.r_enu, view.v_enu, lead=self.lag(),
@@ -418,16 +417,16 @@ class GuidanceNode:
         echoed = self.view.setpoint_ms.get(time_boot_ms)
         if echoed is None:
             return None
-        step_ms = 1000.0 * self._step_length_estimate()
+        step_ms = 1000.0 * (self._previous_state_dt or 1.0 / self.cfg.rate)
         self._lags.append(max((time_boot_ms - step_ms - echoed) / 1000.0, 0.0))
         return self._issued.get(echoed)
 
     def lag(self) -> float:
         """The link's delay in vehicle time: how much later than in lockstep a command is applied."""
+        if self.standard and not self.multicopter:
+            leads = self.timesync.leads
+            return min(max(statistics.median(leads), 0.0), MAX_LEAD) if leads else 0.0
         return statistics.median(self._lags) if self._lags else 0.0
-
-    def _step_length_estimate(self) -> float:
-        return self._previous_state_dt or 1.0 / self.cfg.rate
 
     def _step_length(self, t: float | None) -> float:
         """How long this command will be held: the vehicle's state interval as measured
@@ -443,7 +442,7 @@ class GuidanceNode:
 
     def send_setpoint(self, a_c, time_boot_ms: int, t: float | None) -> None:
         a_sp = control_to_setpoint_ned(a_c)
-        if self.standard:
+        if self.multicopter:
             a_sp = decoupled(a_sp)
         self._last_setpoint = self.link.mav.set_position_target_local_ned_encode(
             time_boot_ms, *self.target, FRAME_LOCAL_NED, TYPE_MASK_ACCEL, 0, 0, 0, 0, 0, 0, *a_sp.tolist(), 0, 0)
@@ -483,15 +482,6 @@ class GuidanceNode:
             fields.update({"T": plan.T, "time_to_go": plan.T, "T_final": t + plan.T, "a0": plan.a0.tolist(),
                            "a1": plan.a1.tolist(), "cost": plan.cost, "eps": {"eps_r": predicted}})
         self.publisher.plan(fields)
-
-
-def open_link(config: NodeConfig) -> NodeLink:
-    """The node's link, bound; a bad endpoint is a NodeError with exit code 2."""
-    try:
-        return NodeLink(config.mavlink, config.source_system, config.source_component,
-                        signing_key=config.signing_key, vehicle_link_id=config.vehicle_link_id)
-    except LinkError as exc:
-        raise NodeError(str(exc), 2) from None
 
 
 def _link_monitor():

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from mavguide.mavlink.dialect import mavlink
 from mavguide.model.physics import G0
 
 __all__ = ["TYPE_MASK_POSITION", "TYPE_MASK_DESCENT", "MAV_CMD_SET_MESSAGE_INTERVAL", "MAX_DISTURBANCE",
-           "stream_intervals", "decoupled"]
+           "MULTICOPTERS", "stream_intervals", "decoupled"]
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only; the horizontal
 #: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
@@ -18,6 +19,12 @@ STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
 #: GLOBAL_POSITION_INT, SERVO_OUTPUT_RAW, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
 #: HIGHRES_IMU, DISTANCE_SENSOR, ALTITUDE, ODOMETRY.
 UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 132, 141, 331)
+#: HEARTBEAT types flown as PX4 flies a multicopter (a climb on position setpoints, the last metres
+#: on a velocity setpoint, the tilt law of :func:`decoupled`); any other vehicle (a rocket) is flown
+#: on acceleration setpoints alone.
+MULTICOPTERS = frozenset({mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_TYPE_HELICOPTER,
+                          mavlink.MAV_TYPE_HEXAROTOR, mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_TYPE_TRICOPTER,
+                          mavlink.MAV_TYPE_DODECAROTOR, mavlink.MAV_TYPE_DECAROTOR})
 MAX_DISTURBANCE = 8.0  # m/s^2 the observer may take for a standard vehicle (SIH's drag: 1 m/s^2 per m/s)
 
 

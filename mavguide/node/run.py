@@ -7,7 +7,8 @@ from collections.abc import Callable
 from mavguide.guidance.algorithm1 import warm_up
 from mavguide.node import flight, handshake, standard
 from mavguide.node.config import NodeConfig
-from mavguide.node.node import GuidanceNode, open_link
+from mavguide.node.link import open_link
+from mavguide.node.node import GuidanceNode
 
 __all__ = ["run_node"]
 
@@ -47,14 +48,15 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
 
 
 def _enter_flight(node: GuidanceNode, passed: frozenset) -> None:
-    """Pin the vehicle, plan, and enter offboard (a standard vehicle: climb to the start first)."""
+    """Pin the vehicle, plan, and enter offboard (a standard multicopter: climb to the start first)."""
     handshake.find_vehicle(node, passed)
-    if node.standard:
+    if node.multicopter:
         node.wait_for_state(on_ground_ok=True)
         standard.take_off(node)
         node.first_plan()
         return
     node.wait_for_state()
     node.first_plan()
-    handshake.enter_offboard(node)
+    stream = max(node.cfg.stream_before_offboard, standard.STANDARD_STREAM) if node.standard else None
+    handshake.enter_offboard(node, stream=stream)
     node.event("offboard")

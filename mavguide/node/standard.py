@@ -1,5 +1,11 @@
 """A standard MAVLink vehicle (PX4) from the ground to the start of the landing, and its end.
 
+A multicopter (by its HEARTBEAT type) is flown as PX4 flies one (below). Any other vehicle
+(a rocket) is flown on acceleration setpoints alone, from its state in the air when the node
+starts: the plans from the measured state, the guidance's own terminal descent, touchdown
+when it reports ON_GROUND near the ground (:func:`landed`), the figures from the last state
+measured before it came to rest there (:func:`contact_state`), the end by its auto-disarm.
+
 PX4's offboard rules, as the node keeps them: setpoints are streamed for more than a
 second (of the vehicle's clock) before OFFBOARD is requested; every setpoint is a
 SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED; the stream goes on at the
@@ -27,7 +33,7 @@ from mavguide.node import handshake
 from mavguide.node.config import EXIT_ABORTED, EXIT_FAILSAFE, EXIT_REFUSED, NodeError
 from mavguide.node.node import GuidanceNode
 
-__all__ = ["take_off", "wait_for_disarm", "touchdown_state", "ON_GROUND_HEIGHT"]
+__all__ = ["take_off", "wait_for_disarm", "touchdown_state", "contact_state", "ON_GROUND_HEIGHT"]
 
 ARRIVED = 1.0  # m from the start point ...
 SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
@@ -37,6 +43,7 @@ STEADY_TIME = 0.5  # s of vehicle time at it: the descent holds the landing spee
 WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the touchdown's
 IMPACT_WINDOW = 3.0  # s of vehicle time before a descent that met the ground before it began
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
+REST_SPEED = 0.05  # m/s: a vehicle near the ground this slow stands on it
 
 
 def take_off(node: GuidanceNode) -> None:
@@ -84,12 +91,14 @@ def _settle(node: GuidanceNode, start: np.ndarray) -> None:
 
 
 def landed(node: GuidanceNode) -> bool:
-    """The vehicle says ON_GROUND (twice in a row) and the measured state agrees: slow, near the ground.
+    """The vehicle says ON_GROUND (twice in a row) and the measured state agrees: near the ground
+    (a multicopter: and slow; a rocket's state may still be that of a hard touchdown).
     An ON_GROUND report the state contradicts is counted and not believed."""
     view = node.view
     if not view.on_ground or view.r_enu is None or view.v_enu is None:
         return False
-    if view.r_enu[2] - node.pad[2] <= ON_GROUND_HEIGHT + node.cfg.terminal_height and np.linalg.norm(view.v_enu) < 1.0:
+    near = view.r_enu[2] - node.pad[2] <= ON_GROUND_HEIGHT + node.cfg.terminal_height
+    if near and (not node.multicopter or np.linalg.norm(view.v_enu) < 1.0):
         return True
     node.false_landings += 1
     view.landed_reports = 0  # wait for new reports
@@ -127,6 +136,22 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
         end, span = (len(states) - 1, WINDOW) if held else (first, IMPACT_WINDOW)
     window = [s for s in states[:end + 1] if s[0] >= states[end][0] - span]
     t, r, v, _ = max(window, key=lambda s: -s[2][2])
+    return t, r, v
+
+
+def contact_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """A rocket's touchdown witness: the last state measured up to the first of the ON_GROUND reports
+    believed that does not stand on the ground (the states after the contact stand still: a report
+    delayed behind them must not make a stop of the touchdown)."""
+    view, states = node.view, list(node.flown)
+    now = node.scenario_time(latch=False)
+    if view.ground_since_ms is not None and view.time_boot_ms is not None and now is not None:
+        since = now - (view.time_boot_ms - view.ground_since_ms) / 1000.0
+        states = [s for s in states if s[0] <= since + 1e-9] or states
+    moving = [s for s in states if np.linalg.norm(s[2]) >= REST_SPEED or s[1][2] - node.pad[2] > ON_GROUND_HEIGHT]
+    if not (moving or states):
+        return node.last_flight_state
+    t, r, v, _ = (moving or states)[-1]
     return t, r, v
 
 

@@ -13,6 +13,13 @@ no request we sent, arrives before it was sent (from the future), took longer th
 :data:`MAX_RTT`, or puts the vehicle's clock far from where the others do (a jump) is
 counted in ``rejected`` and not used; a clock that stays jumped (the vehicle
 rebooted) replaces the samples after :data:`JUMPS_TO_RESET` replies in a row.
+
+A request sent together with the command answering a state (``stamp``: the state's time on
+the vehicle's clock) measures that command's lead directly: the vehicle stamps its reply
+with its clock when the request, and so the command, arrived; ``tc1 - stamp`` is how much
+vehicle time after the state the command reached it (0 for a vehicle that waits for the
+answer, lockstep). No clock fit is involved: such a reply is refused (and counted) only when
+its lead is negative by more than :data:`JUMP` or longer than :data:`MAX_LEAD`.
 """
 from __future__ import annotations
 
@@ -20,7 +27,7 @@ import statistics
 from collections import deque
 from dataclasses import dataclass, field
 
-__all__ = ["TimeSync", "MAX_RTT"]
+__all__ = ["TimeSync", "MAX_RTT", "MAX_LEAD"]
 
 MAX_RTT = 2.0  # s: a slower reply says nothing useful about the clock
 KEPT = 16  # samples in the filter
@@ -30,6 +37,7 @@ MIN_SPAN = 0.5  # s of local time the samples must span before a sample can be r
 JUMP = 0.25  # s of vehicle time (plus the round trip) a sample may stray from the prediction
 JUMPS_TO_RESET = 8
 MIN_RATE, MAX_RATE = 0.05, 100.0  # believable vehicle-clock rates (simulation speed factors)
+MAX_LEAD = 1.0  # s of vehicle time: a longer measured lead is not believed
 
 
 @dataclass
@@ -37,14 +45,18 @@ class TimeSync:
     """Filtered estimate of the vehicle's clock (s) and the link's round trip (s, local)."""
 
     samples: deque = field(default_factory=lambda: deque(maxlen=KEPT))  # (local mid s, vehicle s, rtt s)
-    pending: deque = field(default_factory=lambda: deque(maxlen=PENDING))  # ts1 of our requests (ns)
+    pending: dict = field(default_factory=dict)  # ts1 of our requests (ns) -> the state's stamp (s) or None
+    leads: deque = field(default_factory=lambda: deque(maxlen=KEPT))  # measured leads (s of vehicle time)
     rejected: int = 0
     replies: int = 0
     _jumps: list = field(default_factory=list)
 
-    def request(self, now_ns: int) -> tuple[int, int]:
-        """``(tc1, ts1)`` of a request sent at ``now_ns``."""
-        self.pending.append(now_ns)
+    def request(self, now_ns: int, stamp: float | None = None) -> tuple[int, int]:
+        """``(tc1, ts1)`` of a request sent at ``now_ns``, with the command answering the state
+        stamped ``stamp`` (s of the vehicle's clock) if given."""
+        self.pending[now_ns] = stamp
+        while len(self.pending) > PENDING:
+            self.pending.pop(next(iter(self.pending)))
         return 0, now_ns
 
     @staticmethod
@@ -58,8 +70,10 @@ class TimeSync:
         if ts1 not in self.pending or not 0.0 <= rtt <= MAX_RTT or tc1 <= 0:
             self.rejected += 1
             return False
-        self.pending.remove(ts1)
+        stamp = self.pending.pop(ts1)
         sample = ((ts1 + now_ns) / 2e9, tc1 / 1e9, rtt)
+        if stamp is not None:
+            return self._lead(sample, stamp)
         if self._fitted and abs(sample[1] - self.vehicle_time(sample[0])) > JUMP + self.rate * rtt:
             self.rejected += 1
             self._jumps.append(sample)
@@ -71,6 +85,17 @@ class TimeSync:
         self._jumps.clear()
         self.samples.append(sample)
         self.replies += 1
+        return True
+
+    def _lead(self, sample: tuple[float, float, float], stamp: float) -> bool:
+        """A reply to a request sent with a command: the command's lead."""
+        lead = sample[1] - stamp
+        if not -JUMP <= lead <= MAX_LEAD:
+            self.rejected += 1
+            return False
+        self.samples.append(sample)
+        self.replies += 1
+        self.leads.append(lead)
         return True
 
     @property

@@ -67,6 +67,7 @@ class VehicleView:
     landed_confirmations: int = 1  # ON_GROUND reports in a row before the vehicle counts as on the ground
     landed_reports: int = 0  # ON_GROUND reports in a row so far
     landed_flickers: int = 0  # ON_GROUND reports withdrawn by the next report
+    ground_since_ms: int | None = None  # time_boot_ms of the state current at the first of these ON_GROUND reports
     clock_jumps: int = 0  # states refused for a jump of the clock
     _jumps_in_row: int = 0
 
@@ -110,6 +111,8 @@ class VehicleView:
     def _landed(self, state: int) -> str:
         if state == MAV_LANDED_STATE_ON_GROUND:
             self.landed_reports += 1
+            if self.landed_reports == 1:
+                self.ground_since_ms = self.time_boot_ms
         else:
             if 0 < self.landed_reports < self.landed_confirmations:
                 self.landed_flickers += 1
