@@ -170,3 +170,70 @@ def test_a_descent_that_never_descended_met_the_ground_before_it_at_the_plans_sp
         assert -v[2] == pytest.approx(4.0)
     finally:
         node.close()
+
+
+def test_a_timesync_request_sent_with_a_command_measures_its_lead_directly():
+    ts = TimeSync()
+    _, ts1 = ts.request(1 * S, stamp=40.0)  # a lockstep vehicle waits at the state: its clock reads it
+    assert ts.reply(40 * S, ts1, int(1.001 * S)) and ts.leads[-1] == 0.0
+    _, ts1 = ts.request(2 * S, stamp=40.0)  # in real time the command arrived 0.2 s of vehicle time later
+    assert ts.reply(int(40.2 * S), ts1, int(2.04 * S)) and ts.leads[-1] == pytest.approx(0.2)
+    _, ts1 = ts.request(3 * S, stamp=40.0)
+    assert not ts.reply(int(140.0 * S), ts1, int(3.01 * S))  # a clock 100 s on: no lead is that long
+    _, ts1 = ts.request(4 * S, stamp=40.0)
+    assert not ts.reply(int(30.0 * S), ts1, int(4.01 * S))  # arrived 10 s before the state was sent
+    assert ts.rejected == 2 and list(ts.leads) == [0.0, pytest.approx(0.2)]
+
+
+def test_a_rockets_witness_is_its_last_moving_state_not_the_stop_a_late_report_trails():
+    """The states after the contact stand still on the ground; an ON_GROUND report that arrives
+    behind them must not turn a touchdown at 30 m/s into a stop."""
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 30.0 - 0.6 * k, -30.0, True) for k in range(50)]  # down at 30 m/s to the ground
+    flown += [(1.0 + 0.02 * k, 0.0, 0.0, True) for k in range(10)]  # stopped on it
+    node = _node_with(flown)
+    try:
+        t, r, v = standard.contact_state(node)
+        assert t == pytest.approx(0.98) and v[2] == -30.0
+    finally:
+        node.close()
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_bad_input_from_a_standard_vehicle_is_counted_and_the_rocket_still_lands():
+    """plant_sim --standard-only through a relay that forges, once each in flight: a NaN state, a state
+    an hour on, a TIMESYNC reply from the future, an ON_GROUND withdrawn by the next report (a
+    flicker) and two ON_GROUND reports 8 km up (a false landing). Each is counted; the flight lands."""
+    from test_node_link_faults import DOWN, fly
+
+    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    forged: list[str] = []
+    on, air = mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR
+
+    def fault(direction, data, msgs):
+        state = next((m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"), None)
+        if direction != DOWN or state is None or state.time_boot_ms < 5_000 or len(forged) == 5:
+            return [data]
+        kind = ["nan", "jump", "future", "flicker", "false"][len(forged)]
+        forged.append(kind)
+        ms = state.time_boot_ms
+        bad = {"nan": [mavlink.MAVLink_local_position_ned_message(ms + 1, math.nan, 0, 0, 0, 0, 0)],
+               "jump": [mavlink.MAVLink_local_position_ned_message(ms + 3_600_000, 0, 0, -100, 0, 0, 0)],
+               "future": [mavlink.MAVLink_timesync_message(5 * S, 2**62)],
+               "flicker": [mavlink.MAVLink_extended_sys_state_message(0, on),
+                           mavlink.MAVLink_extended_sys_state_message(0, air)],
+               "false": [mavlink.MAVLink_extended_sys_state_message(0, on),
+                         mavlink.MAVLink_extended_sys_state_message(0, on)]}[kind]
+        return [data, *(m.pack(encoder) for m in bad)]
+
+    code, summary, touchdown, _, err = fly(fault, plant_args=["--standard-only"])
+    assert forged == ["nan", "jump", "future", "flicker", "false"]
+    assert code == 0, err[-2000:]
+    assert summary["vehicle_type"] == "px4" and summary["multicopter"] is False
+    assert summary["outcome"] == "landed" and touchdown["eps_r"] < 1e-3
+    assert summary["rejected_measurements"] >= 2 and summary["clock_jumps"] == 1
+    assert summary["timesync_rejected"] >= 1 and summary["landed_flickers"] >= 1
+    assert summary["false_landings"] >= 1
+    assert summary["eps_source"].startswith("node: LOCAL_POSITION_NED before ground contact")

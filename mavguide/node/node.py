@@ -388,8 +388,9 @@ class GuidanceNode:
                                      "velocity_ned": v.tolist(), "scenario_t": self.scenario_time(latch=False)})
 
     def _flying(self, t: float | None) -> bool:
-        stamped = self.view.clock is not None
-        return t is not None and not self.view.on_ground and (stamped or (self.view.armed and self.view.offboard))
+        """A standard vehicle's ON_GROUND counts once the measured state agrees (flight.py: ``resting``)."""
+        stamped, grounded = self.view.clock is not None, self.view.on_ground and not self.standard
+        return t is not None and not grounded and (stamped or (self.view.armed and self.view.offboard))
 
     def _answered_as_is(self) -> bool:
         """Whether a re-sent frame was answered as it stands. The vehicle re-sends the frame it
