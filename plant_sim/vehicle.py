@@ -189,10 +189,12 @@ class PlantVehicle:
 
     def clock_ns(self, wall: float) -> int:
         """The vehicle's clock now (ns, TIMESYNC): sim time. In lockstep that is the time of the
-        newest frame; in real time it runs on between frames, paced like them."""
+        newest frame; in real time it runs on between frames, paced like them, but never past the
+        next frame's: a plant behind its pace (a loaded machine) keeps one clock with its stamps."""
         now = self.grid.ns(self.k)
         if not self.cfg.lockstep:
-            now = max(now, int(round((wall - self.start_wall) * self.cfg.speedup * 1e9)))
+            paced = int(round((wall - self.start_wall) * self.cfg.speedup * 1e9))
+            now = max(now, min(paced, self.grid.ns(self.k + 1)))
         return now
 
     def system_status(self) -> int:

@@ -238,7 +238,6 @@ def test_a_blind_node_stops_sending_so_the_vehicle_failsafe_fires(plant_variant)
     assert code == 5 and summary["landed"] is False, err[-2000:]
 
 
-@pytest.mark.needs_extensions("the node measures the link delay by the vehicle's sp_ms echo")
 def test_real_time_through_a_delaying_lossy_reordering_link_lands_within_10_cm(plant_variant):
     """The defect: 20 ms of one-way delay at --speedup 5 (100 ms of sim time) became a fly-away.
     Through the shipped proxy: 100 ms of sim time each way, 5 % loss, 10 % reordered, plus garbage."""

@@ -414,13 +414,17 @@ class GuidanceNode:
             self.event("feasible")
 
     def _applied(self, time_boot_ms: int) -> np.ndarray | None:
-        """The command the vehicle says it held over the step that ended at this frame."""
+        """The command the vehicle held over the step that ended at this frame: the one it says
+        (``sp_ms``), else (a standard rocket) the newest that had reached it by the measured lead."""
         echoed = self.view.setpoint_ms.get(time_boot_ms)
-        if echoed is None:
-            return None
         step_ms = 1000.0 * (self._previous_state_dt or 1.0 / self.cfg.rate)
-        self._lags.append(max((time_boot_ms - step_ms - echoed) / 1000.0, 0.0))
-        return self._issued.get(echoed)
+        if echoed is not None:
+            self._lags.append(max((time_boot_ms - step_ms - echoed) / 1000.0, 0.0))
+            return self._issued.get(echoed)
+        if not self.standard or self.multicopter:
+            return None
+        reached = [ms for ms in self._issued if ms + 1000.0 * self.lag() <= time_boot_ms - step_ms + 0.5]
+        return self._issued[reached[-1]] if reached else None
 
     def lag(self) -> float:
         """The link's delay in vehicle time: how much later than in lockstep a command is applied."""
