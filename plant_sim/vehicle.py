@@ -189,13 +189,14 @@ class PlantVehicle:
 
     def clock_ns(self, wall: float) -> int:
         """The vehicle's clock now (ns, TIMESYNC): sim time. In lockstep that is the time of the
-        newest frame; in real time it runs on between frames, paced like them, but never past the
-        next frame's: a plant behind its pace (a loaded machine) keeps one clock with its stamps."""
+        newest frame; in real time it runs on from the newest frame's emission at the speed-up, short
+        of the next frame's time: a plant behind its pace (a loaded machine) keeps one clock with its
+        stamps."""
         now = self.grid.ns(self.k)
-        if not self.cfg.lockstep:
-            paced = int(round((wall - self.start_wall) * self.cfg.speedup * 1e9))
-            now = max(now, min(paced, self.grid.ns(self.k + 1)))
-        return now
+        if self.cfg.lockstep:
+            return now
+        since = int(round(max(wall - self._last_state_wall, 0.0) * self.cfg.speedup * 1e9))
+        return min(now + since, self.grid.ns(self.k + 1) - 1000)
 
     def system_status(self) -> int:
         if self.phase == LOST:

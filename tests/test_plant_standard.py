@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import signal
 import struct
 import subprocess
 import threading
@@ -119,6 +121,29 @@ def test_real_time_timesync_clock_runs_between_frames_at_the_speedup(launch):
     assert sum(tc1 % 20_000_000 != 0 for tc1 in clocks) >= 6  # the time now, not the last frame's
     rate = (replies[-1][1] - replies[0][1]) / 1e9 / (replies[-1][0] - replies[0][0])
     assert rate == pytest.approx(4.0, rel=0.2)
+
+
+def test_a_plant_behind_its_pace_keeps_its_timesync_clock_with_its_frames(launch):
+    """Stopped for 0.5 s of wall time (a loaded machine), a plant at --speedup 5 is 2.5 s of sim time
+    behind its pace: its TIMESYNC clock must stay the clock of its frames' stamps, not run ahead."""
+    plant, off = launch("--speedup", "5")
+    off.collect(0.2)
+    os.kill(plant.proc.pid, signal.SIGSTOP)
+    try:
+        time.sleep(0.5)
+        off.mav.timesync_send(0, 4242)  # waits in the socket: answered before the plant catches up
+    finally:
+        os.kill(plant.proc.pid, signal.SIGCONT)
+    newest, reply = None, None
+    for m in off.collect(0.5, ["LOCAL_POSITION_NED", "TIMESYNC"]):
+        if m.get_type() == "TIMESYNC" and m.tc1 != 0 and m.ts1 == 4242:
+            reply = m
+            break
+        if m.get_type() == "LOCAL_POSITION_NED":
+            newest = m
+    assert reply is not None and newest is not None
+    # Within a step of the newest frame sent before the reply (the old clock: 2.5 s of sim time on).
+    assert reply.tc1 <= (newest.time_boot_ms + 20) * 1_000_000, (reply.tc1, newest.time_boot_ms)
 
 
 def test_timesync_requests_at_10_hz_of_sim_time_on_the_offboard_link(launch):
