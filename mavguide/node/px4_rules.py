@@ -13,7 +13,7 @@ __all__ = ["TYPE_MASK_POSITION", "TYPE_MASK_DESCENT", "MAV_CMD_SET_MESSAGE_INTER
 #: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
 TYPE_MASK_POSITION = 0b110111111000
 TYPE_MASK_DESCENT = 0b110111011100
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
 #: Streams PX4 sends on its offboard link that the node never reads: ATTITUDE, ATTITUDE_QUATERNION,
 #: GLOBAL_POSITION_INT, SERVO_OUTPUT_RAW, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
