@@ -1,7 +1,8 @@
-"""``mavguide log``: write Zenoh telemetry to files, losing nothing that arrives.
+"""``mavguide log``: record Zenoh telemetry, losing nothing that arrives, and export it to files.
 
 The files are described in :mod:`mavguide.telemetry.logger`. At exit the logger
-prints a JSON summary (counts per key) on stdout.
+prints a JSON summary (counts per key) on stdout.  ``mavguide log export DIR``
+writes the exports of a recording by hand (after a crash, or other formats).
 """
 from __future__ import annotations
 
@@ -33,25 +34,32 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     parser.add_argument("--name", help="logger name in its liveliness token (default: log-<host>-<pid>)")
     parser.add_argument("--no-mcap", action="store_true",
-                        help="do not write telemetry.mcap (written by default, beside the other files)")
-    parser.add_argument("--chunk-interval", type=float_range(0.01, 600.0), default=1.0, metavar="S",
-                        help="close an MCAP chunk at least this often, seconds, in [0.01, 600]: what a "
-                             "SIGKILL can cost the MCAP (default: %(default)s)")
-    parser.add_argument("--tlog-clock", choices=("wall", "vehicle"), default="wall",
-                        help="the tlog's time stamps: the publish time, or the vehicle's clock "
-                             "(time_boot_ms; for lockstep flights, so log tools see the flight's "
-                             "real duration) (default: %(default)s)")
+                        help="do not export telemetry.mcap on stop (exported by default, beside the other files)")
+    _add_export_arguments(parser)
     parser.add_argument("--flush-interval", type=float_range(1e-3, 60.0), default=0.05, metavar="S",
-                        help="flush at least this often under load, seconds, in [0.001, 60] (default: %(default)s)")
+                        help="write the recording at least this often under load, seconds, in [0.001, 60]: "
+                             "what a kill -9 can cost (default: %(default)s)")
     limits = parser.add_argument_group("resource limits")
     limits.add_argument("--queue", type=int_range(16, 1 << 20), default=4096, metavar="N",
                         help="samples the subscriber's channel holds before publishers are "
                              "back-pressured, in [16, 1048576] (default: %(default)s)")
-    limits.add_argument("--max-lag", type=int_range(1, 1 << 20), default=1024, metavar="MIB",
-                        help="MiB of telemetry.raw the deriving process (JSONL, CSV, tlog) may be behind "
-                             "the receive loop, in [1, 1048576]; beyond it publishers are back-pressured. "
-                             "On disk, not in memory: it bounds how late those files are and how long a "
-                             "stop waits for them (default: %(default)s)")
+    _add_limit_arguments(limits)
+    limits.add_argument("--drain-timeout", type=float_range(0.0, 600.0), default=10.0, metavar="S",
+                        help="on SIGINT/SIGTERM, keep receiving until the link is quiet, at most "
+                             "this long, seconds, in [0, 600] (default: %(default)s)")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def _add_export_arguments(parser) -> None:
+    parser.add_argument("--tlog-clock", choices=("wall", "vehicle"), default="wall",
+                        help="the tlog's time stamps and the MCAP's log times: the publish time, or the "
+                             "vehicle's clock (time_boot_ms; for lockstep and sped-up flights, so log tools "
+                             "see the flight's real duration; the MCAP keeps the wall time as publish time) "
+                             "(default: %(default)s)")
+
+
+def _add_limit_arguments(limits) -> None:
     limits.add_argument("--max-open-files", type=int_range(1, 4096), default=LOG_MAX_OPEN_FILES, metavar="N",
                         help="CSV and tlog files open at once, in [1, 4096]; the least recently "
                              "used is closed and reopened on demand (default: %(default)s)")
@@ -62,11 +70,6 @@ def build_parser() -> ArgumentParser:
     limits.add_argument("--max-keys", type=int_range(1, 1 << 20), default=LOG_MAX_KEYS, metavar="N",
                         help="keys counted one by one in the summary, in [1, 1048576]; samples "
                              "of further keys are counted as other_keys (default: %(default)s)")
-    limits.add_argument("--drain-timeout", type=float_range(0.0, 600.0), default=10.0, metavar="S",
-                        help="on SIGINT/SIGTERM, keep receiving until the link is quiet, at most "
-                             "this long, seconds, in [0, 600] (default: %(default)s)")
-    add_zenoh_arguments(parser)
-    return parser
 
 
 def _check_output_folder(out: Path) -> None:
@@ -84,18 +87,65 @@ SLOW_STOP = 2.0
 
 
 def _say_when_stopping_is_slow(stop: threading.Event, done: threading.Event) -> None:
-    """After a burst the stop waits for the deriver and the MCAP writer (tens of seconds after a
-    million samples): say so once, rather than seem hung."""
+    """After a burst the stop waits for the exports (tens of seconds after a million samples): say so
+    once, rather than seem hung."""
     stop.wait()
     if not done.wait(SLOW_STOP):
-        print(f"{PROG}: stopping: writing the rest of the JSONL, CSV, tlog and MCAP from telemetry.raw "
+        print(f"{PROG}: stopping: exporting the JSONL, CSV, tlog and MCAP from telemetry.raw "
               "(after a burst this takes a while; nothing is lost)", file=sys.stderr, flush=True)
 
 
+def build_export_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog=f"{PROG} export", description="write the exports of a recording "
+                            "(telemetry.raw) anew: the same recording gives the same files")
+    parser.add_argument("dir", type=Path, help="the logger's output directory")
+    parser.add_argument("--format", type=_formats, default="jsonl,csv,tlog,mcap", metavar="F,...",
+                        help="the files written, of jsonl, csv, tlog, mcap (default: %(default)s)")
+    _add_export_arguments(parser)
+    _add_limit_arguments(parser.add_argument_group("resource limits"))
+    return parser
+
+
+def _formats(text: str) -> tuple[str, ...]:
+    import argparse
+
+    formats = tuple(dict.fromkeys(f.strip() for f in text.split(",")))
+    bad = [f for f in formats if f not in ("jsonl", "csv", "tlog", "mcap")]
+    if bad or not formats:
+        raise argparse.ArgumentTypeError(f"unknown format {', '.join(bad) or repr(text)}; "
+                                         "choose from jsonl, csv, tlog, mcap")
+    return formats
+
+
+def export_main(argv: list[str]) -> int:
+    from mavguide.telemetry.export import ExportOptions, export, lock_folder
+    from mavguide.telemetry.raw import LogFileError
+
+    args = build_export_parser().parse_args(argv)
+    if not args.dir.is_dir():
+        return fail(f"{PROG} export", f"{args.dir}: no such directory")
+    try:
+        lock = lock_folder(args.dir)
+        try:
+            stats = export(args.dir, ExportOptions(args.format, args.max_open_files, args.max_files,
+                                                   args.max_keys, args.tlog_clock))
+        finally:
+            os.close(lock)
+    except LogFileError as exc:
+        return fail(f"{PROG} export", str(exc))
+    except OSError as exc:
+        return fail(f"{PROG} export", str(exc), code=1)
+    print(json.dumps({"out": str(args.dir), "formats": list(args.format), "total": stats.total,
+                      "repaired": stats.repaired, "mcap_samples": stats.mcap_samples}), flush=True)
+    return 0
+
+
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["export"]:
+        return export_main(argv[1:])
     from mavguide.telemetry.config import ConfigError, build_config
-    from mavguide.telemetry.files import LogFileError
     from mavguide.telemetry.logger import LoggerOptions, run_logger, summary
+    from mavguide.telemetry.raw import LogFileError
 
     args = build_parser().parse_args(argv)
     # The engine's warnings (file limit reached, files rebuilt after a crash) as one line each.
@@ -104,8 +154,7 @@ def main(argv: list[str]) -> int:
                             capacity=args.queue, max_open=args.max_open_files,
                             max_files=args.max_files, max_keys=args.max_keys,
                             drain_timeout=args.drain_timeout, mcap=not args.no_mcap,
-                            chunk_interval=args.chunk_interval, tlog_clock=args.tlog_clock,
-                            max_lag=args.max_lag << 20)
+                            tlog_clock=args.tlog_clock)
     if args.name:
         options.name = args.name
     try:

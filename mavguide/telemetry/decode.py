@@ -20,15 +20,14 @@ from typing import Any
 
 import orjson
 
+from mavguide.mavlink.framing import frame_header
+
 __all__ = ["MavlinkDecoder", "loads", "dumps", "CODEC"]
 
 CODEC = "orjson"  # measured against json and msgspec: tools/bench_telemetry.py --codecs
 #: JSON bytes (or str) to Python values; raises ValueError (orjson.JSONDecodeError) when invalid.
 loads: Callable[[bytes | str], Any] = orjson.loads
 
-_V1, _V2 = 0xFE, 0xFD
-_SIGNED = 0x01
-_SIGNATURE = 13
 _CRC = struct.Struct("<H")
 
 
@@ -116,22 +115,10 @@ class MavlinkDecoder:
 
     def _fast(self, packet: bytes) -> dict | None:
         """The fields of a well-formed frame of a known id; None for anything else (pymavlink decides)."""
-        n = len(packet)
-        if n < 8:
+        found = frame_header(packet)
+        if found is None:
             return None
-        magic = packet[0]
-        if magic == _V2:
-            if n < 12:
-                return None
-            header, msgid = 10, int.from_bytes(packet[7:10], "little")
-            signature = _SIGNATURE if packet[2] & _SIGNED else 0
-        elif magic == _V1:
-            header, msgid, signature = 6, packet[5], 0
-        else:
-            return None
-        end = n - 2 - signature
-        if packet[1] != end - header:
-            return None
+        header, msgid, end = found
         layout = self._layouts.get(msgid)
         if layout is None:
             cls = self._map.get(msgid)

@@ -1,18 +1,19 @@
-"""``mavguide log``: write Zenoh telemetry to files, losing nothing that arrives.
+"""``mavguide log``: record Zenoh telemetry, losing nothing that arrives; export it on stop.
 
-The receive loop appends each sample, undecoded, to ``telemetry.raw``
-(:mod:`~mavguide.telemetry.raw`); a child process (:mod:`~mavguide.telemetry.derive`)
-writes :mod:`~mavguide.telemetry.writer`'s files from it: the JSONL, a CSV per JSON
-topic, a tlog per vehicle and ``telemetry.mcap``.
+One process.  The receive loop appends each sample, undecoded, to the recording
+``telemetry.raw`` (:mod:`~mavguide.telemetry.raw`) as it arrives; when the logger stops
+normally it exports the JSONL, a CSV per JSON topic, a tlog per vehicle and
+``telemetry.mcap`` from it (:mod:`~mavguide.telemetry.export`).  A killed logger loses at
+most the records it held (at most ``flush_interval`` s of them, or ``MAX_HELD_BYTES``);
+``mavguide log export`` then writes the exports, and a logger restarted into the folder
+appends to the recording (and says so).
 
 Lossless path: publishers use CongestionControl.BLOCK and reliable delivery; the
 subscriber uses a bounded FIFO channel (a full channel back-pressures the
 publishers, it never drops).  The logger announces itself with the liveliness token
 ``mavguide/@alive/logger/<name>/<zid>`` once subscribed, and answers the barrier
 query publishers send before closing.  On stop it keeps the subscriber until the
-link is quiet, writes everything left in the channel, then waits for the deriver to
-have it all.  The raw file leads the JSONL, which leads the CSV and tlog files on
-disk, so a restarted logger rebuilds the tail of each from the one before.
+link is quiet and writes everything left in the channel.
 """
 from __future__ import annotations
 
@@ -31,14 +32,14 @@ import zenoh
 import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
-from mavguide.telemetry.derive import MAX_LAG, Deriver
-from mavguide.telemetry.files import LogFileError
+from mavguide.telemetry.export import FORMATS, LOCK_NAME, ExportOptions, export, lock_folder
+from mavguide.telemetry.mcap_log import MCAP_NAME
 from mavguide.telemetry.publisher import BARRIER
-from mavguide.telemetry.raw import MAX_HELD_BYTES, NONE, RAW_NAME, RawAppender, count_lines
-from mavguide.telemetry.writer import JSONL_NAME, LOCK_NAME, MCAP_NAME, LogStats, LogWriter
+from mavguide.telemetry.raw import MAX_HELD_BYTES, NONE, RAW_NAME, LogFileError, RawAppender
+from mavguide.telemetry.writer import JSONL_NAME, LogStats
 
-__all__ = ["LoggerOptions", "run_logger", "summary", "LogWriter", "LogStats", "JSONL_NAME", "LOCK_NAME",
-           "MCAP_NAME", "RAW_NAME"]
+__all__ = ["LoggerOptions", "run_logger", "summary", "LogStats", "JSONL_NAME", "LOCK_NAME", "MCAP_NAME",
+           "RAW_NAME"]
 
 log = logging.getLogger(__name__)
 
@@ -74,15 +75,10 @@ class LoggerOptions:
     drain_timeout : float
         ... but no longer than this, seconds.
     mcap : bool
-        Also write ``telemetry.mcap``.
-    chunk_interval : float
-        Longest time an MCAP chunk stays open, seconds (what a SIGKILL can cost the MCAP).
+        Also export ``telemetry.mcap``.
     tlog_clock : str
-        ``wall`` or ``vehicle``: the tlog's time stamps (see :class:`LogWriter`).
-    max_lag : int
-        Most bytes of ``telemetry.raw`` the deriver may be behind the receive loop; beyond
-        it the receive loop waits (the publishers are back-pressured).  The lag is on disk,
-        not in memory: it bounds how late the derived files are and how long a stop takes.
+        ``wall`` or ``vehicle``: the tlog's stamps and the MCAP's log times (see
+        :class:`~mavguide.telemetry.writer.LogWriter`).
     """
 
     key: str = "mavguide/**"
@@ -97,32 +93,20 @@ class LoggerOptions:
     drain_quiet: float = 0.3
     drain_timeout: float = 10.0
     mcap: bool = True
-    chunk_interval: float = 1.0
     tlog_clock: str = "wall"
-    max_lag: int = MAX_LAG
+
+    def export_options(self) -> ExportOptions:
+        formats = FORMATS if self.mcap else tuple(f for f in FORMATS if f != "mcap")
+        return ExportOptions(formats, self.max_open, self.max_files, self.max_keys, self.tlog_clock)
 
 
 class _Receiver:
-    """The receive loop's state: the raw file, the deriver to wake, the last arrival."""
+    """The receive loop's state: the recording, the last arrival."""
 
-    def __init__(self, raw: RawAppender, deriver: Deriver, max_lag: int):
+    def __init__(self, raw: RawAppender):
         self.raw = raw
-        self.deriver = deriver
-        self.max_lag = max_lag
         self.last_sample = time.monotonic()
         self.received = 0
-        self.untold = False  # records on disk the deriver was not woken for
-
-    def write_now(self) -> None:
-        """The held records to the file; the deriver hears of them at the next :meth:`flush`."""
-        self.untold |= self.raw.flush()
-
-    def flush(self) -> None:
-        """The held records to the file, and the deriver woken (held back while it lags too far)."""
-        if self.raw.flush() or self.untold:
-            self.untold = False
-            self.deriver.wake()
-            self.deriver.keep_up(self.raw.size, self.max_lag)
 
 
 def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None:
@@ -171,15 +155,14 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None
             if count == 1:
                 # The first sample after a quiet channel goes to disk at once: at a landing's rate the
                 # rest of its step is still arriving and would hold it back until the channel is empty.
-                # One write: the deriver is woken at the batch's end.
-                rx.write_now()
+                raw.flush()
             elif raw.held_bytes > MAX_HELD_BYTES:
-                rx.flush()
+                raw.flush()
             if not count & 255:
                 now = time.monotonic()
                 rx.last_sample = now
                 if now - last_flush > flush_interval:
-                    rx.flush()
+                    raw.flush()
                     last_flush = now
             try:
                 sample = try_recv()
@@ -188,7 +171,7 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None
         rx.received += count
         rx.last_sample = time.monotonic()
         # The channel is empty: what arrived is on its way to disk at once.
-        rx.flush()
+        raw.flush()
         last_flush = rx.last_sample
 
 
@@ -221,7 +204,7 @@ def _discard(handler: zenoh.Handler) -> int:
 
 def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Event,
                on_ready: Callable[[], None] | None = None) -> LogStats:
-    """Log until ``stop`` is set, then drain; return what was written.
+    """Record until ``stop`` is set, then drain and export; return what was recorded.
 
     ``on_ready`` is called once the logger is subscribed and announced.
 
@@ -230,52 +213,48 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
     ConfigError, LogFileError
         Unusable configuration or output directory.
     OSError
-        A write failed while logging (disk full), in this process or in the deriver.
+        A write failed while logging (disk full).
     """
     keys.check_chunk(options.name, "--name")
     try:
         zenoh.KeyExpr(options.key)
     except zenoh.ZError as exc:
         raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
-    raw = _open_raw(options.out)
+    lock, raw = _open(options.out)
     try:
-        deriver = Deriver(options.out, {
-            "max_open": options.max_open, "max_files": options.max_files, "max_keys": options.max_keys,
-            "mcap": options.mcap, "chunk_interval": options.chunk_interval, "tlog_clock": options.tlog_clock,
-            "flush_interval": options.flush_interval})
-    except BaseException:
-        raw.close()
-        raise
-    rx = _Receiver(raw, deriver, options.max_lag)
-    try:
-        failure, dropped = _receive(options, config, stop, on_ready, rx)
-    finally:
+        if raw.continued:
+            log.warning("continuing %s (%d bytes already there)", raw.path, raw.continued)
+        rx = _Receiver(raw)
         try:
-            raw.close()
+            failure, dropped = _receive(options, config, stop, on_ready, rx)
         finally:
-            stats = deriver.close()
-    if stats is None:
-        # A failure while logging (the disk), not a usage error: exit 1.
-        raise OSError(f"{options.out}: the deriving process failed; the JSONL, CSV and tlog files are "
-                      f"completed from {RAW_NAME} at the next start")
-    if raw.repaired:
-        stats.repaired = {RAW_NAME: raw.repaired, **stats.repaired}
-    stats.dropped += dropped
-    if failure is not None:
-        raise failure
+            raw.close()
+        if failure is not None:
+            raise failure
+        stats = export(options.out, options.export_options(), count_from=raw.continued)
+    finally:
+        os.close(lock)
+    stats.continued = raw.continued
+    stats.dropped += dropped + raw.too_large
     return stats
 
 
-def _open_raw(out: Path) -> RawAppender:
-    """The folder's raw file, open; LogFileError if the folder or a file of the logger's in it is unusable."""
+def _open(out: Path) -> tuple[int, RawAppender]:
+    """The folder's lock and recording, open; LogFileError if the folder or a file of the logger's in it
+    is unusable."""
     try:
         out.mkdir(parents=True, exist_ok=True)
-        for name in (RAW_NAME, JSONL_NAME, MCAP_NAME, LOCK_NAME):
+        for name in (RAW_NAME, LOCK_NAME):
             path = out / name
             # A FIFO would block its open (a SIGTERM cannot end the wait), a directory fail it.
             if (path.exists() or path.is_symlink()) and not path.is_file():
                 raise LogFileError(f"{path} is not a regular file; use another --out")
-        return RawAppender(out / RAW_NAME, count_lines(out / JSONL_NAME))
+        lock = lock_folder(out)
+        try:
+            return lock, RawAppender(out / RAW_NAME)
+        except BaseException:
+            os.close(lock)
+            raise
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
         raise LogFileError(f"{out}: cannot open the log files ({where}{exc.strerror or exc})") from None
@@ -331,4 +310,4 @@ def summary(options: LoggerOptions, stats: LogStats) -> dict:
             "mcap": str(options.out / MCAP_NAME) if options.mcap else None, "mcap_samples": stats.mcap_samples,
             "counts": dict(sorted(stats.counts.items())), "other_keys": stats.other_keys,
             "errors": dict(stats.errors), "gaps": stats.gaps, "refused": stats.refused,
-            "dropped": stats.dropped, "repaired": stats.repaired, "recovered": stats.recovered}
+            "dropped": stats.dropped, "repaired": stats.repaired, "continued": stats.continued}

@@ -1,122 +1,156 @@
-"""The logger's primary file, ``telemetry.raw``: every sample as received, nothing decoded.
+"""The recording, ``telemetry.raw``: every sample as received, nothing decoded.
 
-The receive loop of ``mavguide log`` only appends here; the JSONL, CSV and tlog
-files are derived from it by a follower process (:mod:`~mavguide.telemetry.derive`).
-Layout: a header (``MAGIC``, then the JSONL's line count when the file was created,
-u64 little-endian: the JSONL lines no record of this file stands for), then records:
-``RECORD`` (payload, key, encoding, source and zid lengths, the publisher's entity id;
-receive and publish times, NaN for none; a source or zid of length ``NONE`` is none),
-then the key, encoding, source, zid and payload bytes.  ``zid`` and ``eid`` are the
-publishing session's Zenoh id and its publisher's entity id, from the sample's source
-info (``docs/telemetry.md``, "Who published it").  Records reach the file whole, in one ``write`` per
-flush, so a killed logger leaves whole records (a torn last one is cut off on
-reopen, :func:`repair_raw`).
+The receive loop of ``mavguide log`` only appends here; the JSONL, CSV, tlog and MCAP
+files are exports of it (:mod:`~mavguide.telemetry.export`).  Layout: ``MAGIC``, then
+records.  A record is ``RECORD`` (the ``SYNC`` marker; the CRC-32 of the record's bytes
+after it; payload, key, encoding, source and zid lengths; the publisher's entity id;
+receive and publish times, NaN for none), then the key, encoding, source, zid and
+payload bytes.  A source or zid of length ``NONE`` is none; ``zid`` and ``eid`` are
+the publishing session's Zenoh id and its publisher's entity id (``docs/telemetry.md``,
+"Who published it").
+
+Records reach the file whole, in one ``write`` per flush.  :func:`read_records` checks
+each record's marker, lengths and CRC; at a damaged one (a torn end, a bad length, a
+zeroed block) it skips to the next ``SYNC`` that starts a valid record, so damage costs
+only the damaged records.  A restarted logger appends to the file as it is.
 """
 from __future__ import annotations
 
 import fcntl
 import os
 import struct
+import zlib
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
-from mavguide.telemetry.files import LogFileError
-
-__all__ = ["RAW_NAME", "RawAppender", "RawRecord", "parse_records", "repair_raw", "read_base", "count_lines", "NONE"]
+__all__ = ["RAW_NAME", "RawAppender", "RawRecord", "ReadStats", "read_records", "LogFileError", "NONE"]
 
 RAW_NAME = "telemetry.raw"
-MAGIC = b"MGRAW2\n\0"
-HEADER = struct.Struct("<8sQ")
-RECORD = struct.Struct("<IIIIIIdd")
+MAGIC = b"MGRAW3\n\0"
+SYNC = b"\xa5MG\x5a"
+RECORD = struct.Struct("<4sIIIIIIIdd")
+FIELDS = struct.Struct("<IIIIIIdd")  # RECORD after the marker and the CRC: what the CRC covers with the body
+CRC = struct.Struct("<I")
 NONE = 0xFFFFFFFF  # the length of an absent source or zid, the eid of an absent source info
 #: Bytes of records held in memory before they are written (bounded memory under a burst).
 MAX_HELD_BYTES = 1 << 20
+#: The largest record recorded (and read back): a reader's memory is bounded by it.
+MAX_RECORD = 64 << 20
+READ_BLOCK = 1 << 20
 
-#: ``(key, rx, ts, encoding, payload, source, zid, eid)``: the arguments of :meth:`LogWriter.write`.
+#: ``(key, rx, ts, encoding, payload, source, zid, eid)``: one received sample.
 RawRecord = tuple[str, float, "float | None", str, bytes, "str | None", "str | None", "int | None"]
 
 
-def count_lines(path: Path) -> int:
-    """Newline-terminated lines of ``path`` (0 if it does not exist)."""
-    if not path.exists():
-        return 0
-    count = 0
+class LogFileError(Exception):
+    """A file in the output directory that is not the logger's, or a directory another logger holds."""
+
+
+@dataclass
+class ReadStats:
+    """What :func:`read_records` met: records read, damaged stretches skipped and their bytes."""
+
+    records: int = 0
+    damaged: int = 0
+    skipped_bytes: int = 0
+
+
+def _lengths(n_src: int, n_zid: int) -> tuple[int, int]:
+    return (0 if n_src == NONE else n_src), (0 if n_zid == NONE else n_zid)
+
+
+def _parse(buf: bytearray, pos: int) -> tuple[int, RawRecord | None]:
+    """``(record size, record)`` at ``pos``; ``(0, None)`` if no valid record starts there,
+    ``(size, None)`` if one may but ``buf`` holds only part of it."""
+    sync, crc, n_pay, n_key, n_enc, n_src, n_zid, eid, rx, ts = RECORD.unpack_from(buf, pos)
+    if sync != SYNC:
+        return 0, None
+    src_len, zid_len = _lengths(n_src, n_zid)
+    size = RECORD.size + n_key + n_enc + src_len + zid_len + n_pay
+    if size > MAX_RECORD:
+        return 0, None
+    if pos + size > len(buf):
+        return size, None
+    if zlib.crc32(memoryview(buf)[pos + 8:pos + size]) != crc:
+        return 0, None
+    start = pos + RECORD.size
+    key = str(buf[start:start + n_key], "utf-8", "replace")
+    start += n_key
+    encoding = str(buf[start:start + n_enc], "utf-8", "replace")
+    start += n_enc
+    source = None if n_src == NONE else str(buf[start:start + n_src], "utf-8", "replace")
+    start += src_len
+    zid = None if n_zid == NONE else str(buf[start:start + n_zid], "utf-8", "replace")
+    start += zid_len
+    return size, (key, rx, None if ts != ts else ts, encoding, bytes(buf[start:pos + size]), source, zid,
+                  None if eid == NONE else eid)
+
+
+def read_records(path: Path, stats: ReadStats | None = None) -> Iterator[tuple[int, RawRecord]]:
+    """``(offset, record)`` of every valid record of the recording at ``path``, in order, reading
+    ``READ_BLOCK`` at a time.
+
+    Damaged stretches are skipped (counted in ``stats``).  Memory stays below
+    ``READ_BLOCK + MAX_RECORD`` whatever the file's size.
+
+    Raises
+    ------
+    LogFileError
+        The file is not a recording of ``mavguide log``.
+    """
+    stats = ReadStats() if stats is None else stats
     with open(path, "rb") as f:
-        while block := f.read(1 << 20):
-            count += block.count(b"\n")
-    return count
+        if f.read(len(MAGIC)) != MAGIC:
+            raise LogFileError(f"{path}: not a recording of mavguide log; move it away or log to another directory")
+        buf, pos, eof, need, skipping = bytearray(), 0, False, RECORD.size, False
+        base = len(MAGIC)  # the file offset of buf[0]
+        while True:
+            if len(buf) - pos < need and not eof:
+                del buf[:pos]
+                base, pos = base + pos, 0
+                block = f.read(max(READ_BLOCK, need - len(buf)))
+                eof = not block
+                buf += block
+                continue
+            if len(buf) - pos < RECORD.size:
+                if len(buf) > pos:
+                    stats.damaged += not skipping
+                    stats.skipped_bytes += len(buf) - pos
+                return
+            size, record = _parse(buf, pos)
+            if record is not None:
+                stats.records += 1
+                yield base + pos, record
+                pos, need, skipping = pos + size, RECORD.size, False
+            elif size and not eof:
+                need = size  # the record's rest is further in the file
+            else:
+                stats.damaged += not skipping
+                pos, need, skipping = _resync(buf, pos, stats), RECORD.size, True
 
 
-def parse_records(data: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int, RawRecord]]:
-    """``(end, record)`` for each whole record of ``data`` from ``pos`` (a torn last one is left)."""
-    size = len(data)
-    head = RECORD.size
-    unpack = RECORD.unpack_from
-    while pos + head <= size:
-        n_payload, n_key, n_enc, n_src, n_zid, eid, rx, ts = unpack(data, pos)
-        start = pos + head
-        src_len = 0 if n_src == NONE else n_src
-        zid_len = 0 if n_zid == NONE else n_zid
-        end = start + n_key + n_enc + src_len + zid_len + n_payload
-        if end > size:
-            return
-        key = str(data[start:start + n_key], "utf-8")
-        start += n_key
-        encoding = str(data[start:start + n_enc], "utf-8")
-        start += n_enc
-        source = None if n_src == NONE else str(data[start:start + n_src], "utf-8")
-        start += src_len
-        zid = None if n_zid == NONE else str(data[start:start + n_zid], "utf-8")
-        start += zid_len
-        yield end, (key, rx, ts if ts == ts else None, encoding, bytes(data[start:end]), source, zid,  # NaN: none
-                    None if eid == NONE else eid)
-        pos = end
-
-
-def read_base(path: Path) -> int | None:
-    """The JSONL line count in the header of ``path`` (None: no such file or too short)."""
-    if not path.exists():
-        return None
-    with open(path, "rb") as f:
-        data = f.read(HEADER.size)
-    if len(data) < HEADER.size:
-        return None
-    magic, base = HEADER.unpack(data)
-    if magic.startswith(b"MGRAW") and magic != MAGIC:
-        raise LogFileError(f"{path}: written by another version of mavguide log ({magic[:6].decode()}); "
-                           "move it away or log to another directory")
-    if magic != MAGIC:
-        raise LogFileError(f"{path}: not a file written by mavguide log; move it away or log to another directory")
-    return base
-
-
-def repair_raw(path: Path) -> int:
-    """Cut a torn last record off ``path``; return the bytes removed."""
-    data = path.read_bytes()
-    end = HEADER.size
-    for stop, _ in parse_records(memoryview(data), HEADER.size):
-        end = stop
-    torn = len(data) - end
-    if torn:
-        with open(path, "r+b") as f:
-            f.truncate(end)
-    return torn
+def _resync(buf: bytearray, pos: int, stats: ReadStats) -> int:
+    """Where the next ``SYNC`` after a damaged record at ``pos`` starts (or the buffer's last bytes)."""
+    found = buf.find(SYNC, pos + 1)
+    if found < 0:
+        found = max(pos + 1, len(buf) - len(SYNC) + 1)
+    stats.skipped_bytes += found - pos
+    return found
 
 
 class RawAppender:
     """The receive loop's file: locked, whole records only, one ``write`` per flush.
 
-    ``jsonl_lines`` is the JSONL's line count, written in the header of a new file.
-
     Raises
     ------
     LogFileError
-        Another logger holds the file, or it is not ours.
+        Another logger holds the file, or it is not a recording.
     """
 
-    def __init__(self, path: Path, jsonl_lines: int):
+    def __init__(self, path: Path):
         self.path = path
-        self.repaired = 0
+        self.too_large = 0
         self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -124,11 +158,14 @@ class RawAppender:
             os.close(self._fd)
             raise LogFileError(f"{path.parent}: another mavguide log is writing there") from None
         try:
-            if read_base(path) is None:  # new (or torn inside its header)
+            self.continued = os.fstat(self._fd).st_size  # bytes a previous logger left
+            if self.continued < len(MAGIC):  # new, or torn inside its magic
                 os.ftruncate(self._fd, 0)
-                os.write(self._fd, HEADER.pack(MAGIC, jsonl_lines))
-            else:
-                self.repaired = repair_raw(path)
+                os.write(self._fd, MAGIC)
+                self.continued = 0
+            elif os.pread(self._fd, len(MAGIC), 0) != MAGIC:
+                raise LogFileError(f"{path}: not a recording of mavguide log; move it away or log to "
+                                   "another directory")
         except BaseException:
             os.close(self._fd)
             raise
@@ -139,23 +176,18 @@ class RawAppender:
     def write(self, key: bytes, rx: float, ts: float, encoding: bytes, payload: bytes, source: bytes | None,
               zid: bytes | None, eid: int) -> None:
         """Hold one record (``ts``: NaN for none; ``eid``: ``NONE`` for none); written whole at the next
-        :meth:`flush`.
+        :meth:`flush`.  A record over ``MAX_RECORD`` is counted in ``too_large``, not written.
 
         The caller flushes once ``held_bytes`` passes ``MAX_HELD_BYTES``.
         """
-        # The parts are joined at the flush: no bytes are copied per sample here.
-        parts = [b"", key, encoding]
-        size = RECORD.size + len(key) + len(encoding) + len(payload)
-        if source is not None:
-            parts.append(source)
-            size += len(source)
-        if zid is not None:
-            parts.append(zid)
-            size += len(zid)
-        parts[0] = RECORD.pack(len(payload), len(key), len(encoding), NONE if source is None else len(source),
-                               NONE if zid is None else len(zid), eid, rx, ts)
-        parts.append(payload)
-        self._held += parts
+        body = b"".join((key, encoding, source or b"", zid or b"", payload))
+        size = RECORD.size + len(body)
+        if size > MAX_RECORD:
+            self.too_large += 1
+            return
+        fields = FIELDS.pack(len(payload), len(key), len(encoding), NONE if source is None else len(source),
+                             NONE if zid is None else len(zid), eid, rx, ts)
+        self._held += (SYNC, CRC.pack(zlib.crc32(body, zlib.crc32(fields))), fields, body)
         self.held_bytes += size
 
     def flush(self) -> bool:
