@@ -22,7 +22,8 @@ import zenoh
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
-from mavguide.telemetry.files import scan_tlog
+from mavguide.mavlink.framing import frame_length
+from mavguide.telemetry.raw import read_records
 from mavguide.telemetry.publisher import TelemetryPublisher
 from plant_sim.harness import child_env
 from plant_sim.harness import free_port as harness_free_port
@@ -102,18 +103,29 @@ def jsonl(out: Path) -> list[dict]:
 
 
 def wait_lines(out: Path, n: int, timeout: float) -> int:
-    """Wait until the jsonl has at least ``n`` lines (written and flushed)."""
-    path = out / "telemetry.jsonl"
+    """Wait until the recording holds at least ``n`` records (written); the records it holds."""
+    path = out / "telemetry.raw"
     deadline = time.monotonic() + timeout
     count = 0
     while time.monotonic() < deadline:
-        if path.exists():
-            with open(path, "rb") as f:
-                count = sum(block.count(b"\n") for block in iter(lambda: f.read(1 << 20), b""))
+        if path.exists() and path.stat().st_size >= 8:
+            count = sum(1 for _ in read_records(path))
             if count >= n:
                 break
         time.sleep(0.05)
     return count
+
+
+def scan_tlog(data: bytes) -> tuple[int, int]:
+    """``(records, end)``: whole records at the start of tlog ``data`` and where they end."""
+    pos = count = 0
+    while pos + 8 < len(data):
+        length = frame_length(data, pos + 8)
+        if length is None or pos + 8 + length > len(data):
+            break
+        pos += 8 + length
+        count += 1
+    return count, pos
 
 
 def seqs(records: list[dict], name: str) -> list[int]:

@@ -13,17 +13,9 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.telemetry import keys
-from mavguide.telemetry.files import (
-    CsvAppender,
-    LogFileError,
-    TextAppender,
-    TlogAppender,
-    flatten,
-    frame_length,
-    repair_text,
-    repair_tlog,
-    scan_tlog,
-)
+from mavguide.mavlink.framing import frame_length
+from mavguide.telemetry.files import CsvAppender, flatten
+from mavguide.telemetry.raw import LogFileError
 
 pytestmark = pytest.mark.timeout(30)
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -109,44 +101,14 @@ def test_frame_length_v1_v2_signed():
     assert frame_length(b"\x00abc") is None
 
 
-def test_repair_text_cuts_only_a_torn_last_line(tmp_path):
-    path = tmp_path / "a.jsonl"
-    path.write_bytes(b'{"a":1}\n{"a":2}\n{"a"')
-    assert repair_text(path) == 4
-    assert path.read_bytes() == b'{"a":1}\n{"a":2}\n'
-    assert repair_text(path) == 0
-    path.write_bytes(b"no newline at all")
-    repair_text(path)
-    assert path.read_bytes() == b""
-
-
-def test_repair_tlog_torn_and_foreign(tmp_path):
-    path = tmp_path / "v.tlog"
-    frame = _frame(mavlink2.MAVLink_local_position_ned_message(5, 1, 2, 3, 4, 5, 6))
-    tlog = TlogAppender(path)
-    for i in range(3):
-        tlog.write(1000.0 + i, frame)
-    tlog.close()
-    whole = path.read_bytes()
-    path.write_bytes(whole + whole[: 8 + 7])  # a record torn inside its frame
-    assert repair_tlog(path) == 15
-    assert path.read_bytes() == whole
-    assert scan_tlog(whole) == (3, len(whole))
-    path.write_bytes(b"x" * 1000)
-    with pytest.raises(LogFileError, match="not a .tlog"):
-        repair_tlog(path)
-
-
 def test_csv_fixed_columns_extra_and_reopen(tmp_path):
     path = tmp_path / "v.event.csv"
     csv_file = CsvAppender(path)
     csv_file.write(1.0, None, {"event": "armed", "t": 0.5}, "a1b2", 7)
     csv_file.write(2.0, 2.0, {"event": "mode", "t": 1.0, "mode": "line\nbreak"})
+    columns = csv_file.columns
     csv_file.close()
-    with open(path, "a") as f:
-        f.write("3.0,3.0,torn")
-    csv_file = CsvAppender(path)  # repairs, keeps the header
-    assert csv_file.repaired == len("3.0,3.0,torn")
+    csv_file = CsvAppender(path, columns)  # reopened by the pool: keeps the header
     csv_file.write(4.0, 4.0, {"event": "landed", "t": 2.0})
     csv_file.close()
     lines = path.read_text().splitlines()
@@ -157,58 +119,96 @@ def test_csv_fixed_columns_extra_and_reopen(tmp_path):
     assert '"{""mode"": ""line\\nbreak""}"' in lines[2]
 
 
-def test_csv_of_an_older_logger_keeps_its_columns(tmp_path):
-    path = tmp_path / "v.event.csv"
-    path.write_text("rx,ts,event,t,extra\n1.0,,armed,0.5,\n")
-    csv_file = CsvAppender(path)
-    csv_file.write(2.0, 2.0, {"event": "landed", "t": 2.0}, "a1b2", 7)
-    csv_file.close()
-    assert path.read_text().splitlines()[1:] == ["1.0,,armed,0.5,", "2.0,2.0,landed,2.0,"]
-
-
-def test_csv_refuses_foreign_file(tmp_path):
-    path = tmp_path / "x.csv"
-    path.write_text("a,b\n1,2\n")
-    with pytest.raises(LogFileError):
-        CsvAppender(path)
-
-
 def test_flatten():
     assert flatten({"p": [1, 2], "q": {"r": None}, "e": []}) == {"p.0": 1, "p.1": 2, "q.r": None,
                                                                  "e": []}
 
 
-def test_text_appender_appends(tmp_path):
-    path = tmp_path / "t.jsonl"
-    path.write_text('{"a":1}\n{"b"')
-    out = TextAppender(path)
-    out.write('{"c":3}\n')
-    out.close()
-    assert path.read_text() == '{"a":1}\n{"c":3}\n'
-
-
-def test_raw_file_round_trips_and_a_torn_record_is_cut(tmp_path):
-    from mavguide.telemetry.raw import NONE, RAW_NAME, RawAppender, parse_records, read_base
+def test_raw_file_round_trips_and_a_second_logger_is_refused(tmp_path):
+    from mavguide.telemetry.raw import NONE, RAW_NAME, RawAppender, read_records
 
     path = tmp_path / RAW_NAME
     frame = _frame(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
-    raw = RawAppender(path, jsonl_lines=7)
+    raw = RawAppender(path)
     raw.write(b"mavguide/r/state", 1.5, 1.25, b"application/json", b'{"t":1}', b"pub/0", b"a1b2", 7)
     raw.write(b"mavguide/r/mavlink/HEARTBEAT", 2.5, math.nan, b"application/mavlink", frame, None, None, NONE)
     with pytest.raises(LogFileError, match="another mavguide log"):
-        RawAppender(path, 0)
+        RawAppender(path)
     raw.close()
-    assert read_base(path) == 7
-    data = path.read_bytes()
-    records = [r for _, r in parse_records(data, 16)]
-    assert records == [("mavguide/r/state", 1.5, 1.25, "application/json", b'{"t":1}', "pub/0", "a1b2", 7),
-                       ("mavguide/r/mavlink/HEARTBEAT", 2.5, None, "application/mavlink", frame, None, None, None)]
-    with open(path, "ab") as f:  # a record cut short, as a kill can leave
-        f.write(data[16:30])
-    again = RawAppender(path, jsonl_lines=0)
-    assert again.repaired == 14 and again.size == len(data)
+    expected = [("mavguide/r/state", 1.5, 1.25, "application/json", b'{"t":1}', "pub/0", "a1b2", 7),
+                ("mavguide/r/mavlink/HEARTBEAT", 2.5, None, "application/mavlink", frame, None, None, None)]
+    assert [r for _, r in read_records(path)] == expected
+    again = RawAppender(path)  # a restart appends
+    assert again.continued == path.stat().st_size
+    again.write(b"k", 3.0, 3.0, b"text/plain", b"x", None, None, NONE)
     again.close()
-    assert read_base(path) == 7 and path.read_bytes() == data
+    assert [r for _, r in read_records(path)][:2] == expected
     path.write_bytes(b"not ours, longer than a header")
-    with pytest.raises(LogFileError, match="not a file written by mavguide log"):
-        RawAppender(path, 0)
+    with pytest.raises(LogFileError, match="not a recording of mavguide log"):
+        RawAppender(path)
+
+
+def _recording(path, n: int) -> list:
+    from mavguide.telemetry.raw import NONE, RawAppender
+
+    raw = RawAppender(path)
+    for i in range(n):
+        raw.write(b"mavguide/r/state", 1000.0 + i, 999.0 + i, b"application/json", b'{"i":%d}' % i, b"pub/%d" % i,
+                  b"a1b2", 7 if i % 2 else NONE)
+    raw.close()
+    from mavguide.telemetry.raw import read_records
+    return list(read_records(path))
+
+
+def test_a_bad_length_field_costs_only_its_record(tmp_path):
+    """One bad length field in the middle: the reader resynchronises on the next record."""
+    from mavguide.telemetry.raw import RECORD, ReadStats, read_records
+
+    path = tmp_path / "telemetry.raw"
+    records = _recording(path, 6001)
+    data = bytearray(path.read_bytes())
+    offset = records[3000][0]
+    data[offset + 8:offset + 12] = (1 << 31).to_bytes(4, "little")  # the payload length
+    path.write_bytes(data)
+    stats = ReadStats()
+    left = [r for _, r in read_records(path, stats)]
+    assert left == [r for k, (_, r) in enumerate(records) if k != 3000]
+    assert stats.damaged == 1 and stats.skipped_bytes == records[3001][0] - offset
+    # A plausible length, pointing inside the next record: the CRC tells.
+    data[offset + 8:offset + 12] = (40).to_bytes(4, "little")
+    path.write_bytes(data)
+    assert len(list(read_records(path))) == 6000
+    assert RECORD.size == 48
+
+
+def test_a_zeroed_block_and_a_flipped_byte_cost_only_the_damaged_records(tmp_path):
+    from mavguide.telemetry.raw import ReadStats, read_records
+
+    path = tmp_path / "telemetry.raw"
+    records = _recording(path, 3000)
+    offsets = [o for o, _ in records]
+    data = bytearray(path.read_bytes())
+    start, end = offsets[1000] + 17, offsets[1000] + 17 + 4096  # a block zeroed, across records
+    data[start:end] = bytes(end - start)
+    data[offsets[2500] + 60] ^= 0x40  # one byte of a payload
+    path.write_bytes(data)
+    stats = ReadStats()
+    left = [r for _, r in read_records(path, stats)]
+    damaged = {k for k, o in enumerate(offsets) if o < end and (offsets[k + 1] if k + 1 < len(offsets)
+                                                                 else len(data)) > start} | {2500}
+    assert left == [r for k, (_, r) in enumerate(records) if k not in damaged]
+    assert stats.damaged == 2 and len(damaged) < 50
+
+
+def test_a_torn_end_costs_only_the_torn_record_and_a_restart_appends_after_it(tmp_path):
+    from mavguide.telemetry.raw import NONE, RawAppender, read_records
+
+    path = tmp_path / "telemetry.raw"
+    records = _recording(path, 10)
+    with open(path, "ab") as f:  # a record cut short, as a kill can leave
+        f.write(path.read_bytes()[records[3][0]:records[4][0] - 5])
+    raw = RawAppender(path)
+    raw.write(b"mavguide/r/state", 2.0, 2.0, b"application/json", b"{}", None, None, NONE)
+    raw.close()
+    left = [r for _, r in read_records(path)]
+    assert left[:10] == [r for _, r in records] and len(left) == 11 and left[10][4] == b"{}"
