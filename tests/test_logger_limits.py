@@ -1,5 +1,5 @@
 """``mavguide log`` under load and abuse: bounded open files, a file cap, bounded queues,
-a drain on stop that loses nothing, and CSV/tlog rebuilt from the JSONL after kill -9.
+a drain on stop that loses nothing.
 
 Real processes and real Zenoh sessions on loopback, isolated per test as in
 test_telemetry.py (whose helpers these tests share).
@@ -17,10 +17,8 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from pymavlink.dialects.v20 import common as mavlink2
 from test_telemetry import (  # noqa: F401
     ENV,
-    MAV,
     MAVGUIDE,
     check_files,
     free_port,
@@ -33,9 +31,8 @@ from test_telemetry import (  # noqa: F401
 )
 
 from mavguide.telemetry.config import isolated_config, isolated_config_dict
-from mavguide.telemetry.files import scan_tlog
-from mavguide.telemetry.logger import JSONL_NAME, LogWriter
 from mavguide.telemetry.publisher import TelemetryPublisher
+from mavguide.telemetry.writer import LogWriter
 
 pytestmark = pytest.mark.integration
 
@@ -43,47 +40,6 @@ pytestmark = pytest.mark.integration
 def csv_rows(path: Path) -> list[list[str]]:
     with open(path, newline="") as f:
         return list(csv.reader(f))[1:]
-
-
-def tlog_frames(path: Path) -> list[bytes]:
-    """The packets of a tlog, in order."""
-    data, pos, out = path.read_bytes(), 0, []
-    count, end = scan_tlog(data)
-    assert end == len(data)
-    from mavguide.telemetry.files import frame_length
-    while pos < end:
-        length = frame_length(data, pos + 8)
-        out.append(data[pos + 8:pos + 8 + length])
-        pos += 8 + length
-    assert len(out) == count
-    return out
-
-
-def assert_in_step(out: Path) -> dict:
-    """Every CSV and tlog holds exactly the records of its JSONL lines, in order."""
-    records = jsonl(out)
-    by_csv: dict[str, list[str]] = {}
-    frames: list[bytes] = []
-    for r in records:
-        key = r["key"]
-        if "/mavlink/" in key:
-            frames.append(bytes.fromhex(r["frame"]))
-        else:
-            name = key.split("/", 1)[1].replace("/", ".") + ".csv"
-            by_csv.setdefault(name, []).append(repr(r["rx"]))
-    for name, rx in by_csv.items():
-        assert [row[0] for row in csv_rows(out / name)] == rx, name
-    if frames:
-        assert tlog_frames(out / "rocket1.tlog") == frames
-    return {"csv": {k: len(v) for k, v in by_csv.items()}, "frames": len(frames)}
-
-
-def wait_ready(proc: subprocess.Popen, timeout: float = 20.0) -> None:
-    """Wait until a logger says it is logging (its stop handlers are installed by then)."""
-    deadline = time.monotonic() + timeout
-    while "logging" not in proc.err_path.read_text():
-        assert proc.poll() is None and time.monotonic() < deadline, proc.err_path.read_text()
-        time.sleep(0.05)
 
 
 def limit_files(n: int):
@@ -95,7 +51,7 @@ def limit_files(n: int):
 
 def test_writer_lru_keeps_order_with_few_open_files(tmp_path):
     """In-process: 2000 topics, 64 open at once, rows interleaved: each file whole and in order."""
-    writer = LogWriter(tmp_path, max_open=64, max_files=5000)
+    writer = LogWriter(tmp_path, {"jsonl", "csv", "tlog"}, max_open=64, max_files=5000)
     try:
         for rnd in range(3):
             for k in range(2000):
@@ -266,89 +222,8 @@ def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path): 
     check_files(out)
 
 
-# -- crash recovery ----------------------------------------------------------------------------
-
-RESTART_STEPS = 20_000  # 60k samples; the kill comes at 30k JSONL lines
-
-
-@pytest.mark.timeout(120)
-def test_kill9_then_restart_brings_csv_and_tlog_in_step(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
-    port = free_port()
-    out = tmp_path / "out"
-    log_cfg = isolated_config_dict(port, listen=False, connect=True)
-    # A long flush interval: under load the CSV and tlog records wait in memory, so a
-    # kill leaves them behind the JSONL.
-    first = procs.logger(out, "L", log_cfg, "--flush-interval", "60")
-    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
-                            expect_loggers=1, wait_timeout=20, name="pub",
-                            when_full="block") as tm:
-        running = threading.Event()
-        running.set()
-
-        def stream():
-            # Bounded, so that the restart's backlog (the raw file ahead of the files derived) is too.
-            i = 0
-            while running.is_set() and i < RESTART_STEPS:
-                landing_step(tm, i)
-                i += 1
-
-        streamer = threading.Thread(target=stream)
-        streamer.start()
-        try:
-            wait_lines(out, 30_000, 40)
-            first.kill()  # SIGKILL under load
-            first.wait(10)
-        finally:
-            running.clear()
-            streamer.join()
-    records = jsonl(out)  # every whole JSONL line parses
-    lagging = len([r for r in records if r["key"] == "mavguide/rocket1/state"]) \
-        - len(csv_rows(out / "rocket1.state.csv"))
-    frames = len([r for r in records if "/mavlink/" in r["key"]]) \
-        - scan_tlog((out / "rocket1.tlog").read_bytes())[0]
-    assert lagging > 0 and frames > 0  # the kill left the CSV and the tlog behind
-    second = procs.logger(out, "L", log_cfg)
-    wait_ready(second)
-    report = stop(second)  # nothing more published: the restart alone must repair
-    check_files(out)
-    counts = assert_in_step(out)
-    restored = report["recovered"]["restored"]
-    assert restored["rocket1.state.csv"] == lagging
-    assert restored["rocket1.tlog"] == frames
-    assert report["recovered"]["unrestorable"] == {}
-    assert counts["frames"] == scan_tlog((out / "rocket1.tlog").read_bytes())[0]
-    # A third start finds nothing to do.
-    third = procs.logger(out, "L", log_cfg)
-    wait_ready(third)
-    assert stop(third)["recovered"] == {}
-
-
-def test_frames_without_bytes_are_reported_unrestorable(tmp_path):
-    """A JSONL from a logger that did not keep the frame bytes: the missing tlog tail is named."""
-    from mavguide.telemetry.files import tlog_record
-    lines = []
-    for i in range(5):
-        lines.append({"key": "mavguide/rocket1/state", "rx": 1000.0 + i, "ts": 999.0 + i,
-                      "src": f"pub/{2 * i}", "payload": {"t": i}})
-        lines.append({"key": "mavguide/rocket1/mavlink/HEARTBEAT", "rx": 1000.5 + i, "ts": None,
-                      "src": f"pub/{2 * i + 1}", "payload": {"mavpackettype": "HEARTBEAT", "type": 9}})
-    (tmp_path / JSONL_NAME).write_text("".join(json.dumps(r) + "\n" for r in lines))
-    # The files as a killed logger left them: one record each.
-    (tmp_path / "rocket1.state.csv").write_text("rx,ts,t,extra\n1000.0,999.0,0,\n")
-    hb = mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3).pack(MAV)
-    (tmp_path / "rocket1.tlog").write_bytes(tlog_record(1000.5, hb))
-    writer = LogWriter(tmp_path)
-    writer.close()
-    assert writer.stats.recovered == {"restored": {"rocket1.state.csv": 4},
-                                      "unrestorable": {"rocket1.tlog": 4}}
-    assert [r[0] for r in csv_rows(tmp_path / "rocket1.state.csv")] == \
-        [repr(1000.0 + i) for i in range(5)]
-    assert scan_tlog((tmp_path / "rocket1.tlog").read_bytes())[0] == 1
-    assert LogWriter(tmp_path).stats.recovered == {}  # the checkpoint: done once
-
-
 def test_a_slow_stop_says_what_it_waits_for_and_a_quick_one_says_nothing(monkeypatch, capsys):
-    """After a burst the stop waits for the deriver and the MCAP writer: one line says so."""
+    """After a burst the stop waits for the exports: one line says so."""
     from mavguide.cli import log as log_cli
 
     monkeypatch.setattr(log_cli, "SLOW_STOP", 0.2)
@@ -361,4 +236,4 @@ def test_a_slow_stop_says_what_it_waits_for_and_a_quick_one_says_nothing(monkeyp
             done.set()
         watcher.join(5)
         said = capsys.readouterr().err
-        assert ("stopping: writing the rest" in said) is not quick, said
+        assert ("stopping: exporting" in said) is not quick, said

@@ -21,10 +21,10 @@ import pytest
 import zenoh
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
 from mavguide.mavlink.framing import frame_length
-from mavguide.telemetry.raw import read_records
+from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
 from mavguide.telemetry.publisher import TelemetryPublisher
+from mavguide.telemetry.raw import read_records
 from plant_sim.harness import child_env
 from plant_sim.harness import free_port as harness_free_port
 
@@ -298,46 +298,6 @@ def test_publisher_restarted_mid_stream_does_not_corrupt_files(procs, tmp_path):
     assert report["gaps"] == {}
     data = (out / "rocket1.tlog").read_bytes()
     assert scan_tlog(data)[0] == report["counts"]["mavguide/rocket1/mavlink/HEARTBEAT"]
-
-
-@pytest.mark.timeout(60)
-def test_logger_killed_then_restarted_leaves_whole_files(procs, tmp_path):
-    port = free_port()
-    out = tmp_path / "out"
-    log_cfg = isolated_config_dict(port, listen=False, connect=True)
-    first = procs.logger(out, "L", log_cfg)
-    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
-                            expect_loggers=1, wait_timeout=20, name="pub") as tm:
-        for i in range(3000):
-            landing_step(tm, i)
-        wait_lines(out, 3000, 20)
-        first.kill()  # SIGKILL while samples are arriving
-        first.wait(10)
-        # Every complete line a killed logger left parses.
-        text = (out / "telemetry.jsonl").read_bytes()
-        for line in text[: text.rfind(b"\n") + 1].splitlines():
-            json.loads(line)
-        # Give every kind of file a torn end, as a kill can leave.
-        with open(out / "telemetry.jsonl", "ab") as f:
-            f.write(b'{"key":"mavguide/rocket1/st')
-        with open(out / "rocket1.state.csv", "ab") as f:
-            f.write(b"1797000000.0,17970")
-        with open(out / "rocket1.tlog", "ab") as f:
-            f.write(b"\x00" * 8 + b"\xfd\x1c\x00\x00")
-        deadline = time.monotonic() + 10
-        while tm.loggers() and time.monotonic() < deadline:  # the link drop removes its token
-            time.sleep(0.05)
-        second = procs.logger(out, "L", log_cfg)
-        assert tm.wait_for_loggers(1, 20)
-        for i in range(1000):
-            landing_step(tm, i)
-        assert tm.flush(10)
-        assert wait_lines(out, 3000, 20) >= 3000
-        time.sleep(0.5)
-    report = stop(second)
-    assert set(report["repaired"]) == {"telemetry.jsonl", "rocket1.state.csv", "rocket1.tlog"}
-    check_files(out)
-    assert seqs(jsonl(out), "pub")[-3000:] == list(range(9000, 12000))
 
 
 @pytest.mark.timeout(60)

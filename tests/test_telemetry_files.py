@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavguide.telemetry import keys
 from mavguide.mavlink.framing import frame_length
+from mavguide.telemetry import keys
 from mavguide.telemetry.files import CsvAppender, flatten
 from mavguide.telemetry.raw import LogFileError
 

@@ -72,15 +72,19 @@ def test_exports_equal_the_files_the_live_logger_wrote_and_twice_the_same(tmp_pa
     assert export(tmp_path, "--tlog-clock", "vehicle").returncode == 0
     assert digests(tmp_path) == first
     assert {k: v for k, v in first.items() if not k.endswith(".mcap")} == written
-    # On the vehicle's clock the MCAP keeps the wall time as publish time, the messages as they were.
+    # On the vehicle's clock the MCAP keeps the wall time as publish time and the samples as they were
+    # (the derived view messages carry the log time in their stamps).
     vehicle = mcap_messages(tmp_path / "telemetry.mcap")
-    assert [m[:2] + m[3:] for m in vehicle] == [m[:2] + m[3:] for m in mcap_messages(expected / "telemetry.mcap")]
-    assert [m[2] for m in vehicle] != [m[2] for m in mcap_messages(expected / "telemetry.mcap")]
+    wall = mcap_messages(expected / "telemetry.mcap")
+    assert [m[:2] + m[3:5] for m in vehicle] == [m[:2] + m[3:5] for m in wall]
+    assert [m[5] for m in vehicle if "/view/" not in m[0]] == [m[5] for m in wall if "/view/" not in m[0]]
+    assert [m[2] for m in vehicle] != [m[2] for m in wall]
 
 
 def test_export_errors_are_one_line_and_exit_2(tmp_path):
     run = export(tmp_path / "missing")
-    assert run.returncode == 2 and run.stderr.startswith("mavguide log export: error: ") and "Traceback" not in run.stderr
+    assert run.returncode == 2 and run.stderr.startswith("mavguide log export: error: ")
+    assert "Traceback" not in run.stderr
     run = export(tmp_path)
     assert run.returncode == 2 and "no telemetry.raw" in run.stderr
     run = export(tmp_path, "--format", "jsonl,xml")
@@ -124,15 +128,15 @@ def test_kill9_restart_continues_and_damage_costs_only_the_damaged_records(procs
         assert tm.flush(30)
         time.sleep(0.5)
     report = stop(second, timeout=60)
-    assert "continuing" in second.err_path.read_text()
-    assert report["continued"] == len(data) and report["total"] == 3000 and report["gaps"] == {}
-    assert 0 < report["repaired"]["telemetry.raw"] < 8192
     got = seqs(jsonl(out), "pub")
     assert got[-3000:] == list(range(6000, 9000))
     first_run = got[:-3000]
     missing = sorted(set(range(6000)) - set(first_run))
-    assert first_run == sorted(first_run) and 0 < len(missing) <= 60
+    assert first_run == sorted(first_run) and 0 < len(missing) <= 60, len(missing)
     assert missing == list(range(missing[0], missing[-1] + 1))  # one stretch: the zeroed block's records
+    assert "continuing" in second.err_path.read_text()
+    assert report["continued"] == len(data) and report["total"] == 3000 and report["gaps"] == {}
+    assert 0 < report["repaired"]["telemetry.raw"] < 8192
 
 
 @pytest.mark.timeout(120)

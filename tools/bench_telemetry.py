@@ -10,10 +10,9 @@ step (10 Hz).
   before the burst, the mix at the landing's rate: the publish -> receive latency
   of raw Zenoh in this run (``raw p50``/``raw p99``), the floor beside the logger's;
 - throughput: the same burst to a ``mavguide log`` process; rate from the first
-  publish to the last sample the logger wrote to its primary file (``telemetry.raw``),
-  the ratio to the raw rate, and the loss (published but missing from the raw file or
-  the JSONL); ``jsonl msg/s``: the burst over the time until the deriving process has
-  written it all to the JSONL (and so the CSV and tlog; polled every 0.01 s);
+  publish to the last sample the logger wrote to its recording (``telemetry.raw``),
+  the ratio to the raw rate, and the loss (published but missing from the recording or
+  the exports);
 - latency: the mix at the landing's rate (50 steps/s); for each message, from
   its publish timestamp to the moment its record is in the logger's raw file (read
   back by a tail thread woken by inotify at each write, or polling every 0.2 ms with ``--tail poll``),
@@ -21,16 +20,16 @@ step (10 Hz).
 - sustained: with ``--messages 1000000`` (10 s at full rate) the burst is a long run: the
   rate, its ratio to the raw rate of the same run, and the peak memory show whether the
   logger keeps up for long (the burst repeats a cycle of 20000 messages encoded beforehand);
-- memory: the peak RSS (VmHWM) of the logger's receive process (taken once the burst is in
-  the raw file), of its deriving process, of the MCAP writer and of this process (the
+- memory: the peak RSS (VmHWM) of the logger process once the burst is in the recording
+  (``log MB``) and over its whole life, exports included (``exp MB``), and of this process (the
   publisher's queue lives here), the publisher's backlog (hwm: most messages queued at
   once) and the messages dropped (publisher queue full, or received but not written);
-- stop: from the SIGINT sent once the JSONL is complete to the logger's exit (``stop s``): the MCAP
-  writer finishing its file, which a user waits for after a burst.
+- stop: from the SIGINT sent once the burst is recorded to the logger's exit (``stop s``): the
+  exports of the JSONL, CSV, tlog and MCAP, which a user waits for after a burst.
 
 - codecs: the JSON decoders and encoders the logger could use (json, orjson,
   msgspec), per payload of the mix, to show the choice (``--codecs``);
-- the logger's file side alone, in this process (``--writer``): its Python cost per sample.
+- the exports' file side alone, in this process (``--writer``): its Python cost per sample.
 
 Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]
 [--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--tail inotify|poll]
@@ -64,7 +63,7 @@ import zenoh  # noqa: E402
 from mavguide.telemetry import keys  # noqa: E402
 from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
 from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
-from mavguide.telemetry.raw import HEADER, RAW_NAME, parse_records  # noqa: E402
+from mavguide.telemetry.raw import MAGIC, RAW_NAME, RECORD, parse_record, read_records  # noqa: E402
 from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -78,7 +77,6 @@ class RunResult:
 
     raw_rate: float
     rate: float
-    derived_rate: float
     lost: int
     enqueue_us: float
     high_water: int
@@ -90,13 +88,11 @@ class RunResult:
     p50_raw_ms: float
     p99_raw_ms: float
     log_mb: float
-    derive_mb: float
-    mcap_mb: float
+    export_mb: float
     pub_mb: float
     dropped: int
     burst_s: float
-    derived_s: float
-    stop_s: float  # SIGINT -> the logger's exit, the JSONL complete: the MCAP writer finishing
+    stop_s: float  # SIGINT -> the logger's exit: the exports written
 
 
 def free_port() -> int:  # a TCP port, for Zenoh endpoints
@@ -132,22 +128,6 @@ def step(tm: TelemetryPublisher, i: int, frames: list[tuple[str, bytes]]) -> int
     return n
 
 
-def wait_lines(path: Path, n: int, timeout: float, poll: float = 0.01) -> int:
-    """Wait until ``path`` has ``n`` lines; the lines it has.  Reads only what was appended since the
-    last look: a poll that read the whole JSONL again would take the deriver's CPU on this 2-core machine."""
-    deadline = time.monotonic() + timeout
-    count = 0
-    while not path.exists() and time.monotonic() < deadline:
-        time.sleep(poll)
-    with open(path, "rb") as f:
-        while True:
-            while block := f.read(1 << 20):
-                count += block.count(b"\n")
-            if count >= n or time.monotonic() >= deadline:
-                return count
-            time.sleep(poll)
-
-
 class RawReader:
     """The records of a growing ``telemetry.raw`` (the logger's primary file), read incrementally."""
 
@@ -164,16 +144,19 @@ class RawReader:
             if not self.path.exists():
                 return []
             self._file = open(self.path, "rb")
-            self._file.seek(0, os.SEEK_END) if self._from_end else self._file.seek(HEADER.size)
+            self._file.seek(0, os.SEEK_END) if self._from_end else self._file.seek(len(MAGIC))
         chunk = self._file.read(READ_BLOCK)
         if not chunk:
             return []
-        data = memoryview(self._pending + chunk)
-        end, records = 0, []
-        for stop, record in parse_records(data):
+        data = bytearray(self._pending + chunk)
+        pos, records = 0, []
+        while pos + RECORD.size <= len(data):
+            size, record = parse_record(data, pos)
+            if record is None:  # the rest of a record not written yet (a whole file has no damage)
+                break
             records.append(record)
-            end = stop
-        self._pending = bytes(data[end:])
+            pos += size
+        self._pending = bytes(data[pos:])
         self.count += len(records)
         return records
 
@@ -251,10 +234,6 @@ class Inotify:
 def percentile(values: list[float], q: float) -> float:
     values = sorted(values)
     return values[min(len(values) - 1, int(q * len(values)))] if values else float("nan")
-
-
-def children(pid: int) -> list[int]:
-    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
 def peak_rss_mb(pid: int) -> float:
@@ -431,7 +410,7 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
                                "--name", "bench", "--zenoh-config", str(cfg_path),
                                "--queue", str(args.logger_queue), *(["--no-mcap"] if args.no_mcap else [])],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    jsonl, primary = out / "telemetry.jsonl", out / RAW_NAME
+    primary = out / RAW_NAME
     try:
         with TelemetryPublisher("bench", isolated_config(port, listen=True, connect=False),
                                 expect_loggers=1, wait_timeout=30, name="pub",
@@ -466,17 +445,15 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
         total = sent + burst
         wait_records(primary, total - pub_dropped, 120)
         log_mb = peak_rss_mb(logger.pid)
-        # The deriver's pace is 20-50k msg/s: allow it that long, and more.
-        wait_lines(jsonl, total - pub_dropped, max(120.0, total / 5000))
-        derived_at = time.time()  # the JSONL (and so the CSV and tlog) complete, 0.01 s resolution
-        drv = children(logger.pid)
-        derive_mb = sum(peak_rss_mb(pid) for pid in drv)
-        mcap_mb = sum(peak_rss_mb(pid) for d in drv for pid in children(d))
     finally:
         stop_at = time.monotonic()
         logger.send_signal(signal.SIGINT)
-        stdout, _ = logger.communicate(timeout=600)
+        assert logger.stdout is not None
+        stdout = logger.stdout.read()
+        _, status, usage = os.wait4(logger.pid, 0)  # its peak memory over its life, the exports included
+        logger.returncode = os.waitstatus_to_exitcode(status)
         stop_s = time.monotonic() - stop_at
+    export_mb = usage.ru_maxrss / 1024
     report = json.loads(stdout.strip().splitlines()[-1])
     lost = total - report["total"]  # published, not in the file (drops included)
     pub_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before reading the file
@@ -487,30 +464,31 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
         last = records[-1]
     reader.close()
     assert first is not None and last is not None
-    lost = max(lost, total - reader.count)
+    with open(out / "telemetry.jsonl", "rb") as f:
+        exported = sum(block.count(b"\n") for block in iter(lambda: f.read(1 << 20), b""))
+    lost = max(lost, total - reader.count, total - exported)
     rate = burst / (last[1] - first[2])  # last receive time - first publish time
-    return RunResult(counted["rate"], rate, burst / (derived_at - first[2]), lost, enqueue_us, high_water,
+    return RunResult(counted["rate"], rate, lost, enqueue_us, high_water,
                      percentile(tail.file_lat, 0.5) * 1e3, percentile(tail.file_lat, 0.99) * 1e3,
                      percentile(tail.rx_lat, 0.5) * 1e3, percentile(tail.rx_lat, 0.99) * 1e3,
-                     len(tail.file_lat), counted["p50"] * 1e3, counted["p99"] * 1e3, log_mb, derive_mb, mcap_mb,
-                     pub_mb, pub_dropped + report["dropped"], burst / rate, derived_at - first[2], stop_s)
+                     len(tail.file_lat), counted["p50"] * 1e3, counted["p99"] * 1e3, log_mb, export_mb,
+                     pub_mb, pub_dropped + report["dropped"], burst / rate, stop_s)
 
 
 COLUMNS = [("run", "{:>6}"), ("raw msg/s", "{:>9.0f}"), ("log msg/s", "{:>9.0f}"), ("ratio", "{:>5.2f}"),
-           ("jsonl msg/s", "{:>11.0f}"),
            ("lost", "{:>5d}"), ("put µs", "{:>7.1f}"),
            ("hwm", "{:>7d}"), ("p50 file", "{:>9.2f}"), ("p99 file", "{:>9.2f}"),
            ("p50 rx", "{:>7.2f}"), ("p99 rx", "{:>7.2f}"), ("samples", "{:>8d}"),
            ("raw p50", "{:>7.2f}"), ("raw p99", "{:>7.2f}"),
-           ("log MB", "{:>7.0f}"), ("drv MB", "{:>7.0f}"), ("mcap MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"),
-           ("drop", "{:>6d}"), ("burst s", "{:>7.1f}"), ("jsonl s", "{:>7.1f}"), ("stop s", "{:>6.1f}")]
+           ("log MB", "{:>7.0f}"), ("exp MB", "{:>7.0f}"), ("pub MB", "{:>7.0f}"),
+           ("drop", "{:>6d}"), ("burst s", "{:>7.1f}"), ("stop s", "{:>6.1f}")]
 
 
 def row(label: str, r: RunResult) -> str:
-    values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.derived_rate, r.lost, r.enqueue_us, r.high_water,
+    values = [label, r.raw_rate, r.rate, r.rate / r.raw_rate, r.lost, r.enqueue_us, r.high_water,
               r.p50_file_ms, r.p99_file_ms, r.p50_rx_ms, r.p99_rx_ms, r.latency_samples,
               r.p50_raw_ms, r.p99_raw_ms, r.log_mb,
-              r.derive_mb, r.mcap_mb, r.pub_mb, r.dropped, r.burst_s, r.derived_s, r.stop_s]
+              r.export_mb, r.pub_mb, r.dropped, r.burst_s, r.stop_s]
     return "  ".join(fmt.format(v) for (_, fmt), v in zip(COLUMNS, values, strict=True))
 
 
@@ -549,7 +527,7 @@ def codecs(samples, repeat: int = 3) -> None:
 
 
 def writer_rate(samples, repeat: int = 5) -> None:
-    """The deriver's work alone, in this process: parse a ``telemetry.raw`` of the mix and write the
+    """The exports' work alone, in this process: read a ``telemetry.raw`` of the mix and write the
     JSONL, CSV and tlog files (no Zenoh, no MCAP): what Python costs per sample (CPU time, so that
     other processes on the machine count less)."""
     from mavguide.telemetry.raw import RawAppender
@@ -557,24 +535,23 @@ def writer_rate(samples, repeat: int = 5) -> None:
 
     rates = []
     with tempfile.TemporaryDirectory(prefix="bench-writer-") as tmp:
-        raw = RawAppender(Path(tmp) / RAW_NAME, 0)
+        raw = RawAppender(Path(tmp) / RAW_NAME)
         now = time.time()
         for seq, (key, encoding, payload) in enumerate(samples):
             raw.write(key.encode(), now, now, encoding.encode(), payload, f"raw/{seq}".encode(),
                       b"0123456789abcdef0123456789abcdef", 7)
         raw.close()
-        data = (Path(tmp) / RAW_NAME).read_bytes()
         for k in range(repeat):
-            writer = LogWriter(Path(tmp) / str(k), mcap=False)
+            (Path(tmp) / str(k)).mkdir()
+            writer = LogWriter(Path(tmp) / str(k), {"jsonl", "csv", "tlog"})
             write = writer.write
             t0 = time.process_time()
-            for _, record in parse_records(data, HEADER.size):
+            for _, record in read_records(Path(tmp) / RAW_NAME):
                 write(*record)
-            writer.flush()
-            rates.append(len(samples) / (time.process_time() - t0))
             writer.close()
+            rates.append(len(samples) / (time.process_time() - t0))
     rate = statistics.median(rates)
-    print(f"deriver alone (telemetry.raw -> JSONL, CSV, tlog; no Zenoh, no MCAP): {rate:.0f} msg/s, "
+    print(f"exports alone (telemetry.raw -> JSONL, CSV, tlog; no Zenoh, no MCAP): {rate:.0f} msg/s, "
           f"{1e6 / rate:.1f} µs/msg of CPU (median of {repeat})")
 
 
@@ -629,15 +606,12 @@ def main(argv: list[str] | None = None) -> int:
           f"at the landing's rate p50 / p99 to the file {median.p50_file_ms:.2f} / {median.p99_file_ms:.2f} ms "
           f"(publish -> the logger's receive {median.p50_rx_ms:.2f} / {median.p99_rx_ms:.2f} ms, raw Zenoh "
           f"publish -> a counting subscriber {median.p50_raw_ms:.2f} / {median.p99_raw_ms:.2f} ms); "
-          f"peak RSS receive {median.log_mb:.0f} MB, deriver {median.derive_mb:.0f} MB, "
-          f"MCAP writer {median.mcap_mb:.0f} MB; JSONL complete {median.derived_s:.1f} s after the first publish, "
-          f"the logger stopped {median.stop_s:.1f} s after that (the MCAP writer finishing)")
+          f"peak RSS of the logger {median.log_mb:.0f} MB receiving, {median.export_mb:.0f} MB with the exports; "
+          f"the logger stopped {median.stop_s:.1f} s after the SIGINT (the exports)")
     lossless = all(r.lost == 0 for r in results)
     targets = median.rate >= 100_000 and lossless and median.p99_file_ms <= 2.0
     print(f"logger / raw Zenoh: {median.rate / median.raw_rate:.2f}")
-    print(f"receive: {median.rate:.0f} msg/s into {RAW_NAME}; deriver: {median.derived_rate:.0f} msg/s into the "
-          f"JSONL, CSV and tlog (the burst over its first publish -> last JSONL line, "
-          f"{median.derived_rate / median.rate:.2f} of the receive rate)")
+    print(f"receive: {median.rate:.0f} msg/s into {RAW_NAME}; exports on stop: {median.stop_s:.1f} s")
     print("targets (>= 100000 msg/s, zero loss, p99 <= 2 ms):", "met" if targets else "NOT met")
     # A loss is a defect; a slow figure on a shared machine is a figure, not a failure.
     return 0 if lossless else 1

@@ -118,8 +118,8 @@ def _formats(text: str) -> tuple[str, ...]:
 
 
 def export_main(argv: list[str]) -> int:
-    from mavguide.telemetry.export import ExportOptions, export, lock_folder
-    from mavguide.telemetry.raw import LogFileError
+    from mavguide.telemetry.export import ExportOptions, export
+    from mavguide.telemetry.raw import LogFileError, lock_folder
 
     args = build_export_parser().parse_args(argv)
     if not args.dir.is_dir():

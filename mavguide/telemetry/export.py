@@ -8,7 +8,6 @@ normally; ``mavguide log export DIR`` does it by hand (after a crash, or for oth
 """
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 from dataclasses import dataclass
@@ -18,10 +17,9 @@ from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.raw import RAW_NAME, LogFileError, ReadStats, read_records
 from mavguide.telemetry.writer import LogStats, LogWriter
 
-__all__ = ["FORMATS", "ExportOptions", "export", "LOCK_NAME"]
+__all__ = ["FORMATS", "ExportOptions", "export"]
 
 FORMATS = ("jsonl", "csv", "tlog", "mcap")
-LOCK_NAME = ".mavguide-log.lock"
 WORK_NAME = ".export"
 
 
@@ -34,23 +32,6 @@ class ExportOptions:
     max_files: int = LOG_MAX_FILES
     max_keys: int = LOG_MAX_KEYS
     tlog_clock: str = "wall"
-
-
-def lock_folder(out: Path) -> int:
-    """The folder's lock, held (one logger or export at a time); its descriptor.
-
-    Raises
-    ------
-    LogFileError
-        Another logger or export holds it.
-    """
-    fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        raise LogFileError(f"{out}: another mavguide log is writing there") from None
-    return fd
 
 
 def export(out: Path, options: ExportOptions, count_from: int = 0) -> LogStats:

@@ -26,17 +26,21 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import zenoh
 
 import mavguide.telemetry.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
-from mavguide.telemetry.export import FORMATS, LOCK_NAME, ExportOptions, export, lock_folder
-from mavguide.telemetry.mcap_log import MCAP_NAME
 from mavguide.telemetry.publisher import BARRIER
-from mavguide.telemetry.raw import MAX_HELD_BYTES, NONE, RAW_NAME, LogFileError, RawAppender
-from mavguide.telemetry.writer import JSONL_NAME, LogStats
+from mavguide.telemetry.raw import LOCK_NAME, MAX_HELD_BYTES, NONE, RAW_NAME, LogFileError, RawAppender, lock_folder
+
+if TYPE_CHECKING:
+    from mavguide.telemetry.export import ExportOptions
+    from mavguide.telemetry.writer import LogStats
+
+JSONL_NAME, MCAP_NAME = "telemetry.jsonl", "telemetry.mcap"  # the exports' (the receive loop imports none of them)
 
 __all__ = ["LoggerOptions", "run_logger", "summary", "LogStats", "JSONL_NAME", "LOCK_NAME", "MCAP_NAME",
            "RAW_NAME"]
@@ -96,6 +100,8 @@ class LoggerOptions:
     tlog_clock: str = "wall"
 
     def export_options(self) -> ExportOptions:
+        from mavguide.telemetry.export import FORMATS, ExportOptions
+
         formats = FORMATS if self.mcap else tuple(f for f in FORMATS if f != "mcap")
         return ExportOptions(formats, self.max_open, self.max_files, self.max_keys, self.tlog_clock)
 
@@ -231,6 +237,8 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
             raw.close()
         if failure is not None:
             raise failure
+        from mavguide.telemetry.export import export
+
         stats = export(options.out, options.export_options(), count_from=raw.continued)
     finally:
         os.close(lock)

@@ -24,9 +24,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["RAW_NAME", "RawAppender", "RawRecord", "ReadStats", "read_records", "LogFileError", "NONE"]
+__all__ = ["RAW_NAME", "RawAppender", "RawRecord", "ReadStats", "read_records", "parse_record", "LogFileError", "NONE",
+           "LOCK_NAME", "lock_folder"]
 
 RAW_NAME = "telemetry.raw"
+LOCK_NAME = ".mavguide-log.lock"  # the output folder's lock: one logger or export at a time
 MAGIC = b"MGRAW3\n\0"
 SYNC = b"\xa5MG\x5a"
 RECORD = struct.Struct("<4sIIIIIIIdd")
@@ -60,7 +62,7 @@ def _lengths(n_src: int, n_zid: int) -> tuple[int, int]:
     return (0 if n_src == NONE else n_src), (0 if n_zid == NONE else n_zid)
 
 
-def _parse(buf: bytearray, pos: int) -> tuple[int, RawRecord | None]:
+def parse_record(buf: bytearray, pos: int) -> tuple[int, RawRecord | None]:
     """``(record size, record)`` at ``pos``; ``(0, None)`` if no valid record starts there,
     ``(size, None)`` if one may but ``buf`` holds only part of it."""
     sync, crc, n_pay, n_key, n_enc, n_src, n_zid, eid, rx, ts = RECORD.unpack_from(buf, pos)
@@ -118,7 +120,7 @@ def read_records(path: Path, stats: ReadStats | None = None) -> Iterator[tuple[i
                     stats.damaged += not skipping
                     stats.skipped_bytes += len(buf) - pos
                 return
-            size, record = _parse(buf, pos)
+            size, record = parse_record(buf, pos)
             if record is not None:
                 stats.records += 1
                 yield base + pos, record
@@ -137,6 +139,23 @@ def _resync(buf: bytearray, pos: int, stats: ReadStats) -> int:
         found = max(pos + 1, len(buf) - len(SYNC) + 1)
     stats.skipped_bytes += found - pos
     return found
+
+
+def lock_folder(out: Path) -> int:
+    """The folder's lock, held (one logger or export at a time); its descriptor.
+
+    Raises
+    ------
+    LogFileError
+        Another logger or export holds it.
+    """
+    fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise LogFileError(f"{out}: another mavguide log is writing there") from None
+    return fd
 
 
 class RawAppender:
