@@ -23,7 +23,7 @@ import pytest
 import mavguide.campaign  # noqa: F401  (imported before a clock starts, as above)
 from mavguide.cli import campaign, experiment
 from mavguide.executor import CONNECT_TIMEOUT, ExecutorError, TlsFiles, remote
-from mavguide.telemetry.tls import write_certificates
+from mavguide.telemetry.network.tls import write_certificates
 from plant_sim.harness import child_env, free_port
 
 LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -40], "v0_high": [5, 5, -30]}

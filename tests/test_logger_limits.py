@@ -30,9 +30,9 @@ from test_telemetry import (  # noqa: F401
     wait_lines,
 )
 
-from mavguide.telemetry.config import isolated_config, isolated_config_dict
-from mavguide.telemetry.publisher import TelemetryPublisher
-from mavguide.telemetry.writer import LogWriter
+from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
+from mavguide.telemetry.record.writer import LogWriter
 
 pytestmark = pytest.mark.integration
 

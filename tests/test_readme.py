@@ -40,8 +40,8 @@ def test_the_subscriber_snippet_prints_the_states(tmp_path):
     sub = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, env=child_env(), cwd=ROOT)
     try:
-        from mavguide.telemetry.config import default_config
-        from mavguide.telemetry.publisher import TelemetryPublisher
+        from mavguide.telemetry.network.config import default_config
+        from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
         with TelemetryPublisher("readme1", default_config()) as tm:
             for k in range(40):  # for 4 s: the subscriber's session needs a moment to join

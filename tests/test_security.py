@@ -150,7 +150,7 @@ def test_forged_disarmed_heartbeats_at_the_link_proxy_do_not_take_over_the_relay
 
 def _bridge(udp: int, tcp: int, tmp_path) -> subprocess.Popen:
     """``mavguide bridge`` on ``udpin:127.0.0.1:udp``, its Zenoh session alone on ``tcp``."""
-    from mavguide.telemetry.config import isolated_config_dict
+    from mavguide.telemetry.network.config import isolated_config_dict
 
     cfg = tmp_path / "bridge.json5"
     cfg.write_text(json.dumps(isolated_config_dict(tcp, listen=True, connect=False)))

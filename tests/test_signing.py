@@ -296,7 +296,7 @@ def test_a_signed_bridge_publishes_only_frames_signed_with_its_key(key_file, tmp
     """A forger on the tapped link cannot write into the telemetry (the Zenoh keys the loggers record)."""
     import zenoh
 
-    from mavguide.telemetry.config import isolated_config_dict
+    from mavguide.telemetry.network.config import isolated_config_dict
 
     key = load_key(key_file)
     zport, udp = free_port(), free_udp_port()

@@ -22,9 +22,9 @@ import zenoh
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.mavlink.framing import frame_length
-from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
-from mavguide.telemetry.publisher import TelemetryPublisher
-from mavguide.telemetry.raw import read_records
+from mavguide.telemetry.network.config import default_config_dict, isolated_config, isolated_config_dict
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
+from mavguide.telemetry.record.raw import read_records
 from plant_sim.harness import child_env
 from plant_sim.harness import free_port as harness_free_port
 
@@ -244,8 +244,8 @@ def test_late_logger_gets_everything_after_its_handshake(procs, tmp_path):
 
 PUBLISHER_SCRIPT = """
 import sys, time
-from mavguide.telemetry.config import isolated_config
-from mavguide.telemetry.publisher import TelemetryPublisher
+from mavguide.telemetry.network.config import isolated_config
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
 from pymavlink.dialects.v20 import common as m
 port, name, n = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
 mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -500,7 +500,7 @@ def test_a_plain_tcp_listener_on_the_rendezvous_is_reported(plain_listener, capl
     """Regression: with another program on the rendezvous port nobody met anybody and nothing was ever
     logged, without a word. Now the session says so within RENDEZVOUS_WAIT, and a publisher waiting
     for loggers names the cause."""
-    from mavguide.telemetry.config import RENDEZVOUS_WAIT, default_config, open_session
+    from mavguide.telemetry.network.config import RENDEZVOUS_WAIT, default_config, open_session
 
     port, _ = plain_listener
     endpoint = f"tcp/127.0.0.1:{port}"

@@ -18,8 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavguide.telemetry.decode import MavlinkDecoder
-from mavguide.telemetry.files import CsvAppender, is_whole_frame
+from mavguide.telemetry.live.decode import MavlinkDecoder
+from mavguide.telemetry.record.files import CsvAppender, is_whole_frame
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.mavlink.framing import frame_length
-from mavguide.telemetry import keys
-from mavguide.telemetry.files import CsvAppender, flatten
-from mavguide.telemetry.raw import LogFileError
+from mavguide.telemetry.network import keys
+from mavguide.telemetry.record.files import CsvAppender, flatten
+from mavguide.telemetry.record.raw import LogFileError
 
 pytestmark = pytest.mark.timeout(30)
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -69,7 +69,7 @@ def test_encoded_payloads_take_their_own_size_in_memory():
     orjson wrote it into (20000 states took 80 MB before the copy, 5 MB after)."""
     code = """
 import re
-from mavguide.telemetry import keys
+from mavguide.telemetry.network import keys
 def rss():
     return int(re.search(r"VmRSS:\\s+(\\d+)", open("/proc/self/status").read()).group(1)) / 1024
 state = {"t": 1.0, "pos_ned": [1.0, 2.0, -900.0], "vel_ned": [0.1, 0.2, 30.0], "mode": "OFFBOARD", "seq": 7}
@@ -125,7 +125,7 @@ def test_flatten():
 
 
 def test_raw_file_round_trips_and_a_second_logger_is_refused(tmp_path):
-    from mavguide.telemetry.raw import NONE, RAW_NAME, RawAppender, read_records
+    from mavguide.telemetry.record.raw import NONE, RAW_NAME, RawAppender, read_records
 
     path = tmp_path / RAW_NAME
     frame = _frame(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
@@ -149,20 +149,20 @@ def test_raw_file_round_trips_and_a_second_logger_is_refused(tmp_path):
 
 
 def _recording(path, n: int) -> list:
-    from mavguide.telemetry.raw import NONE, RawAppender
+    from mavguide.telemetry.record.raw import NONE, RawAppender
 
     raw = RawAppender(path)
     for i in range(n):
         raw.write(b"mavguide/r/state", 1000.0 + i, 999.0 + i, b"application/json", b'{"i":%d}' % i, b"pub/%d" % i,
                   b"a1b2", 7 if i % 2 else NONE)
     raw.close()
-    from mavguide.telemetry.raw import read_records
+    from mavguide.telemetry.record.raw import read_records
     return list(read_records(path))
 
 
 def test_a_bad_length_field_costs_only_its_record(tmp_path):
     """One bad length field in the middle: the reader resynchronises on the next record."""
-    from mavguide.telemetry.raw import RECORD, ReadStats, read_records
+    from mavguide.telemetry.record.raw import RECORD, ReadStats, read_records
 
     path = tmp_path / "telemetry.raw"
     records = _recording(path, 6001)
@@ -182,7 +182,7 @@ def test_a_bad_length_field_costs_only_its_record(tmp_path):
 
 
 def test_a_zeroed_block_and_a_flipped_byte_cost_only_the_damaged_records(tmp_path):
-    from mavguide.telemetry.raw import ReadStats, read_records
+    from mavguide.telemetry.record.raw import ReadStats, read_records
 
     path = tmp_path / "telemetry.raw"
     records = _recording(path, 3000)
@@ -201,7 +201,7 @@ def test_a_zeroed_block_and_a_flipped_byte_cost_only_the_damaged_records(tmp_pat
 
 
 def test_a_torn_end_costs_only_the_torn_record_and_a_restart_appends_after_it(tmp_path):
-    from mavguide.telemetry.raw import NONE, RawAppender, read_records
+    from mavguide.telemetry.record.raw import NONE, RawAppender, read_records
 
     path = tmp_path / "telemetry.raw"
     records = _recording(path, 10)

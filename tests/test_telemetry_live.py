@@ -16,8 +16,8 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from mavguide.defaults import DEMO_R0, DEMO_V0
-from mavguide.telemetry.config import isolated_config, isolated_config_dict
-from mavguide.telemetry.publisher import TelemetryPublisher
+from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
 from plant_sim.harness import free_port as harness_free_port
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,27 +4,20 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import signal
 import subprocess
 import sys
-import threading
-import time
 from collections import Counter
 from pathlib import Path
 
 import pytest
 from foxglove import messages as fm
 from mcap.reader import make_reader
-from test_logger_limits import wait_ready
 from test_telemetry import ENV, MAVGUIDE, free_port, jsonl, landing_step, procs, stop, wait_lines  # noqa: F401
 
 from mavguide.defaults import HOME
-from mavguide.telemetry.config import isolated_config, isolated_config_dict
-from mavguide.telemetry.mcap_log import read_messages
-from mavguide.telemetry.publisher import TelemetryPublisher
-from mavguide.telemetry.view import TRAJECTORY_PIECE
+from mavguide.telemetry.live.view import TRAJECTORY_PIECE
+from mavguide.telemetry.record.mcap_log import read_messages
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -174,7 +167,7 @@ def test_mavflighttime_and_mavtogpx_see_the_track(demo_run):
 
 def test_the_shipped_foxglove_layout_names_channels_and_fields_of_a_demo(demo_run):
     """Every message path of the layout is a channel of the demo's MCAP and a field its samples hold."""
-    layout = json.loads((ROOT / "mavguide" / "telemetry" / "foxglove_layout.json").read_text())
+    layout = json.loads((ROOT / "mavguide" / "telemetry" / "live" / "foxglove_layout.json").read_text())
     text = json.dumps(layout)
     topics = {c.topic for _, c, _ in read_messages(demo_run / "telemetry" / "telemetry.mcap")}
     lines = jsonl(demo_run / "telemetry")

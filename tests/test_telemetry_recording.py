@@ -28,10 +28,10 @@ from test_telemetry import (  # noqa: F401 - procs is a fixture
     wait_lines,
 )
 
-from mavguide.telemetry.config import isolated_config, isolated_config_dict
-from mavguide.telemetry.mcap_log import read_messages
-from mavguide.telemetry.publisher import TelemetryPublisher
-from mavguide.telemetry.raw import NONE, RawAppender
+from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
+from mavguide.telemetry.record.mcap_log import read_messages
+from mavguide.telemetry.record.raw import NONE, RawAppender
 
 DATA = Path(__file__).parent / "data" / "recorded_run.tar.gz"
 

@@ -21,7 +21,7 @@ from conftest import MAVGUIDE
 from cryptography import x509
 from guarded import assert_only_the_node, attack
 
-from mavguide.telemetry.tls import CertificateError, write_certificates
+from mavguide.telemetry.network.tls import CertificateError, write_certificates
 from plant_sim.harness import child_env, free_port
 
 TLS = Path(__file__).resolve().parents[1] / "docs" / "zenoh-tls"

@@ -60,10 +60,10 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 
-from mavguide.telemetry import keys  # noqa: E402
-from mavguide.telemetry.config import isolated_config, isolated_config_dict  # noqa: E402
-from mavguide.telemetry.publisher import TelemetryPublisher  # noqa: E402
-from mavguide.telemetry.raw import MAGIC, RAW_NAME, RECORD, parse_record, read_records  # noqa: E402
+from mavguide.telemetry.network import keys  # noqa: E402
+from mavguide.telemetry.network.config import isolated_config, isolated_config_dict  # noqa: E402
+from mavguide.telemetry.publish.publisher import TelemetryPublisher  # noqa: E402
+from mavguide.telemetry.record.raw import MAGIC, RAW_NAME, RECORD, parse_record, read_records  # noqa: E402
 from plant_sim.harness import free_port as harness_free_port  # noqa: E402
 
 MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -521,7 +521,7 @@ def codecs(samples, repeat: int = 3) -> None:
         for d in dicts:
             keys.encode_json(d)
         times.append((time.perf_counter() - t0) / len(dicts) * 1e6)
-    from mavguide.telemetry.decode import CODEC
+    from mavguide.telemetry.live.decode import CODEC
     print(f"  the logger uses: {CODEC}; the publisher's keys.encode_json (orjson, the standard library for "
           f"what orjson refuses): encode {statistics.median(times):5.2f}")
 
@@ -530,8 +530,8 @@ def writer_rate(samples, repeat: int = 5) -> None:
     """The exports' work alone, in this process: read a ``telemetry.raw`` of the mix and write the
     JSONL, CSV and tlog files (no Zenoh, no MCAP): what Python costs per sample (CPU time, so that
     other processes on the machine count less)."""
-    from mavguide.telemetry.raw import RawAppender
-    from mavguide.telemetry.writer import LogWriter
+    from mavguide.telemetry.record.raw import RawAppender
+    from mavguide.telemetry.record.writer import LogWriter
 
     rates = []
     with tempfile.TemporaryDirectory(prefix="bench-writer-") as tmp:

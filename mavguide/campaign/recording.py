@@ -22,8 +22,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mavguide.telemetry.config import isolated_config_dict
-from mavguide.telemetry.logger import LOCK_NAME, RAW_NAME
+from mavguide.telemetry.network.config import isolated_config_dict
+from mavguide.telemetry.record.logger import LOCK_NAME, RAW_NAME
 from plant_sim.harness import child_env, free_port
 
 __all__ = ["Recording"]

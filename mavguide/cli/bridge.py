@@ -47,10 +47,10 @@ def build_parser() -> ArgumentParser:
 def main(argv: list[str]) -> int:
     from mavguide.mavlink.monitor import LinkMonitor
     from mavguide.mavlink.signing import SignatureCheck, SigningPolicy
-    from mavguide.telemetry import keys
-    from mavguide.telemetry.bridge import connect_mavlink, run_bridge
-    from mavguide.telemetry.config import ConfigError, build_config
-    from mavguide.telemetry.publisher import TelemetryPublisher
+    from mavguide.telemetry.network import keys
+    from mavguide.telemetry.network.config import ConfigError, build_config
+    from mavguide.telemetry.publish.bridge import connect_mavlink, run_bridge
+    from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
     args = build_parser().parse_args(argv)
     stop = threading.Event()

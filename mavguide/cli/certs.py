@@ -29,7 +29,7 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
-    from mavguide.telemetry.tls import CertificateError, write_certificates
+    from mavguide.telemetry.network.tls import CertificateError, write_certificates
 
     args = build_parser().parse_args(argv)
     try:

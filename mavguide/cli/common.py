@@ -140,7 +140,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, modes: tuple[str, ...] 
 
 def zenoh_settings(args: argparse.Namespace, mode: str | None = None) -> Any:
     """The ``ZenohSettings`` of arguments parsed with :func:`add_zenoh_arguments`."""
-    from mavguide.telemetry.config import ZenohSettings  # only the commands that use Zenoh load it
+    from mavguide.telemetry.network.config import ZenohSettings  # only the commands that use Zenoh load it
 
     return ZenohSettings(config_file=args.zenoh_config, mode=mode or args.zenoh_mode,
                          connect=list(args.zenoh_connect), listen=list(args.zenoh_listen))

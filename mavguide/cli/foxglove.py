@@ -46,7 +46,7 @@ def build_parser() -> ArgumentParser:
 
 
 def _origin(text: str) -> str:
-    from mavguide.telemetry.origin import normalize_origin
+    from mavguide.telemetry.live.origin import normalize_origin
 
     try:
         return normalize_origin(text)
@@ -55,8 +55,8 @@ def _origin(text: str) -> str:
 
 
 def main(argv: list[str]) -> int:
-    from mavguide.telemetry.config import ConfigError, build_config
-    from mavguide.telemetry.live import LiveOptions, run_live
+    from mavguide.telemetry.live.server import LiveOptions, run_live
+    from mavguide.telemetry.network.config import ConfigError, build_config
 
     args = build_parser().parse_args(argv)
     options = LiveOptions(key=args.key, host=args.host, port=args.port, capacity=args.queue,

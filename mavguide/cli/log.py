@@ -1,6 +1,6 @@
 """``mavguide log``: record Zenoh telemetry, losing nothing that arrives, and export it to files.
 
-The files are described in :mod:`mavguide.telemetry.logger`. At exit the logger
+The files are described in :mod:`mavguide.telemetry.record.logger`. At exit the logger
 prints a JSON summary (counts per key) on stdout.  ``mavguide log export DIR``
 writes the exports of a recording by hand (after a crash, or other formats).
 """
@@ -118,8 +118,8 @@ def _formats(text: str) -> tuple[str, ...]:
 
 
 def export_main(argv: list[str]) -> int:
-    from mavguide.telemetry.export import ExportOptions, export
-    from mavguide.telemetry.raw import LogFileError, lock_folder
+    from mavguide.telemetry.record.export import ExportOptions, export
+    from mavguide.telemetry.record.raw import LogFileError, lock_folder
 
     args = build_export_parser().parse_args(argv)
     if not args.dir.is_dir():
@@ -143,9 +143,9 @@ def export_main(argv: list[str]) -> int:
 def main(argv: list[str]) -> int:
     if argv[:1] == ["export"]:
         return export_main(argv[1:])
-    from mavguide.telemetry.config import ConfigError, build_config
-    from mavguide.telemetry.logger import LoggerOptions, run_logger, summary
-    from mavguide.telemetry.raw import LogFileError
+    from mavguide.telemetry.network.config import ConfigError, build_config
+    from mavguide.telemetry.record.logger import LoggerOptions, run_logger, summary
+    from mavguide.telemetry.record.raw import LogFileError
 
     args = build_parser().parse_args(argv)
     # The engine's warnings (file limit reached, files rebuilt after a crash) as one line each.

@@ -240,8 +240,8 @@ def main(argv: list[str], ready=None) -> int:
 
 def _open_publisher(args):
     """The Zenoh publisher, open, after waiting for the expected loggers."""
-    from mavguide.telemetry.config import build_config
-    from mavguide.telemetry.publisher import TelemetryPublisher
+    from mavguide.telemetry.network.config import build_config
+    from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
     publisher = TelemetryPublisher(args.vehicle, build_config(zenoh_settings(args)),
                                    expect_loggers=args.expect_loggers, wait_timeout=args.logger_timeout)

@@ -25,8 +25,8 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
-    from mavguide.telemetry.config import ConfigError, open_session
-    from mavguide.telemetry.router import DEFAULT_LISTEN, router_config
+    from mavguide.telemetry.network.config import ConfigError, open_session
+    from mavguide.telemetry.network.router import DEFAULT_LISTEN, router_config
 
     args = build_parser().parse_args(argv)
     stop = threading.Event()

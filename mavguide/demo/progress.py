@@ -31,7 +31,7 @@ class ProgressMonitor:
             print(file=sys.stderr)
 
     def _run(self) -> None:
-        from mavguide.telemetry.config import ZenohSettings, build_config, open_session
+        from mavguide.telemetry.network.config import ZenohSettings, build_config, open_session
 
         try:
             file = None if self.zenoh_config is None else str(self.zenoh_config)

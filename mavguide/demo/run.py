@@ -209,7 +209,7 @@ def _zenoh_configs(run: Path) -> dict[str, Path]:
     """Zenoh config files of this run, one per role, no scouting (parallel demos and
     other sessions never meet). The logger and the progress monitor listen; the
     node connects to both (peers do not forward for each other)."""
-    from mavguide.telemetry.config import isolated_config_dict
+    from mavguide.telemetry.network.config import isolated_config_dict
 
     ports = {role: free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
     configs = {role: isolated_config_dict(port, listen=True, connect=False) for role, port in ports.items()}
@@ -255,7 +255,7 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
 
 def _mcap_path(run: Path) -> str | None:
     """The run's MCAP file (every channel, for Foxglove), if the logger wrote one."""
-    from mavguide.telemetry.mcap_log import MCAP_NAME
+    from mavguide.telemetry.record.mcap_log import MCAP_NAME
 
     path = run / "telemetry" / MCAP_NAME
     return str(path) if path.exists() else None

@@ -17,7 +17,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
 
-from mavguide.telemetry.csvrow import NUMBERS, Shape, cell, shaped_row
+from mavguide.telemetry.record.csvrow import NUMBERS, Shape, cell, shaped_row
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""The exported MCAP file (``telemetry.mcap``): the channels of :mod:`~mavguide.telemetry.view`.
+"""The exported MCAP file (``telemetry.mcap``): the channels of :mod:`~mavguide.telemetry.live.view`.
 
 Written with the ``mcap`` package's Writer, chunked and zstd-compressed, indexed
 (seekable in every tool).  Every message carries ``log_time`` (the receive time, or
@@ -22,7 +22,7 @@ from mcap.records import Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from mavguide.telemetry.view import Channel, TelemetryView
+from mavguide.telemetry.live.view import Channel, TelemetryView
 
 __all__ = ["McapLog", "read_messages", "MCAP_NAME", "PROFILE"]
 
@@ -72,15 +72,6 @@ class McapLog:
             os.fsync(self._file.fileno())
         finally:
             self._file.close()
-
-
-def sequence_of(source: str | None) -> int:
-    """The publisher's sequence number from a sample's ``<name>/<seq>`` attachment (0 if none)."""
-    if source:
-        text = source.rpartition("/")[2]
-        if text.isdigit():
-            return int(text) & 0xFFFFFFFF
-    return 0
 
 
 def read_messages(path: Path) -> Iterator[tuple[Schema | None, McapChannel, Message]]:

@@ -1,7 +1,7 @@
 """The recording, ``telemetry.raw``: every sample as received, nothing decoded.
 
 The receive loop of ``mavguide log`` only appends here; the JSONL, CSV, tlog and MCAP
-files are exports of it (:mod:`~mavguide.telemetry.export`).  Layout: ``MAGIC``, then
+files are exports of it (:mod:`~mavguide.telemetry.record.export`).  Layout: ``MAGIC``, then
 records.  A record is ``RECORD`` (the ``SYNC`` marker; the CRC-32 of the record's bytes
 after it; payload, key, encoding, source and zid lengths; the publisher's entity id;
 receive and publish times, NaN for none), then the key, encoding, source, zid and

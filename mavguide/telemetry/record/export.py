@@ -1,7 +1,7 @@
 """Exports of a recording: ``telemetry.jsonl``, a CSV per JSON topic, a tlog per vehicle, ``telemetry.mcap``.
 
-:func:`export` reads ``telemetry.raw`` from its start (:func:`~mavguide.telemetry.raw.read_records`,
-bounded memory) and writes every chosen file anew through :class:`~mavguide.telemetry.writer.LogWriter`:
+:func:`export` reads ``telemetry.raw`` from its start (:func:`~mavguide.telemetry.record.raw.read_records`,
+bounded memory) and writes every chosen file anew through :class:`~mavguide.telemetry.record.writer.LogWriter`:
 into a folder of its own inside the output folder, each file then renamed over the one before.  The
 same recording gives the same files, however often it is exported.  The logger exports when it stops
 normally; ``mavguide log export DIR`` does it by hand (after a crash, or for other formats).
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
-from mavguide.telemetry.raw import RAW_NAME, LogFileError, ReadStats, read_records
-from mavguide.telemetry.writer import LogStats, LogWriter
+from mavguide.telemetry.record.raw import RAW_NAME, LogFileError, ReadStats, read_records
+from mavguide.telemetry.record.writer import LogStats, LogWriter
 
 __all__ = ["FORMATS", "ExportOptions", "export"]
 

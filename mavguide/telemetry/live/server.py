@@ -1,6 +1,6 @@
 """``mavguide foxglove``: the live Zenoh telemetry over the Foxglove WebSocket protocol.
 
-A Zenoh subscriber feeds :class:`~mavguide.telemetry.view.TelemetryView` (the
+A Zenoh subscriber feeds :class:`~mavguide.telemetry.live.view.TelemetryView` (the
 channels of the MCAP file, the same topics and schemas) into the Foxglove SDK's
 WebSocket server (``foxglove.websocket.v1``), so Foxglove (desktop or web)
 connected to ``ws://localhost:8765`` shows the landing as it flies.
@@ -9,7 +9,7 @@ A viewer must never slow the flight: unlike the loggers, the subscriber uses a
 ring channel (when the viewer falls behind, the oldest samples are dropped and
 counted), and it is not announced as a logger (publishers do not wait for it).
 
-Viewers connect through :class:`~mavguide.telemetry.origin.OriginGate`, which refuses
+Viewers connect through :class:`~mavguide.telemetry.live.origin.OriginGate`, which refuses
 a browser page of another site (its ``Origin`` header); the SDK's server behind it
 listens on loopback over TLS that only the gate trusts.
 """
@@ -23,13 +23,12 @@ from dataclasses import dataclass
 import foxglove
 import zenoh
 
-import mavguide.telemetry.keys as keys
-from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
-from mavguide.telemetry.decode import MavlinkDecoder, dumps, loads
-from mavguide.telemetry.mcap_log import sequence_of
-from mavguide.telemetry.origin import OriginGate
-from mavguide.telemetry.tls import loopback_certificate
-from mavguide.telemetry.view import Channel, TelemetryView
+import mavguide.telemetry.network.keys as keys
+from mavguide.telemetry.live.decode import MavlinkDecoder, dumps, loads
+from mavguide.telemetry.live.origin import OriginGate
+from mavguide.telemetry.live.view import Channel, TelemetryView, sequence_of
+from mavguide.telemetry.network.config import ConfigError, open_session, zenoh_error_text
+from mavguide.telemetry.network.tls import loopback_certificate
 
 __all__ = ["LiveOptions", "LiveStats", "run_live"]
 

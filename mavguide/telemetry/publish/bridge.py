@@ -24,7 +24,7 @@ from mavguide.mavlink.dialect import connect
 from mavguide.mavlink.monitor import LinkMonitor
 from mavguide.mavlink.signing import SignatureCheck
 from mavguide.mavlink.udp import LinkError, bind_udp, parse_endpoint, receive_datagrams
-from mavguide.telemetry.publisher import TelemetryPublisher
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
 __all__ = ["Tap", "DatagramTap", "PymavlinkTap", "connect_mavlink", "run_bridge"]
 

@@ -3,7 +3,7 @@
 Files (formats in ``docs/telemetry.md``): ``telemetry.jsonl`` (one line per sample),
 ``<vehicle>.<topic>.csv`` per JSON topic, ``<vehicle>.tlog`` (raw MAVLink frames,
 stamped with the publish time or the vehicle's clock) and ``telemetry.mcap`` (every
-channel, :mod:`~mavguide.telemetry.mcap_log`).  :mod:`~mavguide.telemetry.export`
+channel, :mod:`~mavguide.telemetry.record.mcap_log`).  :mod:`~mavguide.telemetry.record.export`
 writes them fresh from the recording.
 """
 from __future__ import annotations
@@ -15,12 +15,13 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import mavguide.telemetry.keys as keys
+import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.mavlink.framing import is_whole_frame
-from mavguide.telemetry.decode import MavlinkDecoder, dumps, loads
-from mavguide.telemetry.files import AppenderPool
-from mavguide.telemetry.mcap_log import MCAP_NAME, McapLog, sequence_of
+from mavguide.telemetry.live.decode import MavlinkDecoder, dumps, loads
+from mavguide.telemetry.live.view import sequence_of
+from mavguide.telemetry.record.files import AppenderPool
+from mavguide.telemetry.record.mcap_log import MCAP_NAME, McapLog
 
 __all__ = ["LogWriter", "LogStats", "VehicleClock", "JSONL_NAME", "TLOG_CLOCKS", "csv_name"]
 

@@ -1,8 +1,8 @@
 """The Foxglove view of the telemetry: channels, schemas and messages, for any sink.
 
 One :class:`TelemetryView` turns each received sample into messages on channels,
-the same for the MCAP file (:mod:`~mavguide.telemetry.mcap_log`) and the live
-WebSocket server (:mod:`~mavguide.telemetry.live`):
+the same for the MCAP file (:mod:`~mavguide.telemetry.record.mcap_log`) and the live
+WebSocket server (:mod:`~mavguide.telemetry.live.server`):
 
 - every JSON topic ``mavguide/<vehicle>/<topic>``: the payload as received, JSON
   encoding, a JSON Schema (``mavguide.<topic>``) inferred from its first sample;
@@ -28,10 +28,10 @@ from typing import Any
 
 from foxglove import messages as fm
 
-import mavguide.telemetry.keys as keys
+import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import HOME
 
-__all__ = ["TelemetryView", "Channel", "json_schema", "FRAMES_TOPIC", "DERIVED", "geodetic"]
+__all__ = ["TelemetryView", "Channel", "json_schema", "sequence_of", "FRAMES_TOPIC", "DERIVED", "geodetic"]
 
 FRAMES_TOPIC = "mavlink_frames"
 #: Derived topic -> Foxglove schema class.
@@ -54,6 +54,15 @@ class Channel:
     schema_name: str
     schema_encoding: str  # "" when schemaless
     schema_data: bytes
+
+
+def sequence_of(source: str | None) -> int:
+    """The publisher's sequence number from a sample's ``<name>/<seq>`` attachment (0 if none)."""
+    if source:
+        text = source.rpartition("/")[2]
+        if text.isdigit():
+            return int(text) & 0xFFFFFFFF
+    return 0
 
 
 def json_schema(title: str, sample: Any) -> dict:
@@ -151,7 +160,7 @@ class TelemetryView:
             self._emit(channel, log_ns, pub_ns, seq, text)
 
     def _json_channel(self, key: str, name: str, sample: Any) -> Channel:
-        from mavguide.telemetry.decode import dumps
+        from mavguide.telemetry.live.decode import dumps
 
         channel = self._channels[key] = Channel(key, "json", name, "jsonschema", dumps(json_schema(name, sample)))
         return channel

@@ -1,9 +1,9 @@
 """``mavguide log``: record Zenoh telemetry, losing nothing that arrives; export it on stop.
 
 One process.  The receive loop appends each sample, undecoded, to the recording
-``telemetry.raw`` (:mod:`~mavguide.telemetry.raw`) as it arrives; when the logger stops
+``telemetry.raw`` (:mod:`~mavguide.telemetry.record.raw`) as it arrives; when the logger stops
 normally it exports the JSONL, a CSV per JSON topic, a tlog per vehicle and
-``telemetry.mcap`` from it (:mod:`~mavguide.telemetry.export`).  A killed logger loses at
+``telemetry.mcap`` from it (:mod:`~mavguide.telemetry.record.export`).  A killed logger loses at
 most the records it held (at most ``flush_interval`` s of them, or ``MAX_HELD_BYTES``);
 ``mavguide log export`` then writes the exports, and a logger restarted into the folder
 appends to the recording (and says so).
@@ -30,15 +30,23 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-import mavguide.telemetry.keys as keys
+import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
-from mavguide.telemetry.config import ConfigError, open_session, zenoh_error_text
-from mavguide.telemetry.publisher import BARRIER
-from mavguide.telemetry.raw import LOCK_NAME, MAX_HELD_BYTES, NONE, RAW_NAME, LogFileError, RawAppender, lock_folder
+from mavguide.telemetry.network.config import ConfigError, open_session, zenoh_error_text
+from mavguide.telemetry.publish.publisher import BARRIER
+from mavguide.telemetry.record.raw import (
+    LOCK_NAME,
+    MAX_HELD_BYTES,
+    NONE,
+    RAW_NAME,
+    LogFileError,
+    RawAppender,
+    lock_folder,
+)
 
 if TYPE_CHECKING:
-    from mavguide.telemetry.export import ExportOptions
-    from mavguide.telemetry.writer import LogStats
+    from mavguide.telemetry.record.export import ExportOptions
+    from mavguide.telemetry.record.writer import LogStats
 
 JSONL_NAME, MCAP_NAME = "telemetry.jsonl", "telemetry.mcap"  # the exports' (the receive loop imports none of them)
 
@@ -82,7 +90,7 @@ class LoggerOptions:
         Also export ``telemetry.mcap``.
     tlog_clock : str
         ``wall`` or ``vehicle``: the tlog's stamps and the MCAP's log times (see
-        :class:`~mavguide.telemetry.writer.LogWriter`).
+        :class:`~mavguide.telemetry.record.writer.LogWriter`).
     """
 
     key: str = "mavguide/**"
@@ -100,7 +108,7 @@ class LoggerOptions:
     tlog_clock: str = "wall"
 
     def export_options(self) -> ExportOptions:
-        from mavguide.telemetry.export import FORMATS, ExportOptions
+        from mavguide.telemetry.record.export import FORMATS, ExportOptions
 
         formats = FORMATS if self.mcap else tuple(f for f in FORMATS if f != "mcap")
         return ExportOptions(formats, self.max_open, self.max_files, self.max_keys, self.tlog_clock)
@@ -237,7 +245,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
             raw.close()
         if failure is not None:
             raise failure
-        from mavguide.telemetry.export import export
+        from mavguide.telemetry.record.export import export
 
         stats = export(options.out, options.export_options(), count_from=raw.continued)
     finally:

@@ -3,7 +3,7 @@
 :func:`shaped_row` writes a row whose payload has the keys, value types and list lengths of the
 row its :class:`Shape` was taken from, and whose text cells need no quoting or escaping, with one
 ``str.join`` instead of flattening it and calling the csv writer; for any other row it returns
-None and :class:`~mavguide.telemetry.files.CsvAppender` takes the general path.  Both give the
+None and :class:`~mavguide.telemetry.record.files.CsvAppender` takes the general path.  Both give the
 same bytes (``tests/test_telemetry_decode.py``).
 """
 from __future__ import annotations

@@ -9,7 +9,7 @@ default (their rendezvous port) to the router's network.
 from __future__ import annotations
 
 from mavguide.defaults import ZENOH_ROUTER_PORT
-from mavguide.telemetry.config import ZenohSettings, build_config, config_from_dict
+from mavguide.telemetry.network.config import ZenohSettings, build_config, config_from_dict
 
 DEFAULT_LISTEN = f"tcp/0.0.0.0:{ZENOH_ROUTER_PORT}"
 

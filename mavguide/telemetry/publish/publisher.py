@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import zenoh
 
-import mavguide.telemetry.keys as keys
-from mavguide.telemetry.config import open_session, rendezvous_of, rendezvous_problem
+import mavguide.telemetry.network.keys as keys
+from mavguide.telemetry.network.config import open_session, rendezvous_of, rendezvous_problem
 
 log = logging.getLogger(__name__)
 
@@ -82,7 +82,7 @@ class TelemetryPublisher:
     vehicle : str
         Vehicle name, the second key chunk (``mavguide/<vehicle>/...``).
     config : zenoh.Config
-        Session configuration (see :mod:`mavguide.telemetry.config`).
+        Session configuration (see :mod:`mavguide.telemetry.network.config`).
     expect_loggers : int
         On :meth:`open` (or entering the ``with`` block), wait until this many
         loggers are alive before returning, so the first messages are not lost

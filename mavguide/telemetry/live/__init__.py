@@ -1,0 +1,3 @@
+"""The Foxglove view: samples decoded (:mod:`.decode`) and turned into channels (:mod:`.view`), for the
+MCAP export and the live WebSocket server of ``mavguide foxglove`` (:mod:`.server`, behind the Origin
+gate of :mod:`.origin`); ``foxglove_layout.json``, a layout for a landing."""
