@@ -18,8 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavguide.mavlink.framing import is_whole_frame
 from mavguide.telemetry.live.decode import MavlinkDecoder
-from mavguide.telemetry.record.files import CsvAppender, is_whole_frame
+from mavguide.telemetry.record.files import CsvAppender
 
 pytestmark = pytest.mark.timeout(120)
 
