@@ -1,5 +1,5 @@
 """The MCAP file and the complete logs of a demo landing, read back with the ``mcap`` reader
-and pymavlink's log tools; the MCAP of a logger killed with SIGKILL."""
+and pymavlink's log tools."""
 from __future__ import annotations
 
 import json
@@ -52,7 +52,7 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
     assert stats.message_count > len(lines)
     got: dict[str, list] = {}
     kinds: dict[str, tuple] = {}
-    for schema, channel, message in read_messages(mcap_path, complete_only=False):
+    for schema, channel, message in read_messages(mcap_path):
         got.setdefault(channel.topic, []).append(message)
         kinds[channel.topic] = (channel.message_encoding, schema.name if schema else None,
                                 schema.encoding if schema else None)
@@ -66,7 +66,8 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
         assert kinds[key] == ("json", f"mavguide.{topic}", "jsonschema")
         records = [r for r in lines if r["key"] == key]
         assert [json.loads(m.data) for m in got[key]] == [r["payload"] for r in records]
-        assert [m.log_time for m in got[key]] == [ns(r["rx"]) for r in records]
+        # Lockstep: the log time is the vehicle's clock (never going back), the publish time the wall's.
+        assert [m.log_time for m in got[key]] == sorted(m.log_time for m in got[key])
         assert [m.publish_time for m in got[key]] == [ns(r["ts"]) for r in records]
         assert [m.sequence for m in got[key]] == [int(r["src"].rsplit("/", 1)[1]) for r in records]
     # The decoded MAVLink per message name, and every raw frame on its own channel, in order.
@@ -83,14 +84,15 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
                         ("view/fix", "foxglove.LocationFix"), ("view/scene", "foxglove.SceneUpdate")):
         assert kinds[VEHICLE + topic] == ("protobuf", name, "protobuf")
     for topic in ("view/transform", "view/pose", "view/fix"):
-        assert [m.log_time for m in got[VEHICLE + topic]] == [ns(r["rx"]) for r in states]
+        assert [m.log_time for m in got[VEHICLE + topic]] == [m.log_time for m in got[VEHICLE + "state"]]
     # The fix of the last state, on the pad: the plant's home, to the encoding's last bit.
     last = states[-1]
     lat0, lon0, alt0 = HOME
     east, north, up = last["payload"]["pos_enu"]
     vx, vy, vz = last["payload"]["vel_enu"]
     radius = 6378137.0
-    expected = fm.LocationFix(timestamp=fm.Timestamp(ns(last["rx"]) // 10**9, ns(last["rx"]) % 10**9),
+    last_ns = got[VEHICLE + "state"][-1].log_time
+    expected = fm.LocationFix(timestamp=fm.Timestamp(last_ns // 10**9, last_ns % 10**9),
                               frame_id="rocket1", latitude=lat0 + math.degrees(north / radius),
                               longitude=lon0 + math.degrees(east / (radius * math.cos(math.radians(lat0)))),
                               altitude=alt0 + up, velocity=fm.Vector3(x=vx, y=vy, z=vz))
@@ -104,6 +106,22 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
     expected_topics = json_keys | mavlink_keys | {VEHICLE + t for t in ("mavlink_frames", "view/transform",
                                                                           "view/pose", "view/fix", "view/scene")}
     assert set(got) == expected_topics
+
+
+def test_demo_mcap_spans_the_flight_on_the_vehicles_clock(demo_run):
+    """A lockstep flight's MCAP plays at the flight's own pace: its log times span the vehicle's clock
+    (``time_boot_ms`` from first to last frame), while the publish times keep the wall time."""
+    lines = jsonl(demo_run / "telemetry")
+    boot_ms = [r["payload"]["time_boot_ms"] for r in lines
+               if "frame" in r and isinstance(r["payload"], dict) and "time_boot_ms" in r["payload"]]
+    flight_s = (max(boot_ms) - min(boot_ms)) / 1000
+    messages = [m for _, _, m in read_messages(demo_run / "telemetry" / "telemetry.mcap")]
+    span_s = (max(m.log_time for m in messages) - min(m.log_time for m in messages)) / 1e9
+    assert abs(span_s - flight_s) < 0.5, (span_s, flight_s)
+    touchdown_t = json.loads((demo_run / "summary.json").read_text())["touchdown"]["t"]
+    assert touchdown_t - 1 < span_s < touchdown_t + 5
+    wall = {ns(r["rx"] if r["ts"] is None else r["ts"]) for r in lines}
+    assert {m.publish_time for m in messages} <= wall
 
 
 def test_demo_logs_hold_the_flight_to_disarm_and_on_ground(demo_run):
