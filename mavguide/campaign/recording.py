@@ -28,10 +28,13 @@ from plant_sim.harness import child_env, free_port
 
 __all__ = ["Recording"]
 
-#: Seconds the node waits for its logger, and the logger may take to drain and exit.
+#: Seconds the node waits for its logger.
 LOGGER_WAIT = 20.0
+#: Seconds the logger may take to drain, export its files and exit (the exports: a few seconds of CPU
+#: for a landing, much longer on a loaded machine).
+LOGGER_STOP = 300.0
 LOG_DIR = "telemetry"
-#: What the logger writes that is not kept: its lock and the raw file the others are derived from.
+#: What the logger writes that is not kept: its lock and the recording the others are exported from.
 NOT_KEPT = (LOCK_NAME, RAW_NAME)
 
 
@@ -75,7 +78,7 @@ class Recording:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
         try:
-            return self.proc.wait(LOGGER_WAIT)
+            return self.proc.wait(LOGGER_STOP)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()

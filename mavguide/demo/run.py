@@ -44,6 +44,9 @@ from plant_sim.harness import child_env, free_port
 
 PROG = "mavguide demo"
 VEHICLE = VEHICLE_NAME
+#: Seconds the logger may take to drain, export its files and exit (a few seconds of CPU for a landing,
+#: much longer on a loaded machine).
+LOGGER_STOP = 300.0
 
 
 class PartFailed(Exception):
@@ -190,7 +193,7 @@ def fly(settings: DemoSettings) -> dict:
             raise PartFailed(f"plant exited with code {plant_code} (log: {procs.log_path('plant')})")
         if monitor is not None:
             monitor.stop()
-        logger_code = procs.interrupt("logger")
+        logger_code = procs.interrupt("logger", LOGGER_STOP)
         if logger_code not in (0, None):
             raise PartFailed(f"logger exited with code {logger_code} (log: {procs.log_path('logger')})")
     finally:
