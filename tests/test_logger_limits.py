@@ -68,7 +68,7 @@ def test_writer_lru_keeps_order_with_few_open_files(tmp_path):
     assert writer.stats.total == 6000 and writer.stats.gaps == {} and writer.stats.refused == 0
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(300)
 def test_2000_keys_with_64_open_files_under_a_low_fd_limit(tmp_path):
     """A logger limited to 256 descriptors logs 2000 distinct topics (today: EMFILE)."""
     port = free_port()
@@ -93,7 +93,7 @@ def test_2000_keys_with_64_open_files_under_a_low_fd_limit(tmp_path):
         assert wait_lines(out, n_topics * rounds, 60) == n_topics * rounds, \
             (tmp_path / "log.err").read_text()
         logger.send_signal(signal.SIGINT)
-        stdout, _ = logger.communicate(timeout=30)
+        stdout, _ = logger.communicate(timeout=180)  # the exports of 6000 samples in 2000 CSV files
     finally:
         if logger.poll() is None:
             logger.kill()
@@ -174,7 +174,7 @@ def test_publisher_queue_is_bounded_and_drops_show_as_gaps():
     assert len(got) + stats.dropped == n
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(180)
 def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
     port = free_port()
     out = tmp_path / "out"
@@ -194,7 +194,7 @@ def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
 
 # -- drain on stop -----------------------------------------------------------------------------
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(180)
 def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
     """N samples as fast as possible; SIGINT the moment the publisher has closed: all N logged."""
     port = free_port()

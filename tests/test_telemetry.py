@@ -83,8 +83,9 @@ def procs(tmp_path):
         p.kill_all()
 
 
-def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20.0) -> dict | None:
-    """Signal a process, wait for it (no hang at exit), return its final JSON line if any."""
+def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 120.0) -> dict | None:
+    """Signal a process, wait for it (no hang at exit; a logger exports its files first), return its
+    final JSON line if any."""
     proc.send_signal(sig)
     out, _ = proc.communicate(timeout=timeout)
     assert proc.returncode == 0, proc.err_path.read_text()
@@ -114,6 +115,12 @@ def wait_lines(out: Path, n: int, timeout: float) -> int:
                 break
         time.sleep(0.05)
     return count
+
+
+def recorded(out: Path, key: str) -> bool:
+    """True once the logger's recording holds a sample of ``key``."""
+    path = out / "telemetry.raw"
+    return path.exists() and path.stat().st_size >= 8 and any(r[0] == key for _, r in read_records(path))
 
 
 def scan_tlog(data: bytes) -> tuple[int, int]:
@@ -398,14 +405,14 @@ def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path, monkeypat
     try:
         deadline = time.monotonic() + 30
         n = 0
-        while time.monotonic() < deadline and not (out / "rocket1.state.csv").exists():
+        while time.monotonic() < deadline and not recorded(out, "mavguide/rocket1/state"):
             sender.mav.heartbeat_send(9, 0, 1 | 128, 6 << 16, 4, 3)
             for _ in range(10):
                 sender.mav.local_position_ned_send(n * 20, 10.0, 20.0, -30.0, 1.0, 2.0, -3.0)
                 n += 1
                 time.sleep(0.01)
             sender.mav.extended_sys_state_send(0, 2)
-        assert (out / "rocket1.state.csv").exists(), bridge.err_path.read_text()
+        assert recorded(out, "mavguide/rocket1/state"), bridge.err_path.read_text()
         sender.mav.extended_sys_state_send(0, 1)
         time.sleep(0.5)
     finally:
