@@ -343,9 +343,8 @@ def test_tlog_round_trips_through_pymavlink(procs, tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_a_lone_sample_reaches_the_jsonl_while_the_logger_runs(procs, tmp_path):
-    """A sample alone in its batch goes to the raw file at once; the deriver must still be woken for
-    it, or the JSONL would hold it only at the next sample or at the stop."""
+def test_a_lone_sample_reaches_the_recording_while_the_logger_runs(procs, tmp_path):
+    """A sample alone in its batch goes to the recording at once, not at the next sample or the stop."""
     port = free_port()
     out = tmp_path / "out"
     logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
@@ -354,15 +353,14 @@ def test_a_lone_sample_reaches_the_jsonl_while_the_logger_runs(procs, tmp_path):
         for k in range(1, 4):
             tm.state({"t": float(k)})
             assert tm.flush(10)
-            assert wait_lines(out, k, 5) == k, f"sample {k} is not in the JSONL while the logger runs"
+            assert wait_lines(out, k, 5) == k, f"sample {k} is not in the recording while the logger runs"
             time.sleep(0.3)  # the channel goes quiet: the next sample is a batch of one again
     stop(logger)
 
 
 @pytest.mark.timeout(60)
 def test_ctrl_c_to_the_loggers_process_group_stops_it_cleanly(tmp_path):
-    """A terminal's Ctrl-C reaches the logger's children too: they must leave the stop to the logger
-    (before, the deriver and the MCAP writer died of KeyboardInterrupt and the logger exited 1)."""
+    """A terminal's Ctrl-C reaches the logger's whole process group: it stops cleanly, exports included."""
     port = free_port()
     out = tmp_path / "out"
     cfg = tmp_path / "log.json5"
@@ -377,7 +375,7 @@ def test_ctrl_c_to_the_loggers_process_group_stops_it_cleanly(tmp_path):
                 landing_step(tm, i)
         assert wait_lines(out, 300, 20) == 300
         os.killpg(logger.pid, signal.SIGINT)
-        stdout, stderr = logger.communicate(timeout=30)
+        stdout, stderr = logger.communicate(timeout=120)
     finally:
         if logger.poll() is None:
             os.killpg(logger.pid, signal.SIGKILL)

@@ -1,4 +1,4 @@
-"""The deriver's short ways are checked against the general ones they replace.
+"""The exports' short ways are checked against the general ones they replace.
 
 - :class:`MavlinkDecoder` decodes a frame per message id from pymavlink's class of that id:
   every message of the dialect gives exactly what pymavlink's own ``decode(...).to_dict()``
