@@ -23,9 +23,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.launcher import child_env
 from mavguide.launcher import free_port as harness_free_port
-from mavguide.telemetry.config import default_config_dict, isolated_config, isolated_config_dict
-from mavguide.telemetry.files import scan_tlog
-from mavguide.telemetry.publisher import TelemetryPublisher
+from mavguide.mavlink.framing import frame_length
+from mavguide.telemetry.network.config import default_config_dict, isolated_config, isolated_config_dict
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
+from mavguide.telemetry.record.raw import read_records
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = child_env()
@@ -82,8 +83,9 @@ def procs(tmp_path):
         p.kill_all()
 
 
-def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20.0) -> dict | None:
-    """Signal a process, wait for it (no hang at exit), return its final JSON line if any."""
+def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 120.0) -> dict | None:
+    """Signal a process, wait for it (no hang at exit; a logger exports its files first), return its
+    final JSON line if any."""
     proc.send_signal(sig)
     out, _ = proc.communicate(timeout=timeout)
     assert proc.returncode == 0, proc.err_path.read_text()
@@ -102,18 +104,35 @@ def jsonl(out: Path) -> list[dict]:
 
 
 def wait_lines(out: Path, n: int, timeout: float) -> int:
-    """Wait until the jsonl has at least ``n`` lines (written and flushed)."""
-    path = out / "telemetry.jsonl"
+    """Wait until the recording holds at least ``n`` records (written); the records it holds."""
+    path = out / "telemetry.raw"
     deadline = time.monotonic() + timeout
     count = 0
     while time.monotonic() < deadline:
-        if path.exists():
-            with open(path, "rb") as f:
-                count = sum(block.count(b"\n") for block in iter(lambda: f.read(1 << 20), b""))
+        if path.exists() and path.stat().st_size >= 8:
+            count = sum(1 for _ in read_records(path))
             if count >= n:
                 break
         time.sleep(0.05)
     return count
+
+
+def recorded(out: Path, key: str) -> bool:
+    """True once the logger's recording holds a sample of ``key``."""
+    path = out / "telemetry.raw"
+    return path.exists() and path.stat().st_size >= 8 and any(r[0] == key for _, r in read_records(path))
+
+
+def scan_tlog(data: bytes) -> tuple[int, int]:
+    """``(records, end)``: whole records at the start of tlog ``data`` and where they end."""
+    pos = count = 0
+    while pos + 8 < len(data):
+        length = frame_length(data, pos + 8)
+        if length is None or pos + 8 + length > len(data):
+            break
+        pos += 8 + length
+        count += 1
+    return count, pos
 
 
 def seqs(records: list[dict], name: str) -> list[int]:
@@ -232,8 +251,8 @@ def test_late_logger_gets_everything_after_its_handshake(procs, tmp_path):
 
 PUBLISHER_SCRIPT = """
 import sys, time
-from mavguide.telemetry.config import isolated_config
-from mavguide.telemetry.publisher import TelemetryPublisher
+from mavguide.telemetry.network.config import isolated_config
+from mavguide.telemetry.publish.publisher import TelemetryPublisher
 from pymavlink.dialects.v20 import common as m
 port, name, n = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
 mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -289,46 +308,6 @@ def test_publisher_restarted_mid_stream_does_not_corrupt_files(procs, tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_logger_killed_then_restarted_leaves_whole_files(procs, tmp_path):
-    port = free_port()
-    out = tmp_path / "out"
-    log_cfg = isolated_config_dict(port, listen=False, connect=True)
-    first = procs.logger(out, "L", log_cfg)
-    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
-                            expect_loggers=1, wait_timeout=20, name="pub") as tm:
-        for i in range(3000):
-            landing_step(tm, i)
-        wait_lines(out, 3000, 20)
-        first.kill()  # SIGKILL while samples are arriving
-        first.wait(10)
-        # Every complete line a killed logger left parses.
-        text = (out / "telemetry.jsonl").read_bytes()
-        for line in text[: text.rfind(b"\n") + 1].splitlines():
-            json.loads(line)
-        # Give every kind of file a torn end, as a kill can leave.
-        with open(out / "telemetry.jsonl", "ab") as f:
-            f.write(b'{"key":"mavguide/rocket1/st')
-        with open(out / "rocket1.state.csv", "ab") as f:
-            f.write(b"1797000000.0,17970")
-        with open(out / "rocket1.tlog", "ab") as f:
-            f.write(b"\x00" * 8 + b"\xfd\x1c\x00\x00")
-        deadline = time.monotonic() + 10
-        while tm.loggers() and time.monotonic() < deadline:  # the link drop removes its token
-            time.sleep(0.05)
-        second = procs.logger(out, "L", log_cfg)
-        assert tm.wait_for_loggers(1, 20)
-        for i in range(1000):
-            landing_step(tm, i)
-        assert tm.flush(10)
-        assert wait_lines(out, 3000, 20) >= 3000
-        time.sleep(0.5)
-    report = stop(second)
-    assert set(report["repaired"]) == {"telemetry.jsonl", "rocket1.state.csv", "rocket1.tlog"}
-    check_files(out)
-    assert seqs(jsonl(out), "pub")[-3000:] == list(range(9000, 12000))
-
-
-@pytest.mark.timeout(60)
 def test_tlog_round_trips_through_pymavlink(procs, tmp_path):
     from pymavlink import mavutil
     port = free_port()
@@ -364,9 +343,8 @@ def test_tlog_round_trips_through_pymavlink(procs, tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_a_lone_sample_reaches_the_jsonl_while_the_logger_runs(procs, tmp_path):
-    """A sample alone in its batch goes to the raw file at once; the deriver must still be woken for
-    it, or the JSONL would hold it only at the next sample or at the stop."""
+def test_a_lone_sample_reaches_the_recording_while_the_logger_runs(procs, tmp_path):
+    """A sample alone in its batch goes to the recording at once, not at the next sample or the stop."""
     port = free_port()
     out = tmp_path / "out"
     logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
@@ -375,15 +353,14 @@ def test_a_lone_sample_reaches_the_jsonl_while_the_logger_runs(procs, tmp_path):
         for k in range(1, 4):
             tm.state({"t": float(k)})
             assert tm.flush(10)
-            assert wait_lines(out, k, 5) == k, f"sample {k} is not in the JSONL while the logger runs"
+            assert wait_lines(out, k, 5) == k, f"sample {k} is not in the recording while the logger runs"
             time.sleep(0.3)  # the channel goes quiet: the next sample is a batch of one again
     stop(logger)
 
 
 @pytest.mark.timeout(60)
 def test_ctrl_c_to_the_loggers_process_group_stops_it_cleanly(tmp_path):
-    """A terminal's Ctrl-C reaches the logger's children too: they must leave the stop to the logger
-    (before, the deriver and the MCAP writer died of KeyboardInterrupt and the logger exited 1)."""
+    """A terminal's Ctrl-C reaches the logger's whole process group: it stops cleanly, exports included."""
     port = free_port()
     out = tmp_path / "out"
     cfg = tmp_path / "log.json5"
@@ -398,7 +375,7 @@ def test_ctrl_c_to_the_loggers_process_group_stops_it_cleanly(tmp_path):
                 landing_step(tm, i)
         assert wait_lines(out, 300, 20) == 300
         os.killpg(logger.pid, signal.SIGINT)
-        stdout, stderr = logger.communicate(timeout=30)
+        stdout, stderr = logger.communicate(timeout=120)
     finally:
         if logger.poll() is None:
             os.killpg(logger.pid, signal.SIGKILL)
@@ -426,14 +403,14 @@ def test_bridge_publishes_state_events_and_raw_frames(procs, tmp_path, monkeypat
     try:
         deadline = time.monotonic() + 30
         n = 0
-        while time.monotonic() < deadline and not (out / "rocket1.state.csv").exists():
+        while time.monotonic() < deadline and not recorded(out, "mavguide/rocket1/state"):
             sender.mav.heartbeat_send(9, 0, 1 | 128, 6 << 16, 4, 3)
             for _ in range(10):
                 sender.mav.local_position_ned_send(n * 20, 10.0, 20.0, -30.0, 1.0, 2.0, -3.0)
                 n += 1
                 time.sleep(0.01)
             sender.mav.extended_sys_state_send(0, 2)
-        assert (out / "rocket1.state.csv").exists(), bridge.err_path.read_text()
+        assert recorded(out, "mavguide/rocket1/state"), bridge.err_path.read_text()
         sender.mav.extended_sys_state_send(0, 1)
         time.sleep(0.5)
     finally:
@@ -528,7 +505,7 @@ def test_a_plain_tcp_listener_on_the_rendezvous_is_reported(plain_listener, capl
     """Regression: with another program on the rendezvous port nobody met anybody and nothing was ever
     logged, without a word. Now the session says so within RENDEZVOUS_WAIT, and a publisher waiting
     for loggers names the cause."""
-    from mavguide.telemetry.config import RENDEZVOUS_WAIT, default_config, open_session
+    from mavguide.telemetry.network.config import RENDEZVOUS_WAIT, default_config, open_session
 
     port, _ = plain_listener
     endpoint = f"tcp/127.0.0.1:{port}"

@@ -1,4 +1,4 @@
-"""The deriver's short ways are checked against the general ones they replace.
+"""The exports' short ways are checked against the general ones they replace.
 
 - :class:`MavlinkDecoder` decodes a frame per message id from pymavlink's class of that id:
   every message of the dialect gives exactly what pymavlink's own ``decode(...).to_dict()``
@@ -18,8 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavguide.telemetry.decode import MavlinkDecoder
-from mavguide.telemetry.files import CsvAppender, is_whole_frame
+from mavguide.mavlink.framing import is_whole_frame
+from mavguide.telemetry.live.decode import MavlinkDecoder
+from mavguide.telemetry.record.files import CsvAppender
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -1,30 +1,23 @@
 """The MCAP file and the complete logs of a demo landing, read back with the ``mcap`` reader
-and pymavlink's log tools; the MCAP of a logger killed with SIGKILL."""
+and pymavlink's log tools."""
 from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import signal
 import subprocess
 import sys
-import threading
-import time
 from collections import Counter
 from pathlib import Path
 
 import pytest
 from foxglove import messages as fm
 from mcap.reader import make_reader
-from test_logger_limits import wait_ready
 from test_telemetry import ENV, MAVGUIDE, free_port, jsonl, landing_step, procs, stop, wait_lines  # noqa: F401
 
 from mavguide.defaults import HOME
-from mavguide.telemetry.config import isolated_config, isolated_config_dict
-from mavguide.telemetry.mcap_log import read_messages
-from mavguide.telemetry.publisher import TelemetryPublisher
-from mavguide.telemetry.view import TRAJECTORY_PIECE
+from mavguide.telemetry.live.view import TRAJECTORY_PIECE
+from mavguide.telemetry.record.mcap_log import read_messages
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -59,7 +52,7 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
     assert stats.message_count > len(lines)
     got: dict[str, list] = {}
     kinds: dict[str, tuple] = {}
-    for schema, channel, message in read_messages(mcap_path, complete_only=False):
+    for schema, channel, message in read_messages(mcap_path):
         got.setdefault(channel.topic, []).append(message)
         kinds[channel.topic] = (channel.message_encoding, schema.name if schema else None,
                                 schema.encoding if schema else None)
@@ -73,7 +66,8 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
         assert kinds[key] == ("json", f"mavguide.{topic}", "jsonschema")
         records = [r for r in lines if r["key"] == key]
         assert [json.loads(m.data) for m in got[key]] == [r["payload"] for r in records]
-        assert [m.log_time for m in got[key]] == [ns(r["rx"]) for r in records]
+        # Lockstep: the log time is the vehicle's clock (never going back), the publish time the wall's.
+        assert [m.log_time for m in got[key]] == sorted(m.log_time for m in got[key])
         assert [m.publish_time for m in got[key]] == [ns(r["ts"]) for r in records]
         assert [m.sequence for m in got[key]] == [int(r["src"].rsplit("/", 1)[1]) for r in records]
     # The decoded MAVLink per message name, and every raw frame on its own channel, in order.
@@ -90,14 +84,15 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
                         ("view/fix", "foxglove.LocationFix"), ("view/scene", "foxglove.SceneUpdate")):
         assert kinds[VEHICLE + topic] == ("protobuf", name, "protobuf")
     for topic in ("view/transform", "view/pose", "view/fix"):
-        assert [m.log_time for m in got[VEHICLE + topic]] == [ns(r["rx"]) for r in states]
+        assert [m.log_time for m in got[VEHICLE + topic]] == [m.log_time for m in got[VEHICLE + "state"]]
     # The fix of the last state, on the pad: the plant's home, to the encoding's last bit.
     last = states[-1]
     lat0, lon0, alt0 = HOME
     east, north, up = last["payload"]["pos_enu"]
     vx, vy, vz = last["payload"]["vel_enu"]
     radius = 6378137.0
-    expected = fm.LocationFix(timestamp=fm.Timestamp(ns(last["rx"]) // 10**9, ns(last["rx"]) % 10**9),
+    last_ns = got[VEHICLE + "state"][-1].log_time
+    expected = fm.LocationFix(timestamp=fm.Timestamp(last_ns // 10**9, last_ns % 10**9),
                               frame_id="rocket1", latitude=lat0 + math.degrees(north / radius),
                               longitude=lon0 + math.degrees(east / (radius * math.cos(math.radians(lat0)))),
                               altitude=alt0 + up, velocity=fm.Vector3(x=vx, y=vy, z=vz))
@@ -111,6 +106,22 @@ def test_demo_mcap_holds_every_channel_schema_and_message_of_the_jsonl(demo_run)
     expected_topics = json_keys | mavlink_keys | {VEHICLE + t for t in ("mavlink_frames", "view/transform",
                                                                           "view/pose", "view/fix", "view/scene")}
     assert set(got) == expected_topics
+
+
+def test_demo_mcap_spans_the_flight_on_the_vehicles_clock(demo_run):
+    """A lockstep flight's MCAP plays at the flight's own pace: its log times span the vehicle's clock
+    (``time_boot_ms`` from first to last frame), while the publish times keep the wall time."""
+    lines = jsonl(demo_run / "telemetry")
+    boot_ms = [r["payload"]["time_boot_ms"] for r in lines
+               if "frame" in r and isinstance(r["payload"], dict) and "time_boot_ms" in r["payload"]]
+    flight_s = (max(boot_ms) - min(boot_ms)) / 1000
+    messages = [m for _, _, m in read_messages(demo_run / "telemetry" / "telemetry.mcap")]
+    span_s = (max(m.log_time for m in messages) - min(m.log_time for m in messages)) / 1e9
+    assert abs(span_s - flight_s) < 0.5, (span_s, flight_s)
+    touchdown_t = json.loads((demo_run / "summary.json").read_text())["touchdown"]["t"]
+    assert touchdown_t - 1 < span_s < touchdown_t + 5
+    wall = {ns(r["rx"] if r["ts"] is None else r["ts"]) for r in lines}
+    assert {m.publish_time for m in messages} <= wall
 
 
 def test_demo_logs_hold_the_flight_to_disarm_and_on_ground(demo_run):
@@ -172,120 +183,9 @@ def test_mavflighttime_and_mavtogpx_see_the_track(demo_run):
     assert points >= counts["GPS_RAW_INT"] // 2
 
 
-def children(pid: int) -> list[int]:
-    """The logger's MCAP writer process (a child of its deriving process), as a one-element list."""
-    found = []
-    for child in [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]:
-        found += [int(c) for c in Path(f"/proc/{child}/task/{child}/children").read_text().split()]
-    return [c for c in found if b"mcap_follow" in Path(f"/proc/{c}/cmdline").read_bytes()]
-
-
-def stream_until_killed(tm: TelemetryPublisher, out: Path, lines: int, kill, mcap_bytes: int = 0) -> None:
-    """Publish the landing mix until the JSONL has ``lines`` lines (and the MCAP ``mcap_bytes``),
-    then ``kill()``, under load."""
-    running = threading.Event()
-    running.set()
-
-    def stream():
-        i = 0
-        while running.is_set():
-            landing_step(tm, i)
-            i += 1
-
-    streamer = threading.Thread(target=stream)
-    streamer.start()
-    try:
-        wait_lines(out, lines, 40)
-        # The deriver can reach ``lines`` before the niced MCAP writer has written a chunk.
-        deadline = time.monotonic() + 40
-        mcap = out / "telemetry.mcap"
-        while (not mcap.exists() or mcap.stat().st_size < mcap_bytes) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        kill()
-    finally:
-        running.clear()
-        streamer.join()
-
-
-def mcap_counts(path: Path) -> dict[str, int]:
-    """Messages per topic, from the summary of a finished MCAP (the indexed reader)."""
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    return {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
-
-
-@pytest.mark.timeout(90)
-def test_mcap_of_a_logger_killed_with_sigkill_reads_to_its_last_chunk(procs, tmp_path):  # noqa: F811
-    port = free_port()
-    out = tmp_path / "out"
-    cfg = isolated_config_dict(port, listen=False, connect=True)
-    first = procs.logger(out, "L", cfg, "--chunk-interval", "0.2")
-    wait_ready(first)
-    (writer,) = children(first.pid)  # the MCAP writer process
-
-    def kill_both():  # kill -9 of the logger and its MCAP writer, mid-chunk
-        os.kill(writer, signal.SIGKILL)
-        first.kill()
-        first.wait(10)
-
-    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False), expect_loggers=1,
-                            wait_timeout=20, name="pub", when_full="block") as tm:
-        stream_until_killed(tm, out, 20_000, kill_both, mcap_bytes=256 << 10)
-    path = out / "telemetry.mcap"
-    with pytest.raises(Exception):  # noqa: B017 - torn: a reader that insists on a whole file fails
-        list(read_messages(path, complete_only=False))
-    read = list(read_messages(path))  # every whole chunk
-    lines = {(r["key"], r["src"]): r for r in jsonl(out)}
-    states = [m for _, c, m in read if c.topic == VEHICLE + "state"]
-    assert len(states) > 100
-    # Every message read is whole: the JSONL's sample, the same payload and times.
-    checked = 0
-    for _, channel, message in read:
-        if channel.message_encoding == "json":
-            record = lines[(channel.topic, f"pub/{message.sequence}")]
-            assert json.loads(message.data) == record["payload"] and message.log_time == ns(record["rx"])
-            checked += 1
-    assert checked > 200
-    # A restarted logger rewrites the MCAP from the JSONL: whole, indexed, every sample.
-    second = procs.logger(out, "L", cfg)
-    wait_ready(second)
-    report = stop(second)
-    records = jsonl(out)
-    assert report["recovered"]["mcap"] == report["mcap_samples"] == len(records)
-    counts = mcap_counts(path)
-    assert counts[VEHICLE + "state"] == sum(r["key"] == VEHICLE + "state" for r in records)
-    assert counts[VEHICLE + "mavlink_frames"] == sum("frame" in r for r in records)
-
-
-@pytest.mark.timeout(90)
-def test_mcap_writer_finishes_the_file_when_the_logger_is_killed(procs, tmp_path):  # noqa: F811
-    from mavguide.telemetry.rebuild import is_closed_mcap
-
-    port = free_port()
-    out = tmp_path / "out"
-    logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
-    wait_ready(logger)
-    (writer,) = children(logger.pid)
-
-    def kill_logger():
-        logger.kill()
-        logger.wait(10)
-
-    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False), expect_loggers=1,
-                            wait_timeout=20, name="pub", when_full="block") as tm:
-        stream_until_killed(tm, out, 10_000, kill_logger)
-    deadline = time.monotonic() + 60
-    while Path(f"/proc/{writer}").exists() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert is_closed_mcap(out / "telemetry.mcap")  # summary and footer: what the JSONL held at the kill
-    records = jsonl(out)
-    assert mcap_counts(out / "telemetry.mcap")[VEHICLE + "state"] == sum(r["key"] == VEHICLE + "state"
-                                                                         for r in records)
-
-
 def test_the_shipped_foxglove_layout_names_channels_and_fields_of_a_demo(demo_run):
     """Every message path of the layout is a channel of the demo's MCAP and a field its samples hold."""
-    layout = json.loads((ROOT / "mavguide" / "telemetry" / "foxglove_layout.json").read_text())
+    layout = json.loads((ROOT / "mavguide" / "telemetry" / "live" / "foxglove_layout.json").read_text())
     text = json.dumps(layout)
     topics = {c.topic for _, c, _ in read_messages(demo_run / "telemetry" / "telemetry.mcap")}
     lines = jsonl(demo_run / "telemetry")

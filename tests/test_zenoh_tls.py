@@ -22,7 +22,7 @@ from cryptography import x509
 from guarded import assert_only_the_node, attack
 
 from mavguide.launcher import child_env, free_port
-from mavguide.telemetry.tls import CertificateError, write_certificates
+from mavguide.telemetry.network.tls import CertificateError, write_certificates
 
 TLS = Path(__file__).resolve().parents[1] / "docs" / "zenoh-tls"
 

@@ -23,15 +23,18 @@ from pathlib import Path
 
 from mavguide import launcher
 from mavguide.launcher import free_port, mavguide_command
-from mavguide.telemetry.config import isolated_config_dict
-from mavguide.telemetry.logger import LOCK_NAME, RAW_NAME
+from mavguide.telemetry.network.config import isolated_config_dict
+from mavguide.telemetry.record.logger import LOCK_NAME, RAW_NAME
 
 __all__ = ["Recording"]
 
-#: Seconds the node waits for its logger, and the logger may take to drain and exit.
+#: Seconds the node waits for its logger.
 LOGGER_WAIT = 20.0
+#: Seconds the logger may take to drain, export its files and exit (the exports: a few seconds of CPU
+#: for a landing, much longer on a loaded machine).
+LOGGER_STOP = 300.0
 LOG_DIR = "telemetry"
-#: What the logger writes that is not kept: its lock and the raw file the others are derived from.
+#: What the logger writes that is not kept: its lock and the recording the others are exported from.
 NOT_KEPT = (LOCK_NAME, RAW_NAME)
 
 
@@ -71,7 +74,7 @@ class Recording:
         """Stop the logger (it drains what is in flight first); its exit code, None if it had to be killed."""
         if self.proc is None:
             return None
-        return self.proc.returncode if launcher.stop(self.proc, signum=signal.SIGINT, timeout=LOGGER_WAIT) else None
+        return self.proc.returncode if launcher.stop(self.proc, signum=signal.SIGINT, timeout=LOGGER_STOP) else None
 
     def files(self) -> dict[str, bytes]:
         """The log's files by their path in its folder, and the logger's own messages."""

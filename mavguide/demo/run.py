@@ -43,6 +43,9 @@ from mavguide.demo.progress import ProgressMonitor
 
 PROG = "mavguide demo"
 VEHICLE = VEHICLE_NAME
+#: Seconds the logger may take to drain, export its files and exit (a few seconds of CPU for a landing,
+#: much longer on a loaded machine).
+LOGGER_STOP = 300.0
 
 
 class PartFailed(Exception):
@@ -168,7 +171,7 @@ def fly(settings: DemoSettings) -> dict:
             raise PartFailed(f"plant exited with code {plant_code} (log: {procs.log_path('plant')})")
         if monitor is not None:
             monitor.stop()
-        logger_code = procs.interrupt("logger")
+        logger_code = procs.interrupt("logger", LOGGER_STOP)
         if logger_code not in (0, None):
             raise PartFailed(f"logger exited with code {logger_code} (log: {procs.log_path('logger')})")
     finally:
@@ -187,7 +190,7 @@ def _zenoh_configs(run: Path) -> dict[str, Path]:
     """Zenoh config files of this run, one per role, no scouting (parallel demos and
     other sessions never meet). The logger and the progress monitor listen; the
     node connects to both (peers do not forward for each other)."""
-    from mavguide.telemetry.config import isolated_config_dict
+    from mavguide.telemetry.network.config import isolated_config_dict
 
     ports = {role: launcher.free_port(socket.SOCK_STREAM) for role in ("logger", "monitor")}
     configs = {role: isolated_config_dict(port, listen=True, connect=False) for role, port in ports.items()}
@@ -233,7 +236,7 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
 
 def _mcap_path(run: Path) -> str | None:
     """The run's MCAP file (every channel, for Foxglove), if the logger wrote one."""
-    from mavguide.telemetry.mcap_log import MCAP_NAME
+    from mavguide.telemetry.record.mcap_log import MCAP_NAME
 
     path = run / "telemetry" / MCAP_NAME
     return str(path) if path.exists() else None
