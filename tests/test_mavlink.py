@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavguide.mavlink import LinkMonitor, dialect, mode_name, px4_modes, vocabulary
-from mavguide.mavlink.px4_modes import AutoSubMode, MainMode
+from mavguide.mavlink import dialect, px4_modes, vocabulary
+from mavguide.mavlink.monitor import LinkMonitor
+from mavguide.mavlink.px4_modes import AutoSubMode, MainMode, mode_name
 
 pytestmark = pytest.mark.timeout(30)
 REPO = Path(__file__).resolve().parent.parent

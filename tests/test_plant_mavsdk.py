@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from mavguide.guidance import ClosedLoopGuidance, GuidanceSettings
+from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings
 from mavguide.model.frames import control_to_setpoint_ned, ned_to_enu
 from mavguide.model.physics import Environment
 from plant_sim.harness import PlantProcess

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.generator import mavparse
 
 from mavguide.cli.plant import parse_config
-from mavguide.mavlink import ProtocolVersionMessage
+from mavguide.mavlink.protocol_version import ProtocolVersionMessage
 from plant_sim.harness import REPO_ROOT, PlantClient, PlantProcess, child_env, free_udp_port
 from plant_sim.identity import PX4_SENSORS
 

@@ -187,13 +187,12 @@ def serve(argv: list[str]) -> int:
 
 def _compiled() -> int:
     """Kernels this process compiled rather than loaded from numba's cache (the project's dispatchers)."""
-    from numba.core.dispatcher import Dispatcher
+    from mavguide.model.jit import Kernel
 
     count = 0
     for module in list(sys.modules.values()):
         if getattr(module, "__name__", "").startswith(("mavguide", "plant_sim")):
-            count += sum(sum(value.stats.cache_misses.values()) for value in vars(module).values()
-                         if isinstance(value, Dispatcher))
+            count += sum(value.compiled() for value in vars(module).values() if isinstance(value, Kernel))
     return count
 
 

@@ -1,4 +1,4 @@
 """``mavguide demo``: one full SITL landing on loopback (processes, progress, plots)."""
-from mavguide.demo.run import DemoSettings, PartFailed, fly
 
-__all__ = ["DemoSettings", "PartFailed", "fly"]
+#: The modules (import them: this package imports none of them).
+__all__ = ["plots", "progress", "run"]

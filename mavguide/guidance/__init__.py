@@ -1,7 +1,4 @@
 """Guidance: the closed forms, Algorithm 1, the closed-loop law and the terminal descent."""
-from mavguide.guidance.algorithm1 import Plan, PlanOptions, plan_landing, warm_up
-from mavguide.guidance.closed_loop import ClosedLoopGuidance, GuidanceSettings, fly
-from mavguide.guidance.terminal import TerminalDescent
 
-__all__ = ["ClosedLoopGuidance", "GuidanceSettings", "Plan", "PlanOptions", "TerminalDescent", "fly",
-           "plan_landing", "warm_up"]
+#: The modules (import them: this package imports none of them).
+__all__ = ["algorithm1", "batch", "bounded", "closed_loop", "engine", "estimator", "linear", "terminal"]

@@ -8,15 +8,12 @@ positive root of the quartic of :func:`mavguide.guidance.linear.autonomous_quart
 """
 from __future__ import annotations
 
-import time
-
-import numba
 import numpy as np
 
 from mavguide.guidance import _chebyshev as _cheb
 from mavguide.guidance import _kernels as _k
 from mavguide.guidance import _pieces
-from mavguide.model.jit import jit
+from mavguide.model.jit import jit, perf_counter
 from mavguide.model.perturbation import perturbation
 
 # Status codes of the first step, beyond the kernel's (mapped to messages by algorithm1).
@@ -245,13 +242,6 @@ def plan_warm(bc, t0, options, gusts, phys, tables, warm_forcing, warm_t0, warm_
 
 
 @jit
-def _clock():
-    with numba.objmode(now="float64"):
-        now = time.perf_counter()
-    return now
-
-
-@jit
 def plan_many(bcs, t0s, options, gust_t, gust_t_start, gust_w, gust_w_start, phys, tables):
     """:func:`plan_cold` for each case ``k``, in one call.
 
@@ -267,10 +257,10 @@ def plan_many(bcs, t0s, options, gust_t, gust_t_start, gust_w, gust_w_start, phy
     iterations = np.empty(K, dtype=np.int64)
     elapsed = np.empty(K)
     for k in range(K):
-        begin = _clock()
+        begin = perf_counter()
         gusts = (gust_t[gust_t_start[k]:gust_t_start[k + 1]], gust_w[gust_w_start[k]:gust_w_start[k + 1]])
         code, T_k, a_k, history, _ = plan_cold(bcs[k], t0s[k], options, gusts, phys[k], tables)
         status[k], T[k], iterations[k] = code, T_k, history.shape[1]
         a[k] = a_k
-        elapsed[k] = _clock() - begin
+        elapsed[k] = perf_counter() - begin
     return status, T, a, iterations, elapsed

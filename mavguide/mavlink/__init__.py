@@ -10,20 +10,9 @@
 - :mod:`~mavguide.mavlink.protocol_version`: PROTOCOL_VERSION (300), which pymavlink's ``common``
   lacks; importing this package registers it with the dialect.
 """
-from mavguide.mavlink import px4_modes, vocabulary
-from mavguide.mavlink.datagram import DatagramParser
-from mavguide.mavlink.dialect import NAME as DIALECT_NAME
-from mavguide.mavlink.dialect import connect, mavlink
-from mavguide.mavlink.monitor import LANDED_STATES, LinkMonitor
-from mavguide.mavlink.protocol_version import ProtocolVersionMessage, register
-from mavguide.mavlink.px4_modes import AutoSubMode, MainMode, mode_name
-from mavguide.mavlink.vocabulary import FORCE_SET, FRAME_LOCAL_NED, TYPE_MASK_ACCEL, is_autopilot_heartbeat
+from mavguide.mavlink.protocol_version import register
 
-__all__ = [
-    "DIALECT_NAME", "mavlink", "connect",
-    "px4_modes", "MainMode", "AutoSubMode", "mode_name",
-    "vocabulary", "TYPE_MASK_ACCEL", "FORCE_SET", "FRAME_LOCAL_NED", "is_autopilot_heartbeat",
-    "LinkMonitor", "LANDED_STATES", "DatagramParser", "ProtocolVersionMessage",
-]
+#: The modules (import them: this package imports only protocol_version, to register its message).
+__all__ = ["datagram", "dialect", "monitor", "protocol_version", "px4_modes", "signing", "udp", "vocabulary"]
 
 register()

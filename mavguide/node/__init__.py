@@ -5,8 +5,8 @@ known of the vehicle), :mod:`~mavguide.node.handshake` (finding it, entering off
 :mod:`~mavguide.node.flight` (the flight loop), :mod:`~mavguide.node.verdict` (the
 landing's verdict), :mod:`~mavguide.node.node` (the process that ties them).
 """
-from mavguide.node.config import EXIT_CODES, LandingBounds, NodeConfig, NodeError
-from mavguide.node.node import GuidanceNode
-from mavguide.node.run import run_node
 
-__all__ = ["EXIT_CODES", "GuidanceNode", "LandingBounds", "NodeConfig", "NodeError", "run_node"]
+#: The modules (import them: this package imports none of them).
+__all__ = [
+    "config", "flight", "handshake", "link", "node", "px4_rules", "run", "standard", "timesync", "verdict", "view"
+]

@@ -1,4 +1,4 @@
 """The reference solver: the full nonlinear free-final-time TPBVP by collocation (solve_bvp)."""
-from mavguide.reference.bvp import ReferenceSolution, solve_reference, solve_reference_split
 
-__all__ = ["ReferenceSolution", "solve_reference", "solve_reference_split"]
+#: The modules (import them: this package imports none of them).
+__all__ = ["bvp"]

@@ -13,9 +13,9 @@ See ``docs/telemetry.md`` for the key layout, the schemas and deployment.
 - :mod:`~mavguide.telemetry.bridge`: the engine of ``mavguide bridge``;
 - :mod:`~mavguide.telemetry.router`: the configuration of ``mavguide router``.
 """
-from mavguide.telemetry.config import ConfigError, ZenohSettings, build_config, default_config
-from mavguide.telemetry.logger import LoggerOptions, run_logger
-from mavguide.telemetry.publisher import TelemetryPublisher
 
-__all__ = ["ConfigError", "ZenohSettings", "build_config", "default_config", "LoggerOptions", "run_logger",
-           "TelemetryPublisher"]
+#: The modules (import them: this package imports none of them).
+__all__ = [
+    "bridge", "config", "csvrow", "decode", "derive", "files", "keys", "live", "logger", "mcap_follow",
+    "mcap_log", "origin", "publisher", "raw", "rebuild", "recovery", "router", "tls", "view", "writer"
+]

@@ -11,7 +11,6 @@ from collections.abc import Callable
 from itertools import pairwise
 
 import numpy as np
-from scipy.integrate import DOP853
 
 from mavguide.model.perturbation import perturbation
 from mavguide.truth import _rk4
@@ -29,6 +28,8 @@ class _NonFinite(ArithmeticError):
 def run(env, law: ThrustLaw, t0: float, r0: np.ndarray, v0: np.ndarray, t_end: float, limit: float,
         ground: bool, rtol: float = RTOL, atol: float = ATOL):
     """Integrate ``[t0, t_end]``: ``(status, t, r, v, clipped, message)`` (status codes of :mod:`._rk4`)."""
+    from scipy.integrate import DOP853  # here: scipy stays off the path of the rk4 method (the plant's)
+
     cuts = [t0, *env.gusts.switches_between(t0, t_end).tolist(), t_end]
     y = np.concatenate([r0, v0])
     clipped = [False]
