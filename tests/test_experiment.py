@@ -15,18 +15,12 @@ import numpy as np
 import pytest
 
 from mavguide.cli import experiment
-from mavguide.experiment import (
-    MAX_M,
-    MAX_RUNS,
-    MAX_WORKERS,
-    CsvTable,
-    ExperimentResult,
-    Progress,
-    Settings,
-    draw_case,
-    run_experiment,
-)
+from mavguide.executor.progress import Progress
+from mavguide.experiment.cases import draw_case
 from mavguide.experiment.report import _ranges
+from mavguide.experiment.run import ExperimentResult, run_experiment
+from mavguide.experiment.settings import MAX_M, MAX_RUNS, MAX_WORKERS, Settings
+from mavguide.experiment.tables import CsvTable
 from plant_sim.harness import child_env
 
 ROOT = Path(__file__).resolve().parents[1]

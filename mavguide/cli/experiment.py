@@ -12,8 +12,6 @@ from pathlib import Path
 
 from mavguide.cli.cluster import add_scheduler_arguments, check_scheduler_arguments
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, seed_type
-from mavguide.executor import ExecutorError, clock
-from mavguide.experiment.run import run_experiment
 from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, Settings
 from mavguide.experiment.tables import FolderError
 from mavguide.model.gusts import SCENARIOS
@@ -121,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     scheduler = check_scheduler_arguments(parser, args)
     settings = resolve_settings(args)
+    from mavguide.executor import ExecutorError, clock  # Dask and the solvers: not for --help
+    from mavguide.experiment.run import run_experiment
+
     try:
         result = run_experiment(settings, args.out, args.workers, scheduler=scheduler, command=argv, log=_log)
     except (FolderError, ExecutorError) as exc:

@@ -22,7 +22,6 @@ from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
 from mavguide.guidance.algorithm1 import INTEGRATION_METHODS, PlanOptions, plan_landing
 from mavguide.model.gusts import SCENARIOS, generate_gusts
 from mavguide.model.physics import Environment
-from mavguide.reference.bvp import solve_reference, solve_reference_split
 from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
 
 PROG = "mavguide plan"
@@ -125,6 +124,8 @@ def _solve_alg1(args, env, r0, v0, rf, vf) -> dict:
 
 
 def _solve_bvp(args, env, r0, v0, rf, vf) -> dict:
+    from mavguide.reference.bvp import solve_reference, solve_reference_split  # scipy: only for these solvers
+
     solve = solve_reference_split if args.solver == "bvp-split" else solve_reference
     sols = [solve(r0, v0, rf, vf, env) for _ in range(args.repeat)]
     sol = sols[-1]

@@ -11,29 +11,6 @@ Modules, each importing only those above it:
 
 The command line is :mod:`mavguide.cli.experiment`.
 """
-from mavguide.experiment.cases import BatchTask, Case, CaseTask, SweepTask, build_tasks, draw_case
-from mavguide.experiment.pool import Progress
-from mavguide.experiment.run import ExperimentResult, run_experiment
-from mavguide.experiment.settings import (
-    ALG1_VARIANTS,
-    FULL,
-    MAX_M,
-    MAX_N,
-    MAX_RUNS,
-    MAX_WORKERS,
-    QUICK,
-    SOLVER_LABELS,
-    SOLVERS,
-    USABLE,
-    Preset,
-    Settings,
-    alg1_options,
-)
-from mavguide.experiment.tables import CsvTable, FolderError
 
-__all__ = [
-    "ALG1_VARIANTS", "FULL", "MAX_M", "MAX_N", "MAX_RUNS", "MAX_WORKERS", "QUICK", "SOLVERS",
-    "SOLVER_LABELS", "USABLE", "BatchTask", "Case", "CaseTask", "CsvTable", "ExperimentResult", "FolderError",
-    "Preset", "Progress", "Settings", "SweepTask", "alg1_options", "build_tasks", "draw_case",
-    "run_experiment",
-]
+#: The modules (import them: this package imports none of them).
+__all__ = ["cases", "plots", "pool", "report", "run", "settings", "tables"]
