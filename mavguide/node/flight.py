@@ -110,9 +110,10 @@ def _wait_for_report(node: GuidanceNode) -> None:
 def _wait_for_rest(node: GuidanceNode) -> None:
     """Until the vehicle is disarmed on the ground, answer its states with a setpoint that leaves
     the guidance alone (a lockstep vehicle steps on to its auto-disarm), so its last messages
-    (disarmed heartbeat, ON_GROUND, the touchdown text) reach the telemetry."""
+    (disarmed heartbeat, ON_GROUND, the touchdown text) reach the telemetry. A vehicle not heard
+    for the blind timeout has gone (it is heard every step while it is there): no wait for it."""
     deadline = time.monotonic() + END_WAIT
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and node.silent_for() <= node.cfg.blind_timeout:
         if not node.view.armed and node.view.on_ground:
             deadline = min(deadline, time.monotonic() + END_LINGER)
         for rx in node.link.receive(0.05):

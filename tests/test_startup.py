@@ -1,0 +1,68 @@
+"""Start and end of the processes: what ``--help`` imports, and the node's end when the vehicle has gone.
+
+Benchmarks time them (``tools/bench_sitl.py``); these tests hold the structure that makes them fast:
+no command's ``--help`` imports numba or scipy (each costs more than half a second), and a node
+whose vehicle vanished after touchdown does not wait for its disarm.
+"""
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mavguide.cli.main import SUBCOMMANDS
+from plant_sim.harness import PlantProcess, child_env
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("numba", "scipy", "distributed", "matplotlib")
+#: What the flight's own commands must not load for ``--help`` either (their flight needs none of it then).
+FLIGHT_HEAVY = (*HEAVY, "zenoh")
+
+PROBE = """
+import sys
+from mavguide.cli.main import main
+try:
+    main([{command!r}, "--help"])
+except SystemExit:
+    pass
+print("LOADED", " ".join(sorted(name for name in {heavy!r} if name in sys.modules)))
+"""
+
+
+@pytest.mark.parametrize("command", sorted(SUBCOMMANDS))
+def test_help_imports_neither_numba_nor_scipy(command):
+    heavy = FLIGHT_HEAVY if command in ("node", "plant-sim", "demo", "link-proxy") else HEAVY
+    out = subprocess.run([sys.executable, "-c", PROBE.format(command=command, heavy=heavy)], capture_output=True,
+                         text=True, timeout=60, env=child_env(), cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "usage:" in out.stdout
+    loaded = out.stdout.strip().splitlines()[-1].removeprefix("LOADED").split()
+    assert loaded == [], f"mavguide {command} --help imports {loaded}"
+
+
+def test_node_ends_at_once_when_the_vehicle_is_gone_after_touchdown():
+    """The vehicle (no auto-disarm) vanishes after its touchdown report: the node judges the landing
+    and exits at its blind timeout, not after the wait for a disarm that will not come."""
+    plant_args = ["--lockstep", "--disarm-land", "0", "--r0", "0", "0", "9000", "--v0", "0", "0", "-400"]
+    with PlantProcess(plant_args) as plant:
+        node = subprocess.Popen([sys.executable, "-m", "mavguide", "node", "--mavlink",
+                                 f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env(), cwd=ROOT)
+        try:
+            deadline = time.monotonic() + 240
+            while not plant.stdout().strip() and node.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(0.2)  # the touchdown report reaches the node
+            plant.proc.kill()
+            gone = time.monotonic()
+            out, err = node.communicate(timeout=30)
+            waited = time.monotonic() - gone
+        finally:
+            if node.poll() is None:
+                node.kill()
+                node.wait()
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert node.returncode == 0 and summary["landed"] and summary["eps_source"] == "vehicle", err[-2000:]
+    assert waited < 1.5, f"the node waited {waited:.2f} s for a vehicle that had gone (END_WAIT is 3 s)"
