@@ -48,7 +48,7 @@ def fly_once(r0, v0, wind: str, seed: int, workdir: Path, telemetry: bool, timeo
     if flight.node_code != 0:
         print(f"    node exited {flight.node_code}: {flight.node_stderr.strip()[-200:]}", flush=True)
     return {"touchdown": flight.touchdown, "summary": flight.summary, "wall": flight.wall_s,
-            "gusts": GustProfile.from_dict(flight.wind), "code": flight.node_code}
+            "gusts": GustProfile.from_dict(flight.wind), "code": flight.node_code, "timings": flight.timings}
 
 
 def main(argv=None) -> int:
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     parser.add_argument("--node-arg", action="append", default=[], metavar="ARG",
                         help="extra argument for the node, e.g. --node-arg=--observer-gain=0.1 (repeatable)")
     args = parser.parse_args(argv)
-    rows, failures = [], []
+    rows, failures, splits = [], [], []
     profile = PRESETS.get(args.profile) or profile_from_dict(json.loads(Path(args.profile).read_text()))
     true_vehicle = profile.true_vehicle(FALCON9)  # the oracle knows the vehicle's errors too
     print(f"{'run':>3} {'eps_r m':>10} {'eps_v m/s':>10} {'T s':>7} {'energy/oracle-1':>16} "
@@ -92,6 +92,7 @@ def main(argv=None) -> int:
                    sm["plans"], sm["plan_compute_median_s"], sm["plan_compute_max_s"], out["wall"], sm["wall_flight_s"],
                    td.get("saturated_steps", 0), sm.get("bounded_plans", 0), sm.get("infeasible_plans", 0))
             rows.append(row)
+            splits.append(split(out["timings"], td["t"], sm["setpoints_sent"], out["wall"]))
             print(f"{k:>3} {row[0]:>10.3e} {row[1]:>10.3e} {row[2]:>7.2f} {row[3]:>+16.2e} {row[4]:>6d} "
                   f"{row[5] * 1e3:>7.2f}/{row[6] * 1e3:<8.2f} {row[7]:>7.2f} {row[8]:>9.2f} {row[9]:>5d} "
                   f"{out['code']:>4d}", flush=True)
@@ -124,7 +125,35 @@ def main(argv=None) -> int:
           f"(flight alone {statistics.median(a[:, 8]):.2f} s); "
           f"scaled to a 45 s landing: median {statistics.median(per_45):.2f} s, max {per_45.max():.2f} s "
           "(target < 5 s)")
+    print_split(splits)
     return 1 if failures else 0
+
+
+def split(timings: dict, sim_t: float, steps: int, wall: float) -> dict:
+    """Where one landing's wall time went (s), per step (ms), and its ratio to real time."""
+    flight = timings.get("flight_s", float("nan"))
+    return {"start": timings.get("start_s", float("nan")), "handshake": timings.get("handshake_s", float("nan")),
+            "flight": flight, "exit": timings.get("exit_s", float("nan")), "plant stop": timings.get("stop_s"),
+            "flight ms/step": 1e3 * flight / steps,
+            "node cpu ms/step": 1e3 * timings.get("node_cpu_s", float("nan")) / steps,
+            "plant cpu ms/step": 1e3 * timings.get("plant_cpu_s", float("nan")) / steps,
+            "x real time (flight)": sim_t / flight, "x real time (wall)": sim_t / wall, "wall": wall}
+
+
+def print_split(splits: list[dict]) -> None:
+    """The median split of the landings' wall time: start (node process start to its link bound:
+    interpreter and imports), handshake (to offboard, kernels loaded), flight (to the verdict),
+    exit (the process's end); the CPU per step of each process (start included) and the ratio to real time."""
+    if not splits:
+        return
+    med = {key: statistics.median(s[key] for s in splits) for key in splits[0]}
+    print(f"wall split (median): start {med['start']:.3f} s + handshake {med['handshake']:.3f} s + flight "
+          f"{med['flight']:.3f} s + exit {med['exit']:.3f} s = node {med['wall']:.3f} s; plant stop after it "
+          f"{med['plant stop']:.3f} s")
+    print(f"per step (median): flight {med['flight ms/step']:.3f} ms wall; cpu (whole process) node "
+          f"{med['node cpu ms/step']:.3f} ms, plant {med['plant cpu ms/step']:.3f} ms")
+    print(f"ratio to real time (median): {med['x real time (flight)']:.1f}x in flight, "
+          f"{med['x real time (wall)']:.1f}x start to end")
 
 
 if __name__ == "__main__":

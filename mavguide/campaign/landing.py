@@ -11,6 +11,7 @@ warm between landings. Shared by ``mavguide campaign`` and ``tools/bench_sitl.py
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import sys
 import time
@@ -112,7 +113,7 @@ def fly_fresh(spec: Landing, timeout: float) -> Flight:
         plant = subprocess.Popen([*mavguide, "plant-sim", *spec.plant_argv], stdout=plant_out, stderr=plant_err,
                                  env=env)
         try:
-            start = time.monotonic()
+            start, cpu = time.monotonic(), _children_cpu()
             try:
                 node = subprocess.run([*mavguide, "node", *spec.node_argv], capture_output=True, text=True,
                                       timeout=timeout, env=env)
@@ -121,6 +122,8 @@ def fly_fresh(spec: Landing, timeout: float) -> Flight:
                 node_code, node_out = None, _text(exc.stdout)
                 node_err = _text(exc.stderr) + f"\nthe node ran longer than {timeout:g} s and was killed"
             wall = time.monotonic() - start
+            now = _children_cpu()
+            timings["node_cpu_s"], cpu = now - cpu, now
             spec.out("node").write_text(node_out)
             spec.err("node").write_text(node_err)
             # A node that stopped before touchdown leaves the plant waiting; after a touchdown the
@@ -135,6 +138,7 @@ def fly_fresh(spec: Landing, timeout: float) -> Flight:
                 plant.kill()
                 plant.wait()
         timings["stop_s"] = time.monotonic() - start - wall
+        timings["plant_cpu_s"] = _children_cpu() - cpu
     return flight_of(spec, node_code, plant.returncode, wall, timings)
 
 
@@ -164,13 +168,23 @@ def flight_of(spec: Landing, node_code: int | None, plant_code: int | None, wall
     node_out, node_err = read(spec.out("node")), read(spec.err("node"))
     summary = _last_json(node_out.strip().splitlines(), {})
     if "wall_flight_s" in summary:
-        timings = {**timings, "flight_s": summary["wall_flight_s"], "handshake_s": wall - summary["wall_flight_s"]}
+        flight = summary["wall_flight_s"]
+        timings = {**timings, "flight_s": flight, "handshake_s": wall - flight}
+        if "start_s" not in timings and summary.get("wall_start_s") is not None:  # a new node process
+            start, handshake = summary["wall_start_s"], summary["wall_handshake_s"]
+            timings.update(start_s=start, handshake_s=handshake, exit_s=wall - start - handshake - flight)
     files = spec.recording.files() if spec.recording is not None else {}
     return Flight(touchdown=_last_json(read(spec.out("plant")).strip().splitlines(), {"event": "none"}),
                   summary=summary, node_code=node_code, plant_code=plant_code, wall_s=wall,
                   node_stderr=node_err[-STDERR_TAIL:], plant_stderr=read(spec.err("plant"))[-STDERR_TAIL:],
                   wind=json.loads(spec.wind_file.read_text()) if spec.wind_file.exists() else None,
                   timings=timings, files=files)
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user and system) of this process's ended and reaped children."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _text(data: bytes | str | None) -> str:

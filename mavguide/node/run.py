@@ -1,8 +1,10 @@
 """One flight of the guidance node, start to verdict: find, enter offboard, fly, judge."""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from mavguide.guidance.algorithm1 import warm_up
 from mavguide.node import flight, handshake, standard
@@ -23,8 +25,8 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
     NodeError
         The flight could not start or ended without a touchdown (its ``code`` is the exit code).
     """
-    warm_up()  # the first plan must not cost a kernel load inside the loop
     link = open_link(config)
+    bound, started = time.monotonic(), _process_age()
     node = GuidanceNode(config, link, publisher=publisher, log=log)
     passed: frozenset = frozenset()
     try:
@@ -41,7 +43,8 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
                 node = GuidanceNode(config, link, publisher=publisher, log=log)
         start = time.monotonic()
         summary = flight.fly(node)
-        return {**summary, "wall_flight_s": time.monotonic() - start}
+        return {**summary, "wall_start_s": started, "wall_handshake_s": start - bound,
+                "wall_flight_s": time.monotonic() - start}
     finally:
         node.close()
 
@@ -51,10 +54,21 @@ def _enter_flight(node: GuidanceNode, passed: frozenset) -> None:
     handshake.find_vehicle(node, passed)
     if node.standard:
         node.wait_for_state(on_ground_ok=True)
+        warm_up()  # on the ground, before the climb: no setpoint stream to keep up meanwhile
         standard.take_off(node)
         node.first_plan()
         return
     node.wait_for_state()
+    warm_up()  # the kernels, loaded once the vehicle answers: the first plan must not cost it in the loop
     node.first_plan()
     handshake.enter_offboard(node)
     node.event("offboard")
+
+
+def _process_age() -> float | None:
+    """Seconds since this process started (Linux ``/proc/self/stat``, 10 ms ticks); None where unknown."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
