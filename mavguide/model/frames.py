@@ -10,10 +10,15 @@ import numpy as np
 from mavguide.model.physics import G0
 
 
+#: ENU -> NED as a gather and a sign flip (one indexing and one product: the node and the plant
+#: convert every state and setpoint of every step).
+_SWAP = np.array([1, 0, 2])
+_FLIP = np.array([1.0, 1.0, -1.0])
+
+
 def enu_to_ned(vec) -> np.ndarray:
     """ENU ``(..., 3)`` -> NED ``(..., 3)``."""
-    vec = np.asarray(vec, dtype=float)
-    return np.stack([vec[..., 1], vec[..., 0], -vec[..., 2]], axis=-1)
+    return np.asarray(vec, dtype=float)[..., _SWAP] * _FLIP
 
 
 ned_to_enu = enu_to_ned  # the swap-and-negate map is an involution
