@@ -9,7 +9,6 @@ import numpy as np
 
 from mavguide.model.physics import G0
 
-
 #: ENU -> NED as a gather and a sign flip (one indexing and one product: the node and the plant
 #: convert every state and setpoint of every step).
 _SWAP = np.array([1, 0, 2])
