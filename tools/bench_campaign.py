@@ -43,9 +43,9 @@ def fresh(dispersions: Dispersions) -> None:
     """One landing on new processes (how every run flew before the warm processes)."""
     result = fly_run(draw_run(dispersions, 1, 0))
     t = {key: result.timings.get(key, float("nan")) for key in
-         ("start_s", "handshake_s", "flight_s", "exit_s", "stop_s", "node_cpu_s", "plant_cpu_s")}
+         ("node_start_s", "handshake_s", "flight_s", "exit_s", "stop_s", "node_cpu_s", "plant_cpu_s")}
     sim_t = result.row.get("t") or float("nan")
-    print(f"one landing on new processes: task {result.wall_s:.2f} s = node start {t['start_s']:.2f} s + "
+    print(f"one landing on new processes: task {result.wall_s:.2f} s = node start {t['node_start_s']:.2f} s + "
           f"handshake {t['handshake_s']:.2f} s + flight {t['flight_s']:.2f} s + exit {t['exit_s']:.2f} s "
           f"+ plant stop {t['stop_s']:.2f} s + the rest; cpu node {t['node_cpu_s']:.2f} s, plant "
           f"{t['plant_cpu_s']:.2f} s; {sim_t / t['flight_s']:.1f}x real time in flight, "

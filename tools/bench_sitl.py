@@ -132,7 +132,7 @@ def main(argv=None) -> int:
 def split(timings: dict, sim_t: float, steps: int, wall: float) -> dict:
     """Where one landing's wall time went (s), per step (ms), and its ratio to real time."""
     flight = timings.get("flight_s", float("nan"))
-    return {"start": timings.get("start_s", float("nan")), "handshake": timings.get("handshake_s", float("nan")),
+    return {"start": timings.get("node_start_s", float("nan")), "handshake": timings.get("handshake_s", float("nan")),
             "flight": flight, "exit": timings.get("exit_s", float("nan")), "plant stop": timings.get("stop_s"),
             "flight ms/step": 1e3 * flight / steps,
             "node cpu ms/step": 1e3 * timings.get("node_cpu_s", float("nan")) / steps,

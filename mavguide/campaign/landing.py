@@ -172,7 +172,7 @@ def flight_of(spec: Landing, node_code: int | None, plant_code: int | None, wall
         timings = {**timings, "flight_s": flight, "handshake_s": wall - flight}
         if "start_s" not in timings and summary.get("wall_start_s") is not None:  # a new node process
             start, handshake = summary["wall_start_s"], summary["wall_handshake_s"]
-            timings.update(start_s=start, handshake_s=handshake, exit_s=wall - start - handshake - flight)
+            timings.update(node_start_s=start, handshake_s=handshake, exit_s=wall - start - handshake - flight)
     files = spec.recording.files() if spec.recording is not None else {}
     return Flight(touchdown=_last_json(read(spec.out("plant")).strip().splitlines(), {"event": "none"}),
                   summary=summary, node_code=node_code, plant_code=plant_code, wall_s=wall,
