@@ -16,7 +16,7 @@ from support.plant import REPO_ROOT, PlantClient, PlantProcess
 
 from mavguide.cli.plant import parse_config
 from mavguide.launcher import child_env, free_udp_port
-from mavguide.mavlink import ProtocolVersionMessage
+from mavguide.mavlink.protocol_version import ProtocolVersionMessage
 from plant_sim.identity import PX4_SENSORS
 
 pytestmark = pytest.mark.timeout(60)

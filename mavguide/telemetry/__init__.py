@@ -10,9 +10,6 @@
 - :mod:`~mavguide.telemetry.live`: the Foxglove view (decoding, channels) for the MCAP and for
   ``mavguide foxglove``, the live WebSocket server behind its Origin gate.
 """
-from mavguide.telemetry.network.config import ConfigError, ZenohSettings, build_config, default_config
-from mavguide.telemetry.publish.publisher import TelemetryPublisher
-from mavguide.telemetry.record.logger import LoggerOptions, run_logger
 
-__all__ = ["ConfigError", "ZenohSettings", "build_config", "default_config", "LoggerOptions", "run_logger",
-           "TelemetryPublisher"]
+#: The modules (import them: this package imports none of them).
+__all__ = ["live", "network", "publish", "record"]
