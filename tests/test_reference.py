@@ -1,4 +1,6 @@
 """The solve_bvp reference: convergence, optimality against Algorithm 1, failures."""
+import time
+
 import numpy as np
 import pytest
 
@@ -69,7 +71,7 @@ def test_split_reference_converges_in_gusts_and_is_the_optimum():
     plan = plan_landing(R0, V0, RF, VF, env)
     ref = solve_reference_split(R0, V0, RF, VF, env, T_expected=plan.T)
     assert ref.status == STATUS_OK, ref.message
-    assert "segments" in ref.message
+    assert "pieces" in ref.message
     y_T, _ = simulate(ref.control, ref.T, R0, V0, env)
     ev = errors_at_end(y_T, RF, VF)
     assert ev.eps_r < 1e-6 and ev.eps_v < 1e-6
@@ -86,4 +88,19 @@ def test_split_reference_without_gusts_is_the_plain_reference():
     env = Environment()
     split = solve_reference_split(R0, V0, RF, VF, env)
     plain = solve_reference(R0, V0, RF, VF, env, tol=1e-5, initial_nodes=50, max_nodes=20000)
-    assert split.status == plain.status == STATUS_OK and split.T == plain.T and split.cost == plain.cost
+    assert split.status == plain.status == STATUS_OK
+    assert split.T == pytest.approx(plain.T, rel=1e-6) and split.cost == pytest.approx(plain.cost, rel=1e-6)
+
+
+def test_split_reference_warm_start_finds_the_solution_of_the_papers_guess_in_a_second_of_cpu():
+    from mavguide.reference.bvp import solve_reference_split
+
+    env = Environment(gusts=generate_gusts("uni", 5))
+    cold = solve_reference_split(R0, V0, RF, VF, env, warm_start=False)
+    start = time.process_time()
+    warm = solve_reference_split(R0, V0, RF, VF, env)
+    cpu = time.process_time() - start
+    assert cold.success and warm.success, (cold.message, warm.message)
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-6) and warm.T == pytest.approx(cold.T, rel=1e-6)
+    # One collocation system of 12 equations with a mesh node on every switch (not 12 per piece).
+    assert cpu < 3.0, f"{cpu:.2f} s of CPU"

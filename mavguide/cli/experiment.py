@@ -14,7 +14,7 @@ from mavguide.cli.cluster import add_scheduler_arguments, check_scheduler_argume
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, seed_type
 from mavguide.executor import ExecutorError, clock
 from mavguide.experiment.run import run_experiment
-from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, Settings
+from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, SOLVERS, Settings
 from mavguide.experiment.tables import FolderError
 from mavguide.model.gusts import SCENARIOS
 
@@ -56,6 +56,14 @@ def scenario_list(text: str) -> tuple[str, ...]:
     return tuple(s for s in SCENARIOS if s in names)
 
 
+def solver_list(text: str) -> tuple[str, ...]:
+    """argparse type: a comma-separated subset of the solvers, in their canonical order."""
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names or any(s not in SOLVERS for s in names):
+        raise argparse.ArgumentTypeError(f"choose from {','.join(SOLVERS)} (got {text!r})")
+    return tuple(s for s in SOLVERS if s in names)
+
+
 def folder(text: str) -> Path:
     """argparse type: an output folder (not the empty string, which would mean here)."""
     if not text.strip():
@@ -80,6 +88,10 @@ def build_parser() -> ArgumentParser:
     add_scheduler_arguments(p, bounded_int(1, MAX_WORKERS), MAX_WORKERS)
     p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
                    help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
+    p.add_argument("--solvers", type=solver_list, default=SOLVERS,
+                   help=f"comma-separated subset of {','.join(SOLVERS)} to run (default all; the convergence "
+                        "study runs the Algorithm 1 variants chosen). A rerun with other solvers adds their rows "
+                        "to the same folder")
     add_wind_model_argument(p, "how the gusts enter the drag in the tables (Algorithm 1 also runs under "
                                "the other model, for the comparison with the paper)")
     p.add_argument("--skip-convergence", action="store_true", help="skip the convergence study (Figs. 2-3)")
@@ -122,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     scheduler = check_scheduler_arguments(parser, args)
     settings = resolve_settings(args)
     try:
-        result = run_experiment(settings, args.out, args.workers, scheduler=scheduler, command=argv, log=_log)
+        result = run_experiment(settings, args.out, args.workers, scheduler=scheduler, solvers=args.solvers,
+                                command=argv, log=_log)
     except (FolderError, ExecutorError) as exc:
         return fail(PROG, str(exc))
     except KeyboardInterrupt:

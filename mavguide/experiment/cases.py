@@ -18,6 +18,7 @@ from mavguide.experiment.settings import (
     R0_HIGH,
     R0_LOW,
     R_F,
+    SOLVERS,
     V0_HIGH,
     V0_LOW,
     V_F,
@@ -258,20 +259,24 @@ def compile_kernels() -> None:
         plan_landings([case.r0], [case.v0], R_F, V_F, [case.env], alg1_options(variant, 3, 100))
 
 
-def build_tasks(settings: Settings) -> list[Task]:
-    """All tasks of a run, the slowest kinds first (better load balance)."""
+def build_tasks(settings: Settings, solvers: tuple[str, ...] = SOLVERS) -> list[Task]:
+    """The tasks of ``solvers`` in a run, the slowest kinds first (better load balance).
+
+    The convergence sweeps are those of the Algorithm 1 variants among ``solvers``.
+    """
     tasks: list[Task] = []
     scenarios = sorted(settings.scenarios, key=lambda s: s == "none")
-    for solver in ("reference-split", "reference"):
+    variants = [v for v in ALG1_VARIANTS if v in solvers]
+    for solver in (s for s in ("reference-split", "reference") if s in solvers):
         for scenario in scenarios:
             tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M,
                                settings.wind_model) for k in range(settings.runs)]
-    for solver in ALG1_VARIANTS:
+    for solver in variants:
         for scenario in scenarios:
             tasks += _batches(settings, scenario, solver, settings.wind_model)
     # Algorithm 1 under the other wind models (cheap): the report's wind-model comparison.
     for model in settings.other_wind_models:
-        for solver in ALG1_VARIANTS:
+        for solver in variants:
             for scenario in scenarios:
                 if scenario != "none":
                     tasks += _batches(settings, scenario, solver, model)
@@ -279,7 +284,7 @@ def build_tasks(settings: Settings) -> list[Task]:
         sweeps = {"M": tuple((settings.sweep_N, M) for M in settings.m_values),
                   "N": tuple((N, settings.sweep_M) for N in settings.n_values)}
         for sweep, points in sweeps.items():
-            for variant in ALG1_VARIANTS:
+            for variant in variants:
                 tasks += [SweepTask(settings.seed, sweep, variant, k, points, settings.convergence_scenario,
                                     settings.wind_model) for k in range(settings.convergence_runs)]
     return tasks

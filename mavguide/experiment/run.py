@@ -36,7 +36,7 @@ from mavguide.experiment.cases import build_tasks, compile_kernels, pending_task
 from mavguide.experiment.plots import write_figures
 from mavguide.experiment.pool import PoolResult, run_pool, warm_workers
 from mavguide.experiment.report import RunInfo, write_report
-from mavguide.experiment.settings import MAX_WORKERS, Settings
+from mavguide.experiment.settings import MAX_WORKERS, SOLVERS, Settings
 from mavguide.experiment.tables import open_folder
 
 
@@ -58,13 +58,15 @@ class ExperimentResult:
 
 
 def run_experiment(settings: Settings, out: Path | str, workers: int | None = None, *,
-                   scheduler: Remote | None = None, command: Sequence[str] = (),
+                   scheduler: Remote | None = None, solvers: Sequence[str] = SOLVERS, command: Sequence[str] = (),
                    log: Callable[[str], None] | None = None, progress: TextIO | None = None) -> ExperimentResult:
     """Run (or resume) the experiment of ``settings`` in folder ``out``.
 
     The tasks run on the embedded Dask cluster of ``workers`` processes (default
     every core), or on the running Dask cluster of ``scheduler``
-    (:func:`~mavguide.executor.remote`; ``workers`` is then ignored). ``command``
+    (:func:`~mavguide.executor.remote`; ``workers`` is then ignored). Only the
+    solvers named in ``solvers`` run (the solvers are no setting: a later call
+    with other solvers adds their rows to the same folder). ``command``
     is the command line named in the report; ``log`` receives one-line messages
     (torn lines dropped, tasks to run); the progress bar goes to ``progress``
     (default stderr).
@@ -86,7 +88,7 @@ def run_experiment(settings: Settings, out: Path | str, workers: int | None = No
     for name, dropped in folder.dropped.items():
         if dropped:
             say(f"dropped {dropped} torn line(s) from {folder.tables[name].path}")
-    tasks = pending_tasks(build_tasks(settings), folder.done)
+    tasks = pending_tasks(build_tasks(settings, tuple(solvers)), folder.done)
     resumed = folder.rows_present
     already = f", {resumed} rows already in {out}" if resumed else ""
     pool = PoolResult(0, 0)

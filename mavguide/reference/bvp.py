@@ -34,7 +34,8 @@ import numpy as np
 from scipy.integrate import simpson, solve_bvp
 
 from mavguide.guidance.linear import Forcing, autonomous_time, coefficients, linear_trajectory
-from mavguide.model.physics import Environment, perturbation_jacobians
+from mavguide.model.physics import Environment
+from mavguide.reference.split import INITIAL_NODES, piece_cost, piece_costate, solve_split, warm_plan
 
 STATUS_OK = 0
 STATUS_NOT_CONVERGED = 1  # tolerance not met within max_nodes: last iterate kept (bvp4c's warning)
@@ -187,120 +188,82 @@ def _cost(sol, T: float, samples: int = 2001) -> float:
 
 
 def solve_reference_split(r0, v0, rf, vf, env: Environment, t0: float = 0.0, tol: float = 1e-5,
-                          initial_nodes: int = 50, max_nodes: int = 20000,
-                          T_expected: float | None = None) -> ReferenceSolution:
-    """The same TPBVP by multi-segment collocation, split at the gust switches.
+                          initial_nodes: int = INITIAL_NODES, max_nodes: int = 20000,
+                          T_expected: float | None = None, warm_start: bool = True) -> ReferenceSolution:
+    """The same TPBVP by collocation with a mesh node on each side of every gust switch.
 
     Collocation cannot meet its tolerance across a jump of ``f`` (the gusts):
-    here every piece between two switches is its own segment (time scaled to
-    ``[0, 1]``, its gust constant), joined by continuity of the states and
-    costates (``f`` jumps in time only, so nothing else jumps). The last
-    segment ends at the unknown ``T``. This is the accurate reference for
-    gusty cases; :func:`solve_reference` stays the counterpart of bvp4c.
+    here each piece between two switches has its own time scale and its gust
+    constant (see :mod:`mavguide.reference.split`); the last piece ends at the
+    unknown ``T``. This is the accurate reference for gusty cases;
+    :func:`solve_reference` stays the counterpart of bvp4c.
 
     Parameters
     ----------
-    r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes
-        As :func:`solve_reference`; the tolerance is tighter (1e-5: landing
-        errors of ~1e-8 m), since here it can be met.
+    r0, v0, rf, vf, env, t0, max_nodes
+        As :func:`solve_reference`.
+    initial_nodes : int
+        Nodes of the initial mesh of every piece.
+    tol : float
+        ``solve_bvp`` tolerance, tighter than the one-piece solve's (1e-5:
+        landing errors of ~1e-8 m), since here it can be met.
     T_expected : float, optional
-        Final time used to decide which switches fall inside the flight
-        (default: the paper's guess). When the solve ends before the last
-        switch assumed, it is solved again with the switches before the ``T``
-        it found (up to :data:`SPLIT_ATTEMPTS` solves, the compute time of all
-        of them counted); a solution still ending before its last switch is
-        reported as spurious, not returned.
+        Final time that decides which switches fall inside the flight (default:
+        that of the guess). When the solve ends before the last switch assumed,
+        or passes one it did not assume, it is solved again with the switches
+        before the ``T`` it found (up to :data:`SPLIT_ATTEMPTS` solves, the
+        compute time of all of them counted); a solution still ending on the
+        wrong side of a switch is reported as spurious, not returned.
+    warm_start : bool
+        Start from Algorithm 1's plan (our default variant; its compute time is
+        counted), else from the paper's guess. Without a plan the paper's guess is used.
 
     Returns
     -------
     ReferenceSolution
     """
     start = time.perf_counter()
+    r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
+    try:
+        paper_guess, T_paper = _initial_guess_function(r0, v0, rf, vf, env, t0)
+    except ValueError as exc:
+        return ReferenceSolution(STATUS_BAD_GUESS, str(exc), np.nan, np.nan, 0, time.perf_counter() - start)
+    plan = warm_plan(r0, v0, rf, vf, env, t0) if warm_start else None
+    T_guess = plan.T if plan is not None else T_paper
+    T_exp = T_guess if T_expected is None else float(T_expected)
     for _ in range(SPLIT_ATTEMPTS):
-        sol, T_found, assumed = _solve_split_once(r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes,
-                                                  T_expected)
-        # The switches inside the flight found are those assumed: done (a miss on the last attempt
-        # that converged past an unsplit switch is no solution of this problem).
+        switches = env.gusts.switches_between(t0, t0 + T_exp) - t0
+        sol, T_found = _split_once(r0, v0, rf, vf, env, t0, switches, plan, paper_guess, T_exp, tol,
+                                   initial_nodes, max_nodes)
         if not (np.isfinite(T_found) and T_found > 0.0):
             break
-        inside = env.gusts.switches_between(t0, t0 + T_found).size
-        if inside == assumed:
+        if env.gusts.switches_between(t0, t0 + T_found).size == switches.size:
             break
-        T_expected = T_found
+        T_exp = T_found
         if sol.status in (STATUS_OK, STATUS_NOT_CONVERGED):
             sol = ReferenceSolution(STATUS_SPURIOUS, f"spurious: T = {T_found:.6g} s passes a gust switch "
-                                    "the segments did not assume", np.nan, np.nan, sol.nodes, sol.compute_s)
+                                    "the pieces did not assume", np.nan, np.nan, sol.nodes, sol.compute_s)
     return dataclasses.replace(sol, compute_s=time.perf_counter() - start)
 
 
-def _solve_split_once(r0, v0, rf, vf, env: Environment, t0: float, tol: float, initial_nodes: int,
-                      max_nodes: int, T_expected: float | None) -> tuple[ReferenceSolution, float, int]:
-    """One multi-segment solve with the switches before ``T_expected`` (see :func:`solve_reference_split`).
-
-    Returns the solution, the final time the collocation ended at (NaN if none) and the number
-    of switches assumed inside the flight.
-    """
-    start = time.perf_counter()
-    r0, v0, rf, vf = (np.asarray(x, dtype=float).reshape(3) for x in (r0, v0, rf, vf))
-    try:
-        guess, T_paper = _initial_guess_function(r0, v0, rf, vf, env, t0)
-    except ValueError as exc:
-        return ReferenceSolution(STATUS_BAD_GUESS, str(exc), np.nan, np.nan, 0,
-                                 time.perf_counter() - start), np.nan, 0
-    T_exp = T_paper if T_expected is None else float(T_expected)
-    switches = env.gusts.switches_between(t0, t0 + T_exp) - t0
-    if switches.size == 0:
-        sol = solve_reference(r0, v0, rf, vf, env, t0, tol, initial_nodes, max_nodes)
-        return sol, sol.T, 0
-    starts = np.concatenate([[0.0], switches])
-    K = starts.size
-    mids = 0.5 * (starts + np.append(switches, T_exp))
-    winds = env.gusts.at(t0 + mids)  # constant on each segment (interior point: no ambiguity)
-
-    def durations(T):
-        return np.append(np.diff(starts), T - starts[-1])
-
-    tau = np.linspace(0.0, 1.0, initial_nodes)
-    y_guess = np.vstack([guess(a + tau * d) for a, d in zip(starts, durations(T_exp), strict=True)])
-
-    def rhs(x, y, p):
-        return np.vstack([d * _free_dynamics(y[12 * j:12 * j + 12], winds[j], env)
-                          for j, d in enumerate(durations(p[0]))])
-
-    def bc(ya, yb, p):
-        joins = [yb[12 * j:12 * j + 12] - ya[12 * (j + 1):12 * (j + 1) + 12] for j in range(K - 1)]
-        last = yb[12 * (K - 1):]
-        f_end = env.vehicle_accel(last[0:3], last[3:6], winds[-1])
-        hamiltonian = -0.5 * last[9:12] @ last[9:12] + last[6:9] @ last[3:6] + last[9:12] @ f_end
-        return np.concatenate([ya[0:3] - r0, ya[3:6] - v0, *joins, last[0:3] - rf, last[3:6] - vf, [hamiltonian]])
-
-    with np.errstate(all="ignore"):
-        sol = solve_bvp(rhs, bc, tau, y_guess, p=[T_exp], tol=tol, max_nodes=max_nodes)
-    elapsed = time.perf_counter() - start
+def _split_once(r0, v0, rf, vf, env: Environment, t0: float, switches: np.ndarray, plan, paper_guess,
+                T_guess: float, tol: float, initial_nodes: int, max_nodes: int) -> tuple[ReferenceSolution, float]:
+    """One solve of :func:`solve_reference_split`: the solution and the final time it ended at (NaN if none)."""
+    sol, starts, durations = solve_split(r0, v0, rf, vf, env, t0, switches, plan, paper_guess, T_guess, tol,
+                                         max_nodes, initial_nodes)
     T, nodes = float(sol.p[0]), int(sol.x.size)
     if not (np.isfinite(T) and T > starts[-1] and np.all(np.isfinite(sol.y))):
         return ReferenceSolution(STATUS_SPURIOUS, f"spurious: T = {T:.6g} s, before the last gust switch "
                                  f"assumed ({starts[-1]:.6g} s) or non-finite ({sol.message})",
-                                 np.nan, np.nan, nodes, elapsed), T, switches.size
+                                 np.nan, np.nan, nodes, 0.0), T
     if sol.status == 2:
-        return (ReferenceSolution(STATUS_NOT_CONVERGED, f"solve_bvp: {sol.message}", np.nan, np.nan, nodes,
-                                  elapsed), np.nan, switches.size)
-    lam_v = _segmented_costate(sol.sol, starts, durations(T))
-    cost = _segmented_cost(lam_v, starts, durations(T))
-    status, message = (STATUS_OK, f"converged ({K} segments)") if sol.success else \
+        return ReferenceSolution(STATUS_NOT_CONVERGED, f"solve_bvp: {sol.message}", np.nan, np.nan, nodes,
+                                 0.0), np.nan
+    lam_v = piece_costate(sol.sol, starts, durations(T))
+    cost = piece_cost(sol.sol, durations(T))
+    status, message = (STATUS_OK, f"converged ({starts.size} pieces)") if sol.success else \
         (STATUS_NOT_CONVERGED, f"tolerance not met: {sol.message}")
-    return ReferenceSolution(status, message, T, cost, nodes, elapsed, None, t0, lam_v), T, switches.size
-
-
-def _free_dynamics(y, wind, env: Environment):
-    """``d(r, v, l_r, l_v)/dt`` with the gust held at ``wind`` (one segment)."""
-    r, v, lam_r, lam_v = y[0:3].T, y[3:6].T, y[6:9].T, y[9:12].T
-    w = np.broadcast_to(wind, (r.shape[0], 2))
-    f = env.vehicle_accel(r, v, w)
-    dfdr, dfdv = perturbation_jacobians(r, v, w, env.vehicle, env.wind_model)
-    dlam_r = -np.einsum("kij,ki->kj", dfdr, lam_v)
-    dlam_v = -(lam_r + np.einsum("kij,ki->kj", dfdv, lam_v))
-    return np.vstack([v.T, (f - lam_v).T, dlam_r.T, dlam_v.T])
+    return ReferenceSolution(status, message, T, cost, nodes, 0.0, None, t0, lam_v), T
 
 
 def _initial_guess_function(r0, v0, rf, vf, env, t0):
@@ -315,25 +278,3 @@ def _initial_guess_function(r0, v0, rf, vf, env, t0):
         return np.hstack([r, v, np.tile(-a1, (t.size, 1)), a0 + a1 * t[:, None]]).T
 
     return guess, T
-
-
-def _segmented_costate(sol, starts, durations):
-    """``lambda_v`` at plan times, from the segment each time falls in."""
-    def lam_v(t):
-        t = np.asarray(t, dtype=float)
-        j = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, starts.size - 1)
-        tau = np.clip((t - starts[j]) / durations[j], 0.0, 1.0)
-        values = sol(tau)  # (12 K, n)
-        rows = 12 * j[None, :] + np.arange(9, 12)[:, None]
-        return np.take_along_axis(values, rows, axis=0).T
-    return lam_v
-
-
-def _segmented_cost(lam_v, starts, durations, samples: int = 401) -> float:
-    """``1/2 int |lambda_v|^2 dt``, Simpson's rule on every segment."""
-    total = 0.0
-    for a, d in zip(starts, durations, strict=True):
-        t = a + np.linspace(0.0, 1.0, samples) * d
-        lam = lam_v(t)
-        total += 0.5 * simpson(np.sum(lam * lam, axis=1), x=t)
-    return float(total)
