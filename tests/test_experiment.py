@@ -137,7 +137,7 @@ def exit_code(argv: list[str]) -> int:
 
 @pytest.mark.parametrize("argv", [
     ["--runs", "0"], ["--scenarios", "none,fog"], ["--workers", "0"], ["--n-values", "1,x"],
-    ["--m-values", "1"], ["--seed", "-1"], ["--runs", "many"], ["--bogus"],
+    ["--m-values", "1"], ["--seed", "-1"], ["--runs", "many"], ["--bogus"], ["--solvers", "alg1-paper,bvp4c"],
 ])
 def test_bad_flags_exit_2_with_one_line(argv, tmp_path, capsys):
     assert exit_code(["--out", str(tmp_path / "o"), *argv]) == 2
@@ -243,6 +243,27 @@ def test_run_experiment_resumes_a_finished_folder(small_run, tmp_path):
     assert messages == [f"0 tasks to run on 2 worker(s), {3 * CASES * 4 + 2 * CASES * 2 + 16} rows already in {out}"]
     with pytest.raises(dataclasses.FrozenInstanceError):
         result.wall_s = 0.0
+
+
+def test_solvers_choose_what_runs_and_a_rerun_with_others_adds_their_rows(tmp_path):
+    out = tmp_path / "solvers"
+    base = ["--out", str(out), "--runs", "2", "--scenarios", "none,uni", "--convergence-runs", "1", "--n-values", "2",
+            "--m-values", "10", "--workers", "1"]
+    env = child_env()
+    first = subprocess.run([sys.executable, "-m", "mavguide", "experiment", *base, "--solvers", "alg1-paper"],
+                           capture_output=True, text=True, env=env, timeout=240)
+    assert first.returncode == 0, first.stderr
+    rows = read_rows(out / "results.csv")
+    # Alg. 1 under both wind models on the gusty scenario, under one on the calm one.
+    assert {r["solver"] for r in rows} == {"alg1-paper"} and len(rows) == 2 * 2 + 2
+    assert {r["variant"] for r in read_rows(out / "convergence.csv")} == {"alg1-paper"}
+    second = subprocess.run([sys.executable, "-m", "mavguide", "experiment", *base, "--solvers",
+                             "reference-split,alg1-paper"], capture_output=True, text=True, env=env, timeout=240)
+    assert second.returncode == 0, second.stderr
+    rows = read_rows(out / "results.csv")
+    split = [r for r in rows if r["solver"] == "reference-split"]
+    assert len(rows) == 6 + 4 and len(split) == 4 and all(r["outcome"] == "ok" for r in split)
+    assert "reference (solve_bvp) 0 (0 converged" in (out / "report.md").read_text()
 
 
 def test_run_experiment_refuses_a_bad_worker_count(tmp_path):
