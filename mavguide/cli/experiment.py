@@ -84,7 +84,9 @@ def build_parser() -> ArgumentParser:
                         f"(default {FULL.runs}; --quick: {QUICK.runs})")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of all random draws (default 0)")
     p.add_argument("--quick", action="store_true",
-                   help="a small run that finishes in a minute or two on two cores")
+                   help=f"a small run: {QUICK.runs} cases per scenario and a short convergence sweep, a few "
+                        "minutes on two cores (most of it the one-piece reference's gusty cases, which run "
+                        "to its node limit; --solvers without 'reference' is quicker)")
     add_scheduler_arguments(p, bounded_int(1, MAX_WORKERS), MAX_WORKERS)
     p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
                    help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
