@@ -267,9 +267,9 @@ def build_tasks(settings: Settings, solvers: tuple[str, ...] = SOLVERS) -> list[
     tasks: list[Task] = []
     scenarios = sorted(settings.scenarios, key=lambda s: s == "none")
     variants = [v for v in ALG1_VARIANTS if v in solvers]
-    for solver in (s for s in ("reference-split", "reference") if s in solvers):
+    for reference in (s for s in ("reference-split", "reference") if s in solvers):
         for scenario in scenarios:
-            tasks += [CaseTask(settings.seed, scenario, k, solver, settings.table_N, settings.table_M,
+            tasks += [CaseTask(settings.seed, scenario, k, reference, settings.table_N, settings.table_M,
                                settings.wind_model) for k in range(settings.runs)]
     for solver in variants:
         for scenario in scenarios:
