@@ -12,7 +12,7 @@ from pathlib import Path
 
 from mavguide.cli.cluster import add_scheduler_arguments, check_scheduler_arguments
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, seed_type
-from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, Settings
+from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, SOLVERS, Settings
 from mavguide.experiment.tables import FolderError
 from mavguide.model.gusts import SCENARIOS
 
@@ -54,6 +54,14 @@ def scenario_list(text: str) -> tuple[str, ...]:
     return tuple(s for s in SCENARIOS if s in names)
 
 
+def solver_list(text: str) -> tuple[str, ...]:
+    """argparse type: a comma-separated subset of the solvers, in their canonical order."""
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names or any(s not in SOLVERS for s in names):
+        raise argparse.ArgumentTypeError(f"choose from {','.join(SOLVERS)} (got {text!r})")
+    return tuple(s for s in SOLVERS if s in names)
+
+
 def folder(text: str) -> Path:
     """argparse type: an output folder (not the empty string, which would mean here)."""
     if not text.strip():
@@ -74,10 +82,16 @@ def build_parser() -> ArgumentParser:
                         f"(default {FULL.runs}; --quick: {QUICK.runs})")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of all random draws (default 0)")
     p.add_argument("--quick", action="store_true",
-                   help="a small run that finishes in a minute or two on two cores")
+                   help=f"a small run: {QUICK.runs} cases per scenario and a short convergence sweep, a few "
+                        "minutes on two cores (most of it the one-piece reference's gusty cases, which run "
+                        "to its node limit; --solvers without 'reference' is quicker)")
     add_scheduler_arguments(p, bounded_int(1, MAX_WORKERS), MAX_WORKERS)
     p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
                    help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
+    p.add_argument("--solvers", type=solver_list, default=SOLVERS,
+                   help=f"comma-separated subset of {','.join(SOLVERS)} to run (default all; the convergence "
+                        "study runs the Algorithm 1 variants chosen). A rerun with other solvers adds their rows "
+                        "to the same folder")
     add_wind_model_argument(p, "how the gusts enter the drag in the tables (Algorithm 1 also runs under "
                                "the other model, for the comparison with the paper)")
     p.add_argument("--skip-convergence", action="store_true", help="skip the convergence study (Figs. 2-3)")
@@ -123,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     from mavguide.experiment.run import run_experiment
 
     try:
-        result = run_experiment(settings, args.out, args.workers, scheduler=scheduler, command=argv, log=_log)
+        result = run_experiment(settings, args.out, args.workers, scheduler=scheduler, solvers=args.solvers,
+                                command=argv, log=_log)
     except (FolderError, ExecutorError) as exc:
         return fail(PROG, str(exc))
     except KeyboardInterrupt:
