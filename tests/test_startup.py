@@ -11,9 +11,10 @@ import time
 from pathlib import Path
 
 import pytest
+from support.plant import PlantProcess
 
 from mavguide.cli.main import SUBCOMMANDS
-from plant_sim.harness import PlantProcess, child_env
+from mavguide.launcher import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("numba", "scipy", "distributed", "matplotlib")
