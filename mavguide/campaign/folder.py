@@ -27,7 +27,7 @@ from mavguide.results_folder import open_folder as open_results_folder
 __all__ = ["FORMAT", "CampaignFolder", "FolderError", "open_folder", "settings_json"]
 
 FORMAT = 1
-TEXT_FIELDS = ("status", "message", "wind", "wind_model")
+TEXT_FIELDS = ("status", "message", "wind", "wind_model", "fault")
 INT_FIELDS = ("run", "plans", "saturated_steps", "node_exit", "plant_exit", "gust_seed", "vehicle_seed")
 
 
