@@ -32,12 +32,13 @@ bounds; the vehicle itself (mass, drag coefficient and areas) is the Falcon 9 un
 the preset names another in :data:`NOMINAL_VEHICLES` (:func:`nominal_vehicle`).
 
 ``sih_quad``: PX4 SITL's SIH quadrotor (airframe 10040). Its mass is ``SIH_MASS`` =
-1 kg; SIH's drag is linear, ``SIH_KDV`` = 1 N/(m/s), which the quadratic model takes as
-``C_D A rho / (2 m) = 5 / (4 v_max)`` (the least-squares fit of ``k |v| v`` to ``v`` over
-``[0, v_max]``, ``v_max`` = 6 m/s: ``C_D`` = 1, all areas 0.34 m^2); the rest is left to
-the estimator. Its bounds are PX4's own limits for its position control: thrust from
-``g - MPC_ACC_DOWN_MAX`` (3 m/s^2) to ``g + MPC_ACC_UP_MAX`` (4 m/s^2), tilt up to
-``MPC_TILTMAX_AIR`` (45 deg).
+1 kg. Its bounds are PX4's limits of its own position control (:data:`SIH_PX4_PARAMS`,
+read from the running PX4 by PARAM_REQUEST_READ: ``tools/px4_params.py``), through
+:func:`sih_quad_bounds`: the specific thrust from ``g - MPC_ACC_DOWN_MAX`` to ``g +
+MPC_ACC_UP_MAX``, tilted at most ``MPC_TILTMAX_AIR`` from vertical. SIH's drag is linear,
+``SIH_KDV`` = 1 N/(m/s) (1 m/s^2 per m/s on 1 kg): not negligible, and not quadratic; the
+plan takes areas of 0.02 m^2 (``C_D`` 1) and leaves the rest to the disturbance observer
+(docs/px4.md says why).
 """
 from __future__ import annotations
 
@@ -46,10 +47,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from mavguide.model.physics import FALCON9, Vehicle
+from mavguide.model.physics import FALCON9, G0, Vehicle
 
 __all__ = ["VehicleProfile", "FieldSpec", "FIELDS", "IDEAL", "PRESETS", "NOMINAL_VEHICLES", "SIH_QUAD",
-           "nominal_vehicle", "profile_from_dict", "ProfileError"]
+           "nominal_vehicle", "profile_from_dict", "ProfileError", "SIH_PX4_PARAMS", "SIH_PARAMS", "sih_quad_bounds"]
 
 
 #: Shortest lag time constant: each step is flown in pieces no longer than it.
@@ -180,6 +181,20 @@ def profile_from_dict(data: Any, base: VehicleProfile | None = None) -> VehicleP
     return dataclasses.replace(base or IDEAL, **{name: float(value) for name, value in data.items()})
 
 
+#: PX4's parameters behind ``sih_quad``, as the SIH build in docs/px4.md reports them (PARAM_REQUEST_READ).
+SIH_PX4_PARAMS = {"MPC_ACC_UP_MAX": 4.0, "MPC_ACC_DOWN_MAX": 3.0, "MPC_ACC_HOR_MAX": 5.0, "MPC_TILTMAX_AIR": 45.0,
+                  "MPC_THR_MIN": 0.12, "MPC_THR_MAX": 1.0, "MPC_THR_HOVER": 0.5, "MPC_LAND_SPEED": 0.7,
+                  "SIH_MASS": 1.0, "SIH_KDV": 1.0, "SIH_T_MAX": 5.0}
+SIH_PARAMS = tuple(SIH_PX4_PARAMS)
+
+
+def sih_quad_bounds(params: dict[str, float]) -> dict[str, float]:
+    """The plan's bounds from PX4's parameters: the specific thrust within its position control's
+    vertical acceleration limits about hover, tilted at most MPC_TILTMAX_AIR."""
+    return {"thrust_min": G0 - params["MPC_ACC_DOWN_MAX"], "thrust_max": G0 + params["MPC_ACC_UP_MAX"],
+            "tilt_max_deg": params["MPC_TILTMAX_AIR"]}
+
+
 IDEAL = VehicleProfile()
 PRESETS = {
     "ideal": IDEAL,
@@ -190,8 +205,9 @@ PRESETS = {
     "harsh": VehicleProfile(sigma_r=0.5, sigma_v=0.2, sensor_delay_ms=50.0, thrust_lag_ms=100.0,
                             thrust_scale=1.05, misalignment_deg=0.5, thrust_max=21.0, mass_factor=1.05,
                             cd_factor=1.20),
-    "sih_quad": VehicleProfile(),
+    "sih_quad": VehicleProfile(**sih_quad_bounds(SIH_PX4_PARAMS)),
 }
+
 
 #: PX4's SIH quadrotor (module docstring).
 SIH_QUAD = Vehicle(mass=1.0, cd=1.0, area_x=0.02, area_y=0.02, area_z=0.02)

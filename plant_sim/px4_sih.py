@@ -16,12 +16,13 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import struct
 import subprocess
 import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["PX4_ENV", "Px4Sih", "GroundTruth", "px4_dir", "skip_reason", "free_instance"]
+__all__ = ["PX4_ENV", "Px4Sih", "GroundTruth", "px4_dir", "skip_reason", "free_instance", "read_params"]
 
 PX4_ENV = "PX4_SIH_DIR"
 #: Every UDP port instance i binds or sends to, less i (start-up script px4-rc.mavlink).
@@ -74,6 +75,46 @@ def free_instance(first: int = 3, last: int = 9, avoid: tuple[int, ...] = ()) ->
         if all(_udp_free(base + i) for base in PORTS):
             return i
     raise RuntimeError(f"no free PX4 instance in {first}..{last}")
+
+
+def read_params(port: int, names, timeout: float = 20.0) -> dict[str, float]:
+    """Parameters read by name (PARAM_REQUEST_READ, repeated until each PARAM_VALUE came) from the px4
+    whose offboard link sends to ``port``."""
+    from mavguide.mavlink.dialect import mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=191)
+    mav.robust_parsing = True
+    values: dict[str, float] = {}
+    deadline = time.monotonic() + timeout
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", port))
+        sock.settimeout(0.2)
+        peer, sysid, asked = None, 0, 0.0
+        while len(values) < len(names):
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"px4 on port {port} did not answer for {sorted(set(names) - set(values))}")
+            try:
+                data, addr = sock.recvfrom(65535)
+            except OSError:
+                data, addr = b"", None
+            for msg in mav.parse_buffer(data) or []:
+                if msg.get_type() == "HEARTBEAT" and peer is None:
+                    peer, sysid = addr, msg.get_srcSystem()
+                elif msg.get_type() == "PARAM_VALUE" and msg.param_id in names:
+                    values[msg.param_id] = _param_value(msg.param_value, msg.param_type)
+            if peer is not None and time.monotonic() - asked > 1.0:
+                asked = time.monotonic()
+                for name in names:
+                    if name not in values:
+                        sock.sendto(mav.param_request_read_encode(sysid, 1, name.encode(), -1).pack(mav), peer)
+    return values
+
+
+def _param_value(wire: float, param_type: int) -> float:
+    """A PARAM_VALUE's value: PX4 sends integers bytewise in the float's four bytes."""
+    if param_type == 9:  # MAV_PARAM_TYPE_REAL32
+        return float(wire)
+    return float(struct.unpack("<i", struct.pack("<f", wire))[0])
 
 
 class Px4Sih:

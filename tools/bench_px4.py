@@ -78,6 +78,7 @@ def px4_runs(speed: float, points, logs: Path | None) -> list[dict]:
                      "node_vz": summary.get("touchdown_vertical_speed"),
                      "rtt_ms": 1e3 * (summary.get("timesync_rtt_s") or float("nan")),
                      "plans": summary.get("plans"), "failsafe": summary.get("failsafe"),
+                     "rate_timesync": summary.get("timesync_clock_rate"), "rate_states": summary.get("state_clock_rate"),
                      "offboard_loss": code == 5, "disarmed": summary.get("vehicle_disarmed"),
                      "error": summary.get("error", "")})
         print(_row(rows[-1]), flush=True)
@@ -95,7 +96,7 @@ def plant_runs(points) -> list[dict]:
                      "distance": report.get("td_rh"), "vz": abs(report.get("td_vz", float("nan"))),
                      "vh": report.get("td_vh"), "node_distance": summary.get("touchdown_distance"),
                      "node_vz": summary.get("touchdown_vertical_speed"), "rtt_ms": None, "plans": summary.get("plans"),
-                     "failsafe": summary.get("failsafe"), "offboard_loss": False, "disarmed": None,
+                     "failsafe": summary.get("failsafe"), "rate_timesync": None, "rate_states": None, "offboard_loss": False, "disarmed": None,
                      "error": summary.get("error", "")})
         print(_row(rows[-1]), flush=True)
     return rows
@@ -109,7 +110,8 @@ def _row(r: dict) -> str:
     return (f"{r['vehicle']:<10} {r['run']:>3} start {str(r['start']):<22} exit {r['exit']} "
             f"dist {_f(r['distance'])} m  vz {_f(r['vz'])}  vh {_f(r['vh'])} m/s  "
             f"(node: {_f(r['node_distance'])} m, {_f(r['node_vz'])} m/s)  rtt {_f(r['rtt_ms'], '.1f')} ms  "
-            f"plans {r['plans']}  failsafe {r['failsafe']}  {r['error'][:80]}")
+            f"plans {r['plans']}  clock x{_f(r['rate_timesync'], '.2f')} (states x{_f(r['rate_states'], '.2f')})  "
+            f"failsafe {r['failsafe'] or r['offboard_loss']}  {r['error'][:80]}")
 
 
 def summarise(rows: list[dict]) -> None:

@@ -157,7 +157,8 @@ def _finish_standard(node: GuidanceNode, touched_down: bool) -> dict:
                                                       "(the vehicle reported ON_GROUND)")
     ts = node.timesync
     return {**_summary(node, verdict), "vehicle_disarmed": disarmed, "timesync_rtt_s": ts.rtt,
-            "timesync_clock_rate": ts.rate, "timesync_replies": ts.replies, "timesync_rejected": ts.rejected,
+            "timesync_clock_rate": ts.rate, "state_clock_rate": ts.state_rate, "timesync_replies": ts.replies,
+            "timesync_rejected": ts.rejected,
             "landed_flickers": node.view.landed_flickers, "false_landings": node.false_landings,
             "clock_jumps": node.view.clock_jumps}
 

@@ -48,12 +48,7 @@ from mavguide.node.config import (
     NodeError,
 )
 from mavguide.node.link import NodeLink, Received
-from mavguide.node.px4_rules import (
-    MAX_DISTURBANCE,
-    TYPE_MASK_DESCENT,
-    TYPE_MASK_POSITION,
-    decoupled,
-)
+from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_DESCENT, TYPE_MASK_POSITION, decoupled, over_pad
 from mavguide.node.timesync import TimeSync
 from mavguide.node.view import VehicleView
 
@@ -93,6 +88,7 @@ class GuidanceNode:
         self._last_timesync = 0.0
         self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
         self.velocity_descent = False  # the last decimetres, on a velocity setpoint
+        self.descent_hold_ms: int | None = None  # the descent's start while it holds its height off the pad
         #: (t, r, v, in the plan) of the landing's states: answered by the plan (else by the descent)
         self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)
         self.false_landings = 0  # ON_GROUND reports the measured state contradicted
@@ -355,14 +351,15 @@ class GuidanceNode:
         assert self.view.r_enu is not None
         if self.view.r_enu[2] > self.guidance.rf[2] and self.guidance.time_to_go(t + self.lag()) > 0.0:
             return False
-        self.velocity_descent = True
+        self.velocity_descent, self.descent_hold_ms = True, self.view.time_boot_ms
         self.event("velocity_descent", altitude=float(self.view.r_enu[2] - self.pad[2]))
         self.log(f"{self.view.r_enu[2] - self.pad[2]:.2f} m above the pad: velocity descent at "
                  f"{self.cfg.landing_speed:g} m/s")
         return True
 
     def _descend(self, time_boot_ms: int) -> None:
-        """Down at the landing speed over the pad, its horizontal position held by the vehicle."""
+        """Down at the landing speed over the pad, its horizontal position held by the vehicle; the
+        height held until the vehicle is over it (:func:`~mavguide.node.px4_rules.over_pad`)."""
         r, v = self.view.r_enu, self.view.v_enu
         assert r is not None and v is not None
         t = self.scenario_time(latch=False)
@@ -371,8 +368,10 @@ class GuidanceNode:
                 self.flown.pop()
             self.flown.append((t, r.copy(), v.copy(), False))
             self.last_flight_state = (t, r.copy(), v.copy())
-        self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad),
-                          velocity=np.array([0.0, 0.0, self.cfg.landing_speed]))
+        if self.descent_hold_ms is not None and over_pad(r - self.pad, v, (time_boot_ms - self.descent_hold_ms) / 1e3):
+            self.descent_hold_ms = None  # over the pad: down from here on
+        down = np.array([0.0, 0.0, 0.0 if self.descent_hold_ms is not None else self.cfg.landing_speed])
+        self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad), velocity=down)
 
     def _send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
         p = np.zeros(3) if position is None else np.asarray(position, dtype=float)

@@ -6,7 +6,7 @@ import numpy as np
 from mavguide.model.physics import G0
 
 __all__ = ["TYPE_MASK_POSITION", "TYPE_MASK_DESCENT", "MAV_CMD_SET_MESSAGE_INTERVAL", "MAX_DISTURBANCE",
-           "stream_intervals", "decoupled"]
+           "stream_intervals", "decoupled", "over_pad"]
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only; the horizontal
 #: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
@@ -18,6 +18,9 @@ STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
 #: GLOBAL_POSITION_INT, SERVO_OUTPUT_RAW, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
 #: HIGHRES_IMU, DISTANCE_SENSOR, ALTITUDE, ODOMETRY.
 UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 132, 141, 331)
+#: The descent holds its height until the vehicle is over the pad: this close (m) and this slow (m/s)
+#: horizontally, or after :data:`HOLD_MAX` s of vehicle time (PX4's estimate wanders by about 0.1 m).
+OVER_PAD, OVER_PAD_SPEED, HOLD_MAX = 0.15, 0.15, 10.0
 MAX_DISTURBANCE = 8.0  # m/s^2 the observer may take for a standard vehicle (SIH's drag: 1 m/s^2 per m/s)
 
 
@@ -35,3 +38,12 @@ def decoupled(a_sp_ned) -> np.ndarray:
     a[:2] *= G0 / max(G0 - a[2], 0.1 * G0)
     return a
 
+
+
+def over_pad(offset_enu, v_enu, held_s: float) -> bool:
+    """Whether the descent may go down: the vehicle is over the pad (``offset_enu`` from it), slow
+    sideways, or has held for :data:`HOLD_MAX`. A descent begun off the pad or still moving
+    sideways lands where PX4's position control has got to by the ground, not on the pad."""
+    offset, v = np.asarray(offset_enu, dtype=float), np.asarray(v_enu, dtype=float)
+    near = float(np.hypot(offset[0], offset[1])) <= OVER_PAD and float(np.hypot(v[0], v[1])) <= OVER_PAD_SPEED
+    return near or held_s >= HOLD_MAX

@@ -13,6 +13,11 @@ no request we sent, arrives before it was sent (from the future), took longer th
 :data:`MAX_RTT`, or puts the vehicle's clock far from where the others do (a jump) is
 counted in ``rejected`` and not used; a clock that stays jumped (the vehicle
 rebooted) replaces the samples after :data:`JUMPS_TO_RESET` replies in a row.
+
+:attr:`TimeSync.state_rate` is a second, independent reading of the same rate: the slope
+of the states' own stamps (``time_boot_ms``) over the local time they were answered, over
+the same span as the kept TIMESYNC samples. A simulator that cannot keep its speed factor
+on a loaded machine (PX4 SIH at ``PX4_SIM_SPEED_FACTOR`` 5 ran at 2-5x) slows both alike.
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ __all__ = ["TimeSync", "MAX_RTT"]
 
 MAX_RTT = 2.0  # s: a slower reply says nothing useful about the clock
 KEPT = 16  # samples in the filter
+STATES = 1024  # states' (local, stamp) remembered for :attr:`TimeSync.state_rate`
 PENDING = 64  # requests remembered until answered
 MIN_FIT_SPAN = 0.01  # s of local time two samples must span for a slope
 MIN_SPAN = 0.5  # s of local time the samples must span before a sample can be refused as a jump
@@ -38,6 +44,7 @@ class TimeSync:
 
     samples: deque = field(default_factory=lambda: deque(maxlen=KEPT))  # (local mid s, vehicle s, rtt s)
     pending: deque = field(default_factory=lambda: deque(maxlen=PENDING))  # ts1 of our requests (ns)
+    states: deque = field(default_factory=lambda: deque(maxlen=STATES))  # (local s, state stamp s)
     rejected: int = 0
     replies: int = 0
     _jumps: list = field(default_factory=list)
@@ -91,12 +98,18 @@ class TimeSync:
         """Vehicle seconds per local second: the least-squares slope of the samples (1 before two)."""
         if len(self.samples) < 2 or self.samples[-1][0] - self.samples[0][0] < MIN_FIT_SPAN:
             return 1.0
-        xs = [s[0] for s in self.samples]
-        ys = [s[1] for s in self.samples]
-        mx, my = statistics.fmean(xs), statistics.fmean(ys)
-        sxx = sum((x - mx) ** 2 for x in xs)
-        slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
-        return min(max(slope, MIN_RATE), MAX_RATE)
+        return min(max(_slope([s[0] for s in self.samples], [s[1] for s in self.samples]), MIN_RATE), MAX_RATE)
+
+    @property
+    def state_rate(self) -> float | None:
+        """Vehicle seconds per local second from the states' stamps over the kept samples' span
+        (None before it spans :data:`MIN_SPAN`)."""
+        if not self.samples:
+            return None
+        kept = [s for s in self.states if s[0] >= self.samples[0][0]]
+        if len(kept) < 3 or kept[-1][0] - kept[0][0] < MIN_SPAN:
+            return None
+        return _slope([s[0] for s in kept], [s[1] for s in kept])
 
     def vehicle_time(self, local_s: float) -> float:
         """The vehicle's clock (s) at local time ``local_s`` (s)."""
@@ -106,7 +119,15 @@ class TimeSync:
     def lead(self, stamp_s: float, now_s: float) -> float | None:
         """How much vehicle time after the state stamped ``stamp_s`` a command sent now reaches
         the vehicle: the state's age on the vehicle's clock plus half the round trip."""
+        self.states.append((now_s, stamp_s))
         if not self.ready:
             return None
         rtt = self.rtt or 0.0
         return self.vehicle_time(now_s) + 0.5 * self.rate * rtt - stamp_s
+
+
+def _slope(xs: list[float], ys: list[float]) -> float:
+    """Least-squares slope of ys over xs."""
+    mx, my = statistics.fmean(xs), statistics.fmean(ys)
+    sxx = sum((x - mx) ** 2 for x in xs)
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
