@@ -169,3 +169,70 @@ def test_a_descent_that_never_descended_met_the_ground_before_it_at_the_plans_sp
         assert -v[2] == pytest.approx(4.0)
     finally:
         node.close()
+
+
+def test_the_descent_holds_its_height_until_over_the_pad():
+    """A plan that arrives at the terminal height off the pad or still moving sideways: the
+    descent holds the height (vz 0) while PX4 flies to the pad, then goes down at the landing
+    speed; it does not come back up once down (PX4's estimate wanders near the ground)."""
+    import numpy as np
+
+    from mavguide.node.px4_rules import HOLD_MAX
+    from plant_sim.harness import free_udp_port
+
+    node = _node_with([])
+    try:
+        node.link.pinned = (1, 1, ("127.0.0.1", free_udp_port()))
+        node.velocity_descent, node.descent_hold_ms = True, 1000
+
+        def descend(ms, r, v):
+            node.view.r_enu, node.view.v_enu = np.array(r, dtype=float), np.array(v, dtype=float)
+            node._descend(ms)
+            return node._last_setpoint.vz
+
+        assert descend(1020, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0  # 0.6 m off
+        assert descend(1040, [0.05, 0.0, 2.0], [0.4, 0.0, 0.0]) == 0.0  # over it, still moving
+        assert descend(1060, [0.05, 0.0, 2.0], [0.05, 0.0, 0.0]) == pytest.approx(0.5)
+        assert descend(1080, [0.6, 0.0, 1.0], [0.0, 0.0, -0.5]) == pytest.approx(0.5)  # down from here on
+        node.descent_hold_ms = 1000  # never over it: down after HOLD_MAX all the same
+        assert descend(1000 + int(HOLD_MAX * 1000) - 20, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0
+        assert descend(1000 + int(HOLD_MAX * 1000), [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == pytest.approx(0.5)
+    finally:
+        node.close()
+
+
+def test_timesync_and_the_states_read_the_same_clock_rate():
+    """The states' stamps over the local time they are answered give the vehicle's clock rate
+    independently of TIMESYNC: a simulator that keeps 2.6x of its speed factor 5 (a loaded
+    machine) reads 2.6 on both."""
+    ts = TimeSync()
+    assert ts.state_rate is None
+    vehicle, local = 100.0, 1.0
+    for k in range(200):
+        local += 0.02
+        vehicle += 0.02 * 2.6
+        ts.lead(vehicle - 0.01, local)  # a state stamped 10 ms of vehicle time ago, answered now
+        if k % 10 == 0:
+            _, ts1 = ts.request(int(local * S))
+            assert ts.reply(int(vehicle * S), ts1, int(local * S) + 1000)
+    assert ts.rate == pytest.approx(2.6, rel=1e-3)
+    assert ts.state_rate == pytest.approx(2.6, rel=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_the_sih_quad_profile_bounds_are_px4s_own_parameters():
+    """The plan's thrust and tilt bounds are those PX4 reports (PARAM_REQUEST_READ) for its
+    MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX and MPC_TILTMAX_AIR, and so are the other figures recorded."""
+    from plant_sim.profile import PRESETS, SIH_PARAMS, SIH_PX4_PARAMS, sih_quad_bounds
+
+    reason = px4_sih.skip_reason()
+    if reason:
+        pytest.skip(reason)
+    with px4_sih.Px4Sih(px4_sih.free_instance(avoid=(6, 7))) as px4:
+        values = px4_sih.read_params(px4.offboard_port, SIH_PARAMS)
+    assert values == pytest.approx(SIH_PX4_PARAMS)
+    profile = PRESETS["sih_quad"]
+    assert {name: getattr(profile, name) for name in ("thrust_min", "thrust_max", "tilt_max_deg")} == \
+        pytest.approx(sih_quad_bounds(values))
+    assert profile.thrust_min > 0.0 and profile.thrust_max > 0.0 and profile.tilt_max_deg > 0.0

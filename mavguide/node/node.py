@@ -368,8 +368,10 @@ class GuidanceNode:
                 self.flown.pop()
             self.flown.append((t, r.copy(), v.copy(), False))
             self.last_flight_state = (t, r.copy(), v.copy())
-        if self.descent_hold_ms is not None and over_pad(r - self.pad, v, (time_boot_ms - self.descent_hold_ms) / 1e3):
+        held = None if self.descent_hold_ms is None else (time_boot_ms - self.descent_hold_ms) / 1e3
+        if held is not None and over_pad(r - self.pad, v, held):
             self.descent_hold_ms = None  # over the pad: down from here on
+            self.log(f"held {held:.1f} s, {np.hypot(*(r - self.pad)[:2]):.2f} m off the pad: down at the landing speed")
         down = np.array([0.0, 0.0, 0.0 if self.descent_hold_ms is not None else self.cfg.landing_speed])
         self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad), velocity=down)
 
@@ -458,7 +460,6 @@ class GuidanceNode:
                                      "coordinate_frame": FRAME_LOCAL_NED, "scenario_t": t,
                                      "a_c_enu": np.asarray(a_c).tolist()})
 
-    # ------------------------------------------------------------------ telemetry
     def event(self, name: str, **data) -> None:
         t = None if self.view.time_boot_ms is None else self.view.time_boot_ms / 1000.0
         event = {"event": name, "t": t, "scenario_t": self.scenario_time(latch=False), "wall": time.time(), **data}

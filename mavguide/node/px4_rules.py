@@ -20,7 +20,7 @@ STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
 UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 132, 141, 331)
 #: The descent holds its height until the vehicle is over the pad: this close (m) and this slow (m/s)
 #: horizontally, or after :data:`HOLD_MAX` s of vehicle time (PX4's estimate wanders by about 0.1 m).
-OVER_PAD, OVER_PAD_SPEED, HOLD_MAX = 0.15, 0.15, 10.0
+OVER_PAD, OVER_PAD_SPEED, HOLD_MAX = 0.15, 0.1, 20.0
 MAX_DISTURBANCE = 8.0  # m/s^2 the observer may take for a standard vehicle (SIH's drag: 1 m/s^2 per m/s)
 
 
