@@ -78,7 +78,8 @@ def px4_runs(speed: float, points, logs: Path | None) -> list[dict]:
                      "node_vz": summary.get("touchdown_vertical_speed"),
                      "rtt_ms": 1e3 * (summary.get("timesync_rtt_s") or float("nan")),
                      "plans": summary.get("plans"), "failsafe": summary.get("failsafe"),
-                     "rate_timesync": summary.get("timesync_clock_rate"), "rate_states": summary.get("state_clock_rate"),
+                     "rate_timesync": summary.get("timesync_clock_rate"),
+                     "rate_states": summary.get("state_clock_rate"),
                      "offboard_loss": code == 5, "disarmed": summary.get("vehicle_disarmed"),
                      "error": summary.get("error", "")})
         print(_row(rows[-1]), flush=True)
@@ -96,7 +97,8 @@ def plant_runs(points) -> list[dict]:
                      "distance": report.get("td_rh"), "vz": abs(report.get("td_vz", float("nan"))),
                      "vh": report.get("td_vh"), "node_distance": summary.get("touchdown_distance"),
                      "node_vz": summary.get("touchdown_vertical_speed"), "rtt_ms": None, "plans": summary.get("plans"),
-                     "failsafe": summary.get("failsafe"), "rate_timesync": None, "rate_states": None, "offboard_loss": False, "disarmed": None,
+                     "failsafe": summary.get("failsafe"), "rate_timesync": None, "rate_states": None,
+                     "offboard_loss": False, "disarmed": None,
                      "error": summary.get("error", "")})
         print(_row(rows[-1]), flush=True)
     return rows
@@ -116,7 +118,7 @@ def _row(r: dict) -> str:
 
 def summarise(rows: list[dict]) -> None:
     print("\nvehicle     runs  within 0.5 m & vz<=0.7  dist median/max (m)  vz median/max  vh median/max  "
-          "rtt median (ms)  plans median  failsafes  exit!=0")
+          "rtt median/max (ms)  plans median/max  clock rate: timesync / states (median)  failsafes  exit!=0")
     for vehicle in dict.fromkeys(r["vehicle"] for r in rows):
         sel = [r for r in rows if r["vehicle"] == vehicle]
         ok = [r for r in sel if r["distance"] is not None and r["distance"] <= TARGET_DISTANCE
@@ -126,8 +128,13 @@ def summarise(rows: list[dict]) -> None:
             xs = [r[key] for r in sel if r[key] is not None and r[key] == r[key]]
             return (f"{statistics.median(xs):.3f} / {max(xs):.3f}") if xs else "-"
 
+        def median(key, sel=sel):
+            xs = [r[key] for r in sel if r[key] is not None]
+            return f"{statistics.median(xs):.2f}" if xs else "-"
+
         print(f"{vehicle:<11} {len(sel):>4}  {len(ok):>3} of {len(sel):<19} {stat('distance'):<20} {stat('vz'):<14} "
-              f"{stat('vh'):<14} {stat('rtt_ms'):<16} {stat('plans'):<13} "
+              f"{stat('vh'):<14} {stat('rtt_ms'):<19} {stat('plans'):<17} "
+              f"{median('rate_timesync') + ' / ' + median('rate_states'):<39} "
               f"{sum(bool(r['failsafe']) or r['offboard_loss'] for r in sel):<10} {sum(r['exit'] != 0 for r in sel)}")
 
 
