@@ -108,9 +108,10 @@ def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
     summary = json.loads(node.stdout.strip().splitlines()[-1])
     assert summary["outcome"] == "landed" and summary["vehicle_disarmed"] and not summary["failsafe"]
     assert "ON_GROUND" in summary["eps_source"] and summary["vehicle_type"] == "px4"
-    # The TIMESYNC fit of PX4's clock rate reads 2.0-5.0 at speed factor 5 from run to run (an open defect,
-    # docs/px4.md): the landing is asserted, the rate only as faster than real time.
+    # PX4 keeps 2-5x of its speed factor 5 on a shared machine (docs/px4.md): the TIMESYNC fit reads the
+    # rate its own states' stamps show over the same seconds
     assert summary["timesync_replies"] > 0 and summary["timesync_clock_rate"] > 1.0
+    assert summary["timesync_clock_rate"] == pytest.approx(summary["state_clock_rate"], rel=0.1)
     touchdowns = truth.touchdowns()
     assert len(touchdowns) == 1, touchdowns
     # PX4's horizontal estimate errs by up to about 1 m in these flights (docs/px4.md): on the pad, at
@@ -236,3 +237,36 @@ def test_the_sih_quad_profile_bounds_are_px4s_own_parameters():
     assert {name: getattr(profile, name) for name in ("thrust_min", "thrust_max", "tilt_max_deg")} == \
         pytest.approx(sih_quad_bounds(values))
     assert profile.thrust_min > 0.0 and profile.thrust_max > 0.0 and profile.tilt_max_deg > 0.0
+
+
+def test_the_descents_hold_over_the_pad_is_no_contact():
+    """The plan arrives at the terminal height fast and off the pad; the descent's hold brakes it
+    to a stop in the air (down faster than half the landing speed for a second), holds, then goes
+    down at the landing speed: the witness is that descent, not the plan's arrival before the hold."""
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 3.0 - 0.06 * k, -3.0, True) for k in range(50)]
+    t = 1.0
+    for k in range(50):  # the hold brakes 3 m/s down to a stop in a second
+        flown.append((t, 2.0, -3.0 + 0.06 * k, False))
+        t += 0.02
+    hold_end = t + 2.0
+    for _ in range(100):  # held, on the way to the pad
+        flown.append((t, 1.9, 0.0, False))
+        t += 0.02
+    for _ in range(150):
+        flown.append((t, 1.5, -0.5, False))
+        t += 0.02
+    for _ in range(50):
+        flown.append((t, 0.4, 0.0, False))
+        t += 0.02
+    node = _node_with(flown)
+    try:
+        node.events.append({"event": "descent_down", "scenario_t": hold_end})
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.5)
+        node.descent_hold_ms = 1000  # still holding when it stood on the ground: judged on all of it
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(3.0)
+    finally:
+        node.close()

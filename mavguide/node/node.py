@@ -89,8 +89,7 @@ class GuidanceNode:
         self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
         self.velocity_descent = False  # the last decimetres, on a velocity setpoint
         self.descent_hold_ms: int | None = None  # the descent's start while it holds its height off the pad
-        #: (t, r, v, in the plan) of the landing's states: answered by the plan (else by the descent)
-        self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)
+        self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)  # (t, r, v, planned)
         self.false_landings = 0  # ON_GROUND reports the measured state contradicted
         self.publisher = publisher
         started = time.monotonic()
@@ -371,6 +370,7 @@ class GuidanceNode:
         held = None if self.descent_hold_ms is None else (time_boot_ms - self.descent_hold_ms) / 1e3
         if held is not None and over_pad(r - self.pad, v, held):
             self.descent_hold_ms = None  # over the pad: down from here on
+            self.event("descent_down", held_s=held)  # the touchdown's witness is looked for from here
             self.log(f"held {held:.1f} s, {np.hypot(*(r - self.pad)[:2]):.2f} m off the pad: down at the landing speed")
         down = np.array([0.0, 0.0, 0.0 if self.descent_hold_ms is not None else self.cfg.landing_speed])
         self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad), velocity=down)

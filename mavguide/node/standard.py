@@ -114,20 +114,20 @@ def landed(node: GuidanceNode) -> bool:
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The touchdown's measured state, judged conservatively. The contact is the first stop (slower
-    than half the landing speed) after the descent went down at half the landing speed or faster
-    for :data:`STEADY_TIME` (not a transient of PX4 braking the plan's arrival); the witness is
-    the fastest-descending state of the :data:`WINDOW` before it. A descent that never went
-    down met the ground before it (a plan flown into the ground):
-    the witness is then the fastest descent of the :data:`IMPACT_WINDOW` before the descent
-    began. (PX4's height estimate is no guide here: it drifts by up to a metre in these
-    flights, and wanders on the ground.)"""
+    than half the landing speed) after the descent, its hold over the pad done, went down at half
+    the landing speed or faster for :data:`STEADY_TIME` (not a transient of PX4 braking the plan's
+    arrival); the witness is the fastest-descending state of the :data:`WINDOW` before it. A
+    descent that never went down met the ground before it (a plan flown into the ground, or
+    still holding over the pad): the witness is then the fastest descent from
+    :data:`IMPACT_WINDOW` before the descent began to the end. (PX4's height estimate is no
+    guide here: it drifts by up to a metre in these flights, and wanders on the ground.)"""
     states = list(node.flown)
     if not states:
         return node.last_flight_state
     speed = node.cfg.landing_speed
     first = next((i for i, s in enumerate(states) if not s[3]), len(states) - 1)  # the descent's first
     contact, steady_since, held = None, None, False
-    for i in range(first, len(states)):
+    for i in range(_going_down(node, states, first), len(states)):
         t, down = states[i][0], -states[i][2][2]
         if down >= 0.5 * speed:
             steady_since = t if steady_since is None else steady_since
@@ -137,13 +137,25 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
             if held:
                 contact = i
                 break
-    if contact is not None:
-        end, span = contact, WINDOW
-    else:  # went down to the end (the last second), or never went down (the seconds before the descent)
-        end, span = (len(states) - 1, WINDOW) if held else (first, IMPACT_WINDOW)
-    window = [s for s in states[:end + 1] if s[0] >= states[end][0] - span]
+    end = len(states) - 1 if contact is None else contact
+    if contact is not None or held:  # the second before the stop (or before the end: down to the end)
+        since = states[end][0] - WINDOW
+    else:  # never went down: from the seconds before the descent began
+        since = states[first][0] - IMPACT_WINDOW
+    window = [s for s in states[:end + 1] if s[0] >= since]
     t, r, v, _ = max(window, key=lambda s: -s[2][2])
     return t, r, v
+
+
+def _going_down(node: GuidanceNode, states: list, first: int) -> int:
+    """The first state of the descent down: after its hold over the pad (the hold's stop is no
+    contact); none (the end) when the vehicle stood on the ground still holding."""
+    if node.descent_hold_ms is not None:
+        return len(states)
+    down = next((e["scenario_t"] for e in node.events if e["event"] == "descent_down"), None)
+    if down is None:
+        return first
+    return next((i for i in range(first, len(states)) if states[i][0] >= down), len(states))
 
 
 def wait_for_disarm(node: GuidanceNode) -> bool:
