@@ -270,3 +270,26 @@ def test_the_descents_hold_over_the_pad_is_no_contact():
         assert -v[2] == pytest.approx(3.0)
     finally:
         node.close()
+
+
+def test_a_descent_whose_speed_estimate_is_noisy_is_still_a_descent():
+    """PX4's vertical speed estimate in the descent dips below half the landing speed every few
+    samples, never half a second above it: the height going down 0.5 m is the descent all the
+    same, and its witness is the descent's, not the plan's fast arrival before it."""
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 3.0 - 0.06 * k, -3.0, True) for k in range(50)]
+    t, z = 1.0, 2.0
+    for k in range(200):  # 0.5 m/s down on average: 0.7, 0.7, 0.1 m/s estimated
+        vz = -0.1 if k % 3 == 2 else -0.7
+        flown.append((t, z, vz, False))
+        t, z = t + 0.02, z + 0.02 * vz
+    for _ in range(50):
+        flown.append((t, z, 0.0, False))
+        t += 0.02
+    node = _node_with(flown)
+    try:
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.7)
+    finally:
+        node.close()

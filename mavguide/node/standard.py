@@ -36,6 +36,7 @@ SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
 SETTLE_TIME = 2.0  # s of vehicle time ... for this long: the landing starts
 ON_GROUND_HEIGHT = 0.5  # m: a vehicle this close to the ground's measured height stands on it
 STEADY_TIME = 0.5  # s of vehicle time at it: the descent holds the landing speed
+DROP = 0.5  # m down since the descent began: it holds the landing speed (PX4's vertical speed estimate is noisy)
 WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the touchdown's
 IMPACT_WINDOW = 3.0  # s of vehicle time before a descent that met the ground before it began
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
@@ -115,8 +116,8 @@ def landed(node: GuidanceNode) -> bool:
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The touchdown's measured state, judged conservatively. The contact is the first stop (slower
     than half the landing speed) after the descent, its hold over the pad done, went down at half
-    the landing speed or faster for :data:`STEADY_TIME` (not a transient of PX4 braking the plan's
-    arrival); the witness is the fastest-descending state of the :data:`WINDOW` before it. A
+    the landing speed or faster for :data:`STEADY_TIME` or by :data:`DROP` (not a transient of PX4
+    braking the plan's arrival); the witness is the fastest-descending state of the :data:`WINDOW` before it. A
     descent that never went down met the ground before it (a plan flown into the ground, or
     still holding over the pad): the witness is then the fastest descent from
     :data:`IMPACT_WINDOW` before the descent began to the end. (PX4's height estimate is no
@@ -127,8 +128,10 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
     speed = node.cfg.landing_speed
     first = next((i for i, s in enumerate(states) if not s[3]), len(states) - 1)  # the descent's first
     contact, steady_since, held = None, None, False
-    for i in range(_going_down(node, states, first), len(states)):
+    begin = _going_down(node, states, first)
+    for i in range(begin, len(states)):
         t, down = states[i][0], -states[i][2][2]
+        held = held or states[begin][1][2] - states[i][1][2] >= DROP  # went down, however noisy its speed
         if down >= 0.5 * speed:
             steady_since = t if steady_since is None else steady_since
             held = held or t - steady_since >= STEADY_TIME
