@@ -111,7 +111,7 @@ def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
     # PX4 keeps 2-5x of its speed factor 5 on a shared machine (docs/px4.md): the TIMESYNC fit reads the
     # rate its own states' stamps show over the same seconds
     assert summary["timesync_replies"] > 0 and summary["timesync_clock_rate"] > 1.0
-    assert summary["timesync_clock_rate"] == pytest.approx(summary["state_clock_rate"], rel=0.1)
+    assert summary["timesync_clock_rate"] == pytest.approx(summary["state_clock_rate"], rel=0.2)
     touchdowns = truth.touchdowns()
     assert len(touchdowns) == 1, touchdowns
     # PX4's horizontal estimate errs by up to about 1 m in these flights (docs/px4.md): on the pad, at

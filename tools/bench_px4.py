@@ -141,7 +141,8 @@ def summarise(rows: list[dict]) -> None:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=20)
-    p.add_argument("--speeds", type=float, nargs="+", default=[5.0, 1.0])
+    p.add_argument("--speeds", type=float, nargs="*", default=[5.0, 1.0],
+                   help="PX4_SIM_SPEED_FACTORs to fly (none: plant_sim only)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--plant", action="store_true", help="also fly the same starts on plant_sim")
     p.add_argument("--json", help="write every run's figures to this file")
