@@ -108,9 +108,10 @@ def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
     summary = json.loads(node.stdout.strip().splitlines()[-1])
     assert summary["outcome"] == "landed" and summary["vehicle_disarmed"] and not summary["failsafe"]
     assert "ON_GROUND" in summary["eps_source"] and summary["vehicle_type"] == "px4"
-    # The TIMESYNC fit of PX4's clock rate reads 2.0-5.0 at speed factor 5 from run to run (an open defect,
-    # docs/px4.md): the landing is asserted, the rate only as faster than real time.
+    # PX4 keeps 2-5x of its speed factor 5 on a shared machine (docs/px4.md): the TIMESYNC fit reads the
+    # rate its own states' stamps show over the same seconds
     assert summary["timesync_replies"] > 0 and summary["timesync_clock_rate"] > 1.0
+    assert summary["timesync_clock_rate"] == pytest.approx(summary["state_clock_rate"], rel=0.2)
     touchdowns = truth.touchdowns()
     assert len(touchdowns) == 1, touchdowns
     # PX4's horizontal estimate errs by up to about 1 m in these flights (docs/px4.md): on the pad, at
@@ -196,6 +197,34 @@ def test_a_rockets_witness_is_its_last_moving_state_not_the_stop_a_late_report_t
     try:
         t, r, v = standard.contact_state(node)
         assert t == pytest.approx(0.98) and v[2] == -30.0
+
+
+def test_the_descent_holds_its_height_until_over_the_pad():
+    """A plan that arrives at the terminal height off the pad or still moving sideways: the
+    descent holds the height (vz 0) while PX4 flies to the pad, then goes down at the landing
+    speed; it does not come back up once down (PX4's estimate wanders near the ground)."""
+    import numpy as np
+
+    from mavguide.node.px4_rules import HOLD_MAX
+    from mavguide.launcher import free_udp_port
+
+    node = _node_with([])
+    try:
+        node.link.pinned = (1, 1, ("127.0.0.1", free_udp_port()))
+        node.velocity_descent, node.descent_hold_ms = True, 1000
+
+        def descend(ms, r, v):
+            node.view.r_enu, node.view.v_enu = np.array(r, dtype=float), np.array(v, dtype=float)
+            node._descend(ms)
+            return node._last_setpoint.vz
+
+        assert descend(1020, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0  # 0.6 m off
+        assert descend(1040, [0.05, 0.0, 2.0], [0.4, 0.0, 0.0]) == 0.0  # over it, still moving
+        assert descend(1060, [0.05, 0.0, 2.0], [0.05, 0.0, 0.0]) == pytest.approx(0.5)
+        assert descend(1080, [0.6, 0.0, 1.0], [0.0, 0.0, -0.5]) == pytest.approx(0.5)  # down from here on
+        node.descent_hold_ms = 1000  # never over it: down after HOLD_MAX all the same
+        assert descend(1000 + int(HOLD_MAX * 1000) - 20, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0
+        assert descend(1000 + int(HOLD_MAX * 1000), [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == pytest.approx(0.5)
     finally:
         node.close()
 
@@ -237,3 +266,96 @@ def test_bad_input_from_a_standard_vehicle_is_counted_and_the_rocket_still_lands
     assert summary["timesync_rejected"] >= 1 and summary["landed_flickers"] >= 1
     assert summary["false_landings"] >= 1
     assert summary["eps_source"].startswith("node: LOCAL_POSITION_NED before ground contact")
+
+
+def test_timesync_and_the_states_read_the_same_clock_rate():
+    """The states' stamps over the local time they are answered give the vehicle's clock rate
+    independently of TIMESYNC: a simulator that keeps 2.6x of its speed factor 5 (a loaded
+    machine) reads 2.6 on both."""
+    ts = TimeSync()
+    assert ts.state_rate is None
+    vehicle, local = 100.0, 1.0
+    for k in range(200):
+        local += 0.02
+        vehicle += 0.02 * 2.6
+        ts.lead(vehicle - 0.01, local)  # a state stamped 10 ms of vehicle time ago, answered now
+        if k % 10 == 0:
+            _, ts1 = ts.request(int(local * S))
+            assert ts.reply(int(vehicle * S), ts1, int(local * S) + 1000)
+    assert ts.rate == pytest.approx(2.6, rel=1e-3)
+    assert ts.state_rate == pytest.approx(2.6, rel=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_the_sih_quad_profile_bounds_are_px4s_own_parameters():
+    """The plan's thrust and tilt bounds are those PX4 reports (PARAM_REQUEST_READ) for its
+    MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX and MPC_TILTMAX_AIR, and so are the other figures recorded."""
+    from plant_sim.profile import PRESETS, SIH_PARAMS, SIH_PX4_PARAMS, sih_quad_bounds
+
+    reason = px4_sih.skip_reason()
+    if reason:
+        pytest.skip(reason)
+    with px4_sih.Px4Sih(px4_sih.free_instance(avoid=(6, 7))) as px4:
+        values = px4_sih.read_params(px4.offboard_port, SIH_PARAMS)
+    assert values == pytest.approx(SIH_PX4_PARAMS)
+    profile = PRESETS["sih_quad"]
+    assert {name: getattr(profile, name) for name in ("thrust_min", "thrust_max", "tilt_max_deg")} == \
+        pytest.approx(sih_quad_bounds(values))
+    assert profile.thrust_min > 0.0 and profile.thrust_max > 0.0 and profile.tilt_max_deg > 0.0
+
+
+def test_the_descents_hold_over_the_pad_is_no_contact():
+    """The plan arrives at the terminal height fast and off the pad; the descent's hold brakes it
+    to a stop in the air (down faster than half the landing speed for a second), holds, then goes
+    down at the landing speed: the witness is that descent, not the plan's arrival before the hold."""
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 3.0 - 0.06 * k, -3.0, True) for k in range(50)]
+    t = 1.0
+    for k in range(50):  # the hold brakes 3 m/s down to a stop in a second
+        flown.append((t, 2.0, -3.0 + 0.06 * k, False))
+        t += 0.02
+    hold_end = t + 2.0
+    for _ in range(100):  # held, on the way to the pad
+        flown.append((t, 1.9, 0.0, False))
+        t += 0.02
+    for _ in range(150):
+        flown.append((t, 1.5, -0.5, False))
+        t += 0.02
+    for _ in range(50):
+        flown.append((t, 0.4, 0.0, False))
+        t += 0.02
+    node = _node_with(flown)
+    try:
+        node.events.append({"event": "descent_down", "scenario_t": hold_end})
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.5)
+        node.descent_hold_ms = 1000  # still holding when it stood on the ground: judged on all of it
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(3.0)
+    finally:
+        node.close()
+
+
+def test_a_descent_whose_speed_estimate_is_noisy_is_still_a_descent():
+    """PX4's vertical speed estimate in the descent dips below half the landing speed every few
+    samples, never half a second above it: the height going down 0.5 m is the descent all the
+    same, and its witness is the descent's, not the plan's fast arrival before it."""
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 3.0 - 0.06 * k, -3.0, True) for k in range(50)]
+    t, z = 1.0, 2.0
+    for k in range(200):  # 0.5 m/s down on average: 0.7, 0.7, 0.1 m/s estimated
+        vz = -0.1 if k % 3 == 2 else -0.7
+        flown.append((t, z, vz, False))
+        t, z = t + 0.02, z + 0.02 * vz
+    for _ in range(50):
+        flown.append((t, z, 0.0, False))
+        t += 0.02
+    node = _node_with(flown)
+    try:
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.7)
+    finally:
+        node.close()

@@ -41,7 +41,7 @@ from mavguide.model.frames import control_to_setpoint_ned, enu_to_ned
 from mavguide.model.physics import Environment
 from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeConfig, NodeError
 from mavguide.node.link import NodeLink, Received
-from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_DESCENT, TYPE_MASK_POSITION, decoupled
+from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_DESCENT, TYPE_MASK_POSITION, decoupled, over_pad
 from mavguide.node.timesync import MAX_LEAD, TimeSync
 from mavguide.node.view import VehicleView
 
@@ -82,8 +82,8 @@ class GuidanceNode:
         self._last_timesync = 0.0
         self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
         self.velocity_descent = False  # the last decimetres, on a velocity setpoint
-        #: (t, r, v, in the plan) of the landing's states: answered by the plan (else by the descent)
-        self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)
+        self.descent_hold_ms: int | None = None  # the descent's start while it holds its height off the pad
+        self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)  # (t, r, v, planned)
         self.false_landings = 0  # ON_GROUND reports the measured state contradicted
         self.publisher = publisher
         started = time.monotonic()
@@ -354,14 +354,15 @@ class GuidanceNode:
         assert self.view.r_enu is not None
         if self.view.r_enu[2] > self.guidance.rf[2] and self.guidance.time_to_go(t + self.lag()) > 0.0:
             return False
-        self.velocity_descent = True
+        self.velocity_descent, self.descent_hold_ms = True, self.view.time_boot_ms
         self.event("velocity_descent", altitude=float(self.view.r_enu[2] - self.pad[2]))
         self.log(f"{self.view.r_enu[2] - self.pad[2]:.2f} m above the pad: velocity descent at "
                  f"{self.cfg.landing_speed:g} m/s")
         return True
 
     def _descend(self, time_boot_ms: int) -> None:
-        """Down at the landing speed over the pad, its horizontal position held by the vehicle."""
+        """Down at the landing speed over the pad, its horizontal position held by the vehicle; the
+        height held until the vehicle is over it (:func:`~mavguide.node.px4_rules.over_pad`)."""
         r, v = self.view.r_enu, self.view.v_enu
         assert r is not None and v is not None
         t = self.scenario_time(latch=False)
@@ -370,8 +371,13 @@ class GuidanceNode:
                 self.flown.pop()
             self.flown.append((t, r.copy(), v.copy(), False))
             self.last_flight_state = (t, r.copy(), v.copy())
-        self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad),
-                          velocity=np.array([0.0, 0.0, self.cfg.landing_speed]))
+        held = None if self.descent_hold_ms is None else (time_boot_ms - self.descent_hold_ms) / 1e3
+        if held is not None and over_pad(r - self.pad, v, held):
+            self.descent_hold_ms = None  # over the pad: down from here on
+            self.event("descent_down", held_s=held)  # the touchdown's witness is looked for from here
+            self.log(f"held {held:.1f} s, {np.hypot(*(r - self.pad)[:2]):.2f} m off the pad: down at the landing speed")
+        down = np.array([0.0, 0.0, 0.0 if self.descent_hold_ms is not None else self.cfg.landing_speed])
+        self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad), velocity=down)
 
     def _send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
         p = np.zeros(3) if position is None else np.asarray(position, dtype=float)
@@ -463,7 +469,6 @@ class GuidanceNode:
                                      "coordinate_frame": FRAME_LOCAL_NED, "scenario_t": t,
                                      "a_c_enu": np.asarray(a_c).tolist()})
 
-    # ------------------------------------------------------------------ telemetry
     def event(self, name: str, **data) -> None:
         t = None if self.view.time_boot_ms is None else self.view.time_boot_ms / 1000.0
         event = {"event": name, "t": t, "scenario_t": self.scenario_time(latch=False), "wall": time.time(), **data}

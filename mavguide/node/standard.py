@@ -23,10 +23,12 @@ setpoint rate whether or not a state came (PX4's COM_OF_LOSS_T, 1 s by default).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance
 from mavguide.mavlink.vocabulary import MAV_LANDED_STATE_ON_GROUND
 from mavguide.model.frames import enu_to_ned
 from mavguide.node import handshake
@@ -40,10 +42,15 @@ SETTLED_SPEED = 0.3  # m/s ... at most this fast ...
 SETTLE_TIME = 2.0  # s of vehicle time ... for this long: the landing starts
 ON_GROUND_HEIGHT = 0.5  # m: a vehicle this close to the ground's measured height stands on it
 STEADY_TIME = 0.5  # s of vehicle time at it: the descent holds the landing speed
+DROP = 0.5  # m down since the descent began: it holds the landing speed (PX4's vertical speed estimate is noisy)
 WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the touchdown's
 IMPACT_WINDOW = 3.0  # s of vehicle time before a descent that met the ground before it began
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
 REST_SPEED = 0.05  # m/s: a vehicle near the ground this slow stands on it
+#: A vehicle clock this many times faster than ours (a simulator's speed factor): the plans leave out the
+#: bounds. Their search (a dozen fixed-time plans, 0.1-1.3 s on two shared cores) stalls the setpoint
+#: stream past PX4's offboard timeout (COM_OF_LOSS_T, 1 s of wall time at any speed factor).
+FAST_CLOCK = 1.5
 
 
 def take_off(node: GuidanceNode) -> None:
@@ -63,8 +70,18 @@ def take_off(node: GuidanceNode) -> None:
     handshake.enter_offboard(node, stream=max(cfg.stream_before_offboard, STANDARD_STREAM))
     node.event("offboard")
     _settle(node, start)
+    _unbounded_if_fast(node)
     node.start_landing()
     node.log(f"settled at {np.round(view.r_enu, 2).tolist()} m: the landing starts")
+
+
+def _unbounded_if_fast(node: GuidanceNode) -> None:
+    settings = node.guidance.settings
+    if settings.engine.bounded and node.timesync.rate > FAST_CLOCK:
+        engine = dataclasses.replace(settings.engine, thrust_min=0.0, thrust_max=0.0, tilt_max_deg=0.0)
+        node.guidance = ClosedLoopGuidance(dataclasses.replace(settings, engine=engine), node.env)
+        node.log(f"the vehicle's clock runs {node.timesync.rate:.1f}x ours: plans without the thrust and tilt "
+                 "bounds (their search would stall the setpoints past the offboard timeout)")
 
 
 def _settle(node: GuidanceNode, start: np.ndarray) -> None:
@@ -107,21 +124,23 @@ def landed(node: GuidanceNode) -> bool:
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The touchdown's measured state, judged conservatively. The contact is the first stop (slower
-    than half the landing speed) after the descent went down at half the landing speed or faster
-    for :data:`STEADY_TIME` (not a transient of PX4 braking the plan's arrival); the witness is
-    the fastest-descending state of the :data:`WINDOW` before it. A descent that never went
-    down met the ground before it (a plan flown into the ground):
-    the witness is then the fastest descent of the :data:`IMPACT_WINDOW` before the descent
-    began. (PX4's height estimate is no guide here: it drifts by up to a metre in these
-    flights, and wanders on the ground.)"""
+    than half the landing speed) after the descent, its hold over the pad done, went down at half
+    the landing speed or faster for :data:`STEADY_TIME` or by :data:`DROP` (not a transient of PX4
+    braking the plan's arrival); the witness is the fastest-descending state of the :data:`WINDOW` before it. A
+    descent that never went down met the ground before it (a plan flown into the ground, or
+    still holding over the pad): the witness is then the fastest descent from
+    :data:`IMPACT_WINDOW` before the descent began to the end. (PX4's height estimate is no
+    guide here: it drifts by up to a metre in these flights, and wanders on the ground.)"""
     states = list(node.flown)
     if not states:
         return node.last_flight_state
     speed = node.cfg.landing_speed
     first = next((i for i, s in enumerate(states) if not s[3]), len(states) - 1)  # the descent's first
     contact, steady_since, held = None, None, False
-    for i in range(first, len(states)):
+    begin = _going_down(node, states, first)
+    for i in range(begin, len(states)):
         t, down = states[i][0], -states[i][2][2]
+        held = held or states[begin][1][2] - states[i][1][2] >= DROP  # went down, however noisy its speed
         if down >= 0.5 * speed:
             steady_since = t if steady_since is None else steady_since
             held = held or t - steady_since >= STEADY_TIME
@@ -130,11 +149,12 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
             if held:
                 contact = i
                 break
-    if contact is not None:
-        end, span = contact, WINDOW
-    else:  # went down to the end (the last second), or never went down (the seconds before the descent)
-        end, span = (len(states) - 1, WINDOW) if held else (first, IMPACT_WINDOW)
-    window = [s for s in states[:end + 1] if s[0] >= states[end][0] - span]
+    end = len(states) - 1 if contact is None else contact
+    if contact is not None or held:  # the second before the stop (or before the end: down to the end)
+        since = states[end][0] - WINDOW
+    else:  # never went down: from the seconds before the descent began
+        since = states[first][0] - IMPACT_WINDOW
+    window = [s for s in states[:end + 1] if s[0] >= since]
     t, r, v, _ = max(window, key=lambda s: -s[2][2])
     return t, r, v
 
@@ -153,6 +173,17 @@ def contact_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | 
         return node.last_flight_state
     t, r, v, _ = (moving or states)[-1]
     return t, r, v
+
+
+def _going_down(node: GuidanceNode, states: list, first: int) -> int:
+    """The first state of the descent down: after its hold over the pad (the hold's stop is no
+    contact); none (the end) when the vehicle stood on the ground still holding."""
+    if node.descent_hold_ms is not None:
+        return len(states)
+    down = next((e["scenario_t"] for e in node.events if e["event"] == "descent_down"), None)
+    if down is None:
+        return first
+    return next((i for i in range(first, len(states)) if states[i][0] >= down), len(states))
 
 
 def wait_for_disarm(node: GuidanceNode) -> bool:
