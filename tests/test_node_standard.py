@@ -197,6 +197,8 @@ def test_a_rockets_witness_is_its_last_moving_state_not_the_stop_a_late_report_t
     try:
         t, r, v = standard.contact_state(node)
         assert t == pytest.approx(0.98) and v[2] == -30.0
+    finally:
+        node.close()
 
 
 def test_the_descent_holds_its_height_until_over_the_pad():
@@ -205,8 +207,8 @@ def test_the_descent_holds_its_height_until_over_the_pad():
     speed; it does not come back up once down (PX4's estimate wanders near the ground)."""
     import numpy as np
 
-    from mavguide.node.px4_rules import HOLD_MAX
     from mavguide.launcher import free_udp_port
+    from mavguide.node.px4_rules import HOLD_MAX
 
     node = _node_with([])
     try:
