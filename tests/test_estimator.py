@@ -108,15 +108,17 @@ def test_filter_prediction_follows_the_model_like_a_tight_integrator():
     np.testing.assert_allclose(v, ref[3:], atol=1e-6)
 
 
-def test_filter_refuses_an_outlier_then_restarts_on_a_persistent_change():
+def test_filter_refuses_an_outlier_source_and_restarts_when_every_source_disagrees():
     settings = EstimatorSettings(sigma_r=0.1, sigma_v=0.05, max_refused=3)
     est = StateEstimator(settings, _vacuum())
     est.start(0.0, [0.0, 0.0, 100.0], [0.0, 0.0, 0.0])
-    assert not est.update([50.0, 0.0, 100.0], [0.0, 0.0, 0.0])
+    assert est.update([50.0, 0.0, 100.0], [0.0, 0.0, 0.0])  # the altitude and the velocity are taken
+    assert est.status == {"position": "refused", "altitude": "ok", "velocity": "ok"}
     assert est.x[0] == pytest.approx(0.0)
-    assert not est.update([50.0, 0.0, 100.0], [0.0, 0.0, 0.0])
-    assert not est.update([50.0, 0.0, 100.0], [0.0, 0.0, 0.0])  # the third: restart on it
-    assert est.x[0] == pytest.approx(50.0) and est.refused == 3
+    for _ in range(3):  # the vehicle is elsewhere by every account: the third such frame restarts on it
+        assert not est.update([50.0, 0.0, 300.0], [20.0, 0.0, 0.0])
+    assert est.x[0] == pytest.approx(50.0) and est.x[3] == pytest.approx(20.0)
+    assert est.refused == {"position": 4, "altitude": 3, "velocity": 3}
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [

@@ -28,10 +28,22 @@ command takes effect.
   exact discrete noise of the walk of ``d`` through the kinematic chain, per axis
   ``q [[h^5/20, h^4/8, h^3/6], [h^4/8, h^3/3, h^2/2], [h^3/6, h^2/2, h]]``, and
   ``q_s h`` for ``s`` (its path through the thrust is left to ``Phi``).
-- **Update**: Joseph form. A measurement whose normalised innovation squared
-  exceeds ``gate`` (a chi-square with 6 degrees of freedom: 40 is a 1e-6 tail) is
-  refused; after ``max_refused`` refusals in a row the filter restarts from the
-  measurement (the vehicle, not the sensor, changed).
+- **Update**: Joseph form, one source at a time (:data:`SOURCES`: the horizontal
+  position, the altitude, the velocity; ``R`` is diagonal, so this is the joint
+  update). A source whose numbers are not all finite is *missing* (a sensor off
+  reports NaN): the others are used, and the missing part coasts on the model, its
+  covariance growing by ``Q``. A source whose normalised innovation squared exceeds
+  its gate (the chi-square tail ``gate_tail`` for its degrees of freedom: 1e-6 gives
+  23.9, 27.6 and 30.7 for 1, 2 and 3) is *refused* and coasts too.
+- **Re-acceptance**: a refused source is taken again as soon as its innovation is
+  back inside the gate. A sensor that is stuck (its innovation grows as the vehicle
+  moves on) stays refused; a biased one is taken again once the coasting covariance
+  covers the bias, which takes the longer the larger the bias. Only when every
+  source present is refused ``max_refused`` frames in a row does the filter restart
+  from the measurement: then the vehicle, not a sensor, changed.
+  :attr:`StateEstimator.status` says per source what the last measurement was
+  (``ok``, ``missing``, ``refused``), and :attr:`StateEstimator.refused_in_row` how
+  many frames in a row it has been refused.
 """
 from __future__ import annotations
 
@@ -39,14 +51,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import chi2
 
 from mavguide.model.physics import Environment
 
-__all__ = ["EstimatorSettings", "StateEstimator", "walk_noise"]
+__all__ = ["EstimatorSettings", "StateEstimator", "SOURCES", "walk_noise"]
 
 N = 10  # r, v, d (3 each) and the scale s
 MAX_SCALE_ERROR = 0.5  # an engine off by more than half is broken, not miscalibrated
-H = np.hstack([np.eye(6), np.zeros((6, N - 6))])
+#: The measured parts of ``(r, v)``, each updated (and gated) on its own.
+SOURCES: dict[str, tuple[int, ...]] = {"position": (0, 1), "altitude": (2,), "velocity": (3, 4, 5)}
+OK, MISSING, REFUSED = "ok", "missing", "refused"
 
 
 @dataclass(frozen=True)
@@ -74,8 +89,9 @@ class EstimatorSettings:
         Bound on the estimate's size (m/s^2), as for the observer.
     max_step : float
         Longest piece of one prediction (s).
-    gate, max_refused : float, int
-        Outlier gate on the normalised innovation squared, and refusals before a restart.
+    gate_tail, max_refused : float, int
+        Tail probability of a source's innovation gate (chi-square), and the frames in a
+        row every source present must be refused before the filter restarts.
     """
 
     sigma_r: float = 0.1
@@ -87,11 +103,11 @@ class EstimatorSettings:
     initial_sigma_scale: float = 0.0
     max_disturbance: float = 2.0
     max_step: float = 0.02
-    gate: float = 40.0
+    gate_tail: float = 1e-6
     max_refused: int = 5
 
     def __post_init__(self):
-        for name in ("sigma_r", "sigma_v", "disturbance_walk", "initial_sigma_d", "max_step", "gate"):
+        for name in ("sigma_r", "sigma_v", "disturbance_walk", "initial_sigma_d", "max_step"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"estimator: {name} must be a positive finite number (got {value})")
@@ -99,6 +115,8 @@ class EstimatorSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"estimator: {name} must be a finite number >= 0 (got {value})")
+        if not 0.0 < self.gate_tail < 1.0:
+            raise ValueError(f"estimator: gate_tail must be in (0, 1) (got {self.gate_tail})")
         if self.max_refused < 1:
             raise ValueError("estimator: max_refused must be at least 1")
 
@@ -128,8 +146,12 @@ class StateEstimator:
         self.x: np.ndarray | None = None
         self.P = np.zeros((N, N))
         self.t = 0.0
-        self.refused = 0  # measurements refused in all
-        self._refused_in_row = 0
+        self.gates = {name: float(chi2.isf(settings.gate_tail, len(parts))) for name, parts in SOURCES.items()}
+        self.status = dict.fromkeys(SOURCES, OK)  # of the last measurement, per source
+        self.refused = dict.fromkeys(SOURCES, 0)  # measurements refused for their innovation, per source
+        self.missing = dict.fromkeys(SOURCES, 0)  # measurements without the source, per source
+        self.refused_in_row = dict.fromkeys(SOURCES, 0)
+        self._all_refused_in_row = 0
 
     @property
     def ready(self) -> bool:
@@ -151,7 +173,8 @@ class StateEstimator:
         self.P = np.diag([*np.repeat([s.sigma_r**2, s.sigma_v**2, s.initial_sigma_d**2], 3),
                           s.initial_sigma_scale**2])
         self.t = t
-        self._refused_in_row = 0
+        self.refused_in_row = dict.fromkeys(SOURCES, 0)
+        self._all_refused_in_row = 0
 
     # ------------------------------------------------------------------ prediction
     def predict(self, t: float, thrust) -> None:
@@ -207,26 +230,48 @@ class StateEstimator:
 
     # ------------------------------------------------------------------ update
     def update(self, r, v) -> bool:
-        """Take a measurement of the state at the filter's time; False if refused as an outlier."""
+        """Take a measurement of the state at the filter's time, source by source (NaN parts
+        missing); False if no source was taken."""
         assert self.x is not None, "start() the filter first"
-        s = self.settings
         z = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float)])
-        innovation = z - H @ self.x
-        S = H @ self.P @ H.T + s.R
+        for name, parts in SOURCES.items():
+            self.status[name] = self._update_source(name, list(parts), z)
+        present = [name for name, status in self.status.items() if status != MISSING]
+        taken = any(self.status[name] == OK for name in present)
+        self._all_refused_in_row = 0 if taken or not present else self._all_refused_in_row + 1
+        if self._all_refused_in_row >= self.settings.max_refused and np.all(np.isfinite(z)):
+            self.start(self.t, z[:3], z[3:])
+        self._bound()
+        return taken
+
+    def _update_source(self, name: str, parts: list[int], z: np.ndarray) -> str:
+        assert self.x is not None
+        zs = z[parts]
+        if not np.all(np.isfinite(zs)):
+            self.missing[name] += 1
+            return MISSING
+        noise = self.settings.sigma_r**2 if parts[0] < 3 else self.settings.sigma_v**2
+        R = noise * np.eye(len(parts))
+        Hs = np.zeros((len(parts), N))
+        Hs[np.arange(len(parts)), parts] = 1.0
+        innovation = zs - self.x[parts]
+        S = self.P[np.ix_(parts, parts)] + R
         nis = float(innovation @ np.linalg.solve(S, innovation))
-        if not math.isfinite(nis) or nis > s.gate:
-            self.refused += 1
-            self._refused_in_row += 1
-            if self._refused_in_row >= s.max_refused:
-                self.start(self.t, z[:3], z[3:])
-            return False
-        self._refused_in_row = 0
-        K = np.linalg.solve(S, H @ self.P).T  # P H^T S^-1 (S and P symmetric)
+        if not math.isfinite(nis) or nis > self.gates[name]:
+            self.refused[name] += 1
+            self.refused_in_row[name] += 1
+            return REFUSED
+        self.refused_in_row[name] = 0
+        K = np.linalg.solve(S, Hs @ self.P).T  # P H^T S^-1 (S and P symmetric)
         self.x = self.x + K @ innovation
-        IKH = np.eye(N) - K @ H
-        self.P = IKH @ self.P @ IKH.T + K @ s.R @ K.T
+        IKH = np.eye(N) - K @ Hs
+        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
+        return OK
+
+    def _bound(self) -> None:
+        assert self.x is not None
+        s = self.settings
         size = float(np.linalg.norm(self.x[6:9]))
         if size > s.max_disturbance:
             self.x[6:9] *= s.max_disturbance / size  # beyond this the model is wrong, not the wind
         self.x[9] = min(max(self.x[9], -MAX_SCALE_ERROR), MAX_SCALE_ERROR)
-        return True

@@ -1,0 +1,94 @@
+"""The state estimator under sensor faults: a source missing (NaN) or stuck coasts on the model."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator
+from mavguide.model.physics import Environment, Vehicle
+
+RATE = 50.0
+THRUST = np.array([0.3, -0.2, 8.0])  # m/s^2: a descent that brakes less than gravity
+
+
+def _vacuum() -> Environment:
+    return Environment(vehicle=Vehicle(mass=1.0, cd=0.0, area_x=0.0, area_y=0.0, area_z=0.0))
+
+
+def _truth(env: Environment, seconds: float) -> np.ndarray:
+    """(t, r, v) rows of a descent from 1 km at 60 m/s under the constant thrust."""
+    def rhs(t, y):
+        return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + THRUST])
+
+    times = np.arange(0.0, seconds, 1.0 / RATE)
+    y0 = np.array([20.0, -10.0, 1000.0, 3.0, 1.0, -60.0])
+    sol = solve_ivp(rhs, (0.0, seconds), y0, t_eval=times, rtol=1e-10, atol=1e-9)
+    return np.column_stack([times, sol.y.T])
+
+
+def _fly(measure, seconds: float = 12.0, seed: int = 1):
+    """Feed the filter noisy measurements of the truth, ``measure(t, z)`` faulting them; returns the
+    filter, its worst position and velocity errors and the largest east position variance."""
+    env, settings = _vacuum(), EstimatorSettings(sigma_r=0.1, sigma_v=0.05)
+    rng = np.random.default_rng(seed)
+    est = StateEstimator(settings, env)
+    worst_r = worst_v = widest = 0.0
+    for row in _truth(env, seconds):
+        t, truth = row[0], row[1:]
+        z = measure(t, truth + rng.normal(0.0, np.repeat([0.1, 0.05], 3)))
+        if not est.ready:
+            est.start(t, z[:3], z[3:])
+            continue
+        est.predict(t, lambda t0, t1: THRUST)
+        est.update(z[:3], z[3:])
+        assert est.x is not None
+        worst_r = max(worst_r, float(np.linalg.norm(est.x[:3] - truth[:3])))
+        worst_v = max(worst_v, float(np.linalg.norm(est.x[3:6] - truth[3:])))
+        widest = max(widest, float(est.P[0, 0]))
+    return est, worst_r, worst_v, widest
+
+
+def test_gps_off_coasts_the_horizontal_part_and_takes_it_back():
+    """GPS off for 5 s (position and velocity NaN, the altitude still measured): the altitude
+    is used, the rest coasts with its covariance widened, and the GPS is taken when back."""
+    def gps_off(t, z):
+        if 3.0 <= t < 8.0:
+            z = z.copy()
+            z[[0, 1, 3, 4, 5]] = np.nan
+        return z
+
+    est, worst_r, worst_v, widest = _fly(gps_off)
+    assert np.all(np.isfinite(est.x)) and worst_r < 3.0 and worst_v < 0.5
+    assert widest > 100 * 0.1**2  # coasting, the horizontal covariance grew (and the gate with it)
+    assert est.missing == {"position": 250, "altitude": 0, "velocity": 250}
+    assert est.status == {"position": "ok", "altitude": "ok", "velocity": "ok"}
+    assert sum(est.refused.values()) <= 2  # the gate's 1e-6 tail, and a little for the coast
+
+
+def test_a_stuck_altitude_is_refused_and_the_filter_coasts_on_the_velocity():
+    """Baro stuck from t = 2 s while the vehicle descends at 60 m/s: the altitude's innovation
+    grows, so it stays refused, and the altitude follows the measured velocity."""
+    held = {}
+
+    def baro_stuck(t, z):
+        if t >= 2.0:
+            z = z.copy()
+            z[2] = held.setdefault("z", z[2])
+        return z
+
+    est, worst_r, worst_v, _ = _fly(baro_stuck)
+    assert worst_r < 1.0 and worst_v < 0.5
+    assert est.status["altitude"] == "refused" and est.refused_in_row["altitude"] > 400
+    assert est.refused["position"] + est.refused["velocity"] <= 2
+
+
+def test_a_biased_position_is_refused_until_the_coast_covers_it():
+    """GPS 30 m off to the east from t = 2 s: refused at once (the estimate stays on the truth)."""
+    def gps_wrong(t, z):
+        if t >= 2.0:
+            z = z.copy()
+            z[0] += 30.0
+        return z
+
+    est, worst_r, _, _ = _fly(gps_wrong, seconds=6.0)
+    assert worst_r < 1.0 and est.status["position"] == "refused"
