@@ -42,10 +42,15 @@ def _fly(measure, seconds: float = 12.0, seed: int = 1):
         est.predict(t, lambda t0, t1: THRUST)
         est.update(z[:3], z[3:])
         assert est.x is not None
-        worst_r = max(worst_r, float(np.linalg.norm(est.x[:3] - truth[:3])))
-        worst_v = max(worst_v, float(np.linalg.norm(est.x[3:6] - truth[3:])))
+        worst_r = max(worst_r, _error(est.x[:3], truth[:3]))
+        worst_v = max(worst_v, _error(est.x[3:6], truth[3:]))
         widest = max(widest, float(est.P[0, 0]))
     return est, worst_r, worst_v, widest
+
+
+def _error(estimate, truth) -> float:
+    error = float(np.linalg.norm(estimate - truth))
+    return error if np.isfinite(error) else np.inf
 
 
 def test_gps_off_coasts_the_horizontal_part_and_takes_it_back():

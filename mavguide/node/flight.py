@@ -170,6 +170,7 @@ def _summary(node: GuidanceNode, verdict) -> dict:
         "setpoints_sent": node.setpoints_sent, "terminal_steps": guidance.terminal_steps,
         "link_lag_s": node.lag(), "failsafe": any(e["event"] == "failsafe" for e in node.events),
         "link": vars(node.link.counters).copy(), "rejected_measurements": view.rejected,
+        "partial_states": view.partial_states, **_estimator_counts(guidance),
         "vehicle_report": dict(view.touchdown),
     }
     if guidance.stats.last_failure:
@@ -177,6 +178,14 @@ def _summary(node: GuidanceNode, verdict) -> dict:
     node.event({LANDED: "touchdown", CRASHED: "crashed"}.get(verdict.outcome, "not_landed"), **verdict.fields())
     node.log(f"{verdict.outcome}: {verdict.reason} (figures from the {verdict.source})")
     return summary
+
+
+def _estimator_counts(guidance) -> dict:
+    """Per measured source, the frames it was missing and refused by the innovation gate."""
+    est = guidance.estimator
+    if est is None:
+        return {}
+    return {"measurements_missing": dict(est.missing), "measurements_refused": dict(est.refused)}
 
 
 def exit_code(summary: dict) -> int:

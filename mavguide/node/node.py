@@ -47,6 +47,7 @@ from mavguide.node.config import (
     NodeConfig,
     NodeError,
 )
+from mavguide.node.health import Health
 from mavguide.node.link import NodeLink, Received
 from mavguide.node.px4_rules import (
     MAX_DISTURBANCE,
@@ -120,7 +121,7 @@ class GuidanceNode:
         self._issued: dict[int, np.ndarray] = {}  # answered time_boot_ms -> a_c sent
         self._lags: deque[float] = deque(maxlen=LAG_SAMPLES)
         self.blind = False
-        self._infeasible_said = False
+        self.health = Health()
 
     def close(self) -> None:
         self.link.close()
@@ -128,6 +129,7 @@ class GuidanceNode:
     def use_standard(self, standard: bool) -> None:
         """Fly this vehicle by standard MAVLink alone (or with plant_sim's stamps)."""
         self.standard = standard
+        self.view.partial = not standard and self.guidance.estimator is not None  # it coasts a missing part
         self.view.landed_confirmations = 2 if standard else 1
         self.log("standard MAVLink vehicle: TIMESYNC clock, landed_state touchdown" if standard
                  else "plant_sim vehicle: scen_t clock, sp_ms echo")
@@ -338,8 +340,8 @@ class GuidanceNode:
                                             applied=self._applied(view.time_boot_ms))
             if new is not None:
                 self.publish_plan(new, new.t0)
-                self._report_feasibility()
-            self.last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
+            self._report_health()
+            self.last_flight_state = (t, *self.guidance.filled(view.r_enu, view.v_enu))
         else:
             a_c = self.guidance.command(0.0, dt)
         self.send_setpoint(a_c, view.time_boot_ms, t if flying else None)
@@ -400,18 +402,12 @@ class GuidanceNode:
             return False
         return self._answered_flying or not self._flying(self.scenario_time(latch=False))
 
-    def _report_feasibility(self) -> None:
-        """An ``infeasible`` event when the plans leave the thrust bounds, ``feasible`` when back."""
-        excess = self.guidance.infeasible
-        if (excess is not None) == self._infeasible_said:
-            return
-        self._infeasible_said = excess is not None
-        if excess is not None:
-            self.event("infeasible", excess=excess)
-            self.log(f"no landing inside the thrust bounds: the plan exceeds them by {excess:.3g} m/s^2 "
-                     "(the engine clips it)")
-        else:
-            self.event("feasible")
+    def _report_health(self) -> None:
+        """Events for the plans leaving the thrust bounds and coming back, and for the sources lost."""
+        for name, data, line in self.health.changes(self.guidance):
+            self.event(name, **data)
+            if line:
+                self.log(line)
 
     def _applied(self, time_boot_ms: int) -> np.ndarray | None:
         """The command the vehicle says it held over the step that ended at this frame."""

@@ -4,8 +4,10 @@ Every fact carries the extended sequence number of the message it came from, so 
 reordered, older message never overwrites a newer fact (a heartbeat sent before
 the ARM was accepted, delivered after it, must not read as "disarmed"). States are
 also ordered by ``time_boot_ms``; duplicates and older states are dropped, and
-measurements that are not finite or not physical are rejected before they reach
-the estimator.
+measurements that are not physical are rejected before they reach the estimator.
+A state with some numbers NaN (a sensor off) is kept as it is when the view is
+``partial`` (the node's guidance has an estimator, which coasts the missing part)
+and rejected otherwise; the first state must be whole.
 """
 from __future__ import annotations
 
@@ -64,6 +66,8 @@ class VehicleView:
     setpoint_ms: dict = field(default_factory=dict)  # time_boot_ms -> stamp echoed by the setpoint in force
     touchdown: dict = field(default_factory=dict)
     rejected: int = 0  # measurements refused as non-finite or absurd
+    partial: bool = False  # whether a state with NaN parts is taken (see the module docstring)
+    partial_states: int = 0  # states taken with NaN parts
     landed_confirmations: int = 1  # ON_GROUND reports in a row before the vehicle counts as on the ground
     landed_reports: int = 0  # ON_GROUND reports in a row so far
     landed_flickers: int = 0  # ON_GROUND reports withdrawn by the next report
@@ -128,8 +132,10 @@ class VehicleView:
     def _state(self, msg) -> str | None:
         r = np.array([msg.x, msg.y, msg.z], dtype=float)
         v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(v))
-                and np.linalg.norm(r) <= MAX_POSITION and np.linalg.norm(v) <= MAX_SPEED):
+        whole = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(v)))
+        partial = not whole and self.partial and self.r_enu is not None and not np.any(np.isinf(np.r_[r, v]))
+        if not (whole or partial) or np.linalg.norm(np.nan_to_num(r)) > MAX_POSITION \
+                or np.linalg.norm(np.nan_to_num(v)) > MAX_SPEED:
             self.rejected += 1
             return None
         if self.time_boot_ms is not None and msg.time_boot_ms == self.time_boot_ms:
@@ -143,6 +149,7 @@ class VehicleView:
                 self.rejected += 1
                 return None
         self._jumps_in_row = 0
+        self.partial_states += int(partial)
         self.time_boot_ms = msg.time_boot_ms
         self.r_enu, self.v_enu = ned_to_enu(r), ned_to_enu(v)
         return "state"

@@ -62,6 +62,7 @@ MAX_SCALE_ERROR = 0.5  # an engine off by more than half is broken, not miscalib
 #: The measured parts of ``(r, v)``, each updated (and gated) on its own.
 SOURCES: dict[str, tuple[int, ...]] = {"position": (0, 1), "altitude": (2,), "velocity": (3, 4, 5)}
 OK, MISSING, REFUSED = "ok", "missing", "refused"
+UNKNOWN_VARIANCE = 1.0e8  # of a part the first measurement lacks (m^2, (m/s)^2): any later one is taken
 
 
 @dataclass(frozen=True)
@@ -167,14 +168,33 @@ class StateEstimator:
         return 1.0 if self.x is None else 1.0 + float(self.x[9])
 
     def start(self, t: float, r, v) -> None:
-        """Initialise from a measurement of the state at (delayed) time ``t``."""
+        """Initialise from a measurement of the state at (delayed) time ``t``; a part it lacks
+        (NaN) starts at 0, unknown."""
         s = self.settings
-        self.x = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float), np.zeros(4)])
-        self.P = np.diag([*np.repeat([s.sigma_r**2, s.sigma_v**2, s.initial_sigma_d**2], 3),
-                          s.initial_sigma_scale**2])
+        z = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float)])
+        variance = np.repeat([s.sigma_r**2, s.sigma_v**2], 3)
+        unknown = ~np.isfinite(z)
+        z[unknown], variance[unknown] = 0.0, UNKNOWN_VARIANCE
+        self.x = np.concatenate([z, np.zeros(4)])
+        self.P = np.diag([*variance, *np.repeat(s.initial_sigma_d**2, 3), s.initial_sigma_scale**2])
         self.t = t
         self.refused_in_row = dict.fromkeys(SOURCES, 0)
         self._all_refused_in_row = 0
+
+    @property
+    def lost(self) -> dict[str, str]:
+        """The sources not in use, and why: ``missing`` (not measured), or ``refused`` for at
+        least ``max_refused`` frames in a row (a sensor stuck or biased, not one outlier)."""
+        limit = self.settings.max_refused
+        return {name: status for name, status in self.status.items()
+                if status == MISSING or (status == REFUSED and self.refused_in_row[name] >= limit)}
+
+    def filled(self, r, v) -> tuple[np.ndarray, np.ndarray]:
+        """The measurement with its missing (NaN) parts taken from the estimate."""
+        z = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float)])
+        if self.x is not None:
+            z = np.where(np.isfinite(z), z, self.x[:6])
+        return z[:3], z[3:]
 
     # ------------------------------------------------------------------ prediction
     def predict(self, t: float, thrust) -> None:

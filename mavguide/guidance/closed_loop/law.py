@@ -291,6 +291,12 @@ class ClosedLoopGuidance:
         self.disturbance = self.estimator.disturbance
         return self.estimator.predicted(until, self.engine.mean)
 
+    def filled(self, r, v) -> tuple[np.ndarray, np.ndarray]:
+        """The measured state with its missing (NaN) parts taken from the estimate."""
+        if self.estimator is None:
+            return np.asarray(r, dtype=float).copy(), np.asarray(v, dtype=float).copy()
+        return self.estimator.filled(r, v)
+
     def _inside_bounds(self, optimal: Plan, aim: np.ndarray) -> Plan:
         """The plan flown when the engine is bounded: the optimum, or the feasible final time
         nearest it, or (no feasible one) the plan that exceeds the bounds least."""

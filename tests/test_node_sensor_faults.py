@@ -1,0 +1,59 @@
+"""The node under the plant's sensor faults (issue 29): a sensor off or stuck is coasted
+through by the estimator, named in an event and counted in the summary; the lockstep
+flight goes on. A plant process with ``--faults`` and a node process, in lockstep."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+from conftest import MAVGUIDE, child_env, free_port
+from support.plant import PlantProcess
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+R0 = ["120", "-80", "2500"]
+V0 = ["5", "-4", "-150"]
+
+
+def fly(tmp_path, faults) -> tuple[int, list[dict], str]:
+    """One lockstep landing under the fault schedule; returns (node exit, its JSON lines, its stderr)."""
+    schedule = tmp_path / "faults.json"
+    schedule.write_text(json.dumps(faults))
+    port = free_port()
+    with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0, "--faults", str(schedule)],
+                      offboard_port=port):
+        node = subprocess.Popen([*MAVGUIDE, "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json",
+                                 "--no-telemetry", "--estimator", "kalman"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
+        try:
+            out, err = node.communicate(timeout=240)
+        finally:
+            if node.poll() is None:
+                node.kill()
+                node.communicate()
+    lines = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    return node.returncode, lines, err
+
+
+def test_gps_off_for_5_s_is_coasted_through_and_named(tmp_path):
+    code, lines, err = fly(tmp_path, [{"unit": "gps", "type": "off", "duration": 5, "at_altitude": 1000}])
+    summary = lines[-1]
+    assert code == 0 and summary["outcome"] == "landed", err[-3000:]
+    assert summary["eps_r"] < 1.0 and summary["eps_v"] < 0.5
+    # 5 s of 50 Hz frames without the horizontal position and the velocity, the altitude still taken
+    assert summary["partial_states"] >= 240
+    assert summary["measurements_missing"]["position"] >= 240 and summary["measurements_missing"]["altitude"] == 0
+    lost = [e for e in lines if e.get("event") == "measurement_lost"]
+    back = [e for e in lines if e.get("event") == "measurement_restored"]
+    assert {(e["source"], e["reason"]) for e in lost} == {("position", "missing"), ("velocity", "missing")}
+    assert {e["source"] for e in back} == {"position", "velocity"}
+
+
+def test_a_stuck_baro_is_refused_named_and_coasted_on_the_velocity(tmp_path):
+    code, lines, err = fly(tmp_path, [{"unit": "baro", "type": "stuck", "at_altitude": 2000}])
+    summary = lines[-1]
+    lost = [e for e in lines if e.get("event") == "measurement_lost"]
+    assert [(e["source"], e["reason"]) for e in lost] == [("altitude", "refused")], err[-3000:]
+    assert summary["measurements_refused"]["altitude"] > 100
+    assert code == 0 and summary["outcome"] == "landed", err[-3000:]
