@@ -38,7 +38,7 @@ class Health:
         for source, why in lost.items():
             if self.lost.get(source) != why:
                 out.append(("measurement_lost", {"source": source, "reason": why},
-                            f"the {source} measurement is {WHY[why]}: the estimator coasts it on the model"))
+                            f"the {source} is {WHY[why]}: the estimator coasts it on the model"))
         for source in self.lost.keys() - lost.keys():
             out.append(("measurement_restored", {"source": source}, f"the {source} measurement is taken again"))
         self.lost = dict(lost)

@@ -172,7 +172,7 @@ class GuidanceNode:
         first = self.guidance.update(0.0, self.view.r_enu, self.view.v_enu)
         assert first is not None  # the first update always plans
         self.publish_plan(first, 0.0)
-        self._report_feasibility()
+        self._report_health()
         if self.guidance.plan is None:
             raise NodeError(f"cannot plan a landing from the vehicle's state: {first.message}", EXIT_NO_PLAN)
 
