@@ -44,16 +44,18 @@ def test_gps_off_for_5_s_is_coasted_through_and_named(tmp_path):
     # 5 s of 50 Hz frames without the horizontal position and the velocity, the altitude still taken
     assert summary["partial_states"] >= 240
     assert summary["measurements_missing"]["position"] >= 240 and summary["measurements_missing"]["altitude"] == 0
-    lost = [e for e in lines if e.get("event") == "measurement_lost"]
-    back = [e for e in lines if e.get("event") == "measurement_restored"]
-    assert {(e["source"], e["reason"]) for e in lost} == {("position", "missing"), ("velocity", "missing")}
-    assert {e["source"] for e in back} == {"position", "velocity"}
+    # the measurement_lost / measurement_restored events, as the node logs them
+    assert "the position is not measured (NaN)" in err and "the velocity is not measured (NaN)" in err
+    assert "the position measurement is taken again" in err and "the velocity measurement is taken again" in err
+    assert "the altitude is" not in err
 
 
 def test_a_stuck_baro_is_refused_named_and_coasted_on_the_velocity(tmp_path):
     code, lines, err = fly(tmp_path, [{"unit": "baro", "type": "stuck", "at_altitude": 2000}])
     summary = lines[-1]
-    lost = [e for e in lines if e.get("event") == "measurement_lost"]
-    assert [(e["source"], e["reason"]) for e in lost] == [("altitude", "refused")], err[-3000:]
-    assert summary["measurements_refused"]["altitude"] > 100
     assert code == 0 and summary["outcome"] == "landed", err[-3000:]
+    assert summary["eps_r"] < 1.0 and summary["eps_v"] < 0.5
+    assert "the altitude is refused by the innovation gate" in err
+    assert "the position is" not in err and "the velocity is" not in err
+    assert summary["measurements_refused"]["altitude"] > 500  # stuck from 2 km to the ground: refused throughout
+    assert "2e+03 m above the pad" not in err  # the altitude said is the estimate's, not the stuck reading

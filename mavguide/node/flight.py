@@ -60,15 +60,24 @@ def fly(node: GuidanceNode) -> dict:
             continue
         if t > node.cfg.max_flight_time:
             return _finish(node, touched_down=False)
+        altitude = _altitude(node)
         if (node.guidance.terminal_steps or node.velocity_descent) and terminal_start is None:
             terminal_start = t
             if not node.velocity_descent:
-                node.event("terminal_descent", altitude=float(view.r_enu[2]))
-                node.log(f"plan ran out {view.r_enu[2]:.3g} m above the pad: terminal descent")
+                node.event("terminal_descent", altitude=altitude)
+                node.log(f"plan ran out {altitude:.3g} m above the pad: terminal descent")
         if terminal_start is not None and t - terminal_start > node.cfg.terminal_timeout:
             node.event("abort", reason="terminal descent timeout")
             raise NodeError(f"aborted: the terminal descent did not reach the ground within "
-                            f"{node.cfg.terminal_timeout:g} s (altitude {view.r_enu[2]:.3g} m)", EXIT_ABORTED)
+                            f"{node.cfg.terminal_timeout:g} s (altitude {altitude:.3g} m)", EXIT_ABORTED)
+
+
+def _altitude(node: GuidanceNode) -> float:
+    """The altitude last flown on: measured, or estimated where the measurement is missing or refused."""
+    if node.last_flight_state is not None and node.view.partial:
+        return float(node.last_flight_state[1][2])
+    assert node.view.r_enu is not None
+    return float(node.view.r_enu[2])
 
 
 def _touched_down(node: GuidanceNode) -> bool:

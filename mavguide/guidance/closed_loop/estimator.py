@@ -190,10 +190,12 @@ class StateEstimator:
                 if status == MISSING or (status == REFUSED and self.refused_in_row[name] >= limit)}
 
     def filled(self, r, v) -> tuple[np.ndarray, np.ndarray]:
-        """The measurement with its missing (NaN) parts taken from the estimate."""
+        """The measurement with the parts of its lost sources (:attr:`lost`) taken from the estimate."""
         z = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float)])
         if self.x is not None:
-            z = np.where(np.isfinite(z), z, self.x[:6])
+            for name in self.lost:
+                parts = list(SOURCES[name])
+                z[parts] = self.x[parts]
         return z[:3], z[3:]
 
     # ------------------------------------------------------------------ prediction

@@ -292,7 +292,7 @@ class ClosedLoopGuidance:
         return self.estimator.predicted(until, self.engine.mean)
 
     def filled(self, r, v) -> tuple[np.ndarray, np.ndarray]:
-        """The measured state with its missing (NaN) parts taken from the estimate."""
+        """The measured state with the parts the estimator does not use taken from its estimate."""
         if self.estimator is None:
             return np.asarray(r, dtype=float).copy(), np.asarray(v, dtype=float).copy()
         return self.estimator.filled(r, v)
