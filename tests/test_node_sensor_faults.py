@@ -4,13 +4,15 @@ flight goes on. A plant process with ``--faults`` and a node process, in lockste
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import pytest
 from conftest import MAVGUIDE, child_env, free_port
 from support.plant import PlantProcess
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+from mavguide.mavlink.dialect import mavlink
+from mavguide.node.view import VehicleView
 
 R0 = ["120", "-80", "2500"]
 V0 = ["5", "-4", "-150"]
@@ -36,6 +38,24 @@ def fly(tmp_path, faults) -> tuple[int, list[dict], str]:
     return node.returncode, lines, err
 
 
+def _state(ms: int, x: float = 0.0, z: float = -100.0, vz: float = 5.0):
+    return mavlink.MAVLink_local_position_ned_message(ms, x, 0.0, z, 0.0, 0.0, vz)
+
+
+def test_a_partial_view_keeps_a_state_with_nan_parts_after_a_whole_one():
+    view = VehicleView(partial=True)
+    assert view.absorb(_state(1000, x=math.nan), 0) is None  # the first state must be whole
+    assert view.absorb(_state(1020), 1) == "state"
+    assert view.absorb(_state(1040, x=math.nan, vz=math.nan), 2) == "state"
+    assert view.r_enu is not None and view.v_enu is not None
+    assert math.isnan(view.r_enu[1]) and math.isnan(view.v_enu[2]) and view.r_enu[2] == 100.0  # ENU
+    assert view.absorb(_state(1060, x=math.inf), 3) is None  # infinite is corrupt, not missing
+    assert view.absorb(_state(1080, x=math.nan, z=-2e6), 4) is None  # what is there must be believable
+    assert (view.partial_states, view.rejected) == (1, 3)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
 def test_gps_off_for_5_s_is_coasted_through_and_named(tmp_path):
     code, lines, err = fly(tmp_path, [{"unit": "gps", "type": "off", "duration": 5, "at_altitude": 1000}])
     summary = lines[-1]
@@ -50,6 +70,8 @@ def test_gps_off_for_5_s_is_coasted_through_and_named(tmp_path):
     assert "the altitude is" not in err
 
 
+@pytest.mark.integration
+@pytest.mark.timeout(300)
 def test_a_stuck_baro_is_refused_named_and_coasted_on_the_velocity(tmp_path):
     code, lines, err = fly(tmp_path, [{"unit": "baro", "type": "stuck", "at_altitude": 2000}])
     summary = lines[-1]
