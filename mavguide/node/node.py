@@ -40,6 +40,7 @@ from mavguide.mavlink.vocabulary import (
 from mavguide.model.frames import control_to_setpoint_ned, enu_to_ned
 from mavguide.model.physics import Environment
 from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeConfig, NodeError
+from mavguide.node.health import Health
 from mavguide.node.link import NodeLink, Received
 from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_DESCENT, TYPE_MASK_POSITION, decoupled, over_pad
 from mavguide.node.timesync import MAX_LEAD, TimeSync
@@ -109,7 +110,7 @@ class GuidanceNode:
         self._issued: dict[int, np.ndarray] = {}  # answered time_boot_ms -> a_c sent
         self._lags: deque[float] = deque(maxlen=LAG_SAMPLES)
         self.blind = False
-        self._infeasible_said = False
+        self.health = Health()
 
     def close(self) -> None:
         self.link.close()
@@ -118,6 +119,7 @@ class GuidanceNode:
         """Fly this vehicle by standard MAVLink alone (or with plant_sim's stamps); a standard
         multicopter as PX4 flies one."""
         self.standard, self.multicopter = standard, standard and multicopter
+        self.view.partial = not standard and self.guidance.estimator is not None  # it coasts a missing part
         self.view.landed_confirmations = 2 if standard else 1
         kind = "multicopter: position climb, velocity descent" if self.multicopter else "acceleration setpoints only"
         self.log(f"standard MAVLink vehicle ({kind}): TIMESYNC clock, landed_state touchdown" if standard
@@ -161,7 +163,7 @@ class GuidanceNode:
         first = self.guidance.update(0.0, self.view.r_enu, self.view.v_enu)
         assert first is not None  # the first update always plans
         self.publish_plan(first, 0.0)
-        self._report_feasibility()
+        self._report_health()
         if self.guidance.plan is None:
             raise NodeError(f"cannot plan a landing from the vehicle's state: {first.message}", EXIT_NO_PLAN)
 
@@ -337,8 +339,8 @@ class GuidanceNode:
                                             applied=self._applied(view.time_boot_ms))
             if new is not None:
                 self.publish_plan(new, new.t0)
-                self._report_feasibility()
-            self.last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
+            self._report_health()
+            self.last_flight_state = (t, *self.guidance.filled(view.r_enu, view.v_enu))
         else:
             a_c = self.guidance.command(0.0, dt)
         self.send_setpoint(a_c, view.time_boot_ms, t if flying else None)
@@ -406,18 +408,12 @@ class GuidanceNode:
             return False
         return self._answered_flying or not self._flying(self.scenario_time(latch=False))
 
-    def _report_feasibility(self) -> None:
-        """An ``infeasible`` event when the plans leave the thrust bounds, ``feasible`` when back."""
-        excess = self.guidance.infeasible
-        if (excess is not None) == self._infeasible_said:
-            return
-        self._infeasible_said = excess is not None
-        if excess is not None:
-            self.event("infeasible", excess=excess)
-            self.log(f"no landing inside the thrust bounds: the plan exceeds them by {excess:.3g} m/s^2 "
-                     "(the engine clips it)")
-        else:
-            self.event("feasible")
+    def _report_health(self) -> None:
+        """Events for the plans leaving the thrust bounds and coming back, and for the sources lost."""
+        for name, data, line in self.health.changes(self.guidance):
+            self.event(name, **data)
+            if line:
+                self.log(line)
 
     def _applied(self, time_boot_ms: int) -> np.ndarray | None:
         """The command the vehicle held over the step that ended at this frame: the one it says
