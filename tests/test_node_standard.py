@@ -9,9 +9,10 @@ import subprocess
 import pytest
 from conftest import MAVGUIDE, child_env
 
+from mavguide.mavlink import px4_modes
 from mavguide.mavlink.dialect import mavlink
 from mavguide.node.timesync import MAX_RTT, TimeSync
-from mavguide.node.view import VehicleView
+from mavguide.node.view import Repeat, State, Status, VehicleView
 from plant_sim import px4_sih
 
 S = 1_000_000_000  # ns
@@ -64,14 +65,33 @@ def _lpn(ms: int, z: float = -10.0, x: float = 0.0):
 
 def test_a_nan_state_and_a_clock_jump_are_refused_and_counted():
     view = VehicleView()
-    assert view.absorb(_lpn(1000), 0) == "state"
+    assert isinstance(view.absorb(_lpn(1000), 0), State)
     assert view.absorb(_lpn(1020, x=math.nan), 1) is None
     assert view.absorb(_lpn(4_000_000), 2) is None  # 66 minutes later, once
-    assert view.absorb(_lpn(1040), 3) == "state"
+    assert isinstance(view.absorb(_lpn(1040), 3), State)
     assert view.rejected == 2 and view.clock_jumps == 1 and view.time_boot_ms == 1040
     for k in range(3):  # the clock really moved on: believed on the third
         view.absorb(_lpn(9_000_000 + k), 4 + k)
     assert view.time_boot_ms == 9_000_002
+
+
+def test_the_view_returns_each_change_as_a_value():
+    view = VehicleView()
+    state = view.absorb(_lpn(1000, z=-10.0, x=3.0), 0)
+    assert isinstance(state, State) and state.time_boot_ms == 1000
+    assert state.r_enu.tolist() == [0.0, 3.0, 10.0] and state.v_enu.tolist() == [0.0, 0.0, 0.0]  # NED -> ENU
+    repeat = view.absorb(_lpn(1000, z=-99.0), 1)  # the same frame again: the state first measured
+    assert isinstance(repeat, Repeat) and repeat.state.time_boot_ms == 1000 and repeat.state.r_enu[2] == 10.0
+    assert view.absorb(_lpn(980), 2) is None  # an older frame
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    beat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ROCKET, mavlink.MAV_AUTOPILOT_PX4,
+                                             mavlink.MAV_MODE_FLAG_SAFETY_ARMED, px4_modes.OFFBOARD,
+                                             mavlink.MAV_STATE_EMERGENCY, 3)
+    beat.pack(mav)
+    status = view.absorb(beat, 3)
+    assert status == Status(armed=True, custom_mode=px4_modes.OFFBOARD, system_status=mavlink.MAV_STATE_EMERGENCY)
+    assert status.failsafe and view.absorb(beat, 3) is None  # the same fact again: nothing new
+    assert view.absorb(mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_ON_GROUND), 4) is None
 
 
 def test_a_flickering_landed_state_is_not_a_touchdown():

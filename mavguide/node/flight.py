@@ -27,6 +27,7 @@ from mavguide.node.config import (
 )
 from mavguide.node.node import GuidanceNode
 from mavguide.node.verdict import CRASHED, LANDED, Touchdown, judge
+from mavguide.node.view import State
 
 __all__ = ["fly", "exit_code"]
 
@@ -118,8 +119,9 @@ def _wait_for_rest(node: GuidanceNode) -> None:
             deadline = min(deadline, time.monotonic() + END_LINGER)
         for rx in node.link.receive(0.05):
             node.heard()
-            if node.absorb(rx) == "state" and node.view.armed and node.view.time_boot_ms is not None:
-                node.send_setpoint(np.zeros(3), node.view.time_boot_ms, None)  # no thrust, guidance untouched
+            changed = node.absorb(rx)
+            if isinstance(changed, State) and node.view.armed:
+                node.send_setpoint(np.zeros(3), changed.time_boot_ms, None)  # no thrust, guidance untouched
 
 
 def _finish(node: GuidanceNode, touched_down: bool) -> dict:

@@ -43,7 +43,7 @@ from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeCo
 from mavguide.node.link import NodeLink, Received
 from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_DESCENT, TYPE_MASK_POSITION, decoupled
 from mavguide.node.timesync import MAX_LEAD, TimeSync
-from mavguide.node.view import VehicleView
+from mavguide.node.view import Change, Repeat, State, Status, VehicleView
 
 __all__ = ["GuidanceNode"]
 
@@ -188,10 +188,10 @@ class GuidanceNode:
     def silent_for(self) -> float:
         return time.monotonic() - self._last_heard
 
-    def absorb(self, rx: Received) -> str | None:
+    def absorb(self, rx: Received) -> Change | None:
         """One message of the pinned vehicle into the view, and out on the telemetry."""
         changed = self.view.absorb(rx.msg, rx.seq)
-        if changed == "status" and self.view.failsafe:
+        if isinstance(changed, Status) and changed.failsafe:
             self.event("failsafe", system_status=self.view.system_status)
         elif rx.msg.get_type() == "STATUSTEXT":
             self.log(f"vehicle: {rx.msg.text}")
@@ -229,18 +229,23 @@ class GuidanceNode:
         received = self.link.receive(min(timeout, 1.0 / self.cfg.rate))
         for line in self.link.new_refusals():
             self.log(line)
-        changes = set()
+        state: State | None = None  # the newest new state of these messages
+        repeat: Repeat | None = None
         for rx in received:
             self.heard()
-            changes.add(self.absorb(rx))
+            changed = self.absorb(rx)
+            state = changed if isinstance(changed, State) else state
+            repeat = changed if isinstance(changed, Repeat) else repeat
         self.heartbeat()
         if self.multicopter:
             self._request_timesync()
         now = time.monotonic()
-        if "state" in changes or ("repeat" in changes and not self._answered_as_is()):
-            self._answer_state()
+        if state is None and repeat is not None and not self._answered_as_is(repeat.state):
+            state = repeat.state
+        if state is not None:
+            self._answer_state(state)
             self._answered_wall = now
-        elif "repeat" in changes and self._last_setpoint is not None:
+        elif repeat is not None and self._last_setpoint is not None:
             self.send(self._last_setpoint)  # the answer to this frame was lost: send it again
             self._last_sent_wall = now
         elif self._last_setpoint is not None and now - self._last_sent_wall > 1.0 / self.cfg.rate:
@@ -297,22 +302,21 @@ class GuidanceNode:
             return (view.time_boot_ms - self._t_zero_ms) / 1000.0
         return None
 
-    def _answer_state(self) -> None:
-        view = self.view
-        assert view.time_boot_ms is not None and view.r_enu is not None and view.v_enu is not None
-        self._answered_ms = view.time_boot_ms
+    def _answer_state(self, state: State) -> None:
+        """Answer the newest state (the view's current one) with a command for the step it starts."""
+        ms = self._answered_ms = state.time_boot_ms
         if self.multicopter:
-            self._measure_lead(view.time_boot_ms)
+            self._measure_lead(ms)
             if self.climb_target is not None:
-                self._send_target(TYPE_MASK_POSITION, view.time_boot_ms, position=self.climb_target)
+                self._send_target(TYPE_MASK_POSITION, ms, position=self.climb_target)
                 return
             if self.velocity_descent:  # down to the ground, and on it until the vehicle disarms
-                self._descend(view.time_boot_ms)
+                self._descend(state)
                 return
         elif self.standard:
-            self._request_timesync(view.time_boot_ms)  # goes with the answer: measures its lead
+            self._request_timesync(ms)  # goes with the answer: measures its lead
         if self.resting:
-            self.send_setpoint(np.zeros(3), view.time_boot_ms, None)  # no thrust, guidance untouched
+            self.send_setpoint(np.zeros(3), ms, None)  # no thrust, guidance untouched
             return
         t = self.scenario_time()
         # Flying on our commands: the scenario runs and the vehicle is armed in offboard.
@@ -329,19 +333,24 @@ class GuidanceNode:
                 self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
                 self.flying = True
             if self.standard:
-                self.flown.append((t, view.r_enu.copy(), view.v_enu.copy(), True))
-            if self.multicopter and self._at_terminal_height(t):
-                self._descend(view.time_boot_ms)
+                self.flown.append((t, state.r_enu.copy(), state.v_enu.copy(), True))
+            if self.multicopter and self._at_terminal_height(t, state):
+                self._descend(state)
                 return
-            a_c, new = self.guidance.answer(t, dt, view.r_enu, view.v_enu, lead=self.lag(),
-                                            applied=self._applied(view.time_boot_ms))
+            lead = self.lag()  # from the frames before this one
+            echoed = self.view.setpoint_ms.get(ms)  # the stamp of the command the vehicle says it held
+            step_ms = 1000.0 * (self._previous_state_dt or 1.0 / self.cfg.rate)
+            if echoed is not None:
+                self._lags.append(max((ms - step_ms - echoed) / 1000.0, 0.0))
+            a_c, new = self.guidance.answer(t, dt, state.r_enu, state.v_enu, lead=lead,
+                                            applied=self._applied(ms, step_ms, echoed))
             if new is not None:
                 self.publish_plan(new, new.t0)
                 self._report_feasibility()
-            self.last_flight_state = (t, view.r_enu.copy(), view.v_enu.copy())
+            self.last_flight_state = (t, state.r_enu.copy(), state.v_enu.copy())
         else:
             a_c = self.guidance.command(0.0, dt)
-        self.send_setpoint(a_c, view.time_boot_ms, t if flying else None)
+        self.send_setpoint(a_c, ms, t if flying else None)
 
     def _measure_lead(self, time_boot_ms: int) -> None:
         """The lead of a command sent now, on the vehicle's clock (TIMESYNC)."""
@@ -349,28 +358,26 @@ class GuidanceNode:
         if lead is not None:
             self._lags.append(min(max(lead, 0.0), MAX_LEAD))
 
-    def _at_terminal_height(self, t: float) -> bool:
+    def _at_terminal_height(self, t: float, state: State) -> bool:
         """Whether the velocity descent starts: at the plans' end height, or the plan has run out."""
-        assert self.view.r_enu is not None
-        if self.view.r_enu[2] > self.guidance.rf[2] and self.guidance.time_to_go(t + self.lag()) > 0.0:
+        height = state.r_enu[2]
+        if height > self.guidance.rf[2] and self.guidance.time_to_go(t + self.lag()) > 0.0:
             return False
         self.velocity_descent = True
-        self.event("velocity_descent", altitude=float(self.view.r_enu[2] - self.pad[2]))
-        self.log(f"{self.view.r_enu[2] - self.pad[2]:.2f} m above the pad: velocity descent at "
-                 f"{self.cfg.landing_speed:g} m/s")
+        self.event("velocity_descent", altitude=float(height - self.pad[2]))
+        self.log(f"{height - self.pad[2]:.2f} m above the pad: velocity descent at {self.cfg.landing_speed:g} m/s")
         return True
 
-    def _descend(self, time_boot_ms: int) -> None:
+    def _descend(self, state: State) -> None:
         """Down at the landing speed over the pad, its horizontal position held by the vehicle."""
-        r, v = self.view.r_enu, self.view.v_enu
-        assert r is not None and v is not None
+        r, v = state.r_enu, state.v_enu
         t = self.scenario_time(latch=False)
         if t is not None:
             if self.flown and self.flown[-1][0] == t:
                 self.flown.pop()
             self.flown.append((t, r.copy(), v.copy(), False))
             self.last_flight_state = (t, r.copy(), v.copy())
-        self._send_target(TYPE_MASK_DESCENT, time_boot_ms, position=enu_to_ned(self.pad),
+        self._send_target(TYPE_MASK_DESCENT, state.time_boot_ms, position=enu_to_ned(self.pad),
                           velocity=np.array([0.0, 0.0, self.cfg.landing_speed]))
 
     def _send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
@@ -392,11 +399,11 @@ class GuidanceNode:
         stamped, grounded = self.view.clock is not None, self.view.on_ground and not self.standard
         return t is not None and not grounded and (stamped or (self.view.armed and self.view.offboard))
 
-    def _answered_as_is(self) -> bool:
+    def _answered_as_is(self, state: State) -> bool:
         """Whether a re-sent frame was answered as it stands. The vehicle re-sends the frame it
         waits on after arming, now stamped as the scenario's start: an answer made before, as
         a pre-flight frame, must be made again as the first flown one."""
-        if self._answered_ms != self.view.time_boot_ms:
+        if self._answered_ms != state.time_boot_ms:
             return False
         return self._answered_flying or not self._flying(self.scenario_time(latch=False))
 
@@ -413,13 +420,10 @@ class GuidanceNode:
         else:
             self.event("feasible")
 
-    def _applied(self, time_boot_ms: int) -> np.ndarray | None:
-        """The command the vehicle held over the step that ended at this frame: the one it says
-        (``sp_ms``), else (a standard rocket) the newest that had reached it by the measured lead."""
-        echoed = self.view.setpoint_ms.get(time_boot_ms)
-        step_ms = 1000.0 * (self._previous_state_dt or 1.0 / self.cfg.rate)
+    def _applied(self, time_boot_ms: int, step_ms: float, echoed: int | None) -> np.ndarray | None:
+        """The command the vehicle held over the step (``step_ms`` long) that ended at this frame: the one it
+        echoes (``echoed``, its ``sp_ms``), else (a standard rocket) the newest that had reached it by the lead."""
         if echoed is not None:
-            self._lags.append(max((time_boot_ms - step_ms - echoed) / 1000.0, 0.0))
             return self._issued.get(echoed)
         if not self.standard or self.multicopter:
             return None

@@ -23,7 +23,7 @@ from mavguide.mavlink.vocabulary import (
 )
 from mavguide.model.frames import ned_to_enu
 
-__all__ = ["VehicleView", "MAX_POSITION", "MAX_SPEED", "TOUCHDOWN_NAMES"]
+__all__ = ["VehicleView", "State", "Repeat", "Status", "Change", "MAX_POSITION", "MAX_SPEED", "TOUCHDOWN_NAMES"]
 
 #: Bounds of a believable measurement: beyond them the value is corrupt or forged.
 MAX_POSITION = 1.0e6  # m from the pad
@@ -44,6 +44,43 @@ def _name(msg) -> str:
     if isinstance(name, bytes):
         name = name.decode("ascii", "replace")
     return name.rstrip("\x00")
+
+
+def _failsafe(system_status: int) -> bool:
+    return system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY)
+
+
+@dataclass(frozen=True)
+class State:
+    """A new state of the vehicle as measured: its frame's ``time_boot_ms``, position and velocity (ENU)."""
+
+    time_boot_ms: int
+    r_enu: np.ndarray
+    v_enu: np.ndarray
+
+
+@dataclass(frozen=True)
+class Repeat:
+    """The vehicle re-sent the frame of ``state``, the newest: it waits on the answer (lockstep), which was lost."""
+
+    state: State
+
+
+@dataclass(frozen=True)
+class Status:
+    """A newer HEARTBEAT of the autopilot."""
+
+    armed: bool
+    custom_mode: int
+    system_status: int
+
+    @property
+    def failsafe(self) -> bool:
+        return _failsafe(self.system_status)
+
+
+#: What a message changed that the node answers or reports.
+Change = State | Repeat | Status
 
 
 @dataclass
@@ -77,7 +114,7 @@ class VehicleView:
 
     @property
     def failsafe(self) -> bool:
-        return self.system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY)
+        return _failsafe(self.system_status)
 
     @property
     def on_ground(self) -> bool:
@@ -91,24 +128,25 @@ class VehicleView:
             self.custom_mode = offboard_mode
         self.status_seq = max(self.status_seq, seq)
 
-    def absorb(self, msg, seq: int) -> str | None:
-        """Take one message; returns the kind of fact it changed (``status``, ``state``...) or None."""
+    def absorb(self, msg, seq: int) -> Change | None:
+        """Take one message; returns a new state, a repeat of the newest or a new status, else None."""
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             return self._heartbeat(msg, seq)
         if kind == "LOCAL_POSITION_NED":
             return self._state(msg)
         if kind == "NAMED_VALUE_FLOAT":
-            return self._named_float(msg)
+            self._named_float(msg)
+            return None
         if kind == "NAMED_VALUE_INT" and _name(msg) == "sp_ms":
             self.setpoint_ms[msg.time_boot_ms] = int(msg.value)
             _trim(self.setpoint_ms)
             return None
         if kind == "EXTENDED_SYS_STATE":
-            return self._landed(msg.landed_state)
+            self._landed(msg.landed_state)
         return None
 
-    def _landed(self, state: int) -> str:
+    def _landed(self, state: int) -> None:
         if state == MAV_LANDED_STATE_ON_GROUND:
             self.landed_reports += 1
             if self.landed_reports == 1:
@@ -118,17 +156,16 @@ class VehicleView:
                 self.landed_flickers += 1
             self.landed_reports = 0
         self.landed_state = state
-        return "landed_state"
 
-    def _heartbeat(self, msg, seq: int) -> str | None:
+    def _heartbeat(self, msg, seq: int) -> Status | None:
         if msg.get_srcComponent() != self.compid or seq <= self.status_seq:
             return None  # another component's, or older than what we know
         self.status_seq = seq
         self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
         self.custom_mode, self.system_status = msg.custom_mode, msg.system_status
-        return "status"
+        return Status(self.armed, self.custom_mode, self.system_status)
 
-    def _state(self, msg) -> str | None:
+    def _state(self, msg) -> State | Repeat | None:
         r = np.array([msg.x, msg.y, msg.z], dtype=float)
         v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(v))
@@ -136,7 +173,8 @@ class VehicleView:
             self.rejected += 1
             return None
         if self.time_boot_ms is not None and msg.time_boot_ms == self.time_boot_ms:
-            return "repeat"  # the vehicle re-sends a frame it waits on (lockstep): our answer was lost
+            assert self.r_enu is not None and self.v_enu is not None
+            return Repeat(State(self.time_boot_ms, self.r_enu, self.v_enu))
         if self.time_boot_ms is not None and msg.time_boot_ms < self.time_boot_ms:
             return None  # a reordered older frame
         if self.time_boot_ms is not None and msg.time_boot_ms - self.time_boot_ms > MAX_STATE_GAP_MS:
@@ -148,23 +186,20 @@ class VehicleView:
         self._jumps_in_row = 0
         self.time_boot_ms = msg.time_boot_ms
         self.r_enu, self.v_enu = ned_to_enu(r), ned_to_enu(v)
-        return "state"
+        return State(self.time_boot_ms, self.r_enu, self.v_enu)
 
-    def _named_float(self, msg) -> str | None:
+    def _named_float(self, msg) -> None:
         name, value = _name(msg), float(msg.value)
         if not math.isfinite(value) or abs(value) > MAX_SCENARIO_TIME:
             self.rejected += 1
-            return None
+            return
         if name == "scen_t":
             self.scen_t[msg.time_boot_ms] = value
             if value >= 0.0 and (self.clock is None or msg.time_boot_ms >= self.clock[0]):
                 self.clock = (msg.time_boot_ms, value)
             _trim(self.scen_t)
-            return None
-        if name in TOUCHDOWN_NAMES:
+        elif name in TOUCHDOWN_NAMES:
             self.touchdown[name] = value
-            return "touchdown"
-        return None
 
     def scenario_time(self, time_boot_ms: int) -> float | None:
         """Scenario time of a frame: its own stamp, else the newest stamp advanced by the
