@@ -12,7 +12,7 @@ from conftest import MAVGUIDE, child_env, free_port
 from support.plant import PlantProcess
 
 from mavguide.mavlink.dialect import mavlink
-from mavguide.node.view import VehicleView
+from mavguide.node.view import State, VehicleView
 
 R0 = ["120", "-80", "2500"]
 V0 = ["5", "-4", "-150"]
@@ -45,8 +45,8 @@ def _state(ms: int, x: float = 0.0, z: float = -100.0, vz: float = 5.0):
 def test_a_partial_view_keeps_a_state_with_nan_parts_after_a_whole_one():
     view = VehicleView(partial=True)
     assert view.absorb(_state(1000, x=math.nan), 0) is None  # the first state must be whole
-    assert view.absorb(_state(1020), 1) == "state"
-    assert view.absorb(_state(1040, x=math.nan, vz=math.nan), 2) == "state"
+    assert isinstance(view.absorb(_state(1020), 1), State)
+    assert isinstance(view.absorb(_state(1040, x=math.nan, vz=math.nan), 2), State)
     assert view.r_enu is not None and view.v_enu is not None
     assert math.isnan(view.r_enu[1]) and math.isnan(view.v_enu[2]) and view.r_enu[2] == 100.0  # ENU
     assert view.absorb(_state(1060, x=math.inf), 3) is None  # infinite is corrupt, not missing

@@ -236,8 +236,7 @@ def test_the_descent_holds_its_height_until_over_the_pad():
         node.velocity_descent, node.descent_hold_ms = True, 1000
 
         def descend(ms, r, v):
-            node.view.r_enu, node.view.v_enu = np.array(r, dtype=float), np.array(v, dtype=float)
-            node._descend(ms)
+            node._descend(State(ms, np.array(r, dtype=float), np.array(v, dtype=float)))
             return node._last_setpoint.vz
 
         assert descend(1020, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0  # 0.6 m off
