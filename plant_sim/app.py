@@ -61,7 +61,6 @@ class PlantApp:
     def __init__(self, config: PlantConfig, stdout: TextIO = sys.stdout):
         self.cfg = config
         self.stdout = stdout
-        # The vehicle first: one that cannot start (StartError) costs no sockets.
         self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         replays = StreamTable()  # one for the vehicle: a frame recorded on one link is a replay on the other
         self.links = {
@@ -129,7 +128,12 @@ class PlantApp:
         self.stop_reason = signal.Signals(signum).name
 
     def run(self) -> int:
-        """Run until a signal, or touchdown with ``exit_on_touchdown``; the exit code."""
+        """Run until a signal, or touchdown with ``exit_on_touchdown``; the exit code.
+
+        Raises :class:`~plant_sim.kernels.StartError` (links closed) when the initial state does not
+        integrate: found by the kernels' load (:mod:`plant_sim.kernels`), which runs while the links
+        are already served.
+        """
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._on_signal)
         self._log_start()
@@ -138,9 +142,15 @@ class PlantApp:
             self.pacer = RealTimePacer(self.vehicle.grid, self.cfg.speedup, wall)
         self.vehicle.start(wall)
         self._flush()
+        log.info("first frame sent; loading the kernels")
+        self.vehicle.kernels.start()
+        loading = True
         socks = [link.sock for link in self.links.values()]
         try:
             while self.stop_reason is None:
+                if loading and self.vehicle.kernels.done:
+                    self.vehicle.kernels.wait()  # StartError: the initial state does not integrate
+                    loading = False
                 ready, _, _ = select.select(socks, [], [], self._timeout(time.monotonic()))
                 wall = time.monotonic()
                 self._read(ready, wall)

@@ -31,6 +31,7 @@ from plant_sim.actuator import Actuator
 from plant_sim.clock import StepGrid
 from plant_sim.config import COMPID, Address, PlantConfig
 from plant_sim.identity import IDENTITIES
+from plant_sim.kernels import KernelLoad, StartError
 from plant_sim.params import MAX_DISTANCE, MAX_SPEED, build_params
 from plant_sim.routing import Origin, Outgoing, for_me
 from plant_sim.sensors import Sensors
@@ -78,10 +79,6 @@ def _brief(x: np.ndarray) -> str:
     return "[" + ", ".join(f"{value:.3g}" for value in x) + "]"
 
 
-class StartError(ValueError):
-    """The vehicle cannot be flown from its initial state (the first step does not integrate)."""
-
-
 class PlantVehicle:
     """The vehicle's MAVLink state and its true dynamics.
 
@@ -107,12 +104,9 @@ class PlantVehicle:
         self.actuator = None if profile.actuator_ideal else Actuator(profile, config.rate)
         self.sensors = None if profile.sensors_ideal else Sensors(profile, config.rate, config.sensor_seed,
                                                                   config.r0, config.v0)
-        # Load the compiled step now (a result thrown away): the first flown
-        # step must not stall a lockstep client on a kernel load or compile.
-        try:
-            self.dyn.step(0.0, np.asarray(config.r0, float), np.asarray(config.v0, float), 1e-3, ThrustLaw(COAST))
-        except FloatingPointError as exc:
-            raise StartError(f"the initial state does not integrate with this vehicle ({exc})") from None
+        # The compiled step, loaded in the background once the first frame is out (the app starts
+        # it); kernels.wait() raises StartError if the initial state does not integrate.
+        self.kernels = KernelLoad(self.dyn, config.r0, config.v0)
         self.streams = {link: st.StreamSet(st.link_defaults(link, config.standard_only)) for link in LINKS}
         self.on_touchdown = on_touchdown or (lambda event: None)
         self.link_stats = link_stats or (lambda: (0, 0))
@@ -387,12 +381,13 @@ class PlantVehicle:
             pieces = [(t0, self.grid.dt, law)]
         r, v = self.r, self.v
         try:
+            self.kernels.wait()
             for start, duration, piece_law in pieces:
                 res = self.dyn.step(start, r, v, duration, piece_law)
                 if res.touchdown:
                     break
                 r, v = res.r, res.v
-        except FloatingPointError as exc:
+        except (FloatingPointError, StartError) as exc:
             self._lose(f"integration failed: {exc}", t0)
             return
         thrust, _ = self.dyn.thrust(piece_law, res.t, res.r, res.v)

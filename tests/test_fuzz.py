@@ -82,6 +82,7 @@ def _parse_and_validate(name: str, argv: list[str]) -> None:
 def _pack_every_plant_message(config) -> None:
     try:
         vehicle = PlantVehicle(config)
+        vehicle.kernels.wait()
     except StartError:  # a refusal of the profile and initial state: one line, exit 2
         return
     encoder = mavlink.MAVLink(None, 1, 1)
@@ -140,6 +141,7 @@ def test_every_accepted_profile_flies_or_is_refused_cleanly(flight):
         return
     try:
         v = PlantVehicle(PlantConfig(lockstep=True, profile=profile, r0=r0, v0=v0))
+        v.kernels.wait()
     except StartError:
         return
     origin = Origin("offboard", ("127.0.0.1", 9), (255, 190))

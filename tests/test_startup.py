@@ -11,10 +11,11 @@ import time
 from pathlib import Path
 
 import pytest
-from support.plant import PlantProcess
+from support.plant import PlantClient, PlantProcess
 
 from mavguide.cli.main import SUBCOMMANDS
 from mavguide.launcher import child_env
+from mavguide.mavlink.dialect import mavlink
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("numba", "scipy", "distributed", "matplotlib")
@@ -67,3 +68,26 @@ def test_node_ends_at_once_when_the_vehicle_is_gone_after_touchdown():
     summary = json.loads(out.strip().splitlines()[-1])
     assert node.returncode == 0 and summary["landed"] and summary["eps_source"] == "vehicle", err[-2000:]
     assert waited < 1.5, f"the node waited {waited:.2f} s for a vehicle that had gone (END_WAIT is 3 s)"
+
+
+def test_the_plant_talks_before_its_kernels_load():
+    """The plant's first HEARTBEAT and frame go out, and it answers, before numba is imported: its
+    kernels load in the background (``-X importtime`` writes each import to the same stderr as its log)."""
+    plant = PlantProcess(["--lockstep"])
+    plant.args[1:1] = ["-X", "importtime"]
+    with plant:
+        gcs = PlantClient(plant.gcs_port)
+        try:
+            assert gcs.recv("HEARTBEAT", timeout=60) is not None
+            ack = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=10)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            deadline = time.monotonic() + 120
+            while "kernels loaded" not in plant.stderr() and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            gcs.close()
+        lines = plant.stderr().splitlines()
+    numba = next(k for k, line in enumerate(lines) if line.startswith("import time:") and line.endswith("| numba"))
+    first = next(k for k, line in enumerate(lines) if "first frame sent" in line)
+    loaded = next(k for k, line in enumerate(lines) if "kernels loaded" in line)
+    assert first < numba < loaded, "the plant imported numba before its first frame"

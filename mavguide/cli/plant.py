@@ -277,14 +277,15 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         app = PlantApp(config)
-    except StartError as exc:  # a profile and initial state beyond the truth model
-        print(f"{PROG}: error: --r0/--v0 and --profile: {exc}", file=sys.stderr)
-        return 2
     except OSError as exc:  # a local port in use, an address not of this host
         ports = f"{config.gcs_local_port}/{config.offboard_local_port}"
         print(f"{PROG}: error: cannot bind {config.bind} (ports {ports}): {exc.strerror}", file=sys.stderr)
         return 2
-    return app.run()
+    try:
+        return app.run()
+    except StartError as exc:  # a profile and initial state beyond the truth model, found as the kernels load
+        print(f"{PROG}: error: --r0/--v0 and --profile: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
