@@ -144,9 +144,14 @@ class TelemetryView:
             elif topic == "plan":
                 self._plan(vehicle, log_ns, pub_ns, seq, decoded)
 
+    def has_channel(self, key: str) -> bool:
+        """Whether the sink has been given the channel of ``key`` (its schema is made)."""
+        return key in self._channels
+
     def mavlink_sample(self, key: str, vehicle: str | None, name: str, log_ns: int, pub_ns: int, seq: int,
                        frame: bytes, fields: dict | None, text: bytes | None) -> None:
-        """A raw MAVLink frame, with its decoded fields (None when undecodable)."""
+        """A raw MAVLink frame, with its decoded fields (None when undecodable; read only for the
+        schema of a channel not yet made) and their JSON ``text``."""
         if vehicle is not None:
             raw_key = keys.topic_key(vehicle, FRAMES_TOPIC)
             raw = self._channels.get(raw_key)

@@ -279,8 +279,12 @@ class LogWriter:
         if self._mcap is not None:
             log_s = rx if self._clock is None else stamp
             self._mcap_samples += 1
-            self._mcap.view.mavlink_sample(key, vehicle, key.rsplit("/", 1)[-1], int(log_s * 1e9), int(wall * 1e9),
-                                           sequence_of(source), payload, None if text is None else loads(text), text)
+            view = self._mcap.view
+            # A channel's schema comes from its first sample's fields as JSON has them (a NaN is null):
+            # decoded back from the text for a new channel only.
+            as_json = fields if text is None or view.has_channel(key) else loads(text)
+            view.mavlink_sample(key, vehicle, key.rsplit("/", 1)[-1], int(log_s * 1e9), int(wall * 1e9),
+                                sequence_of(source), payload, as_json, text)
         if text is None:
             return tail
         return b',"payload":' + text + frame
