@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator
@@ -97,3 +98,15 @@ def test_a_biased_position_is_refused_until_the_coast_covers_it():
 
     est, worst_r, _, _ = _fly(gps_wrong, seconds=6.0)
     assert worst_r < 1.0 and est.status["position"] == "refused"
+
+
+@pytest.mark.parametrize("df", [1, 2, 3])
+@pytest.mark.parametrize("tail", [0.5, 1e-3, 1e-6, 1e-9])
+def test_the_gates_closed_form_chi_square_agrees_with_scipy(df, tail):
+    from scipy.stats import chi2
+
+    from mavguide.guidance.closed_loop.estimator import chi2_isf, chi2_survival
+
+    assert chi2_isf(tail, df) == pytest.approx(chi2.isf(tail, df), rel=1e-9)
+    for x in (0.1, 1.0, 7.5, 30.0):
+        assert chi2_survival(x, df) == pytest.approx(chi2.sf(x, df), rel=1e-9)

@@ -51,11 +51,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from mavguide.model.physics import Environment
 
-__all__ = ["EstimatorSettings", "StateEstimator", "SOURCES", "walk_noise"]
+__all__ = ["EstimatorSettings", "StateEstimator", "SOURCES", "walk_noise", "chi2_isf"]
 
 N = 10  # r, v, d (3 each) and the scale s
 MAX_SCALE_ERROR = 0.5  # an engine off by more than half is broken, not miscalibrated
@@ -147,7 +146,7 @@ class StateEstimator:
         self.x: np.ndarray | None = None
         self.P = np.zeros((N, N))
         self.t = 0.0
-        self.gates = {name: float(chi2.isf(settings.gate_tail, len(parts))) for name, parts in SOURCES.items()}
+        self.gates = {name: chi2_isf(settings.gate_tail, len(parts)) for name, parts in SOURCES.items()}
         self.status = dict.fromkeys(SOURCES, OK)  # of the last measurement, per source
         self.refused = dict.fromkeys(SOURCES, 0)  # measurements refused for their innovation, per source
         self.missing = dict.fromkeys(SOURCES, 0)  # measurements without the source, per source
@@ -297,3 +296,28 @@ class StateEstimator:
         if size > s.max_disturbance:
             self.x[6:9] *= s.max_disturbance / size  # beyond this the model is wrong, not the wind
         self.x[9] = min(max(self.x[9], -MAX_SCALE_ERROR), MAX_SCALE_ERROR)
+
+
+def chi2_survival(x: float, df: int) -> float:
+    """P(X > x) for a chi-square variable of ``df`` (1, 2 or 3) degrees of freedom, in closed form."""
+    if df == 1:
+        return math.erfc(math.sqrt(x / 2.0))
+    if df == 2:
+        return math.exp(-x / 2.0)
+    if df == 3:
+        return math.erfc(math.sqrt(x / 2.0)) + math.sqrt(2.0 * x / math.pi) * math.exp(-x / 2.0)
+    raise ValueError(f"chi-square survival: df must be 1, 2 or 3 (got {df})")
+
+
+def chi2_isf(tail: float, df: int) -> float:
+    """The gate ``x`` with ``P(X > x) = tail`` (bisection on :func:`chi2_survival`, which falls with
+    ``x``; no scipy on the node's flight path)."""
+    lo, hi = 0.0, 1.0
+    while chi2_survival(hi, df) > tail:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if chi2_survival(mid, df) > tail else (lo, mid)
+        if hi - lo <= 1e-12 * hi:
+            break
+    return 0.5 * (lo + hi)
