@@ -110,3 +110,36 @@ def test_the_gates_closed_form_chi_square_agrees_with_scipy(df, tail):
     assert chi2_isf(tail, df) == pytest.approx(chi2.isf(tail, df), rel=1e-9)
     for x in (0.1, 1.0, 7.5, 30.0):
         assert chi2_survival(x, df) == pytest.approx(chi2.sf(x, df), rel=1e-9)
+
+
+def test_the_engine_off_is_followed_not_refused_as_two_faulty_sensors():
+    """The engine off for 2 s from t = 3 s while the filter is told the thrust goes on: the
+    altitude (baro) and the velocity (GPS) leave the model together. Two independent sensors
+    that agree against the model say the vehicle changed: the filter restarts from them and
+    follows the fall instead of coasting on the thrust it was told of."""
+    env, settings = _vacuum(), EstimatorSettings(sigma_r=0.1, sigma_v=0.05)
+
+    def thrust(t):
+        return np.zeros(3) if 3.0 <= t < 5.0 else THRUST
+
+    def rhs(t, y):
+        return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + thrust(t)])
+
+    times = np.arange(0.0, 9.0, 1.0 / RATE)
+    y0 = np.array([20.0, -10.0, 1000.0, 3.0, 1.0, -60.0])
+    truth = solve_ivp(rhs, (0.0, 9.0), y0, t_eval=times, rtol=1e-10, atol=1e-9, max_step=0.01).y.T
+    rng = np.random.default_rng(3)
+    est = StateEstimator(settings, env)
+    late_r = late_v = 0.0
+    for t, row in zip(times, truth, strict=True):
+        z = row + rng.normal(0.0, np.repeat([0.1, 0.05], 3))
+        if not est.ready:
+            est.start(t, z[:3], z[3:])
+            continue
+        est.predict(t, lambda t0, t1: THRUST)  # the command, not the engine's
+        est.update(z[:3], z[3:])
+        if t >= 6.0:
+            late_r = max(late_r, _error(est.x[:3], row[:3]))
+            late_v = max(late_v, _error(est.x[3:6], row[3:]))
+    assert late_r < 1.0 and late_v < 0.5
+    assert est.status == {"position": "ok", "altitude": "ok", "velocity": "ok"}

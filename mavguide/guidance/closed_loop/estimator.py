@@ -39,8 +39,10 @@ command takes effect.
   back inside the gate. A sensor that is stuck (its innovation grows as the vehicle
   moves on) stays refused; a biased one is taken again once the coasting covariance
   covers the bias, which takes the longer the larger the bias. Only when every
-  source present is refused ``max_refused`` frames in a row does the filter restart
-  from the measurement: then the vehicle, not a sensor, changed.
+  source present is refused, or sources of both sensors (the GPS's position or
+  velocity and the baro's altitude) are, ``max_refused`` frames in a row does the
+  filter restart from the measurement: two independent sensors that agree against the
+  model say the vehicle changed (its engine off), not a sensor.
   :attr:`StateEstimator.status` says per source what the last measurement was
   (``ok``, ``missing``, ``refused``), and :attr:`StateEstimator.refused_in_row` how
   many frames in a row it has been refused.
@@ -60,6 +62,8 @@ N = 10  # r, v, d (3 each) and the scale s
 MAX_SCALE_ERROR = 0.5  # an engine off by more than half is broken, not miscalibrated
 #: The measured parts of ``(r, v)``, each updated (and gated) on its own.
 SOURCES: dict[str, tuple[int, ...]] = {"position": (0, 1), "altitude": (2,), "velocity": (3, 4, 5)}
+#: The sensor behind each source: two sensors refused together disagree with the model, not each other.
+SENSORS = {"position": "gps", "altitude": "baro", "velocity": "gps"}
 OK, MISSING, REFUSED = "ok", "missing", "refused"
 UNKNOWN_VARIANCE = 1.0e8  # of a part the first measurement lacks (m^2, (m/s)^2): any later one is taken
 
@@ -259,7 +263,9 @@ class StateEstimator:
             self.status[name] = self._update_source(name, list(parts), z)
         present = [name for name, status in self.status.items() if status != MISSING]
         taken = any(self.status[name] == OK for name in present)
-        self._all_refused_in_row = 0 if taken or not present else self._all_refused_in_row + 1
+        sensors = {SENSORS[name] for name in present if self.status[name] == REFUSED}
+        model_wrong = bool(present) and (not taken or len(sensors) > 1)
+        self._all_refused_in_row = self._all_refused_in_row + 1 if model_wrong else 0
         if self._all_refused_in_row >= self.settings.max_refused and np.all(np.isfinite(z)):
             self.start(self.t, z[:3], z[3:])
         self._bound()
