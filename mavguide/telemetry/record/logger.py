@@ -260,9 +260,10 @@ def _open(out: Path) -> tuple[int, RawAppender]:
     is unusable."""
     try:
         out.mkdir(parents=True, exist_ok=True)
-        for name in (RAW_NAME, LOCK_NAME):
+        for name in (RAW_NAME, LOCK_NAME, JSONL_NAME, MCAP_NAME):
             path = out / name
-            # A FIFO would block its open (a SIGTERM cannot end the wait), a directory fail it.
+            # A FIFO would block its open (a SIGTERM cannot end the wait), a directory fail it; the
+            # exports are checked now too, not after a recording that could then not be exported.
             if (path.exists() or path.is_symlink()) and not path.is_file():
                 raise LogFileError(f"{path} is not a regular file; use another --out")
         lock = lock_folder(out)
