@@ -117,16 +117,20 @@ def test_the_node_lands_a_real_px4_sih_by_standard_mavlink():
     instance = px4_sih.free_instance(avoid=(6, 7))
     truth = px4_sih.GroundTruth(19410 + instance)
     try:
-        with px4_sih.Px4Sih(instance, speed=5.0):
+        with px4_sih.Px4Sih(instance, speed=5.0) as px4:
             node = subprocess.run(
                 [*MAVGUIDE, "node", "--mavlink", f"udpin:127.0.0.1:{14540 + instance}", "--profile", "sih_quad",
                  "--start", "15", "-20", "30", "--json", "--no-telemetry"],
                 capture_output=True, text=True, env=child_env(), timeout=240)
+            px4_log = px4.log_text()
     finally:
         truth.close()
-    assert node.returncode == 0, node.stderr[-3000:]
+    # a failure shows the three witnesses: the node, SIH's ground truth and PX4's own log
+    warnings = [line for line in px4_log.splitlines() if "WARN" in line or "ERROR" in line]
+    evidence = f"{node.stderr[-3000:]}\nground truth touchdowns: {truth.touchdowns()}\npx4 warnings: {warnings[-20:]}"
+    assert node.returncode == 0, evidence
     summary = json.loads(node.stdout.strip().splitlines()[-1])
-    assert summary["outcome"] == "landed" and summary["vehicle_disarmed"] and not summary["failsafe"]
+    assert summary["outcome"] == "landed" and summary["vehicle_disarmed"] and not summary["failsafe"], evidence
     assert "ON_GROUND" in summary["eps_source"] and summary["vehicle_type"] == "px4"
     # PX4 keeps 2-5x of its speed factor 5 on a shared machine (docs/px4.md): the TIMESYNC fit reads the
     # rate its own states' stamps show over the same seconds
@@ -378,5 +382,66 @@ def test_a_descent_whose_speed_estimate_is_noisy_is_still_a_descent():
     try:
         _, _, v = standard.touchdown_state(node)
         assert -v[2] == pytest.approx(0.7)
+    finally:
+        node.close()
+
+
+def test_every_state_read_at_once_is_recorded_not_only_the_newest_it_answers():
+    """A busy node reads several states in one step and answers the newest alone: the touchdown's
+    witness is looked for among all of them (the fast one between is the contact's)."""
+    import socket
+    import time
+
+    from mavguide.launcher import free_udp_port
+    from mavguide.node.config import NodeConfig
+    from mavguide.node.link import open_link
+    from mavguide.node.node import GuidanceNode
+
+    port = free_udp_port()
+    config = NodeConfig(mavlink=f"udpin:127.0.0.1:{port}")
+    node = GuidanceNode(config, open_link(config), log=lambda _t: None)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    try:
+        node.use_standard(True, multicopter=True)
+        node.link.pinned = (1, 1, vehicle.getsockname())
+        node.flying = node.velocity_descent = True
+        node._t_zero_ms = 1000
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        for ms, vz in ((2000, 0.5), (2020, 3.0), (2040, 0.4)):
+            vehicle.sendto(mavlink.MAVLink_local_position_ned_message(ms, 0, 0, -1.0, 0, 0, vz).pack(mav),
+                           ("127.0.0.1", port))
+        time.sleep(0.1)
+        node.step(0.2)
+        assert [s[0] for s in node.flown] == pytest.approx([1.0, 1.02, 1.04])
+        assert [-s[2][2] for s in node.flown] == pytest.approx([0.5, 3.0, 0.4])
+    finally:
+        node.close()
+        vehicle.close()
+
+
+def test_a_descent_that_went_down_briefly_before_the_ground_is_judged_on_that_descent():
+    """The plan arrives fast and far off; the hold flies it over the pad; it goes down for less than
+    STEADY_TIME and DROP before it stands still (PX4's height estimate sat high): the witness is
+    that short descent, not the plan's arrival seconds before it."""
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 3.0 - 0.08 * k, -4.0, True) for k in range(50)]
+    t = 1.0
+    for _ in range(300):  # held over the pad for 6 s
+        flown.append((t, 2.0, 0.0, False))
+        t += 0.02
+    hold_end = t
+    for _ in range(10):  # 0.2 s at 0.6 m/s down, then on the ground
+        flown.append((t, 1.95, -0.6, False))
+        t += 0.02
+    for _ in range(50):
+        flown.append((t, 1.9, 0.0, False))
+        t += 0.02
+    node = _node_with(flown)
+    try:
+        node.events.append({"event": "descent_down", "scenario_t": hold_end})
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.6)
     finally:
         node.close()

@@ -236,7 +236,9 @@ class GuidanceNode:
         for rx in received:
             self.heard()
             changed = self.absorb(rx)
-            state = changed if isinstance(changed, State) else state
+            if isinstance(changed, State):
+                state = changed
+                self._record(changed)
             repeat = changed if isinstance(changed, Repeat) else repeat
         self.heartbeat()
         if self.multicopter:
@@ -334,8 +336,7 @@ class GuidanceNode:
             if not self.flying:
                 self.guidance.force_replan()  # the first flown state: plan from it, not from the held one
                 self.flying = True
-            if self.standard:
-                self.flown.append((t, state.r_enu.copy(), state.v_enu.copy(), True))
+                self._record(state)
             if self.multicopter and self._at_terminal_height(t, state):
                 self._descend(state)
                 return
@@ -353,6 +354,16 @@ class GuidanceNode:
         else:
             a_c = self.guidance.command(0.0, dt)
         self.send_setpoint(a_c, ms, t if flying else None)
+
+    def _record(self, state: State) -> None:
+        """Every state of a standard vehicle's landing, answered or not (a busy node answers only the
+        newest of those it reads at once): the touchdown's witness is among them."""
+        t = self.scenario_time(latch=False) if self.standard and self.flying else None
+        if t is None:
+            return
+        if self.flown and self.flown[-1][0] == t:
+            self.flown.pop()  # one state per stamp, the newest
+        self.flown.append((t, state.r_enu.copy(), state.v_enu.copy(), not self.velocity_descent))
 
     def _measure_lead(self, time_boot_ms: int) -> None:
         """The lead of a command sent now, on the vehicle's clock (TIMESYNC)."""
@@ -376,9 +387,6 @@ class GuidanceNode:
         r, v = state.r_enu, state.v_enu
         t = self.scenario_time(latch=False)
         if t is not None:
-            if self.flown and self.flown[-1][0] == t:
-                self.flown.pop()
-            self.flown.append((t, r.copy(), v.copy(), False))
             self.last_flight_state = (t, r.copy(), v.copy())
         held = None if self.descent_hold_ms is None else (state.time_boot_ms - self.descent_hold_ms) / 1e3
         if held is not None and over_pad(r - self.pad, v, held):
@@ -482,16 +490,7 @@ class GuidanceNode:
             self.log(f"plan failed at t={t:.2f} s: {plan.message} ({fallback})")
         if self.publisher is None:
             return
-        fields = {"t": (self.view.time_boot_ms or 0) / 1000.0, "scenario_t": t, "success": plan.success,
-                  "message": plan.message, "iterations": plan.iterations, "compute_s": plan.compute_s}
-        if plan.success:
-            # How far the last iteration moved the end point: what further iterations
-            # could still change (the plan's own model lands exactly).
-            size = np.linalg.norm(plan.a0) + np.linalg.norm(plan.a1) * plan.T
-            predicted = float(plan.change_history[-1] * size * plan.T**2 / 2) if plan.iterations > 1 else None
-            fields.update({"T": plan.T, "time_to_go": plan.T, "T_final": t + plan.T, "a0": plan.a0.tolist(),
-                           "a1": plan.a1.tolist(), "cost": plan.cost, "eps": {"eps_r": predicted}})
-        self.publisher.plan(fields)
+        self.publisher.plan({"t": (self.view.time_boot_ms or 0) / 1000.0, **plan.fields(t)})
 
 
 def _link_monitor():

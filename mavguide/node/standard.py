@@ -123,51 +123,63 @@ def landed(node: GuidanceNode) -> bool:
 
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
-    """The touchdown's measured state, judged conservatively. The contact is the first stop (slower
-    than half the landing speed) after the descent, its hold over the pad done, went down at half
-    the landing speed or faster for :data:`STEADY_TIME` or by :data:`DROP` (not a transient of PX4
-    braking the plan's arrival); the witness is the fastest-descending state of the :data:`WINDOW` before it. A
-    descent that never went down met the ground before it (a plan flown into the ground, or
-    still holding over the pad): the witness is then the fastest descent from
-    :data:`IMPACT_WINDOW` before the descent began to the end. (PX4's height estimate is no
-    guide here: it drifts by up to a metre in these flights, and wanders on the ground.)"""
-    states = list(node.flown)
+    """The touchdown's measured state, judged conservatively, from the states up to the vehicle's
+    ON_GROUND report. The contact is the first stop (slower than half the landing speed) after the
+    descent, its hold over the pad done, went down at half the landing speed or faster for
+    :data:`STEADY_TIME` or by :data:`DROP` (not a transient of PX4 braking the plan's arrival); with
+    no such stop, the last state going down that fast. The witness is the fastest-descending state
+    of the :data:`WINDOW` before the contact. A descent that never went down met the ground before
+    it (a plan flown into the ground, or still holding over the pad): the witness is then the
+    fastest descent from :data:`IMPACT_WINDOW` before the descent began to the end. (PX4's height
+    estimate is no guide here: it drifts by up to a metre in these flights, and wanders on the ground.)"""
+    states = _until_ground(node)
     if not states:
         return node.last_flight_state
     speed = node.cfg.landing_speed
     first = next((i for i, s in enumerate(states) if not s[3]), len(states) - 1)  # the descent's first
-    contact, steady_since, held = None, None, False
     begin = _going_down(node, states, first)
+    contact = _contact(states, begin, speed)
+    if contact is not None:
+        since = states[contact][0] - WINDOW
+    else:  # never went down: from the seconds before the descent began
+        contact, since = len(states) - 1, states[first][0] - IMPACT_WINDOW
+    window = [s for s in states[:contact + 1] if s[0] >= since]
+    t, r, v, _ = max(window, key=lambda s: -s[2][2])
+    return t, r, v
+
+
+def _contact(states: list, begin: int, speed: float) -> int | None:
+    """The contact of a descent going down from ``begin`` (:func:`touchdown_state`); None if it never went down."""
+    steady_since, held, last_down = None, False, None
     for i in range(begin, len(states)):
         t, down = states[i][0], -states[i][2][2]
         held = held or states[begin][1][2] - states[i][1][2] >= DROP  # went down, however noisy its speed
         if down >= 0.5 * speed:
+            last_down = i
             steady_since = t if steady_since is None else steady_since
             held = held or t - steady_since >= STEADY_TIME
         else:
             steady_since = None
             if held:
-                contact = i
-                break
-    end = len(states) - 1 if contact is None else contact
-    if contact is not None or held:  # the second before the stop (or before the end: down to the end)
-        since = states[end][0] - WINDOW
-    else:  # never went down: from the seconds before the descent began
-        since = states[first][0] - IMPACT_WINDOW
-    window = [s for s in states[:end + 1] if s[0] >= since]
-    t, r, v, _ = max(window, key=lambda s: -s[2][2])
-    return t, r, v
+                return i
+    return last_down
 
 
-def contact_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
-    """A rocket's touchdown witness: the last state measured up to the first of the ON_GROUND reports
-    believed that does not stand on the ground (the states after the contact stand still: a report
-    delayed behind them must not make a stop of the touchdown)."""
+def _until_ground(node: GuidanceNode) -> list:
+    """The landing's states up to the first of the ON_GROUND reports believed (those after it stand on
+    the ground: a report delayed behind them must not make a stop of the touchdown)."""
     view, states = node.view, list(node.flown)
     now = node.scenario_time(latch=False)
     if view.ground_since_ms is not None and view.time_boot_ms is not None and now is not None:
         since = now - (view.time_boot_ms - view.ground_since_ms) / 1000.0
         states = [s for s in states if s[0] <= since + 1e-9] or states
+    return states
+
+
+def contact_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """A rocket's touchdown witness: the last state measured up to the first of the ON_GROUND reports
+    believed that does not stand on the ground."""
+    states = _until_ground(node)
     moving = [s for s in states if np.linalg.norm(s[2]) >= REST_SPEED or s[1][2] - node.pad[2] > ON_GROUND_HEIGHT]
     if not (moving or states):
         return node.last_flight_state

@@ -165,6 +165,19 @@ class Plan:
     def success(self) -> bool:
         return self.status in (STATUS_CONVERGED, STATUS_ITERATION_LIMIT)
 
+    def fields(self, t: float) -> dict:
+        """The plan's figures (JSON types), made at scenario time ``t``. ``eps.eps_r`` is how far the
+        last iteration moved the end point: what further iterations could still change (the plan's
+        own model lands exactly)."""
+        out = {"scenario_t": t, "success": self.success, "message": self.message, "iterations": self.iterations,
+               "compute_s": self.compute_s}
+        if self.success:
+            size = np.linalg.norm(self.a0) + np.linalg.norm(self.a1) * self.T
+            predicted = float(self.change_history[-1] * size * self.T**2 / 2) if self.iterations > 1 else None
+            out.update({"T": self.T, "time_to_go": self.T, "T_final": t + self.T, "a0": self.a0.tolist(),
+                        "a1": self.a1.tolist(), "cost": self.cost, "eps": {"eps_r": predicted}})
+        return out
+
     def control(self, t) -> np.ndarray:
         """``a_c(t) = -(a0 + a1 t)``, plan time ``t`` (scalar or array)."""
         t = np.asarray(t, dtype=float)
