@@ -1,5 +1,6 @@
 # The two quick-start commands: `make demo` (main job) and `make test`.
-# Both create the virtual environment and install what they need on first use.
+# Both create the virtual environment and install what they need on first use,
+# then compile the numba kernels (`mavguide compile`), so the first landing loads them.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -11,6 +12,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test,plot]'
+	$(BIN)/mavguide compile
 	touch $(STAMP)
 
 venv: $(STAMP)

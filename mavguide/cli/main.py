@@ -22,6 +22,7 @@ SUBCOMMANDS = {
     "link-proxy": ("mavguide.cli.link_proxy", "a faulty UDP link between the node and a vehicle"),
     "keygen": ("mavguide.cli.keygen", "write a MAVLink 2 signing key"),
     "certs": ("mavguide.cli.certs", "write a CA and certificates for Zenoh TLS/mTLS"),
+    "compile": ("mavguide.cli.compile", "compile the kernels a landing uses (make venv runs it)"),
 }
 
 

@@ -2,10 +2,12 @@
 
 ``jit`` is ``numba.njit`` with:
 
-- ``cache=True``: compiled machine code is kept next to the sources, so a new
-  process loads it instead of compiling (numba only tracks the decorated
-  function's own file: after editing a compiled function that others call,
-  delete the ``__pycache__/*.nbi`` / ``*.nbc`` files of the callers);
+- ``cache=True``: compiled machine code is kept, so a new process loads it instead
+  of compiling, in a folder named by a hash of every kernel's source file
+  (:func:`cache_dir`): numba itself only checks the decorated function's own file,
+  so a caller would keep a callee compiled from sources since edited. An edit of any
+  kernel file starts a new folder (every kernel compiled again) and removes the
+  others. ``NUMBA_CACHE_DIR``, when set, is used as it is;
 - :data:`FASTMATH`: reassociation and contraction let the loops vectorise;
   without ``nnan`` / ``ninf``, so the checks for non-finite values still work;
 - ``error_model="numpy"``: a division by zero or a bad state (e.g. above the ISA
@@ -20,10 +22,16 @@ a process sends its first datagram, or prints its ``--help``, before any of it.
 """
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
 import time
+from pathlib import Path
 from typing import Any
 
-__all__ = ["FASTMATH", "OPTIONS", "Kernel", "jit", "perf_counter"]
+__all__ = ["FASTMATH", "OPTIONS", "Kernel", "jit", "perf_counter", "cache_dir", "kernel_sources"]
+
+PACKAGE = Path(__file__).resolve().parents[1]  # mavguide/
 
 FASTMATH = frozenset({"reassoc", "contract", "arcp", "nsz", "afn"})
 
@@ -74,11 +82,39 @@ def jit(func=None, **overrides):
     return Kernel(func, options)
 
 
+def kernel_sources(package: Path = PACKAGE) -> list[Path]:
+    """The package's files that define kernels (they import this module), this one among them."""
+    own = Path(__file__).resolve()
+    found = [path for path in package.rglob("*.py") if path == own or b"mavguide.model.jit import" in path.read_bytes()]
+    return sorted(found)
+
+
+def cache_dir(package: Path = PACKAGE) -> Path:
+    """numba's cache folder for these kernel sources: ``__pycache__/kernels-<hash>`` in the package
+    (in the user's cache folder when the package is read-only); older ``kernels-*`` folders removed."""
+    digest = hashlib.sha256()
+    for path in kernel_sources(package):
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    if os.access(package, os.W_OK):
+        parent = package / "__pycache__"
+    else:
+        parent = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "mavguide"
+    folder = parent / f"kernels-{digest.hexdigest()[:16]}"
+    if not folder.is_dir():
+        for old in parent.glob("kernels-*"):
+            shutil.rmtree(old, ignore_errors=True)
+        folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
 def _numba():
-    """numba, with :class:`Kernel` registered to its type inference (once per process)."""
+    """numba, with :class:`Kernel` registered to its type inference (once per process), caching in
+    :func:`cache_dir` unless ``NUMBA_CACHE_DIR`` says where."""
     import numba
     from numba.core.typing.typeof import typeof_impl
 
+    if not os.environ.get("NUMBA_CACHE_DIR") and not numba.config.CACHE_DIR:
+        numba.config.CACHE_DIR = str(cache_dir())  # read when a kernel's cache is first looked up
     if Kernel not in typeof_impl.registry:
         typeof_impl.register(Kernel)(lambda value, context: typeof_impl(value.dispatcher, context))
         globals()["numba"] = numba  # the name perf_counter's body uses (numba.objmode)
