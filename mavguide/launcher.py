@@ -9,13 +9,14 @@ a signal, a shared deadline, then SIGKILL.
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -23,6 +24,8 @@ __all__ = ["IMPORT_ROOT", "Output", "child_env", "free_port", "free_udp_port", "
 
 #: Where mavguide and plant_sim are importable from (site-packages when installed, else the checkout).
 IMPORT_ROOT = Path(__file__).resolve().parent.parent
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 #: Where a child's stdout or stderr goes: a file (written anew), a subprocess constant
 #: (``subprocess.PIPE``, ``subprocess.DEVNULL``, ``subprocess.STDOUT``) or None (this process's own).
@@ -53,12 +56,26 @@ def mavguide_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "mavguide", *args]
 
 
+def _die_with(parent: int) -> Callable[[], None]:
+    """The child's first act: be killed when the thread that started it ends (Linux's
+    ``PR_SET_PDEATHSIG``), and exit now if that parent has already gone."""
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+
+    def arm() -> None:
+        prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() != parent:
+            os._exit(1)
+    return arm
+
+
 def start(argv: Sequence[str], *, stdout: Output = subprocess.DEVNULL, stderr: Output = subprocess.DEVNULL,
           stdin: int | None = None, cwd: Path | None = None, new_session: bool = False,
-          text: bool = False) -> subprocess.Popen:
+          text: bool = False, die_with_parent: bool = False) -> subprocess.Popen:
     """Start ``argv`` in :func:`child_env`; a :class:`~pathlib.Path` output is a log file written anew.
 
     ``new_session``: the child does not get the terminal's Ctrl-C (the caller stops it in its own order).
+    ``die_with_parent``: the child is killed (SIGKILL) when the thread that started it ends, however this
+    process ends (a SIGKILL, a crash): a child in a session of its own is otherwise left running.
     """
     files: list[IO[bytes]] = []
 
@@ -70,7 +87,8 @@ def start(argv: Sequence[str], *, stdout: Output = subprocess.DEVNULL, stderr: O
 
     try:
         return subprocess.Popen(list(argv), stdin=stdin, stdout=target(stdout), stderr=target(stderr),
-                                env=child_env(), cwd=cwd, start_new_session=new_session, text=text)
+                                env=child_env(), cwd=cwd, start_new_session=new_session, text=text,
+                                preexec_fn=_die_with(os.getpid()) if die_with_parent else None)
     finally:
         for file in files:  # the child holds its own copies
             file.close()

@@ -19,8 +19,8 @@ env = child_env
 
 def our_processes(marker: str) -> list[str]:
     """Command lines of live processes that mention ``marker`` (the run folder)."""
-    out = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
-    return [line for line in out.splitlines() if marker in line and "ps -eo" not in line]
+    out = subprocess.run(["ps", "-eww", "-o", "args"], capture_output=True, text=True).stdout  # ww: whole lines
+    return [line for line in out.splitlines() if marker in line and "ps -eww" not in line]
 
 
 def test_demo_lands_and_writes_the_run_folder(tmp_path):
@@ -74,6 +74,29 @@ def test_ctrl_c_stops_every_process(tmp_path):
             proc.kill()
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     time.sleep(0.5)
+    assert our_processes(str(tmp_path)) == []
+
+
+def test_a_killed_demo_takes_its_children_with_it(tmp_path):
+    """A demo killed (a timeout's SIGKILL: no clean-up runs) leaves no logger, plant or node running."""
+    proc = subprocess.Popen([sys.executable, "-m", "mavguide", "demo", "--out", str(tmp_path), "--realtime",
+                             "--no-plots", "--zenoh-isolated"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=env(), cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 60
+        while len(our_processes(str(tmp_path))) < 4 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        children = our_processes(str(tmp_path))
+        assert len(children) >= 4, children  # the demo, its logger, plant and node
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+        deadline = time.monotonic() + 10
+        while our_processes(str(tmp_path)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     assert our_processes(str(tmp_path)) == []
 
 

@@ -88,8 +88,9 @@ class Processes:
 
     def start(self, name: str, args: list[str], stdout_file: str | None = None) -> subprocess.Popen:
         out = self.run_dir / stdout_file if stdout_file else subprocess.DEVNULL
+        # Ctrl-C reaches the demo alone (it stops them in order); a demo killed takes them with it.
         proc = launcher.start([sys.executable, *args], stdout=out, stderr=self.log_path(name),
-                              new_session=True)  # Ctrl-C reaches the demo alone; it stops them in order
+                              new_session=True, die_with_parent=True)
         self.procs[name] = proc
         return proc
 
@@ -236,7 +237,7 @@ def _collect(settings: DemoSettings, r0, v0, wall: float) -> dict:
 
 def _mcap_path(run: Path) -> str | None:
     """The run's MCAP file (every channel, for Foxglove), if the logger wrote one."""
-    from mavguide.telemetry.record.mcap_log import MCAP_NAME
+    from mavguide.telemetry.record.raw import MCAP_NAME
 
     path = run / "telemetry" / MCAP_NAME
     return str(path) if path.exists() else None
