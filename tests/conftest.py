@@ -48,6 +48,18 @@ def mavlink2_sender(port: int, system: int, key: bytes | None = None):
 
 
 @pytest.fixture
+def procs(tmp_path):
+    """The processes of one telemetry test (:class:`support.telemetry.Procs`), killed at its end."""
+    from support.telemetry import Procs
+
+    p = Procs(tmp_path)
+    try:
+        yield p
+    finally:
+        p.kill_all()
+
+
+@pytest.fixture
 def udp_port() -> int:
     return free_port(socket.SOCK_DGRAM)
 

@@ -93,7 +93,7 @@ def attack(router_cfg: Path, logger_cfg: Path, node_cfg: Path, guest_cfg: Path, 
 
 def assert_only_the_node(result: Attack) -> None:
     """Only the node's samples were logged, and every record of every file names its session."""
-    from mavguide.telemetry.record.mcap_log import read_messages
+    from support.mcapfile import read_messages
 
     out, zid = result.out, result.node_zid
     records = [json.loads(line) for line in (out / "telemetry.jsonl").read_text().splitlines()]

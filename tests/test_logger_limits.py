@@ -17,22 +17,11 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from test_telemetry import (  # noqa: F401
-    ENV,
-    MAVGUIDE,
-    check_files,
-    free_port,
-    jsonl,
-    landing_step,
-    procs,
-    seqs,
-    stop,
-    wait_lines,
-)
+from support.telemetry import ENV, MAVGUIDE, check_files, free_port, jsonl, seqs, stop, wait_lines
 
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
-from mavguide.telemetry.record.writer import LogWriter
+from mavguide.telemetry.record.export import LogWriter
 
 pytestmark = pytest.mark.integration
 
@@ -58,7 +47,7 @@ def test_writer_lru_keeps_order_with_few_open_files(tmp_path):
                 body = json.dumps({"k": k, "round": rnd}).encode()
                 writer.write(f"mavguide/v/t{k}", 1000.0 + rnd * 2000 + k, None, "application/json",
                              body, f"pub/{rnd * 2000 + k}")
-            assert len(writer._files._open) <= 64
+            assert len(writer.files._open) <= 64
     finally:
         writer.close()
     assert len(list(tmp_path.glob("*.csv"))) == 2000
@@ -112,7 +101,7 @@ def test_2000_keys_with_64_open_files_under_a_low_fd_limit(tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_file_cap_refuses_further_files_and_says_so_once(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
+def test_file_cap_refuses_further_files_and_says_so_once(procs, tmp_path):
     port = free_port()
     out = tmp_path / "out"
     logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True),
@@ -175,7 +164,7 @@ def test_publisher_queue_is_bounded_and_drops_show_as_gaps():
 
 
 @pytest.mark.timeout(180)
-def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
+def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
     port = free_port()
     out = tmp_path / "out"
     logger = procs.logger(out, "L", isolated_config_dict(port, listen=False, connect=True))
@@ -195,7 +184,7 @@ def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
 # -- drain on stop -----------------------------------------------------------------------------
 
 @pytest.mark.timeout(180)
-def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):  # noqa: F811 - procs is the pytest fixture imported above
+def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):
     """N samples as fast as possible; SIGINT the moment the publisher has closed: all N logged."""
     port = free_port()
     out = tmp_path / "out"

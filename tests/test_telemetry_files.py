@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -14,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from mavguide.mavlink.framing import frame_length
 from mavguide.telemetry.network import keys
-from mavguide.telemetry.record.files import CsvAppender, flatten
+from mavguide.telemetry.record.files import CsvFile, flatten
 from mavguide.telemetry.record.raw import LogFileError
 
 pytestmark = pytest.mark.timeout(30)
@@ -103,12 +104,12 @@ def test_frame_length_v1_v2_signed():
 
 def test_csv_fixed_columns_extra_and_reopen(tmp_path):
     path = tmp_path / "v.event.csv"
-    csv_file = CsvAppender(path)
+    csv_file = CsvFile(path)
     csv_file.write(1.0, None, {"event": "armed", "t": 0.5}, "a1b2", 7)
     csv_file.write(2.0, 2.0, {"event": "mode", "t": 1.0, "mode": "line\nbreak"})
     columns = csv_file.columns
     csv_file.close()
-    csv_file = CsvAppender(path, columns)  # reopened by the pool: keeps the header
+    csv_file = CsvFile(path, columns)  # reopened by the pool: keeps the header
     csv_file.write(4.0, 4.0, {"event": "landed", "t": 2.0})
     csv_file.close()
     lines = path.read_text().splitlines()
@@ -125,16 +126,18 @@ def test_flatten():
 
 
 def test_raw_file_round_trips_and_a_second_logger_is_refused(tmp_path):
-    from mavguide.telemetry.record.raw import NONE, RAW_NAME, RawAppender, read_records
+    from mavguide.telemetry.record.raw import NONE, RAW_NAME, RawAppender, lock_folder, read_records
 
     path = tmp_path / RAW_NAME
     frame = _frame(mavlink2.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3))
+    lock = lock_folder(tmp_path)
     raw = RawAppender(path)
     raw.write(b"mavguide/r/state", 1.5, 1.25, b"application/json", b'{"t":1}', b"pub/0", b"a1b2", 7)
     raw.write(b"mavguide/r/mavlink/HEARTBEAT", 2.5, math.nan, b"application/mavlink", frame, None, None, NONE)
     with pytest.raises(LogFileError, match="another mavguide log"):
-        RawAppender(path)
+        lock_folder(tmp_path)
     raw.close()
+    os.close(lock)
     expected = [("mavguide/r/state", 1.5, 1.25, "application/json", b'{"t":1}', "pub/0", "a1b2", 7),
                 ("mavguide/r/mavlink/HEARTBEAT", 2.5, None, "application/mavlink", frame, None, None, None)]
     assert [r for _, r in read_records(path)] == expected

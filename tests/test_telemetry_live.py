@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_telemetry import ENV, MAVGUIDE, free_port
+from support.telemetry import ENV, MAVGUIDE, free_port
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 

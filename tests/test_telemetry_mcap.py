@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 from foxglove import messages as fm
 from mcap.reader import make_reader
-from test_telemetry import ENV, MAVGUIDE, free_port, jsonl, landing_step, procs, stop, wait_lines  # noqa: F401
+from support.mcapfile import read_messages
+from support.telemetry import ENV, MAVGUIDE, jsonl
 
 from mavguide.defaults import HOME
 from mavguide.telemetry.live.view import TRAJECTORY_PIECE
-from mavguide.telemetry.record.mcap_log import read_messages
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent

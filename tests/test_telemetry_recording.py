@@ -16,21 +16,11 @@ import time
 from pathlib import Path
 
 import pytest
-from test_telemetry import (  # noqa: F401 - procs is a fixture
-    ENV,
-    MAVGUIDE,
-    free_port,
-    jsonl,
-    landing_step,
-    procs,
-    seqs,
-    stop,
-    wait_lines,
-)
+from support.mcapfile import read_messages
+from support.telemetry import ENV, MAVGUIDE, free_port, jsonl, landing_step, seqs, stop, wait_lines
 
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
-from mavguide.telemetry.record.mcap_log import read_messages
 from mavguide.telemetry.record.raw import NONE, RawAppender
 
 DATA = Path(__file__).parent / "data" / "recorded_run.tar.gz"
@@ -95,7 +85,7 @@ def test_export_errors_are_one_line_and_exit_2(tmp_path):
 
 
 @pytest.mark.timeout(180)
-def test_kill9_restart_continues_and_damage_costs_only_the_damaged_records(procs, tmp_path):  # noqa: F811
+def test_kill9_restart_continues_and_damage_costs_only_the_damaged_records(procs, tmp_path):
     """A logger killed with SIGKILL leaves its recording; a block of it zeroed; a restart appends to it,
     says so, and its exports hold every record but the damaged ones (a bad length field used to cut
     the recording there on restart: 3001 of 6001 records lost)."""

@@ -31,9 +31,12 @@ step (10 Hz).
   msgspec), per payload of the mix, to show the choice (``--codecs``);
 - the exports' file side alone, in this process (``--writer``): its Python cost per sample.
 
+- export: with ``--export N``, a recording of N messages of the mix written beforehand and exported by
+  ``mavguide log export`` in a process of its own (wall and CPU time, peak RSS).
+
 Usage: ``python tools/bench_telemetry.py [--runs 5] [--messages 100000] [--seconds 10]
 [--max-queue 65536] [--when-full block|drop] [--logger-queue 4096] [--no-mcap] [--tail inotify|poll]
-[--paced-source telemetry|raw] [--codecs] [--writer]``
+[--paced-source telemetry|raw] [--codecs] [--writer] [--export N]``
 """
 from __future__ import annotations
 
@@ -530,8 +533,8 @@ def writer_rate(samples, repeat: int = 5) -> None:
     """The exports' work alone, in this process: read a ``telemetry.raw`` of the mix and write the
     JSONL, CSV and tlog files (no Zenoh, no MCAP): what Python costs per sample (CPU time, so that
     other processes on the machine count less)."""
+    from mavguide.telemetry.record.export import LogWriter
     from mavguide.telemetry.record.raw import RawAppender
-    from mavguide.telemetry.record.writer import LogWriter
 
     rates = []
     with tempfile.TemporaryDirectory(prefix="bench-writer-") as tmp:
@@ -553,6 +556,39 @@ def writer_rate(samples, repeat: int = 5) -> None:
     rate = statistics.median(rates)
     print(f"exports alone (telemetry.raw -> JSONL, CSV, tlog; no Zenoh, no MCAP): {rate:.0f} msg/s, "
           f"{1e6 / rate:.1f} µs/msg of CPU (median of {repeat})")
+
+
+def export_run(n: int) -> None:
+    """A recording of ``n`` messages of the mix (a cycle of CYCLE encoded beforehand, stamped 20 ms a step),
+    exported by ``mavguide log export DIR`` (every format) in a process of its own: its wall time, CPU
+    time and peak memory (the child's ru_maxrss)."""
+    from mavguide.telemetry.record.raw import RawAppender
+
+    samples = burst_samples(min(n, CYCLE))
+    with tempfile.TemporaryDirectory(prefix="bench-export-") as tmp:
+        raw = RawAppender(Path(tmp) / RAW_NAME)
+        start = time.time()
+        for seq in range(n):
+            key, encoding, payload = samples[seq % len(samples)]
+            stamp = start + seq * 0.02 / 5.2
+            raw.write(key.encode(), stamp, stamp, encoding.encode(), payload, f"raw/{seq}".encode(),
+                      b"0123456789abcdef0123456789abcdef", 7)
+            if raw.held_bytes > 1 << 20:
+                raw.flush()
+        raw.close()
+        size = (Path(tmp) / RAW_NAME).stat().st_size
+        t0 = time.perf_counter()
+        # Run from the recording's folder: the code on PYTHONPATH is the code measured.
+        run = subprocess.run([sys.executable, "-m", "mavguide", "log", "export", tmp], capture_output=True,
+                             text=True, cwd=tmp)
+        wall = time.perf_counter() - t0
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if run.returncode != 0:
+            raise SystemExit(run.stderr)
+        files = sum(p.stat().st_size for p in Path(tmp).iterdir() if p.name != RAW_NAME)
+    print(f"export of {n} messages ({size / 2**20:.0f} MiB recording -> {files / 2**20:.0f} MiB of files): "
+          f"{wall:.1f} s wall, {usage.ru_utime + usage.ru_stime:.1f} s CPU, peak RSS {usage.ru_maxrss / 1024:.0f} MB; "
+          f"{run.stdout.strip()}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -577,6 +613,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="how the latency phase sees records reach the raw file (default: %(default)s)")
     parser.add_argument("--codecs", action="store_true", help="measure the JSON codecs first")
     parser.add_argument("--writer", action="store_true", help="measure the logger's file side alone first")
+    parser.add_argument("--export", type=int, default=0, metavar="N",
+                        help="first time `mavguide log export` of a recording of N messages (default: none)")
     args = parser.parse_args(argv)
     for name in ("runs", "messages", "seconds", "max_queue", "logger_queue"):
         if getattr(args, name) < (0 if name == "runs" else 1):
@@ -585,6 +623,8 @@ def main(argv: list[str] | None = None) -> int:
         codecs(burst_samples(50_000))
     if args.writer:
         writer_rate(burst_samples(min(args.messages, 100_000)))
+    if args.export:
+        export_run(args.export)
     if not args.runs:
         return 0
     print(f"{args.runs} runs: burst of {args.messages} messages (raw Zenoh, then the logger); "

@@ -23,8 +23,7 @@ from dataclasses import dataclass
 import foxglove
 import zenoh
 
-import mavguide.telemetry.network.keys as keys
-from mavguide.telemetry.live.decode import MavlinkDecoder, dumps, loads
+from mavguide.telemetry.live.decode import MavlinkDecoder, decode_sample
 from mavguide.telemetry.live.origin import OriginGate
 from mavguide.telemetry.live.view import Channel, TelemetryView, sequence_of
 from mavguide.telemetry.network.config import ConfigError, open_session, zenoh_error_text
@@ -90,31 +89,15 @@ class _Sink:
 
 
 def _forward(sample: zenoh.Sample, view: TelemetryView, mav: MavlinkDecoder, stats: LiveStats) -> None:
-    key = str(sample.key_expr)
-    vehicle, topic = keys.split_key(key)
     payload = sample.payload.to_bytes()
     log_ns = time.time_ns()
-    stamp = sample.timestamp
+    stamp, attachment = sample.timestamp, sample.attachment
     pub_ns = log_ns if stamp is None else int(stamp.get_time_as_ntp64().as_secs_f64() * 1e9)
-    attachment = sample.attachment
     seq = sequence_of(None if attachment is None else attachment.to_bytes().decode("utf-8", "replace"))
-    encoding = str(sample.encoding)
+    decoded = decode_sample(str(sample.encoding), payload, mav)
     stats.samples += 1
-    if encoding.startswith(keys.MAVLINK_ENCODING):
-        try:
-            fields: dict | None = mav.decode(payload)
-        except ValueError:
-            fields = None
-            stats.undecodable += 1
-        view.mavlink_sample(key, vehicle, key.rsplit("/", 1)[-1], log_ns, pub_ns, seq, payload, fields,
-                            None if fields is None else dumps(fields))
-    elif encoding.startswith(keys.JSON_ENCODING):
-        try:
-            decoded = loads(payload)
-        except ValueError:
-            stats.undecodable += 1
-            return
-        view.json_sample(key, vehicle, topic, log_ns, pub_ns, seq, payload, decoded)
+    stats.undecodable += decoded.error is not None
+    view.sample(str(sample.key_expr), log_ns, pub_ns, seq, payload, decoded)
 
 
 def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,

@@ -30,6 +30,7 @@ from foxglove import messages as fm
 
 import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import HOME
+from mavguide.telemetry.live.decode import Decoded, dumps, loads
 
 __all__ = ["TelemetryView", "Channel", "json_schema", "sequence_of", "FRAMES_TOPIC", "DERIVED", "geodetic"]
 
@@ -131,43 +132,37 @@ class TelemetryView:
         self._channels: dict[str, Channel] = {}
         self._vehicles: dict[str, _Vehicle] = {}
 
-    def json_sample(self, key: str, vehicle: str | None, topic: str, log_ns: int, pub_ns: int, seq: int,
-                    text: bytes, decoded: Any) -> None:
-        """A JSON sample: its payload bytes as received and as decoded."""
+    def sample(self, key: str, log_ns: int, pub_ns: int, seq: int, payload: bytes, decoded: Decoded) -> None:
+        """One received sample (its payload as received and decoded): its messages, every channel."""
+        vehicle, topic = keys.split_key(key)
+        if decoded.kind == "mavlink" and vehicle is not None:
+            self._emit(self._channel(keys.topic_key(vehicle, FRAMES_TOPIC), "mavlink"), log_ns, pub_ns, seq, payload)
+        if decoded.text is None:
+            return
+        if decoded.kind == "mavlink":  # a channel's schema from its first fields as JSON has them (NaN: null)
+            channel = self._channel(key, f"mavlink.{key.rsplit('/', 1)[-1]}", decoded.text)
+            self._emit(channel, log_ns, pub_ns, seq, decoded.text)
+            return
+        value = decoded.value
+        self._emit(self._channel(key, f"mavguide.{topic.replace('/', '.')}", value), log_ns, pub_ns, seq,
+                   dumps(value))
+        if vehicle is not None and type(value) is dict:
+            if topic == "state":
+                self._state(vehicle, log_ns, pub_ns, seq, value)
+            elif topic == "plan":
+                self._plan(vehicle, log_ns, pub_ns, seq, value)
+
+    def _channel(self, key: str, name: str, sample: Any = None) -> Channel:
+        """The channel of ``key``, made on its first message: schemaless (``name``: its encoding) or JSON
+        with a schema from ``sample`` (JSON text is decoded first)."""
         channel = self._channels.get(key)
         if channel is None:
-            channel = self._json_channel(key, f"mavguide.{topic.replace('/', '.')}", decoded)
-        self._emit(channel, log_ns, pub_ns, seq, text)
-        if vehicle is not None and type(decoded) is dict:
-            if topic == "state":
-                self._state(vehicle, log_ns, pub_ns, seq, decoded)
-            elif topic == "plan":
-                self._plan(vehicle, log_ns, pub_ns, seq, decoded)
-
-    def has_channel(self, key: str) -> bool:
-        """Whether the sink has been given the channel of ``key`` (its schema is made)."""
-        return key in self._channels
-
-    def mavlink_sample(self, key: str, vehicle: str | None, name: str, log_ns: int, pub_ns: int, seq: int,
-                       frame: bytes, fields: dict | None, text: bytes | None) -> None:
-        """A raw MAVLink frame, with its decoded fields (None when undecodable; read only for the
-        schema of a channel not yet made) and their JSON ``text``."""
-        if vehicle is not None:
-            raw_key = keys.topic_key(vehicle, FRAMES_TOPIC)
-            raw = self._channels.get(raw_key)
-            if raw is None:
-                raw = self._channels[raw_key] = Channel(raw_key, "mavlink", "", "", b"")
-            self._emit(raw, log_ns, pub_ns, seq, frame)
-        if fields is not None and text is not None:
-            channel = self._channels.get(key)
-            if channel is None:
-                channel = self._json_channel(key, f"mavlink.{name}", fields)
-            self._emit(channel, log_ns, pub_ns, seq, text)
-
-    def _json_channel(self, key: str, name: str, sample: Any) -> Channel:
-        from mavguide.telemetry.live.decode import dumps
-
-        channel = self._channels[key] = Channel(key, "json", name, "jsonschema", dumps(json_schema(name, sample)))
+            if name == "mavlink":
+                channel = Channel(key, "mavlink", "", "", b"")
+            else:
+                sample = loads(sample) if isinstance(sample, bytes) else sample
+                channel = Channel(key, "json", name, "jsonschema", dumps(json_schema(name, sample)))
+            self._channels[key] = channel
         return channel
 
     def _derived(self, vehicle: str, topic: str) -> Channel:

@@ -105,20 +105,12 @@ def _plain(value):
     raise TypeError(f"cannot encode {type(value).__name__} as JSON: {value!r:.60}")
 
 
-def _default(value):
-    # Fast path helper for json.dumps: only called for types JSON does not know.
-    if isinstance(value, (np.ndarray, np.generic)) or dataclasses.is_dataclass(value) \
-            or isinstance(value, enum.Enum):
-        return _plain(value)
-    raise TypeError(f"cannot encode {type(value).__name__} as JSON: {value!r:.60}")
-
-
 def encode_json(fields: Mapping) -> bytes:
     """Compact JSON bytes of ``fields``; NaN and infinities become ``null``.
 
     orjson first (the publisher's cost per message, ``tools/bench_telemetry.py --codecs``); what it
-    refuses (a key that is not a string, an integer past 64 bits, a type neither it nor
-    :func:`_default` knows) goes through the standard library, which words the errors.
+    refuses (a key that is not a string, an integer past 64 bits, a type it does not know) goes
+    through :func:`_plain` and the standard library.
 
     Raises
     ------
@@ -128,12 +120,6 @@ def encode_json(fields: Mapping) -> bytes:
     try:
         # Copied to its own size: orjson's bytes keep the 4 KiB it wrote them into, and a publisher's
         # queue holds up to 65536 of them (measured: 393 MB for 100k state payloads, 24 MB copied).
-        return bytes(memoryview(orjson.dumps(fields, default=_default)))
+        return bytes(memoryview(orjson.dumps(fields, option=orjson.OPT_SERIALIZE_NUMPY)))
     except TypeError:  # orjson.JSONEncodeError
-        pass
-    try:
-        text = json.dumps(fields, separators=(",", ":"), allow_nan=False, default=_default)
-    except ValueError:
-        # Rare: a non-finite float somewhere.  Standard JSON has no NaN, so null.
-        text = json.dumps(_plain(fields), separators=(",", ":"), allow_nan=False)
-    return text.encode()
+        return json.dumps(_plain(fields), separators=(",", ":"), allow_nan=False).encode()

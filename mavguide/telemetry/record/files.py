@@ -1,9 +1,10 @@
-"""The exported CSV and .tlog files.
+"""The exported files besides the JSONL: a CSV per JSON topic, a tlog per vehicle, the MCAP.
 
-The appenders keep their records in memory until :meth:`flush`, then write them
-in one call.  :class:`AppenderPool` keeps at most ``max_open`` CSV and tlog files open (the
-least recently used is closed, and reopened in append mode when needed) and
-creates at most ``max_files`` of them.
+:class:`FilePool` keeps at most ``max_open`` CSV and tlog files open (the least recently used is
+closed, and reopened in append mode on its next record: one thread writes, so records are never
+lost or reordered) and creates at most ``max_files`` of them.  :class:`McapSink` writes the channels
+of :class:`~mavguide.telemetry.live.view.TelemetryView` with the ``mcap`` package's Writer (zstd
+chunks, a summary and an index), each message with its log time, publish time and sequence.
 """
 from __future__ import annotations
 
@@ -13,190 +14,109 @@ import logging
 import os
 import struct
 from collections import OrderedDict
-from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
 
-from mavguide.telemetry.record.csvrow import NUMBERS, Shape, cell, shaped_row
+from mcap.writer import CompressionType, Writer
+
+from mavguide.telemetry.live.view import Channel
+
+__all__ = ["CsvFile", "FilePool", "McapSink", "flatten", "tlog_record"]
 
 log = logging.getLogger(__name__)
 
 TLOG_STAMP = struct.Struct(">Q")  # microseconds since the Unix epoch, big-endian
+BUFFER = 1 << 16  # bytes each open file buffers
+CHUNK_SIZE = 1 << 20  # bytes of an MCAP chunk
+
+
 def tlog_record(stamp_s: float, packet: bytes) -> bytes:
     """One .tlog record: 8-byte big-endian µs timestamp, then the packet."""
     return TLOG_STAMP.pack(int(round(stamp_s * 1e6))) + packet
 
 
-class _Appender:
-    """What every log file shares: flush often, fsync and close at the end."""
-
-    _file: IO[Any]  # opened by each subclass's __init__ (text or binary)
-
-    def flush(self) -> None:
-        self._file.flush()
-
-    def close(self, sync: bool = True) -> None:
-        """Flush and close; ``sync``: fsync first (the pool's evictions do not, for speed)."""
-        self.flush()
-        if sync:
-            os.fsync(self._file.fileno())
-        self._file.close()
-
-
-class _HeldAppender(_Appender):
-    """An appender whose records reach the file only on :meth:`flush`."""
-
-    _joiner: str | bytes  # joins the held records: str for text files, bytes for binary
-    _held: list
-    held_bytes: int
-
-    def _hold(self, record) -> None:
-        self._held.append(record)
-        self.held_bytes += len(record)
-
-    def flush(self) -> None:
-        if self._held:
-            self._file.write(self._joiner.join(self._held))
-            self._held.clear()
-            self.held_bytes = 0
-        self._file.flush()
-
-
-class TlogAppender(_HeldAppender):
-    """An append-only .tlog."""
-
-    _joiner = b""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self._file = open(path, "ab")
-        self._held: list[bytes] = []
-        self.held_bytes = 0
-
-    def write(self, stamp_s: float, packet: bytes) -> None:
-        self._hold(tlog_record(stamp_s, packet))
-
-
-def flatten(value, prefix: str = "", out: dict | None = None) -> dict:
-    """Flatten nested dicts and lists: ``{"p": [1, 2]}`` -> ``{"p.0": 1, "p.1": 2}``.
-
-    Empty lists and dicts stay as values.
-    """
+def flatten(value: Any, prefix: str = "", out: dict | None = None) -> dict:
+    """Flatten nested dicts and lists: ``{"p": [1, 2]}`` -> ``{"p.0": 1, "p.1": 2}``; empty ones stay values."""
     out = {} if out is None else out
-    items: Iterable[tuple[Any, Any]]
-    if type(value) is dict and value:
-        items = value.items()
-    elif type(value) is list and value:
-        items = enumerate(value)
-    else:
+    if not ((type(value) is dict or type(value) is list) and value):
         out[prefix or "value"] = value
         return out
-    for k, v in items:
+    for k, v in (value.items() if type(value) is dict else enumerate(value)):
         name = f"{prefix}.{k}" if prefix else str(k)
-        if (type(v) is dict or type(v) is list) and v:  # one level of calls per nesting level
+        if (type(v) is dict or type(v) is list) and v:
             flatten(v, name, out)
         else:
             out[name] = v
     return out
 
 
-#: The CSV columns after the payload's: the publishing session and its publisher.
-IDENTITY_COLUMNS = ("zid", "eid")
+def cell(value: Any) -> Any:
+    """A CSV cell: numbers as they are (the csv writer writes a float's repr), the rest as text."""
+    kind = type(value)
+    if kind is float or kind is int:
+        return value
+    if kind is str:  # one record per line, always: line breaks escaped
+        return value.replace("\r", "\\r").replace("\n", "\\n") if "\n" in value or "\r" in value else value
+    if value is None:
+        return ""
+    if kind is bool:
+        return "true" if value else "false"
+    return json.dumps(value) if kind in (list, dict) else str(value)
 
 
-class CsvAppender(_HeldAppender):
-    """One CSV per topic: ``rx``, ``ts``, the flattened fields of the first row, ``zid``, ``eid``, ``extra``.
+class CsvFile:
+    """One CSV: ``rx``, ``ts``, the flattened fields of the first row, ``zid``, ``eid`` and ``extra``: the
+    fields a later row has beyond the header, as JSON.  ``columns``: the header of a file reopened."""
 
-    ``zid`` and ``eid`` name the publishing session and its publisher (empty when the
-    sample carried no source info).  The columns are fixed by the file's header (the
-    first row's fields); fields a later row adds go, as JSON, in the ``extra`` column,
-    so nothing is lost and every row has every column.  ``columns=...`` reopens a file
-    this process closed.
-    """
-
-    _joiner = ""
-
-    def __init__(self, path: Path, columns: list[str] | None = None):
-        self.path = path
-        self.columns: list[str] | None = columns
-        self._cells = self.columns[2:-3] if self.columns else []
-        self._known: set[str] = set(self._cells)
-        self._file = open(path, "a", encoding="utf-8", newline="")
-        self._held: list[str] = []
-        self.held_bytes = 0
-        self._shape: Shape | None = None  # set by the first row this appender writes in the columns' order
-        self._csv = csv.writer(_HeldRows(self), lineterminator="\n")  # rows straight into the held list
+    def __init__(self, path: Path, columns: dict[str, None] | None = None):
+        self.file: IO[str] = open(path, "a", encoding="utf-8", newline="", buffering=BUFFER)
+        self.columns = columns
+        self._csv = csv.writer(self.file, lineterminator="\n")
 
     def write(self, rx: float, ts: float | None, payload: dict, zid: str | None = None,
               eid: int | None = None) -> None:
-        self.write_row(f"{rx!r},{'' if ts is None else repr(ts)},", payload, zid, eid)
-
-    def write_row(self, times: str, payload: dict, zid: str | None = None, eid: int | None = None) -> None:
-        """:meth:`write` with ``rx`` and ``ts`` as the row's text already: ``"<rx>,<ts>,"``."""
-        if self._shape is not None:
-            line = shaped_row(self._shape, times, payload, (zid, eid))
-            if line is not None:
-                self._hold(line)
-                return
-        head = times.split(",", 2)[:2]
-        identity = ["" if zid is None else zid, "" if eid is None else eid]
         flat = flatten(payload)
         if self.columns is None:
-            self.columns = ["rx", "ts", *flat, *IDENTITY_COLUMNS, "extra"]
-            self._known = set(flat)
-            self._cells = list(flat)
-            self._csv.writerow(self.columns)
-        if self._shape is None and list(flat) == self._cells:
-            self._shape = Shape.of(payload)  # later rows shaped like this one take the short way
-        # Numbers go to the csv writer as they are (it writes floats with repr, like cell).
-        row = head + [v if type(v) in NUMBERS else cell(v) for v in map(flat.get, self._cells)] + identity
-        if flat.keys() == self._known:
-            row.append("")
-        else:
-            extra = {k: v for k, v in flat.items() if k not in self._known}
-            row.append(json.dumps(extra, default=repr) if extra else "")
-        self._csv.writerow(row)
+            self.columns = dict.fromkeys(flat)
+            self._csv.writerow(["rx", "ts", *flat, "zid", "eid", "extra"])
+        columns = self.columns
+        extra = {k: v for k, v in flat.items() if k not in columns} if flat.keys() != columns.keys() else None
+        self._csv.writerow([repr(rx), "" if ts is None else repr(ts), *map(cell, map(flat.get, columns)),
+                            "" if zid is None else zid, "" if eid is None else eid,
+                            json.dumps(extra, default=repr) if extra else ""])
 
-class _HeldRows:
-    """The csv writer's file: each row it writes is held by the appender."""
-
-    __slots__ = ("write",)
-
-    def __init__(self, appender: _HeldAppender):
-        self.write = appender._hold
+    def close(self) -> None:
+        self.file.close()
 
 
-class AppenderPool:
-    """The CSV and tlog appenders of one directory, few of them open at once.
+class _Tlog:
+    """One tlog, appended to."""
 
-    Parameters
-    ----------
-    out : Path
-        The directory.
-    max_open : int
-        Most files open at once; the least recently used is flushed and
-        closed, and reopened in append mode on its next record (records are
-        never lost or reordered: one thread writes, a file is flushed before
-        it is closed).
-    max_files : int
-        Most distinct files created; a record for a further file is refused
-        (:meth:`get` returns None) and a warning is logged once.
-    """
+    def __init__(self, path: Path):
+        self.file: IO[bytes] = open(path, "ab", buffering=BUFFER)
+
+    def write(self, stamp_s: float, packet: bytes) -> None:
+        self.file.write(tlog_record(stamp_s, packet))
+
+    def close(self) -> None:
+        self.file.close()
+
+
+class FilePool:
+    """The CSV and tlog files of one folder, at most ``max_open`` open and ``max_files`` made."""
 
     def __init__(self, out: Path, max_open: int, max_files: int):
-        self.out = out
-        self.max_open = max_open
-        self.max_files = max_files
-        self._open: OrderedDict[str, CsvAppender | TlogAppender] = OrderedDict()
-        self._columns: dict[str, list[str] | None] = {}  # every file known: its CSV header
+        self.out, self.max_open, self.max_files = out, max_open, max_files
+        self._open: OrderedDict[str, CsvFile | _Tlog] = OrderedDict()
+        self._columns: dict[str, dict[str, None] | None] = {}  # every file made: its CSV header
         self.refused = 0
 
-    def get(self, name: str) -> CsvAppender | TlogAppender | None:
-        """The appender of file ``name``, opened if needed; None when refused."""
-        appender = self._open.get(name)
-        if appender is not None:
+    def get(self, name: str) -> Any:
+        """The file ``name`` (``*.tlog`` or ``*.csv``), opened if needed; None (counted) past ``max_files``."""
+        file = self._open.get(name)
+        if file is not None:
             self._open.move_to_end(name)
-            return appender
+            return file
         if name not in self._columns and len(self._columns) >= self.max_files:
             if not self.refused:
                 log.warning("file limit of %d reached: %s and further new files refused; "
@@ -204,23 +124,60 @@ class AppenderPool:
             self.refused += 1
             return None
         while len(self._open) >= self.max_open:
-            self._close(self._open.popitem(last=False)[1], sync=False)
-        path = self.out / name
-        appender = TlogAppender(path) if name.endswith(".tlog") else CsvAppender(path, self._columns.get(name))
-        self._columns[name] = getattr(appender, "columns", None)
-        self._open[name] = appender
-        return appender
+            self._close(*self._open.popitem(last=False))
+        file = _Tlog(self.out / name) if name.endswith(".tlog") else CsvFile(self.out / name, self._columns.get(name))
+        self._columns.setdefault(name, None)
+        self._open[name] = file
+        return file
 
-    def _close(self, appender: CsvAppender | TlogAppender, sync: bool) -> None:
-        appender.close(sync=sync)
-        self._columns[appender.path.name] = getattr(appender, "columns", None)
-
-    def flush(self) -> None:
-        """Write every held record."""
-        for appender in self._open.values():
-            appender.flush()
+    def _close(self, name: str, file: CsvFile | _Tlog, sync: bool = False) -> None:
+        if isinstance(file, CsvFile):
+            self._columns[name] = file.columns
+        file.file.flush()
+        if sync:
+            os.fsync(file.file.fileno())
+        file.close()
 
     def close(self) -> None:
         """Flush, fsync and close every open file."""
         while self._open:
-            self._close(self._open.popitem(last=False)[1], sync=True)
+            self._close(*self._open.popitem(last=False), sync=True)
+
+
+class McapSink:
+    """An MCAP file (``path``, created or replaced) of the view's channels.  MCAP has no per-message
+    metadata: each topic has one channel per publisher, ``origin`` (``(zid, eid)`` of the sample being
+    written), named in its metadata ``zenoh.zid`` and ``zenoh.eid``."""
+
+    def __init__(self, path: Path):
+        self._file = open(path, "wb")
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="mavguide")
+        self._ids: dict[tuple[str, tuple[str | None, int | None]], int] = {}
+        self._schemas: dict[tuple[str, str, bytes], int] = {}  # a schema is shared by its publishers' channels
+        self.origin: tuple[str | None, int | None] = (None, None)
+
+    def emit(self, channel: Channel, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None:
+        cid = self._ids.get((channel.topic, self.origin))
+        if cid is None:
+            cid = self._ids[(channel.topic, self.origin)] = self._register(channel)
+        self._writer.add_message(cid, log_ns, data, pub_ns, seq)
+
+    def _register(self, channel: Channel) -> int:
+        schema_id = 0
+        if channel.schema_encoding:
+            schema = (channel.schema_name, channel.schema_encoding, channel.schema_data)
+            schema_id = self._schemas.get(schema) or self._schemas.setdefault(
+                schema, self._writer.register_schema(*schema))
+        zid, eid = self.origin
+        metadata = {"zenoh.zid": zid or "", "zenoh.eid": "" if eid is None else str(eid)}
+        return self._writer.register_channel(channel.topic, channel.message_encoding, schema_id, metadata)
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; fsync; close."""
+        try:
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()

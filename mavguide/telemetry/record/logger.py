@@ -35,8 +35,10 @@ from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.telemetry.network.config import ConfigError, open_session, zenoh_error_text
 from mavguide.telemetry.publish.publisher import BARRIER
 from mavguide.telemetry.record.raw import (
+    JSONL_NAME,
     LOCK_NAME,
     MAX_HELD_BYTES,
+    MCAP_NAME,
     NONE,
     RAW_NAME,
     LogFileError,
@@ -44,14 +46,10 @@ from mavguide.telemetry.record.raw import (
     lock_folder,
 )
 
-if TYPE_CHECKING:
-    from mavguide.telemetry.record.export import ExportOptions
-    from mavguide.telemetry.record.writer import LogStats
+if TYPE_CHECKING:  # the receive loop imports none of the exports' modules (decoders, MCAP writer)
+    from mavguide.telemetry.record.export import ExportOptions, LogStats
 
-JSONL_NAME, MCAP_NAME = "telemetry.jsonl", "telemetry.mcap"  # the exports' (the receive loop imports none of them)
-
-__all__ = ["LoggerOptions", "run_logger", "summary", "LogStats", "JSONL_NAME", "LOCK_NAME", "MCAP_NAME",
-           "RAW_NAME"]
+__all__ = ["LoggerOptions", "run_logger", "summary", "LOCK_NAME", "RAW_NAME"]
 
 log = logging.getLogger(__name__)
 
@@ -115,105 +113,87 @@ class LoggerOptions:
 
 
 class _Receiver:
-    """The receive loop's state: the recording, the last arrival."""
+    """The receive loop's state: the recording, the last arrival, the error that stopped it."""
 
     def __init__(self, raw: RawAppender):
         self.raw = raw
         self.last_sample = time.monotonic()
-        self.received = 0
+        self.failure: BaseException | None = None
 
 
-def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float) -> None:
-    """Append samples to the raw file until the channel is closed and empty; flush regularly.
+def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: threading.Event) -> None:
+    """Append samples to the raw file until the channel is closed and empty; flush regularly.  On an
+    error (disk full) record it and stop the logger.
 
     This loop is the logger's throughput: it touches each sample once and decodes nothing.
     """
     raw = rx.raw
-    write = raw.write
-    nan = math.nan
+    write, nan = raw.write, math.nan
     key_bytes: dict[str, bytes] = {}
     zid_bytes: dict[zenoh.ZenohId, bytes] = {}  # a ZenohId compares and hashes by value
-    last_flush = time.monotonic()
     recv, try_recv = handler.recv, handler.try_recv
-    while True:
-        try:
-            sample = recv()
-        except zenoh.ZError:  # "channel is empty and closed": the subscriber is gone
-            break
-        count = 0
-        while sample is not None:
-            key = str(sample.key_expr)
-            kb = key_bytes.get(key)
-            if kb is None:
-                kb = key.encode()
-                if len(key_bytes) < LOG_MAX_KEYS:
-                    key_bytes[key] = kb
-            info = sample.source_info
-            if info is None:
-                zb, eid = None, NONE
-            else:
-                gid = info.source_id
-                zid = gid.zid
-                zb = zid_bytes.get(zid)
-                if zb is None:
-                    zb = str(zid).encode()
-                    if len(zid_bytes) < LOG_MAX_KEYS:
-                        zid_bytes[zid] = zb
-                eid = gid.eid
-            stamp = sample.timestamp
-            attachment = sample.attachment
-            write(kb, time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
-                  str(sample.encoding).encode(), sample.payload.to_bytes(),
-                  None if attachment is None else attachment.to_bytes(), zb, eid)
-            count += 1
-            if count == 1:
-                # The first sample after a quiet channel goes to disk at once: at a landing's rate the
-                # rest of its step is still arriving and would hold it back until the channel is empty.
-                raw.flush()
-            elif raw.held_bytes > MAX_HELD_BYTES:
-                raw.flush()
-            if not count & 255:
-                now = time.monotonic()
-                rx.last_sample = now
-                if now - last_flush > flush_interval:
-                    raw.flush()
-                    last_flush = now
+    try:
+        while True:
             try:
-                sample = try_recv()
-            except zenoh.ZError:
-                sample = None
-        rx.received += count
-        rx.last_sample = time.monotonic()
-        # The channel is empty: what arrived is on its way to disk at once.
-        raw.flush()
-        last_flush = rx.last_sample
+                sample = recv()
+            except zenoh.ZError:  # "channel is empty and closed": the subscriber is gone
+                return
+            count, last_flush = 0, time.monotonic()
+            while sample is not None:
+                key = str(sample.key_expr)
+                kb = key_bytes.get(key)
+                if kb is None:
+                    kb = key.encode()
+                    if len(key_bytes) < LOG_MAX_KEYS:
+                        key_bytes[key] = kb
+                info = sample.source_info
+                zb, eid = None, NONE
+                if info is not None:
+                    gid = info.source_id
+                    zb = zid_bytes.get(gid.zid)
+                    if zb is None:
+                        zb = str(gid.zid).encode()
+                        if len(zid_bytes) < LOG_MAX_KEYS:
+                            zid_bytes[gid.zid] = zb
+                    eid = gid.eid
+                stamp, attachment = sample.timestamp, sample.attachment
+                write(kb, time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
+                      str(sample.encoding).encode(), sample.payload.to_bytes(),
+                      None if attachment is None else attachment.to_bytes(), zb, eid)
+                count += 1
+                # The first sample after a quiet channel goes to disk at once: at a landing's rate the rest
+                # of its step is still arriving and would hold it back until the channel is empty.
+                if count == 1 or raw.held_bytes > MAX_HELD_BYTES:
+                    raw.flush()
+                if not count & 255:
+                    rx.last_sample = now = time.monotonic()
+                    if now - last_flush > flush_interval:
+                        raw.flush()
+                        last_flush = now
+                try:
+                    sample = try_recv()
+                except zenoh.ZError:
+                    sample = None
+            rx.last_sample = time.monotonic()
+            raw.flush()  # the channel is empty: what arrived goes to disk at once
+    except BaseException as exc:  # disk full and the like: stop cleanly, report
+        rx.failure = exc
+        stop.set()
 
 
-def _settle(writer: _Receiver, thread: threading.Thread, quiet: float, timeout: float) -> None:
+def _settle(rx: _Receiver, thread: threading.Thread, quiet: float, timeout: float) -> None:
     """Wait until no sample has arrived for ``quiet`` s, at most ``timeout`` s.
 
-    Samples the publishers already sent are still on their way (network,
-    Zenoh's queues); undeclaring the subscriber now would lose them unseen.
+    Samples the publishers already sent are still on their way (network, Zenoh's queues);
+    undeclaring the subscriber now would lose them unseen.
     """
     deadline = time.monotonic() + timeout
     while thread.is_alive():
         now = time.monotonic()
-        idle = now - writer.last_sample
+        idle = now - rx.last_sample
         if idle >= quiet or now >= deadline:
             return
         time.sleep(min(quiet - idle, deadline - now, 0.05))
-
-
-def _discard(handler: zenoh.Handler) -> int:
-    """Empty a closed channel; return how many samples it held."""
-    count = 0
-    while True:
-        try:
-            if handler.try_recv() is None:
-                return count
-        except zenoh.ZError:
-            return count
-        count += 1
 
 
 def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Event,
@@ -240,11 +220,11 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
             log.warning("continuing %s (%d bytes already there)", raw.path, raw.continued)
         rx = _Receiver(raw)
         try:
-            failure, dropped = _receive(options, config, stop, on_ready, rx)
+            dropped = _receive(options, config, stop, on_ready, rx)
         finally:
             raw.close()
-        if failure is not None:
-            raise failure
+        if rx.failure is not None:
+            raise rx.failure
         from mavguide.telemetry.record.export import export
 
         stats = export(options.out, options.export_options(), count_from=raw.continued)
@@ -278,23 +258,21 @@ def _open(out: Path) -> tuple[int, RawAppender]:
 
 
 def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event,
-             on_ready: Callable[[], None] | None, rx: _Receiver) -> tuple[BaseException | None, int]:
-    """Subscribe, announce, receive until ``stop``, drain; ``(the receive loop's error, samples dropped)``."""
-    failure: list[BaseException] = []
+             on_ready: Callable[[], None] | None, rx: _Receiver) -> int:
+    """Subscribe, announce, receive until ``stop``, drain; the samples dropped (received, not written)."""
     dropped = 0
     session = open_session(config)
     try:
         sub = session.declare_subscriber(options.key, zenoh.handlers.FifoChannel(options.capacity))
-        thread = threading.Thread(target=_guarded, name="logger-receive", daemon=True,
-                                  args=(failure, stop, _drain, sub.handler, rx, options.flush_interval))
+        thread = threading.Thread(target=_drain, name="logger-receive", daemon=True,
+                                  args=(sub.handler, rx, options.flush_interval, stop))
         thread.start()
         # Publishers query this before closing: the reply leaves once the samples
         # sent before the query are in the channel.
         barrier_key = f"{BARRIER}/{options.name}/{session.zid()}"
         barrier = session.declare_queryable(barrier_key, lambda q: q.reply(barrier_key, b""))
         # The token comes after the subscriber: seeing it means being subscribed.
-        token = session.liveliness().declare_token(
-            keys.alive_key("logger", options.name, str(session.zid())))
+        token = session.liveliness().declare_token(keys.alive_key("logger", options.name, str(session.zid())))
         if on_ready is not None:
             on_ready()
         while not stop.wait(0.2):
@@ -304,21 +282,20 @@ def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event
         barrier.undeclare()
         token.undeclare()
         thread.join()
-        if failure:
-            dropped = _discard(sub.handler)
+        if rx.failure is not None:
+            while _try_recv(sub.handler) is not None:
+                dropped += 1
             log.error("%d samples received but not written", dropped)
     finally:
         session.close()
-    return (failure[0] if failure else None), dropped
+    return dropped
 
 
-def _guarded(failure: list, stop: threading.Event, fn, *args) -> None:
-    """Run ``fn`` in a thread; on an error record it and stop the logger."""
+def _try_recv(handler: zenoh.Handler) -> zenoh.Sample | None:
     try:
-        fn(*args)
-    except BaseException as exc:  # disk full and the like: stop cleanly, report
-        failure.append(exc)
-        stop.set()
+        return handler.try_recv()
+    except zenoh.ZError:  # closed and empty
+        return None
 
 
 def summary(options: LoggerOptions, stats: LogStats) -> dict:

@@ -24,10 +24,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["RAW_NAME", "RawAppender", "RawRecord", "ReadStats", "read_records", "parse_record", "LogFileError", "NONE",
-           "LOCK_NAME", "lock_folder"]
+__all__ = ["JSONL_NAME", "LOCK_NAME", "MCAP_NAME", "NONE", "RAW_NAME", "LogFileError", "RawAppender", "RawRecord",
+           "ReadStats", "lock_folder", "parse_record", "read_records"]
 
-RAW_NAME = "telemetry.raw"
+RAW_NAME, JSONL_NAME, MCAP_NAME = "telemetry.raw", "telemetry.jsonl", "telemetry.mcap"
 LOCK_NAME = ".mavguide-log.lock"  # the output folder's lock: one logger or export at a time
 MAGIC = b"MGRAW3\n\0"
 SYNC = b"\xa5MG\x5a"
@@ -159,38 +159,29 @@ def lock_folder(out: Path) -> int:
 
 
 class RawAppender:
-    """The receive loop's file: locked, whole records only, one ``write`` per flush.
+    """The receive loop's file, appended to (the caller holds the folder's lock): whole records only, one
+    ``write`` per flush.  ``continued``: the bytes a previous logger left.
 
     Raises
     ------
     LogFileError
-        Another logger holds the file, or it is not a recording.
+        The file is not a recording.
     """
 
     def __init__(self, path: Path):
         self.path = path
         self.too_large = 0
         self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
-        try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        self.continued = os.fstat(self._fd).st_size
+        if self.continued < len(MAGIC):  # new, or torn inside its magic
+            os.ftruncate(self._fd, 0)
+            os.write(self._fd, MAGIC)
+            self.continued = 0
+        elif os.pread(self._fd, len(MAGIC), 0) != MAGIC:
             os.close(self._fd)
-            raise LogFileError(f"{path.parent}: another mavguide log is writing there") from None
-        try:
-            self.continued = os.fstat(self._fd).st_size  # bytes a previous logger left
-            if self.continued < len(MAGIC):  # new, or torn inside its magic
-                os.ftruncate(self._fd, 0)
-                os.write(self._fd, MAGIC)
-                self.continued = 0
-            elif os.pread(self._fd, len(MAGIC), 0) != MAGIC:
-                raise LogFileError(f"{path}: not a recording of mavguide log; move it away or log to "
-                                   "another directory")
-        except BaseException:
-            os.close(self._fd)
-            raise
+            raise LogFileError(f"{path}: not a recording of mavguide log; move it away or log to another directory")
         self._held: list[bytes] = []
         self.held_bytes = 0
-        self.size = os.fstat(self._fd).st_size  # bytes written
 
     def write(self, key: bytes, rx: float, ts: float, encoding: bytes, payload: bytes, source: bytes | None,
               zid: bytes | None, eid: int) -> None:
@@ -216,7 +207,6 @@ class RawAppender:
         data = b"".join(self._held)
         self._held.clear()
         self.held_bytes = 0
-        self.size += len(data)
         view = memoryview(data)
         while view:
             view = view[os.write(self._fd, view):]
