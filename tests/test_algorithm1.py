@@ -10,7 +10,7 @@ from mavguide.guidance.planning.algorithm1 import (
     plan_landing,
 )
 from mavguide.guidance.planning.linear import autonomous_time
-from mavguide.model.gusts import generate_gusts
+from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.truth.evaluate import evaluate_plan
 
@@ -121,3 +121,31 @@ def test_a_failed_iteration_returns_no_plan():
     assert plan.status == STATUS_FAILED and not plan.success
     assert "no optimal time" in plan.message
     assert np.isnan(plan.T) and np.all(np.isnan(plan.a0)) and np.isnan(plan.cost)
+
+
+def test_converges_when_the_optimal_time_is_a_gust_switch():
+    # Case 16 of the experiment's random-direction scenario (seed 0), gusts to 53 s: H jumps from
+    # negative to positive at the switch at 44.693 s, so the plan ends there. The iterations that
+    # sampled no node past the switch continued the gust before it and moved T 4 ms on, into a cycle
+    # of three (change 3e-4 after 50 iterations, a landing error of 0.1 m).
+    r0 = np.array([-316.1893457243774, -956.4823685524826, 8918.400346599334])
+    v0 = np.array([-43.99797307244499, 75.0167796145189, -388.06327841037154])
+    t = np.array([0.7648652635048453, 4.682286116997186, 7.534107770570644, 8.073010366177346,
+                  8.375428566037735, 12.998622329605189, 19.48005529971993, 21.15681460121263,
+                  21.443656388229712, 24.681935165130888, 30.330015291989998, 37.14461868240381,
+                  42.909497282672376, 44.086993130086505, 44.6929628607585, 52.625913199177795])
+    w = np.array([[-4.060486992990504, 8.446022014071872], [-9.816886058760456, 2.0133614164199685],
+                  [-9.109067024413147, -6.692064482948268], [-0.8783029212234901, 7.6294098857948],
+                  [-5.006397893935404, -1.9585409297154364], [5.3614938628134965, -5.690278744617842],
+                  [-5.550529458235807, -2.291735656380272], [-4.8801011817157125, 1.935009170544637],
+                  [2.606871482981198, 3.56206110390206], [8.705726306519793, -8.780913294894466],
+                  [-0.5333285955010894, -4.705104669945344], [4.069403455542144, -9.533508442009895],
+                  [-5.429179976549364, 2.183070903519326], [2.712366013897583, -6.8502145492506035],
+                  [2.4296750855724536, 7.917303580691264], [9.137755028871823, -6.435896433373274],
+                  [-9.27000534281313, -8.867796765579829]])
+    env = Environment(gusts=GustProfile(t, w), wind_model="airspeed")
+    plan = plan_landing(r0, v0, RF, VF, env)
+    assert plan.status == STATUS_CONVERGED, plan.message
+    assert abs(plan.T - t[14]) < 1e-9
+    ev = evaluate_plan(plan, RF, VF, env)
+    assert ev.eps_r < 1e-6 and ev.eps_v < 1e-7

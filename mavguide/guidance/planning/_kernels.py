@@ -422,11 +422,19 @@ def _grid(T, options, gust_t, t0, refine):
     if options.method == SPECTRAL:
         # The pieces end at T, and serve while T stays within one end spacing of it (the
         # last polynomial is continued that far): the flight past the target, where the
-        # speed can pass through zero, is never sampled. Up to the next switch only.
+        # speed can pass through zero, is never sampled. Up to the next switch only. A switch
+        # within that spacing gets a piece of the same length after it: H jumps there, and a zero
+        # of H on the jump (T at the switch) is seen from both sides, not from the gust before.
         nodes, rows, seg_start, seg_n = _pieces.spectral_nodes(T, gust_t, t0, refine)
         spacing = _pieces.reach(nodes) - T
-        hi = T + spacing
         following = np.searchsorted(gust_t, t0 + T, side="left")
+        if following < gust_t.size and gust_t[following] - t0 < T + spacing:
+            t_end = gust_t[following] - t0 + spacing
+            following += 1
+            if following < gust_t.size:
+                t_end = min(t_end, gust_t[following] - t0)
+            nodes, rows, seg_start, seg_n = _pieces.spectral_nodes(t_end, gust_t, t0, refine)
+        hi = _pieces.reach(nodes)
         if following < gust_t.size:
             hi = min(hi, gust_t[following] - t0)
         return NodeGrid(nodes, rows, seg_start, seg_n, T - spacing, hi)
