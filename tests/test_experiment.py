@@ -364,3 +364,16 @@ def test_the_experiment_on_a_dask_cluster_gives_the_embedded_numbers(tmp_path):
         return sorted(tuple(v for k, v in r.items() if k != "compute_s") for r in read_rows(out / "results.csv"))
 
     assert numbers(tmp_path / "c") == numbers(tmp_path / "e")
+
+
+def test_figures_of_a_convergence_study_with_one_sweep_missing(tmp_path):
+    # A stopped run (or one whose tasks were lost) has rows of the M sweep only: its figure is
+    # written, the N sweep's is left out (a log axis of no data raised ValueError).
+    from mavguide.experiment.plots import write_figures
+    settings = Settings(runs=1, seed=0, scenarios=(), convergence=True, convergence_runs=1,
+                        n_values=(1, 10), m_values=(10, 100))
+    rows = [{"sweep": "M", "variant": "alg1-paper", "N": 100, "M": m, "case": 0, "status": 1, "outcome": "ok",
+             "eps_r": 1.0 / m, "eps_v": 0.1 / m} for m in (10, 100)]
+    figures, note = write_figures(tmp_path, settings, [], rows)
+    assert [name for name, _ in figures] == ["convergence_M.png"] and note is None
+    assert (tmp_path / "convergence_M.png").stat().st_size > 0

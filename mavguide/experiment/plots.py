@@ -33,8 +33,8 @@ def write_figures(out: Path, settings: Settings, results: list[dict],
     except ImportError:
         return [], "matplotlib is not installed: figures skipped (pip install 'mavguide[plot]')"
     figures = []
-    if settings.convergence and convergence:
-        for sweep in ("N", "M"):
+    for sweep in ("N", "M") if settings.convergence else ():
+        if any(r["sweep"] == sweep for r in convergence):  # none yet: a stopped run, or its tasks lost
             figures.append(_convergence(Figure, out, settings, convergence, sweep))
     for scenario in settings.scenarios:
         rows = [r for r in results if r["scenario"] == scenario and r["outcome"] in USABLE]
