@@ -13,7 +13,7 @@ import select
 import signal
 import sys
 import time
-from typing import TextIO
+from typing import Any, TextIO
 
 from mavguide.mavlink.signing import (
     GCS_LINK_ID,
@@ -87,7 +87,7 @@ class PlantApp:
 
     def _flush(self) -> None:
         """Send what the vehicle queued: per link, one datagram per destination (in order)."""
-        queued: dict[str, list[tuple[object, Address | None]]] = {name: [] for name in LINKS}
+        queued: dict[str, list[tuple[Any, Address | None]]] = {name: [] for name in LINKS}
         for out in self.vehicle.drain():
             for name in [out.link] if out.link else LINKS:
                 queued[name].append((out.msg, out.addr))

@@ -13,6 +13,7 @@ import logging
 import socket
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink
@@ -94,7 +95,7 @@ class UdpLink:
         to every peer."""
         self.send_all([(msg, addr)])
 
-    def send_all(self, items: list[tuple[object, Address | None]]) -> None:
+    def send_all(self, items: list[tuple[Any, Address | None]]) -> None:
         """Pack each ``(msg, addr)`` in order and send them, as few datagrams per destination as
         :data:`MAX_BATCH` allows: the frames for one destination go back to back in one datagram,
         in their order (PX4 does the same; every MAVLink parser reads the frames of a datagram in turn)."""
