@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from pathlib import Path
 
 from mavguide.guidance.planning.algorithm1 import warm_up
@@ -28,6 +30,7 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
     """
     link = open_link(config)
     bound, started = time.monotonic(), _process_age()
+    kernels = _load_kernels()
     node = GuidanceNode(config, link, publisher=publisher, log=log)
     passed: frozenset = frozenset()
     try:
@@ -35,7 +38,7 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
             ready()
         while True:
             try:
-                _enter_flight(node, passed)
+                _enter_flight(node, passed, kernels)
                 break
             except handshake.Stalled as stalled:  # not a vehicle to fly: pin another
                 node.log(f"{stalled}: looking for another vehicle")
@@ -50,17 +53,34 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
         node.close()
 
 
-def _enter_flight(node: GuidanceNode, passed: frozenset) -> None:
+def _load_kernels() -> Future:
+    """Load the planning kernels on a thread of their own while the handshake waits on the link; the
+    future's result (None, or what the load raised) is awaited before the first plan."""
+    loaded: Future = Future()
+
+    def load() -> None:
+        try:
+            warm_up()
+        except BaseException as exc:  # re-raised where the flight waits for the kernels
+            loaded.set_exception(exc)
+        else:
+            loaded.set_result(None)
+
+    threading.Thread(target=load, name="kernel-load", daemon=True).start()
+    return loaded
+
+
+def _enter_flight(node: GuidanceNode, passed: frozenset, kernels: Future) -> None:
     """Pin the vehicle, plan, and enter offboard (a standard multicopter: climb to the start first)."""
     handshake.find_vehicle(node, passed)
     if node.multicopter:
         node.wait_for_state(on_ground_ok=True)
-        warm_up()  # on the ground, before the climb: no setpoint stream to keep up meanwhile
+        kernels.result()  # on the ground, before the climb: no setpoint stream to keep up meanwhile
         standard.take_off(node)
         node.first_plan()
         return
     node.wait_for_state()
-    warm_up()  # the kernels, loaded once the vehicle answers: the first plan must not cost it in the loop
+    kernels.result()  # the first plan must not pay for the kernels' load in the loop
     node.first_plan()
     stream = max(node.cfg.stream_before_offboard, standard.STANDARD_STREAM) if node.standard else None
     handshake.enter_offboard(node, stream=stream)
