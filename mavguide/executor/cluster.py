@@ -172,7 +172,8 @@ def open_client(scheduler: Remote | None = None, workers: int | None = None,
     of ``workers`` single-threaded worker processes (default: one per core) on
     loopback, mutual TLS with a credential of its own, no HTTP server; otherwise the
     client connects to that scheduler (``workers`` is then the cluster's business).
-    Raises :class:`ExecutorError` when the scheduler cannot be reached within ``timeout`` seconds.
+    Raises :class:`ExecutorError` when the scheduler cannot be reached within ``timeout`` seconds, or the
+    embedded cluster does not start or answer within it.
     """
     from distributed import Client
 
@@ -180,8 +181,7 @@ def open_client(scheduler: Remote | None = None, workers: int | None = None,
         try:
             client = Client(scheduler.address, timeout=timeout, security=scheduler.security())
         except (OSError, TimeoutError) as exc:
-            raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler.address}: "
-                                f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+            raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler.address}: {_first_line(exc)}") from None
         with client:
             yield client
         return
@@ -191,13 +191,26 @@ def open_client(scheduler: Remote | None = None, workers: int | None = None,
     # would distort the measured compute times.
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    cluster = embedded_cluster(workers or os.cpu_count() or 1)
+    n = workers or os.cpu_count() or 1
     try:
-        with Client(cluster, timeout=timeout) as client:
+        cluster = embedded_cluster(n)
+    except (OSError, TimeoutError) as exc:  # a worker that did not start (a loaded machine)
+        raise ExecutorError(f"the embedded cluster of {n} worker(s) did not start: {_first_line(exc)}") from None
+    try:
+        try:
+            client = Client(cluster, timeout=timeout)
             client.run(_ignore_interrupt)
+        except (OSError, TimeoutError) as exc:
+            raise ExecutorError(f"the embedded cluster of {n} worker(s) did not answer within {timeout:g} s "
+                                f"(a loaded machine?): {_first_line(exc)}") from None
+        with client:
             yield client
     finally:
         cluster.close()
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def _ignore_interrupt() -> None:
