@@ -1,0 +1,39 @@
+"""The node loads its planning kernels while it waits for the vehicle, not after the vehicle answered."""
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from mavguide.guidance.planning import _plan
+from mavguide.launcher import free_udp_port
+from mavguide.node.config import NodeConfig, NodeError
+from mavguide.node.run import run_node
+
+pytestmark = [pytest.mark.timeout(180), pytest.mark.slow]
+
+WAIT = 60.0  # s the node waits for a vehicle that never comes (a fresh tree compiles the kernels meanwhile)
+
+
+def test_the_kernels_load_while_no_vehicle_has_answered_yet():
+    config = NodeConfig(mavlink=f"udpin:127.0.0.1:{free_udp_port()}", connect_timeout=WAIT)
+    failed: list[BaseException] = []
+
+    def node() -> None:
+        try:
+            run_node(config)
+        except NodeError as exc:  # no vehicle: the connect timeout
+            failed.append(exc)
+
+    thread = threading.Thread(target=node)
+    thread.start()
+    try:
+        deadline = time.monotonic() + WAIT - 5.0
+        kernel = _plan.plan_cold
+        while time.monotonic() < deadline and not (kernel.loaded and kernel.dispatcher.signatures):
+            time.sleep(0.1)
+        assert kernel.loaded and kernel.dispatcher.signatures, "the kernels were not loaded during the wait"
+    finally:
+        thread.join()
+    assert failed and "no" in str(failed[0]).lower(), failed
