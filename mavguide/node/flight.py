@@ -200,7 +200,8 @@ def _estimator_counts(guidance) -> dict:
     est = guidance.estimator
     if est is None:
         return {}
-    return {"measurements_missing": dict(est.missing), "measurements_refused": dict(est.refused)}
+    return {"measurements_missing": dict(est.missing), "measurements_refused": dict(est.refused),
+            "thrust_gain": est.thrust_gain, "estimator_restarts": est.restarts}
 
 
 def exit_code(summary: dict) -> int:

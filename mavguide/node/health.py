@@ -5,7 +5,11 @@ Each change is said once, as an event (and a log line): ``infeasible`` / ``feasi
 the plans leave the thrust bounds and come back; ``measurement_lost`` when a source of the
 state (``position``, ``altitude``, ``velocity``: see
 :mod:`~mavguide.guidance.closed_loop.estimator`) is missing or refused frame after frame,
-naming it and why, and ``measurement_restored`` when the estimator takes it again.
+naming it and why, and ``measurement_restored`` when the estimator takes it again;
+``thrust_shortfall`` when the estimated thrust gain (delivered per commanded,
+:attr:`~mavguide.guidance.closed_loop.estimator.StateEstimator.thrust_gain`) first leaves
+1 by more than :data:`GAIN_TOLERANCE`, with the gain and the bound on the thrust delivered
+that the plans are then made within.
 """
 from __future__ import annotations
 
@@ -15,6 +19,9 @@ from mavguide.guidance.closed_loop.law import ClosedLoopGuidance
 
 __all__ = ["Health"]
 
+#: How far the thrust gain may be from 1 before a shortfall (or excess) is said: a realistic
+#: engine's scale error is a few percent.
+GAIN_TOLERANCE = 0.1
 WHY = {"missing": "not measured (NaN)", "refused": "refused by the innovation gate"}
 
 
@@ -24,6 +31,7 @@ class Health:
 
     infeasible: bool = False
     lost: dict[str, str] = field(default_factory=dict)  # source -> missing / refused, as said
+    gain_said: bool = False
 
     def changes(self, guidance: ClosedLoopGuidance) -> list[tuple[str, dict, str | None]]:
         """``(event, fields, log line or None)`` of each change."""
@@ -34,6 +42,13 @@ class Health:
             out.append(("infeasible", {"excess": excess},
                         f"no landing inside the thrust bounds: the plan exceeds them by {excess:.3g} m/s^2 "
                         "(the engine clips it)") if excess is not None else ("feasible", {}, None))
+        gain = 1.0 if guidance.estimator is None else guidance.estimator.thrust_gain
+        if not self.gain_said and abs(gain - 1.0) > GAIN_TOLERANCE:
+            self.gain_said = True
+            bound = guidance.delivered_bounds().thrust_max or None
+            out.append(("thrust_shortfall", {"thrust_gain": gain, "thrust_max_delivered": bound},
+                        f"the engine delivers {100 * gain:.0f} % of the thrust commanded: commands scaled by "
+                        f"1/{gain:.3f}, plans made within {'no bound' if bound is None else f'{bound:.3g} m/s^2'}"))
         lost = {} if guidance.estimator is None else guidance.estimator.lost
         for source, why in lost.items():
             if self.lost.get(source) != why:

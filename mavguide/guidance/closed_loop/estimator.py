@@ -42,7 +42,13 @@ command takes effect.
   source present is refused, or sources of both sensors (the GPS's position or
   velocity and the baro's altitude) are, ``max_refused`` frames in a row does the
   filter restart from the measurement: two independent sensors that agree against the
-  model say the vehicle changed (its engine off), not a sensor.
+  model say the vehicle changed (its engine off or short of thrust), not a sensor.
+- **Thrust shortfall**: such a restart opens the scale state (when it is off): ``s``
+  starts at 0 with the prior ``fault_sigma_scale`` and walks at ``fault_scale_walk``.
+  Under thrust, ``s a`` then takes the shortfall, which ``d`` (bounded at
+  ``max_disturbance``, its prior 0.5 m/s^2 against ``fault_sigma_scale |a|``) cannot:
+  a 30 % thrust loss at 15 m/s^2 is 4.5 m/s^2. :attr:`StateEstimator.thrust_gain`
+  is ``1 + s``, and the guidance divides its commands by it.
   :attr:`StateEstimator.status` says per source what the last measurement was
   (``ok``, ``missing``, ``refused``), and :attr:`StateEstimator.refused_in_row` how
   many frames in a row it has been refused.
@@ -96,6 +102,9 @@ class EstimatorSettings:
     gate_tail, max_refused : float, int
         Tail probability of a source's innovation gate (chi-square), and the frames in a
         row every source present must be refused before the filter restarts.
+    fault_sigma_scale, fault_scale_walk : float
+        The scale state's prior standard deviation and walk once a restart has opened it
+        (module docstring: thrust shortfall); 0 keeps it shut.
     """
 
     sigma_r: float = 0.1
@@ -109,13 +118,16 @@ class EstimatorSettings:
     max_step: float = 0.02
     gate_tail: float = 1e-6
     max_refused: int = 5
+    fault_sigma_scale: float = 0.3
+    fault_scale_walk: float = 0.02
 
     def __post_init__(self):
         for name in ("sigma_r", "sigma_v", "disturbance_walk", "initial_sigma_d", "max_step"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"estimator: {name} must be a positive finite number (got {value})")
-        for name in ("delay", "max_disturbance", "scale_walk", "initial_sigma_scale"):
+        for name in ("delay", "max_disturbance", "scale_walk", "initial_sigma_scale", "fault_sigma_scale",
+                     "fault_scale_walk"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"estimator: {name} must be a finite number >= 0 (got {value})")
@@ -156,6 +168,8 @@ class StateEstimator:
         self.missing = dict.fromkeys(SOURCES, 0)  # measurements without the source, per source
         self.refused_in_row = dict.fromkeys(SOURCES, 0)
         self._all_refused_in_row = 0
+        self.scale_open = False  # opened by a restart (thrust shortfall); the settings' own s is apart
+        self.restarts = 0  # restarts from the measurement (the model was wrong)
 
     @property
     def ready(self) -> bool:
@@ -172,17 +186,22 @@ class StateEstimator:
 
     def start(self, t: float, r, v) -> None:
         """Initialise from a measurement of the state at (delayed) time ``t``; a part it lacks
-        (NaN) starts at 0, unknown."""
+        (NaN) starts at 0, unknown. The scale starts at 0 with its prior (the fault prior once open)."""
         s = self.settings
         z = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float)])
         variance = np.repeat([s.sigma_r**2, s.sigma_v**2], 3)
         unknown = ~np.isfinite(z)
         z[unknown], variance[unknown] = 0.0, UNKNOWN_VARIANCE
         self.x = np.concatenate([z, np.zeros(4)])
-        self.P = np.diag([*variance, *np.repeat(s.initial_sigma_d**2, 3), s.initial_sigma_scale**2])
+        sigma_scale = s.fault_sigma_scale if self.scale_open else s.initial_sigma_scale
+        self.P = np.diag([*variance, *np.repeat(s.initial_sigma_d**2, 3), sigma_scale**2])
         self.t = t
         self.refused_in_row = dict.fromkeys(SOURCES, 0)
         self._all_refused_in_row = 0
+
+    def forget(self) -> None:
+        """Drop the estimate: the next measurement starts the filter again."""
+        self.x = None
 
     @property
     def lost(self) -> dict[str, str]:
@@ -220,7 +239,8 @@ class StateEstimator:
             return x, P
         n = max(1, math.ceil((t1 - t0) / self.settings.max_step - 1e-9))
         h = (t1 - t0) / n
-        q, q_scale = self.settings.disturbance_walk**2, self.settings.scale_walk**2
+        walk = self.settings.fault_scale_walk if self.scale_open else self.settings.scale_walk
+        q, q_scale = self.settings.disturbance_walk**2, walk**2
         for i in range(n):
             start = t0 + i * h
             a = np.asarray(thrust(start, start + h), dtype=float)
@@ -267,6 +287,9 @@ class StateEstimator:
         model_wrong = bool(present) and (not taken or len(sensors) > 1)
         self._all_refused_in_row = self._all_refused_in_row + 1 if model_wrong else 0
         if self._all_refused_in_row >= self.settings.max_refused and np.all(np.isfinite(z)):
+            self.restarts += 1
+            self.scale_open = self.scale_open or (self.settings.fault_sigma_scale > 0.0
+                                                  and self.settings.initial_sigma_scale == 0.0)
             self.start(self.t, z[:3], z[3:])
         self._bound()
         return taken

@@ -28,7 +28,7 @@ true-dynamics integrator of :mod:`mavguide.truth`) both use it.
 from __future__ import annotations
 
 import statistics
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -302,7 +302,7 @@ class ClosedLoopGuidance:
         nearest it, or (no feasible one) the plan that exceeds the bounds least."""
         keep = None if self._bounded_end is None else self._bounded_end - optimal.t0
         search = optimal.t0 - self._last_search_t >= BOUNDS_SEARCH_PERIOD
-        bounded = bounded_plan(optimal, aim, self.vf, self.env, self.settings.engine, keep_T=keep, search=search)
+        bounded = bounded_plan(optimal, aim, self.vf, self.env, self.delivered_bounds(), keep_T=keep, search=search)
         if bounded.searched > 1:
             self._last_search_t = optimal.t0
         self._bounded_end = None if bounded.plan is optimal else optimal.t0 + bounded.plan.T
@@ -310,6 +310,24 @@ class ClosedLoopGuidance:
         self.stats.infeasible_plans += int(not bounded.feasible)
         self.infeasible = None if bounded.feasible else bounded.excess
         return bounded.plan
+
+    def delivered_bounds(self) -> EngineSettings:
+        """The engine's bounds on the thrust it delivers: the nominal ones times the estimated
+        thrust gain (:attr:`StateEstimator.thrust_gain`); the plans are made in delivered thrust."""
+        engine = self.settings.engine
+        gain = 1.0 if self.estimator is None else self.estimator.thrust_gain
+        if gain == 1.0:
+            return engine
+        return replace(engine, thrust_min=engine.thrust_min * gain, thrust_max=engine.thrust_max * gain)
+
+    def restart(self) -> None:
+        """Forget the estimate and the engine's history (the vehicle flew on its own meanwhile):
+        the next measurement starts the filter, and the next step replans from it."""
+        if self.estimator is not None:
+            self.estimator.forget()
+        self.engine = EngineModel(self.settings.engine)
+        self._previous = None
+        self.force_replan()
 
     def aim_point(self) -> np.ndarray:
         """Where the plans end: the target, raised by ``aim_sigmas`` standard deviations of the
