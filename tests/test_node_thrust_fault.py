@@ -47,3 +47,21 @@ def test_a_30_percent_thrust_loss_is_estimated_and_the_landing_replanned(tmp_pat
     assert abs(summary["thrust_gain"] - 0.7) < 0.02  # the estimate converged to the engine's gain
     assert summary["estimator_restarts"] >= 1
     assert "the engine delivers 7" in err and "% of the thrust commanded" in err
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_a_shortfall_no_bounded_landing_survives_is_aborted_with_its_cause(tmp_path):
+    # The engine bounded at 21 m/s^2 delivers 55 % of it from 2 km: 11.6 m/s^2, 1.7 above gravity.
+    # From there braking with all of it meets the ground at tens of m/s: no landing is left.
+    nominal = tmp_path / "nominal.json"
+    nominal.write_text(json.dumps({"thrust_max": 21.0}))
+    faults = [{"unit": "motor", "type": "wrong", "parameter": 0.55, "at_altitude": 2000}]
+    code, lines, err = fly(tmp_path, faults, plant_args=["--thrust-max", "21"], node_args=["--profile", str(nominal)])
+    summary = lines[-1]
+    assert code == 8 and summary["outcome"] == "aborted", err[-3000:]
+    assert abs(summary["thrust_gain"] - 0.55) < 0.03
+    assert summary["infeasible"] is True
+    assert summary["verdict_reason"].startswith("aborted, no safe landing left: the engine delivers 5")
+    assert "meets the ground at" in summary["abort_reason"]
+    assert "no landing inside the thrust bounds" in err and "aborted: no safe landing left" in err

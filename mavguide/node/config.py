@@ -30,11 +30,13 @@ EXIT_CODES = {
     EXIT_USAGE: "bad command line or input file",
     EXIT_REFUSED: "the vehicle refused a command, or cannot be flown from where it is",
     EXIT_SILENT: "the vehicle went silent, or never answered",
-    EXIT_FAILSAFE: "the vehicle left the flight (disarmed, left offboard, failsafe) before touchdown",
+    EXIT_FAILSAFE: "the vehicle left the flight (disarmed, left offboard, failsafe) before touchdown and could not "
+                   "be taken back",
     EXIT_NO_PLAN: "no landing plan from the vehicle's state",
     EXIT_CRASHED: "crashed: touchdown outside the landing bounds",
-    EXIT_ABORTED: "aborted by the node: the terminal descent did not reach the ground in time, or the vehicle "
-                  "did not settle at the start point",
+    EXIT_ABORTED: "aborted by the node: no safe landing left (the engine short of thrust: it braked to the "
+                  "ground), the terminal descent did not reach the ground in time, or the vehicle did not settle at "
+                  "the start point",
 }
 
 

@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from mavguide.node import standard
+from mavguide.node.abort import AbortWatch
 from mavguide.node.config import (
     EXIT_ABORTED,
     EXIT_CRASHED,
@@ -26,7 +27,7 @@ from mavguide.node.config import (
     NodeError,
 )
 from mavguide.node.node import GuidanceNode
-from mavguide.node.verdict import CRASHED, LANDED, Touchdown, judge
+from mavguide.node.verdict import ABORTED, CRASHED, LANDED, Touchdown, judge
 from mavguide.node.view import State
 
 __all__ = ["fly", "exit_code"]
@@ -43,24 +44,26 @@ END_LINGER = 0.2
 
 
 def fly(node: GuidanceNode) -> dict:
-    """Fly to touchdown; returns the summary (``outcome`` landed / crashed / not landed)."""
+    """Fly to touchdown; returns the summary (``outcome`` landed / crashed / not landed / aborted)."""
     terminal_start = None
+    watch = AbortWatch()
     while True:
         node.step(0.05)
+        watch.check(node)
         view = node.view
         if _touched_down(node):
-            return _finish(node, touched_down=True)
+            return _aborted(_finish(node, touched_down=True), watch)
         problem = _out_of_flight(node)
         if problem is not None:
             _wait_for_touchdown(node, EXPLAIN_WAIT)
             if _touched_down(node):
-                return _finish(node, touched_down=True)
+                return _aborted(_finish(node, touched_down=True), watch)
             raise NodeError(f"{problem} at t={node.scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
         t = node.scenario_time(latch=False)
         if t is None or view.r_enu is None:
             continue
         if t > node.cfg.max_flight_time:
-            return _finish(node, touched_down=False)
+            return _aborted(_finish(node, touched_down=False), watch)
         altitude = _altitude(node)
         if (node.guidance.terminal_steps or node.velocity_descent) and terminal_start is None:
             terminal_start = t
@@ -71,6 +74,16 @@ def fly(node: GuidanceNode) -> dict:
             node.event("abort", reason="terminal descent timeout")
             raise NodeError(f"aborted: the terminal descent did not reach the ground within "
                             f"{node.cfg.terminal_timeout:g} s (altitude {altitude:.3g} m)", EXIT_ABORTED)
+
+
+def _aborted(summary: dict, watch: AbortWatch) -> dict:
+    """The summary of an aborted flight: outcome ``aborted`` unless it landed all the same, and the
+    verdict naming the cause before the touchdown's figures."""
+    if watch.reason is None:
+        return summary
+    outcome = summary["outcome"] if summary["outcome"] == LANDED else ABORTED
+    return {**summary, "outcome": outcome, "abort_reason": watch.reason,
+            "verdict_reason": f"aborted, {watch.reason}; {summary['verdict_reason']}"}
 
 
 def _altitude(node: GuidanceNode) -> float:
@@ -210,4 +223,6 @@ def exit_code(summary: dict) -> int:
         return EXIT_LANDED
     if summary["outcome"] == CRASHED:
         return EXIT_CRASHED
+    if summary["outcome"] == ABORTED:
+        return EXIT_ABORTED
     return EXIT_NOT_LANDED

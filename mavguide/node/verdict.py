@@ -15,9 +15,10 @@ import numpy as np
 
 from mavguide.node.config import LandingBounds
 
-__all__ = ["Touchdown", "Verdict", "judge", "LANDED", "CRASHED", "NOT_LANDED"]
+__all__ = ["Touchdown", "Verdict", "judge", "LANDED", "CRASHED", "NOT_LANDED", "ABORTED"]
 
 LANDED, CRASHED, NOT_LANDED = "landed", "crashed", "not landed"
+ABORTED = "aborted"  # no safe landing was left: the node braked to the ground (mavguide.node.abort)
 
 #: How far the vehicle's report may be from the node's measurement (m/s, m) before
 #: it is not believed: one step of the vehicle at a few g, plus float32 rounding.

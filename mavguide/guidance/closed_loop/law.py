@@ -34,6 +34,7 @@ import numpy as np
 
 from mavguide.defaults import REPLAN_RATE, TARGET_POSITION, TARGET_VELOCITY
 from mavguide.guidance.closed_loop.bounded import bounded_plan
+from mavguide.guidance.closed_loop.braking import brake_command
 from mavguide.guidance.closed_loop.engine import EngineModel, EngineSettings, lead_command
 from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator
 from mavguide.guidance.closed_loop.terminal import TerminalDescent
@@ -162,6 +163,7 @@ class ClosedLoopGuidance:
         self.infeasible: float | None = None  # by how much the last plan exceeds the bounds (None: inside)
         self.estimator = None if settings.estimator is None else StateEstimator(settings.estimator, env)
         self._modelled = settings.estimator is not None or settings.engine != EngineSettings()
+        self.braking = False  # aborted: the whole thrust against the velocity, no more plans (:meth:`brake`)
 
     def time_to_go(self, t: float) -> float:
         """Remaining time of the current plan at scenario time ``t`` (inf before any plan)."""
@@ -206,6 +208,8 @@ class ClosedLoopGuidance:
         without a state the final control is held (the reference simulation, which
         lands at the plan's end).
         """
+        if self.braking and v is not None:
+            return brake_command(v, self.settings.engine.thrust_max)
         if self.plan is None:
             raise RuntimeError("no plan yet: call update() with a state first")
         start = t - self.plan.t0 + lead
@@ -273,7 +277,7 @@ class ClosedLoopGuidance:
             t_plan, r_plan, v_plan = t, np.asarray(r, dtype=float), np.asarray(v, dtype=float)
         else:  # the state predicted to start
             t_plan, (r_plan, v_plan) = start, self.estimate(t, r, v, start)
-        new = self.update(t_plan, r_plan, v_plan)
+        new = None if self.braking else self.update(t_plan, r_plan, v_plan)
         a_c = self.command(t_plan, dt, r_plan, v_plan, lead=start - t_plan)
         self.issue(a_c, start=start)
         return a_c, new
@@ -319,6 +323,11 @@ class ClosedLoopGuidance:
         if gain == 1.0:
             return engine
         return replace(engine, thrust_min=engine.thrust_min * gain, thrust_max=engine.thrust_max * gain)
+
+    def brake(self) -> None:
+        """Abort the landing: from now on the command is the engine's whole thrust against the
+        velocity (:func:`~mavguide.guidance.closed_loop.braking.brake_command`), and no plan is made."""
+        self.braking = True
 
     def restart(self) -> None:
         """Forget the estimate and the engine's history (the vehicle flew on its own meanwhile):
