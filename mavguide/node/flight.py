@@ -5,9 +5,10 @@ itself disarmed on the ground, so the telemetry and the logs hold the flight's e
 
 The flight ends with a verdict (:mod:`~mavguide.node.verdict`) when the vehicle
 reports it is on the ground; with a NodeError when it leaves the flight first
-(disarmed, out of offboard, failsafe), goes silent, or the terminal descent runs
-longer than its timeout (the node then stops sending, and the vehicle's own
-setpoint-loss failsafe takes over).
+(disarmed, or out of offboard and not taken back: :mod:`~mavguide.node.resume`), goes
+silent, or the terminal descent runs longer than its timeout (the node then stops
+sending, and the vehicle's own setpoint-loss failsafe takes over). When no safe landing
+is left (:mod:`~mavguide.node.abort`) it brakes to the ground, and the verdict says so.
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ from mavguide.node.config import (
     NodeError,
 )
 from mavguide.node.node import GuidanceNode
+from mavguide.node.resume import Resume
 from mavguide.node.verdict import ABORTED, CRASHED, LANDED, Touchdown, judge
 from mavguide.node.view import State
 
@@ -46,7 +48,7 @@ END_LINGER = 0.2
 def fly(node: GuidanceNode) -> dict:
     """Fly to touchdown; returns the summary (``outcome`` landed / crashed / not landed / aborted)."""
     terminal_start = None
-    watch = AbortWatch()
+    watch, resume = AbortWatch(), Resume()
     while True:
         node.step(0.05)
         watch.check(node)
@@ -58,6 +60,8 @@ def fly(node: GuidanceNode) -> dict:
             _wait_for_touchdown(node, EXPLAIN_WAIT)
             if _touched_down(node):
                 return _aborted(_finish(node, touched_down=True), watch)
+            if resume.take_back(node, problem):
+                continue
             raise NodeError(f"{problem} at t={node.scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
         t = node.scenario_time(latch=False)
         if t is None or view.r_enu is None:
@@ -197,6 +201,7 @@ def _summary(node: GuidanceNode, verdict) -> dict:
         "vehicle_type": "px4" if node.standard else "plant_sim", "multicopter": node.multicopter,
         "setpoints_sent": node.setpoints_sent, "terminal_steps": guidance.terminal_steps,
         "link_lag_s": node.lag(), "failsafe": any(e["event"] == "failsafe" for e in node.events),
+        "offboard_resumes": sum(e["event"] == "offboard_resumed" for e in node.events),
         "link": vars(node.link.counters).copy(), "rejected_measurements": view.rejected,
         "partial_states": view.partial_states, **_estimator_counts(guidance),
         "vehicle_report": dict(view.touchdown),

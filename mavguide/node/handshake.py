@@ -26,7 +26,7 @@ from mavguide.node.link import Received
 from mavguide.node.node import GuidanceNode
 from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, MULTICOPTERS, stream_intervals
 
-__all__ = ["find_vehicle", "enter_offboard", "backoff", "Stalled"]
+__all__ = ["find_vehicle", "enter_offboard", "reenter_offboard", "backoff", "Stalled"]
 
 MAX_ACK_WAIT = 4.0  # s wall: the longest wait for one attempt
 STALL_TIMEOUT = 2.0  # s wall: a pinned system's clock must move while it is answered
@@ -121,6 +121,15 @@ def enter_offboard(node: GuidanceNode, stream: float | None = None) -> None:
                      lambda view, seq: view.confirm(seq, offboard_mode=px4_modes.OFFBOARD))
     _until_confirmed(node, MAV_CMD_COMPONENT_ARM_DISARM, [1], "arm", lambda view: view.armed and view.offboard,
                      lambda view, seq: view.confirm(seq, armed=True))
+
+
+def reenter_offboard(node: GuidanceNode, stream: float) -> None:
+    """Back into offboard in flight (the vehicle armed, out of it): stream setpoints for ``stream`` s
+    of vehicle time (its entry check wants a live stream), then switch to offboard, confirmed."""
+    _stream(node, stream)
+    _until_confirmed(node, MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD],
+                     "offboard mode", lambda view: view.offboard,
+                     lambda view, seq: view.confirm(seq, offboard_mode=px4_modes.OFFBOARD))
 
 
 def _stream(node: GuidanceNode, seconds: float) -> None:

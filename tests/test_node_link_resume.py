@@ -1,0 +1,22 @@
+"""The node takes the vehicle back after the offboard link was lost (issue 29): the plant's
+``mavlink_signal off`` fault drops every datagram for 1.5 s, the vehicle's setpoint-loss
+failsafe (COM_OF_LOSS_T, 1 s) holds; once the link is back the node re-enters offboard,
+replans from the measured state and lands. A plant process with ``--faults`` and a node
+process, in lockstep."""
+from __future__ import annotations
+
+import pytest
+from test_node_thrust_fault import fly
+
+LINK_LOST = [{"unit": "mavlink_signal", "type": "off", "duration": 1.5, "at_altitude": 1000}]
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_after_the_link_is_back_the_node_reenters_offboard_and_lands(tmp_path):
+    code, lines, err = fly(tmp_path, LINK_LOST)
+    summary = lines[-1]
+    assert code == 0 and summary["outcome"] == "landed", err[-3000:]
+    assert summary["eps_r"] < 1.0 and summary["eps_v"] < 0.5
+    assert summary["offboard_resumes"] == 1 and summary["failsafe"] is True
+    assert "taking it back into offboard" in err and "back in offboard" in err
