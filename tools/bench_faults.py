@@ -5,7 +5,8 @@ Each fault case flies ``--runs`` landings (default 20) drawn as a campaign draws
 errors), each a real plant process (``plant-sim --faults``) and a real node process in
 lockstep (:func:`mavguide.campaign.task.fly_run`). Per case it prints the landed fraction,
 eps_r and eps_v p50/p95 of the touchdowns, and the count of each other outcome: ``crashed``
-(a touchdown outside the landing bounds, node exit 7), ``not landed`` (node exit 1: no
+(a touchdown outside the landing bounds, node exit 7), ``aborted`` (no safe landing was
+left: the node braked to the ground, exit 8), ``not landed`` (node exit 1: no
 touchdown judged a landing, e.g. the vehicle lost), ``left`` (node exit 5: the vehicle left
 the flight, e.g. its setpoint-loss failsafe took it to Hold) and ``failed`` (any other exit:
 a silent vehicle, a timeout, a process error). The processes run at nice 10.
@@ -40,7 +41,7 @@ CASES = {
     "link_lost": ("offboard link lost 1.5 s at 1 km", [{"unit": "mavlink_signal", "type": "off", "duration": 1.5,
                                                         "at_altitude": 1000}]),
 }
-OUTCOMES = {0: "landed", 7: "crashed", 1: "not landed", 5: "left"}
+OUTCOMES = {0: "landed", 7: "crashed", 8: "aborted", 1: "not landed", 5: "left"}
 
 
 def fly_case(name: str, runs: int, seed: int, workers: int, timeout: float) -> list[dict]:
@@ -61,8 +62,8 @@ def summarise(name: str, rows: list[dict]) -> dict:
 
     return {"case": name, "fault": CASES[name][0], "runs": len(rows), "landed": outcome.count("landed") / len(rows),
             "eps_r_p50": pct(er, 50), "eps_r_p95": pct(er, 95), "eps_v_p50": pct(ev, 50), "eps_v_p95": pct(ev, 95),
-            "crashed": outcome.count("crashed"), "not_landed": outcome.count("not landed"),
-            "left": outcome.count("left"),
+            "crashed": outcome.count("crashed"), "aborted": outcome.count("aborted"),
+            "not_landed": outcome.count("not landed"), "left": outcome.count("left"),
             "failed": outcome.count("failed"), "messages": sorted({r["message"] for r in rows if r["message"]})[:3]}
 
 
@@ -71,12 +72,12 @@ def _cell(x) -> str:
 
 
 def table(summaries: list[dict]) -> str:
-    lines = ["| fault | runs | landed | eps_r p50 / p95 (m) | eps_v p50 / p95 (m/s) | crashed | not landed | left "
-             "| failed |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| fault | runs | landed | eps_r p50 / p95 (m) | eps_v p50 / p95 (m/s) | crashed | aborted | not landed "
+             "| left | failed |", "|---|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         lines.append(f"| {s['fault']} | {s['runs']} | {100 * s['landed']:.0f} % | {_cell(s['eps_r_p50'])} / "
                      f"{_cell(s['eps_r_p95'])} | {_cell(s['eps_v_p50'])} / {_cell(s['eps_v_p95'])} | {s['crashed']} "
-                     f"| {s['not_landed']} | {s['left']} | {s['failed']} |")
+                     f"| {s['aborted']} | {s['not_landed']} | {s['left']} | {s['failed']} |")
     return "\n".join(lines)
 
 
