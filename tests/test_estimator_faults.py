@@ -10,6 +10,7 @@ from mavguide.model.physics import Environment, Vehicle
 
 RATE = 50.0
 THRUST = np.array([0.3, -0.2, 8.0])  # m/s^2: a descent that brakes less than gravity
+BRAKING = np.array([0.3, -0.2, 16.0])  # m/s^2: one that brakes harder
 
 
 def _vacuum() -> Environment:
@@ -143,3 +144,39 @@ def test_the_engine_off_is_followed_not_refused_as_two_faulty_sensors():
             late_v = max(late_v, _error(est.x[3:6], row[3:]))
     assert late_r < 1.0 and late_v < 0.5
     assert est.status == {"position": "ok", "altitude": "ok", "velocity": "ok"}
+
+
+def test_a_thrust_shortfall_opens_the_scale_state_and_its_gain_converges():
+    """The engine delivers 70 % of a braking thrust from t = 2 s (the filter told the full command):
+    4.8 m/s^2 missing, beyond the disturbance's bound (2 m/s^2). The altitude and the velocity leave
+    the model together, the restart opens the scale state, and the gain converges to the engine's
+    within 2 s."""
+    env, settings = _vacuum(), EstimatorSettings(sigma_r=0.1, sigma_v=0.05)
+
+    def thrust(t):
+        return 0.7 * BRAKING if t >= 2.0 else BRAKING
+
+    def rhs(t, y):
+        return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + thrust(t)])
+
+    times = np.arange(0.0, 8.0, 1.0 / RATE)
+    y0 = np.array([20.0, -10.0, 1000.0, 3.0, 1.0, -60.0])
+    truth = solve_ivp(rhs, (0.0, 8.0), y0, t_eval=times, rtol=1e-10, atol=1e-9, max_step=0.01).y.T
+    rng = np.random.default_rng(4)
+    est = StateEstimator(settings, env)
+    gains, late_v = [], 0.0
+    for t, row in zip(times, truth, strict=True):
+        z = row + rng.normal(0.0, np.repeat([0.1, 0.05], 3))
+        if not est.ready:
+            est.start(t, z[:3], z[3:])
+            continue
+        est.predict(t, lambda t0, t1: BRAKING)
+        est.update(z[:3], z[3:])
+        if t < 2.0:
+            assert est.thrust_gain == 1.0  # shut on a healthy engine
+        if t >= 4.0:
+            gains.append(est.thrust_gain)
+            late_v = max(late_v, _error(est.x[3:6], row[3:]))
+    assert est.scale_open and est.restarts >= 1
+    assert max(abs(g - 0.7) for g in gains) < 0.03
+    assert late_v < 0.2

@@ -168,7 +168,7 @@ class StateEstimator:
         self.missing = dict.fromkeys(SOURCES, 0)  # measurements without the source, per source
         self.refused_in_row = dict.fromkeys(SOURCES, 0)
         self._all_refused_in_row = 0
-        self.scale_open = False  # opened by a restart (thrust shortfall); the settings' own s is apart
+        self.scale_open = False  # opened by a restart (thrust shortfall); not the settings' own s
         self.restarts = 0  # restarts from the measurement (the model was wrong)
 
     @property
@@ -288,8 +288,7 @@ class StateEstimator:
         self._all_refused_in_row = self._all_refused_in_row + 1 if model_wrong else 0
         if self._all_refused_in_row >= self.settings.max_refused and np.all(np.isfinite(z)):
             self.restarts += 1
-            self.scale_open = self.scale_open or (self.settings.fault_sigma_scale > 0.0
-                                                  and self.settings.initial_sigma_scale == 0.0)
+            self._open_scale()
             self.start(self.t, z[:3], z[3:])
         self._bound()
         return taken
@@ -317,6 +316,13 @@ class StateEstimator:
         IKH = np.eye(N) - K @ Hs
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
         return OK
+
+    def _open_scale(self) -> bool:
+        """Open the scale state (thrust shortfall) unless the settings keep it shut or run it themselves."""
+        s = self.settings
+        self.scale_open = self.scale_open or (s.fault_sigma_scale > 0.0 and s.initial_sigma_scale == 0.0
+                                              and s.scale_walk == 0.0)
+        return self.scale_open
 
     def _bound(self) -> None:
         assert self.x is not None
