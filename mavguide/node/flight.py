@@ -5,9 +5,10 @@ itself disarmed on the ground, so the telemetry and the logs hold the flight's e
 
 The flight ends with a verdict (:mod:`~mavguide.node.verdict`) when the vehicle
 reports it is on the ground; with a NodeError when it leaves the flight first
-(disarmed, out of offboard, failsafe), goes silent, or the terminal descent runs
-longer than its timeout (the node then stops sending, and the vehicle's own
-setpoint-loss failsafe takes over).
+(disarmed, or out of offboard and not taken back: :mod:`~mavguide.node.resume`), goes
+silent, or the terminal descent runs longer than its timeout (the node then stops
+sending, and the vehicle's own setpoint-loss failsafe takes over). When no safe landing
+is left (:mod:`~mavguide.node.abort`) it brakes to the ground, and the verdict says so.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import time
 import numpy as np
 
 from mavguide.node import standard
+from mavguide.node.abort import AbortWatch
 from mavguide.node.config import (
     EXIT_ABORTED,
     EXIT_CRASHED,
@@ -26,7 +28,8 @@ from mavguide.node.config import (
     NodeError,
 )
 from mavguide.node.node import GuidanceNode
-from mavguide.node.verdict import CRASHED, LANDED, Touchdown, judge
+from mavguide.node.resume import Resume
+from mavguide.node.verdict import ABORTED, CRASHED, LANDED, Touchdown, judge
 from mavguide.node.view import State
 
 __all__ = ["fly", "exit_code"]
@@ -43,24 +46,28 @@ END_LINGER = 0.2
 
 
 def fly(node: GuidanceNode) -> dict:
-    """Fly to touchdown; returns the summary (``outcome`` landed / crashed / not landed)."""
+    """Fly to touchdown; returns the summary (``outcome`` landed / crashed / not landed / aborted)."""
     terminal_start = None
+    watch, resume = AbortWatch(), Resume()
     while True:
         node.step(0.05)
+        watch.check(node)
         view = node.view
         if _touched_down(node):
-            return _finish(node, touched_down=True)
+            return _aborted(_finish(node, touched_down=True), watch)
         problem = _out_of_flight(node)
         if problem is not None:
             _wait_for_touchdown(node, EXPLAIN_WAIT)
             if _touched_down(node):
-                return _finish(node, touched_down=True)
+                return _aborted(_finish(node, touched_down=True), watch)
+            if resume.take_back(node, problem):
+                continue
             raise NodeError(f"{problem} at t={node.scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
         t = node.scenario_time(latch=False)
         if t is None or view.r_enu is None:
             continue
         if t > node.cfg.max_flight_time:
-            return _finish(node, touched_down=False)
+            return _aborted(_finish(node, touched_down=False), watch)
         altitude = _altitude(node)
         if (node.guidance.terminal_steps or node.velocity_descent) and terminal_start is None:
             terminal_start = t
@@ -71,6 +78,16 @@ def fly(node: GuidanceNode) -> dict:
             node.event("abort", reason="terminal descent timeout")
             raise NodeError(f"aborted: the terminal descent did not reach the ground within "
                             f"{node.cfg.terminal_timeout:g} s (altitude {altitude:.3g} m)", EXIT_ABORTED)
+
+
+def _aborted(summary: dict, watch: AbortWatch) -> dict:
+    """The summary of an aborted flight: outcome ``aborted`` unless it landed all the same, and the
+    verdict naming the cause before the touchdown's figures."""
+    if watch.reason is None:
+        return summary
+    outcome = summary["outcome"] if summary["outcome"] == LANDED else ABORTED
+    return {**summary, "outcome": outcome, "abort_reason": watch.reason,
+            "verdict_reason": f"aborted, {watch.reason}; {summary['verdict_reason']}"}
 
 
 def _altitude(node: GuidanceNode) -> float:
@@ -184,6 +201,7 @@ def _summary(node: GuidanceNode, verdict) -> dict:
         "vehicle_type": "px4" if node.standard else "plant_sim", "multicopter": node.multicopter,
         "setpoints_sent": node.setpoints_sent, "terminal_steps": guidance.terminal_steps,
         "link_lag_s": node.lag(), "failsafe": any(e["event"] == "failsafe" for e in node.events),
+        "offboard_resumes": sum(e["event"] == "offboard_resumed" for e in node.events),
         "link": vars(node.link.counters).copy(), "rejected_measurements": view.rejected,
         "partial_states": view.partial_states, **_estimator_counts(guidance),
         "vehicle_report": dict(view.touchdown),
@@ -200,7 +218,8 @@ def _estimator_counts(guidance) -> dict:
     est = guidance.estimator
     if est is None:
         return {}
-    return {"measurements_missing": dict(est.missing), "measurements_refused": dict(est.refused)}
+    return {"measurements_missing": dict(est.missing), "measurements_refused": dict(est.refused),
+            "thrust_gain": est.thrust_gain, "estimator_restarts": est.restarts}
 
 
 def exit_code(summary: dict) -> int:
@@ -209,4 +228,6 @@ def exit_code(summary: dict) -> int:
         return EXIT_LANDED
     if summary["outcome"] == CRASHED:
         return EXIT_CRASHED
+    if summary["outcome"] == ABORTED:
+        return EXIT_ABORTED
     return EXIT_NOT_LANDED
