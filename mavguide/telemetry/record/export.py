@@ -22,7 +22,7 @@ from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.mavlink.framing import is_whole_frame
 from mavguide.telemetry.live.decode import MavlinkDecoder, decode_sample
 from mavguide.telemetry.live.view import TelemetryView, sequence_of
-from mavguide.telemetry.record.files import FilePool, McapSink
+from mavguide.telemetry.record.files import BUFFER, FilePool, McapSink
 from mavguide.telemetry.record.raw import JSONL_NAME, MCAP_NAME, RAW_NAME, LogFileError, ReadStats, read_records
 
 __all__ = ["FORMATS", "JSONL_NAME", "MCAP_NAME", "TLOG_CLOCKS", "ExportOptions", "LogStats", "LogWriter",
@@ -122,7 +122,7 @@ class LogWriter:
         self._mav = MavlinkDecoder()
         self._clock = VehicleClock() if tlog_clock == "vehicle" else None
         self._csv, self._tlog = "csv" in formats, "tlog" in formats
-        self._jsonl = open(out / JSONL_NAME, "wb", buffering=1 << 16) if "jsonl" in formats else None
+        self._jsonl = open(out / JSONL_NAME, "wb", buffering=BUFFER) if "jsonl" in formats else None
         self.files = FilePool(out, max_open, max_files)
         self._mcap = McapSink(out / MCAP_NAME) if "mcap" in formats else None
         self._view = None if self._mcap is None else TelemetryView(self._mcap.emit)

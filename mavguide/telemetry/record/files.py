@@ -26,7 +26,7 @@ __all__ = ["CsvFile", "FilePool", "McapSink", "flatten", "tlog_record"]
 log = logging.getLogger(__name__)
 
 TLOG_STAMP = struct.Struct(">Q")  # microseconds since the Unix epoch, big-endian
-BUFFER = 1 << 16  # bytes each open file buffers
+BUFFER = 65536  # bytes each open file buffers
 CHUNK_SIZE = 1 << 20  # bytes of an MCAP chunk
 
 
