@@ -82,6 +82,8 @@ def px4_runs(speed: float, points, logs: Path | None) -> list[dict]:
                      "rate_timesync": summary.get("timesync_clock_rate"),
                      "rate_states": summary.get("state_clock_rate"),
                      "offboard_loss": code == 5, "disarmed": summary.get("vehicle_disarmed"),
+                     "terminal_distance": summary.get("terminal_distance"),
+                     "terminal_speed": summary.get("terminal_speed"), "hold_s": summary.get("descent_hold_s"),
                      "error": summary.get("error", "")})
         print(_row(rows[-1]), flush=True)
     return rows
@@ -106,8 +108,8 @@ def plant_runs(points) -> list[dict]:
                      "vh": report.get("td_vh"), "node_distance": summary.get("touchdown_distance"),
                      "node_vz": summary.get("touchdown_vertical_speed"), "rtt_ms": None, "plans": summary.get("plans"),
                      "failsafe": summary.get("failsafe"), "rate_timesync": None, "rate_states": None,
-                     "offboard_loss": False, "disarmed": None,
-                     "error": summary.get("error", "")})
+                     "offboard_loss": False, "disarmed": None, "terminal_distance": None,
+                     "terminal_speed": None, "hold_s": None, "error": summary.get("error", "")})
         print(_row(rows[-1]), flush=True)
     return rows
 
@@ -121,12 +123,14 @@ def _row(r: dict) -> str:
             f"dist {_f(r['distance'])} m  vz {_f(r['vz'])}  vh {_f(r['vh'])} m/s  "
             f"(node: {_f(r['node_distance'])} m, {_f(r['node_vz'])} m/s)  rtt {_f(r['rtt_ms'], '.1f')} ms  "
             f"plans {r['plans']}  clock x{_f(r['rate_timesync'], '.2f')} (states x{_f(r['rate_states'], '.2f')})  "
-            f"failsafe {r['failsafe'] or r['offboard_loss']}  {r['error'][:80]}")
+            f"at 2 m: {_f(r['terminal_distance'], '.2f')} m off, {_f(r['terminal_speed'], '.2f')} m/s, "
+            f"held {_f(r['hold_s'], '.1f')} s  failsafe {r['failsafe'] or r['offboard_loss']}  {r['error'][:80]}")
 
 
 def summarise(rows: list[dict]) -> None:
     print("\nvehicle     runs  within 0.5 m & vz<=0.7  dist median/max (m)  vz median/max  vh median/max  "
-          "rtt median/max (ms)  plans median/max  clock rate: timesync / states (median)  failsafes  exit!=0")
+          "rtt median/max (ms)  plans median/max  clock rate: timesync / states (median)  failsafes  exit!=0  "
+          "at terminal height: off pad median/max (m)  speed median/max  hold median/max (s)")
     for vehicle in dict.fromkeys(r["vehicle"] for r in rows):
         sel = [r for r in rows if r["vehicle"] == vehicle]
         ok = [r for r in sel if r["distance"] is not None and r["distance"] <= TARGET_DISTANCE
@@ -143,7 +147,9 @@ def summarise(rows: list[dict]) -> None:
         print(f"{vehicle:<11} {len(sel):>4}  {len(ok):>3} of {len(sel):<19} {stat('distance'):<20} {stat('vz'):<14} "
               f"{stat('vh'):<14} {stat('rtt_ms'):<19} {stat('plans'):<17} "
               f"{median('rate_timesync') + ' / ' + median('rate_states'):<39} "
-              f"{sum(bool(r['failsafe']) or r['offboard_loss'] for r in sel):<10} {sum(r['exit'] != 0 for r in sel)}")
+              f"{sum(bool(r['failsafe']) or r['offboard_loss'] for r in sel):<10} "
+              f"{sum(r['exit'] != 0 for r in sel):<8} "
+              f"{stat('terminal_distance'):<20} {stat('terminal_speed'):<14} {stat('hold_s')}")
 
 
 def main() -> int:

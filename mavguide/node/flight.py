@@ -174,7 +174,16 @@ def _finish_standard(node: GuidanceNode, touched_down: bool) -> dict:
             "timesync_clock_rate": ts.rate, "state_clock_rate": ts.state_rate, "timesync_replies": ts.replies,
             "timesync_rejected": ts.rejected,
             "landed_flickers": node.view.landed_flickers, "false_landings": node.false_landings,
-            "clock_jumps": node.view.clock_jumps}
+            "clock_jumps": node.view.clock_jumps, **_descent_figures(node)}
+
+
+def _descent_figures(node: GuidanceNode) -> dict:
+    """Where the plans handed over to the velocity descent (distance from the pad, speed) and how
+    long it held its height before going down (None: it never did)."""
+    events = {e["event"]: e for e in node.events}
+    start, down = events.get("velocity_descent", {}), events.get("descent_down", {})
+    return {"terminal_distance": start.get("distance"), "terminal_speed": start.get("speed"),
+            "descent_hold_s": down.get("held_s")}
 
 
 def _summary(node: GuidanceNode, verdict) -> dict:

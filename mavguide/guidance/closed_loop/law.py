@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavguide.defaults import REPLAN_RATE, TARGET_POSITION, TARGET_VELOCITY
-from mavguide.guidance.closed_loop.bounded import bounded_plan
+from mavguide.guidance.closed_loop.background import BoundsSearch, SearchJob
+from mavguide.guidance.closed_loop.bounded import BoundedPlan, bounded_plan
 from mavguide.guidance.closed_loop.engine import EngineModel, EngineSettings, lead_command
 from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator
 from mavguide.guidance.closed_loop.terminal import TerminalDescent
@@ -142,9 +143,13 @@ class ClosedLoopGuidance:
     settings : GuidanceSettings
     env : Environment
         What the guidance believes: by default drag and gravity, no gusts.
+    background : bool
+        Search the bounded plans in a worker thread (:mod:`~mavguide.guidance.closed_loop.background`)
+        and fly the last plan found meanwhile: for a real-time vehicle, whose setpoints must not wait
+        for a search. Off (the default), the search is part of the replan, as a lockstep flight needs.
     """
 
-    def __init__(self, settings: GuidanceSettings, env: Environment):
+    def __init__(self, settings: GuidanceSettings, env: Environment, background: bool = False):
         self.settings = settings
         self.env = env
         self.rf = np.asarray(settings.rf, dtype=float)
@@ -162,6 +167,7 @@ class ClosedLoopGuidance:
         self.infeasible: float | None = None  # by how much the last plan exceeds the bounds (None: inside)
         self.estimator = None if settings.estimator is None else StateEstimator(settings.estimator, env)
         self._modelled = settings.estimator is not None or settings.engine != EngineSettings()
+        self._search = BoundsSearch() if background and settings.engine.bounded else None
 
     def time_to_go(self, t: float) -> float:
         """Remaining time of the current plan at scenario time ``t`` (inf before any plan)."""
@@ -171,21 +177,49 @@ class ClosedLoopGuidance:
         """Replan from the state ``(r, v)`` at scenario time ``t`` if it is due.
 
         Returns the new plan when one was made (successful or not), else None.
-        A failed plan is counted and the previous one kept.
+        A failed plan is counted and the previous one kept. In the background mode a
+        bounded plan is returned when its search has finished (:meth:`collect`), and a
+        replan due while a search runs waits for it.
         """
+        collected = self.collect()
         # Slack for clocks that arrive rounded (float32 scenario time over MAVLink).
         period = 1.0 / self.settings.replan_rate
         due = self.plan is None or t - self._last_replan_t >= period - min(1e-3, 0.01 * period)
-        if not due or self.time_to_go(t) < self.settings.freeze_tgo:
-            return None
+        if not due or self.time_to_go(t) < self.settings.freeze_tgo or self.searching:
+            return collected
         aim = self.aim_point()
         new = plan_landing(r, v, aim, self.vf, self.env, self.settings.options, t0=t,
                            warm_start=self._optimal or self.plan)
+        self._last_replan_t = t
         if new.success:
             self._optimal = new  # warm starts come from the free-time optimum, not a bounded plan
             if self.settings.engine.bounded:
-                new = self._inside_bounds(new, aim)
-        self._last_replan_t = t
+                job = self._job(new, aim)
+                if self._search is not None:
+                    self._search.start(job)
+                    return collected
+                new = self._bounded(job, bounded_plan(new, job.rf, job.vf, job.env, job.engine, keep_T=job.keep_T,
+                                                      search=job.search))
+        self._take(new)
+        return new
+
+    @property
+    def searching(self) -> bool:
+        """A bounded-plan search runs in the background."""
+        return self._search is not None and self._search.busy
+
+    def collect(self, timeout: float = 0.0) -> Plan | None:
+        """The plan of a finished background search (waiting up to ``timeout`` s), now the plan flown;
+        None when no search has finished."""
+        done = None if self._search is None else self._search.collect(timeout)
+        if done is None:
+            return None
+        plan = self._bounded(*done)
+        self._take(plan)
+        return plan
+
+    def _take(self, new: Plan) -> None:
+        """Count a plan made and fly it (a failed one: keep the previous)."""
         self.stats.plans += 1
         self.stats.compute_s.append(new.compute_s)
         if new.success:
@@ -193,7 +227,6 @@ class ClosedLoopGuidance:
         else:
             self.stats.plan_failures += 1
             self.stats.last_failure = new.message
-        return new
 
     def command(self, t: float, dt: float, r=None, v=None, lead: float = 0.0) -> np.ndarray:
         """Control ``a_c`` (ENU) to hold over ``[t + lead, t + lead + dt]``.
@@ -297,12 +330,17 @@ class ClosedLoopGuidance:
             return np.asarray(r, dtype=float).copy(), np.asarray(v, dtype=float).copy()
         return self.estimator.filled(r, v)
 
-    def _inside_bounds(self, optimal: Plan, aim: np.ndarray) -> Plan:
-        """The plan flown when the engine is bounded: the optimum, or the feasible final time
-        nearest it, or (no feasible one) the plan that exceeds the bounds least."""
+    def _job(self, optimal: Plan, aim: np.ndarray) -> SearchJob:
+        """The bounded plan's search for the optimum ``optimal``: keep the final time flown if it is
+        still feasible; search the final times at most every :data:`BOUNDS_SEARCH_PERIOD`."""
         keep = None if self._bounded_end is None else self._bounded_end - optimal.t0
         search = optimal.t0 - self._last_search_t >= BOUNDS_SEARCH_PERIOD
-        bounded = bounded_plan(optimal, aim, self.vf, self.env, self.settings.engine, keep_T=keep, search=search)
+        return SearchJob(optimal, aim, self.vf, self.env, self.settings.engine, keep, search)
+
+    def _bounded(self, job: SearchJob, bounded: BoundedPlan) -> Plan:
+        """The plan flown when the engine is bounded: the optimum, or the feasible final time
+        nearest it, or (no feasible one) the plan that exceeds the bounds least."""
+        optimal = job.optimal
         if bounded.searched > 1:
             self._last_search_t = optimal.t0
         self._bounded_end = None if bounded.plan is optimal else optimal.t0 + bounded.plan.T
