@@ -37,13 +37,13 @@ from mavguide.mavlink.vocabulary import (
     MAV_TYPE_ONBOARD_CONTROLLER,
     TYPE_MASK_ACCEL,
 )
-from mavguide.model.frames import control_to_setpoint_ned
+from mavguide.model.frames import control_to_setpoint_ned, enu_to_ned
 from mavguide.model.physics import Environment
-from mavguide.node import descent
 from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeConfig, NodeError
 from mavguide.node.health import Health
 from mavguide.node.link import NodeLink, Received
-from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_POSITION, decoupled
+from mavguide.node.plan_fields import plan_fields
+from mavguide.node.px4_rules import MAX_DISTURBANCE, TYPE_MASK_DESCENT, TYPE_MASK_POSITION, decoupled, over_pad
 from mavguide.node.timesync import MAX_LEAD, TimeSync
 from mavguide.node.view import Change, Repeat, State, Status, VehicleView
 
@@ -138,8 +138,7 @@ class GuidanceNode:
         self.guidance = ClosedLoopGuidance(settings, self.env, background=self.standard)
 
     def start_landing(self) -> None:
-        """Scenario time 0 at the current state: the landing starts from here (the climb's setpoint is
-        held until the first plan is there: :meth:`first_plan`)."""
+        """Scenario time 0 at the current state (the climb's setpoint held until :meth:`first_plan`)."""
         self._t_zero_ms = self.view.time_boot_ms
 
     @property
@@ -164,11 +163,10 @@ class GuidanceNode:
         in the background is waited for with the stream going on (a climb's setpoint held meanwhile)."""
         first = self.guidance.update(0.0, self.view.r_enu, self.view.v_enu)
         while first is None and self.guidance.searching:
-            if self._last_setpoint is None:  # nothing streamed yet: nothing to keep up
-                first = self.guidance.collect(timeout=0.05)
-            else:
+            streaming = self._last_setpoint is not None  # else nothing streamed yet: nothing to keep up
+            if streaming:
                 self.step(0.05)
-                first = self.guidance.collect()
+            first = self.guidance.collect(timeout=0.0 if streaming else 0.05)
         assert first is not None  # the first update always plans
         self.climb_target = None
         self.publish_plan(first, 0.0)
@@ -319,10 +317,10 @@ class GuidanceNode:
         if self.multicopter:
             self._measure_lead(ms)
             if self.climb_target is not None:
-                self.send_target(TYPE_MASK_POSITION, ms, position=self.climb_target)
+                self._send_target(TYPE_MASK_POSITION, ms, position=self.climb_target)
                 return
             if self.velocity_descent:  # down to the ground, and on it until the vehicle disarms
-                descent.descend(self, state)
+                self._descend(state)
                 return
         elif self.standard:
             self._request_timesync(ms)  # goes with the answer: measures its lead
@@ -345,8 +343,8 @@ class GuidanceNode:
                 self.flying = True
             if self.standard:
                 self.flown.append((t, state.r_enu.copy(), state.v_enu.copy(), True))
-            if self.multicopter and descent.at_terminal_height(self, t, state):
-                descent.descend(self, state)
+            if self.multicopter and self._at_terminal_height(t, state):
+                self._descend(state)
                 return
             lead = self.lag()  # from the frames before this one
             echoed = self.view.setpoint_ms.get(ms)  # the stamp of the command the vehicle says it held
@@ -369,7 +367,37 @@ class GuidanceNode:
         if lead is not None:
             self._lags.append(min(max(lead, 0.0), MAX_LEAD))
 
-    def send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
+    def _at_terminal_height(self, t: float, state: State) -> bool:
+        """Whether the velocity descent starts: at the plans' end height, or the plan has run out."""
+        height = state.r_enu[2]
+        if height > self.guidance.rf[2] and self.guidance.time_to_go(t + self.lag()) > 0.0:
+            return False
+        self.velocity_descent, self.descent_hold_ms = True, state.time_boot_ms
+        off, speed = float(np.hypot(*(state.r_enu - self.pad)[:2])), float(np.linalg.norm(state.v_enu))
+        self.event("velocity_descent", altitude=float(height - self.pad[2]), distance=off, speed=speed)
+        self.log(f"{height - self.pad[2]:.2f} m above the pad, {off:.2f} m off it at {speed:.2f} m/s: "
+                 f"velocity descent at {self.cfg.landing_speed:g} m/s")
+        return True
+
+    def _descend(self, state: State) -> None:
+        """Down at the landing speed over the pad, its horizontal position held by the vehicle; the
+        height held until the vehicle is over it (:func:`~mavguide.node.px4_rules.over_pad`)."""
+        r, v = state.r_enu, state.v_enu
+        t = self.scenario_time(latch=False)
+        if t is not None:
+            if self.flown and self.flown[-1][0] == t:
+                self.flown.pop()
+            self.flown.append((t, r.copy(), v.copy(), False))
+            self.last_flight_state = (t, r.copy(), v.copy())
+        held = None if self.descent_hold_ms is None else (state.time_boot_ms - self.descent_hold_ms) / 1e3
+        if held is not None and over_pad(r - self.pad, v, held):
+            self.descent_hold_ms = None  # over the pad: down from here on
+            self.event("descent_down", held_s=held)  # the touchdown's witness is looked for from here
+            self.log(f"held {held:.1f} s, {np.hypot(*(r - self.pad)[:2]):.2f} m off the pad: down at the landing speed")
+        down = np.array([0.0, 0.0, 0.0 if self.descent_hold_ms is not None else self.cfg.landing_speed])
+        self._send_target(TYPE_MASK_DESCENT, state.time_boot_ms, position=enu_to_ned(self.pad), velocity=down)
+
+    def _send_target(self, type_mask: int, time_boot_ms: int, position=None, velocity=None) -> None:
         p = np.zeros(3) if position is None else np.asarray(position, dtype=float)
         v = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
         self._last_setpoint = self.link.mav.set_position_target_local_ned_encode(
@@ -461,18 +489,8 @@ class GuidanceNode:
         if not plan.success:
             fallback = "flying the last good plan" if self.guidance.plan is not None else "no plan to fly"
             self.log(f"plan failed at t={t:.2f} s: {plan.message} ({fallback})")
-        if self.publisher is None:
-            return
-        fields = {"t": (self.view.time_boot_ms or 0) / 1000.0, "scenario_t": t, "success": plan.success,
-                  "message": plan.message, "iterations": plan.iterations, "compute_s": plan.compute_s}
-        if plan.success:
-            # How far the last iteration moved the end point: what further iterations
-            # could still change (the plan's own model lands exactly).
-            size = np.linalg.norm(plan.a0) + np.linalg.norm(plan.a1) * plan.T
-            predicted = float(plan.change_history[-1] * size * plan.T**2 / 2) if plan.iterations > 1 else None
-            fields.update({"T": plan.T, "time_to_go": plan.T, "T_final": t + plan.T, "a0": plan.a0.tolist(),
-                           "a1": plan.a1.tolist(), "cost": plan.cost, "eps": {"eps_r": predicted}})
-        self.publisher.plan(fields)
+        if self.publisher is not None:
+            self.publisher.plan(plan_fields(plan, t, self.view.time_boot_ms or 0))
 
 
 def _link_monitor():
