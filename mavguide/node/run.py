@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from mavguide.guidance.closed_loop import background
 from mavguide.guidance.planning.algorithm1 import warm_up
 from mavguide.node import flight, handshake, standard
 from mavguide.node.config import NodeConfig
@@ -56,6 +57,7 @@ def _enter_flight(node: GuidanceNode, passed: frozenset) -> None:
     if node.multicopter:
         node.wait_for_state(on_ground_ok=True)
         warm_up()  # on the ground, before the climb: no setpoint stream to keep up meanwhile
+        background.warm_up()  # the bounded search's kernels too: it runs in a worker thread in flight
         standard.take_off(node)
         node.first_plan()
         return

@@ -6,13 +6,16 @@ feeds a real-time vehicle its setpoints (PX4 drops out of offboard after ``COM_O
 1 s, without them) cannot wait for it: :class:`BoundsSearch` runs one search at a time in a
 daemon thread and hands its result back when asked. The search is Python over small numpy
 arrays and short kernels (each well under a millisecond), so the interpreter's switch interval
-(5 ms) bounds how long the caller's thread waits for its turn.
+bounds how long the caller's thread waits for the interpreter each time it wants it back (after
+every socket call): at Python's default of 5 ms a setpoint loop doing a few of those per step
+fell 20-50 ms behind; while a search runs the interval is :data:`SWITCH_INTERVAL`.
 
 The plan found was made from the state the search started from (its ``t0``); the caller flies
 it from there on, as it flies any plan made at an earlier state.
 """
 from __future__ import annotations
 
+import sys
 import threading
 from dataclasses import dataclass
 
@@ -23,7 +26,9 @@ from mavguide.guidance.closed_loop.engine import EngineSettings
 from mavguide.guidance.planning.algorithm1 import Plan
 from mavguide.model.physics import Environment
 
-__all__ = ["BoundsSearch", "SearchJob"]
+__all__ = ["BoundsSearch", "SearchJob", "SWITCH_INTERVAL", "warm_up"]
+
+SWITCH_INTERVAL = 0.0005  # s: the interpreter's thread switch interval while a search runs
 
 
 @dataclass(frozen=True)
@@ -61,11 +66,15 @@ class BoundsSearch:
         self._thread.start()
 
     def _run(self, job: SearchJob) -> None:
+        interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(interval, SWITCH_INTERVAL))
         try:
             self._result = bounded_plan(job.optimal, job.rf, job.vf, job.env, job.engine, keep_T=job.keep_T,
                                         search=job.search)
         except BaseException as exc:  # handed to the caller on collect
             self._error = exc
+        finally:
+            sys.setswitchinterval(interval)
 
     def collect(self, timeout: float = 0.0) -> tuple[SearchJob, BoundedPlan] | None:
         """The finished search's job and result (waiting up to ``timeout`` s), else None. A search
@@ -80,3 +89,13 @@ class BoundsSearch:
             raise self._error
         assert self._result is not None
         return job, self._result
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time) the kernels of a bounded search in this thread, before a
+    flight: compiled in the worker during one, they would hold the interpreter for seconds."""
+    from mavguide.guidance.planning.algorithm1 import plan_landing
+
+    env, rf, vf = Environment(), np.zeros(3), np.array([0.0, 0.0, -0.5])
+    optimal = plan_landing(np.array([20.0, -30.0, 40.0]), np.zeros(3), rf, vf, env)
+    bounded_plan(optimal, rf, vf, env, EngineSettings(thrust_min=6.8, thrust_max=13.8, tilt_max_deg=45.0))
