@@ -168,7 +168,8 @@ class GuidanceNode:
                 self.step(0.05)
             first = self.guidance.collect(timeout=0.0 if streaming else 0.05)
         assert first is not None  # the first update always plans
-        self.climb_target = None
+        if self.climb_target is not None:  # held at the start meanwhile (at 5x, seconds): the plan starts now
+            self.climb_target, self._t_zero_ms = None, self.view.time_boot_ms
         self.publish_plan(first, 0.0)
         self._report_health()
         if self.guidance.plan is None:
