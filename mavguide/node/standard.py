@@ -23,10 +23,12 @@ setpoint rate whether or not a state came (PX4's COM_OF_LOSS_T, 1 s by default).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
+from mavguide.guidance.closed_loop.law import ClosedLoopGuidance
 from mavguide.mavlink.vocabulary import MAV_LANDED_STATE_ON_GROUND
 from mavguide.model.frames import enu_to_ned
 from mavguide.node import handshake
@@ -45,6 +47,11 @@ WINDOW = 1.0  # s of vehicle time before the contact: its fastest descent is the
 IMPACT_WINDOW = 3.0  # s of vehicle time before a descent that met the ground before it began
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
 REST_SPEED = 0.05  # m/s: a vehicle near the ground this slow stands on it
+#: A vehicle clock this many times faster than ours (a simulator's speed factor): the plans leave out the
+#: bounds. Searched off the setpoint loop (:mod:`~mavguide.guidance.closed_loop.background`), a bounded
+#: plan still takes 0.2-2 s of wall time on two shared cores, 1-10 s of the vehicle's at speed factor 5:
+#: a landing there flew its first plan nearly open loop (4-26 plans in all; 4 flights, 1.2-18 m off the pad).
+FAST_CLOCK = 1.5
 
 
 def take_off(node: GuidanceNode) -> None:
@@ -64,8 +71,18 @@ def take_off(node: GuidanceNode) -> None:
     handshake.enter_offboard(node, stream=max(cfg.stream_before_offboard, STANDARD_STREAM))
     node.event("offboard")
     _settle(node, start)
+    _unbounded_if_fast(node)
     node.start_landing()
     node.log(f"settled at {np.round(view.r_enu, 2).tolist()} m: the landing starts")
+
+
+def _unbounded_if_fast(node: GuidanceNode) -> None:
+    settings = node.guidance.settings
+    if settings.engine.bounded and node.timesync.rate > FAST_CLOCK:
+        engine = dataclasses.replace(settings.engine, thrust_min=0.0, thrust_max=0.0, tilt_max_deg=0.0)
+        node.guidance = ClosedLoopGuidance(dataclasses.replace(settings, engine=engine), node.env)
+        node.log(f"the vehicle's clock runs {node.timesync.rate:.1f}x ours: plans without the thrust and tilt "
+                 "bounds (a bounded search would take seconds of its time)")
 
 
 def _settle(node: GuidanceNode, start: np.ndarray) -> None:
