@@ -232,6 +232,7 @@ def test_the_descent_holds_its_height_until_over_the_pad():
     import numpy as np
 
     from mavguide.launcher import free_udp_port
+    from mavguide.node import descent
     from mavguide.node.px4_rules import HOLD_MAX
 
     node = _node_with([])
@@ -240,7 +241,7 @@ def test_the_descent_holds_its_height_until_over_the_pad():
         node.velocity_descent, node.descent_hold_ms = True, 1000
 
         def descend(ms, r, v):
-            node._descend(State(ms, np.array(r, dtype=float), np.array(v, dtype=float)))
+            descent.descend(node, State(ms, np.array(r, dtype=float), np.array(v, dtype=float)))
             return node._last_setpoint.vz
 
         assert descend(1020, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0  # 0.6 m off

@@ -47,7 +47,14 @@ def _landing(profile_name: str) -> None:
     fly(np.array(DEMO_R0), np.array(DEMO_V0), truth, guidance, max_time=120.0)
 
 
+def _bounded_search() -> None:
+    from mavguide.guidance.closed_loop import background
+
+    background.warm_up()
+
+
 STEPS = (("the planner's first plan", _planner),
+         ("a multicopter's bounded-plan search", _bounded_search),
          ("a landing of the ideal vehicle (the demo's)", lambda: _landing("ideal")),
          ("a landing of the realistic vehicle (bounded plans, state estimator)", lambda: _landing("realistic")))
 

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
 
+from mavguide.guidance.closed_loop import background
 from mavguide.guidance.planning.algorithm1 import warm_up
 from mavguide.node import flight, handshake, standard
 from mavguide.node.config import NodeConfig
@@ -76,6 +77,7 @@ def _enter_flight(node: GuidanceNode, passed: frozenset, kernels: Future) -> Non
     if node.multicopter:
         node.wait_for_state(on_ground_ok=True)
         kernels.result()  # on the ground, before the climb: no setpoint stream to keep up meanwhile
+        background.warm_up()  # the bounded search's kernels too: it runs in a worker thread in flight
         standard.take_off(node)
         node.first_plan()
         return

@@ -48,8 +48,9 @@ IMPACT_WINDOW = 3.0  # s of vehicle time before a descent that met the ground be
 STANDARD_STREAM = 1.5  # s of vehicle time of setpoints before OFFBOARD is requested
 REST_SPEED = 0.05  # m/s: a vehicle near the ground this slow stands on it
 #: A vehicle clock this many times faster than ours (a simulator's speed factor): the plans leave out the
-#: bounds. Their search (a dozen fixed-time plans, 0.1-1.3 s on two shared cores) stalls the setpoint
-#: stream past PX4's offboard timeout (COM_OF_LOSS_T, 1 s of wall time at any speed factor).
+#: bounds. Searched off the setpoint loop (:mod:`~mavguide.guidance.closed_loop.background`), a bounded
+#: plan still takes 0.2-2 s of wall time on two shared cores, 1-10 s of the vehicle's at speed factor 5:
+#: a landing there flew its first plan nearly open loop (4-26 plans in all; 4 flights, 1.2-18 m off the pad).
 FAST_CLOCK = 1.5
 
 
@@ -81,7 +82,7 @@ def _unbounded_if_fast(node: GuidanceNode) -> None:
         engine = dataclasses.replace(settings.engine, thrust_min=0.0, thrust_max=0.0, tilt_max_deg=0.0)
         node.guidance = ClosedLoopGuidance(dataclasses.replace(settings, engine=engine), node.env)
         node.log(f"the vehicle's clock runs {node.timesync.rate:.1f}x ours: plans without the thrust and tilt "
-                 "bounds (their search would stall the setpoints past the offboard timeout)")
+                 "bounds (a bounded search would take seconds of its time)")
 
 
 def _settle(node: GuidanceNode, start: np.ndarray) -> None:
