@@ -3,39 +3,13 @@ through by the estimator, named in an event and counted in the summary; the lock
 flight goes on. A plant process with ``--faults`` and a node process, in lockstep."""
 from __future__ import annotations
 
-import json
 import math
-import subprocess
 
 import pytest
-from conftest import MAVGUIDE, child_env, free_port
-from support.plant import PlantProcess
+from test_node_thrust_fault import fly
 
 from mavguide.mavlink.dialect import mavlink
 from mavguide.node.view import State, VehicleView
-
-R0 = ["120", "-80", "2500"]
-V0 = ["5", "-4", "-150"]
-
-
-def fly(tmp_path, faults) -> tuple[int, list[dict], str]:
-    """One lockstep landing under the fault schedule; returns (node exit, its JSON lines, its stderr)."""
-    schedule = tmp_path / "faults.json"
-    schedule.write_text(json.dumps(faults))
-    port = free_port()
-    with PlantProcess(["--lockstep", "--exit-on-touchdown", "--r0", *R0, "--v0", *V0, "--faults", str(schedule)],
-                      offboard_port=port):
-        node = subprocess.Popen([*MAVGUIDE, "node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json",
-                                 "--no-telemetry", "--estimator", "kalman"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
-        try:
-            out, err = node.communicate(timeout=240)
-        finally:
-            if node.poll() is None:
-                node.kill()
-                node.communicate()
-    lines = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    return node.returncode, lines, err
 
 
 def _state(ms: int, x: float = 0.0, z: float = -100.0, vz: float = 5.0):
