@@ -6,8 +6,8 @@ has left lands softly (:func:`~mavguide.guidance.closed_loop.braking.hardest_bra
 delivered thrust bound, the nominal bound times the estimated thrust gain, against the
 velocity, from the estimated state). If it reaches the ground faster than the landing bound
 (``LandingBounds.max_vertical_speed``), no landing is left: the node says so (an ``abort``
-event naming the cause), and from then on commands that braking (the engine's whole thrust
-against the velocity, which meets the ground slowest) until touchdown. The flight then ends
+event naming the cause), and from then on commands the engine's whole thrust against the
+velocity until touchdown. The flight then ends
 with the outcome ``aborted`` and exit 8, its verdict naming the cause and the touchdown.
 """
 from __future__ import annotations

@@ -2,11 +2,13 @@
 
 When no plan stays inside the thrust bounds (:mod:`~mavguide.guidance.closed_loop.bounded`),
 the clipped command may still land: the bounded optimum has a saturated arc that no linear
-control has. What decides is the hardest braking: the whole delivered thrust ``thrust_max``
-against the velocity, flown through the guidance's model (gravity and drag: drag brakes a
-falling vehicle, and leaving it out would abort landings that are still possible). If that
-reaches the ground faster than the landing bound allows, no control of this engine lands
-softly, and the node aborts (docs/derivations.md, thrust shortfall).
+control has. What decides is the hardest braking of the descent: the whole delivered thrust
+``thrust_max`` straight up (no thrust of that size slows the descent more), flown through the
+guidance's model (gravity and drag: drag brakes a falling vehicle, and leaving it out would
+abort landings that are still possible). If that reaches the ground faster than the landing
+bound allows, no control of this engine lands softly, and the node aborts (docs/derivations.md,
+thrust shortfall). The abort then commands :func:`brake_command`, the thrust against the
+velocity, which slows the sideways motion too.
 """
 from __future__ import annotations
 
@@ -44,8 +46,8 @@ def brake_command(v, thrust_max: float) -> np.ndarray:
 
 
 def hardest_braking(env: Environment, t: float, r, v, thrust_max: float, ground: float) -> Braking:
-    """Fly the braking law (:func:`brake_command`, ``thrust_max`` delivered) from ``(r, v)`` at
-    ``t`` until the vertical speed is 0 or the vehicle is at the height ``ground``."""
+    """Fly the whole thrust ``thrust_max`` straight up from ``(r, v)`` at ``t`` until the vertical
+    speed is 0 or the vehicle is at the height ``ground``."""
     r, v = np.asarray(r, dtype=float).copy(), np.asarray(v, dtype=float).copy()
     if r[2] <= ground:
         return Braking(abs(min(float(v[2]), 0.0)), None)
@@ -66,4 +68,4 @@ def hardest_braking(env: Environment, t: float, r, v, thrust_max: float, ground:
 
 
 def _accel(env: Environment, t: float, r, v, thrust_max: float) -> np.ndarray:
-    return env.accel(np.array([t]), r[None, :], v[None, :])[0] + brake_command(v, thrust_max)
+    return env.accel(np.array([t]), r[None, :], v[None, :])[0] + np.array([0.0, 0.0, thrust_max])
