@@ -14,9 +14,17 @@ LINK_LOST = [{"unit": "mavlink_signal", "type": "off", "duration": 1.5, "at_alti
 @pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_after_the_link_is_back_the_node_reenters_offboard_and_lands(tmp_path):
-    code, lines, err = fly(tmp_path, LINK_LOST)
+    code, lines, err = fly(tmp_path, LINK_LOST, node_args=["--take-back"])
     summary = lines[-1]
     assert code == 0 and summary["outcome"] == "landed", err[-3000:]
     assert summary["eps_r"] < 1.0 and summary["eps_v"] < 0.5
     assert summary["offboard_resumes"] == 1 and summary["failsafe"] is True
     assert "taking it back into offboard" in err and "back in offboard" in err
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_without_take_back_a_lost_link_ends_the_flight_honestly(tmp_path):
+    """The default: the vehicle's failsafe is the vehicle's (or its pilot's) decision; exit 5, not landed."""
+    code, lines, err = fly(tmp_path, LINK_LOST)
+    assert code == 5 and "taking it back" not in err, err[-3000:]

@@ -446,3 +446,25 @@ def test_a_descent_that_went_down_briefly_before_the_ground_is_judged_on_that_de
         assert -v[2] == pytest.approx(0.6)
     finally:
         node.close()
+
+
+def test_an_on_ground_report_while_a_multicopter_hovers_at_the_terminal_height_is_no_touchdown():
+    """PX4 at speed factor 5 reported ON_GROUND while the quadrotor held 2 m over the pad (SIH's
+    ground truth: it touched down seconds later, softly): not believed, counted; on the ground it is."""
+    import numpy as np
+
+    from mavguide.mavlink.vocabulary import MAV_LANDED_STATE_ON_GROUND
+    from mavguide.node import standard
+
+    node = _node_with([])
+    try:
+        node.use_standard(True, multicopter=True)
+        node.pad = np.zeros(3)
+        for height, believed in ((2.0, False), (0.3, True)):
+            node.view.r_enu, node.view.v_enu = np.array([0.1, 0.0, height]), np.zeros(3)
+            for _ in range(2):
+                node.view._landed(MAV_LANDED_STATE_ON_GROUND)
+            assert standard.landed(node) is believed
+        assert node.false_landings == 1
+    finally:
+        node.close()

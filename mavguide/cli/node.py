@@ -117,6 +117,10 @@ def build_parser() -> ArgumentParser:
     px4.add_argument("--landing-speed", type=float_range(0.3, 3.0), default=NodeConfig.landing_speed,
                      help="its velocity descent, m/s down: above PX4's land detector threshold (0.9 x "
                           "MPC_LAND_CRWL = 0.27 m/s) (default %(default)s)")
+    p.add_argument("--take-back", action="store_true",
+                   help="take a vehicle that left offboard in flight (its setpoint-loss failsafe after a lost "
+                        "link) back into offboard once it is heard again, and replan; without it, leaving "
+                        "offboard (also a pilot's or ground station's mode change) ends the flight, exit 5")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key (mavguide keygen): sign everything sent and take only frames "
                         "signed with it, on the vehicle's link id")
@@ -165,7 +169,8 @@ def config_from_args(args):
                           signing_key=signing_key(args.signing_key), vehicle_link_id=args.vehicle_link_id,
                           vehicle=nominal_vehicle(args.profile),
                           vehicle_type=args.vehicle_type, start=None if args.start is None else tuple(args.start),
-                          terminal_height=args.terminal_height, landing_speed=args.landing_speed)
+                          terminal_height=args.terminal_height, landing_speed=args.landing_speed,
+                          take_back=args.take_back)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

@@ -103,6 +103,9 @@ class NodeConfig:
     landing_speed: float = 0.5  # m/s down, from the terminal height to the ground (standard vehicles)
     climb_timeout: float = 120.0  # s of vehicle time to reach the start point and settle there
     disarm_wait: float = 15.0  # s of vehicle time after touchdown for the vehicle to disarm itself
+    #: a vehicle that left offboard in flight is taken back once heard again (node/resume.py); off: a
+    #: pilot's or ground station's mode change, and the vehicle's own failsafe, end the flight (exit 5)
+    take_back: bool = False
 
     def __post_init__(self):
         if not self.blind_timeout < self.silence_timeout:

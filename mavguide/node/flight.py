@@ -60,7 +60,7 @@ def fly(node: GuidanceNode) -> dict:
             _wait_for_touchdown(node, EXPLAIN_WAIT)
             if _touched_down(node):
                 return _aborted(_finish(node, touched_down=True), watch)
-            if resume.take_back(node, problem):
+            if node.cfg.take_back and resume.take_back(node, problem):
                 continue
             raise NodeError(f"{problem} at t={node.scenario_time(latch=False)} s; not landed", EXIT_FAILSAFE)
         t = node.scenario_time(latch=False)

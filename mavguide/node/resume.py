@@ -1,6 +1,8 @@
 """Taking the vehicle back after it left offboard in flight (no I/O of its own).
 
-A vehicle whose offboard link went quiet for ``COM_OF_LOSS_T`` leaves offboard on its own
+Only with ``--take-back`` (``NodeConfig.take_back``): without it, leaving offboard ends the flight
+(a pilot's or ground station's mode change is theirs to make). A vehicle whose offboard link went
+quiet for ``COM_OF_LOSS_T`` leaves offboard on its own
 (PX4's setpoint-loss failsafe: Hold, the velocity held). When its frames come again and it is
 still armed in the air, :class:`Resume` takes it back: an ``offboard_lost`` event, setpoints
 streamed for :data:`STREAM` s of vehicle time (the offboard entry check wants a live stream),

@@ -110,12 +110,15 @@ def _settle(node: GuidanceNode, start: np.ndarray) -> None:
 
 def landed(node: GuidanceNode) -> bool:
     """The vehicle says ON_GROUND (twice in a row) and the measured state agrees: near the ground
-    (a multicopter: and slow; a rocket's state may still be that of a hard touchdown).
+    (a rocket: up to the terminal height, its state may still be that of a hard touchdown; a
+    multicopter: below half of it, and slow, so that a report while it hovers at the terminal
+    height over the pad is no touchdown, PX4's height estimate drifting less than that).
     An ON_GROUND report the state contradicts is counted and not believed."""
     view = node.view
     if not view.on_ground or view.r_enu is None or view.v_enu is None:
         return False
-    near = view.r_enu[2] - node.pad[2] <= ON_GROUND_HEIGHT + node.cfg.terminal_height
+    above = node.cfg.terminal_height * (0.5 if node.multicopter else 1.0)
+    near = view.r_enu[2] - node.pad[2] <= ON_GROUND_HEIGHT + above
     if near and (not node.multicopter or np.linalg.norm(view.v_enu) < 1.0):
         return True
     node.false_landings += 1
