@@ -13,7 +13,7 @@ import select
 import signal
 import sys
 import time
-from typing import Any, TextIO
+from typing import TextIO
 
 from mavguide.mavlink.signing import (
     GCS_LINK_ID,
@@ -24,7 +24,7 @@ from mavguide.mavlink.signing import (
     StreamTable,
 )
 from plant_sim.clock import RealTimePacer
-from plant_sim.config import Address, PlantConfig
+from plant_sim.config import PlantConfig
 from plant_sim.links import UdpLink
 from plant_sim.routing import Origin
 from plant_sim.vehicle import LINKS, PlantVehicle
@@ -86,14 +86,9 @@ class PlantApp:
         log.info("touchdown: %s", json.dumps(event))
 
     def _flush(self) -> None:
-        """Send what the vehicle queued: per link, one datagram per destination (in order)."""
-        queued: dict[str, list[tuple[Any, Address | None]]] = {name: [] for name in LINKS}
         for out in self.vehicle.drain():
             for name in [out.link] if out.link else LINKS:
-                queued[name].append((out.msg, out.addr))
-        for name, items in queued.items():
-            if items:
-                self.links[name].send_all(items)
+                self.links[name].send(out.msg, out.addr)
 
     def _read(self, ready, wall: float) -> None:
         for name, link in self.links.items():

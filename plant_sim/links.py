@@ -1,8 +1,7 @@
 """UDP MAVLink links: one socket per link, pymavlink encode/parse, garbage counting.
 
 Like PX4 SITL, a link sends to a configured address and also answers every peer
-that sent it a valid MAVLink packet; what one turn of the event loop sends to a peer goes
-in one datagram (several frames back to back, as PX4 sends them). Datagrams are parsed one at a time with a
+that sent it a valid MAVLink packet. Datagrams are parsed one at a time with a
 parser reset per datagram (a UDP datagram holds whole packets; a partial packet
 must not leak into the next datagram). A datagram with anything wrong in it (bad
 prefix, CRC, length, trailing bytes) is dropped whole and counted.
@@ -13,7 +12,6 @@ import logging
 import socket
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink
@@ -25,9 +23,6 @@ log = logging.getLogger("plant_sim.links")
 MAX_DATAGRAM = 65535
 MAX_PEERS = 8  # the configured target plus the most recent senders
 MAX_BURST = 256  # datagrams read per call, so one flooding peer cannot starve the loop
-#: Bytes of frames sent in one datagram at most: an Ethernet MTU's UDP payload (1500 - 20 - 8), so a
-#: batch is never fragmented on a real network.
-MAX_BATCH = 1472
 
 
 @dataclass
@@ -93,29 +88,15 @@ class UdpLink:
     def send(self, msg, addr: Address | None = None) -> None:
         """Pack ``msg`` (MAVLink 2, this link's sequence) and send it to ``addr`` or
         to every peer."""
-        self.send_all([(msg, addr)])
-
-    def send_all(self, items: list[tuple[Any, Address | None]]) -> None:
-        """Pack each ``(msg, addr)`` in order and send them, as few datagrams per destination as
-        :data:`MAX_BATCH` allows: the frames for one destination go back to back in one datagram,
-        in their order (PX4 does the same; every MAVLink parser reads the frames of a datagram in turn)."""
-        batches: dict[Address, list[bytes]] = {}
-        for msg, addr in items:
-            follow_clock(self._encoder)
-            buf = bytes(msg.pack(self._encoder))
-            self._encoder.seq = (self._encoder.seq + 1) % 256
-            for dest in [addr] if addr is not None else self.peers():
-                batches.setdefault(dest, []).append(buf)
-        for dest, frames in batches.items():
-            for datagram in _datagrams(frames):
-                self._sendto(datagram, dest)
-
-    def _sendto(self, datagram: bytes, dest: Address) -> None:
-        try:
-            self.sock.sendto(datagram, dest)
-        except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP, unreachable host
-            self.counters.send_errors += 1
-            log.debug("%s: send to %s failed: %s", self.name, dest, exc)
+        follow_clock(self._encoder)
+        buf = msg.pack(self._encoder)
+        self._encoder.seq = (self._encoder.seq + 1) % 256
+        for dest in [addr] if addr is not None else self.peers():
+            try:
+                self.sock.sendto(buf, dest)
+            except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP, unreachable host
+                self.counters.send_errors += 1
+                log.debug("%s: send to %s failed: %s", self.name, dest, exc)
 
     def receive(self) -> list[tuple[mavlink.MAVLink_message, Address]]:
         """Read the pending datagrams; return the valid messages with their sender."""
@@ -171,19 +152,3 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
-
-
-def _datagrams(frames: list[bytes]) -> list[bytes]:
-    """``frames`` joined in order into datagrams of at most :data:`MAX_BATCH` bytes (a frame is never split)."""
-    out: list[bytes] = []
-    current: list[bytes] = []
-    size = 0
-    for frame in frames:
-        if current and size + len(frame) > MAX_BATCH:
-            out.append(b"".join(current))
-            current, size = [], 0
-        current.append(frame)
-        size += len(frame)
-    if current:
-        out.append(b"".join(current))
-    return out
