@@ -118,7 +118,8 @@ def test_the_setpoints_keep_their_rate_while_bounded_plans_are_searched():
     searches = [s for s in node.guidance.stats.compute_s if s > 0.01]  # a bounded search's plan (with its time)
     gaps = np.diff(np.concatenate([[began], arrivals, [ended]]))
     assert node.guidance.stats.bounded_plans > 0 and len(searches) >= 2, node.guidance.stats
-    # the stream never paused for as long as a search took (on the setpoint loop it would have), nor
-    # longer than a state period and the machine's scheduling
-    assert gaps.max() < max(searches), (gaps.max(), searches)
+    # the stream never paused longer than a state period and the machine's scheduling, nor (a search
+    # longer than that: a loaded machine) for as long as a search took, as on the setpoint loop it would
     assert gaps.max() <= 1.0 / STATE_RATE + SLACK, (gaps.max(), sorted(gaps)[-5:], searches)
+    if max(searches) > 1.0 / STATE_RATE + SLACK:
+        assert gaps.max() < max(searches), (gaps.max(), searches)
