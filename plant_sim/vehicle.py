@@ -253,6 +253,11 @@ class PlantVehicle:
         """Mode, arming, failsafe or phase changed: announce it (see :meth:`_flush_state_change`)."""
         self._changed = True
 
+    def announce_state(self, wall: float) -> None:
+        """Heartbeat and landed state now, then (lockstep) the waiting frame again."""
+        self._changed = True
+        self._flush_state_change(wall)
+
     def _flush_state_change(self, wall: float, resend: bool = True) -> None:
         """Heartbeat and landed state at once on a change. In lockstep, a change
         while waiting also re-sends the waiting frame, or, when the change starts the

@@ -20,6 +20,8 @@ def test_after_the_link_is_back_the_node_reenters_offboard_and_lands(tmp_path):
     assert summary["eps_r"] < 1.0 and summary["eps_v"] < 0.5
     assert summary["offboard_resumes"] == 1 and summary["failsafe"] is True
     assert "taking it back into offboard" in err and "back in offboard" in err
+    # the failsafe's hold flew the vehicle, not the node's commands: no engine fault is read from it
+    assert "of the thrust commanded" not in err, err[-3000:]
 
 
 @pytest.mark.integration

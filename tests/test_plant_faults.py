@@ -13,6 +13,7 @@ import pytest
 from support.plant import PlantClient, PlantProcess, fly_lockstep
 
 from mavguide.launcher import child_env
+from mavguide.mavlink import px4_modes
 from mavguide.mavlink.dialect import mavlink
 from plant_sim.faults import SUPPORTED, TYPES, UNITS, FaultError, parse_schedule
 
@@ -148,6 +149,18 @@ def test_offboard_link_lost_in_lockstep(tmp_path):
     gaps = [round(b - a, 3) for a, b in zip(times[:-1], times[1:], strict=True)]
     assert max(gaps) == pytest.approx(0.5, abs=0.021), gaps
     assert "Fault end: mavlink_signal off 0.5s" in log
+
+
+@pytest.mark.integration
+def test_the_failsafe_entered_while_the_link_was_down_is_announced_with_the_next_frame(tmp_path):
+    """mavlink_signal off for 1.5 s at t = 0.2: the setpoint-loss failsafe (COM_OF_LOSS_T, 1 s) takes
+    the vehicle out of offboard while nothing gets through. The heartbeat saying so comes with the
+    first frame after the link's return (a heartbeat a second of wall time later is tens of lockstep
+    frames late: a client would fly them believing its setpoints are flown)."""
+    schedule = write_schedule(tmp_path, [{"unit": "mavlink_signal", "type": "off", "at_t": 0.2, "duration": 1.5}])
+    flight, _ = _fly(["--faults", schedule], 12)  # 10 frames before the loss, 2 after it
+    modes = [m.custom_mode for m in flight.messages if m.get_type() == "HEARTBEAT"]
+    assert modes and not px4_modes.is_offboard(modes[-1]), modes
 
 
 BAD_SCHEDULES = [

@@ -395,9 +395,12 @@ class GuidanceNode:
                                      "velocity_ned": v.tolist(), "scenario_t": self.scenario_time(latch=False)})
 
     def _flying(self, t: float | None) -> bool:
-        """A standard vehicle's ON_GROUND counts once the measured state agrees (flight.py: ``resting``)."""
-        stamped, grounded = self.view.clock is not None, self.view.on_ground and not self.standard
-        return t is not None and not grounded and (stamped or (self.view.armed and self.view.offboard))
+        """A standard vehicle's ON_GROUND counts once the measured state agrees (flight.py: ``resting``).
+        A stamped vehicle that left offboard in flight flies its own failsafe, not our commands."""
+        view = self.view
+        stamped, grounded = view.clock is not None, view.on_ground and not self.standard
+        left = self.flying and not view.offboard
+        return t is not None and not grounded and not left and (stamped or (view.armed and view.offboard))
 
     def _answered_as_is(self, state: State) -> bool:
         """Whether a re-sent frame was answered as it stands. The vehicle re-sends the frame it

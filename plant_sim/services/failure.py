@@ -135,7 +135,10 @@ class FailureService(Service):
     def fly_outage(self, wall: float) -> None:
         """Lockstep with the offboard link down: nobody can answer the frame, so the vehicle flies
         on, on its last setpoint, with its own clock standing in for wall time (the setpoint-loss
-        failsafe acts after COM_OF_LOSS_T of it); the link back, the frame it waits on is re-sent."""
+        failsafe acts after COM_OF_LOSS_T of it); the link back, the frame it waits on is re-sent
+        after a heartbeat and the landed state: what changed while nothing got through (the
+        failsafe's mode) is news with that frame, not a second of wall time later, which in
+        lockstep is tens of frames."""
         v = self.vehicle
         clock = wall
         for _ in range(OUTAGE_FRAMES):
@@ -146,4 +149,4 @@ class FailureService(Service):
             v.advance(clock)
         if self._outage and not self.link_down:
             self._outage = False
-            v.resend_state(wall)
+            v.announce_state(wall)
