@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # messages and opcodes); it refuses a client that offers only the older name. The client offers both.
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32), log time (u64), payload
+DRAIN = 2.0  # s of quiet after the node exits: what the server still queues for this client is read
 
 
 def start(args: list[str], log: Path, **kwargs) -> subprocess.Popen:
@@ -67,11 +68,15 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
             states: list[dict] = []
             kinds: set[str] = set()
             deadline = time.monotonic() + 120
-            while time.monotonic() < deadline and procs[2].poll() is None:
+            quiet = None  # since when nothing came after the node's exit (a busy client reads behind the flight)
+            while time.monotonic() < deadline and (quiet is None or time.monotonic() - quiet < DRAIN):
+                done = procs[2].poll() is not None
                 try:
-                    frame = ws.recv(timeout=1)
+                    frame = ws.recv(timeout=0.25)
                 except TimeoutError:
+                    quiet = quiet or (time.monotonic() if done else None)
                     continue
+                quiet = None
                 if isinstance(frame, str):
                     message = json.loads(frame)
                     if message["op"] == "advertise":
@@ -105,7 +110,8 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
     assert len(states) > 200, len(states)
     altitudes = [s["pos_enu"][2] for s in states]
     assert altitudes[0] > 1000 and altitudes[-1] < 1.0
-    assert {"mavguide/rocket1/setpoint", "mavguide/rocket1/view/transform", "mavguide/rocket1/mavlink_frames"} <= kinds
+    assert {"mavguide/rocket1/setpoint", "mavguide/rocket1/view/transform", "mavguide/rocket1/mavlink_frames"} <= kinds, \
+        (sorted(by_topic), sorted(kinds), (tmp_path / "server.err").read_text()[-3000:])
 
 
 def test_bad_flags_give_one_line_and_exit_2(tmp_path):
