@@ -468,3 +468,48 @@ def test_an_on_ground_report_while_a_multicopter_hovers_at_the_terminal_height_i
         assert node.false_landings == 1
     finally:
         node.close()
+
+
+def test_an_on_ground_report_while_a_multicopter_still_goes_down_is_no_touchdown():
+    """CI, PX4 at 2.8x: ON_GROUND from the hover on; the height estimate sat low, so the first
+    states going down were "near the ground" at 0.2-0.5 m/s down. Believed there, the descent's
+    states were too few to judge and the witness fell back to the plan's arrival (4 m/s, far off):
+    "crashed", while SIH's ground truth had a soft touchdown. Going down it is still in the air;
+    stopped, it stands on the ground, and the witness is the descent's speed."""
+    import numpy as np
+
+    from mavguide.mavlink.vocabulary import MAV_LANDED_STATE_ON_GROUND
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 3.0 - 0.08 * k, -4.0, True) for k in range(50)]  # the plan's arrival
+    t = 1.0
+    for _ in range(100):  # held over the pad, the estimate 1.4 m above it
+        flown.append((t, 1.4, 0.0, False))
+        t += 0.02
+    hold_end = t
+    node = _node_with(flown)
+    try:
+        node.use_standard(True, multicopter=True)
+        node.pad = np.zeros(3)
+        node.velocity_descent, node.descent_hold_ms, node.view.armed = True, None, True
+        node.events.append({"event": "descent_down", "scenario_t": hold_end})
+        for vz in (-0.2, -0.45, -0.5):
+            node.view.r_enu, node.view.v_enu = np.array([0.1, 0.0, 1.38]), np.array([0.0, 0.0, vz])
+            for _ in range(2):
+                node.view._landed(MAV_LANDED_STATE_ON_GROUND)
+            assert not standard.landed(node)
+        for _ in range(100):  # 2 s down at the landing speed, then on the ground
+            node.flown.append((t, np.array([0.1, 0.0, 1.4 - 0.5 * (t - hold_end)]), np.array([0.0, 0.0, -0.5]), False))
+            t += 0.02
+        for _ in range(20):
+            node.flown.append((t, np.array([0.1, 0.0, 0.4]), np.array([0.0, 0.0, -0.05]), False))
+            t += 0.02
+        node.view.r_enu, node.view.v_enu = np.array([0.1, 0.0, 0.4]), np.array([0.0, 0.0, -0.05])
+        for _ in range(2):
+            node.view._landed(MAV_LANDED_STATE_ON_GROUND)
+        assert standard.landed(node)
+        assert node.false_landings == 3
+        _, _, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.5)
+    finally:
+        node.close()

@@ -112,18 +112,35 @@ def landed(node: GuidanceNode) -> bool:
     """The vehicle says ON_GROUND (twice in a row) and the measured state agrees: near the ground
     (a rocket: up to the terminal height, its state may still be that of a hard touchdown; a
     multicopter: below half of it, and slow, so that a report while it hovers at the terminal
-    height over the pad is no touchdown, PX4's height estimate drifting less than that).
+    height over the pad is no touchdown, PX4's height estimate drifting less than that). A
+    multicopter going down on its descent setpoint must also have stopped (slower than half the
+    landing speed): PX4 sped up on a busy machine reports ON_GROUND from the hover on, and its
+    height estimate may sit half a metre low, while the vehicle is still metres up and going down.
     An ON_GROUND report the state contradicts is counted and not believed."""
     view = node.view
     if not view.on_ground or view.r_enu is None or view.v_enu is None:
         return False
     above = node.cfg.terminal_height * (0.5 if node.multicopter else 1.0)
     near = view.r_enu[2] - node.pad[2] <= ON_GROUND_HEIGHT + above
-    if near and (not node.multicopter or np.linalg.norm(view.v_enu) < 1.0):
+    if near and (not node.multicopter or _at_rest(node, view.v_enu)):
         return True
     node.false_landings += 1
     view.landed_reports = 0  # wait for new reports
     return False
+
+
+def _at_rest(node: GuidanceNode, v_enu: np.ndarray) -> bool:
+    """A multicopter's measured velocity allows it to stand on the ground (see :func:`landed`): slow,
+    and on the descent down a stop after it went down at half the landing speed (the first states
+    of the descent are slow too); or PX4 disarmed it, its own land detection held."""
+    if np.linalg.norm(v_enu) >= 1.0:
+        return False
+    if not (node.velocity_descent and node.descent_hold_ms is None) or not node.view.armed:
+        return True
+    half = 0.5 * node.cfg.landing_speed
+    down = next((e["scenario_t"] for e in node.events if e["event"] == "descent_down"), None)
+    went_down = any(-s[2][2] >= half for s in node.flown if down is None or s[0] >= down)
+    return bool(went_down and -v_enu[2] < half)
 
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
