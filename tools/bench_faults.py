@@ -41,14 +41,17 @@ CASES = {
     "link_lost": ("offboard link lost 1.5 s at 1 km", [{"unit": "mavlink_signal", "type": "off", "duration": 1.5,
                                                         "at_altitude": 1000}]),
 }
+#: The lost link is the case of taking the vehicle back into offboard (the node's default leaves it to its failsafe).
+NODE_ARGS = {"link_lost": ("--take-back",)}
 OUTCOMES = {0: "landed", 7: "crashed", 8: "aborted", 1: "not landed", 5: "left"}
 
 
 def fly_case(name: str, runs: int, seed: int, workers: int, timeout: float) -> list[dict]:
     d = dispersions_from_dict({**START, "faults": [CASES[name][1]]})
     inputs = [draw_run(d, seed, k) for k in range(runs)]
+    node_args = NODE_ARGS.get(name, ())
     with ThreadPoolExecutor(workers) as pool:
-        return [r.row for r in pool.map(lambda i: fly_run(i, timeout=timeout), inputs)]
+        return [r.row for r in pool.map(lambda i: fly_run(i, timeout=timeout, node_args=node_args), inputs)]
 
 
 def summarise(name: str, rows: list[dict]) -> dict:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,11 +58,12 @@ def vehicle_name(run: int) -> str:
 
 
 def fly_run(inputs: RunInputs, timeout: float = RUN_TIMEOUT, record: bool = False,
-            fly: Callable[..., Flight] = fly) -> RunResult:
+            fly: Callable[..., Flight] = fly, node_args: Sequence[str] = ()) -> RunResult:
     """Fly the run of ``inputs`` in a temporary folder; any error of the run is in its row.
 
     ``record`` logs the node's telemetry (:mod:`~mavguide.campaign.recording`); ``fly``
-    flies the landing (:func:`~mavguide.campaign.landing.fly`: on new processes).
+    flies the landing (:func:`~mavguide.campaign.landing.fly`: on new processes);
+    ``node_args`` go to the node as they are (``--take-back``).
     """
     start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix=f"campaign_{inputs.run}_") as tmp:
@@ -78,7 +79,7 @@ def fly_run(inputs: RunInputs, timeout: float = RUN_TIMEOUT, record: bool = Fals
         try:
             flight = fly(inputs.r0, inputs.v0, workdir, wind=inputs.wind, seed=inputs.gust_seed,
                          wind_model=inputs.wind_model, profile=str(plant_profile), node_profile=str(node_profile),
-                         vehicle_seed=inputs.vehicle_seed, timeout=timeout, plant_args=plant_args,
+                         vehicle_seed=inputs.vehicle_seed, timeout=timeout, plant_args=plant_args, node_args=node_args,
                          record=vehicle_name(inputs.run) if record else None)
         except OSError as exc:  # no process could start: the run fails, the campaign goes on
             flight = Flight({"event": "none"}, {}, None, None, 0.0, node_stderr=f"cannot start the run: {exc}")
