@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import struct
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -67,6 +69,7 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
             subscribed: dict[int, str] = {}
             states: list[dict] = []
             kinds: set[str] = set()
+            statuses: list[dict] = []
             deadline = time.monotonic() + 120
             quiet = None  # since when nothing came after the node's exit (a busy client reads behind the flight)
             while time.monotonic() < deadline and (quiet is None or time.monotonic() - quiet < DRAIN):
@@ -85,6 +88,8 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
                         subs = [{"id": 100 + c["id"], "channelId": c["id"]} for c in new]
                         subscribed.update({s["id"]: channels[s["channelId"]]["topic"] for s in subs})
                         ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    elif message["op"] == "status":
+                        statuses.append(message)
                     continue
                 assert frame[0] == MESSAGE_DATA
                 sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
@@ -110,8 +115,9 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
     assert len(states) > 200, len(states)
     altitudes = [s["pos_enu"][2] for s in states]
     assert altitudes[0] > 1000 and altitudes[-1] < 1.0
-    assert {"mavguide/rocket1/setpoint", "mavguide/rocket1/view/transform", "mavguide/rocket1/mavlink_frames"} <= kinds, \
-        (sorted(by_topic), sorted(kinds), (tmp_path / "server.err").read_text()[-3000:])
+    expected = {"mavguide/rocket1/setpoint", "mavguide/rocket1/view/transform", "mavguide/rocket1/mavlink_frames"}
+    assert expected <= kinds, \
+        (sorted(by_topic), sorted(kinds), statuses, (tmp_path / "server.err").read_text()[-3000:])
 
 
 def test_bad_flags_give_one_line_and_exit_2(tmp_path):
@@ -177,3 +183,65 @@ def test_a_browser_page_of_another_site_cannot_read_the_telemetry(tmp_path):
     assert server.returncode == 0, (tmp_path / "server.err").read_text()
     stats = json.loads(out.strip().splitlines()[-1])
     assert stats["origins_refused"] == 4 and stats["viewers"] == 5
+
+
+
+TOPICS = 30  # new topics, each advertised to a viewer that subscribes as soon as it reads the advertisement
+
+
+def _on_cpu(cpu: int, nice: int = 0):
+    def pin() -> None:
+        os.sched_setaffinity(0, {cpu})
+        os.nice(nice)
+    return pin
+
+
+@pytest.mark.timeout(120)
+def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
+    """Regression: the SDK's server advertises a new channel before it records the channel for its viewers'
+    subscriptions; a subscription arriving in between was refused ("Unknown channel ID") and that topic never
+    reached the viewer (a loaded CI: no mavlink_frames during a flight). Here the server's main thread, which
+    declares the channels, gets the CPU last (SCHED_IDLE, one CPU shared with the server's other threads and a
+    busy loop), so the viewer's subscription comes in that moment for most channels unless the gate holds it."""
+    zport, wsport = free_port(), free_port()
+    cfg = tmp_path / "server.json5"
+    cfg.write_text(json.dumps(isolated_config_dict(zport, listen=True, connect=False)))
+    cpu = max(os.sched_getaffinity(0))
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=_on_cpu(cpu, nice=5))
+    server = start(["foxglove", "--port", str(wsport), "--zenoh-config", str(cfg)], tmp_path / "server.err",
+                   stdout=subprocess.DEVNULL, preexec_fn=_on_cpu(cpu))
+    topics: dict[int, str] = {}  # subscription id -> topic
+    received: set[str] = set()
+    statuses: list[dict] = []
+    try:
+        wait_for_text(tmp_path / "server.err", "serving", server)
+        os.sched_setscheduler(server.pid, os.SCHED_IDLE, os.sched_param(0))  # the main thread only
+        with TelemetryPublisher("rocket1", isolated_config(zport, listen=False, connect=True)) as tm, \
+                connect(f"ws://127.0.0.1:{wsport}", subprotocols=SUBPROTOCOLS, open_timeout=10) as ws:
+            assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
+            deadline = time.monotonic() + 60
+            published = 0.0
+            while time.monotonic() < deadline and len(received) < TOPICS:
+                if time.monotonic() - published > 0.5:  # again: a channel's first message comes before any viewer
+                    published = time.monotonic()
+                    for i in range(TOPICS):
+                        tm.publish_json(f"probe{i}", {"i": i})
+                try:
+                    frame = ws.recv(timeout=0.05)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, bytes):
+                    received.add(topics[struct.unpack_from("<I", frame, 1)[0]])
+                    continue
+                message = json.loads(frame)
+                if message["op"] == "advertise":
+                    subs = [{"id": 100 + c["id"], "channelId": c["id"]} for c in message["channels"]]
+                    topics.update({100 + c["id"]: c["topic"] for c in message["channels"]})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                elif message["op"] == "status":
+                    statuses.append(message)
+    finally:
+        for proc in (server, busy):
+            proc.kill()
+            proc.wait(10)
+    assert len(received) == TOPICS, (len(topics), sorted(received), statuses[:5])

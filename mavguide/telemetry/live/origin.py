@@ -7,7 +7,14 @@ checks no Origin and offers no hook to, so :class:`OriginGate` listens where vie
 connect, reads each connection's HTTP upgrade request, and
 
 - refuses (HTTP 403, then closes) a request whose ``Origin`` is not allowed;
-- passes the others, bytes unchanged both ways, to the SDK's server.
+- passes the others, bytes unchanged both ways, to the SDK's server;
+- holds what viewers send while the server declares a channel (:meth:`OriginGate.held`).
+
+The SDK's server (0.30) sends a new channel's advertisement to its viewers before it
+records the channel for their subscriptions: a subscription that reaches it in between
+is refused ("Unknown channel ID") and the viewer never gets that topic. A viewer
+subscribes when it reads the advertisement, so its subscription, held at the gate until
+the declaration has returned, always comes after the record.
 
 Allowed: no ``Origin`` at all (a client that is not a browser: Foxglove desktop, a
 script), a page served from this machine (``http(s)://localhost``, ``127.0.0.1`` or
@@ -25,6 +32,8 @@ import asyncio
 import socket
 import ssl
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from urllib.parse import urlsplit
 
 __all__ = ["LOCAL_HOSTS", "OriginGate", "normalize_origin", "origin_allowed"]
@@ -88,7 +97,8 @@ class OriginGate:
     on 127.0.0.1 over TLS (``backend_ca``: the CA that signed its certificate, PEM).
 
     ``start()`` binds (OSError if it cannot) and serves from a thread; ``stop()`` ends
-    every connection. ``accepted`` and ``refused`` count the requests.
+    every connection. ``accepted`` and ``refused`` count the requests. Inside ``held()``
+    nothing a viewer sends is passed on.
     """
 
     def __init__(self, host: str, port: int, backend_port: int, backend_ca: bytes, allowed: frozenset[str]):
@@ -103,6 +113,7 @@ class OriginGate:
         self._ready = threading.Event()
         self._stopped: asyncio.Event | None = None
         self._tasks: set[asyncio.Task] = set()
+        self._hold = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="origin-gate", daemon=True)
 
     def start(self) -> OriginGate:
@@ -116,6 +127,12 @@ class OriginGate:
             self._thread.join()
         self._sock.close()
         self._loop.close()
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        """While inside, viewers' bytes wait at the gate (the gate's thread waits: keep it short)."""
+        with self._hold:
+            yield
 
     def _run(self) -> None:
         self._loop.run_until_complete(self._serve())
@@ -159,16 +176,19 @@ class OriginGate:
             "127.0.0.1", self._backend_port, ssl=self._tls, server_hostname="127.0.0.1")
         try:
             back_writer.write(head)
-            await asyncio.gather(_pipe(reader, back_writer), _pipe(back_reader, writer))
+            await asyncio.gather(_pipe(reader, back_writer, self._hold), _pipe(back_reader, writer))
         finally:
             back_writer.close()
 
 
-async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-    """Copy until either end closes, then close ``writer`` (so the other pipe ends too)."""
+async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                hold: threading.Lock | None = None) -> None:
+    """Copy until either end closes, then close ``writer`` (so the other pipe ends too); each write waits
+    for ``hold`` if given."""
     try:
         while data := await reader.read(CHUNK):
-            writer.write(data)
+            with hold or nullcontext():
+                writer.write(data)
             await writer.drain()
     except (OSError, ssl.SSLError):
         pass

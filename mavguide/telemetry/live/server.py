@@ -11,13 +11,16 @@ counted), and it is not announced as a logger (publishers do not wait for it).
 
 Viewers connect through :class:`~mavguide.telemetry.live.origin.OriginGate`, which refuses
 a browser page of another site (its ``Origin`` header); the SDK's server behind it
-listens on loopback over TLS that only the gate trusts.
+listens on loopback over TLS that only the gate trusts. The gate holds what viewers send
+while a channel is declared: the SDK advertises a channel before it can take
+subscriptions to it (see :mod:`~mavguide.telemetry.live.origin`).
 """
 from __future__ import annotations
 
 import threading
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 
 import foxglove
@@ -70,11 +73,14 @@ class LiveStats:
 
 
 class _Sink:
-    """The view's channels as Foxglove SDK channels of one context."""
+    """The view's channels as Foxglove SDK channels of one context; each is declared inside ``held()``
+    (the viewers' subscriptions wait until the server can take them)."""
 
-    def __init__(self, context: foxglove.Context, stats: LiveStats):
+    def __init__(self, context: foxglove.Context, stats: LiveStats,
+                 held: Callable[[], AbstractContextManager[None]]):
         self._context = context
         self._stats = stats
+        self._held = held
         self._channels: dict[str, foxglove.Channel] = {}
 
     def emit(self, channel: Channel, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None:
@@ -82,8 +88,9 @@ class _Sink:
         if fox is None:
             schema = foxglove.Schema(name=channel.schema_name, encoding=channel.schema_encoding,
                                      data=channel.schema_data)
-            fox = self._channels[channel.topic] = foxglove.Channel(
-                channel.topic, schema=schema, message_encoding=channel.message_encoding, context=self._context)
+            with self._held():
+                fox = self._channels[channel.topic] = foxglove.Channel(
+                    channel.topic, schema=schema, message_encoding=channel.message_encoding, context=self._context)
         fox.log(data, log_time=log_ns)
         self._stats.messages += 1
 
@@ -130,7 +137,7 @@ def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
         session = open_session(config)
         try:
             sub = session.declare_subscriber(options.key, zenoh.handlers.RingChannel(options.capacity))
-            view = TelemetryView(_Sink(context, stats).emit)
+            view = TelemetryView(_Sink(context, stats, gate.held).emit)
             mav = MavlinkDecoder()
             if on_ready is not None:
                 on_ready(f"ws://{options.host}:{gate.port}")
