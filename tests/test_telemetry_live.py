@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
+import ssl
 import struct
 import subprocess
 import sys
@@ -19,7 +21,9 @@ from websockets.sync.client import connect
 
 from mavguide.defaults import DEMO_R0, DEMO_V0
 from mavguide.launcher import free_port as harness_free_port
+from mavguide.telemetry.live.origin import OriginGate
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
+from mavguide.telemetry.network.tls import loopback_certificate
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -196,13 +200,13 @@ def _on_cpu(cpu: int, nice: int = 0):
     return pin
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(180)
 def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
     """Regression: the SDK's server advertises a new channel before it records the channel for its viewers'
     subscriptions; a subscription arriving in between was refused ("Unknown channel ID") and that topic never
     reached the viewer (a loaded CI: no mavlink_frames during a flight). Here the server's main thread, which
-    declares the channels, gets the CPU last (SCHED_IDLE, one CPU shared with the server's other threads and a
-    busy loop), so the viewer's subscription comes in that moment for most channels unless the gate holds it."""
+    declares the channels, gets the CPU last (SCHED_IDLE, on one CPU with the server's other threads and a busy
+    loop), so the viewer's subscription often comes in that moment unless the gate holds it."""
     zport, wsport = free_port(), free_port()
     cfg = tmp_path / "server.json5"
     cfg.write_text(json.dumps(isolated_config_dict(zport, listen=True, connect=False)))
@@ -212,18 +216,18 @@ def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
                    stdout=subprocess.DEVNULL, preexec_fn=_on_cpu(cpu))
     topics: dict[int, str] = {}  # subscription id -> topic
     received: set[str] = set()
-    statuses: list[dict] = []
+    refused: set[str] = set()  # the server answered our subscription: no such channel
     try:
         wait_for_text(tmp_path / "server.err", "serving", server)
         os.sched_setscheduler(server.pid, os.SCHED_IDLE, os.sched_param(0))  # the main thread only
         with TelemetryPublisher("rocket1", isolated_config(zport, listen=False, connect=True)) as tm, \
                 connect(f"ws://127.0.0.1:{wsport}", subprotocols=SUBPROTOCOLS, open_timeout=10) as ws:
             assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
-            deadline = time.monotonic() + 60
+            deadline = time.monotonic() + 90
             published = 0.0
-            while time.monotonic() < deadline and len(received) < TOPICS:
+            while time.monotonic() < deadline and len(received | refused) < TOPICS:
                 if time.monotonic() - published > 0.5:  # again: a channel's first message comes before any viewer
-                    published = time.monotonic()
+                    published = time.monotonic()  # (and the server is kept busy: its main thread does not sleep)
                     for i in range(TOPICS):
                         tm.publish_json(f"probe{i}", {"i": i})
                 try:
@@ -238,10 +242,44 @@ def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
                     subs = [{"id": 100 + c["id"], "channelId": c["id"]} for c in message["channels"]]
                     topics.update({100 + c["id"]: c["topic"] for c in message["channels"]})
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                elif message["op"] == "status":
-                    statuses.append(message)
+                elif message["op"] == "status" and (unknown := re.fullmatch(r"Unknown channel ID: (\d+)",
+                                                                             message["message"])):
+                    refused.add(topics[100 + int(unknown[1])])
     finally:
-        for proc in (server, busy):
+        for proc in (busy, server):  # the server's main thread gets the CPU to exit once the loop is gone
             proc.kill()
-            proc.wait(10)
-    assert len(received) == TOPICS, (len(topics), sorted(received), statuses[:5])
+            proc.wait(30)
+    assert not refused and len(received) == TOPICS, (sorted(refused), len(topics), len(received))
+
+
+@pytest.mark.timeout(60)
+def test_the_gate_holds_what_a_viewer_sends_while_a_channel_is_declared(tmp_path):
+    """The fix's mechanism, deterministic: inside OriginGate.held() a viewer's bytes wait at the gate, and pass,
+    unchanged, when it ends."""
+    ca, cert, key = loopback_certificate()
+    (tmp_path / "cert.pem").write_bytes(cert)
+    (tmp_path / "key.pem").write_bytes(key)
+    tls = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    tls.load_cert_chain(tmp_path / "cert.pem", tmp_path / "key.pem")
+    with socket.create_server(("127.0.0.1", 0)) as backend:
+        gate = OriginGate("127.0.0.1", 0, backend.getsockname()[1], ca, frozenset()).start()
+        try:
+            with socket.create_connection(("127.0.0.1", gate.port), timeout=10) as viewer:
+                head = b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n\r\n"
+                viewer.sendall(head)
+                backend.settimeout(10)
+                with tls.wrap_socket(backend.accept()[0], server_side=True) as server:
+                    server.settimeout(10)
+                    got = b""
+                    while len(got) < len(head):
+                        got += server.recv(4096)
+                    assert got == head
+                    with gate.held():
+                        viewer.sendall(b'{"op":"subscribe"}')
+                        server.settimeout(0.5)
+                        with pytest.raises(TimeoutError):
+                            server.recv(4096)
+                    server.settimeout(10)
+                    assert server.recv(4096) == b'{"op":"subscribe"}'
+        finally:
+            gate.stop()
