@@ -246,8 +246,9 @@ def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
                                                                              message["message"])):
                     refused.add(topics[100 + int(unknown[1])])
     finally:
-        for proc in (busy, server):  # the server's main thread gets the CPU to exit once the loop is gone
-            proc.kill()
+        busy.kill()  # first: the server's main thread gets the CPU to exit once the loop is gone
+        server.kill()
+        for proc in (busy, server):
             proc.wait(30)
     assert not refused and len(received) == TOPICS, (sorted(refused), len(topics), len(received))
 
