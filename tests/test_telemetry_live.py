@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 import signal
 import socket
+import ssl
 import struct
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -17,7 +21,9 @@ from websockets.sync.client import connect
 
 from mavguide.defaults import DEMO_R0, DEMO_V0
 from mavguide.launcher import free_port as harness_free_port
+from mavguide.telemetry.live.origin import OriginGate
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
+from mavguide.telemetry.network.tls import loopback_certificate
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +73,7 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
             subscribed: dict[int, str] = {}
             states: list[dict] = []
             kinds: set[str] = set()
+            statuses: list[dict] = []
             deadline = time.monotonic() + 120
             quiet = None  # since when nothing came after the node's exit (a busy client reads behind the flight)
             while time.monotonic() < deadline and (quiet is None or time.monotonic() - quiet < DRAIN):
@@ -85,6 +92,8 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
                         subs = [{"id": 100 + c["id"], "channelId": c["id"]} for c in new]
                         subscribed.update({s["id"]: channels[s["channelId"]]["topic"] for s in subs})
                         ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    elif message["op"] == "status":
+                        statuses.append(message)
                     continue
                 assert frame[0] == MESSAGE_DATA
                 sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
@@ -110,8 +119,9 @@ def test_a_foxglove_client_receives_the_state_during_a_flight(tmp_path):
     assert len(states) > 200, len(states)
     altitudes = [s["pos_enu"][2] for s in states]
     assert altitudes[0] > 1000 and altitudes[-1] < 1.0
-    assert {"mavguide/rocket1/setpoint", "mavguide/rocket1/view/transform", "mavguide/rocket1/mavlink_frames"} <= kinds, \
-        (sorted(by_topic), sorted(kinds), (tmp_path / "server.err").read_text()[-3000:])
+    expected = {"mavguide/rocket1/setpoint", "mavguide/rocket1/view/transform", "mavguide/rocket1/mavlink_frames"}
+    assert expected <= kinds, \
+        (sorted(by_topic), sorted(kinds), statuses, (tmp_path / "server.err").read_text()[-3000:])
 
 
 def test_bad_flags_give_one_line_and_exit_2(tmp_path):
@@ -177,3 +187,100 @@ def test_a_browser_page_of_another_site_cannot_read_the_telemetry(tmp_path):
     assert server.returncode == 0, (tmp_path / "server.err").read_text()
     stats = json.loads(out.strip().splitlines()[-1])
     assert stats["origins_refused"] == 4 and stats["viewers"] == 5
+
+
+
+TOPICS = 30  # new topics, each advertised to a viewer that subscribes as soon as it reads the advertisement
+
+
+def _on_cpu(cpu: int, nice: int = 0):
+    def pin() -> None:
+        os.sched_setaffinity(0, {cpu})
+        os.nice(nice)
+    return pin
+
+
+@pytest.mark.timeout(180)
+def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
+    """Regression: the SDK's server advertises a new channel before it records the channel for its viewers'
+    subscriptions; a subscription arriving in between was refused ("Unknown channel ID") and that topic never
+    reached the viewer (a loaded CI: no mavlink_frames during a flight). Here the server's main thread, which
+    declares the channels, gets the CPU last (SCHED_IDLE, on one CPU with the server's other threads and a busy
+    loop), so the viewer's subscription often comes in that moment unless the gate holds it."""
+    zport, wsport = free_port(), free_port()
+    cfg = tmp_path / "server.json5"
+    cfg.write_text(json.dumps(isolated_config_dict(zport, listen=True, connect=False)))
+    cpu = max(os.sched_getaffinity(0))
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=_on_cpu(cpu, nice=5))
+    server = start(["foxglove", "--port", str(wsport), "--zenoh-config", str(cfg)], tmp_path / "server.err",
+                   stdout=subprocess.DEVNULL, preexec_fn=_on_cpu(cpu))
+    topics: dict[int, str] = {}  # subscription id -> topic
+    received: set[str] = set()
+    refused: set[str] = set()  # the server answered our subscription: no such channel
+    try:
+        wait_for_text(tmp_path / "server.err", "serving", server)
+        os.sched_setscheduler(server.pid, os.SCHED_IDLE, os.sched_param(0))  # the main thread only
+        with TelemetryPublisher("rocket1", isolated_config(zport, listen=False, connect=True)) as tm, \
+                connect(f"ws://127.0.0.1:{wsport}", subprotocols=SUBPROTOCOLS, open_timeout=10) as ws:
+            assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
+            deadline = time.monotonic() + 90
+            published = 0.0
+            while time.monotonic() < deadline and len(received | refused) < TOPICS:
+                if time.monotonic() - published > 0.5:  # again: a channel's first message comes before any viewer
+                    published = time.monotonic()  # (and the server is kept busy: its main thread does not sleep)
+                    for i in range(TOPICS):
+                        tm.publish_json(f"probe{i}", {"i": i})
+                try:
+                    frame = ws.recv(timeout=0.05)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, bytes):
+                    received.add(topics[struct.unpack_from("<I", frame, 1)[0]])
+                    continue
+                message = json.loads(frame)
+                if message["op"] == "advertise":
+                    subs = [{"id": 100 + c["id"], "channelId": c["id"]} for c in message["channels"]]
+                    topics.update({100 + c["id"]: c["topic"] for c in message["channels"]})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                elif message["op"] == "status" and (unknown := re.fullmatch(r"Unknown channel ID: (\d+)",
+                                                                             message["message"])):
+                    refused.add(topics[100 + int(unknown[1])])
+    finally:
+        busy.kill()  # first: the server's main thread gets the CPU to exit once the loop is gone
+        server.kill()
+        for proc in (busy, server):
+            proc.wait(30)
+    assert not refused and len(received) == TOPICS, (sorted(refused), len(topics), len(received))
+
+
+@pytest.mark.timeout(60)
+def test_the_gate_holds_what_a_viewer_sends_while_a_channel_is_declared(tmp_path):
+    """The fix's mechanism, deterministic: inside OriginGate.held() a viewer's bytes wait at the gate, and pass,
+    unchanged, when it ends."""
+    ca, cert, key = loopback_certificate()
+    (tmp_path / "cert.pem").write_bytes(cert)
+    (tmp_path / "key.pem").write_bytes(key)
+    tls = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    tls.load_cert_chain(tmp_path / "cert.pem", tmp_path / "key.pem")
+    with socket.create_server(("127.0.0.1", 0)) as backend:
+        gate = OriginGate("127.0.0.1", 0, backend.getsockname()[1], ca, frozenset()).start()
+        try:
+            with socket.create_connection(("127.0.0.1", gate.port), timeout=10) as viewer:
+                head = b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n\r\n"
+                viewer.sendall(head)
+                backend.settimeout(10)
+                with tls.wrap_socket(backend.accept()[0], server_side=True) as server:
+                    server.settimeout(10)
+                    got = b""
+                    while len(got) < len(head):
+                        got += server.recv(4096)
+                    assert got == head
+                    with gate.held():
+                        viewer.sendall(b'{"op":"subscribe"}')
+                        server.settimeout(0.5)
+                        with pytest.raises(TimeoutError):
+                            server.recv(4096)
+                    server.settimeout(10)
+                    assert server.recv(4096) == b'{"op":"subscribe"}'
+        finally:
+            gate.stop()
