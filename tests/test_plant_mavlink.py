@@ -322,7 +322,11 @@ def plant_ports(client):
 
 def test_speedup_runs_sim_time_faster(launch):
     plant, off, gcs = launch("--speedup", "5")
-    off.collect(0.05)
+    # 250 frames/s: a 212 kB socket buffer overflows while the test waits on the other link (CI
+    # saw an 820 ms gap in the backlog), so the buffer is large and the backlog is dropped first
+    off.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    while off.conn.recv_match(blocking=False) is not None:
+        pass
     t0 = time.monotonic()
     ms = stamps(off.collect(0.6), "LOCAL_POSITION_NED")
     wall = time.monotonic() - t0
