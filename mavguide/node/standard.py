@@ -138,7 +138,7 @@ def _at_rest(node: GuidanceNode, v_enu: np.ndarray) -> bool:
     if not (node.velocity_descent and node.descent_hold_ms is None) or not node.view.armed:
         return True
     half = 0.5 * node.cfg.landing_speed
-    down = next((e["scenario_t"] for e in node.events if e["event"] == "descent_down"), None)
+    down = _down_since(node)
     went_down = any(-s[2][2] >= half for s in node.flown if down is None or s[0] >= down)
     return bool(went_down and -v_enu[2] < half)
 
@@ -208,12 +208,17 @@ def contact_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | 
     return t, r, v
 
 
+def _down_since(node: GuidanceNode) -> float | None:
+    """Scenario time the descent left its hold over the pad and went down (None: not yet)."""
+    return next((e["scenario_t"] for e in node.events if e["event"] == "descent_down"), None)
+
+
 def _going_down(node: GuidanceNode, states: list, first: int) -> int:
     """The first state of the descent down: after its hold over the pad (the hold's stop is no
     contact); none (the end) when the vehicle stood on the ground still holding."""
     if node.descent_hold_ms is not None:
         return len(states)
-    down = next((e["scenario_t"] for e in node.events if e["event"] == "descent_down"), None)
+    down = _down_since(node)
     if down is None:
         return first
     return next((i for i in range(first, len(states)) if states[i][0] >= down), len(states))
