@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import stat
 import subprocess
@@ -454,7 +455,8 @@ def test_a_keyless_relay_of_the_gcs_link_is_not_pinned_and_the_vehicle_is_flown(
     assert relayed
     assert node.returncode == 0, node.stderr[-2000:]
     assert f"at 127.0.0.1:{ports['offboard']} " in node.stderr
-    assert "refused wrong link id HEARTBEAT of 1/1" in node.stderr
+    # the node names the first refused frame of each reason: any of the relayed frames
+    assert re.search(r"refused wrong link id [A-Z_]+ of 1/1 from 127\.0\.0\.1:\d+: signed for another", node.stderr)
     summary = json.loads(node.stdout.strip().splitlines()[-1])
     assert summary["landed"] and summary["link"]["refusals"].get("wrong link id", 0) > 0
 
