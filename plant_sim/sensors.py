@@ -8,9 +8,13 @@ Frame ``j`` of the scenario (``j = 0`` at its start) reports::
 
 The delayed state is the true state of the frame ``delay / dt`` steps back when
 that is a whole number (exactly that frame's numbers: a shift of the stream), else
-linearly interpolated between the two frames around it. Before the scenario starts
-the vehicle is frozen at (r0, v0), and so is its reading: every frame reports the
-draw of ``j = 0``. Each frame draws the same count of numbers from one generator
+linearly interpolated between the two frames around it. The frames before the
+scenario's start are those of a vehicle that came to (r0, v0) at v0, ``r0 - v0 (t_j
+- delay)`` for ``t_j < delay``: the first readings are late like every other, not
+of a vehicle that stood still at r0 with its speed v0 (a filter that takes the
+delay would see that as a jump of ``v0 delay``, 25 m at 500 m/s and 50 ms). Until
+the scenario starts the vehicle waits at (r0, v0), and so does its reading: every
+frame reports the draw of ``j = 0``. Each frame draws the same count of numbers from one generator
 seeded once, so frame ``j``'s errors depend only on the seed and ``j``, never on
 how long the client took to arm or how often a frame was re-sent.
 """
@@ -54,8 +58,9 @@ class Sensors:
         self.delay = delay_steps(profile.sensor_delay_ms, rate)
         self.rng = np.random.default_rng([seed, SENSOR_STREAM])
         depth = int(math.floor(self.delay)) + 2
-        start = np.concatenate([np.asarray(r0, dtype=float), np.asarray(v0, dtype=float)])
-        self.history: deque[np.ndarray] = deque([start] * depth, maxlen=depth)
+        r0, v0 = np.asarray(r0, dtype=float), np.asarray(v0, dtype=float)
+        past = [np.concatenate([r0 - v0 * (k * self.dt), v0]) for k in range(depth - 1, -1, -1)]
+        self.history: deque[np.ndarray] = deque(past, maxlen=depth)
         self.bias = np.zeros(6)
         self.frames = 0  # scenario frames measured (j of the last one)
         self.reading = self._read()

@@ -111,3 +111,14 @@ def test_the_node_flies_as_the_pure_law_on_the_plants_own_models():
     assert touchdown["t"] == pytest.approx(law["t"], abs=0.021)
     assert touchdown["eps_r"] == pytest.approx(law["eps_r"], rel=0.02, abs=1e-3)
     assert touchdown["eps_v"] == pytest.approx(law["eps_v"], rel=0.02, abs=1e-3)
+
+
+def test_told_the_harsh_profile_the_node_takes_the_late_altitude_from_the_first_frame():
+    """The harsh preset's readings are 50 ms late, 19 m of altitude at 380 m/s down. The plant's
+    first frames must be as late as the rest: readings of a vehicle that stood at its start while
+    moving made the filter refuse the altitude for the whole flight (its innovation a steady 19 m),
+    coast it on the velocity and end the plans 20 m above the pad."""
+    node, summary, touchdown = land(["--profile", "harsh"], "--profile", "harsh")
+    assert node.returncode == 0, node.stderr[-2000:]
+    assert summary["landed"] and summary["measurements_refused"]["altitude"] < 10, summary
+    assert touchdown["eps_r"] < 0.5 and touchdown["eps_v"] < 0.3

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from support.plant import PlantClient, PlantProcess, fly_lockstep
 
@@ -52,8 +53,10 @@ def test_sensor_delay_shifts_the_state_stream_by_exactly_its_steps():
     late = flown(run(["--sensor-delay-ms", "60"])[0])  # 3 steps at 50 Hz
     stamps = sorted(ideal)
     assert stamps == sorted(late) and len(stamps) > 100
-    start = ideal[stamps[0]].state
-    assert [late[ms].state for ms in stamps[:4]] == [start] * 4  # frozen before the start
+    start = np.array(ideal[stamps[0]].state)
+    for j, ms in enumerate(stamps[:4]):  # before the start: along v0, 60 ms late like the rest
+        back = np.concatenate([start[:3] + start[3:] * (j - 3) * 0.02, start[3:]])
+        assert np.allclose(late[ms].state, back, rtol=0, atol=2e-3)  # float32 at 9 km: 1 mm
     assert all(late[ms].state == ideal[ms - 60].state for ms in stamps[3:])
     assert late[stamps[-1]].state != ideal[stamps[-1]].state
 

@@ -159,7 +159,9 @@ def test_a_whole_step_sensor_delay_shifts_the_reported_stream_exactly():
     _, frames = fly(VehicleProfile(sensor_delay_ms=60.0), steady, 200)
     true = [f[0] for f in frames]
     seen = [f[1] for f in frames]
-    assert all(np.array_equal(seen[j], true[0]) for j in range(4))  # frozen before the start
+    r0, v0 = true[0][:3], true[0][3:]
+    for j in range(4):  # before the start: a vehicle that came to (r0, v0) at v0, 60 ms late like the rest
+        assert np.allclose(seen[j], np.concatenate([r0 + v0 * (j - 3) * DT, v0]), rtol=0, atol=1e-9)
     assert all(np.array_equal(seen[j], true[j - 3]) for j in range(3, len(frames)))
     assert not np.array_equal(seen[-1], true[-1])
 
@@ -170,6 +172,9 @@ def test_a_fractional_sensor_delay_interpolates_between_frames():
     seen = np.array([f[1] for f in frames])
     expected = 0.5 * (true[1:-2] + true[:-3])
     assert np.allclose(seen[3:], expected, rtol=0, atol=1e-9)
+    r0, v0 = true[0][:3], true[0][3:]
+    for j in range(3):  # 50 ms late from the first frame on, along v0 before the start
+        assert np.allclose(seen[j], np.concatenate([r0 + v0 * (j * DT - 0.05), v0]), rtol=0, atol=1e-9)
 
 
 # ----------------------------------------------------------------------------- bounds
