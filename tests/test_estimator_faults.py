@@ -180,3 +180,39 @@ def test_a_thrust_shortfall_opens_the_scale_state_and_its_gain_converges():
     assert est.scale_open and est.restarts >= 1
     assert max(abs(g - 0.7) for g in gains) < 0.03
     assert late_v < 0.2
+
+
+def test_a_shortfall_the_bounded_disturbance_cannot_take_opens_the_scale_state():
+    """The engine delivers 60 % of a thrust of 8 m/s^2 from t = 2 s: 3.2 m/s^2 missing, beyond the
+    disturbance's bound (2 m/s^2) but small enough that the filter's corrections keep every source
+    inside its gate (no restart). The disturbance held at its bound opens the scale state, and
+    the gain converges to the engine's."""
+    env, settings = _vacuum(), EstimatorSettings(sigma_r=0.1, sigma_v=0.05)
+
+    def thrust(t):
+        return 0.6 * THRUST if t >= 2.0 else THRUST
+
+    def rhs(t, y):
+        return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + thrust(t)])
+
+    times = np.arange(0.0, 10.0, 1.0 / RATE)
+    y0 = np.array([20.0, -10.0, 1000.0, 3.0, 1.0, -60.0])
+    truth = solve_ivp(rhs, (0.0, 10.0), y0, t_eval=times, rtol=1e-10, atol=1e-9, max_step=0.01).y.T
+    rng = np.random.default_rng(5)
+    est = StateEstimator(settings, env)
+    gains, disturbances = [], []
+    for t, row in zip(times, truth, strict=True):
+        z = row + rng.normal(0.0, np.repeat([0.1, 0.05], 3))
+        if not est.ready:
+            est.start(t, z[:3], z[3:])
+            continue
+        est.predict(t, lambda t0, t1: THRUST)
+        est.update(z[:3], z[3:])
+        if t < 2.0:
+            assert est.thrust_gain == 1.0  # shut on a healthy engine
+        if t >= 7.0:
+            gains.append(est.thrust_gain)
+            disturbances.append(float(np.linalg.norm(est.disturbance)))
+    assert est.scale_open
+    assert max(abs(g - 0.6) for g in gains) < 0.03
+    assert max(disturbances) < 0.5 * settings.max_disturbance  # the scale took the shortfall, not d

@@ -47,7 +47,10 @@ command takes effect.
   starts at 0 with the prior ``fault_sigma_scale`` and walks at ``fault_scale_walk``.
   Under thrust, ``s a`` then takes the shortfall, which ``d`` (bounded at
   ``max_disturbance``, its prior 0.5 m/s^2 against ``fault_sigma_scale |a|``) cannot:
-  a 30 % thrust loss at 15 m/s^2 is 4.5 m/s^2. :attr:`StateEstimator.thrust_gain`
+  a 30 % thrust loss at 15 m/s^2 is 4.5 m/s^2. A shortfall small enough for the filter's
+  corrections to keep every source inside its gate (40 % of 8 m/s^2) restarts nothing: it
+  holds ``d`` at its bound instead, and ``d`` held there for :data:`HELD_AT_BOUND` opens the
+  scale state the same way (its prior added to the covariance). :attr:`StateEstimator.thrust_gain`
   is ``1 + s``, and the guidance divides its commands by it.
   :attr:`StateEstimator.status` says per source what the last measurement was
   (``ok``, ``missing``, ``refused``), and :attr:`StateEstimator.refused_in_row` how
@@ -71,6 +74,7 @@ SOURCES: dict[str, tuple[int, ...]] = {"position": (0, 1), "altitude": (2,), "ve
 #: The sensor behind each source: two sensors refused together disagree with the model, not each other.
 SENSORS = {"position": "gps", "altitude": "baro", "velocity": "gps"}
 OK, MISSING, REFUSED = "ok", "missing", "refused"
+HELD_AT_BOUND = 1.0  # s of the disturbance held at its bound: the model is short of thrust, not of wind
 UNKNOWN_VARIANCE = 1.0e8  # of a part the first measurement lacks (m^2, (m/s)^2): any later one is taken
 
 
@@ -170,6 +174,8 @@ class StateEstimator:
         self._all_refused_in_row = 0
         self.scale_open = False  # opened by a restart (thrust shortfall); not the settings' own s
         self.restarts = 0  # restarts from the measurement (the model was wrong)
+        self._at_bound_since: float | None = None  # filter time the disturbance reached its bound
+        self._last_thrust: np.ndarray | None = None  # the thrust of the last prediction's last piece
 
     @property
     def ready(self) -> bool:
@@ -198,6 +204,7 @@ class StateEstimator:
         self.t = t
         self.refused_in_row = dict.fromkeys(SOURCES, 0)
         self._all_refused_in_row = 0
+        self._at_bound_since = None
 
     def forget(self) -> None:
         """Drop the estimate: the next measurement starts the filter again."""
@@ -244,6 +251,7 @@ class StateEstimator:
         for i in range(n):
             start = t0 + i * h
             a = np.asarray(thrust(start, start + h), dtype=float)
+            self._last_thrust = a if with_covariance else self._last_thrust
             if with_covariance:
                 P = self._covariance_step(x, P, start, h, a, q, q_scale)
             x = self._mean_step(x, start, h, a)
@@ -324,12 +332,29 @@ class StateEstimator:
                                               and s.scale_walk == 0.0)
         return self.scale_open
 
+    def _scale_from_disturbance(self) -> None:
+        """Open the scale state from the disturbance held at its bound: its part along the thrust
+        last delivered becomes ``s`` (the predicted acceleration unchanged), the prior is added."""
+        assert self.x is not None
+        a = self._last_thrust
+        if not self._open_scale() or a is None or float(a @ a) == 0.0:
+            return
+        scale = float(self.x[6:9] @ a) / float(a @ a)
+        self.x[9] += scale
+        self.x[6:9] -= scale * a
+        self.P[9, 9] += self.settings.fault_sigma_scale**2
+
     def _bound(self) -> None:
         assert self.x is not None
         s = self.settings
         size = float(np.linalg.norm(self.x[6:9]))
-        if size > s.max_disturbance:
+        at_bound = size > s.max_disturbance > 0.0
+        if at_bound:
             self.x[6:9] *= s.max_disturbance / size  # beyond this the model is wrong, not the wind
+        self._at_bound_since = (self._at_bound_since if self._at_bound_since is not None else self.t) \
+            if at_bound else None
+        if at_bound and self.t - self._at_bound_since >= HELD_AT_BOUND and not self.scale_open:
+            self._scale_from_disturbance()
         self.x[9] = min(max(self.x[9], -MAX_SCALE_ERROR), MAX_SCALE_ERROR)
 
 
