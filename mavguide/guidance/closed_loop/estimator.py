@@ -348,12 +348,12 @@ class StateEstimator:
         assert self.x is not None
         s = self.settings
         size = float(np.linalg.norm(self.x[6:9]))
-        if not size > s.max_disturbance > 0.0:
+        if not size > s.max_disturbance:
             self._at_bound_since = None
         else:
             self.x[6:9] *= s.max_disturbance / size  # beyond this the model is wrong, not the wind
             self._at_bound_since = self.t if self._at_bound_since is None else self._at_bound_since
-            if self.t - self._at_bound_since >= HELD_AT_BOUND and not self.scale_open:
+            if self.t - self._at_bound_since >= HELD_AT_BOUND and s.max_disturbance > 0.0 and not self.scale_open:
                 self._scale_from_disturbance()
         self.x[9] = min(max(self.x[9], -MAX_SCALE_ERROR), MAX_SCALE_ERROR)
 
