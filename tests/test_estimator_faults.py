@@ -146,40 +146,47 @@ def test_the_engine_off_is_followed_not_refused_as_two_faulty_sensors():
     assert est.status == {"position": "ok", "altitude": "ok", "velocity": "ok"}
 
 
-def test_a_thrust_shortfall_opens_the_scale_state_and_its_gain_converges():
-    """The engine delivers 70 % of a braking thrust from t = 2 s (the filter told the full command):
-    4.8 m/s^2 missing, beyond the disturbance's bound (2 m/s^2). The altitude and the velocity leave
-    the model together, the restart opens the scale state, and the gain converges to the engine's
-    within 2 s."""
+def _fly_short_of_thrust(commanded: np.ndarray, delivered: float, seconds: float, seed: int, after: float):
+    """The engine delivers ``delivered`` times the command from t = 2 s, the filter told the full
+    command; returns the filter, and its gains, disturbance sizes and velocity errors from ``after`` on.
+    The scale stays shut (gain 1) on the healthy engine before."""
     env, settings = _vacuum(), EstimatorSettings(sigma_r=0.1, sigma_v=0.05)
 
     def thrust(t):
-        return 0.7 * BRAKING if t >= 2.0 else BRAKING
+        return delivered * commanded if t >= 2.0 else commanded
 
     def rhs(t, y):
         return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + thrust(t)])
 
-    times = np.arange(0.0, 8.0, 1.0 / RATE)
+    times = np.arange(0.0, seconds, 1.0 / RATE)
     y0 = np.array([20.0, -10.0, 1000.0, 3.0, 1.0, -60.0])
-    truth = solve_ivp(rhs, (0.0, 8.0), y0, t_eval=times, rtol=1e-10, atol=1e-9, max_step=0.01).y.T
-    rng = np.random.default_rng(4)
+    truth = solve_ivp(rhs, (0.0, seconds), y0, t_eval=times, rtol=1e-10, atol=1e-9, max_step=0.01).y.T
+    rng = np.random.default_rng(seed)
     est = StateEstimator(settings, env)
-    gains, late_v = [], 0.0
+    late = []
     for t, row in zip(times, truth, strict=True):
         z = row + rng.normal(0.0, np.repeat([0.1, 0.05], 3))
         if not est.ready:
             est.start(t, z[:3], z[3:])
             continue
-        est.predict(t, lambda t0, t1: BRAKING)
+        est.predict(t, lambda t0, t1: commanded)
         est.update(z[:3], z[3:])
         if t < 2.0:
-            assert est.thrust_gain == 1.0  # shut on a healthy engine
-        if t >= 4.0:
-            gains.append(est.thrust_gain)
-            late_v = max(late_v, _error(est.x[3:6], row[3:]))
+            assert est.thrust_gain == 1.0
+        if t >= after:
+            late.append((est.thrust_gain, float(np.linalg.norm(est.disturbance)), _error(est.x[3:6], row[3:])))
+    gains, disturbances, velocity_errors = (np.array(column) for column in zip(*late, strict=True))
+    return est, gains, disturbances, velocity_errors
+
+
+def test_a_thrust_shortfall_opens_the_scale_state_and_its_gain_converges():
+    """The engine delivers 70 % of a braking thrust from t = 2 s: 4.8 m/s^2 missing, beyond the
+    disturbance's bound (2 m/s^2). The altitude and the velocity leave the model together, the
+    restart opens the scale state, and the gain converges to the engine's within 2 s."""
+    est, gains, _, velocity_errors = _fly_short_of_thrust(BRAKING, 0.7, 8.0, seed=4, after=4.0)
     assert est.scale_open and est.restarts >= 1
-    assert max(abs(g - 0.7) for g in gains) < 0.03
-    assert late_v < 0.2
+    assert np.max(np.abs(gains - 0.7)) < 0.03
+    assert np.max(velocity_errors) < 0.2
 
 
 def test_a_shortfall_the_bounded_disturbance_cannot_take_opens_the_scale_state():
@@ -187,32 +194,7 @@ def test_a_shortfall_the_bounded_disturbance_cannot_take_opens_the_scale_state()
     disturbance's bound (2 m/s^2) but small enough that the filter's corrections keep every source
     inside its gate (no restart). The disturbance held at its bound opens the scale state, and
     the gain converges to the engine's."""
-    env, settings = _vacuum(), EstimatorSettings(sigma_r=0.1, sigma_v=0.05)
-
-    def thrust(t):
-        return 0.6 * THRUST if t >= 2.0 else THRUST
-
-    def rhs(t, y):
-        return np.concatenate([y[3:], env.accel(np.array([t]), y[None, :3], y[None, 3:])[0] + thrust(t)])
-
-    times = np.arange(0.0, 10.0, 1.0 / RATE)
-    y0 = np.array([20.0, -10.0, 1000.0, 3.0, 1.0, -60.0])
-    truth = solve_ivp(rhs, (0.0, 10.0), y0, t_eval=times, rtol=1e-10, atol=1e-9, max_step=0.01).y.T
-    rng = np.random.default_rng(5)
-    est = StateEstimator(settings, env)
-    gains, disturbances = [], []
-    for t, row in zip(times, truth, strict=True):
-        z = row + rng.normal(0.0, np.repeat([0.1, 0.05], 3))
-        if not est.ready:
-            est.start(t, z[:3], z[3:])
-            continue
-        est.predict(t, lambda t0, t1: THRUST)
-        est.update(z[:3], z[3:])
-        if t < 2.0:
-            assert est.thrust_gain == 1.0  # shut on a healthy engine
-        if t >= 7.0:
-            gains.append(est.thrust_gain)
-            disturbances.append(float(np.linalg.norm(est.disturbance)))
-    assert est.scale_open
-    assert max(abs(g - 0.6) for g in gains) < 0.03
-    assert max(disturbances) < 0.5 * settings.max_disturbance  # the scale took the shortfall, not d
+    est, gains, disturbances, _ = _fly_short_of_thrust(THRUST, 0.6, 10.0, seed=5, after=7.0)
+    assert est.scale_open and est.restarts == 0
+    assert np.max(np.abs(gains - 0.6)) < 0.03
+    assert np.max(disturbances) < 0.5 * est.settings.max_disturbance  # the scale took the shortfall, not d
