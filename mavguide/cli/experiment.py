@@ -84,8 +84,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--quick", action="store_true",
                    help=f"a small run: {QUICK.runs} cases per scenario and a short convergence sweep; most "
                         "of its cost is the one-piece reference's gusty cases, which run to its node limit "
-                        "at 4-6 s of CPU each (--solvers without 'reference' is much quicker); its wall "
-                        "time on a shared machine is in docs/experiment.md")
+                        "at 4-6 s of CPU each (--solvers without 'reference' is much quicker); 94 s of "
+                        "wall time on two cores at load 1-2 on a warm kernel cache (docs/experiment.md)")
     add_scheduler_arguments(p, bounded_int(1, MAX_WORKERS), MAX_WORKERS)
     p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
                    help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
