@@ -36,6 +36,8 @@ CASES = {
     "thrust30": ("30 % thrust loss at 3 km", [{"unit": "motor", "type": "wrong", "parameter": 0.7,
                                                "at_altitude": 3000}]),
     "engine_off": ("engine off 2 s at 1 km", [{"unit": "motor", "type": "off", "duration": 2, "at_altitude": 1000}]),
+    "engine_dead": ("engine off for good at 1 km (not survivable)", [{"unit": "motor", "type": "off",
+                                                                     "at_altitude": 1000}]),
     "gps_off": ("GPS off 5 s at 1 km", [{"unit": "gps", "type": "off", "duration": 5, "at_altitude": 1000}]),
     "baro_stuck": ("baro stuck from 2 km", [{"unit": "baro", "type": "stuck", "at_altitude": 2000}]),
     "link_lost": ("offboard link lost 1.5 s at 1 km", [{"unit": "mavlink_signal", "type": "off", "duration": 1.5,
