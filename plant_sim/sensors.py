@@ -9,7 +9,7 @@ Frame ``j`` of the scenario (``j = 0`` at its start) reports::
 The delayed state is the true state of the frame ``delay / dt`` steps back when
 that is a whole number (exactly that frame's numbers: a shift of the stream), else
 linearly interpolated between the two frames around it. The frames before the
-scenario's start are those of a vehicle that came to (r0, v0) at v0, ``r0 - v0 (t_j
+scenario's start are those of a vehicle that came to (r0, v0) at v0, ``r0 + v0 (t_j
 - delay)`` for ``t_j < delay``: the first readings are late like every other, not
 of a vehicle that stood still at r0 with its speed v0 (a filter that takes the
 delay would see that as a jump of ``v0 delay``, 25 m at 500 m/s and 50 ms). Until
