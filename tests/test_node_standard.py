@@ -233,7 +233,7 @@ def test_the_descent_holds_its_height_until_over_the_pad():
 
     from mavguide.launcher import free_udp_port
     from mavguide.node import descent
-    from mavguide.node.px4_rules import HOLD_MAX
+    from mavguide.node.px4_rules import HOLD_MAX, TYPE_MASK_POSITION
 
     node = _node_with([])
     try:
@@ -245,12 +245,41 @@ def test_the_descent_holds_its_height_until_over_the_pad():
             return node._last_setpoint.vz
 
         assert descend(1020, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0  # 0.6 m off
-        assert descend(1040, [0.05, 0.0, 2.0], [0.4, 0.0, 0.0]) == 0.0  # over it, still moving
-        assert descend(1060, [0.05, 0.0, 2.0], [0.05, 0.0, 0.0]) == pytest.approx(0.5)
-        assert descend(1080, [0.6, 0.0, 1.0], [0.0, 0.0, -0.5]) == pytest.approx(0.5)  # down from here on
+        held = node._last_setpoint  # held on the plans' end height, not on a vertical speed of 0
+        assert held.type_mask == TYPE_MASK_POSITION and held.z == pytest.approx(-node.guidance.rf[2])
+        assert descend(1040, [0.05, 0.0, 2.0], [0.05, 0.0, 0.0]) == 0.0  # over it, held less than a second
+        assert descend(2000, [0.05, 0.0, 2.0], [0.4, 0.0, 0.0]) == 0.0  # over it, still moving
+        assert descend(2020, [0.05, 0.0, 2.0], [0.05, 0.0, 0.0]) == pytest.approx(0.5)
+        assert descend(2040, [0.6, 0.0, 1.0], [0.0, 0.0, -0.5]) == pytest.approx(0.5)  # down from here on
         node.descent_hold_ms = 1000  # never over it: down after HOLD_MAX all the same
         assert descend(1000 + int(HOLD_MAX * 1000) - 20, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0
         assert descend(1000 + int(HOLD_MAX * 1000), [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == pytest.approx(0.5)
+    finally:
+        node.close()
+
+
+def test_the_hold_judges_the_pad_on_the_last_second_not_on_one_wandering_estimate():
+    """PX4's estimate wanders a few decimetres about the true position while the vehicle hovers
+    over the pad: no single state is within 0.15 m and 0.1 m/s, their mean over a second is."""
+    import numpy as np
+
+    from mavguide.launcher import free_udp_port
+    from mavguide.node import descent
+
+    node = _node_with([])
+    try:
+        node.link.pinned = (1, 1, ("127.0.0.1", free_udp_port()))
+        node.multicopter, node.velocity_descent, node.descent_hold_ms, node._t_zero_ms = True, True, 0, 0
+        for k in range(60):
+            sign = 1.0 if k % 2 else -1.0
+            ms = 20 * k
+            state = State(ms, np.array([0.3 * sign, -0.2 * sign, 2.0]), np.array([-0.3 * sign, 0.3 * sign, 0.0]))
+            node.view.time_boot_ms = ms
+            node.flown.append((ms / 1e3, state.r_enu, state.v_enu, False))
+            descent.descend(node, state)
+            if node.descent_hold_ms is None:
+                break
+        assert node.descent_hold_ms is None and 1.0 <= k * 0.02 <= 1.2  # down after a second of them
     finally:
         node.close()
 
@@ -360,6 +389,32 @@ def test_the_descents_hold_over_the_pad_is_no_contact():
         node.descent_hold_ms = 1000  # still holding when it stood on the ground: judged on all of it
         _, _, v = standard.touchdown_state(node)
         assert -v[2] == pytest.approx(3.0)
+    finally:
+        node.close()
+
+
+def test_a_vehicle_that_sank_to_the_ground_while_it_held_is_judged_on_that_sink_not_the_plans_arrival():
+    """PX4 at speed factor 5: the plan arrives at the terminal height at 3 m/s; the hold over the pad
+    sinks for 20 s (PX4's vertical speed estimate is biased) until the vehicle stands on the
+    ground, and the descent then never goes down. The vehicle was in the air for seconds after the
+    arrival, so the arrival was no impact: the witness is the sink (once a state 8 m up at 3 m/s,
+    a false "crashed")."""
+    from mavguide.node import standard
+
+    flown = [(0.02 * k, 11.0 - 0.06 * k, -3.0, True) for k in range(150)]  # 3 s down at 3 m/s to 2 m
+    t, z = 3.0, 2.0
+    for _ in range(1000):  # 20 s held, sinking at 0.08 m/s to 0.4 m
+        flown.append((t, z, -0.08, False))
+        t, z = t + 0.02, max(z - 0.0016, 0.4)
+    hold_end = t
+    for _ in range(100):  # the descent: already on the ground
+        flown.append((t, 0.4, 0.0, False))
+        t += 0.02
+    node = _node_with(flown)
+    try:
+        node.events.append({"event": "descent_down", "scenario_t": hold_end})
+        _, r, v = standard.touchdown_state(node)
+        assert -v[2] == pytest.approx(0.08) and r[2] <= 2.0
     finally:
         node.close()
 

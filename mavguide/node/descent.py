@@ -1,6 +1,9 @@
-"""A standard multicopter's last metres, as PX4 flies them: from the plans' end height down at the
-landing speed on a velocity setpoint, its horizontal position held over the pad by the vehicle,
-the height held until it is over the pad (:func:`~mavguide.node.px4_rules.over_pad`)."""
+"""A standard multicopter's last metres, as PX4 flies them: held at the plans' end height over the
+pad on a position setpoint until it is over the pad (:func:`~mavguide.node.px4_rules.over_pad`,
+judged on the mean of the last :data:`OVER_PAD_WINDOW` of states: PX4's estimate wanders), then down at the
+landing speed on a velocity setpoint, its horizontal position held over the pad by the vehicle.
+The hold is on the height, not on a vertical speed of 0: PX4's vertical speed estimate is biased
+by a decimetre per second near the ground, and a vehicle held at 0 on it sank to the ground in 20 s."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -8,13 +11,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mavguide.model.frames import enu_to_ned
-from mavguide.node.px4_rules import TYPE_MASK_DESCENT, over_pad
+from mavguide.node.px4_rules import TYPE_MASK_DESCENT, TYPE_MASK_POSITION, over_pad
 from mavguide.node.view import State
 
 if TYPE_CHECKING:
     from mavguide.node.node import GuidanceNode
 
 __all__ = ["at_terminal_height", "descend"]
+
+OVER_PAD_WINDOW = 1.0  # s of vehicle time
 
 
 def at_terminal_height(node: GuidanceNode, t: float, state: State) -> bool:
@@ -31,16 +36,29 @@ def at_terminal_height(node: GuidanceNode, t: float, state: State) -> bool:
 
 
 def descend(node: GuidanceNode, state: State) -> None:
-    """The descent's setpoint for ``state``: down at the landing speed over the pad, or (still off
-    it) the height held."""
+    """The descent's setpoint for ``state``: held at the plans' end height over the pad, or (over
+    it) down at the landing speed."""
     r, v = state.r_enu, state.v_enu
     t = node.scenario_time(latch=False)
     if t is not None:
         node.last_flight_state = (t, r.copy(), v.copy())
     held = None if node.descent_hold_ms is None else (state.time_boot_ms - node.descent_hold_ms) / 1e3
-    if held is not None and over_pad(r - node.pad, v, held):
+    if held is not None and held >= OVER_PAD_WINDOW and over_pad(*_recent(node, state, t), held):
         node.descent_hold_ms = None  # over the pad: down from here on
         node.event("descent_down", held_s=held)  # the touchdown's witness is looked for from here
         node.log(f"held {held:.1f} s, {np.hypot(*(r - node.pad)[:2]):.2f} m off the pad: down at the landing speed")
-    down = np.array([0.0, 0.0, 0.0 if node.descent_hold_ms is not None else node.cfg.landing_speed])
+    if node.descent_hold_ms is not None:
+        hold = np.array([node.pad[0], node.pad[1], node.guidance.rf[2]])
+        node.send_target(TYPE_MASK_POSITION, state.time_boot_ms, position=enu_to_ned(hold))
+        return
+    down = np.array([0.0, 0.0, node.cfg.landing_speed])
     node.send_target(TYPE_MASK_DESCENT, state.time_boot_ms, position=enu_to_ned(node.pad), velocity=down)
+
+
+def _recent(node: GuidanceNode, state: State, t: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """The mean offset from the pad and velocity over the descent's last :data:`OVER_PAD_WINDOW`
+    (``state`` alone without a scenario time)."""
+    states = [] if t is None else [s for s in node.flown if not s[3] and s[0] >= t - OVER_PAD_WINDOW]
+    if not states:
+        return state.r_enu - node.pad, state.v_enu
+    return (np.mean([s[1] for s in states], axis=0) - node.pad, np.mean([s[2] for s in states], axis=0))

@@ -150,9 +150,11 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
     :data:`STEADY_TIME` or by :data:`DROP` (not a transient of PX4 braking the plan's arrival); with
     no such stop, the last state going down that fast. The witness is the fastest-descending state
     of the :data:`WINDOW` before the contact. A descent that never went down met the ground before
-    it (a plan flown into the ground, or still holding over the pad): the witness is then the
-    fastest descent from :data:`IMPACT_WINDOW` before the descent began to the end. (PX4's height
-    estimate is no guide here: it drifts by up to a metre in these flights, and wanders on the ground.)"""
+    it or while it held over the pad: the witness is then the fastest descent from the descent's
+    start to the end, and from :data:`IMPACT_WINDOW` before it (the plan's arrival may have been
+    the impact) unless the vehicle was measured in the air for :data:`IMPACT_WINDOW` after it.
+    (PX4's height estimate is no guide to the contact itself: it drifts by up to a metre in these
+    flights, and wanders on the ground.)"""
     states = _until_ground(node)
     if not states:
         return node.last_flight_state
@@ -162,11 +164,20 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
     contact = _contact(states, begin, speed)
     if contact is not None:
         since = states[contact][0] - WINDOW
-    else:  # never went down: from the seconds before the descent began
-        contact, since = len(states) - 1, states[first][0] - IMPACT_WINDOW
+    else:  # never went down: from the descent's start, or the seconds before it
+        contact, since = len(states) - 1, states[first][0]
+        if not _airborne_after(node, states, first):
+            since -= IMPACT_WINDOW
     window = [s for s in states[:contact + 1] if s[0] >= since]
     t, r, v, _ = max(window, key=lambda s: -s[2][2])
     return t, r, v
+
+
+def _airborne_after(node: GuidanceNode, states: list, first: int) -> bool:
+    """Whether the vehicle was measured in the air for :data:`IMPACT_WINDOW` after the descent's
+    start ``first``: then the plan's arrival before it was no impact."""
+    aloft = [s[0] for s in states[first:] if s[1][2] - node.pad[2] > ON_GROUND_HEIGHT]
+    return bool(aloft) and aloft[-1] - states[first][0] >= IMPACT_WINDOW
 
 
 def _contact(states: list, begin: int, speed: float) -> int | None:
