@@ -267,7 +267,8 @@ class GroundTruth:
                                      (msg.alt - alt0) / 1000.0, msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))
 
     def touchdowns(self) -> list[dict]:
-        """Each landing: distance from the pad (m), vertical and horizontal speed (m/s) at contact."""
+        """Each landing: distance from the pad and its north and east parts (m), vertical and
+        horizontal speed (m/s) at contact, and when (monotonic s)."""
         import math
 
         out, airborne, last_above = [], False, None
@@ -280,7 +281,7 @@ class GroundTruth:
             elif airborne and last_above is not None:
                 _, n, e, _, vn, ve, vd = last_above
                 out.append({"t": last_above[0], "distance": math.hypot(n, e), "vertical_speed": vd,
-                            "horizontal_speed": math.hypot(vn, ve)})
+                            "horizontal_speed": math.hypot(vn, ve), "north": n, "east": e})
                 airborne = False
         return out
 

@@ -187,7 +187,10 @@ def _finish_standard(node: GuidanceNode, touched_down: bool) -> dict:
         verdict = dataclasses.replace(verdict, source=f"node: LOCAL_POSITION_NED {when} "
                                                       "(the vehicle reported ON_GROUND)")
     ts = node.timesync
-    return {**_summary(node, verdict), "vehicle_disarmed": disarmed, "timesync_rtt_s": ts.rtt,
+    # where the vehicle's own estimate had it at the contact (against a simulator's truth: the estimate's error)
+    offset = None if witness is None else (witness[1] - node.pad).tolist()
+    return {**_summary(node, verdict), "touchdown_offset_enu": offset, "vehicle_disarmed": disarmed,
+            "timesync_rtt_s": ts.rtt,
             "timesync_clock_rate": ts.rate, "state_clock_rate": ts.state_rate, "timesync_replies": ts.replies,
             "timesync_rejected": ts.rejected,
             "landed_flickers": node.view.landed_flickers, "false_landings": node.false_landings,
