@@ -4,8 +4,12 @@ Loading them (numba's import and its cache: about a second on a warm cache) befo
 first datagram would keep a new plant silent that long. :class:`KernelLoad` flies one
 step of the initial state, a result thrown away, in a thread: the first HEARTBEAT goes out
 at once and the links are served meanwhile (the load is mostly Python, which gives up the
-GIL at every switch interval). The first step flown waits for the load, so the step is
-never compiled twice and no flown step stalls on it after the handshake.
+GIL at every switch interval). While it loads, arming is temporarily rejected, as PX4
+rejects it until its estimator is ready: on a busy machine the load takes seconds (9.6 s
+once in CI), and a first flown step that waited for it stopped the plant's loop that long,
+so that the node heard nothing and gave the vehicle up. The first step flown still waits
+for a load that is not done (a vehicle driven without the app), so the step is never
+compiled twice.
 
 A first step that does not integrate is a :class:`StartError` (a profile and initial
 state beyond the truth model), which the plant reports as a usage error.
@@ -47,6 +51,11 @@ class KernelLoad:
     @property
     def done(self) -> bool:
         return self._thread is not None and not self._thread.is_alive()
+
+    @property
+    def loading(self) -> bool:
+        """Started and not done: the vehicle is not ready to fly (arming is temporarily rejected)."""
+        return self._thread is not None and self._thread.is_alive()
 
     def wait(self) -> None:
         """Until the kernels are loaded (started here if need be); :class:`StartError` if the step failed."""

@@ -85,6 +85,7 @@ class NodeConfig:
     connect_timeout: float = 30.0  # s wall
     ack_timeout: float = 1.0  # s wall, first attempt; later attempts wait longer
     command_attempts: int = 6
+    ready_timeout: float = 30.0  # s wall a vehicle may keep rejecting a command as not ready (temporarily)
     silence_timeout: float = 5.0  # s wall without any message from the vehicle
     blind_timeout: float = 0.25  # s wall without a message before the node stops sending setpoints
     source_system: int = NODE_SYSID

@@ -29,6 +29,7 @@ from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, MULTICOPTERS, 
 __all__ = ["find_vehicle", "enter_offboard", "reenter_offboard", "backoff", "Stalled"]
 
 MAX_ACK_WAIT = 4.0  # s wall: the longest wait for one attempt
+READY_POLL = 0.25  # s wall between the tries of a command the vehicle rejected as not ready
 STALL_TIMEOUT = 2.0  # s wall: a pinned system's clock must move while it is answered
 MAX_STAMPED = 64  # senders remembered as stamping scenario time
 
@@ -149,13 +150,18 @@ def _stream(node: GuidanceNode, seconds: float) -> None:
 
 
 def _until_confirmed(node: GuidanceNode, command: int, params: list, what: str, reached, accepted) -> None:
-    """COMMAND_LONG with retries until an ACCEPTED ack or a fresh heartbeat shows ``reached``."""
+    """COMMAND_LONG with retries until an ACCEPTED ack or a fresh heartbeat shows ``reached``. A
+    temporary rejection (a vehicle not ready yet: PX4's estimator settling, plant_sim's dynamics
+    loading) is retried every :data:`READY_POLL` s, for up to ``cfg.ready_timeout`` s in all,
+    without counting an attempt."""
     cfg = node.cfg
     params = [*params, *[0.0] * (7 - len(params))]
-    for attempt in range(cfg.command_attempts):
+    attempt, sends, ready_by, told = 0, 0, time.monotonic() + cfg.ready_timeout, False
+    while attempt < cfg.command_attempts:
         sent_seq = node.view.status_seq
-        node.send(node.link.mav.command_long_encode(*node.target, command, attempt, *params))
-        deadline = time.monotonic() + backoff(cfg.ack_timeout, attempt)
+        node.send(node.link.mav.command_long_encode(*node.target, command, min(sends, 255), *params))
+        sends += 1
+        deadline, rejected = time.monotonic() + backoff(cfg.ack_timeout, attempt), False
         while time.monotonic() < deadline:
             for rx in node.step(0.05):
                 msg = rx.msg
@@ -167,11 +173,18 @@ def _until_confirmed(node: GuidanceNode, command: int, params: list, what: str, 
                     if msg.result == MAV_RESULT_IN_PROGRESS:
                         deadline = time.monotonic() + backoff(cfg.ack_timeout, attempt)  # the final ACK follows
                     elif msg.result == MAV_RESULT_TEMPORARILY_REJECTED:
-                        node.log(f"{what}: temporarily rejected, retrying")
-                        deadline = 0.0
+                        rejected, deadline = True, min(deadline, time.monotonic() + READY_POLL)
                     else:
                         raise NodeError(f"the vehicle refused {what} (MAV_RESULT {msg.result})", EXIT_REFUSED)
             if node.view.status_seq > sent_seq and reached(node.view):
                 node.log(f"{what}: confirmed by the vehicle's heartbeat (its ACK was lost)")
                 return
+        if rejected:
+            if time.monotonic() > ready_by:
+                raise NodeError(f"the vehicle rejected {what} as not ready for {cfg.ready_timeout:g} s", EXIT_REFUSED)
+            if not told:
+                node.log(f"{what}: temporarily rejected (the vehicle is not ready), retrying")
+                told = True
+        else:
+            attempt += 1
     raise NodeError(f"no COMMAND_ACK for {what} after {cfg.command_attempts} attempts", EXIT_SILENT)

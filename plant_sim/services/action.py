@@ -3,7 +3,8 @@
 
 The plant has two modes, PX4-encoded: OFFBOARD, entered only while a setpoint
 stream runs (> 2 Hz), and Hold (AUTO.LOITER), where it starts and where the
-setpoint-loss failsafe puts it. Disarming in flight needs the force value.
+setpoint-loss failsafe puts it. Disarming in flight needs the force value; arming is
+temporarily rejected while the dynamics load (:mod:`plant_sim.kernels`).
 """
 from __future__ import annotations
 
@@ -89,6 +90,9 @@ class ActionService(Service):
             if v.over:
                 v.say(WARNING, "Arming denied: scenario is over", "arm", wall)
                 return DENIED, []
+            if v.kernels.loading:
+                v.say(WARNING, "Arming denied: the dynamics are still loading", "arm", wall)
+                return TEMP_REJECTED, []
             if not v.state.armed:
                 v.state.armed = True
                 v.say(mavlink.MAV_SEVERITY_INFO, "Armed")

@@ -43,6 +43,16 @@ class PlantProcess:
         self.proc = start(self.args, stdout=self.stdout_path, stderr=self.stderr_path, cwd=REPO_ROOT)
         return self
 
+    def wait_loaded(self, timeout: float = 180.0) -> PlantProcess:
+        """Until the plant's dynamics are loaded (its arming is rejected before): for clients that arm
+        at once and do not retry (MAVProxy's scripted ``arm``, MAVSDK's ``action.arm()``)."""
+        deadline = time.monotonic() + timeout
+        while "kernels loaded" not in self.stderr():
+            if self.proc is None or self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"plant-sim did not load its dynamics: {self.stderr()[-1000:]}")
+            time.sleep(0.05)
+        return self
+
     def stop(self, timeout: float = 5.0) -> int | None:
         if self.proc is None:
             return None
@@ -92,11 +102,17 @@ class PlantClient:
                 out.append(msg)
         return out
 
-    def command(self, command: int, *params: float, target=(1, 1), timeout: float = 2.0):
-        """COMMAND_LONG; returns its COMMAND_ACK (or None)."""
+    def command(self, command: int, *params: float, target=(1, 1), timeout: float = 2.0, ready_wait: float = 120.0):
+        """COMMAND_LONG; returns its COMMAND_ACK (or None). A temporary rejection (the plant's dynamics
+        still loading) is retried every 0.1 s for up to ``ready_wait`` s, as a ground station's user would."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.mav.command_long_send(target[0], target[1], command, 0, *p)
-        return self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
+        ready_by = time.monotonic() + ready_wait
+        while True:
+            self.mav.command_long_send(target[0], target[1], command, 0, *p)
+            ack = self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
+            if ack is None or ack.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > ready_by:
+                return ack
+            time.sleep(0.1)
 
     def setpoint(self, time_boot_ms: int, a_ned, target=(1, 1), frame: int = FRAME_LOCAL_NED,
                  type_mask: int = TYPE_MASK_ACCEL) -> None:
