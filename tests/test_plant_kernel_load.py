@@ -36,7 +36,7 @@ sys.exit(main(sys.argv[1:]))
 
 
 def _slow_plant(*args: str) -> PlantProcess:
-    plant = PlantProcess(list(args))
+    plant = PlantProcess(list(args), loaded=False)
     plant.args[1:3] = ["-c", SLOW_LOAD]
     return plant
 
@@ -69,8 +69,8 @@ def test_while_its_dynamics_load_the_plant_rejects_arming_as_not_ready_and_repor
             prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
             status = client.recv("SYS_STATUS", timeout=5)
             assert status is not None and not status.onboard_control_sensors_health & prearm
-            ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, ready_wait=60.0)
+            plant.wait_loaded()
+            ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
-            assert "kernels loaded" in plant.stderr()
         finally:
             client.close()

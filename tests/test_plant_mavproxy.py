@@ -98,7 +98,6 @@ def test_mavproxy_px4_modes_arming_and_log_tools(tmp_path):
     not a float") for any PX4 vehicle, before anything is sent."""
     out_path, tlog = tmp_path / "mavproxy.out", tmp_path / "flight.tlog"
     with PlantProcess() as plant:
-        plant.wait_loaded()  # the scripted `arm throttle` below is sent once
         cmd = [sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{plant.gcs_port}", f"--logfile={tlog}"]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         with open(out_path, "w") as out:

@@ -34,6 +34,8 @@ def launch():
         off, gcs = PlantClient(plant.offboard_port), PlantClient(plant.gcs_port)
         running.append((plant, off, gcs))
         plant.start()
+        off.drain()  # what it sent while it loaded its dynamics
+        gcs.drain()
         assert off.recv("HEARTBEAT", 10.0) is not None, plant.stderr()
         assert gcs.recv("HEARTBEAT", 5.0) is not None  # (a udpin client can answer only once it has heard)
         return plant, off, gcs

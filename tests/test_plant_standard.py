@@ -54,6 +54,9 @@ def launch():
         other = PlantClient(plant.gcs_port) if gcs else None
         running.append((plant, off, other))
         plant.start()
+        for client in (off, other):
+            if client is not None:
+                client.drain()  # what it sent while it loaded its dynamics
         assert off.recv("HEARTBEAT", 30.0) is not None, plant.stderr()
         return (plant, off, other) if gcs else (plant, off)
 

@@ -73,7 +73,7 @@ def test_node_ends_at_once_when_the_vehicle_is_gone_after_touchdown():
 def test_the_plant_talks_before_its_kernels_load():
     """The plant's first HEARTBEAT and frame go out, and it answers, before numba is imported: its
     kernels load in the background (``-X importtime`` writes each import to the same stderr as its log)."""
-    plant = PlantProcess(["--lockstep"])
+    plant = PlantProcess(["--lockstep"], loaded=False)
     plant.args[1:1] = ["-X", "importtime"]
     with plant:
         gcs = PlantClient(plant.gcs_port)

@@ -69,7 +69,7 @@ class TelemetryService(Service):
             return [mk.gps_raw_int(v.grid.ns(v.k) // 1000, *v.reported_state(), v.cfg.home, prof.sigma_r, prof.sigma_v)]
         if mid == st.SYS_STATUS:
             malformed, unknown = v.link_stats()
-            armable = not v.over and not v.kernels.loading  # PREARM_CHECK healthy: what MAVSDK's is_armable reads
+            armable = not v.over and v.kernels.done  # PREARM_CHECK healthy: what MAVSDK's is_armable reads
             return [mk.sys_status(v.identity, armable, malformed, v.state.rejected, unknown)]
         if mid == st.SYSTEM_TIME:
             return [mk.system_time(time.time_ns() // 1000, ms)]

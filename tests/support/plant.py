@@ -29,7 +29,8 @@ class PlantProcess:
     Use as a context manager: the process is always terminated (then killed) on exit.
     """
 
-    def __init__(self, args: Sequence[str] = (), offboard_port: int | None = None, gcs_port: int | None = None):
+    def __init__(self, args: Sequence[str] = (), offboard_port: int | None = None, gcs_port: int | None = None,
+                 loaded: bool = True):
         self.offboard_port = offboard_port or free_udp_port()
         self.gcs_port = gcs_port or free_udp_port()
         self._dir = tempfile.TemporaryDirectory(prefix="plant_")
@@ -37,19 +38,21 @@ class PlantProcess:
         self.stderr_path = Path(self._dir.name) / "stderr"
         self.args = mavguide_command("plant-sim", *args, "-v", "--offboard", f"127.0.0.1:{self.offboard_port}",
                                      "--gcs", f"127.0.0.1:{self.gcs_port}")
+        self.loaded = loaded
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> PlantProcess:
+        """Start the plant and, with ``loaded``, wait until its dynamics are loaded (it rejects arming
+        before, as PX4 does until its estimator has settled): the clients of most tests arm at once."""
         self.proc = start(self.args, stdout=self.stdout_path, stderr=self.stderr_path, cwd=REPO_ROOT)
-        return self
+        return self.wait_loaded() if self.loaded else self
 
     def wait_loaded(self, timeout: float = 180.0) -> PlantProcess:
-        """Until the plant's dynamics are loaded (its arming is rejected before): for clients that arm
-        at once and do not retry (MAVProxy's scripted ``arm``, MAVSDK's ``action.arm()``)."""
+        """Until the plant's dynamics are loaded (its log says so)."""
         deadline = time.monotonic() + timeout
-        while "kernels loaded" not in self.stderr():
-            if self.proc is None or self.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"plant-sim did not load its dynamics: {self.stderr()[-1000:]}")
+        while "kernels loaded" not in self.stderr() and self.proc is not None and self.proc.poll() is None:
+            if time.monotonic() > deadline:  # a plant that exited is for its test to judge
+                raise RuntimeError(f"plant-sim did not load its dynamics in {timeout:g} s: {self.stderr()[-1000:]}")
             time.sleep(0.05)
         return self
 
@@ -93,6 +96,11 @@ class PlantClient:
             if msg is not None and (cond is None or cond(msg)):
                 return msg
 
+    def drain(self) -> None:
+        """Drop what the plant sent so far (a test that starts reading once the plant is loaded)."""
+        while self.conn.recv_match(blocking=False) is not None:
+            pass
+
     def collect(self, duration: float, types=None) -> list:
         """Every message (of ``types``) received during ``duration`` seconds."""
         out, deadline = [], time.monotonic() + duration
@@ -102,17 +110,11 @@ class PlantClient:
                 out.append(msg)
         return out
 
-    def command(self, command: int, *params: float, target=(1, 1), timeout: float = 2.0, ready_wait: float = 120.0):
-        """COMMAND_LONG; returns its COMMAND_ACK (or None). A temporary rejection (the plant's dynamics
-        still loading) is retried every 0.1 s for up to ``ready_wait`` s, as a ground station's user would."""
+    def command(self, command: int, *params: float, target=(1, 1), timeout: float = 2.0):
+        """COMMAND_LONG; returns its COMMAND_ACK (or None)."""
         p = list(params) + [0.0] * (7 - len(params))
-        ready_by = time.monotonic() + ready_wait
-        while True:
-            self.mav.command_long_send(target[0], target[1], command, 0, *p)
-            ack = self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
-            if ack is None or ack.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > ready_by:
-                return ack
-            time.sleep(0.1)
+        self.mav.command_long_send(target[0], target[1], command, 0, *p)
+        return self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
 
     def setpoint(self, time_boot_ms: int, a_ned, target=(1, 1), frame: int = FRAME_LOCAL_NED,
                  type_mask: int = TYPE_MASK_ACCEL) -> None:
