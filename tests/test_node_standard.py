@@ -360,11 +360,25 @@ def test_the_sih_quad_profile_bounds_are_px4s_own_parameters():
     assert profile.thrust_min > 0.0 and profile.thrust_max > 0.0 and profile.tilt_max_deg > 0.0
 
 
+def _witness_after_hold(flown, hold_end: float, still_holding: bool = False):
+    """The touchdown witness (r, v) of ``flown``, its hold over the pad ended at ``hold_end`` (or not)."""
+    from mavguide.node import standard
+
+    node = _node_with(flown)
+    try:
+        node.events.append({"event": "descent_down", "scenario_t": hold_end})
+        if still_holding:
+            node.descent_hold_ms = 1000
+        _, r, v = standard.touchdown_state(node)
+        return r, v
+    finally:
+        node.close()
+
+
 def test_the_descents_hold_over_the_pad_is_no_contact():
     """The plan arrives at the terminal height fast and off the pad; the descent's hold brakes it
     to a stop in the air (down faster than half the landing speed for a second), holds, then goes
     down at the landing speed: the witness is that descent, not the plan's arrival before the hold."""
-    from mavguide.node import standard
 
     flown = [(0.02 * k, 3.0 - 0.06 * k, -3.0, True) for k in range(50)]
     t = 1.0
@@ -381,16 +395,9 @@ def test_the_descents_hold_over_the_pad_is_no_contact():
     for _ in range(50):
         flown.append((t, 0.4, 0.0, False))
         t += 0.02
-    node = _node_with(flown)
-    try:
-        node.events.append({"event": "descent_down", "scenario_t": hold_end})
-        _, _, v = standard.touchdown_state(node)
-        assert -v[2] == pytest.approx(0.5)
-        node.descent_hold_ms = 1000  # still holding when it stood on the ground: judged on all of it
-        _, _, v = standard.touchdown_state(node)
-        assert -v[2] == pytest.approx(3.0)
-    finally:
-        node.close()
+    assert -_witness_after_hold(flown, hold_end)[1][2] == pytest.approx(0.5)
+    # still holding when it stood on the ground: judged on all of it
+    assert -_witness_after_hold(flown, hold_end, still_holding=True)[1][2] == pytest.approx(3.0)
 
 
 def test_a_vehicle_that_sank_to_the_ground_while_it_held_is_judged_on_that_sink_not_the_plans_arrival():
@@ -399,7 +406,6 @@ def test_a_vehicle_that_sank_to_the_ground_while_it_held_is_judged_on_that_sink_
     ground, and the descent then never goes down. The vehicle was in the air for seconds after the
     arrival, so the arrival was no impact: the witness is the sink (once a state 8 m up at 3 m/s,
     a false "crashed")."""
-    from mavguide.node import standard
 
     flown = [(0.02 * k, 11.0 - 0.06 * k, -3.0, True) for k in range(150)]  # 3 s down at 3 m/s to 2 m
     t, z = 3.0, 2.0
@@ -410,13 +416,8 @@ def test_a_vehicle_that_sank_to_the_ground_while_it_held_is_judged_on_that_sink_
     for _ in range(100):  # the descent: already on the ground
         flown.append((t, 0.4, 0.0, False))
         t += 0.02
-    node = _node_with(flown)
-    try:
-        node.events.append({"event": "descent_down", "scenario_t": hold_end})
-        _, r, v = standard.touchdown_state(node)
-        assert -v[2] == pytest.approx(0.08) and r[2] <= 2.0
-    finally:
-        node.close()
+    r, v = _witness_after_hold(flown, hold_end)
+    assert -v[2] == pytest.approx(0.08) and r[2] <= 2.0
 
 
 def test_a_descent_whose_speed_estimate_is_noisy_is_still_a_descent():
