@@ -7,8 +7,8 @@ on the pad; PX4's land detector and auto-disarm end each flight. The
 touchdown is judged on HIL_STATE_QUATERNION (port 19410 + instance): distance from the
 pad, vertical and horizontal speed at contact. ``--plant`` flies the same starts on
 plant_sim with the same quadrotor profile (lockstep), judged by its own touchdown report.
-``--px4-land`` flies the same starts with PX4's own modes (take-off, reposition to the start, back
-over the pad, AUTO.LAND), judged by the same truth: what PX4 itself makes of its estimate.
+``--px4-land`` flies the same starts with PX4's own modes (take-off, reposition to the start, RTL:
+back over the pad and down on it), judged by the same truth: what PX4 itself makes of its estimate.
 For each flight the estimate's own error is printed too: where PX4's estimate put the vehicle at
 the contact (the node's touchdown witness) against where SIH's truth has it.
 
@@ -157,7 +157,8 @@ class _Px4Link:
 
 
 def _fly_px4_landing(link: _Px4Link, start, speed: float) -> None:
-    """Take off, reposition to ``start`` (ENU from the pad), back over the pad, AUTO.LAND, auto-disarm."""
+    """Take off, reposition to ``start`` (ENU from the pad), RTL (PX4's own way back to home and down on
+    it, RTL_RETURN_ALT 60 m and RTL_DESCEND_ALT 30 m by default), auto-disarm."""
     link.wait(lambda: "GLOBAL_POSITION_INT" in link.last and link.peer is not None, 30.0, "a position")
     home = link.last["GLOBAL_POSITION_INT"]
     lat0, lon0, alt0 = home.lat * 1e-7, home.lon * 1e-7, home.alt * 1e-3
@@ -175,11 +176,10 @@ def _fly_px4_landing(link: _Px4Link, start, speed: float) -> None:
     link.command(400, 1.0)  # arm
     link.command(22, 0.0, 0.0, 0.0, float("nan"), lat0, lon0, alt0 + start[2])  # NAV_TAKEOFF
     link.wait(lambda: -getattr(link.last.get("LOCAL_POSITION_NED"), "z", 0.0) > start[2] - 1.0, wall, "the take-off")
-    for east, north in ((start[0], start[1]), (0.0, 0.0)):
-        link.reposition(*here(east, north), alt0 + start[2])
-        link.wait(lambda east=east, north=north: at(east, north, start[2]), wall, f"the hover at ({east}, {north})")
-    link.command(21)  # NAV_LAND, here
-    link.wait(lambda: not (link.last["HEARTBEAT"].base_mode & 128), wall, "the auto-disarm")
+    link.reposition(*here(start[0], start[1]), alt0 + start[2])
+    link.wait(lambda: at(start[0], start[1], start[2]), wall, "the hover at the start")
+    link.command(20)  # NAV_RETURN_TO_LAUNCH: back over home (the pad), down on it, disarmed
+    link.wait(lambda: not (link.last["HEARTBEAT"].base_mode & 128), 2 * wall, "the auto-disarm")
 
 
 def px4_own_runs(speed: float, points) -> list[dict]:
@@ -291,7 +291,7 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--plant", action="store_true", help="also fly the same starts on plant_sim")
     p.add_argument("--px4-land", action="store_true",
-                   help="also fly the same starts with PX4's own modes (take-off, reposition, AUTO.LAND)")
+                   help="also fly the same starts with PX4's own modes (take-off, reposition, RTL)")
     p.add_argument("--json", help="write every run's figures to this file")
     p.add_argument("--logs", type=Path, help="write each run's node and px4 log to this folder")
     args = p.parse_args()
