@@ -6,6 +6,7 @@ The hold is on the height, not on a vertical speed of 0: PX4's vertical speed es
 by a decimetre per second near the ground, and a vehicle held at 0 on it sank to the ground in 20 s."""
 from __future__ import annotations
 
+from itertools import takewhile
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -58,7 +59,8 @@ def descend(node: GuidanceNode, state: State) -> None:
 def _recent(node: GuidanceNode, state: State, t: float | None) -> tuple[np.ndarray, np.ndarray]:
     """The mean offset from the pad and velocity over the descent's last :data:`OVER_PAD_WINDOW`
     (``state`` alone without a scenario time)."""
-    states = [] if t is None else [s for s in node.flown if not s[3] and s[0] >= t - OVER_PAD_WINDOW]
+    recent = [] if t is None else takewhile(lambda s: s[0] >= t - OVER_PAD_WINDOW, reversed(node.flown))
+    states = [s for s in recent if not s[3]]  # newest first, no further back than the window
     if not states:
         return state.r_enu - node.pad, state.v_enu
     return (np.mean([s[1] for s in states], axis=0) - node.pad, np.mean([s[2] for s in states], axis=0))
