@@ -80,8 +80,18 @@ def wall_to_failsafe(client, limit: float) -> float:
 
 
 def still_offboard(client) -> None:
-    hb = client.recv("HEARTBEAT", 2.0)
-    assert hb.custom_mode == OFFBOARD_MODE and hb.system_status == mavlink2.MAV_STATE_ACTIVE
+    """The next HEARTBEAT says offboard and active; setpoints keep streaming while it is awaited
+    (the heartbeat is 1 Hz of wall time, the loss timeout 1 s: a silent wait would trip it)."""
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end:
+        client.setpoint(0, HOVER)
+        got = client.collect(0.04)
+        assert failsafes(got) == []
+        beats = [m for m in got if m.get_type() == "HEARTBEAT"]
+        if beats:
+            assert beats[0].custom_mode == OFFBOARD_MODE and beats[0].system_status == mavlink2.MAV_STATE_ACTIVE
+            return
+    raise AssertionError("no HEARTBEAT for 3 s")
 
 
 def test_speedup_wall_gaps_are_no_loss_and_a_stopped_sender_is(launch):
