@@ -15,10 +15,9 @@ import sys
 import time
 from typing import TextIO
 
+from mavguide.defaults import GCS_LINK_ID, OFFBOARD_LINK_ID
 from mavguide.mavlink.signing import (
-    GCS_LINK_ID,
     NOTHING_UNSIGNED,
-    OFFBOARD_LINK_ID,
     READ_ONLY,
     SigningPolicy,
     StreamTable,

@@ -8,8 +8,10 @@ from mavguide.defaults import (
     BIND_HOST,
     DEMO_R0,
     DEMO_V0,
+    DISARM_LAND,
     GCS_PORT,
     HOME,
+    LOCKSTEP_TRIGGERS,
     LOSS_TIMEOUT,
     OFFBOARD_PORT,
     PLANT_RATE,
@@ -20,7 +22,7 @@ from mavguide.defaults import (
     WIND_MODEL,
 )
 from mavguide.model.gusts import GustProfile
-from mavguide.model.physics import FALCON9, Vehicle
+from mavguide.model.vehicle import FALCON9, Vehicle
 from plant_sim.faults import Scheduled
 from plant_sim.profile import IDEAL, VehicleProfile
 
@@ -29,10 +31,7 @@ Address = tuple[str, int]
 SYSID = VEHICLE_SYSID
 COMPID = VEHICLE_COMPID
 #: What steps the lockstep: a setpoint echoing the waiting frame's time_boot_ms, or any accepted one.
-ECHO, SETPOINT = "echo", "setpoint"
-#: PX4's COM_DISARM_LAND default: the vehicle disarms this long (s) after it detects its landing.
-DISARM_LAND = 2.0
-LOCKSTEP_TRIGGERS = (ECHO, SETPOINT)
+ECHO, SETPOINT = LOCKSTEP_TRIGGERS
 
 
 @dataclass(frozen=True)

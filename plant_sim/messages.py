@@ -13,7 +13,7 @@ from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.protocol_version import ProtocolVersionMessage
 from mavguide.mavlink.vocabulary import HEARTBEAT_MAVLINK_VERSION
 from mavguide.model.frames import enu_to_ned
-from mavguide.model.physics import R_EARTH
+from mavguide.model.vehicle import R_EARTH
 from plant_sim.identity import Identity
 
 INT16_MAX = 32767

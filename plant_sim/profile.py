@@ -47,7 +47,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from mavguide.model.physics import FALCON9, G0, Vehicle
+from mavguide.model.vehicle import FALCON9, G0, Vehicle
 
 __all__ = ["VehicleProfile", "FieldSpec", "FIELDS", "IDEAL", "PRESETS", "NOMINAL_VEHICLES", "SIH_QUAD",
            "nominal_vehicle", "profile_from_dict", "ProfileError", "SIH_PX4_PARAMS", "SIH_PARAMS", "sih_quad_bounds"]

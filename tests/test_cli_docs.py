@@ -2,7 +2,7 @@
 import re
 from pathlib import Path
 
-from mavguide.node.config import EXIT_CODES
+from mavguide.node.exits import EXIT_CODES
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "cli.md"
 

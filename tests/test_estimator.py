@@ -12,8 +12,9 @@ from mavguide.guidance.closed_loop.engine import EngineModel, EngineSettings, la
 from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator, walk_noise
 from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings
 from mavguide.guidance.planning.algorithm1 import plan_landing
-from mavguide.model.physics import Environment, Vehicle
+from mavguide.model.physics import Environment
 from mavguide.model.thrust import bound_command
+from mavguide.model.vehicle import Vehicle
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])
 

@@ -6,7 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mavguide.guidance.closed_loop.estimator import EstimatorSettings, StateEstimator
-from mavguide.model.physics import Environment, Vehicle
+from mavguide.model.physics import Environment
+from mavguide.model.vehicle import Vehicle
 
 RATE = 50.0
 THRUST = np.array([0.3, -0.2, 8.0])  # m/s^2: a descent that brakes less than gravity

@@ -3,7 +3,8 @@ import numpy as np
 
 from mavguide.guidance.planning import _kernels as k
 from mavguide.model.gusts import GustProfile, generate_gusts
-from mavguide.model.physics import FALCON9, perturbation, physics_params
+from mavguide.model.physics import perturbation, physics_params
+from mavguide.model.vehicle import FALCON9
 
 
 def test_kernel_perturbation_equals_the_physics_model():

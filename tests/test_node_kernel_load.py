@@ -8,7 +8,8 @@ import pytest
 
 from mavguide.guidance.planning import _plan
 from mavguide.launcher import free_udp_port
-from mavguide.node.config import NodeConfig, NodeError
+from mavguide.node.config import NodeConfig
+from mavguide.node.exits import NodeError
 from mavguide.node.run import run_node
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.slow]

@@ -7,22 +7,14 @@ from scipy.integrate import solve_ivp
 
 from mavguide.model.gusts import GustProfile
 from mavguide.model.physics import (
-    FALCON9,
-    G0,
-    GM,
-    LAPSE,
-    R_EARTH,
-    R_GAS,
-    RHO0,
-    T0,
     Environment,
-    Vehicle,
     gravity,
     isa_density,
     perturbation,
     perturbation_jacobians,
     physics_params,
 )
+from mavguide.model.vehicle import FALCON9, G0, GM, LAPSE, R_EARTH, R_GAS, RHO0, T0, Vehicle
 
 # The package re-exports the vector function ``perturbation``, which shadows its submodule
 # of compiled kernels of the same name: take the module itself.
@@ -60,7 +52,7 @@ def test_drag_opposes_velocity_and_wind_pushes_along_the_gust():
     drag = perturbation([0, 0, 1000.0], v, [0, 0]) - f_still
     assert np.all(np.sign(drag) == -np.sign(v))
     k = FALCON9.drag_factor * isa_density(1000.0)
-    expected = -k * np.linalg.norm(v) * FALCON9.areas * v
+    expected = -k * np.linalg.norm(v) * np.array(FALCON9.areas) * v
     assert drag == pytest.approx(expected, rel=1e-12)
     push = perturbation([0, 0, 1000.0], [0, 0, 0], [10.0, -5.0], wind_model="push") - f_still
     assert push == pytest.approx([k * 110.16 * 100, -k * 110.16 * 25, 0.0], rel=1e-12)

@@ -17,13 +17,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mavguide.defaults import TARGET_POSITION
+from mavguide.defaults import GUST_SCENARIOS, TARGET_POSITION
 from mavguide.guidance.planning import _chebyshev as cheb
 from mavguide.guidance.planning import _pieces as pieces
 from mavguide.guidance.planning.algorithm1 import STATUS_FAILED, Plan, plan_landing, spectral_forcing
 from mavguide.guidance.planning.linear import Forcing
 from mavguide.launcher import child_env
-from mavguide.model.gusts import SCENARIOS, generate_gusts
+from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.node.view import MAX_POSITION, MAX_SPEED
 from mavguide.truth import _rk4
@@ -152,7 +152,7 @@ _TARGET_VELOCITY = st.one_of(_vector(MAX_SPEED), st.tuples(*[st.floats(allow_nan
 
 @settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(r0=_vector(MAX_POSITION, positive_z=True), v0=_vector(MAX_SPEED), vf=_TARGET_VELOCITY,
-       wind=st.sampled_from(SCENARIOS), seed=st.integers(0, 20), t0=st.sampled_from([0.0, 37.5, 9.9e5]))
+       wind=st.sampled_from(GUST_SCENARIOS), seed=st.integers(0, 20), t0=st.sampled_from([0.0, 37.5, 9.9e5]))
 def test_plans_from_the_whole_sanity_box_are_plans_or_clean_no_plans(r0, v0, vf, wind, seed, t0):
     """From any state the node believes (its sanity box, above the pad) to any target velocity:
     a plan or a clean failure, and a warm replan from a plan likewise (the node's replans)."""

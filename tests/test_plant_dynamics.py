@@ -12,7 +12,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mavguide.model.gusts import GustProfile, generate_gusts
-from mavguide.model.physics import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, perturbation, physics_params
+from mavguide.model.physics import perturbation, physics_params
+from mavguide.model.vehicle import FALCON9, G0, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0
 from mavguide.truth.dynamics import COAST, HOLD, METHODS, VECTOR, Dynamics, ThrustLaw, touchdown_errors
 
 # The package re-exports the vector function ``perturbation``, which shadows its submodule

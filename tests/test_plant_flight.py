@@ -21,7 +21,8 @@ from scipy.integrate import solve_ivp
 from support.plant import PlantClient, PlantProcess
 
 from mavguide.model.gusts import GustProfile
-from mavguide.model.physics import FALCON9, G0, perturbation
+from mavguide.model.physics import perturbation
+from mavguide.model.vehicle import FALCON9, G0
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -15,7 +15,8 @@ from scipy.integrate import quad, solve_ivp
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.vocabulary import FRAME_LOCAL_NED, TYPE_MASK_ACCEL
 from mavguide.model.frames import setpoint_ned_to_thrust_enu
-from mavguide.model.physics import FALCON9, perturbation
+from mavguide.model.physics import perturbation
+from mavguide.model.vehicle import FALCON9
 from plant_sim.actuator import Actuator, bound_command, lag_moments, misalignment_matrix
 from plant_sim.config import PlantConfig
 from plant_sim.profile import IDEAL, PRESETS, ProfileError, VehicleProfile, profile_from_dict

@@ -1,7 +1,8 @@
 """Start and end of the processes: what ``--help`` imports, and the node's end when the vehicle has gone.
 
 Benchmarks time them (``tools/bench_sitl.py``); these tests hold the structure that makes them fast:
-no command's ``--help`` imports numba or scipy (each costs more than half a second), and a node
+no command's ``--help`` imports the numerics, MAVLink's dialect, Zenoh or Foxglove (numba and scipy
+cost more than half a second each, numpy and pymavlink's dialect about 0.1 s together), and a node
 whose vehicle vanished after touchdown does not wait for its disarm.
 """
 import json
@@ -18,9 +19,7 @@ from mavguide.launcher import child_env
 from mavguide.mavlink.dialect import mavlink
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("numba", "scipy", "distributed", "matplotlib")
-#: What the flight's own commands must not load for ``--help`` either (their flight needs none of it then).
-FLIGHT_HEAVY = (*HEAVY, "zenoh")
+HEAVY = ("numba", "scipy", "distributed", "matplotlib", "numpy", "pymavlink", "zenoh", "foxglove")
 
 PROBE = """
 import sys
@@ -34,14 +33,25 @@ print("LOADED", " ".join(sorted(name for name in {heavy!r} if name in sys.module
 
 
 @pytest.mark.parametrize("command", sorted(SUBCOMMANDS))
-def test_help_imports_neither_numba_nor_scipy(command):
-    heavy = FLIGHT_HEAVY if command in ("node", "plant-sim", "demo", "link-proxy") else HEAVY
-    out = subprocess.run([sys.executable, "-c", PROBE.format(command=command, heavy=heavy)], capture_output=True,
+def test_help_imports_nothing_heavy(command):
+    out = subprocess.run([sys.executable, "-c", PROBE.format(command=command, heavy=HEAVY)], capture_output=True,
                          text=True, timeout=60, env=child_env(), cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "usage:" in out.stdout
     loaded = out.stdout.strip().splitlines()[-1].removeprefix("LOADED").split()
     assert loaded == [], f"mavguide {command} --help imports {loaded}"
+
+
+def test_the_light_names_of_the_command_lines_match_their_registries():
+    """The choices ``--help`` offers without loading a module are the ones that module takes."""
+    from mavguide import defaults
+    from mavguide.guidance.planning.algorithm1 import PlanOptions
+    from mavguide.model.perturbation import WIND_MODELS
+    from plant_sim.identity import IDENTITIES
+
+    assert sorted(IDENTITIES) == sorted(defaults.AUTOPILOTS)
+    assert tuple(WIND_MODELS) == defaults.WIND_MODEL_NAMES
+    assert PlanOptions().integration == defaults.PLAN_INTEGRATION
 
 
 def test_node_ends_at_once_when_the_vehicle_is_gone_after_touchdown():

@@ -11,7 +11,8 @@ from scipy.integrate import solve_ivp
 
 from mavguide.guidance.planning.algorithm1 import PlanOptions, plan_landing
 from mavguide.model.gusts import GustProfile, generate_gusts
-from mavguide.model.physics import FALCON9, Environment, perturbation, perturbation_jacobians
+from mavguide.model.physics import Environment, perturbation, perturbation_jacobians
+from mavguide.model.vehicle import FALCON9
 from mavguide.reference.bvp import solve_reference_split
 from mavguide.truth.dynamics import VECTOR, Dynamics, ThrustLaw
 from mavguide.truth.evaluate import evaluate_plan

@@ -33,12 +33,12 @@ import time
 
 import numpy as np
 
-from mavguide.defaults import WIND_MODEL
+from mavguide.defaults import GUST_SCENARIOS, WIND_MODEL
 from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings, fly
 from mavguide.guidance.planning import _chebyshev, _plan
 from mavguide.guidance.planning.algorithm1 import PlanOptions, kernel_options, plan_landing, warm_up
 from mavguide.guidance.planning.batch import plan_landings
-from mavguide.model.gusts import SCENARIOS, generate_gusts
+from mavguide.model.gusts import generate_gusts
 from mavguide.model.perturbation import WIND_MODELS
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split
@@ -179,7 +179,7 @@ def main(argv=None) -> int:
     parser.add_argument("--cases", type=int, default=20)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--scenarios", default=",".join(SCENARIOS))
+    parser.add_argument("--scenarios", default=",".join(GUST_SCENARIOS))
     parser.add_argument("--wind-model", choices=(*WIND_MODELS, "all"), default=WIND_MODEL,
                         help="how the gusts enter the drag; all: each in turn (default %(default)s)")
     parser.add_argument("--replan-cases", type=int, default=2, help="closed-loop flights per scenario (0: none)")

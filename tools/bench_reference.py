@@ -20,10 +20,9 @@ import argparse
 import statistics
 import time
 
-from mavguide.experiment.cases import draw_case
-from mavguide.experiment.settings import R_F, V_F
+from mavguide.defaults import GUST_SCENARIOS
+from mavguide.experiment.cases import R_F, V_F, draw_case
 from mavguide.guidance.planning.algorithm1 import warm_up
-from mavguide.model.gusts import SCENARIOS
 from mavguide.reference import split
 from mavguide.reference.bvp import solve_reference, solve_reference_split
 
@@ -56,7 +55,7 @@ def line(name: str, runs, base=None) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", type=int, default=10)
-    p.add_argument("--scenarios", default=",".join(SCENARIOS))
+    p.add_argument("--scenarios", default=",".join(GUST_SCENARIOS))
     p.add_argument("--initial-nodes", default="", help="comma-separated nodes per piece to compare")
     p.add_argument("--tol", default="", help="comma-separated tolerances to compare")
     p.add_argument("--no-one-piece", action="store_true", help="skip the one-piece reference")
@@ -65,7 +64,7 @@ def main() -> None:
     calm = draw_case(0, 0, 0, "none")
     solve_reference_split(calm.r0, calm.v0, R_F, V_F, calm.env)  # scipy's lazy imports, outside the timings
     for scenario in args.scenarios.split(","):
-        cases = [draw_case(0, SCENARIOS.index(scenario), k, scenario) for k in range(args.cases)]
+        cases = [draw_case(0, GUST_SCENARIOS.index(scenario), k, scenario) for k in range(args.cases)]
         print(f"{scenario}: {len(cases)} cases")
 
         def split_solve(c, **kw):

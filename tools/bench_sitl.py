@@ -33,7 +33,8 @@ from mavguide.defaults import WIND_MODEL  # noqa: E402
 from mavguide.guidance.planning.algorithm1 import plan_landing  # noqa: E402
 from mavguide.model.gusts import GustProfile  # noqa: E402
 from mavguide.model.perturbation import WIND_MODELS  # noqa: E402
-from mavguide.model.physics import FALCON9, Environment  # noqa: E402
+from mavguide.model.physics import Environment  # noqa: E402
+from mavguide.model.vehicle import FALCON9  # noqa: E402
 from plant_sim.profile import PRESETS, profile_from_dict  # noqa: E402
 
 RF, VF = np.zeros(3), np.array([0.0, 0.0, -0.1])

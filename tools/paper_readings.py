@@ -42,9 +42,10 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from mavguide.experiment.settings import R0_HIGH, R0_LOW, R_F, V0_HIGH, V0_LOW, V_F
+from mavguide.defaults import GUST_SCENARIOS
+from mavguide.experiment.cases import R0_HIGH, R0_LOW, R_F, V0_HIGH, V0_LOW, V_F
 from mavguide.guidance.planning.algorithm1 import PlanOptions, plan_landing, warm_up
-from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
+from mavguide.model.gusts import GustProfile, generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.truth.evaluate import errors_at_end, evaluate_plan
 
@@ -112,7 +113,7 @@ def options(reading: str) -> PlanOptions:
 
 
 def errors(reading: str, scenario: str, k: int):
-    rng = np.random.default_rng([0, SCENARIOS.index(scenario), k])
+    rng = np.random.default_rng([0, GUST_SCENARIOS.index(scenario), k])
     r0, v0 = rng.uniform(R0_LOW, R0_HIGH), rng.uniform(V0_LOW, V0_HIGH)
     env = Environment(gusts=gusts(reading, scenario, rng))
     plan = plan_landing(r0, v0, R_F, V_F, env, options(reading))

@@ -26,7 +26,8 @@ from mavguide.defaults import PLANT_RATE, WIND_MODEL  # noqa: E402
 from mavguide.guidance.closed_loop.estimator import EstimatorSettings  # noqa: E402
 from mavguide.guidance.closed_loop.law import ClosedLoopGuidance, GuidanceSettings  # noqa: E402
 from mavguide.model.gusts import generate_gusts  # noqa: E402
-from mavguide.model.physics import FALCON9, Environment  # noqa: E402
+from mavguide.model.physics import Environment  # noqa: E402
+from mavguide.model.vehicle import FALCON9  # noqa: E402
 from mavguide.truth.dynamics import Dynamics, touchdown_errors  # noqa: E402
 from plant_sim.actuator import Actuator  # noqa: E402
 from plant_sim.profile import PRESETS, VehicleProfile  # noqa: E402

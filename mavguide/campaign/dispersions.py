@@ -41,8 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from mavguide.defaults import PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, WIND_MODEL
-from mavguide.model.gusts import SCENARIOS
+from mavguide.defaults import GUST_SCENARIOS, PAPER_R0_HIGH, PAPER_R0_LOW, PAPER_V0_HIGH, PAPER_V0_LOW, WIND_MODEL
 from mavguide.model.perturbation import WIND_MODELS
 from plant_sim.faults import FaultError, Scheduled, parse_schedule, schedule_label
 from plant_sim.profile import FIELDS, MIN_LAG_MS, PRESETS, ProfileError, VehicleProfile, profile_from_dict
@@ -166,8 +165,8 @@ def dispersions_from_dict(data: Any) -> Dispersions:
     if boxes["r0_low"][2] <= 0.0 or boxes["r0_high"][2] > MAX_ALTITUDE:
         raise DispersionError(f"the initial altitudes must be in (0, {MAX_ALTITUDE:g}] m (the ISA troposphere)")
     wind = data.get("wind", base.wind)
-    if wind not in SCENARIOS:
-        raise DispersionError(f"wind must be one of {', '.join(SCENARIOS)}, got {wind!r}")
+    if wind not in GUST_SCENARIOS:
+        raise DispersionError(f"wind must be one of {', '.join(GUST_SCENARIOS)}, got {wind!r}")
     wind_model = data.get("wind_model", base.wind_model)
     if wind_model not in WIND_MODELS:
         raise DispersionError(f"wind_model must be one of {', '.join(WIND_MODELS)}, got {wind_model!r}")

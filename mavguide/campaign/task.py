@@ -16,7 +16,7 @@ from typing import Any
 
 from mavguide.campaign.dispersions import RunInputs
 from mavguide.campaign.landing import Flight, fly
-from mavguide.node.config import EXIT_CODES, EXIT_CRASHED, EXIT_LANDED, EXIT_NOT_LANDED
+from mavguide.node.exits import EXIT_CODES, EXIT_CRASHED, EXIT_LANDED, EXIT_NOT_LANDED
 from plant_sim.profile import FIELDS
 
 __all__ = ["LANDED", "NOT_LANDED", "FAILED", "RESULT_FIELDS", "COMPARED_FIELDS", "RunResult", "fly_run",

@@ -45,6 +45,7 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
     from mavguide.mavlink.monitor import LinkMonitor
     from mavguide.mavlink.signing import SignatureCheck, SigningPolicy
     from mavguide.telemetry.network import keys
@@ -52,7 +53,6 @@ def main(argv: list[str]) -> int:
     from mavguide.telemetry.publish.bridge import connect_mavlink, run_bridge
     from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
-    args = build_parser().parse_args(argv)
     stop = threading.Event()
     install_stop_handlers(stop)
     try:

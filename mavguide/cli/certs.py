@@ -29,9 +29,9 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
     from mavguide.telemetry.network.tls import CertificateError, write_certificates
 
-    args = build_parser().parse_args(argv)
     try:
         issued = write_certificates(args.out, args.names, args.hosts, days=args.days, router=args.router,
                                     overwrite=args.force)

@@ -149,10 +149,9 @@ def zenoh_settings(args: argparse.Namespace, mode: str | None = None) -> Any:
 def add_wind_model_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup,
                             what: str = "how the gusts enter the drag") -> None:
     """``--wind-model {push,airspeed}``: the two readings of the paper's Eq. 38 (docs/design.md)."""
-    from mavguide.defaults import WIND_MODEL
-    from mavguide.model.perturbation import WIND_MODELS  # the registry the physics checks against
+    from mavguide.defaults import WIND_MODEL, WIND_MODEL_NAMES
 
-    parser.add_argument("--wind-model", choices=tuple(WIND_MODELS), default=WIND_MODEL,
+    parser.add_argument("--wind-model", choices=WIND_MODEL_NAMES, default=WIND_MODEL,
                         help=f"{what}: push (a force from the gust alone) or airspeed (drag on the "
                              "air-relative velocity v - w) (default %(default)s)")
 

@@ -14,7 +14,6 @@ from pathlib import Path
 
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, float_range, int_range, seed_type
 from mavguide.defaults import GCS_PORT
-from mavguide.demo.run import DemoSettings, PartFailed, fly
 
 PROG = "mavguide demo"
 #: Most landings one command flies (each takes a few seconds in lockstep).
@@ -80,11 +79,13 @@ def _run_dir(parent: Path, seed: int) -> Path:
             return path
         except FileExistsError:
             continue
-    raise PartFailed(f"cannot make a new run folder in {parent}")
+    raise FileExistsError(f"cannot make a new run folder in {parent}")
 
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
+    from mavguide.demo.run import DemoSettings, PartFailed, fly
+
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _interrupt)
     if (args.r0 is None) != (args.v0 is None):
@@ -96,7 +97,7 @@ def main(argv: list[str]) -> int:
         seed = args.seed + k
         try:
             run_dir = _run_dir(args.out, seed)
-        except (PartFailed, OSError) as exc:
+        except OSError as exc:
             return fail(PROG, f"--out {args.out}: {exc}")
         settings = DemoSettings(
             run_dir=run_dir, seed=seed, wind=args.wind, wind_model=args.wind_model,

@@ -12,9 +12,8 @@ from pathlib import Path
 
 from mavguide.cli.cluster import add_scheduler_arguments, check_scheduler_arguments
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, seed_type
+from mavguide.defaults import GUST_SCENARIOS
 from mavguide.experiment.settings import FULL, MAX_M, MAX_N, MAX_RUNS, MAX_WORKERS, QUICK, SOLVERS, Settings
-from mavguide.experiment.tables import FolderError
-from mavguide.model.gusts import SCENARIOS
 
 PROG = "mavguide experiment"
 
@@ -48,10 +47,10 @@ def int_list(low: int, high: int) -> Callable[[str], tuple[int, ...]]:
 def scenario_list(text: str) -> tuple[str, ...]:
     """argparse type: a comma-separated subset of the gust scenarios, in their canonical order."""
     names = [s.strip() for s in text.split(",") if s.strip()]
-    if not names or any(s not in SCENARIOS for s in names):
-        raise argparse.ArgumentTypeError(f"choose from {','.join(SCENARIOS)} (got {text!r})")
+    if not names or any(s not in GUST_SCENARIOS for s in names):
+        raise argparse.ArgumentTypeError(f"choose from {','.join(GUST_SCENARIOS)} (got {text!r})")
     # The canonical order, so that the report reads like the paper.
-    return tuple(s for s in SCENARIOS if s in names)
+    return tuple(s for s in GUST_SCENARIOS if s in names)
 
 
 def solver_list(text: str) -> tuple[str, ...]:
@@ -87,8 +86,8 @@ def build_parser() -> ArgumentParser:
                         "at 4-6 s of CPU each (--solvers without 'reference' is much quicker); 94 s of "
                         "wall time on two cores at load 1-2 on a warm kernel cache (docs/experiment.md)")
     add_scheduler_arguments(p, bounded_int(1, MAX_WORKERS), MAX_WORKERS)
-    p.add_argument("--scenarios", type=scenario_list, default=SCENARIOS,
-                   help=f"comma-separated subset of {','.join(SCENARIOS)} (default all)")
+    p.add_argument("--scenarios", type=scenario_list, default=GUST_SCENARIOS,
+                   help=f"comma-separated subset of {','.join(GUST_SCENARIOS)} (default all)")
     p.add_argument("--solvers", type=solver_list, default=SOLVERS,
                    help=f"comma-separated subset of {','.join(SOLVERS)} to run (default all; the convergence "
                         "study runs the Algorithm 1 variants chosen). A rerun with other solvers adds their rows "
@@ -136,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = resolve_settings(args)
     from mavguide.executor import ExecutorError, clock  # Dask and the solvers: not for --help
     from mavguide.experiment.run import run_experiment
+    from mavguide.experiment.tables import FolderError
 
     try:
         result = run_experiment(settings, args.out, args.workers, scheduler=scheduler, solvers=args.solvers,

@@ -55,10 +55,10 @@ def _origin(text: str) -> str:
 
 
 def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
     from mavguide.telemetry.live.server import LiveOptions, run_live
     from mavguide.telemetry.network.config import ConfigError, build_config
 
-    args = build_parser().parse_args(argv)
     options = LiveOptions(key=args.key, host=args.host, port=args.port, capacity=args.queue,
                           allow_origins=frozenset(args.allow_origin))
     stop = threading.Event()

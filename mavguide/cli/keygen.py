@@ -16,9 +16,9 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
     from mavguide.mavlink.signing import SigningKeyError, write_key
 
-    args = build_parser().parse_args(argv)
     try:
         write_key(args.file, overwrite=args.force)
     except SigningKeyError as exc:

@@ -22,10 +22,13 @@ import signal
 import sys
 import threading
 from dataclasses import asdict
+from typing import TYPE_CHECKING
 
 from mavguide.cli.common import ArgumentParser, fail, finite_float, float_range, host_port, int_range, seed_type
 from mavguide.defaults import OFFBOARD_PORT, VEHICLE_SYSID
-from mavguide.link_proxy import FaultyLink, Impairments
+
+if TYPE_CHECKING:
+    from mavguide.link_proxy import Impairments
 
 PROG = "mavguide link-proxy"
 # flag -> (Impairments field, argparse type, help)
@@ -98,6 +101,8 @@ def build_parser() -> ArgumentParser:
 
 def impairments(args, direction: str) -> Impairments:
     """The Impairments of one direction: its own flag, else the shared one, else the default."""
+    from mavguide.link_proxy import Impairments
+
     values = {}
     for flag, (name, _, _) in _PER_DIRECTION.items():
         attr = flag.replace("-", "_")
@@ -110,6 +115,8 @@ def impairments(args, direction: str) -> Impairments:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    from mavguide.link_proxy import FaultyLink
+
     try:
         up, down = impairments(args, "up"), impairments(args, "down")
         link = FaultyLink(args.node, up=up, down=down, seed=args.seed, vehicle_side=args.vehicle_side,

@@ -118,10 +118,10 @@ def _formats(text: str) -> tuple[str, ...]:
 
 
 def export_main(argv: list[str]) -> int:
+    args = build_export_parser().parse_args(argv)
     from mavguide.telemetry.record.export import ExportOptions, export
     from mavguide.telemetry.record.raw import LogFileError, lock_folder
 
-    args = build_export_parser().parse_args(argv)
     if not args.dir.is_dir():
         return fail(f"{PROG} export", f"{args.dir}: no such directory")
     try:
@@ -143,11 +143,11 @@ def export_main(argv: list[str]) -> int:
 def main(argv: list[str]) -> int:
     if argv[:1] == ["export"]:
         return export_main(argv[1:])
+    args = build_parser().parse_args(argv)
     from mavguide.telemetry.network.config import ConfigError, build_config
     from mavguide.telemetry.record.logger import LoggerOptions, run_logger, summary
     from mavguide.telemetry.record.raw import LogFileError
 
-    args = build_parser().parse_args(argv)
     # The engine's warnings (file limit reached, files rebuilt after a crash) as one line each.
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format=f"{PROG}: %(message)s")
     options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval,

@@ -24,11 +24,27 @@ from mavguide.cli.common import (
     zenoh_settings,
 )
 from mavguide.defaults import (
+    ACK_TIMEOUT,
+    BLIND_TIMEOUT,
+    CONNECT_TIMEOUT,
+    DISTURBANCE_WALK,
+    FREEZE_TGO,
+    LANDING_SPEED,
+    MAX_TOUCHDOWN_DISTANCE,
+    MAX_TOUCHDOWN_DRIFT,
+    MAX_TOUCHDOWN_SPEED,
+    NODE_MAVLINK,
+    OBSERVER_GAIN,
+    OFFBOARD_LINK_ID,
     REPLAN_RATE,
     SETPOINT_RATE,
+    SILENCE_TIMEOUT,
     TARGET_POSITION,
     TARGET_VELOCITY,
+    TERMINAL_HEIGHT,
     VEHICLE_NAME,
+    VEHICLE_TYPE,
+    VEHICLE_TYPES,
 )
 
 PROG = "mavguide node"
@@ -43,15 +59,12 @@ MAX_TARGET_SPEED = 1e4
 
 
 def build_parser() -> ArgumentParser:
-    from mavguide.guidance.closed_loop.estimator import EstimatorSettings
-    from mavguide.guidance.closed_loop.law import GuidanceSettings
-    from mavguide.mavlink.signing import OFFBOARD_LINK_ID
-    from mavguide.node.config import EXIT_CODES, VEHICLE_TYPES, LandingBounds, NodeConfig
+    from mavguide.node.exits import EXIT_CODES
 
     codes = "; ".join(f"{code} {text}" for code, text in EXIT_CODES.items())
     p = ArgumentParser(prog=PROG, description="Closed-loop Algorithm 1 guidance over MAVLink (offboard).",
                        epilog=f"exit codes: {codes}")
-    add_mavlink_argument(p, NodeConfig.mavlink)
+    add_mavlink_argument(p, NODE_MAVLINK)
     p.add_argument("--sysid", type=int_range(0, 255), default=0,
                    help="the vehicle's system id (default 0: the first vehicle that completes the handshake)")
     p.add_argument("--compid", type=int_range(0, 255), default=0,
@@ -60,7 +73,7 @@ def build_parser() -> ArgumentParser:
                    help="setpoint rate, Hz (default %(default)s)")
     p.add_argument("--replan-rate", type=float_range(0.1, 1000.0), default=REPLAN_RATE,
                    help="replans per second of sim time (default %(default)s)")
-    p.add_argument("--freeze-tgo", type=float_range(0.0, 60.0), default=GuidanceSettings.freeze_tgo,
+    p.add_argument("--freeze-tgo", type=float_range(0.0, 60.0), default=FREEZE_TGO,
                    help="stop replanning below this time to go, s (default %(default)s)")
     p.add_argument("--oracle-wind", type=Path, help="gust profile JSON known to the guidance (as in the paper)")
     add_wind_model_argument(p, "how the guidance believes the gusts enter the drag")
@@ -70,26 +83,26 @@ def build_parser() -> ArgumentParser:
                    help="target position ENU, m (default %(default)s)")
     p.add_argument("--vf", nargs=3, type=speed, default=list(TARGET_VELOCITY), metavar=("VX", "VY", "VZ"),
                    help="target velocity ENU, m/s (default %(default)s)")
-    p.add_argument("--connect-timeout", type=float_range(0.1, 3600.0), default=NodeConfig.connect_timeout,
+    p.add_argument("--connect-timeout", type=float_range(0.1, 3600.0), default=CONNECT_TIMEOUT,
                    help="s to wait for the vehicle's heartbeat and state (default %(default)s)")
-    p.add_argument("--ack-timeout", type=float_range(0.01, 60.0), default=NodeConfig.ack_timeout,
+    p.add_argument("--ack-timeout", type=float_range(0.01, 60.0), default=ACK_TIMEOUT,
                    help="s to wait for each COMMAND_ACK (default %(default)s)")
-    p.add_argument("--silence-timeout", type=float_range(0.1, 3600.0), default=NodeConfig.silence_timeout,
+    p.add_argument("--silence-timeout", type=float_range(0.1, 3600.0), default=SILENCE_TIMEOUT,
                    help="give up after this many s without a message (default %(default)s)")
-    p.add_argument("--blind-timeout", type=float_range(0.01, 60.0), default=NodeConfig.blind_timeout,
+    p.add_argument("--blind-timeout", type=float_range(0.01, 60.0), default=BLIND_TIMEOUT,
                    help="stop sending setpoints after this many s without hearing the vehicle, so its "
                         "setpoint-loss failsafe can act; keep it below that timeout (default %(default)s)")
     bounds = p.add_argument_group("landing bounds (what counts as landed, not crashed)")
     bounds.add_argument("--max-touchdown-speed", type=float_range(0.0, 1e4, open_low=True),
-                        default=LandingBounds.max_vertical_speed,
+                        default=MAX_TOUCHDOWN_SPEED,
                         help="vertical speed at touchdown, m/s (default %(default)s)")
     bounds.add_argument("--max-touchdown-drift", type=float_range(0.0, 1e4, open_low=True),
-                        default=LandingBounds.max_horizontal_speed,
+                        default=MAX_TOUCHDOWN_DRIFT,
                         help="horizontal speed at touchdown, m/s (default %(default)s)")
     bounds.add_argument("--max-touchdown-distance", type=float_range(0.0, 1e6, open_low=True),
-                        default=LandingBounds.max_distance,
+                        default=MAX_TOUCHDOWN_DISTANCE,
                         help="horizontal distance from the target at touchdown, m (default %(default)s)")
-    p.add_argument("--observer-gain", type=float_range(0.0, 1.0), default=GuidanceSettings.observer_gain,
+    p.add_argument("--observer-gain", type=float_range(0.0, 1.0), default=OBSERVER_GAIN,
                    help="disturbance observer gain in [0, 1]; 0 turns it off (default %(default)s)")
     known = p.add_argument_group("what the guidance knows of the vehicle (docs/plant_sim.md: profiles)")
     known.add_argument("--profile", metavar="NAME|FILE", default="ideal",
@@ -101,20 +114,20 @@ def build_parser() -> ArgumentParser:
                             "disturbance observer; auto: kalman when the profile's sensors are noisy "
                             "(default %(default)s)")
     known.add_argument("--disturbance-walk", type=float_range(0.0, 100.0, open_low=True),
-                       default=EstimatorSettings.disturbance_walk,
+                       default=DISTURBANCE_WALK,
                        help="how fast the filter lets the unknown acceleration change, m/s^2/sqrt(s) "
                             "(default %(default)s)")
     px4 = p.add_argument_group("standard MAVLink vehicles (PX4; docs/px4.md)")
-    px4.add_argument("--vehicle-type", choices=VEHICLE_TYPES, default=NodeConfig.vehicle_type,
+    px4.add_argument("--vehicle-type", choices=VEHICLE_TYPES, default=VEHICLE_TYPE,
                      help="plant_sim: its scen_t/sp_ms stamps; px4: standard MAVLink alone (TIMESYNC, landed_state, "
                           "auto-disarm); auto: px4 unless the vehicle stamps scen_t (default %(default)s)")
     px4.add_argument("--start", nargs=3, type=position, metavar=("X", "Y", "Z"),
                      help="a standard vehicle on the ground first climbs to this point, ENU m from the pad, "
                           "and lands from its hover there")
-    px4.add_argument("--terminal-height", type=float_range(0.1, 100.0), default=NodeConfig.terminal_height,
+    px4.add_argument("--terminal-height", type=float_range(0.1, 100.0), default=TERMINAL_HEIGHT,
                      help="a standard vehicle's plans end this high above the pad, m; then a velocity descent "
                           "(default %(default)s)")
-    px4.add_argument("--landing-speed", type=float_range(0.3, 3.0), default=NodeConfig.landing_speed,
+    px4.add_argument("--landing-speed", type=float_range(0.3, 3.0), default=LANDING_SPEED,
                      help="its velocity descent, m/s down: above PX4's land detector threshold (0.9 x "
                           "MPC_LAND_CRWL = 0.27 m/s) (default %(default)s)")
     p.add_argument("--take-back", action="store_true",
@@ -202,7 +215,7 @@ def guidance_knowledge(profile, estimator: str = "auto", disturbance_walk: float
     noisy = profile.sigma_r > 0.0 or profile.sigma_v > 0.0
     if estimator == "observer" or (estimator == "auto" and not noisy):
         return None, engine
-    walk = EstimatorSettings.disturbance_walk if disturbance_walk is None else disturbance_walk
+    walk = DISTURBANCE_WALK if disturbance_walk is None else disturbance_walk
     return EstimatorSettings(sigma_r=max(profile.sigma_r, MIN_SIGMA), sigma_v=max(profile.sigma_v, MIN_SIGMA),
                              delay=profile.sensor_delay_ms / 1000.0, disturbance_walk=walk), engine
 
@@ -214,7 +227,7 @@ def main(argv: list[str], ready=None) -> int:
         config = config_from_args(args)
     except UsageError as exc:
         return fail(PROG, str(exc))
-    from mavguide.node.config import NodeError
+    from mavguide.node.exits import NodeError
     from mavguide.node.flight import exit_code
     from mavguide.node.run import run_node
 

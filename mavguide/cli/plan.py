@@ -15,14 +15,14 @@ from __future__ import annotations
 import json
 import statistics
 
-import numpy as np
-
 from mavguide.cli.common import ArgumentParser, add_wind_model_argument, fail, finite_float, int_range, seed_type
-from mavguide.defaults import TARGET_POSITION, TARGET_VELOCITY
-from mavguide.guidance.planning.algorithm1 import INTEGRATION_METHODS, PlanOptions, plan_landing
-from mavguide.model.gusts import SCENARIOS, generate_gusts
-from mavguide.model.physics import Environment
-from mavguide.truth.evaluate import errors_at_end, evaluate_control, simulate
+from mavguide.defaults import (
+    GUST_SCENARIOS,
+    PLAN_INTEGRATION,
+    PLAN_INTEGRATION_METHODS,
+    TARGET_POSITION,
+    TARGET_VELOCITY,
+)
 
 PROG = "mavguide plan"
 #: Sizes a plan can take without running the machine out of memory (each node holds ~100 bytes
@@ -42,7 +42,7 @@ def build_parser() -> ArgumentParser:
                    help="target position (default %(default)s)")
     p.add_argument("--vf", nargs=3, type=finite_float, default=list(TARGET_VELOCITY), metavar=("VX", "VY", "VZ"),
                    help="target velocity (default %(default)s)")
-    p.add_argument("--wind", choices=SCENARIOS, default="none", help="gust scenario (default none)")
+    p.add_argument("--wind", choices=GUST_SCENARIOS, default="none", help="gust scenario (default none)")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the gust profile (default 0)")
     add_wind_model_argument(p)
     p.add_argument("--N", type=int_range(0, MAX_ITERATIONS), default=50,
@@ -50,8 +50,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--M", type=int_range(2, MAX_NODES), default=1000,
                    help=f"time nodes of the uniform-node methods (--integration cubic and the others, "
                         f"--paper), 2 to {MAX_NODES} (default 1000; the spectral default picks its own)")
-    p.add_argument("--integration", choices=INTEGRATION_METHODS, default=PlanOptions().integration,
-                   help=f"how the sampled perturbation is integrated (default {PlanOptions().integration})")
+    p.add_argument("--integration", choices=PLAN_INTEGRATION_METHODS, default=PLAN_INTEGRATION,
+                   help="how the sampled perturbation is integrated (default %(default)s)")
     p.add_argument("--tol", type=finite_float, default=None,
                    help="stopping tolerance (default 1e-10; the paper variant has none)")
     p.add_argument("--paper", action="store_true",
@@ -70,6 +70,11 @@ def main(argv: list[str]) -> int:
     problem = _check(args)
     if isinstance(problem, str):
         return fail(PROG, problem)
+    import numpy as np  # the numerics load once the command line is checked (--help needs none)
+
+    from mavguide.model.gusts import generate_gusts
+    from mavguide.model.physics import Environment
+
     env = Environment(gusts=generate_gusts(args.wind, args.seed), wind_model=args.wind_model)
     r0, v0, rf, vf = (np.array(x, dtype=float) for x in (args.r0, args.v0, args.rf, args.vf))
     result = _solve_alg1(args, env, r0, v0, rf, vf) if args.solver == "alg1" else _solve_bvp(args, env, r0, v0, rf, vf)
@@ -91,12 +96,14 @@ def _check(args):
         return f"--tol must be positive (got {args.tol:g})"
     if args.paper and args.tol is not None:
         return "--paper runs a fixed N: it takes no --tol"
-    if args.paper and args.integration != PlanOptions().integration:
+    if args.paper and args.integration != PLAN_INTEGRATION:
         return "--paper integrates with the trapezoidal rule: it takes no --integration"
     return None
 
 
-def _options(args) -> PlanOptions:
+def _options(args):
+    from mavguide.guidance.planning.algorithm1 import PlanOptions
+
     if args.paper:
         return PlanOptions.paper(N=args.N, M=args.M)
     if args.tol is None:
@@ -105,6 +112,9 @@ def _options(args) -> PlanOptions:
 
 
 def _solve_alg1(args, env, r0, v0, rf, vf) -> dict:
+    from mavguide.guidance.planning.algorithm1 import plan_landing
+    from mavguide.truth.evaluate import evaluate_control
+
     options = _options(args)
     plans = [plan_landing(r0, v0, rf, vf, env, options) for _ in range(args.repeat)]
     plan = plans[-1]
@@ -125,6 +135,7 @@ def _solve_alg1(args, env, r0, v0, rf, vf) -> dict:
 
 def _solve_bvp(args, env, r0, v0, rf, vf) -> dict:
     from mavguide.reference.bvp import solve_reference, solve_reference_split  # scipy: only for these solvers
+    from mavguide.truth.evaluate import errors_at_end, simulate
 
     solve = solve_reference_split if args.solver == "bvp-split" else solve_reference
     sols = [solve(r0, v0, rf, vf, env) for _ in range(args.repeat)]

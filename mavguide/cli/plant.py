@@ -9,6 +9,7 @@ import argparse
 import json
 import logging
 import sys
+from typing import TYPE_CHECKING
 
 from mavguide.cli.common import (
     UsageError,
@@ -22,11 +23,15 @@ from mavguide.cli.common import (
 )
 from mavguide.defaults import (
     AUTOPILOT,
+    AUTOPILOTS,
     BIND_HOST,
     DEMO_R0,
     DEMO_V0,
+    DISARM_LAND,
     GCS_PORT,
+    GUST_SCENARIOS,
     HOME,
+    LOCKSTEP_TRIGGERS,
     LOSS_TIMEOUT,
     OFFBOARD_PORT,
     PLANT_RATE,
@@ -36,12 +41,11 @@ from mavguide.defaults import (
     TARGET_VELOCITY,
     VEHICLE_SYSID,
 )
-from mavguide.model.gusts import SCENARIOS, GustProfile, generate_gusts
-from plant_sim.config import DISARM_LAND, LOCKSTEP_TRIGGERS, PlantConfig
-from plant_sim.faults import FaultError, parse_schedule
-from plant_sim.identity import IDENTITIES
 from plant_sim.profile import FIELDS, PRESETS, ProfileError, VehicleProfile, nominal_vehicle, profile_from_dict
-from plant_sim.vehicle import MAX_ALTITUDE
+
+if TYPE_CHECKING:
+    from mavguide.model.gusts import GustProfile
+    from plant_sim.config import PlantConfig
 
 PROG = "mavguide plant-sim"
 
@@ -75,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--v0", nargs=3, type=speed, metavar=("VX", "VY", "VZ"), default=list(DEMO_V0),
                    help="initial velocity ENU (m/s)")
     wind = p.add_mutually_exclusive_group()
-    wind.add_argument("--wind", choices=SCENARIOS, default=None, help="gust scenario (default none)")
+    wind.add_argument("--wind", choices=GUST_SCENARIOS, default=None, help="gust scenario (default none)")
     wind.add_argument("--wind-file", metavar="F", help='gust profile JSON {"t": [...], "w": [[wx, wy], ...]}')
     p.add_argument("--seed", type=seed_type, default=0, help="gust seed, >= 0 (default 0)")
     p.add_argument("--write-wind", metavar="F", help="write the gust profile used to F (JSON)")
@@ -124,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def add_identity_arguments(p: argparse.ArgumentParser) -> None:
     """Identity, PX4 SITL instance, local sockets and the lockstep trigger."""
-    p.add_argument("--autopilot", choices=sorted(IDENTITIES), default=AUTOPILOT,
+    p.add_argument("--autopilot", choices=sorted(AUTOPILOTS), default=AUTOPILOT,
                    help="the autopilot the plant looks like (default %(default)s)")
     p.add_argument("--instance", type=int_range(0, MAX_INSTANCE), default=None, metavar="I",
                    help=f"PX4 SITL instance: sysid 1+I, offboard to {OFFBOARD_PORT}+I, local ports "
@@ -206,6 +210,8 @@ def load_profile(args) -> VehicleProfile:
 
 
 def load_gusts(args) -> tuple[GustProfile, str]:
+    from mavguide.model.gusts import GustProfile, generate_gusts
+
     if args.wind_file:
         data = read_json_file(args.wind_file, "--wind-file")
         try:
@@ -228,6 +234,8 @@ def write_gusts(path: str, gusts: GustProfile) -> None:
 def load_faults(path: str | None) -> tuple:
     if path is None:
         return ()
+    from plant_sim.faults import FaultError, parse_schedule
+
     try:
         return parse_schedule(read_json_file(path, "--faults"))
     except FaultError as exc:
@@ -235,6 +243,8 @@ def load_faults(path: str | None) -> tuple:
 
 
 def check_ranges(args) -> None:
+    from plant_sim.vehicle import MAX_ALTITUDE
+
     if not 0.0 < args.r0[2] <= MAX_ALTITUDE:
         raise UsageError(f"--r0: altitude must be in (0, {MAX_ALTITUDE:g}] m")
 
@@ -242,6 +252,8 @@ def check_ranges(args) -> None:
 def parse_config(argv: list[str]) -> tuple[PlantConfig, int]:
     """Command line -> (config, verbosity); raises UsageError."""
     args = build_parser().parse_args(argv)
+    from plant_sim.config import PlantConfig
+
     check_ranges(args)
     gusts, label = load_gusts(args)
     if args.write_wind:

@@ -25,10 +25,10 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
     from mavguide.telemetry.network.config import ConfigError, open_session
     from mavguide.telemetry.network.router import DEFAULT_LISTEN, router_config
 
-    args = build_parser().parse_args(argv)
     stop = threading.Event()
     install_stop_handlers(stop)
     settings = zenoh_settings(args, mode="router")

@@ -11,31 +11,39 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavguide.defaults import WIND_MODEL
-from mavguide.experiment.settings import (
-    ALG1_VARIANTS,
-    CONVERGENCE_STREAM,
-    R0_HIGH,
-    R0_LOW,
-    R_F,
-    SOLVERS,
-    V0_HIGH,
-    V0_LOW,
-    V_F,
-    Settings,
-    alg1_options,
+from mavguide.defaults import (
+    GUST_SCENARIOS,
+    PAPER_R0_HIGH,
+    PAPER_R0_LOW,
+    PAPER_V0_HIGH,
+    PAPER_V0_LOW,
+    TARGET_POSITION,
+    TARGET_VELOCITY,
+    WIND_MODEL,
 )
-from mavguide.guidance.planning.algorithm1 import plan_landing
+from mavguide.experiment.settings import ALG1_VARIANTS, CONVERGENCE_STREAM, SOLVERS, Settings
+from mavguide.guidance.planning.algorithm1 import PlanOptions, plan_landing
 from mavguide.guidance.planning.batch import plan_landings
-from mavguide.model.gusts import SCENARIOS, generate_gusts
+from mavguide.model.gusts import generate_gusts
 from mavguide.model.physics import Environment
 from mavguide.reference.bvp import solve_reference, solve_reference_split
 from mavguide.truth.evaluate import errors_at_end, evaluate_control, evaluate_plan, simulate
+
+# Target and initial-condition box of the paper (Eq. 41).
+R_F = np.array(TARGET_POSITION)
+V_F = np.array(TARGET_VELOCITY)
+R0_LOW, R0_HIGH = np.array(PAPER_R0_LOW), np.array(PAPER_R0_HIGH)
+V0_LOW, V0_HIGH = np.array(PAPER_V0_LOW), np.array(PAPER_V0_HIGH)
 
 #: Algorithm 1 cases planned together by one task (one compiled plan_landings call): few
 #: enough that the tasks spread over the workers and an interruption loses little.
 BATCH_CASES = 25
 
+
+
+def alg1_options(variant: str, N: int, M: int) -> PlanOptions:
+    """Algorithm 1 options of a variant: the paper's plain one or our default."""
+    return PlanOptions.paper(N=N, M=M) if variant == "alg1-paper" else PlanOptions(N=N, M=M)
 
 @dataclass(frozen=True)
 class Case:
@@ -95,7 +103,7 @@ class CaseTask:
         return [(self.scenario, str(self.case), self.solver, self.wind_model)]
 
     def run(self) -> list[dict]:
-        case = draw_case(self.seed, SCENARIOS.index(self.scenario), self.case, self.scenario, self.wind_model)
+        case = draw_case(self.seed, GUST_SCENARIOS.index(self.scenario), self.case, self.scenario, self.wind_model)
         row = _case_row(self.scenario, self.case, self.solver, self.wind_model, case)
         try:
             row.update(self._solve(case))
@@ -147,7 +155,7 @@ class BatchTask:
         return [(self.scenario, str(k), self.solver, self.wind_model) for k in self.cases]
 
     def run(self) -> list[dict]:
-        stream = SCENARIOS.index(self.scenario)
+        stream = GUST_SCENARIOS.index(self.scenario)
         drawn = [draw_case(self.seed, stream, k, self.scenario, self.wind_model) for k in self.cases]
         rows = [_case_row(self.scenario, k, self.solver, self.wind_model, case)
                 for k, case in zip(self.cases, drawn, strict=True)]

@@ -1,25 +1,15 @@
 """Settings of ``mavguide experiment``: what determines the numbers, and the solvers compared.
 
 Every other module of the experiment imports its names from here; this module
-imports none of them.
+imports none of them, and no numerics (``--help`` reads it).
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import numpy as np
-
-from mavguide.defaults import WIND_MODEL
-from mavguide.guidance.planning.algorithm1 import PlanOptions
-from mavguide.model.perturbation import WIND_MODELS
+from mavguide.defaults import WIND_MODEL, WIND_MODEL_NAMES
 
 SETTINGS_FORMAT = 2  # 2: the wind model, the split reference
-
-# Target and initial-condition box of the paper (Eq. 41).
-R_F = np.zeros(3)
-V_F = np.array([0.0, 0.0, -0.1])
-R0_LOW, R0_HIGH = np.array([-1000.0, -1000.0, 8000.0]), np.array([1000.0, 1000.0, 10000.0])
-V0_LOW, V0_HIGH = np.array([-100.0, -100.0, -500.0]), np.array([100.0, 100.0, -300.0])
 
 # Random stream of the convergence cases: apart from the scenarios' 0, 1, 2.
 CONVERGENCE_STREAM = 10
@@ -93,17 +83,12 @@ class Settings:
     format: int = SETTINGS_FORMAT
 
     def __post_init__(self):
-        if self.wind_model not in WIND_MODELS:
-            raise ValueError(f"unknown wind model {self.wind_model!r} (choose from {', '.join(WIND_MODELS)})")
+        if self.wind_model not in WIND_MODEL_NAMES:
+            raise ValueError(f"unknown wind model {self.wind_model!r} (choose from {', '.join(WIND_MODEL_NAMES)})")
 
     @property
     def other_wind_models(self) -> tuple[str, ...]:
-        return tuple(m for m in WIND_MODELS if m != self.wind_model)
+        return tuple(m for m in WIND_MODEL_NAMES if m != self.wind_model)
 
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-
-def alg1_options(variant: str, N: int, M: int) -> PlanOptions:
-    """Algorithm 1 options of a variant: the paper's plain one or our default."""
-    return PlanOptions.paper(N=N, M=M) if variant == "alg1-paper" else PlanOptions(N=N, M=M)

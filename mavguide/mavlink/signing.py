@@ -41,7 +41,7 @@ from mavguide.keyfiles import KeyFileError, read_private, write_file
 
 __all__ = ["KEY_BYTES", "MAX_STREAMS", "SignatureCheck", "SigningPolicy", "SigningKeyError", "StreamTable",
            "load_key", "write_key", "timestamp_now", "sign_outgoing", "follow_clock", "READ_ONLY",
-           "NOTHING_UNSIGNED", "GCS_LINK_ID", "OFFBOARD_LINK_ID", "REFUSALS"]
+           "NOTHING_UNSIGNED", "REFUSALS"]
 
 KEY_BYTES = 32
 EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the signing timestamp's origin
@@ -50,10 +50,6 @@ MAX_STREAMS = 64
 SIGNED_FLAG = 0x01  # MAVLINK_IFLAG_SIGNED in incompat_flags
 SIGNATURE_LEN = 13
 MAX_KEY_FILE = 4 * KEY_BYTES  # 64 hex digits with room for whitespace; a larger file is not a key
-
-#: The signing link ids of plant-sim's links (a vehicle's link id is its channel, its number for the link).
-GCS_LINK_ID = 0
-OFFBOARD_LINK_ID = 1
 
 #: Why a frame is refused, in the order they are checked.
 REFUSALS = ("unsigned", "bad signature", "wrong link id", "replayed", "stale")

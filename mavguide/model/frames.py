@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mavguide.model.physics import G0
+from mavguide.model.vehicle import G0
 
 #: ENU -> NED as a gather and a sign flip (one indexing and one product: the node and the plant
 #: convert every state and setpoint of every step).

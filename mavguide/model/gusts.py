@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SCENARIOS = ("none", "uni", "any")
+from mavguide.defaults import GUST_SCENARIOS
+
 MAX_GUST_SPEED = 10.0  # m/s
 MEAN_GUST_DURATION = 5.0  # s
 DEFAULT_HORIZON = 200.0  # s, far beyond a ~45 s landing; the last gust holds after it
@@ -133,8 +134,8 @@ def generate_gusts(
     -------
     GustProfile
     """
-    if scenario not in SCENARIOS:
-        raise ValueError(f"unknown wind scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")
+    if scenario not in GUST_SCENARIOS:
+        raise ValueError(f"unknown wind scenario {scenario!r} (choose from {', '.join(GUST_SCENARIOS)})")
     if scenario == "none":
         return GustProfile.calm()
     rng = rng if rng is not None else np.random.default_rng(seed)

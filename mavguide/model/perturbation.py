@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from mavguide.defaults import WIND_MODEL_NAMES
 from mavguide.model.jit import jit
 
 __all__ = [
@@ -48,8 +49,9 @@ SIZE = 10
 #: Wind model codes (``phys[I_WIND_MODEL]``).
 WIND_PUSH = 0.0
 WIND_AIRSPEED = 1.0
-#: The wind models by name, the registry every command line and dataclass checks against.
-WIND_MODELS = {"push": WIND_PUSH, "airspeed": WIND_AIRSPEED}
+#: The wind models by name (:data:`mavguide.defaults.WIND_MODEL_NAMES`, what command lines offer),
+#: the registry every dataclass checks against.
+WIND_MODELS = dict(zip(WIND_MODEL_NAMES, (WIND_PUSH, WIND_AIRSPEED), strict=True))
 
 
 def wind_model_code(name: str) -> float:

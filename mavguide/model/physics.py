@@ -26,44 +26,7 @@ import numpy as np
 from mavguide.defaults import WIND_MODEL
 from mavguide.model import perturbation as _pert
 from mavguide.model.gusts import GustProfile
-
-# Pinned constants: every part of the project computes the same physics.
-GM = 3.986004418e14  # m^3/s^2
-R_EARTH = 6.371e6  # m
-G0 = 9.80665  # m/s^2, standard gravity (density exponent, setpoint compensation)
-RHO0 = 1.225  # kg/m^3, ISA sea level
-T0 = 288.15  # K, ISA sea level
-LAPSE = 0.0065  # K/m, troposphere temperature decrease with altitude
-R_GAS = 287.1  # J/(kg K)
-ISA_EXPONENT = G0 / (LAPSE * R_GAS) - 1.0
-ISA_CEILING = 11_000.0  # m, the troposphere model is valid below this
-
-
-@dataclass(frozen=True)
-class Vehicle:
-    """Rigid point-mass vehicle: mass, drag coefficient and per-axis areas.
-
-    The defaults are the paper's Falcon 9 first stage (Table 1 and Sec. 5.1).
-    """
-
-    mass: float = 1.39e5  # kg
-    cd: float = 0.82
-    area_x: float = 110.16  # m^2, lateral
-    area_y: float = 110.16  # m^2, lateral
-    area_z: float = 10.52  # m^2, axial
-
-    @property
-    def areas(self) -> np.ndarray:
-        """The diagonal of the area matrix ``A`` as an array ``(A_x, A_y, A_z)``."""
-        return np.array([self.area_x, self.area_y, self.area_z])
-
-    @property
-    def drag_factor(self) -> float:
-        """``C_D / (2 m)``, the factor in front of every aerodynamic term."""
-        return self.cd / (2.0 * self.mass)
-
-
-FALCON9 = Vehicle()
+from mavguide.model.vehicle import FALCON9, GM, ISA_EXPONENT, LAPSE, R_EARTH, RHO0, T0, Vehicle
 
 
 def isa_density(z):
@@ -168,7 +131,7 @@ def perturbation_jacobians(r, v, wind_xy, vehicle: Vehicle = FALCON9, wind_model
     n = max(r.shape[0], v.shape[0], w.shape[0])
     z = np.broadcast_to(r[:, 2], (n,))
     kd = vehicle.drag_factor
-    areas = vehicle.areas
+    areas = np.array(vehicle.areas)
     rho = isa_density(z)
     drho = isa_density_slope(z)
 

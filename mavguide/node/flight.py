@@ -19,14 +19,7 @@ import numpy as np
 
 from mavguide.node import standard
 from mavguide.node.abort import AbortWatch
-from mavguide.node.config import (
-    EXIT_ABORTED,
-    EXIT_CRASHED,
-    EXIT_FAILSAFE,
-    EXIT_LANDED,
-    EXIT_NOT_LANDED,
-    NodeError,
-)
+from mavguide.node.exits import EXIT_ABORTED, EXIT_CRASHED, EXIT_FAILSAFE, EXIT_LANDED, EXIT_NOT_LANDED, NodeError
 from mavguide.node.node import GuidanceNode
 from mavguide.node.resume import Resume
 from mavguide.node.verdict import ABORTED, CRASHED, LANDED, Touchdown, judge

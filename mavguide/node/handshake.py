@@ -21,7 +21,7 @@ from mavguide.mavlink.vocabulary import (
     MAV_TYPE_GCS,
     PX4_MAIN_MODE_OFFBOARD,
 )
-from mavguide.node.config import EXIT_REFUSED, EXIT_SILENT, NodeError
+from mavguide.node.exits import EXIT_REFUSED, EXIT_SILENT, NodeError
 from mavguide.node.link import Received
 from mavguide.node.node import GuidanceNode
 from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, MULTICOPTERS, stream_intervals

@@ -23,18 +23,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavguide.defaults import OFFBOARD_LINK_ID
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink as mavlink2
 from mavguide.mavlink.signing import (
     NOTHING_UNSIGNED,
-    OFFBOARD_LINK_ID,
     SignatureCheck,
     SigningPolicy,
     follow_clock,
     sign_outgoing,
 )
 from mavguide.mavlink.udp import Address, LinkError, bind_udp, parse_endpoint, receive_datagrams
-from mavguide.node.config import NodeConfig, NodeError
+from mavguide.node.config import NodeConfig
+from mavguide.node.exits import NodeError
 
 __all__ = ["Received", "LinkCounters", "NodeLink", "open_link"]
 

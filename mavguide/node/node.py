@@ -40,7 +40,8 @@ from mavguide.mavlink.vocabulary import (
 from mavguide.model.frames import control_to_setpoint_ned
 from mavguide.model.physics import Environment
 from mavguide.node import descent
-from mavguide.node.config import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeConfig, NodeError
+from mavguide.node.config import NodeConfig
+from mavguide.node.exits import EXIT_NO_PLAN, EXIT_REFUSED, EXIT_SILENT, NodeError
 from mavguide.node.health import Health
 from mavguide.node.link import NodeLink, Received
 from mavguide.node.plan_fields import plan_fields

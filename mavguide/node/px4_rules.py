@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from mavguide.mavlink.dialect import mavlink
-from mavguide.model.physics import G0
+from mavguide.model.vehicle import G0
 
 __all__ = ["TYPE_MASK_POSITION", "TYPE_MASK_DESCENT", "MAV_CMD_SET_MESSAGE_INTERVAL", "MAX_DISTURBANCE",
            "MULTICOPTERS", "stream_intervals", "decoupled", "over_pad"]

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from mavguide.node import handshake
-from mavguide.node.config import NodeError
+from mavguide.node.exits import NodeError
 from mavguide.node.node import GuidanceNode
 
 __all__ = ["Resume", "MAX_RESUMES", "STREAM"]

@@ -32,7 +32,7 @@ from mavguide.guidance.closed_loop.law import ClosedLoopGuidance
 from mavguide.mavlink.vocabulary import MAV_LANDED_STATE_ON_GROUND
 from mavguide.model.frames import enu_to_ned
 from mavguide.node import handshake
-from mavguide.node.config import EXIT_ABORTED, EXIT_FAILSAFE, EXIT_REFUSED, NodeError
+from mavguide.node.exits import EXIT_ABORTED, EXIT_FAILSAFE, EXIT_REFUSED, NodeError
 from mavguide.node.node import GuidanceNode
 
 __all__ = ["take_off", "wait_for_disarm", "touchdown_state", "contact_state", "ON_GROUND_HEIGHT"]

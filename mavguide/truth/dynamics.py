@@ -19,7 +19,8 @@ import numpy as np
 
 from mavguide.defaults import WIND_MODEL
 from mavguide.model.gusts import GustProfile
-from mavguide.model.physics import FALCON9, Environment, Vehicle
+from mavguide.model.physics import Environment
+from mavguide.model.vehicle import FALCON9, Vehicle
 from mavguide.truth.errors import errors_at_end
 from mavguide.truth.integrate import METHODS as _METHODS
 from mavguide.truth.integrate import SUBSTEP, TruthResult, integrate

@@ -63,6 +63,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavguide.defaults import DISTURBANCE_WALK
 from mavguide.model.physics import Environment
 
 __all__ = ["EstimatorSettings", "StateEstimator", "SOURCES", "walk_noise", "chi2_isf"]
@@ -114,7 +115,7 @@ class EstimatorSettings:
     sigma_r: float = 0.1
     sigma_v: float = 0.05
     delay: float = 0.0
-    disturbance_walk: float = 0.25
+    disturbance_walk: float = DISTURBANCE_WALK
     initial_sigma_d: float = 0.5
     scale_walk: float = 0.0
     initial_sigma_scale: float = 0.0

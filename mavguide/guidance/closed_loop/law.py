@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mavguide.defaults import REPLAN_RATE, TARGET_POSITION, TARGET_VELOCITY
+from mavguide.defaults import FREEZE_TGO, OBSERVER_GAIN, REPLAN_RATE, TARGET_POSITION, TARGET_VELOCITY
 from mavguide.guidance.closed_loop.background import BoundsSearch, SearchJob
 from mavguide.guidance.closed_loop.bounded import BoundedPlan, bounded_plan
 from mavguide.guidance.closed_loop.braking import brake_command
@@ -91,9 +91,9 @@ class GuidanceSettings:
     rf: tuple = DEFAULT_RF
     vf: tuple = DEFAULT_VF
     replan_rate: float = REPLAN_RATE
-    freeze_tgo: float = 0.2
+    freeze_tgo: float = FREEZE_TGO
     options: PlanOptions = PlanOptions()
-    observer_gain: float = 0.5
+    observer_gain: float = OBSERVER_GAIN
     max_disturbance: float = 2.0
     terminal: TerminalDescent = TerminalDescent()
     estimator: EstimatorSettings | None = None

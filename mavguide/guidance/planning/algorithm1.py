@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavguide.defaults import PLAN_INTEGRATION, PLAN_INTEGRATION_METHODS
 from mavguide.guidance.planning import _chebyshev as _cheb
 from mavguide.guidance.planning import _kernels as _k
 from mavguide.guidance.planning import _pieces, _plan
@@ -51,7 +52,6 @@ from mavguide.guidance.planning.linear import (
 )
 from mavguide.model.physics import Environment
 
-INTEGRATION_METHODS = ("spectral", "cubic", "linear", "trapezoid", "rectangle")
 _METHOD_NAMES = {code: name for name, code in _k.METHOD_CODES.items()}
 STATUS_CONVERGED = 0  # the stopping tolerance was met
 STATUS_ITERATION_LIMIT = 1  # ran the N iterations (the paper's normal end)
@@ -96,7 +96,7 @@ class PlanOptions:
     N: int = 50
     M: int = 1000
     tol: float | None = 1e-10
-    integration: str = "spectral"
+    integration: str = PLAN_INTEGRATION
     switch_nodes: bool = True
 
     def __post_init__(self):
@@ -104,8 +104,8 @@ class PlanOptions:
             raise ValueError(f"M must be at least 2 (got {self.M})")
         if self.N < 0:
             raise ValueError(f"N must be >= 0 (got {self.N})")
-        if self.integration not in INTEGRATION_METHODS:
-            raise ValueError(f"integration must be one of {', '.join(INTEGRATION_METHODS)}")
+        if self.integration not in PLAN_INTEGRATION_METHODS:
+            raise ValueError(f"integration must be one of {', '.join(PLAN_INTEGRATION_METHODS)}")
         if self.integration == "spectral" and not self.switch_nodes:
             raise ValueError("spectral integration works on the pieces between gust switches: "
                              "it needs switch_nodes")
