@@ -6,4 +6,4 @@ itself is :func:`mavguide.model.physics.perturbation` (numpy) over the compiled
 """
 
 #: The modules (import them: this package imports none of them).
-__all__ = ["frames", "gusts", "jit", "perturbation", "physics", "thrust"]
+__all__ = ["frames", "gusts", "jit", "perturbation", "physics", "thrust", "vehicle"]
