@@ -8,5 +8,6 @@ landing's verdict), :mod:`~mavguide.node.node` (the process that ties them).
 
 #: The modules (import them: this package imports none of them).
 __all__ = [
-    "config", "exits", "flight", "handshake", "link", "node", "px4_rules", "run", "standard", "timesync", "verdict", "view"
+    "config", "exits", "flight", "handshake", "link", "node", "px4_rules", "run", "standard", "timesync", "verdict",
+    "view",
 ]
