@@ -2,7 +2,8 @@
 
 Each run starts ``plant-sim --speedup K`` (real time, not lockstep) and a guidance node that lands
 it. A ground-station client on the plant's GCS link asks for LOCAL_POSITION_NED at every frame
-(MAV_CMD_SET_MESSAGE_INTERVAL, 1/rate) and stamps each on arrival. Frame k is due at
+(MAV_CMD_SET_MESSAGE_INTERVAL, 1/rate) and stamps each on arrival, from the scenario's start to the
+touchdown (their STATUSTEXTs). Frame k is due at
 ``t0 + time_boot_ms / 1000 / K``; the bench prints, per run and over all runs:
 
 - the step jitter: how far each interval between two arrivals is from its due interval
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -76,16 +76,22 @@ def fly(speedup: float, seconds: float, rate: float) -> Steps:
             raise SystemExit("bench_realtime: no HEARTBEAT from the plant in 60 s")
         gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, LPN, 1e6 / rate,
                                   0, 0, 0, 0, 0)
-        end = time.monotonic() + seconds
+        flying, end = False, time.monotonic() + 120.0
         while time.monotonic() < end and plant.poll() is None:
-            msg = gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
-            if msg is not None:
+            msg = gcs.recv_match(type=["LOCAL_POSITION_NED", "STATUSTEXT"], blocking=True, timeout=0.5)
+            if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                if "Scenario started" in msg.text and not flying:
+                    flying, end = True, time.monotonic() + seconds
+                elif "Touchdown" in msg.text:
+                    break
+            elif flying:
                 frames.append((time.monotonic(), msg.time_boot_ms))
     finally:
         launcher.stop(node, plant)
         gcs.close()
-    started = [f for f in frames if f[1] > frames[0][1]] if frames else []  # from the first new frame on
-    return Steps(tuple(started[int(rate):]), speedup)  # the first second: the interval's change settles
+    return Steps(tuple(frames), speedup)
 
 
 def line(label: str, steps: list[Steps], rate: float) -> str:
@@ -93,8 +99,9 @@ def line(label: str, steps: list[Steps], rate: float) -> str:
     late = [x for s in steps for x in s.lateness_ms()]
     frames = sum(len(s.frames) for s in steps)
     missed = sum(s.missed(rate) for s in steps)
+    worst_jitter, worst_late = max(jitter, default=float("nan")), max(late, default=float("nan"))
     return (f"{label:<6} {frames:7d} {missed:7d} {percentile(jitter, 0.5):8.3f} {percentile(jitter, 0.99):8.3f} "
-            f"{max(jitter, default=float('nan')):8.2f} {percentile(late, 0.99):8.2f} {max(late, default=float('nan')):8.2f}")
+            f"{worst_jitter:8.2f} {percentile(late, 0.99):8.2f} {worst_late:8.2f}")
 
 
 def main() -> int:
@@ -103,7 +110,7 @@ def main() -> int:
     parser.add_argument("--speedup", type=float, default=1.0, help="plant-sim --speedup (default: 1)")
     parser.add_argument("--rate", type=float, default=PLANT_RATE, help="plant-sim --rate, Hz (default: %(default)s)")
     parser.add_argument("--seconds", type=float, default=60.0,
-                        help="wall s of each landing to measure (default: 60, the whole landing at speed-up 1)")
+                        help="wall s of each flight to measure at most (default: 60, the whole flight at speed-up 1)")
     args = parser.parse_args()
     print(f"{args.runs} real-time landings at speed-up {args.speedup:g}, {args.rate:g} Hz; ms; "
           "jitter = |interval - due interval|, late = after the due time")
