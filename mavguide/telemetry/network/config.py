@@ -28,12 +28,12 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
 import threading
 import time
 from dataclasses import dataclass, field
 
+import psutil
 import zenoh
 
 from mavguide.defaults import ZENOH_RENDEZVOUS_PORT
@@ -266,39 +266,25 @@ def _watch_rendezvous(session: zenoh.Session, endpoint: str) -> None:
         log.warning("warning: %s", problem)
 
 
-_LOOPBACK_OR_ANY = {"0100007F", "00000000", "00000000000000000000000000000000",
-                    "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
-
-
 def _tcp_listener(port: int) -> str | None:
-    """Who listens on TCP ``port`` of loopback: ``"self"`` (this process), ``"other"`` or None.
-
-    Read from Linux's /proc (socket inodes of the listeners, and of this process's descriptors).
+    """Who listens on TCP ``port`` of loopback (or of every address): ``"self"`` (this process),
+    ``"other"`` or None.
 
     Raises
     ------
     OSError
-        No /proc/net/tcp to read.
+        The system's socket tables cannot be read.
     """
-    listeners = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        try:
-            with open(table) as f:
-                rows = [line.split() for line in f.readlines()[1:]]
-        except FileNotFoundError:
-            if table.endswith("6"):
-                continue
-            raise
-        for row in rows:
-            address, _, hex_port = row[1].partition(":")
-            if row[3] == "0A" and int(hex_port, 16) == port and address in _LOOPBACK_OR_ANY:
-                listeners.add(row[9])
-    if not listeners:
-        return None
-    ours = set()
-    for fd in os.listdir("/proc/self/fd"):
-        try:
-            ours.add(os.readlink(f"/proc/self/fd/{fd}").removeprefix("socket:[").removesuffix("]"))
-        except OSError:
-            continue
-    return "self" if listeners & ours else "other"
+    def listening(connections) -> bool:
+        return any(c.status == psutil.CONN_LISTEN and c.laddr.port == port and c.laddr.ip in _LOOPBACK_OR_ANY
+                   for c in connections)
+
+    try:
+        if not listening(psutil.net_connections("tcp")):
+            return None
+        return "self" if listening(psutil.Process().net_connections("tcp")) else "other"
+    except psutil.Error as exc:
+        raise OSError(str(exc)) from None
+
+
+_LOOPBACK_OR_ANY = ("127.0.0.1", "0.0.0.0", "::", "::1", "::ffff:127.0.0.1")
