@@ -145,7 +145,7 @@ def test_publisher_queue_is_bounded_and_drops_show_as_gaps():
             n = 60_000
             for i in range(n):
                 tm.state({"i": i, "pad": "x" * 200})
-                assert tm.pending <= 1000
+                assert tm.stats.pending <= 1000
             stats = tm.stats
             assert stats.dropped > 0 and stats.high_water_mark <= 1000
             got = []
@@ -174,7 +174,7 @@ def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
                             when_full="block") as tm:
         for i in range(n):
             tm.state({"i": i})
-        assert tm.high_water_mark <= 501 and tm.stats.dropped == 0
+        assert tm.stats.high_water_mark <= 501 and tm.stats.dropped == 0
         assert tm.flush(30)
     assert wait_lines(out, n, 30) == n
     report = stop(logger)

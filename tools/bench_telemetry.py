@@ -438,7 +438,7 @@ def logger_run(raw: RawSource, port: int, raw_port: int, counted: dict, samples,
             time.sleep(0.05)
             tail.running = False
             tail.join()
-            high_water = tm.high_water_mark
+            high_water = tm.stats.high_water_mark
             pub_dropped = tm.stats.dropped
         raw.wait_for("bench", 30)
         t0 = time.perf_counter()

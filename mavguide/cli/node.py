@@ -235,7 +235,7 @@ def main(argv: list[str], ready=None) -> int:
         if publisher is not None:
             publisher.close()
     if publisher is not None:
-        summary["telemetry_queue_high_water"] = publisher.high_water_mark
+        summary["telemetry_queue_high_water"] = publisher.stats.high_water_mark
     if args.json:
         print(json.dumps(summary), flush=True)
     else:

@@ -107,6 +107,14 @@ def _point(p) -> fm.Point3:
     return fm.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
+def _vector3(p) -> fm.Vector3:
+    return fm.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def _identity() -> fm.Quaternion:
+    return fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+
+
 @dataclass
 class _Vehicle:
     """What the view remembers of one vehicle: the last state and the trajectory piece."""
@@ -118,6 +126,7 @@ class _Vehicle:
 
 
 Emit = Callable[[Channel, int, int, int, bytes], None]  # channel, log ns, publish ns, sequence, data
+At = tuple[int, int, int]  # a message's log ns, publish ns and sequence
 
 
 class TelemetryView:
@@ -135,86 +144,77 @@ class TelemetryView:
     def sample(self, key: str, log_ns: int, pub_ns: int, seq: int, payload: bytes, decoded: Decoded) -> None:
         """One received sample (its payload as received and decoded): its messages, every channel."""
         vehicle, topic = keys.split_key(key)
+        at = (log_ns, pub_ns, seq)
         if decoded.kind == "mavlink" and vehicle is not None:
-            self._emit(self._channel(keys.topic_key(vehicle, FRAMES_TOPIC), "mavlink"), log_ns, pub_ns, seq, payload)
+            self._emit(self._channel(keys.topic_key(vehicle, FRAMES_TOPIC), "mavlink"), *at, payload)
         if decoded.text is None:
             return
         if decoded.kind == "mavlink":  # a channel's schema from its first fields as JSON has them (NaN: null)
-            channel = self._channel(key, f"mavlink.{key.rsplit('/', 1)[-1]}", decoded.text)
-            self._emit(channel, log_ns, pub_ns, seq, decoded.text)
+            self._emit(self._channel(key, f"mavlink.{key.rsplit('/', 1)[-1]}", decoded.text), *at, decoded.text)
             return
         value = decoded.value
-        self._emit(self._channel(key, f"mavguide.{topic.replace('/', '.')}", value), log_ns, pub_ns, seq,
-                   dumps(value))
+        self._emit(self._channel(key, f"mavguide.{topic.replace('/', '.')}", value), *at, dumps(value))
         if vehicle is not None and type(value) is dict:
             if topic == "state":
-                self._state(vehicle, log_ns, pub_ns, seq, value)
+                self._state(vehicle, at, value)
             elif topic == "plan":
-                self._plan(vehicle, log_ns, pub_ns, seq, value)
+                self._plan(vehicle, at, value)
 
     def _channel(self, key: str, name: str, sample: Any = None) -> Channel:
-        """The channel of ``key``, made on its first message: schemaless (``name``: its encoding) or JSON
-        with a schema from ``sample`` (JSON text is decoded first)."""
+        """The channel of ``key``, made on its first message: ``name`` ``mavlink`` is schemaless, a
+        :data:`DERIVED` topic has its Foxglove schema, any other name a JSON schema from ``sample``
+        (JSON text is decoded first)."""
         channel = self._channels.get(key)
         if channel is None:
             if name == "mavlink":
                 channel = Channel(key, "mavlink", "", "", b"")
+            elif name in DERIVED:
+                schema = DERIVED[name].get_schema()
+                channel = Channel(key, schema.encoding, schema.name, schema.encoding, bytes(schema.data))
             else:
                 sample = loads(sample) if isinstance(sample, bytes) else sample
                 channel = Channel(key, "json", name, "jsonschema", dumps(json_schema(name, sample)))
             self._channels[key] = channel
         return channel
 
-    def _derived(self, vehicle: str, topic: str) -> Channel:
-        key = keys.topic_key(vehicle, topic)
-        channel = self._channels.get(key)
-        if channel is None:
-            schema = DERIVED[topic].get_schema()
-            channel = self._channels[key] = Channel(key, schema.encoding, schema.name, schema.encoding,
-                                                    bytes(schema.data))
-        return channel
+    def _derived(self, vehicle: str, topic: str, at: At, message: Any) -> None:
+        self._emit(self._channel(keys.topic_key(vehicle, topic), topic), *at, message.encode())
 
-    def _state(self, vehicle: str, log_ns: int, pub_ns: int, seq: int, state: dict) -> None:
+    def _state(self, vehicle: str, at: At, state: dict) -> None:
         r: Any = state.get("pos_enu")
         v: Any = state.get("vel_enu")
         if not _vector(r):
             return
-        self._vehicle(vehicle, log_ns, pub_ns, seq, r, v if _vector(v) else None)
-        stamp = _stamp(log_ns)
-        position = fm.Vector3(x=float(r[0]), y=float(r[1]), z=float(r[2]))
-        identity = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-        emit = self._emit
-        emit(self._derived(vehicle, "view/transform"), log_ns, pub_ns, seq, fm.FrameTransform(
-            timestamp=stamp, parent_frame_id="pad", child_frame_id=vehicle, translation=position,
-            rotation=identity).encode())
-        emit(self._derived(vehicle, "view/pose"), log_ns, pub_ns, seq, fm.PoseInFrame(
-            timestamp=stamp, frame_id="pad", pose=fm.Pose(position=position, orientation=identity)).encode())
+        v = v if _vector(v) else None
+        self._trajectory(vehicle, at, r, v)
+        stamp = _stamp(at[0])
+        self._derived(vehicle, "view/transform", at, fm.FrameTransform(
+            timestamp=stamp, parent_frame_id="pad", child_frame_id=vehicle, translation=_vector3(r),
+            rotation=_identity()))
+        self._derived(vehicle, "view/pose", at, fm.PoseInFrame(
+            timestamp=stamp, frame_id="pad", pose=fm.Pose(position=_vector3(r), orientation=_identity())))
         lat, lon, alt = geodetic(r)
-        velocity = fm.Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2])) if _vector(v) else None
-        emit(self._derived(vehicle, "view/fix"), log_ns, pub_ns, seq, fm.LocationFix(
+        self._derived(vehicle, "view/fix", at, fm.LocationFix(
             timestamp=stamp, frame_id=vehicle, latitude=lat, longitude=lon, altitude=alt,
-            velocity=velocity).encode())
+            velocity=None if v is None else _vector3(v)))
 
-    def _vehicle(self, vehicle: str, log_ns: int, pub_ns: int, seq: int, r, v) -> None:
+    def _trajectory(self, vehicle: str, at: At, r, v) -> None:
         """Remember the state; every TRAJECTORY_PIECE states, draw the piece (and the pad again)."""
-        known = self._vehicles.get(vehicle)
-        if known is None:
-            known = self._vehicles[vehicle] = _Vehicle()
+        known = self._vehicles.setdefault(vehicle, _Vehicle())
         known.last_r, known.last_v = r, v
         known.piece.append(_point(r))
         if len(known.piece) < TRAJECTORY_PIECE:
             return
-        stamp = _stamp(log_ns)
+        stamp = _stamp(at[0])
         line = fm.LinePrimitive(thickness=3.0, scale_invariant=True, points=known.piece,
                                 color=fm.Color(r=0.1, g=0.6, b=1.0, a=1.0))
         piece = fm.SceneEntity(timestamp=stamp, frame_id="pad", id=f"trajectory/{known.pieces}",
                                frame_locked=True, lines=[line])
-        self._emit(self._derived(vehicle, "view/scene"), log_ns, pub_ns, seq,
-                   fm.SceneUpdate(entities=[_pad(stamp), piece]).encode())
+        self._derived(vehicle, "view/scene", at, fm.SceneUpdate(entities=[_pad(stamp), piece]))
         known.pieces += 1
         known.piece = [known.piece[-1]]  # the next piece starts where this one ends
 
-    def _plan(self, vehicle: str, log_ns: int, pub_ns: int, seq: int, plan: dict) -> None:
+    def _plan(self, vehicle: str, at: At, plan: dict) -> None:
         known = self._vehicles.get(vehicle)
         a0, a1, T = plan.get("a0"), plan.get("a1"), plan.get("T")
         if known is None or known.last_v is None or not (_vector(a0) and _vector(a1)) \
@@ -223,10 +223,9 @@ class TelemetryView:
         points = [_point(p) for p in planned_path(known.last_r, known.last_v, a0, a1, float(T))]
         line = fm.LinePrimitive(thickness=2.0, scale_invariant=True, points=points,
                                 color=fm.Color(r=1.0, g=0.55, b=0.0, a=0.9))
-        entity = fm.SceneEntity(timestamp=_stamp(log_ns), frame_id="pad", id="planned_path", frame_locked=True,
+        entity = fm.SceneEntity(timestamp=_stamp(at[0]), frame_id="pad", id="planned_path", frame_locked=True,
                                 lines=[line])
-        self._emit(self._derived(vehicle, "view/scene"), log_ns, pub_ns, seq,
-                   fm.SceneUpdate(entities=[entity]).encode())
+        self._derived(vehicle, "view/scene", at, fm.SceneUpdate(entities=[entity]))
 
 
 def planned_path(r, v, a0, a1, T: float, n: int = PATH_POINTS) -> list[tuple[float, float, float]]:
@@ -245,12 +244,10 @@ def planned_path(r, v, a0, a1, T: float, n: int = PATH_POINTS) -> list[tuple[flo
 
 
 def _pad(stamp) -> fm.SceneEntity:
-    disc = fm.CylinderPrimitive(pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=-0.25),
-                                             orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
-                                size=fm.Vector3(x=2 * PAD_RADIUS, y=2 * PAD_RADIUS, z=0.5),
+    disc = fm.CylinderPrimitive(pose=fm.Pose(position=_vector3((0.0, 0.0, -0.25)), orientation=_identity()),
+                                size=_vector3((2 * PAD_RADIUS, 2 * PAD_RADIUS, 0.5)),
                                 bottom_scale=1.0, top_scale=1.0, color=fm.Color(r=0.8, g=0.8, b=0.8, a=1.0))
-    label = fm.TextPrimitive(pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=2.0),
-                                          orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+    label = fm.TextPrimitive(pose=fm.Pose(position=_vector3((0.0, 0.0, 2.0)), orientation=_identity()),
                              billboard=True, font_size=14.0, scale_invariant=True,
                              color=fm.Color(r=1.0, g=1.0, b=1.0, a=1.0), text="pad")
     return fm.SceneEntity(timestamp=stamp, frame_id="pad", id="pad", frame_locked=True, cylinders=[disc],

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Protocol
+from typing import Any
 
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import connect
@@ -26,17 +26,7 @@ from mavguide.mavlink.signing import SignatureCheck
 from mavguide.mavlink.udp import LinkError, bind_udp, parse_endpoint, receive_datagrams
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
-__all__ = ["Tap", "DatagramTap", "PymavlinkTap", "connect_mavlink", "run_bridge"]
-
-
-class Tap(Protocol):
-    """A link the bridge reads: the messages that arrive within a timeout."""
-
-    malformed: int  # datagrams (or pymavlink's BAD_DATA) dropped
-
-    def receive(self, timeout: float) -> list[Any]: ...
-
-    def close(self) -> None: ...
+__all__ = ["DatagramTap", "PymavlinkTap", "connect_mavlink", "run_bridge"]
 
 
 class DatagramTap:
@@ -79,6 +69,11 @@ class PymavlinkTap:
         self.conn.close()
 
 
+#: A link the bridge reads: ``receive(timeout)`` the messages that arrive within it, ``malformed`` the
+#: datagrams (or pymavlink's BAD_DATA) dropped, ``close()``.
+Tap = DatagramTap | PymavlinkTap
+
+
 def connect_mavlink(connection: str) -> Tap:
     """Open the link to tap (MAVLink 2, the project's dialect).
 
@@ -112,11 +107,8 @@ def run_bridge(tap: Tap, tm: TelemetryPublisher, monitor: LinkMonitor, stop: thr
                 continue
             tm.mavlink(msg.get_type(), msg.get_msgbuf())
             frames += 1
-            _publish(tm, monitor.update(msg, wall))
-        _publish(tm, monitor.check_timeout(wall))
+            for topic, fields in monitor.update(msg, wall):
+                tm.publish_json(topic, fields)
+        for topic, fields in monitor.check_timeout(wall):
+            tm.publish_json(topic, fields)
     return frames
-
-
-def _publish(tm: TelemetryPublisher, outputs: list) -> None:
-    for topic, fields in outputs:
-        tm.publish_json(topic, fields)

@@ -16,6 +16,7 @@ Example
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import queue
@@ -69,11 +70,6 @@ class PublisherStats:
         return self.enqueued - self.delivered - self.failed - self.dropped
 
 
-def default_name(vehicle: str) -> str:
-    """A process-unique default name: ``<vehicle>-<host>-<pid>``."""
-    return keys.safe_chunk(f"{vehicle}-{socket.gethostname()}-{os.getpid()}")
-
-
 class TelemetryPublisher:
     """Publish one vehicle's telemetry on Zenoh without blocking the caller.
 
@@ -112,7 +108,9 @@ class TelemetryPublisher:
                  wait_timeout: float = 5.0, *, name: str | None = None, role: str = "node",
                  max_queue: int = 65536, when_full: str = "drop"):
         self.vehicle = keys.check_chunk(vehicle, "vehicle")
-        self.name = keys.check_chunk(name, "name") if name else default_name(vehicle)
+        # A process-unique default name: <vehicle>-<host>-<pid>.
+        self.name = keys.check_chunk(name, "name") if name else keys.safe_chunk(
+            f"{vehicle}-{socket.gethostname()}-{os.getpid()}")
         self.role = role
         keys.alive_key(role, self.name, "0")  # checks role and name now
         if when_full not in WHEN_FULL or int(max_queue) < 1:
@@ -326,18 +324,7 @@ class TelemetryPublisher:
     @property
     def stats(self) -> PublisherStats:
         """A snapshot of the counters."""
-        s = self._stats
-        return PublisherStats(s.enqueued, s.delivered, s.failed, s.high_water_mark, s.dropped)
-
-    @property
-    def high_water_mark(self) -> int:
-        """Largest number of messages that waited in the queue at once."""
-        return self._stats.high_water_mark
-
-    @property
-    def pending(self) -> int:
-        """Messages waiting to be delivered now."""
-        return self._stats.pending
+        return dataclasses.replace(self._stats)
 
     def flush(self, timeout: float = 5.0) -> bool:
         """Wait until every message enqueued so far is delivered; False on timeout."""
