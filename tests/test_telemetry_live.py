@@ -255,7 +255,7 @@ def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
 
 @pytest.mark.timeout(60)
 def test_the_gate_holds_what_a_viewer_sends_while_a_channel_is_declared(tmp_path):
-    """The fix's mechanism, deterministic: inside OriginGate.held() a viewer's bytes wait at the gate, and pass,
+    """The fix's mechanism, deterministic: while OriginGate.held is held a viewer's bytes wait at the gate, and pass,
     unchanged, when it ends."""
     ca, cert, key = loopback_certificate()
     (tmp_path / "cert.pem").write_bytes(cert)
@@ -275,7 +275,7 @@ def test_the_gate_holds_what_a_viewer_sends_while_a_channel_is_declared(tmp_path
                     while len(got) < len(head):
                         got += server.recv(4096)
                     assert got == head
-                    with gate.held():
+                    with gate.held:
                         viewer.sendall(b'{"op":"subscribe"}')
                         server.settimeout(0.5)
                         with pytest.raises(TimeoutError):

@@ -8,7 +8,7 @@ connect, reads each connection's HTTP upgrade request, and
 
 - refuses (HTTP 403, then closes) a request whose ``Origin`` is not allowed;
 - passes the others, bytes unchanged both ways, to the SDK's server;
-- holds what viewers send while the server declares a channel (:meth:`OriginGate.held`).
+- holds what viewers send while the server declares a channel (:attr:`OriginGate.held`).
 
 The SDK's server (0.30) sends a new channel's advertisement to its viewers before it
 records the channel for their subscriptions: a subscription that reaches it in between
@@ -32,8 +32,7 @@ import asyncio
 import socket
 import ssl
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from urllib.parse import urlsplit
 
 __all__ = ["LOCAL_HOSTS", "OriginGate", "normalize_origin", "origin_allowed"]
@@ -97,8 +96,8 @@ class OriginGate:
     on 127.0.0.1 over TLS (``backend_ca``: the CA that signed its certificate, PEM).
 
     ``start()`` binds (OSError if it cannot) and serves from a thread; ``stop()`` ends
-    every connection. ``accepted`` and ``refused`` count the requests. Inside ``held()``
-    nothing a viewer sends is passed on.
+    every connection. ``accepted`` and ``refused`` count the requests. While the lock
+    ``held`` is held, nothing a viewer sends is passed on (the gate's thread waits: keep it short).
     """
 
     def __init__(self, host: str, port: int, backend_port: int, backend_ca: bytes, allowed: frozenset[str]):
@@ -112,8 +111,7 @@ class OriginGate:
         self._loop = asyncio.new_event_loop()
         self._ready = threading.Event()
         self._stopped: asyncio.Event | None = None
-        self._tasks: set[asyncio.Task] = set()
-        self._hold = threading.Lock()
+        self.held = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="origin-gate", daemon=True)
 
     def start(self) -> OriginGate:
@@ -128,12 +126,6 @@ class OriginGate:
         self._sock.close()
         self._loop.close()
 
-    @contextmanager
-    def held(self) -> Iterator[None]:
-        """While inside, viewers' bytes wait at the gate (the gate's thread waits: keep it short)."""
-        with self._hold:
-            yield
-
     def _run(self) -> None:
         self._loop.run_until_complete(self._serve())
 
@@ -143,20 +135,17 @@ class OriginGate:
         self._ready.set()
         async with server:
             await self._stopped.wait()
-        for task in list(self._tasks):
+        handlers = asyncio.all_tasks() - {asyncio.current_task()}  # the loop is the gate's own
+        for task in handlers:
             task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
+        await asyncio.gather(*handlers, return_exceptions=True)
 
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        task = asyncio.current_task()
-        assert task is not None  # a handler runs as a task
-        self._tasks.add(task)
         try:
             await self._gate(reader, writer)
         except (OSError, ssl.SSLError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, TimeoutError):
             pass
         finally:
-            self._tasks.discard(task)
             writer.close()
 
     async def _gate(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
@@ -176,7 +165,7 @@ class OriginGate:
             "127.0.0.1", self._backend_port, ssl=self._tls, server_hostname="127.0.0.1")
         try:
             back_writer.write(head)
-            await asyncio.gather(_pipe(reader, back_writer, self._hold), _pipe(back_reader, writer))
+            await asyncio.gather(_pipe(reader, back_writer, self.held), _pipe(back_reader, writer))
         finally:
             back_writer.close()
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 
 import foxglove
@@ -73,11 +72,10 @@ class LiveStats:
 
 
 class _Sink:
-    """The view's channels as Foxglove SDK channels of one context; each is declared inside ``held()``
+    """The view's channels as Foxglove SDK channels of one context; each is declared holding ``held``
     (the viewers' subscriptions wait until the server can take them)."""
 
-    def __init__(self, context: foxglove.Context, stats: LiveStats,
-                 held: Callable[[], AbstractContextManager[None]]):
+    def __init__(self, context: foxglove.Context, stats: LiveStats, held: threading.Lock):
         self._context = context
         self._stats = stats
         self._held = held
@@ -88,7 +86,7 @@ class _Sink:
         if fox is None:
             schema = foxglove.Schema(name=channel.schema_name, encoding=channel.schema_encoding,
                                      data=channel.schema_data)
-            with self._held():
+            with self._held:
                 fox = self._channels[channel.topic] = foxglove.Channel(
                     channel.topic, schema=schema, message_encoding=channel.message_encoding, context=self._context)
         fox.log(data, log_time=log_ns)

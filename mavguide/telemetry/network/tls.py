@@ -51,10 +51,6 @@ class Issued:
     certificates: dict[str, tuple[Path, Path]]  # name -> (certificate, key)
 
 
-def _name(common_name: str) -> x509.Name:
-    return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
-
-
 def host_name(host: str) -> x509.GeneralName:
     """The subject alternative name of a host: an IP address, or a DNS name in ASCII (IDNA)."""
     try:
@@ -78,7 +74,7 @@ def _issue(common_name: str, issuer: tuple[x509.Name, ec.EllipticCurvePrivateKey
     """A certificate signed by ``issuer`` (self-signed CA when None); server usage when ``hosts``."""
     key = ec.generate_private_key(ec.SECP256R1())
     now = datetime.datetime.now(datetime.UTC)
-    subject = _name(common_name)
+    subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
     issuer_name, issuer_key = issuer if issuer else (subject, key)
     builder = (x509.CertificateBuilder().subject_name(subject).issuer_name(issuer_name)
                .public_key(key.public_key()).serial_number(x509.random_serial_number())
@@ -100,13 +96,6 @@ def _issue(common_name: str, issuer: tuple[x509.Name, ec.EllipticCurvePrivateKey
     return builder.sign(issuer_key, hashes.SHA256()), key
 
 
-def _write(path: Path, data: bytes, secret: bool, overwrite: bool) -> None:
-    try:
-        write_file(path, data, mode=0o600 if secret else 0o644, overwrite=overwrite)
-    except KeyFileError as exc:
-        raise CertificateError(str(exc)) from None
-
-
 def _pem(cert: x509.Certificate) -> bytes:
     return cert.public_bytes(serialization.Encoding.PEM)
 
@@ -120,8 +109,11 @@ def _save(out: Path, name: str, cert: x509.Certificate, key: ec.EllipticCurvePri
           overwrite: bool) -> tuple[Path, Path]:
     """Write ``NAME.pem`` and the private ``NAME.key``; their paths."""
     paths = (out / f"{name}.pem", out / f"{name}.key")
-    _write(paths[0], _pem(cert), secret=False, overwrite=overwrite)
-    _write(paths[1], _key_pem(key), secret=True, overwrite=overwrite)
+    try:
+        write_file(paths[0], _pem(cert), mode=0o644, overwrite=overwrite)
+        write_file(paths[1], _key_pem(key), mode=0o600, overwrite=overwrite)
+    except KeyFileError as exc:
+        raise CertificateError(str(exc)) from None
     return paths
 
 

@@ -22,7 +22,7 @@ from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.mavlink.framing import is_whole_frame
 from mavguide.telemetry.live.decode import MavlinkDecoder, decode_sample
 from mavguide.telemetry.live.view import TelemetryView, sequence_of
-from mavguide.telemetry.record.files import BUFFER, FilePool, McapSink
+from mavguide.telemetry.record.files import BUFFER, FilePool, McapSink, tlog_record
 from mavguide.telemetry.record.raw import JSONL_NAME, MCAP_NAME, RAW_NAME, LogFileError, ReadStats, read_records
 
 __all__ = ["FORMATS", "JSONL_NAME", "MCAP_NAME", "TLOG_CLOCKS", "ExportOptions", "LogStats", "LogWriter",
@@ -160,7 +160,7 @@ class LogWriter:
             if vehicle and self._tlog and (decoded.text is not None or is_whole_frame(payload)):
                 tlog = self._file(f"{vehicle}.tlog")
                 if tlog is not None:
-                    tlog.write(stamp, payload)
+                    tlog.write(tlog_record(stamp, payload))
         else:
             line["encoding"] = encoding
             try:

@@ -89,30 +89,18 @@ class CsvFile:
         self.file.close()
 
 
-class _Tlog:
-    """One tlog, appended to."""
-
-    def __init__(self, path: Path):
-        self.file: IO[bytes] = open(path, "ab", buffering=BUFFER)
-
-    def write(self, stamp_s: float, packet: bytes) -> None:
-        self.file.write(tlog_record(stamp_s, packet))
-
-    def close(self) -> None:
-        self.file.close()
-
-
 class FilePool:
     """The CSV and tlog files of one folder, at most ``max_open`` open and ``max_files`` made."""
 
     def __init__(self, out: Path, max_open: int, max_files: int):
         self.out, self.max_open, self.max_files = out, max_open, max_files
-        self._open: OrderedDict[str, CsvFile | _Tlog] = OrderedDict()
+        self._open: OrderedDict[str, CsvFile | IO[bytes]] = OrderedDict()
         self._columns: dict[str, dict[str, None] | None] = {}  # every file made: its CSV header
         self.refused = 0
 
     def get(self, name: str) -> Any:
-        """The file ``name`` (``*.tlog`` or ``*.csv``), opened if needed; None (counted) past ``max_files``."""
+        """The file ``name``, opened if needed: a :class:`CsvFile` (``*.csv``) or a binary file appended to
+        (``*.tlog``, written :func:`tlog_record` by record); None (counted) past ``max_files``."""
         file = self._open.get(name)
         if file is not None:
             self._open.move_to_end(name)
@@ -125,17 +113,19 @@ class FilePool:
             return None
         while len(self._open) >= self.max_open:
             self._close(*self._open.popitem(last=False))
-        file = _Tlog(self.out / name) if name.endswith(".tlog") else CsvFile(self.out / name, self._columns.get(name))
+        path = self.out / name
+        file = open(path, "ab", buffering=BUFFER) if name.endswith(".tlog") else CsvFile(path, self._columns.get(name))
         self._columns.setdefault(name, None)
         self._open[name] = file
         return file
 
-    def _close(self, name: str, file: CsvFile | _Tlog, sync: bool = False) -> None:
+    def _close(self, name: str, file: CsvFile | IO[bytes], sync: bool = False) -> None:
         if isinstance(file, CsvFile):
             self._columns[name] = file.columns
-        file.file.flush()
+            file = file.file
+        file.flush()
         if sync:
-            os.fsync(file.file.fileno())
+            os.fsync(file.fileno())
         file.close()
 
     def close(self) -> None:

@@ -121,6 +121,16 @@ class _Receiver:
         self.failure: BaseException | None = None
 
 
+class _Encoded(dict):
+    """``str(value).encode()`` of every value looked up, the first ``LOG_MAX_KEYS`` kept."""
+
+    def __missing__(self, value: object) -> bytes:
+        encoded = str(value).encode()
+        if len(self) < LOG_MAX_KEYS:
+            self[value] = encoded
+        return encoded
+
+
 def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: threading.Event) -> None:
     """Append samples to the raw file until the channel is closed and empty; flush regularly.  On an
     error (disk full) record it and stop the logger.
@@ -129,8 +139,7 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: t
     """
     raw = rx.raw
     write, nan = raw.write, math.nan
-    key_bytes: dict[str, bytes] = {}
-    zid_bytes: dict[zenoh.ZenohId, bytes] = {}  # a ZenohId compares and hashes by value
+    key_bytes, zid_bytes = _Encoded(), _Encoded()  # a ZenohId compares and hashes by value
     recv, try_recv = handler.recv, handler.try_recv
     try:
         while True:
@@ -140,24 +149,11 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: t
                 return
             count, last_flush = 0, time.monotonic()
             while sample is not None:
-                key = str(sample.key_expr)
-                kb = key_bytes.get(key)
-                if kb is None:
-                    kb = key.encode()
-                    if len(key_bytes) < LOG_MAX_KEYS:
-                        key_bytes[key] = kb
                 info = sample.source_info
-                zb, eid = None, NONE
-                if info is not None:
-                    gid = info.source_id
-                    zb = zid_bytes.get(gid.zid)
-                    if zb is None:
-                        zb = str(gid.zid).encode()
-                        if len(zid_bytes) < LOG_MAX_KEYS:
-                            zid_bytes[gid.zid] = zb
-                    eid = gid.eid
+                gid = None if info is None else info.source_id
+                zb, eid = (None, NONE) if gid is None else (zid_bytes[gid.zid], gid.eid)
                 stamp, attachment = sample.timestamp, sample.attachment
-                write(kb, time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
+                write(key_bytes[str(sample.key_expr)], time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
                       str(sample.encoding).encode(), sample.payload.to_bytes(),
                       None if attachment is None else attachment.to_bytes(), zb, eid)
                 count += 1

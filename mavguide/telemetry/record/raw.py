@@ -51,15 +51,10 @@ class LogFileError(Exception):
 
 @dataclass
 class ReadStats:
-    """What :func:`read_records` met: records read, damaged stretches skipped and their bytes."""
+    """What :func:`read_records` met: damaged stretches skipped and their bytes."""
 
-    records: int = 0
     damaged: int = 0
     skipped_bytes: int = 0
-
-
-def _lengths(n_src: int, n_zid: int) -> tuple[int, int]:
-    return (0 if n_src == NONE else n_src), (0 if n_zid == NONE else n_zid)
 
 
 def parse_record(buf: bytearray, pos: int) -> tuple[int, RawRecord | None]:
@@ -68,7 +63,7 @@ def parse_record(buf: bytearray, pos: int) -> tuple[int, RawRecord | None]:
     sync, crc, n_pay, n_key, n_enc, n_src, n_zid, eid, rx, ts = RECORD.unpack_from(buf, pos)
     if sync != SYNC:
         return 0, None
-    src_len, zid_len = _lengths(n_src, n_zid)
+    src_len, zid_len = (0 if n_src == NONE else n_src), (0 if n_zid == NONE else n_zid)
     size = RECORD.size + n_key + n_enc + src_len + zid_len + n_pay
     if size > MAX_RECORD:
         return 0, None
@@ -122,7 +117,6 @@ def read_records(path: Path, stats: ReadStats | None = None) -> Iterator[tuple[i
                 return
             size, record = parse_record(buf, pos)
             if record is not None:
-                stats.records += 1
                 yield base + pos, record
                 pos, need, skipping = pos + size, RECORD.size, False
             elif size and not eof:
