@@ -21,7 +21,7 @@ from support.telemetry import ENV, MAVGUIDE, check_files, free_port, jsonl, seqs
 
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
-from mavguide.telemetry.record.export import LogWriter
+from mavguide.telemetry.record.export import ExportOptions, LogWriter
 
 pytestmark = pytest.mark.integration
 
@@ -40,7 +40,7 @@ def limit_files(n: int):
 
 def test_writer_lru_keeps_order_with_few_open_files(tmp_path):
     """In-process: 2000 topics, 64 open at once, rows interleaved: each file whole and in order."""
-    writer = LogWriter(tmp_path, {"jsonl", "csv", "tlog"}, max_open=64, max_files=5000)
+    writer = LogWriter(tmp_path, ExportOptions(("jsonl", "csv", "tlog"), max_open=64, max_files=5000))
     try:
         for rnd in range(3):
             for k in range(2000):

@@ -533,7 +533,7 @@ def writer_rate(samples, repeat: int = 5) -> None:
     """The exports' work alone, in this process: read a ``telemetry.raw`` of the mix and write the
     JSONL, CSV and tlog files (no Zenoh, no MCAP): what Python costs per sample (CPU time, so that
     other processes on the machine count less)."""
-    from mavguide.telemetry.record.export import LogWriter
+    from mavguide.telemetry.record.export import ExportOptions, LogWriter
     from mavguide.telemetry.record.raw import RawAppender
 
     rates = []
@@ -546,7 +546,7 @@ def writer_rate(samples, repeat: int = 5) -> None:
         raw.close()
         for k in range(repeat):
             (Path(tmp) / str(k)).mkdir()
-            writer = LogWriter(Path(tmp) / str(k), {"jsonl", "csv", "tlog"})
+            writer = LogWriter(Path(tmp) / str(k), ExportOptions(("jsonl", "csv", "tlog")))
             write = writer.write
             t0 = time.process_time()
             for _, record in read_records(Path(tmp) / RAW_NAME):

@@ -9,7 +9,6 @@ wrong with a frame.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,11 +16,9 @@ import orjson
 
 from mavguide.telemetry.network.keys import JSON_ENCODING, MAVLINK_ENCODING
 
-__all__ = ["Decoded", "MavlinkDecoder", "decode_sample", "loads", "dumps", "CODEC"]
+__all__ = ["Decoded", "MavlinkDecoder", "decode_sample", "dumps", "CODEC"]
 
 CODEC = "orjson"  # measured against json and msgspec: tools/bench_telemetry.py --codecs
-#: JSON bytes (or str) to Python values; raises ValueError (orjson.JSONDecodeError) when invalid.
-loads: Callable[[bytes | str], Any] = orjson.loads
 
 
 def _jsonable(value):
@@ -73,7 +70,7 @@ def decode_sample(encoding: str, payload: bytes, mav: MavlinkDecoder) -> Decoded
     """The sample's payload decoded by its encoding (the recording's exports and the live view alike)."""
     if encoding.startswith(JSON_ENCODING):
         try:
-            value = loads(payload)
+            value = orjson.loads(payload)
         except ValueError as exc:  # invalid UTF-8 and invalid JSON alike
             return Decoded("json", error=f"invalid JSON: {exc}")
         # A pretty-printed payload must become one line.

@@ -26,11 +26,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import orjson
 from foxglove import messages as fm
 
 import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import HOME
-from mavguide.telemetry.live.decode import Decoded, dumps, loads
+from mavguide.telemetry.live.decode import Decoded, dumps
 
 __all__ = ["TelemetryView", "Channel", "json_schema", "sequence_of", "FRAMES_TOPIC", "DERIVED", "geodetic"]
 
@@ -172,7 +173,7 @@ class TelemetryView:
                 schema = DERIVED[name].get_schema()
                 channel = Channel(key, schema.encoding, schema.name, schema.encoding, bytes(schema.data))
             else:
-                sample = loads(sample) if isinstance(sample, bytes) else sample
+                sample = orjson.loads(sample) if isinstance(sample, bytes) else sample
                 channel = Channel(key, "json", name, "jsonschema", dumps(json_schema(name, sample)))
             self._channels[key] = channel
         return channel

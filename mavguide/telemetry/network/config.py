@@ -39,9 +39,6 @@ import zenoh
 from mavguide.defaults import ZENOH_RENDEZVOUS_PORT
 from mavguide.keyfiles import KeyFileError, read_private
 
-#: Loopback port the embedded default meets on (not 7447, the router's default,
-#: so that a local ``mavguide router`` can still bind it).
-RENDEZVOUS_PORT = ZENOH_RENDEZVOUS_PORT
 MODES = ("peer", "client", "router")
 TLS_PRIVATE_KEYS = ("listen_private_key", "connect_private_key")
 MAX_TLS_KEY = 64 * 1024  # bytes: a PEM private key is a few hundred
@@ -89,7 +86,7 @@ def _insert(cfg: zenoh.Config, key: str, value: object) -> None:
         raise ConfigError(f"zenoh config {key} = {json.dumps(value)}: {zenoh_error_text(exc)}") from None
 
 
-def default_config_dict(port: int = RENDEZVOUS_PORT) -> dict:
+def default_config_dict(port: int = ZENOH_RENDEZVOUS_PORT) -> dict:
     """The embedded default as a dict: loopback peers meeting on ``tcp/127.0.0.1:port``.
 
     Parameters
@@ -144,7 +141,7 @@ def config_from_dict(values: dict) -> zenoh.Config:
         raise ConfigError(f"zenoh config: {zenoh_error_text(exc)}") from None
 
 
-def default_config(port: int = RENDEZVOUS_PORT) -> zenoh.Config:
+def default_config(port: int = ZENOH_RENDEZVOUS_PORT) -> zenoh.Config:
     """The embedded default (see the module docstring and :func:`default_config_dict`)."""
     return config_from_dict(default_config_dict(port))
 

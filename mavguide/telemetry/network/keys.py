@@ -27,8 +27,6 @@ MAVLINK_ENCODING = "application/x-mavlink"
 
 #: Schema version of each JSON topic; bump one when its fields change meaning.
 SCHEMA_VERSIONS = {"state": 1, "setpoint": 1, "plan": 1, "event": 1}
-#: Fields the publisher sets on every JSON payload (a caller's values are replaced).
-RESERVED_FIELDS = ("schema", "seq")
 
 _CHUNK = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
 
@@ -52,13 +50,8 @@ def safe_chunk(value: str) -> str:
 
 
 def topic_key(vehicle: str, topic: str) -> str:
-    """``mavguide/<vehicle>/<topic>``."""
+    """``mavguide/<vehicle>/<topic>`` (a MAVLink message's topic: ``mavlink/<MESSAGE_NAME>``)."""
     return f"{PREFIX}/{vehicle}/{topic}"
-
-
-def mavlink_key(vehicle: str, msg_name: str) -> str:
-    """``mavguide/<vehicle>/mavlink/<MESSAGE_NAME>``."""
-    return f"{PREFIX}/{vehicle}/mavlink/{msg_name}"
 
 
 def alive_key(role: str, name: str, zid: str) -> str:

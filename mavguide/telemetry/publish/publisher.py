@@ -271,7 +271,7 @@ class TelemetryPublisher:
         TypeError
             ``packet`` is not bytes-like.
         """
-        key = keys.mavlink_key(self.vehicle, keys.check_chunk(msg_name, "MAVLink message name"))
+        key = keys.topic_key(self.vehicle, f"mavlink/{keys.check_chunk(msg_name, 'MAVLink message name')}")
         if not isinstance(packet, (bytes, bytearray, memoryview)):
             raise TypeError(f"packet must be bytes, got {type(packet).__name__}")
         self._check_open()

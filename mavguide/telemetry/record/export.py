@@ -37,13 +37,20 @@ CLOCK_RESET = 1.0
 
 @dataclass(frozen=True)
 class ExportOptions:
-    """What an export writes: ``formats`` (of :data:`FORMATS`), the file limits and the clock."""
+    """What an export writes: ``formats`` (of :data:`FORMATS`); ``max_open``, ``max_files``: the CSV and
+    tlog files open at once and made; ``max_keys``: keys counted one by one (and publishers tracked for
+    gaps); ``tlog_clock``: ``wall`` (the publish time) or ``vehicle`` (:class:`VehicleClock`) for the
+    tlog's stamps and the MCAP's log times (the MCAP's publish time is the wall time either way)."""
 
     formats: tuple[str, ...] = FORMATS
     max_open: int = LOG_MAX_OPEN_FILES
     max_files: int = LOG_MAX_FILES
     max_keys: int = LOG_MAX_KEYS
     tlog_clock: str = "wall"
+
+    def __post_init__(self) -> None:
+        if self.tlog_clock not in TLOG_CLOCKS:
+            raise ValueError(f"tlog clock must be one of {', '.join(TLOG_CLOCKS)}, got {self.tlog_clock!r}")
 
 
 @dataclass
@@ -103,27 +110,20 @@ class VehicleClock:
 
 
 class LogWriter:
-    """The exports' file side (no Zenoh): :meth:`write` once per recorded sample, every file at once.
+    """The exports' file side (no Zenoh): :meth:`write` once per recorded sample, every file of ``options``
+    at once."""
 
-    ``formats``: of :data:`FORMATS`; ``max_open``, ``max_files``: the CSV and tlog files open at once
-    and made; ``max_keys``: keys counted one by one (and publishers tracked for gaps); ``tlog_clock``:
-    ``wall`` (the publish time) or ``vehicle`` (:class:`VehicleClock`) for the tlog's stamps and the
-    MCAP's log times (the MCAP's publish time is the wall time either way).
-    """
-
-    def __init__(self, out: Path, formats: set[str] | tuple[str, ...], max_open: int = LOG_MAX_OPEN_FILES,
-                 max_files: int = LOG_MAX_FILES, max_keys: int = LOG_MAX_KEYS, tlog_clock: str = "wall"):
-        if tlog_clock not in TLOG_CLOCKS:
-            raise ValueError(f"tlog clock must be one of {', '.join(TLOG_CLOCKS)}, got {tlog_clock!r}")
-        self.max_keys = max_keys
+    def __init__(self, out: Path, options: ExportOptions):
+        formats = options.formats
+        self.max_keys = options.max_keys
         self.stats = LogStats()
         self._last_seq: dict[str, int] = {}
         self._keys: dict[str, tuple[str | None, str]] = {}  # the first max_keys keys: (vehicle, topic)
         self._mav = MavlinkDecoder()
-        self._clock = VehicleClock() if tlog_clock == "vehicle" else None
+        self._clock = VehicleClock() if options.tlog_clock == "vehicle" else None
         self._csv, self._tlog = "csv" in formats, "tlog" in formats
         self._jsonl = open(out / JSONL_NAME, "wb", buffering=BUFFER) if "jsonl" in formats else None
-        self.files = FilePool(out, max_open, max_files)
+        self.files = FilePool(out, options.max_open, options.max_files)
         self._mcap = McapSink(out / MCAP_NAME) if "mcap" in formats else None
         self._view = None if self._mcap is None else TelemetryView(self._mcap.emit)
         self._mcap_samples = 0
@@ -140,27 +140,24 @@ class LogWriter:
                                                                    if decoded.kind == "mavlink" else None)
         if decoded.error is not None:
             self.stats.errors[key] += 1
-        if decoded.kind == "json":
-            line["payload"] = None if decoded.text is None else orjson.Fragment(decoded.text)
-            if decoded.text is None:
-                line["error"], line["payload_hex"] = decoded.error, payload.hex()
-            elif self._csv and type(decoded.value) is dict:
-                csv_file = self._file(csv_name(key, vehicle, topic))
-                if csv_file is not None:
-                    csv_file.write(rx, ts, decoded.value, zid, eid)
-        elif decoded.kind == "mavlink":
+        if decoded.kind != "other":
             line["payload"] = None if decoded.text is None else orjson.Fragment(decoded.text)
             if decoded.text is None:
                 line["error"] = decoded.error
+        if decoded.kind == "json":
+            if decoded.text is None:
+                line["payload_hex"] = payload.hex()
+            elif self._csv and type(decoded.value) is dict and (csv_file := self._file(csv_name(key, vehicle, topic))):
+                csv_file.write(rx, ts, decoded.value, zid, eid)
+        elif decoded.kind == "mavlink":
             line["frame"] = hexlify(payload).decode()  # the bytes, from which a tlog can be rebuilt
             if self._clock is not None and vehicle and decoded.text is not None:
                 line["tlog_t"] = stamp
             # The tlog keeps every whole frame, even one the dialect cannot decode; never a fragment, which
             # would make the rest of the file unreadable (a decoded frame is whole).
-            if vehicle and self._tlog and (decoded.text is not None or is_whole_frame(payload)):
-                tlog = self._file(f"{vehicle}.tlog")
-                if tlog is not None:
-                    tlog.write(tlog_record(stamp, payload))
+            if vehicle and self._tlog and (decoded.text is not None or is_whole_frame(payload)) \
+                    and (tlog := self._file(f"{vehicle}.tlog")):
+                tlog.write(tlog_record(stamp, payload))
         else:
             line["encoding"] = encoding
             try:
@@ -245,8 +242,7 @@ def export(out: Path, options: ExportOptions, count_from: int = 0) -> LogStats:
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir()
     try:
-        writer = LogWriter(work, options.formats, options.max_open, options.max_files, options.max_keys,
-                           options.tlog_clock)
+        writer = LogWriter(work, options)
         read = ReadStats()
         counting = count_from == 0
         for offset, record in read_records(path, read):

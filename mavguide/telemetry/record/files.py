@@ -122,11 +122,11 @@ class FilePool:
     def _close(self, name: str, file: CsvFile | IO[bytes], sync: bool = False) -> None:
         if isinstance(file, CsvFile):
             self._columns[name] = file.columns
-            file = file.file
-        file.flush()
+        handle: IO = file.file if isinstance(file, CsvFile) else file
+        handle.flush()
         if sync:
-            os.fsync(file.fileno())
-        file.close()
+            os.fsync(handle.fileno())
+        handle.close()
 
     def close(self) -> None:
         """Flush, fsync and close every open file."""

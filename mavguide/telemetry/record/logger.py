@@ -153,9 +153,9 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: t
                 gid = None if info is None else info.source_id
                 zb, eid = (None, NONE) if gid is None else (zid_bytes[gid.zid], gid.eid)
                 stamp, attachment = sample.timestamp, sample.attachment
-                write(key_bytes[str(sample.key_expr)], time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
-                      str(sample.encoding).encode(), sample.payload.to_bytes(),
-                      None if attachment is None else attachment.to_bytes(), zb, eid)
+                write(key_bytes[str(sample.key_expr)], time.time(),
+                      nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(), str(sample.encoding).encode(),
+                      sample.payload.to_bytes(), None if attachment is None else attachment.to_bytes(), zb, eid)
                 count += 1
                 # The first sample after a quiet channel goes to disk at once: at a landing's rate the rest
                 # of its step is still arriving and would hold it back until the channel is empty.
