@@ -18,10 +18,9 @@ def router_config(settings: ZenohSettings):
     """The router's zenoh.Config: the file's, or router mode without multicast."""
     if settings.config_file:
         return build_config(settings)
-    cfg = config_from_dict({
+    return config_from_dict({
         "mode": "router",
         "scouting": {"multicast": {"enabled": False}},
         "listen": {"endpoints": settings.listen or [DEFAULT_LISTEN], "exit_on_failure": True},
         "connect": {"endpoints": settings.connect, "exit_on_failure": False},
     })
-    return cfg

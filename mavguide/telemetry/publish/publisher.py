@@ -251,9 +251,7 @@ class TelemetryPublisher:
             raise TypeError(f"{topic} payload must be a mapping, got {type(fields).__name__}")
         self._check_open()
         seq = self._next_seq()
-        body = dict(fields)
-        body["schema"] = keys.SCHEMA_VERSIONS.get(topic, 1)
-        body["seq"] = seq
+        body = {**fields, "schema": keys.SCHEMA_VERSIONS.get(topic, 1), "seq": seq}
         try:
             payload = keys.encode_json(body)
         except TypeError:
@@ -397,8 +395,7 @@ class TelemetryPublisher:
             pub = session.declare_publisher(key, encoding=zenoh.Encoding(encoding),
                                             congestion_control=zenoh.CongestionControl.BLOCK,
                                             reliability=zenoh.Reliability.RELIABLE)
-            entry = publishers[key] = (pub, pub.id, [0])
-            return entry
+            return publishers.setdefault(key, (pub, pub.id, [0]))
 
         # The JSON topics now: a declaration takes milliseconds, which a flight's first state would wait.
         for topic in keys.SCHEMA_VERSIONS:
@@ -412,10 +409,7 @@ class TelemetryPublisher:
                 break
             key, payload, encoding, stamp, attachment = item
             try:
-                entry = publishers.get(key)
-                if entry is None:
-                    entry = declare(key, encoding)
-                pub, gid, sn = entry
+                pub, gid, sn = publishers.get(key) or declare(key, encoding)
                 pub.put(payload, timestamp=stamp, attachment=attachment,
                         source_info=zenoh.SourceInfo(gid, sn[0]))
                 sn[0] += 1
