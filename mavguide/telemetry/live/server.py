@@ -28,7 +28,7 @@ import zenoh
 from mavguide.telemetry.live.decode import MavlinkDecoder, decode_sample
 from mavguide.telemetry.live.origin import OriginGate
 from mavguide.telemetry.live.view import Channel, TelemetryView, sequence_of
-from mavguide.telemetry.network.config import ConfigError, open_session, zenoh_error_text
+from mavguide.telemetry.network.config import ConfigError, check_key_expr, open_session
 from mavguide.telemetry.network.tls import loopback_certificate
 
 __all__ = ["LiveOptions", "LiveStats", "run_live"]
@@ -114,10 +114,7 @@ def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
     ConfigError
         Unusable key expression or Zenoh configuration, or the port cannot be listened on.
     """
-    try:
-        zenoh.KeyExpr(options.key)
-    except zenoh.ZError as exc:
-        raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
+    check_key_expr(options.key)
     context = foxglove.Context()
     ca, cert, private_key = loopback_certificate()
     try:

@@ -79,6 +79,15 @@ class ZenohSettings:
     listen: list[str] = field(default_factory=list)
 
 
+def check_key_expr(key: str) -> str:
+    """``key`` if it is a valid Zenoh key expression, else a :class:`ConfigError` saying why."""
+    try:
+        zenoh.KeyExpr(key)
+    except zenoh.ZError as exc:
+        raise ConfigError(f"invalid key expression {key!r}: {zenoh_error_text(exc)}") from None
+    return key
+
+
 def _insert(cfg: zenoh.Config, key: str, value: object) -> None:
     try:
         cfg.insert_json5(key, json.dumps(value))
@@ -233,7 +242,8 @@ def rendezvous_of(cfg: zenoh.Config) -> str | None:
 
 def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
     """Why this session can neither own nor reach the rendezvous ``endpoint``, or None if it can
-    (it holds the port, or has a link to some peer or router) or this cannot be told (no /proc)."""
+    (it holds the port, or has a link to some peer or router) or this cannot be told (the system's
+    socket tables unreadable)."""
     try:
         if session.is_closed() or session.info.links():
             return None
@@ -241,15 +251,14 @@ def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
         return None
     port = int(endpoint.rsplit(":", 1)[1])
     try:
-        owner = _tcp_listener(port)
-    except OSError:
+        if not _listening(psutil.net_connections("tcp"), port):
+            return f"zenoh rendezvous {endpoint}: nothing listens there and this process could not: it meets no other"
+        if _listening(psutil.Process().net_connections("tcp"), port):
+            return None  # this process holds it
+    except psutil.Error:
         return None
-    if owner == "self":
-        return None
-    if owner == "other":
-        return (f"zenoh rendezvous {endpoint} is held by another program that is not a Zenoh peer: this process "
-                f"meets no other, and nothing it publishes is logged")
-    return f"zenoh rendezvous {endpoint}: nothing listens there and this process could not: it meets no other"
+    return (f"zenoh rendezvous {endpoint} is held by another program that is not a Zenoh peer: this process "
+            f"meets no other, and nothing it publishes is logged")
 
 
 def _watch_rendezvous(session: zenoh.Session, endpoint: str) -> None:
@@ -263,25 +272,10 @@ def _watch_rendezvous(session: zenoh.Session, endpoint: str) -> None:
         log.warning("warning: %s", problem)
 
 
-def _tcp_listener(port: int) -> str | None:
-    """Who listens on TCP ``port`` of loopback (or of every address): ``"self"`` (this process),
-    ``"other"`` or None.
-
-    Raises
-    ------
-    OSError
-        The system's socket tables cannot be read.
-    """
-    def listening(connections) -> bool:
-        return any(c.status == psutil.CONN_LISTEN and c.laddr.port == port and c.laddr.ip in _LOOPBACK_OR_ANY
-                   for c in connections)
-
-    try:
-        if not listening(psutil.net_connections("tcp")):
-            return None
-        return "self" if listening(psutil.Process().net_connections("tcp")) else "other"
-    except psutil.Error as exc:
-        raise OSError(str(exc)) from None
+def _listening(connections: list, port: int) -> bool:
+    """Whether one of these TCP sockets listens on ``port`` of loopback (or of every address)."""
+    return any(c.status == psutil.CONN_LISTEN and c.laddr.port == port and c.laddr.ip in _LOOPBACK_OR_ANY
+               for c in connections)
 
 
 _LOOPBACK_OR_ANY = ("127.0.0.1", "0.0.0.0", "::", "::1", "::ffff:127.0.0.1")

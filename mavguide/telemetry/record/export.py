@@ -176,15 +176,13 @@ class LogWriter:
         """Count a sample of ``key``; its ``(vehicle, topic)``."""
         self.stats.total += 1
         found = self._keys.get(key)
-        if found is not None:  # one of the first max_keys keys: counted one by one
-            self.stats.counts[key] += 1
-            return found
-        found = keys.split_key(key)
-        if len(self._keys) < self.max_keys:
+        if found is None:
+            found = keys.split_key(key)
+            if len(self._keys) >= self.max_keys:  # past the first max_keys keys: counted together
+                self.stats.other_keys += 1
+                return found
             self._keys[key] = found
-            self.stats.counts[key] += 1
-        else:
-            self.stats.other_keys += 1
+        self.stats.counts[key] += 1
         return found
 
     def _file(self, name: str):

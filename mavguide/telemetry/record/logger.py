@@ -32,7 +32,7 @@ import zenoh
 
 import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
-from mavguide.telemetry.network.config import ConfigError, open_session, zenoh_error_text
+from mavguide.telemetry.network.config import check_key_expr, open_session
 from mavguide.telemetry.publish.publisher import BARRIER
 from mavguide.telemetry.record.raw import (
     JSONL_NAME,
@@ -206,10 +206,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
         A write failed while logging (disk full).
     """
     keys.check_chunk(options.name, "--name")
-    try:
-        zenoh.KeyExpr(options.key)
-    except zenoh.ZError as exc:
-        raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
+    check_key_expr(options.key)
     lock, raw = _open(options.out)
     try:
         if raw.continued:
