@@ -134,17 +134,17 @@ def test_publisher_queue_is_bounded_and_drops_show_as_gaps():
         with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
                                 name="pub", max_queue=1000) as tm:
             deadline = time.monotonic() + 20
-            tm.state({"warm": 1})  # seq 0: once it arrives, the route is there
+            tm.publish_json("state", {"warm": 1})  # seq 0: once it arrives, the route is there
             while sub.handler.try_recv() is None:
                 assert time.monotonic() < deadline
-                tm.state({"warm": 1})
+                tm.publish_json("state", {"warm": 1})
                 time.sleep(0.05)
             while sub.handler.try_recv() is not None:
                 pass
             first = tm.stats.enqueued
             n = 60_000
             for i in range(n):
-                tm.state({"i": i, "pad": "x" * 200})
+                tm.publish_json("state", {"i": i, "pad": "x" * 200})
                 assert tm.stats.pending <= 1000
             stats = tm.stats
             assert stats.dropped > 0 and stats.high_water_mark <= 1000
@@ -173,7 +173,7 @@ def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
                             expect_loggers=1, wait_timeout=20, name="pub", max_queue=500,
                             when_full="block") as tm:
         for i in range(n):
-            tm.state({"i": i})
+            tm.publish_json("state", {"i": i})
         assert tm.stats.high_water_mark <= 501 and tm.stats.dropped == 0
         assert tm.flush(30)
     assert wait_lines(out, n, 30) == n
@@ -195,7 +195,7 @@ def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):
     try:
         assert tm.open()
         for i in range(n):
-            tm.state({"t": i * 0.02, "pos_enu": [1.0, 2.0, 3.0], "note": "x" * 40})
+            tm.publish_json("state", {"t": i * 0.02, "pos_enu": [1.0, 2.0, 3.0], "note": "x" * 40})
     finally:
         tm.close(timeout=60)
     assert tm.stats.delivered == n  # close() returned with everything handed to Zenoh

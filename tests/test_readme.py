@@ -47,7 +47,7 @@ def test_the_subscriber_snippet_prints_the_states(tmp_path):
 
         with TelemetryPublisher("readme1", default_config()) as tm:
             for k in range(40):  # for 4 s: the subscriber's session needs a moment to join
-                tm.state({"t": k * 0.1, "pos_enu": [0.0, 0.0, 100.0 - k]})
+                tm.publish_json("state", {"t": k * 0.1, "pos_enu": [0.0, 0.0, 100.0 - k]})
                 time.sleep(0.1)
     finally:
         out, err = stop(sub)

@@ -57,7 +57,7 @@ def test_one_publisher_two_loggers_receive_all_20000(procs, tmp_path):
             if sent + 3 > n:
                 break
         while sent < n:
-            tm.event({"event": "filler", "i": sent})
+            tm.publish_json("event", {"event": "filler", "i": sent})
             sent += 1
         assert tm.flush(20)
         assert tm.stats.delivered == n and tm.stats.failed == 0
@@ -88,7 +88,7 @@ def test_late_logger_gets_everything_after_its_handshake(procs, tmp_path):
         def stream():
             i = 0
             while running.is_set():
-                tm.state({"t": i * 0.001})
+                tm.publish_json("state", {"t": i * 0.001})
                 i += 1
                 time.sleep(0.0005)
 
@@ -128,7 +128,7 @@ with TelemetryPublisher("rocket1", isolated_config(port, listen=False, connect=T
                         expect_loggers=1, wait_timeout=20, name=name) as tm:
     print("ready", flush=True)
     for i in range(n):
-        tm.state({"t": i * 0.02, "note": "x" * 50})
+        tm.publish_json("state", {"t": i * 0.02, "note": "x" * 50})
         hb = m.MAVLink_heartbeat_message(9, 0, 129, 6 << 16, 4, 3)
         tm.mavlink("HEARTBEAT", hb.pack(mav))
         time.sleep(0.0002)
@@ -219,7 +219,7 @@ def test_a_lone_sample_reaches_the_recording_while_the_logger_runs(procs, tmp_pa
     with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
                             expect_loggers=1, wait_timeout=20) as tm:
         for k in range(1, 4):
-            tm.state({"t": float(k)})
+            tm.publish_json("state", {"t": float(k)})
             assert tm.flush(10)
             assert wait_lines(out, k, 5) == k, f"sample {k} is not in the recording while the logger runs"
             time.sleep(0.3)  # the channel goes quiet: the next sample is a batch of one again
@@ -323,7 +323,7 @@ def test_router_connects_two_clients(procs, tmp_path):
     try:
         assert tm.loggers_ready
         for i in range(1000):
-            tm.state({"t": i})
+            tm.publish_json("state", {"t": i})
         assert tm.flush(10)
         assert wait_lines(out, 1000, 20) == 1000
     finally:
@@ -345,7 +345,7 @@ def test_default_config_peers_meet_at_the_rendezvous(procs, tmp_path):
                             expect_loggers=2, wait_timeout=20, name="pub") as tm:
         assert tm.loggers_ready, tm.loggers()
         for i in range(500):
-            tm.state({"t": i})
+            tm.publish_json("state", {"t": i})
         assert tm.flush(10)
         for out in outs:
             assert wait_lines(out, 500, 20) == 500

@@ -146,7 +146,7 @@ def _advertised(url: str, origin: str | None, tm: TelemetryPublisher) -> set[str
         assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
-            tm.state({"t": 0.0, "pos_enu": [1.0, 2.0, 3.0]})
+            tm.publish_json("state", {"t": 0.0, "pos_enu": [1.0, 2.0, 3.0]})
             try:
                 message = json.loads(ws.recv(timeout=0.2))
             except TimeoutError:

@@ -116,15 +116,15 @@ def step_frames(i: int) -> list[tuple[str, bytes]]:
 def step(tm: TelemetryPublisher, i: int, frames: list[tuple[str, bytes]]) -> int:
     """Publish one 20 ms step of the landing mix (``frames``: :func:`step_frames`); the messages published."""
     t = i * 0.02
-    tm.state({"t": t, "pos_enu": [12.0, -40.0, 9000.0 - 200 * t], "vel_enu": [1.0, -2.0, -300.0],
+    tm.publish_json("state", {"t": t, "pos_enu": [12.0, -40.0, 9000.0 - 200 * t], "vel_enu": [1.0, -2.0, -300.0],
               "pos_ned": [-40.0, 12.0, 200 * t - 9000.0], "vel_ned": [-2.0, 1.0, 300.0],
               "armed": True, "mode": "OFFBOARD", "landed_state": "IN_AIR"})
-    tm.setpoint({"t": t, "a_ned": [0.12, -0.3, 9.2], "type_mask": 3135})
+    tm.publish_json("setpoint", {"t": t, "a_ned": [0.12, -0.3, 9.2], "type_mask": 3135})
     for name, frame in frames:
         tm.mavlink(name, frame)
     n = 2 + len(frames)
     if i % 5 == 0:
-        tm.plan({"t": t, "T": 44.5 - t, "a0": [0.1, 0.2, 9.7], "a1": [0.0, 0.01, -0.02],
+        tm.publish_json("plan", {"t": t, "T": 44.5 - t, "a0": [0.1, 0.2, 9.7], "a1": [0.0, 0.01, -0.02],
                  "iterations": 7, "compute_s": 0.004, "time_to_go": 44.5 - t,
                  "eps": [3e-4, 2e-4, 1e-4]})
         n += 1

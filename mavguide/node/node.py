@@ -390,9 +390,9 @@ class GuidanceNode:
             self._last_sent_wall = time.monotonic()
             self.setpoints_sent += 1
         if self.publisher is not None:
-            self.publisher.setpoint({"t": time_boot_ms / 1000.0, "type_mask": type_mask,
-                                     "coordinate_frame": FRAME_LOCAL_NED, "position_ned": p.tolist(),
-                                     "velocity_ned": v.tolist(), "scenario_t": self.scenario_time(latch=False)})
+            self.publisher.publish_json("setpoint", {
+                "t": time_boot_ms / 1000.0, "type_mask": type_mask, "coordinate_frame": FRAME_LOCAL_NED,
+                "position_ned": p.tolist(), "velocity_ned": v.tolist(), "scenario_t": self.scenario_time(latch=False)})
 
     def _flying(self, t: float | None) -> bool:
         """A standard vehicle's ON_GROUND counts once the measured state agrees (flight.py: ``resting``).
@@ -460,23 +460,23 @@ class GuidanceNode:
             self._last_sent_wall = time.monotonic()
             self.setpoints_sent += 1
         if self.publisher is not None:
-            self.publisher.setpoint({"t": time_boot_ms / 1000.0, "a_ned": a_sp.tolist(), "type_mask": TYPE_MASK_ACCEL,
-                                     "coordinate_frame": FRAME_LOCAL_NED, "scenario_t": t,
-                                     "a_c_enu": np.asarray(a_c).tolist()})
+            self.publisher.publish_json("setpoint", {
+                "t": time_boot_ms / 1000.0, "a_ned": a_sp.tolist(), "type_mask": TYPE_MASK_ACCEL,
+                "coordinate_frame": FRAME_LOCAL_NED, "scenario_t": t, "a_c_enu": np.asarray(a_c).tolist()})
 
     def event(self, name: str, **data) -> None:
         t = None if self.view.time_boot_ms is None else self.view.time_boot_ms / 1000.0
         event = {"event": name, "t": t, "scenario_t": self.scenario_time(latch=False), "wall": time.time(), **data}
         self.events.append(event)
         if self.publisher is not None:
-            self.publisher.event(event)
+            self.publisher.publish_json("event", event)
 
     def publish_plan(self, plan, t: float) -> None:
         if not plan.success:
             fallback = "flying the last good plan" if self.guidance.plan is not None else "no plan to fly"
             self.log(f"plan failed at t={t:.2f} s: {plan.message} ({fallback})")
         if self.publisher is not None:
-            self.publisher.plan(plan_fields(plan, t, self.view.time_boot_ms or 0))
+            self.publisher.publish_json("plan", plan_fields(plan, t, self.view.time_boot_ms or 0))
 
 
 def _link_monitor():

@@ -145,9 +145,9 @@ MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
 def landing_step(tm: TelemetryPublisher, i: int) -> int:
     """One 20 ms step of a landing's message mix; returns the messages published."""
     t = i * 0.02
-    tm.state({"t": t, "pos_enu": [1.0, 2.0, 9000.0 - t], "vel_enu": [0.0, 0.0, -300.0],
+    tm.publish_json("state", {"t": t, "pos_enu": [1.0, 2.0, 9000.0 - t], "vel_enu": [0.0, 0.0, -300.0],
               "armed": True, "mode": "OFFBOARD", "landed_state": "IN_AIR"})
-    tm.setpoint({"t": t, "a_ned": [0.1, 0.2, 9.8]})
+    tm.publish_json("setpoint", {"t": t, "a_ned": [0.1, 0.2, 9.8]})
     pos = mavlink2.MAVLink_local_position_ned_message(i * 20, 2.0, 1.0, t - 9000.0, 0, 0, 300.0)
     tm.mavlink("LOCAL_POSITION_NED", pos.pack(MAV))
     return 3

@@ -11,7 +11,7 @@ with ``when_full="block"``, the caller waits for room.
 Example
 -------
 >>> with TelemetryPublisher("rocket1", default_config(), expect_loggers=1) as tm:
-...     tm.state({"t": 0.0, "pos_enu": [0, 0, 9000]})
+...     tm.publish_json("state", {"t": 0.0, "pos_enu": [0, 0, 9000]})
 ...     tm.mavlink("HEARTBEAT", msg.get_msgbuf())
 """
 from __future__ import annotations
@@ -218,22 +218,6 @@ class TelemetryPublisher:
         return str(self._session.zid())
 
     # -- publishing ---------------------------------------------------------------
-
-    def state(self, fields: Mapping) -> None:
-        """Publish the vehicle state on ``mavguide/<vehicle>/state``."""
-        self.publish_json("state", fields)
-
-    def setpoint(self, fields: Mapping) -> None:
-        """Publish the setpoint sent, on ``mavguide/<vehicle>/setpoint``."""
-        self.publish_json("setpoint", fields)
-
-    def plan(self, fields: Mapping) -> None:
-        """Publish a guidance plan, on ``mavguide/<vehicle>/plan``."""
-        self.publish_json("plan", fields)
-
-    def event(self, fields: Mapping) -> None:
-        """Publish an event (``{"event": "armed", ...}``), on ``mavguide/<vehicle>/event``."""
-        self.publish_json("event", fields)
 
     def publish_json(self, topic: str, fields: Mapping) -> None:
         """Publish ``fields`` as JSON on ``mavguide/<vehicle>/<topic>``.
