@@ -129,8 +129,7 @@ class TelemetryPublisher:
         self._thread: threading.Thread | None = None
         self._stats = PublisherStats()
         self._count_lock = threading.Lock()
-        self._drained = threading.Condition()
-        self._room = threading.Condition()
+        self._progress = threading.Condition()  # notified when the queue is empty, and to callers waiting for room
         self._waiting = 0  # callers waiting for room (when_full="block")
         self._loggers: set[str] = set()
         self._loggers_changed = threading.Condition()
@@ -168,15 +167,13 @@ class TelemetryPublisher:
             self._session.close()
             self._session = None
             raise
-        self.loggers_ready = True
-        if self.expect_loggers > 0:
-            self.loggers_ready = self.wait_for_loggers(self.expect_loggers, self.wait_timeout)
-            if not self.loggers_ready:
-                endpoint = rendezvous_of(self._config)
-                self.loggers_problem = None if endpoint is None else rendezvous_problem(self._session, endpoint)
-                log.warning("%s: %d of %d expected loggers after %.1f s; publishing anyway%s",
-                            self.name, len(self.loggers()), self.expect_loggers, self.wait_timeout,
-                            f" ({self.loggers_problem})" if self.loggers_problem else "")
+        self.loggers_ready = self.expect_loggers <= 0 or self.wait_for_loggers(self.expect_loggers, self.wait_timeout)
+        if not self.loggers_ready:
+            endpoint = rendezvous_of(self._config)
+            self.loggers_problem = None if endpoint is None else rendezvous_problem(self._session, endpoint)
+            log.warning("%s: %d of %d expected loggers after %.1f s; publishing anyway%s",
+                        self.name, len(self.loggers()), self.expect_loggers, self.wait_timeout,
+                        f" ({self.loggers_problem})" if self.loggers_problem else "")
         return self.loggers_ready
 
     def close(self, timeout: float = 5.0) -> None:
@@ -311,8 +308,8 @@ class TelemetryPublisher:
     def flush(self, timeout: float = 5.0) -> bool:
         """Wait until every message enqueued so far is delivered; False on timeout."""
         target = self._stats.enqueued
-        with self._drained:
-            return self._drained.wait_for(lambda: self._stats.delivered + self._stats.failed
+        with self._progress:
+            return self._progress.wait_for(lambda: self._stats.delivered + self._stats.failed
                                           + self._stats.dropped >= target, timeout)
 
     # -- internals ----------------------------------------------------------------
@@ -353,13 +350,13 @@ class TelemetryPublisher:
         """With ``when_full="block"``, wait until the queue has room; False to drop."""
         if self.when_full != "block":
             return False
-        with self._room:
+        with self._progress:
             self._waiting += 1
             try:
                 while self._stats.pending > self.max_queue:
                     if self._thread is None or not self._thread.is_alive():
                         return False
-                    self._room.wait(0.1)
+                    self._progress.wait(0.1)
             finally:
                 self._waiting -= 1
         return True
@@ -401,11 +398,8 @@ class TelemetryPublisher:
             except zenoh.ZError as exc:
                 self._count_failed()
                 log.warning("%s: cannot deliver %s: %s", self.name, key, exc)
-            if self._waiting:
-                with self._room:
-                    self._room.notify_all()
-            if self._queue.empty():
-                with self._drained:
-                    self._drained.notify_all()
-        with self._drained:
-            self._drained.notify_all()
+            if self._waiting or self._queue.empty():
+                with self._progress:
+                    self._progress.notify_all()
+        with self._progress:
+            self._progress.notify_all()
