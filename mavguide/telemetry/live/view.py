@@ -70,10 +70,7 @@ def sequence_of(source: str | None) -> int:
 def json_schema(title: str, sample: Any) -> dict:
     """A JSON Schema of the fields of ``sample``: their types as in it (a field null there has
     no type; other fields may come, ``additionalProperties`` is not restricted)."""
-    schema = _schema_of(sample)
-    schema["title"] = title
-    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
-    return schema
+    return {**_schema_of(sample), "title": title, "$schema": "https://json-schema.org/draft/2020-12/schema"}
 
 
 def _schema_of(value: Any) -> dict:
