@@ -263,10 +263,7 @@ def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
 
 def _watch_rendezvous(session: zenoh.Session, endpoint: str) -> None:
     deadline = time.monotonic() + RENDEZVOUS_WAIT
-    while True:
-        problem = rendezvous_problem(session, endpoint)
-        if problem is None or time.monotonic() >= deadline:
-            break
+    while (problem := rendezvous_problem(session, endpoint)) is not None and time.monotonic() < deadline:
         time.sleep(0.1)
     if problem is not None and not session.is_closed():
         log.warning("warning: %s", problem)

@@ -342,9 +342,7 @@ class TelemetryPublisher:
         assert self._session is not None  # the callers ran _check_open()
         stamp = self._session.new_timestamp()
         self._queue.put((key, payload, encoding, stamp, f"{self.name}/{seq}".encode()))
-        pending = self._stats.pending
-        if pending > self._stats.high_water_mark:
-            self._stats.high_water_mark = pending
+        self._stats.high_water_mark = max(self._stats.high_water_mark, self._stats.pending)
 
     def _wait_for_room(self) -> bool:
         """With ``when_full="block"``, wait until the queue has room; False to drop."""

@@ -276,19 +276,15 @@ def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event
         token.undeclare()
         thread.join()
         if rx.failure is not None:
-            while _try_recv(sub.handler) is not None:
-                dropped += 1
+            try:
+                while sub.handler.try_recv() is not None:
+                    dropped += 1
+            except zenoh.ZError:  # closed and empty
+                pass
             log.error("%d samples received but not written", dropped)
     finally:
         session.close()
     return dropped
-
-
-def _try_recv(handler: zenoh.Handler) -> zenoh.Sample | None:
-    try:
-        return handler.try_recv()
-    except zenoh.ZError:  # closed and empty
-        return None
 
 
 def summary(options: LoggerOptions, stats: LogStats) -> dict:

@@ -194,17 +194,16 @@ class RawAppender:
         self._held += (SYNC, CRC.pack(zlib.crc32(body, zlib.crc32(fields))), fields, body)
         self.held_bytes += size
 
-    def flush(self) -> bool:
-        """Write the held records; True if there were any."""
+    def flush(self) -> None:
+        """Write the held records."""
         if not self._held:
-            return False
+            return
         data = b"".join(self._held)
         self._held.clear()
         self.held_bytes = 0
         view = memoryview(data)
         while view:
             view = view[os.write(self._fd, view):]
-        return True
 
     def close(self) -> None:
         """Flush, fsync, close (and release the lock)."""
