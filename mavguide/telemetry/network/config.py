@@ -185,12 +185,10 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
         _insert(cfg, "listen/exit_on_failure", True)
     if settings.connect:
         _insert(cfg, "connect/endpoints", settings.connect)
-        if not settings.config_file and not settings.listen:
-            # Joining a network elsewhere: do not also own the local rendezvous.
-            _insert(cfg, "listen/endpoints", [])
-    elif not settings.config_file and settings.mode == "client":
-        # A client only connects: to the local rendezvous, not listening on it.
-        _insert(cfg, "listen/endpoints", settings.listen)
+    if not settings.config_file and not settings.listen and (settings.connect or settings.mode == "client"):
+        # Joining a network elsewhere, or a client (which only connects, to the local rendezvous without
+        # --zenoh-connect): do not also listen on the local rendezvous.
+        _insert(cfg, "listen/endpoints", [])
     _check_tls_keys(cfg)
     return cfg
 
