@@ -249,10 +249,10 @@ def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
         return None
     port = int(endpoint.rsplit(":", 1)[1])
     try:
+        if _listening(psutil.Process().net_connections("tcp"), port):
+            return None  # this process holds it (its own sockets: cheap to read)
         if not _listening(psutil.net_connections("tcp"), port):
             return f"zenoh rendezvous {endpoint}: nothing listens there and this process could not: it meets no other"
-        if _listening(psutil.Process().net_connections("tcp"), port):
-            return None  # this process holds it
     except psutil.Error:
         return None
     return (f"zenoh rendezvous {endpoint} is held by another program that is not a Zenoh peer: this process "
