@@ -21,7 +21,7 @@ from support.telemetry import ENV, MAVGUIDE, check_files, free_port, jsonl, seqs
 
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
-from mavguide.telemetry.record.export import LogWriter
+from mavguide.telemetry.record.export import ExportOptions, LogWriter
 
 pytestmark = pytest.mark.integration
 
@@ -40,7 +40,7 @@ def limit_files(n: int):
 
 def test_writer_lru_keeps_order_with_few_open_files(tmp_path):
     """In-process: 2000 topics, 64 open at once, rows interleaved: each file whole and in order."""
-    writer = LogWriter(tmp_path, {"jsonl", "csv", "tlog"}, max_open=64, max_files=5000)
+    writer = LogWriter(tmp_path, ExportOptions(("jsonl", "csv", "tlog"), max_open=64, max_files=5000))
     try:
         for rnd in range(3):
             for k in range(2000):
@@ -134,18 +134,18 @@ def test_publisher_queue_is_bounded_and_drops_show_as_gaps():
         with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False),
                                 name="pub", max_queue=1000) as tm:
             deadline = time.monotonic() + 20
-            tm.state({"warm": 1})  # seq 0: once it arrives, the route is there
+            tm.publish_json("state", {"warm": 1})  # seq 0: once it arrives, the route is there
             while sub.handler.try_recv() is None:
                 assert time.monotonic() < deadline
-                tm.state({"warm": 1})
+                tm.publish_json("state", {"warm": 1})
                 time.sleep(0.05)
             while sub.handler.try_recv() is not None:
                 pass
             first = tm.stats.enqueued
             n = 60_000
             for i in range(n):
-                tm.state({"i": i, "pad": "x" * 200})
-                assert tm.pending <= 1000
+                tm.publish_json("state", {"i": i, "pad": "x" * 200})
+                assert tm.stats.pending <= 1000
             stats = tm.stats
             assert stats.dropped > 0 and stats.high_water_mark <= 1000
             got = []
@@ -173,8 +173,8 @@ def test_publisher_block_mode_waits_for_room_and_loses_nothing(procs, tmp_path):
                             expect_loggers=1, wait_timeout=20, name="pub", max_queue=500,
                             when_full="block") as tm:
         for i in range(n):
-            tm.state({"i": i})
-        assert tm.high_water_mark <= 501 and tm.stats.dropped == 0
+            tm.publish_json("state", {"i": i})
+        assert tm.stats.high_water_mark <= 501 and tm.stats.dropped == 0
         assert tm.flush(30)
     assert wait_lines(out, n, 30) == n
     report = stop(logger)
@@ -195,7 +195,7 @@ def test_stop_right_after_the_publisher_returns_loses_nothing(procs, tmp_path):
     try:
         assert tm.open()
         for i in range(n):
-            tm.state({"t": i * 0.02, "pos_enu": [1.0, 2.0, 3.0], "note": "x" * 40})
+            tm.publish_json("state", {"t": i * 0.02, "pos_enu": [1.0, 2.0, 3.0], "note": "x" * 40})
     finally:
         tm.close(timeout=60)
     assert tm.stats.delivered == n  # close() returned with everything handed to Zenoh

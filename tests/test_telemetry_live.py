@@ -146,7 +146,7 @@ def _advertised(url: str, origin: str | None, tm: TelemetryPublisher) -> set[str
         assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
-            tm.state({"t": 0.0, "pos_enu": [1.0, 2.0, 3.0]})
+            tm.publish_json("state", {"t": 0.0, "pos_enu": [1.0, 2.0, 3.0]})
             try:
                 message = json.loads(ws.recv(timeout=0.2))
             except TimeoutError:
@@ -255,7 +255,7 @@ def test_a_viewer_that_subscribes_at_once_gets_every_new_topic(tmp_path):
 
 @pytest.mark.timeout(60)
 def test_the_gate_holds_what_a_viewer_sends_while_a_channel_is_declared(tmp_path):
-    """The fix's mechanism, deterministic: inside OriginGate.held() a viewer's bytes wait at the gate, and pass,
+    """The fix's mechanism, deterministic: while OriginGate.held is held a viewer's bytes wait at the gate, and pass,
     unchanged, when it ends."""
     ca, cert, key = loopback_certificate()
     (tmp_path / "cert.pem").write_bytes(cert)
@@ -275,7 +275,7 @@ def test_the_gate_holds_what_a_viewer_sends_while_a_channel_is_declared(tmp_path
                     while len(got) < len(head):
                         got += server.recv(4096)
                     assert got == head
-                    with gate.held():
+                    with gate.held:
                         viewer.sendall(b'{"op":"subscribe"}')
                         server.settimeout(0.5)
                         with pytest.raises(TimeoutError):

@@ -28,20 +28,17 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
 import threading
 import time
 from dataclasses import dataclass, field
 
+import psutil
 import zenoh
 
 from mavguide.defaults import ZENOH_RENDEZVOUS_PORT
 from mavguide.keyfiles import KeyFileError, read_private
 
-#: Loopback port the embedded default meets on (not 7447, the router's default,
-#: so that a local ``mavguide router`` can still bind it).
-RENDEZVOUS_PORT = ZENOH_RENDEZVOUS_PORT
 MODES = ("peer", "client", "router")
 TLS_PRIVATE_KEYS = ("listen_private_key", "connect_private_key")
 MAX_TLS_KEY = 64 * 1024  # bytes: a PEM private key is a few hundred
@@ -82,6 +79,15 @@ class ZenohSettings:
     listen: list[str] = field(default_factory=list)
 
 
+def check_key_expr(key: str) -> str:
+    """``key`` if it is a valid Zenoh key expression, else a :class:`ConfigError` saying why."""
+    try:
+        zenoh.KeyExpr(key)
+    except zenoh.ZError as exc:
+        raise ConfigError(f"invalid key expression {key!r}: {zenoh_error_text(exc)}") from None
+    return key
+
+
 def _insert(cfg: zenoh.Config, key: str, value: object) -> None:
     try:
         cfg.insert_json5(key, json.dumps(value))
@@ -89,7 +95,7 @@ def _insert(cfg: zenoh.Config, key: str, value: object) -> None:
         raise ConfigError(f"zenoh config {key} = {json.dumps(value)}: {zenoh_error_text(exc)}") from None
 
 
-def default_config_dict(port: int = RENDEZVOUS_PORT) -> dict:
+def default_config_dict(port: int = ZENOH_RENDEZVOUS_PORT) -> dict:
     """The embedded default as a dict: loopback peers meeting on ``tcp/127.0.0.1:port``.
 
     Parameters
@@ -144,7 +150,7 @@ def config_from_dict(values: dict) -> zenoh.Config:
         raise ConfigError(f"zenoh config: {zenoh_error_text(exc)}") from None
 
 
-def default_config(port: int = RENDEZVOUS_PORT) -> zenoh.Config:
+def default_config(port: int = ZENOH_RENDEZVOUS_PORT) -> zenoh.Config:
     """The embedded default (see the module docstring and :func:`default_config_dict`)."""
     return config_from_dict(default_config_dict(port))
 
@@ -179,12 +185,10 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
         _insert(cfg, "listen/exit_on_failure", True)
     if settings.connect:
         _insert(cfg, "connect/endpoints", settings.connect)
-        if not settings.config_file and not settings.listen:
-            # Joining a network elsewhere: do not also own the local rendezvous.
-            _insert(cfg, "listen/endpoints", [])
-    elif not settings.config_file and settings.mode == "client":
-        # A client only connects: to the local rendezvous, not listening on it.
-        _insert(cfg, "listen/endpoints", settings.listen)
+    if not settings.config_file and not settings.listen and (settings.connect or settings.mode == "client"):
+        # Joining a network elsewhere, or a client (which only connects, to the local rendezvous without
+        # --zenoh-connect): do not also listen on the local rendezvous.
+        _insert(cfg, "listen/endpoints", [])
     _check_tls_keys(cfg)
     return cfg
 
@@ -236,7 +240,8 @@ def rendezvous_of(cfg: zenoh.Config) -> str | None:
 
 def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
     """Why this session can neither own nor reach the rendezvous ``endpoint``, or None if it can
-    (it holds the port, or has a link to some peer or router) or this cannot be told (no /proc)."""
+    (it holds the port, or has a link to some peer or router) or this cannot be told (the system's
+    socket tables unreadable)."""
     try:
         if session.is_closed() or session.info.links():
             return None
@@ -244,61 +249,28 @@ def rendezvous_problem(session: zenoh.Session, endpoint: str) -> str | None:
         return None
     port = int(endpoint.rsplit(":", 1)[1])
     try:
-        owner = _tcp_listener(port)
-    except OSError:
+        if _listening(psutil.Process().net_connections("tcp"), port):
+            return None  # this process holds it (its own sockets: cheap to read)
+        if not _listening(psutil.net_connections("tcp"), port):
+            return f"zenoh rendezvous {endpoint}: nothing listens there and this process could not: it meets no other"
+    except psutil.Error:
         return None
-    if owner == "self":
-        return None
-    if owner == "other":
-        return (f"zenoh rendezvous {endpoint} is held by another program that is not a Zenoh peer: this process "
-                f"meets no other, and nothing it publishes is logged")
-    return f"zenoh rendezvous {endpoint}: nothing listens there and this process could not: it meets no other"
+    return (f"zenoh rendezvous {endpoint} is held by another program that is not a Zenoh peer: this process "
+            f"meets no other, and nothing it publishes is logged")
 
 
 def _watch_rendezvous(session: zenoh.Session, endpoint: str) -> None:
     deadline = time.monotonic() + RENDEZVOUS_WAIT
-    while True:
-        problem = rendezvous_problem(session, endpoint)
-        if problem is None or time.monotonic() >= deadline:
-            break
+    while (problem := rendezvous_problem(session, endpoint)) is not None and time.monotonic() < deadline:
         time.sleep(0.1)
     if problem is not None and not session.is_closed():
         log.warning("warning: %s", problem)
 
 
-_LOOPBACK_OR_ANY = {"0100007F", "00000000", "00000000000000000000000000000000",
-                    "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
+def _listening(connections: list, port: int) -> bool:
+    """Whether one of these TCP sockets listens on ``port`` of loopback (or of every address)."""
+    return any(c.status == psutil.CONN_LISTEN and c.laddr.port == port and c.laddr.ip in _LOOPBACK_OR_ANY
+               for c in connections)
 
 
-def _tcp_listener(port: int) -> str | None:
-    """Who listens on TCP ``port`` of loopback: ``"self"`` (this process), ``"other"`` or None.
-
-    Read from Linux's /proc (socket inodes of the listeners, and of this process's descriptors).
-
-    Raises
-    ------
-    OSError
-        No /proc/net/tcp to read.
-    """
-    listeners = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        try:
-            with open(table) as f:
-                rows = [line.split() for line in f.readlines()[1:]]
-        except FileNotFoundError:
-            if table.endswith("6"):
-                continue
-            raise
-        for row in rows:
-            address, _, hex_port = row[1].partition(":")
-            if row[3] == "0A" and int(hex_port, 16) == port and address in _LOOPBACK_OR_ANY:
-                listeners.add(row[9])
-    if not listeners:
-        return None
-    ours = set()
-    for fd in os.listdir("/proc/self/fd"):
-        try:
-            ours.add(os.readlink(f"/proc/self/fd/{fd}").removeprefix("socket:[").removesuffix("]"))
-        except OSError:
-            continue
-    return "self" if listeners & ours else "other"
+_LOOPBACK_OR_ANY = ("127.0.0.1", "0.0.0.0", "::", "::1", "::ffff:127.0.0.1")

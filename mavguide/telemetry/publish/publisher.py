@@ -11,11 +11,12 @@ with ``when_full="block"``, the caller waits for room.
 Example
 -------
 >>> with TelemetryPublisher("rocket1", default_config(), expect_loggers=1) as tm:
-...     tm.state({"t": 0.0, "pos_enu": [0, 0, 9000]})
+...     tm.publish_json("state", {"t": 0.0, "pos_enu": [0, 0, 9000]})
 ...     tm.mavlink("HEARTBEAT", msg.get_msgbuf())
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import queue
@@ -69,11 +70,6 @@ class PublisherStats:
         return self.enqueued - self.delivered - self.failed - self.dropped
 
 
-def default_name(vehicle: str) -> str:
-    """A process-unique default name: ``<vehicle>-<host>-<pid>``."""
-    return keys.safe_chunk(f"{vehicle}-{socket.gethostname()}-{os.getpid()}")
-
-
 class TelemetryPublisher:
     """Publish one vehicle's telemetry on Zenoh without blocking the caller.
 
@@ -112,7 +108,9 @@ class TelemetryPublisher:
                  wait_timeout: float = 5.0, *, name: str | None = None, role: str = "node",
                  max_queue: int = 65536, when_full: str = "drop"):
         self.vehicle = keys.check_chunk(vehicle, "vehicle")
-        self.name = keys.check_chunk(name, "name") if name else default_name(vehicle)
+        # A process-unique default name: <vehicle>-<host>-<pid>.
+        self.name = keys.check_chunk(name, "name") if name else keys.safe_chunk(
+            f"{vehicle}-{socket.gethostname()}-{os.getpid()}")
         self.role = role
         keys.alive_key(role, self.name, "0")  # checks role and name now
         if when_full not in WHEN_FULL or int(max_queue) < 1:
@@ -131,8 +129,7 @@ class TelemetryPublisher:
         self._thread: threading.Thread | None = None
         self._stats = PublisherStats()
         self._count_lock = threading.Lock()
-        self._drained = threading.Condition()
-        self._room = threading.Condition()
+        self._progress = threading.Condition()  # notified when the queue is empty, and to callers waiting for room
         self._waiting = 0  # callers waiting for room (when_full="block")
         self._loggers: set[str] = set()
         self._loggers_changed = threading.Condition()
@@ -170,15 +167,13 @@ class TelemetryPublisher:
             self._session.close()
             self._session = None
             raise
-        self.loggers_ready = True
-        if self.expect_loggers > 0:
-            self.loggers_ready = self.wait_for_loggers(self.expect_loggers, self.wait_timeout)
-            if not self.loggers_ready:
-                endpoint = rendezvous_of(self._config)
-                self.loggers_problem = None if endpoint is None else rendezvous_problem(self._session, endpoint)
-                log.warning("%s: %d of %d expected loggers after %.1f s; publishing anyway%s",
-                            self.name, len(self.loggers()), self.expect_loggers, self.wait_timeout,
-                            f" ({self.loggers_problem})" if self.loggers_problem else "")
+        self.loggers_ready = self.expect_loggers <= 0 or self.wait_for_loggers(self.expect_loggers, self.wait_timeout)
+        if not self.loggers_ready:
+            endpoint = rendezvous_of(self._config)
+            self.loggers_problem = None if endpoint is None else rendezvous_problem(self._session, endpoint)
+            log.warning("%s: %d of %d expected loggers after %.1f s; publishing anyway%s",
+                        self.name, len(self.loggers()), self.expect_loggers, self.wait_timeout,
+                        f" ({self.loggers_problem})" if self.loggers_problem else "")
         return self.loggers_ready
 
     def close(self, timeout: float = 5.0) -> None:
@@ -221,22 +216,6 @@ class TelemetryPublisher:
 
     # -- publishing ---------------------------------------------------------------
 
-    def state(self, fields: Mapping) -> None:
-        """Publish the vehicle state on ``mavguide/<vehicle>/state``."""
-        self.publish_json("state", fields)
-
-    def setpoint(self, fields: Mapping) -> None:
-        """Publish the setpoint sent, on ``mavguide/<vehicle>/setpoint``."""
-        self.publish_json("setpoint", fields)
-
-    def plan(self, fields: Mapping) -> None:
-        """Publish a guidance plan, on ``mavguide/<vehicle>/plan``."""
-        self.publish_json("plan", fields)
-
-    def event(self, fields: Mapping) -> None:
-        """Publish an event (``{"event": "armed", ...}``), on ``mavguide/<vehicle>/event``."""
-        self.publish_json("event", fields)
-
     def publish_json(self, topic: str, fields: Mapping) -> None:
         """Publish ``fields`` as JSON on ``mavguide/<vehicle>/<topic>``.
 
@@ -253,9 +232,7 @@ class TelemetryPublisher:
             raise TypeError(f"{topic} payload must be a mapping, got {type(fields).__name__}")
         self._check_open()
         seq = self._next_seq()
-        body = dict(fields)
-        body["schema"] = keys.SCHEMA_VERSIONS.get(topic, 1)
-        body["seq"] = seq
+        body = {**fields, "schema": keys.SCHEMA_VERSIONS.get(topic, 1), "seq": seq}
         try:
             payload = keys.encode_json(body)
         except TypeError:
@@ -273,7 +250,7 @@ class TelemetryPublisher:
         TypeError
             ``packet`` is not bytes-like.
         """
-        key = keys.mavlink_key(self.vehicle, keys.check_chunk(msg_name, "MAVLink message name"))
+        key = keys.topic_key(self.vehicle, f"mavlink/{keys.check_chunk(msg_name, 'MAVLink message name')}")
         if not isinstance(packet, (bytes, bytearray, memoryview)):
             raise TypeError(f"packet must be bytes, got {type(packet).__name__}")
         self._check_open()
@@ -326,24 +303,13 @@ class TelemetryPublisher:
     @property
     def stats(self) -> PublisherStats:
         """A snapshot of the counters."""
-        s = self._stats
-        return PublisherStats(s.enqueued, s.delivered, s.failed, s.high_water_mark, s.dropped)
-
-    @property
-    def high_water_mark(self) -> int:
-        """Largest number of messages that waited in the queue at once."""
-        return self._stats.high_water_mark
-
-    @property
-    def pending(self) -> int:
-        """Messages waiting to be delivered now."""
-        return self._stats.pending
+        return dataclasses.replace(self._stats)
 
     def flush(self, timeout: float = 5.0) -> bool:
         """Wait until every message enqueued so far is delivered; False on timeout."""
         target = self._stats.enqueued
-        with self._drained:
-            return self._drained.wait_for(lambda: self._stats.delivered + self._stats.failed
+        with self._progress:
+            return self._progress.wait_for(lambda: self._stats.delivered + self._stats.failed
                                           + self._stats.dropped >= target, timeout)
 
     # -- internals ----------------------------------------------------------------
@@ -376,21 +342,19 @@ class TelemetryPublisher:
         assert self._session is not None  # the callers ran _check_open()
         stamp = self._session.new_timestamp()
         self._queue.put((key, payload, encoding, stamp, f"{self.name}/{seq}".encode()))
-        pending = self._stats.pending
-        if pending > self._stats.high_water_mark:
-            self._stats.high_water_mark = pending
+        self._stats.high_water_mark = max(self._stats.high_water_mark, self._stats.pending)
 
     def _wait_for_room(self) -> bool:
         """With ``when_full="block"``, wait until the queue has room; False to drop."""
         if self.when_full != "block":
             return False
-        with self._room:
+        with self._progress:
             self._waiting += 1
             try:
                 while self._stats.pending > self.max_queue:
                     if self._thread is None or not self._thread.is_alive():
                         return False
-                    self._room.wait(0.1)
+                    self._progress.wait(0.1)
             finally:
                 self._waiting -= 1
         return True
@@ -410,8 +374,7 @@ class TelemetryPublisher:
             pub = session.declare_publisher(key, encoding=zenoh.Encoding(encoding),
                                             congestion_control=zenoh.CongestionControl.BLOCK,
                                             reliability=zenoh.Reliability.RELIABLE)
-            entry = publishers[key] = (pub, pub.id, [0])
-            return entry
+            return publishers.setdefault(key, (pub, pub.id, [0]))
 
         # The JSON topics now: a declaration takes milliseconds, which a flight's first state would wait.
         for topic in keys.SCHEMA_VERSIONS:
@@ -425,10 +388,7 @@ class TelemetryPublisher:
                 break
             key, payload, encoding, stamp, attachment = item
             try:
-                entry = publishers.get(key)
-                if entry is None:
-                    entry = declare(key, encoding)
-                pub, gid, sn = entry
+                pub, gid, sn = publishers.get(key) or declare(key, encoding)
                 pub.put(payload, timestamp=stamp, attachment=attachment,
                         source_info=zenoh.SourceInfo(gid, sn[0]))
                 sn[0] += 1
@@ -436,11 +396,8 @@ class TelemetryPublisher:
             except zenoh.ZError as exc:
                 self._count_failed()
                 log.warning("%s: cannot deliver %s: %s", self.name, key, exc)
-            if self._waiting:
-                with self._room:
-                    self._room.notify_all()
-            if self._queue.empty():
-                with self._drained:
-                    self._drained.notify_all()
-        with self._drained:
-            self._drained.notify_all()
+            if self._waiting or self._queue.empty():
+                with self._progress:
+                    self._progress.notify_all()
+        with self._progress:
+            self._progress.notify_all()

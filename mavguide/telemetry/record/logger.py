@@ -32,7 +32,7 @@ import zenoh
 
 import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
-from mavguide.telemetry.network.config import ConfigError, open_session, zenoh_error_text
+from mavguide.telemetry.network.config import check_key_expr, open_session
 from mavguide.telemetry.publish.publisher import BARRIER
 from mavguide.telemetry.record.raw import (
     JSONL_NAME,
@@ -121,6 +121,16 @@ class _Receiver:
         self.failure: BaseException | None = None
 
 
+class _Encoded(dict):
+    """``str(value).encode()`` of every value looked up, the first ``LOG_MAX_KEYS`` kept."""
+
+    def __missing__(self, value: object) -> bytes:
+        encoded = str(value).encode()
+        if len(self) < LOG_MAX_KEYS:
+            self[value] = encoded
+        return encoded
+
+
 def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: threading.Event) -> None:
     """Append samples to the raw file until the channel is closed and empty; flush regularly.  On an
     error (disk full) record it and stop the logger.
@@ -129,8 +139,7 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: t
     """
     raw = rx.raw
     write, nan = raw.write, math.nan
-    key_bytes: dict[str, bytes] = {}
-    zid_bytes: dict[zenoh.ZenohId, bytes] = {}  # a ZenohId compares and hashes by value
+    key_bytes, zid_bytes = _Encoded(), _Encoded()  # a ZenohId compares and hashes by value
     recv, try_recv = handler.recv, handler.try_recv
     try:
         while True:
@@ -140,26 +149,13 @@ def _drain(handler: zenoh.Handler, rx: _Receiver, flush_interval: float, stop: t
                 return
             count, last_flush = 0, time.monotonic()
             while sample is not None:
-                key = str(sample.key_expr)
-                kb = key_bytes.get(key)
-                if kb is None:
-                    kb = key.encode()
-                    if len(key_bytes) < LOG_MAX_KEYS:
-                        key_bytes[key] = kb
                 info = sample.source_info
-                zb, eid = None, NONE
-                if info is not None:
-                    gid = info.source_id
-                    zb = zid_bytes.get(gid.zid)
-                    if zb is None:
-                        zb = str(gid.zid).encode()
-                        if len(zid_bytes) < LOG_MAX_KEYS:
-                            zid_bytes[gid.zid] = zb
-                    eid = gid.eid
+                gid = None if info is None else info.source_id
+                zb, eid = (None, NONE) if gid is None else (zid_bytes[gid.zid], gid.eid)
                 stamp, attachment = sample.timestamp, sample.attachment
-                write(kb, time.time(), nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(),
-                      str(sample.encoding).encode(), sample.payload.to_bytes(),
-                      None if attachment is None else attachment.to_bytes(), zb, eid)
+                write(key_bytes[str(sample.key_expr)], time.time(),
+                      nan if stamp is None else stamp.get_time_as_ntp64().as_secs_f64(), str(sample.encoding).encode(),
+                      sample.payload.to_bytes(), None if attachment is None else attachment.to_bytes(), zb, eid)
                 count += 1
                 # The first sample after a quiet channel goes to disk at once: at a landing's rate the rest
                 # of its step is still arriving and would hold it back until the channel is empty.
@@ -210,10 +206,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
         A write failed while logging (disk full).
     """
     keys.check_chunk(options.name, "--name")
-    try:
-        zenoh.KeyExpr(options.key)
-    except zenoh.ZError as exc:
-        raise ConfigError(f"invalid key expression {options.key!r}: {zenoh_error_text(exc)}") from None
+    check_key_expr(options.key)
     lock, raw = _open(options.out)
     try:
         if raw.continued:
@@ -283,19 +276,15 @@ def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event
         token.undeclare()
         thread.join()
         if rx.failure is not None:
-            while _try_recv(sub.handler) is not None:
-                dropped += 1
+            try:
+                while sub.handler.try_recv() is not None:
+                    dropped += 1
+            except zenoh.ZError:  # closed and empty
+                pass
             log.error("%d samples received but not written", dropped)
     finally:
         session.close()
     return dropped
-
-
-def _try_recv(handler: zenoh.Handler) -> zenoh.Sample | None:
-    try:
-        return handler.try_recv()
-    except zenoh.ZError:  # closed and empty
-        return None
 
 
 def summary(options: LoggerOptions, stats: LogStats) -> dict:
