@@ -7,6 +7,7 @@ function of the messages the client sends.
 """
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import select
@@ -150,6 +151,10 @@ class PlantApp:
                 if loading and self.vehicle.kernels.done:
                     self.vehicle.kernels.wait()  # StartError: the initial state does not integrate
                     loading = False
+                    # The loaded stack and kernels are kept for good: the cyclic collector scans only
+                    # what the flight allocates (a full collection of numba's objects stalls the loop
+                    # for 40-90 ms, its younger generations for 2-8 ms).
+                    gc.freeze()
                 ready, _, _ = select.select(socks, [], [], self._timeout(time.monotonic()))
                 wall = time.monotonic()
                 self._read(ready, wall)

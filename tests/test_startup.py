@@ -6,6 +6,7 @@ cost more than half a second each, numpy and pymavlink's dialect about 0.1 s tog
 whose vehicle vanished after touchdown does not wait for its disarm.
 """
 import json
+import os
 import subprocess
 import sys
 import time
@@ -78,6 +79,37 @@ def test_node_ends_at_once_when_the_vehicle_is_gone_after_touchdown():
     summary = json.loads(out.strip().splitlines()[-1])
     assert node.returncode == 0 and summary["landed"] and summary["eps_source"] == "vehicle", err[-2000:]
     assert waited < 1.5, f"the node waited {waited:.2f} s for a vehicle that had gone (END_WAIT is 3 s)"
+
+
+#: A ``sitecustomize`` for the processes under test: says on stderr when ``gc.freeze`` runs.
+FREEZE_PROBE = """
+import gc, sys
+_freeze = gc.freeze
+def freeze():
+    _freeze()
+    sys.stderr.write(f"GC-FROZEN {gc.get_freeze_count()}\\n")
+    sys.stderr.flush()
+gc.freeze = freeze
+"""
+
+
+def test_plant_and_node_keep_their_loaded_stack_out_of_the_collector(tmp_path, monkeypatch):
+    """Once loaded, both processes freeze what they hold (the stack, numba's kernels) out of the cyclic
+    collector: a full collection of it stalls the loop for 40-90 ms, mid-flight and at random."""
+    (tmp_path / "sitecustomize.py").write_text(FREEZE_PROBE)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
+    env = child_env()
+    plant = PlantProcess(["--lockstep", "--r0", "0", "0", "2000", "--v0", "0", "0", "-100"])
+    with plant:
+        node = subprocess.run([sys.executable, "-m", "mavguide", "node", "--mavlink",
+                               f"udpin:127.0.0.1:{plant.offboard_port}", "--json", "--no-telemetry"],
+                              capture_output=True, text=True, env=env, cwd=ROOT, timeout=240)
+        plant_log = plant.stderr()
+    assert node.returncode == 0, node.stderr[-2000:]
+    frozen = [int(line.split()[1]) for line in node.stderr.splitlines() if line.startswith("GC-FROZEN")]
+    assert frozen and frozen[0] > 10_000, "the node does not freeze its loaded stack"
+    frozen = [int(line.split()[1]) for line in plant_log.splitlines() if line.startswith("GC-FROZEN")]
+    assert frozen and frozen[0] > 10_000, "the plant does not freeze its loaded stack"
 
 
 def test_the_plant_talks_before_its_kernels_load():

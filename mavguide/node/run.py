@@ -1,6 +1,7 @@
 """One flight of the guidance node, start to verdict: find, enter offboard, fly, judge."""
 from __future__ import annotations
 
+import gc
 import os
 import threading
 import time
@@ -46,6 +47,10 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
                 passed |= {stalled.key}
                 link.pinned = None
                 node = GuidanceNode(config, link, publisher=publisher, log=log)
+        # What is loaded by now (the stack, numba's kernels) is kept for good: the cyclic collector
+        # scans only what the flight allocates. A full collection of numba's objects stalls the
+        # loop for 40-90 ms, its younger generations for 2-8 ms.
+        gc.freeze()
         start = time.monotonic()
         summary = flight.fly(node)
         return {**summary, "wall_start_s": started, "wall_handshake_s": start - bound,
