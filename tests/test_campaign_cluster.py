@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from distributed import Client
 
 from mavguide.launcher import child_env, free_port
 
@@ -68,6 +69,8 @@ def test_a_campaign_survives_a_worker_killed_mid_run(tmp_path):
         procs += [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
                                     "--host", "127.0.0.1"], stdout=log, stderr=subprocess.STDOUT, env=env)
                   for log in logs[1:]]
+        with Client(address, timeout=60) as client:  # both workers in before the campaign counts them
+            client.wait_for_workers(2, timeout=120)
         out = tmp_path / "cluster"
         camp = subprocess.Popen([sys.executable, "-m", "mavguide", "campaign", "--runs", str(RUNS), "--out", str(out),
                                  "--seed", str(SEED), "--dispersions", str(disp), "--scheduler", address],
