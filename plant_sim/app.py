@@ -153,7 +153,9 @@ class PlantApp:
                     loading = False
                     # The loaded stack and kernels are kept for good: the cyclic collector scans only
                     # what the flight allocates (a full collection of numba's objects stalls the loop
-                    # for 40-90 ms, its younger generations for 2-8 ms).
+                    # for 40-90 ms, its younger generations for 2-8 ms). The garbage goes first: a
+                    # warm pair's plant runs again in the same process.
+                    gc.collect()
                     gc.freeze()
                 ready, _, _ = select.select(socks, [], [], self._timeout(time.monotonic()))
                 wall = time.monotonic()

@@ -49,7 +49,9 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
                 node = GuidanceNode(config, link, publisher=publisher, log=log)
         # What is loaded by now (the stack, numba's kernels) is kept for good: the cyclic collector
         # scans only what the flight allocates. A full collection of numba's objects stalls the
-        # loop for 40-90 ms, its younger generations for 2-8 ms.
+        # loop for 40-90 ms, its younger generations for 2-8 ms. The garbage goes first, so a
+        # process that flies again (a campaign's warm pair) does not keep an earlier flight's cycles.
+        gc.collect()
         gc.freeze()
         start = time.monotonic()
         summary = flight.fly(node)
