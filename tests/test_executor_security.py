@@ -21,10 +21,10 @@ import psutil
 import pytest
 
 import mavguide.campaign  # noqa: F401  (imported before a clock starts, as above)
+from mavguide.certificates import write_certificates
 from mavguide.cli import campaign, experiment
 from mavguide.executor import CONNECT_TIMEOUT, ExecutorError, TlsFiles, remote
 from mavguide.launcher import child_env, free_port
-from mavguide.telemetry.network.tls import write_certificates
 
 LOW = {"r0_low": [-50, -50, 300], "r0_high": [50, 50, 320], "v0_low": [-5, -5, -40], "v0_high": [5, 5, -30]}
 DASK = str(Path(sys.executable).with_name("dask"))

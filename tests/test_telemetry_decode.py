@@ -11,8 +11,8 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavguide.mavlink.datagram import FrameDecoder
 from mavguide.mavlink.framing import is_whole_frame
-from mavguide.telemetry.live.decode import MavlinkDecoder
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -48,7 +48,7 @@ def _frames(rnd: random.Random):
 
 
 def test_every_message_decodes_as_pymavlink_decodes_it():
-    decoder = MavlinkDecoder()
+    decoder = FrameDecoder()
     count = 0
     for name, frame in _frames(random.Random(17)):
         fields = decoder.decode(frame)
@@ -60,7 +60,7 @@ def test_every_message_decodes_as_pymavlink_decodes_it():
 
 
 def test_a_refused_frame_reads_as_pymavlink_words_it():
-    decoder = MavlinkDecoder()
+    decoder = FrameDecoder()
     good = mavlink2.MAVLink_attitude_message(5, 0.0, 1.57, 0.0, 0, 0, 0).pack(mavlink2.MAVLink(None))
     bad_crc = good[:-1] + bytes((good[-1] ^ 0xFF,))
     cut = good[:-3]

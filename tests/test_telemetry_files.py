@@ -215,3 +215,19 @@ def test_a_torn_end_costs_only_the_torn_record_and_a_restart_appends_after_it(tm
     raw.close()
     left = [r for _, r in read_records(path)]
     assert left[:10] == [r for _, r in records] and len(left) == 11 and left[10][4] == b"{}"
+
+
+def test_a_sequence_of_digits_int_cannot_read_is_no_sequence(tmp_path):
+    """A publisher's attachment ``<name>/<seq>`` whose seq is digits to str.isdigit() but not to int()
+    ("²"): the export (its gap count and the MCAP's sequence numbers alike) takes it for none (it raised
+    ValueError)."""
+    from mavguide.telemetry.record.export import ExportOptions, export
+    from mavguide.telemetry.record.raw import NONE, RawAppender
+
+    raw = RawAppender(tmp_path / "telemetry.raw")
+    for source in ("pub/1", "pub/²", "pub/2"):
+        raw.write(b"mavguide/r/state", 1.0, 1.0, b"application/json", b'{"i":1}', source.encode(), None, NONE)
+    raw.close()
+    stats = export(tmp_path, ExportOptions())
+    assert stats.total == 3 and stats.gaps == {} and stats.mcap_samples == 3
+    assert len((tmp_path / "telemetry.jsonl").read_text().splitlines()) == 3

@@ -19,11 +19,11 @@ from support.telemetry import ENV, MAVGUIDE, free_port
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
+from mavguide.certificates import loopback_certificate
 from mavguide.defaults import DEMO_R0, DEMO_V0
 from mavguide.launcher import free_port as harness_free_port
 from mavguide.telemetry.live.origin import OriginGate
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
-from mavguide.telemetry.network.tls import loopback_certificate
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
 ROOT = Path(__file__).resolve().parents[1]

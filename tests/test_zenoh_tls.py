@@ -21,8 +21,8 @@ from conftest import MAVGUIDE
 from cryptography import x509
 from guarded import assert_only_the_node, attack
 
+from mavguide.certificates import CertificateError, write_certificates
 from mavguide.launcher import child_env, free_port
-from mavguide.telemetry.network.tls import CertificateError, write_certificates
 
 TLS = Path(__file__).resolve().parents[1] / "docs" / "zenoh-tls"
 

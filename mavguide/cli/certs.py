@@ -30,7 +30,7 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
-    from mavguide.telemetry.network.tls import CertificateError, write_certificates
+    from mavguide.certificates import CertificateError, write_certificates
 
     try:
         issued = write_certificates(args.out, args.names, args.hosts, days=args.days, router=args.router,

@@ -26,8 +26,7 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
-    from mavguide.telemetry.network.config import ConfigError, open_session
-    from mavguide.telemetry.network.router import DEFAULT_LISTEN, router_config
+    from mavguide.telemetry.network.config import ROUTER_LISTEN, ConfigError, open_session, router_config
 
     stop = threading.Event()
     install_stop_handlers(stop)
@@ -37,7 +36,7 @@ def main(argv: list[str]) -> int:
     except ConfigError as exc:
         return fail(PROG, str(exc))
     try:
-        listen = settings.listen or ([DEFAULT_LISTEN] if not settings.config_file else ["(config)"])
+        listen = settings.listen or ([ROUTER_LISTEN] if not settings.config_file else ["(config)"])
         print(f"{PROG}: {session.zid()} listening on {', '.join(listen)}", file=sys.stderr, flush=True)
         while not stop.wait(0.2):
             pass

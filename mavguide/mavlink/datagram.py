@@ -1,9 +1,12 @@
-"""MAVLink over UDP: one datagram, one parse (no I/O).
+"""MAVLink over UDP: one datagram, one parse; and one frame, one decode (no I/O).
 
 A datagram is whole frames or nothing: any byte that is not part of a valid frame
 makes the whole datagram malformed. The parser is reset before each datagram, so
 bytes of one can never join the next (pymavlink's parser otherwise carries them
 over, and random bytes followed by a real frame once read as a false "disarmed").
+
+:class:`FrameDecoder` decodes one frame as recorded (a logged sample) into its fields, or says in
+pymavlink's words what is wrong with it.
 """
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ from typing import Any
 
 from mavguide.mavlink.dialect import mavlink
 
-__all__ = ["Parsed", "DatagramParser"]
+__all__ = ["DatagramParser", "FrameDecoder", "Parsed"]
 
 
 @dataclass(frozen=True)
@@ -45,3 +48,23 @@ class DatagramParser:
             return None
         known = [m for m in msgs if not isinstance(m, mavlink.MAVLink_unknown)]
         return Parsed(known, len(msgs) - len(known), msgs)
+
+
+class FrameDecoder:
+    """Decodes single raw frames (MAVLink 1 or 2, the project's dialect) with one reusable pymavlink parser."""
+
+    def __init__(self) -> None:
+        self._parser = mavlink.MAVLink(None)
+
+    def decode(self, frame: bytes) -> dict:
+        """The message's fields (pymavlink's ``to_dict()``, with ``mavpackettype``).
+
+        Raises
+        ------
+        ValueError
+            Not one whole valid frame (bad magic, length or CRC), in pymavlink's words.
+        """
+        try:
+            return self._parser.decode(bytearray(frame)).to_dict()
+        except Exception as exc:  # pymavlink raises its own MAVError and others
+            raise ValueError(f"undecodable MAVLink frame: {exc}") from None

@@ -1,8 +1,8 @@
 """Zenoh telemetry, in four rooms (``docs/telemetry.md``: key layout, schemas, deployment):
 
 - :mod:`~mavguide.telemetry.network`: the Zenoh network: configuration (embedded loopback default,
-  ``--zenoh-config`` / ``--zenoh-mode`` / ``--zenoh-connect`` / ``--zenoh-listen``), the key layout,
-  TLS certificates, the router's configuration;
+  ``--zenoh-config`` / ``--zenoh-mode`` / ``--zenoh-connect`` / ``--zenoh-listen``, ``mavguide
+  router``'s), the key layout (TLS certificates for its transports: :mod:`mavguide.certificates`);
 - :mod:`~mavguide.telemetry.publish`: :class:`TelemetryPublisher` (the guidance node's) and the engine
   of ``mavguide bridge``;
 - :mod:`~mavguide.telemetry.record`: ``mavguide log``: the recording and its exports (JSONL, CSV,

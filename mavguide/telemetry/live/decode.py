@@ -4,8 +4,8 @@ The JSON encoder and decoder are chosen by measurement (``tools/bench_telemetry.
 --codecs`` prints it): orjson, ahead of msgspec and far ahead of the standard library
 on the mix of a landing (decoding JSON samples and encoding decoded MAVLink fields).
 
-MAVLink frames are decoded by pymavlink (``decode(...).to_dict()``), whose errors name what is
-wrong with a frame.
+MAVLink frames are decoded by :class:`~mavguide.mavlink.datagram.FrameDecoder` (pymavlink's, whose
+errors name what is wrong with a frame).
 """
 from __future__ import annotations
 
@@ -14,9 +14,10 @@ from typing import Any
 
 import orjson
 
+from mavguide.mavlink.datagram import FrameDecoder
 from mavguide.telemetry.network.keys import JSON_ENCODING, MAVLINK_ENCODING
 
-__all__ = ["Decoded", "MavlinkDecoder", "decode_sample", "dumps", "CODEC"]
+__all__ = ["Decoded", "decode_sample", "dumps", "CODEC"]
 
 CODEC = "orjson"  # measured against json and msgspec: tools/bench_telemetry.py --codecs
 
@@ -33,27 +34,6 @@ def dumps(value) -> bytes:
     return orjson.dumps(value, default=_jsonable, option=orjson.OPT_NON_STR_KEYS)
 
 
-class MavlinkDecoder:
-    """Decode single raw MAVLink frames (MAVLink 1 or 2, the project's dialect) with pymavlink."""
-
-    def __init__(self) -> None:
-        from mavguide.mavlink.dialect import mavlink
-        self._mav = mavlink.MAVLink(None)
-
-    def decode(self, packet: bytes) -> dict:
-        """The message's fields (pymavlink's ``to_dict()``, with ``mavpackettype``).
-
-        Raises
-        ------
-        ValueError
-            Not one whole valid frame (bad magic, length or CRC), in pymavlink's words.
-        """
-        try:
-            return self._mav.decode(bytearray(packet)).to_dict()
-        except Exception as exc:  # pymavlink raises its own MAVError and others
-            raise ValueError(f"undecodable MAVLink frame: {exc}") from None
-
-
 @dataclass(frozen=True, slots=True)
 class Decoded:
     """One sample decoded: ``kind`` (``json``, ``mavlink`` or ``other``), its ``value`` (the JSON value,
@@ -66,7 +46,7 @@ class Decoded:
     error: str | None = None
 
 
-def decode_sample(encoding: str, payload: bytes, mav: MavlinkDecoder) -> Decoded:
+def decode_sample(encoding: str, payload: bytes, mav: FrameDecoder) -> Decoded:
     """The sample's payload decoded by its encoding (the recording's exports and the live view alike)."""
     if encoding.startswith(JSON_ENCODING):
         try:

@@ -25,11 +25,12 @@ from dataclasses import dataclass
 import foxglove
 import zenoh
 
-from mavguide.telemetry.live.decode import MavlinkDecoder, decode_sample
+from mavguide.certificates import loopback_certificate
+from mavguide.mavlink.datagram import FrameDecoder
+from mavguide.telemetry.live.decode import decode_sample
 from mavguide.telemetry.live.origin import OriginGate
 from mavguide.telemetry.live.view import Channel, TelemetryView, sequence_of
 from mavguide.telemetry.network.config import ConfigError, check_key_expr, open_session
-from mavguide.telemetry.network.tls import loopback_certificate
 
 __all__ = ["LiveOptions", "LiveStats", "run_live"]
 
@@ -93,7 +94,7 @@ class _Sink:
         self._stats.messages += 1
 
 
-def _forward(sample: zenoh.Sample, view: TelemetryView, mav: MavlinkDecoder, stats: LiveStats) -> None:
+def _forward(sample: zenoh.Sample, view: TelemetryView, mav: FrameDecoder, stats: LiveStats) -> None:
     payload = sample.payload.to_bytes()
     log_ns = time.time_ns()
     stamp, attachment = sample.timestamp, sample.attachment
@@ -133,7 +134,7 @@ def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
         try:
             sub = session.declare_subscriber(options.key, zenoh.handlers.RingChannel(options.capacity))
             view = TelemetryView(_Sink(context, stats, gate.held).emit)
-            mav = MavlinkDecoder()
+            mav = FrameDecoder()
             if on_ready is not None:
                 on_ready(f"ws://{options.host}:{gate.port}")
             while not stop.is_set():

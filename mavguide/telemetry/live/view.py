@@ -59,12 +59,10 @@ class Channel:
 
 
 def sequence_of(source: str | None) -> int:
-    """The publisher's sequence number from a sample's ``<name>/<seq>`` attachment (0 if none)."""
-    if source:
-        text = source.rpartition("/")[2]
-        if text.isdigit():
-            return int(text) & 0xFFFFFFFF
-    return 0
+    """The publisher's sequence number from a sample's ``<name>/<seq>`` attachment (0 if none), as an
+    MCAP message's sequence holds it (32 bits)."""
+    found = keys.split_source(source)
+    return 0 if found is None else found[1] & 0xFFFFFFFF
 
 
 def json_schema(title: str, sample: Any) -> dict:

@@ -1,2 +1,2 @@
-"""The Zenoh network of the telemetry: its configuration (:mod:`.config`), the key layout
-(:mod:`.keys`), TLS certificates (:mod:`.tls`) and the router's configuration (:mod:`.router`)."""
+"""The Zenoh network of the telemetry: its configuration, ``mavguide router``'s included (:mod:`.config`),
+and the key layout (:mod:`.keys`); TLS certificates for its transports: :mod:`mavguide.certificates`."""

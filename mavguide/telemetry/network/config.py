@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import psutil
 import zenoh
 
-from mavguide.defaults import ZENOH_RENDEZVOUS_PORT
+from mavguide.defaults import ZENOH_RENDEZVOUS_PORT, ZENOH_ROUTER_PORT
 from mavguide.keyfiles import KeyFileError, read_private
 
 MODES = ("peer", "client", "router")
@@ -44,6 +44,8 @@ TLS_PRIVATE_KEYS = ("listen_private_key", "connect_private_key")
 MAX_TLS_KEY = 64 * 1024  # bytes: a PEM private key is a few hundred
 #: Seconds a session of the embedded default has to own or reach the rendezvous before it warns.
 RENDEZVOUS_WAIT = 3.0
+#: Where ``mavguide router`` listens unless told.
+ROUTER_LISTEN = f"tcp/0.0.0.0:{ZENOH_ROUTER_PORT}"
 
 log = logging.getLogger(__name__)
 
@@ -95,23 +97,25 @@ def _insert(cfg: zenoh.Config, key: str, value: object) -> None:
         raise ConfigError(f"zenoh config {key} = {json.dumps(value)}: {zenoh_error_text(exc)}") from None
 
 
-def default_config_dict(port: int = ZENOH_RENDEZVOUS_PORT) -> dict:
-    """The embedded default as a dict: loopback peers meeting on ``tcp/127.0.0.1:port``.
+def _config_dict(mode: str, listen: list[str], connect: list[str], *, gossip: bool, exit_on_failure: bool) -> dict:
+    """A configuration dict without multicast scouting; ``exit_on_failure``: a listen endpoint that cannot
+    be listened on fails the session's open (a connect endpoint never does: it is retried)."""
+    return {
+        "mode": mode,
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": gossip}},
+        "listen": {"endpoints": listen, "exit_on_failure": exit_on_failure},
+        "connect": {"endpoints": connect, "exit_on_failure": False},
+    }
 
-    Parameters
-    ----------
-    port : int
-        Rendezvous port.
+
+def default_config_dict(port: int = ZENOH_RENDEZVOUS_PORT) -> dict:
+    """The embedded default as a dict: loopback peers meeting on ``tcp/127.0.0.1:port`` (the rendezvous).
+
+    Gossip tells the peers met at the rendezvous about each other.  Only one process can own the
+    rendezvous port; the others go on without it, each on an ephemeral port of its own.
     """
     rendezvous = f"tcp/127.0.0.1:{port}"
-    return {
-        "mode": "peer",
-        # Gossip tells the peers met at the rendezvous about each other.
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
-        # Only one process can own the rendezvous port; the others go on without it.
-        "listen": {"endpoints": [rendezvous, "tcp/127.0.0.1:0"], "exit_on_failure": False},
-        "connect": {"endpoints": [rendezvous], "exit_on_failure": False},
-    }
+    return _config_dict("peer", [rendezvous, "tcp/127.0.0.1:0"], [rendezvous], gossip=True, exit_on_failure=False)
 
 
 def isolated_config_dict(port: int, *, listen: bool, connect: bool, mode: str = "peer") -> dict:
@@ -127,13 +131,24 @@ def isolated_config_dict(port: int, *, listen: bool, connect: bool, mode: str = 
     mode : str
         Zenoh mode.
     """
-    endpoint = f"tcp/127.0.0.1:{port}"
-    return {
-        "mode": mode,
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "listen": {"endpoints": [endpoint] if listen else [], "exit_on_failure": True},
-        "connect": {"endpoints": [endpoint] if connect else [], "exit_on_failure": False},
-    }
+    endpoint = [f"tcp/127.0.0.1:{port}"]
+    return _config_dict(mode, endpoint if listen else [], endpoint if connect else [], gossip=False,
+                        exit_on_failure=True)
+
+
+def router_config(settings: ZenohSettings) -> zenoh.Config:
+    """The zenoh.Config of ``mavguide router``: the file's (its mode forced by ``settings``), or router
+    mode listening on ``settings.listen`` (default :data:`ROUTER_LISTEN`), with gossip, without multicast.
+
+    For telemetry across machines where zenohd is not installed: run it on one host, and start the
+    other processes with ``--zenoh-mode client --zenoh-connect tcp/<that host>:7447``.
+    ``--zenoh-connect tcp/127.0.0.1:7449`` also joins the local loopback peers of the embedded
+    default (their rendezvous port) to the router's network.
+    """
+    if settings.config_file:
+        return build_config(settings)
+    return config_from_dict(_config_dict("router", settings.listen or [ROUTER_LISTEN], settings.connect,
+                                         gossip=True, exit_on_failure=True))
 
 
 def config_from_dict(values: dict) -> zenoh.Config:

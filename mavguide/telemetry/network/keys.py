@@ -77,6 +77,13 @@ def split_key(key: str) -> tuple[str | None, str]:
     return None, key
 
 
+def split_source(source: str | None) -> tuple[str, int] | None:
+    """``(publisher name, sequence number)`` of a sample's ``<name>/<seq>`` attachment (ASCII digits),
+    or None."""
+    name, _, seq = (source or "").rpartition("/")
+    return (name, int(seq)) if name and seq.isascii() and seq.isdigit() else None
+
+
 def _plain(value):
     """``value`` with numpy, dataclasses, enums and non-finite floats made JSON-plain."""
     if isinstance(value, float):

@@ -19,8 +19,9 @@ import orjson
 
 import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
+from mavguide.mavlink.datagram import FrameDecoder
 from mavguide.mavlink.framing import is_whole_frame
-from mavguide.telemetry.live.decode import MavlinkDecoder, decode_sample
+from mavguide.telemetry.live.decode import decode_sample
 from mavguide.telemetry.live.view import TelemetryView, sequence_of
 from mavguide.telemetry.record.files import BUFFER, FilePool, McapSink, tlog_record
 from mavguide.telemetry.record.raw import JSONL_NAME, MCAP_NAME, RAW_NAME, LogFileError, ReadStats, read_records
@@ -119,7 +120,7 @@ class LogWriter:
         self.stats = LogStats()
         self._last_seq: dict[str, int] = {}
         self._keys: dict[str, tuple[str | None, str]] = {}  # the first max_keys keys: (vehicle, topic)
-        self._mav = MavlinkDecoder()
+        self._mav = FrameDecoder()
         self._clock = VehicleClock() if options.tlog_clock == "vehicle" else None
         self._csv, self._tlog = "csv" in formats, "tlog" in formats
         self._jsonl = open(out / JSONL_NAME, "wb", buffering=BUFFER) if "jsonl" in formats else None
@@ -191,10 +192,11 @@ class LogWriter:
         return file
 
     def _track_seq(self, source: str | None) -> None:
-        name, _, seq_text = (source or "").rpartition("/")
-        if not name or not seq_text.isdigit():
+        found = keys.split_source(source)
+        if found is None:
             return
-        seq, last = int(seq_text), self._last_seq.get(name)
+        name, seq = found
+        last = self._last_seq.get(name)
         if last is None and len(self._last_seq) >= self.max_keys:
             return
         if last is not None and seq > last + 1:  # one that goes back is a restarted publisher, not a gap

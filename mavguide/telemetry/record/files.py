@@ -35,18 +35,15 @@ def tlog_record(stamp_s: float, packet: bytes) -> bytes:
     return TLOG_STAMP.pack(int(round(stamp_s * 1e6))) + packet
 
 
-def flatten(value: Any, prefix: str = "", out: dict | None = None) -> dict:
-    """Flatten nested dicts and lists: ``{"p": [1, 2]}`` -> ``{"p.0": 1, "p.1": 2}``; empty ones stay values."""
+def flatten(value: Any, prefix: str | None = None, out: dict | None = None) -> dict:
+    """Flatten nested dicts and lists: ``{"p": [1, 2]}`` -> ``{"p.0": 1, "p.1": 2}``; empty ones stay values
+    (a payload that is no container at all: ``value``)."""
     out = {} if out is None else out
     if not ((type(value) is dict or type(value) is list) and value):
-        out[prefix or "value"] = value
+        out["value" if prefix is None else prefix] = value
         return out
     for k, v in (value.items() if type(value) is dict else enumerate(value)):
-        name = f"{prefix}.{k}" if prefix else str(k)
-        if (type(v) is dict or type(v) is list) and v:
-            flatten(v, name, out)
-        else:
-            out[name] = v
+        flatten(v, f"{prefix}.{k}" if prefix else str(k), out)
     return out
 
 

@@ -1,9 +1,13 @@
-"""Certificates for Zenoh's TLS and mTLS transports: one private CA, one certificate per party.
+"""TLS certificates (``mavguide certs``): one private CA, one certificate per party.
+
+For the telemetry's Zenoh TLS and mTLS transports and the campaign's Dask cluster over ``tls://``
+alike (``docs/telemetry.md``, ``docs/campaign.md``); :func:`loopback_certificate` serves a TLS hop
+inside one process (the live Foxglove server behind its Origin gate).
 
 A small fleet's operator is its own certificate authority (the case Zenoh's TLS
 guide serves with minica): :func:`write_certificates` makes a CA, a server
-certificate for the router (its host names and addresses as subject alternative
-names, which clients verify), and a client certificate per party whose common
+certificate for the router (or the Dask scheduler: its host names and addresses as subject
+alternative names, which clients verify), and a client certificate per party whose common
 name is what the router's access-control subjects match (``cert_common_names``).
 Keys are ECDSA P-256, which Zenoh's TLS library (rustls) accepts everywhere.
 Private keys are written readable by their owner only, each file through a fresh file
@@ -28,7 +32,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from mavguide.keyfiles import KeyFileError, write_file
 
-__all__ = ["CertificateError", "Issued", "write_certificates"]
+__all__ = ["CertificateError", "Issued", "loopback_certificate", "write_certificates"]
 
 #: A party's name becomes a file name and a certificate common name.
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
