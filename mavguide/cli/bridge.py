@@ -48,9 +48,10 @@ def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     from mavguide.mavlink.monitor import LinkMonitor
     from mavguide.mavlink.signing import SignatureCheck, SigningPolicy
+    from mavguide.mavlink.tap import open_tap
     from mavguide.telemetry.network import keys
     from mavguide.telemetry.network.config import ConfigError, build_config
-    from mavguide.telemetry.publish.bridge import connect_mavlink, run_bridge
+    from mavguide.telemetry.publish.bridge import run_bridge
     from mavguide.telemetry.publish.publisher import TelemetryPublisher
 
     stop = threading.Event()
@@ -60,7 +61,7 @@ def main(argv: list[str]) -> int:
         tm = TelemetryPublisher(args.vehicle, build_config(zenoh_settings(args)), args.expect_loggers,
                                 args.wait_timeout, name=args.name, role="bridge")
         key = signing_key(args.signing_key)
-        tap = connect_mavlink(args.mavlink)
+        tap = open_tap(args.mavlink)
     except (ConfigError, ValueError, UsageError) as exc:
         return fail(PROG, str(exc))
     try:

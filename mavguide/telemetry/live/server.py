@@ -20,6 +20,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 
 import foxglove
@@ -118,36 +119,32 @@ def run_live(options: LiveOptions, config: zenoh.Config, stop: threading.Event,
     check_key_expr(options.key)
     context = foxglove.Context()
     ca, cert, private_key = loopback_certificate()
-    try:
-        server = foxglove.start_server(name="mavguide", host="127.0.0.1", port=0, context=context,
-                                       tls_cert=cert, tls_key=private_key)
-    except Exception as exc:  # the SDK raises its own error type
-        raise ConfigError(f"cannot start the Foxglove server: {exc}") from None
-    try:
-        gate = OriginGate(options.host, options.port, server.port, ca, options.allow_origins).start()
-    except OSError as exc:
-        server.stop()
-        raise ConfigError(f"cannot serve on {options.host}:{options.port}: {exc.strerror or exc}") from None
     stats = LiveStats()
-    try:
-        session = open_session(config)
+    with ExitStack() as running:  # stopped in reverse: the session, the gate, the SDK's server
         try:
-            sub = session.declare_subscriber(options.key, zenoh.handlers.RingChannel(options.capacity))
-            view = TelemetryView(_Sink(context, stats, gate.held).emit)
-            mav = FrameDecoder()
-            if on_ready is not None:
-                on_ready(f"ws://{options.host}:{gate.port}")
-            while not stop.is_set():
-                sample = sub.handler.try_recv()
-                if sample is None:
-                    stop.wait(POLL)
-                    continue
-                _forward(sample, view, mav, stats)
-            sub.undeclare()
-        finally:
-            session.close()
-    finally:
-        gate.stop()
-        server.stop()
-        stats.viewers, stats.origins_refused = gate.accepted, gate.refused
+            server = foxglove.start_server(name="mavguide", host="127.0.0.1", port=0, context=context,
+                                           tls_cert=cert, tls_key=private_key)
+        except Exception as exc:  # the SDK raises its own error type
+            raise ConfigError(f"cannot start the Foxglove server: {exc}") from None
+        running.callback(server.stop)
+        try:
+            gate = OriginGate(options.host, options.port, server.port, ca, options.allow_origins).start()
+        except OSError as exc:
+            raise ConfigError(f"cannot serve on {options.host}:{options.port}: {exc.strerror or exc}") from None
+        running.callback(gate.stop)
+        session = open_session(config)
+        running.callback(session.close)
+        sub = session.declare_subscriber(options.key, zenoh.handlers.RingChannel(options.capacity))
+        view = TelemetryView(_Sink(context, stats, gate.held).emit)
+        mav = FrameDecoder()
+        if on_ready is not None:
+            on_ready(f"ws://{options.host}:{gate.port}")
+        while not stop.is_set():
+            sample = sub.handler.try_recv()
+            if sample is None:
+                stop.wait(POLL)
+                continue
+            _forward(sample, view, mav, stats)
+        sub.undeclare()
+    stats.viewers, stats.origins_refused = gate.accepted, gate.refused
     return stats

@@ -126,7 +126,7 @@ class TelemetryPublisher:
         self._config = config
         self._session: zenoh.Session | None = None
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._thread: threading.Thread | None = None
+        self._thread = threading.Thread(target=self._deliver, name=f"telemetry-{self.name}", daemon=True)
         self._stats = PublisherStats()
         self._count_lock = threading.Lock()
         self._progress = threading.Condition()  # notified when the queue is empty, and to callers waiting for room
@@ -160,8 +160,6 @@ class TelemetryPublisher:
                 f"{keys.ALIVE}/logger/**", self._on_logger_token, history=True)
             self.alive_key = keys.alive_key(self.role, self.name, str(self._session.zid()))
             self._token = self._session.liveliness().declare_token(self.alive_key)
-            self._thread = threading.Thread(target=self._deliver, name=f"telemetry-{self.name}",
-                                            daemon=True)
             self._thread.start()
         except BaseException:
             self._session.close()
@@ -189,13 +187,12 @@ class TelemetryPublisher:
         if self._session is None:
             return
         deadline = time.monotonic() + timeout
-        if self._thread is not None:
-            self._queue.put(_STOP)
-            self._thread.join(timeout)
-            if self._thread.is_alive():
-                log.warning("%s: %d messages still queued at close", self.name, self._stats.pending)
-            else:
-                self.confirm_loggers(max(0.1, deadline - time.monotonic()))
+        self._queue.put(_STOP)
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            log.warning("%s: %d messages still queued at close", self.name, self._stats.pending)
+        else:
+            self.confirm_loggers(max(0.1, deadline - time.monotonic()))
         # Closing the session also undeclares the token and the callback
         # subscriber (a callback subscriber left open hangs the process at exit).
         self._session.close()
@@ -210,9 +207,7 @@ class TelemetryPublisher:
     @property
     def zid(self) -> str:
         """This publisher's Zenoh session id, as loggers record it (``zid`` of every record)."""
-        if self._session is None:
-            raise RuntimeError("TelemetryPublisher is not open")
-        return str(self._session.zid())
+        return str(self._live_session().zid())
 
     # -- publishing ---------------------------------------------------------------
 
@@ -230,7 +225,7 @@ class TelemetryPublisher:
         """
         if not isinstance(fields, Mapping):
             raise TypeError(f"{topic} payload must be a mapping, got {type(fields).__name__}")
-        self._check_open()
+        self._live_session()
         seq = self._next_seq()
         body = {**fields, "schema": keys.SCHEMA_VERSIONS.get(topic, 1), "seq": seq}
         try:
@@ -253,7 +248,7 @@ class TelemetryPublisher:
         key = keys.topic_key(self.vehicle, f"mavlink/{keys.check_chunk(msg_name, 'MAVLink message name')}")
         if not isinstance(packet, (bytes, bytearray, memoryview)):
             raise TypeError(f"packet must be bytes, got {type(packet).__name__}")
-        self._check_open()
+        self._live_session()
         self._enqueue(key, bytes(packet), keys.MAVLINK_ENCODING, self._next_seq())
 
     # -- loggers handshake ----------------------------------------------------------
@@ -270,8 +265,7 @@ class TelemetryPublisher:
         both declarations reach this session over the same link in order, so a
         logger seen here receives everything published from now on.
         """
-        if self._session is None:
-            raise RuntimeError("TelemetryPublisher is not open")
+        self._live_session()
         with self._loggers_changed:
             return self._loggers_changed.wait_for(lambda: len(self._loggers) >= n, timeout)
 
@@ -324,9 +318,11 @@ class TelemetryPublisher:
         with self._count_lock:
             self._stats.failed += 1
 
-    def _check_open(self) -> None:
+    def _live_session(self) -> zenoh.Session:
+        """The open session; RuntimeError if the publisher is not open, or closed."""
         if self._session is None or self._closed:
             raise RuntimeError("TelemetryPublisher is not open (use it as a context manager)")
+        return self._session
 
     def _enqueue(self, key: str, payload: bytes, encoding: str, seq: int) -> None:
         # ``pending`` counts this message already: more than max_queue means no room.
@@ -339,7 +335,7 @@ class TelemetryPublisher:
                             self.name, self.max_queue)
             return
         # Stamped here, not at delivery: the timestamp is the publish time.
-        assert self._session is not None  # the callers ran _check_open()
+        assert self._session is not None  # the callers checked it is open
         stamp = self._session.new_timestamp()
         self._queue.put((key, payload, encoding, stamp, f"{self.name}/{seq}".encode()))
         self._stats.high_water_mark = max(self._stats.high_water_mark, self._stats.pending)
@@ -352,7 +348,7 @@ class TelemetryPublisher:
             self._waiting += 1
             try:
                 while self._stats.pending > self.max_queue:
-                    if self._thread is None or not self._thread.is_alive():
+                    if not self._thread.is_alive():
                         return False
                     self._progress.wait(0.1)
             finally:

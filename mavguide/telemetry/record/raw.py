@@ -71,17 +71,13 @@ def parse_record(buf: bytearray, pos: int) -> tuple[int, RawRecord | None]:
         return size, None
     if zlib.crc32(memoryview(buf)[pos + 8:pos + size]) != crc:
         return 0, None
-    start = pos + RECORD.size
-    key = str(buf[start:start + n_key], "utf-8", "replace")
-    start += n_key
-    encoding = str(buf[start:start + n_enc], "utf-8", "replace")
-    start += n_enc
-    source = None if n_src == NONE else str(buf[start:start + n_src], "utf-8", "replace")
-    start += src_len
-    zid = None if n_zid == NONE else str(buf[start:start + n_zid], "utf-8", "replace")
-    start += zid_len
-    return size, (key, rx, None if ts != ts else ts, encoding, bytes(buf[start:pos + size]), source, zid,
-                  None if eid == NONE else eid)
+    texts, start = [], pos + RECORD.size
+    for length in (n_key, n_enc, src_len, zid_len):
+        texts.append(str(buf[start:start + length], "utf-8", "replace"))
+        start += length
+    key, encoding, source, zid = texts
+    return size, (key, rx, None if ts != ts else ts, encoding, bytes(buf[start:pos + size]),
+                  None if n_src == NONE else source, None if n_zid == NONE else zid, None if eid == NONE else eid)
 
 
 def read_records(path: Path, stats: ReadStats | None = None) -> Iterator[tuple[int, RawRecord]]:
