@@ -21,7 +21,8 @@ from support.telemetry import ENV, MAVGUIDE, check_files, free_port, jsonl, seqs
 
 from mavguide.telemetry.network.config import isolated_config, isolated_config_dict
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
-from mavguide.telemetry.record.export import ExportOptions, LogWriter
+from mavguide.telemetry.record import ExportOptions
+from mavguide.telemetry.record.export import LogWriter
 
 pytestmark = pytest.mark.integration
 

@@ -221,7 +221,8 @@ def test_a_sequence_of_digits_int_cannot_read_is_no_sequence(tmp_path):
     """A publisher's attachment ``<name>/<seq>`` whose seq is digits to str.isdigit() but not to int()
     ("²"): the export (its gap count and the MCAP's sequence numbers alike) takes it for none (it raised
     ValueError)."""
-    from mavguide.telemetry.record.export import ExportOptions, export
+    from mavguide.telemetry.record import ExportOptions
+    from mavguide.telemetry.record.export import export
     from mavguide.telemetry.record.raw import NONE, RawAppender
 
     raw = RawAppender(tmp_path / "telemetry.raw")

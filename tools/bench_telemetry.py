@@ -533,7 +533,8 @@ def writer_rate(samples, repeat: int = 5) -> None:
     """The exports' work alone, in this process: read a ``telemetry.raw`` of the mix and write the
     JSONL, CSV and tlog files (no Zenoh, no MCAP): what Python costs per sample (CPU time, so that
     other processes on the machine count less)."""
-    from mavguide.telemetry.record.export import ExportOptions, LogWriter
+    from mavguide.telemetry.record import ExportOptions
+    from mavguide.telemetry.record.export import LogWriter
     from mavguide.telemetry.record.raw import RawAppender
 
     rates = []

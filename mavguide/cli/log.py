@@ -117,9 +117,16 @@ def _formats(text: str) -> tuple[str, ...]:
     return formats
 
 
+def _export_options(args, formats: tuple[str, ...]):
+    """The ExportOptions of the command line's export and limit arguments."""
+    from mavguide.telemetry.record import ExportOptions
+
+    return ExportOptions(formats, args.max_open_files, args.max_files, args.max_keys, args.tlog_clock)
+
+
 def export_main(argv: list[str]) -> int:
     args = build_export_parser().parse_args(argv)
-    from mavguide.telemetry.record.export import ExportOptions, export
+    from mavguide.telemetry.record.export import export
     from mavguide.telemetry.record.raw import LogFileError, lock_folder
 
     if not args.dir.is_dir():
@@ -127,8 +134,7 @@ def export_main(argv: list[str]) -> int:
     try:
         lock = lock_folder(args.dir)
         try:
-            stats = export(args.dir, ExportOptions(args.format, args.max_open_files, args.max_files,
-                                                   args.max_keys, args.tlog_clock))
+            stats = export(args.dir, _export_options(args, args.format))
         finally:
             os.close(lock)
     except LogFileError as exc:
@@ -150,11 +156,11 @@ def main(argv: list[str]) -> int:
 
     # The engine's warnings (file limit reached, files rebuilt after a crash) as one line each.
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format=f"{PROG}: %(message)s")
-    options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval,
-                            capacity=args.queue, max_open=args.max_open_files,
-                            max_files=args.max_files, max_keys=args.max_keys,
-                            drain_timeout=args.drain_timeout, mcap=not args.no_mcap,
-                            tlog_clock=args.tlog_clock)
+    from mavguide.telemetry.record import FORMATS
+
+    formats = tuple(f for f in FORMATS if f != "mcap" or not args.no_mcap)
+    options = LoggerOptions(key=args.key, out=args.out, flush_interval=args.flush_interval, capacity=args.queue,
+                            drain_timeout=args.drain_timeout, export=_export_options(args, formats))
     if args.name:
         options.name = args.name
     try:

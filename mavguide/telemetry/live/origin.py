@@ -110,7 +110,7 @@ class OriginGate:
         self.port: int = self._sock.getsockname()[1]
         self._loop = asyncio.new_event_loop()
         self._ready = threading.Event()
-        self._stopped: asyncio.Event | None = None
+        self._stopped = asyncio.Event()  # set in the loop's thread: the gate stops
         self.held = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="origin-gate", daemon=True)
 
@@ -120,7 +120,7 @@ class OriginGate:
         return self
 
     def stop(self) -> None:
-        if self._thread.is_alive() and self._stopped is not None:
+        if self._thread.is_alive():
             self._loop.call_soon_threadsafe(self._stopped.set)
             self._thread.join()
         self._sock.close()
@@ -130,7 +130,6 @@ class OriginGate:
         self._loop.run_until_complete(self._serve())
 
     async def _serve(self) -> None:
-        self._stopped = asyncio.Event()
         server = await asyncio.start_server(self._handle, sock=self._sock, limit=MAX_HEAD)
         self._ready.set()
         async with server:

@@ -128,11 +128,11 @@ class TelemetryPublisher:
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._deliver, name=f"telemetry-{self.name}", daemon=True)
         self._stats = PublisherStats()
-        self._count_lock = threading.Lock()
-        self._progress = threading.Condition()  # notified when the queue is empty, and to callers waiting for room
+        # Guards the counters and the loggers alive; notified when they change, the queue is empty, and to
+        # callers waiting for room.
+        self._changed = threading.Condition()
         self._waiting = 0  # callers waiting for room (when_full="block")
         self._loggers: set[str] = set()
-        self._loggers_changed = threading.Condition()
         self._closed = False
 
     # -- life cycle ---------------------------------------------------------------
@@ -255,7 +255,7 @@ class TelemetryPublisher:
 
     def loggers(self) -> list[str]:
         """Names of the loggers alive now (one entry per logger session)."""
-        with self._loggers_changed:
+        with self._changed:
             return sorted(keys.alive_name(k) for k in self._loggers)
 
     def wait_for_loggers(self, n: int, timeout: float) -> bool:
@@ -266,8 +266,8 @@ class TelemetryPublisher:
         logger seen here receives everything published from now on.
         """
         self._live_session()
-        with self._loggers_changed:
-            return self._loggers_changed.wait_for(lambda: len(self._loggers) >= n, timeout)
+        with self._changed:
+            return self._changed.wait_for(lambda: len(self._loggers) >= n, timeout)
 
     def confirm_loggers(self, timeout: float) -> bool:
         """Wait until every logger alive has received all that was delivered; False on timeout."""
@@ -285,12 +285,12 @@ class TelemetryPublisher:
 
     def _on_logger_token(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr)  # the full key: one per logger session
-        with self._loggers_changed:
+        with self._changed:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._loggers.add(name)
             else:
                 self._loggers.discard(name)
-            self._loggers_changed.notify_all()
+            self._changed.notify_all()
 
     # -- counters -----------------------------------------------------------------
 
@@ -302,20 +302,20 @@ class TelemetryPublisher:
     def flush(self, timeout: float = 5.0) -> bool:
         """Wait until every message enqueued so far is delivered; False on timeout."""
         target = self._stats.enqueued
-        with self._progress:
-            return self._progress.wait_for(lambda: self._stats.delivered + self._stats.failed
+        with self._changed:
+            return self._changed.wait_for(lambda: self._stats.delivered + self._stats.failed
                                           + self._stats.dropped >= target, timeout)
 
     # -- internals ----------------------------------------------------------------
 
     def _next_seq(self) -> int:
-        with self._count_lock:
+        with self._changed:
             seq = self._stats.enqueued
             self._stats.enqueued += 1
         return seq
 
     def _count_failed(self) -> None:
-        with self._count_lock:
+        with self._changed:
             self._stats.failed += 1
 
     def _live_session(self) -> zenoh.Session:
@@ -327,7 +327,7 @@ class TelemetryPublisher:
     def _enqueue(self, key: str, payload: bytes, encoding: str, seq: int) -> None:
         # ``pending`` counts this message already: more than max_queue means no room.
         if self._stats.pending > self.max_queue and not self._wait_for_room():
-            with self._count_lock:
+            with self._changed:
                 self._stats.dropped += 1
                 first = self._stats.dropped == 1
             if first:
@@ -344,13 +344,13 @@ class TelemetryPublisher:
         """With ``when_full="block"``, wait until the queue has room; False to drop."""
         if self.when_full != "block":
             return False
-        with self._progress:
+        with self._changed:
             self._waiting += 1
             try:
                 while self._stats.pending > self.max_queue:
                     if not self._thread.is_alive():
                         return False
-                    self._progress.wait(0.1)
+                    self._changed.wait(0.1)
             finally:
                 self._waiting -= 1
         return True
@@ -393,7 +393,7 @@ class TelemetryPublisher:
                 self._count_failed()
                 log.warning("%s: cannot deliver %s: %s", self.name, key, exc)
             if self._waiting or self._queue.empty():
-                with self._progress:
-                    self._progress.notify_all()
-        with self._progress:
-            self._progress.notify_all()
+                with self._changed:
+                    self._changed.notify_all()
+        with self._changed:
+            self._changed.notify_all()

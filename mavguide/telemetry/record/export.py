@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import shutil
-from binascii import hexlify
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,40 +17,19 @@ from pathlib import Path
 import orjson
 
 import mavguide.telemetry.network.keys as keys
-from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
 from mavguide.mavlink.datagram import FrameDecoder
 from mavguide.mavlink.framing import is_whole_frame
 from mavguide.telemetry.live.decode import decode_sample
 from mavguide.telemetry.live.view import TelemetryView, sequence_of
+from mavguide.telemetry.record import ExportOptions
 from mavguide.telemetry.record.files import BUFFER, FilePool, McapSink, tlog_record
 from mavguide.telemetry.record.raw import JSONL_NAME, MCAP_NAME, RAW_NAME, LogFileError, ReadStats, read_records
 
-__all__ = ["FORMATS", "JSONL_NAME", "MCAP_NAME", "TLOG_CLOCKS", "ExportOptions", "LogStats", "LogWriter",
-           "VehicleClock", "csv_name", "export"]
+__all__ = ["JSONL_NAME", "MCAP_NAME", "LogStats", "LogWriter", "VehicleClock", "csv_name", "export"]
 
-FORMATS = ("jsonl", "csv", "tlog", "mcap")
 WORK_NAME = ".export"
-TLOG_CLOCKS = ("wall", "vehicle")
 #: A vehicle clock that goes back by more than this, seconds, is a restarted vehicle.
 CLOCK_RESET = 1.0
-
-
-@dataclass(frozen=True)
-class ExportOptions:
-    """What an export writes: ``formats`` (of :data:`FORMATS`); ``max_open``, ``max_files``: the CSV and
-    tlog files open at once and made; ``max_keys``: keys counted one by one (and publishers tracked for
-    gaps); ``tlog_clock``: ``wall`` (the publish time) or ``vehicle`` (:class:`VehicleClock`) for the
-    tlog's stamps and the MCAP's log times (the MCAP's publish time is the wall time either way)."""
-
-    formats: tuple[str, ...] = FORMATS
-    max_open: int = LOG_MAX_OPEN_FILES
-    max_files: int = LOG_MAX_FILES
-    max_keys: int = LOG_MAX_KEYS
-    tlog_clock: str = "wall"
-
-    def __post_init__(self) -> None:
-        if self.tlog_clock not in TLOG_CLOCKS:
-            raise ValueError(f"tlog clock must be one of {', '.join(TLOG_CLOCKS)}, got {self.tlog_clock!r}")
 
 
 @dataclass
@@ -151,7 +129,7 @@ class LogWriter:
             elif self._csv and type(decoded.value) is dict and (csv_file := self._file(csv_name(key, vehicle, topic))):
                 csv_file.write(rx, ts, decoded.value, zid, eid)
         elif decoded.kind == "mavlink":
-            line["frame"] = hexlify(payload).decode()  # the bytes, from which a tlog can be rebuilt
+            line["frame"] = payload.hex()  # the bytes, from which a tlog can be rebuilt
             if self._clock is not None and vehicle and decoded.text is not None:
                 line["tlog_t"] = stamp
             # The tlog keeps every whole frame, even one the dialect cannot decode; never a fragment, which

@@ -31,9 +31,10 @@ from typing import TYPE_CHECKING
 import zenoh
 
 import mavguide.telemetry.network.keys as keys
-from mavguide.defaults import LOG_MAX_FILES, LOG_MAX_KEYS, LOG_MAX_OPEN_FILES
+from mavguide.defaults import LOG_MAX_KEYS
 from mavguide.telemetry.network.config import check_key_expr, open_session
 from mavguide.telemetry.publish.publisher import BARRIER
+from mavguide.telemetry.record import ExportOptions
 from mavguide.telemetry.record.raw import (
     JSONL_NAME,
     LOCK_NAME,
@@ -47,7 +48,7 @@ from mavguide.telemetry.record.raw import (
 )
 
 if TYPE_CHECKING:  # the receive loop imports none of the exports' modules (decoders, MCAP writer)
-    from mavguide.telemetry.record.export import ExportOptions, LogStats
+    from mavguide.telemetry.record.export import LogStats
 
 __all__ = ["LoggerOptions", "run_logger", "summary", "LOCK_NAME", "RAW_NAME"]
 
@@ -72,23 +73,13 @@ class LoggerOptions:
         empty anyway).
     capacity : int
         FIFO channel capacity, samples; beyond it publishers are back-pressured.
-    max_open : int
-        Most CSV and tlog files open at once.
-    max_files : int
-        Most distinct CSV and tlog files created; samples of further files are
-        counted as ``refused`` (they are in the JSONL).
-    max_keys : int
-        Most keys counted one by one in the summary.
     drain_quiet : float
         On stop, the subscriber stays until no sample has arrived for this long,
         seconds (what is in flight still gets in) ...
     drain_timeout : float
         ... but no longer than this, seconds.
-    mcap : bool
-        Also export ``telemetry.mcap``.
-    tlog_clock : str
-        ``wall`` or ``vehicle``: the tlog's stamps and the MCAP's log times (see
-        :class:`~mavguide.telemetry.record.writer.LogWriter`).
+    export : ExportOptions
+        What is exported when the logger stops.
     """
 
     key: str = "mavguide/**"
@@ -97,19 +88,9 @@ class LoggerOptions:
         f"log-{socket.gethostname()}-{os.getpid()}"))
     flush_interval: float = 0.05
     capacity: int = 4096
-    max_open: int = LOG_MAX_OPEN_FILES
-    max_files: int = LOG_MAX_FILES
-    max_keys: int = LOG_MAX_KEYS
     drain_quiet: float = 0.3
     drain_timeout: float = 10.0
-    mcap: bool = True
-    tlog_clock: str = "wall"
-
-    def export_options(self) -> ExportOptions:
-        from mavguide.telemetry.record.export import FORMATS, ExportOptions
-
-        formats = FORMATS if self.mcap else tuple(f for f in FORMATS if f != "mcap")
-        return ExportOptions(formats, self.max_open, self.max_files, self.max_keys, self.tlog_clock)
+    export: ExportOptions = field(default_factory=ExportOptions)
 
 
 class _Receiver:
@@ -220,7 +201,7 @@ def run_logger(options: LoggerOptions, config: zenoh.Config, stop: threading.Eve
             raise rx.failure
         from mavguide.telemetry.record.export import export
 
-        stats = export(options.out, options.export_options(), count_from=raw.continued)
+        stats = export(options.out, options.export, count_from=raw.continued)
     finally:
         os.close(lock)
     stats.continued = raw.continued
@@ -290,7 +271,8 @@ def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event
 def summary(options: LoggerOptions, stats: LogStats) -> dict:
     """The exit summary printed on stdout."""
     return {"logger": options.name, "out": str(options.out), "total": stats.total,
-            "mcap": str(options.out / MCAP_NAME) if options.mcap else None, "mcap_samples": stats.mcap_samples,
+            "mcap": None if stats.mcap_samples is None else str(options.out / MCAP_NAME),
+            "mcap_samples": stats.mcap_samples,
             "counts": dict(sorted(stats.counts.items())), "other_keys": stats.other_keys,
             "errors": dict(stats.errors), "gaps": stats.gaps, "refused": stats.refused,
             "dropped": stats.dropped, "repaired": stats.repaired, "continued": stats.continued}
