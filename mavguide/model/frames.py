@@ -1,9 +1,12 @@
-"""Frame conversions between the paper's ENU frame and MAVLink's LOCAL_NED.
+"""Frame conversions between the paper's ENU frame and MAVLink's LOCAL_NED, and from ENU about a home
+to geodetic coordinates.
 
 ENU -> NED is ``(n, e, d) = (y, x, -z)``; the map is its own inverse and applies
 to positions, velocities and accelerations alike.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -13,6 +16,7 @@ from mavguide.model.vehicle import G0
 #: convert every state and setpoint of every step).
 _SWAP = np.array([1, 0, 2])
 _FLIP = np.array([1.0, 1.0, -1.0])
+EARTH_RADIUS = 6_378_137.0  # m, WGS-84 equatorial: the local tangent plane's scale
 
 
 def enu_to_ned(vec) -> np.ndarray:
@@ -21,6 +25,16 @@ def enu_to_ned(vec) -> np.ndarray:
 
 
 ned_to_enu = enu_to_ned  # the swap-and-negate map is an involution
+
+
+def enu_to_geodetic(pos_enu, home) -> tuple[float, float, float]:
+    """Latitude, longitude (degrees) and altitude (m) of an ENU position about ``home`` (latitude,
+    longitude, altitude) on the local tangent plane (spherical Earth: metres off at tens of km)."""
+    lat0, lon0, alt0 = home
+    east, north, up = pos_enu
+    lat = lat0 + math.degrees(north / EARTH_RADIUS)
+    lon = lon0 + math.degrees(east / (EARTH_RADIUS * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 + up
 
 
 def control_to_setpoint_ned(a_c_enu) -> np.ndarray:

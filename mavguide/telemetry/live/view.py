@@ -21,7 +21,6 @@ Frames: ``pad`` is the pad-centred ENU frame of the state's ``pos_enu``.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,9 +30,11 @@ from foxglove import messages as fm
 
 import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import HOME
+from mavguide.model.frames import enu_to_geodetic
+from mavguide.model.vehicle import G0
 from mavguide.telemetry.live.decode import Decoded, dumps
 
-__all__ = ["TelemetryView", "Channel", "json_schema", "sequence_of", "FRAMES_TOPIC", "DERIVED", "geodetic"]
+__all__ = ["TelemetryView", "Channel", "json_schema", "sequence_of", "FRAMES_TOPIC", "DERIVED"]
 
 FRAMES_TOPIC = "mavlink_frames"
 #: Derived topic -> Foxglove schema class.
@@ -42,8 +43,6 @@ DERIVED: dict[str, Any] = {"view/transform": fm.FrameTransform, "view/pose": fm.
 #: States per piece of the drawn trajectory (one SceneUpdate entity each).
 TRAJECTORY_PIECE = 10
 PATH_POINTS = 40  # points of a drawn planned path
-G0 = 9.80665
-EARTH_RADIUS = 6_378_137.0  # m, WGS-84 equatorial: the local tangent plane's scale
 PAD_RADIUS = 15.0  # m, as drawn
 
 
@@ -71,28 +70,18 @@ def json_schema(title: str, sample: Any) -> dict:
     return {**_schema_of(sample), "title": title, "$schema": "https://json-schema.org/draft/2020-12/schema"}
 
 
+#: The JSON Schema type of a decoded JSON scalar.
+JSON_TYPES = {bool: "boolean", int: "number", float: "number", str: "string"}
+
+
 def _schema_of(value: Any) -> dict:
-    if isinstance(value, bool):
-        return {"type": "boolean"}
-    if isinstance(value, (int, float)):
-        return {"type": "number"}
-    if isinstance(value, str):
-        return {"type": "string"}
+    if type(value) in JSON_TYPES:
+        return {"type": JSON_TYPES[type(value)]}
     if isinstance(value, list):
         return {"type": "array", "items": _schema_of(value[0]) if value else {}}
     if isinstance(value, dict):
         return {"type": "object", "properties": {str(k): _schema_of(v) for k, v in value.items()}}
     return {}
-
-
-def geodetic(pos_enu, home=HOME) -> tuple[float, float, float]:
-    """Latitude, longitude (degrees) and altitude (m) of an ENU position about ``home``
-    on the local tangent plane (spherical Earth: metres off at tens of km)."""
-    lat0, lon0, alt0 = home
-    east, north, up = pos_enu
-    lat = lat0 + math.degrees(north / EARTH_RADIUS)
-    lon = lon0 + math.degrees(east / (EARTH_RADIUS * math.cos(math.radians(lat0))))
-    return lat, lon, alt0 + up
 
 
 def _stamp(ns: int) -> fm.Timestamp:
@@ -189,7 +178,7 @@ class TelemetryView:
             rotation=_identity()))
         self._derived(vehicle, "view/pose", at, fm.PoseInFrame(
             timestamp=stamp, frame_id="pad", pose=fm.Pose(position=_vector3(r), orientation=_identity())))
-        lat, lon, alt = geodetic(r)
+        lat, lon, alt = enu_to_geodetic(r, HOME)
         self._derived(vehicle, "view/fix", at, fm.LocationFix(
             timestamp=stamp, frame_id=vehicle, latitude=lat, longitude=lon, altitude=alt,
             velocity=None if v is None else _vector3(v)))

@@ -93,13 +93,13 @@ class LoggerOptions:
     export: ExportOptions = field(default_factory=ExportOptions)
 
 
+@dataclass
 class _Receiver:
     """The receive loop's state: the recording, the last arrival, the error that stopped it."""
 
-    def __init__(self, raw: RawAppender):
-        self.raw = raw
-        self.last_sample = time.monotonic()
-        self.failure: BaseException | None = None
+    raw: RawAppender
+    last_sample: float = field(default_factory=time.monotonic)
+    failure: BaseException | None = None
 
 
 class _Encoded(dict):
