@@ -150,14 +150,13 @@ class OriginGate:
     async def _gate(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         head = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), HEAD_TIMEOUT)
         origins = _origins(head)
+        # A refusal is sent as the connection closes (_handle closes it; the transport flushes it first).
         if origins is None:
             writer.write(BAD_REQUEST)
-            await writer.drain()
             return
         if not all(origin_allowed(o, self.allowed) for o in origins):
             self.refused += 1
             writer.write(FORBIDDEN)
-            await writer.drain()
             return
         self.accepted += 1
         back_reader, back_writer = await asyncio.open_connection(

@@ -39,7 +39,6 @@ import zenoh
 from mavguide.defaults import ZENOH_RENDEZVOUS_PORT, ZENOH_ROUTER_PORT
 from mavguide.keyfiles import KeyFileError, read_private
 
-MODES = ("peer", "client", "router")
 TLS_PRIVATE_KEYS = ("listen_private_key", "connect_private_key")
 MAX_TLS_KEY = 64 * 1024  # bytes: a PEM private key is a few hundred
 #: Seconds a session of the embedded default has to own or reach the rendezvous before it warns.
@@ -190,9 +189,7 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
             raise ConfigError(f"zenoh config file {settings.config_file}: {zenoh_error_text(exc)}") from None
     else:
         cfg = default_config()
-    if settings.mode is not None:
-        if settings.mode not in MODES:
-            raise ConfigError(f"zenoh mode must be one of {', '.join(MODES)}, not {settings.mode!r}")
+    if settings.mode is not None:  # one of --zenoh-mode's choices (Zenoh refuses any other)
         _insert(cfg, "mode", settings.mode)
     if settings.listen:
         _insert(cfg, "listen/endpoints", settings.listen)
