@@ -227,3 +227,17 @@ def test_a_slow_stop_says_what_it_waits_for_and_a_quick_one_says_nothing(monkeyp
         watcher.join(5)
         said = capsys.readouterr().err
         assert ("stopping: exporting" in said) is not quick, said
+
+
+def test_undecodable_samples_are_counted_per_key_for_the_counted_keys_only(tmp_path):
+    """Bad JSON under 5000 distinct keys, max_keys 10: the per-key error counts stay within the key limit
+    (they held one entry per key, unbounded), every sample is still in the JSONL."""
+    writer = LogWriter(tmp_path, ExportOptions(("jsonl",), max_keys=10))
+    try:
+        for k in range(5000):
+            writer.write(f"mavguide/v/t{k}", 1.0, None, "application/json", b"{not json", None)
+    finally:
+        stats = writer.close()
+    assert stats.total == 5000 and stats.other_keys == 4990
+    assert len(stats.errors) == 10 and sum(stats.errors.values()) == 10
+    assert len((tmp_path / "telemetry.jsonl").read_bytes().splitlines()) == 5000

@@ -21,6 +21,9 @@ PREFIX = "mavguide"
 #: a logger restarted under the same name would otherwise never be announced.
 ALIVE = f"{PREFIX}/@alive"
 ROLES = ("node", "bridge", "logger")
+#: Each logger's queryable ``mavguide/@barrier/<name>/<zid>``: a query travels behind the
+#: samples sent before it, so a logger's reply means it has received all of them.
+BARRIER = f"{PREFIX}/@barrier"
 
 JSON_ENCODING = "application/json"
 MAVLINK_ENCODING = "application/x-mavlink"

@@ -35,9 +35,6 @@ log = logging.getLogger(__name__)
 
 _STOP = object()
 WHEN_FULL = ("drop", "block")
-#: Each logger's queryable ``mavguide/@barrier/<name>/<zid>``: a query travels behind the
-#: samples sent before it, so a logger's reply means it has received all of them.
-BARRIER = f"{keys.PREFIX}/@barrier"
 
 
 @dataclass
@@ -275,7 +272,7 @@ class TelemetryPublisher:
         if expected == 0:
             return True
         assert self._session is not None  # loggers are seen only through an open session
-        replies = self._session.get(f"{BARRIER}/**", target=zenoh.QueryTarget.ALL,
+        replies = self._session.get(f"{keys.BARRIER}/**", target=zenoh.QueryTarget.ALL,
                                     consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
         confirmed = sum(1 for reply in replies if reply.ok is not None)
         if confirmed < expected:

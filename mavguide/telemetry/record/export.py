@@ -35,7 +35,7 @@ CLOCK_RESET = 1.0
 @dataclass
 class LogStats:
     """What a recording holds: ``total`` samples; ``counts`` per key for the first ``max_keys`` keys,
-    ``other_keys`` beyond them; ``errors`` per key (undecodable samples, kept raw in the JSONL);
+    ``other_keys`` beyond them; ``errors`` per counted key (undecodable samples, kept raw in the JSONL);
     ``gaps`` per publisher (sequence numbers never received); ``refused`` (not in a CSV or tlog: the
     file limit); ``dropped`` (received, not recorded: a failed write); ``repaired`` (per file, the bytes
     of damaged records skipped); ``continued`` (bytes of the recording a previous logger left);
@@ -97,7 +97,6 @@ class LogWriter:
         self.max_keys = options.max_keys
         self.stats = LogStats()
         self._last_seq: dict[str, int] = {}
-        self._keys: dict[str, tuple[str | None, str]] = {}  # the first max_keys keys: (vehicle, topic)
         self._mav = FrameDecoder()
         self._clock = VehicleClock() if options.tlog_clock == "vehicle" else None
         self._csv, self._tlog = "csv" in formats, "tlog" in formats
@@ -117,7 +116,7 @@ class LogWriter:
         wall = rx if ts is None else ts
         stamp = wall if self._clock is None else self._clock.stamp(vehicle, wall, decoded.value
                                                                    if decoded.kind == "mavlink" else None)
-        if decoded.error is not None:
+        if decoded.error is not None and key in self.stats.counts:
             self.stats.errors[key] += 1
         if decoded.kind != "other":
             line["payload"] = None if decoded.text is None else orjson.Fragment(decoded.text)
@@ -152,17 +151,13 @@ class LogWriter:
             self._view.sample(key, int(log_s * 1e9), int(wall * 1e9), sequence_of(source), payload, decoded)
 
     def _count(self, key: str) -> tuple[str | None, str]:
-        """Count a sample of ``key``; its ``(vehicle, topic)``."""
+        """Count a sample of ``key`` (past the first ``max_keys`` keys: together); its ``(vehicle, topic)``."""
         self.stats.total += 1
-        found = self._keys.get(key)
-        if found is None:
-            found = keys.split_key(key)
-            if len(self._keys) >= self.max_keys:  # past the first max_keys keys: counted together
-                self.stats.other_keys += 1
-                return found
-            self._keys[key] = found
-        self.stats.counts[key] += 1
-        return found
+        if key in self.stats.counts or len(self.stats.counts) < self.max_keys:
+            self.stats.counts[key] += 1
+        else:
+            self.stats.other_keys += 1
+        return keys.split_key(key)
 
     def _file(self, name: str):
         file = self.files.get(name)
@@ -185,7 +180,6 @@ class LogWriter:
         """The samples from here on are the ones counted (a continued recording's new part)."""
         self.stats = LogStats()
         self._last_seq.clear()
-        self._keys.clear()
         self._mcap_samples = 0
 
     def close(self) -> LogStats:

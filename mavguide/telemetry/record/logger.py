@@ -33,7 +33,6 @@ import zenoh
 import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import LOG_MAX_KEYS
 from mavguide.telemetry.network.config import check_key_expr, open_session
-from mavguide.telemetry.publish.publisher import BARRIER
 from mavguide.telemetry.record import ExportOptions
 from mavguide.telemetry.record.raw import (
     JSONL_NAME,
@@ -243,7 +242,7 @@ def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event
         thread.start()
         # Publishers query this before closing: the reply leaves once the samples
         # sent before the query are in the channel.
-        barrier_key = f"{BARRIER}/{options.name}/{session.zid()}"
+        barrier_key = f"{keys.BARRIER}/{options.name}/{session.zid()}"
         barrier = session.declare_queryable(barrier_key, lambda q: q.reply(barrier_key, b""))
         # The token comes after the subscriber: seeing it means being subscribed.
         token = session.liveliness().declare_token(keys.alive_key("logger", options.name, str(session.zid())))
