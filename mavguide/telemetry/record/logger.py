@@ -268,10 +268,7 @@ def _receive(options: LoggerOptions, config: zenoh.Config, stop: threading.Event
 
 
 def summary(options: LoggerOptions, stats: LogStats) -> dict:
-    """The exit summary printed on stdout."""
-    return {"logger": options.name, "out": str(options.out), "total": stats.total,
+    """The exit summary printed on stdout: the logger, its folder and MCAP file, and the statistics."""
+    return {"logger": options.name, "out": str(options.out),
             "mcap": None if stats.mcap_samples is None else str(options.out / MCAP_NAME),
-            "mcap_samples": stats.mcap_samples,
-            "counts": dict(sorted(stats.counts.items())), "other_keys": stats.other_keys,
-            "errors": dict(stats.errors), "gaps": stats.gaps, "refused": stats.refused,
-            "dropped": stats.dropped, "repaired": stats.repaired, "continued": stats.continued}
+            **vars(stats), "counts": dict(sorted(stats.counts.items()))}
