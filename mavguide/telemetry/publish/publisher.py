@@ -204,7 +204,7 @@ class TelemetryPublisher:
     @property
     def zid(self) -> str:
         """This publisher's Zenoh session id, as loggers record it (``zid`` of every record)."""
-        return str(self._live_session().zid())
+        return str(self._require_open().zid())
 
     # -- publishing ---------------------------------------------------------------
 
@@ -222,7 +222,7 @@ class TelemetryPublisher:
         """
         if not isinstance(fields, Mapping):
             raise TypeError(f"{topic} payload must be a mapping, got {type(fields).__name__}")
-        self._live_session()
+        self._require_open()
         seq = self._next_seq()
         body = {**fields, "schema": keys.SCHEMA_VERSIONS.get(topic, 1), "seq": seq}
         try:
@@ -245,7 +245,7 @@ class TelemetryPublisher:
         key = keys.topic_key(self.vehicle, f"mavlink/{keys.check_chunk(msg_name, 'MAVLink message name')}")
         if not isinstance(packet, (bytes, bytearray, memoryview)):
             raise TypeError(f"packet must be bytes, got {type(packet).__name__}")
-        self._live_session()
+        self._require_open()
         self._enqueue(key, bytes(packet), keys.MAVLINK_ENCODING, self._next_seq())
 
     # -- loggers handshake ----------------------------------------------------------
@@ -262,7 +262,7 @@ class TelemetryPublisher:
         both declarations reach this session over the same link in order, so a
         logger seen here receives everything published from now on.
         """
-        self._live_session()
+        self._require_open()
         with self._changed:
             return self._changed.wait_for(lambda: len(self._loggers) >= n, timeout)
 
@@ -315,7 +315,7 @@ class TelemetryPublisher:
         with self._changed:
             self._stats.failed += 1
 
-    def _live_session(self) -> zenoh.Session:
+    def _require_open(self) -> zenoh.Session:
         """The open session; RuntimeError if the publisher is not open, or closed."""
         if self._session is None or self._closed:
             raise RuntimeError("TelemetryPublisher is not open (use it as a context manager)")

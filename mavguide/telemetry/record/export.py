@@ -216,11 +216,10 @@ def export(out: Path, options: ExportOptions, count_from: int = 0) -> LogStats:
     try:
         writer = LogWriter(work, options)
         read = ReadStats()
-        counting = count_from == 0
         for offset, record in read_records(path, read):
-            if not counting and offset >= count_from:
+            if count_from and offset >= count_from:  # the logger's own session starts here
                 writer.new_session()
-                counting = True
+                count_from = 0
             writer.write(*record)
         stats = writer.close()
         if read.skipped_bytes:
