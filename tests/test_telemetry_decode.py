@@ -71,3 +71,18 @@ def test_a_refused_frame_reads_as_pymavlink_words_it():
         with pytest.raises(Exception):  # noqa: B017 - pymavlink refuses it too
             _reference(frame)
     assert decoder.decode(unknown) == _reference(unknown)
+
+
+def test_a_frame_of_another_dialect_reads_as_json_with_its_payload_in_hex():
+    """pymavlink gives such a frame's payload as a bytearray: its JSON text (the JSONL's payload, the
+    MCAP's message) holds the bytes as hex, in one compact line."""
+    import json
+
+    from mavguide.telemetry.live.decode import decode_sample
+
+    unknown = _frame(0xABCDE, b"\x01\x02\x03", 0)
+    decoded = decode_sample("application/x-mavlink", unknown, FrameDecoder())
+    assert decoded.kind == "mavlink" and decoded.error is None
+    data = _reference(unknown)["data"]
+    assert decoded.text == b'{"mavpackettype":"UNKNOWN_703710","data":"%s"}' % bytes(data).hex().encode()
+    assert json.loads(decoded.text)["data"] == bytes(data).hex()

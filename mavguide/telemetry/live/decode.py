@@ -2,7 +2,8 @@
 
 The JSON encoder and decoder are chosen by measurement (``tools/bench_telemetry.py
 --codecs`` prints it): orjson, ahead of msgspec and far ahead of the standard library
-on the mix of a landing (decoding JSON samples and encoding decoded MAVLink fields).
+on the mix of a landing (decoding JSON samples and encoding decoded MAVLink fields); the encoder is
+the publisher's, :func:`~mavguide.telemetry.network.keys.encode_json`.
 
 MAVLink frames are decoded by :class:`~mavguide.mavlink.datagram.FrameDecoder` (pymavlink's, whose
 errors name what is wrong with a frame).
@@ -15,23 +16,11 @@ from typing import Any
 import orjson
 
 from mavguide.mavlink.datagram import FrameDecoder
-from mavguide.telemetry.network.keys import JSON_ENCODING, MAVLINK_ENCODING
+from mavguide.telemetry.network.keys import JSON_ENCODING, MAVLINK_ENCODING, encode_json
 
-__all__ = ["Decoded", "decode_sample", "dumps", "CODEC"]
+__all__ = ["Decoded", "decode_sample", "CODEC"]
 
 CODEC = "orjson"  # measured against json and msgspec: tools/bench_telemetry.py --codecs
-
-
-def _jsonable(value):
-    """JSON form of what pymavlink's to_dict can hold besides JSON types."""
-    if isinstance(value, (bytes, bytearray)):
-        return value.hex()
-    return repr(value)
-
-
-def dumps(value) -> bytes:
-    """Compact JSON bytes; NaN and infinities become null, bytes become hex."""
-    return orjson.dumps(value, default=_jsonable, option=orjson.OPT_NON_STR_KEYS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,11 +43,11 @@ def decode_sample(encoding: str, payload: bytes, mav: FrameDecoder) -> Decoded:
         except ValueError as exc:  # invalid UTF-8 and invalid JSON alike
             return Decoded("json", error=f"invalid JSON: {exc}")
         # A pretty-printed payload must become one line.
-        return Decoded("json", value, dumps(value) if b"\n" in payload or b"\r" in payload else payload)
+        return Decoded("json", value, encode_json(value) if b"\n" in payload or b"\r" in payload else payload)
     if encoding.startswith(MAVLINK_ENCODING):
         try:
             fields = mav.decode(payload)
         except ValueError as exc:
             return Decoded("mavlink", error=str(exc))
-        return Decoded("mavlink", fields, dumps(fields))
+        return Decoded("mavlink", fields, encode_json(fields))
     return Decoded("other")

@@ -32,7 +32,7 @@ import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import HOME
 from mavguide.model.frames import enu_to_geodetic
 from mavguide.model.vehicle import G0
-from mavguide.telemetry.live.decode import Decoded, dumps
+from mavguide.telemetry.live.decode import Decoded
 
 __all__ = ["TelemetryView", "Channel", "json_schema", "sequence_of", "FRAMES_TOPIC", "DERIVED"]
 
@@ -138,7 +138,7 @@ class TelemetryView:
             self._emit(self._channel(key, f"mavlink.{key.rsplit('/', 1)[-1]}", decoded.text), *at, decoded.text)
             return
         value = decoded.value
-        self._emit(self._channel(key, f"mavguide.{topic.replace('/', '.')}", value), *at, dumps(value))
+        self._emit(self._channel(key, f"mavguide.{topic.replace('/', '.')}", value), *at, keys.encode_json(value))
         if vehicle is not None and type(value) is dict:
             if topic == "state":
                 self._state(vehicle, at, value)
@@ -158,7 +158,7 @@ class TelemetryView:
                 channel = Channel(key, schema.encoding, schema.name, schema.encoding, bytes(schema.data))
             else:
                 sample = orjson.loads(sample) if isinstance(sample, bytes) else sample
-                channel = Channel(key, "json", name, "jsonschema", dumps(json_schema(name, sample)))
+                channel = Channel(key, "json", name, "jsonschema", keys.encode_json(json_schema(name, sample)))
             self._channels[key] = channel
         return channel
 

@@ -10,6 +10,7 @@ import json
 import math
 import re
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import orjson
@@ -88,7 +89,9 @@ def split_source(source: str | None) -> tuple[str, int] | None:
 
 
 def _plain(value):
-    """``value`` with numpy, dataclasses, enums and non-finite floats made JSON-plain."""
+    """``value`` with numpy, dataclasses, enums, bytes (as hex) and non-finite floats made JSON-plain."""
+    if isinstance(value, (bytes, bytearray)):  # the payload of a frame pymavlink cannot decode
+        return value.hex()
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, Mapping):
@@ -106,12 +109,13 @@ def _plain(value):
     raise TypeError(f"cannot encode {type(value).__name__} as JSON: {value!r:.60}")
 
 
-def encode_json(fields: Mapping) -> bytes:
-    """Compact JSON bytes of ``fields``; NaN and infinities become ``null``.
+def encode_json(value: Any) -> bytes:
+    """Compact JSON bytes of ``value`` (a payload's fields, a decoded frame's, a JSON Schema); NaN and
+    infinities become ``null``, bytes their hex.
 
     orjson first (the publisher's cost per message, ``tools/bench_telemetry.py --codecs``); what it
-    refuses (a key that is not a string, an integer past 64 bits, a type it does not know) goes
-    through :func:`_plain` and the standard library.
+    refuses (a key that is not a string, an integer past 64 bits, bytes, a type it does not know)
+    goes through :func:`_plain` and the standard library.
 
     Raises
     ------
@@ -121,6 +125,6 @@ def encode_json(fields: Mapping) -> bytes:
     try:
         # Copied to its own size: orjson's bytes keep the 4 KiB it wrote them into, and a publisher's
         # queue holds up to 65536 of them (measured: 393 MB for 100k state payloads, 24 MB copied).
-        return bytes(memoryview(orjson.dumps(fields, option=orjson.OPT_SERIALIZE_NUMPY)))
+        return bytes(memoryview(orjson.dumps(value, option=orjson.OPT_SERIALIZE_NUMPY)))
     except TypeError:  # orjson.JSONEncodeError
-        return json.dumps(_plain(fields), separators=(",", ":"), allow_nan=False).encode()
+        return json.dumps(_plain(value), separators=(",", ":"), allow_nan=False).encode()
