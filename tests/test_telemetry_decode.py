@@ -78,7 +78,7 @@ def test_a_frame_of_another_dialect_reads_as_json_with_its_payload_in_hex():
     MCAP's message) holds the bytes as hex, in one compact line."""
     import json
 
-    from mavguide.telemetry.live.decode import decode_sample
+    from mavguide.telemetry.network.keys import decode_sample
 
     unknown = _frame(0xABCDE, b"\x01\x02\x03", 0)
     decoded = decode_sample("application/x-mavlink", unknown, FrameDecoder())

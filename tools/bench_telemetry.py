@@ -524,7 +524,7 @@ def codecs(samples, repeat: int = 3) -> None:
         for d in dicts:
             keys.encode_json(d)
         times.append((time.perf_counter() - t0) / len(dicts) * 1e6)
-    from mavguide.telemetry.live.decode import CODEC
+    from mavguide.telemetry.network.keys import CODEC
     print(f"  the logger uses: {CODEC}; the publisher's keys.encode_json (orjson, the standard library for "
           f"what orjson refuses): encode {statistics.median(times):5.2f}")
 

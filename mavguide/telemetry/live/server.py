@@ -28,10 +28,10 @@ import zenoh
 
 from mavguide.certificates import loopback_certificate
 from mavguide.mavlink.datagram import FrameDecoder
-from mavguide.telemetry.live.decode import decode_sample
 from mavguide.telemetry.live.origin import OriginGate
 from mavguide.telemetry.live.view import Channel, TelemetryView, sequence_of
 from mavguide.telemetry.network.config import ConfigError, check_key_expr, open_session
+from mavguide.telemetry.network.keys import decode_sample
 
 __all__ = ["LiveOptions", "LiveStats", "run_live"]
 

@@ -1,7 +1,7 @@
 """The Foxglove view of the telemetry: channels, schemas and messages, for any sink.
 
 One :class:`TelemetryView` turns each received sample into messages on channels,
-the same for the MCAP file (:mod:`~mavguide.telemetry.record.mcap_log`) and the live
+the same for the MCAP file (:class:`~mavguide.telemetry.record.files.McapSink`) and the live
 WebSocket server (:mod:`~mavguide.telemetry.live.server`):
 
 - every JSON topic ``mavguide/<vehicle>/<topic>``: the payload as received, JSON
@@ -32,7 +32,6 @@ import mavguide.telemetry.network.keys as keys
 from mavguide.defaults import HOME
 from mavguide.model.frames import enu_to_geodetic
 from mavguide.model.vehicle import G0
-from mavguide.telemetry.live.decode import Decoded
 
 __all__ = ["TelemetryView", "Channel", "json_schema", "sequence_of", "FRAMES_TOPIC", "DERIVED"]
 
@@ -126,7 +125,7 @@ class TelemetryView:
         self._channels: dict[str, Channel] = {}
         self._vehicles: dict[str, _Vehicle] = {}
 
-    def sample(self, key: str, log_ns: int, pub_ns: int, seq: int, payload: bytes, decoded: Decoded) -> None:
+    def sample(self, key: str, log_ns: int, pub_ns: int, seq: int, payload: bytes, decoded: keys.Decoded) -> None:
         """One received sample (its payload as received and decoded): its messages, every channel."""
         vehicle, topic = keys.split_key(key)
         at = (log_ns, pub_ns, seq)

@@ -1,6 +1,12 @@
-"""Key layout, encodings, schema versions and the JSON encoding of payloads.
+"""The telemetry's wire format: key layout, encodings, schema versions, and the payloads' encoding
+(:func:`encode_json`, the publisher's) and decoding (:func:`decode_sample`, the exports' and the live
+view's).
 
-See ``docs/telemetry.md`` for the documented layout and schemas.
+The JSON codec is chosen by measurement (``tools/bench_telemetry.py --codecs`` prints it): orjson,
+ahead of msgspec and far ahead of the standard library on the mix of a landing (decoding JSON samples,
+encoding payloads and decoded MAVLink fields).  MAVLink frames are decoded by
+:class:`~mavguide.mavlink.datagram.FrameDecoder` (pymavlink's, whose errors name what is wrong with a
+frame).  See ``docs/telemetry.md`` for the documented layout and schemas.
 """
 from __future__ import annotations
 
@@ -10,10 +16,13 @@ import json
 import math
 import re
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
+
+if TYPE_CHECKING:  # the callers make the decoder: the receive loop loads no pymavlink
+    from mavguide.mavlink.datagram import FrameDecoder
 
 PREFIX = "mavguide"
 #: Liveliness tokens: ``mavguide/@alive/<role>/<name>/<zid>``.  The ``@alive`` chunk
@@ -28,6 +37,7 @@ BARRIER = f"{PREFIX}/@barrier"
 
 JSON_ENCODING = "application/json"
 MAVLINK_ENCODING = "application/x-mavlink"
+CODEC = "orjson"  # measured against json and msgspec: tools/bench_telemetry.py --codecs
 
 #: Schema version of each JSON topic; bump one when its fields change meaning.
 SCHEMA_VERSIONS = {"state": 1, "setpoint": 1, "plan": 1, "event": 1}
@@ -128,3 +138,33 @@ def encode_json(value: Any) -> bytes:
         return bytes(memoryview(orjson.dumps(value, option=orjson.OPT_SERIALIZE_NUMPY)))
     except TypeError:  # orjson.JSONEncodeError
         return json.dumps(_plain(value), separators=(",", ":"), allow_nan=False).encode()
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Decoded:
+    """One sample decoded: ``kind`` (``json``, ``mavlink`` or ``other``), its ``value`` (the JSON value,
+    the MAVLink fields; None when undecodable, with the reason in ``error``) and the value's compact
+    JSON ``text`` on one line (a JSON payload as received when it is one line)."""
+
+    kind: str
+    value: Any = None
+    text: bytes | None = None
+    error: str | None = None
+
+
+def decode_sample(encoding: str, payload: bytes, mav: FrameDecoder) -> Decoded:
+    """The sample's payload decoded by its encoding (the recording's exports and the live view alike)."""
+    if encoding.startswith(JSON_ENCODING):
+        try:
+            value = orjson.loads(payload)
+        except ValueError as exc:  # invalid UTF-8 and invalid JSON alike
+            return Decoded("json", error=f"invalid JSON: {exc}")
+        # A pretty-printed payload must become one line.
+        return Decoded("json", value, encode_json(value) if b"\n" in payload or b"\r" in payload else payload)
+    if encoding.startswith(MAVLINK_ENCODING):
+        try:
+            fields = mav.decode(payload)
+        except ValueError as exc:
+            return Decoded("mavlink", error=str(exc))
+        return Decoded("mavlink", fields, encode_json(fields))
+    return Decoded("other")

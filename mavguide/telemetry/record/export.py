@@ -19,7 +19,6 @@ import orjson
 import mavguide.telemetry.network.keys as keys
 from mavguide.mavlink.datagram import FrameDecoder
 from mavguide.mavlink.framing import is_whole_frame
-from mavguide.telemetry.live.decode import decode_sample
 from mavguide.telemetry.live.view import TelemetryView, sequence_of
 from mavguide.telemetry.record import ExportOptions
 from mavguide.telemetry.record.files import BUFFER, FilePool, McapSink, tlog_record
@@ -111,7 +110,7 @@ class LogWriter:
         """Write one sample (``zid``, ``eid``: its publisher, from its source info; None: none) to every file."""
         vehicle, topic = self._count(key)
         self._track_seq(source)
-        decoded = decode_sample(encoding, payload, self._mav)
+        decoded = keys.decode_sample(encoding, payload, self._mav)
         line: dict = {"key": key, "rx": rx, "ts": ts, "src": source, "zid": zid, "eid": eid}
         wall = rx if ts is None else ts
         stamp = wall if self._clock is None else self._clock.stamp(vehicle, wall, decoded.value
