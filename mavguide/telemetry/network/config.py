@@ -207,12 +207,8 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
 
 def _check_tls_keys(cfg: zenoh.Config) -> None:
     """ConfigError unless every TLS private key file the config names is private and regular."""
-    try:
-        tls = json.loads(cfg.get_json("transport/link/tls"))
-    except (zenoh.ZError, ValueError):
-        return
     for name in TLS_PRIVATE_KEYS:
-        path = tls.get(name) if isinstance(tls, dict) else None
+        path = json.loads(cfg.get_json(f"transport/link/tls/{name}"))  # null when not set
         if isinstance(path, str):
             try:
                 read_private(path, MAX_TLS_KEY)
