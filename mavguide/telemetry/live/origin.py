@@ -109,14 +109,15 @@ class OriginGate:
         self._sock = socket.create_server((host, port))
         self.port: int = self._sock.getsockname()[1]
         self._loop = asyncio.new_event_loop()
-        self._ready = threading.Event()
         self._stopped = asyncio.Event()  # set in the loop's thread: the gate stops
         self.held = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="origin-gate", daemon=True)
 
     def start(self) -> OriginGate:
+        # The server is made here, before the gate's thread runs the loop: a failure is the caller's.
+        self._server = self._loop.run_until_complete(
+            asyncio.start_server(self._handle, sock=self._sock, limit=MAX_HEAD))
         self._thread.start()
-        self._ready.wait()
         return self
 
     def stop(self) -> None:
@@ -130,9 +131,7 @@ class OriginGate:
         self._loop.run_until_complete(self._serve())
 
     async def _serve(self) -> None:
-        server = await asyncio.start_server(self._handle, sock=self._sock, limit=MAX_HEAD)
-        self._ready.set()
-        async with server:
+        async with self._server:
             await self._stopped.wait()
         handlers = asyncio.all_tasks() - {asyncio.current_task()}  # the loop is the gate's own
         for task in handlers:

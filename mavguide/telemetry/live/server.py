@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import foxglove
 import zenoh
@@ -73,26 +73,26 @@ class LiveStats:
     origins_refused: int = 0
 
 
+@dataclass(frozen=True)
 class _Sink:
     """The view's channels as Foxglove SDK channels of one context; each is declared holding ``held``
     (the viewers' subscriptions wait until the server can take them)."""
 
-    def __init__(self, context: foxglove.Context, stats: LiveStats, held: threading.Lock):
-        self._context = context
-        self._stats = stats
-        self._held = held
-        self._channels: dict[str, foxglove.Channel] = {}
+    context: foxglove.Context
+    stats: LiveStats
+    held: threading.Lock
+    channels: dict[str, foxglove.Channel] = field(default_factory=dict)
 
     def emit(self, channel: Channel, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None:
-        fox = self._channels.get(channel.topic)
+        fox = self.channels.get(channel.topic)
         if fox is None:
             schema = foxglove.Schema(name=channel.schema_name, encoding=channel.schema_encoding,
                                      data=channel.schema_data)
-            with self._held:
-                fox = self._channels[channel.topic] = foxglove.Channel(
-                    channel.topic, schema=schema, message_encoding=channel.message_encoding, context=self._context)
+            with self.held:
+                fox = self.channels[channel.topic] = foxglove.Channel(
+                    channel.topic, schema=schema, message_encoding=channel.message_encoding, context=self.context)
         fox.log(data, log_time=log_ns)
-        self._stats.messages += 1
+        self.stats.messages += 1
 
 
 def _forward(sample: zenoh.Sample, view: TelemetryView, mav: FrameDecoder, stats: LiveStats) -> None:

@@ -236,11 +236,8 @@ def open_session(cfg: zenoh.Config) -> zenoh.Session:
 def rendezvous_of(cfg: zenoh.Config) -> str | None:
     """The loopback endpoint a configuration both listens on and connects to (the embedded
     default's rendezvous), or None."""
-    try:
-        listen, connect = (json.loads(cfg.get_json(f"{kind}/endpoints")) for kind in ("listen", "connect"))
-    except (zenoh.ZError, ValueError):
-        return None
-    if not isinstance(listen, list) or not isinstance(connect, list):
+    listen, connect = (json.loads(cfg.get_json(f"{kind}/endpoints")) for kind in ("listen", "connect"))
+    if not isinstance(listen, list) or not isinstance(connect, list):  # endpoints per mode: not the default's
         return None
     both = [e for e in connect if e in listen and re.fullmatch(r"tcp/127\.0\.0\.1:[1-9]\d*", str(e))]
     return str(both[0]) if both else None
