@@ -284,3 +284,27 @@ def test_the_gate_holds_what_a_viewer_sends_while_a_channel_is_declared(tmp_path
                     assert server.recv(4096) == b'{"op":"subscribe"}'
         finally:
             gate.stop()
+
+
+def test_a_gate_that_cannot_serve_says_so_at_start():
+    """A gate whose socket cannot be served (here: closed under it) raises from start() (its thread
+    died and start() waited for ever)."""
+    import threading
+
+    ca, _, _ = loopback_certificate()
+    gate = OriginGate("127.0.0.1", 0, 1, ca, frozenset())
+    gate._sock.close()
+    outcome: list[BaseException | None] = []
+
+    def start() -> None:
+        try:
+            gate.start()
+            outcome.append(None)
+        except BaseException as exc:  # noqa: BLE001 - what start() raised is the result
+            outcome.append(exc)
+
+    thread = threading.Thread(target=start, daemon=True)
+    thread.start()
+    thread.join(10)
+    assert outcome and isinstance(outcome[0], OSError), outcome
+    gate.stop()
