@@ -43,6 +43,7 @@ DERIVED: dict[str, Any] = {"view/transform": fm.FrameTransform, "view/pose": fm.
 TRAJECTORY_PIECE = 10
 PATH_POINTS = 40  # points of a drawn planned path
 PAD_RADIUS = 15.0  # m, as drawn
+IDENTITY = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)  # no rotation: the view draws no attitude
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,6 @@ def _vector3(p) -> fm.Vector3:
     return fm.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-def _identity() -> fm.Quaternion:
-    return fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 
 
 @dataclass
@@ -173,10 +172,9 @@ class TelemetryView:
         self._trajectory(vehicle, at, r, v)
         stamp = _stamp(at[0])
         self._derived(vehicle, "view/transform", at, fm.FrameTransform(
-            timestamp=stamp, parent_frame_id="pad", child_frame_id=vehicle, translation=_vector3(r),
-            rotation=_identity()))
+            timestamp=stamp, parent_frame_id="pad", child_frame_id=vehicle, translation=_vector3(r), rotation=IDENTITY))
         self._derived(vehicle, "view/pose", at, fm.PoseInFrame(
-            timestamp=stamp, frame_id="pad", pose=fm.Pose(position=_vector3(r), orientation=_identity())))
+            timestamp=stamp, frame_id="pad", pose=fm.Pose(position=_vector3(r), orientation=IDENTITY)))
         lat, lon, alt = enu_to_geodetic(r, HOME)
         self._derived(vehicle, "view/fix", at, fm.LocationFix(
             timestamp=stamp, frame_id=vehicle, latitude=lat, longitude=lon, altitude=alt,
@@ -228,10 +226,10 @@ def planned_path(r, v, a0, a1, T: float, n: int = PATH_POINTS) -> list[tuple[flo
 
 
 def _pad(stamp) -> fm.SceneEntity:
-    disc = fm.CylinderPrimitive(pose=fm.Pose(position=_vector3((0.0, 0.0, -0.25)), orientation=_identity()),
+    disc = fm.CylinderPrimitive(pose=fm.Pose(position=_vector3((0.0, 0.0, -0.25)), orientation=IDENTITY),
                                 size=_vector3((2 * PAD_RADIUS, 2 * PAD_RADIUS, 0.5)),
                                 bottom_scale=1.0, top_scale=1.0, color=fm.Color(r=0.8, g=0.8, b=0.8, a=1.0))
-    label = fm.TextPrimitive(pose=fm.Pose(position=_vector3((0.0, 0.0, 2.0)), orientation=_identity()),
+    label = fm.TextPrimitive(pose=fm.Pose(position=_vector3((0.0, 0.0, 2.0)), orientation=IDENTITY),
                              billboard=True, font_size=14.0, scale_invariant=True,
                              color=fm.Color(r=1.0, g=1.0, b=1.0, a=1.0), text="pad")
     return fm.SceneEntity(timestamp=stamp, frame_id="pad", id="pad", frame_locked=True, cylinders=[disc],

@@ -326,10 +326,8 @@ class TelemetryPublisher:
         if self._stats.pending > self.max_queue and not self._wait_for_room():
             with self._changed:
                 self._stats.dropped += 1
-                first = self._stats.dropped == 1
-            if first:
-                log.warning("%s: %d messages queued: dropping (loggers count the gaps)",
-                            self.name, self.max_queue)
+                if self._stats.dropped == 1:
+                    log.warning("%s: %d messages queued: dropping (loggers count the gaps)", self.name, self.max_queue)
             return
         # Stamped here, not at delivery: the timestamp is the publish time.
         assert self._session is not None  # the callers checked it is open
