@@ -188,10 +188,7 @@ class TelemetryView:
         if len(known.piece) < TRAJECTORY_PIECE:
             return
         stamp = _stamp(at[0])
-        line = fm.LinePrimitive(thickness=3.0, scale_invariant=True, points=known.piece,
-                                color=fm.Color(r=0.1, g=0.6, b=1.0, a=1.0))
-        piece = fm.SceneEntity(timestamp=stamp, frame_id="pad", id=f"trajectory/{known.pieces}",
-                               frame_locked=True, lines=[line])
+        piece = _line(stamp, f"trajectory/{known.pieces}", known.piece, 3.0, fm.Color(r=0.1, g=0.6, b=1.0, a=1.0))
         self._derived(vehicle, "view/scene", at, fm.SceneUpdate(entities=[_pad(stamp), piece]))
         known.pieces += 1
         known.piece = [known.piece[-1]]  # the next piece starts where this one ends
@@ -203,10 +200,7 @@ class TelemetryView:
                 or not isinstance(T, (int, float)) or not 0 < T < 1e4:
             return
         points = [_point(p) for p in planned_path(known.last_r, known.last_v, a0, a1, float(T))]
-        line = fm.LinePrimitive(thickness=2.0, scale_invariant=True, points=points,
-                                color=fm.Color(r=1.0, g=0.55, b=0.0, a=0.9))
-        entity = fm.SceneEntity(timestamp=_stamp(at[0]), frame_id="pad", id="planned_path", frame_locked=True,
-                                lines=[line])
+        entity = _line(_stamp(at[0]), "planned_path", points, 2.0, fm.Color(r=1.0, g=0.55, b=0.0, a=0.9))
         self._derived(vehicle, "view/scene", at, fm.SceneUpdate(entities=[entity]))
 
 
@@ -223,6 +217,12 @@ def planned_path(r, v, a0, a1, T: float, n: int = PATH_POINTS) -> list[tuple[flo
         acc[2] -= G0 * t * t / 2
         out.append((r[0] + v[0] * t + acc[0], r[1] + v[1] * t + acc[1], r[2] + v[2] * t + acc[2]))
     return out
+
+
+def _line(stamp, entity_id: str, points: list, thickness: float, color: fm.Color) -> fm.SceneEntity:
+    """A scene entity in ``pad``: one line through ``points``."""
+    line = fm.LinePrimitive(thickness=thickness, scale_invariant=True, points=points, color=color)
+    return fm.SceneEntity(timestamp=stamp, frame_id="pad", id=entity_id, frame_locked=True, lines=[line])
 
 
 def _pad(stamp) -> fm.SceneEntity:
