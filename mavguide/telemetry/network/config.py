@@ -80,13 +80,12 @@ class ZenohSettings:
     listen: list[str] = field(default_factory=list)
 
 
-def check_key_expr(key: str) -> str:
-    """``key`` if it is a valid Zenoh key expression, else a :class:`ConfigError` saying why."""
+def check_key_expr(key: str) -> None:
+    """A :class:`ConfigError` saying why, unless ``key`` is a valid Zenoh key expression."""
     try:
         zenoh.KeyExpr(key)
     except zenoh.ZError as exc:
         raise ConfigError(f"invalid key expression {key!r}: {zenoh_error_text(exc)}") from None
-    return key
 
 
 def _insert(cfg: zenoh.Config, key: str, value: object) -> None:
