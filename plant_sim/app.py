@@ -89,6 +89,8 @@ class PlantApp:
         for out in self.vehicle.drain():
             for name in [out.link] if out.link else LINKS:
                 self.links[name].send(out.msg, out.addr)
+        for link in self.links.values():
+            link.flush()
 
     def _read(self, ready, wall: float) -> None:
         for name, link in self.links.items():

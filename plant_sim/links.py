@@ -1,7 +1,11 @@
 """UDP MAVLink links: one socket per link, pymavlink encode/parse, garbage counting.
 
 Like PX4 SITL, a link sends to a configured address and also answers every peer
-that sent it a valid MAVLink packet. Datagrams are parsed one at a time with a
+that sent it a valid MAVLink packet. What the vehicle says in one turn of its loop
+(a frame's streams, the replies to one message) leaves as one datagram per peer,
+whole packets back to back up to :data:`MAX_SEND` bytes, as ArduPilot packs its UDP
+links: one system call and one wake-up of the reader per turn instead of one per
+message. Datagrams are parsed one at a time with a
 parser reset per datagram (a UDP datagram holds whole packets; a partial packet
 must not leak into the next datagram). A datagram with anything wrong in it (bad
 prefix, CRC, length, trailing bytes) is dropped whole and counted.
@@ -23,6 +27,8 @@ log = logging.getLogger("plant_sim.links")
 MAX_DATAGRAM = 65535
 MAX_PEERS = 8  # the configured target plus the most recent senders
 MAX_BURST = 256  # datagrams read per call, so one flooding peer cannot starve the loop
+#: Largest datagram sent: an Ethernet frame's UDP payload (1500 - 20 - 8), so no datagram is fragmented.
+MAX_SEND = 1472
 
 
 @dataclass
@@ -76,6 +82,7 @@ class UdpLink:
             sign_outgoing(self._encoder, signing.key, signing.link_id)
         self._parser = DatagramParser()
         self._peers: OrderedDict[Address, None] = OrderedDict()
+        self._pending: dict[Address, list[bytes]] = {}
         self.counters = LinkCounters()
 
     @property
@@ -86,17 +93,25 @@ class UdpLink:
         return [self.target, *[p for p in self._peers if p != self.target]]
 
     def send(self, msg, addr: Address | None = None) -> None:
-        """Pack ``msg`` (MAVLink 2, this link's sequence) and send it to ``addr`` or
-        to every peer."""
+        """Pack ``msg`` (MAVLink 2, this link's sequence) for ``addr`` or for every peer; it leaves
+        with the next :meth:`flush`."""
         follow_clock(self._encoder)
         buf = msg.pack(self._encoder)
         self._encoder.seq = (self._encoder.seq + 1) % 256
         for dest in [addr] if addr is not None else self.peers():
-            try:
-                self.sock.sendto(buf, dest)
-            except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP, unreachable host
-                self.counters.send_errors += 1
-                log.debug("%s: send to %s failed: %s", self.name, dest, exc)
+            self._pending.setdefault(dest, []).append(buf)
+
+    def flush(self) -> None:
+        """Send what :meth:`send` packed: to each peer its packets in order, as few datagrams of at
+        most :data:`MAX_SEND` bytes as hold them."""
+        pending, self._pending = self._pending, {}
+        for dest, packets in pending.items():
+            for datagram in _datagrams(packets):
+                try:
+                    self.sock.sendto(datagram, dest)
+                except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP, unreachable host
+                    self.counters.send_errors += 1
+                    log.debug("%s: send to %s failed: %s", self.name, dest, exc)
 
     def receive(self) -> list[tuple[mavlink.MAVLink_message, Address]]:
         """Read the pending datagrams; return the valid messages with their sender."""
@@ -152,3 +167,19 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def _datagrams(packets: list[bytes]) -> list[bytes]:
+    """Whole packets, in order, joined into datagrams of at most :data:`MAX_SEND` bytes."""
+    out: list[bytes] = []
+    run: list[bytes] = []
+    size = 0
+    for packet in packets:
+        if run and size + len(packet) > MAX_SEND:
+            out.append(b"".join(run))
+            run, size = [], 0
+        run.append(packet)
+        size += len(packet)
+    if run:
+        out.append(b"".join(run))
+    return out

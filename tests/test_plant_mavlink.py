@@ -13,6 +13,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from support.plant import PlantClient, PlantProcess
 
+from plant_sim import links
+
 pytestmark = pytest.mark.timeout(30)
 
 HOLD_MODE = (4 << 16) | (3 << 24)
@@ -332,3 +334,38 @@ def test_speedup_runs_sim_time_faster(launch):
     wall = time.monotonic() - t0
     assert set(b - a for a, b in pairwise(ms)) == {20}  # every step still reported
     assert (ms[-1] - ms[0]) / 1000.0 == pytest.approx(5 * wall, rel=0.2)
+
+
+def test_a_frame_leaves_as_one_datagram_of_whole_packets():
+    """What the plant says in one turn of its loop is one datagram per peer (one system call and one
+    wake-up of the reader per frame), of whole packets that pymavlink parses back to back."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.5)
+    with PlantProcess(offboard_port=sock.getsockname()[1]):
+        datagrams, deadline = [], time.monotonic() + 10.0
+        while len(datagrams) < 60 and time.monotonic() < deadline:
+            try:
+                datagrams.append(sock.recv(65535))
+            except TimeoutError:
+                continue
+    sock.close()
+    assert len(datagrams) >= 60
+    per_datagram = []
+    for data in datagrams:
+        parser = mavlink2.MAVLink(None)
+        msgs = parser.parse_buffer(data) or []
+        assert sum(len(m.get_msgbuf()) for m in msgs) == len(data) <= links.MAX_SEND
+        per_datagram.append([m.get_type() for m in msgs])
+    frames = [kinds for kinds in per_datagram if "LOCAL_POSITION_NED" in kinds]
+    assert frames and all({"ODOMETRY", "NAMED_VALUE_FLOAT"} <= set(kinds) for kinds in frames)
+
+
+def test_packets_are_joined_in_order_and_split_only_between_packets():
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    packets = [mav.named_value_float_encode(i, b"x", float(i)).pack(mav) for i in range(200)]
+    datagrams = links._datagrams(packets)
+    assert b"".join(datagrams) == b"".join(packets)
+    assert len(datagrams) > 1 and all(len(d) <= links.MAX_SEND for d in datagrams)
+    parser = mavlink2.MAVLink(None)
+    assert [m.time_boot_ms for d in datagrams for m in parser.parse_buffer(d)] == list(range(200))
