@@ -12,6 +12,7 @@ from mavguide.model.physics import (
     isa_density,
     perturbation,
     perturbation_jacobians,
+    perturbation_packed,
     physics_params,
 )
 from mavguide.model.vehicle import FALCON9, G0, GM, LAPSE, R_EARTH, R_GAS, RHO0, T0, Vehicle
@@ -177,3 +178,19 @@ def test_jacobians_match_finite_differences_of_the_compiled_function():
             e[j] = 1e-4 * max(1.0, abs(v[k, j]))
             num_v = (f(r[k], v[k] + e, w[k]) - f(r[k], v[k] - e, w[k])) / (2 * e[j])
             assert dfdv[k, :, j] == pytest.approx(num_v, rel=1e-6, abs=1e-12)
+
+
+@pytest.mark.parametrize("wind_model", ["push", "airspeed"])
+def test_rows_given_as_rows_equal_the_broadcast_path(wind_model):
+    """The closed loop's rows (contiguous, one per state) skip the broadcasting: the same numbers as
+    rows that must be broadcast and copied first (a strided view, a single state against many winds)."""
+    rng = np.random.default_rng(3)
+    r = rng.uniform([-1e3, -1e3, 0.0], [1e3, 1e3, 3e4], (5, 3))
+    v = rng.uniform(-300.0, 300.0, (5, 3))
+    w = rng.uniform(-20.0, 20.0, (5, 2))
+    phys = physics_params(FALCON9, wind_model)
+    direct = perturbation_packed(r, v, w, phys)
+    strided = perturbation_packed(np.repeat(r, 2, axis=0)[::2], v, w, phys)
+    one_by_one = np.array([perturbation_packed(r[i], v[i], w[i], phys) for i in range(5)])
+    np.testing.assert_array_equal(direct, strided)
+    np.testing.assert_array_equal(direct, one_by_one)

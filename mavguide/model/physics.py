@@ -98,6 +98,9 @@ def perturbation_packed(r, v, wind_xy, phys: np.ndarray) -> np.ndarray:
     r = np.asarray(r, dtype=float)
     v = np.asarray(v, dtype=float)
     w = np.asarray(wind_xy, dtype=float)
+    if r.ndim == v.ndim == w.ndim == 2 and len(r) == len(v) == len(w) \
+            and r.flags.c_contiguous and v.flags.c_contiguous and w.flags.c_contiguous:
+        return _pert.perturbation_rows(r, v, w, phys)  # rows already: the closed loop's case, every step
     shape = np.broadcast_shapes(r.shape[:-1], v.shape[:-1], w.shape[:-1])
     rows = [np.ascontiguousarray(np.broadcast_to(x, shape + x.shape[-1:]).reshape(-1, x.shape[-1]))
             for x in (r, v, w)]

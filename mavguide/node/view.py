@@ -23,7 +23,6 @@ from mavguide.mavlink.vocabulary import (
     MAV_STATE_CRITICAL,
     MAV_STATE_EMERGENCY,
 )
-from mavguide.model.frames import ned_to_enu
 
 __all__ = ["VehicleView", "State", "Repeat", "Status", "Change", "MAX_POSITION", "MAX_SPEED", "TOUCHDOWN_NAMES"]
 
@@ -170,12 +169,12 @@ class VehicleView:
         return Status(self.armed, self.custom_mode, self.system_status)
 
     def _state(self, msg) -> State | Repeat | None:
-        r = np.array([msg.x, msg.y, msg.z], dtype=float)
-        v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        whole = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(v)))
-        partial = not whole and self.partial and self.r_enu is not None and not np.any(np.isinf(np.r_[r, v]))
-        if not (whole or partial) or np.linalg.norm(np.nan_to_num(r)) > MAX_POSITION \
-                or np.linalg.norm(np.nan_to_num(v)) > MAX_SPEED:
+        # Plain floats: the checks run on every state, and six numbers cost less than two arrays.
+        n, e, d, vn, ve, vd = msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz
+        numbers = (n, e, d, vn, ve, vd)
+        whole = all(map(math.isfinite, numbers))
+        partial = not whole and self.partial and self.r_enu is not None and not any(map(math.isinf, numbers))
+        if not (whole or partial) or _size(n, e, d) > MAX_POSITION or _size(vn, ve, vd) > MAX_SPEED:
             self.rejected += 1
             return None
         if self.time_boot_ms is not None and msg.time_boot_ms == self.time_boot_ms:
@@ -192,7 +191,7 @@ class VehicleView:
         self._jumps_in_row = 0
         self.partial_states += int(partial)
         self.time_boot_ms = msg.time_boot_ms
-        self.r_enu, self.v_enu = ned_to_enu(r), ned_to_enu(v)
+        self.r_enu, self.v_enu = np.array([e, n, -d], dtype=float), np.array([ve, vn, -vd], dtype=float)  # NED -> ENU
         return State(self.time_boot_ms, self.r_enu, self.v_enu)
 
     def _named_float(self, msg) -> None:
@@ -218,6 +217,11 @@ class VehicleView:
             ms, t = self.clock
             return t + (time_boot_ms - ms) / 1000.0
         return None
+
+
+def _size(x: float, y: float, z: float) -> float:
+    """Length of a vector whose unknown (NaN) parts count as zero."""
+    return math.hypot(*(0.0 if math.isnan(c) else c for c in (x, y, z)))
 
 
 def _trim(table: dict) -> None:
