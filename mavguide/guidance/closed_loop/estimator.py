@@ -58,6 +58,7 @@ command takes effect.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -146,15 +147,19 @@ class EstimatorSettings:
         return np.diag(np.repeat([self.sigma_r**2, self.sigma_v**2], 3))
 
 
+@functools.lru_cache(maxsize=64)
 def walk_noise(h: float, q: float, q_scale: float = 0.0) -> np.ndarray:
     """Discrete process noise (10 x 10) over ``h`` of a white ``d'`` of density ``q`` for
-    ``(r, v, d)``, and of a white ``s'`` of density ``q_scale`` for ``s`` alone."""
+    ``(r, v, d)``, and of a white ``s'`` of density ``q_scale`` for ``s`` alone.
+
+    Read-only and cached: a flight's steps are mostly of one length, and the filter asks at each."""
     axis = q * np.array([[h**5 / 20, h**4 / 8, h**3 / 6],
                          [h**4 / 8, h**3 / 3, h**2 / 2],
                          [h**3 / 6, h**2 / 2, h]])
     Q = np.zeros((N, N))
     Q[:9, :9] = np.kron(axis, np.eye(3))
     Q[9, 9] = q_scale * h
+    Q.flags.writeable = False
     return Q
 
 
