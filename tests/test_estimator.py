@@ -239,3 +239,67 @@ def test_guidance_reports_infeasible_plans():
     assert guidance.infeasible is not None and guidance.infeasible > 0.0
     summary = guidance.stats.summary()
     assert summary["infeasible"] is True and summary["infeasible_plans"] == 1
+
+
+# ---------------------------------------------------------------------- the filter's compiled steps
+def _states(rng, n):
+    """States of a landing: 0-30 km up, up to 400 m/s, gusts to 20 m/s; the first at rest in still air."""
+    r = rng.uniform([-500.0, -500.0, 0.0], [500.0, 500.0, 3.0e4], (n, 3))
+    v = rng.uniform(-400.0, 400.0, (n, 3))
+    w = rng.uniform(-20.0, 20.0, (n, 2))
+    v[0], w[0] = 0.0, 0.0
+    return r, v, w
+
+
+@pytest.mark.parametrize("wind_model", ["push", "airspeed"])
+def test_the_compiled_jacobians_equal_the_numpy_ones_and_the_finite_differences(wind_model):
+    from mavguide.model import perturbation as pert
+    from mavguide.model.physics import perturbation, perturbation_jacobians, physics_params
+
+    r, v, w = _states(np.random.default_rng(7), 12)
+    phys = physics_params(wind_model=wind_model)
+    dfdr_np, dfdv_np = perturbation_jacobians(r, v, w, wind_model=wind_model)
+    for k in range(len(r)):
+        dfdr, dfdv = pert.jacobians(r[k, 2], *v[k], *w[k], phys)
+        np.testing.assert_allclose(dfdr, dfdr_np[k], rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(dfdv, dfdv_np[k], rtol=1e-12, atol=1e-300)
+        for j, (step_r, step_v) in enumerate(zip(np.eye(3) * 1e-3, np.eye(3) * 1e-4, strict=True)):
+            diff_r = (perturbation(r[k] + step_r, v[k], w[k], wind_model=wind_model)
+                      - perturbation(r[k] - step_r, v[k], w[k], wind_model=wind_model)) / 2e-3
+            np.testing.assert_allclose(dfdr[:, j], diff_r, rtol=1e-5, atol=1e-12)
+            if k > 0:  # |u| = 0 at the first: f is not differentiable by differences there, only O(|u|^2)
+                diff_v = (perturbation(r[k], v[k] + step_v, w[k], wind_model=wind_model)
+                          - perturbation(r[k], v[k] - step_v, w[k], wind_model=wind_model)) / 2e-4
+                np.testing.assert_allclose(dfdv[:, j], diff_v, rtol=1e-5, atol=1e-12)
+
+
+@pytest.mark.parametrize("wind_model", ["push", "airspeed"])
+def test_the_compiled_filter_steps_equal_their_numpy_forms(wind_model):
+    """Heun's mean step and Phi P Phi^T + Q, written again here with numpy, on random states."""
+    from mavguide.guidance.closed_loop import filter_steps
+    from mavguide.model.physics import perturbation, perturbation_jacobians, physics_params
+
+    rng = np.random.default_rng(11)
+    r, v, w = _states(rng, 6)
+    phys = physics_params(wind_model=wind_model)
+    h, q, q_scale = 0.02, 0.3, 0.01
+    for k in range(len(r)):
+        x = np.concatenate([r[k], v[k], rng.normal(0.0, 0.5, 3), [rng.normal(0.0, 0.05)]])
+        a, w1 = rng.normal(0.0, 10.0, 3), w[k] + rng.normal(0.0, 1.0, 2)
+        push = (1.0 + x[9]) * a + x[6:9]
+        acc0 = perturbation(x[:3], x[3:6], w[k], wind_model=wind_model) + push
+        r1, v1 = x[:3] + h * x[3:6] + 0.5 * h * h * acc0, x[3:6] + h * acc0
+        acc1 = perturbation(r1, v1, w1, wind_model=wind_model) + push
+        expected = np.concatenate([x[:3] + h * x[3:6] + h * h * (acc0 / 3 + acc1 / 6),
+                                   x[3:6] + 0.5 * h * (acc0 + acc1), x[6:]])
+        np.testing.assert_allclose(filter_steps.mean_step(x, h, a, w[k], w1, phys), expected, rtol=1e-13, atol=1e-9)
+
+        G = rng.normal(size=(10, 10))
+        P = G @ G.T
+        dfdr, dfdv = perturbation_jacobians(x[:3], x[3:6], w[k], wind_model=wind_model)
+        A = np.zeros((10, 10))
+        A[0:3, 3:6], A[3:6, 0:3], A[3:6, 3:6], A[3:6, 6:9], A[3:6, 9] = np.eye(3), dfdr[0], dfdv[0], np.eye(3), a
+        Phi = np.eye(10) + A * h + (A * h) @ (A * h) / 2 + (A * h) @ (A * h) @ (A * h) / 6
+        expected_P = Phi @ P @ Phi.T + walk_noise(h, q, q_scale)
+        got = filter_steps.covariance_step(x, P, h, a, w[k], walk_noise(h, q, q_scale), phys)
+        np.testing.assert_allclose(got, expected_P, rtol=1e-12, atol=1e-12)

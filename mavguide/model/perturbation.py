@@ -40,7 +40,7 @@ from mavguide.model.jit import jit
 __all__ = [
     "I_KD", "I_AREA_X", "I_AREA_Y", "I_AREA_Z", "I_GM", "I_R_EARTH", "I_RHO0", "I_LAPSE_T0", "I_EXPONENT",
     "I_WIND_MODEL", "SIZE", "WIND_PUSH", "WIND_AIRSPEED", "WIND_MODELS", "wind_model_code",
-    "density", "perturbation", "perturbation_rows",
+    "density", "perturbation", "perturbation_rows", "jacobians",
 ]
 
 I_KD, I_AREA_X, I_AREA_Y, I_AREA_Z, I_GM, I_R_EARTH, I_RHO0, I_LAPSE_T0, I_EXPONENT, I_WIND_MODEL = range(10)
@@ -97,3 +97,36 @@ def perturbation_rows(r, v, w, phys):
     for k in range(n):
         out[k, 0], out[k, 1], out[k, 2] = perturbation(r[k, 2], v[k, 0], v[k, 1], v[k, 2], w[k, 0], w[k, 1], phys)
     return out
+
+
+@jit
+def jacobians(z, vx, vy, vz, wx, wy, phys):
+    """``df/dr`` and ``df/dv`` (3 x 3 each) of :func:`perturbation` at one state.
+
+    Only the z column of ``df/dr`` is non-zero (density and gravity depend on altitude
+    alone). With ``u`` the velocity the drag acts on, ``df/dv = -k rho (|u| A + (A u) u^T / |u|)``,
+    exactly zero at ``u = 0`` (the drag is ``O(|u|^2)`` there). The numpy form for many states is
+    :func:`mavguide.model.physics.perturbation_jacobians`.
+    """
+    base = 1.0 - phys[I_LAPSE_T0] * z
+    rho = phys[I_RHO0] * base ** phys[I_EXPONENT]
+    drho = -phys[I_RHO0] * phys[I_EXPONENT] * phys[I_LAPSE_T0] * base ** (phys[I_EXPONENT] - 1.0)
+    kd = phys[I_KD]
+    areas = (phys[I_AREA_X], phys[I_AREA_Y], phys[I_AREA_Z])
+    airspeed = phys[I_WIND_MODEL] == WIND_AIRSPEED
+    u = (vx - wx, vy - wy, vz) if airspeed else (vx, vy, vz)
+    speed = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    dfdr = np.zeros((3, 3))
+    dfdv = np.zeros((3, 3))
+    for i in range(3):
+        aero_per_rho = -kd * speed * areas[i] * u[i]
+        if not airspeed and i < 2:
+            w = wx if i == 0 else wy
+            aero_per_rho += kd * areas[i] * abs(w) * w
+        dfdr[i, 2] = drho * aero_per_rho
+        dfdv[i, i] = -kd * rho * speed * areas[i]
+        if speed > 0.0:
+            for j in range(3):
+                dfdv[i, j] -= kd * rho * areas[i] * u[i] * u[j] / speed
+    dfdr[2, 2] += 2.0 * phys[I_GM] / (phys[I_R_EARTH] + z) ** 3
+    return dfdr, dfdv

@@ -65,6 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mavguide.defaults import DISTURBANCE_WALK
+from mavguide.guidance.closed_loop import filter_steps
 from mavguide.model.physics import Environment
 
 __all__ = ["EstimatorSettings", "StateEstimator", "SOURCES", "walk_noise", "chi2_isf"]
@@ -264,28 +265,12 @@ class StateEstimator:
         return x, P
 
     def _mean_step(self, x, t, h, a):
-        r, v, d = x[:3], x[3:6], x[6:9]
-        push = (1.0 + x[9]) * a + d
-        acc0 = self._f(t, r, v) + push
-        v1 = v + h * acc0
-        r1 = r + h * v + 0.5 * h * h * acc0
-        acc1 = self._f(t + h, r1, v1) + push
-        v_end = v + 0.5 * h * (acc0 + acc1)
-        r_end = r + h * v + h * h * (acc0 / 3.0 + acc1 / 6.0)
-        return np.concatenate([r_end, v_end, x[6:]])
+        gusts = self.env.gusts.at(np.array([t, t + h]))
+        return filter_steps.mean_step(x, h, a, gusts[0], gusts[1], self.env.params)
 
     def _covariance_step(self, x, P, t, h, a, q, q_scale):
-        dfdr, dfdv = self.env.jacobians(np.array([t]), x[None, :3], x[None, 3:6])
-        A = np.zeros((N, N))
-        A[0:3, 3:6] = np.eye(3)
-        A[3:6, 0:3], A[3:6, 3:6], A[3:6, 6:9], A[3:6, 9] = dfdr[0], dfdv[0], np.eye(3), a
-        Ah = A * h
-        Ah2 = Ah @ Ah
-        Phi = np.eye(N) + Ah + Ah2 / 2.0 + Ah2 @ Ah / 6.0
-        return Phi @ P @ Phi.T + walk_noise(h, q, q_scale)
-
-    def _f(self, t, r, v):
-        return self.env.accel(np.array([t]), r[None, :], v[None, :])[0]
+        w = self.env.gusts.at(np.array([t]))[0]
+        return filter_steps.covariance_step(x, P, h, a, w, walk_noise(h, q, q_scale), self.env.params)
 
     # ------------------------------------------------------------------ update
     def update(self, r, v) -> bool:
