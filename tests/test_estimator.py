@@ -303,3 +303,24 @@ def test_the_compiled_filter_steps_equal_their_numpy_forms(wind_model):
         expected_P = Phi @ P @ Phi.T + walk_noise(h, q, q_scale)
         got = filter_steps.covariance_step(x, P, h, a, w[k], walk_noise(h, q, q_scale), phys)
         np.testing.assert_allclose(got, expected_P, rtol=1e-12, atol=1e-12)
+
+
+def test_the_compiled_update_equals_its_numpy_form():
+    """The update by each source's parts: innovation, its normalised square and the Joseph form, in numpy."""
+    from mavguide.guidance.closed_loop import filter_steps
+
+    rng = np.random.default_rng(5)
+    for parts in ([0, 1], [2], [3, 4, 5]):
+        G = rng.normal(size=(10, 10))
+        P, x = G @ G.T + np.eye(10), rng.normal(size=10)
+        z, noise = x[parts] + rng.normal(size=len(parts)), 0.7
+        H = np.eye(10)[parts]
+        R = noise * np.eye(len(parts))
+        S = H @ P @ H.T + R
+        innovation = z - H @ x
+        K = P @ H.T @ np.linalg.inv(S)
+        IKH = np.eye(10) - K @ H
+        nis, x_new, P_new = filter_steps.update_step(x, P, np.array(parts), z, noise)
+        assert nis == pytest.approx(innovation @ np.linalg.inv(S) @ innovation, rel=1e-12)
+        np.testing.assert_allclose(x_new, x + K @ innovation, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(P_new, IKH @ P @ IKH.T + K @ R @ K.T, rtol=1e-10, atol=1e-12)

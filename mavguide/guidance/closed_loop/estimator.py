@@ -299,21 +299,13 @@ class StateEstimator:
             self.missing[name] += 1
             return MISSING
         noise = self.settings.sigma_r**2 if parts[0] < 3 else self.settings.sigma_v**2
-        R = noise * np.eye(len(parts))
-        Hs = np.zeros((len(parts), N))
-        Hs[np.arange(len(parts)), parts] = 1.0
-        innovation = zs - self.x[parts]
-        S = self.P[np.ix_(parts, parts)] + R
-        nis = float(innovation @ np.linalg.solve(S, innovation))
+        nis, x, P = filter_steps.update_step(self.x, self.P, np.array(parts), zs, noise)
         if not math.isfinite(nis) or nis > self.gates[name]:
             self.refused[name] += 1
             self.refused_in_row[name] += 1
             return REFUSED
         self.refused_in_row[name] = 0
-        K = np.linalg.solve(S, Hs @ self.P).T  # P H^T S^-1 (S and P symmetric)
-        self.x = self.x + K @ innovation
-        IKH = np.eye(N) - K @ Hs
-        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
+        self.x, self.P = x, P
         return OK
 
     def _open_scale(self) -> bool:

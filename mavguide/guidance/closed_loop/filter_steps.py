@@ -1,10 +1,11 @@
 """The state estimator's steps, compiled on plain numbers (no I/O, no state).
 
-The filter (:mod:`mavguide.guidance.closed_loop.estimator`) runs these at every measurement, over
-pieces of at most its ``max_step``: the mean of ``x = (r, v, d, s)`` by Heun's rule with the
-model's ``f``, and the covariance through the transition ``Phi`` of the linearised model. Both
-take the gust as numbers (the caller looks it up in the profile), and ``phys`` as
-:func:`mavguide.model.physics.physics_params` packs it.
+The filter (:mod:`mavguide.guidance.closed_loop.estimator`) runs these at every measurement: over
+pieces of at most its ``max_step``, the mean of ``x = (r, v, d, s)`` by Heun's rule with the
+model's ``f`` and the covariance through the transition ``Phi`` of the linearised model; then, source
+by source, the update by a measurement of some of ``x``'s parts. The steps take the gust as numbers
+(the caller looks it up in the profile), and ``phys`` as :func:`mavguide.model.physics.physics_params`
+packs it.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import jacobians, perturbation
 
-__all__ = ["N", "mean_step", "covariance_step"]
+__all__ = ["N", "mean_step", "covariance_step", "update_step"]
 
 N = 10  # (r, v, d, s)
 
@@ -51,3 +52,21 @@ def covariance_step(x, P, h, a, w, Q, phys):
     Ah2 = Ah @ Ah
     Phi = np.eye(N) + Ah + Ah2 / 2.0 + Ah2 @ Ah / 6.0
     return Phi @ P @ Phi.T + Q
+
+
+@jit
+def update_step(x, P, parts, z, noise):
+    """The update by ``z``, a measurement of ``x[parts]`` with white noise of variance ``noise``:
+    ``(nis, x, P)``, the normalised innovation squared (the caller's gate) and the updated mean and
+    covariance (the Joseph form, which keeps ``P`` symmetric and positive)."""
+    m = parts.size
+    H = np.zeros((m, N))
+    for i in range(m):
+        H[i, parts[i]] = 1.0
+    R = noise * np.eye(m)
+    innovation = z - H @ x
+    S = H @ P @ H.T + R
+    nis = innovation @ np.linalg.solve(S, innovation)
+    K = np.linalg.solve(S, H @ P).T  # P H^T S^-1 (S and P symmetric)
+    IKH = np.eye(N) - K @ H
+    return nis, x + K @ innovation, IKH @ P @ IKH.T + K @ R @ K.T
