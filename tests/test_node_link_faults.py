@@ -201,12 +201,15 @@ def test_a_forged_absurd_position_is_rejected(plant_variant):
 def test_a_hard_touchdown_is_a_crash_even_when_the_report_is_forged():
     encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 
+    def forged(m) -> bytes:
+        name = m.get_type() == "NAMED_VALUE_FLOAT" and m.name.rstrip("\x00")
+        if name and name.startswith("td_") and name != "td_t":
+            return mavlink.MAVLink_named_value_float_message(m.time_boot_ms, m.name.encode(), 0.0).pack(encoder)
+        return bytes(m.get_msgbuf())
+
     def fault(direction, data, msgs):
-        for m in msgs:
-            name = m.get_type() == "NAMED_VALUE_FLOAT" and m.name.rstrip("\x00")
-            if direction == DOWN and name and name.startswith("td_") and name != "td_t":
-                return [mavlink.MAVLink_named_value_float_message(m.time_boot_ms, m.name.encode(), 0.0).pack(encoder)]
-        return [data]
+        # The frame's other packets (its state among them) pass as they are: only the report is forged.
+        return [b"".join(map(forged, msgs))] if direction == DOWN else [data]
 
     # 12 m/s^2 of thrust cannot stop 380 m/s in 8.6 km: the vehicle hits the ground hard.
     code, summary, touchdown, _, err = fly(fault, plant_args=["--thrust-limit", "12"])
@@ -264,13 +267,17 @@ def test_real_time_through_a_delaying_lossy_reordering_link_lands_within_10_cm(p
 def test_lost_touchdown_reports_are_repeated_until_one_arrives():
     dropped = {}
 
+    def lost(m) -> bool:
+        if m.get_type() == "NAMED_VALUE_FLOAT" and m.name.startswith("td_") and dropped.get(m.name, 0) < 3:
+            dropped[m.name] = dropped.get(m.name, 0) + 1  # the first three of each figure are lost
+            return True
+        return False
+
     def fault(direction, data, msgs):
-        for m in msgs:
-            if direction == DOWN and m.get_type() == "NAMED_VALUE_FLOAT" and m.name.startswith("td_"):
-                if dropped.get(m.name, 0) < 3:  # the first three of each figure are lost
-                    dropped[m.name] = dropped.get(m.name, 0) + 1
-                    return []
-        return [data]
+        if direction != DOWN:
+            return [data]
+        kept = [bytes(m.get_msgbuf()) for m in msgs if not lost(m)]  # the frame's other packets pass
+        return [b"".join(kept)] if kept else []
 
     code, summary, touchdown, _, err = fly(fault)
     assert dropped and code == 0, err[-2000:]
