@@ -1,8 +1,8 @@
 """MAVLink over UDP: one datagram, one parse (no I/O).
 
 A datagram is whole frames or nothing: any byte that is not part of a valid frame
-makes the whole datagram malformed. The parser is reset before each datagram, so
-bytes of one can never join the next (pymavlink's parser otherwise carries them
+makes the whole datagram malformed. Each datagram is cut into its frames on its own,
+so bytes of one can never join the next (pymavlink's stream parser carries them
 over, and random bytes followed by a real frame once read as a false "disarmed").
 """
 from __future__ import annotations
@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mavguide.mavlink.dialect import mavlink
+from mavguide.mavlink.framing import INCOMPAT_SIGNED, MAGIC_V2, frame_length
 
 __all__ = ["Parsed", "DatagramParser"]
 
@@ -26,22 +27,39 @@ class Parsed:
 
 
 class DatagramParser:
-    """Parses datagrams one at a time with one reusable pymavlink parser."""
+    """Parses datagrams one at a time with one reusable pymavlink parser.
+
+    The datagram is cut into frames by their headers (:mod:`mavguide.mavlink.framing`) and pymavlink
+    decodes each frame (CRC, payload, fields): its byte-at-a-time stream parser cost more than the
+    decoding on a frame's datagram of several packets.
+    """
 
     def __init__(self) -> None:
         self._parser = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
 
     def parse(self, data: bytes) -> Parsed | None:
         """The datagram's frames, or None if anything in it is malformed."""
-        p = self._parser
-        p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
-        p.expected_length = mavlink.HEADER_LEN_V1 + 2
-        try:
-            msgs = p.parse_buffer(data) or []
-        except Exception:  # pymavlink raises more than MAVError on odd input
+        frames = _frames(data)
+        if not frames:
             return None
-        if not msgs or p.buf_len() or any(m.get_type() == "BAD_DATA" for m in msgs):
+        try:
+            msgs = [self._parser.decode(frame) for frame in frames]
+        except Exception:  # pymavlink raises more than MAVError on odd input
             return None
         known = [m for m in msgs if not isinstance(m, mavlink.MAVLink_unknown)]
         return Parsed(known, len(msgs) - len(known), msgs)
+
+
+def _frames(data: bytes) -> list[bytearray] | None:
+    """The whole frames ``data`` is made of, back to back; None if a byte is not in one (a bad magic,
+    a torn frame, trailing bytes) or a MAVLink 2 header has an incompatibility flag it does not know."""
+    frames, start = [], 0
+    while start < len(data):
+        length = frame_length(data, start)
+        if length is None or start + length > len(data):
+            return None
+        if data[start] == MAGIC_V2 and data[start + 2] & ~INCOMPAT_SIGNED:
+            return None
+        frames.append(bytearray(data[start:start + length]))
+        start += length
+    return frames
