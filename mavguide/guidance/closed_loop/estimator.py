@@ -58,12 +58,14 @@ command takes effect.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from mavguide.defaults import DISTURBANCE_WALK
+from mavguide.guidance.closed_loop import filter_steps
 from mavguide.model.physics import Environment
 
 __all__ = ["EstimatorSettings", "StateEstimator", "SOURCES", "walk_noise", "chi2_isf"]
@@ -146,15 +148,19 @@ class EstimatorSettings:
         return np.diag(np.repeat([self.sigma_r**2, self.sigma_v**2], 3))
 
 
+@functools.lru_cache(maxsize=64)
 def walk_noise(h: float, q: float, q_scale: float = 0.0) -> np.ndarray:
     """Discrete process noise (10 x 10) over ``h`` of a white ``d'`` of density ``q`` for
-    ``(r, v, d)``, and of a white ``s'`` of density ``q_scale`` for ``s`` alone."""
+    ``(r, v, d)``, and of a white ``s'`` of density ``q_scale`` for ``s`` alone.
+
+    Read-only and cached: a flight's steps are mostly of one length, and the filter asks at each."""
     axis = q * np.array([[h**5 / 20, h**4 / 8, h**3 / 6],
                          [h**4 / 8, h**3 / 3, h**2 / 2],
                          [h**3 / 6, h**2 / 2, h]])
     Q = np.zeros((N, N))
     Q[:9, :9] = np.kron(axis, np.eye(3))
     Q[9, 9] = q_scale * h
+    Q.flags.writeable = False
     return Q
 
 
@@ -259,28 +265,12 @@ class StateEstimator:
         return x, P
 
     def _mean_step(self, x, t, h, a):
-        r, v, d = x[:3], x[3:6], x[6:9]
-        push = (1.0 + x[9]) * a + d
-        acc0 = self._f(t, r, v) + push
-        v1 = v + h * acc0
-        r1 = r + h * v + 0.5 * h * h * acc0
-        acc1 = self._f(t + h, r1, v1) + push
-        v_end = v + 0.5 * h * (acc0 + acc1)
-        r_end = r + h * v + h * h * (acc0 / 3.0 + acc1 / 6.0)
-        return np.concatenate([r_end, v_end, x[6:]])
+        gusts = self.env.gusts.at(np.array([t, t + h]))
+        return filter_steps.mean_step(x, h, a, gusts[0], gusts[1], self.env.params)
 
     def _covariance_step(self, x, P, t, h, a, q, q_scale):
-        dfdr, dfdv = self.env.jacobians(np.array([t]), x[None, :3], x[None, 3:6])
-        A = np.zeros((N, N))
-        A[0:3, 3:6] = np.eye(3)
-        A[3:6, 0:3], A[3:6, 3:6], A[3:6, 6:9], A[3:6, 9] = dfdr[0], dfdv[0], np.eye(3), a
-        Ah = A * h
-        Ah2 = Ah @ Ah
-        Phi = np.eye(N) + Ah + Ah2 / 2.0 + Ah2 @ Ah / 6.0
-        return Phi @ P @ Phi.T + walk_noise(h, q, q_scale)
-
-    def _f(self, t, r, v):
-        return self.env.accel(np.array([t]), r[None, :], v[None, :])[0]
+        w = self.env.gusts.at(np.array([t]))[0]
+        return filter_steps.covariance_step(x, P, h, a, w, walk_noise(h, q, q_scale), self.env.params)
 
     # ------------------------------------------------------------------ update
     def update(self, r, v) -> bool:
@@ -309,21 +299,13 @@ class StateEstimator:
             self.missing[name] += 1
             return MISSING
         noise = self.settings.sigma_r**2 if parts[0] < 3 else self.settings.sigma_v**2
-        R = noise * np.eye(len(parts))
-        Hs = np.zeros((len(parts), N))
-        Hs[np.arange(len(parts)), parts] = 1.0
-        innovation = zs - self.x[parts]
-        S = self.P[np.ix_(parts, parts)] + R
-        nis = float(innovation @ np.linalg.solve(S, innovation))
+        nis, x, P = filter_steps.update_step(self.x, self.P, np.array(parts), zs, noise)
         if not math.isfinite(nis) or nis > self.gates[name]:
             self.refused[name] += 1
             self.refused_in_row[name] += 1
             return REFUSED
         self.refused_in_row[name] = 0
-        K = np.linalg.solve(S, Hs @ self.P).T  # P H^T S^-1 (S and P symmetric)
-        self.x = self.x + K @ innovation
-        IKH = np.eye(N) - K @ Hs
-        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
+        self.x, self.P = x, P
         return OK
 
     def _open_scale(self) -> bool:
