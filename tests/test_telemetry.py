@@ -464,3 +464,41 @@ def test_bad_arguments_give_one_line_and_exit_2(args, tmp_path):
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_what_a_turn_publishes_together_leaves_as_the_turn_ends_in_order():
+    """Inside ``together()`` the publishing thread's messages wait for the block's end (one hand-off a
+    turn); another thread's pass as they come, and ``flush()`` inside the block delivers the block's."""
+    port = free_port()
+    got: list[tuple[str, float]] = []
+    arrived = threading.Condition()
+
+    def take(sample: zenoh.Sample) -> None:
+        with arrived:
+            got.append((str(sample.key_expr), time.monotonic()))
+            arrived.notify_all()
+
+    sub_cfg = isolated_config(port, listen=False, connect=True)
+    with TelemetryPublisher("rocket1", isolated_config(port, listen=True, connect=False)) as tm, \
+            zenoh.open(sub_cfg) as session, session.declare_subscriber("mavguide/rocket1/**", take):
+        time.sleep(1.0)  # the subscriber's declaration reaches the publisher's session
+        with tm.together():
+            for i in range(5):
+                tm.publish_json("state", {"t": float(i)})
+            other = threading.Thread(target=tm.publish_json, args=("event", {"event": "x"}))
+            other.start()
+            other.join()
+            with arrived:
+                assert arrived.wait_for(lambda: len(got) == 1, 5.0)
+            time.sleep(0.3)
+            assert [key for key, _ in got] == ["mavguide/rocket1/event"]  # the block's five are held
+            ended = time.monotonic()
+        with arrived:
+            assert arrived.wait_for(lambda: len(got) == 6, 5.0)
+        assert all(at >= ended for _, at in got[1:])
+        with tm.together():
+            tm.publish_json("plan", {"T": 1.0})
+            assert tm.flush(5.0)
+            with arrived:
+                assert arrived.wait_for(lambda: len(got) == 7, 5.0)
+    assert [key.rsplit("/", 1)[1] for key, _ in got] == ["event", *["state"] * 5, "plan"]

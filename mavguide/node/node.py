@@ -21,6 +21,7 @@ a multicopter (by its HEARTBEAT type) as PX4 flies one, any other on acceleratio
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import statistics
 import sys
@@ -239,6 +240,12 @@ class GuidanceNode:
         Returns the messages received (for the handshake to look at ACKs).
         """
         received = self.link.receive(min(timeout, 1.0 / self.cfg.rate))
+        # What the turn publishes (the frame's packets, the setpoint, the plan) leaves at once.
+        with contextlib.nullcontext() if self.publisher is None else self.publisher.together():
+            self._answer(received)
+        return received
+
+    def _answer(self, received: list[Received]) -> None:
         for line in self.link.new_refusals():
             self.log(line)
         state: State | None = None  # the newest new state of these messages
@@ -265,7 +272,6 @@ class GuidanceNode:
         elif self._last_setpoint is not None and now - self._last_sent_wall > 1.0 / self.cfg.rate:
             self._keep_alive()
         self._check_silence(now)
-        return received
 
     def _keep_alive(self) -> None:
         """Re-send the last setpoint between states (PX4 wants > 2 Hz), unless blind."""

@@ -16,6 +16,7 @@ Example
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -23,7 +24,7 @@ import queue
 import socket
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import zenoh
@@ -131,6 +132,8 @@ class TelemetryPublisher:
         self._waiting = 0  # callers waiting for room (when_full="block")
         self._loggers: set[str] = set()
         self._closed = False
+        self._held: list[tuple] = []  # what the thread inside together() has published
+        self._holder: int | None = None  # that thread's ident
 
     # -- life cycle ---------------------------------------------------------------
 
@@ -296,8 +299,25 @@ class TelemetryPublisher:
         """A snapshot of the counters."""
         return dataclasses.replace(self._stats)
 
+    @contextlib.contextmanager
+    def together(self) -> Iterator[None]:
+        """Hand what this thread publishes inside to the delivery thread at once, as the block ends.
+
+        A loop that publishes several messages a turn (the node: a frame's packets, its setpoint and
+        plan) wakes the delivery thread once a turn instead of once a message: each wake-up made the two
+        threads trade the interpreter lock in the middle of the turn. Other threads publish as usual.
+        """
+        self._holder = threading.get_ident()
+        try:
+            yield
+        finally:
+            self._release()
+            self._holder = None
+
     def flush(self, timeout: float = 5.0) -> bool:
         """Wait until every message enqueued so far is delivered; False on timeout."""
+        if self._holder == threading.get_ident():
+            self._release()
         target = self._stats.enqueued
         with self._changed:
             return self._changed.wait_for(lambda: self._stats.delivered + self._stats.failed
@@ -322,6 +342,9 @@ class TelemetryPublisher:
         return self._session
 
     def _enqueue(self, key: str, payload: bytes, encoding: str, seq: int) -> None:
+        holding = self._holder == threading.get_ident()
+        if holding and self._stats.pending > self.max_queue:
+            self._release()  # what is held counts as pending: the delivery thread must have it to make room
         # ``pending`` counts this message already: more than max_queue means no room.
         if self._stats.pending > self.max_queue and not self._wait_for_room():
             with self._changed:
@@ -332,8 +355,18 @@ class TelemetryPublisher:
         # Stamped here, not at delivery: the timestamp is the publish time.
         assert self._session is not None  # the callers checked it is open
         stamp = self._session.new_timestamp()
-        self._queue.put((key, payload, encoding, stamp, f"{self.name}/{seq}".encode()))
+        item = (key, payload, encoding, stamp, f"{self.name}/{seq}".encode())
+        if holding:
+            self._held.append(item)
+        else:
+            self._queue.put([item])
         self._stats.high_water_mark = max(self._stats.high_water_mark, self._stats.pending)
+
+    def _release(self) -> None:
+        """Hand the messages held by :meth:`together` to the delivery thread."""
+        held, self._held = self._held, []
+        if held:
+            self._queue.put(held)
 
     def _wait_for_room(self) -> bool:
         """With ``when_full="block"``, wait until the queue has room; False to drop."""
@@ -374,20 +407,23 @@ class TelemetryPublisher:
             except zenoh.ZError:
                 pass  # declared again at the topic's first message, which reports the failure
         while True:
-            item = self._queue.get()
-            if item is _STOP:
+            items = self._queue.get()
+            if items is _STOP:
                 break
-            key, payload, encoding, stamp, attachment = item
-            try:
-                pub, gid, sn = publishers.get(key) or declare(key, encoding)
-                pub.put(payload, timestamp=stamp, attachment=attachment,
-                        source_info=zenoh.SourceInfo(gid, sn[0]))
-                sn[0] += 1
-                self._stats.delivered += 1
-            except zenoh.ZError as exc:
-                self._count_failed()
-                log.warning("%s: cannot deliver %s: %s", self.name, key, exc)
-            if self._waiting or self._queue.empty():
+            for key, payload, encoding, stamp, attachment in items:
+                try:
+                    pub, gid, sn = publishers.get(key) or declare(key, encoding)
+                    pub.put(payload, timestamp=stamp, attachment=attachment,
+                            source_info=zenoh.SourceInfo(gid, sn[0]))
+                    sn[0] += 1
+                    self._stats.delivered += 1
+                except zenoh.ZError as exc:
+                    self._count_failed()
+                    log.warning("%s: cannot deliver %s: %s", self.name, key, exc)
+                if self._waiting:
+                    with self._changed:
+                        self._changed.notify_all()
+            if self._queue.empty():
                 with self._changed:
                     self._changed.notify_all()
         with self._changed:
