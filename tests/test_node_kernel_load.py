@@ -1,4 +1,5 @@
-"""The node loads its planning kernels while it waits for the vehicle, not after the vehicle answered."""
+"""The node loads its kernels (the planner's and the state estimator's) while it waits for the vehicle,
+not after the vehicle answered, nor at the flight's first measurement."""
 from __future__ import annotations
 
 import threading
@@ -6,6 +7,7 @@ import time
 
 import pytest
 
+from mavguide.guidance.closed_loop import filter_steps
 from mavguide.guidance.planning import _plan
 from mavguide.launcher import free_udp_port
 from mavguide.node.config import NodeConfig
@@ -31,10 +33,14 @@ def test_the_kernels_load_while_no_vehicle_has_answered_yet():
     thread.start()
     try:
         deadline = time.monotonic() + WAIT - 5.0
-        kernel = _plan.plan_cold
-        while time.monotonic() < deadline and not (kernel.loaded and kernel.dispatcher.signatures):
+        kernels = (_plan.plan_cold, filter_steps.mean_step, filter_steps.covariance_step, filter_steps.update_step)
+
+        def loaded() -> list[str]:
+            return [k.__name__ for k in kernels if k.loaded and k.dispatcher.signatures]
+
+        while time.monotonic() < deadline and len(loaded()) < len(kernels):
             time.sleep(0.1)
-        assert kernel.loaded and kernel.dispatcher.signatures, "the kernels were not loaded during the wait"
+        assert len(loaded()) == len(kernels), f"loaded during the wait: {loaded()} of {len(kernels)}"
     finally:
         thread.join()
     assert failed and "no" in str(failed[0]).lower(), failed

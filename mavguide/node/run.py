@@ -9,8 +9,9 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
 
-from mavguide.guidance.closed_loop import background
+from mavguide.guidance.closed_loop import background, filter_steps
 from mavguide.guidance.planning.algorithm1 import warm_up
+from mavguide.model.physics import physics_params
 from mavguide.node import flight, handshake, standard
 from mavguide.node.config import NodeConfig
 from mavguide.node.link import open_link
@@ -62,13 +63,15 @@ def run_node(config: NodeConfig, publisher=None, log=None, ready: Callable[[], N
 
 
 def _load_kernels() -> Future:
-    """Load the planning kernels on a thread of their own while the handshake waits on the link; the
-    future's result (None, or what the load raised) is awaited before the first plan."""
+    """Load the planning kernels and the state estimator's on a thread of their own while the handshake
+    waits on the link; the future's result (None, or what the load raised) is awaited before the first
+    plan. A kernel first met in flight stalls the loop while numba loads it (1.3 s on a new process)."""
     loaded: Future = Future()
 
     def load() -> None:
         try:
             warm_up()
+            filter_steps.warm_up(physics_params())  # the state estimator's, met at the first measurement
         except BaseException as exc:  # re-raised where the flight waits for the kernels
             loaded.set_exception(exc)
         else:

@@ -14,7 +14,7 @@ import numpy as np
 from mavguide.model.jit import jit
 from mavguide.model.perturbation import jacobians, perturbation
 
-__all__ = ["N", "mean_step", "covariance_step", "update_step"]
+__all__ = ["N", "mean_step", "covariance_step", "update_step", "warm_up"]
 
 N = 10  # (r, v, d, s)
 
@@ -70,3 +70,15 @@ def update_step(x, P, parts, z, noise):
     K = np.linalg.solve(S, H @ P).T  # P H^T S^-1 (S and P symmetric)
     IKH = np.eye(N) - K @ H
     return nis, x + K @ innovation, IKH @ P @ IKH.T + K @ R @ K.T
+
+
+def warm_up(phys: np.ndarray) -> None:
+    """Load (or compile, the first time) the three steps, with the argument types the filter passes
+    (the process noise is read-only: :func:`~mavguide.guidance.closed_loop.estimator.walk_noise` is
+    cached), so a flight's first measurement does not wait for them. ``phys`` as the flight's."""
+    x, P, Q = np.zeros(N), np.eye(N), np.eye(N)
+    x[2] = 100.0
+    Q.flags.writeable = False
+    mean_step(x, 0.02, np.zeros(3), np.zeros(2), np.zeros(2), phys)
+    covariance_step(x, P, 0.02, np.zeros(3), np.zeros(2), Q, phys)
+    update_step(x, P, np.array([0, 1]), np.zeros(2), 1.0)
