@@ -5,9 +5,9 @@ that sent it a valid MAVLink packet. What the vehicle says in one turn of its lo
 (a frame's streams, the replies to one message) leaves as one datagram per peer,
 whole packets back to back up to :data:`MAX_SEND` bytes, as ArduPilot packs its UDP
 links: one system call and one wake-up of the reader per turn instead of one per
-message. Datagrams are parsed one at a time with a
-parser reset per datagram (a UDP datagram holds whole packets; a partial packet
-must not leak into the next datagram). A datagram with anything wrong in it (bad
+message. Datagrams are parsed one at a time, each on its own
+(a UDP datagram holds whole packets; a partial packet must not leak into the next
+datagram). A datagram with anything wrong in it (bad
 prefix, CRC, length, trailing bytes) is dropped whole and counted.
 """
 from __future__ import annotations
