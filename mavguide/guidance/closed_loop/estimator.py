@@ -254,23 +254,16 @@ class StateEstimator:
         n = max(1, math.ceil((t1 - t0) / self.settings.max_step - 1e-9))
         h = (t1 - t0) / n
         walk = self.settings.fault_scale_walk if self.scale_open else self.settings.scale_walk
-        q, q_scale = self.settings.disturbance_walk**2, walk**2
+        Q = walk_noise(h, self.settings.disturbance_walk**2, walk**2)
         for i in range(n):
             start = t0 + i * h
             a = np.asarray(thrust(start, start + h), dtype=float)
-            self._last_thrust = a if with_covariance else self._last_thrust
+            w = self.env.gusts.at(np.array([start, start + h]))  # the gust at the piece's two ends
             if with_covariance:
-                P = self._covariance_step(x, P, start, h, a, q, q_scale)
-            x = self._mean_step(x, start, h, a)
+                self._last_thrust = a
+                P = filter_steps.covariance_step(x, P, h, a, w[0], Q, self.env.params)
+            x = filter_steps.mean_step(x, h, a, w[0], w[1], self.env.params)
         return x, P
-
-    def _mean_step(self, x, t, h, a):
-        gusts = self.env.gusts.at(np.array([t, t + h]))
-        return filter_steps.mean_step(x, h, a, gusts[0], gusts[1], self.env.params)
-
-    def _covariance_step(self, x, P, t, h, a, q, q_scale):
-        w = self.env.gusts.at(np.array([t]))[0]
-        return filter_steps.covariance_step(x, P, h, a, w, walk_noise(h, q, q_scale), self.env.params)
 
     # ------------------------------------------------------------------ update
     def update(self, r, v) -> bool:
