@@ -229,3 +229,44 @@ def test_one_dialect():
             continue
         assert "pymavlink.dialects" not in text and "ardupilotmega" not in text, path
         assert "mavlink_connection(" not in text and "dialect=" not in text, path
+
+
+# ---------------------------------------------------------------- waits that poll a prompt peer
+def test_a_polled_wait_takes_a_datagram_at_once_and_sleeps_out_the_rest_of_its_timeout():
+    import socket
+    import time
+
+    from mavguide.mavlink.udp import bind_udp, wait_readable
+
+    sock, out = bind_udp(("127.0.0.1", 0), "udpin:127.0.0.1:0"), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for poll in (0.0, 0.002, 1.0):
+            start = time.monotonic()
+            assert wait_readable([sock], 0.05, poll) == []  # nothing comes: the whole timeout, never more
+            assert 0.05 <= time.monotonic() - start < 0.5
+        out.sendto(b"x", sock.getsockname())
+        start = time.monotonic()
+        assert wait_readable([sock], 5.0, 0.002) == [sock]
+        assert time.monotonic() - start < 0.5
+        assert wait_readable([sock], 0.0, 0.002) == [sock]  # still unread: a zero timeout looks once
+    finally:
+        sock.close()
+        out.close()
+
+
+def test_a_peer_is_polled_for_while_it_answers_within_the_poll_only():
+    import time
+
+    from mavguide.mavlink.udp import POLL, PromptPeer
+
+    peer = PromptPeer()
+    assert peer.poll == 0.0  # nothing sent yet: a wait sleeps
+    peer.sent()
+    peer.heard()
+    assert peer.poll == POLL  # answered at once (lockstep)
+    peer.heard()
+    assert peer.poll == POLL  # more datagrams without a send between them change nothing
+    peer.sent()
+    time.sleep(2 * POLL)
+    peer.heard()
+    assert peer.poll == 0.0  # a peer on its own clock (real time): its frames are slept for

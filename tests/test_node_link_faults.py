@@ -332,3 +332,30 @@ def test_a_stray_system_with_a_stopped_clock_is_passed_over_for_the_vehicle():
         if node.poll() is None:
             node.kill()
             node.communicate()
+
+
+def test_the_held_state_is_answered_when_the_stream_starts_not_on_the_vehicles_re_send():
+    """The state the first plan is made from was heard before there was a plan to answer it with: the
+    node answers it as its stream starts. It waited for the lockstep vehicle's re-send of that frame
+    instead (0.2 s of wall time a landing, a fifth of a warm campaign landing); here a vehicle that
+    does not re-send before the first setpoint would stall it."""
+    seen, heard, answered, dropped = set(), set(), [], []
+
+    def fault(direction, data, msgs):
+        kinds = {m.get_type() for m in msgs}
+        if direction != DOWN:
+            heard.add("bound")  # the node speaks: what is relayed from now on reaches it
+            answered.extend(kinds & {"SET_POSITION_TARGET_LOCAL_NED"})
+            return [data]
+        stamps = {m.time_boot_ms for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
+        if {"bound", "HEARTBEAT", "LOCAL_POSITION_NED"} <= heard and not answered and stamps & seen:
+            dropped.append(data)  # the node has what it pins the vehicle on: no re-send for it now
+            return []
+        seen.update(stamps)
+        if "bound" in heard:
+            heard.update(kinds)
+        return [data]
+
+    code, summary, touchdown, _, err = fly(fault)
+    assert code == 0, err[-2000:]
+    assert summary["outcome"] == "landed" and touchdown["eps_r"] < 1e-3

@@ -34,7 +34,8 @@ EXPLAIN_WAIT = 0.5
 #: disarmed and on the ground (the logs then hold the flight's end, as log tools expect it):
 #: more than its auto-disarm delay in real time (COM_DISARM_LAND, 2 s) ...
 END_WAIT = 3.0
-#: ... and then a little longer, for the touchdown STATUSTEXT sent with them.
+#: ... and then a little longer, for the touchdown STATUSTEXT sent with them (not for a vehicle that
+#: answers at once, a lockstep one: what it sends with a change leaves in the change's datagram).
 END_LINGER = 0.2
 
 
@@ -135,6 +136,8 @@ def _wait_for_rest(node: GuidanceNode) -> None:
     deadline = time.monotonic() + END_WAIT
     while time.monotonic() < deadline and node.silent_for() <= node.cfg.blind_timeout:
         if not node.view.armed and node.view.on_ground:
+            if node.link.answers_at_once:
+                break
             deadline = min(deadline, time.monotonic() + END_LINGER)
         for rx in node.link.receive(0.05):
             node.heard()

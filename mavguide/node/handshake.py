@@ -139,6 +139,7 @@ def _stream(node: GuidanceNode, seconds: float) -> None:
     view = node.view
     start_ms = last_ms = view.time_boot_ms
     assert start_ms is not None
+    node.answer_held()
     changed = time.monotonic()
     while (view.time_boot_ms or start_ms) - start_ms < seconds * 1000.0:
         node.step(0.05)

@@ -33,7 +33,7 @@ from mavguide.mavlink.signing import (
     follow_clock,
     sign_outgoing,
 )
-from mavguide.mavlink.udp import Address, LinkError, bind_udp, parse_endpoint, receive_datagrams
+from mavguide.mavlink.udp import Address, LinkError, PromptPeer, bind_udp, parse_endpoint, receive_datagrams
 from mavguide.node.config import NodeConfig
 from mavguide.node.exits import NodeError
 
@@ -132,6 +132,7 @@ class NodeLink:
         self.sock = bind_udp(addr if kind == "udpin" else (_local_for(addr[0]), 0), self.url)
         self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
         self._parser = DatagramParser()
+        self._peer_wait = PromptPeer()  # a lockstep vehicle's next frame is polled for, not slept for
         self._check = None
         self._refusals_said: dict[str, str] = {}  # reason -> the first refused message, described
         self._refusals_new: list[str] = []
@@ -153,11 +154,17 @@ class NodeLink:
         follow_clock(self.mav)
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
+        self._peer_wait.sent()
         try:
             self.sock.sendto(buf, dest)
         except OSError:  # ECONNREFUSED from an earlier ICMP, unreachable host: the link is UDP
             self.counters.send_errors += 1
         return bytes(buf)
+
+    @property
+    def answers_at_once(self) -> bool:
+        """Whether the vehicle answered what was last sent within :data:`~mavguide.mavlink.udp.POLL` (lockstep)."""
+        return self._peer_wait.poll > 0.0
 
     def greet(self, addr: Address) -> bool:
         """Whether ``addr`` may be answered before pinning (a bounded set of vehicles)."""
@@ -175,7 +182,10 @@ class NodeLink:
     def receive(self, timeout: float) -> list[Received]:
         """The messages that arrived within ``timeout`` s (all pending ones, at least one wait)."""
         out: list[Received] = []
-        for data, addr in receive_datagrams(self.sock, timeout):
+        datagrams = receive_datagrams(self.sock, timeout, self._peer_wait.poll)
+        if datagrams:
+            self._peer_wait.heard()
+        for data, addr in datagrams:
             for msg in self._parse(data, addr):
                 accepted = self._accept(msg, addr)
                 if accepted is not None:

@@ -322,6 +322,15 @@ class GuidanceNode:
             return (view.time_boot_ms - self._t_zero_ms) / 1000.0
         return None
 
+    def answer_held(self) -> None:
+        """Answer the newest state now unless it was: one heard before there was a plan went
+        unanswered, and a lockstep vehicle waits on its answer (else until it re-sends the frame)."""
+        view = self.view
+        if view.time_boot_ms is None or view.r_enu is None or view.v_enu is None \
+                or self._answered_ms == view.time_boot_ms:
+            return
+        self._answer_state(State(view.time_boot_ms, view.r_enu, view.v_enu))
+
     def _answer_state(self, state: State) -> None:
         """Answer the newest state (the view's current one) with a command for the step it starts."""
         ms = self._answered_ms = state.time_boot_ms
