@@ -4,9 +4,7 @@
 next real-time frame, at most 20 ms otherwise, for the wall-clock duties). The last
 millisecond before a real-time frame is waited by polling the sockets instead: a
 process woken from sleep by its timer starts up to 2-3 ms late at p99 on a virtual
-machine, and a poll costs at most that millisecond of CPU per frame. In lockstep a
-wait for a client that answers its frames at once is polled for its first 2 ms
-(:class:`~mavguide.mavlink.udp.PromptPeer`). Every
+machine, and a poll costs at most that millisecond of CPU per frame. Every
 datagram is handled in arrival order, so a lockstep run is a deterministic
 function of the messages the client sends.
 """
@@ -15,6 +13,7 @@ from __future__ import annotations
 import gc
 import json
 import logging
+import select
 import signal
 import sys
 import time
@@ -27,7 +26,6 @@ from mavguide.mavlink.signing import (
     SigningPolicy,
     StreamTable,
 )
-from mavguide.mavlink.udp import PromptPeer, wait_readable
 from plant_sim.clock import RealTimePacer
 from plant_sim.config import PlantConfig
 from plant_sim.links import UdpLink
@@ -78,7 +76,6 @@ class PlantApp:
         if config.signing_key is None:
             log.warning("links are unsigned: any process that reaches them can command the vehicle "
                         "(--signing-key FILE signs them)")
-        self._client = PromptPeer()  # in lockstep a prompt client's answer is polled for, not slept for
         self.pacer: RealTimePacer | None = None
         self.stop_reason: str | None = None
         self.exit_at: float | None = None
@@ -97,8 +94,7 @@ class PlantApp:
             for name in [out.link] if out.link else LINKS:
                 self.links[name].send(out.msg, out.addr)
         for link in self.links.values():
-            if link.flush():
-                self._client.sent()
+            link.flush()
 
     def _read(self, ready, wall: float) -> None:
         for name, link in self.links.items():
@@ -170,10 +166,7 @@ class PlantApp:
                     # warm pair's plant runs again in the same process.
                     gc.collect()
                     gc.freeze()
-                poll = self._client.poll if self.cfg.lockstep else 0.0  # real time: the frames' own clock
-                ready = wait_readable(socks, self._timeout(time.monotonic()), poll)
-                if ready:
-                    self._client.heard()
+                ready, _, _ = select.select(socks, [], [], self._timeout(time.monotonic()))
                 wall = time.monotonic()
                 self._read(ready, wall)
                 if self.pacer is not None:

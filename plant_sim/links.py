@@ -101,9 +101,9 @@ class UdpLink:
         for dest in [addr] if addr is not None else self.peers():
             self._pending.setdefault(dest, []).append(buf)
 
-    def flush(self) -> bool:
+    def flush(self) -> None:
         """Send what :meth:`send` packed: to each peer its packets in order, as few datagrams of at
-        most :data:`MAX_SEND` bytes as hold them; whether there was anything to send."""
+        most :data:`MAX_SEND` bytes as hold them."""
         pending, self._pending = self._pending, {}
         for dest, packets in pending.items():
             for datagram in _datagrams(packets):
@@ -112,7 +112,6 @@ class UdpLink:
                 except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP, unreachable host
                     self.counters.send_errors += 1
                     log.debug("%s: send to %s failed: %s", self.name, dest, exc)
-        return bool(pending)
 
     def receive(self) -> list[tuple[mavlink.MAVLink_message, Address]]:
         """Read the pending datagrams; return the valid messages with their sender."""

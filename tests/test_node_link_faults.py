@@ -359,3 +359,21 @@ def test_the_held_state_is_answered_when_the_stream_starts_not_on_the_vehicles_r
     code, summary, touchdown, _, err = fly(fault)
     assert code == 0, err[-2000:]
     assert summary["outcome"] == "landed" and touchdown["eps_r"] < 1e-3
+
+
+def test_a_vehicle_that_answers_at_once_is_told_from_one_on_its_own_clock():
+    """A lockstep vehicle sends everything that goes with a change in the change's datagram, so the node
+    ends at once after the disarm; a vehicle on its own clock gets 0.2 s more for stragglers."""
+    from mavguide.node.link import AT_ONCE, AnswerDelay
+
+    delay = AnswerDelay()
+    assert not delay.at_once  # nothing sent yet
+    delay.sent()
+    delay.heard()
+    assert delay.at_once  # answered at once
+    delay.heard()
+    assert delay.at_once  # more datagrams without a send between them change nothing
+    delay.sent()
+    time.sleep(2 * AT_ONCE)
+    delay.heard()
+    assert not delay.at_once  # its next frame came on its own clock

@@ -4,28 +4,18 @@ Why not pymavlink's ``udpin``: it sets SO_REUSEADDR, so another process that set
 too can bind the same port and take the datagrams. A socket bound here sets no such
 option: while it is open the port is this process's alone, and a
 second bind fails with "address in use".
-
-A wait may poll before it sleeps (:func:`wait_readable`): in lockstep the answer to what a
-process just sent comes within a millisecond or two, and a process that slept for it pays
-the wake-up of an idle CPU (on a virtual machine a UDP round trip between two sleeping
-processes costs 90 us, 28 us on one CPU). Polling gives the CPU to any other runnable task
-between its looks (``sched_yield``), so it takes only what would have been idle.
 """
 from __future__ import annotations
 
-import os
 import select
 import socket
-import time
 
-__all__ = ["Address", "LinkError", "MAX_BURST", "POLL", "PromptPeer", "bind_udp", "parse_endpoint",
-           "receive_datagrams", "wait_readable"]
+__all__ = ["Address", "LinkError", "MAX_BURST", "bind_udp", "parse_endpoint", "receive_datagrams"]
 
 Address = tuple[str, int]
 
 MAX_DATAGRAM = 65535
 MAX_BURST = 256  # datagrams read per call, so a flood cannot starve the caller
-POLL = 0.002  # s a lockstep wait polls before it sleeps: covers most answers (a plan's step takes 1-1.5 ms)
 
 
 class LinkError(Exception):
@@ -64,46 +54,9 @@ def bind_udp(addr: Address, url: str) -> socket.socket:
     return sock
 
 
-class PromptPeer:
-    """Whether a link's peer answers at once (lockstep): the poll of the next wait, :data:`POLL` while the
-    first datagram after what was last sent came within it, else none (a peer on its own clock)."""
-
-    def __init__(self) -> None:
-        self._sent_at: float | None = None
-        self.poll = 0.0
-
-    def sent(self) -> None:
-        self._sent_at = time.monotonic()
-
-    def heard(self) -> None:
-        if self._sent_at is not None:
-            self.poll = POLL if time.monotonic() - self._sent_at <= POLL else 0.0
-            self._sent_at = None
-
-
-def wait_readable(socks: list[socket.socket], timeout: float, poll: float = 0.0) -> list[socket.socket]:
-    """The sockets readable within ``timeout`` s: looked at until ``poll`` s have passed (yielding the
-    CPU between looks), then waited on asleep for the rest."""
-    timeout = max(timeout, 0.0)
-    if poll > 0.0:
-        start = time.monotonic()
-        end = start + min(poll, timeout)
-        while True:
-            ready, _, _ = select.select(socks, [], [], 0.0)
-            now = time.monotonic()
-            if ready or now >= end:
-                break
-            os.sched_yield()
-        if ready:
-            return ready
-        timeout -= now - start
-    return select.select(socks, [], [], max(timeout, 0.0))[0]
-
-
-def receive_datagrams(sock: socket.socket, timeout: float, poll: float = 0.0) -> list[tuple[bytes, Address]]:
-    """The datagrams pending within ``timeout`` s (one wait, polled for its first ``poll`` s, then at
-    most :data:`MAX_BURST`)."""
-    ready = wait_readable([sock], timeout, poll)
+def receive_datagrams(sock: socket.socket, timeout: float) -> list[tuple[bytes, Address]]:
+    """The datagrams pending within ``timeout`` s (one wait, then at most :data:`MAX_BURST`)."""
+    ready, _, _ = select.select([sock], [], [], max(timeout, 0.0))
     out: list[tuple[bytes, Address]] = []
     if not ready:
         return out

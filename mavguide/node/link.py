@@ -20,6 +20,7 @@ parser carries bytes across datagrams (random bytes made it read a false
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,13 +34,14 @@ from mavguide.mavlink.signing import (
     follow_clock,
     sign_outgoing,
 )
-from mavguide.mavlink.udp import Address, LinkError, PromptPeer, bind_udp, parse_endpoint, receive_datagrams
+from mavguide.mavlink.udp import Address, LinkError, bind_udp, parse_endpoint, receive_datagrams
 from mavguide.node.config import NodeConfig
 from mavguide.node.exits import NodeError
 
 __all__ = ["Received", "LinkCounters", "NodeLink", "open_link"]
 
 MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
+AT_ONCE = 0.002  # s: an answer this prompt is a lockstep vehicle's (a step of the plant takes under 1 ms)
 NODE_LINK_ID = 2  # the signing link id of the node's frames (the plant's links are 0 and 1)
 
 #: What each refusal of a signed link means, for the log and the error that ends the search.
@@ -76,6 +78,23 @@ class LinkCounters:
     send_errors: int = 0
     refused: int = 0  # messages refused unsigned, forged, relayed, replayed or stale (signing on)
     refusals: dict = field(default_factory=dict)  # the refused messages by reason
+
+
+class AnswerDelay:
+    """Whether the peer answers at once: the first datagram after what was last sent came within
+    :data:`AT_ONCE` (a lockstep vehicle, which waits on its answers), not on the peer's own clock."""
+
+    def __init__(self) -> None:
+        self._sent_at: float | None = None
+        self.at_once = False
+
+    def sent(self) -> None:
+        self._sent_at = time.monotonic()
+
+    def heard(self) -> None:
+        if self._sent_at is not None:
+            self.at_once = time.monotonic() - self._sent_at <= AT_ONCE
+            self._sent_at = None
 
 
 def _local_for(host: str) -> str:
@@ -132,7 +151,7 @@ class NodeLink:
         self.sock = bind_udp(addr if kind == "udpin" else (_local_for(addr[0]), 0), self.url)
         self.mav = mavlink2.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
         self._parser = DatagramParser()
-        self._peer_wait = PromptPeer()  # a lockstep vehicle's next frame is polled for, not slept for
+        self._answer_delay = AnswerDelay()
         self._check = None
         self._refusals_said: dict[str, str] = {}  # reason -> the first refused message, described
         self._refusals_new: list[str] = []
@@ -154,7 +173,7 @@ class NodeLink:
         follow_clock(self.mav)
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
-        self._peer_wait.sent()
+        self._answer_delay.sent()
         try:
             self.sock.sendto(buf, dest)
         except OSError:  # ECONNREFUSED from an earlier ICMP, unreachable host: the link is UDP
@@ -163,8 +182,8 @@ class NodeLink:
 
     @property
     def answers_at_once(self) -> bool:
-        """Whether the vehicle answered what was last sent within :data:`~mavguide.mavlink.udp.POLL` (lockstep)."""
-        return self._peer_wait.poll > 0.0
+        """Whether the vehicle answered what was last sent at once (:class:`AnswerDelay`: lockstep)."""
+        return self._answer_delay.at_once
 
     def greet(self, addr: Address) -> bool:
         """Whether ``addr`` may be answered before pinning (a bounded set of vehicles)."""
@@ -182,9 +201,9 @@ class NodeLink:
     def receive(self, timeout: float) -> list[Received]:
         """The messages that arrived within ``timeout`` s (all pending ones, at least one wait)."""
         out: list[Received] = []
-        datagrams = receive_datagrams(self.sock, timeout, self._peer_wait.poll)
+        datagrams = receive_datagrams(self.sock, timeout)
         if datagrams:
-            self._peer_wait.heard()
+            self._answer_delay.heard()
         for data, addr in datagrams:
             for msg in self._parse(data, addr):
                 accepted = self._accept(msg, addr)
