@@ -323,13 +323,12 @@ class GuidanceNode:
         return None
 
     def answer_held(self) -> None:
-        """Answer the newest state now unless it was: one heard before there was a plan went
-        unanswered, and a lockstep vehicle waits on its answer (else until it re-sends the frame)."""
-        view = self.view
-        if view.time_boot_ms is None or view.r_enu is None or view.v_enu is None \
-                or self._answered_ms == view.time_boot_ms:
-            return
-        self._answer_state(State(view.time_boot_ms, view.r_enu, view.v_enu))
+        """Answer the newest state unless it was (one heard before the first plan): a lockstep vehicle
+        waits on it. What came meanwhile is read first: the vehicle is heard, a repeat answered."""
+        self.step(0.0)
+        held, r, v = self.view.time_boot_ms, self.view.r_enu, self.view.v_enu
+        if held is not None and r is not None and v is not None and self._answered_ms != held:
+            self._answer_state(State(held, r, v))
 
     def _answer_state(self, state: State) -> None:
         """Answer the newest state (the view's current one) with a command for the step it starts."""
