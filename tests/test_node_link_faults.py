@@ -377,3 +377,23 @@ def test_a_vehicle_that_answers_at_once_is_told_from_one_on_its_own_clock():
     time.sleep(2 * AT_ONCE)
     delay.heard()
     assert not delay.at_once  # its next frame came on its own clock
+
+
+def test_the_node_turns_off_the_odometry_it_never_reads_on_a_plant_sim_link():
+    """A fifth of each frame's messages: the plant packs it, the node parses it and publishes it."""
+    asked, odometry_after, states = [], [], []
+
+    def fault(direction, data, msgs):
+        for m in msgs:
+            if direction != DOWN and m.get_type() == "COMMAND_LONG" \
+                    and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.param1 == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+                asked.append(m.param2)
+            elif direction == DOWN and asked:
+                odometry_after.extend([m] if m.get_type() == "ODOMETRY" else [])
+                states.extend([m] if m.get_type() == "LOCAL_POSITION_NED" else [])
+        return [data]
+
+    code, summary, touchdown, _, err = fly(fault)
+    assert code == 0, err[-2000:]
+    assert summary["outcome"] == "landed" and asked == [-1.0]
+    assert len(states) > 2000 and len(odometry_after) < 10  # the re-sends of a waiting frame repeat it

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 
 from mavguide.mavlink import px4_modes
+from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.vocabulary import (
     MAV_AUTOPILOT_INVALID,
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -25,6 +26,8 @@ from mavguide.node.exits import EXIT_REFUSED, EXIT_SILENT, NodeError
 from mavguide.node.link import Received
 from mavguide.node.node import GuidanceNode
 from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, MULTICOPTERS, stream_intervals
+
+ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 
 __all__ = ["find_vehicle", "enter_offboard", "reenter_offboard", "backoff", "Stalled"]
 
@@ -107,10 +110,13 @@ def _pin(node: GuidanceNode, beat: Received, state: Received, plant_sim: bool) -
     node.heard()
     kind = node.cfg.vehicle_type
     node.use_standard(kind == "px4" or (kind == "auto" and not plant_sim), multicopter=beat.msg.type in MULTICOPTERS)
-    if node.multicopter:  # PX4's: the state at 50 Hz, the streams the node does not read off (on this link only)
-        for msg_id, interval in stream_intervals().items():
-            node.send(node.link.mav.command_long_encode(sysid, beat.source[1], MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                        msg_id, interval, 0, 0, 0, 0, 0))
+    # PX4's multicopter: the state at 50 Hz, the streams the node does not read off. plant_sim: its
+    # ODOMETRY off, a fifth of each frame's messages (on this link only; telemetry and tlogs keep
+    # LOCAL_POSITION_NED, ATTITUDE and GLOBAL_POSITION_INT).
+    intervals = stream_intervals() if node.multicopter else {} if node.standard else {ODOMETRY: -1.0}
+    for msg_id, interval in intervals.items():
+        node.send(node.link.mav.command_long_encode(sysid, beat.source[1], MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                    msg_id, interval, 0, 0, 0, 0, 0))
 
 
 def enter_offboard(node: GuidanceNode, stream: float | None = None) -> None:
