@@ -18,11 +18,13 @@ distribution of the touchdown errors.
 """
 from __future__ import annotations
 
+import importlib
 import json
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,14 +120,23 @@ class Processes:
             time.sleep(0.05)
         raise PartFailed(f"{name} did not finish within {timeout:g} s (log: {self.log_path(name)})")
 
-    def interrupt(self, name: str, timeout: float = 10.0) -> int | None:
-        """SIGINT (a logger flushes and prints its counts), then SIGKILL if it hangs."""
+    def interrupt(self, name: str) -> None:
+        """SIGINT (a logger flushes, exports and prints its counts); :meth:`finish` waits for it."""
         proc = self.procs.get(name)
-        if proc is None or proc.poll() is not None:
-            return None if proc is None else proc.returncode
-        if not launcher.stop(proc, signum=signal.SIGINT, timeout=timeout):
-            raise PartFailed(f"{name} hung on exit and was killed (log: {self.log_path(name)})")
-        return proc.returncode
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+
+    def finish(self, name: str, timeout: float = 10.0) -> int | None:
+        """The exit code of an interrupted process, killed (PartFailed) if it hangs past ``timeout``."""
+        proc = self.procs.get(name)
+        if proc is None:
+            return None
+        try:
+            return proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise PartFailed(f"{name} hung on exit and was killed (log: {self.log_path(name)})") from None
 
     def stop_all(self) -> None:
         launcher.stop(*self.procs.values())
@@ -167,12 +178,17 @@ def fly(settings: DemoSettings) -> dict:
         node_code = procs.wait_for("node", settings.timeout, watch=("plant", "logger"))
         if node_code != 0:
             raise PartFailed(f"node exited with code {node_code} (log: {procs.log_path('node')})")
+        if monitor is not None:
+            monitor.stop()
+        # The node confirmed the logger has all it published: the logger's exports, the plant's exit
+        # (half a second after the vehicle's rest) and the plots' imports run side by side from here.
+        procs.interrupt("logger")
+        if settings.plots:
+            threading.Thread(target=importlib.import_module, args=("mavguide.demo.plots",), daemon=True).start()
         plant_code = procs.wait("plant", 15.0)
         if plant_code != 0:
             raise PartFailed(f"plant exited with code {plant_code} (log: {procs.log_path('plant')})")
-        if monitor is not None:
-            monitor.stop()
-        logger_code = procs.interrupt("logger", LOGGER_STOP)
+        logger_code = procs.finish("logger", LOGGER_STOP)
         if logger_code not in (0, None):
             raise PartFailed(f"logger exited with code {logger_code} (log: {procs.log_path('logger')})")
     finally:
