@@ -1,10 +1,7 @@
 """The plant's single-threaded event loop: two UDP links, one vehicle, one clock.
 
 ``select()`` waits on both sockets with a timeout set by the next deadline (the
-next real-time frame, at most 20 ms otherwise, for the wall-clock duties). The last
-millisecond before a real-time frame is waited by polling the sockets instead: a
-process woken from sleep by its timer starts up to 2-3 ms late at p99 on a virtual
-machine, and a poll costs at most that millisecond of CPU per frame. Every
+next real-time frame, at most 20 ms otherwise, for the wall-clock duties). Every
 datagram is handled in arrival order, so a lockstep run is a deterministic
 function of the messages the client sends.
 """
@@ -36,7 +33,6 @@ log = logging.getLogger("plant_sim")
 
 IDLE_WAKE = 0.02  # s: the loop wakes at least this often for wall-clock duties
 MAX_CATCH_UP = 50  # real-time frames flown per loop turn when behind (sockets stay served)
-SPIN = 1e-3  # s before a real-time frame polled, not slept (at most half a frame's interval)
 
 
 #: What each link still takes unsigned when the plant signs (docs/plant_sim.md): the ground
@@ -116,12 +112,9 @@ class PlantApp:
             self._flush()
 
     def _timeout(self, wall: float) -> float:
-        """The select() timeout: to the next wall-clock duty, or to a poll's start before the next frame."""
         wake = IDLE_WAKE
         if self.pacer is not None:
-            left = self.pacer.due(self.vehicle.k + 1) - wall
-            spin = min(SPIN, 0.5 * self.vehicle.grid.dt / self.pacer.speedup)
-            wake = min(wake, left - spin if left > spin else 0.0)
+            wake = min(wake, self.pacer.due(self.vehicle.k + 1) - wall)
         return max(0.0, wake)
 
     def _check_exit(self, wall: float) -> None:

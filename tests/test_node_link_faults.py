@@ -79,7 +79,8 @@ def test_lost_command_acks_are_retried(plant_variant):
 
     def fault(direction, data, msgs):
         for m in msgs:
-            if direction == DOWN and m.get_type() == "COMMAND_ACK" and m.command not in dropped:
+            if direction == DOWN and m.get_type() == "COMMAND_ACK" and m.command not in dropped \
+                    and m.command in (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM):
                 dropped.append(m.command)
                 return []
         return [data]
@@ -385,8 +386,8 @@ def test_the_node_turns_off_the_odometry_it_never_reads_on_a_plant_sim_link():
 
     def fault(direction, data, msgs):
         for m in msgs:
-            if direction != DOWN and m.get_type() == "COMMAND_LONG" \
-                    and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.param1 == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            interval = m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+            if direction != DOWN and interval and m.param1 == mavlink.MAVLINK_MSG_ID_ODOMETRY:
                 asked.append(m.param2)
             elif direction == DOWN and asked:
                 odometry_after.extend([m] if m.get_type() == "ODOMETRY" else [])

@@ -215,29 +215,3 @@ def test_lockstep_trigger_setpoint_steps_on_every_setpoint(launch):
     b = off2.recv("LOCAL_POSITION_NED", 2.0)
     assert b.time_boot_ms == a.time_boot_ms
 
-
-def test_a_real_time_frame_is_polled_for_in_its_last_millisecond_not_slept_for():
-    """A process woken by its timer starts 2-3 ms late at p99 here: the plant sleeps until 1 ms before
-    a frame is due (at most half a frame's interval) and polls its sockets from then on."""
-    from plant_sim.app import SPIN, PlantApp
-    from plant_sim.clock import RealTimePacer
-
-    for speedup, spin in ((1.0, SPIN), (40.0, 0.5 * 0.02 / 40.0)):
-        cfg, _ = parse_config(["--speedup", str(speedup)])
-        app = PlantApp(cfg)
-        try:
-            app.pacer = RealTimePacer(app.vehicle.grid, speedup, start_wall=100.0)
-            due = app.pacer.due(app.vehicle.k + 1)
-            assert app._timeout(due - spin - 0.004) == pytest.approx(0.004)
-            assert app._timeout(due - 0.9 * spin) == 0.0
-            assert app._timeout(due + 0.001) == 0.0
-        finally:
-            for link in app.links.values():
-                link.close()
-    lockstep, _ = parse_config(["--lockstep"])
-    app = PlantApp(lockstep)
-    try:
-        assert app._timeout(0.0) == pytest.approx(0.02)  # no frame deadline: the wall-clock duties' wake-up
-    finally:
-        for link in app.links.values():
-            link.close()
