@@ -365,13 +365,15 @@ def test_the_held_state_is_answered_when_the_stream_starts_not_on_the_vehicles_r
 def test_a_vehicle_that_answers_at_once_is_told_from_one_on_its_own_clock():
     """A lockstep vehicle sends everything that goes with a change in the change's datagram, so the node
     ends at once after the disarm; a vehicle on its own clock gets 0.2 s more for stragglers."""
-    from mavguide.node.link import AT_ONCE, AnswerDelay
+    from mavguide.node.link import AT_ONCE, AT_ONCE_IN_ROW, AnswerDelay
 
     delay = AnswerDelay()
     assert not delay.at_once  # nothing sent yet
-    delay.sent()
-    delay.heard()
-    assert delay.at_once  # answered at once
+    for _ in range(AT_ONCE_IN_ROW):
+        assert not delay.at_once  # a frame of a real-time vehicle may follow a send by chance
+        delay.sent()
+        delay.heard()
+    assert delay.at_once  # every answer at once: lockstep
     delay.heard()
     assert delay.at_once  # more datagrams without a send between them change nothing
     delay.sent()

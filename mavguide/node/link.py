@@ -41,7 +41,8 @@ from mavguide.node.exits import NodeError
 __all__ = ["Received", "LinkCounters", "NodeLink", "open_link"]
 
 MAX_CANDIDATES = 8  # vehicles greeted before one is pinned
-AT_ONCE = 0.002  # s: an answer this prompt is a lockstep vehicle's (a step of the plant takes under 1 ms)
+AT_ONCE = 0.002  # s: an answer this prompt is a lockstep vehicle's (a step of the plant takes under 1 ms) ...
+AT_ONCE_IN_ROW = 8  # ... when so many in a row are (a real-time vehicle's next frame may follow by chance)
 NODE_LINK_ID = 2  # the signing link id of the node's frames (the plant's links are 0 and 1)
 
 #: What each refusal of a signed link means, for the log and the error that ends the search.
@@ -81,19 +82,24 @@ class LinkCounters:
 
 
 class AnswerDelay:
-    """Whether the peer answers at once: the first datagram after what was last sent came within
-    :data:`AT_ONCE` (a lockstep vehicle, which waits on its answers), not on the peer's own clock."""
+    """Whether the peer answers at once: the first datagram after each of the last
+    :data:`AT_ONCE_IN_ROW` sends came within :data:`AT_ONCE` (a lockstep vehicle, which waits on its
+    answers), not on the peer's own clock."""
 
     def __init__(self) -> None:
         self._sent_at: float | None = None
-        self.at_once = False
+        self._in_row = 0
+
+    @property
+    def at_once(self) -> bool:
+        return self._in_row >= AT_ONCE_IN_ROW
 
     def sent(self) -> None:
         self._sent_at = time.monotonic()
 
     def heard(self) -> None:
         if self._sent_at is not None:
-            self.at_once = time.monotonic() - self._sent_at <= AT_ONCE
+            self._in_row = self._in_row + 1 if time.monotonic() - self._sent_at <= AT_ONCE else 0
             self._sent_at = None
 
 
