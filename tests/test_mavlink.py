@@ -229,4 +229,3 @@ def test_one_dialect():
             continue
         assert "pymavlink.dialects" not in text and "ardupilotmega" not in text, path
         assert "mavlink_connection(" not in text and "dialect=" not in text, path
-

@@ -214,4 +214,3 @@ def test_lockstep_trigger_setpoint_steps_on_every_setpoint(launch):
     time.sleep(0.3)
     b = off2.recv("LOCAL_POSITION_NED", 2.0)
     assert b.time_boot_ms == a.time_boot_ms
-

@@ -27,9 +27,9 @@ from mavguide.node.link import Received
 from mavguide.node.node import GuidanceNode
 from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, MULTICOPTERS, stream_intervals
 
-ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
-
 __all__ = ["find_vehicle", "enter_offboard", "reenter_offboard", "backoff", "Stalled"]
+
+ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY  # plant_sim's, turned off on the node's link (never read)
 
 MAX_ACK_WAIT = 4.0  # s wall: the longest wait for one attempt
 READY_POLL = 0.25  # s wall between the tries of a command the vehicle rejected as not ready
@@ -113,7 +113,10 @@ def _pin(node: GuidanceNode, beat: Received, state: Received, plant_sim: bool) -
     # PX4's multicopter: the state at 50 Hz, the streams the node does not read off. plant_sim: its
     # ODOMETRY off, a fifth of each frame's messages (on this link only; telemetry and tlogs keep
     # LOCAL_POSITION_NED, ATTITUDE and GLOBAL_POSITION_INT).
-    intervals = stream_intervals() if node.multicopter else {} if node.standard else {ODOMETRY: -1.0}
+    if node.multicopter:
+        intervals = stream_intervals()
+    else:
+        intervals = {} if node.standard else {ODOMETRY: -1.0}
     for msg_id, interval in intervals.items():
         node.send(node.link.mav.command_long_encode(sysid, beat.source[1], MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                     msg_id, interval, 0, 0, 0, 0, 0))
