@@ -1,6 +1,7 @@
 """Offboard setpoint checks and the setpoint-stream monitor (no I/O)."""
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -39,12 +40,12 @@ def check_setpoint(msg, sysid: int, compid: int) -> Rejection | np.ndarray:
         return Rejection("force", "Setpoint rejected: FORCE_SET unsupported")
     if msg.type_mask != TYPE_MASK_ACCEL:
         return Rejection("mask", f"Setpoint rejected: type_mask {msg.type_mask} (need {TYPE_MASK_ACCEL})")
-    accel = np.array([msg.afx, msg.afy, msg.afz], dtype=float)
-    if not np.all(np.isfinite(accel)):
+    accel = (float(msg.afx), float(msg.afy), float(msg.afz))  # plain floats: checked on every step
+    if not all(map(math.isfinite, accel)):
         return Rejection("nonfinite", "Setpoint rejected: non-finite acceleration")
-    if np.max(np.abs(accel)) > MAX_SETPOINT:
+    if max(map(abs, accel)) > MAX_SETPOINT:
         return Rejection("range", "Setpoint rejected: acceleration > 1e4 m/s^2")
-    return accel
+    return np.array(accel)
 
 
 @dataclass

@@ -70,9 +70,14 @@ STATE_ORDER = [st.ODOMETRY, st.NAMED_VALUE_FLOAT, st.LOCAL_POSITION_NED]  # what
 
 
 def in_model_range(r: np.ndarray, v: np.ndarray) -> bool:
-    """Whether the state is one the models and the messages hold (finite, below the ISA ceiling, ...)."""
-    return bool(np.all(np.isfinite(r)) and np.all(np.isfinite(v)) and r[2] <= MAX_ALTITUDE
-                and np.all(np.abs(r[:2]) <= MAX_RANGE) and np.all(np.abs(v) <= MAX_FLIGHT_SPEED))
+    """Whether the state is one the models and the messages hold (finite, below the ISA ceiling, ...).
+
+    On plain floats: it runs every step, and six comparisons cost less than five array reductions
+    (a NaN fails every comparison, an infinity the bounds).
+    """
+    x, y, z = r.tolist()
+    return (abs(x) <= MAX_RANGE and abs(y) <= MAX_RANGE and -math.inf < z <= MAX_ALTITUDE
+            and all(abs(c) <= MAX_FLIGHT_SPEED for c in v.tolist()))
 
 
 def _brief(x: np.ndarray) -> str:
@@ -396,8 +401,9 @@ class PlantVehicle:
             self._lose(f"integration failed: {exc}", t0)
             return
         thrust, _ = self.dyn.thrust(piece_law, res.t, res.r, res.v)
-        if np.linalg.norm(thrust) > 0.0:
-            self.thrust_dir = thrust / np.linalg.norm(thrust)
+        size = np.linalg.norm(thrust)
+        if size > 0.0:
+            self.thrust_dir = thrust / size
         self._note_saturation(res.clipped, wall)
         if res.touchdown:
             self._touchdown(res, wall)

@@ -14,6 +14,21 @@ def test_lookup_before_at_and_after_switches():
     assert g.switches_between(0.5, 3.0).tolist() == [1.0]
 
 
+def test_a_steps_ends_take_the_gusts_of_the_array_lookup():
+    """One step at a time (the closed loop's observer): the step's gust at each end, as the lookup of
+    both times at once with ``left=[False, True]``, also for ends on a switch and outside the switches."""
+    g = generate_gusts("any", seed=7)
+    rng = np.random.default_rng(2)
+    on_switches = np.concatenate([g.t, g.t - 0.02, g.t + 0.02, [-1.0, 0.0, 1e3]])
+    starts = np.concatenate([rng.uniform(-1.0, g.t[-1] + 5.0, 500), on_switches])
+    for t_start, t_end in zip(starts, starts + 0.02):
+        expected = g.at(np.array([t_start, t_end]), np.array([False, True]))
+        assert np.array_equal(g.ends(t_start, t_end), expected), (t_start, t_end)
+    for t_start in g.t[:5]:  # a step from one switch to the next
+        expected = g.at(np.array([t_start, t_start]), np.array([False, True]))
+        assert np.array_equal(g.ends(t_start, t_start), expected)
+
+
 def test_shifted_profile_starts_its_clock_later():
     g = GustProfile([1.0, 3.0], [[1, 0], [2, 0], [3, 0]])
     s = g.shifted(2.0)

@@ -6,6 +6,7 @@ senders on loopback in between. Lockstep unless the fault is about time.
 """
 from __future__ import annotations
 
+import collections
 import json
 import os
 import socket
@@ -382,21 +383,27 @@ def test_a_vehicle_that_answers_at_once_is_told_from_one_on_its_own_clock():
     assert not delay.at_once  # its next frame came on its own clock
 
 
-def test_the_node_turns_off_the_odometry_it_never_reads_on_a_plant_sim_link():
-    """A fifth of each frame's messages: the plant packs it, the node parses it and publishes it."""
-    asked, odometry_after, states = [], [], []
+def test_the_node_turns_off_the_streams_nobody_reads_on_a_plant_sim_link():
+    """ODOMETRY is a fifth of each frame's messages: the plant packs it, the node parses it. Without
+    telemetry, the attitude, position and GPS streams only it would publish go off too."""
+    asked, after, states = {}, collections.Counter(), []
+    off = {mavlink.MAVLINK_MSG_ID_ODOMETRY: "ODOMETRY", mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION",
+           mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE", mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
+           mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT"}
 
     def fault(direction, data, msgs):
         for m in msgs:
             interval = m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
-            if direction != DOWN and interval and m.param1 == mavlink.MAVLINK_MSG_ID_ODOMETRY:
-                asked.append(m.param2)
-            elif direction == DOWN and asked:
-                odometry_after.extend([m] if m.get_type() == "ODOMETRY" else [])
+            if direction != DOWN and interval:
+                asked[int(m.param1)] = m.param2
+            elif direction == DOWN and len(asked) == len(off):
+                after[m.get_type()] += 1
                 states.extend([m] if m.get_type() == "LOCAL_POSITION_NED" else [])
         return [data]
 
     code, summary, touchdown, _, err = fly(fault)
     assert code == 0, err[-2000:]
-    assert summary["outcome"] == "landed" and asked == [-1.0]
-    assert len(states) > 2000 and len(odometry_after) < 10  # the re-sends of a waiting frame repeat it
+    assert summary["outcome"] == "landed" and asked == {msg_id: -1.0 for msg_id in off}
+    assert len(states) > 2000 and after["ODOMETRY"] < 10  # the re-sends of a waiting frame repeat it
+    assert all(after[name] == 0 for name in off.values() if name != "ODOMETRY"), after
+    assert after["EXTENDED_SYS_STATE"] > 100 and after["HEARTBEAT"] > 0  # what the node reads goes on

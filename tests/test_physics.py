@@ -96,6 +96,18 @@ def test_environment_takes_the_gust_of_each_instant():
     assert f[0, 0] == 0.0 and f[1, 0] == 0.0 and f[2, 0] > 0.0
 
 
+@pytest.mark.parametrize("wind_model", ["push", "airspeed"])
+def test_a_steps_ends_are_the_accelerations_of_the_array_call(wind_model):
+    """``step_accel`` (the observer's, every step) gives the numbers of ``accel`` on the stacked ends."""
+    gusts = GustProfile([1.0, 2.5], [[3.0, -1.0], [-6.0, 4.0], [9.0, 2.0]])
+    env = Environment(Vehicle(), gusts, wind_model)
+    r, v, _ = random_states(5, 20)
+    for k, (t0, t1) in enumerate([(0.5, 1.0), (1.0, 1.02), (2.48, 2.5), (2.5, 2.52), (0.0, 3.0)] * 2):
+        f = env.step_accel(t0, r[2 * k], v[2 * k], t1, r[2 * k + 1], v[2 * k + 1])
+        expected = env.accel(np.array([t0, t1]), r[2 * k:2 * k + 2], v[2 * k:2 * k + 2], left=np.array([False, True]))
+        np.testing.assert_array_equal(f, expected)
+
+
 # ------------------------------------------------------- the one compiled perturbation
 def numpy_perturbation(r, v, w, vehicle=FALCON9):
     """Eq. 40 (the push model) written independently with numpy from the pinned constants."""

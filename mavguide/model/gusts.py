@@ -13,7 +13,8 @@ our reading of "the average duration of each gust is 5 s").
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import bisect
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,6 +39,8 @@ class GustProfile:
 
     t: np.ndarray
     w: np.ndarray
+    #: ``t`` as plain floats, for the lookups of one time at a time (:meth:`ends`).
+    switches: tuple[float, ...] = field(init=False, repr=False)
 
     def __post_init__(self):
         t = np.asarray(self.t, dtype=float).reshape(-1)
@@ -53,6 +56,7 @@ class GustProfile:
             raise ValueError("gust switch times must be strictly increasing")
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "w", w)
+        object.__setattr__(self, "switches", tuple(t.tolist()))
 
     @classmethod
     def calm(cls) -> GustProfile:
@@ -77,6 +81,12 @@ class GustProfile:
     def at(self, t, left=None) -> np.ndarray:
         """Gust values at times ``t`` (shape ``t.shape + (2,)``)."""
         return self.w[self.index(t, left)]
+
+    def ends(self, t_start: float, t_end: float) -> np.ndarray:
+        """The gusts in force over a step ``[t_start, t_end]`` at its ends, shape (2, 2): after a switch
+        at ``t_start``, before one at ``t_end`` (``at([t_start, t_end], left=[False, True])``, for one
+        step of a closed loop at a time)."""
+        return self.w[[bisect.bisect_right(self.switches, t_start), bisect.bisect_left(self.switches, t_end)]]
 
     def switches_between(self, t_start: float, t_end: float) -> np.ndarray:
         """Switch times strictly inside ``(t_start, t_end)``."""

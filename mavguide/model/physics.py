@@ -183,6 +183,11 @@ class Environment:
         """``f(t, r, v)``; ``left`` picks the gust before a switch at ``t``."""
         return perturbation_packed(r, v, self.gusts.at(t, left), self.params)
 
+    def step_accel(self, t_start: float, r_start, v_start, t_end: float, r_end, v_end) -> np.ndarray:
+        """``f`` at the two ends of one step, shape (2, 3), each with the step's gust (:meth:`GustProfile.ends`)."""
+        return _pert.perturbation_rows(np.array([r_start, r_end]), np.array([v_start, v_end]),
+                                       self.gusts.ends(t_start, t_end), self.params)
+
     def vehicle_accel(self, r, v, wind_xy) -> np.ndarray:
         """``f`` with the gust given explicitly (integrators that hold it per segment)."""
         return perturbation_packed(r, v, wind_xy, self.params)

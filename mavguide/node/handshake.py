@@ -29,7 +29,12 @@ from mavguide.node.px4_rules import MAV_CMD_SET_MESSAGE_INTERVAL, MULTICOPTERS, 
 
 __all__ = ["find_vehicle", "enter_offboard", "reenter_offboard", "backoff", "Stalled"]
 
-ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY  # plant_sim's, turned off on the node's link (never read)
+#: plant_sim's streams on the node's link that neither the node nor its telemetry reads: ODOMETRY
+#: (the state again) and ATTITUDE_QUATERNION (ATTITUDE again).
+UNREAD_PLANT_STREAMS = (mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+#: ... and those only the telemetry reads (its tlog's attitude, position and GPS track).
+TELEMETRY_PLANT_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                           mavlink.MAVLINK_MSG_ID_GPS_RAW_INT)
 
 MAX_ACK_WAIT = 4.0  # s wall: the longest wait for one attempt
 READY_POLL = 0.25  # s wall between the tries of a command the vehicle rejected as not ready
@@ -110,13 +115,16 @@ def _pin(node: GuidanceNode, beat: Received, state: Received, plant_sim: bool) -
     node.heard()
     kind = node.cfg.vehicle_type
     node.use_standard(kind == "px4" or (kind == "auto" and not plant_sim), multicopter=beat.msg.type in MULTICOPTERS)
-    # PX4's multicopter: the state at 50 Hz, the streams the node does not read off. plant_sim: its
-    # ODOMETRY off, a fifth of each frame's messages (on this link only; telemetry and tlogs keep
-    # LOCAL_POSITION_NED, ATTITUDE and GLOBAL_POSITION_INT).
+    # PX4's multicopter: the state at 50 Hz, the streams the node does not read off. plant_sim: the
+    # streams nobody reads off (ODOMETRY alone would be a fifth of a frame's messages), the telemetry's too
+    # when there is none; on this link only, the ground station's keeps them all.
     if node.multicopter:
         intervals = stream_intervals()
+    elif node.standard:
+        intervals = {}
     else:
-        intervals = {} if node.standard else {ODOMETRY: -1.0}
+        unread = UNREAD_PLANT_STREAMS + (TELEMETRY_PLANT_STREAMS if node.publisher is None else ())
+        intervals = {msg_id: -1.0 for msg_id in unread}
     for msg_id, interval in intervals.items():
         node.send(node.link.mav.command_long_encode(sysid, beat.source[1], MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                     msg_id, interval, 0, 0, 0, 0, 0))

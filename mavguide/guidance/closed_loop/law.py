@@ -27,6 +27,7 @@ true-dynamics integrator of :mod:`mavguide.truth`) both use it.
 """
 from __future__ import annotations
 
+import math
 import statistics
 from dataclasses import dataclass, field, replace
 
@@ -283,11 +284,10 @@ class ClosedLoopGuidance:
                     a_prev = self.engine.mean(t_prev, t)  # what the engine delivered, as far as is known
                 gain = 0.0 if self.estimator is not None else self.settings.observer_gain
                 if gain > 0.0:
-                    f = self.env.accel(np.array([t_prev, t]), np.stack([r_prev, r]), np.stack([v_prev, v]),
-                                       left=np.array([False, True]))
+                    f = self.env.step_accel(t_prev, r_prev, v_prev, t, r, v)
                     measured = (v - v_prev) / dt - a_prev - 0.5 * (f[0] + f[1])
                     estimate = self.disturbance + gain * (measured - self.disturbance)
-                    if not np.all(np.isfinite(estimate)):
+                    if not all(map(math.isfinite, estimate.tolist())):
                         estimate = self.disturbance  # a corrupt measurement must not poison the estimate
                     size = np.linalg.norm(estimate)
                     limit = self.settings.max_disturbance
