@@ -262,7 +262,8 @@ class NodeLink:
             self.counters.foreign += 1
             return None
         self.counters.messages += 1
-        seq = self._sequences.setdefault(source, _Sequence()).extend(msg.get_seq())
+        sequence = self._sequences.get(source) or self._sequences.setdefault(source, _Sequence())
+        seq = sequence.extend(msg.get_seq())
         return Received(msg, addr, seq)
 
     def close(self) -> None:
