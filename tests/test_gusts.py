@@ -24,6 +24,8 @@ def test_a_steps_ends_take_the_gusts_of_the_array_lookup():
     for t_start, t_end in zip(starts, starts + 0.02):
         expected = g.at(np.array([t_start, t_end]), np.array([False, True]))
         assert np.array_equal(g.ends(t_start, t_end), expected), (t_start, t_end)
+        for left in (False, True):
+            assert g.row(t_start, left) == g.index(np.array([t_start]), np.array([left]))[0]
     for t_start in g.t[:5]:  # a step from one switch to the next
         expected = g.at(np.array([t_start, t_start]), np.array([False, True]))
         assert np.array_equal(g.ends(t_start, t_start), expected)

@@ -39,7 +39,7 @@ class GustProfile:
 
     t: np.ndarray
     w: np.ndarray
-    #: ``t`` as plain floats, for the lookups of one time at a time (:meth:`ends`).
+    #: ``t`` as plain floats, for the lookups of one time at a time (:meth:`row`).
     switches: tuple[float, ...] = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -82,11 +82,14 @@ class GustProfile:
         """Gust values at times ``t`` (shape ``t.shape + (2,)``)."""
         return self.w[self.index(t, left)]
 
+    def row(self, t: float, left: bool = False) -> int:
+        """:meth:`index` of one time (plain floats: the closed loop looks up one or two a step)."""
+        return bisect.bisect_left(self.switches, t) if left else bisect.bisect_right(self.switches, t)
+
     def ends(self, t_start: float, t_end: float) -> np.ndarray:
         """The gusts in force over a step ``[t_start, t_end]`` at its ends, shape (2, 2): after a switch
-        at ``t_start``, before one at ``t_end`` (``at([t_start, t_end], left=[False, True])``, for one
-        step of a closed loop at a time)."""
-        return self.w[[bisect.bisect_right(self.switches, t_start), bisect.bisect_left(self.switches, t_end)]]
+        at ``t_start``, before one at ``t_end`` (``at([t_start, t_end], left=[False, True])``)."""
+        return self.w[[self.row(t_start), self.row(t_end, left=True)]]
 
     def switches_between(self, t_start: float, t_end: float) -> np.ndarray:
         """Switch times strictly inside ``(t_start, t_end)``."""

@@ -255,14 +255,15 @@ class StateEstimator:
         h = (t1 - t0) / n
         walk = self.settings.fault_scale_walk if self.scale_open else self.settings.scale_walk
         Q = walk_noise(h, self.settings.disturbance_walk**2, walk**2)
+        gusts = self.env.gusts
         for i in range(n):
             start = t0 + i * h
             a = np.asarray(thrust(start, start + h), dtype=float)
-            w = self.env.gusts.at(np.array([start, start + h]))  # the gust at the piece's two ends
+            w0, w1 = gusts.w[gusts.row(start)], gusts.w[gusts.row(start + h)]  # the gust at the piece's two ends
             if with_covariance:
                 self._last_thrust = a
-                P = filter_steps.covariance_step(x, P, h, a, w[0], Q, self.env.params)
-            x = filter_steps.mean_step(x, h, a, w[0], w[1], self.env.params)
+                P = filter_steps.covariance_step(x, P, h, a, w0, Q, self.env.params)
+            x = filter_steps.mean_step(x, h, a, w0, w1, self.env.params)
         return x, P
 
     # ------------------------------------------------------------------ update
