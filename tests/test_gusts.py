@@ -21,7 +21,7 @@ def test_a_steps_ends_take_the_gusts_of_the_array_lookup():
     rng = np.random.default_rng(2)
     on_switches = np.concatenate([g.t, g.t - 0.02, g.t + 0.02, [-1.0, 0.0, 1e3]])
     starts = np.concatenate([rng.uniform(-1.0, g.t[-1] + 5.0, 500), on_switches])
-    for t_start, t_end in zip(starts, starts + 0.02):
+    for t_start, t_end in zip(starts, starts + 0.02, strict=True):
         expected = g.at(np.array([t_start, t_end]), np.array([False, True]))
         assert np.array_equal(g.ends(t_start, t_end), expected), (t_start, t_end)
         for left in (False, True):

@@ -387,9 +387,8 @@ def test_the_node_turns_off_the_streams_nobody_reads_on_a_plant_sim_link():
     """ODOMETRY is a fifth of each frame's messages: the plant packs it, the node parses it. Without
     telemetry, the attitude, position and GPS streams only it would publish go off too."""
     asked, after, states = {}, collections.Counter(), []
-    off = {mavlink.MAVLINK_MSG_ID_ODOMETRY: "ODOMETRY", mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION",
-           mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE", mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
-           mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT"}
+    names = ("ODOMETRY", "ATTITUDE_QUATERNION", "ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT")
+    off = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in names}
 
     def fault(direction, data, msgs):
         for m in msgs:
