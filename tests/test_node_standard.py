@@ -258,6 +258,108 @@ def test_the_descent_holds_its_height_until_over_the_pad():
         node.close()
 
 
+def _range(ms: int, cm: int, orientation: int = mavlink.MAV_SENSOR_ROTATION_PITCH_270, quality: int = 0,
+           max_cm: int = 10000):
+    return mavlink.MAVLink_distance_sensor_message(ms, 0, max_cm, cm, 0, 0, orientation, 0, signal_quality=quality)
+
+
+def test_the_view_keeps_a_downward_distance_sensors_valid_readings_only():
+    view = VehicleView()
+    view.absorb(_range(1000, 150), 0)  # before any state: no height of the estimate beside it
+    assert len(view.ground_ranges) == 1 and view.ground_ranges[-1][:2] == (1000, 1.5)
+    assert math.isnan(view.ground_ranges[-1][2])
+    view.absorb(_lpn(1050, z=-1.8), 1)
+    view.absorb(_range(1100, 90, orientation=mavlink.MAV_SENSOR_ROTATION_NONE), 2)  # facing forward
+    view.absorb(_range(1100, 90, quality=1), 3)  # flagged invalid
+    view.absorb(_range(1100, 900, max_cm=400), 4)  # beyond its own range
+    view.absorb(_range(900, 90), 5)  # older than the one kept
+    assert len(view.ground_ranges) == 1
+    view.absorb(_range(1100, 90), 6)
+    assert view.ground_ranges[-1] == (1100, 0.9, 1.8)
+
+
+def test_the_speed_error_is_the_fitted_descent_by_the_sensor_less_the_estimates():
+    """Against numpy's own line fit, on noisy readings; too few or stale readings, none."""
+    import numpy as np
+
+    from mavguide.node import descent
+
+    rng = np.random.default_rng(3)
+    ms = np.arange(0, 700, 100)
+    truth = 1.2 - 0.45 * ms / 1e3 + rng.normal(0, 0.005, ms.size)  # down at 0.45 m/s by the sensor
+    believed = 1.9 - 0.30 * ms / 1e3 + rng.normal(0, 0.01, ms.size)  # at 0.3 by the estimate, 0.7 m high
+    readings = list(zip(ms.tolist(), truth.tolist(), believed.tolist(), strict=True))
+    window = ms >= ms[-1] - descent.RANGE_WINDOW_MS
+    expected = np.polyfit(ms[window] / 1e3, believed[window], 1)[0] - np.polyfit(ms[window] / 1e3, truth[window], 1)[0]
+    assert descent.speed_error(readings, 600) == pytest.approx(expected, abs=1e-12)
+    assert descent.speed_error(readings, 600) == pytest.approx(0.15, abs=0.03)
+    assert descent.speed_error(readings[:3], 300) == 0.0  # three readings
+    assert descent.speed_error(readings, 600 + descent.RANGE_FRESH_MS + 1) == 0.0  # the newest is stale
+    jumped = [(t, h, b - 2.0 * t / 1e3) for t, h, b in readings]  # the estimate jumps 2 m in a second
+    assert descent.speed_error(jumped, 600) == -descent.MAX_SPEED_ERROR  # bounded
+
+
+def test_the_descent_asks_the_speed_that_makes_the_sensors_descent_the_one_meant():
+    """A vehicle that tracks the speed asked on an estimate whose descent is 0.2 m/s slower than the
+    distance sensor's (PX4 near the ground): within a window of readings the sensor's descent is
+    the crawl speed, not 0.2 m/s faster."""
+    import numpy as np
+
+    from mavguide.launcher import free_udp_port
+    from mavguide.node import descent
+
+    node = _node_with([])
+    try:
+        node.link.pinned = (1, 1, ("127.0.0.1", free_udp_port()))
+        node.velocity_descent, node.descent_hold_ms, node.crawl_since_ms = True, None, 0
+        truth, believed, asked, down = 0.9, 1.6, [], []
+        for ms in range(0, 3000, 20):
+            descent.descend(node, State(ms, np.array([0.0, 0.0, believed]), np.array([0.0, 0.0, -0.3])))
+            asked.append(node._last_setpoint.vz)
+            believed -= 0.02 * asked[-1]
+            truth -= 0.02 * (asked[-1] + 0.2)
+            down.append(asked[-1] + 0.2)
+            if ms % 100 == 0:
+                node.view.ground_ranges.append((ms, truth, believed))
+        assert asked[0] == pytest.approx(descent.CRAWL_SPEED)  # no readings yet
+        assert np.mean(down[-50:]) == pytest.approx(descent.CRAWL_SPEED, abs=0.01)
+    finally:
+        node.close()
+
+
+def test_the_last_metre_crawls_on_the_distance_sensors_height_else_the_estimates():
+    """PX4 met the ground up to 0.25 m/s faster than the landing speed asked (SIH's ground truth,
+    speed factor 5): the last metre goes at PX4's crawl speed, from the height a downward distance
+    sensor reads (PX4's height estimate sat up to a metre high), else from the estimate; once begun,
+    the crawl holds."""
+    import numpy as np
+
+    from mavguide.launcher import free_udp_port
+    from mavguide.node import descent
+
+    node = _node_with([])
+    try:
+        node.link.pinned = (1, 1, ("127.0.0.1", free_udp_port()))
+        node.velocity_descent, node.descent_hold_ms = True, None
+
+        def descend(ms, height, reading=None):
+            if reading is not None:
+                node.view.ground_ranges.append((ms, reading, height))
+            descent.descend(node, State(ms, np.array([0.0, 0.0, height]), np.array([0.0, 0.0, -0.5])))
+            return node._last_setpoint.vz
+
+        assert descend(1000, 1.8, reading=1.5) == pytest.approx(0.5)
+        assert descend(1020, 1.8, reading=0.9) == pytest.approx(descent.CRAWL_SPEED)  # the estimate a metre high
+        assert node.events[-1]["event"] == "descent_crawl" and node.events[-1]["source"] == "distance sensor"
+        assert descend(1040, 1.8, reading=1.2) == pytest.approx(descent.CRAWL_SPEED)  # crawling on
+        node.crawl_since_ms = None
+        assert descend(1060 + descent.RANGE_FRESH_MS + 20, 1.2) == pytest.approx(0.5)  # the reading is stale
+        assert descend(1100 + descent.RANGE_FRESH_MS, 0.9) == pytest.approx(descent.CRAWL_SPEED)
+        assert node.events[-1]["source"] == "estimate"
+    finally:
+        node.close()
+
+
 def test_the_hold_judges_the_pad_on_the_last_second_not_on_one_wandering_estimate():
     """PX4's estimate wanders a few decimetres about the true position while the vehicle hovers
     over the pad: no single state is within 0.15 m and 0.1 m/s, their mean over a second is."""

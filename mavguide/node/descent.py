@@ -3,9 +3,19 @@ pad on a position setpoint until it is over the pad (:func:`~mavguide.node.px4_r
 judged on the mean of the last :data:`OVER_PAD_WINDOW` of states: PX4's estimate wanders), then down at the
 landing speed on a velocity setpoint, its horizontal position held over the pad by the vehicle.
 The hold is on the height, not on a vertical speed of 0: PX4's vertical speed estimate is biased
-by a decimetre per second near the ground, and a vehicle held at 0 on it sank to the ground in 20 s."""
+by a decimetre per second near the ground, and a vehicle held at 0 on it sank to the ground in 20 s.
+
+The last :data:`CRAWL_HEIGHT` go down at :data:`CRAWL_SPEED`, as PX4's own landing does (its
+MPC_LAND_ALT3 and MPC_LAND_CRWL): PX4's vertical speed estimate errs by 0.1-0.3 m/s near the
+ground, so a vehicle commanded at the landing speed met it up to 0.25 m/s faster, or crawled at
+half the speed asked. The height is a downward distance sensor's when the vehicle sends one (PX4's
+height estimate lags a descent by up to a metre), else the estimate's above the pad; with that
+sensor the speed asked is also corrected by :func:`speed_error`, the difference between the
+descent's speed by the sensor and by the estimate, so that the vehicle goes down at the speed
+meant, not at the speed PX4 believes."""
 from __future__ import annotations
 
+import math
 from itertools import takewhile
 from typing import TYPE_CHECKING
 
@@ -18,9 +28,20 @@ from mavguide.node.view import State
 if TYPE_CHECKING:
     from mavguide.node.node import GuidanceNode
 
-__all__ = ["at_terminal_height", "descend"]
+__all__ = ["at_terminal_height", "descend", "final_speed", "speed_error", "CRAWL_HEIGHT", "CRAWL_SPEED"]
 
 OVER_PAD_WINDOW = 1.0  # s of vehicle time
+CRAWL_HEIGHT = 1.0  # m above the ground (PX4's MPC_LAND_ALT3)
+CRAWL_SPEED = 0.3  # m/s down (PX4's MPC_LAND_CRWL)
+RANGE_FRESH_MS = 500  # ms of vehicle time a distance sensor's reading stands for the height
+RANGE_WINDOW_MS = 600  # ms of vehicle time of readings the speed's error is fitted on
+MAX_SPEED_ERROR = 0.3  # m/s: a larger difference is an estimate's jump, corrected by this much only
+MIN_DESCENT_SPEED = 0.1  # m/s down: the least speed asked however large the error
+
+
+def final_speed(landing_speed: float) -> float:
+    """The speed (m/s down) a descent at ``landing_speed`` meets the ground at: the crawl's."""
+    return min(CRAWL_SPEED, landing_speed)
 
 
 def at_terminal_height(node: GuidanceNode, t: float, state: State) -> bool:
@@ -52,8 +73,54 @@ def descend(node: GuidanceNode, state: State) -> None:
         hold = np.array([node.pad[0], node.pad[1], node.guidance.rf[2]])
         node.send_target(TYPE_MASK_POSITION, state.time_boot_ms, position=enu_to_ned(hold))
         return
-    down = np.array([0.0, 0.0, node.cfg.landing_speed])
+    down = np.array([0.0, 0.0, _speed(node, state)])
     node.send_target(TYPE_MASK_DESCENT, state.time_boot_ms, position=enu_to_ned(node.pad), velocity=down)
+
+
+def speed_error(readings, now_ms: int) -> float:
+    """How much faster (m/s down) the vehicle goes down by its distance sensor than by its height
+    estimate: the two heights of ``readings`` ((time_boot_ms, range, estimate) as
+    :class:`~mavguide.node.view.VehicleView` keeps them) fitted by a line each over the last
+    :data:`RANGE_WINDOW_MS`, within ``±MAX_SPEED_ERROR``; 0 without four readings over half that
+    window, the newest not older than :data:`RANGE_FRESH_MS` at ``now_ms``."""
+    if not readings or now_ms - readings[-1][0] > RANGE_FRESH_MS:
+        return 0.0
+    newest = readings[-1][0]
+    recent = [r for r in readings if r[0] >= newest - RANGE_WINDOW_MS and math.isfinite(r[2])]
+    if len(recent) < 4 or recent[-1][0] - recent[0][0] < RANGE_WINDOW_MS // 2:
+        return 0.0
+    t = [1e-3 * (r[0] - newest) for r in recent]
+    error = _slope(t, [r[2] for r in recent]) - _slope(t, [r[1] for r in recent])
+    return max(-MAX_SPEED_ERROR, min(MAX_SPEED_ERROR, error))
+
+
+def _slope(x: list[float], y: list[float]) -> float:
+    """The least-squares line's slope of ``y`` on ``x``."""
+    mx, my = sum(x) / len(x), sum(y) / len(y)
+    return sum((a - mx) * (b - my) for a, b in zip(x, y, strict=True)) / sum((a - mx) ** 2 for a in x)
+
+
+def _speed(node: GuidanceNode, state: State) -> float:
+    """The speed asked: the landing speed, or the crawl's from :data:`CRAWL_HEIGHT` down (and on,
+    once begun), less the :func:`speed_error` the distance sensor shows."""
+    target = node.cfg.landing_speed if node.crawl_since_ms is None else final_speed(node.cfg.landing_speed)
+    if node.crawl_since_ms is None:
+        height, source = _height(node, state)
+        if height < CRAWL_HEIGHT:
+            target = final_speed(node.cfg.landing_speed)
+            node.crawl_since_ms = state.time_boot_ms
+            node.event("descent_crawl", height=height, source=source)
+            node.log(f"{height:.2f} m above the ground ({source}): down at {target:g} m/s")
+    return max(MIN_DESCENT_SPEED, target - speed_error(node.view.ground_ranges, state.time_boot_ms))
+
+
+def _height(node: GuidanceNode, state: State) -> tuple[float, str]:
+    """The height above the ground and where it comes from: a fresh distance sensor's reading, else
+    the estimate above the pad."""
+    readings = node.view.ground_ranges
+    if readings and abs(state.time_boot_ms - readings[-1][0]) <= RANGE_FRESH_MS:
+        return readings[-1][1], "distance sensor"
+    return float(state.r_enu[2] - node.pad[2]), "estimate"
 
 
 def _recent(node: GuidanceNode, state: State, t: float | None) -> tuple[np.ndarray, np.ndarray]:

@@ -194,12 +194,12 @@ def _finish_standard(node: GuidanceNode, touched_down: bool) -> dict:
 
 
 def _descent_figures(node: GuidanceNode) -> dict:
-    """Where the plans handed over to the velocity descent (distance from the pad, speed) and how
-    long it held its height before going down (None: it never did)."""
+    """Where the plans handed over to the velocity descent (distance from the pad, speed), how
+    long it held its height before going down and where the crawl's height came from (None: it never did)."""
     events = {e["event"]: e for e in node.events}
-    start, down = events.get("velocity_descent", {}), events.get("descent_down", {})
+    start, down, crawl = (events.get(name, {}) for name in ("velocity_descent", "descent_down", "descent_crawl"))
     return {"terminal_distance": start.get("distance"), "terminal_speed": start.get("speed"),
-            "descent_hold_s": down.get("held_s")}
+            "descent_hold_s": down.get("held_s"), "crawl_source": crawl.get("source")}
 
 
 def _summary(node: GuidanceNode, verdict) -> dict:

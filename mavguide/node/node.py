@@ -75,10 +75,9 @@ class GuidanceNode:
 
     def __init__(self, config: NodeConfig, link: NodeLink, publisher=None, log=None):
         self.cfg = config
-        env = (Environment(vehicle=config.vehicle, gusts=config.oracle_wind, wind_model=config.wind_model)
-               if config.oracle_wind is not None else Environment(vehicle=config.vehicle, wind_model=config.wind_model))
-        self.env = env
-        self.guidance = ClosedLoopGuidance(config.guidance, env)
+        gusts = {} if config.oracle_wind is None else {"gusts": config.oracle_wind}
+        self.env = Environment(vehicle=config.vehicle, wind_model=config.wind_model, **gusts)
+        self.guidance = ClosedLoopGuidance(config.guidance, self.env)
         self.pad = np.asarray(config.guidance.rf, dtype=float)  # the target on the ground
         self.standard = False  # flown by standard MAVLink alone (no scen_t / sp_ms)
         self.multicopter = False  # a standard multicopter: climb, velocity descent, PX4's tilt law
@@ -88,6 +87,7 @@ class GuidanceNode:
         self.climb_target: np.ndarray | None = None  # NED position setpoint while climbing to the start
         self.velocity_descent = False  # the last decimetres, on a velocity setpoint
         self.descent_hold_ms: int | None = None  # the descent's start while it holds its height off the pad
+        self.crawl_since_ms: int | None = None  # time_boot_ms the descent's last metre began (descent.py)
         self.flown: deque[tuple[float, np.ndarray, np.ndarray, bool]] = deque(maxlen=HISTORY)  # (t, r, v, planned)
         self.false_landings = 0  # ON_GROUND reports the measured state contradicted
         self.publisher = publisher

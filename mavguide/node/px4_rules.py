@@ -17,8 +17,8 @@ MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
 #: Streams PX4 sends on its offboard link that the node never reads: ATTITUDE, ATTITUDE_QUATERNION,
 #: GLOBAL_POSITION_INT, SERVO_OUTPUT_RAW, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
-#: HIGHRES_IMU, DISTANCE_SENSOR, ALTITUDE, ODOMETRY.
-UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 132, 141, 331)
+#: HIGHRES_IMU, ALTITUDE, ODOMETRY. (DISTANCE_SENSOR stays: the descent's crawl reads it.)
+UNREAD_STREAMS = (30, 31, 33, 36, 74, 83, 85, 105, 141, 331)
 #: HEARTBEAT types flown as PX4 flies a multicopter (a climb on position setpoints, the last metres
 #: on a velocity setpoint, the tilt law of :func:`decoupled`); any other vehicle (a rocket) is flown
 #: on acceleration setpoints alone.

@@ -32,6 +32,7 @@ from mavguide.guidance.closed_loop.law import ClosedLoopGuidance
 from mavguide.mavlink.vocabulary import MAV_LANDED_STATE_ON_GROUND
 from mavguide.model.frames import enu_to_ned
 from mavguide.node import handshake
+from mavguide.node.descent import final_speed
 from mavguide.node.exits import EXIT_ABORTED, EXIT_FAILSAFE, EXIT_REFUSED, NodeError
 from mavguide.node.node import GuidanceNode
 
@@ -114,7 +115,7 @@ def landed(node: GuidanceNode) -> bool:
     multicopter: below half of it, and slow, so that a report while it hovers at the terminal
     height over the pad is no touchdown, PX4's height estimate drifting less than that). A
     multicopter going down on its descent setpoint must also have stopped (slower than half the
-    landing speed): PX4 sped up on a busy machine reports ON_GROUND from the hover on, and its
+    crawl speed): PX4 sped up on a busy machine reports ON_GROUND from the hover on, and its
     height estimate may sit half a metre low, while the vehicle is still metres up and going down.
     An ON_GROUND report the state contradicts is counted and not believed."""
     view = node.view
@@ -131,13 +132,13 @@ def landed(node: GuidanceNode) -> bool:
 
 def _at_rest(node: GuidanceNode, v_enu: np.ndarray) -> bool:
     """A multicopter's measured velocity allows it to stand on the ground (see :func:`landed`): slow,
-    and on the descent down a stop after it went down at half the landing speed (the first states
+    and on the descent down a stop after it went down at half the crawl speed (the first states
     of the descent are slow too); or PX4 disarmed it, its own land detection held."""
     if np.linalg.norm(v_enu) >= 1.0:
         return False
     if not (node.velocity_descent and node.descent_hold_ms is None) or not node.view.armed:
         return True
-    half = 0.5 * node.cfg.landing_speed
+    half = 0.5 * final_speed(node.cfg.landing_speed)
     down = _down_since(node)
     went_down = any(-s[2][2] >= half for s in node.flown if down is None or s[0] >= down)
     return bool(went_down and -v_enu[2] < half)
@@ -145,8 +146,8 @@ def _at_rest(node: GuidanceNode, v_enu: np.ndarray) -> bool:
 
 def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The touchdown's measured state, judged conservatively, from the states up to the vehicle's
-    ON_GROUND report. The contact is the first stop (slower than half the landing speed) after the
-    descent, its hold over the pad done, went down at half the landing speed or faster for
+    ON_GROUND report. The contact is the first stop (slower than half the crawl speed) after the
+    descent, its hold over the pad done, went down at half the crawl speed or faster for
     :data:`STEADY_TIME` or by :data:`DROP` (not a transient of PX4 braking the plan's arrival); with
     no such stop, the last state going down that fast. The witness is the fastest-descending state
     of the :data:`WINDOW` before the contact. A descent that never went down met the ground before
@@ -158,7 +159,7 @@ def touchdown_state(node: GuidanceNode) -> tuple[float, np.ndarray, np.ndarray] 
     states = _until_ground(node)
     if not states:
         return node.last_flight_state
-    speed = node.cfg.landing_speed
+    speed = final_speed(node.cfg.landing_speed)
     first = next((i for i, s in enumerate(states) if not s[3]), len(states) - 1)  # the descent's first
     begin = _going_down(node, states, first)
     contact = _contact(states, begin, speed)

@@ -12,6 +12,7 @@ and rejected otherwise; the first state must be whole.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +21,7 @@ from mavguide.mavlink import px4_modes
 from mavguide.mavlink.vocabulary import (
     MAV_LANDED_STATE_ON_GROUND,
     MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_SENSOR_ROTATION_PITCH_270,
     MAV_STATE_CRITICAL,
     MAV_STATE_EMERGENCY,
 )
@@ -31,6 +33,7 @@ MAX_POSITION = 1.0e6  # m from the pad
 MAX_SPEED = 1.0e4  # m/s
 MAX_SCENARIO_TIME = 1.0e6  # s
 SCEN_T_KEPT = 64  # frames of scenario-time stamps remembered
+RANGES_KEPT = 16  # distance sensor readings remembered (1.6 s at PX4's 10 Hz)
 #: A state this much later than the last one (ms of vehicle time) is a clock jump: refused, unless
 #: :data:`JUMPS_BELIEVED` come in a row (the clock really moved on).
 MAX_STATE_GAP_MS = 2000
@@ -109,6 +112,9 @@ class VehicleView:
     landed_flickers: int = 0  # ON_GROUND reports withdrawn by the next report
     ground_since_ms: int | None = None  # time_boot_ms of the state current at the first of these ON_GROUND reports
     clock_jumps: int = 0  # states refused for a jump of the clock
+    #: the newest valid readings of a downward distance sensor: (time_boot_ms, m above the ground, the
+    #: state's height then, m ENU)
+    ground_ranges: deque = field(default_factory=lambda: deque(maxlen=RANGES_KEPT))
     _jumps_in_row: int = 0
 
     @property
@@ -147,7 +153,21 @@ class VehicleView:
             return None
         if kind == "EXTENDED_SYS_STATE":
             self._landed(msg.landed_state)
+        elif kind == "DISTANCE_SENSOR":
+            self._range(msg)
         return None
+
+    def _range(self, msg) -> None:
+        """A downward distance sensor's reading (cm) inside its own range, not flagged invalid
+        (signal_quality 1), newer than the last one kept, with the state's height at the time."""
+        if msg.orientation != MAV_SENSOR_ROTATION_PITCH_270 or msg.signal_quality == 1:
+            return
+        if not msg.min_distance <= msg.current_distance <= msg.max_distance:
+            return
+        if self.ground_ranges and msg.time_boot_ms <= self.ground_ranges[-1][0]:
+            return
+        height = math.nan if self.r_enu is None else float(self.r_enu[2])
+        self.ground_ranges.append((msg.time_boot_ms, msg.current_distance / 100.0, height))
 
     def _landed(self, state: int) -> None:
         if state == MAV_LANDED_STATE_ON_GROUND:
