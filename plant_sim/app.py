@@ -63,12 +63,10 @@ class PlantApp:
         self.stdout = stdout
         self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         replays = StreamTable()  # one for the vehicle: a frame recorded on one link is a replay on the other
-        self.links = {
-            "gcs": UdpLink("gcs", config.gcs, config.bind, config.gcs_local_port, config.sysid,
-                           signing=link_policy(config, "gcs"), replay_table=replays),
-            "offboard": UdpLink("offboard", config.offboard, config.bind, config.offboard_local_port, config.sysid,
-                                signing=link_policy(config, "offboard"), replay_table=replays),
-        }
+        targets = {"gcs": (config.gcs, config.gcs_local_port), "offboard": (config.offboard, config.offboard_local_port)}
+        self.links = {name: UdpLink(name, target, config.bind, local_port, config.sysid,
+                                    signing=link_policy(config, name), replay_table=replays)
+                      for name, (target, local_port) in targets.items() if target is not None}
         if config.signing_key is None:
             log.warning("links are unsigned: any process that reaches them can command the vehicle "
                         "(--signing-key FILE signs them)")
@@ -88,7 +86,8 @@ class PlantApp:
     def _flush(self) -> None:
         for out in self.vehicle.drain():
             for name in [out.link] if out.link else LINKS:
-                self.links[name].send(out.msg, out.addr)
+                if name in self.links:  # not a ground-station link the run has not got
+                    self.links[name].send(out.msg, out.addr)
         for link in self.links.values():
             link.flush()
 

@@ -49,7 +49,7 @@ class PlantConfig:
     lockstep: bool = False
     rate: float = PLANT_RATE  # Hz, dynamics step rate
     speedup: float = 1.0  # real-time mode only
-    gcs: Address = ("127.0.0.1", GCS_PORT)
+    gcs: Address | None = ("127.0.0.1", GCS_PORT)  # None: no ground-station link (a headless run)
     offboard: Address = ("127.0.0.1", OFFBOARD_PORT)
     loss_timeout: float = LOSS_TIMEOUT  # s: of both sim and wall time (real-time mode), of wall time (lockstep)
     exit_on_touchdown: bool = False

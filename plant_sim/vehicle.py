@@ -112,7 +112,9 @@ class PlantVehicle:
         # The compiled step, loaded in the background once the first frame is out (the app starts
         # it); kernels.wait() raises StartError if the initial state does not integrate.
         self.kernels = KernelLoad(self.dyn, config.r0, config.v0)
-        self.streams = {link: st.StreamSet(st.link_defaults(link, config.standard_only)) for link in LINKS}
+        #: the streams of each link the run has (no ground-station link: none of its streams built)
+        self.streams = {link: st.StreamSet(st.link_defaults(link, config.standard_only)) for link in LINKS
+                        if link != "gcs" or config.gcs is not None}
         self.on_touchdown = on_touchdown or (lambda event: None)
         self.link_stats = link_stats or (lambda: (0, 0))
         self.k = 0
@@ -287,8 +289,8 @@ class PlantVehicle:
     def emit_frame(self, wall: float) -> None:
         """The sim-time streams due at the current frame, on each link."""
         now = self.sim_time
-        for link in LINKS:
-            due = set(self.streams[link].due(st.SIM, now))
+        for link, streams in self.streams.items():
+            due = set(streams.due(st.SIM, now))
             for mid in SIM_ORDER:
                 if mid in due:
                     for msg in self.telemetry.build(mid):
@@ -311,8 +313,8 @@ class PlantVehicle:
                 self.failure.fly_outage(wall)
             if wall - self._last_state_wall >= self.cfg.resend_period:
                 self.resend_state(wall)
-        for link in LINKS:
-            for mid in self.streams[link].due(st.WALL, wall):
+        for link, streams in self.streams.items():
+            for mid in streams.due(st.WALL, wall):
                 for msg in self.telemetry.build(mid):
                     self.send(msg, link)
         self._flush_state_change(wall)

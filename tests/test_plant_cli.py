@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -59,6 +60,8 @@ BAD = [
     ["--thrust-limit", "1e39"],
     ["--rf", "1e39", "0", "0"],
     ["--seed", str(2**200)],
+    ["--no-gcs", "--gcs", "127.0.0.1:5000"],
+    ["--no-gcs", "--gcs-local-port", "5000"],
 ]
 
 
@@ -91,3 +94,31 @@ def test_python_dash_m_bad_flag_exits_2():
                           text=True, env=child_env(), cwd=REPO_ROOT, timeout=20)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.strip().splitlines() == ["mavguide plant-sim: error: argument --rate: not a number: 'fast'"]
+
+
+@pytest.mark.integration
+def test_a_plant_without_a_ground_station_link_streams_the_offboard_link_alone(tmp_path):
+    """``--no-gcs`` (a campaign's landings): one socket, its link logged; its peer gets the
+    heartbeat and the frames."""
+    import os
+
+    from support.plant import PlantClient
+
+    from mavguide import launcher
+    from mavguide.launcher import free_udp_port, mavguide_command
+
+    port = free_udp_port()
+    client = PlantClient(port)
+    err = tmp_path / "plant.err"
+    proc = launcher.start(mavguide_command("plant-sim", "-v", "--no-gcs", "--offboard", f"127.0.0.1:{port}"),
+                          stdout=tmp_path / "plant.out", stderr=err)
+    try:
+        assert client.recv("HEARTBEAT", timeout=30.0) is not None
+        assert client.recv("LOCAL_POSITION_NED", timeout=5.0) is not None
+        fds = Path(f"/proc/{proc.pid}/fd")
+        sockets = [fd for fd in os.listdir(fds) if os.readlink(fds / fd).startswith("socket:")]
+        log = err.read_text()
+    finally:
+        launcher.stop(proc)
+        client.close()
+    assert len(sockets) == 1 and "offboard link: local UDP port" in log and "gcs link" not in log, log

@@ -79,12 +79,12 @@ def landing(r0: Sequence[float], v0: Sequence[float], workdir: Path, *, wind: st
     publish on the default Zenoh network; ``record`` (a vehicle name) logs its
     telemetry on a network of its own instead.
     """
-    port, gcs = free_udp_port(), free_udp_port()
+    port = free_udp_port()
     wind_file = workdir / f"wind_{seed}.json"
     plant = ["--lockstep", "--exit-on-touchdown", "--r0", *map(repr, map(float, r0)),
              "--v0", *map(repr, map(float, v0)), "--wind", wind, "--seed", str(seed), "--wind-model", wind_model,
              "--profile", profile, "--write-wind", str(wind_file), "--offboard", f"127.0.0.1:{port}",
-             "--gcs", f"127.0.0.1:{gcs}"]
+             "--no-gcs"]  # nobody watches a campaign's landing: no ground-station streams to pack and send
     if vehicle_seed is not None:
         plant += ["--vehicle-seed", str(vehicle_seed)]
     plant += list(plant_args)

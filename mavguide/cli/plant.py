@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="real-time speed-up (default 1)")
     p.add_argument("--gcs", type=host_port, default=None, metavar="HOST:PORT",
                    help=f"where the ground-station link goes (default 127.0.0.1:{GCS_PORT})")
+    p.add_argument("--no-gcs", action="store_true",
+                   help="no ground-station link, the offboard link alone (a headless run: a campaign's landings)")
     p.add_argument("--offboard", type=host_port, default=None, metavar="HOST:PORT",
                    help=f"where the offboard (companion) link goes (default 127.0.0.1:{OFFBOARD_PORT} + instance)")
     add_identity_arguments(p)
@@ -175,8 +177,10 @@ def link_addresses(args) -> dict:
     off_local = args.offboard_local_port if args.offboard_local_port is not None else local(PX4_OFFBOARD_LOCAL_PORT)
     if gcs_local and gcs_local == off_local:
         raise UsageError(f"the two links cannot share local port {gcs_local}")
+    if args.no_gcs and (args.gcs or args.gcs_local_port is not None):
+        raise UsageError("--no-gcs leaves out the ground-station link: give no --gcs or --gcs-local-port with it")
     return dict(
-        gcs=args.gcs or ("127.0.0.1", GCS_PORT),
+        gcs=None if args.no_gcs else args.gcs or ("127.0.0.1", GCS_PORT),
         offboard=args.offboard or ("127.0.0.1", OFFBOARD_PORT + (i or 0)),
         gcs_local_port=gcs_local, offboard_local_port=off_local,
         sysid=VEHICLE_SYSID + (i or 0), instance=i or 0,
