@@ -153,6 +153,44 @@ def test_engine_model_mean_is_the_integral_of_the_lag_output():
     np.testing.assert_allclose(model.output(0.2), sol.sol(0.2), atol=1e-8)
 
 
+def _array_mean(history, tau, t0, t1):
+    """The lag's mean output over [t0, t1] from ``(start, c, a)`` pieces, on numpy arrays."""
+    def segment(t):
+        return next((i for i in range(len(history) - 1, -1, -1) if history[i][0] <= t), 0)
+
+    total, i, t = np.zeros(3), segment(t0), t0
+    while t < t1:
+        end = history[i + 1][0] if i + 1 < len(history) else math.inf
+        piece_end = min(end, t1)
+        if piece_end > t:
+            start, c, a = (history[i][0], np.array(history[i][1]), np.array(history[i][2]))
+            e0, e1 = math.exp(-max(t - start, 0.0) / tau), math.exp(-max(piece_end - start, 0.0) / tau)
+            total += c * (piece_end - t) + (a - c) * tau * (e0 - e1)
+        t, i = piece_end, i + 1
+    return total / (t1 - t0)
+
+
+def test_engine_model_on_floats_is_the_array_arithmetic_to_the_last_bit():
+    """The model keeps plain floats for speed; its means and outputs are those of the same
+    formulas on numpy arrays, bit for bit, over random histories and intervals."""
+    rng = np.random.default_rng(7)
+    tau = 0.1
+    model = EngineModel(EngineSettings(lag=tau))
+    t = 0.0
+    for _ in range(300):
+        t += float(rng.uniform(0.0, 0.04))
+        model.enter(t, rng.normal(0.0, 10.0, 3))
+    history = list(model.history)
+    for start, c, a in history[1:]:  # each output at a command's start, on arrays
+        s0, c0, a0 = history[max(i for i, h in enumerate(history) if h[0] < start)]
+        expected = np.array(c0) + (np.array(a0) - np.array(c0)) * math.exp(-(start - s0) / tau)
+        assert np.array_equal(np.array(a), expected)
+    for _ in range(500):
+        t0 = float(rng.uniform(0.0, t))
+        t1 = t0 + float(rng.uniform(0.001, 0.1))
+        assert np.array_equal(model.mean(t0, t1), _array_mean(history, tau, t0, t1))
+
+
 def test_engine_model_clips_like_the_plant():
     settings = EngineSettings(thrust_max=20.0, tilt_max_deg=20.0)
     model = EngineModel(settings)

@@ -27,6 +27,7 @@ from mavguide.model.thrust import bound_command
 __all__ = ["EngineSettings", "EngineModel", "lag_mean_weight", "lead_command"]
 
 KEPT = 512  # commands remembered (seconds of history at the setpoint rate)
+Vector = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -83,26 +84,30 @@ class EngineModel:
 
     Each command enters at the time it reaches the engine (sent + link lag + delay)
     and holds until the next one; before the first, the first is held in steady state.
+    The history is kept in plain floats: :meth:`mean` runs several times a step, and on three
+    numbers each a numpy operation costs more than the arithmetic (the same operations in the
+    same order as on arrays, so the same numbers to the last bit).
     """
 
     def __init__(self, settings: EngineSettings):
         self.settings = settings
         # (start, command in force from start, lag output at start)
-        self.history: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=KEPT)
+        self.history: deque[tuple[float, Vector, Vector]] = deque(maxlen=KEPT)
         self.clipped = 0  # commands the bounds changed
 
     def enter(self, start: float, command) -> np.ndarray:
         """The (bounded) command reaching the engine at ``start``; returns it."""
         c, clipped = self.settings.bound(np.asarray(command, dtype=float))
         self.clipped += int(clipped)
+        held = tuple(c.tolist())
         if not self.history:
-            self.history.append((start, c, c.copy()))
+            self.history.append((start, held, held))
             return c
         start = max(start, self.history[-1][0])  # commands reach the engine in order
-        a = self.output(start)
+        a = self._output(start)
         if start == self.history[-1][0]:
             self.history.pop()
-        self.history.append((start, c, a))
+        self.history.append((start, held, a))
         return c
 
     def _segment(self, t: float) -> int:
@@ -113,13 +118,17 @@ class EngineModel:
 
     def output(self, t: float) -> np.ndarray:
         """The lag's output (the thrust delivered, nominally) at time ``t``."""
-        if not self.history:
-            return np.zeros(3)
+        return np.array(self._output(t)) if self.history else np.zeros(3)
+
+    def _output(self, t: float) -> Vector:
         start, c, a = self.history[self._segment(t)]
         tau = self.settings.lag
-        if tau <= 0.0 or t <= start:
-            return c.copy() if tau <= 0.0 else a.copy()
-        return c + (a - c) * math.exp(-(t - start) / tau)
+        if tau <= 0.0:
+            return c
+        if t <= start:
+            return a
+        e = math.exp(-(t - start) / tau)
+        return (c[0] + (a[0] - c[0]) * e, c[1] + (a[1] - c[1]) * e, c[2] + (a[2] - c[2]) * e)
 
     def mean(self, t0: float, t1: float) -> np.ndarray:
         """Mean thrust delivered over ``[t0, t1]`` (the output at ``t0`` if ``t1 <= t0``)."""
@@ -127,27 +136,32 @@ class EngineModel:
             return np.zeros(3)
         if t1 <= t0:
             return self.output(t0)
-        total = np.zeros(3)
+        x = y = z = 0.0
         i = self._segment(t0)
         t = t0
         while t < t1:
             end = self.history[i + 1][0] if i + 1 < len(self.history) else math.inf
             piece_end = min(end, t1)
             if piece_end > t:
-                total += self._integral(i, t, piece_end)
+                dx, dy, dz = self._integral(i, t, piece_end)
+                x, y, z = x + dx, y + dy, z + dz
             t = piece_end
             i += 1
-        return total / (t1 - t0)
+        h = t1 - t0
+        return np.array((x / h, y / h, z / h))
 
-    def _integral(self, i: int, u0: float, u1: float) -> np.ndarray:
+    def _integral(self, i: int, u0: float, u1: float) -> Vector:
         start, c, a = self.history[i]
         tau = self.settings.lag
+        d = u1 - u0
         if tau <= 0.0:
-            return c * (u1 - u0)
+            return c[0] * d, c[1] * d, c[2] * d
         # int_{u0}^{u1} (c + (a - c) e^{-(s - start)/tau}) ds, from the segment's start (also before it)
         e0 = math.exp(-max(u0 - start, 0.0) / tau)
         e1 = math.exp(-max(u1 - start, 0.0) / tau)
-        return c * (u1 - u0) + (a - c) * tau * (e0 - e1)
+        de = e0 - e1
+        return (c[0] * d + (a[0] - c[0]) * tau * de, c[1] * d + (a[1] - c[1]) * tau * de,
+                c[2] * d + (a[2] - c[2]) * tau * de)
 
 
 def lead_command(u_mean, a_start, tau: float, h: float) -> np.ndarray:
