@@ -76,6 +76,9 @@ MAX_SCALE_ERROR = 0.5  # an engine off by more than half is broken, not miscalib
 SOURCES: dict[str, tuple[int, ...]] = {"position": (0, 1), "altitude": (2,), "velocity": (3, 4, 5)}
 #: The sensor behind each source: two sensors refused together disagree with the model, not each other.
 SENSORS = {"position": "gps", "altitude": "baro", "velocity": "gps"}
+#: Each source's parts as the index array the update step takes, made once (the step's compiled
+#: specialisation is for a writable int64 array: :func:`filter_steps.warm_up` loads that one).
+PARTS = {name: np.array(parts) for name, parts in SOURCES.items()}
 OK, MISSING, REFUSED = "ok", "missing", "refused"
 HELD_AT_BOUND = 1.0  # s of the disturbance held at its bound: the model is short of thrust, not of wind
 UNKNOWN_VARIANCE = 1.0e8  # of a part the first measurement lacks (m^2, (m/s)^2): any later one is taken
@@ -272,8 +275,8 @@ class StateEstimator:
         missing); False if no source was taken."""
         assert self.x is not None, "start() the filter first"
         z = np.concatenate([np.asarray(r, dtype=float), np.asarray(v, dtype=float)])
-        for name, parts in SOURCES.items():
-            self.status[name] = self._update_source(name, list(parts), z)
+        for name, parts in PARTS.items():
+            self.status[name] = self._update_source(name, parts, z)
         present = [name for name, status in self.status.items() if status != MISSING]
         taken = any(self.status[name] == OK for name in present)
         sensors = {SENSORS[name] for name in present if self.status[name] == REFUSED}
@@ -286,14 +289,14 @@ class StateEstimator:
         self._bound()
         return taken
 
-    def _update_source(self, name: str, parts: list[int], z: np.ndarray) -> str:
+    def _update_source(self, name: str, parts: np.ndarray, z: np.ndarray) -> str:
         assert self.x is not None
         zs = z[parts]
-        if not np.all(np.isfinite(zs)):
+        if not all(map(math.isfinite, zs.tolist())):
             self.missing[name] += 1
             return MISSING
         noise = self.settings.sigma_r**2 if parts[0] < 3 else self.settings.sigma_v**2
-        nis, x, P = filter_steps.update_step(self.x, self.P, np.array(parts), zs, noise)
+        nis, x, P = filter_steps.update_step(self.x, self.P, parts, zs, noise)
         if not math.isfinite(nis) or nis > self.gates[name]:
             self.refused[name] += 1
             self.refused_in_row[name] += 1
