@@ -101,7 +101,7 @@ def land(args, work: Path) -> tuple[dict, dict, dict]:
     port = free_udp_port()
     profile = ["--profile", args.profile]
     plant = ["plant-sim", "--lockstep", "--exit-on-touchdown", "--offboard", f"127.0.0.1:{port}",
-             "--gcs", f"127.0.0.1:{free_udp_port()}", "--seed", str(args.seed), *profile]
+             "--no-gcs", "--seed", str(args.seed), *profile]  # as a campaign's landing
     node = ["node", "--mavlink", f"udpin:127.0.0.1:{port}", "--json", "--quiet", *profile,
             *([] if args.telemetry else ["--no-telemetry"])]
 
