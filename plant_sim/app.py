@@ -63,7 +63,8 @@ class PlantApp:
         self.stdout = stdout
         self.vehicle = PlantVehicle(config, on_touchdown=self._print_event, link_stats=self._link_stats)
         replays = StreamTable()  # one for the vehicle: a frame recorded on one link is a replay on the other
-        targets = {"gcs": (config.gcs, config.gcs_local_port), "offboard": (config.offboard, config.offboard_local_port)}
+        targets = {"gcs": (config.gcs, config.gcs_local_port),
+                   "offboard": (config.offboard, config.offboard_local_port)}
         self.links = {name: UdpLink(name, target, config.bind, local_port, config.sysid,
                                     signing=link_policy(config, name), replay_table=replays)
                       for name, (target, local_port) in targets.items() if target is not None}

@@ -181,7 +181,7 @@ def test_engine_model_on_floats_is_the_array_arithmetic_to_the_last_bit():
         t += float(rng.uniform(0.0, 0.04))
         model.enter(t, rng.normal(0.0, 10.0, 3))
     history = list(model.history)
-    for start, c, a in history[1:]:  # each output at a command's start, on arrays
+    for start, _, a in history[1:]:  # each output at a command's start, on arrays
         s0, c0, a0 = history[max(i for i, h in enumerate(history) if h[0] < start)]
         expected = np.array(c0) + (np.array(a0) - np.array(c0)) * math.exp(-(start - s0) / tau)
         assert np.array_equal(np.array(a), expected)
