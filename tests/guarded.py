@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import re
 import signal
-import socket
 import subprocess
 import time
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from pathlib import Path
 import zenoh
 from conftest import MAVGUIDE
 from pymavlink.dialects.v20 import common as mavlink2
+from support.net import wait_listening
 
 from mavguide.launcher import child_env
 from mavguide.telemetry.publish.publisher import TelemetryPublisher
@@ -40,21 +40,9 @@ def _stop(process: subprocess.Popen) -> None:
     process.communicate(timeout=20)
 
 
-def _until_listening(router_cfg: Path, router: subprocess.Popen, timeout: float = 30.0) -> None:
-    """Until the router accepts connections on its listen endpoint: the sessions that must be
-    refused are refused by a router that listens, and the guest does not race its start (a fixed
-    second was too short for a router starting on a loaded machine)."""
-    port = int(re.search(r'"(?:tls|tcp)/127\.0\.0\.1:(\d+)"', router_cfg.read_text()).group(1))
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-            return
-        except OSError:
-            if router.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the router did not listen on port {port} within {timeout:g} s "
-                                   f"(exit code {router.poll()})") from None
-            time.sleep(0.05)
+def _router_port(router_cfg: Path) -> int:
+    """The port of the router's listen endpoint."""
+    return int(re.search(r'"(?:tls|tcp)/127\.0\.0\.1:(\d+)"', router_cfg.read_text()).group(1))
 
 
 def _start(args: list[str], cwd: Path) -> subprocess.Popen:
@@ -93,7 +81,9 @@ def attack(router_cfg: Path, logger_cfg: Path, node_cfg: Path, guest_cfg: Path, 
     router = _start(["router", "--zenoh-config", str(router_cfg)], cwd)
     logger = None
     try:
-        _until_listening(router_cfg, router)
+        # the sessions that must be refused are refused by a router that listens, and the guest
+        # does not race its start (a fixed second was too short for a router on a loaded machine)
+        wait_listening(_router_port(router_cfg), process=router)
         logger = _start(["log", "--out", str(out), "--name", "L", "--zenoh-config", str(logger_cfg)], cwd)
         if before_guest is not None:
             before_guest()

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from distributed import Client
+from support.net import wait_listening
 
 from mavguide.launcher import child_env, free_port
 
@@ -36,16 +37,6 @@ def children(pid: int) -> list[str]:
     return found
 
 
-def wait_for_port(port: int, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.2)
-    raise AssertionError(f"nothing listens on {port}")
-
-
 def read_rows(out: Path) -> list[dict]:
     with (out / "results.csv").open(newline="") as handle:
         return list(csv.DictReader(handle))
@@ -65,7 +56,7 @@ def test_a_campaign_survives_a_worker_killed_mid_run(tmp_path):
     procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
                               stdout=logs[0], stderr=subprocess.STDOUT, env=env)]
     try:
-        wait_for_port(port)
+        wait_listening(port)
         procs += [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
                                     "--host", "127.0.0.1"], stdout=log, stderr=subprocess.STDOUT, env=env)
                   for log in logs[1:]]

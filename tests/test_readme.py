@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from support.net import wait_listening
 from support.plant import PlantProcess
 
 from mavguide.launcher import child_env, free_port, free_udp_port
@@ -55,24 +56,11 @@ def test_the_subscriber_snippet_prints_the_states(tmp_path):
     assert "pos_enu" in out
 
 
-def _listening(port: int, timeout: float = 60.0) -> None:
-    """Until something accepts TCP connections on ``port`` (the router is up)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
-            return
-        except OSError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
-
-
 def test_the_several_machines_commands_on_loopback(tmp_path):
     """As README says: the router first, then its clients (a client that finds no router exits)."""
     port = free_tcp_port()
     router = start(["router", "--zenoh-listen", f"tcp/127.0.0.1:{port}"])
-    _listening(port)
+    wait_listening(port, timeout=60.0)
     logger = start(["log", "--zenoh-mode", "client", "--zenoh-connect", f"tcp/127.0.0.1:{port}",
                     "--out", str(tmp_path / "logs")])
     try:

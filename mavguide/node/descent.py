@@ -103,14 +103,14 @@ def _slope(x: list[float], y: list[float]) -> float:
 def _speed(node: GuidanceNode, state: State) -> float:
     """The speed asked: the landing speed, or the crawl's from :data:`CRAWL_HEIGHT` down (and on,
     once begun), less the :func:`speed_error` the distance sensor shows."""
-    target = node.cfg.landing_speed if node.crawl_since_ms is None else final_speed(node.cfg.landing_speed)
+    crawl = final_speed(node.cfg.landing_speed)
     if node.crawl_since_ms is None:
         height, source = _height(node, state)
         if height < CRAWL_HEIGHT:
-            target = final_speed(node.cfg.landing_speed)
             node.crawl_since_ms = state.time_boot_ms
             node.event("descent_crawl", height=height, source=source)
-            node.log(f"{height:.2f} m above the ground ({source}): down at {target:g} m/s")
+            node.log(f"{height:.2f} m above the ground ({source}): down at {crawl:g} m/s")
+    target = node.cfg.landing_speed if node.crawl_since_ms is None else crawl
     return max(MIN_DESCENT_SPEED, target - speed_error(node.view.ground_ranges, state.time_boot_ms))
 
 
