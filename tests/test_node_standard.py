@@ -233,7 +233,7 @@ def test_the_descent_holds_its_height_until_over_the_pad():
 
     from mavguide.launcher import free_udp_port
     from mavguide.node import descent
-    from mavguide.node.px4_rules import HOLD_MAX, TYPE_MASK_POSITION
+    from mavguide.node.px4_rules import HOLD_MAX, TYPE_MASK_HOLD
 
     node = _node_with([])
     try:
@@ -246,7 +246,7 @@ def test_the_descent_holds_its_height_until_over_the_pad():
 
         assert descend(1020, [0.6, 0.0, 2.0], [0.0, 0.0, 0.0]) == 0.0  # 0.6 m off
         held = node._last_setpoint  # held on the plans' end height, not on a vertical speed of 0
-        assert held.type_mask == TYPE_MASK_POSITION and held.z == pytest.approx(-node.guidance.rf[2])
+        assert held.type_mask == TYPE_MASK_HOLD and held.z == pytest.approx(-node.guidance.rf[2])
         assert descend(1040, [0.05, 0.0, 2.0], [0.05, 0.0, 0.0]) == 0.0  # over it, held less than a second
         assert descend(2000, [0.05, 0.0, 2.0], [0.4, 0.0, 0.0]) == 0.0  # over it, still moving
         assert descend(2020, [0.05, 0.0, 2.0], [0.05, 0.0, 0.0]) == pytest.approx(0.5)
@@ -382,6 +382,83 @@ def test_the_hold_judges_the_pad_on_the_last_second_not_on_one_wandering_estimat
             if node.descent_hold_ms is None:
                 break
         assert node.descent_hold_ms is None and 1.0 <= k * 0.02 <= 1.2  # down after a second of them
+    finally:
+        node.close()
+
+
+def test_the_velocity_bias_is_the_mean_velocity_less_the_positions_fitted_rate():
+    """Against numpy's own line fit, on noisy states; bounded; none over half a window."""
+    import numpy as np
+
+    from mavguide.node import descent
+
+    rng = np.random.default_rng(5)
+    times = np.arange(0.0, 1.0, 0.02)
+    rate, bias = np.array([0.1, -0.05, -0.5]), np.array([0.25, -0.1, 0.2])
+    positions = [np.array([1.0, 2.0, 3.0]) + rate * t + rng.normal(0, 0.01, 3) for t in times]
+    velocities = [rate + bias + rng.normal(0, 0.02, 3) for _ in times]
+    expected = [np.mean([v[a] for v in velocities]) - np.polyfit(times, [p[a] for p in positions], 1)[0]
+                for a in range(2)]
+    got = descent.velocity_bias(times.tolist(), positions, velocities)
+    assert got[:2] == pytest.approx(expected, abs=1e-12) and got[2] == 0.0  # horizontal only
+    assert got[:2] == pytest.approx(bias[:2], abs=0.05)
+    wild = descent.velocity_bias(times.tolist(), positions, [v + np.array([3.0, 4.0, 0]) for v in velocities])
+    assert float(np.hypot(*wild[:2])) == pytest.approx(descent.MAX_VELOCITY_BIAS)
+    assert not descent.velocity_bias(times[:20].tolist(), positions[:20], velocities[:20]).any()  # 0.38 s
+
+
+def _land_on_px4s_loop(node, bias_at):
+    """The hold and the descent flown against PX4's loops: the velocity asked is MPC_XY_P (0.95/s)
+    times the setpoint's horizontal offset plus the setpoint's velocity where the type_mask sends
+    one, tracked (0.2 s lag) on a velocity estimate ``bias_at(t)`` m/s off the truth's; the position
+    estimate is the truth. From where that loop stands still on the pad's setpoint (the bias over
+    MPC_XY_P short of it), 2 m up; 50 Hz. Returns the hold's length (s) and where the vehicle met
+    the ground (ENU offset from the pad)."""
+    import numpy as np
+
+    from mavguide.node import descent
+
+    standing = -np.array([*bias_at(0.0), 0.0]) / 0.95
+    position, velocity, held = node.pad + standing + np.array([0.0, 0.0, 2.0]), np.zeros(3), None
+    for k in range(40 * 50):
+        t, ms = 0.02 * k, 20 * k
+        bias = np.array([*bias_at(t), 0.0])
+        state = State(ms, position.copy(), velocity + bias)
+        node.view.time_boot_ms = ms
+        node.flown.append((t, state.r_enu, state.v_enu, False))
+        descent.descend(node, state)
+        if node.descent_hold_ms is None and held is None:
+            held = t
+        sp = node._last_setpoint
+        feed = np.zeros(3) if sp.type_mask & 0b1000 else np.array([sp.vy, sp.vx, 0.0])  # NED -> ENU
+        asked = 0.95 * (np.array([sp.y, sp.x, 0.0]) - position) * np.array([1.0, 1.0, 0.0]) + feed
+        estimate = velocity + bias
+        estimate = estimate + (asked - estimate) * 0.02 / 0.2
+        velocity = np.array([*(estimate - bias)[:2], 0.0 if node.descent_hold_ms is not None else -sp.vz])
+        position = position + 0.02 * velocity
+        if position[2] <= node.pad[2]:
+            return held, position - node.pad
+    raise AssertionError("never met the ground")
+
+
+def test_the_descent_holds_the_pad_on_the_position_px4_believes_not_its_biased_velocity():
+    """PX4's horizontal velocity estimate read 0.24 m/s while its position stood still (SIH, speed
+    factor 5): its P-only position loop held the vehicle 0.25 m off the setpoint, the velocity
+    estimate stayed above the hold's 0.1 m/s and the hold ran out its 20 s; in the descent the bias
+    turned (0.3, -0.35) m/s and the vehicle drifted off the pad. With the bias fed forward the
+    hold ends within seconds and the vehicle meets the ground on the pad."""
+    import numpy as np
+
+    from mavguide.launcher import free_udp_port
+    from mavguide.node.px4_rules import HOLD_MAX
+
+    node = _node_with([])
+    try:
+        node.link.pinned = (1, 1, ("127.0.0.1", free_udp_port()))
+        node.multicopter, node.velocity_descent, node.descent_hold_ms, node._t_zero_ms = True, True, 0, 0
+        held, offset = _land_on_px4s_loop(node, lambda t: (0.24, 0.0) if t < 6.0 else (0.3, -0.35))
+        assert held < 6.0 < HOLD_MAX, held
+        assert float(np.hypot(offset[0], offset[1])) < 0.1, offset
     finally:
         node.close()
 

@@ -12,7 +12,15 @@ half the speed asked. The height is a downward distance sensor's when the vehicl
 height estimate lags a descent by up to a metre), else the estimate's above the pad; with that
 sensor the speed asked is also corrected by :func:`speed_error`, the difference between the
 descent's speed by the sensor and by the estimate, so that the vehicle goes down at the speed
-meant, not at the speed PX4 believes."""
+meant, not at the speed PX4 believes.
+
+Horizontally the same: PX4's horizontal velocity estimate near the ground was biased by 0.2-0.5 m/s
+against the rate its own position estimate moved at (and the truth with it), and PX4's velocity loop
+tracks its setpoint on that estimate, so a vehicle held on the pad's position stood 0.25 m off it
+(its P-only position loop) or drifted a metre away from it in the descent. :func:`velocity_bias` is
+that difference over the last :data:`OVER_PAD_WINDOW` (the mean velocity estimate less the fitted
+rate of the position estimate), sent as the setpoint's velocity feed-forward, so that PX4's loop
+holds the position it believes; "over the pad" is judged on that rate, not on the biased velocity."""
 from __future__ import annotations
 
 import math
@@ -22,13 +30,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mavguide.model.frames import enu_to_ned
-from mavguide.node.px4_rules import TYPE_MASK_DESCENT, TYPE_MASK_POSITION, over_pad
+from mavguide.node.px4_rules import TYPE_MASK_DESCENT, TYPE_MASK_HOLD, over_pad
 from mavguide.node.view import State
 
 if TYPE_CHECKING:
     from mavguide.node.node import GuidanceNode
 
-__all__ = ["at_terminal_height", "descend", "final_speed", "speed_error", "CRAWL_HEIGHT", "CRAWL_SPEED"]
+__all__ = ["at_terminal_height", "descend", "final_speed", "speed_error", "velocity_bias", "CRAWL_HEIGHT",
+           "CRAWL_SPEED"]
 
 OVER_PAD_WINDOW = 1.0  # s of vehicle time
 CRAWL_HEIGHT = 1.0  # m above the ground (PX4's MPC_LAND_ALT3)
@@ -37,6 +46,7 @@ RANGE_FRESH_MS = 500  # ms of vehicle time a distance sensor's reading stands fo
 RANGE_WINDOW_MS = 600  # ms of vehicle time of readings the speed's error is fitted on
 MAX_SPEED_ERROR = 0.3  # m/s: a larger difference is an estimate's jump, corrected by this much only
 MIN_DESCENT_SPEED = 0.1  # m/s down: the least speed asked however large the error
+MAX_VELOCITY_BIAS = 0.5  # m/s: the horizontal feed-forward at most (PX4's MPC_XY_P: 0.5 m of offset)
 
 
 def final_speed(landing_speed: float) -> float:
@@ -65,16 +75,33 @@ def descend(node: GuidanceNode, state: State) -> None:
     if t is not None:
         node.last_flight_state = (t, r.copy(), v.copy())
     held = None if node.descent_hold_ms is None else (state.time_boot_ms - node.descent_hold_ms) / 1e3
-    if held is not None and held >= OVER_PAD_WINDOW and over_pad(*_recent(node, state, t), held):
+    offset, drift, bias = _recent(node, state, t)
+    if held is not None and held >= OVER_PAD_WINDOW and over_pad(offset, drift, held):
         node.descent_hold_ms = None  # over the pad: down from here on
         node.event("descent_down", held_s=held)  # the touchdown's witness is looked for from here
         node.log(f"held {held:.1f} s, {np.hypot(*(r - node.pad)[:2]):.2f} m off the pad: down at the landing speed")
+    feed = enu_to_ned(bias)
     if node.descent_hold_ms is not None:
         hold = np.array([node.pad[0], node.pad[1], node.guidance.rf[2]])
-        node.send_target(TYPE_MASK_POSITION, state.time_boot_ms, position=enu_to_ned(hold))
+        node.send_target(TYPE_MASK_HOLD, state.time_boot_ms, position=enu_to_ned(hold), velocity=feed)
         return
-    down = np.array([0.0, 0.0, _speed(node, state)])
+    down = np.array([feed[0], feed[1], _speed(node, state)])
     node.send_target(TYPE_MASK_DESCENT, state.time_boot_ms, position=enu_to_ned(node.pad), velocity=down)
+
+
+def velocity_bias(times, positions, velocities) -> np.ndarray:
+    """How much faster (ENU m/s, horizontal; vertical 0) the velocity estimate says the vehicle moves
+    than its position estimate does over the states ``times`` (s), ``positions`` and ``velocities``:
+    the mean velocity less the slope of a line fitted to each axis of the positions, within
+    :data:`MAX_VELOCITY_BIAS`; 0 over less than half of :data:`OVER_PAD_WINDOW`."""
+    if len(times) < 2 or max(times) - min(times) < 0.5 * OVER_PAD_WINDOW:
+        return np.zeros(3)
+    bias = np.zeros(3)
+    for axis in range(2):
+        bias[axis] = sum(float(v[axis]) for v in velocities) / len(velocities) \
+            - _slope(list(times), [float(p[axis]) for p in positions])
+    norm = float(np.hypot(bias[0], bias[1]))
+    return bias * min(1.0, MAX_VELOCITY_BIAS / norm) if norm > 0.0 else bias
 
 
 def speed_error(readings, now_ms: int) -> float:
@@ -123,11 +150,15 @@ def _height(node: GuidanceNode, state: State) -> tuple[float, str]:
     return float(state.r_enu[2] - node.pad[2]), "estimate"
 
 
-def _recent(node: GuidanceNode, state: State, t: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """The mean offset from the pad and velocity over the descent's last :data:`OVER_PAD_WINDOW`
-    (``state`` alone without a scenario time)."""
+def _recent(node: GuidanceNode, state: State, t: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Over the descent's last :data:`OVER_PAD_WINDOW`: the mean offset from the pad, the rate the
+    position moves at (a line fitted to each axis) and the :func:`velocity_bias`; ``state``'s offset
+    and velocity and no bias without a scenario time or over less than half the window."""
     recent = [] if t is None else takewhile(lambda s: s[0] >= t - OVER_PAD_WINDOW, reversed(node.flown))
     states = [s for s in recent if not s[3]]  # newest first, no further back than the window
-    if not states:
-        return state.r_enu - node.pad, state.v_enu
-    return (np.mean([s[1] for s in states], axis=0) - node.pad, np.mean([s[2] for s in states], axis=0))
+    if len(states) < 2 or states[0][0] - states[-1][0] < 0.5 * OVER_PAD_WINDOW:
+        return state.r_enu - node.pad, state.v_enu, np.zeros(3)
+    times, positions, velocities = [s[0] for s in states], [s[1] for s in states], [s[2] for s in states]
+    drift = np.array([_slope(times, [float(p[axis]) for p in positions]) for axis in range(3)])
+    offset = np.mean(positions, axis=0) - node.pad
+    return offset, drift, velocity_bias(times, positions, velocities)

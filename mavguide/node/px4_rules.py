@@ -6,13 +6,15 @@ import numpy as np
 from mavguide.mavlink.dialect import mavlink
 from mavguide.model.vehicle import G0
 
-__all__ = ["TYPE_MASK_POSITION", "TYPE_MASK_DESCENT", "MAV_CMD_SET_MESSAGE_INTERVAL", "MAX_DISTURBANCE",
-           "MULTICOPTERS", "stream_intervals", "decoupled", "over_pad"]
+__all__ = ["TYPE_MASK_POSITION", "TYPE_MASK_HOLD", "TYPE_MASK_DESCENT", "MAV_CMD_SET_MESSAGE_INTERVAL",
+           "MAX_DISTURBANCE", "MULTICOPTERS", "stream_intervals", "decoupled", "over_pad"]
 
-#: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only; the horizontal
-#: position with the vertical velocity (the descent: PX4 holds the pad's position while it descends).
+#: SET_POSITION_TARGET_LOCAL_NED type_mask (yaw and yaw rate ignored): position only (the climb); the
+#: position with a velocity feed-forward (the hold); the horizontal position with the velocity (the
+#: descent: PX4 holds the pad's position, the feed-forward added, while it descends).
 TYPE_MASK_POSITION = 0b110111111000
-TYPE_MASK_DESCENT = 0b110111011100
+TYPE_MASK_HOLD = 0b110111000000
+TYPE_MASK_DESCENT = 0b110111000100
 MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 STATE_RATE = 50.0  # Hz of LOCAL_POSITION_NED asked of a standard vehicle
 #: Streams PX4 sends on its offboard link that the node never reads: ATTITUDE, ATTITUDE_QUATERNION,
@@ -48,10 +50,11 @@ def decoupled(a_sp_ned) -> np.ndarray:
 
 
 
-def over_pad(offset_enu, v_enu, held_s: float) -> bool:
-    """Whether the descent may go down: the vehicle is over the pad (``offset_enu`` from it), slow
-    sideways, or has held for :data:`HOLD_MAX`. A descent begun off the pad or still moving
-    sideways lands where PX4's position control has got to by the ground, not on the pad."""
-    offset, v = np.asarray(offset_enu, dtype=float), np.asarray(v_enu, dtype=float)
+def over_pad(offset_enu, drift_enu, held_s: float) -> bool:
+    """Whether the descent may go down: the vehicle is over the pad (``offset_enu`` from it), its
+    position moving slowly sideways (``drift_enu``, m/s), or has held for :data:`HOLD_MAX`. A descent
+    begun off the pad or still moving sideways lands where PX4's position control has got to by the
+    ground, not on the pad."""
+    offset, v = np.asarray(offset_enu, dtype=float), np.asarray(drift_enu, dtype=float)
     near = float(np.hypot(offset[0], offset[1])) <= OVER_PAD and float(np.hypot(v[0], v[1])) <= OVER_PAD_SPEED
     return near or held_s >= HOLD_MAX
