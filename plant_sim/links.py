@@ -3,7 +3,7 @@
 Like PX4 SITL, a link sends to a configured address and also answers every peer
 that sent it a valid MAVLink packet. What the vehicle says in one turn of its loop
 (a frame's streams, the replies to one message) leaves as one datagram per peer,
-whole packets back to back up to :data:`MAX_SEND` bytes, as ArduPilot packs its UDP
+whole packets back to back up to :data:`~mavguide.mavlink.udp.MAX_SEND` bytes, as ArduPilot packs its UDP
 links: one system call and one wake-up of the reader per turn instead of one per
 message. Datagrams are parsed one at a time, each on its own
 (a UDP datagram holds whole packets; a partial packet must not leak into the next
@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from mavguide.mavlink.datagram import DatagramParser
 from mavguide.mavlink.dialect import mavlink
 from mavguide.mavlink.signing import SignatureCheck, SigningPolicy, StreamTable, follow_clock, sign_outgoing
+from mavguide.mavlink.udp import join_packets
 from plant_sim.config import COMPID, SYSID, Address
 
 log = logging.getLogger("plant_sim.links")
@@ -27,8 +28,6 @@ log = logging.getLogger("plant_sim.links")
 MAX_DATAGRAM = 65535
 MAX_PEERS = 8  # the configured target plus the most recent senders
 MAX_BURST = 256  # datagrams read per call, so one flooding peer cannot starve the loop
-#: Largest datagram sent: an Ethernet frame's UDP payload (1500 - 20 - 8), so no datagram is fragmented.
-MAX_SEND = 1472
 
 
 @dataclass
@@ -103,10 +102,10 @@ class UdpLink:
 
     def flush(self) -> None:
         """Send what :meth:`send` packed: to each peer its packets in order, as few datagrams of at
-        most :data:`MAX_SEND` bytes as hold them."""
+        most :data:`~mavguide.mavlink.udp.MAX_SEND` bytes as hold them."""
         pending, self._pending = self._pending, {}
         for dest, packets in pending.items():
-            for datagram in _datagrams(packets):
+            for datagram in join_packets(packets):
                 try:
                     self.sock.sendto(datagram, dest)
                 except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP, unreachable host
@@ -167,19 +166,3 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
-
-
-def _datagrams(packets: list[bytes]) -> list[bytes]:
-    """Whole packets, in order, joined into datagrams of at most :data:`MAX_SEND` bytes."""
-    out: list[bytes] = []
-    run: list[bytes] = []
-    size = 0
-    for packet in packets:
-        if run and size + len(packet) > MAX_SEND:
-            out.append(b"".join(run))
-            run, size = [], 0
-        run.append(packet)
-        size += len(packet)
-    if run:
-        out.append(b"".join(run))
-    return out

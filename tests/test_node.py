@@ -32,6 +32,38 @@ def land(plant_args, *node_args):
     return json.loads(node.stdout.strip().splitlines()[-1]), touchdown
 
 
+def test_a_turns_frames_leave_the_node_as_one_datagram():
+    """A turn's TIMESYNC reply, heartbeat and setpoint wake the vehicle once: one datagram, the
+    packets in the order sent; outside a turn each packet is a datagram of its own."""
+    import socket
+
+    from mavguide.node.config import NodeConfig
+    from mavguide.node.link import open_link
+
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(0.5)
+    link = open_link(NodeConfig(mavlink=f"udpin:127.0.0.1:{free_udp_port()}"))
+    try:
+        link.pin(1, 1, peer.getsockname())
+        mav = link.mav
+        with link.together():
+            link.send(mav.timesync_encode(0, 5))
+            link.send(mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 0))
+            link.send(mav.set_position_target_local_ned_encode(7, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0, 1, 2, 3, 0, 0))
+        parser = mavlink2.MAVLink(None)
+        kinds = [m.get_type() for m in parser.parse_buffer(peer.recv(65535)) or []]
+        assert kinds == ["TIMESYNC", "HEARTBEAT", "SET_POSITION_TARGET_LOCAL_NED"]
+        link.send(mav.timesync_encode(0, 6))
+        link.send(mav.timesync_encode(0, 7))
+        assert [len(parser.parse_buffer(peer.recv(65535)) or []) for _ in range(2)] == [1, 1]
+        with pytest.raises(TimeoutError):
+            peer.recv(65535)  # nothing held back
+    finally:
+        link.close()
+        peer.close()
+
+
 def test_windless_landing():
     summary, touchdown = land(["--wind", "none"])
     assert summary["landed"] and not summary["failsafe"] and summary["plan_failures"] == 0

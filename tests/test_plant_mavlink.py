@@ -13,7 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from support.plant import PlantClient, PlantProcess
 
-from plant_sim import links
+from mavguide.mavlink import udp
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -355,7 +355,7 @@ def test_a_frame_leaves_as_one_datagram_of_whole_packets():
     for data in datagrams:
         parser = mavlink2.MAVLink(None)
         msgs = parser.parse_buffer(data) or []
-        assert sum(len(m.get_msgbuf()) for m in msgs) == len(data) <= links.MAX_SEND
+        assert sum(len(m.get_msgbuf()) for m in msgs) == len(data) <= udp.MAX_SEND
         per_datagram.append([m.get_type() for m in msgs])
     frames = [kinds for kinds in per_datagram if "LOCAL_POSITION_NED" in kinds]
     assert frames and all({"ODOMETRY", "NAMED_VALUE_FLOAT"} <= set(kinds) for kinds in frames)
@@ -364,8 +364,8 @@ def test_a_frame_leaves_as_one_datagram_of_whole_packets():
 def test_packets_are_joined_in_order_and_split_only_between_packets():
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     packets = [mav.named_value_float_encode(i, b"x", float(i)).pack(mav) for i in range(200)]
-    datagrams = links._datagrams(packets)
+    datagrams = udp.join_packets(packets)
     assert b"".join(datagrams) == b"".join(packets)
-    assert len(datagrams) > 1 and all(len(d) <= links.MAX_SEND for d in datagrams)
+    assert len(datagrams) > 1 and all(len(d) <= udp.MAX_SEND for d in datagrams)
     parser = mavlink2.MAVLink(None)
     assert [m.time_boot_ms for d in datagrams for m in parser.parse_buffer(d)] == list(range(200))

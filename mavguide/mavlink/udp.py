@@ -10,12 +10,14 @@ from __future__ import annotations
 import select
 import socket
 
-__all__ = ["Address", "LinkError", "MAX_BURST", "bind_udp", "parse_endpoint", "receive_datagrams"]
+__all__ = ["Address", "LinkError", "MAX_BURST", "MAX_SEND", "bind_udp", "join_packets", "parse_endpoint",
+           "receive_datagrams"]
 
 Address = tuple[str, int]
 
 MAX_DATAGRAM = 65535
 MAX_BURST = 256  # datagrams read per call, so a flood cannot starve the caller
+MAX_SEND = 1472  # bytes a datagram carries at most: an Ethernet frame's UDP payload (1500 - 20 - 8), never fragmented
 
 
 class LinkError(Exception):
@@ -68,4 +70,20 @@ def receive_datagrams(sock: socket.socket, timeout: float) -> list[tuple[bytes, 
         except OSError:  # ICMP port unreachable from a previous send, etc.
             continue
         out.append((data, addr))
+    return out
+
+
+def join_packets(packets: list[bytes]) -> list[bytes]:
+    """Whole packets, in order, joined into datagrams of at most :data:`MAX_SEND` bytes."""
+    out: list[bytes] = []
+    run: list[bytes] = []
+    size = 0
+    for packet in packets:
+        if run and size + len(packet) > MAX_SEND:
+            out.append(b"".join(run))
+            run, size = [], 0
+        run.append(packet)
+        size += len(packet)
+    if run:
+        out.append(b"".join(run))
     return out

@@ -20,7 +20,9 @@ parser carries bytes across datagrams (random bytes made it read a false
 """
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,7 +36,7 @@ from mavguide.mavlink.signing import (
     follow_clock,
     sign_outgoing,
 )
-from mavguide.mavlink.udp import Address, LinkError, bind_udp, parse_endpoint, receive_datagrams
+from mavguide.mavlink.udp import Address, LinkError, bind_udp, join_packets, parse_endpoint, receive_datagrams
 from mavguide.node.config import NodeConfig
 from mavguide.node.exits import NodeError
 
@@ -166,6 +168,7 @@ class NodeLink:
                                                        peer_link_id=self.vehicle_link_id))
             sign_outgoing(self.mav, self.signing_key, NODE_LINK_ID)
         self._sequences: dict[tuple[int, int], _Sequence] = {}
+        self._held: dict[Address, list[bytes]] | None = None  # packets of a together() block, by destination
 
     # ------------------------------------------------------------------ sending
     def send(self, msg, to: Address | None = None) -> bytes | None:
@@ -177,14 +180,34 @@ class NodeLink:
         if dest is None:
             return None
         follow_clock(self.mav)
-        buf = msg.pack(self.mav)
+        buf = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
+        if self._held is not None:
+            self._held.setdefault(dest, []).append(buf)
+        else:
+            self._send_datagram(buf, dest)
+        return buf
+
+    @contextlib.contextmanager
+    def together(self) -> Iterator[None]:
+        """What :meth:`send` packs inside leaves on leaving, to each destination as few datagrams as
+        hold it: one turn's TIMESYNC reply, heartbeat and setpoint wake the vehicle once, not three
+        times (a lockstep vehicle waits on the setpoint; PX4 parses every packet of a datagram)."""
+        self._held = {}
+        try:
+            yield
+        finally:
+            held, self._held = self._held, None
+            for dest, packets in held.items():
+                for datagram in join_packets(packets):
+                    self._send_datagram(datagram, dest)
+
+    def _send_datagram(self, data: bytes, dest: Address) -> None:
         self._answer_delay.sent()
         try:
-            self.sock.sendto(buf, dest)
+            self.sock.sendto(data, dest)
         except OSError:  # ECONNREFUSED from an earlier ICMP, unreachable host: the link is UDP
             self.counters.send_errors += 1
-        return bytes(buf)
 
     @property
     def answers_at_once(self) -> bool:

@@ -240,8 +240,8 @@ class GuidanceNode:
         Returns the messages received (for the handshake to look at ACKs).
         """
         received = self.link.receive(min(timeout, 1.0 / self.cfg.rate))
-        # What the turn publishes (the frame's packets, the setpoint, the plan) leaves at once.
-        with contextlib.nullcontext() if self.publisher is None else self.publisher.together():
+        # What the turn sends leaves as one datagram; what it publishes (packets, setpoint, plan), at once.
+        with self.link.together(), contextlib.nullcontext() if self.publisher is None else self.publisher.together():
             self._answer(received)
         return received
 
