@@ -459,6 +459,8 @@ def test_the_descent_holds_the_pad_on_the_position_px4_believes_not_its_biased_v
         held, offset = _land_on_px4s_loop(node, lambda t: (0.24, 0.0) if t < 6.0 else (0.3, -0.35))
         assert held < 6.0 < HOLD_MAX, held
         assert float(np.hypot(offset[0], offset[1])) < 0.1, offset
+        down = next(e for e in node.events if e["event"] == "descent_down")
+        assert down["velocity_bias_enu"] == pytest.approx([0.24, 0.0], abs=0.02)  # what the hold found
     finally:
         node.close()
 

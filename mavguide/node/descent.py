@@ -78,8 +78,10 @@ def descend(node: GuidanceNode, state: State) -> None:
     offset, drift, bias = _recent(node, state, t)
     if held is not None and held >= OVER_PAD_WINDOW and over_pad(offset, drift, held):
         node.descent_hold_ms = None  # over the pad: down from here on
-        node.event("descent_down", held_s=held)  # the touchdown's witness is looked for from here
-        node.log(f"held {held:.1f} s, {np.hypot(*(r - node.pad)[:2]):.2f} m off the pad: down at the landing speed")
+        # the touchdown's witness is looked for from here
+        node.event("descent_down", held_s=held, velocity_bias_enu=[float(bias[0]), float(bias[1])])
+        node.log(f"held {held:.1f} s, {np.hypot(*(r - node.pad)[:2]):.2f} m off the pad, velocity estimate biased by "
+                 f"({bias[0]:+.2f}, {bias[1]:+.2f}) m/s east, north: down at the landing speed")
     feed = enu_to_ned(bias)
     if node.descent_hold_ms is not None:
         hold = np.array([node.pad[0], node.pad[1], node.guidance.rf[2]])

@@ -195,11 +195,13 @@ def _finish_standard(node: GuidanceNode, touched_down: bool) -> dict:
 
 def _descent_figures(node: GuidanceNode) -> dict:
     """Where the plans handed over to the velocity descent (distance from the pad, speed), how
-    long it held its height before going down and where the crawl's height came from (None: it never did)."""
+    long it held its height before going down and the velocity bias it found then, and where the
+    crawl's height came from (None: it never did)."""
     events = {e["event"]: e for e in node.events}
     start, down, crawl = (events.get(name, {}) for name in ("velocity_descent", "descent_down", "descent_crawl"))
     return {"terminal_distance": start.get("distance"), "terminal_speed": start.get("speed"),
-            "descent_hold_s": down.get("held_s"), "crawl_source": crawl.get("source")}
+            "descent_hold_s": down.get("held_s"), "velocity_bias_enu": down.get("velocity_bias_enu"),
+            "crawl_source": crawl.get("source")}
 
 
 def _summary(node: GuidanceNode, verdict) -> dict:
