@@ -98,10 +98,17 @@ def velocity_bias(times, positions, velocities) -> np.ndarray:
     :data:`MAX_VELOCITY_BIAS`; 0 over less than half of :data:`OVER_PAD_WINDOW`."""
     if len(times) < 2 or max(times) - min(times) < 0.5 * OVER_PAD_WINDOW:
         return np.zeros(3)
-    bias = np.zeros(3)
-    for axis in range(2):
-        bias[axis] = sum(float(v[axis]) for v in velocities) / len(velocities) \
-            - _slope(list(times), [float(p[axis]) for p in positions])
+    return _bias(np.mean(velocities, axis=0), _drift(list(times), positions))
+
+
+def _drift(times: list[float], positions) -> np.ndarray:
+    """The horizontal rate (ENU m/s, vertical 0) of ``positions`` at ``times``: a line fitted to each axis."""
+    return np.array([_slope(times, [float(p[axis]) for p in positions]) for axis in range(2)] + [0.0])
+
+
+def _bias(mean_velocity, drift) -> np.ndarray:
+    """The horizontal ``mean_velocity`` less ``drift``, within :data:`MAX_VELOCITY_BIAS`."""
+    bias = np.array([mean_velocity[0] - drift[0], mean_velocity[1] - drift[1], 0.0])
     norm = float(np.hypot(bias[0], bias[1]))
     return bias * min(1.0, MAX_VELOCITY_BIAS / norm) if norm > 0.0 else bias
 
@@ -154,13 +161,12 @@ def _height(node: GuidanceNode, state: State) -> tuple[float, str]:
 
 def _recent(node: GuidanceNode, state: State, t: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Over the descent's last :data:`OVER_PAD_WINDOW`: the mean offset from the pad, the rate the
-    position moves at (a line fitted to each axis) and the :func:`velocity_bias`; ``state``'s offset
-    and velocity and no bias without a scenario time or over less than half the window."""
+    position moves at sideways (a line fitted to each axis) and the :func:`velocity_bias`;
+    ``state``'s offset and velocity and no bias without a scenario time or over less than half the window."""
     recent = [] if t is None else takewhile(lambda s: s[0] >= t - OVER_PAD_WINDOW, reversed(node.flown))
     states = [s for s in recent if not s[3]]  # newest first, no further back than the window
     if len(states) < 2 or states[0][0] - states[-1][0] < 0.5 * OVER_PAD_WINDOW:
         return state.r_enu - node.pad, state.v_enu, np.zeros(3)
-    times, positions, velocities = [s[0] for s in states], [s[1] for s in states], [s[2] for s in states]
-    drift = np.array([_slope(times, [float(p[axis]) for p in positions]) for axis in range(3)])
-    offset = np.mean(positions, axis=0) - node.pad
-    return offset, drift, velocity_bias(times, positions, velocities)
+    times, positions = [s[0] for s in states], [s[1] for s in states]
+    drift = _drift(times, positions)
+    return np.mean(positions, axis=0) - node.pad, drift, _bias(np.mean([s[2] for s in states], axis=0), drift)
